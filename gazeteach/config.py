@@ -1,0 +1,181 @@
+"""Configuration: dataclasses with defaults; each parameter names its unit and source.
+
+Override from a YAML or TOML file (``--config FILE``), a scenario's ``session:`` block, or the
+CLI (``--set record.rate_hz=4``). Unknown keys are errors, not silently ignored.
+"""
+from __future__ import annotations
+
+import json
+import os
+from dataclasses import asdict, dataclass, field, fields, is_dataclass
+
+
+class ConfigError(ValueError):
+    pass
+
+
+@dataclass
+class TreeConfig:
+    tick_hz: float = 10.0                  # Hz, tree tick on the backend clock (our choice; Nav2 ticks at 100 Hz, HRI'22 boxes at 2 Hz)
+    calibration_timeout_s: float = 60.0    # s; HRI'22 calibration takes 15-40 s by hand [seed L2850]
+    calibration_max_age_s: float = 1.0     # s; the transform must be this fresh (TF republished at 10 Hz in the original)
+    confirm_timeout_s: float = 30.0        # s to confirm or reject a shown box (our choice)
+    class_name_timeout_s: float = 60.0     # s to type or say a name (our choice)
+    class_name_attempts: int = 3           # invalid names tolerated before Get Class fails
+    gaze_attempts: int = 5                 # rejected boxes / failed segmentations before giving up on an object
+
+
+@dataclass
+class GazeConfig:
+    window_s: float = 3.0                  # s of gaze per attempt (IROS'23 used 10 s; 3 s holds >= 5 fixations of 150-600 ms)
+    min_fixations: int = 3                 # fixations with a 3D point needed to vote (our choice)
+    timeout_s: float = 20.0                # s to collect them before Track Gaze fails
+    idt_dispersion_deg: float = 2.5        # deg; I-DT threshold. Salvucci & Goldberg use ~1 deg, but 0.3 deg jitter
+                                           # alone spans ~2.3 deg (yaw+pitch range) in a 0.5 s window (measured)
+    idt_min_duration_s: float = 0.1        # s; shortest fixation (fixations last >= 150 ms; ~100 ms minimum is standard)
+    ray_tolerance_m: float = 0.008         # m; a cloud point this close to the ray is a hit (~4 body-camera pixels at 1 m)
+
+
+@dataclass
+class SegmentConfig:
+    crop_half_m: float = 0.5               # m; pass-through box around the gaze (original: +-0.5 m, anchors §1.6)
+    voxel_m: float = 0.004                 # m; original 2 mm; 4 mm keeps DBSCAN fast on a 640x480 cloud (library-facts §4)
+    plane_distance_m: float = 0.005        # m; RANSAC inlier distance (original: 0.005)
+    plane_iterations: int = 1000           # RANSAC iterations (original: 1000)
+    plane_max_tilt_deg: float = 30.0       # deg between the plane normal and "up" (HRI'22: 30 deg [seed L2826])
+    cluster_eps_m: float = 0.01            # m; DBSCAN eps = 2.5 voxels (original: 5 mm at 2 mm voxels)
+    cluster_min_points: int = 10           # DBSCAN min_points (voxels)
+    min_cluster_voxels: int = 30           # smallest cluster that can be an object (our choice)
+    association_deg: float = 4.0           # deg between a fixation ray and a cluster's nearest point for a vote.
+                                           # Gaze error is angular: 1.5 deg offset + ~1 deg calibration (sim defaults);
+                                           # HRI'23 used 2 cm around the hit point, the original code 14 cm
+
+
+@dataclass
+class ArcConfig:
+    radius_factor: float = 2.0             # r = factor * max(min_term, box diagonal) (original calc_radius)
+    radius_min_term_m: float = 0.2         # m (original: camera-to-EE safety distance 0.2 m)
+    elevation_deg: float = 45.0            # deg camera elevation above the box centre (HRI'23 [seed L3247])
+    waypoints: int = 36                    # original: 36 x 10 deg
+    min_reachable: float = 0.6             # fraction; original succeeded when > 60 % reachable
+    ik_position_tol_m: float = 0.005       # m; FK check of every IK solution (library-facts §3.4)
+    ik_orientation_tol_deg: float = 3.0    # deg
+    ik_restarts: int = 4                   # random re-seeds per waypoint after the neighbour seed fails
+    collision_margin_m: float = 0.015      # m clearance to table and obstacles
+    max_joint_step_rad: float = 1.2        # rad; larger jumps between neighbour waypoints are re-solved
+
+
+@dataclass
+class TrajectoryConfig:
+    velocity_scale: float = 0.5            # of the datasheet limits; original recorded at velocity scaling 0.5
+    acceleration_scale: float = 0.1        # of the datasheet limits (our choice: smooth camera motion)
+    jerk_scale: float = 0.01               # of the datasheet limits (our choice)
+    via_velocity_fraction: float = 0.8     # via velocities clipped to this fraction of vmax (library-facts §2.3)
+
+
+@dataclass
+class RecordConfig:
+    rate_hz: float = 5.0                   # Hz; HRI'23: ~300 images in ~1 min [seed L3267]
+    speed_scale: float = 0.4               # extra scale on the trajectory limits while recording (original 0.5)
+    settle_s: float = 0.3                  # s the arm rests at the arc start before frames are taken
+
+
+@dataclass
+class LabelConfig:
+    method: str = "projection"             # projection of the segmented cloud (HRI'23)
+    min_visible_points: int = 20           # projected points needed for a label (our choice)
+    occlusion_margin: float = 1.0          # x object diagonal: a point this far behind the depth is self-occluded, not hidden
+
+
+@dataclass
+class TrainConfig:
+    model: str = "tiny"                    # tiny | ssdlite320 | fasterrcnn_mobilenet_320 | fasterrcnn_resnet50
+    epochs: int = 12
+    batch_size: int = 4
+    lr: float = 0.01                       # SGD; the original used 0.0025 for batch 2 with pretrained features
+    momentum: float = 0.9                  # original
+    weight_decay: float = 1e-4             # original
+    warmup_iters: int = 50                 # linear warm-up (original: min(1000, len(loader)-1))
+    lr_steps: tuple = (0.67, 0.9)          # fractions of the epochs (original milestones 16/22 of 26)
+    image_size: int = 224                  # px, longer side fed to the detector
+    val_fraction: float = 0.15             # of each object's frames, evenly spaced, for best-epoch selection
+    seed: int = 42                         # original
+    score_threshold: float = 0.05
+
+
+@dataclass
+class SessionConfig:
+    tree: TreeConfig = field(default_factory=TreeConfig)
+    gaze: GazeConfig = field(default_factory=GazeConfig)
+    segment: SegmentConfig = field(default_factory=SegmentConfig)
+    arc: ArcConfig = field(default_factory=ArcConfig)
+    trajectory: TrajectoryConfig = field(default_factory=TrajectoryConfig)
+    record: RecordConfig = field(default_factory=RecordConfig)
+    label: LabelConfig = field(default_factory=LabelConfig)
+    train: TrainConfig = field(default_factory=TrainConfig)
+
+    def to_dict(self) -> dict:
+        return asdict(self)
+
+    def update(self, overrides: dict, where: str = "config") -> "SessionConfig":
+        for section, values in (overrides or {}).items():
+            if section not in {f.name for f in fields(self)}:
+                raise ConfigError(f"{where}: unknown section {section!r}; sections: {[f.name for f in fields(self)]}")
+            sub = getattr(self, section)
+            if not isinstance(values, dict):
+                raise ConfigError(f"{where}: section {section!r} must be a mapping")
+            for k, v in values.items():
+                names = {f.name: f for f in fields(sub)}
+                if k not in names:
+                    raise ConfigError(f"{where}: unknown setting {section}.{k}; known: {sorted(names)}")
+                setattr(sub, k, _coerce(getattr(sub, k), v, f"{where}: {section}.{k}"))
+        return self
+
+    def set_from_strings(self, items: list[str]) -> "SessionConfig":
+        for item in items or []:
+            if "=" not in item or "." not in item.split("=", 1)[0]:
+                raise ConfigError(f"--set {item!r}: use section.key=value, e.g. record.rate_hz=4")
+            key, val = item.split("=", 1)
+            section, k = key.split(".", 1)
+            try:
+                v = json.loads(val)
+            except json.JSONDecodeError:
+                v = val
+            self.update({section: {k: v}}, where="--set")
+        return self
+
+
+def _coerce(current, value, where: str):
+    try:
+        if isinstance(current, bool):
+            if isinstance(value, str):
+                return value.lower() in ("1", "true", "yes", "on")
+            return bool(value)
+        if isinstance(current, int):
+            return int(value)
+        if isinstance(current, float):
+            return float(value)
+        if isinstance(current, tuple):
+            return tuple(value)
+        if isinstance(current, str):
+            return str(value)
+    except (TypeError, ValueError):
+        raise ConfigError(f"{where}: cannot use {value!r} for a {type(current).__name__} setting") from None
+    return value
+
+
+def load_config(path: str | None = None) -> SessionConfig:
+    cfg = SessionConfig()
+    if path:
+        if not os.path.exists(path):
+            raise ConfigError(f"config file {path!r} does not exist")
+        with open(path, "rb") as fh:
+            raw = fh.read()
+        if path.endswith(".toml"):
+            import tomllib
+            data = tomllib.loads(raw.decode())
+        else:
+            import yaml
+            data = yaml.safe_load(raw) or {}
+        cfg.update(data, where=path)
+    return cfg

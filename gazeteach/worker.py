@@ -1,0 +1,72 @@
+"""Work slower than a tick, off the tick thread, cancellable (DESIGN.md "Time and concurrency")."""
+from __future__ import annotations
+
+import threading
+import traceback
+from typing import Any, Callable
+
+
+class Cancelled(Exception):
+    """Raised inside a job when its cancel event is set (via ``Job.check``)."""
+
+
+class Job:
+    """Runs ``fn(job, *args)`` on a daemon thread. ``fn`` calls ``job.check()`` between steps so a
+    halted leaf stops it, and may report ``job.progress`` (0..1) and ``job.status`` (text)."""
+
+    _active = 0
+    _active_lock = threading.Lock()
+
+    def __init__(self, name: str, fn: Callable[..., Any], *args, **kwargs):
+        self.name = name
+        self._fn, self._args, self._kwargs = fn, args, kwargs
+        self.cancel_event = threading.Event()
+        self.done_event = threading.Event()
+        self.result: Any = None
+        self.error: BaseException | None = None
+        self.error_text: str | None = None
+        self.progress = 0.0
+        self.status = ""
+        self._thread = threading.Thread(target=self._run, name=f"job:{name}", daemon=True)
+
+    @classmethod
+    def active_count(cls) -> int:
+        return cls._active
+
+    def start(self) -> "Job":
+        with Job._active_lock:
+            Job._active += 1
+        self._thread.start()
+        return self
+
+    def _run(self):
+        try:
+            self.result = self._fn(self, *self._args, **self._kwargs)
+        except Cancelled:
+            self.error = Cancelled()
+        except BaseException as e:  # reported to the leaf, never lost
+            self.error = e
+            self.error_text = "".join(traceback.format_exception_only(type(e), e)).strip()
+        finally:
+            with Job._active_lock:
+                Job._active -= 1
+            self.done_event.set()
+
+    def check(self):
+        if self.cancel_event.is_set():
+            raise Cancelled()
+
+    @property
+    def done(self) -> bool:
+        return self.done_event.is_set()
+
+    @property
+    def cancelled(self) -> bool:
+        return self.cancel_event.is_set()
+
+    def cancel(self, wait: float | None = 5.0) -> bool:
+        """Ask the job to stop; wait up to ``wait`` seconds. True when it has stopped."""
+        self.cancel_event.set()
+        if wait:
+            self.done_event.wait(wait)
+        return self.done

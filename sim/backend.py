@@ -1,0 +1,289 @@
+"""The simulation backend: every port of gazeteach.ports, implemented on SimWorld + SimPerson."""
+from __future__ import annotations
+
+import threading
+
+import numpy as np
+
+from gazeteach.geometry import mask_box, rotation_angle
+from gazeteach.types import CalibrationEstimate, GazeBatch, JointLimits, MotionState, RGBDFrame
+
+from .person import SimPerson
+from .scenario import Scenario
+from .world import (PANDA_AMAX, PANDA_EE_LINK, PANDA_JMAX, PANDA_VMAX, CameraSpec, SimWorld, WorldConfig)
+
+
+class SimClock:
+    def __init__(self, world: SimWorld):
+        self.world = world
+
+    def now(self) -> float:
+        return self.world.time
+
+
+class SimCalibration:
+    def __init__(self, person: SimPerson, clock: SimClock):
+        self.person, self.clock = person, clock
+
+    def headset_to_base(self):
+        c = self.person.calibration(self.clock.now())
+        return None if c is None else CalibrationEstimate(c[0], c[1])
+
+
+class SimGazeSource:
+    MAX_BUFFER_S = 60.0   # a reader that stops reading loses samples older than this, not memory
+
+    def __init__(self):
+        self._buf: list[GazeBatch] = []
+        self._lock = threading.Lock()
+
+    def push(self, batch: GazeBatch):
+        if len(batch):
+            with self._lock:
+                self._buf.append(batch)
+                t_new = batch.t[-1]
+                while self._buf and self._buf[0].t[-1] < t_new - self.MAX_BUFFER_S:
+                    self._buf.pop(0)
+
+    def read(self) -> GazeBatch:
+        with self._lock:
+            out, self._buf = GazeBatch.concat(self._buf), []
+        return out
+
+
+class SimCamera:
+    def __init__(self, world: SimWorld, frame_id: str, spec: CameraSpec, pose_fn):
+        self.world, self.frame_id, self.spec, self._pose = world, frame_id, spec, pose_fn
+
+    def capture(self) -> RGBDFrame:
+        T = self._pose()
+        rgb, depth, seg = self.world.render(T, self.spec)
+        boxes, pixels = {}, {}
+        for uid, name in self.world.uid_to_name().items():
+            m = seg == uid
+            n = int(m.sum())
+            if n:
+                boxes[name], pixels[name] = list(mask_box(m)), n
+        return RGBDFrame(rgb, depth, self.spec.intrinsics, T, self.world.time, self.frame_id,
+                         extras={"gt_boxes": boxes, "gt_pixels": pixels})
+
+
+class _Kinematics:
+    """A second pybullet client holding only the robot, the table and obstacle boxes, so IK and
+    collision checks can run in a worker thread while the world client steps."""
+
+    def __init__(self, world: SimWorld):
+        import pybullet as p
+        self.p = p
+        self.cid = p.connect(p.DIRECT)
+        self.robot = p.loadURDF(world.cfg.robot_urdf, [0, 0, 0], useFixedBase=True, physicsClientId=self.cid)
+        self.joints = list(world.arm_joints)
+        x0, x1 = world.cfg.table_x
+        y0, y1 = world.cfg.table_y
+        half = [(x1 - x0) / 2, (y1 - y0) / 2, 0.02]
+        self.table = p.createMultiBody(0, p.createCollisionShape(p.GEOM_BOX, halfExtents=half, physicsClientId=self.cid),
+                                       -1, [(x0 + x1) / 2, (y0 + y1) / 2, -0.02], physicsClientId=self.cid)
+        self.obstacles: dict[str, int] = {}
+        info = [p.getJointInfo(self.robot, j, physicsClientId=self.cid) for j in self.joints]
+        self.lower = np.array([i[8] for i in info])
+        self.upper = np.array([i[9] for i in info])
+        self.lock = threading.Lock()
+
+    def _set(self, q):
+        for j, v in zip(self.joints, q):
+            self.p.resetJointState(self.robot, j, float(v), physicsClientId=self.cid)
+
+    def fk(self, q) -> np.ndarray:
+        with self.lock:
+            self._set(q)
+            return self._ee()
+
+    def _ee(self):
+        s = self.p.getLinkState(self.robot, PANDA_EE_LINK, computeForwardKinematics=True, physicsClientId=self.cid)
+        T = np.eye(4)
+        T[:3, :3] = np.array(self.p.getMatrixFromQuaternion(s[5])).reshape(3, 3)
+        T[:3, 3] = s[4]
+        return T
+
+    def ik(self, T, seed, pos_tol, orn_tol_rad, restarts=10):
+        """pybullet's damped-least-squares IK, iterated from the seed (library-facts §3.4: 100
+        iterations, 1e-5 threshold, re-seeding), then verified by FK and joint limits."""
+        from scipy.spatial.transform import Rotation
+        p = self.p
+        pos = T[:3, 3].tolist()
+        orn = Rotation.from_matrix(T[:3, :3]).as_quat().tolist()
+        with self.lock:
+            self._set(seed)
+            for _ in range(restarts):
+                q = np.array(p.calculateInverseKinematics(self.robot, PANDA_EE_LINK, pos, orn, maxNumIterations=100,
+                                                          residualThreshold=1e-5, physicsClientId=self.cid)[:len(self.joints)])
+                self._set(q)
+                E = self._ee()
+                if (np.linalg.norm(E[:3, 3] - T[:3, 3]) <= pos_tol and
+                        rotation_angle(E[:3, :3].T @ T[:3, :3]) <= orn_tol_rad and
+                        np.all(q >= self.lower - 1e-6) and np.all(q <= self.upper + 1e-6)):
+                    return q
+        return None
+
+    def in_collision(self, q, margin) -> bool:
+        p = self.p
+        with self.lock:
+            self._set(q)
+            for body in [self.table, *self.obstacles.values()]:
+                if p.getClosestPoints(self.robot, body, margin, physicsClientId=self.cid):
+                    return True
+        return False
+
+    def set_obstacle(self, name, lo, hi):
+        p = self.p
+        lo, hi = np.asarray(lo, float), np.asarray(hi, float)
+        with self.lock:
+            if name in self.obstacles:
+                p.removeBody(self.obstacles.pop(name), physicsClientId=self.cid)
+            half = np.maximum((hi - lo) / 2, 1e-3).tolist()
+            self.obstacles[name] = p.createMultiBody(0, p.createCollisionShape(p.GEOM_BOX, halfExtents=half, physicsClientId=self.cid),
+                                                     -1, ((lo + hi) / 2).tolist(), physicsClientId=self.cid)
+
+    def clear_obstacles(self):
+        with self.lock:
+            for uid in self.obstacles.values():
+                self.p.removeBody(uid, physicsClientId=self.cid)
+            self.obstacles.clear()
+
+    def close(self):
+        try:
+            self.p.disconnect(physicsClientId=self.cid)
+        except Exception:
+            pass
+
+
+class SimArm:
+    joint_names = [f"panda_joint{i}" for i in range(1, 8)]
+
+    def __init__(self, world: SimWorld, clock: SimClock):
+        self.world, self.clock = world, clock
+        self.kin = _Kinematics(world)
+        self.limits = JointLimits(self.kin.lower, self.kin.upper, PANDA_VMAX.copy(), PANDA_AMAX.copy(), PANDA_JMAX.copy())
+        self.T_ee_camera = world.T_ee_cam.copy()
+        self._traj = None
+        self._t0 = 0.0
+        self._state = MotionState(False, 0.0)
+        self._hold = None
+        # IK verification tolerances (overridden by the planner's config)
+        self.ik_pos_tol, self.ik_orn_tol = 0.005, np.radians(3.0)
+
+    def joint_positions(self) -> np.ndarray:
+        return self.world.arm_q()
+
+    def fk(self, q):
+        return self.kin.fk(q)
+
+    def ik(self, T_base_ee, seed):
+        return self.kin.ik(T_base_ee, np.asarray(seed, float), self.ik_pos_tol, self.ik_orn_tol)
+
+    def in_collision(self, q, margin: float = 0.015) -> bool:
+        return self.kin.in_collision(q, margin)
+
+    def set_obstacle(self, name, lo, hi):
+        self.kin.set_obstacle(name, lo, hi)
+
+    def clear_obstacles(self):
+        self.kin.clear_obstacles()
+
+    def execute(self, trajectory):
+        self._traj, self._t0 = trajectory, self.clock.now()
+        self._hold = None
+        self._state = MotionState(True, 0.0)
+
+    def motion(self) -> MotionState:
+        return self._state
+
+    def cancel(self):
+        if self._state.running:
+            self._hold = self.world.arm_q()
+            self._state = MotionState(False, self._state.progress, None, cancelled=True)
+        self._traj = None
+
+    def q_at(self, t: float):
+        """Commanded joints at sim time t (called by the world's physics steps)."""
+        if self._traj is None:
+            return self._hold
+        tau = t - self._t0
+        dur = self._traj.duration
+        if tau >= dur:
+            q = self._traj.sample(dur)
+            self._traj, self._hold = None, q
+            self._state = MotionState(False, 1.0)
+            return q
+        self._state = MotionState(True, tau / dur if dur > 0 else 1.0)
+        return self._traj.sample(max(tau, 0.0))
+
+
+class SimTeacher:
+    def __init__(self, person: SimPerson, clock: SimClock):
+        self.person, self.clock = person, clock
+
+    def begin_object(self, index: int):
+        self.person.begin_object(index)
+
+    def more_objects(self) -> bool:
+        return self.person.more_objects()
+
+    def show_box(self, estimate):
+        self.person.show_box(estimate, self.clock.now())
+
+    def confirmation(self):
+        return self.person.confirmation(self.clock.now())
+
+    def request_class_name(self, prompt: str):
+        self.person.messages.append((self.clock.now(), "prompt", prompt))
+        self.person.request_class_name(self.clock.now())
+
+    def class_name(self):
+        return self.person.class_name(self.clock.now())
+
+    def tell(self, message: str, level: str = "info"):
+        self.person.messages.append((self.clock.now(), level, message))
+
+    def progress(self, phase: str, fraction: float):
+        self.person.progress.append((self.clock.now(), phase, float(fraction)))
+
+
+class SimBackend:
+    """Owns the world and the person; ``step(dt)`` advances both by one tick of simulated time."""
+
+    name = "sim"
+
+    def __init__(self, scenario: Scenario, world_cfg: WorldConfig | None = None):
+        self.scenario = scenario
+        self.world = SimWorld(world_cfg)
+        for o in scenario.objects:
+            self.world.add_object(o.name, o.class_name, o.instance, o.xy, o.yaw)
+        for d in scenario.distractors:
+            self.world.add_distractor(d.name, d.kind, d.xy, d.yaw)
+        self.world.settle(0.5)
+        self.world.time = 0.0
+        self.person = SimPerson(self.world, scenario.person, scenario.teach, seed=scenario.seed)
+        self.clock = SimClock(self.world)
+        self.calibration = SimCalibration(self.person, self.clock)
+        self.gaze = SimGazeSource()
+        self.body_camera = SimCamera(self.world, "body_camera_optical", self.world.cfg.body_camera,
+                                     lambda: self.world.T_base_body)
+        self.wrist_camera = SimCamera(self.world, "wrist_camera_optical", self.world.cfg.wrist_camera,
+                                      self.world.wrist_camera_pose)
+        self.arm = SimArm(self.world, self.clock)
+        self.teacher = SimTeacher(self.person, self.clock)
+
+    def step(self, dt: float):
+        t0 = self.world.time
+        self.world.step(dt, self.arm.q_at)
+        self.gaze.push(self.person.gaze(t0, self.world.time))
+
+    # ground truth, for reports and benchmarks only (the tree never reads it)
+    def intended_object(self, index: int) -> str | None:
+        teach = self.scenario.teach
+        return teach[index].object if 0 <= index < len(teach) else None
+
+    def close(self):
+        self.arm.kin.close()
+        self.world.close()

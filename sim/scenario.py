@@ -1,0 +1,190 @@
+"""Scenario files (YAML under sim/scenarios/): what is on the table, what the person teaches.
+
+    name: quick
+    seed: 3
+    objects:    [{name: mug, class: mug, instance: 0, xy: [0.55, 0.15], yaw: 0.4}, ...]
+    distractors: [{name: duck, kind: duck, xy: [0.7, -0.3]}]
+    teach:      [{object: mug, name: mug}, {object: ball, name: [" ", "ball"], rejects: 1}]
+    person:     {offset_deg: 1.5, ...}       # PersonConfig overrides
+    session:    {record: {rate_hz: 4}, ...}  # gazeteach SessionConfig overrides
+    heldout:    {views_per_object: 8}
+"""
+from __future__ import annotations
+
+import os
+from dataclasses import dataclass, field, fields
+
+import numpy as np
+import yaml
+
+from .objects import DISTRACTORS, FAMILIES, INSTANCES_PER_CLASS
+from .person import PersonConfig, TeachItem
+
+SCENARIO_DIR = os.path.join(os.path.dirname(__file__), "scenarios")
+MIN_SPACING = 0.05   # m between the footprints' edges (our choice: objects must not overlap)
+
+
+class ScenarioError(ValueError):
+    """A scenario that cannot be run; the message says which entry is wrong and how to fix it."""
+
+
+@dataclass
+class ObjectSpec:
+    name: str
+    class_name: str
+    instance: int
+    xy: tuple
+    yaw: float = 0.0
+
+
+@dataclass
+class DistractorSpec:
+    name: str
+    kind: str
+    xy: tuple
+    yaw: float = 0.0
+
+
+@dataclass
+class Scenario:
+    name: str
+    seed: int
+    objects: list[ObjectSpec]
+    distractors: list[DistractorSpec]
+    teach: list[TeachItem]
+    person: PersonConfig
+    session: dict = field(default_factory=dict)
+    heldout: dict = field(default_factory=dict)
+    source: str = ""
+
+
+def available() -> list[str]:
+    return sorted(f[:-5] for f in os.listdir(SCENARIO_DIR) if f.endswith(".yaml"))
+
+
+def load_scenario(name_or_path: str) -> Scenario:
+    if os.path.sep in name_or_path or name_or_path.endswith((".yaml", ".yml")):
+        path = name_or_path
+        if not os.path.exists(path):
+            raise ScenarioError(f"scenario file {path!r} does not exist")
+    else:
+        path = os.path.join(SCENARIO_DIR, f"{name_or_path}.yaml")
+        if not os.path.exists(path):
+            raise ScenarioError(f"unknown scenario {name_or_path!r}; available: {', '.join(available())} "
+                                "(or give the path of a .yaml file)")
+    try:
+        with open(path) as fh:
+            data = yaml.safe_load(fh)
+    except yaml.YAMLError as e:
+        raise ScenarioError(f"scenario file {path!r} is not valid YAML: {e}") from None
+    return parse_scenario(data, source=path)
+
+
+def _need(d: dict, key: str, where: str):
+    if key not in d:
+        raise ScenarioError(f"{where}: missing '{key}'")
+    return d[key]
+
+
+def _xy(v, where: str):
+    try:
+        xy = tuple(float(a) for a in v)
+    except (TypeError, ValueError):
+        raise ScenarioError(f"{where}: 'xy' must be two numbers (metres), got {v!r}") from None
+    if len(xy) != 2 or not all(np.isfinite(xy)):
+        raise ScenarioError(f"{where}: 'xy' must be two finite numbers (metres), got {v!r}")
+    return xy
+
+
+def _check_keys(d: dict, allowed: set, where: str):
+    extra = set(d) - allowed
+    if extra:
+        raise ScenarioError(f"{where}: unknown key(s) {sorted(extra)}; allowed: {sorted(allowed)}")
+
+
+def parse_scenario(data, source: str = "<dict>") -> Scenario:
+    if not isinstance(data, dict):
+        raise ScenarioError(f"scenario {source!r} must be a YAML mapping, got {type(data).__name__}")
+    _check_keys(data, {"name", "seed", "objects", "distractors", "teach", "person", "session", "heldout"}, source)
+    objects, names = [], set()
+    raw_objects = data.get("objects") or []
+    if not isinstance(raw_objects, list) or not raw_objects:
+        raise ScenarioError(f"{source}: 'objects' must be a non-empty list of objects on the table")
+    for i, o in enumerate(raw_objects):
+        where = f"{source}: objects[{i}]"
+        if not isinstance(o, dict):
+            raise ScenarioError(f"{where} must be a mapping")
+        _check_keys(o, {"name", "class", "instance", "xy", "yaw"}, where)
+        cls = _need(o, "class", where)
+        if cls not in FAMILIES:
+            raise ScenarioError(f"{where}: unknown class {cls!r}; known: {', '.join(sorted(FAMILIES))}")
+        inst = int(o.get("instance", 0))
+        if not 0 <= inst < INSTANCES_PER_CLASS:
+            raise ScenarioError(f"{where}: instance must be 0..{INSTANCES_PER_CLASS - 1}, got {inst}")
+        name = str(o.get("name", f"{cls}_{inst}"))
+        if name in names:
+            raise ScenarioError(f"{where}: the name {name!r} is used twice")
+        names.add(name)
+        objects.append(ObjectSpec(name, cls, inst, _xy(_need(o, "xy", where), where), float(o.get("yaw", 0.0))))
+    distractors = []
+    for i, o in enumerate(data.get("distractors") or []):
+        where = f"{source}: distractors[{i}]"
+        if not isinstance(o, dict):
+            raise ScenarioError(f"{where} must be a mapping")
+        _check_keys(o, {"name", "kind", "xy", "yaw"}, where)
+        kind = _need(o, "kind", where)
+        if kind not in DISTRACTORS:
+            raise ScenarioError(f"{where}: unknown distractor {kind!r}; known: {', '.join(sorted(DISTRACTORS))}")
+        name = str(o.get("name", kind))
+        if name in names:
+            raise ScenarioError(f"{where}: the name {name!r} is used twice")
+        names.add(name)
+        distractors.append(DistractorSpec(name, kind, _xy(_need(o, "xy", where), where), float(o.get("yaw", 0.0))))
+    teach = []
+    raw_teach = data.get("teach") or []
+    if not isinstance(raw_teach, list) or not raw_teach:
+        raise ScenarioError(f"{source}: 'teach' must list at least one object the person teaches")
+    obj_names = {o.name for o in objects}
+    for i, t in enumerate(raw_teach):
+        where = f"{source}: teach[{i}]"
+        if not isinstance(t, dict):
+            raise ScenarioError(f"{where} must be a mapping")
+        _check_keys(t, {"object", "name", "rejects", "silent"}, where)
+        obj = _need(t, "object", where)
+        if obj not in obj_names:
+            raise ScenarioError(f"{where}: object {obj!r} is not on the table; objects: {sorted(obj_names)}")
+        nm = t.get("name", next(o.class_name for o in objects if o.name == obj))
+        nm = [str(x) for x in nm] if isinstance(nm, list) else [str(nm)]
+        teach.append(TeachItem(obj, nm, int(t.get("rejects", 0)), bool(t.get("silent", False))))
+    pcfg = PersonConfig()
+    for k, v in (data.get("person") or {}).items():
+        if k not in {f.name for f in fields(PersonConfig)}:
+            raise ScenarioError(f"{source}: person: unknown setting {k!r}; known: {sorted(f.name for f in fields(PersonConfig))}")
+        setattr(pcfg, k, tuple(v) if isinstance(v, list) else v)
+    sc = Scenario(str(data.get("name", os.path.splitext(os.path.basename(source))[0])), int(data.get("seed", 0)),
+                  objects, distractors, teach, pcfg, dict(data.get("session") or {}), dict(data.get("heldout") or {}), source)
+    _check_layout(sc)
+    return sc
+
+
+def _check_layout(sc: Scenario):
+    from .objects import make_object
+    from .world import WorldConfig
+    wc = WorldConfig()
+    foot = []
+    for o in sc.objects:
+        lo, hi = make_object(o.class_name, o.instance).local_aabb
+        r = float(np.linalg.norm(np.maximum(np.abs(lo[:2]), np.abs(hi[:2]))))
+        foot.append((o.name, np.array(o.xy), r))
+    for d in sc.distractors:
+        foot.append((d.name, np.array(d.xy), 0.05))
+    for name, xy, r in foot:
+        if not (wc.table_x[0] + r <= xy[0] <= wc.table_x[1] - r and wc.table_y[0] + r <= xy[1] <= wc.table_y[1] - r):
+            raise ScenarioError(f"{sc.source}: {name!r} at {tuple(xy)} is not on the table "
+                                f"(x in {wc.table_x}, y in {wc.table_y}, minus the object's radius {r:.2f} m)")
+    for i in range(len(foot)):
+        for j in range(i + 1, len(foot)):
+            a, b = foot[i], foot[j]
+            if np.linalg.norm(a[1] - b[1]) < a[2] + b[2] + MIN_SPACING:
+                raise ScenarioError(f"{sc.source}: {a[0]!r} and {b[0]!r} overlap or touch; keep "
+                                    f"{a[2] + b[2] + MIN_SPACING:.2f} m between their centres")

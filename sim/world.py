@@ -1,0 +1,238 @@
+"""The PyBullet world: table, Franka Panda, body and wrist RGB-D cameras, procedural objects.
+
+Frames: the world frame *is* ``base_link`` (the arm's base), z up, the table top at z = 0 in
+front of the robot (+x). Physics runs in DIRECT mode at ``physics_hz`` and is stepped only by
+``step(dt)``, i.e. on the simulated clock that the tree's ticks advance.
+"""
+from __future__ import annotations
+
+import os
+import pkgutil
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from gazeteach.geometry import Intrinsics, invert, look_at, make_pose, transform_points
+
+from .meshes import write_obj
+from .objects import DISTRACTORS, ObjectModel, make_object
+
+PANDA_ARM_JOINTS = 7
+PANDA_EE_LINK = 11          # panda_grasptarget (fixed to the hand)
+# Park pose: arm swung to the robot's right (-y) and folded, out of the body camera's view of
+# the table (our choice; checked by rendering the body camera).
+PANDA_PARK = np.array([-1.9, 0.3, 0.0, -2.8, 0.0, 3.1, 0.785])
+# Franka Panda datasheet limits (velocity from the URDF; acceleration and jerk from Franka's
+# "robot and interface specifications"), used as the hard limits; trajectories use a fraction.
+PANDA_VMAX = np.array([2.175, 2.175, 2.175, 2.175, 2.61, 2.61, 2.61])
+PANDA_AMAX = np.array([15.0, 7.5, 10.0, 12.5, 15.0, 20.0, 20.0])
+PANDA_JMAX = np.array([7500.0, 3750.0, 5000.0, 6250.0, 7500.0, 10000.0, 10000.0])
+
+
+@dataclass
+class CameraSpec:
+    width: int
+    height: int
+    vfov_deg: float
+    near: float
+    far: float
+
+    @property
+    def intrinsics(self) -> Intrinsics:
+        return Intrinsics.from_fov(self.width, self.height, self.vfov_deg)
+
+
+@dataclass
+class WorldConfig:
+    physics_hz: float = 240.0                      # pybullet's default step (library-facts §3)
+    table_x: tuple = (0.25, 1.0)                   # table top extent in base_link (m)
+    table_y: tuple = (-0.55, 0.55)
+    table_color: tuple = (0.72, 0.6, 0.45, 1.0)
+    # Body (head) camera ~1 m above the table, behind the arm, looking at the table centre
+    # (original system: Azure Kinect about 1 m up, 8 cm behind base_link; anchors §4).
+    body_eye: tuple = (-0.12, 0.0, 1.0)
+    body_target: tuple = (0.62, 0.0, 0.0)
+    body_camera: CameraSpec = field(default_factory=lambda: CameraSpec(640, 480, 50.0, 0.1, 3.0))
+    wrist_camera: CameraSpec = field(default_factory=lambda: CameraSpec(320, 240, 45.0, 0.02, 2.0))
+    robot_urdf: str = "franka_panda/panda.urdf"
+    renderer: str = "tiny"                         # "tiny" (CPU) or "egl" (Mesa/GPU through EGL)
+
+
+@dataclass
+class SimObject:
+    name: str
+    uid: int
+    class_name: str
+    model: ObjectModel | None     # None for pybullet_data distractors
+    distractor: bool
+
+
+class SimWorld:
+    def __init__(self, cfg: WorldConfig | None = None):
+        import pybullet as p
+        import pybullet_data
+
+        self.p = p
+        self.cfg = cfg or WorldConfig()
+        self.cid = p.connect(p.DIRECT)
+        self._renderer = p.ER_TINY_RENDERER
+        if self.cfg.renderer == "egl":
+            egl = pkgutil.get_loader("eglRenderer")
+            p.loadPlugin(egl.get_filename(), "_eglRendererPlugin", physicsClientId=self.cid)
+            self._renderer = p.ER_BULLET_HARDWARE_OPENGL
+        p.setAdditionalSearchPath(pybullet_data.getDataPath(), physicsClientId=self.cid)
+        p.setGravity(0, 0, -9.81, physicsClientId=self.cid)
+        p.setTimeStep(1.0 / self.cfg.physics_hz, physicsClientId=self.cid)
+        self.time = 0.0
+        self._step_residual = 0.0
+        self.objects: dict[str, SimObject] = {}
+        self._build_static()
+        self.robot = p.loadURDF(self.cfg.robot_urdf, [0, 0, 0], useFixedBase=True, physicsClientId=self.cid)
+        self.arm_joints = [j for j in range(p.getNumJoints(self.robot, physicsClientId=self.cid))
+                           if p.getJointInfo(self.robot, j, physicsClientId=self.cid)[2] == p.JOINT_REVOLUTE][:PANDA_ARM_JOINTS]
+        self.finger_joints = [j for j in range(p.getNumJoints(self.robot, physicsClientId=self.cid))
+                              if p.getJointInfo(self.robot, j, physicsClientId=self.cid)[2] == p.JOINT_PRISMATIC]
+        self.set_arm(PANDA_PARK)
+        for j in self.finger_joints:
+            p.resetJointState(self.robot, j, 0.02, physicsClientId=self.cid)
+        # T_ee_cam: the wrist camera 1 cm in front of the grasp target, looking along the gripper
+        # axis, image "down" = hand +x (library-facts §3.2).
+        self.T_ee_cam = make_pose(np.array([[0.0, 1.0, 0.0], [-1.0, 0.0, 0.0], [0.0, 0.0, 1.0]]), [0, 0, 0.01])
+        self.T_base_body = look_at(self.cfg.body_eye, self.cfg.body_target)
+
+    # ---------------------------------------------------------------- scene
+    def _build_static(self):
+        p, c = self.p, self.cid
+        x0, x1 = self.cfg.table_x
+        y0, y1 = self.cfg.table_y
+        half = [(x1 - x0) / 2, (y1 - y0) / 2, 0.02]
+        col = p.createCollisionShape(p.GEOM_BOX, halfExtents=half, physicsClientId=c)
+        vis = p.createVisualShape(p.GEOM_BOX, halfExtents=half, rgbaColor=self.cfg.table_color, physicsClientId=c)
+        self.table = p.createMultiBody(0, col, vis, [(x0 + x1) / 2, (y0 + y1) / 2, -0.02], physicsClientId=c)
+        floor = p.createVisualShape(p.GEOM_BOX, halfExtents=[3, 3, 0.01], rgbaColor=[0.45, 0.45, 0.5, 1], physicsClientId=c)
+        self.floor = p.createMultiBody(0, p.createCollisionShape(p.GEOM_BOX, halfExtents=[3, 3, 0.01], physicsClientId=c),
+                                       floor, [0, 0, -0.76], physicsClientId=c)
+        ped = [0.1, 0.1, 0.37]
+        self.pedestal = p.createMultiBody(0, p.createCollisionShape(p.GEOM_BOX, halfExtents=ped, physicsClientId=c),
+                                          p.createVisualShape(p.GEOM_BOX, halfExtents=ped, rgbaColor=[0.3, 0.3, 0.32, 1], physicsClientId=c),
+                                          [0, 0, -0.38], physicsClientId=c)
+
+    @property
+    def table_top_z(self) -> float:
+        return 0.0
+
+    def add_object(self, name: str, class_name: str, instance: int, xy, yaw: float = 0.0) -> SimObject:
+        if name in self.objects:
+            raise ValueError(f"object name {name!r} is used twice in the scene")
+        p, c = self.p, self.cid
+        model = make_object(class_name, instance)
+        files = [write_obj(m) for m in model.visual]
+        vis = p.createVisualShapeArray(shapeTypes=[p.GEOM_MESH] * len(files), fileNames=files,
+                                       rgbaColors=[list(col) for col in model.colors], physicsClientId=c)
+        cfiles = [write_obj(m) for m in model.collision]
+        col = p.createCollisionShapeArray(shapeTypes=[p.GEOM_MESH] * len(cfiles), fileNames=cfiles, physicsClientId=c)
+        orn = p.getQuaternionFromEuler([0, 0, yaw])
+        uid = p.createMultiBody(model.mass, col, vis, [xy[0], xy[1], 0.001], orn, physicsClientId=c)
+        p.changeDynamics(uid, -1, lateralFriction=0.9, rollingFriction=0.002, spinningFriction=0.002, physicsClientId=c)
+        obj = SimObject(name, uid, class_name, model, False)
+        self.objects[name] = obj
+        return obj
+
+    def add_distractor(self, name: str, kind: str, xy, yaw: float = 0.0) -> SimObject:
+        if kind not in DISTRACTORS:
+            raise KeyError(f"unknown distractor {kind!r}; known: {', '.join(sorted(DISTRACTORS))}")
+        p, c = self.p, self.cid
+        f, scale = DISTRACTORS[kind]
+        uid = p.loadURDF(f, [xy[0], xy[1], 0.05], p.getQuaternionFromEuler([0, 0, yaw]), globalScaling=scale, physicsClientId=c)
+        lo, hi = p.getAABB(uid, physicsClientId=c)
+        pos, orn = p.getBasePositionAndOrientation(uid, physicsClientId=c)
+        p.resetBasePositionAndOrientation(uid, [pos[0], pos[1], pos[2] - lo[2] + 0.001], orn, physicsClientId=c)
+        obj = SimObject(name, uid, f"distractor:{kind}", None, True)
+        self.objects[name] = obj
+        return obj
+
+    def settle(self, seconds: float = 0.5):
+        """Let dropped objects come to rest (not on the session clock)."""
+        for _ in range(int(seconds * self.cfg.physics_hz)):
+            self.p.stepSimulation(physicsClientId=self.cid)
+
+    # ---------------------------------------------------------------- time
+    def step(self, dt: float, arm_q_at=None):
+        """Advance the world by dt seconds. ``arm_q_at(t)`` gives commanded arm joints at sim time t."""
+        h = 1.0 / self.cfg.physics_hz
+        self._step_residual += dt
+        while self._step_residual >= h - 1e-12:
+            self._step_residual -= h
+            self.time += h
+            if arm_q_at is not None:
+                q = arm_q_at(self.time)
+                if q is not None:
+                    self.set_arm(q)
+            self.p.stepSimulation(physicsClientId=self.cid)
+
+    # ---------------------------------------------------------------- arm
+    def set_arm(self, q):
+        for j, v in zip(self.arm_joints, q):
+            self.p.resetJointState(self.robot, j, float(v), physicsClientId=self.cid)
+
+    def arm_q(self) -> np.ndarray:
+        return np.array([self.p.getJointState(self.robot, j, physicsClientId=self.cid)[0] for j in self.arm_joints])
+
+    def link_pose(self, link: int) -> np.ndarray:
+        s = self.p.getLinkState(self.robot, link, computeForwardKinematics=True, physicsClientId=self.cid)
+        R = np.array(self.p.getMatrixFromQuaternion(s[5])).reshape(3, 3)
+        return make_pose(R, s[4])
+
+    def wrist_camera_pose(self) -> np.ndarray:
+        return self.link_pose(PANDA_EE_LINK) @ self.T_ee_cam
+
+    # ---------------------------------------------------------------- rendering
+    def render(self, T_base_cam: np.ndarray, spec: CameraSpec):
+        """RGB (H,W,3 uint8), metric z-depth (H,W float32; 0 = beyond far), segmentation (uids)."""
+        p = self.p
+        K = spec.intrinsics
+        W, H, n, f = spec.width, spec.height, spec.near, spec.far
+        proj = [2 * K.fx / W, 0, 0, 0, 0, 2 * K.fy / H, 0, 0, 1 - 2 * K.cx / W, 2 * K.cy / H - 1,
+                -(f + n) / (f - n), -1, 0, 0, -2 * f * n / (f - n), 0]
+        # OpenGL camera: looks down -z with y up = our optical frame rotated by diag(1,-1,-1).
+        T_gl = T_base_cam @ np.diag([1.0, -1.0, -1.0, 1.0])
+        view = invert(T_gl).T.reshape(-1).tolist()
+        _, _, rgba, zbuf, seg = p.getCameraImage(W, H, view, proj, renderer=self._renderer,
+                                                 flags=p.ER_SEGMENTATION_MASK_OBJECT_AND_LINKINDEX,
+                                                 physicsClientId=self.cid)
+        rgba = np.asarray(rgba, np.uint8).reshape(H, W, 4)
+        zbuf = np.asarray(zbuf, np.float64).reshape(H, W)
+        depth = (f * n / (f - (f - n) * zbuf)).astype(np.float32)
+        depth[zbuf >= 1.0 - 1e-7] = 0.0
+        seg = np.asarray(seg, np.int64).reshape(H, W)
+        uid = np.where(seg >= 0, seg & ((1 << 24) - 1), -1)
+        return np.ascontiguousarray(rgba[:, :, :3]), depth, uid
+
+    # ---------------------------------------------------------------- ground truth
+    def object_pose(self, name: str) -> np.ndarray:
+        pos, orn = self.p.getBasePositionAndOrientation(self.objects[name].uid, physicsClientId=self.cid)
+        return make_pose(np.array(self.p.getMatrixFromQuaternion(orn)).reshape(3, 3), pos)
+
+    def object_points(self, name: str) -> np.ndarray:
+        """Exact model vertices in base_link (procedural objects only)."""
+        obj = self.objects[name]
+        if obj.model is None:
+            raise ValueError(f"{name} is a distractor without a procedural model")
+        return transform_points(self.object_pose(name), obj.model.points)
+
+    def object_aabb(self, name: str):
+        obj = self.objects[name]
+        if obj.model is None:
+            lo, hi = self.p.getAABB(obj.uid, physicsClientId=self.cid)
+            return np.array(lo), np.array(hi)
+        pts = self.object_points(name)
+        return pts.min(axis=0), pts.max(axis=0)
+
+    def uid_to_name(self) -> dict[int, str]:
+        return {o.uid: n for n, o in self.objects.items()}
+
+    def close(self):
+        try:
+            self.p.disconnect(physicsClientId=self.cid)
+        except Exception:
+            pass

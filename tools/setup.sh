@@ -1,0 +1,31 @@
+#!/usr/bin/env bash
+# Creates .venv from nothing: the Debian library open3d links against, then the package.
+# Used by `make demo` and `make test`; safe to run again (it only does what is missing).
+set -euo pipefail
+cd "$(dirname "$0")/.."
+VENV=${VENV:-.venv}
+PYTHON=${PYTHON:-python3}
+
+# open3d's wheel links libusb-1.0.so.0, which Debian ships in libusb-1.0-0.
+if ! ldconfig -p 2>/dev/null | grep -q 'libusb-1.0.so.0'; then
+  if [ "$(id -u)" = "0" ]; then
+    echo "[setup] installing the Debian package libusb-1.0-0 (needed by open3d)"
+    apt-get update -qq && DEBIAN_FRONTEND=noninteractive apt-get install -y -qq libusb-1.0-0
+  else
+    echo "[setup] open3d needs the Debian package libusb-1.0-0, which is missing. Run:" >&2
+    echo "    sudo apt-get update && sudo apt-get install -y libusb-1.0-0" >&2
+    exit 1
+  fi
+fi
+
+if [ ! -x "$VENV/bin/python" ]; then
+  echo "[setup] creating $VENV"
+  "$PYTHON" -m venv "$VENV"
+fi
+stamp="$VENV/.gazeteach-installed"
+if [ ! -f "$stamp" ] || [ pyproject.toml -nt "$stamp" ]; then
+  echo "[setup] installing gazeteach and its dependencies into $VENV (torch is large: a few minutes the first time)"
+  "$VENV/bin/python" -m pip install -q --upgrade pip
+  "$VENV/bin/python" -m pip install -q -e '.[test]'
+  touch "$stamp"
+fi
