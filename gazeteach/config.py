@@ -53,8 +53,12 @@ class SegmentConfig:
 
 @dataclass
 class ArcConfig:
-    radius_factor: float = 2.0             # r = factor * max(min_term, box diagonal) (original calc_radius)
-    radius_min_term_m: float = 0.2         # m (original: camera-to-EE safety distance 0.2 m)
+    radius_factor: float = 1.5             # r = factor * max(min_term, box diagonal). Seed and original: 2.0; a Panda
+                                           # beside the table then reaches only 50-56 % of the ring for 18-25 cm tall
+                                           # objects, 61-81 % with 1.5 (measured); the object still fits the wrist FOV
+    radius_min_term_m: float = 0.125       # m; seed: r = max(2 diag, 2 d_cam_EE) [seed L3248]. The original's 0.2 m was
+                                           # the Jaco's camera-to-EE distance; our camera sits at the Panda's grasp
+                                           # target, and at 0.2 m a Panda reaches < 55 % of the ring (measured)
     elevation_deg: float = 45.0            # deg camera elevation above the box centre (HRI'23 [seed L3247])
     waypoints: int = 36                    # original: 36 x 10 deg
     min_reachable: float = 0.6             # fraction; original succeeded when > 60 % reachable

@@ -2,16 +2,16 @@
 name: quick
 seed: 3
 objects:
-  - {name: mug, class: mug, instance: 0, xy: [0.52, 0.16], yaw: 0.4}
-  - {name: ball, class: ball, instance: 1, xy: [0.58, -0.14]}
-  - {name: box, class: box, instance: 2, xy: [0.78, 0.05], yaw: 0.7}
+  - {name: mug, class: mug, instance: 0, xy: [0.42, 0.16], yaw: 0.4}
+  - {name: ball, class: ball, instance: 1, xy: [0.48, -0.12]}
+  - {name: box, class: box, instance: 2, xy: [0.75, 0.05], yaw: 0.7}
 distractors:
   - {name: duck, kind: duck, xy: [0.8, -0.3]}
 teach:
   - {object: mug, name: mug}
   - {object: ball, name: ball}
 session:
-  record: {rate_hz: 2.0, speed_scale: 0.6}
+  record: {rate_hz: 2.0}
   arc: {waypoints: 18}
   train: {epochs: 2, image_size: 160}
 heldout: {views_per_object: 4}

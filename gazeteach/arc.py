@@ -1,0 +1,153 @@
+"""Plan Arc: a circle of wrist-camera poses around the object, the IK-reachable part of it, in
+order, and the jerk-limited trajectories to approach, sweep and retreat (HRI'23 "Multiperspective
+Recording": calcCircularPath, getReachableWaypoints, calcTrajectory)."""
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+from .config import ArcConfig, TrajectoryConfig
+from .geometry import invert, look_at
+from .trajectory import JointTrajectory, Limits, TrajectoryError, plan_through
+from .types import ObjectEstimate
+
+# A pose with the hand high over the table's near edge: the approach and retreat pass through it
+# so the arm never sweeps low across the table between its park pose and the arc (our choice).
+READY_Q = np.array([0.0, -0.6, 0.0, -2.2, 0.0, 1.7, 0.785])
+
+
+class PlanningError(Exception):
+    def __init__(self, reason: str, message: str, fraction: float = 0.0):
+        super().__init__(message)
+        self.reason, self.fraction = reason, fraction
+
+
+@dataclass
+class ArcPlan:
+    radius: float
+    azimuths: np.ndarray           # of the kept waypoints, in execution order (rad)
+    camera_poses: list             # T_base_cam per kept waypoint
+    joints: np.ndarray             # (K, dof)
+    reachable: np.ndarray          # (N,) bool over the full circle
+    approach: JointTrajectory
+    sweep: JointTrajectory
+    retreat: JointTrajectory
+
+    @property
+    def fraction(self) -> float:
+        return float(self.reachable.mean())
+
+    def summary(self) -> dict:
+        return {"radius_m": self.radius, "waypoints": int(len(self.reachable)), "reachable": int(self.reachable.sum()),
+                "reachable_fraction": self.fraction, "kept": int(len(self.joints)),
+                "sweep_s": self.sweep.duration, "approach_s": self.approach.duration, "retreat_s": self.retreat.duration}
+
+
+def arc_radius(extent, cfg: ArcConfig) -> float:
+    """Original calc_radius: 2 * max(0.2 m, box diagonal)."""
+    return float(cfg.radius_factor * max(cfg.radius_min_term_m, float(np.linalg.norm(extent))))
+
+
+def circle_camera_poses(center, radius: float, elevation_deg: float, n: int, start_az: float = 0.0):
+    """n camera poses on a horizontal circle, elevation above the centre, optical axis on it."""
+    el = np.radians(elevation_deg)
+    az = start_az + np.arange(n) * 2 * np.pi / n
+    c = np.asarray(center, float)
+    poses = [look_at(c + radius * np.array([np.cos(el) * np.cos(a), np.cos(el) * np.sin(a), np.sin(el)]), c)
+             for a in az]
+    return az, poses
+
+
+def _order_after_largest_gap(reach: np.ndarray) -> list[int]:
+    """Indices of reachable waypoints in circular order, starting just after the longest run of
+    unreachable ones (so the sweep never crosses the unreachable part)."""
+    n = len(reach)
+    if reach.all():
+        return list(range(n))
+    best_len, best_end, run = -1, 0, 0
+    for i in range(2 * n):
+        if not reach[i % n]:
+            run += 1
+            if run > best_len:
+                best_len, best_end = run, i % n
+        else:
+            run = 0
+    start = (best_end + 1) % n
+    return [(start + k) % n for k in range(n) if reach[(start + k) % n]]
+
+
+def plan_arc(arm, est: ObjectEstimate, cfg: ArcConfig, tcfg: TrajectoryConfig, q_start: np.ndarray,
+             speed_scale: float = 1.0, job=None) -> ArcPlan:
+    check = job.check if job is not None else (lambda: None)
+    center = est.center
+    r = arc_radius(est.extent, cfg)
+    # start the circle on the robot's side of the object, so a partial arc is centred near it
+    start_az = float(np.arctan2(-center[1], -center[0]))
+    az, cam_poses = circle_camera_poses(center, r, cfg.elevation_deg, cfg.waypoints, start_az)
+    T_cam_ee = invert(arm.T_ee_camera)
+    ee_poses = [T @ T_cam_ee for T in cam_poses]
+    margin = cfg.collision_margin_m
+    arm.clear_obstacles()
+    arm.set_obstacle("object", est.aabb_min - margin, est.aabb_max + margin)
+    n = len(ee_poses)
+    sols: list = [None] * n
+    rng = np.random.default_rng(0)
+    lower, upper = arm.limits.lower, arm.limits.upper
+    for i, T in enumerate(ee_poses):
+        check()
+        seed = READY_Q.copy()
+        seed[0] = np.arctan2(T[1, 3], T[0, 3])
+        seeds = [seed] + [rng.uniform(lower, upper) for _ in range(cfg.ik_restarts)]
+        for s in seeds:
+            q = arm.ik(T, s)
+            if q is not None and not arm.in_collision(q, margin):
+                sols[i] = q
+                break
+        if job is not None:
+            job.progress = 0.7 * (i + 1) / n
+    reach = np.array([s is not None for s in sols])
+    frac = float(reach.mean())
+    if frac < cfg.min_reachable:
+        raise PlanningError("unreachable", f"the arm can reach only {100 * frac:.0f} % of the circle around the object "
+                            f"(needs {100 * cfg.min_reachable:.0f} %); move the object closer to the robot", frac)
+    order = _order_after_largest_gap(reach)
+    # second pass: re-solve in execution order seeded by the previous solution (continuity).
+    # Contiguous runs of the ring are separate arcs: the arm stops at a run's end and moves to the
+    # next run in joint space (frames keep being labelled from the true camera pose).
+    kept, qs, stops = [], [], []
+    prev, prev_i = None, None
+    for i in order:
+        check()
+        q = sols[i]
+        new_run = prev_i is None or (i - prev_i) % n != 1
+        if prev is not None and not new_run:
+            q2 = arm.ik(ee_poses[i], prev)
+            if q2 is not None and not arm.in_collision(q2, margin) and \
+                    np.max(np.abs(q2 - prev)) < np.max(np.abs(q - prev)):
+                q = q2
+            if np.max(np.abs(q - prev)) > cfg.max_joint_step_rad:
+                new_run = True        # a branch flip inside a run: stop there and re-orient
+        if new_run and qs:
+            stops.append(len(qs) - 1)
+        kept.append(i)
+        qs.append(q)
+        prev, prev_i = q, i
+    qs = np.array(qs)
+    lim = Limits.scaled(arm.limits, tcfg.velocity_scale, tcfg.acceleration_scale, tcfg.jerk_scale)
+    rec = Limits(lim.vmax * speed_scale, lim.amax * speed_scale, lim.jmax * speed_scale)
+    try:
+        approach = plan_through([q_start, READY_Q, qs[0]], lim, lower, upper, tcfg.via_velocity_fraction)
+        sweep = plan_through(qs, rec, lower, upper, tcfg.via_velocity_fraction, stops=stops)
+        retreat = plan_through([qs[-1], READY_Q, q_start], lim, lower, upper, tcfg.via_velocity_fraction)
+    except TrajectoryError as e:
+        raise PlanningError("trajectory", f"no smooth trajectory along the arc: {e}", frac) from None
+    for name, tr in (("approach", approach), ("sweep", sweep), ("retreat", retreat)):
+        for t in np.arange(0.0, tr.duration, 0.25):
+            check()
+            if arm.in_collision(tr.sample(t), 0.0):
+                raise PlanningError("collision", f"the {name} motion would touch the table or the object at "
+                                    f"t = {t:.1f} s; move the object further from the table edge", frac)
+    if job is not None:
+        job.progress = 1.0
+    return ArcPlan(r, az[kept], [cam_poses[i] for i in kept], qs, reach, approach, sweep, retreat)
