@@ -14,7 +14,7 @@ class Job:
     """Runs ``fn(job, *args)`` on a daemon thread. ``fn`` calls ``job.check()`` between steps so a
     halted leaf stops it, and may report ``job.progress`` (0..1) and ``job.status`` (text)."""
 
-    _active = 0
+    _active: set = set()
     _active_lock = threading.Lock()
 
     def __init__(self, name: str, fn: Callable[..., Any], *args, **kwargs):
@@ -31,11 +31,19 @@ class Job:
 
     @classmethod
     def active_count(cls) -> int:
-        return cls._active
+        return len(cls._active)
+
+    @classmethod
+    def wait_any(cls, timeout: float) -> None:
+        """Block up to ``timeout`` s or until one running job finishes (the tick loop's idle wait)."""
+        with cls._active_lock:
+            jobs = list(cls._active)
+        if jobs:
+            jobs[0].done_event.wait(timeout)
 
     def start(self) -> "Job":
         with Job._active_lock:
-            Job._active += 1
+            Job._active.add(self)
         self._thread.start()
         return self
 
@@ -49,7 +57,7 @@ class Job:
             self.error_text = "".join(traceback.format_exception_only(type(e), e)).strip()
         finally:
             with Job._active_lock:
-                Job._active -= 1
+                Job._active.discard(self)
             self.done_event.set()
 
     def check(self):

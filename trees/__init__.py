@@ -1,1 +1,1 @@
-"""placeholder"""
+"""Tree builders (teach, redetect), the backend factory and the tick loop."""

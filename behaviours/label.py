@@ -1,0 +1,43 @@
+"""Label: projection labels for every recorded frame of every taught object, then the session's
+COCO file. Reads /session/store; writes /teach/labels."""
+import os
+
+from py_trees.common import Status
+
+from gazeteach.dataset import label_object_dir, load_object, object_dirs, write_coco
+
+from .common import WorkerLeaf
+
+
+def _label(job, dataset_root, cfg):
+    dirs = [d for d in object_dirs(dataset_root)]
+    taught = [load_object(d) for d in dirs]
+    taught = [t for t in taught if t.get("status") == "complete"]
+    out = {}
+    for k, t in enumerate(taught):
+        job.check()
+        out[os.path.relpath(t["dir"], dataset_root)] = label_object_dir(t["dir"], taught, cfg)
+        job.progress = (k + 1) / len(taught)
+    coco = write_coco(dataset_root)
+    return {"objects": out, "images": len(coco["images"]), "annotations": len(coco["annotations"])}
+
+
+class Label(WorkerLeaf):
+    READS = ("/session/store", "/teach/object_dir")
+    WRITES = ("/teach/labels",)
+
+    def on_initialise(self):
+        self.start_job(_label, self.get("/session/store").dataset, self.cfg.label)
+
+    def update(self):
+        if not self.job.done:
+            return Status.RUNNING
+        job, self.job = self.job, None
+        if job.error is not None:
+            return self.fail("label_error", f"labelling failed: {job.error_text}")
+        self.bb.set("/teach/labels", job.result)
+        own = job.result["objects"].get(os.path.relpath(self.get("/teach/object_dir") or "", self.get("/session/store").dataset), {})
+        if own and own.get("labelled", 0) == 0:
+            return self.fail("no_labels", "the object was not visible in any recorded frame")
+        self.feedback_message = f"{job.result['images']} images, {job.result['annotations']} boxes"
+        return Status.SUCCESS

@@ -1,0 +1,132 @@
+"""Record: approach the arc, sweep it while capturing wrist RGB-D frames, retreat.
+
+Every frame's pose is the camera pose at the frame's own stamp. Frames are written by a
+background writer, each file atomically, the pose file last (so a frame is complete or absent).
+Halting the leaf stops the arm, writes what was captured and marks the object "halted".
+Reads /teach/plan, /teach/estimate, /teach/class_name, /teach/fixations, /session/store;
+writes /teach/object_dir, /teach/frames.
+"""
+import os
+
+import numpy as np
+from py_trees.common import Status
+
+from gazeteach.dataset import save_cloud
+from gazeteach.storage import FrameWriter, StorageError, atomic_write_json, read_json
+
+from .common import Leaf
+
+
+class Record(Leaf):
+    READS = ("/teach/plan", "/teach/estimate", "/teach/class_name", "/teach/fixations", "/session/store")
+    WRITES = ("/teach/object_dir", "/teach/frames")
+
+    def on_initialise(self):
+        self.writer = None
+        self.stage = "none"
+        self.index = 0
+        plan, est, cls = self.get("/teach/plan"), self.get("/teach/estimate"), self.get("/teach/class_name")
+        if plan is None or est is None or not cls:
+            return
+        store = self.get("/session/store")
+        try:
+            self.dir = store.new_object_dir(cls)
+            fixes = self.get("/teach/fixations") or []
+            self.meta = {"class": cls, "order": self.get("/session/index", 0), "status": "recording",
+                         **est.to_dict(), "plan": plan.summary(),
+                         "gaze_points": [f.point.tolist() for f in fixes if f.point is not None],
+                         "gaze_rays": [{"origin": f.origin.tolist(), "direction": f.direction.tolist(),
+                                        "t": [f.t_start, f.t_end]} for f in fixes]}
+            save_cloud(os.path.join(self.dir, "cloud.npy"), est.points)
+            atomic_write_json(os.path.join(self.dir, "object.json"), self.meta)
+            self.writer = FrameWriter(self.dir)
+        except (StorageError, OSError) as e:
+            self._init_error = str(e)
+            return
+        self.bb.set("/teach/object_dir", self.dir)
+        res = self.get("/session/results")
+        res[self.get("/session/index")]["object_dir"] = self.dir
+        self.plan = plan
+        self.camera_info_written = False
+        self.stage = "approach"
+        self.backend.arm.execute(plan.approach)
+
+    def _capture(self):
+        frame = self.backend.wrist_camera.capture()
+        if frame is None:
+            return
+        if not self.camera_info_written:
+            atomic_write_json(os.path.join(self.dir, "camera_info.json"), frame.intrinsics.to_dict() | {"frame_id": frame.frame_id})
+            self.camera_info_written = True
+        self.writer.put(self.index, frame, {"index": self.index})
+        self.index += 1
+
+    def update(self):
+        if self.writer is None:
+            if getattr(self, "_init_error", None):
+                return self.fail("storage", f"cannot store the recording: {self._init_error}")
+            return self.fail("not_ready", "nothing to record: no plan, box or class name")
+        arm = self.backend.arm
+        m = arm.motion()
+        try:
+            self.writer.check()
+        except Exception as e:
+            arm.cancel()
+            return self.fail("storage", f"writing frames failed: {e}")
+        if m.error:
+            return self.fail("arm", f"the arm stopped: {m.error}")
+        now = self.now()
+        if self.stage == "approach" and not m.running:
+            self.stage, self.t_stage = "settle", now
+        if self.stage == "settle" and now - self.t_stage >= self.cfg.record.settle_s:
+            arm.execute(self.plan.sweep)
+            self.stage, self.next_capture = "sweep", now
+            m = arm.motion()
+        if self.stage == "sweep":
+            if now >= self.next_capture - 1e-9:
+                try:
+                    self._capture()
+                except Exception as e:
+                    arm.cancel()
+                    return self.fail("storage", f"writing frames failed: {e}")
+                self.next_capture += 1.0 / self.cfg.record.rate_hz
+            self.backend.teacher.progress("Record", m.progress)
+            self.feedback_message = f"sweep {100 * m.progress:.0f} %, {self.index} frames"
+            if not m.running:
+                if m.cancelled:
+                    return self.fail("arm", "the arm motion was cancelled")
+                self.stage = "retreat"
+                arm.execute(self.plan.retreat)
+                return Status.RUNNING
+        if self.stage == "retreat":
+            self.feedback_message = f"retreating, {self.index} frames"
+            if not arm.motion().running:
+                return self._finish("complete")
+        return Status.RUNNING
+
+    def _finish(self, status: str):
+        try:
+            self.writer.close()
+        except Exception as e:
+            return self.fail("storage", f"writing frames failed: {e}")
+        self.meta.update(status=status, frames=self.writer.written)
+        atomic_write_json(os.path.join(self.dir, "object.json"), self.meta)
+        self.bb.set("/teach/frames", self.writer.written)
+        res = self.get("/session/results")
+        res[self.get("/session/index")]["frames"] = self.writer.written
+        self.backend.teacher.progress("Record", 1.0)
+        self.writer = None
+        return Status.SUCCESS
+
+    def on_terminate(self, new_status):
+        if new_status == Status.INVALID and self.stage != "none":
+            self.backend.arm.cancel()
+            if self.writer is not None:
+                try:
+                    self.writer.close()
+                    self.meta.update(status="halted", frames=self.writer.written)
+                    atomic_write_json(os.path.join(self.dir, "object.json"), self.meta)
+                except Exception:
+                    pass
+                self.writer = None
+            self.feedback_message = "halted: arm stopped"

@@ -1,0 +1,81 @@
+"""Track Gaze: collect gaze for a window, find fixations, put them on the body camera's scene.
+
+Reads /teach/calibration. Writes /teach/gaze_frame (the body RGB-D frame the fixations were
+mapped onto) and /teach/fixations. Retryable failure when too few fixations land on the scene.
+"""
+import numpy as np
+from py_trees.common import Status
+
+from gazeteach.gaze import DepthMeshScene, fixations_from_gaze, summarise_gaze
+from gazeteach.types import GazeBatch
+
+from .common import WorkerLeaf
+
+
+def _map_fixations(job, batch, T_base_headset, frame, cfg):
+    scene = DepthMeshScene(frame)
+    job.check()
+    return fixations_from_gaze(batch, T_base_headset, scene, cfg)
+
+
+class TrackGaze(WorkerLeaf):
+    READS = ("/teach/calibration",)
+    WRITES = ("/teach/gaze_frame", "/teach/fixations", "/teach/calibration")
+
+    def on_initialise(self):
+        self.backend.gaze.read()           # gaze from before this attempt is not about this object
+        self.batches = []
+        self.frame = self.backend.body_camera.capture()
+        self.next_eval = self.cfg.gaze.window_s
+        self.job = None
+
+    def update(self):
+        cfg = self.cfg.gaze
+        self.batches.append(self.backend.gaze.read())
+        if self.frame is None:
+            self.frame = self.backend.body_camera.capture()
+            if self.frame is None:
+                if self.elapsed() > cfg.timeout_s:
+                    return self.fail("no_camera", "the body camera sends no images; check the camera")
+                return Status.RUNNING
+        if self.job is None:
+            if self.elapsed() < self.next_eval:
+                self.feedback_message = f"gazing {self.elapsed():.1f}/{cfg.window_s:.1f} s"
+                return Status.RUNNING
+            cal = self.backend.calibration.headset_to_base()
+            if cal is None:
+                return self.fail("calibration_lost", "the headset calibration was lost; calibrate again")
+            self.bb.set("/teach/calibration", cal)
+            batch = GazeBatch.concat(self.batches)
+            self.start_job(_map_fixations, batch, cal.T_base_headset, self.frame, cfg)
+            self._batch = batch
+            return Status.RUNNING
+        if not self.job.done:
+            return Status.RUNNING
+        job, self.job = self.job, None
+        if job.error is not None:
+            return self.fail("gaze_error", f"gaze mapping failed: {job.error_text}", retryable=True)
+        fixes = job.result
+        hits = [f for f in fixes if f.point is not None]
+        if len(hits) >= cfg.min_fixations:
+            self.bb.set("/teach/gaze_frame", self.frame)
+            self.bb.set("/teach/fixations", fixes)
+            self.feedback_message = f"{len(hits)} fixations on the scene"
+            return Status.SUCCESS
+        if self.elapsed() + 1.0 <= cfg.timeout_s:
+            self.next_eval = self.elapsed() + 1.0    # keep gazing, look again in a second
+            self.feedback_message = f"{len(hits)}/{cfg.min_fixations} fixations so far"
+            return Status.RUNNING
+        s = summarise_gaze(self._batch)
+        if s["samples"] == 0:
+            msg = "no gaze samples arrived; is the eye tracker on and connected?"
+            reason = "no_gaze"
+        elif s["valid"] == 0:
+            msg = f"all {s['samples']} gaze samples were invalid (eyes closed or tracking lost); look at the object"
+            reason = "invalid_gaze"
+        else:
+            msg = (f"only {len(hits)} of {cfg.min_fixations} needed fixations landed on the scene in "
+                   f"{cfg.timeout_s:.0f} s ({len(fixes)} fixations, {s['valid']}/{s['samples']} valid samples); "
+                   "look steadily at the object")
+            reason = "few_fixations"
+        return self.fail(reason, msg, retryable=True)

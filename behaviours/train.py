@@ -1,0 +1,52 @@
+"""Train: (re)train the detector on every object taught so far (COCO of the session), pick the
+best epoch on held-back frames, and say how well it does. Reads /session/store; writes
+/detector/result and /detector/model_path. Halting cancels training between steps."""
+import os
+
+from py_trees.common import Status
+
+from gazeteach.dataset import split_by_object
+from gazeteach.detector import DetectionSet, train_detector
+from gazeteach.storage import read_json
+
+from .common import WorkerLeaf
+
+
+def _train(job, store, cfg, index):
+    coco = read_json(os.path.join(store.dataset, "coco.json"))
+    if not coco["annotations"]:
+        raise ValueError("there are no labelled frames to train on")
+    tr_ids, va_ids = split_by_object(coco, cfg.val_fraction)
+    side = int(cfg.image_size * 4 / 3)
+    train = DetectionSet.from_coco(coco, store.dataset, tr_ids, max_side=side)
+    val = DetectionSet.from_coco(coco, store.dataset, va_ids, max_side=side)
+    job.check()
+    out = store.path("model", f"after_object_{index + 1:02d}")
+    res = train_detector(train, val, coco["categories"], cfg, out, job=job, log=lambda s: None)
+    res["categories"] = coco["categories"]
+    return res
+
+
+class Train(WorkerLeaf):
+    READS = ("/session/store",)
+    WRITES = ("/detector/result", "/detector/model_path")
+
+    def on_initialise(self):
+        self.start_job(_train, self.get("/session/store"), self.cfg.train, self.get("/session/index", 0))
+
+    def update(self):
+        if not self.job.done:
+            self.feedback_message = self.job.status or "preparing data"
+            self.backend.teacher.progress("Train", self.job.progress)
+            return Status.RUNNING
+        job, self.job = self.job, None
+        if job.error is not None:
+            return self.fail("train_error", f"training failed: {job.error_text}")
+        res = job.result
+        self.bb.set("/detector/result", res)
+        self.bb.set("/detector/model_path", res["model_path"])
+        ap50 = res["val"].get("AP50", float("nan"))
+        names = ", ".join(c["name"] for c in res["categories"])
+        self.backend.teacher.tell(f"I can now detect: {names} (validation AP50 {ap50:.2f})")
+        self.feedback_message = f"best epoch {res['best_epoch']}, val AP50 {ap50:.2f}"
+        return Status.SUCCESS

@@ -1,0 +1,83 @@
+"""The tick loop: tick the tree at a fixed rate on the backend's clock, step the world, log one
+JSON line per tick, and never let an exception escape a tick unrecorded.
+
+In simulation the loop runs as fast as the CPU allows; while a worker (segmentation, planning,
+labelling, training) is busy it waits up to one tick period of real time for it, so the
+simulated world does not race ahead burning the CPU the worker needs.
+"""
+from __future__ import annotations
+
+import json
+import time
+
+import py_trees
+from py_trees.common import Status
+
+from gazeteach.worker import Job
+
+
+def tree_layout(root) -> list:
+    nodes = list(root.iterate())
+    index = {n.id: k for k, n in enumerate(nodes)}
+    return [{"i": index[n.id], "name": n.name, "type": type(n).__name__,
+             "parent": index[n.parent.id] if n.parent is not None and n.parent.id in index else None} for n in nodes]
+
+
+_LETTER = {Status.SUCCESS: "S", Status.FAILURE: "F", Status.RUNNING: "R", Status.INVALID: "-"}
+
+
+class TickLoop:
+    def __init__(self, tree: py_trees.trees.BehaviourTree, backend, tick_hz: float, status_path: str | None = None,
+                 on_tick=None, realtime: bool = False):
+        self.tree, self.backend = tree, backend
+        self.dt = 1.0 / tick_hz
+        self.on_tick = on_tick
+        self.realtime = realtime
+        self._log = open(status_path, "a", buffering=1) if status_path else None
+        self._nodes = list(tree.root.iterate())
+        if self._log:
+            self._log.write(json.dumps({"layout": tree_layout(tree.root), "tick_hz": tick_hz}) + "\n")
+        self.ticks = 0
+
+    def snapshot(self) -> dict:
+        tip = self.tree.tip()
+        return {"tick": self.ticks, "t": round(self.backend.clock.now(), 3), "tip": tip.name if tip else None,
+                "s": "".join(_LETTER[n.status] for n in self._nodes),
+                "fb": {n.name: n.feedback_message for n in self._nodes if n.status == Status.RUNNING and n.feedback_message}}
+
+    def tick_once(self):
+        t_wall = time.monotonic()
+        self.tree.tick()
+        self.ticks += 1
+        if self._log:
+            self._log.write(json.dumps(self.snapshot()) + "\n")
+        if self.on_tick:
+            self.on_tick(self)
+        self.backend.step(self.dt)
+        if self.realtime:
+            left = self.dt - (time.monotonic() - t_wall)
+            if left > 0:
+                time.sleep(left)
+        elif Job.active_count():
+            Job.wait_any(self.dt)
+
+    def run(self, max_sim_s: float | None = None, should_stop=None) -> Status:
+        t_end = None if max_sim_s is None else self.backend.clock.now() + max_sim_s
+        while True:
+            self.tick_once()
+            s = self.tree.root.status
+            if s in (Status.SUCCESS, Status.FAILURE):
+                return s
+            if t_end is not None and self.backend.clock.now() >= t_end:
+                return s
+            if should_stop is not None and should_stop(self):
+                return s
+
+    def halt(self):
+        """Stop every running leaf (each cancels its own work)."""
+        self.tree.root.stop(Status.INVALID)
+
+    def close(self):
+        if self._log:
+            self._log.close()
+            self._log = None

@@ -1,0 +1,183 @@
+"""Run a whole teaching session: backend, session directory, blackboard, tree, tick loop,
+then the report (per object: phases, frames, label IoU against ground truth; the detector's
+mAP on held-out views, in simulation)."""
+from __future__ import annotations
+
+import os
+import sys
+import time
+
+import numpy as np
+import py_trees
+from py_trees.common import Status
+
+from gazeteach.config import SessionConfig
+from gazeteach.geometry import box_iou
+from gazeteach.storage import Session, atomic_write_json, complete_frames, read_json
+
+from .backends import make_backend
+from .runner import TickLoop
+from .teach import create_teach_tree
+
+
+def setup_blackboard(backend_flag: str, backend, cfg: SessionConfig, store: Session):
+    bb = py_trees.blackboard.Client(name="session")
+    for k in ("/config/backend", "/config/session", "/backend", "/session/store"):
+        bb.register_key(k, access=py_trees.common.Access.WRITE)
+    bb.set("/config/backend", backend_flag)
+    bb.set("/config/session", cfg)
+    bb.set("/backend", backend)
+    bb.set("/session/store", store)
+    return bb
+
+
+def label_iou_for(obj_dir: str, gt_name: str, min_gt_pixels: int = 50):
+    """Per-frame IoU of the object's own label with the rendered ground-truth box."""
+    ious = []
+    for i in complete_frames(obj_dir):
+        gt_p, roi_p = os.path.join(obj_dir, "gt", f"{i:04d}.json"), os.path.join(obj_dir, "roi", f"{i:04d}.json")
+        if not os.path.exists(gt_p):
+            continue
+        gt = read_json(gt_p)
+        gbox = gt["boxes"].get(gt_name) if gt["pixels"].get(gt_name, 0) >= min_gt_pixels else None
+        lab = None
+        if os.path.exists(roi_p):
+            lab = next((l["box"] for l in read_json(roi_p)["labels"] if l["own"]), None)
+        if gbox is None and lab is None:
+            continue
+        ious.append(box_iou(lab, gbox))
+    return ious
+
+
+class ProgressLine:
+    """One status line: sim time, object, the running leaf and its feedback."""
+
+    def __init__(self, stream=sys.stderr, every_s: float = 0.5):
+        self.stream, self.every, self._last = stream, every_s, 0.0
+        self.tty = stream.isatty()
+
+    def __call__(self, loop: TickLoop):
+        now = time.monotonic()
+        if now - self._last < self.every:
+            return
+        self._last = now
+        tip = loop.tree.tip()
+        line = f"[sim {loop.backend.clock.now():7.1f} s] {tip.name if tip else '-'}: {tip.feedback_message if tip else ''}"
+        line = line[:110]
+        self.stream.write(("\r" + line.ljust(110)) if self.tty else line + "\n")
+        self.stream.flush()
+
+
+def run_session(backend_flag: str, scenario: str, out: str, cfg: SessionConfig, overwrite: bool = False,
+                show_tree: bool = False, quiet: bool = False, max_sim_s: float = 7200.0, realtime: bool = False) -> dict:
+    t_wall = time.time()
+    backend = make_backend(backend_flag, scenario)
+    if getattr(backend, "scenario", None) is not None:
+        cfg.update(backend.scenario.session, where=f"scenario {backend.scenario.name}: session")
+    store = Session(out, overwrite=overwrite)
+    atomic_write_json(store.path("manifest.json"), {"backend": backend_flag, "scenario": scenario, "config": cfg.to_dict(),
+                                                    "state": "running", "started": time.time()})
+    py_trees.blackboard.Blackboard.clear()
+    setup_blackboard(backend_flag, backend, cfg, store)
+    root = create_teach_tree(cfg)
+    tree = py_trees.trees.BehaviourTree(root)
+    tree.setup(timeout=15)
+    on_tick = None
+    if show_tree:
+        def on_tick(loop, _last=[None]):
+            txt = py_trees.display.unicode_tree(loop.tree.root, show_status=True)
+            if txt != _last[0]:
+                print(f"--- tick {loop.ticks}, sim {loop.backend.clock.now():.1f} s\n{txt}", flush=True)
+                _last[0] = txt
+    elif not quiet:
+        on_tick = ProgressLine()
+    loop = TickLoop(tree, backend, cfg.tree.tick_hz, store.path("status.jsonl"), on_tick=on_tick, realtime=realtime)
+    try:
+        final = loop.run(max_sim_s=max_sim_s)
+    except KeyboardInterrupt:
+        loop.halt()
+        final = Status.INVALID
+    finally:
+        loop.close()
+        if isinstance(on_tick, ProgressLine) and on_tick.tty:
+            sys.stderr.write("\n")
+    if final == Status.RUNNING:
+        loop.halt()
+    bb = py_trees.blackboard.Client(name="report")
+    for k in ("/session/results", "/detector/result"):
+        bb.register_key(k, access=py_trees.common.Access.READ)
+    results = bb.get("/session/results") if bb.exists("/session/results") else []
+    det = bb.get("/detector/result") if bb.exists("/detector/result") else None
+    report = build_report(backend, results, det, cfg, store)
+    report.update(final_status=final.name, ticks=loop.ticks, sim_s=round(backend.clock.now(), 2),
+                  wall_s=round(time.time() - t_wall, 1), scenario=scenario, backend=backend_flag)
+    atomic_write_json(store.path("report.json"), report)
+    m = read_json(store.path("manifest.json"))
+    m.update(state="finished" if final == Status.SUCCESS else f"stopped ({final.name})", finished=time.time())
+    atomic_write_json(store.path("manifest.json"), m)
+    backend.close()
+    return report
+
+
+def build_report(backend, results, det, cfg, store) -> dict:
+    objects = []
+    for r in results:
+        o = {"class": None, "phases": r["phases"], "frames": r.get("frames", 0), "label_iou_mean": None,
+             "attempts": r.get("attempts", {}), "outcome": r.get("outcome"),
+             "failure": r.get("failure")}
+        d = r.get("object_dir")
+        if d and os.path.exists(os.path.join(d, "object.json")):
+            o["class"] = read_json(os.path.join(d, "object.json"))["class"]
+            o["object_dir"] = os.path.relpath(d, store.root)
+            gt_name = backend.intended_object(r["index"]) if hasattr(backend, "intended_object") else None
+            if gt_name:
+                ious = label_iou_for(d, gt_name)
+                if ious:
+                    o["label_iou_mean"] = round(float(np.mean(ious)), 4)
+                    o["label_iou_median"] = round(float(np.median(ious)), 4)
+                    o["label_frames_compared"] = len(ious)
+        objects.append(o)
+    detector = None
+    if det is not None:
+        detector = {"model": cfg.train.model, "model_path": os.path.relpath(det["model_path"], store.root),
+                    "best_epoch": det["best_epoch"], "train_images": det["train_images"], "val_images": det["val_images"],
+                    "val_AP50": det["val"].get("AP50"), "val_AP": det["val"].get("AP"), "device": det["device"]}
+        if hasattr(backend, "world"):
+            detector.update(heldout_evaluation(backend, results, det, store))
+    return {"objects": objects, "detector": detector}
+
+
+def heldout_evaluation(backend, results, det, store) -> dict:
+    from gazeteach.detector import DetectionSet, coco_evaluate, load_model, predict
+    from sim.heldout import heldout_views
+    cats = det["categories"]
+    cid = {c["name"]: c["id"] for c in cats}
+    taught = []
+    for r in results:
+        d = r.get("object_dir")
+        if r.get("outcome") == "SUCCESS" and d:
+            taught.append((backend.intended_object(r["index"]), read_json(os.path.join(d, "object.json"))["class"]))
+    taught = [t for t in taught if t[1] in cid]
+    n = int(backend.scenario.heldout.get("views_per_object", 12))
+    imgs, boxes, labels = heldout_views(backend.world, taught, cid, n, seed=backend.scenario.seed)
+    ds = DetectionSet(imgs, boxes, labels)
+    model, meta = load_model(det["model_path"])
+    m = coco_evaluate(ds, predict(model, imgs), cats)
+    return {"mAP50": m["AP50"], "mAP": m["AP"], "mAP75": m["AP75"], "mAR1": m["AR1"], "mAR10": m["AR10"],
+            "mAR100": m["AR100"], "per_class": m["per_class"], "heldout_images": len(imgs),
+            "heldout_boxes": int(sum(len(b) for b in boxes))}
+
+
+def summary_table(report: dict) -> str:
+    rows = [f"{'#':>2} {'class':<12} {'outcome':<8} {'frames':>6} {'label IoU':>9}  failed phase / reason"]
+    for k, o in enumerate(report["objects"]):
+        fail = o.get("failure") or {}
+        rows.append(f"{k + 1:>2} {str(o['class'] or '-'):<12} {str(o['outcome'] or '-'):<8} {o['frames']:>6} "
+                    f"{(o['label_iou_mean'] if o['label_iou_mean'] is not None else float('nan')):>9.3f}  "
+                    f"{(fail.get('phase', '') + ': ' + fail.get('reason', '')) if fail else ''}")
+    d = report.get("detector")
+    if d:
+        rows.append(f"detector {d['model']}: held-out mAP50 {d.get('mAP50', float('nan')):.3f}, mAP {d.get('mAP', float('nan')):.3f} "
+                    f"on {d.get('heldout_images', 0)} views; val AP50 {d['val_AP50']:.3f} (best epoch {d['best_epoch']})")
+    rows.append(f"wall {report['wall_s']:.0f} s, simulated {report['sim_s']:.0f} s, {report['ticks']} ticks, final {report['final_status']}")
+    return "\n".join(rows)
