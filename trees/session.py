@@ -68,20 +68,63 @@ class ProgressLine:
         self.stream.flush()
 
 
-def run_session(backend_flag: str, scenario: str, out: str, cfg: SessionConfig, overwrite: bool = False,
-                show_tree: bool = False, quiet: bool = False, max_sim_s: float = 7200.0, realtime: bool = False) -> dict:
-    t_wall = time.time()
+class SessionHandle:
+    """Everything a running session consists of; tests drive ``loop`` tick by tick."""
+
+    def __init__(self, backend_flag, scenario, backend, cfg, store, tree, loop):
+        self.backend_flag, self.scenario, self.backend, self.cfg = backend_flag, scenario, backend, cfg
+        self.store, self.tree, self.loop = store, tree, loop
+        self.bb = py_trees.blackboard.Client(name="session-handle")
+        for k in ("/session/results", "/detector/result", "/teach/failure", "/session/index"):
+            self.bb.register_key(k, access=py_trees.common.Access.READ)
+
+    def get(self, key, default=None):
+        return self.bb.get(key) if self.bb.exists(key) else default
+
+    def leaf(self, name):
+        return next(n for n in self.tree.root.iterate() if n.name == name)
+
+
+def build_session(backend_flag: str, scenario, out: str, cfg: SessionConfig, overwrite: bool = False,
+                  on_tick=None, realtime: bool = False) -> SessionHandle:
     backend = make_backend(backend_flag, scenario)
     if getattr(backend, "scenario", None) is not None:
         cfg.update(backend.scenario.session, where=f"scenario {backend.scenario.name}: session")
-    store = Session(out, overwrite=overwrite)
-    atomic_write_json(store.path("manifest.json"), {"backend": backend_flag, "scenario": scenario, "config": cfg.to_dict(),
+    try:
+        store = Session(out, overwrite=overwrite)
+    except Exception:
+        backend.close()
+        raise
+    name = scenario if isinstance(scenario, str) else getattr(scenario, "name", str(scenario))
+    atomic_write_json(store.path("manifest.json"), {"backend": backend_flag, "scenario": name, "config": cfg.to_dict(),
                                                     "state": "running", "started": time.time()})
     py_trees.blackboard.Blackboard.clear()
     setup_blackboard(backend_flag, backend, cfg, store)
-    root = create_teach_tree(cfg)
-    tree = py_trees.trees.BehaviourTree(root)
+    tree = py_trees.trees.BehaviourTree(create_teach_tree(cfg))
     tree.setup(timeout=15)
+    loop = TickLoop(tree, backend, cfg.tree.tick_hz, store.path("status.jsonl"), on_tick=on_tick, realtime=realtime)
+    return SessionHandle(backend_flag, name, backend, cfg, store, tree, loop)
+
+
+def finish_session(h: SessionHandle, final: Status, t_wall: float) -> dict:
+    if final == Status.RUNNING:
+        h.loop.halt()
+    h.loop.close()
+    results = h.get("/session/results", [])
+    report = build_report(h.backend, results, h.get("/detector/result"), h.cfg, h.store)
+    report.update(final_status=final.name, ticks=h.loop.ticks, sim_s=round(h.backend.clock.now(), 2),
+                  wall_s=round(time.time() - t_wall, 1), scenario=h.scenario, backend=h.backend_flag)
+    atomic_write_json(h.store.path("report.json"), report)
+    m = read_json(h.store.path("manifest.json"))
+    m.update(state="finished" if final == Status.SUCCESS else f"stopped ({final.name})", finished=time.time())
+    atomic_write_json(h.store.path("manifest.json"), m)
+    h.backend.close()
+    return report
+
+
+def run_session(backend_flag: str, scenario, out: str, cfg: SessionConfig, overwrite: bool = False,
+                show_tree: bool = False, quiet: bool = False, max_sim_s: float = 7200.0, realtime: bool = False) -> dict:
+    t_wall = time.time()
     on_tick = None
     if show_tree:
         def on_tick(loop, _last=[None]):
@@ -91,32 +134,16 @@ def run_session(backend_flag: str, scenario: str, out: str, cfg: SessionConfig, 
                 _last[0] = txt
     elif not quiet:
         on_tick = ProgressLine()
-    loop = TickLoop(tree, backend, cfg.tree.tick_hz, store.path("status.jsonl"), on_tick=on_tick, realtime=realtime)
+    h = build_session(backend_flag, scenario, out, cfg, overwrite, on_tick, realtime)
     try:
-        final = loop.run(max_sim_s=max_sim_s)
+        final = h.loop.run(max_sim_s=max_sim_s)
     except KeyboardInterrupt:
-        loop.halt()
+        h.loop.halt()
         final = Status.INVALID
     finally:
-        loop.close()
         if isinstance(on_tick, ProgressLine) and on_tick.tty:
             sys.stderr.write("\n")
-    if final == Status.RUNNING:
-        loop.halt()
-    bb = py_trees.blackboard.Client(name="report")
-    for k in ("/session/results", "/detector/result"):
-        bb.register_key(k, access=py_trees.common.Access.READ)
-    results = bb.get("/session/results") if bb.exists("/session/results") else []
-    det = bb.get("/detector/result") if bb.exists("/detector/result") else None
-    report = build_report(backend, results, det, cfg, store)
-    report.update(final_status=final.name, ticks=loop.ticks, sim_s=round(backend.clock.now(), 2),
-                  wall_s=round(time.time() - t_wall, 1), scenario=scenario, backend=backend_flag)
-    atomic_write_json(store.path("report.json"), report)
-    m = read_json(store.path("manifest.json"))
-    m.update(state="finished" if final == Status.SUCCESS else f"stopped ({final.name})", finished=time.time())
-    atomic_write_json(store.path("manifest.json"), m)
-    backend.close()
-    return report
+    return finish_session(h, final, t_wall)
 
 
 def build_report(backend, results, det, cfg, store) -> dict:

@@ -1,0 +1,45 @@
+import pytest
+
+from sim.scenario import ScenarioError, available, load_scenario, parse_scenario
+
+BASE = {"objects": [{"name": "m", "class": "mug", "xy": [0.45, 0.1]}], "teach": [{"object": "m"}]}
+
+
+def test_shipped_scenarios_load():
+    assert {"default", "quick"} <= set(available())
+    d = load_scenario("default")
+    assert len(d.teach) >= 4 and len({o.class_name for o in d.objects if o.name in {t.object for t in d.teach}}) >= 4
+    assert len(load_scenario("quick").teach) == 2
+
+
+def test_unknown_scenario_lists_the_known_ones():
+    with pytest.raises(ScenarioError, match="unknown scenario 'nope'.*default"):
+        load_scenario("nope")
+
+
+def test_malformed_yaml(tmp_path):
+    p = tmp_path / "bad.yaml"
+    p.write_text("objects: [ {name: m, class: mug\n")
+    with pytest.raises(ScenarioError, match="not valid YAML"):
+        load_scenario(str(p))
+
+
+@pytest.mark.parametrize("change,fragment", [
+    ({"objects": [{"name": "m", "class": "unicorn", "xy": [0.45, 0.1]}]}, "unknown class 'unicorn'"),
+    ({"objects": [{"name": "m", "class": "mug", "xy": [3.0, 0.1]}]}, "not on the table"),
+    ({"objects": [{"name": "m", "class": "mug", "xy": "here"}]}, "'xy' must be two"),
+    ({"objects": [{"name": "m", "class": "mug", "xy": [0.45, 0.1]},
+                  {"name": "n", "class": "mug", "xy": [0.46, 0.1]}]}, "overlap"),
+    ({"teach": [{"object": "ghost"}]}, "not on the table"),
+    ({"teach": []}, "at least one"),
+    ({"colour": "red"}, "unknown key"),
+    ({"person": {"gaze_hz": 3}}, "unknown setting"),
+])
+def test_bad_scenarios_say_what_is_wrong(change, fragment):
+    with pytest.raises(ScenarioError, match=fragment):
+        parse_scenario({**BASE, **change})
+
+
+def test_not_a_mapping():
+    with pytest.raises(ScenarioError, match="mapping"):
+        parse_scenario(["objects"])

@@ -1,0 +1,171 @@
+"""Whole-tree tick tests against the simulation."""
+import os
+
+import numpy as np
+import pytest
+from py_trees.common import Status
+
+from behaviours import PHASES
+from gazeteach.config import SessionConfig
+from gazeteach.storage import complete_frames, load_depth_m, load_rgb, read_json
+from trees.backends import BackendUnavailable, make_backend
+from trees.session import build_session, finish_session, run_session
+
+from conftest import scenario_from
+
+ONE_MUG = [{"object": "mug", "name": "mug"}]
+
+
+def run_until(h, pred, max_sim_s=300.0):
+    t_end = h.backend.clock.now() + max_sim_s
+    while h.backend.clock.now() < t_end:
+        h.loop.tick_once()
+        if pred(h):
+            return True
+        if h.tree.root.status in (Status.SUCCESS, Status.FAILURE):
+            return pred(h)
+    return False
+
+
+def result(h, k=0):
+    return h.get("/session/results")[k]
+
+
+def test_tree_has_the_nine_phases():
+    from trees.teach import create_teach_tree
+    names = [n.name for n in create_teach_tree(SessionConfig()).iterate()]
+    assert all(names.count(p) == 1 for p in PHASES)
+
+
+def test_quick_scenario_teaches_both_objects(tmp_path):
+    out = str(tmp_path / "s")
+    rep = run_session("sim", "quick", out, SessionConfig(), quiet=True)
+    assert rep["final_status"] == "SUCCESS"
+    assert [o["class"] for o in rep["objects"]] == ["mug", "ball"]
+    for o in rep["objects"]:
+        assert o["phases"] == {p: "SUCCESS" for p in PHASES}
+        assert o["frames"] >= 10 and o["label_iou_mean"] > 0.6
+    coco = read_json(os.path.join(out, "dataset", "coco.json"))
+    assert {c["name"] for c in coco["categories"]} == {"mug", "ball"}
+    assert len(coco["images"]) == sum(o["frames"] for o in rep["objects"])
+    assert os.path.exists(os.path.join(out, rep["detector"]["model_path"]))
+    assert 0.0 <= rep["detector"]["mAP50"] <= 1.0 and rep["detector"]["heldout_images"] == 8
+    lines = open(os.path.join(out, "status.jsonl")).read().splitlines()
+    assert len(lines) == rep["ticks"] + 1          # layout line + one per tick
+    for d in ("mug/mug00", "ball/ball00"):
+        obj = os.path.join(out, "dataset", d)
+        frames = complete_frames(obj)
+        assert len(frames) == read_json(os.path.join(obj, "object.json"))["frames"]
+        assert load_rgb(os.path.join(obj, "rgb", "0000.png")).shape == (240, 320, 3)
+        assert load_depth_m(os.path.join(obj, "depth", "0000.png")).max() > 0.1
+
+
+def test_rejected_box_goes_back_to_gazing_and_bad_names_are_asked_again(tmp_path):
+    sc = scenario_from("quick", teach=[{"object": "mug", "name": ["", "a/b", "mug"], "rejects": 1}])
+    h = build_session("sim", sc, str(tmp_path / "s"), SessionConfig())
+    assert run_until(h, lambda h: h.leaf("Get Class").status == Status.SUCCESS, 120)
+    person = h.backend.person
+    assert [s["answer"] for s in person.shown] == [False, True]
+    r = result(h)
+    assert r["attempts"]["Track Gaze"] == 2 and r["attempts"]["Await Confirm"] == 2
+    assert r["phases"]["Await Confirm"] == "SUCCESS"
+    said = " | ".join(m for _, _, m in person.messages)
+    assert "rejected" in said and "empty" in said and "path separator" in said
+    assert h.leaf("Get Class").bb.get("/teach/class_name") == "mug"
+    assert not os.path.exists(os.path.join(h.store.dataset, "a"))
+    finish_session(h, Status.RUNNING, 0)
+
+
+def test_person_never_answers_and_the_await_times_out(tmp_path):
+    sc = scenario_from("quick", teach=[{"object": "mug", "silent": True}])
+    cfg = SessionConfig()
+    cfg.tree.confirm_timeout_s = 5.0
+    h = build_session("sim", sc, str(tmp_path / "s"), cfg)
+    run_until(h, lambda h: False, 60)
+    assert h.tree.root.status == Status.SUCCESS          # the session ends, reporting the failure
+    r = result(h)
+    assert r["outcome"] == "FAILURE" and r["failure"]["reason"] == "confirm_timeout"
+    assert r["phases"]["Await Confirm"] == "FAILURE" and r["phases"]["Get Class"] == "NOT_RUN"
+    assert any("no confirmation within 5 s" in m for _, _, m in h.backend.person.messages)
+    rep = finish_session(h, Status.SUCCESS, 0)
+    assert rep["objects"][0]["failure"]["phase"] == "Await Confirm"
+
+
+def test_halting_during_record_stops_the_arm_and_leaves_no_half_frame(tmp_path):
+    sc = scenario_from("quick", teach=ONE_MUG)
+    h = build_session("sim", sc, str(tmp_path / "s"), SessionConfig())
+    rec = h.leaf("Record")
+    assert run_until(h, lambda h: rec.status == Status.RUNNING and rec.index >= 4, 200)
+    captured = rec.index
+    obj_dir = rec.dir
+    h.loop.halt()
+    arm = h.backend.arm
+    assert not arm.motion().running and arm.motion().cancelled
+    q0 = arm.joint_positions()
+    for _ in range(20):
+        h.backend.step(0.1)
+    assert np.allclose(arm.joint_positions(), q0, atol=1e-9)
+    assert result(h)["phases"]["Record"] == "HALTED"
+    frames = complete_frames(obj_dir)
+    assert frames == list(range(captured))                    # every captured frame, complete
+    for i in frames:
+        load_rgb(os.path.join(obj_dir, "rgb", f"{i:04d}.png"))
+        load_depth_m(os.path.join(obj_dir, "depth", f"{i:04d}.png"))
+    assert not [f for _, _, fs in os.walk(obj_dir) for f in fs if f.endswith(".tmp")]
+    assert read_json(os.path.join(obj_dir, "object.json"))["status"] == "halted"
+    finish_session(h, Status.INVALID, 0)
+
+
+def test_object_out_of_reach_fails_plan_arc_with_a_reason(tmp_path):
+    sc = scenario_from("quick", objects=[{"name": "mug", "class": "mug", "instance": 0, "xy": [0.92, 0.0]}],
+                       distractors=[], teach=ONE_MUG)
+    h = build_session("sim", sc, str(tmp_path / "s"), SessionConfig())
+    run_until(h, lambda h: False, 120)
+    r = result(h)
+    assert r["phases"]["Plan Arc"] == "FAILURE" and r["phases"]["Record"] == "NOT_RUN"
+    assert r["failure"]["reason"] in ("unreachable", "collision") and "%" in r["failure"]["message"]
+    assert h.tree.root.status == Status.SUCCESS
+    finish_session(h, Status.SUCCESS, 0)
+
+
+def test_calibration_that_never_comes_times_out(tmp_path):
+    sc = scenario_from("quick", teach=ONE_MUG, person={"calibration_delay_s": 1e6})
+    cfg = SessionConfig()
+    cfg.tree.calibration_timeout_s = 2.0
+    h = build_session("sim", sc, str(tmp_path / "s"), cfg)
+    run_until(h, lambda h: False, 30)
+    r = result(h)
+    assert r["phases"]["Await Calibration"] == "FAILURE" and r["failure"]["reason"] == "calibration_timeout"
+    assert "calibration" in r["failure"]["message"]
+    finish_session(h, Status.SUCCESS, 0)
+
+
+def test_gaze_dropouts_are_reported_and_re_gazed(tmp_path):
+    sc = scenario_from("quick", teach=ONE_MUG, person={"blink_rate_hz": 100.0, "blink_s": [2.0, 3.0]})
+    cfg = SessionConfig()
+    cfg.gaze.timeout_s, cfg.tree.gaze_attempts = 4.0, 2
+    h = build_session("sim", sc, str(tmp_path / "s"), cfg)
+    run_until(h, lambda h: False, 60)
+    r = result(h)
+    assert r["attempts"]["Track Gaze"] == 2 and r["phases"]["Track Gaze"] == "FAILURE"
+    assert r["failure"]["reason"] in ("invalid_gaze", "few_fixations")
+    assert sum("Track Gaze" in m for _, _, m in h.backend.person.messages) == 2
+    finish_session(h, Status.SUCCESS, 0)
+
+
+def test_ros_backend_without_rclpy_says_so():
+    with pytest.raises(BackendUnavailable, match="rclpy"):
+        make_backend("ros")
+    with pytest.raises(BackendUnavailable, match="unknown backend"):
+        make_backend("gazebo")
+
+
+def test_cli_bad_input_exits_cleanly(tmp_path, capsys):
+    from gazeteach.cli import main
+    assert main(["teach", "--scenario", "nope", "--out", str(tmp_path / "a")]) == 2
+    assert "unknown scenario 'nope'" in capsys.readouterr().err
+    assert main(["teach", "--set", "record.speed=3", "--out", str(tmp_path / "b")]) == 2
+    assert "unknown setting record.speed" in capsys.readouterr().err
+    assert main(["teach", "--backend", "ros", "--out", str(tmp_path / "c")]) == 2
+    assert "rclpy" in capsys.readouterr().err
+    assert main(["label", str(tmp_path)]) == 2
