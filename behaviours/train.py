@@ -12,7 +12,7 @@ from gazeteach.storage import read_json
 from .common import WorkerLeaf
 
 
-def _train(job, store, cfg, index):
+def _train(job, store, cfg, index, init_from):
     coco = read_json(os.path.join(store.dataset, "coco.json"))
     if not coco["annotations"]:
         raise ValueError("there are no labelled frames to train on")
@@ -22,17 +22,20 @@ def _train(job, store, cfg, index):
     val = DetectionSet.from_coco(coco, store.dataset, va_ids, max_side=side)
     job.check()
     out = store.path("model", f"after_object_{index + 1:02d}")
-    res = train_detector(train, val, coco["categories"], cfg, out, job=job, log=lambda s: None)
+    if init_from and not os.path.exists(init_from):
+        init_from = None
+    res = train_detector(train, val, coco["categories"], cfg, out, job=job, log=lambda s: None, init_from=init_from)
     res["categories"] = coco["categories"]
     return res
 
 
 class Train(WorkerLeaf):
-    READS = ("/session/store",)
+    READS = ("/session/store", "/detector/model_path")
     WRITES = ("/detector/result", "/detector/model_path")
 
     def on_initialise(self):
-        self.start_job(_train, self.get("/session/store"), self.cfg.train, self.get("/session/index", 0))
+        prev = self.get("/detector/model_path") if self.cfg.train.warm_start else None
+        self.start_job(_train, self.get("/session/store"), self.cfg.train, self.get("/session/index", 0), prev)
 
     def update(self):
         if not self.job.done:

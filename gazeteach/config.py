@@ -94,7 +94,9 @@ class LabelConfig:
 @dataclass
 class TrainConfig:
     model: str = "tiny"                    # tiny | ssdlite320 | fasterrcnn_mobilenet_320 | fasterrcnn_resnet50
-    epochs: int = 12
+    epochs: int = 12                       # from scratch (the seed: 26 epochs with pretrained features; best at epoch 3)
+    warm_epochs: int = 4                   # when a later object warm-starts from the previous model (our choice)
+    warm_start: bool = True                # Train after object k starts from the model after object k-1
     batch_size: int = 4
     lr: float = 0.01                       # SGD; the original used 0.0025 for batch 2 with pretrained features
     momentum: float = 0.9                  # original

@@ -185,19 +185,52 @@ def coco_evaluate(ds: DetectionSet, preds, categories: list[dict]) -> dict:
     return out
 
 
+def warm_start(model, path: str) -> list[str]:
+    """Load a previous checkpoint into a model with as many or more classes: equal-shape tensors
+    are copied; the Faster R-CNN box predictor keeps the old classes' rows (classes are appended
+    in teaching order, so old ids stay valid) and the new rows keep their fresh initialisation.
+    Returns the names of tensors that were only partly or not at all copied."""
+    torch, _ = _torch()
+    old = torch.load(path, map_location="cpu", weights_only=False)["state_dict"]
+    new = model.state_dict()
+    partial = []
+    for k, v in new.items():
+        o = old.get(k)
+        if o is None:
+            partial.append(k)
+        elif o.shape == v.shape:
+            new[k] = o
+        elif k.startswith("roi_heads.box_predictor.") and o.ndim == v.ndim and o.shape[1:] == v.shape[1:] \
+                and o.shape[0] < v.shape[0]:
+            v = v.clone()
+            v[:o.shape[0]] = o
+            new[k] = v
+            partial.append(k)
+        else:
+            partial.append(k)
+    model.load_state_dict(new)
+    return partial
+
+
 def train_detector(train: DetectionSet, val: DetectionSet, categories: list[dict], cfg: TrainConfig, out_dir: str,
-                   job=None, log=print) -> dict:
+                   job=None, log=print, init_from: str | None = None) -> dict:
     """SGD with warm-up and step decay; a checkpoint per epoch; the best epoch by validation AP50
-    (then AP). Returns {"best_epoch", "history", "val": metrics of the best epoch, "model_path"}."""
+    (then AP). ``init_from``: a previous checkpoint to warm-start from (then ``cfg.warm_epochs``).
+    Returns {"best_epoch", "history", "val": metrics of the best epoch, "model_path"}."""
     torch, _ = _torch()
     torch.manual_seed(cfg.seed)
     rng = np.random.default_rng(cfg.seed)
     device = torch.device("cuda" if torch.cuda.is_available() else "cpu")
-    model = build_model(cfg.model, len(categories) + 1, cfg.image_size).to(device)
+    model = build_model(cfg.model, len(categories) + 1, cfg.image_size)
+    epochs = cfg.epochs
+    if init_from:
+        warm_start(model, init_from)
+        epochs = cfg.warm_epochs
+    model.to(device)
     params = [p for p in model.parameters() if p.requires_grad]
     opt = torch.optim.SGD(params, lr=cfg.lr, momentum=cfg.momentum, weight_decay=cfg.weight_decay)
     steps_per_epoch = max(1, math.ceil(len(train) / cfg.batch_size))
-    total = steps_per_epoch * cfg.epochs
+    total = steps_per_epoch * epochs
     milestones = [int(f * total) for f in cfg.lr_steps]
 
     def lr_at(it):
@@ -208,7 +241,7 @@ def train_detector(train: DetectionSet, val: DetectionSet, categories: list[dict
     os.makedirs(out_dir, exist_ok=True)
     history, best, best_key, it = [], None, (-1.0, -1.0), 0
     meta = {"model": cfg.model, "categories": categories, "image_size": cfg.image_size, "config": asdict(cfg)}
-    for epoch in range(cfg.epochs):
+    for epoch in range(epochs):
         model.train()
         order = rng.permutation(len(train))
         t0, losses = time.time(), []
@@ -232,12 +265,12 @@ def train_detector(train: DetectionSet, val: DetectionSet, categories: list[dict
             it += 1
             if job is not None:
                 job.progress = it / total
-                job.status = f"epoch {epoch + 1}/{cfg.epochs} loss {np.mean(losses):.3f}"
+                job.status = f"epoch {epoch + 1}/{epochs} loss {np.mean(losses):.3f}"
         val_m = coco_evaluate(val, predict(model, val.images, score_threshold=cfg.score_threshold), categories) if len(val) else {}
         rec = {"epoch": epoch + 1, "loss": float(np.mean(losses)), "seconds": time.time() - t0,
                "val_AP50": val_m.get("AP50"), "val_AP": val_m.get("AP")}
         history.append(rec)
-        log(f"  epoch {epoch + 1}/{cfg.epochs}  loss {rec['loss']:.3f}  val AP50 {rec['val_AP50'] if rec['val_AP50'] is not None else float('nan'):.3f}  "
+        log(f"  epoch {epoch + 1}/{epochs}  loss {rec['loss']:.3f}  val AP50 {rec['val_AP50'] if rec['val_AP50'] is not None else float('nan'):.3f}  "
             f"({rec['seconds']:.0f} s)")
         ckpt = _state_bytes(model, meta | {"epoch": epoch + 1})
         atomic_write_bytes(os.path.join(out_dir, f"epoch_{epoch + 1:03d}.pt"), ckpt)
@@ -247,7 +280,7 @@ def train_detector(train: DetectionSet, val: DetectionSet, categories: list[dict
             atomic_write_bytes(os.path.join(out_dir, "best.pt"), ckpt)
     result = {"best_epoch": best["epoch"], "val": best["val"], "history": history,
               "model_path": os.path.join(out_dir, "best.pt"), "device": str(device),
-              "train_images": len(train), "val_images": len(val)}
+              "train_images": len(train), "val_images": len(val), "warm_start_from": init_from}
     atomic_write_json(os.path.join(out_dir, "metrics.json"), result)
     return result
 

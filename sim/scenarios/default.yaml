@@ -18,4 +18,6 @@ teach:
   - {object: bottle, name: bottle}
   - {object: box, name: box}
   - {object: banana, name: banana}
+session:
+  record: {rate_hz: 3.0}    # seed ~5 Hz; 3 Hz (~60 frames per object) keeps `make demo` to a few minutes on 2 cores
 heldout: {views_per_object: 12}
