@@ -10,7 +10,7 @@ from gazeteach.types import CalibrationEstimate, GazeBatch, JointLimits, MotionS
 
 from .person import SimPerson
 from .scenario import Scenario
-from .world import (PANDA_AMAX, PANDA_EE_LINK, PANDA_JMAX, PANDA_VMAX, CameraSpec, SimWorld, WorldConfig)
+from .world import (PANDA_AMAX, PANDA_JMAX, PANDA_VMAX, CameraSpec, SimWorld, WorldConfig)
 
 
 class SimClock:
@@ -78,6 +78,7 @@ class _Kinematics:
         self.cid = p.connect(p.DIRECT)
         self.robot = p.loadURDF(world.cfg.robot_urdf, [0, 0, 0], useFixedBase=True, physicsClientId=self.cid)
         self.joints = list(world.arm_joints)
+        self.ee_link = world.cfg.ee_link
         x0, x1 = world.cfg.table_x
         y0, y1 = world.cfg.table_y
         half = [(x1 - x0) / 2, (y1 - y0) / 2, 0.02]
@@ -99,7 +100,7 @@ class _Kinematics:
             return self._ee()
 
     def _ee(self):
-        s = self.p.getLinkState(self.robot, PANDA_EE_LINK, computeForwardKinematics=True, physicsClientId=self.cid)
+        s = self.p.getLinkState(self.robot, computeForwardKinematics=True, physicsClientId=self.cid)
         T = np.eye(4)
         T[:3, :3] = np.array(self.p.getMatrixFromQuaternion(s[5])).reshape(3, 3)
         T[:3, 3] = s[4]
@@ -115,7 +116,7 @@ class _Kinematics:
         with self.lock:
             self._set(seed)
             for _ in range(restarts):
-                q = np.array(p.calculateInverseKinematics(self.robot, PANDA_EE_LINK, pos, orn, maxNumIterations=100,
+                q = np.array(p.calculateInverseKinematics(self.robot, pos, orn, maxNumIterations=100,
                                                           residualThreshold=1e-5, physicsClientId=self.cid)[:len(self.joints)])
                 self._set(q)
                 E = self._ee()
@@ -256,6 +257,10 @@ class SimBackend:
 
     def __init__(self, scenario: Scenario, world_cfg: WorldConfig | None = None):
         self.scenario = scenario
+        if world_cfg is None:
+            world_cfg = WorldConfig()
+            for k, v in scenario.world.items():
+                setattr(world_cfg, k, tuple(v) if isinstance(v, list) else v)
         self.world = SimWorld(world_cfg)
         for o in scenario.objects:
             self.world.add_object(o.name, o.class_name, o.instance, o.xy, o.yaw)

@@ -8,6 +8,7 @@
     person:     {offset_deg: 1.5, ...}       # PersonConfig overrides
     session:    {record: {rate_hz: 4}, ...}  # gazeteach SessionConfig overrides
     heldout:    {views_per_object: 8}
+    world:      {robot_urdf: franka_panda/panda.urdf, ee_link: 11, park_q: [...], renderer: tiny}
 """
 from __future__ import annotations
 
@@ -55,6 +56,7 @@ class Scenario:
     person: PersonConfig
     session: dict = field(default_factory=dict)
     heldout: dict = field(default_factory=dict)
+    world: dict = field(default_factory=dict)
     source: str = ""
 
 
@@ -105,7 +107,14 @@ def _check_keys(d: dict, allowed: set, where: str):
 def parse_scenario(data, source: str = "<dict>") -> Scenario:
     if not isinstance(data, dict):
         raise ScenarioError(f"scenario {source!r} must be a YAML mapping, got {type(data).__name__}")
-    _check_keys(data, {"name", "seed", "objects", "distractors", "teach", "person", "session", "heldout"}, source)
+    _check_keys(data, {"name", "seed", "objects", "distractors", "teach", "person", "session", "heldout", "world"}, source)
+    world = dict(data.get("world") or {})
+    allowed_world = {"robot_urdf", "ee_link", "park_q", "renderer", "body_eye", "body_target"}
+    if set(world) - allowed_world:
+        raise ScenarioError(f"{source}: world: unknown setting(s) {sorted(set(world) - allowed_world)}; "
+                            f"allowed: {sorted(allowed_world)}")
+    if world.get("renderer", "tiny") not in ("tiny", "egl"):
+        raise ScenarioError(f"{source}: world.renderer must be 'tiny' or 'egl'")
     objects, names = [], set()
     raw_objects = data.get("objects") or []
     if not isinstance(raw_objects, list) or not raw_objects:
@@ -162,7 +171,8 @@ def parse_scenario(data, source: str = "<dict>") -> Scenario:
             raise ScenarioError(f"{source}: person: unknown setting {k!r}; known: {sorted(f.name for f in fields(PersonConfig))}")
         setattr(pcfg, k, tuple(v) if isinstance(v, list) else v)
     sc = Scenario(str(data.get("name", os.path.splitext(os.path.basename(source))[0])), int(data.get("seed", 0)),
-                  objects, distractors, teach, pcfg, dict(data.get("session") or {}), dict(data.get("heldout") or {}), source)
+                  objects, distractors, teach, pcfg, dict(data.get("session") or {}), dict(data.get("heldout") or {}),
+                  world, source)
     _check_layout(sc)
     return sc
 

@@ -54,7 +54,9 @@ class WorldConfig:
     body_target: tuple = (0.62, 0.0, 0.0)
     body_camera: CameraSpec = field(default_factory=lambda: CameraSpec(640, 480, 50.0, 0.1, 3.0))
     wrist_camera: CameraSpec = field(default_factory=lambda: CameraSpec(320, 240, 45.0, 0.02, 2.0))
-    robot_urdf: str = "franka_panda/panda.urdf"
+    robot_urdf: str = "franka_panda/panda.urdf"   # any pybullet_data (or absolute) URDF with >= 7 revolute joints
+    ee_link: int = PANDA_EE_LINK                   # link the wrist camera is mounted on (Panda: panda_grasptarget)
+    park_q: tuple = tuple(PANDA_PARK)
     renderer: str = "tiny"                         # "tiny" (CPU) or "egl" (Mesa/GPU through EGL)
 
 
@@ -92,7 +94,7 @@ class SimWorld:
                            if p.getJointInfo(self.robot, j, physicsClientId=self.cid)[2] == p.JOINT_REVOLUTE][:PANDA_ARM_JOINTS]
         self.finger_joints = [j for j in range(p.getNumJoints(self.robot, physicsClientId=self.cid))
                               if p.getJointInfo(self.robot, j, physicsClientId=self.cid)[2] == p.JOINT_PRISMATIC]
-        self.set_arm(PANDA_PARK)
+        self.set_arm(np.asarray(self.cfg.park_q, float))
         for j in self.finger_joints:
             p.resetJointState(self.robot, j, 0.02, physicsClientId=self.cid)
         # T_ee_cam: the wrist camera 1 cm in front of the grasp target, looking along the gripper
@@ -184,7 +186,7 @@ class SimWorld:
         return make_pose(R, s[4])
 
     def wrist_camera_pose(self) -> np.ndarray:
-        return self.link_pose(PANDA_EE_LINK) @ self.T_ee_cam
+        return self.link_pose(self.cfg.ee_link) @ self.T_ee_cam
 
     # ---------------------------------------------------------------- rendering
     def render(self, T_base_cam: np.ndarray, spec: CameraSpec):

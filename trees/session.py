@@ -128,10 +128,11 @@ def run_session(backend_flag: str, scenario, out: str, cfg: SessionConfig, overw
     on_tick = None
     if show_tree:
         def on_tick(loop, _last=[None]):
-            txt = py_trees.display.unicode_tree(loop.tree.root, show_status=True)
-            if txt != _last[0]:
+            key = "".join(n.status.name[0] for n in loop.tree.root.iterate())   # print when a status changes
+            if key != _last[0]:
+                txt = py_trees.display.unicode_tree(loop.tree.root, show_status=True)
                 print(f"--- tick {loop.ticks}, sim {loop.backend.clock.now():.1f} s\n{txt}", flush=True)
-                _last[0] = txt
+                _last[0] = key
     elif not quiet:
         on_tick = ProgressLine()
     h = build_session(backend_flag, scenario, out, cfg, overwrite, on_tick, realtime)
