@@ -65,7 +65,8 @@ class SimCamera:
             if n:
                 boxes[name], pixels[name] = list(mask_box(m)), n
         return RGBDFrame(rgb, depth, self.spec.intrinsics, T, self.world.time, self.frame_id,
-                         extras={"gt_boxes": boxes, "gt_pixels": pixels})
+                         extras={"gt_boxes": boxes, "gt_pixels": pixels, "gt_mask": seg,
+                                 "gt_ids": self.world.uid_to_name()})
 
 
 class _Kinematics:
@@ -100,7 +101,7 @@ class _Kinematics:
             return self._ee()
 
     def _ee(self):
-        s = self.p.getLinkState(self.robot, computeForwardKinematics=True, physicsClientId=self.cid)
+        s = self.p.getLinkState(self.robot, self.ee_link, computeForwardKinematics=True, physicsClientId=self.cid)
         T = np.eye(4)
         T[:3, :3] = np.array(self.p.getMatrixFromQuaternion(s[5])).reshape(3, 3)
         T[:3, 3] = s[4]
@@ -116,7 +117,7 @@ class _Kinematics:
         with self.lock:
             self._set(seed)
             for _ in range(restarts):
-                q = np.array(p.calculateInverseKinematics(self.robot, pos, orn, maxNumIterations=100,
+                q = np.array(p.calculateInverseKinematics(self.robot, self.ee_link, pos, orn, maxNumIterations=100,
                                                           residualThreshold=1e-5, physicsClientId=self.cid)[:len(self.joints)])
                 self._set(q)
                 E = self._ee()

@@ -169,3 +169,21 @@ def test_cli_bad_input_exits_cleanly(tmp_path, capsys):
     assert main(["teach", "--backend", "ros", "--out", str(tmp_path / "c")]) == 2
     assert "rclpy" in capsys.readouterr().err
     assert main(["label", str(tmp_path)]) == 2
+
+
+def test_the_blackboard_flag_picks_the_backend(tmp_path):
+    import py_trees
+    from trees.backends import backend_from_blackboard
+    py_trees.blackboard.Blackboard.clear()
+    bb = py_trees.blackboard.Client(name="t")
+    bb.register_key("/config/backend", access=py_trees.common.Access.WRITE)
+    bb.register_key("/backend", access=py_trees.common.Access.READ)
+    bb.set("/config/backend", "sim")
+    b = backend_from_blackboard("quick")
+    assert bb.get("/backend") is b and b.name == "sim"
+    f = b.body_camera.capture()
+    assert f.extras["gt_mask"].shape == (f.intrinsics.height, f.intrinsics.width)
+    b.close()
+    bb.set("/config/backend", "ros")
+    with pytest.raises(BackendUnavailable, match="rclpy"):
+        backend_from_blackboard()

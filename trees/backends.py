@@ -8,6 +8,19 @@ class BackendUnavailable(RuntimeError):
     pass
 
 
+def backend_from_blackboard(scenario=None):
+    """Build the backend the blackboard's /config/backend names and put it on /backend."""
+    import py_trees
+    bb = py_trees.blackboard.Client(name="backend-factory")
+    bb.register_key("/config/backend", access=py_trees.common.Access.READ)
+    bb.register_key("/backend", access=py_trees.common.Access.WRITE)
+    if not bb.exists("/config/backend"):
+        raise BackendUnavailable("the blackboard has no /config/backend; set it to 'sim' or 'ros'")
+    backend = make_backend(bb.get("/config/backend"), scenario)
+    bb.set("/backend", backend)
+    return backend
+
+
 def make_backend(flag: str, scenario=None, params: str | None = None):
     if flag == "sim":
         from sim.backend import SimBackend

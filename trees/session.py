@@ -15,19 +15,17 @@ from gazeteach.config import SessionConfig
 from gazeteach.geometry import box_iou
 from gazeteach.storage import Session, atomic_write_json, complete_frames, read_json
 
-from .backends import make_backend
+from .backends import backend_from_blackboard
 from .runner import TickLoop
 from .teach import create_teach_tree
 
 
-def setup_blackboard(backend_flag: str, backend, cfg: SessionConfig, store: Session):
+def setup_blackboard(backend_flag: str, cfg: SessionConfig):
     bb = py_trees.blackboard.Client(name="session")
-    for k in ("/config/backend", "/config/session", "/backend", "/session/store"):
+    for k in ("/config/backend", "/config/session", "/session/store"):
         bb.register_key(k, access=py_trees.common.Access.WRITE)
     bb.set("/config/backend", backend_flag)
     bb.set("/config/session", cfg)
-    bb.set("/backend", backend)
-    bb.set("/session/store", store)
     return bb
 
 
@@ -87,7 +85,9 @@ class SessionHandle:
 
 def build_session(backend_flag: str, scenario, out: str, cfg: SessionConfig, overwrite: bool = False,
                   on_tick=None, realtime: bool = False) -> SessionHandle:
-    backend = make_backend(backend_flag, scenario)
+    py_trees.blackboard.Blackboard.clear()
+    bb = setup_blackboard(backend_flag, cfg)
+    backend = backend_from_blackboard(scenario)          # the flag on the blackboard picks the world
     if getattr(backend, "scenario", None) is not None:
         cfg.update(backend.scenario.session, where=f"scenario {backend.scenario.name}: session")
     try:
@@ -98,8 +98,7 @@ def build_session(backend_flag: str, scenario, out: str, cfg: SessionConfig, ove
     name = scenario if isinstance(scenario, str) else getattr(scenario, "name", str(scenario))
     atomic_write_json(store.path("manifest.json"), {"backend": backend_flag, "scenario": name, "config": cfg.to_dict(),
                                                     "state": "running", "started": time.time()})
-    py_trees.blackboard.Blackboard.clear()
-    setup_blackboard(backend_flag, backend, cfg, store)
+    bb.set("/session/store", store)
     tree = py_trees.trees.BehaviourTree(create_teach_tree(cfg))
     tree.setup(timeout=15)
     loop = TickLoop(tree, backend, cfg.tree.tick_hz, store.path("status.jsonl"), on_tick=on_tick, realtime=realtime)
