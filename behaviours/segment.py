@@ -10,7 +10,8 @@ from .common import WorkerLeaf
 
 
 def _segment(job, frame, fixations, cfg):
-    return segment_object(frame.cloud(), fixations, cfg, T_base_cam=frame.T_base_cam, intrinsics=frame.intrinsics)
+    pts, rgb = frame.colored_cloud(stride=cfg.cloud_stride)
+    return segment_object(pts, fixations, cfg, T_base_cam=frame.T_base_cam, intrinsics=frame.intrinsics, colors=rgb)
 
 
 class Segment(WorkerLeaf):

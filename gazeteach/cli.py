@@ -1,4 +1,4 @@
-"""Command line: ``gazeteach teach``, ``gazeteach label``.
+"""Command line: ``gazeteach teach``, ``gazeteach label``, ``gazeteach bench``.
 
 The session machinery (trees/, sim/) is imported inside the commands, so ``import gazeteach``
 stays free of py_trees leaves, pybullet and rclpy (DESIGN.md dependency direction).
@@ -58,6 +58,20 @@ def _label(args) -> int:
     return 0
 
 
+def _bench(args) -> int:
+    from gazeteach.config import ConfigError, load_config
+    try:
+        args.cfg = load_config(args.config).set_from_strings(args.set)
+    except ConfigError as e:
+        print(f"error: {e}", file=sys.stderr)
+        return 2
+    if args.what == "segmentation":
+        from sim.bench_segmentation import main as bench_main
+    else:  # argparse's choices keep us from here
+        raise SystemExit(f"unknown benchmark {args.what!r}")
+    return bench_main(args)
+
+
 def build_parser() -> argparse.ArgumentParser:
     p = argparse.ArgumentParser(prog="gazeteach", description="Teach a robot unknown objects by gaze.")
     sub = p.add_subparsers(dest="cmd", required=True)
@@ -77,6 +91,15 @@ def build_parser() -> argparse.ArgumentParser:
     lab.add_argument("dir", help="session directory")
     lab.add_argument("--method", default="projection", help="label method: projection")
     lab.set_defaults(fn=_label)
+    b = sub.add_parser("bench", help="benchmarks that print figures and write JSON")
+    b.add_argument("what", choices=["segmentation"], help="which benchmark")
+    b.add_argument("--quick", action="store_true", help="a smaller set (under a minute)")
+    b.add_argument("--json", help="write the figures to this JSON file")
+    b.add_argument("--seed", type=int, default=0, help="scene seed")
+    b.add_argument("--scenes", type=int, help="number of scenes (default 60, --quick 12)")
+    b.add_argument("--config", help="YAML or TOML file overriding the defaults")
+    b.add_argument("--set", action="append", default=[], metavar="SECTION.KEY=VALUE", help="override one setting")
+    b.set_defaults(fn=_bench)
     return p
 
 

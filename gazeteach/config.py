@@ -33,22 +33,60 @@ class GazeConfig:
     idt_dispersion_deg: float = 2.5        # deg; I-DT threshold. Salvucci & Goldberg use ~1 deg, but 0.3 deg jitter
                                            # alone spans ~2.3 deg (yaw+pitch range) in a 0.5 s window (measured)
     idt_min_duration_s: float = 0.1        # s; shortest fixation (fixations last >= 150 ms; ~100 ms minimum is standard)
+    merge_gap_s: float = 0.075             # s; consecutive fixations closer than this in time ... (Tobii I-VT default)
+    merge_deg: float = 1.0                 # deg; ... and in direction are one fixation (Tobii: 0.5 deg; our jitter of
+                                           # 0.3 deg per axis cuts fixations apart at 0.5-1 deg, measured)
     ray_tolerance_m: float = 0.008         # m; a cloud point this close to the ray is a hit (~4 body-camera pixels at 1 m)
 
 
 @dataclass
 class SegmentConfig:
+    workspace_min: tuple = (0.0, -0.9, -0.1)   # m, base_link: where objects to teach can be (a Panda reaches 0.855 m;
+    workspace_max: tuple = (1.2, 0.9, 0.8)     # our choice, generous); fixations elsewhere are "off the table"
+    cloud_stride: int = 2                  # px; every 2nd body-camera pixel: at 1 m a pixel spans 1.9 mm, half the voxel
     crop_half_m: float = 0.5               # m; pass-through box around the gaze (original: +-0.5 m, anchors §1.6)
-    voxel_m: float = 0.004                 # m; original 2 mm; 4 mm keeps DBSCAN fast on a 640x480 cloud (library-facts §4)
+    cluster_half_m: float = 0.3            # m; objects are clustered within this of the gaze (x, y): table-top objects
+                                           # are under 60 cm across (our choice; halves DBSCAN's work, measured)
+    voxel_m: float = 0.005                 # m; original 2 mm; 5 mm keeps one body frame under 30 ms (library-facts §4;
+                                           # 4 vs 5 mm: same IoU, measured with gazeteach bench segmentation)
     plane_distance_m: float = 0.005        # m; RANSAC inlier distance (original: 0.005)
-    plane_iterations: int = 1000           # RANSAC iterations (original: 1000)
+    plane_iterations: int = 1000           # RANSAC iterations, at most (original: 1000)
+    plane_probability: float = 0.9999      # RANSAC stops early once a plane this certain is found (open3d's criterion)
     plane_max_tilt_deg: float = 30.0       # deg between the plane normal and "up" (HRI'22: 30 deg [seed L2826])
-    cluster_eps_m: float = 0.01            # m; DBSCAN eps = 2.5 voxels (original: 5 mm at 2 mm voxels)
-    cluster_min_points: int = 10           # DBSCAN min_points (voxels)
+    cluster_eps_m: float = 0.015           # m; DBSCAN eps = 3 voxels (original: 5 mm at 2 mm voxels); 12.5 mm cut a far
+                                           # mug's near wall from its inner wall at cloud_stride 2 (measured)
+    cluster_min_points: int = 5            # DBSCAN min_points (voxels); oblique sides of objects are sampled sparsely
+                                           # at cloud_stride 2, and 10 broke them into fragments (measured)
     min_cluster_voxels: int = 30           # smallest cluster that can be an object (our choice)
+    choose: str = "likelihood"             # likelihood (silhouette fit of all fixations, see segmentation.py) | vote
+    candidate_deg: float = 6.0             # deg; clusters a fixation ray passes this close to are candidates (our choice:
+                                           # offset_max + blur)
+    gaze_offset_sigma_deg: float = 1.5     # deg; prior std of the systematic gaze error (issue 2's default offset 1.5 deg;
+                                           # HoloLens 2 eye tracking is specified at ~1.5 deg)
+    gaze_offset_max_deg: float = 4.0       # deg; largest systematic error considered
+    gaze_blur_deg: float = 0.5             # deg; fixation scatter around the intended point (jitter 0.3 deg, averaged)
+    gaze_stray_fraction: float = 0.1       # fixations that are glances elsewhere (the sim person: 10 %)
+    gaze_raster_deg: float = 0.25          # deg; resolution of the eye's angular image
     association_deg: float = 4.0           # deg between a fixation ray and a cluster's nearest point for a vote.
                                            # Gaze error is angular: 1.5 deg offset + ~1 deg calibration (sim defaults);
                                            # HRI'23 used 2 cm around the hit point, the original code 14 cm
+    complete_hidden_side: bool = True      # mirror the footprint about the top's centre (one view sees the near side
+                                           # only; the truth here is the whole object's box, measured: bench segmentation)
+    top_band_m: float = 0.01               # m; the "top" of an object for that centre (our choice)
+    # Adjacent objects (the seed's main failure, HRI'22 [seed L3042]): the chosen cluster's footprint on the
+    # table is split first by colour (two chromaticity classes), then by a watershed on the footprint's distance
+    # transform (parts joined by a narrow neck are separate objects); the part the fixations vote for is kept.
+    split_adjacent: bool = True            # on by default (measured: gazeteach bench segmentation)
+    split_chroma_delta: float = 0.06       # rg-chromaticity distance between two colour classes that makes them two
+                                           # objects (our choice; grey vs a saturated colour differ by 0.1-0.3)
+    split_cell_m: float = 0.005            # m; footprint grid cell (= voxel size)
+    split_min_peak_m: float = 0.012        # m; a part must be at least this "thick" (inscribed radius) to stand alone;
+                                           # the thinnest sim objects (banana-like bars) are 2.8 cm wide
+    split_upper_m: float = 0.02            # m; second try on the footprint of what stands higher than this (a cone's
+                                           # base plate, 1 cm, joined it to a touching mug; measured)
+    split_saddle_ratio: float = 0.75       # parts whose neck is wider than this x the smaller part's inscribed radius
+                                           # are one object. Two tangent discs give ~0.55 on the 4 mm grid (the cusp
+                                           # closes up), a ring or a bent bar ~0.9 (measured in tests/test_segmentation)
 
 
 @dataclass
@@ -98,12 +136,14 @@ class TrainConfig:
     warm_epochs: int = 4                   # when a later object warm-starts from the previous model (our choice)
     warm_start: bool = True                # Train after object k starts from the model after object k-1
     batch_size: int = 4
-    lr: float = 0.01                       # SGD; the original used 0.0025 for batch 2 with pretrained features
+    lr: float = 0.02                       # SGD; the original used 0.0025 for batch 2 with pretrained features; from
+                                           # scratch 0.02 gave held-out AP50 0.58 vs 0.48 at 0.01 (default scenario, measured)
     momentum: float = 0.9                  # original
     weight_decay: float = 1e-4             # original
     warmup_iters: int = 50                 # linear warm-up (original: min(1000, len(loader)-1))
     lr_steps: tuple = (0.67, 0.9)          # fractions of the epochs (original milestones 16/22 of 26)
-    image_size: int = 224                  # px, longer side fed to the detector
+    image_size: int = 160                  # px, longer side fed to the detector (160: better held-out AP50 than 224
+                                           # on the 320x240 wrist frames and ~2x faster, measured)
     val_fraction: float = 0.15             # of each object's frames, evenly spaced, for best-epoch selection
     seed: int = 42                         # original
     score_threshold: float = 0.05

@@ -78,6 +78,27 @@ def detect_fixations(t: np.ndarray, direction: np.ndarray, valid: np.ndarray,
     return out
 
 
+def merge_fixations(ranges, t, dirs, max_gap_s: float, max_deg: float):
+    """Join consecutive fixations that are one fixation cut in two by a noisy sample: less than
+    ``max_gap_s`` apart in time and ``max_deg`` apart in mean direction (Tobii's I-VT filter merges
+    adjacent fixations the same way, defaults 75 ms and 0.5 deg; Olsen 2012)."""
+    out = []
+    for i0, i1 in ranges:
+        if out:
+            j0, j1 = out[-1]
+            a = _unit(np.nanmean(dirs[j0:j1], axis=0))
+            b = _unit(np.nanmean(dirs[i0:i1], axis=0))
+            if t[i0] - t[j1 - 1] <= max_gap_s and np.degrees(np.arccos(np.clip(a @ b, -1, 1))) <= max_deg:
+                out[-1] = (j0, i1)
+                continue
+        out.append((i0, i1))
+    return out
+
+
+def _unit(v):
+    return v / np.linalg.norm(v)
+
+
 def ray_cloud_hit(origin, direction, points: np.ndarray, tol: float):
     """First point of the cloud within ``tol`` of the ray (in front of the origin), or None.
 
@@ -152,10 +173,13 @@ def fixations_from_gaze(batch: GazeBatch, T_base_headset: np.ndarray, scene,
         return []
     origins, dirs = rays_to_base(batch, T_base_headset)
     fixes = []
-    for i0, i1 in detect_fixations(batch.t, batch.direction, batch.valid, cfg.idt_dispersion_deg, cfg.idt_min_duration_s):
-        d = dirs[i0:i1].mean(axis=0)
+    ranges = detect_fixations(batch.t, batch.direction, batch.valid, cfg.idt_dispersion_deg, cfg.idt_min_duration_s)
+    ranges = merge_fixations(ranges, batch.t, dirs, cfg.merge_gap_s, cfg.merge_deg)
+    for i0, i1 in ranges:
+        ok = np.all(np.isfinite(dirs[i0:i1]), axis=1)        # a merged fixation may span a lost sample
+        d = dirs[i0:i1][ok].mean(axis=0)
         d /= np.linalg.norm(d)
-        o = origins[i0:i1].mean(axis=0)
+        o = origins[i0:i1][ok].mean(axis=0)
         fixes.append(Fixation(float(batch.t[i0]), float(batch.t[i1 - 1]), o, d, None, i1 - i0))
     if fixes and scene is not None:
         O = np.array([f.origin for f in fixes])

@@ -1,7 +1,16 @@
 """Segment the looked-at object from the body camera's cloud (HRI'22 / HRI'23, with open3d).
 
 crop around the gaze -> voxel grid -> RANSAC plane whose normal is near "up" -> drop the table
--> DBSCAN clusters -> the cluster the fixations vote for -> boxes.
+-> DBSCAN clusters -> clusters near the fixation rays, split where touching objects merged
+(colour, then footprint neck) -> the part the fixations point at -> boxes.
+
+Choosing the part (``choose``): "likelihood" (default) scores every candidate part by how well
+it explains the whole set of fixations as seen from the person's eye: fixations fall on the
+part's silhouette, all shifted by one unknown systematic offset (eye-tracker offset plus
+calibration error, Gaussian prior), plus a few stray glances. It uses the spread of the
+fixations, not only where each one lands, so a person looking at an object just behind another
+is not mistaken for looking at the front one. "vote": each fixation votes for the part nearest
+its ray in angle (HRI'22's nearest-neighbour seed, made robust by voting).
 """
 from __future__ import annotations
 
@@ -13,7 +22,8 @@ from .types import ObjectEstimate
 
 
 class SegmentationError(Exception):
-    """``reason``: short code (empty_cloud, no_gaze_points, no_plane, gaze_on_table, no_objects);
+    """``reason``: short code (empty_cloud, no_gaze_points, gaze_off_table, no_plane, gaze_on_table,
+    no_objects);
     the message tells the person what happened and what to do."""
 
     def __init__(self, reason: str, message: str):
@@ -28,15 +38,22 @@ def _o3d():
 
 def segment_object(points: np.ndarray, fixations, cfg: SegmentConfig,
                    up=(0.0, 0.0, 1.0), T_base_cam: np.ndarray | None = None,
-                   intrinsics: Intrinsics | None = None) -> ObjectEstimate:
+                   intrinsics: Intrinsics | None = None, colors: np.ndarray | None = None) -> ObjectEstimate:
     """``points``: scene cloud (base_link); ``fixations``: Fixation objects (base_link rays and,
-    where the ray met the cloud, their 3D points). The crop is centred on the median 3D point;
-    each fixation votes for the cluster nearest to its ray in angle."""
+    where the ray met the scene, their 3D points); ``colors``: the points' RGB (uint8), used to
+    split touching objects. The crop is centred on the median of the fixations' 3D points."""
     o3d = _o3d()
     from scipy.spatial import cKDTree
 
     pts = np.asarray(points, float).reshape(-1, 3)
-    pts = pts[np.all(np.isfinite(pts), axis=1)]
+    finite = np.isfinite(pts[:, 0]) & np.isfinite(pts[:, 1]) & np.isfinite(pts[:, 2])
+    pts = pts[finite]
+    rgb = None
+    if colors is not None:
+        rgb = np.asarray(colors).reshape(-1, 3)
+        if len(rgb) != len(finite):
+            raise ValueError(f"{len(rgb)} colours for {len(finite)} points")
+        rgb = rgb[finite]
     if len(pts) < 100:
         raise SegmentationError("empty_cloud", f"the body camera's cloud has only {len(pts)} valid points; "
                                 "check the camera (is it covered, or the scene out of range?)")
@@ -44,35 +61,33 @@ def segment_object(points: np.ndarray, fixations, cfg: SegmentConfig,
     g = np.array([f.point for f in fixations if f.point is not None and np.all(np.isfinite(f.point))]).reshape(-1, 3)
     if len(g) == 0:
         raise SegmentationError("no_gaze_points", "none of your fixations landed on the scene; look at the object")
+    lo_ws, hi_ws = np.asarray(cfg.workspace_min, float), np.asarray(cfg.workspace_max, float)
+    g = g[np.all((g >= lo_ws) & (g <= hi_ws), axis=1)]
+    if len(g) == 0:
+        raise SegmentationError("gaze_off_table", "your gaze is not on the table in front of the robot; "
+                                "look at an object the robot can reach")
     up = np.asarray(up, float) / np.linalg.norm(up)
     center = np.median(g, axis=0)
     h = cfg.crop_half_m
-    crop = pts[np.all(np.abs(pts - center) <= h, axis=1)]
+    in_crop = ((np.abs(pts[:, 0] - center[0]) <= h) & (np.abs(pts[:, 1] - center[1]) <= h)
+               & (np.abs(pts[:, 2] - center[2]) <= h))   # per column: 15x faster than np.all(axis=1)
+    crop = pts[in_crop]
     if len(crop) < 100:
         raise SegmentationError("empty_cloud", "there is almost nothing in the camera's view where you look; "
                                 "look at an object on the table")
     pcd = o3d.geometry.PointCloud(o3d.utility.Vector3dVector(crop))
+    if rgb is not None:
+        pcd.colors = o3d.utility.Vector3dVector(rgb[in_crop].astype(float) / (255.0 if rgb.dtype == np.uint8 else 1.0))
     down = pcd.voxel_down_sample(cfg.voxel_m)
-    # RANSAC plane constrained to "up": open3d's segment_plane has no axis constraint, so a
-    # plane tilted more than plane_max_tilt_deg is taken out and the search repeated.
-    plane = None
-    rest = down
-    for _ in range(3):
-        if len(rest.points) < 50:
-            break
-        model, inl = rest.segment_plane(cfg.plane_distance_m, 3, cfg.plane_iterations)
-        n = np.asarray(model[:3]) / np.linalg.norm(model[:3])
-        if np.degrees(np.arccos(min(1.0, abs(float(n @ up))))) <= cfg.plane_max_tilt_deg:
-            plane = np.asarray(model, float) / np.linalg.norm(model[:3])
-            if plane[:3] @ up < 0:
-                plane = -plane
-            break
-        rest = rest.select_by_index(inl, invert=True)
-    if plane is None:
-        raise SegmentationError("no_plane", "no table surface was found around where you look")
+    plane = _support_plane(down, up, cfg)
     vox = np.asarray(down.points)
     height = vox @ plane[:3] + plane[3]
-    above = vox[height > cfg.plane_distance_m]
+    # objects are clustered near the gaze only; the wider crop is for the table plane
+    near_gaze = ((np.abs(vox[:, 0] - center[0]) <= cfg.cluster_half_m)
+                 & (np.abs(vox[:, 1] - center[1]) <= cfg.cluster_half_m))
+    is_above = (height > cfg.plane_distance_m) & near_gaze
+    above = vox[is_above]
+    above_rgb = np.asarray(down.colors)[is_above] if rgb is not None else None
     if len(above) < cfg.cluster_min_points:
         raise SegmentationError("gaze_on_table", "there is only the table where you look; look at the object")
     objs = o3d.geometry.PointCloud(o3d.utility.Vector3dVector(above))
@@ -82,18 +97,50 @@ def segment_object(points: np.ndarray, fixations, cfg: SegmentConfig,
     keep[keep] = sizes[labels[keep]] >= cfg.min_cluster_voxels
     if not keep.any():
         raise SegmentationError("no_objects", "no object stands out from the table where you look")
-    voted = vote_clusters(above[keep], labels[keep], fixations, cfg.association_deg)
-    if voted.size == 0:
+    above, labels = above[keep], labels[keep]
+    above_rgb = above_rgb[keep] if above_rgb is not None else None
+    # candidates: clusters some fixation ray passes within candidate_deg of
+    near = clusters_near_rays(above, labels, fixations, cfg.candidate_deg)
+    if near.size == 0:
         raise SegmentationError("gaze_on_table", "your gaze is on the table, not on an object; look at the object")
-    votes = np.bincount(voted, minlength=labels.max() + 1)
-    sizes_all = np.bincount(labels[labels >= 0], minlength=len(votes))
-    best = int(max(range(len(votes)), key=lambda k: (votes[k], sizes_all[k])))  # most votes, then largest
-    cluster = above[labels == best]
-    # full-resolution points of the cluster: cropped points near its voxels, above the plane
+    # split merged clusters into parts; part ids are global
+    part = np.full(len(above), -1)
+    n_parts, split_into = 0, {}
+    for k in near:
+        idx = np.flatnonzero(labels == k)
+        sub = np.zeros(len(idx), int)
+        if cfg.split_adjacent:
+            if above_rgb is not None:
+                sub = split_by_colour(above[idx], above_rgb[idx], cfg)
+            sub2 = np.zeros_like(sub)
+            for c in np.unique(sub):
+                m = sub == c
+                sub2[m] = split_footprint(above[idx][m], cfg) + sub2.max() + (1 if c > 0 else 0)
+            sub = np.unique(sub2, return_inverse=True)[1]
+        part[idx] = sub + n_parts
+        split_into[int(k)] = int(sub.max() + 1)
+        n_parts += int(sub.max() + 1)
+    cand = part >= 0
+    if cfg.choose == "likelihood":
+        occluders = above[~cand]
+        best, votes = choose_part(above[cand], part[cand], fixations, cfg, occluders)
+    elif cfg.choose == "vote":
+        voted = vote_clusters(above[cand], part[cand], fixations, cfg.association_deg)
+        if voted.size == 0:
+            raise SegmentationError("gaze_on_table", "your gaze is on the table, not on an object; look at the object")
+        counts = np.bincount(voted, minlength=n_parts)
+        sizes_p = np.bincount(part[cand], minlength=n_parts)
+        best = int(max(range(n_parts), key=lambda j: (counts[j], sizes_p[j])))   # most votes, then largest
+        votes = int(counts[best])
+    else:
+        raise ValueError(f"segment.choose must be 'likelihood' or 'vote', not {cfg.choose!r}")
+    cluster = above[part == best]
+    parts = split_into[int(labels[part == best][0])]
+    # full-resolution points of the part: cropped points near its voxels, above the plane
     full_h = crop @ plane[:3] + plane[3]
-    cand = crop[full_h > cfg.plane_distance_m]
-    d, _ = cKDTree(cluster).query(cand, distance_upper_bound=cfg.voxel_m * 1.5)
-    obj = cand[np.isfinite(d)]
+    cand_pts = crop[full_h > cfg.plane_distance_m]
+    d, _ = cKDTree(cluster).query(cand_pts, distance_upper_bound=cfg.voxel_m * 1.5)
+    obj = cand_pts[np.isfinite(d)]
     if len(obj) < len(cluster):
         obj = cluster
     lo, hi = obj.min(axis=0), obj.max(axis=0)
@@ -103,6 +150,8 @@ def segment_object(points: np.ndarray, fixations, cfg: SegmentConfig,
     table_z = float(-(plane[0] * c_xy[0] + plane[1] * c_xy[1] + plane[3]) / plane[2])
     lo = lo.copy()
     lo[2] = min(lo[2], table_z)
+    if cfg.complete_hidden_side:
+        lo, hi = complete_footprint(obj, lo, hi, cfg.top_band_m)
     obb_c, obb_e, yaw = _yaw_box(obj, lo[2], hi[2])
     box2d = None
     if T_base_cam is not None and intrinsics is not None:
@@ -111,7 +160,275 @@ def segment_object(points: np.ndarray, fixations, cfg: SegmentConfig,
         if len(uv):
             box2d = clip_box((uv[:, 0].min(), uv[:, 1].min(), uv[:, 0].max(), uv[:, 1].max()),
                              intrinsics.width, intrinsics.height)
-    return ObjectEstimate(obj, lo, hi, obb_c, obb_e, yaw, box2d, votes=int(votes[best]), table_z=table_z)
+    return ObjectEstimate(obj, lo, hi, obb_c, obb_e, yaw, box2d, votes=int(votes), table_z=table_z, parts=parts)
+
+
+def _support_plane(down, up, cfg: SegmentConfig) -> np.ndarray:
+    """RANSAC plane whose normal is within plane_max_tilt_deg of ``up`` (normal pointing up).
+    open3d's segment_plane has no axis constraint, so a tilted plane is taken out and the search
+    repeated (like PCL's SACMODEL_PERPENDICULAR_PLANE, HRI'22)."""
+    rest = down
+    for _ in range(3):
+        if len(rest.points) < 50:
+            break
+        model, inl = rest.segment_plane(cfg.plane_distance_m, 3, cfg.plane_iterations, cfg.plane_probability)
+        n = np.asarray(model[:3]) / np.linalg.norm(model[:3])
+        if np.degrees(np.arccos(min(1.0, abs(float(n @ up))))) <= cfg.plane_max_tilt_deg:
+            plane = np.asarray(model, float) / np.linalg.norm(model[:3])
+            return -plane if plane[:3] @ up < 0 else plane
+        rest = rest.select_by_index(inl, invert=True)
+    raise SegmentationError("no_plane", "no table surface was found around where you look")
+
+
+def split_by_colour(points: np.ndarray, rgb: np.ndarray, cfg: SegmentConfig) -> np.ndarray:
+    """Touching objects of different colours: two colour classes (OpenCV k-means on rg
+    chromaticity, which shading does not change), each split into spatially connected parts
+    (scipy connected components over the ``cluster_eps_m`` neighbour graph); parts smaller than
+    ``min_cluster_voxels`` (mixed voxels at the contact, highlights) join their nearest large
+    part. Returns a part label per point (all 0: one object)."""
+    import cv2
+    from scipy.sparse import coo_matrix
+    from scipy.sparse.csgraph import connected_components
+    from scipy.spatial import cKDTree
+
+    one = np.zeros(len(points), int)
+    if len(points) < 2 * cfg.min_cluster_voxels:
+        return one
+    s = rgb.sum(axis=1, keepdims=True)
+    chroma = (rgb / np.maximum(s, 1e-6))[:, :2].astype(np.float32)
+    cv2.setRNGSeed(0)
+    crit = (cv2.TERM_CRITERIA_EPS + cv2.TERM_CRITERIA_MAX_ITER, 30, 1e-4)
+    _, lbl, centres = cv2.kmeans(chroma, 2, None, crit, 3, cv2.KMEANS_PP_CENTERS)
+    if np.linalg.norm(centres[0] - centres[1]) < cfg.split_chroma_delta:
+        return one
+    lbl = lbl.ravel()
+    pairs = cKDTree(points).query_pairs(cfg.cluster_eps_m, output_type="ndarray")
+    pairs = pairs[lbl[pairs[:, 0]] == lbl[pairs[:, 1]]]
+    n = len(points)
+    graph = coo_matrix((np.ones(len(pairs)), (pairs[:, 0], pairs[:, 1])), shape=(n, n))
+    _, comp = connected_components(graph, directed=False)
+    big = np.bincount(comp)[comp] >= cfg.min_cluster_voxels
+    if len(np.unique(comp[big])) < 2:
+        return one
+    if not big.all():
+        _, j = cKDTree(points[big]).query(points[~big])
+        comp[~big] = comp[big][j]
+    return np.unique(comp, return_inverse=True)[1]
+
+
+def split_footprint(points: np.ndarray, cfg: SegmentConfig) -> np.ndarray:
+    """Touching objects that DBSCAN merged: split the cluster's footprint on the table where it
+    narrows (see _footprint_parts). Tried first on the cluster's part higher than
+    ``split_upper_m`` above the table, so a thin base plate joining two objects does not hide
+    the neck between them (the lower points then join the nearest upper part), then on the
+    whole cluster (for objects lower than that).
+    Returns a part label per point (all 0: one object)."""
+    from scipy.spatial import cKDTree
+
+    upper = points[:, 2] - points[:, 2].min() >= cfg.split_upper_m
+    if upper.sum() >= 2 * cfg.min_cluster_voxels and not upper.all():
+        lab_up = _footprint_parts(points[upper], cfg)
+        if lab_up.max() > 0:
+            _, j = cKDTree(points[upper][:, :2]).query(points[:, :2])
+            return lab_up[j]
+    return _footprint_parts(points, cfg)
+
+
+def _footprint_parts(points: np.ndarray, cfg: SegmentConfig) -> np.ndarray:
+    """Touching objects that DBSCAN merged: split the cluster's footprint on the table where it
+    narrows. Returns a part label per point (all 0: one object).
+
+    The footprint (points dropped onto the table, ``split_cell_m`` grid) gets its distance
+    transform (OpenCV); its local maxima at least ``split_min_peak_m`` thick are object
+    candidates. Two stay one object when the footprint still joins them where it is at least
+    ``split_saddle_ratio`` times the smaller one's inscribed radius thick, so a ring, a bent bar
+    or a mug with its handle is not cut up; cells then go to the nearest inscribed disc. Written
+    here because neither library merges basins by prominence (OpenCV's watershed floods by colour
+    differences, scipy's watershed_ift floods the whole footprint from one marker on a smooth
+    distance map, measured); the merge is a small union-find.
+    """
+    import cv2
+    from scipy import ndimage
+
+    one = np.zeros(len(points), int)
+    if len(points) < 2 * cfg.min_cluster_voxels:
+        return one
+    g = cfg.split_cell_m
+    lo = points[:, :2].min(axis=0) - 3 * g
+    ij = np.floor((points[:, :2] - lo) / g).astype(int)
+    nx, ny = ij.max(axis=0) + 4
+    occ = np.zeros((ny, nx), np.uint8)
+    occ[ij[:, 1], ij[:, 0]] = 1
+    occ = cv2.morphologyEx(occ, cv2.MORPH_CLOSE, np.ones((3, 3), np.uint8))
+    # a hollow object (a mug's rim, a bowl) stands on a solid footprint
+    occ = ndimage.binary_fill_holes(occ).astype(np.uint8)
+    dist = cv2.distanceTransform(occ, cv2.DIST_L2, 5) * g
+    k = 2 * max(1, int(round(cfg.split_min_peak_m / g))) + 1
+    peaks = (dist >= cv2.dilate(dist, np.ones((k, k), np.uint8)) - 1e-9) & (dist >= cfg.split_min_peak_m)
+    n, markers = cv2.connectedComponents(peaks.astype(np.uint8), connectivity=8)
+    if n - 1 < 2:
+        return one
+    # one representative per peak: its centre and inscribed radius
+    centre = np.array(ndimage.center_of_mass(peaks, markers, np.arange(1, n)))      # (row, col)
+    radius = np.array(ndimage.maximum(dist, markers, np.arange(1, n)))
+    m = n - 1
+    parent = list(range(m))
+
+    def find(a):
+        while parent[a] != a:
+            parent[a] = parent[parent[a]]
+            a = parent[a]
+        return a
+
+    # two peaks are one object when the footprint joins them above the neck level
+    # ratio * smaller radius ({dist >= level} connects them)
+    for i in range(m):
+        for j in range(i + 1, m):
+            level = cfg.split_saddle_ratio * min(radius[i], radius[j])
+            _, comp = cv2.connectedComponents((dist >= level).astype(np.uint8), connectivity=8)
+            (ri, ci), (rj, cj) = np.round(centre[i]).astype(int), np.round(centre[j]).astype(int)
+            if comp[ri, ci] == comp[rj, cj]:
+                parent[find(i)] = find(j)
+    group = np.array([find(i) for i in range(m)])
+    if len(set(group.tolist())) < 2:
+        return one
+    # each cell goes to the peak whose inscribed disc it is nearest to (|x - c| - r: an
+    # additively weighted Voronoi split, which puts the border of two touching discs at the contact)
+    rr, cc = np.nonzero(occ)
+    d = np.hypot(rr[:, None] - centre[None, :, 0], cc[:, None] - centre[None, :, 1]) * g - radius[None, :]
+    cell = np.zeros(occ.shape, int)
+    cell[rr, cc] = group[np.argmin(d, axis=1)]
+    return np.unique(cell[ij[:, 1], ij[:, 0]], return_inverse=True)[1]
+
+
+def _eye_frame(fixations):
+    """The person's eye (mean fixation origin) and an angular frame around the mean gaze."""
+    o = np.mean([f.origin for f in fixations], axis=0)
+    fwd = np.mean([f.direction for f in fixations], axis=0)
+    fwd /= np.linalg.norm(fwd)
+    right = np.cross(fwd, [0.0, 0.0, 1.0])
+    right = right / np.linalg.norm(right) if np.linalg.norm(right) > 1e-6 else np.array([0.0, 1.0, 0.0])
+    upv = np.cross(right, fwd)
+    return o, np.stack([right, upv, fwd])
+
+
+def _angles(R, v):
+    """(N, 3) vectors -> (N, 2) angles in degrees (right, up) around the frame's forward axis."""
+    c = v @ R.T
+    return np.degrees(np.stack([np.arctan2(c[:, 0], c[:, 2]), np.arctan2(c[:, 1], c[:, 2])], 1))
+
+
+def choose_part(points: np.ndarray, part: np.ndarray, fixations, cfg: SegmentConfig,
+                occluders: np.ndarray | None = None, detail: dict | None = None):
+    """The part that best explains the fixations as seen from the eye. Returns (part, fixations
+    that fell on it after the best offset).
+
+    Model: a fixation is a point drawn uniformly from the target's silhouette (convex hull of its
+    points and their footprint on the table, in the eye's angular image, nearer parts painted
+    over farther ones), blurred by ``gaze_blur_deg``, shifted by one offset o common to all
+    fixations with a Gaussian prior (``gaze_offset_sigma_deg``, up to ``gaze_offset_max_deg``);
+    a fraction ``gaze_stray_fraction`` are glances anywhere. The score of a part is the
+    likelihood of all fixations, summed over o (evaluated on the raster grid).
+    """
+    import cv2
+
+    o, R = _eye_frame(fixations)
+    fa = _angles(R, np.array([f.direction for f in fixations]))
+    res = cfg.gaze_raster_deg
+    margin = cfg.gaze_offset_max_deg + 3 * cfg.gaze_blur_deg + 1.0
+    a0 = fa.min(axis=0) - margin
+    size = np.ceil((fa.max(axis=0) + margin - a0) / res).astype(int) + 1
+    W, H = int(size[0]), int(size[1])
+    owner = np.full((H, W), -1, np.int32)
+    ids = np.unique(part)
+    # paint far to near: each part's silhouette is the hull of its points and their drop to the table
+    shapes = []
+    for j in ids:
+        p = points[part == j]
+        floor = p.copy()
+        floor[:, 2] = p[:, 2].min()
+        pp = np.concatenate([p, floor])
+        shapes.append((float(np.linalg.norm(p.mean(axis=0) - o)), int(j), pp))
+    if occluders is not None and len(occluders):
+        shapes.append((float(np.linalg.norm(occluders.mean(axis=0) - o)), -2, None))
+    for dist, j, pp in sorted(shapes, key=lambda t: -t[0]):
+        if pp is None:
+            continue
+        uv = (_angles(R, pp - o) - a0) / res
+        hull = cv2.convexHull(np.round(uv).astype(np.int32).reshape(-1, 1, 2))
+        cv2.fillConvexPoly(owner, hull, int(j))
+    if occluders is not None and len(occluders):
+        # other objects' points in front of a candidate's silhouette hide it there
+        uv = np.round((_angles(R, occluders - o) - a0) / res).astype(int)
+        ok = (uv[:, 0] >= 0) & (uv[:, 0] < W) & (uv[:, 1] >= 0) & (uv[:, 1] < H)
+        uv, d_occ = uv[ok], np.linalg.norm(occluders[ok] - o, axis=1)
+        part_dist = np.full(int(ids.max()) + 1, -np.inf)
+        for dd, j, _ in shapes:
+            if j >= 0:
+                part_dist[j] = dd
+        j = owner[uv[:, 1], uv[:, 0]]
+        hide = (j >= 0) & (d_occ < part_dist[np.clip(j, 0, None)])
+        owner[uv[hide, 1], uv[hide, 0]] = -2
+    fcell = (fa - a0) / res
+    kmax = int(np.ceil(cfg.gaze_offset_max_deg / res))
+    sh = np.arange(-kmax, kmax + 1)
+    SX, SY = np.meshgrid(sh, sh)
+    r2 = (SX ** 2 + SY ** 2) * res * res
+    inside = r2 <= cfg.gaze_offset_max_deg ** 2
+    SX, SY, r2 = SX[inside], SY[inside], r2[inside]
+    log_prior = -0.5 * r2 / cfg.gaze_offset_sigma_deg ** 2
+    log_prior -= np.log(np.exp(log_prior).sum())
+    stray = cfg.gaze_stray_fraction / float(W * H)
+    sigma = cfg.gaze_blur_deg / res
+    best, best_score, best_on = None, -np.inf, 0
+    for j in ids:
+        mask = (owner == j).astype(np.float32)
+        area = mask.sum()
+        if area == 0:
+            continue
+        dens = cv2.GaussianBlur(mask, (0, 0), sigma) / area
+        # intended cell = fixation cell - offset
+        u = np.round(fcell[:, 0][:, None] - SX[None, :]).astype(int)
+        v = np.round(fcell[:, 1][:, None] - SY[None, :]).astype(int)
+        ok = (u >= 0) & (u < W) & (v >= 0) & (v < H)
+        d = np.where(ok, dens[np.clip(v, 0, H - 1), np.clip(u, 0, W - 1)], 0.0)
+        ll = np.log((1 - cfg.gaze_stray_fraction) * d + stray)      # (fixations, offsets)
+        tot = ll.sum(axis=0) + log_prior
+        m = tot.max()
+        score = m + np.log(np.exp(tot - m).sum())
+        if detail is not None:
+            k = int(np.argmax(tot))
+            detail[int(j)] = {"log_likelihood": float(score), "area_deg2": float(area * res * res),
+                              "offset_deg": (float(SX[k] * res), float(SY[k] * res))}
+        if score > best_score:
+            k = int(np.argmax(tot))
+            best, best_score, best_on = int(j), score, int((d[:, k] * area > 0.5 / (2 * np.pi * sigma ** 2)).sum())
+    if best is None:
+        raise SegmentationError("gaze_on_table", "your gaze is on the table, not on an object; look at the object")
+    return best, best_on
+
+
+def complete_footprint(points: np.ndarray, lo: np.ndarray, hi: np.ndarray, top_band_m: float):
+    """One camera sees only the near side of an object, so the AABB of its points is short on the
+    far side. Household objects are mostly symmetric about a vertical axis, and their top is seen
+    from above: the footprint is mirrored about the centre of the top band (the points within
+    ``top_band_m`` of the highest one), growing the box, never shrinking it."""
+    top = points[points[:, 2] >= hi[2] - top_band_m]
+    c = (top[:, :2].min(axis=0) + top[:, :2].max(axis=0)) / 2
+    lo, hi = lo.copy(), hi.copy()
+    lo[:2] = np.minimum(lo[:2], 2 * c - hi[:2])
+    hi[:2] = np.maximum(hi[:2], 2 * c - lo[:2])
+    return lo, hi
+
+
+def clusters_near_rays(points: np.ndarray, labels: np.ndarray, fixations, max_angle_deg: float) -> np.ndarray:
+    """Labels of every cluster with a point within ``max_angle_deg`` of some fixation ray."""
+    cos_thr = np.cos(np.radians(max_angle_deg))
+    hit = np.zeros(len(points), bool)
+    for f in fixations:
+        v = points - f.origin
+        hit |= (v @ f.direction) >= cos_thr * np.linalg.norm(v, axis=1)
+    return np.unique(labels[hit])
 
 
 def vote_clusters(points: np.ndarray, labels: np.ndarray, fixations, max_angle_deg: float) -> np.ndarray:

@@ -26,6 +26,20 @@ class RGBDFrame:
         pts, _ = backproject(self.depth, self.intrinsics, mask)
         return transform_points(self.T_base_cam, pts)
 
+    def colored_cloud(self, mask: np.ndarray | None = None, stride: int = 1):
+        """The frame's points in base_link (N, 3) and their RGB (N, 3) uint8; ``stride`` keeps
+        every stride-th pixel in both directions (sliced before back-projection: cheap)."""
+        s = max(1, int(stride))
+        depth = self.depth[::s, ::s]
+        valid = np.isfinite(depth) & (depth > 0)
+        if mask is not None:
+            valid &= mask[::s, ::s]
+        rows, cols = np.nonzero(valid)
+        z = depth[rows, cols].astype(np.float64)
+        K = self.intrinsics
+        pts = np.stack([(cols * s + 0.5 - K.cx) * z / K.fx, (rows * s + 0.5 - K.cy) * z / K.fy, z], axis=1)
+        return transform_points(self.T_base_cam, pts), self.rgb[rows * s, cols * s]
+
 
 @dataclass
 class GazeBatch:
@@ -87,6 +101,7 @@ class ObjectEstimate:
     box2d: tuple | None         # projection into the body camera, (x0, y0, x1, y1)
     votes: int = 0
     table_z: float = 0.0
+    parts: int = 1              # footprint parts the chosen cluster had (> 1: touching objects were split)
 
     @property
     def center(self) -> np.ndarray:
@@ -100,7 +115,7 @@ class ObjectEstimate:
         return {"aabb_min": self.aabb_min.tolist(), "aabb_max": self.aabb_max.tolist(),
                 "obb_center": self.obb_center.tolist(), "obb_extent": self.obb_extent.tolist(),
                 "obb_yaw": float(self.obb_yaw), "box2d": list(self.box2d) if self.box2d else None,
-                "votes": int(self.votes), "n_points": int(len(self.points)), "table_z": float(self.table_z)}
+                "votes": int(self.votes), "parts": int(self.parts), "n_points": int(len(self.points)), "table_z": float(self.table_z)}
 
 
 @dataclass

@@ -134,6 +134,9 @@ def mesh_cache_dir() -> str:
 
 def write_obj(mesh: Mesh) -> str:
     """Write (once) and return the path of an OBJ file holding the mesh, with normals."""
+    if not np.all(np.isfinite(mesh.vertices)):
+        # pybullet crashes (segfault) on a mesh with NaN vertices; fail here, in Python
+        raise ValueError("mesh has non-finite vertices; the object generator produced NaN")
     v = np.round(mesh.vertices, 6)
     key = hashlib.sha1(v.tobytes() + mesh.faces.astype(np.int64).tobytes()).hexdigest()[:16]
     path = os.path.join(mesh_cache_dir(), f"{key}.obj")

@@ -140,7 +140,7 @@ def _vase(i, rng):
     u = _spread(i, rng)
     r = _lerp(0.035, 0.055, u); h = _lerp(0.14, 0.22, rng.uniform()); belly = _lerp(1.1, 1.5, rng.uniform())
     z = np.linspace(0, h, 12)
-    rad = r * (0.7 + (belly - 0.7) * np.sin(np.pi * z / h) ** 1.5) * (1 - 0.35 * (z / h) ** 3)
+    rad = r * (0.7 + (belly - 0.7) * np.clip(np.sin(np.pi * z / h), 0, None) ** 1.5) * (1 - 0.35 * (z / h) ** 3)
     prof = [(0, 0)] + list(zip(rad, z)) + [(0, h)]
     m = lathe(prof, 28)
     pal = [(0.3, 0.5, 0.8), (0.7, 0.3, 0.2), (0.9, 0.85, 0.7), (0.2, 0.5, 0.3), (0.6, 0.2, 0.6), (0.15, 0.15, 0.15)]

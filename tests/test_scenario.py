@@ -43,3 +43,16 @@ def test_bad_scenarios_say_what_is_wrong(change, fragment):
 def test_not_a_mapping():
     with pytest.raises(ScenarioError, match="mapping"):
         parse_scenario(["objects"])
+
+
+def test_every_object_instance_is_a_finite_mesh_of_its_own():
+    import numpy as np
+    from sim.objects import FAMILIES, INSTANCES_PER_CLASS, make_object
+    for cls in FAMILIES:
+        sizes = []
+        for i in range(INSTANCES_PER_CLASS):
+            m = make_object(cls, i)
+            assert all(np.isfinite(x.vertices).all() for x in m.visual + m.collision), (cls, i)
+            lo, hi = m.local_aabb
+            sizes.append(tuple(np.round(hi - lo, 4)))
+        assert len(set(sizes)) == INSTANCES_PER_CLASS, cls     # instances differ in size

@@ -76,3 +76,70 @@ def test_gaze_on_the_table_or_nowhere():
     with pytest.raises(SegmentationError) as e:
         segment_object(pts, [], SegmentConfig())
     assert e.value.reason == "no_gaze_points"
+
+
+def _cylinder(cx, cy, r, h, step=0.004):
+    th = np.arange(0, 2 * np.pi, step / r)
+    zs = np.arange(0, h + 1e-9, step)
+    T, Z = np.meshgrid(th, zs)
+    side = np.stack([cx + r * np.cos(T.ravel()), cy + r * np.sin(T.ravel()), Z.ravel()], 1)
+    X, Y = np.meshgrid(np.arange(cx - r, cx + r, step), np.arange(cy - r, cy + r, step))
+    inside = (X - cx) ** 2 + (Y - cy) ** 2 <= r * r
+    top = np.stack([X[inside], Y[inside], np.full(inside.sum(), h)], 1)
+    return np.concatenate([side, top])
+
+
+def _touching_scene():
+    """A red box and a blue cylinder (r 4 cm) whose side touches the box's +y face: as wide as
+    the box, so the footprint has no neck; only the colour tells them apart."""
+    X, Y = np.meshgrid(np.arange(0.2, 1.0, 0.003), np.arange(-0.4, 0.4, 0.003))
+    table = np.stack([X.ravel(), Y.ravel(), np.zeros(X.size)], 1)
+    box_lo, box_hi = np.array([0.45, 0.05, 0.0]), np.array([0.53, 0.13, 0.10])
+    box = _box(box_lo, box_hi)
+    cyl = _cylinder(0.49, 0.13 + 0.04 + 0.002, 0.04, 0.07)
+    rgb = np.concatenate([np.tile([180, 150, 110], (len(table), 1)), np.tile([200, 30, 30], (len(box), 1)),
+                          np.tile([30, 60, 200], (len(cyl), 1))]).astype(np.uint8)
+    return np.concatenate([table, box, cyl]), rgb, (box_lo, box_hi)
+
+
+def test_touching_objects_of_two_colours_are_split_and_the_looked_at_one_kept():
+    pts, rgb, (lo, hi) = _touching_scene()
+    for choose in ("likelihood", "vote"):
+        cfg = SegmentConfig(choose=choose)
+        merged = segment_object(pts, _fix([0.49, 0.09, 0.1]), SegmentConfig(choose=choose, split_adjacent=False),
+                                colors=rgb)
+        assert merged.aabb_max[1] > 0.2          # without the split, DBSCAN merges the two
+        est = segment_object(pts, _fix([0.49, 0.09, 0.1]), cfg, colors=rgb)
+        assert est.parts == 2
+        assert np.allclose(est.aabb_min, lo, atol=0.012) and np.allclose(est.aabb_max, hi, atol=0.012)
+        cyl = segment_object(pts, _fix([0.49, 0.172, 0.07]), cfg, colors=rgb)
+        assert cyl.aabb_min[1] > 0.12 and cyl.aabb_max[1] < 0.22 and cyl.extent[2] < 0.08
+
+
+def test_touching_objects_of_one_colour_are_split_at_the_neck():
+    X, Y = np.meshgrid(np.arange(0.2, 1.0, 0.003), np.arange(-0.4, 0.4, 0.003))
+    table = np.stack([X.ravel(), Y.ravel(), np.zeros(X.size)], 1)
+    a = _cylinder(0.50, 0.00, 0.04, 0.08)
+    b = _cylinder(0.50, 0.082, 0.035, 0.06)       # 2 mm gap: one DBSCAN cluster
+    pts = np.concatenate([table, a, b])
+    merged = segment_object(pts, _fix([0.50, 0.08, 0.06]), SegmentConfig(split_adjacent=False))
+    assert merged.extent[1] > 0.14
+    est = segment_object(pts, _fix([0.50, 0.08, 0.06]), SegmentConfig())
+    assert est.parts == 2 and est.aabb_min[1] > 0.035 and est.extent[2] < 0.07
+
+
+def test_a_ring_or_a_bar_is_not_cut_up():
+    X, Y = np.meshgrid(np.arange(0.2, 1.0, 0.003), np.arange(-0.4, 0.4, 0.003))
+    table = np.stack([X.ravel(), Y.ravel(), np.zeros(X.size)], 1)
+    th = np.linspace(0, 2 * np.pi, 400)
+    ring = []
+    for rr in np.arange(0.035, 0.065, 0.004):      # a flat ring 3 cm wide, 3 cm high
+        for z in np.arange(0.0, 0.03, 0.004):
+            ring.append(np.stack([0.6 + rr * np.cos(th), rr * np.sin(th), np.full_like(th, z)], 1))
+    ring = np.concatenate(ring)
+    bar = _box([0.40, -0.30, 0.0], [0.60, -0.27, 0.03])
+    pts = np.concatenate([table, ring, bar])
+    est = segment_object(pts, _fix([0.6, 0.05, 0.03]), SegmentConfig())
+    assert est.parts == 1 and est.extent[0] > 0.12 and est.extent[1] > 0.12
+    est = segment_object(pts, _fix([0.45, -0.285, 0.03]), SegmentConfig())
+    assert est.parts == 1 and est.extent[0] > 0.19

@@ -50,16 +50,20 @@ def label_iou_for(obj_dir: str, gt_name: str, min_gt_pixels: int = 50):
 class ProgressLine:
     """One status line: sim time, object, the running leaf and its feedback."""
 
-    def __init__(self, stream=sys.stderr, every_s: float = 0.5):
-        self.stream, self.every, self._last = stream, every_s, 0.0
+    def __init__(self, stream=sys.stderr, every_s: float = 0.5, log_every_s: float = 5.0):
+        self.stream, self._last, self._leaf = stream, 0.0, None
         self.tty = stream.isatty()
+        # a terminal line is redrawn in place; a log (not a terminal) gets a line when the
+        # phase changes and otherwise every log_every_s
+        self.every = every_s if self.tty else log_every_s
 
     def __call__(self, loop: TickLoop):
         now = time.monotonic()
-        if now - self._last < self.every:
-            return
-        self._last = now
         tip = loop.tree.tip()
+        leaf = tip.name if tip else None
+        if now - self._last < self.every and (self.tty or leaf == self._leaf):
+            return
+        self._last, self._leaf = now, leaf
         line = f"[sim {loop.backend.clock.now():7.1f} s] {tip.name if tip else '-'}: {tip.feedback_message if tip else ''}"
         line = line[:110]
         self.stream.write(("\r" + line.ljust(110)) if self.tty else line + "\n")

@@ -1,0 +1,320 @@
+"""``gazeteach bench segmentation``: gaze -> 3D segmentation on random sim scenes, against the truth.
+
+Each scene: 3-6 procedural objects (and sometimes a pybullet_data distractor) at random places on
+the table, in about 40 % of scenes a neighbour pushed against the target until they touch; a
+simulated person with gaze offset, jitter and calibration error drawn from the ranges below looks
+at the target for one gaze window. The pipeline is the one the tree runs (fixations -> ray cast
+on the body camera's depth mesh -> segment_object); the truth is the target's model AABB (3D)
+and the box of its rendered instance mask (2D). Latency is one 640x480 body frame from depth
+image to box (cloud, crop, voxel, plane, clusters, split, choice, boxes), wall-clock, after one
+warm-up scene. Two ablations run on the same input in the same process: without the
+adjacent-object split, and with per-fixation votes instead of the silhouette likelihood.
+"""
+from __future__ import annotations
+
+import time
+from dataclasses import dataclass, replace
+
+import numpy as np
+
+from gazeteach.config import SessionConfig
+from gazeteach.gaze import DepthMeshScene, fixations_from_gaze
+from gazeteach.geometry import aabb_iou, box_iou, invert, mask_box, project, transform_points
+from gazeteach.storage import atomic_write_json
+from gazeteach.segmentation import SegmentationError, segment_object
+from gazeteach.types import GazeBatch, RGBDFrame
+
+from .objects import FAMILIES, INSTANCES_PER_CLASS, make_object
+from .person import PersonConfig, SimPerson, TeachItem
+from .world import SimWorld
+
+# Sampled ranges (uniform). Offset and jitter: around the issue's defaults (1.5 deg, 0.3 deg);
+# HoloLens 2 eye tracking is specified at ~1.5 deg. Calibration: HRI'22 measured 2-4.5 mm and
+# 1.6-1.9 deg medians for its marker calibration [seed L2963]; we draw up to those.
+OFFSET_DEG = (0.5, 2.0)
+JITTER_DEG = (0.2, 0.5)
+CALIB_ERR_M = (0.0, 0.005)
+CALIB_ERR_DEG = (0.0, 1.5)
+HEAD_X, HEAD_Y, HEAD_Z = (1.25, 1.45), (-0.3, 0.3), (0.7, 0.9)
+# Placement: the body camera's view of the table that the arm also reaches (m, base_link).
+AREA_X, AREA_Y = (0.35, 0.78), (-0.38, 0.38)
+TOUCHING_FRACTION = 0.4        # of scenes with a neighbour against the target
+TOUCH_GAP_M = (0.0, 0.004)     # closest-point gap of "touching" neighbours (below DBSCAN's 1 cm eps)
+DISTRACTOR_FRACTION = 0.3
+
+
+@dataclass
+class SceneResult:
+    scene: int
+    target_class: str
+    n_objects: int
+    adjacent: bool
+    iou3d: float
+    iou2d: float
+    iou3d_nosplit: float
+    latency_ms: float
+    iou3d_vote: float = 0.0
+    reason: str = ""
+    gaze_on_target: float = float("nan")   # fraction of fixation hits on the target's body-camera mask
+
+
+def _radius(model) -> float:
+    return float(np.linalg.norm(model.points[:, :2], axis=1).max())
+
+
+def _place(rng, placed, r, tries=200):
+    for _ in range(tries):
+        xy = np.array([rng.uniform(*AREA_X), rng.uniform(*AREA_Y)])
+        if all(np.linalg.norm(xy - q) >= r + rq + 0.03 for q, rq in placed):
+            return xy
+    return None
+
+
+def _push_to_contact(world: SimWorld, mover: str, anchor: str, direction, gap: float):
+    """Slide ``mover`` along ``direction`` towards ``anchor`` until their closest gap is ``gap``."""
+    p, c = world.p, world.cid
+    a, b = world.objects[mover].uid, world.objects[anchor].uid
+    pos, orn = p.getBasePositionAndOrientation(a, physicsClientId=c)
+    pos = np.array(pos)
+    d = np.append(np.asarray(direction, float), 0.0)
+
+    def gap_at(s):
+        p.resetBasePositionAndOrientation(a, (pos + s * d).tolist(), orn, physicsClientId=c)
+        pts = p.getClosestPoints(a, b, 1.0, physicsClientId=c)
+        return min(q[8] for q in pts) if pts else 1.0
+
+    lo, hi = 0.0, float(gap_at(0.0))
+    if hi <= gap:
+        return gap_at(0.0)
+    for _ in range(30):                  # bisection on the slide distance
+        mid = (lo + hi) / 2
+        if gap_at(mid) > gap:
+            lo = mid
+        else:
+            hi = mid
+    return gap_at(lo)
+
+
+def build_scene(rng, index: int):
+    """A world with 3-6 objects; returns (world, target name, adjacent flag)."""
+    world = SimWorld()
+    n = int(rng.integers(3, 7))
+    classes = list(FAMILIES)
+    placed, names = [], []
+    adjacent = rng.uniform() < TOUCHING_FRACTION
+    for k in range(n):
+        cls = classes[int(rng.integers(len(classes)))]
+        inst = int(rng.integers(INSTANCES_PER_CLASS))
+        r = _radius(make_object(cls, inst))
+        xy = _place(rng, placed, r)
+        if xy is None:
+            continue
+        name = f"{cls}_{k}"
+        world.add_object(name, cls, inst, xy, float(rng.uniform(-np.pi, np.pi)))
+        placed.append((xy, r))
+        names.append(name)
+    target = names[0]
+    touched = False
+    if adjacent and len(names) > 1:
+        # the neighbour comes from a random side, slid against the target
+        t_xy = placed[0][0]
+        ang = rng.uniform(0, 2 * np.pi)
+        other = names[1]
+        r_o = placed[1][1]
+        start = t_xy + (placed[0][1] + r_o + 0.05) * np.array([np.cos(ang), np.sin(ang)])
+        p, c = world.p, world.cid
+        uid = world.objects[other].uid
+        _, orn = p.getBasePositionAndOrientation(uid, physicsClientId=c)
+        p.resetBasePositionAndOrientation(uid, [start[0], start[1], 0.001], orn, physicsClientId=c)
+        g = _push_to_contact(world, other, target, -np.array([np.cos(ang), np.sin(ang)]),
+                             float(rng.uniform(*TOUCH_GAP_M)))
+        touched = g < 0.01
+        # the neighbour may now overlap a third object; move those out of the way
+        o_xy = np.array(p.getBasePositionAndOrientation(uid, physicsClientId=c)[0][:2])
+        for k in range(2, len(names)):
+            if np.linalg.norm(placed[k][0] - o_xy) < placed[k][1] + r_o + 0.02:
+                world.p.removeBody(world.objects[names[k]].uid, physicsClientId=c)
+                del world.objects[names[k]]
+    if rng.uniform() < DISTRACTOR_FRACTION:
+        from .objects import DISTRACTORS
+        kind = sorted(DISTRACTORS)[int(rng.integers(len(DISTRACTORS)))]
+        occupied = [(np.array(world.p.getBasePositionAndOrientation(o.uid, physicsClientId=world.cid)[0][:2]), 0.1)
+                    for o in world.objects.values()]
+        xy = _place(rng, occupied, 0.06)
+        if xy is not None:
+            world.add_distractor("distractor", kind, xy, float(rng.uniform(-np.pi, np.pi)))
+    return world, target, touched
+
+
+def _body_frame(world: SimWorld) -> tuple[RGBDFrame, np.ndarray]:
+    spec = world.cfg.body_camera
+    rgb, depth, seg = world.render(world.T_base_body, spec)
+    return RGBDFrame(rgb, depth, spec.intrinsics, world.T_base_body, 0.0, "body_camera_optical"), seg
+
+
+def gaze_fixations(world, target, rng, cfg: SessionConfig, seed: int):
+    """One gaze window of the simulated person (extended by 1 s steps, as Track Gaze does,
+    until min_fixations land on the scene or the timeout)."""
+    pcfg = PersonConfig(offset_deg=float(rng.uniform(*OFFSET_DEG)), jitter_deg=float(rng.uniform(*JITTER_DEG)),
+                        calibration_error_m=float(rng.uniform(*CALIB_ERR_M)),
+                        calibration_error_deg=float(rng.uniform(*CALIB_ERR_DEG)),
+                        head_position=(float(rng.uniform(*HEAD_X)), float(rng.uniform(*HEAD_Y)),
+                                       float(rng.uniform(*HEAD_Z))),
+                        calibration_delay_s=0.0)
+    person = SimPerson(world, pcfg, [TeachItem(target, [target])], seed=seed)
+    person.begin_object(0)
+    frame, seg = _body_frame(world)
+    scene = DepthMeshScene(frame)
+    T_est, _ = person.calibration(0.0)
+    batches, t, window = [], 0.0, cfg.gaze.window_s
+    fixes = []
+    while t < cfg.gaze.timeout_s:
+        batches.append(person.gaze(t, t + window))
+        t += window
+        fixes = fixations_from_gaze(GazeBatch.concat(batches), T_est, scene, cfg.gaze)
+        if sum(f.point is not None for f in fixes) >= cfg.gaze.min_fixations:
+            break
+        window = 1.0
+    return frame, seg, fixes
+
+
+def _hits_on(frame, seg, uid, fixes) -> float:
+    """Which share of the fixations' scene points lie on the target (its rendered mask, 2 px slack):
+    tells a segmentation miss from gaze that landed on a neighbour."""
+    import cv2
+    pts = np.array([f.point for f in fixes if f.point is not None]).reshape(-1, 3)
+    if not len(pts):
+        return 0.0
+    uv, z = project(transform_points(invert(frame.T_base_cam), pts), frame.intrinsics)
+    mask = cv2.dilate((seg == uid).astype(np.uint8), np.ones((5, 5), np.uint8)) > 0
+    h, w = mask.shape
+    c = np.clip(uv.astype(int), 0, [w - 1, h - 1])
+    return float(np.mean(mask[c[:, 1], c[:, 0]] & (z > 0)))
+
+
+def run_scene(index: int, seed: int, cfg: SessionConfig) -> SceneResult:
+    rng = np.random.default_rng([seed, index])
+    world, target, adjacent = build_scene(rng, index)
+    try:
+        frame, seg, fixes = gaze_fixations(world, target, rng, cfg, seed * 1000 + index)
+        uid = world.objects[target].uid
+        gt_lo, gt_hi = world.object_aabb(target)
+        gt_2d = mask_box(seg == uid)
+        on_target = _hits_on(frame, seg, uid, fixes)
+        n_obj = len(world.objects)
+        cls = world.objects[target].class_name
+    finally:
+        world.close()
+    res = SceneResult(index, cls, n_obj, adjacent, 0.0, 0.0, 0.0, float("nan"), gaze_on_target=on_target)
+    # the configured pipeline, and two ablations on the same input: without the adjacent-object
+    # split, and with per-fixation votes instead of the silhouette likelihood
+    for variant in ("main", "nosplit", "vote"):
+        scfg = cfg.segment
+        if variant == "nosplit":
+            scfg = replace(scfg, split_adjacent=False)
+        elif variant == "vote":
+            scfg = replace(scfg, choose="vote")
+        t0 = time.perf_counter()
+        try:
+            pts, rgb = frame.colored_cloud(stride=scfg.cloud_stride)
+            est = segment_object(pts, fixes, scfg, T_base_cam=frame.T_base_cam,
+                                 intrinsics=frame.intrinsics, colors=rgb)
+        except SegmentationError as e:
+            if variant == "main":
+                res.reason = e.reason
+            continue
+        finally:
+            dt = (time.perf_counter() - t0) * 1000
+        iou3 = aabb_iou(est.aabb_min, est.aabb_max, gt_lo, gt_hi)
+        if variant == "main":
+            res.iou3d, res.iou2d, res.latency_ms = iou3, box_iou(est.box2d, gt_2d), dt
+        elif variant == "nosplit":
+            res.iou3d_nosplit = iou3
+        else:
+            res.iou3d_vote = iou3
+    return res
+
+
+def _mean(xs):
+    return float(np.mean(xs)) if len(xs) else float("nan")
+
+
+def summarise(results: list[SceneResult]) -> dict:
+    i3 = np.array([r.iou3d for r in results])
+    lat = np.array([r.latency_ms for r in results if np.isfinite(r.latency_ms)])
+    adj = [r for r in results if r.adjacent]
+    return {
+        "scenes": len(results),
+        "iou3d_mean": _mean(i3),
+        "recall3d_at_0_5": float(np.mean(i3 >= 0.5)) if len(i3) else float("nan"),
+        "iou2d_mean": _mean([r.iou2d for r in results]),
+        "latency_ms_p50": float(np.percentile(lat, 50)) if len(lat) else float("nan"),
+        "latency_ms_p95": float(np.percentile(lat, 95)) if len(lat) else float("nan"),
+        "adjacent_iou3d_mean": _mean([r.iou3d for r in adj]),
+        # the same scenes without the adjacent-object split (measured in the same run)
+        "adjacent_scenes": len(adj),
+        "adjacent_iou3d_mean_nosplit": _mean([r.iou3d_nosplit for r in adj]),
+        "separate_iou3d_mean": _mean([r.iou3d for r in results if not r.adjacent]),
+        "separate_iou3d_mean_nosplit": _mean([r.iou3d_nosplit for r in results if not r.adjacent]),
+        "iou3d_mean_vote": _mean([r.iou3d_vote for r in results]),
+        "recall3d_at_0_5_vote": float(np.mean([r.iou3d_vote >= 0.5 for r in results])) if results else float("nan"),
+        "failures": sum(1 for r in results if r.reason),
+        # scenes where most fixation hits fell on another object (the gaze itself pointed elsewhere)
+        "gaze_mostly_off_target": sum(1 for r in results if r.gaze_on_target < 0.5),
+    }
+
+
+TARGETS = {"iou3d_mean": (">=", 0.80), "recall3d_at_0_5": (">=", 0.98), "iou2d_mean": (">=", 0.85),
+           "latency_ms_p50": ("<=", 30.0)}
+SEED_FIGURES = {"iou3d_mean": 0.69, "iou2d_mean": 0.81, "recall3d_at_0_5": 1.0}   # HRI'22 [seed L3004-L3030]
+
+
+def table(metrics: dict, results: list[SceneResult]) -> str:
+    lines = [f"{'metric':28s} {'value':>9s}  {'target':>9s}  {'seed (HRI22)':>12s}"]
+    for k, v in metrics.items():
+        tgt = TARGETS.get(k)
+        t = f"{tgt[0]}{tgt[1]:g}" if tgt else ""
+        ok = ""
+        if tgt:
+            ok = " ok" if (v >= tgt[1] if tgt[0] == ">=" else v <= tgt[1]) else " MISSED"
+        s = SEED_FIGURES.get(k)
+        lines.append(f"{k:28s} {v:9.3f}  {t:>9s}  {'' if s is None else f'{s:12.2f}'}{ok}")
+    by_cls: dict[str, list] = {}
+    for r in results:
+        by_cls.setdefault(r.target_class, []).append(r.iou3d)
+    lines.append("per target class (3D IoU): " + ", ".join(f"{c} {np.mean(v):.2f} (n={len(v)})"
+                                                       for c, v in sorted(by_cls.items())))
+    fails = [f"scene {r.scene} {r.target_class}: {r.reason}" for r in results if r.reason]
+    if fails:
+        lines.append("failed: " + "; ".join(fails))
+    return "\n".join(lines)
+
+
+def run_bench(quick: bool = False, seed: int = 0, scenes: int | None = None, cfg: SessionConfig | None = None,
+              progress=print) -> dict:
+    cfg = cfg or SessionConfig()
+    n = scenes or (12 if quick else 60)
+    results = []
+    t0 = time.perf_counter()
+    run_scene(0, seed, cfg)      # warm-up, not counted: open3d's first calls cost ~0.4 s once per process
+    for i in range(n):
+        r = run_scene(i, seed, cfg)
+        results.append(r)
+        if progress:
+            progress(f"[{i + 1}/{n}] {r.target_class:7s} objects={r.n_objects} adjacent={int(r.adjacent)} "
+                     f"iou3d={r.iou3d:.2f} (no split {r.iou3d_nosplit:.2f}, vote {r.iou3d_vote:.2f}) iou2d={r.iou2d:.2f} "
+                     f"{r.latency_ms:.0f} ms gaze_on_target={r.gaze_on_target:.2f} {r.reason}")
+    metrics = summarise(results)
+    out = {"bench": "segmentation", "metrics": metrics, "seed": seed, "quick": quick,
+           "wall_s": time.perf_counter() - t0, "scenes": [r.__dict__ for r in results]}
+    return out
+
+
+def main(args) -> int:
+    out = run_bench(args.quick, args.seed, args.scenes, cfg=getattr(args, "cfg", None))
+    print(table(out["metrics"], [SceneResult(**r) for r in out["scenes"]]))
+    print(f"wall {out['wall_s']:.1f} s")
+    if args.json:
+        atomic_write_json(args.json, out)
+        print(f"json: {args.json}")
+    return 0

@@ -1,0 +1,122 @@
+"""The Segment leaf on bad input (ticked alone, py_trees style) and gaze-to-box on known sim scenes."""
+import time
+
+import numpy as np
+import py_trees
+import pytest
+from py_trees.common import Access, Status
+
+from behaviours.segment import Segment
+from gazeteach.config import SessionConfig
+from gazeteach.geometry import Intrinsics, look_at
+from gazeteach.types import Fixation, RGBDFrame
+
+
+class _Teacher:
+    def __init__(self):
+        self.told, self.shown = [], []
+
+    def tell(self, message, level="info"):
+        self.told.append((level, message))
+
+    def show_box(self, est):
+        self.shown.append(est)
+
+
+class _Clock:
+    def now(self):
+        return 0.0
+
+
+class _Backend:
+    def __init__(self):
+        self.teacher, self.clock = _Teacher(), _Clock()
+
+
+def _table_frame(depth_fn=None):
+    """A 640x480 body frame looking at a flat table 1 m below with a 10 cm box on it."""
+    K = Intrinsics.from_fov(640, 480, 50.0)
+    T = look_at([-0.12, 0.0, 1.0], [0.62, 0.0, 0.0])
+    v, u = np.mgrid[0:480, 0:640]
+    rays = np.stack([(u + 0.5 - K.cx) / K.fx, (v + 0.5 - K.cy) / K.fy, np.ones_like(u, float)], -1)
+    d_base = rays @ T[:3, :3].T
+    t_table = -T[2, 3] / d_base[..., 2]                       # ray meets z = 0
+    # a 10 cm box standing at x = 0.55 (ray-box slab test)
+    lo, hi = np.array([0.5, -0.05, 0.0]), np.array([0.6, 0.05, 0.1])
+    with np.errstate(divide="ignore", invalid="ignore"):
+        t0, t1 = (lo - T[:3, 3]) / d_base, (hi - T[:3, 3]) / d_base
+    t_near = np.minimum(t0, t1).max(axis=-1)
+    t_far = np.maximum(t0, t1).min(axis=-1)
+    hit = (t_near <= t_far) & (t_near > 0)
+    depth = np.where(hit, np.minimum(t_near, t_table), t_table).astype(np.float32)
+    if depth_fn:
+        depth = depth_fn(depth)
+    rgb = np.full((480, 640, 3), 180, np.uint8)
+    return RGBDFrame(rgb, depth, K, T, 0.0, "body_camera_optical")
+
+
+def _fixations(points):
+    eye = np.array([1.35, 0.0, 0.8])
+    out = []
+    for k, p in enumerate(points):
+        p = None if p is None else np.asarray(p, float)
+        d = (np.array([0.55, 0.0, 0.05]) if p is None else p) - eye
+        out.append(Fixation(k * 0.3, k * 0.3 + 0.2, eye.copy(), d / np.linalg.norm(d), p, 10))
+    return out
+
+
+def _tick_segment(frame, fixes):
+    py_trees.blackboard.Blackboard.clear()
+    backend = _Backend()
+    bb = py_trees.blackboard.Client(name="test")
+    for k in ("/backend", "/config/session", "/teach/gaze_frame", "/teach/fixations", "/teach/failure"):
+        bb.register_key(k, access=Access.WRITE)
+    bb.set("/backend", backend)
+    bb.set("/config/session", SessionConfig())
+    bb.set("/teach/gaze_frame", frame)
+    bb.set("/teach/fixations", fixes)
+    leaf = Segment("Segment")
+    leaf.setup()
+    status = Status.RUNNING
+    t_end = time.monotonic() + 60
+    while status == Status.RUNNING and time.monotonic() < t_end:
+        leaf.tick_once()
+        status = leaf.status
+        time.sleep(0.01)
+    failure = bb.get("/teach/failure") if bb.exists("/teach/failure") else None
+    return status, failure, backend.teacher
+
+
+@pytest.mark.parametrize("name, depth_fn, points, reason", [
+    ("nan cloud", lambda d: np.full_like(d, np.nan), [[0.55, 0.0, 0.05]] * 4, "empty_cloud"),
+    ("no depth at all", lambda d: np.zeros_like(d), [[0.55, 0.0, 0.05]] * 4, "empty_cloud"),
+    ("no fixation on the scene", None, [None] * 4, "no_gaze_points"),
+    ("gaze on the bare table", None, [[0.85, 0.3, 0.0]] * 4, "gaze_on_table"),
+    ("all fixations off the table", None, [[2.5, 1.5, -0.75]] * 4, "gaze_off_table"),
+])
+def test_segment_leaf_reports_bad_input_to_the_person(name, depth_fn, points, reason):
+    status, failure, teacher = _tick_segment(_table_frame(depth_fn), _fixations(points))
+    assert status == Status.FAILURE, name
+    assert failure["reason"] == reason and failure["retryable"], (name, failure)
+    assert teacher.told and "Segment" in teacher.told[-1][1] and not teacher.shown
+
+
+def test_segment_leaf_shows_the_box_of_a_good_segmentation():
+    status, failure, teacher = _tick_segment(_table_frame(), _fixations([[0.55, 0.0, 0.09]] * 4))
+    assert status == Status.SUCCESS and len(teacher.shown) == 1
+    assert abs(teacher.shown[0].center[0] - 0.55) < 0.02
+    assert abs(teacher.shown[0].extent[2] - 0.1) < 0.02
+
+
+# Scenes of `gazeteach bench segmentation` (seed 0) with what they test; the floors are well below
+# what they measure (0.88-0.95) so that only a real regression fails them.
+@pytest.mark.parametrize("index, what", [
+    (2, "a separate mug among five objects"),
+    (15, "a can touching a box, merged by DBSCAN, split by colour"),
+    (25, "a ball touching another, split"),
+    (0, "a can whose gaze lands on the taller mug in front of it"),
+])
+def test_known_sim_scenes(index, what):
+    from sim.bench_segmentation import run_scene
+    r = run_scene(index, 0, SessionConfig())
+    assert r.iou3d >= 0.7 and r.iou2d >= 0.6, (what, r)
