@@ -28,12 +28,17 @@ class PlanArc(WorkerLeaf):
             self.feedback_message = f"planning {100 * self.job.progress:.0f} %"
             return Status.RUNNING
         job, self.job = self.job, None
+        res, idx = self.get("/session/results"), self.get("/session/index")
         if isinstance(job.error, PlanningError):
+            if res is not None and idx is not None:
+                res[idx]["reachable_fraction"] = job.error.fraction
             return self.fail(job.error.reason, str(job.error))
         if job.error is not None:
             return self.fail("planning_error", f"planning failed: {job.error_text}")
         plan = job.result
         self.bb.set("/teach/plan", plan)
+        if res is not None and idx is not None:
+            res[idx]["reachable_fraction"] = plan.fraction
         s = plan.summary()
         self.feedback_message = f"{s['kept']}/{s['waypoints']} poses, sweep {s['sweep_s']:.0f} s"
         self.backend.teacher.tell(f"I will record the object from {100 * s['reachable_fraction']:.0f} % of the way around it")

@@ -2,7 +2,11 @@
 
 Every frame's pose is the camera pose at the frame's own stamp. Frames are written by a
 background writer, each file atomically, the pose file last (so a frame is complete or absent).
-Halting the leaf stops the arm, writes what was captured and marks the object "halted".
+Halting the leaf stops the arm, writes what was captured and marks the object "halted". If
+the leaf runs again with the same plan (its parent re-ticks it after a pause), the recording
+resumes: the arm moves back onto the sweep where it stopped and records the rest into the
+same object directory, numbering on from the last complete frame. Otherwise the halted
+directory stays marked "halted" (left out of the dataset) and a new one is started.
 Reads /teach/plan, /teach/estimate, /teach/class_name, /teach/fixations, /session/store;
 writes /teach/object_dir, /teach/frames.
 """
@@ -12,7 +16,7 @@ import numpy as np
 from py_trees.common import Status
 
 from gazeteach.dataset import save_cloud
-from gazeteach.storage import FrameWriter, StorageError, atomic_write_json, read_json
+from gazeteach.storage import FrameWriter, StorageError, atomic_write_json, complete_frames, read_json
 
 from .common import Leaf
 
@@ -21,12 +25,20 @@ class Record(Leaf):
     READS = ("/teach/plan", "/teach/estimate", "/teach/class_name", "/teach/fixations", "/session/store")
     WRITES = ("/teach/object_dir", "/teach/frames")
 
+    def __init__(self, name: str):
+        super().__init__(name)
+        self._paused = None          # state of a recording halted during its sweep
+
     def on_initialise(self):
         self.writer = None
         self.stage = "none"
         self.index = 0
         plan, est, cls = self.get("/teach/plan"), self.get("/teach/estimate"), self.get("/teach/class_name")
         if plan is None or est is None or not cls:
+            return
+        paused, self._paused = self._paused, None
+        if paused is not None and paused["plan"] is plan and paused["class"] == cls and os.path.isdir(paused["dir"]):
+            self._resume(paused)
             return
         store = self.get("/session/store")
         try:
@@ -47,9 +59,34 @@ class Record(Leaf):
         res = self.get("/session/results")
         res[self.get("/session/index")]["object_dir"] = self.dir
         self.plan = plan
+        self.sweep, self.t_offset = plan.sweep, 0.0
+        self.views_left = self.cfg.record.views
         self.camera_info_written = False
         self.stage = "approach"
         self.backend.arm.execute(plan.approach)
+
+    def _resume(self, p):
+        from gazeteach.arc import remaining_sweep
+        self.dir, self.meta, self.plan = p["dir"], p["meta"], p["plan"]
+        done = complete_frames(self.dir)
+        self.index = (max(done) + 1) if done else 0
+        self.writer = FrameWriter(self.dir, written=len(done))
+        self.camera_info_written = os.path.exists(os.path.join(self.dir, "camera_info.json"))
+        self.meta.update(status="recording", resumed=self.meta.get("resumed", 0) + 1)
+        atomic_write_json(os.path.join(self.dir, "object.json"), self.meta)
+        self.bb.set("/teach/object_dir", self.dir)
+        try:
+            back, rest = remaining_sweep(self.plan, p["t_done"], self.backend.arm.joint_positions(), self.backend.arm,
+                                         self.cfg.trajectory, self.cfg.record.speed_scale)
+        except Exception as e:          # TrajectoryError: no smooth way back onto the sweep
+            self.writer.close()
+            self.writer, self._init_error = None, f"cannot resume the recording: {e}"
+            return
+        self.sweep, self.t_offset = rest, p["t_done"]
+        self.views_left = p["views_left"]
+        self.stage = "approach"
+        self.backend.arm.execute(back)
+        self.backend.teacher.tell(f"resuming the recording from frame {self.index}")
 
     def _capture(self):
         frame = self.backend.wrist_camera.capture()
@@ -79,17 +116,30 @@ class Record(Leaf):
         if self.stage == "approach" and not m.running:
             self.stage, self.t_stage = "settle", now
         if self.stage == "settle" and now - self.t_stage >= self.cfg.record.settle_s:
-            arm.execute(self.plan.sweep)
-            self.stage, self.next_capture = "sweep", now
+            arm.execute(self.sweep)
+            self.stage, self.t_sweep0 = "sweep", now
+            views, dur = self.views_left, self.sweep.duration
+            if views > 0:      # evenly spaced views over the sweep
+                self.capture_times = [now + (k + 0.5) * dur / views for k in range(views)]
+            else:
+                self.capture_times = None
+                self.next_capture = now
             m = arm.motion()
         if self.stage == "sweep":
-            if now >= self.next_capture - 1e-9:
+            due = (self.capture_times[0] if self.capture_times else np.inf) if self.capture_times is not None \
+                else self.next_capture
+            if now >= due - 1e-9:
                 try:
                     self._capture()
                 except Exception as e:
                     arm.cancel()
                     return self.fail("storage", f"writing frames failed: {e}")
-                self.next_capture += 1.0 / self.cfg.record.rate_hz
+                if self.capture_times is not None:
+                    while self.capture_times and self.capture_times[0] <= now + 1e-9:
+                        self.capture_times.pop(0)
+                        self.views_left -= 1
+                else:
+                    self.next_capture += 1.0 / self.cfg.record.rate_hz
             self.backend.teacher.progress("Record", m.progress)
             self.feedback_message = f"sweep {100 * m.progress:.0f} %, {self.index} frames"
             if not m.running:
@@ -120,6 +170,14 @@ class Record(Leaf):
 
     def on_terminate(self, new_status):
         if new_status == Status.INVALID and self.stage != "none":
+            if self.stage == "sweep" and self.writer is not None:
+                # where along the planned sweep the arm is (also right for an already resumed one)
+                q = self.backend.arm.joint_positions()
+                ts = np.arange(self.t_offset, self.plan.sweep.duration + 1e-9, 0.02)
+                t_done = float(ts[np.argmin([np.abs(self.plan.sweep.sample(t) - q).max() for t in ts])]) \
+                    if len(ts) else self.plan.sweep.duration
+                self._paused = {"plan": self.plan, "class": self.meta["class"], "dir": self.dir, "meta": self.meta,
+                                "t_done": t_done, "views_left": self.views_left}
             self.backend.arm.cancel()
             if self.writer is not None:
                 try:

@@ -33,14 +33,20 @@ class ArcPlan:
     approach: JointTrajectory
     sweep: JointTrajectory
     retreat: JointTrajectory
+    elevations: np.ndarray | None = None     # deg, of the kept waypoints (fallbacks where the ring was out of reach)
+    primary_elevation: float = 45.0
+    stops: list | None = None                # indices of kept waypoints where the sweep comes to rest
 
     @property
     def fraction(self) -> float:
         return float(self.reachable.mean())
 
     def summary(self) -> dict:
+        el = self.elevations if self.elevations is not None else np.full(len(self.joints), self.primary_elevation)
         return {"radius_m": self.radius, "waypoints": int(len(self.reachable)), "reachable": int(self.reachable.sum()),
                 "reachable_fraction": self.fraction, "kept": int(len(self.joints)),
+                "reachable_fraction_primary": float(np.sum(el == self.primary_elevation) / len(self.reachable)),
+                "elevations_deg": {f"{e:g}": int(np.sum(el == e)) for e in np.unique(el)},
                 "sweep_s": self.sweep.duration, "approach_s": self.approach.duration, "retreat_s": self.retreat.duration}
 
 
@@ -57,6 +63,20 @@ def circle_camera_poses(center, radius: float, elevation_deg: float, n: int, sta
     poses = [look_at(c + radius * np.array([np.cos(el) * np.cos(a), np.cos(el) * np.sin(a), np.sin(el)]), c)
              for a in az]
     return az, poses
+
+
+def ring_xy(T: np.ndarray) -> np.ndarray:
+    return T[:2, 3]
+
+
+def _roll_z(a: float) -> np.ndarray:
+    T = np.eye(4)
+    T[:2, :2] = [[np.cos(a), -np.sin(a)], [np.sin(a), np.cos(a)]]
+    return T
+
+
+def _wrap_deg(a: float) -> float:
+    return (a + 180.0) % 360.0 - 180.0
 
 
 def _order_after_largest_gap(reach: np.ndarray) -> list[int]:
@@ -84,26 +104,53 @@ def plan_arc(arm, est: ObjectEstimate, cfg: ArcConfig, tcfg: TrajectoryConfig, q
     r = arc_radius(est.extent, cfg)
     # start the circle on the robot's side of the object, so a partial arc is centred near it
     start_az = float(np.arctan2(-center[1], -center[0]))
-    az, cam_poses = circle_camera_poses(center, r, cfg.elevation_deg, cfg.waypoints, start_az)
+    elevations = [float(cfg.elevation_deg), *[float(e) for e in cfg.fallback_elevations_deg]]
+    rings = [circle_camera_poses(center, r, el, cfg.waypoints, start_az)[1] for el in elevations]
+    az = circle_camera_poses(center, r, elevations[0], cfg.waypoints, start_az)[0]
     T_cam_ee = invert(arm.T_ee_camera)
-    ee_poses = [T @ T_cam_ee for T in cam_poses]
     margin = cfg.collision_margin_m
     arm.clear_obstacles()
     arm.set_obstacle("object", est.aabb_min - margin, est.aabb_max + margin)
-    n = len(ee_poses)
+    n = cfg.waypoints
     sols: list = [None] * n
+    ee_poses: list = [None] * n
+    cam_poses: list = list(rings[0])
+    used_el = np.full(n, np.nan)
     rng = np.random.default_rng(0)
     lower, upper = arm.limits.lower, arm.limits.upper
-    for i, T in enumerate(ee_poses):
+    # the camera may turn about its optical axis: the view (and the object in it) stays, only the
+    # image rotates, and the arm often reaches a rolled pose it cannot reach upright. A waypoint the
+    # arm cannot reach at the ring's elevation is tried at the fallback elevations (steeper views).
+    rolls = sorted({float(x) for x in cfg.roll_candidates_deg}, key=abs)
+    prev_roll = 0.0
+    def attempt(i, e, ring, roll, seed, restarts):
+        T_cam = ring[i] @ _roll_z(np.radians(roll))
+        T = T_cam @ T_cam_ee
+        q = arm.ik(T, seed, restarts=restarts)
+        if q is not None and not arm.in_collision(q, margin):
+            sols[i], ee_poses[i], cam_poses[i], used_el[i] = q, T, T_cam, e
+            return True
+        return False
+
+    for i in range(n):
         check()
         seed = READY_Q.copy()
-        seed[0] = np.arctan2(T[1, 3], T[0, 3])
-        seeds = [seed] + [rng.uniform(lower, upper) for _ in range(cfg.ik_restarts)]
-        for s in seeds:
-            q = arm.ik(T, s)
-            if q is not None and not arm.in_collision(q, margin):
-                sols[i] = q
+        seed[0] = np.arctan2(ring_xy(rings[0][i])[1], ring_xy(rings[0][i])[0])
+        # cheap tries first (every elevation and roll from the ready seed, few IK iterations),
+        # then random re-seeds for the upright camera on the main ring
+        done = False
+        for e, ring in zip(elevations, rings):
+            for roll in sorted(rolls, key=lambda x: abs(_wrap_deg(x - prev_roll))):
+                if attempt(i, e, ring, roll, seed, cfg.ik_quick_restarts):
+                    prev_roll, done = roll, True
+                    break
+            if done:
                 break
+        if not done:
+            for sd in [rng.uniform(lower, upper) for _ in range(cfg.ik_restarts)]:
+                if attempt(i, elevations[0], rings[0], 0.0, sd, 10):
+                    prev_roll = 0.0
+                    break
         if job is not None:
             job.progress = 0.7 * (i + 1) / n
     reach = np.array([s is not None for s in sols])
@@ -134,8 +181,7 @@ def plan_arc(arm, est: ObjectEstimate, cfg: ArcConfig, tcfg: TrajectoryConfig, q
         qs.append(q)
         prev, prev_i = q, i
     qs = np.array(qs)
-    lim = Limits.scaled(arm.limits, tcfg.velocity_scale, tcfg.acceleration_scale, tcfg.jerk_scale)
-    rec = Limits(lim.vmax * speed_scale, lim.amax * speed_scale, lim.jmax * speed_scale)
+    lim, rec = motion_limits(arm, tcfg, speed_scale)
     try:
         approach = plan_through([q_start, READY_Q, qs[0]], lim, lower, upper, tcfg.via_velocity_fraction)
         sweep = plan_through(qs, rec, lower, upper, tcfg.via_velocity_fraction, stops=stops)
@@ -150,4 +196,27 @@ def plan_arc(arm, est: ObjectEstimate, cfg: ArcConfig, tcfg: TrajectoryConfig, q
                                     f"t = {t:.1f} s; move the object further from the table edge", frac)
     if job is not None:
         job.progress = 1.0
-    return ArcPlan(r, az[kept], [cam_poses[i] for i in kept], qs, reach, approach, sweep, retreat)
+    return ArcPlan(r, az[kept], [cam_poses[i] for i in kept], qs, reach, approach, sweep, retreat,
+                   elevations=used_el[kept], primary_elevation=elevations[0], stops=stops)
+
+
+def motion_limits(arm, tcfg: TrajectoryConfig, speed_scale: float):
+    """(limits for approach and retreat, limits for the recording sweep)."""
+    lim = Limits.scaled(arm.limits, tcfg.velocity_scale, tcfg.acceleration_scale, tcfg.jerk_scale)
+    return lim, Limits(lim.vmax * speed_scale, lim.amax * speed_scale, lim.jmax * speed_scale)
+
+
+def remaining_sweep(plan: ArcPlan, t_done: float, q_now: np.ndarray, arm, tcfg: TrajectoryConfig,
+                    speed_scale: float):
+    """After a sweep stopped at ``t_done`` (the arm now at ``q_now``): (a short move back onto the
+    sweep, the rest of the sweep from there). Both start and end at rest."""
+    lim, rec = motion_limits(arm, tcfg, speed_scale)
+    lower, upper = arm.limits.lower, arm.limits.upper
+    q_resume = plan.sweep.sample(t_done)
+    wps, times = plan.sweep.waypoints, plan.sweep.waypoint_times
+    k = int(np.searchsorted(times, t_done, side="right"))          # first waypoint still ahead
+    rest = [q_resume, *wps[k:]] if k < len(wps) else [q_resume, wps[-1]]
+    same = len(wps) == len(plan.joints)                            # stops index plan.joints
+    stops = [s - k + 1 for s in (plan.stops or []) if s >= k] if same else []
+    back = plan_through([q_now, q_resume], rec, lower, upper, tcfg.via_velocity_fraction)
+    return back, plan_through(rest, rec, lower, upper, tcfg.via_velocity_fraction, stops=stops)

@@ -67,6 +67,8 @@ def _bench(args) -> int:
         return 2
     if args.what == "segmentation":
         from sim.bench_segmentation import main as bench_main
+    elif args.what == "recording":
+        from sim.bench_recording import main as bench_main
     else:  # argparse's choices keep us from here
         raise SystemExit(f"unknown benchmark {args.what!r}")
     return bench_main(args)
@@ -92,11 +94,13 @@ def build_parser() -> argparse.ArgumentParser:
     lab.add_argument("--method", default="projection", help="label method: projection")
     lab.set_defaults(fn=_label)
     b = sub.add_parser("bench", help="benchmarks that print figures and write JSON")
-    b.add_argument("what", choices=["segmentation"], help="which benchmark")
+    b.add_argument("what", choices=["segmentation", "recording"], help="which benchmark")
     b.add_argument("--quick", action="store_true", help="a smaller set (under a minute)")
     b.add_argument("--json", help="write the figures to this JSON file")
     b.add_argument("--seed", type=int, default=0, help="scene seed")
-    b.add_argument("--scenes", type=int, help="number of scenes (default 60, --quick 12)")
+    b.add_argument("--scenes", type=int, help="number of scenes / objects (segmentation: 60, --quick 12; "
+                   "recording: 10, --quick 3)")
+    b.add_argument("--keep", help="recording: keep the recorded sessions in this directory")
     b.add_argument("--config", help="YAML or TOML file overriding the defaults")
     b.add_argument("--set", action="append", default=[], metavar="SECTION.KEY=VALUE", help="override one setting")
     b.set_defaults(fn=_bench)

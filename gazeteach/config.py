@@ -22,6 +22,7 @@ class TreeConfig:
     confirm_timeout_s: float = 30.0        # s to confirm or reject a shown box (our choice)
     class_name_timeout_s: float = 60.0     # s to type or say a name (our choice)
     class_name_attempts: int = 3           # invalid names tolerated before Get Class fails
+    train: bool = True                     # False: record and label only (train later, e.g. on a GPU machine)
     gaze_attempts: int = 5                 # rejected boxes / failed segmentations before giving up on an object
 
 
@@ -98,11 +99,18 @@ class ArcConfig:
                                            # the Jaco's camera-to-EE distance; our camera sits at the Panda's grasp
                                            # target, and at 0.2 m a Panda reaches < 55 % of the ring (measured)
     elevation_deg: float = 45.0            # deg camera elevation above the box centre (HRI'23 [seed L3247])
+    fallback_elevations_deg: tuple = (60.0, 70.0)  # deg, tried in turn for a waypoint the arm cannot reach at
+                                           # elevation_deg; () for the original's single ring. A Panda beside the table
+                                           # reaches 56-58 % of the 45 deg ring for objects past 0.5 m, 69-100 % with
+                                           # these (measured)
     waypoints: int = 36                    # original: 36 x 10 deg
+    roll_candidates_deg: tuple = (0.0, 45.0, -45.0, 90.0, -90.0, 135.0, -135.0, 180.0)  # deg about the optical
+                                           # axis tried per waypoint (the view is the same; our choice)
     min_reachable: float = 0.6             # fraction; original succeeded when > 60 % reachable
     ik_position_tol_m: float = 0.005       # m; FK check of every IK solution (library-facts §3.4)
     ik_orientation_tol_deg: float = 3.0    # deg
     ik_restarts: int = 4                   # random re-seeds per waypoint after the neighbour seed fails
+    ik_quick_restarts: int = 3             # IK continuation steps for the cheap tries (each roll and elevation)
     collision_margin_m: float = 0.015      # m clearance to table and obstacles
     max_joint_step_rad: float = 1.2        # rad; larger jumps between neighbour waypoints are re-solved
 
@@ -118,6 +126,8 @@ class TrajectoryConfig:
 @dataclass
 class RecordConfig:
     rate_hz: float = 5.0                   # Hz; HRI'23: ~300 images in ~1 min [seed L3267]
+    views: int = 0                         # > 0: exactly this many frames, evenly spaced over the sweep, instead of
+                                           # rate_hz (the original stopped at 36 waypoints, one image each)
     speed_scale: float = 0.4               # extra scale on the trajectory limits while recording (original 0.5)
     settle_s: float = 0.3                  # s the arm rests at the arc start before frames are taken
 
@@ -127,6 +137,10 @@ class LabelConfig:
     method: str = "projection"             # projection of the segmented cloud (HRI'23)
     min_visible_points: int = 20           # projected points needed for a label (our choice)
     occlusion_margin: float = 1.0          # x object diagonal: a point this far behind the depth is self-occluded, not hidden
+    complete_hidden_side: bool = True      # project the segmented cloud and its mirror image about the top's centre (the
+                                           # body camera saw one side only): label IoU 0.85 -> 0.93, p10 0.71 -> 0.90
+                                           # (105 frames, bench recording seed 1, measured)
+    top_band_m: float = 0.01               # m, as segment.top_band_m
 
 
 @dataclass

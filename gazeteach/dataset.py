@@ -12,6 +12,7 @@ import numpy as np
 from .config import LabelConfig
 from .geometry import Intrinsics
 from .labels import projection_roi
+from .segmentation import mirrored
 from .storage import atomic_write_bytes, atomic_write_json, complete_frames, load_depth_m, read_json
 
 
@@ -60,7 +61,10 @@ def label_object_dir(d: str, taught: list[dict], cfg: LabelConfig) -> dict:
         labels = []
         for obj in taught:
             diag = float(np.linalg.norm(np.asarray(obj["aabb_max"]) - np.asarray(obj["aabb_min"])))
-            box, info = projection_roi(obj["cloud"], T, K, depth, cfg.min_visible_points, cfg.occlusion_margin * diag)
+            pts = obj["cloud"]
+            if cfg.complete_hidden_side and len(pts):
+                pts = mirrored(pts, cfg.top_band_m)
+            box, info = projection_roi(pts, T, K, depth, cfg.min_visible_points, cfg.occlusion_margin * diag)
             if box is not None:
                 labels.append({"class": obj["class"], "object": os.path.relpath(obj["dir"], os.path.dirname(os.path.dirname(own))),
                                "own": os.path.abspath(obj["dir"]) == own, "box": list(box), "visible_points": info["visible"]})

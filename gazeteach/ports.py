@@ -49,8 +49,9 @@ class Arm(Protocol):
     def fk(self, q: np.ndarray) -> np.ndarray:
         """End-effector pose in base_link."""
 
-    def ik(self, T_base_ee: np.ndarray, seed: np.ndarray) -> np.ndarray | None:
-        """Joint positions reaching the pose (verified), or None."""
+    def ik(self, T_base_ee: np.ndarray, seed: np.ndarray, restarts: int = 10) -> np.ndarray | None:
+        """Joint positions reaching the pose (verified), or None; ``restarts`` bounds the solver's
+        effort (continuation attempts from the seed)."""
 
     def in_collision(self, q: np.ndarray) -> bool:
         """True when the arm at q touches the table or a registered obstacle."""

@@ -408,13 +408,26 @@ def choose_part(points: np.ndarray, part: np.ndarray, fixations, cfg: SegmentCon
     return best, best_on
 
 
+def top_centre(points: np.ndarray, top_band_m: float) -> np.ndarray:
+    """Centre (x, y) of the points within ``top_band_m`` of the highest one: for the household
+    objects we teach (mostly symmetric about a vertical axis, seen from above) their axis."""
+    top = points[points[:, 2] >= points[:, 2].max() - top_band_m]
+    return (top[:, :2].min(axis=0) + top[:, :2].max(axis=0)) / 2
+
+
+def mirrored(points: np.ndarray, top_band_m: float) -> np.ndarray:
+    """The points and their mirror images through the vertical axis at the top's centre: one
+    camera sees only the near side of an object; this stands in for the far side."""
+    c = top_centre(points, top_band_m)
+    m = points.copy()
+    m[:, :2] = 2 * c - m[:, :2]
+    return np.concatenate([points, m])
+
+
 def complete_footprint(points: np.ndarray, lo: np.ndarray, hi: np.ndarray, top_band_m: float):
-    """One camera sees only the near side of an object, so the AABB of its points is short on the
-    far side. Household objects are mostly symmetric about a vertical axis, and their top is seen
-    from above: the footprint is mirrored about the centre of the top band (the points within
-    ``top_band_m`` of the highest one), growing the box, never shrinking it."""
-    top = points[points[:, 2] >= hi[2] - top_band_m]
-    c = (top[:, :2].min(axis=0) + top[:, :2].max(axis=0)) / 2
+    """The AABB of the points is short on the side the camera did not see: mirror the footprint
+    about the top's centre (see ``mirrored``), growing the box, never shrinking it."""
+    c = top_centre(points, top_band_m)
     lo, hi = lo.copy(), hi.copy()
     lo[:2] = np.minimum(lo[:2], 2 * c - hi[:2])
     hi[:2] = np.maximum(hi[:2], 2 * c - lo[:2])

@@ -156,11 +156,11 @@ class FrameWriter:
     a write error is kept and re-raised by ``check``/``close`` so Record can fail with it.
     """
 
-    def __init__(self, obj_dir: str, max_queue: int = 64):
+    def __init__(self, obj_dir: str, max_queue: int = 64, written: int = 0):
         self.dir = obj_dir
         self.q: queue.Queue = queue.Queue(maxsize=max_queue)
         self.error: Exception | None = None
-        self.written = 0
+        self.written = written          # frames already in obj_dir (a resumed recording)
         self._t = threading.Thread(target=self._run, name="frame-writer", daemon=True)
         self._t.start()
 

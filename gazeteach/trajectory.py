@@ -132,3 +132,23 @@ def plan_through(waypoints, lim: Limits, joint_lower=None, joint_upper=None, via
             bad = np.flatnonzero((lo < joint_lower - 1e-6) | (hi > joint_upper + 1e-6))
             raise TrajectoryError(f"the trajectory leaves the joint limits of joint(s) {(bad + 1).tolist()}")
     return traj
+
+
+def limit_violations(traj: JointTrajectory, lim: Limits, dt: float = 0.001, t_end: float | None = None,
+                     rel_tol: float = 1e-6) -> dict:
+    """Samples of ``traj`` (up to ``t_end``) whose finite-difference velocity, acceleration or
+    jerk exceeds ``lim``. A k-th divided difference is a weighted mean of the k-th derivative over
+    its stencil, so it never exceeds the true maximum: a violation here is a real one (up to float
+    rounding, covered by ``rel_tol``)."""
+    T = traj.duration if t_end is None else min(traj.duration, t_end)
+    n = int(np.floor(T / dt)) + 1
+    out = {"samples": n, "velocity": 0, "acceleration": 0, "jerk": 0}
+    if n < 4:
+        return out
+    q = np.array([traj.sample(k * dt) for k in range(n)])
+    v = np.diff(q, axis=0) / dt
+    a = np.diff(v, axis=0) / dt
+    j = np.diff(a, axis=0) / dt
+    for name, x, m in (("velocity", v, lim.vmax), ("acceleration", a, lim.amax), ("jerk", j, lim.jmax)):
+        out[name] = int(np.any(np.abs(x) > m * (1 + rel_tol) + 1e-9, axis=1).sum())
+    return out

@@ -171,6 +171,7 @@ class SimArm:
         self._t0 = 0.0
         self._state = MotionState(False, 0.0)
         self._hold = None
+        self.executed: list[dict] = []     # every commanded trajectory: start time, trajectory, cancel time
         # IK verification tolerances (overridden by the planner's config)
         self.ik_pos_tol, self.ik_orn_tol = 0.005, np.radians(3.0)
 
@@ -180,8 +181,8 @@ class SimArm:
     def fk(self, q):
         return self.kin.fk(q)
 
-    def ik(self, T_base_ee, seed):
-        return self.kin.ik(T_base_ee, np.asarray(seed, float), self.ik_pos_tol, self.ik_orn_tol)
+    def ik(self, T_base_ee, seed, restarts: int = 10):
+        return self.kin.ik(T_base_ee, np.asarray(seed, float), self.ik_pos_tol, self.ik_orn_tol, restarts)
 
     def in_collision(self, q, margin: float = 0.015) -> bool:
         return self.kin.in_collision(q, margin)
@@ -194,6 +195,7 @@ class SimArm:
 
     def execute(self, trajectory):
         self._traj, self._t0 = trajectory, self.clock.now()
+        self.executed.append({"t0": self._t0, "trajectory": trajectory, "t_cancel": None})
         self._hold = None
         self._state = MotionState(True, 0.0)
 
@@ -203,6 +205,8 @@ class SimArm:
     def cancel(self):
         if self._state.running:
             self._hold = self.world.arm_q()
+            if self.executed:
+                self.executed[-1]["t_cancel"] = self.clock.now()
             self._state = MotionState(False, self._state.progress, None, cancelled=True)
         self._traj = None
 

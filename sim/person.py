@@ -35,7 +35,9 @@ class PersonConfig:
     confirm_iou: float = 0.5                     # issue 2: confirm when 3D IoU with the truth >= 0.5
     reaction_s: float = 1.0                      # time to confirm / reject a shown box
     typing_s: float = 2.0                        # time to type a class name
-    view: CameraSpec = field(default_factory=lambda: CameraSpec(320, 240, 60.0, 0.05, 3.0))
+    # the person's eye view, rendered to find the visible surface of the object looked at (1 Hz);
+    # 160x120 is ~4 mm per pixel at 1 m, plenty to pick fixation targets from, and 4x cheaper than 320x240
+    view: CameraSpec = field(default_factory=lambda: CameraSpec(160, 120, 60.0, 0.05, 3.0))
 
 
 @dataclass

@@ -27,13 +27,17 @@ _LETTER = {Status.SUCCESS: "S", Status.FAILURE: "F", Status.RUNNING: "R", Status
 
 
 class TickLoop:
+    FLUSH_S = 0.5
     def __init__(self, tree: py_trees.trees.BehaviourTree, backend, tick_hz: float, status_path: str | None = None,
                  on_tick=None, realtime: bool = False):
         self.tree, self.backend = tree, backend
         self.dt = 1.0 / tick_hz
         self.on_tick = on_tick
         self.realtime = realtime
-        self._log = open(status_path, "a", buffering=1) if status_path else None
+        # block-buffered, flushed at most every FLUSH_S of wall time: a line-buffered log cost a
+        # write syscall per tick (2.6 ms here, measured), more than the tick itself
+        self._log = open(status_path, "a") if status_path else None
+        self._flushed = time.monotonic()
         self._nodes = list(tree.root.iterate())
         if self._log:
             self._log.write(json.dumps({"layout": tree_layout(tree.root), "tick_hz": tick_hz}) + "\n")
@@ -51,6 +55,9 @@ class TickLoop:
         self.ticks += 1
         if self._log:
             self._log.write(json.dumps(self.snapshot()) + "\n")
+            if t_wall - self._flushed >= self.FLUSH_S:
+                self._log.flush()
+                self._flushed = t_wall
         if self.on_tick:
             self.on_tick(self)
         self.backend.step(self.dt)

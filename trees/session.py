@@ -155,6 +155,7 @@ def build_report(backend, results, det, cfg, store) -> dict:
     for r in results:
         o = {"class": None, "phases": r["phases"], "frames": r.get("frames", 0), "label_iou_mean": None,
              "attempts": r.get("attempts", {}), "outcome": r.get("outcome"),
+             "reachable_fraction": r.get("reachable_fraction"),
              "failure": r.get("failure")}
         d = r.get("object_dir")
         if d and os.path.exists(os.path.join(d, "object.json")):

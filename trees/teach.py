@@ -12,7 +12,7 @@
         ├── Plan Arc
         ├── Record
         ├── Label
-        └── Train
+        └── Train                               (left out with tree.train = false)
 """
 from __future__ import annotations
 
@@ -30,5 +30,6 @@ def create_teach_tree(cfg: SessionConfig) -> py_trees.behaviour.Behaviour:
     dialogue = py_trees.composites.Sequence("Teach Object", memory=True, children=[
         AwaitCalibration("Await Calibration"),
         Regaze("Until Confirmed", identify, attempts=cfg.tree.gaze_attempts),
-        GetClass("Get Class"), PlanArc("Plan Arc"), Record("Record"), Label("Label"), Train("Train")])
+        GetClass("Get Class"), PlanArc("Plan Arc"), Record("Record"), Label("Label")]
+        + ([Train("Train")] if cfg.tree.train else []))
     return ForEachObject("Teaching Session", dialogue)

@@ -1,0 +1,154 @@
+"""Plan Arc, trajectories, projection labels and a resumed recording (issue: multiperspective recording)."""
+import os
+
+import numpy as np
+import pytest
+from py_trees.common import Status
+
+from gazeteach.arc import PlanningError, arc_radius, circle_camera_poses, plan_arc
+from gazeteach.config import SessionConfig
+from gazeteach.geometry import box_iou, invert, mask_box
+from gazeteach.labels import projection_roi
+from gazeteach.segmentation import mirrored
+from gazeteach.storage import complete_frames, read_json
+from gazeteach.trajectory import limit_violations
+from gazeteach.types import ObjectEstimate
+from trees.session import build_session, finish_session, label_iou_for
+
+from conftest import scenario_from
+
+
+def test_arc_camera_poses_look_at_the_centre_from_the_ring():
+    c = np.array([0.5, 0.1, 0.05])
+    az, poses = circle_camera_poses(c, 0.3, 45.0, 36, start_az=0.3)
+    assert len(poses) == 36 and np.allclose(np.diff(az), 2 * np.pi / 36)
+    for T in poses:
+        to_c = c - T[:3, 3]
+        assert np.isclose(np.linalg.norm(to_c), 0.3)
+        assert np.allclose(T[:3, 2], to_c / 0.3, atol=1e-9)                 # optical axis on the centre
+        assert np.isclose(np.degrees(np.arcsin(-to_c[2] / 0.3)), 45.0)      # elevation
+    # the original's radius 2 * max(0.2, diagonal), with our factor and minimum term
+    cfg = SessionConfig().arc
+    assert arc_radius([0.05, 0.05, 0.05], cfg) == pytest.approx(cfg.radius_factor * cfg.radius_min_term_m)
+    assert arc_radius([0.3, 0.0, 0.4], cfg) == pytest.approx(cfg.radius_factor * 0.5)
+
+
+def _estimate(world, name):
+    lo, hi = world.object_aabb(name)
+    pts = world.object_points(name)
+    c, e = (lo + hi) / 2, hi - lo
+    return ObjectEstimate(pts, lo, hi, c, e, 0.0, None)
+
+
+@pytest.fixture
+def backend():
+    from sim.backend import SimBackend
+    sc = scenario_from("quick", objects=[{"name": "mug", "class": "mug", "instance": 0, "xy": [0.5, 0.1]},
+                                         {"name": "far", "class": "box", "instance": 0, "xy": [0.95, -0.45]}],
+                       distractors=[], teach=[{"object": "mug", "name": "mug"}])
+    b = SimBackend(sc)
+    yield b
+    b.close()
+
+
+def test_plan_arc_keeps_reachable_verified_waypoints_in_order(backend):
+    arm, cfg = backend.arm, SessionConfig()
+    est = _estimate(backend.world, "mug")
+    plan = plan_arc(arm, est, cfg.arc, cfg.trajectory, arm.joint_positions(), cfg.record.speed_scale)
+    assert plan.fraction >= cfg.arc.min_reachable and len(plan.joints) == plan.reachable.sum()
+    steps = np.mod(np.diff(plan.azimuths), 2 * np.pi)
+    assert np.all(steps > 0) and steps.sum() < 2 * np.pi                 # one way round, never back
+    for q, T_cam in zip(plan.joints, plan.camera_poses):
+        assert np.all(q >= arm.limits.lower - 1e-6) and np.all(q <= arm.limits.upper + 1e-6)
+        T = arm.fk(q) @ arm.T_ee_camera                                  # FK-verified pose
+        assert np.linalg.norm(T[:3, 3] - T_cam[:3, 3]) < 0.006
+        axis = est.center - T[:3, 3]
+        assert np.degrees(np.arccos(T[:3, 2] @ axis / np.linalg.norm(axis))) < 3.5
+        assert not arm.in_collision(q, 0.0)
+    # the trajectories: at rest at both ends, continuous, within the planned limits
+    from gazeteach.arc import motion_limits
+    lim, rec = motion_limits(arm, cfg.trajectory, cfg.record.speed_scale)
+    for tr, L in ((plan.approach, lim), (plan.sweep, rec), (plan.retreat, lim)):
+        v = limit_violations(tr, L, dt=0.002)
+        assert v["velocity"] == v["acceleration"] == v["jerk"] == 0
+        _, v0, a0 = tr.sample_state(0.0)
+        _, v1, a1 = tr.sample_state(tr.duration)
+        assert np.allclose(v0, 0, atol=1e-9) and np.allclose(v1, 0, atol=1e-9)
+    for t in plan.sweep.waypoint_times[1:-1]:                             # no jump where segments meet
+        before, after = plan.sweep.sample_state(t - 1e-6), plan.sweep.sample_state(t + 1e-6)
+        assert np.allclose(before[0], after[0], atol=1e-5) and np.allclose(before[1], after[1], atol=1e-3)
+    assert np.allclose(plan.approach.sample(plan.approach.duration), plan.sweep.sample(0.0), atol=1e-6)
+
+
+def test_unreachable_object_fails_with_the_reachable_share(backend):
+    arm, cfg = backend.arm, SessionConfig()
+    with pytest.raises(PlanningError) as e:
+        plan_arc(arm, _estimate(backend.world, "far"), cfg.arc, cfg.trajectory, arm.joint_positions())
+    assert e.value.reason == "unreachable" and e.value.fraction < cfg.arc.min_reachable
+    assert "%" in str(e.value)
+
+
+def test_limit_check_catches_a_violation():
+    from gazeteach.trajectory import Limits, plan_through
+    tr = plan_through([[0.0], [1.0]], Limits(np.array([1.0]), np.array([2.0]), np.array([20.0])))
+    assert limit_violations(tr, Limits(np.array([1.0]), np.array([2.0]), np.array([20.0])))["velocity"] == 0
+    tight = limit_violations(tr, Limits(np.array([0.5]), np.array([2.0]), np.array([20.0])))
+    assert tight["velocity"] > 0
+
+
+def test_projection_label_matches_the_rendered_object(backend):
+    """Wrist views around the mug: the projection of the model's points (and of what the body
+    camera sees of it, mirrored) against the box of the rendered instance mask."""
+    w = backend.world
+    cam = backend.wrist_camera
+    lo, hi = w.object_aabb("mug")
+    c = (lo + hi) / 2
+    pts = w.object_points("mug")
+    body = backend.body_camera.capture()
+    near_side = body.cloud(body.extras["gt_mask"] == w.objects["mug"].uid)     # the side the robot sees
+    _, poses = circle_camera_poses(c, 0.25, 45.0, 8)
+    K = cam.spec.intrinsics
+    ious, ious_mirror = [], []
+    for T in poses:
+        rgb, depth, seg = w.render(T, cam.spec)
+        gt = mask_box(seg == w.objects["mug"].uid)
+        box, _ = projection_roi(pts, T, K, depth, 20, 0.2)
+        ious.append(box_iou(box, gt))
+        box2, _ = projection_roi(mirrored(near_side, 0.01), T, K, depth, 20, 0.2)
+        ious_mirror.append(box_iou(box2, gt))
+    assert min(ious) > 0.85 and np.mean(ious) > 0.9
+    assert np.mean(ious_mirror) > 0.85
+
+
+def _run_until(h, pred, max_sim_s):
+    t_end = h.backend.clock.now() + max_sim_s
+    while h.backend.clock.now() < t_end:
+        h.loop.tick_once()
+        if pred(h) or h.tree.root.status in (Status.SUCCESS, Status.FAILURE):
+            return pred(h)
+    return False
+
+
+def test_a_halted_recording_resumes_from_its_last_complete_frame(tmp_path):
+    sc = scenario_from("quick", teach=[{"object": "mug", "name": "mug"}])
+    cfg = SessionConfig()
+    cfg.tree.train = False
+    h = build_session("sim", sc, str(tmp_path / "s"), cfg)
+    rec = h.leaf("Record")
+    assert _run_until(h, lambda h: rec.status == Status.RUNNING and rec.stage == "sweep" and rec.index >= 4, 200)
+    obj_dir = rec.dir
+    rec.stop(Status.INVALID)                 # a parent pausing the recording: the arm stops
+    assert h.backend.arm.motion().cancelled
+    for _ in range(10):                      # the pause lasts a second
+        h.backend.step(0.1)
+    before = complete_frames(obj_dir)
+    assert read_json(os.path.join(obj_dir, "object.json"))["status"] == "halted"
+    _run_until(h, lambda h: False, 300)     # the parent ticks Record again: it resumes
+    meta = read_json(os.path.join(obj_dir, "object.json"))
+    frames = complete_frames(obj_dir)
+    assert h.tree.root.status == Status.SUCCESS
+    assert meta["status"] == "complete" and meta["resumed"] == 1 and meta["frames"] == len(frames)
+    assert frames == list(range(len(frames))) and len(frames) > len(before) and frames[:len(before)] == before
+    assert len(os.listdir(os.path.join(tmp_path, "s", "dataset", "mug"))) == 1     # the same directory
+    assert np.mean(label_iou_for(obj_dir, "mug")) > 0.8
+    finish_session(h, Status.SUCCESS, 0)
