@@ -108,8 +108,7 @@ class Record(Leaf):
         try:
             self.writer.check()
         except Exception as e:
-            arm.cancel()
-            return self.fail("storage", f"writing frames failed: {e}")
+            return self._storage_failed(e)
         if m.error:
             return self.fail("arm", f"the arm stopped: {m.error}")
         now = self.now()
@@ -132,8 +131,7 @@ class Record(Leaf):
                 try:
                     self._capture()
                 except Exception as e:
-                    arm.cancel()
-                    return self.fail("storage", f"writing frames failed: {e}")
+                    return self._storage_failed(e)
                 if self.capture_times is not None:
                     while self.capture_times and self.capture_times[0] <= now + 1e-9:
                         self.capture_times.pop(0)
@@ -153,6 +151,24 @@ class Record(Leaf):
             if not arm.motion().running:
                 return self._finish("complete")
         return Status.RUNNING
+
+    def _storage_failed(self, e):
+        """Stop the arm, keep every complete frame, say how many."""
+        self.backend.arm.cancel()
+        writer, self.writer = self.writer, None
+        try:
+            writer.close()
+        except Exception:
+            pass
+        kept = len(complete_frames(self.dir))
+        try:
+            self.meta.update(status="stopped", frames=kept, error=str(e))
+            atomic_write_json(os.path.join(self.dir, "object.json"), self.meta)
+        except Exception:
+            pass          # the disk is full: object.json still says "recording"; the frames are complete
+        self.stage = "none"
+        return self.fail("storage", f"writing frames failed: {e}. Recording stopped; the {kept} complete "
+                         f"frames are kept in {self.dir}")
 
     def _finish(self, status: str):
         try:

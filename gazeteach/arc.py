@@ -65,10 +65,6 @@ def circle_camera_poses(center, radius: float, elevation_deg: float, n: int, sta
     return az, poses
 
 
-def ring_xy(T: np.ndarray) -> np.ndarray:
-    return T[:2, 3]
-
-
 def _roll_z(a: float) -> np.ndarray:
     T = np.eye(4)
     T[:2, :2] = [[np.cos(a), -np.sin(a)], [np.sin(a), np.cos(a)]]
@@ -104,25 +100,76 @@ def plan_arc(arm, est: ObjectEstimate, cfg: ArcConfig, tcfg: TrajectoryConfig, q
     r = arc_radius(est.extent, cfg)
     # start the circle on the robot's side of the object, so a partial arc is centred near it
     start_az = float(np.arctan2(-center[1], -center[0]))
-    elevations = [float(cfg.elevation_deg), *[float(e) for e in cfg.fallback_elevations_deg]]
-    rings = [circle_camera_poses(center, r, el, cfg.waypoints, start_az)[1] for el in elevations]
-    az = circle_camera_poses(center, r, elevations[0], cfg.waypoints, start_az)[0]
-    T_cam_ee = invert(arm.T_ee_camera)
     margin = cfg.collision_margin_m
     arm.clear_obstacles()
     arm.set_obstacle("object", est.aabb_min - margin, est.aabb_max + margin)
+    lower, upper = arm.limits.lower, arm.limits.upper
+    rings = [[float(cfg.elevation_deg), *[float(e) for e in cfg.fallback_elevations_deg]],
+             *[[float(e)] for e in cfg.extra_rings_deg]]
     n = cfg.waypoints
+    progress = (lambda k: (lambda f: setattr(job, "progress", 0.7 * (k + f) / len(rings)))) if job else \
+        (lambda k: (lambda f: None))
+    az, sols, ee_poses, cam_poses, used_el = _solve_ring(arm, center, r, rings[0], n, start_az, cfg, check,
+                                                        progress(0))
+    reach = np.array([q is not None for q in sols])
+    frac = float(reach.mean())
+    if frac < cfg.min_reachable:
+        raise PlanningError("unreachable", f"the arm can reach only {100 * frac:.0f} % of the circle around the object "
+                            f"(needs {100 * cfg.min_reachable:.0f} %); move the object closer to the robot", frac)
+    kept_az, kept_cam, kept_el, qs, stops = [], [], [], [], []
+    for k, elevations in enumerate(rings):
+        if k > 0:          # an extra ring: solved the same way, recorded after the main one
+            az, sols, ee_poses, cam_poses, used_el = _solve_ring(arm, center, r, elevations, n, start_az, cfg, check,
+                                                                progress(k))
+            if not any(q is not None for q in sols):
+                continue
+        ring_q, ring_stops, kept = _ring_sequence(arm, sols, ee_poses, cfg, margin, check)
+        if qs:
+            stops.append(len(qs) - 1)          # come to rest between rings
+        stops += [len(qs) + s for s in ring_stops]
+        qs += ring_q
+        kept_az += [az[i] for i in kept]
+        kept_cam += [cam_poses[i] for i in kept]
+        kept_el += [used_el[i] for i in kept]
+    qs = np.array(qs)
+    lim, rec = motion_limits(arm, tcfg, speed_scale)
+    try:
+        approach = plan_through([q_start, READY_Q, qs[0]], lim, lower, upper, tcfg.via_velocity_fraction)
+        sweep = plan_through(qs, rec, lower, upper, tcfg.via_velocity_fraction, stops=stops)
+        retreat = plan_through([qs[-1], READY_Q, q_start], lim, lower, upper, tcfg.via_velocity_fraction)
+    except TrajectoryError as e:
+        raise PlanningError("trajectory", f"no smooth trajectory along the arc: {e}", frac) from None
+    for name, tr in (("approach", approach), ("sweep", sweep), ("retreat", retreat)):
+        for t in np.arange(0.0, tr.duration, 0.25):
+            check()
+            if arm.in_collision(tr.sample(t), 0.0):
+                raise PlanningError("collision", f"the {name} motion would touch the table or the object at "
+                                    f"t = {t:.1f} s; move the object further from the table edge", frac)
+    if job is not None:
+        job.progress = 1.0
+    return ArcPlan(r, np.array(kept_az), kept_cam, qs, reach, approach, sweep, retreat,
+                   elevations=np.array(kept_el), primary_elevation=rings[0][0], stops=stops)
+
+
+def _solve_ring(arm, center, r, elevations, n, start_az, cfg: ArcConfig, check, progress):
+    """IK for the n waypoints of one ring. The camera may turn about its optical axis: the view
+    (and the object in it) stays, only the image rotates, and the arm often reaches a rolled pose
+    it cannot reach upright. A waypoint out of reach at the ring's elevation is tried at the
+    fallback elevations (steeper views). Cheap tries first (every elevation and roll from the
+    ready seed, few IK iterations), then random re-seeds for the upright camera."""
+    rings = [circle_camera_poses(center, r, el, n, start_az)[1] for el in elevations]
+    az = circle_camera_poses(center, r, elevations[0], n, start_az)[0]
+    T_cam_ee = invert(arm.T_ee_camera)
+    margin = cfg.collision_margin_m
     sols: list = [None] * n
     ee_poses: list = [None] * n
     cam_poses: list = list(rings[0])
     used_el = np.full(n, np.nan)
     rng = np.random.default_rng(0)
     lower, upper = arm.limits.lower, arm.limits.upper
-    # the camera may turn about its optical axis: the view (and the object in it) stays, only the
-    # image rotates, and the arm often reaches a rolled pose it cannot reach upright. A waypoint the
-    # arm cannot reach at the ring's elevation is tried at the fallback elevations (steeper views).
     rolls = sorted({float(x) for x in cfg.roll_candidates_deg}, key=abs)
     prev_roll = 0.0
+
     def attempt(i, e, ring, roll, seed, restarts):
         T_cam = ring[i] @ _roll_z(np.radians(roll))
         T = T_cam @ T_cam_ee
@@ -135,9 +182,7 @@ def plan_arc(arm, est: ObjectEstimate, cfg: ArcConfig, tcfg: TrajectoryConfig, q
     for i in range(n):
         check()
         seed = READY_Q.copy()
-        seed[0] = np.arctan2(ring_xy(rings[0][i])[1], ring_xy(rings[0][i])[0])
-        # cheap tries first (every elevation and roll from the ready seed, few IK iterations),
-        # then random re-seeds for the upright camera on the main ring
+        seed[0] = np.arctan2(rings[0][i][1, 3], rings[0][i][0, 3])
         done = False
         for e, ring in zip(elevations, rings):
             for roll in sorted(rolls, key=lambda x: abs(_wrap_deg(x - prev_roll))):
@@ -151,17 +196,17 @@ def plan_arc(arm, est: ObjectEstimate, cfg: ArcConfig, tcfg: TrajectoryConfig, q
                 if attempt(i, elevations[0], rings[0], 0.0, sd, 10):
                     prev_roll = 0.0
                     break
-        if job is not None:
-            job.progress = 0.7 * (i + 1) / n
-    reach = np.array([s is not None for s in sols])
-    frac = float(reach.mean())
-    if frac < cfg.min_reachable:
-        raise PlanningError("unreachable", f"the arm can reach only {100 * frac:.0f} % of the circle around the object "
-                            f"(needs {100 * cfg.min_reachable:.0f} %); move the object closer to the robot", frac)
-    order = _order_after_largest_gap(reach)
-    # second pass: re-solve in execution order seeded by the previous solution (continuity).
-    # Contiguous runs of the ring are separate arcs: the arm stops at a run's end and moves to the
-    # next run in joint space (frames keep being labelled from the true camera pose).
+        progress((i + 1) / n)
+    return az, sols, ee_poses, cam_poses, used_el
+
+
+def _ring_sequence(arm, sols, ee_poses, cfg: ArcConfig, margin, check):
+    """The reachable waypoints of a ring in execution order (one way round, starting after the
+    largest gap), re-solved seeded by the previous one for continuity. Contiguous runs of the
+    ring are separate arcs: the arm stops at a run's end and moves on in joint space (frames are
+    labelled from the true camera pose anyway). Returns (joints, stop indices, ring indices)."""
+    n = len(sols)
+    order = _order_after_largest_gap(np.array([q is not None for q in sols]))
     kept, qs, stops = [], [], []
     prev, prev_i = None, None
     for i in order:
@@ -180,24 +225,7 @@ def plan_arc(arm, est: ObjectEstimate, cfg: ArcConfig, tcfg: TrajectoryConfig, q
         kept.append(i)
         qs.append(q)
         prev, prev_i = q, i
-    qs = np.array(qs)
-    lim, rec = motion_limits(arm, tcfg, speed_scale)
-    try:
-        approach = plan_through([q_start, READY_Q, qs[0]], lim, lower, upper, tcfg.via_velocity_fraction)
-        sweep = plan_through(qs, rec, lower, upper, tcfg.via_velocity_fraction, stops=stops)
-        retreat = plan_through([qs[-1], READY_Q, q_start], lim, lower, upper, tcfg.via_velocity_fraction)
-    except TrajectoryError as e:
-        raise PlanningError("trajectory", f"no smooth trajectory along the arc: {e}", frac) from None
-    for name, tr in (("approach", approach), ("sweep", sweep), ("retreat", retreat)):
-        for t in np.arange(0.0, tr.duration, 0.25):
-            check()
-            if arm.in_collision(tr.sample(t), 0.0):
-                raise PlanningError("collision", f"the {name} motion would touch the table or the object at "
-                                    f"t = {t:.1f} s; move the object further from the table edge", frac)
-    if job is not None:
-        job.progress = 1.0
-    return ArcPlan(r, az[kept], [cam_poses[i] for i in kept], qs, reach, approach, sweep, retreat,
-                   elevations=used_el[kept], primary_elevation=elevations[0], stops=stops)
+    return qs, stops, kept
 
 
 def motion_limits(arm, tcfg: TrajectoryConfig, speed_scale: float):

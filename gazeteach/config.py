@@ -104,6 +104,8 @@ class ArcConfig:
                                            # reaches 56-58 % of the 45 deg ring for objects past 0.5 m, 69-100 % with
                                            # these (measured)
     waypoints: int = 36                    # original: 36 x 10 deg
+    extra_rings_deg: tuple = ()            # deg; more full rings at these elevations, recorded after the main one
+                                           # (e.g. [20, 65] for views from low and from above; off like the original)
     roll_candidates_deg: tuple = (0.0, 45.0, -45.0, 90.0, -90.0, 135.0, -135.0, 180.0)  # deg about the optical
                                            # axis tried per waypoint (the view is the same; our choice)
     min_reachable: float = 0.6             # fraction; original succeeded when > 60 % reachable

@@ -152,3 +152,77 @@ def test_a_halted_recording_resumes_from_its_last_complete_frame(tmp_path):
     assert len(os.listdir(os.path.join(tmp_path, "s", "dataset", "mug"))) == 1     # the same directory
     assert np.mean(label_iou_for(obj_dir, "mug")) > 0.8
     finish_session(h, Status.SUCCESS, 0)
+
+
+def test_a_full_disk_stops_the_recording_and_keeps_the_complete_frames(tmp_path, monkeypatch):
+    import errno
+    from gazeteach import storage
+    sc = scenario_from("quick", teach=[{"object": "mug", "name": "mug"}])
+    cfg = SessionConfig()
+    cfg.tree.train = False
+    h = build_session("sim", sc, str(tmp_path / "s"), cfg)
+    rec = h.leaf("Record")
+    assert _run_until(h, lambda h: rec.status == Status.RUNNING and rec.index >= 3
+                      and len(complete_frames(rec.dir)) >= 3, 200)
+    real = storage.atomic_write_bytes
+
+    def full(path, data):
+        if "/rgb/" in path or "/depth/" in path or "/pose/" in path or "/gt/" in path:
+            raise storage.StorageError(f"could not write {path}: No space left on device; free disk space")
+        return real(path, data)
+    monkeypatch.setattr(storage, "atomic_write_bytes", full)
+    obj_dir = rec.dir
+    _run_until(h, lambda h: rec.status == Status.FAILURE, 100)
+    r = h.get("/session/results")[0]
+    assert r["phases"]["Record"] == "FAILURE" and r["failure"]["reason"] == "storage"
+    assert "free disk space" in r["failure"]["message"] and "complete frames are kept" in r["failure"]["message"]
+    assert h.backend.arm.motion().cancelled or not h.backend.arm.motion().running
+    frames = complete_frames(obj_dir)
+    assert len(frames) >= 3 and frames == list(range(len(frames)))
+    assert not [f for _, _, fs in os.walk(obj_dir) for f in fs if f.endswith(".tmp")]
+    monkeypatch.setattr(storage, "atomic_write_bytes", real)
+    assert read_json(os.path.join(obj_dir, "object.json"))["status"] in ("stopped", "recording")
+    finish_session(h, Status.FAILURE, 0)
+
+
+def test_ik_failures_mid_arc_split_the_sweep_into_runs(backend, monkeypatch):
+    """Waypoints 8-10 of the ring cannot be solved: the sweep keeps the rest, in order, comes to
+    rest at the gap and goes on past it, within the limits."""
+    arm, cfg = backend.arm, SessionConfig()
+    cfg.arc.fallback_elevations_deg = ()
+    est = _estimate(backend.world, "mug")
+    az, _ = circle_camera_poses(est.center, arc_radius(est.extent, cfg.arc), 45.0, cfg.arc.waypoints,
+                                float(np.arctan2(-est.center[1], -est.center[0])))
+    real_ik = arm.ik
+    bad = [az[k] for k in (8, 9, 10)]
+
+    def ik(T, seed, restarts=10):
+        cam = T @ arm.T_ee_camera
+        a = np.arctan2(cam[1, 3] - est.center[1], cam[0, 3] - est.center[0])
+        if any(abs(np.angle(np.exp(1j * (a - b)))) < np.radians(4) for b in bad):
+            return None
+        return real_ik(T, seed, restarts)
+    monkeypatch.setattr(arm, "ik", ik)
+    plan = plan_arc(arm, est, cfg.arc, cfg.trajectory, arm.joint_positions(), cfg.record.speed_scale)
+    assert not plan.reachable[8:11].any() and plan.reachable.sum() == len(plan.joints)
+    assert plan.stops, "a gap in the ring makes the sweep stop and re-orient"
+    from gazeteach.arc import motion_limits
+    _, rec = motion_limits(arm, cfg.trajectory, cfg.record.speed_scale)
+    v = limit_violations(plan.sweep, rec, dt=0.002)
+    assert v["velocity"] == v["acceleration"] == v["jerk"] == 0
+    for q, t in zip(plan.sweep.waypoints, plan.sweep.waypoint_times):
+        assert np.allclose(plan.sweep.sample(t), q, atol=1e-6)
+
+
+def test_extra_rings_add_views_from_other_elevations(backend):
+    arm, cfg = backend.arm, SessionConfig()
+    cfg.arc.extra_rings_deg = (65.0,)
+    est = _estimate(backend.world, "mug")
+    plan = plan_arc(arm, est, cfg.arc, cfg.trajectory, arm.joint_positions(), cfg.record.speed_scale)
+    el = plan.elevations
+    assert (el == 65.0).sum() >= 0.6 * cfg.arc.waypoints and (el != 65.0).sum() == plan.reachable.sum()
+    first_extra = int(np.flatnonzero(el == 65.0)[0])
+    assert first_extra - 1 in plan.stops                         # at rest between the rings
+    for T in plan.camera_poses:
+        axis = est.center - T[:3, 3]
+        assert np.isclose(np.linalg.norm(axis), plan.radius, atol=1e-6)
