@@ -67,6 +67,8 @@ class SegmentConfig:
     gaze_offset_max_deg: float = 4.0       # deg; largest systematic error considered
     gaze_blur_deg: float = 0.5             # deg; fixation scatter around the intended point (jitter 0.3 deg, averaged)
     gaze_stray_fraction: float = 0.1       # fixations that are glances elsewhere (the sim person: 10 %)
+    likelihood_margin: float = 1.0         # nats; closer than this, the silhouettes cannot tell two parts apart and
+                                           # the per-fixation votes (which see the rays' hit depth) decide (our choice)
     gaze_raster_deg: float = 0.25          # deg; resolution of the eye's angular image
     association_deg: float = 4.0           # deg between a fixation ray and a cluster's nearest point for a vote.
                                            # Gaze error is angular: 1.5 deg offset + ~1 deg calibration (sim defaults);

@@ -47,13 +47,16 @@ def segment_object(points: np.ndarray, fixations, cfg: SegmentConfig,
 
     pts = np.asarray(points, float).reshape(-1, 3)
     finite = np.isfinite(pts[:, 0]) & np.isfinite(pts[:, 1]) & np.isfinite(pts[:, 2])
-    pts = pts[finite]
+    all_finite = bool(finite.all())
+    if not all_finite:
+        pts = pts[finite]
     rgb = None
     if colors is not None:
         rgb = np.asarray(colors).reshape(-1, 3)
         if len(rgb) != len(finite):
             raise ValueError(f"{len(rgb)} colours for {len(finite)} points")
-        rgb = rgb[finite]
+        if not all_finite:
+            rgb = rgb[finite]
     if len(pts) < 100:
         raise SegmentationError("empty_cloud", f"the body camera's cloud has only {len(pts)} valid points; "
                                 "check the camera (is it covered, or the scene out of range?)")
@@ -121,24 +124,31 @@ def segment_object(points: np.ndarray, fixations, cfg: SegmentConfig,
         split_into[int(k)] = int(sub.max() + 1)
         n_parts += int(sub.max() + 1)
     cand = part >= 0
+    if cfg.choose not in ("likelihood", "vote"):
+        raise ValueError(f"segment.choose must be 'likelihood' or 'vote', not {cfg.choose!r}")
+    voted = vote_clusters(above[cand], part[cand], fixations, cfg.association_deg)
+    counts = np.bincount(voted, minlength=n_parts)
+    sizes_p = np.bincount(part[cand], minlength=n_parts)
+    by_vote = int(max(range(n_parts), key=lambda j: (counts[j], sizes_p[j])))   # most votes, then largest
     if cfg.choose == "likelihood":
-        occluders = above[~cand]
-        best, votes = choose_part(above[cand], part[cand], fixations, cfg, occluders)
-    elif cfg.choose == "vote":
-        voted = vote_clusters(above[cand], part[cand], fixations, cfg.association_deg)
+        scores: dict = {}
+        best, votes = choose_part(above[cand], part[cand], fixations, cfg, above[~cand], scores)
+        ranked = sorted(scores, key=lambda j: -scores[j]["log_likelihood"])
+        if len(ranked) > 1 and counts[by_vote] > 0 and by_vote in ranked[:2] and \
+                scores[ranked[0]]["log_likelihood"] - scores[ranked[1]]["log_likelihood"] < cfg.likelihood_margin:
+            best, votes = by_vote, int(counts[by_vote])     # the silhouettes cannot tell: the hit points decide
+    else:
         if voted.size == 0:
             raise SegmentationError("gaze_on_table", "your gaze is on the table, not on an object; look at the object")
-        counts = np.bincount(voted, minlength=n_parts)
-        sizes_p = np.bincount(part[cand], minlength=n_parts)
-        best = int(max(range(n_parts), key=lambda j: (counts[j], sizes_p[j])))   # most votes, then largest
-        votes = int(counts[best])
-    else:
-        raise ValueError(f"segment.choose must be 'likelihood' or 'vote', not {cfg.choose!r}")
+        best, votes = by_vote, int(counts[by_vote])
     cluster = above[part == best]
     parts = split_into[int(labels[part == best][0])]
     # full-resolution points of the part: cropped points near its voxels, above the plane
-    full_h = crop @ plane[:3] + plane[3]
-    cand_pts = crop[full_h > cfg.plane_distance_m]
+    lo_c, hi_c = cluster.min(axis=0) - 2 * cfg.voxel_m, cluster.max(axis=0) + 2 * cfg.voxel_m
+    near_part = ((crop[:, 0] >= lo_c[0]) & (crop[:, 0] <= hi_c[0]) & (crop[:, 1] >= lo_c[1]) & (crop[:, 1] <= hi_c[1])
+                 & (crop[:, 2] >= lo_c[2]) & (crop[:, 2] <= hi_c[2]))
+    cand_pts = crop[near_part]
+    cand_pts = cand_pts[cand_pts @ plane[:3] + plane[3] > cfg.plane_distance_m]
     d, _ = cKDTree(cluster).query(cand_pts, distance_upper_bound=cfg.voxel_m * 1.5)
     obj = cand_pts[np.isfinite(d)]
     if len(obj) < len(cluster):
