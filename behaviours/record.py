@@ -16,7 +16,7 @@ import numpy as np
 from py_trees.common import Status
 
 from gazeteach.dataset import save_cloud
-from gazeteach.storage import FrameWriter, StorageError, atomic_write_json, complete_frames, read_json
+from gazeteach.storage import FrameWriter, StorageError, atomic_write_json, complete_frames
 
 from .common import Leaf
 

@@ -1,7 +1,6 @@
 """Segment: the body camera's cloud -> the object the fixations vote for -> 3D box; the box is
 shown to the person (Teacher.show_box). Reads /teach/gaze_frame, /teach/fixations; writes
 /teach/estimate. Segmentation failures are retryable (the tree re-gazes)."""
-import numpy as np
 from py_trees.common import Status
 
 from gazeteach.segmentation import SegmentationError, segment_object

@@ -3,7 +3,6 @@
 Reads /teach/calibration. Writes /teach/gaze_frame (the body RGB-D frame the fixations were
 mapped onto) and /teach/fixations. Retryable failure when too few fixations land on the scene.
 """
-import numpy as np
 from py_trees.common import Status
 
 from gazeteach.gaze import DepthMeshScene, fixations_from_gaze, summarise_gaze

@@ -6,7 +6,6 @@ stays free of py_trees leaves, pybullet and rclpy (DESIGN.md dependency directio
 from __future__ import annotations
 
 import argparse
-import json
 import os
 import sys
 

@@ -10,7 +10,6 @@ Evaluation is COCO bbox AP via faster-coco-eval.
 """
 from __future__ import annotations
 
-import json
 import math
 import os
 import time

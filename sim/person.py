@@ -11,7 +11,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from gazeteach.geometry import aabb_iou, axis_angle, backproject, invert, look_at, make_pose, transform_points
+from gazeteach.geometry import aabb_iou, axis_angle, backproject, look_at, make_pose, transform_points
 from gazeteach.types import GazeBatch
 
 from .world import CameraSpec, SimWorld

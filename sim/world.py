@@ -6,7 +6,6 @@ front of the robot (+x). Physics runs in DIRECT mode at ``physics_hz`` and is st
 """
 from __future__ import annotations
 
-import os
 import pkgutil
 from dataclasses import dataclass, field
 

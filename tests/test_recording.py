@@ -7,7 +7,7 @@ from py_trees.common import Status
 
 from gazeteach.arc import PlanningError, arc_radius, circle_camera_poses, plan_arc
 from gazeteach.config import SessionConfig
-from gazeteach.geometry import box_iou, invert, mask_box
+from gazeteach.geometry import box_iou, mask_box
 from gazeteach.labels import projection_roi
 from gazeteach.segmentation import mirrored
 from gazeteach.storage import complete_frames, read_json
@@ -155,7 +155,6 @@ def test_a_halted_recording_resumes_from_its_last_complete_frame(tmp_path):
 
 
 def test_a_full_disk_stops_the_recording_and_keeps_the_complete_frames(tmp_path, monkeypatch):
-    import errno
     from gazeteach import storage
     sc = scenario_from("quick", teach=[{"object": "mug", "name": "mug"}])
     cfg = SessionConfig()
