@@ -95,8 +95,20 @@ class Record(Leaf):
         if not self.camera_info_written:
             atomic_write_json(os.path.join(self.dir, "camera_info.json"), frame.intrinsics.to_dict() | {"frame_id": frame.frame_id})
             self.camera_info_written = True
-        self.writer.put(self.index, frame, {"index": self.index})
+        self.writer.put(self.index, frame, {"index": self.index, "gaze_px": self._gaze_in(frame)})
         self.index += 1
+
+    def _gaze_in(self, frame):
+        """The teaching's 3D gaze points seen from this frame: pixel (u, v) and depth, only those in
+        front of the camera and inside the image (saliency labels start from them)."""
+        from gazeteach.geometry import invert, project, transform_points
+        g = np.asarray(self.meta.get("gaze_points") or [], float).reshape(-1, 3)
+        if not len(g):
+            return []
+        uv, z = project(transform_points(invert(frame.T_base_cam), g), frame.intrinsics)
+        K = frame.intrinsics
+        ok = (z > 0) & (uv[:, 0] >= 0) & (uv[:, 0] < K.width) & (uv[:, 1] >= 0) & (uv[:, 1] < K.height)
+        return [[round(float(u), 2), round(float(v), 2), round(float(d), 4)] for (u, v), d in zip(uv[ok], z[ok])]
 
     def update(self):
         if self.writer is None:

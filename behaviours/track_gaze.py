@@ -43,7 +43,8 @@ class TrackGaze(WorkerLeaf):
                 return Status.RUNNING
             cal = self.backend.calibration.headset_to_base()
             if cal is None:
-                return self.fail("calibration_lost", "the headset calibration was lost; calibrate again")
+                return self.fail("calibration_lost", "the headset calibration was lost; calibrate again, then look "
+                                 "at the object once more", retryable=True)
             self.bb.set("/teach/calibration", cal)
             batch = GazeBatch.concat(self.batches)
             self.start_job(_map_fixations, batch, cal.T_base_headset, self.frame, cfg)

@@ -225,3 +225,25 @@ def test_extra_rings_add_views_from_other_elevations(backend):
     for T in plan.camera_poses:
         axis = est.center - T[:3, 3]
         assert np.isclose(np.linalg.norm(axis), plan.radius, atol=1e-6)
+
+
+def test_every_frame_carries_the_gaze_points_seen_from_it(tmp_path):
+    sc = scenario_from("quick", teach=[{"object": "mug", "name": "mug"}])
+    cfg = SessionConfig()
+    cfg.tree.train = False
+    h = build_session("sim", sc, str(tmp_path / "s"), cfg)
+    _run_until(h, lambda h: False, 300)
+    assert h.tree.root.status == Status.SUCCESS
+    obj_dir = h.get("/session/results")[0]["object_dir"]
+    near, total = 0, 0
+    for i in complete_frames(obj_dir):
+        pose = read_json(os.path.join(obj_dir, "pose", f"{i:04d}.json"))
+        gt = read_json(os.path.join(obj_dir, "gt", f"{i:04d}.json"))["boxes"].get("mug")
+        assert "gaze_px" in pose
+        for u, v, z in pose["gaze_px"]:
+            assert 0 <= u < 320 and 0 <= v < 240 and z > 0
+            total += 1
+            if gt and gt[0] - 30 <= u <= gt[2] + 30 and gt[1] - 30 <= v <= gt[3] + 30:
+                near += 1
+    assert total > 0 and near / total > 0.7          # they fall on (or next to) the object
+    finish_session(h, Status.SUCCESS, 0)

@@ -187,3 +187,26 @@ def test_the_blackboard_flag_picks_the_backend(tmp_path):
     bb.set("/config/backend", "ros")
     with pytest.raises(BackendUnavailable, match="rclpy"):
         backend_from_blackboard()
+
+
+def test_calibration_lost_while_gazing_is_reported_and_re_gazed(tmp_path):
+    sc = scenario_from("quick", teach=ONE_MUG)
+    h = build_session("sim", sc, str(tmp_path / "s"), SessionConfig())
+    cal = h.backend.calibration
+    real = cal.headset_to_base
+    lost = {"until": None}
+
+    def flaky():
+        now = h.backend.clock.now()
+        if lost["until"] is None and h.leaf("Track Gaze").status == Status.RUNNING:
+            lost["until"] = now + 4.0            # drops out for 4 s while the person gazes
+        if lost["until"] is not None and now < lost["until"] and h.leaf("Track Gaze").status == Status.RUNNING \
+                and h.leaf("Track Gaze").elapsed() > 1.0:
+            return None
+        return real()
+    cal.headset_to_base = flaky
+    assert run_until(h, lambda h: result(h)["phases"]["Await Confirm"] == "SUCCESS", 120)
+    r = result(h)
+    assert r["attempts"]["Track Gaze"] >= 2
+    assert any("calibration was lost" in m for _, _, m in h.backend.person.messages)
+    finish_session(h, Status.INVALID, 0)
