@@ -67,6 +67,7 @@ class Record(Leaf):
 
     def _resume(self, p):
         from gazeteach.arc import remaining_sweep
+        from gazeteach.trajectory import TrajectoryError
         self.dir, self.meta, self.plan = p["dir"], p["meta"], p["plan"]
         done = complete_frames(self.dir)
         self.index = (max(done) + 1) if done else 0
@@ -78,7 +79,7 @@ class Record(Leaf):
         try:
             back, rest = remaining_sweep(self.plan, p["t_done"], self.backend.arm.joint_positions(), self.backend.arm,
                                          self.cfg.trajectory, self.cfg.record.speed_scale)
-        except Exception as e:          # TrajectoryError: no smooth way back onto the sweep
+        except TrajectoryError as e:    # no smooth way back onto the sweep
             self.writer.close()
             self.writer, self._init_error = None, f"cannot resume the recording: {e}"
             return
@@ -137,8 +138,10 @@ class Record(Leaf):
                 self.next_capture = now
             m = arm.motion()
         if self.stage == "sweep":
-            due = (self.capture_times[0] if self.capture_times else np.inf) if self.capture_times is not None \
-                else self.next_capture
+            if self.capture_times is not None:        # views mode: the next planned view, if any is left
+                due = self.capture_times[0] if self.capture_times else np.inf
+            else:
+                due = self.next_capture
             if now >= due - 1e-9:
                 try:
                     self._capture()

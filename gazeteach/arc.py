@@ -107,8 +107,14 @@ def plan_arc(arm, est: ObjectEstimate, cfg: ArcConfig, tcfg: TrajectoryConfig, q
     rings = [[float(cfg.elevation_deg), *[float(e) for e in cfg.fallback_elevations_deg]],
              *[[float(e)] for e in cfg.extra_rings_deg]]
     n = cfg.waypoints
-    progress = (lambda k: (lambda f: setattr(job, "progress", 0.7 * (k + f) / len(rings)))) if job else \
-        (lambda k: (lambda f: None))
+
+    def progress(k):
+        """Progress callback for ring k: planning is 70 % of the job, split evenly over the rings."""
+        def set_fraction(f):
+            if job is not None:
+                job.progress = 0.7 * (k + f) / len(rings)
+        return set_fraction
+
     az, sols, ee_poses, cam_poses, used_el = _solve_ring(arm, center, r, rings[0], n, start_az, cfg, check,
                                                         progress(0))
     reach = np.array([q is not None for q in sols])
