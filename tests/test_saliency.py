@@ -2,7 +2,8 @@
 import numpy as np
 import pytest
 
-from gazeteach.saliency.gbvs import GBVSConfig, Graph, feature_maps, gaze_start, otsu_roi, saliency_maps
+from gazeteach.saliency.gbvs import (GBVSConfig, Graph, SeparableGraphs, feature_maps, gaze_start, otsu_roi,
+                                     saliency_maps)
 
 
 def _image(seed=0):
@@ -13,12 +14,31 @@ def _image(seed=0):
     return np.clip(img + rng.normal(0, 4, img.shape), 0, 255).astype(np.uint8)
 
 
-def test_dense_and_sparse_agree_on_a_small_map():
+def test_dense_sparse_and_separable_agree_on_a_small_map():
     cfg = GBVSConfig(map_width=24)
     for method, gaze in (("gbvs", None), ("ga-gbvs", [[50, 60]]), ("dga-gbvs", [[50, 60]])):
-        s = saliency_maps(_image(), cfg, gaze, method, sparse=True)
-        d = saliency_maps(_image(), cfg, gaze, method, sparse=False)
-        assert np.corrcoef(s.ravel(), d.ravel())[0, 1] > 0.99, method
+        d = saliency_maps(_image(), cfg, gaze, method, graph="dense")
+        for graph in ("sparse", "separable"):
+            s = saliency_maps(_image(), cfg, gaze, method, graph=graph)
+            assert np.corrcoef(s.ravel(), d.ravel())[0, 1] > 0.99, (method, graph)
+
+
+def test_separable_graph_is_the_interpolated_dense_graph():
+    """Its products equal those of the explicit matrix it stands for, that matrix is symmetric
+    (so the degree closed form is its equilibrium), and it is close to the exact weights."""
+    cfg = GBVSConfig(map_width=16)
+    maps = np.stack(feature_maps(_image(), cfg)["colour"])
+    S = SeparableGraphs(maps, cfg)
+    nu = np.random.default_rng(2).random((len(maps), S.n))
+    for m in range(len(maps)):
+        W = S.dense_weights(m)
+        assert np.allclose(W, W.T)
+        T = W / W.sum(axis=1, keepdims=True)
+        pi = S.equilibrium()[m]
+        assert np.allclose(T.T @ pi, pi, atol=1e-6 * pi.max())
+        assert np.allclose(S.step(nu)[m], T.T @ nu[m], rtol=1e-3, atol=1e-8)
+        exact = Graph(maps[m], cfg, sparse=False).W
+        assert np.corrcoef(W.ravel(), exact.ravel())[0, 1] > 0.98     # 0.991 measured, 16 bins
 
 
 def test_the_equilibria_are_fixed_points():

@@ -37,7 +37,9 @@ class GBVSConfig:
                                      # uses Gabor orientation maps; scales are our choice, the seed defers)
     orientations: int = 4            # 0, 45, 90, 135 deg (Itti 1998)
     k: int = 1                       # GA-GBVS / DGA-GBVS steps (IROS'23: k = 1 [seed L3717])
-    sparse: bool = True
+    graph: str = "separable"         # separable (online default) | sparse (the seed's disc, scipy.sparse) | dense
+    bins: int = 16                   # separable graph: log-feature bins for |log M_i / M_j| (cc with the dense
+                                     # graph 0.999+ at 64 px, bench saliency)
 
 
 # ------------------------------------------------------------------ feature maps
@@ -191,6 +193,99 @@ def _power(T, tol, max_iter) -> np.ndarray:
     return v
 
 
+@lru_cache(maxsize=16)
+def _gauss_factors(h: int, w: int, sigma: float):
+    """G_y (h x h) and G_x (w x w) with F = G_y (x) G_x, float32 for BLAS."""
+    gy = np.exp(-np.subtract.outer(np.arange(h), np.arange(h)) ** 2 / (2 * sigma * sigma)).astype(np.float32)
+    gx = np.exp(-np.subtract.outer(np.arange(w), np.arange(w)) ** 2 / (2 * sigma * sigma)).astype(np.float32)
+    return gy, gx
+
+
+class SeparableGraphs:
+    """The weights of a stack of feature maps (M, h, w) over the full lattice, evaluated with the
+    separable F and binned dissimilarities (module docstring). The public vectors are (M, n);
+    inside, stacks are kept row-interleaved, (h, S, w), so that both factor products are single
+    contiguous BLAS calls without transposes, in float32."""
+
+    def __init__(self, maps: np.ndarray, cfg: GBVSConfig):
+        maps = np.asarray(maps, np.float64)
+        if maps.ndim == 2:
+            maps = maps[None]
+        self.M, h, w = maps.shape
+        self.shape, self.n = (h, w), h * w
+        self.floor = cfg.floor
+        self.gy, self.gx = _gauss_factors(h, w, sigma_px((h, w), cfg))
+        K = self.K = max(2, int(cfg.bins))
+        L = np.log(maps)
+        lo, hi = L.min(axis=(1, 2)), L.max(axis=(1, 2))
+        step = np.where(hi - lo > 1e-12, (hi - lo) / (K - 1), 1.0)
+        t = np.clip((L - lo[:, None, None]) / step[:, None, None], 0.0, K - 1 - 1e-6)   # position on the levels
+        self.level = step
+        self.t = t.reshape(self.M, -1)
+        ti = t.transpose(1, 0, 2)[:, :, None, :].astype(np.float32)                    # (h, M, 1, w)
+        lv = np.arange(K, dtype=np.float32)[None, None, :, None]
+        dist = np.abs(ti - lv)                                                          # (h, M, K, w)
+        # hat weights b_l(i), and the interpolated row of C: sum_k b_k(i) C_kl = step |t_i - l|
+        self.B = np.maximum(0.0, 1.0 - dist)
+        self.Dw = dist * step.astype(np.float32)[None, :, None, None]
+        fr = ti[:, :, 0, :] - np.floor(ti[:, :, 0, :])
+        # b(i)^T C b(i): the interpolated self-dissimilarity, removed with the diagonal
+        self.self_d = (1 - fr) * fr * 2 * step.astype(np.float32)[None, :, None]       # (h, M, w)
+        self._deg = self._W(np.ones((h, self.M, w), np.float32))
+        self.deg = self._out(self._deg)
+
+    # layout helpers: (M, n) <-> (h, M, w)
+    def _in(self, v):
+        h, w = self.shape
+        return np.ascontiguousarray(np.asarray(v, np.float32).reshape(-1, h, w).transpose(1, 0, 2))
+
+    def _out(self, v):
+        return np.ascontiguousarray(v.transpose(1, 0, 2)).reshape(v.shape[1], self.n).astype(np.float64)
+
+    def _F(self, X: np.ndarray) -> np.ndarray:
+        """F applied to every image of a stack X (h, S, w): G_y X G_x."""
+        h, S, w = X.shape
+        Y = (X.reshape(h * S, w) @ self.gx).reshape(h, S * w)
+        return (self.gy @ Y).reshape(h, S, w)
+
+    def F(self, X: np.ndarray) -> np.ndarray:
+        """F x for each row of X (B, n)."""
+        return self._out(self._F(self._in(X)))
+
+    def _W(self, y: np.ndarray) -> np.ndarray:
+        """W y for a stack y (h, M, w); W symmetric, zero diagonal."""
+        h, M, w = y.shape
+        Z = self._F((self.B * y[:, :, None, :]).reshape(h, M * self.K, w)).reshape(h, M, self.K, w)
+        dz = np.einsum("hmkw,hmkw->hmw", self.Dw, Z)
+        return dz - self.self_d * y + self.floor * (self._F(y) - y)
+
+    def equilibrium(self) -> np.ndarray:
+        return self.deg / self.deg.sum(axis=1, keepdims=True)       # reversible: pi ∝ degree
+
+    def step(self, nu: np.ndarray) -> np.ndarray:
+        """nu T = W (nu / deg) per map."""
+        return self._out(self._W(self._in(nu) / self._deg))
+
+    def norm_equilibrium(self, A: np.ndarray) -> np.ndarray:
+        a = self._in(A)
+        p = self._out(a * self._F(a))
+        return p / p.sum(axis=1, keepdims=True)
+
+    def norm_step(self, nu: np.ndarray, A: np.ndarray) -> np.ndarray:
+        a = self._in(A)
+        return self._out(a * self._F(self._in(nu) / self._F(a)))
+
+    def dense_weights(self, m: int = 0) -> np.ndarray:
+        """The interpolated W of map m as a dense matrix (small maps; tests)."""
+        lv = np.arange(self.K, dtype=np.float64)
+        B = np.maximum(0.0, 1.0 - np.abs(self.t[m][:, None] - lv[None, :]))      # (n, K)
+        C = np.abs(lv[:, None] - lv[None, :]) * float(self.level[m])
+        Fd = np.kron(self.gy.astype(np.float64), self.gx.astype(np.float64))
+        W = (B @ C @ B.T + self.floor) * Fd
+        np.fill_diagonal(W, 0.0)
+        return W
+
+
 # ------------------------------------------------------------------ gaze
 def gaze_start(shape, gaze_map_xy: np.ndarray, cfg: GBVSConfig) -> np.ndarray | None:
     """nu = sum_t F(., g_t) / |F(., g_t)|_1 (IROS'23 Eq. B.4.6), gaze in map coordinates (x, y).
@@ -222,51 +317,86 @@ def _combine(per_channel: dict[str, list[np.ndarray]], shape) -> np.ndarray:
 
 
 def saliency_maps(rgb: np.ndarray, cfg: GBVSConfig, gaze_px=None, method: str = "gbvs",
-                  sparse: bool | None = None) -> np.ndarray:
-    """Final map at the internal resolution, in [0, 1]. ``gaze_px``: (N, 2) gaze points in image
-    pixels (x, y); points outside the image or NaN are ignored. ``method``: gbvs | ga-gbvs |
-    dga-gbvs. Without usable gaze, GA/DGA fall back to plain GBVS (documented)."""
+                  graph: str | None = None) -> np.ndarray:
+    """Final map at the internal resolution, in [0, 1]. ``gaze_px``: (N, 2+) gaze points in image
+    pixels (x, y[, depth]); points outside the image or NaN are ignored. ``method``: gbvs |
+    ga-gbvs | dga-gbvs. Without usable gaze, GA/DGA fall back to plain GBVS (documented).
+    ``graph``: separable | sparse | dense (default cfg.graph)."""
     if method not in ("gbvs", "ga-gbvs", "dga-gbvs"):
         raise ValueError(f"unknown saliency method {method!r}; use gbvs, ga-gbvs or dga-gbvs")
+    graph = graph or cfg.graph
+    if graph not in ("separable", "sparse", "dense"):
+        raise ValueError(f"unknown graph {graph!r}; use separable, sparse or dense")
     feats = feature_maps(rgb, cfg)
     shape = next(iter(feats.values()))[0].shape
     nu = None
     if method != "gbvs" and gaze_px is not None:
-        h, w = np.asarray(rgb).shape[:2]
-        g = np.asarray(gaze_px, float).reshape(-1, 2)
-        inside = np.all(np.isfinite(g), axis=1) & (g[:, 0] >= 0) & (g[:, 0] < w) & (g[:, 1] >= 0) & (g[:, 1] < h)
-        g = g[inside]
-        if len(g):
-            gm = np.stack([(g[:, 0] + 0.5) * shape[1] / w - 0.5, (g[:, 1] + 0.5) * shape[0] / h - 0.5], 1)
+        gm = gaze_to_map(gaze_px, np.asarray(rgb).shape, shape)
+        if len(gm):
             nu = gaze_start(shape, gm, cfg)
-    out: dict[str, list[np.ndarray]] = {}
-    for ch, maps in feats.items():
-        out[ch] = []
-        for m in maps:
-            G = Graph(m, cfg, sparse)
+    dual = method == "dga-gbvs" and nu is not None
+    names = [(ch, len(ms)) for ch, ms in feats.items()]
+    stack = np.stack([m for ms in feats.values() for m in ms])
+    if graph == "separable":
+        G = SeparableGraphs(stack, cfg)
+        if nu is None:
+            A = G.equilibrium()
+        else:
+            A = np.repeat(nu[None], len(stack), 0)
+            for _ in range(cfg.k):
+                A = G.step(A)
+        A = A / A.sum(axis=1, keepdims=True)
+        if dual:
+            An = np.repeat((nu / nu.sum())[None], len(stack), 0)
+            for _ in range(cfg.k):
+                An = G.norm_step(An, A)
+        else:
+            An = G.norm_equilibrium(A)
+        acts = list(An / An.sum(axis=1, keepdims=True))
+    else:
+        acts = []
+        for m in stack:
+            G1 = Graph(m, cfg, sparse=graph == "sparse")
             if nu is None:
-                A = G.equilibrium()
+                A = G1.equilibrium()
             else:
                 A = nu.copy()
                 for _ in range(cfg.k):
-                    A = G.step(A)
+                    A = G1.step(A)
             A = A / A.sum()
-            if method == "dga-gbvs" and nu is not None:
+            if dual:
                 An = nu / nu.sum()
                 for _ in range(cfg.k):
-                    An = G.norm_step(An, A)
+                    An = G1.norm_step(An, A)
             else:
-                An = G.norm_equilibrium(A)
-            out[ch].append(An / An.sum())
+                An = G1.norm_equilibrium(A)
+            acts.append(An / An.sum())
+    out, k = {}, 0
+    for ch, cnt in names:
+        out[ch], k = acts[k:k + cnt], k + cnt
     return _combine(out, shape)
 
 
-def gbvs(rgb, cfg: GBVSConfig | None = None, sparse: bool | None = None) -> np.ndarray:
-    return saliency_maps(rgb, cfg or GBVSConfig(), None, "gbvs", sparse)
+def gaze_to_map(gaze_px, image_shape, map_shape) -> np.ndarray:
+    """Gaze pixels (x, y) of an image -> lattice coordinates; NaN, behind-camera (negative depth
+    in a third column) and outside-the-image points are dropped."""
+    h, w = image_shape[:2]
+    g = np.asarray(gaze_px, float)
+    g = g.reshape(-1, g.shape[-1]) if g.size else np.zeros((0, 2))
+    ok = np.all(np.isfinite(g), axis=1)
+    if g.shape[1] >= 3:
+        ok &= g[:, 2] > 0
+    ok &= (g[:, 0] >= 0) & (g[:, 0] < w) & (g[:, 1] >= 0) & (g[:, 1] < h)
+    g = g[ok, :2]
+    return np.stack([(g[:, 0] + 0.5) * map_shape[1] / w - 0.5, (g[:, 1] + 0.5) * map_shape[0] / h - 0.5], 1)
 
 
-def ga_gbvs(rgb, gaze_px, cfg: GBVSConfig | None = None, dual: bool = False, sparse: bool | None = None):
-    return saliency_maps(rgb, cfg or GBVSConfig(), gaze_px, "dga-gbvs" if dual else "ga-gbvs", sparse)
+def gbvs(rgb, cfg: GBVSConfig | None = None, graph: str | None = None) -> np.ndarray:
+    return saliency_maps(rgb, cfg or GBVSConfig(), None, "gbvs", graph)
+
+
+def ga_gbvs(rgb, gaze_px, cfg: GBVSConfig | None = None, dual: bool = False, graph: str | None = None):
+    return saliency_maps(rgb, cfg or GBVSConfig(), gaze_px, "dga-gbvs" if dual else "ga-gbvs", graph)
 
 
 # ------------------------------------------------------------------ box
