@@ -1,5 +1,6 @@
-"""Label: projection labels for every recorded frame of every taught object, then the session's
-COCO file. Reads /session/store; writes /teach/labels."""
+"""Label: a label for every recorded frame of every taught object in view, by the configured
+method (label.method: projection | ga-gbvs | dga-gbvs; saliency labels made online during Record
+are reused), then the session's COCO file. Reads /session/store; writes /teach/labels."""
 import os
 
 from py_trees.common import Status
@@ -39,5 +40,7 @@ class Label(WorkerLeaf):
         own = job.result["objects"].get(os.path.relpath(self.get("/teach/object_dir") or "", self.get("/session/store").dataset), {})
         if own and own.get("labelled", 0) == 0:
             return self.fail("no_labels", "the object was not visible in any recorded frame")
-        self.feedback_message = f"{job.result['images']} images, {job.result['annotations']} boxes"
+        fb = own.get("fallback", 0) if own else 0
+        self.feedback_message = (f"{self.cfg.label.method}: {job.result['images']} images, {job.result['annotations']} boxes"
+                                 + (f" ({fb} of this object's by projection: no gaze or no salient blob)" if fb else ""))
         return Status.SUCCESS

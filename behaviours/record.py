@@ -31,6 +31,7 @@ class Record(Leaf):
 
     def on_initialise(self):
         self.writer = None
+        self.labeller = None
         self.stage = "none"
         self.index = 0
         plan, est, cls = self.get("/teach/plan"), self.get("/teach/estimate"), self.get("/teach/class_name")
@@ -52,6 +53,7 @@ class Record(Leaf):
             save_cloud(os.path.join(self.dir, "cloud.npy"), est.points)
             atomic_write_json(os.path.join(self.dir, "object.json"), self.meta)
             self.writer = FrameWriter(self.dir)
+            self._start_labeller()
         except (StorageError, OSError) as e:
             self._init_error = str(e)
             return
@@ -72,6 +74,7 @@ class Record(Leaf):
         done = complete_frames(self.dir)
         self.index = (max(done) + 1) if done else 0
         self.writer = FrameWriter(self.dir, written=len(done))
+        self._start_labeller()
         self.camera_info_written = os.path.exists(os.path.join(self.dir, "camera_info.json"))
         self.meta.update(status="recording", resumed=self.meta.get("resumed", 0) + 1)
         atomic_write_json(os.path.join(self.dir, "object.json"), self.meta)
@@ -97,19 +100,32 @@ class Record(Leaf):
             atomic_write_json(os.path.join(self.dir, "camera_info.json"), frame.intrinsics.to_dict() | {"frame_id": frame.frame_id})
             self.camera_info_written = True
         self.writer.put(self.index, frame, {"index": self.index, "gaze_px": self._gaze_in(frame)})
+        if self.labeller is not None:
+            self.labeller.submit(self.index, frame)
         self.index += 1
+
+    def _start_labeller(self):
+        """Saliency labels made during the sweep (label.online), for this object's frames."""
+        self.labeller = None
+        lc = self.cfg.label
+        if lc.method != "projection" and lc.online:
+            from gazeteach.dataset import OnlineLabeller
+            cloud = np.load(os.path.join(self.dir, "cloud.npy")).astype(float)
+            self.labeller = OnlineLabeller({**self.meta, "cloud": cloud, "dir": self.dir}, lc)
+
+    def _stop_labeller(self):
+        lab, self.labeller = getattr(self, "labeller", None), None
+        if lab is not None:
+            stats = lab.close()
+            self.meta["online_labels"] = {k: stats[k] + self.meta.get("online_labels", {}).get(k, 0) if k in ("online", "skipped")
+                                          else stats[k] for k in stats}
 
     def _gaze_in(self, frame):
         """The teaching's 3D gaze points seen from this frame: pixel (u, v) and depth, only those in
         front of the camera and inside the image (saliency labels start from them)."""
-        from gazeteach.geometry import invert, project, transform_points
-        g = np.asarray(self.meta.get("gaze_points") or [], float).reshape(-1, 3)
-        if not len(g):
-            return []
-        uv, z = project(transform_points(invert(frame.T_base_cam), g), frame.intrinsics)
-        K = frame.intrinsics
-        ok = (z > 0) & (uv[:, 0] >= 0) & (uv[:, 0] < K.width) & (uv[:, 1] >= 0) & (uv[:, 1] < K.height)
-        return [[round(float(u), 2), round(float(v), 2), round(float(d), 4)] for (u, v), d in zip(uv[ok], z[ok])]
+        from gazeteach.labels import gaze_in_view
+        g = gaze_in_view(self.meta.get("gaze_points") or [], frame.T_base_cam, frame.intrinsics)
+        return [[round(float(u), 2), round(float(v), 2), round(float(d), 4)] for u, v, d in g]
 
     def update(self):
         if self.writer is None:
@@ -170,6 +186,7 @@ class Record(Leaf):
     def _storage_failed(self, e):
         """Stop the arm, keep every complete frame, say how many."""
         self.backend.arm.cancel()
+        self._stop_labeller()
         writer, self.writer = self.writer, None
         try:
             writer.close()
@@ -189,7 +206,9 @@ class Record(Leaf):
         try:
             self.writer.close()
         except Exception as e:
+            self._stop_labeller()
             return self.fail("storage", f"writing frames failed: {e}")
+        self._stop_labeller()
         self.meta.update(status=status, frames=self.writer.written)
         atomic_write_json(os.path.join(self.dir, "object.json"), self.meta)
         self.bb.set("/teach/frames", self.writer.written)
@@ -210,6 +229,7 @@ class Record(Leaf):
                 self._paused = {"plan": self.plan, "class": self.meta["class"], "dir": self.dir, "meta": self.meta,
                                 "t_done": t_done, "views_left": self.views_left}
             self.backend.arm.cancel()
+            self._stop_labeller()
             if self.writer is not None:
                 try:
                     self.writer.close()

@@ -15,6 +15,8 @@ def _teach(args) -> int:
     from gazeteach.storage import StorageError
     try:
         cfg = load_config(args.config).set_from_strings(args.set)
+        if args.label_method:
+            cfg.update({"label": {"method": args.label_method}}, where="--label-method")
     except ConfigError as e:
         print(f"error: {e}", file=sys.stderr)
         return 2
@@ -36,24 +38,59 @@ def _teach(args) -> int:
 
 
 def _label(args) -> int:
-    from gazeteach.config import LabelConfig
+    from gazeteach.config import ConfigError, load_config
     from gazeteach.dataset import label_object_dir, load_object, object_dirs, write_coco
     root = os.path.join(args.dir, "dataset")
     if not os.path.isdir(root):
         print(f"error: {args.dir} has no dataset/ directory; give a session directory written by 'gazeteach teach'",
               file=sys.stderr)
         return 2
-    cfg = LabelConfig(method=args.method)
-    taught = [t for t in (load_object(d) for d in object_dirs(root)) if t.get("status") == "complete"]
     try:
-        for t in taught:
-            r = label_object_dir(t["dir"], taught, cfg)
-            print(f"{os.path.relpath(t['dir'], root)}: {r['labelled']}/{r['frames']} frames labelled")
-    except ValueError as e:
+        cfg = load_config(args.config).set_from_strings(args.set)
+        cfg.update({"label": {"method": args.method}}, where="--method")
+    except ConfigError as e:
         print(f"error: {e}", file=sys.stderr)
         return 2
+    taught = [t for t in (load_object(d) for d in object_dirs(root)) if t.get("status") == "complete"]
+    if not taught:
+        print(f"error: {root} holds no completely recorded object; nothing to label", file=sys.stderr)
+        return 2
+    for t in taught:
+        r = label_object_dir(t["dir"], taught, cfg.label, fresh=True)
+        fb = f", {r['fallback']} by projection (no gaze or no salient blob in view)" if r["fallback"] else ""
+        print(f"{os.path.relpath(t['dir'], root)}: {r['labelled']}/{r['frames']} frames labelled ({args.method}{fb})")
     coco = write_coco(root)
     print(f"coco.json: {len(coco['images'])} images, {len(coco['annotations'])} boxes")
+    return 0
+
+
+def _heatmap(args) -> int:
+    import cv2
+
+    from gazeteach.saliency.gbvs import GBVSConfig
+    from gazeteach.saliency.heatmap import HeatmapInputError, read_gaze_csv, render
+    img = cv2.imread(args.image, cv2.IMREAD_COLOR)
+    if img is None:
+        print(f"error: cannot read image {args.image} (PNG or JPEG expected)", file=sys.stderr)
+        return 2
+    try:
+        gaze = read_gaze_csv(args.gaze)
+    except HeatmapInputError as e:
+        print(f"error: {e}", file=sys.stderr)
+        return 2
+    if args.map_width < 8 or not 0 < args.sigma_frac <= 1 or args.k < 0:
+        print("error: --map-width must be at least 8, --sigma-frac in (0, 1] and --k at least 0", file=sys.stderr)
+        return 2
+    panel, info = render(img[:, :, ::-1].copy(), gaze, args.method,
+                         GBVSConfig(map_width=args.map_width, sigma_frac=args.sigma_frac, k=args.k))
+    if info["fallback"]:
+        print(f"warning: {info['fallback']}", file=sys.stderr)
+    if not cv2.imwrite(args.out, panel[:, :, ::-1]):
+        print(f"error: cannot write {args.out}", file=sys.stderr)
+        return 2
+    box = info["box"]
+    print(f"{args.out}: {info['gaze_in_image']}/{info['gaze_points']} gaze points in the image; box "
+          + ("none" if box is None else "(" + ", ".join(f"{v:.0f}" for v in box) + ")"))
     return 0
 
 
@@ -68,6 +105,8 @@ def _bench(args) -> int:
         from sim.bench_segmentation import main as bench_main
     elif args.what == "recording":
         from sim.bench_recording import main as bench_main
+    elif args.what == "saliency":
+        from sim.bench_saliency import main as bench_main
     else:  # argparse's choices keep us from here
         raise SystemExit(f"unknown benchmark {args.what!r}")
     return bench_main(args)
@@ -86,19 +125,33 @@ def build_parser() -> argparse.ArgumentParser:
     t.add_argument("--tree", action="store_true", help="print the tree with statuses whenever it changes")
     t.add_argument("--quiet", action="store_true", help="no progress line")
     t.add_argument("--realtime", action="store_true", help="tick at wall-clock rate instead of as fast as possible")
+    t.add_argument("--label-method", choices=["projection", "ga-gbvs", "dga-gbvs"],
+                   help="how Label boxes each frame (default label.method: projection)")
     t.add_argument("--max-sim-s", type=float, default=7200.0, help="stop after this much simulated time")
     t.set_defaults(fn=_teach)
     lab = sub.add_parser("label", help="(re)label a recorded session")
     lab.add_argument("dir", help="session directory")
-    lab.add_argument("--method", default="projection", help="label method: projection")
+    lab.add_argument("--method", default="projection", choices=["projection", "ga-gbvs", "dga-gbvs"],
+                     help="projection of the segmented cloud, or gaze-assisted saliency (GA-/DGA-GBVS)")
+    lab.add_argument("--config", help="YAML or TOML file overriding the defaults (section label)")
+    lab.add_argument("--set", action="append", default=[], metavar="SECTION.KEY=VALUE", help="override one setting")
     lab.set_defaults(fn=_label)
+    hm = sub.add_parser("heatmap", help="saliency-aware gaze heatmap of an image (ETRA'20) next to a plain one")
+    hm.add_argument("image", help="image file (PNG, JPEG)")
+    hm.add_argument("gaze", help="CSV of gaze points in image pixels: x,y per line (a header line is allowed)")
+    hm.add_argument("-o", "--out", required=True, help="PNG to write")
+    hm.add_argument("--method", default="ga-gbvs", choices=["gbvs", "ga-gbvs", "dga-gbvs"])
+    hm.add_argument("--map-width", type=int, default=64, help="internal map width, px")
+    hm.add_argument("--sigma-frac", type=float, default=0.2, help="sigma as a fraction of the mean map size")
+    hm.add_argument("--k", type=int, default=3, help="Markov steps from the gaze (IROS'23 used 1)")
+    hm.set_defaults(fn=_heatmap)
     b = sub.add_parser("bench", help="benchmarks that print figures and write JSON")
-    b.add_argument("what", choices=["segmentation", "recording"], help="which benchmark")
+    b.add_argument("what", choices=["segmentation", "recording", "saliency"], help="which benchmark")
     b.add_argument("--quick", action="store_true", help="a smaller set (under a minute)")
     b.add_argument("--json", help="write the figures to this JSON file")
     b.add_argument("--seed", type=int, default=0, help="scene seed")
     b.add_argument("--scenes", type=int, help="number of scenes / objects (segmentation: 60, --quick 12; "
-                   "recording: 10, --quick 3)")
+                   "recording: 10, --quick 3; saliency: 8, --quick 3)")
     b.add_argument("--keep", help="recording: keep the recorded sessions in this directory")
     b.add_argument("--config", help="YAML or TOML file overriding the defaults")
     b.add_argument("--set", action="append", default=[], metavar="SECTION.KEY=VALUE", help="override one setting")

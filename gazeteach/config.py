@@ -138,13 +138,26 @@ class RecordConfig:
 
 @dataclass
 class LabelConfig:
-    method: str = "projection"             # projection of the segmented cloud (HRI'23)
+    method: str = "projection"             # projection of the segmented cloud (HRI'23) | ga-gbvs | dga-gbvs (IROS'23:
+                                           # the gaze points of each view refined by gaze-assisted saliency, Otsu box)
     min_visible_points: int = 20           # projected points needed for a label (our choice)
     occlusion_margin: float = 1.0          # x object diagonal: a point this far behind the depth is self-occluded, not hidden
     complete_hidden_side: bool = True      # project the segmented cloud and its mirror image about the top's centre (the
                                            # body camera saw one side only): label IoU 0.85 -> 0.93, p10 0.71 -> 0.90
                                            # (105 frames, bench recording seed 1, measured)
     top_band_m: float = 0.01               # m, as segment.top_band_m
+    online: bool = True                    # saliency labels: compute each frame's own label during Record when the
+                                           # labeller keeps up; frames it could not take are labelled by Label
+    online_queue: int = 4                  # frames waiting for the online labeller before it skips one (our choice)
+    saliency_map_width: int = 64           # px, internal GBVS map width (the toolbox's cap is 32 [seed L1924]; 64 runs
+                                           # ~12 ms a view with the separable graph, bench saliency)
+    saliency_sigma_frac: float = 0.2       # sigma = frac * mean(map width, height); Harel: 1/10 to 1/5 [seed L3690]
+    saliency_k: int = 3                    # steps from the gaze start vector (IROS'23: k = 1, "adjusted to the gaze
+                                           # data" [seed L3717-3719]; 3 measured best, see saliency/gbvs.py)
+    saliency_graph: str = "separable"      # separable | sparse | dense (gazeteach/saliency/gbvs.py)
+    saliency_bins: int = 16                # log-feature levels of the separable graph (cc 0.999 with 64 levels)
+    stray_gap: float = 0.05                # x image size: Otsu foreground farther than this from every gaze point of
+                                           # the view is stray and left out of the box (the seed keeps all; our choice)
 
 
 @dataclass
@@ -192,7 +205,11 @@ class SessionConfig:
                 names = {f.name: f for f in fields(sub)}
                 if k not in names:
                     raise ConfigError(f"{where}: unknown setting {section}.{k}; known: {sorted(names)}")
-                setattr(sub, k, _coerce(getattr(sub, k), v, f"{where}: {section}.{k}"))
+                v = _coerce(getattr(sub, k), v, f"{where}: {section}.{k}")
+                allowed = CHOICES.get(f"{section}.{k}")
+                if allowed and v not in allowed:
+                    raise ConfigError(f"{where}: {section}.{k} = {v!r} is not one of {list(allowed)}")
+                setattr(sub, k, v)
         return self
 
     def set_from_strings(self, items: list[str]) -> "SessionConfig":
@@ -207,6 +224,10 @@ class SessionConfig:
                 v = val
             self.update({section: {k: v}}, where="--set")
         return self
+
+
+LABEL_METHODS = ("projection", "ga-gbvs", "dga-gbvs")
+CHOICES = {"label.method": LABEL_METHODS, "label.saliency_graph": ("separable", "sparse", "dense")}
 
 
 def _coerce(current, value, where: str):

@@ -46,32 +46,139 @@ def load_object(d: str) -> dict:
     return meta
 
 
-def label_object_dir(d: str, taught: list[dict], cfg: LabelConfig) -> dict:
-    """Write roi/NNNN.json for every complete frame of ``d``: one projection label per taught
-    object (``taught`` from load_object) that is visible in the frame."""
-    if cfg.method != "projection":
-        raise ValueError(f"label method {cfg.method!r} is not available yet; use 'projection'")
+def object_key(obj_dir: str) -> str:
+    """How a label names its object: <class>/<class>NN, relative to the dataset root."""
+    d = os.path.abspath(obj_dir)
+    return os.path.relpath(d, os.path.dirname(os.path.dirname(d)))
+
+
+def label_frame(rgb, depth, T_base_cam, K: Intrinsics, taught: list[dict], own_dir: str, cfg: LabelConfig,
+                reuse: dict | None = None) -> list[dict]:
+    """Labels of one frame: one per taught object (``taught`` from load_object) in view.
+
+    An object is in view when its projection label exists (enough unoccluded cloud points in
+    the image); projection is also the box of the ``projection`` method. The saliency methods
+    box the Otsu foreground of the GA-/DGA-GBVS map started from the object's own gaze points
+    seen from this frame. Where that has no box (no gaze point in view, a flat map) the label
+    falls back to the projection box and says so (``fallback``), so no frame loses its label.
+    ``rgb``: the image or a callable returning it (loaded only when needed). ``reuse``:
+    labels already made for this frame, by (object, method), e.g. online during Record."""
+    from .labels import gaze_in_view, saliency_roi
+    own = os.path.abspath(own_dir)
+    labels = []
+    for obj in taught:
+        diag = float(np.linalg.norm(np.asarray(obj["aabb_max"]) - np.asarray(obj["aabb_min"])))
+        pts = obj["cloud"]
+        if cfg.complete_hidden_side and len(pts):
+            pts = mirrored(pts, cfg.top_band_m)
+        box, info = projection_roi(pts, T_base_cam, K, depth, cfg.min_visible_points, cfg.occlusion_margin * diag)
+        if box is None:
+            continue
+        key = object_key(obj["dir"])
+        lab = {"class": obj["class"], "object": key, "own": os.path.abspath(obj["dir"]) == own,
+               "box": list(box), "method": "projection", "visible_points": info["visible"]}
+        if cfg.method != "projection":
+            done = (reuse or {}).get((key, cfg.method))
+            if done is not None:
+                lab.update(box=done["box"], method=done["method"], **({"fallback": done["fallback"]} if "fallback" in done else {}))
+            else:
+                if callable(rgb):          # loaded once, for the first object that needs it
+                    rgb = rgb()
+                gaze = gaze_in_view(obj.get("gaze_points") or [], T_base_cam, K)
+                sbox, sinfo = saliency_roi(rgb, gaze, cfg.method, cfg)
+                if sbox is None:
+                    lab["fallback"] = sinfo["reason"]
+                else:
+                    lab.update(box=[float(x) for x in sbox], method=cfg.method)
+        labels.append(lab)
+    return labels
+
+
+def _reusable(roi_path: str, method: str) -> dict:
+    if method == "projection" or not os.path.exists(roi_path):
+        return {}
+    try:
+        roi = read_json(roi_path)
+    except (OSError, ValueError):
+        return {}
+    return {(l["object"], method): l for l in roi.get("labels", []) if roi.get("method") == method}
+
+
+def label_object_dir(d: str, taught: list[dict], cfg: LabelConfig, fresh: bool = False) -> dict:
+    """Write roi/NNNN.json for every complete frame of ``d``: one label per taught object
+    (``taught`` from load_object) that is visible in the frame. Saliency labels already in a
+    frame's file (written online during Record, or by an earlier Label) are kept unless
+    ``fresh``."""
+    from .config import LABEL_METHODS
+    from .storage import load_rgb
+    if cfg.method not in LABEL_METHODS:
+        raise ValueError(f"unknown label method {cfg.method!r}; use one of {', '.join(LABEL_METHODS)}")
     K = Intrinsics.from_dict(read_json(os.path.join(d, "camera_info.json")))
-    own = os.path.abspath(d)
-    n_frames = n_own = 0
+    n_frames = n_own = n_fallback = 0
     for i in complete_frames(d):
         pose = read_json(os.path.join(d, "pose", f"{i:04d}.json"))
         T = np.asarray(pose["T_base_cam"], float)
         depth = load_depth_m(os.path.join(d, "depth", f"{i:04d}.png"))
-        labels = []
-        for obj in taught:
-            diag = float(np.linalg.norm(np.asarray(obj["aabb_max"]) - np.asarray(obj["aabb_min"])))
-            pts = obj["cloud"]
-            if cfg.complete_hidden_side and len(pts):
-                pts = mirrored(pts, cfg.top_band_m)
-            box, info = projection_roi(pts, T, K, depth, cfg.min_visible_points, cfg.occlusion_margin * diag)
-            if box is not None:
-                labels.append({"class": obj["class"], "object": os.path.relpath(obj["dir"], os.path.dirname(os.path.dirname(own))),
-                               "own": os.path.abspath(obj["dir"]) == own, "box": list(box), "visible_points": info["visible"]})
-        atomic_write_json(os.path.join(d, "roi", f"{i:04d}.json"), {"method": "projection", "labels": labels})
+        roi_path = os.path.join(d, "roi", f"{i:04d}.json")
+        reuse = {} if fresh else _reusable(roi_path, cfg.method)
+        rgb_path = os.path.join(d, "rgb", f"{i:04d}.png")
+        labels = label_frame(lambda: load_rgb(rgb_path), depth, T, K, taught, d, cfg, reuse)
+        atomic_write_json(roi_path, {"method": cfg.method, "labels": labels})
         n_frames += 1
         n_own += any(l["own"] for l in labels)
-    return {"frames": n_frames, "labelled": n_own}
+        n_fallback += sum(1 for l in labels if l["own"] and "fallback" in l)
+    return {"frames": n_frames, "labelled": n_own, "fallback": n_fallback}
+
+
+class OnlineLabeller:
+    """Saliency labels of the object being recorded, made while the arm moves: ``submit`` hands
+    a captured frame to a background thread that writes roi/NNNN.json. The queue is short; a
+    frame that finds it full is skipped (the labeller is not keeping up) and left to Label,
+    which reuses the labels made here and computes the rest."""
+
+    def __init__(self, obj: dict, cfg: LabelConfig):
+        import queue
+        import threading
+        self.obj, self.cfg = obj, cfg
+        self.q = queue.Queue(maxsize=max(1, cfg.online_queue))
+        self.done = self.skipped = 0
+        self.seconds = 0.0
+        self.error: Exception | None = None
+        self._t = threading.Thread(target=self._run, name="online-labeller", daemon=True)
+        self._t.start()
+
+    def submit(self, index: int, frame) -> bool:
+        import queue
+        try:
+            self.q.put_nowait((index, frame))
+            return True
+        except queue.Full:
+            self.skipped += 1
+            return False
+
+    def _run(self):
+        import time
+        while True:
+            item = self.q.get()
+            if item is None:
+                return
+            index, f = item
+            t0 = time.perf_counter()
+            try:
+                labels = label_frame(f.rgb, f.depth, f.T_base_cam, f.intrinsics, [self.obj], self.obj["dir"], self.cfg)
+                atomic_write_json(os.path.join(self.obj["dir"], "roi", f"{index:04d}.json"),
+                                  {"method": self.cfg.method, "online": True, "labels": labels})
+                self.done += 1
+            except Exception as e:  # a failed online label is redone by Label; keep the first error
+                self.error = self.error or e
+            self.seconds += time.perf_counter() - t0
+
+    def close(self, timeout: float = 30.0) -> dict:
+        self.q.put(None)
+        self._t.join(timeout)
+        return {"online": self.done, "skipped": self.skipped,
+                "ms_per_frame": round(1000 * self.seconds / max(1, self.done), 1),
+                "error": None if self.error is None else str(self.error)}
 
 
 def build_coco(dataset_root: str, categories: list[str] | None = None) -> dict:

@@ -1,5 +1,7 @@
-"""Label phase: a 2D box per recorded frame by projecting the teach-time segmented cloud through
-the frame's own camera pose (HRI'23; the original used the *latest* TF and did not clip)."""
+"""Label phase: a 2D box per recorded frame, either by projecting the teach-time segmented cloud
+through the frame's own camera pose (HRI'23; the original used the *latest* TF and did not clip)
+or from the teaching's gaze points seen from the frame, refined by gaze-assisted saliency and
+cut with Otsu (IROS'23 GA-GBVS / DGA-GBVS)."""
 from __future__ import annotations
 
 import numpy as np
@@ -44,3 +46,44 @@ def projection_roi(points_base: np.ndarray, T_base_cam: np.ndarray, K: Intrinsic
     use = visible | ~inside
     u, v = uv[use, 0], uv[use, 1]
     return clip_box((float(u.min()), float(v.min()), float(u.max()), float(v.max())), K.width, K.height), info
+
+
+def gaze_in_view(points_base: np.ndarray, T_base_cam: np.ndarray, K: Intrinsics) -> np.ndarray:
+    """The 3D gaze points seen from a camera: (N, 3) rows of pixel u, v and depth, only points in
+    front of the camera and inside the image (IROS'23 §3.2: transformed into the moving camera's
+    frame, projected with its intrinsics)."""
+    g = np.asarray(points_base, float).reshape(-1, 3)
+    g = g[np.all(np.isfinite(g), axis=1)]
+    if not len(g):
+        return np.zeros((0, 3))
+    uv, z = project(transform_points(invert(T_base_cam), g), K)
+    ok = (z > 1e-3) & (uv[:, 0] >= 0) & (uv[:, 0] < K.width) & (uv[:, 1] >= 0) & (uv[:, 1] < K.height)
+    return np.column_stack([uv[ok], z[ok]])
+
+
+def gbvs_config(cfg):
+    """The GBVS settings of a LabelConfig."""
+    from .saliency.gbvs import GBVSConfig
+    return GBVSConfig(map_width=cfg.saliency_map_width, sigma_frac=cfg.saliency_sigma_frac, k=cfg.saliency_k,
+                      graph=cfg.saliency_graph, bins=cfg.saliency_bins)
+
+
+def saliency_roi(rgb: np.ndarray, gaze_px, method: str, cfg):
+    """Box (x0, y0, x1, y1) from the GA-/DGA-GBVS map of the view and the Otsu foreground near
+    the gaze, or None with the reason: ``no_gaze_in_view`` (no gaze point projects into the
+    image in front of the camera) or ``flat_map`` (nothing stands out). ``cfg``: LabelConfig."""
+    from .saliency.gbvs import otsu_roi, saliency_maps
+    g = np.asarray(gaze_px if gaze_px is not None else [], float)
+    g = g.reshape(-1, g.shape[-1]) if g.size else np.zeros((0, 2))
+    h, w = np.asarray(rgb).shape[:2]
+    ok = np.all(np.isfinite(g), axis=1) & (g[:, 0] >= 0) & (g[:, 0] < w) & (g[:, 1] >= 0) & (g[:, 1] < h)
+    if g.shape[1] >= 3:
+        ok &= g[:, 2] > 0
+    g = g[ok]
+    if not len(g):
+        return None, {"reason": "no_gaze_in_view", "gaze": 0}
+    s = saliency_maps(rgb, gbvs_config(cfg), g, method)
+    box = otsu_roi(s, (h, w), g[:, :2], cfg.stray_gap * max(h, w))
+    if box is None:
+        return None, {"reason": "flat_map", "gaze": int(len(g))}
+    return box, {"gaze": int(len(g))}

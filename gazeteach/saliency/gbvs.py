@@ -28,15 +28,20 @@ import numpy as np
 @dataclass
 class GBVSConfig:
     map_width: int = 64              # px, internal map width (the toolbox caps it at 32, ETRA'20 L1924)
-    sigma_frac: float = 0.1          # sigma = frac * mean(map width, height); Harel: 1/10 to 1/5 [seed L3690]
+    sigma_frac: float = 0.2          # sigma = frac * mean(map width, height); Harel: 1/10 to 1/5 [seed L3690].
+                                     # 1/5: sim label IoU 0.76 vs 0.41 at 1/10 (k = 1; bench saliency --quick)
     threshold: float = 0.05          # l: edges with F <= l are dropped (ETRA'20 Eq. A.2.8; no value given there)
     eps: float = 1e-3                # feature maps are scaled into [eps, 1]: log(0) cannot occur
     floor: float = 1e-4              # added to every dissimilarity: a flat (textureless) map still has a
                                      # defined, near-uniform equilibrium instead of 0/0 (our choice)
-    gabor_wavelengths: tuple = (4.0, 8.0)   # px at map resolution: two orientation scales (Harel's toolbox
-                                     # uses Gabor orientation maps; scales are our choice, the seed defers)
+    gabor_wavelengths: tuple = (8.0,)   # px at map resolution: one orientation scale (the seed defers to Harel's
+                                     # Gabor maps). Sim label IoU 0.895 with 8 px, 0.867 with 4 px, 0.886 with both
+                                     # at 1.6x the time (k = 3, bench saliency --quick objects)
     orientations: int = 4            # 0, 45, 90, 135 deg (Itti 1998)
-    k: int = 1                       # GA-GBVS / DGA-GBVS steps (IROS'23: k = 1 [seed L3717])
+    k: int = 3                       # GA-GBVS / DGA-GBVS steps. IROS'23 uses k = 1 and says to adjust it to the
+                                     # gaze data [seed L3717-3719]; with our few fixation points, sim label IoU
+                                     # k=1 0.76, 2 0.57, 3 0.89, 4 0.65, 5 0.90, 7 0.90: odd k end on the ring of
+                                     # dissimilar pixels around the gazed object, even k back inside it (measured)
     graph: str = "separable"         # separable (online default) | sparse (the seed's disc, scipy.sparse) | dense
     bins: int = 16                   # separable graph: log-feature bins for |log M_i / M_j| (cc with the dense
                                      # graph 0.999+ at 64 px, bench saliency)
