@@ -8,7 +8,7 @@ resumes: the arm moves back onto the sweep where it stopped and records the rest
 same object directory, numbering on from the last complete frame. Otherwise the halted
 directory stays marked "halted" (left out of the dataset) and a new one is started.
 Reads /teach/plan, /teach/estimate, /teach/class_name, /teach/fixations, /session/store;
-writes /teach/object_dir, /teach/frames.
+writes /teach/object_dir, /teach/frames, /teach/last_view (the newest frame, for the dashboard).
 """
 import os
 
@@ -23,7 +23,7 @@ from .common import Leaf
 
 class Record(Leaf):
     READS = ("/teach/plan", "/teach/estimate", "/teach/class_name", "/teach/fixations", "/session/store")
-    WRITES = ("/teach/object_dir", "/teach/frames")
+    WRITES = ("/teach/object_dir", "/teach/frames", "/teach/last_view")
 
     def __init__(self, name: str):
         super().__init__(name)
@@ -102,6 +102,7 @@ class Record(Leaf):
         self.writer.put(self.index, frame, {"index": self.index, "gaze_px": self._gaze_in(frame)})
         if self.labeller is not None:
             self.labeller.submit(self.index, frame)
+        self.bb.set("/teach/last_view", frame)
         self.index += 1
 
     def _start_labeller(self):

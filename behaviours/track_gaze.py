@@ -1,7 +1,8 @@
 """Track Gaze: collect gaze for a window, find fixations, put them on the body camera's scene.
 
-Reads /teach/calibration. Writes /teach/gaze_frame (the body RGB-D frame the fixations were
-mapped onto) and /teach/fixations. Retryable failure when too few fixations land on the scene.
+Reads /teach/calibration. Writes /teach/gaze_frame (the body RGB-D frame the fixations are
+mapped onto, set when gazing starts), /teach/fixations, and /teach/gaze_live (the samples of
+this attempt so far, for the dashboard). Retryable failure when too few fixations land on the scene.
 """
 from py_trees.common import Status
 
@@ -19,20 +20,30 @@ def _map_fixations(job, batch, T_base_headset, frame, cfg):
 
 class TrackGaze(WorkerLeaf):
     READS = ("/teach/calibration",)
-    WRITES = ("/teach/gaze_frame", "/teach/fixations", "/teach/calibration")
+    WRITES = ("/teach/gaze_frame", "/teach/fixations", "/teach/calibration", "/teach/gaze_live")
 
     def on_initialise(self):
         self.backend.gaze.read()           # gaze from before this attempt is not about this object
         self.batches = []
+        self.bb.set("/teach/fixations", [])
         self.frame = self.backend.body_camera.capture()
+        self._publish_frame()
         self.next_eval = self.cfg.gaze.window_s
         self.job = None
+
+    def _publish_frame(self):
+        if self.frame is not None:
+            cal = self.backend.calibration.headset_to_base()
+            self.bb.set("/teach/gaze_frame", self.frame)
+            self.bb.set("/teach/gaze_live", {"batches": self.batches,
+                                             "T_base_headset": None if cal is None else cal.T_base_headset})
 
     def update(self):
         cfg = self.cfg.gaze
         self.batches.append(self.backend.gaze.read())
         if self.frame is None:
             self.frame = self.backend.body_camera.capture()
+            self._publish_frame()
             if self.frame is None:
                 if self.elapsed() > cfg.timeout_s:
                     return self.fail("no_camera", "the body camera sends no images; check the camera")

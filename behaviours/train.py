@@ -1,6 +1,6 @@
 """Train: (re)train the detector on every object taught so far (COCO of the session), pick the
 best epoch on held-back frames, and say how well it does. Reads /session/store; writes
-/detector/result and /detector/model_path. Halting cancels training between steps."""
+/detector/result, /detector/model_path and /detector/progress (epochs so far). Halting cancels training between steps."""
 import os
 
 from py_trees.common import Status
@@ -31,7 +31,7 @@ def _train(job, store, cfg, index, init_from):
 
 class Train(WorkerLeaf):
     READS = ("/session/store", "/detector/model_path")
-    WRITES = ("/detector/result", "/detector/model_path")
+    WRITES = ("/detector/result", "/detector/model_path", "/detector/progress")
 
     def on_initialise(self):
         prev = self.get("/detector/model_path") if self.cfg.train.warm_start else None
@@ -40,6 +40,7 @@ class Train(WorkerLeaf):
     def update(self):
         if not self.job.done:
             self.feedback_message = self.job.status or "preparing data"
+            self.bb.set("/detector/progress", {"status": self.job.status, "history": getattr(self.job, "history", [])})
             self.backend.teacher.progress("Train", self.job.progress)
             return Status.RUNNING
         job, self.job = self.job, None

@@ -27,9 +27,13 @@ def _teach(args) -> int:
     except ImportError:  # pragma: no cover
         ScenarioError = ValueError
     try:
+        dash = None
+        if args.dashboard or args.console:
+            dash = {"host": args.host, "port": args.port, "console": args.console}
         report = run_session(args.backend, args.scenario, args.out, cfg, overwrite=args.overwrite,
-                             show_tree=args.tree, quiet=args.quiet, max_sim_s=args.max_sim_s, realtime=args.realtime)
-    except (BackendUnavailable, ScenarioError, StorageError, ConfigError) as e:
+                             show_tree=args.tree, quiet=args.quiet, max_sim_s=args.max_sim_s, realtime=args.realtime,
+                             dashboard=dash)
+    except (BackendUnavailable, ScenarioError, StorageError, ConfigError, RuntimeError) as e:
         print(f"error: {e}", file=sys.stderr)
         return 2
     print(summary_table(report))
@@ -61,6 +65,25 @@ def _label(args) -> int:
         print(f"{os.path.relpath(t['dir'], root)}: {r['labelled']}/{r['frames']} frames labelled ({args.method}{fb})")
     coco = write_coco(root)
     print(f"coco.json: {len(coco['images'])} images, {len(coco['annotations'])} boxes")
+    return 0
+
+
+def _replay(args) -> int:
+    import time as _time
+
+    from trees.dashboard import Dashboard, load_history
+    try:
+        hist = load_history(args.dir)
+        dash = Dashboard(host=args.host, port=args.port, history=hist).start()
+    except (FileNotFoundError, ValueError, RuntimeError) as e:
+        print(f"error: {e}", file=sys.stderr)
+        return 2
+    print(f"replay of {len(hist['ticks'])} ticks: {dash.url()}  (Ctrl-C to stop)", flush=True)
+    try:
+        while True:
+            _time.sleep(3600)
+    except KeyboardInterrupt:
+        dash.stop()
     return 0
 
 
@@ -107,6 +130,8 @@ def _bench(args) -> int:
         from sim.bench_recording import main as bench_main
     elif args.what == "saliency":
         from sim.bench_saliency import main as bench_main
+    elif args.what == "dashboard":
+        from sim.bench_dashboard import main as bench_main
     else:  # argparse's choices keep us from here
         raise SystemExit(f"unknown benchmark {args.what!r}")
     return bench_main(args)
@@ -128,7 +153,18 @@ def build_parser() -> argparse.ArgumentParser:
     t.add_argument("--label-method", choices=["projection", "ga-gbvs", "dga-gbvs"],
                    help="how Label boxes each frame (default label.method: projection)")
     t.add_argument("--max-sim-s", type=float, default=7200.0, help="stop after this much simulated time")
+    t.add_argument("--dashboard", action="store_true", help="serve the live tree / camera / console page")
+    t.add_argument("--console", action="store_true", help="teach from the page instead of the (simulated) headset: "
+                   "clicks on the body image are fixations, buttons confirm, a field names (implies --dashboard, "
+                   "--realtime)")
+    t.add_argument("--host", default="127.0.0.1", help="dashboard address (off the loopback a token is required)")
+    t.add_argument("--port", type=int, default=8765, help="dashboard port (0: any free port)")
     t.set_defaults(fn=_teach)
+    r = sub.add_parser("replay", help="serve the dashboard page over a finished session's status log")
+    r.add_argument("dir", help="session directory")
+    r.add_argument("--host", default="127.0.0.1")
+    r.add_argument("--port", type=int, default=8765)
+    r.set_defaults(fn=_replay)
     lab = sub.add_parser("label", help="(re)label a recorded session")
     lab.add_argument("dir", help="session directory")
     lab.add_argument("--method", default="projection", choices=["projection", "ga-gbvs", "dga-gbvs"],
@@ -146,7 +182,7 @@ def build_parser() -> argparse.ArgumentParser:
     hm.add_argument("--k", type=int, default=3, help="Markov steps from the gaze (IROS'23 used 1)")
     hm.set_defaults(fn=_heatmap)
     b = sub.add_parser("bench", help="benchmarks that print figures and write JSON")
-    b.add_argument("what", choices=["segmentation", "recording", "saliency"], help="which benchmark")
+    b.add_argument("what", choices=["segmentation", "recording", "saliency", "dashboard"], help="which benchmark")
     b.add_argument("--quick", action="store_true", help="a smaller set (under a minute)")
     b.add_argument("--json", help="write the figures to this JSON file")
     b.add_argument("--seed", type=int, default=0, help="scene seed")

@@ -239,6 +239,8 @@ def train_detector(train: DetectionSet, val: DetectionSet, categories: list[dict
     aug = _augment()
     os.makedirs(out_dir, exist_ok=True)
     history, best, best_key, it = [], None, (-1.0, -1.0), 0
+    if job is not None:
+        job.history = history             # read live (the dashboard's loss / AP curve)
     meta = {"model": cfg.model, "categories": categories, "image_size": cfg.image_size, "config": asdict(cfg)}
     for epoch in range(epochs):
         model.train()

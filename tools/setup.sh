@@ -18,6 +18,17 @@ if ! ldconfig -p 2>/dev/null | grep -q 'libusb-1.0.so.0'; then
   fi
 fi
 
+# The dashboard's browser test drives Debian's Chromium (Playwright, no downloaded browser).
+if [ ! -x /usr/bin/chromium ] && [ "${GAZETEACH_NO_CHROMIUM:-0}" != "1" ]; then
+  if [ "$(id -u)" = "0" ]; then
+    echo "[setup] installing the Debian package chromium (the dashboard's browser test)"
+    apt-get update -qq && DEBIAN_FRONTEND=noninteractive apt-get install -y -qq chromium
+  else
+    echo "[setup] note: /usr/bin/chromium is missing, so the dashboard's browser test will fail. Run:" >&2
+    echo "    sudo apt-get install -y chromium" >&2
+  fi
+fi
+
 if [ ! -x "$VENV/bin/python" ]; then
   echo "[setup] creating $VENV"
   "$PYTHON" -m venv "$VENV"

@@ -42,6 +42,7 @@ class TickLoop:
         if self._log:
             self._log.write(json.dumps({"layout": tree_layout(tree.root), "tick_hz": tick_hz}) + "\n")
         self.ticks = 0
+        self.last_snapshot = None
 
     def snapshot(self) -> dict:
         tip = self.tree.tip()
@@ -53,8 +54,9 @@ class TickLoop:
         t_wall = time.monotonic()
         self.tree.tick()
         self.ticks += 1
+        self.last_snapshot = self.snapshot()
         if self._log:
-            self._log.write(json.dumps(self.snapshot()) + "\n")
+            self._log.write(json.dumps(self.last_snapshot) + "\n")
             if t_wall - self._flushed >= self.FLUSH_S:
                 self._log.flush()
                 self._flushed = t_wall

@@ -125,8 +125,36 @@ def finish_session(h: SessionHandle, final: Status, t_wall: float) -> dict:
     return report
 
 
+CONSOLE_WAIT_S = 600.0   # s a person at the console page has to click, confirm or type (the headset defaults are 20-60 s)
+
+
+def start_dashboard(h: SessionHandle, host: str = "127.0.0.1", port: int = 8765, console: bool = False):
+    """Serve the live page for a built session; with ``console`` the page is the person (its
+    clicks the gaze, its buttons the answers) and the session runs at wall-clock rate."""
+    from trees.dashboard import Dashboard, TeacherTee, attach_console
+    ports = None
+    if console:
+        ports = attach_console(h.backend)
+        h.loop.realtime = True
+        h.cfg.tree.confirm_timeout_s = max(h.cfg.tree.confirm_timeout_s, CONSOLE_WAIT_S)
+        h.cfg.tree.class_name_timeout_s = max(h.cfg.tree.class_name_timeout_s, CONSOLE_WAIT_S)
+        h.cfg.gaze.timeout_s = max(h.cfg.gaze.timeout_s, CONSOLE_WAIT_S)
+    else:
+        h.backend.teacher = TeacherTee(h.backend.teacher)
+    dash = Dashboard(h.loop, h.backend, host, port, console=ports).start()
+    prev = h.loop.on_tick
+
+    def on_tick(loop):
+        if prev is not None:
+            prev(loop)
+        dash.on_tick(loop)
+    h.loop.on_tick = on_tick
+    return dash
+
+
 def run_session(backend_flag: str, scenario, out: str, cfg: SessionConfig, overwrite: bool = False,
-                show_tree: bool = False, quiet: bool = False, max_sim_s: float = 7200.0, realtime: bool = False) -> dict:
+                show_tree: bool = False, quiet: bool = False, max_sim_s: float = 7200.0, realtime: bool = False,
+                dashboard: dict | None = None) -> dict:
     t_wall = time.time()
     on_tick = None
     if show_tree:
@@ -139,6 +167,16 @@ def run_session(backend_flag: str, scenario, out: str, cfg: SessionConfig, overw
     elif not quiet:
         on_tick = ProgressLine()
     h = build_session(backend_flag, scenario, out, cfg, overwrite, on_tick, realtime)
+    dash = None
+    if dashboard is not None:
+        try:
+            dash = start_dashboard(h, **dashboard)
+        except Exception:
+            finish_session(h, Status.INVALID, t_wall)
+            raise
+        print(f"dashboard: {dash.url()}" + ("  (the token is needed on every request; it is printed only here)"
+                                             if dash.token else ""), flush=True)
+    final = Status.INVALID
     try:
         final = h.loop.run(max_sim_s=max_sim_s)
     except KeyboardInterrupt:
@@ -147,6 +185,11 @@ def run_session(backend_flag: str, scenario, out: str, cfg: SessionConfig, overw
     finally:
         if isinstance(on_tick, ProgressLine) and on_tick.tty:
             sys.stderr.write("\n")
+        if dash is not None:
+            dash.final = final.name
+            dash.seq += 1
+            time.sleep(0.5)              # the last state reaches the open pages
+            dash.stop()
     return finish_session(h, final, t_wall)
 
 

@@ -1,0 +1,169 @@
+"""Dashboard and operator console, in a real browser (Playwright + Debian's Chromium)
+(issue: live tree dashboard and operator console)."""
+import json
+import os
+import shutil
+import threading
+import time
+import urllib.error
+import urllib.request
+
+import pytest
+from py_trees.common import Status
+
+from gazeteach.config import SessionConfig
+from trees.dashboard import Dashboard, load_history
+from trees.dashboard.console import ConsoleInputError, ConsoleTeacher
+from trees.session import build_session, finish_session, start_dashboard
+
+from conftest import scenario_from
+
+CHROMIUM = os.environ.get("GAZETEACH_CHROMIUM", "/usr/bin/chromium")
+ARTIFACTS = os.environ.get("GAZETEACH_ARTIFACTS", os.path.join(os.path.dirname(__file__), "..", "test-artifacts"))
+PHASES = ["Await Calibration", "Track Gaze", "Segment", "Await Confirm", "Get Class", "Plan Arc", "Record", "Label", "Train"]
+
+
+def _session(tmp_path, console=True, **dash):
+    sc = scenario_from("quick", teach=[{"object": "mug", "name": "mug"}])
+    cfg = SessionConfig()
+    cfg.tree.train = False
+    h = build_session("sim", sc, str(tmp_path / "s"), cfg)
+    d = start_dashboard(h, port=0, console=console, **dash)
+    stop = threading.Event()
+    t = threading.Thread(target=lambda: h.loop.run(max_sim_s=900, should_stop=lambda loop: stop.is_set()), daemon=True)
+    t.start()
+    return h, d, stop, t
+
+
+def _end(h, d, stop, t):
+    stop.set()
+    t.join(30)
+    d.stop()
+    finish_session(h, Status.INVALID, 0)
+
+
+def _get(url, headers=None):
+    req = urllib.request.Request(url, headers=headers or {})
+    try:
+        with urllib.request.urlopen(req, timeout=10) as r:
+            return r.status, r.read()
+    except urllib.error.HTTPError as e:
+        return e.code, e.read()
+
+
+def test_teach_an_object_from_the_page_in_a_real_browser(tmp_path):
+    if not os.path.exists(CHROMIUM):
+        pytest.fail(f"no Chromium at {CHROMIUM}: run 'make setup' as root (it installs the Debian package chromium) "
+                    "or point GAZETEACH_CHROMIUM at one")
+    from playwright.sync_api import expect, sync_playwright
+    h, d, stop, t = _session(tmp_path)
+    try:
+        with sync_playwright() as p:
+            browser = p.chromium.launch(executable_path=CHROMIUM, args=["--no-sandbox"])
+            page = browser.new_page(viewport={"width": 1400, "height": 1000})
+            page.goto(d.url())
+            for name in PHASES:                                    # the nine phases, by name
+                expect(page.locator(f'[data-phase="{name}"]')).to_have_count(1)
+            # a status change: Track Gaze runs (it waits for the console's clicks)
+            expect(page.locator('[data-phase="Track Gaze"][data-status="R"]')).to_have_count(1, timeout=30000)
+            page.wait_for_function("document.getElementById('body').naturalWidth > 0", timeout=30000)
+            from py_trees.blackboard import Blackboard
+            frame = Blackboard.storage["/teach/gaze_frame"]
+            x0, y0, x1, y1 = frame.extras["gt_boxes"]["mug"]       # where the mug is, to click on it
+            bb = page.locator("#body").bounding_box()
+            sx, sy = bb["width"] / frame.intrinsics.width, bb["height"] / frame.intrinsics.height
+            for du, dv in ((0, 0), (4, -3), (-4, 3)):
+                page.mouse.click(bb["x"] + ((x0 + x1) / 2 + du) * sx, bb["y"] + ((y0 + y1) / 2 + dv) * sy)
+                time.sleep(0.3)
+            expect(page.locator("#clicks")).to_have_text("3", timeout=10000)
+            expect(page.locator("#confirm")).to_be_enabled(timeout=60000)
+            page.click("#confirm")
+            expect(page.locator("#name")).to_be_enabled(timeout=30000)
+            page.fill("#name", "mug")
+            page.click("#sendname")
+            expect(page.locator('[data-phase="Record"][data-status="R"]')).to_have_count(1, timeout=120000)
+            expect(page.locator('#tree [data-node="Record"][data-status="R"]')).to_have_count(1)
+            os.makedirs(ARTIFACTS, exist_ok=True)
+            page.wait_for_timeout(1500)
+            page.screenshot(path=os.path.join(ARTIFACTS, "dashboard.png"), full_page=True)
+            browser.close()
+        res = h.get("/session/results")[0]
+        assert res["phases"]["Get Class"] == "SUCCESS" and res["phases"]["Await Confirm"] == "SUCCESS"
+    finally:
+        _end(h, d, stop, t)
+    assert os.path.getsize(os.path.join(ARTIFACTS, "dashboard.png")) > 10000
+
+
+def test_a_request_without_the_token_is_refused(tmp_path):
+    h, d, stop, t = _session(tmp_path, console=False, )
+    _end(h, d, stop, t)
+    dash = Dashboard(h.loop, h.backend, "127.0.0.1", 0, token="s3cret").start()
+    try:
+        base = f"http://127.0.0.1:{dash.port}"
+        assert _get(base + "/")[0] == 401
+        assert _get(base + "/api/state")[0] == 401
+        assert _get(base + "/api/state?token=wrong")[0] == 401
+        assert _get(base + "/?token=s3cret")[0] == 200
+        assert _get(base + "/api/layout", {"x-gazeteach-token": "s3cret"})[0] == 200
+    finally:
+        dash.stop()
+    assert Dashboard(host="0.0.0.0", port=0, history={"layout": []}).token      # off the loopback: always a token
+
+
+def test_console_input_is_validated(tmp_path):
+    h, d, stop, t = _session(tmp_path)
+    try:
+        base = d.url().rstrip("/")
+
+        def post(path, body):
+            req = urllib.request.Request(base + path, data=body if isinstance(body, bytes) else json.dumps(body).encode(),
+                                         headers={"Content-Type": "application/json"})
+            code, raw = _get_req(req)
+            return code, json.loads(raw)
+        assert post("/api/click", {"u": "x", "v": 3})[0] == 400
+        assert post("/api/click", {"u": -1, "v": 3})[1]["error"].startswith("pixel")
+        assert post("/api/click", b"not json")[0] == 400
+        assert post("/api/click", b"x" * 10000)[0] == 400
+        assert "no box" in post("/api/confirm", {"ok": True})[1]["error"]
+        assert "not asking" in post("/api/name", {"name": "mug"})[1]["error"]
+    finally:
+        _end(h, d, stop, t)
+    c = ConsoleTeacher()
+    c.request_class_name("name?")
+    for bad in (3, None, "x" * 201):
+        with pytest.raises(ConsoleInputError):
+            c.give_name(bad)
+    c.give_name("  Coffee Mug ")                 # cleaned up by Get Class's validation, not here
+    assert c.class_name() == "  Coffee Mug "
+    c.show_box(None)
+    with pytest.raises(ConsoleInputError):
+        c.answer("yes")
+
+
+def _get_req(req):
+    try:
+        with urllib.request.urlopen(req, timeout=10) as r:
+            return r.status, r.read()
+    except urllib.error.HTTPError as e:
+        return e.code, e.read()
+
+
+def test_replay_serves_the_status_log_of_a_finished_session(tmp_path):
+    h, d, stop, t = _session(tmp_path, console=False)
+    time.sleep(2)
+    _end(h, d, stop, t)
+    path = os.path.join(h.store.root, "status.jsonl")
+    with open(path, "a") as fh:
+        fh.write('{"tick": 99999, "s": "SS')                # a line cut short by a crash
+    hist = load_history(h.store.root)
+    assert hist["layout"] and len(hist["ticks"]) > 5 and all("s" in x for x in hist["ticks"])
+    dash = Dashboard(history=hist, port=0).start()
+    try:
+        code, raw = _get(f"http://127.0.0.1:{dash.port}/api/history")
+        assert code == 200 and len(json.loads(raw)["ticks"]) == len(hist["ticks"])
+        assert _get(f"http://127.0.0.1:{dash.port}/api/layout")[0] == 200
+    finally:
+        dash.stop()
+    with pytest.raises(FileNotFoundError):
+        load_history(str(tmp_path / "nothing"))
+    shutil.rmtree(tmp_path / "s", ignore_errors=True)
