@@ -68,6 +68,88 @@ def _label(args) -> int:
     return 0
 
 
+class _Bar:
+    """A one-line progress bar with the running loss (stderr)."""
+
+    def __init__(self, label):
+        self.label, self.last = label, 0.0
+
+    def __call__(self, it, total, loss):
+        import time as _t
+        now = _t.monotonic()
+        if now - self.last < 0.5 and it < total:
+            return
+        self.last = now
+        n = int(30 * it / max(1, total))
+        sys.stderr.write(f"\r{self.label} [{'#' * n}{'.' * (30 - n)}] {it}/{total} loss {loss:.3f}")
+        if it >= total:
+            sys.stderr.write("\n")
+        sys.stderr.flush()
+
+
+def _train(args) -> int:
+    from gazeteach.config import ConfigError, load_config
+    from gazeteach.dataset import split_by_object
+    from gazeteach.detector import DatasetError, DetectionSet, TrainingError, WeightsError, evaluation_table, train_detector
+    from gazeteach.storage import read_json
+    try:
+        cfg = load_config(args.config).set_from_strings(args.set)
+    except ConfigError as e:
+        print(f"error: {e}", file=sys.stderr)
+        return 2
+    coco_path = os.path.join(args.dir, "dataset", "coco.json")
+    if not os.path.exists(coco_path):
+        print(f"error: {coco_path} does not exist; label the session first ('gazeteach label {args.dir}')", file=sys.stderr)
+        return 2
+    tc = cfg.train
+    coco = read_json(coco_path)
+    out = args.out or os.path.join(args.dir, "model", "train")
+    try:
+        tr, va = split_by_object(coco, tc.val_fraction)
+        side = int(tc.image_size * 4 / 3)
+        root = os.path.dirname(coco_path)
+        train = DetectionSet.from_coco(coco, root, tr, max_side=side)
+        val = DetectionSet.from_coco(coco, root, va, max_side=side)
+        res = train_detector(train, val, coco["categories"], tc, out, resume=args.resume, log=print,
+                             progress=_Bar(f"{tc.model} on {len(train)} images"))
+    except (DatasetError, WeightsError, TrainingError) as e:
+        print(f"error: {e}", file=sys.stderr)
+        return 2
+    print(evaluation_table(res["val"], f"best epoch {res['best_epoch']} on the validation frames, %"))
+    print(f"model: {res['model_path']}")
+    return 0
+
+
+def _pretrain(args) -> int:
+    from sim.pretrain import pretrained_weights
+    path = pretrained_weights(args.model, args.image_size, args.scenes, args.epochs, log=print,
+                              progress=_Bar(f"objectness {args.model}"))
+    print(f"weights: {path}  (use: --set train.weights=pretrain, or --set train.weights={path})")
+    return 0
+
+
+def _detect(args) -> int:
+    from gazeteach.config import ConfigError, load_config
+    from trees.redetect import run_redetect
+    if not os.path.exists(args.model):
+        print(f"error: model {args.model} does not exist (a best.pt written by Train)", file=sys.stderr)
+        return 2
+    try:
+        cfg = load_config(args.config).set_from_strings(args.set)
+        r = run_redetect(args.backend, args.scenario, args.model, cfg, index=args.index)
+    except Exception as e:  # the backend or scenario could not be made
+        print(f"error: {e}", file=sys.stderr)
+        return 2
+    if r["named"]:
+        n = r["named"]
+        print(f"the robot says: that is a {n['class']} (score {n['score']:.2f}, box {[round(v) for v in n['box']]})")
+    else:
+        print(f"the robot could not name it: {(r['failure'] or {}).get('message')}")
+    if r["true_class"]:
+        print(f"the person looked at {r['looked_at']} (a {r['true_class']}): {'correct' if r['correct'] else 'wrong'}")
+    return 0 if r["named"] else 1
+
+
 def _replay(args) -> int:
     import time as _time
 
@@ -132,6 +214,8 @@ def _bench(args) -> int:
         from sim.bench_saliency import main as bench_main
     elif args.what == "dashboard":
         from sim.bench_dashboard import main as bench_main
+    elif args.what == "learning":
+        from sim.bench_learning import main as bench_main
     else:  # argparse's choices keep us from here
         raise SystemExit(f"unknown benchmark {args.what!r}")
     return bench_main(args)
@@ -160,6 +244,27 @@ def build_parser() -> argparse.ArgumentParser:
     t.add_argument("--host", default="127.0.0.1", help="dashboard address (off the loopback a token is required)")
     t.add_argument("--port", type=int, default=8765, help="dashboard port (0: any free port)")
     t.set_defaults(fn=_teach)
+    tr = sub.add_parser("train", help="train the detector on a labelled session (progress bar, resume)")
+    tr.add_argument("dir", help="session directory")
+    tr.add_argument("--out", help="model directory (default DIR/model/train)")
+    tr.add_argument("--resume", action="store_true", help="continue from the last epoch in the model directory")
+    tr.add_argument("--config")
+    tr.add_argument("--set", action="append", default=[], metavar="SECTION.KEY=VALUE")
+    tr.set_defaults(fn=_train)
+    pt = sub.add_parser("pretrain", help="objectness pretraining on sim distractor scenes (cached)")
+    pt.add_argument("--model", default="tiny")
+    pt.add_argument("--image-size", type=int, default=160)
+    pt.add_argument("--scenes", type=int, default=40)
+    pt.add_argument("--epochs", type=int, default=8)
+    pt.set_defaults(fn=_pretrain)
+    de = sub.add_parser("detect", help="redetection: the person looks at an object, the robot names it")
+    de.add_argument("--model", required=True, help="a trained detector (best.pt)")
+    de.add_argument("--backend", default="sim")
+    de.add_argument("--scenario", default="default", help="sim scenario; the person looks at its teach item --index")
+    de.add_argument("--index", type=int, default=0)
+    de.add_argument("--config")
+    de.add_argument("--set", action="append", default=[], metavar="SECTION.KEY=VALUE")
+    de.set_defaults(fn=_detect)
     r = sub.add_parser("replay", help="serve the dashboard page over a finished session's status log")
     r.add_argument("dir", help="session directory")
     r.add_argument("--host", default="127.0.0.1")
@@ -182,12 +287,12 @@ def build_parser() -> argparse.ArgumentParser:
     hm.add_argument("--k", type=int, default=3, help="Markov steps from the gaze (IROS'23 used 1)")
     hm.set_defaults(fn=_heatmap)
     b = sub.add_parser("bench", help="benchmarks that print figures and write JSON")
-    b.add_argument("what", choices=["segmentation", "recording", "saliency", "dashboard"], help="which benchmark")
+    b.add_argument("what", choices=["segmentation", "recording", "saliency", "dashboard", "learning"], help="which benchmark")
     b.add_argument("--quick", action="store_true", help="a smaller set (under a minute)")
     b.add_argument("--json", help="write the figures to this JSON file")
     b.add_argument("--seed", type=int, default=0, help="scene seed")
     b.add_argument("--scenes", type=int, help="number of scenes / objects (segmentation: 60, --quick 12; "
-                   "recording: 10, --quick 3; saliency: 8, --quick 3)")
+                   "recording: 10, --quick 3; saliency: 8, --quick 3; learning: classes, 10, --quick 4)")
     b.add_argument("--keep", help="recording: keep the recorded sessions in this directory")
     b.add_argument("--config", help="YAML or TOML file overriding the defaults")
     b.add_argument("--set", action="append", default=[], metavar="SECTION.KEY=VALUE", help="override one setting")

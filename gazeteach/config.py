@@ -162,7 +162,8 @@ class LabelConfig:
 
 @dataclass
 class TrainConfig:
-    model: str = "tiny"                    # tiny | ssdlite320 | fasterrcnn_mobilenet_320 | fasterrcnn_resnet50
+    model: str = "tiny"                    # tiny | ssdlite320 | fasterrcnn_mobilenet_320 | fasterrcnn_mobilenet |
+                                           # fasterrcnn_resnet50 | fcos_resnet50 | retinanet_resnet50 | ssd300_vgg16
     epochs: int = 12                       # from scratch (the seed: 26 epochs with pretrained features; best at epoch 3)
     warm_epochs: int = 4                   # when a later object warm-starts from the previous model (our choice)
     warm_start: bool = True                # Train after object k starts from the model after object k-1
@@ -178,6 +179,11 @@ class TrainConfig:
     val_fraction: float = 0.15             # of each object's frames, evenly spaced, for best-epoch selection
     seed: int = 42                         # original
     score_threshold: float = 0.05
+    weights: str = ""                      # transfer learning: a local weights file, or "pretrain" (the cached
+                                           # objectness pretraining on sim distractors, 'gazeteach pretrain'); "" = scratch
+    freeze_features: bool = True           # with weights: freeze the backbone, train the heads (the seed's TL-F [seed L3279])
+    hue_jitter: float = 0.0                # colour augmentation beyond the seed's: hue shift range (0-0.5)
+    grayscale: float = 0.0                 # probability of a grey training image (our choice)
 
 
 @dataclass
@@ -227,7 +233,9 @@ class SessionConfig:
 
 
 LABEL_METHODS = ("projection", "ga-gbvs", "dga-gbvs")
-CHOICES = {"label.method": LABEL_METHODS, "label.saliency_graph": ("separable", "sparse", "dense")}
+MODELS = ("tiny", "ssdlite320", "fasterrcnn_mobilenet_320", "fasterrcnn_mobilenet", "fasterrcnn_resnet50",
+          "fcos_resnet50", "retinanet_resnet50", "ssd300_vgg16")
+CHOICES = {"label.method": LABEL_METHODS, "label.saliency_graph": ("separable", "sparse", "dense"), "train.model": MODELS}
 
 
 def _coerce(current, value, where: str):

@@ -61,10 +61,11 @@ class _PhaseClock:
         self._last = now
 
 
-def run_object(index: int, seed: int, cfg_base: SessionConfig, root: str) -> dict:
+def run_object(index: int, seed: int, cfg_base: SessionConfig, root: str, scenario=None) -> dict:
+    """One single-object teaching session (``scenario``, or a random one from the seed)."""
     from trees.session import build_session, finish_session
     rng = np.random.default_rng([seed, index])
-    sc = bench_scenario(rng, index, seed)
+    sc = scenario if scenario is not None else bench_scenario(rng, index, seed)
     cfg = SessionConfig().update(cfg_base.to_dict())
     cfg.tree.train = False
     cfg.record.views = cfg.record.views or VIEWS

@@ -4,7 +4,11 @@ import numpy as np
 import torch
 
 from gazeteach.config import TrainConfig
-from gazeteach.detector import DetectionSet, build_model, coco_evaluate, load_model, predict, train_detector, warm_start
+import pytest
+
+from gazeteach.detector import (DatasetError, DetectionSet, TrainingError, WeightsError, build_model, coco_evaluate,
+                                evaluation_table, load_model, load_pretrained, plot_curves, predict, train_detector,
+                                warm_start)
 
 CATS = [{"id": 1, "name": "red"}, {"id": 2, "name": "blue"}]
 
@@ -39,10 +43,22 @@ def test_training_learns_and_checkpoints(tmp_path):
     res = train_detector(_synthetic(32, 1), _synthetic(8, 2), CATS, cfg, str(tmp_path), log=lambda s: None)
     h = res["history"]
     assert h[-1]["loss"] < h[0]["loss"]
-    assert sorted(os.listdir(tmp_path)) == ["best.pt"] + [f"epoch_{k:03d}.pt" for k in range(1, 7)] + ["metrics.json"]
+    assert sorted(os.listdir(tmp_path)) == (["best.pt"] + [f"epoch_{k:03d}.pt" for k in range(1, 7)]
+                                            + ["last.pt", "metrics.json"])
     model, meta = load_model(res["model_path"])
     assert meta["categories"] == CATS
     assert len(predict(model, _synthetic(2, 3).images)) == 2
+
+
+def test_a_model_overfits_a_tiny_dataset_and_then_detects_it(tmp_path):
+    torch.set_num_threads(2)
+    tiny = _synthetic(8, 5)
+    cfg = TrainConfig(epochs=30, image_size=96, batch_size=4, warmup_iters=10, lr=0.02, lr_steps=(0.8, 0.95))
+    res = train_detector(tiny, tiny, CATS, cfg, str(tmp_path), log=lambda s: None)
+    model, _ = load_model(res["model_path"])
+    m = coco_evaluate(tiny, predict(model, tiny.images), CATS)
+    print("overfit AP50", m["AP50"], "AP", m["AP"])
+    assert m["AP50"] > 0.6
 
 
 def test_warm_start_keeps_old_classes(tmp_path):
@@ -56,3 +72,113 @@ def test_warm_start_keeps_old_classes(tmp_path):
     assert torch.equal(n["roi_heads.box_predictor.cls_score.weight"][:3], o["roi_heads.box_predictor.cls_score.weight"])
     assert torch.equal(n["roi_heads.box_predictor.bbox_pred.weight"][:12], o["roi_heads.box_predictor.bbox_pred.weight"])
     assert torch.equal(n["backbone.0.0.weight"], o["backbone.0.0.weight"])
+
+
+def test_known_detections_give_the_exact_ap():
+    ds = _synthetic(2, 0)                       # one box per image, classes red, blue
+    b0, b1 = ds.boxes[0][0], ds.boxes[1][0]
+    preds = [{"boxes": np.array([b0]), "labels": np.array([1]), "scores": np.array([0.9])},      # a hit
+             {"boxes": np.array([b1 + 200]), "labels": np.array([2]), "scores": np.array([0.8])}]  # blue: a miss
+    m = coco_evaluate(ds, preds, CATS)
+    assert m["per_class"]["red"]["AP50"] == 1.0 and m["per_class"]["blue"]["AP50"] == 0.0
+    assert m["AP50"] == pytest.approx(0.5)
+    # one class, a hit ranked below a false positive: precision 1/2 at recall 1 -> 101-point AP = 0.5
+    ds2 = DetectionSet([ds.images[0]], [ds.boxes[0]], [np.array([1])])
+    preds2 = [{"boxes": np.array([b0 + 60, b0]), "labels": np.array([1, 1]), "scores": np.array([0.9, 0.8])}]
+    m2 = coco_evaluate(ds2, preds2, CATS[:1])
+    assert m2["AP50"] == pytest.approx(0.5) and m2["AR1"] == pytest.approx(0.0) and m2["AR10"] == pytest.approx(1.0)
+    # a lone hit ranked first, then a false positive: precision 1 up to recall 1 -> AP 1
+    preds3 = [{"boxes": np.array([b0, b0 + 60]), "labels": np.array([1, 1]), "scores": np.array([0.9, 0.8])}]
+    assert coco_evaluate(ds2, preds3, CATS[:1])["AP50"] == pytest.approx(1.0)
+    assert "mean" in evaluation_table(m) and "red" in evaluation_table(m)
+
+
+def test_curves_plot(tmp_path):
+    ds = _synthetic(4, 0)
+    perfect = [{"boxes": b, "labels": l, "scores": np.ones(len(l))} for b, l in zip(ds.boxes, ds.labels)]
+    m = coco_evaluate(ds, perfect, CATS)
+    assert len(m["curves"]["iou"]) == 10 and m["curves"]["ap_vs_iou"][0] == pytest.approx(1.0)
+    plot_curves(m, str(tmp_path / "c.png"))
+    assert os.path.getsize(tmp_path / "c.png") > 5000
+
+
+def test_resume_continues_from_the_last_epoch(tmp_path):
+    torch.set_num_threads(2)
+    cfg = TrainConfig(epochs=3, image_size=96, batch_size=4, warmup_iters=5)
+    train, val = _synthetic(12, 1), _synthetic(4, 2)
+
+    class StopAfter:                           # a halted Train leaf: cancels between steps
+        def __init__(self, steps):
+            self.steps, self.n, self.progress, self.status = steps, 0, 0, ""
+
+        def check(self):
+            self.n += 1
+            if self.n > self.steps:
+                raise KeyboardInterrupt("halted")
+    with pytest.raises(KeyboardInterrupt):
+        train_detector(train, val, CATS, cfg, str(tmp_path), job=StopAfter(3 + 3 + 1), log=lambda s: None)
+    assert os.path.exists(tmp_path / "epoch_002.pt") and not os.path.exists(tmp_path / "epoch_003.pt")
+    first = torch.load(tmp_path / "epoch_001.pt", weights_only=False)["state_dict"]
+    res = train_detector(train, val, CATS, cfg, str(tmp_path), resume=True, log=lambda s: None)
+    assert [h["epoch"] for h in res["history"]] == [1, 2, 3]
+    again = torch.load(tmp_path / "epoch_001.pt", weights_only=False)["state_dict"]
+    assert all(torch.equal(first[k], again[k]) for k in first)      # epoch 1 was not trained again
+
+
+def test_bad_training_input_is_refused_clearly(tmp_path, monkeypatch):
+    cfg = TrainConfig(epochs=2, image_size=96, batch_size=4, warmup_iters=5)
+    with pytest.raises(DatasetError, match="no training images"):
+        train_detector(DetectionSet([], [], []), DetectionSet([], [], []), CATS, cfg, str(tmp_path / "e"))
+    # a one-class dataset with 3 frames trains
+    three = _synthetic(6, 4)
+    one = DetectionSet(three.images[::2], three.boxes[::2], three.labels[::2])
+    assert train_detector(one, one, CATS[:1], cfg, str(tmp_path / "one"), log=lambda s: None)["best_epoch"] >= 1
+    # a corrupt image and a broken annotation name what is wrong
+    from gazeteach.storage import atomic_write_bytes, encode_png
+    root = tmp_path / "ds"
+    (root / "a").mkdir(parents=True)
+    atomic_write_bytes(str(root / "a" / "0.png"), encode_png(three.images[0]))
+    (root / "a" / "1.png").write_bytes(b"not a png")
+    coco = {"images": [{"id": 1, "file_name": "a/0.png"}, {"id": 2, "file_name": "a/1.png"}],
+            "annotations": [{"id": 1, "image_id": 1, "category_id": 1, "bbox": [1, 1, 10, 10]}], "categories": CATS}
+    with pytest.raises(DatasetError, match="a/1.png"):
+        DetectionSet.from_coco(coco, str(root))
+    coco["annotations"][0]["bbox"] = [1, 1, float("nan"), 10]
+    with pytest.raises(DatasetError, match="bad bbox"):
+        DetectionSet.from_coco(coco, str(root))
+    coco["annotations"][0].update(bbox=[1, 1, 5, 5], category_id=7)
+    with pytest.raises(DatasetError, match="category 7"):
+        DetectionSet.from_coco(coco, str(root))
+    # running out of memory: a clear error, and the epochs before stay on disk
+    from torchvision.models.detection import FasterRCNN
+    calls = {"n": 0}
+    orig = FasterRCNN.forward
+
+    def oom(self, *a, **k):
+        calls["n"] += 1
+        if calls["n"] > 3:                     # epoch 2 of 3 steps each
+            raise torch.OutOfMemoryError("CUDA out of memory (simulated)")
+        return orig(self, *a, **k)
+    monkeypatch.setattr(FasterRCNN, "forward", oom)
+    with pytest.raises(TrainingError, match="out of memory at epoch 2") as e:
+        train_detector(_synthetic(12, 1), DetectionSet([], [], []), CATS, cfg, str(tmp_path / "oom"), log=lambda s: None)
+    assert "kept" in str(e.value) and os.path.exists(tmp_path / "oom" / "epoch_001.pt")
+
+
+def test_transfer_learning_loads_features_and_refuses_the_wrong_architecture(tmp_path):
+    src = build_model("tiny", 2, 96)
+    torch.save({"state_dict": src.state_dict(), "meta": {}}, tmp_path / "objectness.pt")
+    dst = build_model("tiny", 5, 96)
+    info = load_pretrained(dst, str(tmp_path / "objectness.pt"), freeze_features=True)
+    assert info["frozen"] > 0 and info["fresh"] == 4             # the 4 class-count tensors stay fresh
+    assert torch.equal(dst.state_dict()["backbone.0.0.weight"], src.state_dict()["backbone.0.0.weight"])
+    assert not dst.backbone[0][0].weight.requires_grad and dst.roi_heads.box_predictor.cls_score.weight.requires_grad
+    other = build_model("ssdlite320", 3, 96)
+    torch.save(other.state_dict(), tmp_path / "ssd.pt")
+    with pytest.raises(WeightsError, match="does not fit this model"):
+        load_pretrained(build_model("tiny", 3, 96), str(tmp_path / "ssd.pt"))
+    with pytest.raises(WeightsError, match="does not exist"):
+        load_pretrained(build_model("tiny", 3, 96), str(tmp_path / "none.pt"))
+    (tmp_path / "junk.pt").write_bytes(b"junk")
+    with pytest.raises(WeightsError, match="cannot read"):
+        load_pretrained(build_model("tiny", 3, 96), str(tmp_path / "junk.pt"))

@@ -1,0 +1,113 @@
+"""Objectness pretraining (``gazeteach pretrain``), the sim's stand-in for the seed's detector
+pretraining on COCO without the classes to be taught [seed L3362-3364]: scenes of distractor
+objects only (pybullet_data's duck, lego, jenga, cube, teddy, never a taught class), rendered
+from wrist-camera-like viewpoints, every object one class-agnostic box ("object"). The trained
+detector's features (and RPN / box head) then start the Train phase (train.weights=pretrain).
+
+The weights are cached under ``$GAZETEACH_CACHE`` (default ~/.cache/gazeteach) by a hash of
+everything that makes them: model, image size, scenes, epochs, seed and this file's version.
+"""
+from __future__ import annotations
+
+import hashlib
+import json
+import os
+import shutil
+import tempfile
+
+import numpy as np
+
+from gazeteach.storage import atomic_write_bytes
+
+from .objects import DISTRACTORS
+
+VERSION = 1
+SCENES, VIEWS_PER_SCENE, EPOCHS = 40, 4, 8        # 160 images: about 2 min for the tiny model here (measured)
+
+
+def cache_dir() -> str:
+    return os.environ.get("GAZETEACH_CACHE", os.path.join(os.path.expanduser("~"), ".cache", "gazeteach"))
+
+
+def views_around(world, names, rng, n: int, min_pixels: int = 150, el_deg=(30, 65), dist=(1.3, 2.2)):
+    """n wrist-camera views, each looking at one of ``names`` from a random elevation / azimuth /
+    distance; returns images and, per image, {name: box} of the objects visible by min_pixels."""
+    from gazeteach.geometry import look_at
+    spec = world.cfg.wrist_camera
+    uid = {nm: world.objects[nm].uid for nm in names}
+    images, boxes = [], []
+    for k in range(n):
+        nm = names[k % len(names)]
+        lo, hi = world.object_aabb(nm)
+        c = (lo + hi) / 2
+        diag = float(np.linalg.norm(hi - lo))
+        el, az = np.radians(rng.uniform(*el_deg)), rng.uniform(0, 2 * np.pi)
+        r = rng.uniform(*dist) * max(0.125, diag)
+        eye = c + r * np.array([np.cos(el) * np.cos(az), np.cos(el) * np.sin(az), np.sin(el)])
+        rgb, _, seg = world.render(look_at(eye, c + rng.normal(0, 0.01, 3)), spec)
+        b = {}
+        for n2, u in uid.items():
+            m = seg == u
+            if m.sum() >= min_pixels:
+                rows, cols = np.nonzero(m)
+                b[n2] = [float(cols.min()), float(rows.min()), float(cols.max() + 1), float(rows.max() + 1)]
+        images.append(rgb)
+        boxes.append(b)
+    return images, boxes
+
+
+def render_pretrain_set(scenes: int = SCENES, views: int = VIEWS_PER_SCENE, seed: int = 0):
+    from gazeteach.detector import DetectionSet
+
+    from .world import SimWorld
+    rng = np.random.default_rng(seed + 77)
+    kinds = sorted(DISTRACTORS)
+    imgs, boxes, labels = [], [], []
+    for s in range(scenes):
+        w = SimWorld()
+        try:
+            names = []
+            for k in range(int(rng.integers(2, 5))):
+                nm = f"d{k}"
+                w.add_distractor(nm, kinds[int(rng.integers(len(kinds)))],
+                                 [float(rng.uniform(0.35, 0.8)), float(rng.uniform(-0.35, 0.35))], float(rng.uniform(-3, 3)))
+                names.append(nm)
+            w.settle(0.5)
+            im, bx = views_around(w, names, rng, views)
+        finally:
+            w.close()
+        for i, b in zip(im, bx):
+            imgs.append(i)
+            boxes.append(np.array(list(b.values()), np.float32).reshape(-1, 4))
+            labels.append(np.ones(len(b), np.int64))
+    return DetectionSet(imgs, boxes, labels)
+
+
+def weights_key(model: str, image_size: int, scenes: int, epochs: int, seed: int) -> str:
+    blob = json.dumps({"model": model, "image_size": image_size, "scenes": scenes, "views": VIEWS_PER_SCENE,
+                       "epochs": epochs, "seed": seed, "version": VERSION}, sort_keys=True)
+    return hashlib.sha256(blob.encode()).hexdigest()[:16]
+
+
+def pretrained_weights(model: str, image_size: int, scenes: int = SCENES, epochs: int = EPOCHS, seed: int = 0,
+                       log=lambda s: None, progress=None) -> str:
+    """The path of the cached objectness weights for this model, made first when missing."""
+    from gazeteach.config import TrainConfig
+    from gazeteach.detector import DetectionSet, train_detector
+    path = os.path.join(cache_dir(), "pretrain", f"{model}-{image_size}-{weights_key(model, image_size, scenes, epochs, seed)}.pt")
+    if os.path.exists(path):
+        return path
+    log(f"objectness pretraining ({scenes} scenes, {epochs} epochs) -> {path}")
+    ds = render_pretrain_set(scenes, VIEWS_PER_SCENE, seed)
+    n_val = max(1, len(ds) // 10)
+    val = DetectionSet(ds.images[:n_val], ds.boxes[:n_val], ds.labels[:n_val])
+    train = DetectionSet(ds.images[n_val:], ds.boxes[n_val:], ds.labels[n_val:])
+    cfg = TrainConfig(model=model, image_size=image_size, epochs=epochs, seed=seed)
+    tmp = tempfile.mkdtemp(prefix="gazeteach-pretrain-")
+    try:
+        res = train_detector(train, val, [{"id": 1, "name": "object"}], cfg, tmp, log=log, progress=progress)
+        with open(res["model_path"], "rb") as fh:
+            atomic_write_bytes(path, fh.read())
+    finally:
+        shutil.rmtree(tmp, ignore_errors=True)
+    return path

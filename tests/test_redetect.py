@@ -1,0 +1,54 @@
+"""Redetection: the person looks at an object, the robot names it (issue: learning and redetection)."""
+import numpy as np
+import torch
+
+from gazeteach.config import SessionConfig, TrainConfig
+from gazeteach.detector import DetectionSet, train_detector
+from behaviours.detect import pick_looked_at
+from trees.redetect import run_redetect
+
+from conftest import scenario_from
+
+
+def test_the_detection_holding_the_fixations_is_named():
+    dets = [{"box": [0, 0, 50, 50], "class": "mug", "score": 0.9},
+            {"box": [100, 100, 150, 150], "class": "ball", "score": 0.6},
+            {"box": [95, 95, 160, 160], "class": "box", "score": 0.8}]
+    g = np.array([[120, 120], [130, 125], [10, 10]])
+    assert pick_looked_at(dets, g)["class"] == "box"             # 2 fixations in each; the higher score
+    assert pick_looked_at(dets, np.array([[20, 20], [30, 30], [120, 120]]))["class"] == "mug"
+    assert pick_looked_at(dets, np.array([[300, 300]])) is None
+    assert pick_looked_at([], g) is None
+
+
+def test_redetect_names_a_taught_object_in_the_sim(tmp_path):
+    """A detector trained on wrist views of the quick scene's mug and ball; the simulated person
+    looks at the mug (then the ball); the tree names what they look at."""
+    from sim.pretrain import views_around
+    from sim.world import SimWorld
+    torch.set_num_threads(2)
+    sc = scenario_from("quick")
+    w = SimWorld()
+    try:
+        for o in sc.objects:
+            w.add_object(o.name, o.class_name, o.instance, o.xy, o.yaw)
+        w.settle(0.5)
+        imgs, boxes = views_around(w, ["mug", "ball"], np.random.default_rng(0), 48, dist=(2.0, 4.5), el_deg=(35, 70))
+    finally:
+        w.close()
+    cid = {"mug": 1, "ball": 2}
+    ds = DetectionSet(imgs, [np.array([b[n] for n in b if n in cid], np.float32).reshape(-1, 4) for b in boxes],
+                      [np.array([cid[n] for n in b if n in cid], np.int64) for b in boxes])
+    cats = [{"id": 1, "name": "mug"}, {"id": 2, "name": "ball"}]
+    res = train_detector(ds, DetectionSet(ds.images[:8], ds.boxes[:8], ds.labels[:8]), cats,
+                         TrainConfig(epochs=10, image_size=160), str(tmp_path / "m"), log=lambda s: None)
+    cfg = SessionConfig()
+    r = run_redetect("sim", sc, res["model_path"], cfg, index=0)
+    assert r["final_status"] == "SUCCESS" and r["named"]["class"] == "mug" and r["correct"], r
+    r = run_redetect("sim", sc, res["model_path"], SessionConfig(), index=1)
+    assert r["named"] is not None and r["correct"], r
+
+
+def test_redetect_without_a_model_says_so(tmp_path):
+    r = run_redetect("sim", scenario_from("quick"), "", SessionConfig(), index=0)
+    assert r["final_status"] == "FAILURE" and r["failure"]["reason"] == "no_model"
