@@ -107,10 +107,8 @@ def run_bench(quick: bool = False) -> dict:
 
 def main(args) -> int:
     out = run_bench(args.quick)
-    for k, v in out["metrics"].items():
-        tgt = TARGETS.get(k)
-        ok = "" if not tgt else (" ok" if v <= tgt[1] else " MISSED")
-        print(f"{k:24s} {v:10.4f}  {(tgt[0] + format(tgt[1], 'g')) if tgt else '':>6s}{ok}")
+    from .benchtable import metric_lines
+    print("\n".join(metric_lines(out["metrics"], TARGETS, width=24, fmt="10.4f")))
     if args.json:
         atomic_write_json(args.json, out)
         print(f"json: {args.json}")

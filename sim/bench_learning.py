@@ -165,10 +165,8 @@ def main(args) -> int:
                     n_classes=args.scenes)
     print(evaluation_table(out["auto"]["metrics"], "trained on the robot's labels (auto), SimOMD test set, %"))
     print(evaluation_table(out["gt"]["metrics"], "trained on ground-truth boxes of the same frames (gt), %"))
-    for k, v in out["metrics"].items():
-        tgt = TARGETS.get(k)
-        ok = "" if not tgt else (" ok" if (v >= tgt[1] if tgt[0] == ">=" else v <= tgt[1]) else " MISSED")
-        print(f"{k:18s} {v:10.4f}  {(tgt[0] + format(tgt[1], 'g')) if tgt else '':>7s}{ok}")
+    from .benchtable import metric_lines
+    print("\n".join(metric_lines(out["metrics"], TARGETS, width=18, fmt="10.4f")))
     print(f"wall {out['wall_s']:.0f} s")
     png = (os.path.splitext(args.json)[0] + ".png") if args.json else "bench-learning.png"
     plot_curves(out["auto"]["metrics"], png, "SimOMD test set, trained on the robot's labels")

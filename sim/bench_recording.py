@@ -124,13 +124,8 @@ TARGETS = {"label_iou_mean": (">=", 0.90), "limit_violations": ("<=", 0), "wall_
 
 
 def table(metrics: dict, rows: list[dict]) -> str:
-    lines = [f"{'metric':28s} {'value':>9s}  {'target':>8s}"]
-    for k, v in metrics.items():
-        tgt = TARGETS.get(k)
-        ok = ""
-        if tgt:
-            ok = " ok" if (v >= tgt[1] if tgt[0] == ">=" else v <= tgt[1]) else " MISSED"
-        lines.append(f"{k:28s} {v:9.3f}  {(tgt[0] + format(tgt[1], 'g')) if tgt else '':>8s}{ok}")
+    from .benchtable import metric_lines
+    lines = metric_lines(metrics, TARGETS)
     for r in rows:
         if r["outcome"] != "SUCCESS":
             lines.append(f"object {r['index']} {r['class']} at ({r['xy'][0]:.2f}, {r['xy'][1]:.2f}): "

@@ -182,16 +182,8 @@ def record_objects(n: int, seed: int, cfg: SessionConfig, root: str, progress=pr
 
 
 def table(metrics: dict) -> str:
-    lines = [f"{'metric':28s} {'value':>10s}  {'target':>8s}"]
-    for k, v in metrics.items():
-        tgt = TARGETS.get(k)
-        ok = ""
-        if tgt:
-            ok = " ok" if (v >= tgt[1] if tgt[0] == ">=" else v <= tgt[1]) else " MISSED"
-        if v is None:
-            lines.append(f"{k:28s} {'not run':>10s}  (over {SPARSE_MAX_EDGES:.0e} edges)")
-            continue
-        lines.append(f"{k:28s} {v:10.4f}  {(tgt[0] + format(tgt[1], 'g')) if tgt else '':>8s}{ok}")
+    from .benchtable import metric_lines
+    lines = metric_lines(metrics, TARGETS, fmt="10.4f", none_text=f"not run (over {SPARSE_MAX_EDGES:.0e} edges)")
     ga = [e for e in ERRORS_CM if e >= 2]
     beats = all(metrics[f"iou_ga_gbvs_{e}cm"] >= metrics[f"iou_projection_{e}cm"] for e in ga)
     lines.append(f"GA-GBVS IoU >= projection IoU from 2 cm on: {'yes' if beats else 'NO'}")

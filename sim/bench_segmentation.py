@@ -270,13 +270,11 @@ SEED_FIGURES = {"iou3d_mean": 0.69, "iou2d_mean": 0.81, "recall3d_at_0_5": 1.0} 
 
 
 def table(metrics: dict, results: list[SceneResult]) -> str:
+    from .benchtable import target_text, verdict
     lines = [f"{'metric':28s} {'value':>9s}  {'target':>9s}  {'seed (HRI22)':>12s}"]
     for k, v in metrics.items():
         tgt = TARGETS.get(k)
-        t = f"{tgt[0]}{tgt[1]:g}" if tgt else ""
-        ok = ""
-        if tgt:
-            ok = " ok" if (v >= tgt[1] if tgt[0] == ">=" else v <= tgt[1]) else " MISSED"
+        t, ok = target_text(tgt), verdict(v, tgt)
         s = SEED_FIGURES.get(k)
         lines.append(f"{k:28s} {v:9.3f}  {t:>9s}  {'' if s is None else f'{s:12.2f}'}{ok}")
     by_cls: dict[str, list] = {}

@@ -43,12 +43,7 @@ def _end(h, d, stop, t):
 
 
 def _get(url, headers=None):
-    req = urllib.request.Request(url, headers=headers or {})
-    try:
-        with urllib.request.urlopen(req, timeout=10) as r:
-            return r.status, r.read()
-    except urllib.error.HTTPError as e:
-        return e.code, e.read()
+    return _get_req(urllib.request.Request(url, headers=headers or {}))
 
 
 def test_teach_an_object_from_the_page_in_a_real_browser(tmp_path):
