@@ -118,8 +118,10 @@ class Record(Leaf):
         lab, self.labeller = getattr(self, "labeller", None), None
         if lab is not None:
             stats = lab.close()
-            self.meta["online_labels"] = {k: stats[k] + self.meta.get("online_labels", {}).get(k, 0) if k in ("online", "skipped")
-                                          else stats[k] for k in stats}
+            before = self.meta.get("online_labels", {})      # a resumed recording adds to its counts
+            for k in ("online", "skipped"):
+                stats[k] += before.get(k, 0)
+            self.meta["online_labels"] = stats
 
     def _gaze_in(self, frame):
         """The teaching's 3D gaze points seen from this frame: pixel (u, v) and depth, only those in

@@ -60,6 +60,10 @@ class ConsoleGaze:
             self.clicks += 1
         return {"u": u, "v": v, "t": float(t0)}
 
+    def push(self, batch: GazeBatch):
+        """The headset's samples (the simulated person's, pushed by the sim backend) are not used:
+        the console is the gaze source."""
+
     def read(self) -> GazeBatch:
         with self._lock:
             out, self._buf = GazeBatch.concat(self._buf), []

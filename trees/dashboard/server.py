@@ -84,7 +84,6 @@ def attach_console(backend):
         raise RuntimeError("the body camera sends no image; the console needs one to click on")
     teacher = ConsoleTeacher()
     gaze = ConsoleGaze(backend.clock, frame.intrinsics)
-    gaze.push = lambda batch: None          # the simulated person's headset samples are not used
     backend.gaze = gaze
     backend.calibration = ConsoleCalibration(backend.clock, frame.T_base_cam)
     backend.teacher = TeacherTee(teacher)
