@@ -20,6 +20,8 @@ def _teach(args) -> int:
     except ConfigError as e:
         print(f"error: {e}", file=sys.stderr)
         return 2
+    from gazeteach.bag import BagError
+    from gazeteach.ros.params import ParamsError
     from trees.backends import BackendUnavailable
     from trees.session import run_session, summary_table
     try:
@@ -32,8 +34,8 @@ def _teach(args) -> int:
             dash = {"host": args.host, "port": args.port, "console": args.console}
         report = run_session(args.backend, args.scenario, args.out, cfg, overwrite=args.overwrite,
                              show_tree=args.tree, quiet=args.quiet, max_sim_s=args.max_sim_s, realtime=args.realtime,
-                             dashboard=dash)
-    except (BackendUnavailable, ScenarioError, StorageError, ConfigError, RuntimeError) as e:
+                             dashboard=dash, params=args.params, bag=args.bag if args.bag else None)
+    except (BackendUnavailable, ScenarioError, StorageError, ConfigError, ParamsError, BagError, RuntimeError) as e:
         print(f"error: {e}", file=sys.stderr)
         return 2
     print(summary_table(report))
@@ -225,7 +227,14 @@ def build_parser() -> argparse.ArgumentParser:
     p = argparse.ArgumentParser(prog="gazeteach", description="Teach a robot unknown objects by gaze.")
     sub = p.add_subparsers(dest="cmd", required=True)
     t = sub.add_parser("teach", help="run a teaching session")
-    t.add_argument("--backend", default="sim", help="sim (PyBullet, default) or ros (ROS 2 Jazzy)")
+    t.add_argument("--backend", default="sim", choices=["sim", "ros", "loopback"],
+                   help="sim (PyBullet, default), ros (ROS 2 Jazzy), or loopback (the ROS backend's ports over the "
+                   "simulation, through CDR, without ROS)")
+    t.add_argument("--params", help="ROS parameters YAML (topics, frames, QoS) for --backend ros / loopback "
+                   "(default: gazeteach/ros/params/gazeteach.yaml's values)")
+    t.add_argument("--bag", nargs="?", const=True, default=None, metavar="PATH",
+                   help="write the session as a rosbag2 (MCAP): gaze, fixations, boxes, images, trajectory, tree "
+                   "status (default PATH: OUT/bag)")
     t.add_argument("--scenario", default="default", help="sim scenario name (sim/scenarios/*.yaml) or a YAML path")
     t.add_argument("--out", required=True, help="session directory to write")
     t.add_argument("--overwrite", action="store_true", help="replace an existing session directory")

@@ -5,7 +5,8 @@ import threading
 
 import numpy as np
 
-from gazeteach.geometry import mask_box, rotation_angle
+from gazeteach.geometry import mask_box
+from gazeteach.kinematics import UrdfKinematics
 from gazeteach.types import CalibrationEstimate, GazeBatch, JointLimits, MotionState, RGBDFrame
 
 from .person import SimPerson
@@ -69,94 +70,13 @@ class SimCamera:
                                  "gt_ids": self.world.uid_to_name()})
 
 
-class _Kinematics:
+def _kinematics(world: SimWorld) -> UrdfKinematics:
     """A second pybullet client holding only the robot, the table and obstacle boxes, so IK and
     collision checks can run in a worker thread while the world client steps."""
-
-    def __init__(self, world: SimWorld):
-        import pybullet as p
-        self.p = p
-        self.cid = p.connect(p.DIRECT)
-        self.robot = p.loadURDF(world.cfg.robot_urdf, [0, 0, 0], useFixedBase=True, physicsClientId=self.cid)
-        self.joints = list(world.arm_joints)
-        self.ee_link = world.cfg.ee_link
-        x0, x1 = world.cfg.table_x
-        y0, y1 = world.cfg.table_y
-        half = [(x1 - x0) / 2, (y1 - y0) / 2, 0.02]
-        self.table = p.createMultiBody(0, p.createCollisionShape(p.GEOM_BOX, halfExtents=half, physicsClientId=self.cid),
-                                       -1, [(x0 + x1) / 2, (y0 + y1) / 2, -0.02], physicsClientId=self.cid)
-        self.obstacles: dict[str, int] = {}
-        info = [p.getJointInfo(self.robot, j, physicsClientId=self.cid) for j in self.joints]
-        self.lower = np.array([i[8] for i in info])
-        self.upper = np.array([i[9] for i in info])
-        self.lock = threading.Lock()
-
-    def _set(self, q):
-        for j, v in zip(self.joints, q):
-            self.p.resetJointState(self.robot, j, float(v), physicsClientId=self.cid)
-
-    def fk(self, q) -> np.ndarray:
-        with self.lock:
-            self._set(q)
-            return self._ee()
-
-    def _ee(self):
-        s = self.p.getLinkState(self.robot, self.ee_link, computeForwardKinematics=True, physicsClientId=self.cid)
-        T = np.eye(4)
-        T[:3, :3] = np.array(self.p.getMatrixFromQuaternion(s[5])).reshape(3, 3)
-        T[:3, 3] = s[4]
-        return T
-
-    def ik(self, T, seed, pos_tol, orn_tol_rad, restarts=10):
-        """pybullet's damped-least-squares IK, iterated from the seed (library-facts §3.4: 100
-        iterations, 1e-5 threshold, re-seeding), then verified by FK and joint limits."""
-        from scipy.spatial.transform import Rotation
-        p = self.p
-        pos = T[:3, 3].tolist()
-        orn = Rotation.from_matrix(T[:3, :3]).as_quat().tolist()
-        with self.lock:
-            self._set(seed)
-            for _ in range(restarts):
-                q = np.array(p.calculateInverseKinematics(self.robot, self.ee_link, pos, orn, maxNumIterations=100,
-                                                          residualThreshold=1e-5, physicsClientId=self.cid)[:len(self.joints)])
-                self._set(q)
-                E = self._ee()
-                if (np.linalg.norm(E[:3, 3] - T[:3, 3]) <= pos_tol and
-                        rotation_angle(E[:3, :3].T @ T[:3, :3]) <= orn_tol_rad and
-                        np.all(q >= self.lower - 1e-6) and np.all(q <= self.upper + 1e-6)):
-                    return q
-        return None
-
-    def in_collision(self, q, margin) -> bool:
-        p = self.p
-        with self.lock:
-            self._set(q)
-            for body in [self.table, *self.obstacles.values()]:
-                if p.getClosestPoints(self.robot, body, margin, physicsClientId=self.cid):
-                    return True
-        return False
-
-    def set_obstacle(self, name, lo, hi):
-        p = self.p
-        lo, hi = np.asarray(lo, float), np.asarray(hi, float)
-        with self.lock:
-            if name in self.obstacles:
-                p.removeBody(self.obstacles.pop(name), physicsClientId=self.cid)
-            half = np.maximum((hi - lo) / 2, 1e-3).tolist()
-            self.obstacles[name] = p.createMultiBody(0, p.createCollisionShape(p.GEOM_BOX, halfExtents=half, physicsClientId=self.cid),
-                                                     -1, ((lo + hi) / 2).tolist(), physicsClientId=self.cid)
-
-    def clear_obstacles(self):
-        with self.lock:
-            for uid in self.obstacles.values():
-                self.p.removeBody(uid, physicsClientId=self.cid)
-            self.obstacles.clear()
-
-    def close(self):
-        try:
-            self.p.disconnect(physicsClientId=self.cid)
-        except Exception:
-            pass
+    x0, x1 = world.cfg.table_x
+    y0, y1 = world.cfg.table_y
+    return UrdfKinematics(world.cfg.robot_urdf, list(world.arm_joints), world.cfg.ee_link,
+                          table=([x0, y0, -0.04], [x1, y1, 0.0]))
 
 
 class SimArm:
@@ -164,7 +84,7 @@ class SimArm:
 
     def __init__(self, world: SimWorld, clock: SimClock):
         self.world, self.clock = world, clock
-        self.kin = _Kinematics(world)
+        self.kin = _kinematics(world)
         self.limits = JointLimits(self.kin.lower, self.kin.upper, PANDA_VMAX.copy(), PANDA_AMAX.copy(), PANDA_JMAX.copy())
         self.T_ee_camera = world.T_ee_cam.copy()
         self._traj = None

@@ -1,14 +1,14 @@
 """The one place that maps the /config/backend flag to a backend factory."""
 from __future__ import annotations
 
-BACKENDS = ("sim", "ros")
+BACKENDS = ("sim", "ros", "loopback")
 
 
 class BackendUnavailable(RuntimeError):
     pass
 
 
-def backend_from_blackboard(scenario=None):
+def backend_from_blackboard(scenario=None, params: str | None = None):
     """Build the backend the blackboard's /config/backend names and put it on /backend."""
     import py_trees
     bb = py_trees.blackboard.Client(name="backend-factory")
@@ -16,7 +16,7 @@ def backend_from_blackboard(scenario=None):
     bb.register_key("/backend", access=py_trees.common.Access.WRITE)
     if not bb.exists("/config/backend"):
         raise BackendUnavailable("the blackboard has no /config/backend; set it to 'sim' or 'ros'")
-    backend = make_backend(bb.get("/config/backend"), scenario)
+    backend = make_backend(bb.get("/config/backend"), scenario, params)
     bb.set("/backend", backend)
     return backend
 
@@ -29,12 +29,21 @@ def make_backend(flag: str, scenario=None, params: str | None = None):
         if sc is None:
             sc = load_scenario("default")
         return SimBackend(sc)
+    if flag == "loopback":      # the ROS backend's ports over the sim, in process, without rclpy
+        from sim.ros_bridge import LoopbackBackend
+        from sim.scenario import load_scenario
+        from gazeteach.ros.params import load_params
+        sc = scenario if not isinstance(scenario, str) else load_scenario(scenario)
+        return LoopbackBackend(sc if sc is not None else load_scenario("default"), load_params(params))
     if flag == "ros":
+        from gazeteach.ros.params import load_params
         try:
             import rclpy  # noqa: F401
         except ImportError:
             raise BackendUnavailable(
                 "the ROS 2 backend needs rclpy (ROS 2 Jazzy), which is not importable here. On a ROS machine: "
-                "source /opt/ros/jazzy/setup.bash, then run again; without ROS use --backend sim") from None
-        raise BackendUnavailable("the ROS 2 backend (gazeteach/ros) is not built yet (issue 8); use --backend sim")
+                "source /opt/ros/jazzy/setup.bash, then run again; without ROS use --backend sim, or --backend "
+                "loopback for the ROS backend's ports over the simulation") from None
+        from gazeteach.ros.node import RosBackend
+        return RosBackend(load_params(params))
     raise BackendUnavailable(f"unknown backend {flag!r}; choose one of {', '.join(BACKENDS)}")

@@ -73,9 +73,9 @@ class ProgressLine:
 class SessionHandle:
     """Everything a running session consists of; tests drive ``loop`` tick by tick."""
 
-    def __init__(self, backend_flag, scenario, backend, cfg, store, tree, loop):
+    def __init__(self, backend_flag, scenario, backend, cfg, store, tree, loop, bag=None):
         self.backend_flag, self.scenario, self.backend, self.cfg = backend_flag, scenario, backend, cfg
-        self.store, self.tree, self.loop = store, tree, loop
+        self.store, self.tree, self.loop, self.bag = store, tree, loop, bag
         self.bb = py_trees.blackboard.Client(name="session-handle")
         for k in ("/session/results", "/detector/result", "/teach/failure", "/session/index"):
             self.bb.register_key(k, access=py_trees.common.Access.READ)
@@ -87,11 +87,25 @@ class SessionHandle:
         return next(n for n in self.tree.root.iterate() if n.name == name)
 
 
+def _chain(*hooks):
+    hooks = [h for h in hooks if h is not None]
+    if len(hooks) <= 1:
+        return hooks[0] if hooks else None
+
+    def on_tick(loop):
+        for h in hooks:
+            h(loop)
+    return on_tick
+
+
 def build_session(backend_flag: str, scenario, out: str, cfg: SessionConfig, overwrite: bool = False,
-                  on_tick=None, realtime: bool = False) -> SessionHandle:
+                  on_tick=None, realtime: bool = False, params: str | None = None,
+                  bag: str | bool | None = None) -> SessionHandle:
+    """``params``: the ROS parameters file (ros, loopback); ``bag``: write a session bag (True: the
+    session directory's ``bag/``, or a path)."""
     py_trees.blackboard.Blackboard.clear()
     bb = setup_blackboard(backend_flag, cfg)
-    backend = backend_from_blackboard(scenario)          # the flag on the blackboard picks the world
+    backend = backend_from_blackboard(scenario, params)  # the flag on the blackboard picks the world
     if getattr(backend, "scenario", None) is not None:
         cfg.update(backend.scenario.session, where=f"scenario {backend.scenario.name}: session")
     try:
@@ -103,10 +117,20 @@ def build_session(backend_flag: str, scenario, out: str, cfg: SessionConfig, ove
     atomic_write_json(store.path("manifest.json"), {"backend": backend_flag, "scenario": name, "config": cfg.to_dict(),
                                                     "state": "running", "started": time.time()})
     bb.set("/session/store", store)
+    session_bag = bag_hook = None
+    if bag:
+        from gazeteach.bag import attach_bag
+        try:
+            session_bag, bag_hook = attach_bag(backend, store.path("bag") if bag is True else str(bag))
+        except Exception:
+            backend.close()
+            raise
     tree = py_trees.trees.BehaviourTree(create_teach_tree(cfg))
     tree.setup(timeout=15)
-    loop = TickLoop(tree, backend, cfg.tree.tick_hz, store.path("status.jsonl"), on_tick=on_tick, realtime=realtime)
-    return SessionHandle(backend_flag, name, backend, cfg, store, tree, loop)
+    realtime = realtime or getattr(backend, "realtime", False)     # a real robot does not wait for the tree
+    loop = TickLoop(tree, backend, cfg.tree.tick_hz, store.path("status.jsonl"),
+                    on_tick=_chain(getattr(backend, "on_tick", None), bag_hook, on_tick), realtime=realtime)
+    return SessionHandle(backend_flag, name, backend, cfg, store, tree, loop, session_bag)
 
 
 def finish_session(h: SessionHandle, final: Status, t_wall: float) -> dict:
@@ -117,6 +141,11 @@ def finish_session(h: SessionHandle, final: Status, t_wall: float) -> dict:
     report = build_report(h.backend, results, h.get("/detector/result"), h.cfg, h.store)
     report.update(final_status=final.name, ticks=h.loop.ticks, sim_s=round(h.backend.clock.now(), 2),
                   wall_s=round(time.time() - t_wall, 1), scenario=h.scenario, backend=h.backend_flag)
+    if h.bag is not None:
+        report["bag"] = h.bag.close()
+    problems = getattr(h.backend, "problems", None)
+    if problems is not None:                      # ROS inputs dropped, by reason (ros, loopback)
+        report["input_problems"] = dict(problems.counts)
     atomic_write_json(h.store.path("report.json"), report)
     m = read_json(h.store.path("manifest.json"))
     m.update(state="finished" if final == Status.SUCCESS else f"stopped ({final.name})", finished=time.time())
@@ -154,7 +183,7 @@ def start_dashboard(h: SessionHandle, host: str = "127.0.0.1", port: int = 8765,
 
 def run_session(backend_flag: str, scenario, out: str, cfg: SessionConfig, overwrite: bool = False,
                 show_tree: bool = False, quiet: bool = False, max_sim_s: float = 7200.0, realtime: bool = False,
-                dashboard: dict | None = None) -> dict:
+                dashboard: dict | None = None, params: str | None = None, bag: str | bool | None = None) -> dict:
     t_wall = time.time()
     on_tick = None
     if show_tree:
@@ -166,7 +195,7 @@ def run_session(backend_flag: str, scenario, out: str, cfg: SessionConfig, overw
                 _last[0] = key
     elif not quiet:
         on_tick = ProgressLine()
-    h = build_session(backend_flag, scenario, out, cfg, overwrite, on_tick, realtime)
+    h = build_session(backend_flag, scenario, out, cfg, overwrite, on_tick, realtime, params=params, bag=bag)
     dash = None
     if dashboard is not None:
         try:
