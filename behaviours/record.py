@@ -142,7 +142,9 @@ class Record(Leaf):
         except Exception as e:
             return self._storage_failed(e)
         if m.error:
-            return self.fail("arm", f"the arm stopped: {m.error}")
+            kept = self._stop_recording(f"the arm stopped: {m.error}")
+            return self.fail("arm", f"the arm stopped: {m.error}. Recording stopped; the {kept} complete frames are "
+                             f"kept in {self.dir}")
         now = self.now()
         if self.stage == "approach" and not m.running:
             self.stage, self.t_stage = "settle", now
@@ -176,7 +178,8 @@ class Record(Leaf):
             self.feedback_message = f"sweep {100 * m.progress:.0f} %, {self.index} frames"
             if not m.running:
                 if m.cancelled:
-                    return self.fail("arm", "the arm motion was cancelled")
+                    kept = self._stop_recording("the arm motion was cancelled")
+                    return self.fail("arm", f"the arm motion was cancelled; the {kept} complete frames are kept")
                 self.stage = "retreat"
                 arm.execute(self.plan.retreat)
                 return Status.RUNNING
@@ -187,7 +190,12 @@ class Record(Leaf):
         return Status.RUNNING
 
     def _storage_failed(self, e):
-        """Stop the arm, keep every complete frame, say how many."""
+        kept = self._stop_recording(e)
+        return self.fail("storage", f"writing frames failed: {e}. Recording stopped; the {kept} complete "
+                         f"frames are kept in {self.dir}")
+
+    def _stop_recording(self, e) -> int:
+        """Stop the arm, close the writer, keep every complete frame; returns how many."""
         self.backend.arm.cancel()
         self._stop_labeller()
         writer, self.writer = self.writer, None
@@ -202,8 +210,7 @@ class Record(Leaf):
         except Exception:
             pass          # the disk is full: object.json still says "recording"; the frames are complete
         self.stage = "none"
-        return self.fail("storage", f"writing frames failed: {e}. Recording stopped; the {kept} complete "
-                         f"frames are kept in {self.dir}")
+        return kept
 
     def _finish(self, status: str):
         try:

@@ -1,0 +1,169 @@
+"""The same teach tree over the ROS backend's ports, fed by the simulation bridge in process
+(every message through CDR with rosbags' Jazzy types), and session bags read back with rosbags.
+
+The live rclpy wiring (gazeteach/ros/node.py, sim/ros_bridge.py's BridgeNode) is tested by
+test_ros_live.py, which runs only where rclpy imports."""
+import json
+import os
+
+import numpy as np
+import pytest
+from py_trees.common import Status
+
+from gazeteach.config import SessionConfig
+from sim.ros_bridge import LoopbackBackend, SimBridge
+from tests.conftest import scenario_from
+from trees.session import build_session, finish_session, run_session
+
+ONE_MUG = [{"object": "mug", "name": "mug"}]
+
+
+@pytest.fixture(autouse=True)
+def slow_cameras(monkeypatch):
+    """Stream the simulated cameras slower than a robot would (each frame is rendered), at the
+    record rate: the test takes half the time and Record still gets a new frame per capture."""
+    monkeypatch.setattr(LoopbackBackend, "RATES", {"body_hz": 1.0, "wrist_hz": 2.0})
+
+
+def run_until(h, max_sim_s):
+    t_end = h.backend.clock.now() + max_sim_s
+    while h.backend.clock.now() < t_end and h.tree.root.status not in (Status.SUCCESS, Status.FAILURE):
+        h.loop.tick_once()
+
+
+def test_the_teach_tree_passes_over_the_ros_ports(tmp_path):
+    sc = scenario_from("quick", teach=ONE_MUG)
+    rep = run_session("loopback", sc, str(tmp_path / "s"), SessionConfig(), quiet=True, max_sim_s=300)
+    assert rep["final_status"] == "SUCCESS" and rep["backend"] == "loopback"
+    o = rep["objects"][0]
+    assert o["outcome"] == "SUCCESS" and o["class"] == "mug" and o["frames"] >= 20
+    assert o["label_iou_mean"] > 0.7                     # the wrist poses came through TF at each image stamp
+    assert rep["input_problems"] == {}                   # nothing the bridge sent was dropped
+
+
+def test_calibration_that_never_arrives_fails_cleanly(tmp_path):
+    sc = scenario_from("quick", teach=ONE_MUG, person={"calibration_delay_s": 1e6})
+    cfg = SessionConfig()
+    cfg.tree.calibration_timeout_s = 2.0
+    h = build_session("loopback", sc, str(tmp_path / "s"), cfg)
+    run_until(h, 20)
+    r = h.get("/session/results")[0]
+    assert r["phases"]["Await Calibration"] == "FAILURE" and r["failure"]["reason"] == "calibration_timeout"
+    assert h.tree.root.status == Status.SUCCESS              # the supervisor finished the session, no hang
+    finish_session(h, Status.SUCCESS, 0)
+
+
+def test_a_silent_body_camera_fails_track_gaze_with_a_reason(tmp_path, monkeypatch):
+    orig = SimBridge._camera
+    monkeypatch.setattr(SimBridge, "_camera", lambda self, which, t: [] if which == "body" else orig(self, which, t))
+    cfg = SessionConfig()
+    cfg.gaze.timeout_s, cfg.tree.gaze_attempts = 3.0, 1
+    h = build_session("loopback", scenario_from("quick", teach=ONE_MUG), str(tmp_path / "s"), cfg)
+    run_until(h, 30)
+    r = h.get("/session/results")[0]
+    assert r["phases"]["Track Gaze"] == "FAILURE" and r["failure"]["reason"] == "no_camera"
+    assert any("camera" in text for _, _, text in h.backend.teacher.sent)
+    finish_session(h, Status.SUCCESS, 0)
+
+
+def test_a_controller_abort_fails_record_and_keeps_the_frames(tmp_path, monkeypatch):
+    orig = SimBridge._follow
+    goals = []
+
+    def abort_the_sweep(self, t):
+        if self.goal is not None and self.goal not in goals:
+            goals.append(self.goal)
+        # the second goal is the sweep (the first is the approach): abort it 3 s into the motion
+        if len(goals) == 2 and self.goal is goals[1] and self.goal.status == 2 and t - goals_t0.setdefault(2, t) > 3.0:
+            self.sim.arm.cancel()
+            self.goal.status, self.goal.code, self.goal.text = 6, -4, "joint 3 left its path tolerance"
+            return
+        orig(self, t)
+    goals_t0 = {}
+    monkeypatch.setattr(SimBridge, "_follow", abort_the_sweep)
+    h = build_session("loopback", scenario_from("quick", teach=ONE_MUG), str(tmp_path / "s"), SessionConfig())
+    run_until(h, 200)
+    r = h.get("/session/results")[0]
+    assert r["phases"]["Record"] == "FAILURE" and r["failure"]["reason"] == "arm"
+    assert "ABORTED (PATH_TOLERANCE_VIOLATED): joint 3 left its path tolerance" in r["failure"]["message"]
+    assert h.tree.root.status == Status.SUCCESS
+    rep = finish_session(h, Status.SUCCESS, 0)
+    from gazeteach.dataset import load_object, object_dirs
+    from gazeteach.storage import complete_frames
+    dirs = object_dirs(os.path.join(str(tmp_path / "s"), "dataset"))
+    assert len(dirs) == 1 and len(complete_frames(dirs[0])) >= 3     # what was recorded before the abort stays
+    assert load_object(dirs[0])["status"] == "stopped"
+    assert rep["final_status"] == "SUCCESS"
+
+
+def _read_bag(path):
+    from rosbags.rosbag2 import Reader
+
+    from gazeteach.ros.msgs import jazzy_typestore
+    ts = jazzy_typestore()
+    counts, types, first = {}, {}, {}
+    with Reader(path) as r:
+        for conn, t, raw in r.messages():
+            counts[conn.topic] = counts.get(conn.topic, 0) + 1
+            types[conn.topic] = conn.msgtype
+            if conn.topic not in first:
+                first[conn.topic] = ts.deserialize_cdr(raw, conn.msgtype)
+    return counts, types, first
+
+
+def test_a_sim_session_bag_reads_back(tmp_path):
+    out = str(tmp_path / "s")
+    rep = run_session("sim", scenario_from("quick", teach=ONE_MUG), out, SessionConfig(), quiet=True, bag=True)
+    assert rep["final_status"] == "SUCCESS" and rep["bag"]["error"] is None
+    path = os.path.join(out, "bag")
+    assert sorted(os.listdir(path)) == ["bag.mcap", "metadata.yaml"]
+    counts, types, first = _read_bag(path)
+    from gazeteach.bag import TYPES
+    assert counts == rep["bag"]["messages"]                  # everything queued was written, and read back
+    assert set(counts) == set(TYPES)                         # every stream of a session is there
+    assert all(types[t] == TYPES[t] for t in counts)
+    assert counts["/gazeteach/tree_status"] == rep["ticks"]
+    assert counts["/gazeteach/wrist/image_raw"] == rep["objects"][0]["frames"]
+    img = first["/gazeteach/wrist/image_raw"]
+    assert (img.width, img.height, img.encoding) == (160, 120, "rgb8")       # downsampled by 2
+    assert json.loads(first["/gazeteach/tree_status"].data)["tick"] == 1
+    det = first["/gazeteach/box"]
+    assert det.header.frame_id == "base_link" and det.bbox.size.z > 0
+    assert first["/gazeteach/trajectory"].joint_names[0] == "panda_joint1"
+    # stamps: the wall time the session began plus simulated time
+    assert first["/gazeteach/gaze"].header.stamp.sec > 1.7e9
+
+
+def test_a_full_disk_stops_the_bag_not_the_session(tmp_path, monkeypatch):
+    from rosbags.rosbag2 import Writer
+    orig, n = Writer.write, [0]
+
+    def write(self, conn, t, data):
+        n[0] += 1
+        if n[0] > 50:
+            raise OSError(28, "No space left on device")
+        return orig(self, conn, t, data)
+    monkeypatch.setattr(Writer, "write", write)
+    out = str(tmp_path / "s")
+    h = build_session("sim", scenario_from("quick", teach=ONE_MUG), out, SessionConfig(), bag=True)
+    run_until(h, 12)
+    told = [m for _, level, m in h.backend.person.messages if "session bag" in m]
+    rep = finish_session(h, h.tree.root.status, 0)
+    assert "No space left on device" in rep["bag"]["error"]
+    assert sum(rep["bag"]["messages"].values()) == 50
+    assert len(told) == 1 and "goes on without its bag" in told[0]
+    with open(os.path.join(out, "status.jsonl")) as f:
+        assert sum(1 for _ in f) == rep["ticks"] + 1         # the tree kept ticking (layout line + one per tick)
+
+
+def test_a_bag_path_that_exists_is_refused(tmp_path):
+    from gazeteach.bag import BagError
+    (tmp_path / "b").mkdir()
+    with pytest.raises(BagError, match="exists already"):
+        build_session("sim", "quick", str(tmp_path / "s"), SessionConfig(), bag=str(tmp_path / "b"))
+
+
+def test_launch_file_and_bridge_compile():
+    import py_compile
+    here = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
+    py_compile.compile(os.path.join(here, "gazeteach", "ros", "launch", "teach.launch.py"), doraise=True)
