@@ -219,6 +219,13 @@ class Record(Leaf):
             self._stop_labeller()
             return self.fail("storage", f"writing frames failed: {e}")
         self._stop_labeller()
+        if self.writer.written == 0:
+            why = getattr(self.backend.wrist_camera, "last_problem", None)
+            self.meta.update(status="stopped", frames=0, error="no frames")
+            atomic_write_json(os.path.join(self.dir, "object.json"), self.meta)
+            self.writer = None
+            return self.fail("no_frames", "the wrist camera gave no usable frame during the sweep"
+                             + (f": {why}" if why else "; check that it is publishing"))
         self.meta.update(status=status, frames=self.writer.written)
         atomic_write_json(os.path.join(self.dir, "object.json"), self.meta)
         self.bb.set("/teach/frames", self.writer.written)

@@ -35,7 +35,8 @@ class Camera(Protocol):
     frame_id: str
 
     def capture(self) -> RGBDFrame | None:
-        """The newest RGB-D frame, its pose at its own stamp; None when no frame is available."""
+        """The newest RGB-D frame, its pose at its own stamp; None when no frame is available (a
+        camera may say why in an optional ``last_problem`` string, which leaves pass on)."""
 
 
 @runtime_checkable

@@ -415,10 +415,18 @@ class BridgeNode:
     def _on_message(self, msg):
         self._publish(self.bridge.on_message(msg))
 
+    MAX_STEP_S = 0.5     # s; the most simulated time one timer call catches up
+
     def _step(self):
+        """Advance the world to the ROS clock (not by a fixed dt): when rendering makes a call slow,
+        the world catches up instead of lagging, so its stamps stay on the supervisor's clock."""
+        now = self.node.get_clock().now().nanoseconds * 1e-9 - self.offset
         with self.lock:
             t0 = self.sim.world.time
-            self.sim.world.step(self.dt, self.sim.arm.q_at)
+            dt = min(now - t0, self.MAX_STEP_S)
+            if dt <= 0:
+                return
+            self.sim.world.step(dt, self.sim.arm.q_at)
             t1 = self.sim.world.time
             msgs = self.bridge.outgoing(t0, t1, self.sim.person.gaze(t0, t1))
         self._publish(msgs)

@@ -96,6 +96,26 @@ def test_a_controller_abort_fails_record_and_keeps_the_frames(tmp_path, monkeypa
     assert rep["final_status"] == "SUCCESS"
 
 
+def test_malformed_wrist_images_fail_record_with_the_reason(tmp_path, monkeypatch):
+    orig = SimBridge._camera
+
+    def yuv(self, which, t):
+        out = orig(self, which, t)
+        for key, msg in out:
+            if key == "wrist_image":
+                msg.encoding = "yuv422"                  # a driver set to an encoding we do not read
+        return out
+    monkeypatch.setattr(SimBridge, "_camera", yuv)
+    h = build_session("loopback", scenario_from("quick", teach=ONE_MUG), str(tmp_path / "s"), SessionConfig())
+    run_until(h, 200)
+    r = h.get("/session/results")[0]
+    assert r["phases"]["Record"] == "FAILURE" and r["failure"]["reason"] == "no_frames"
+    assert "encoding 'yuv422' is not supported" in r["failure"]["message"]
+    assert h.tree.root.status == Status.SUCCESS
+    rep = finish_session(h, Status.SUCCESS, 0)
+    assert any("yuv422" in k for k in rep["input_problems"])
+
+
 def _read_bag(path):
     from rosbags.rosbag2 import Reader
 

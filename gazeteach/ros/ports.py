@@ -251,7 +251,7 @@ class RosCamera:
         self._depth: deque = deque(maxlen=self.KEEP)
         self._info = None
         self._lock = threading.Lock()
-        self._last_used = None
+        self.last_problem: str | None = None     # why the last capture gave nothing (the leaves may say it)
 
     def on_image(self, msg):
         with self._lock:
@@ -278,16 +278,21 @@ class RosCamera:
                     return ti, im, dm, self._info
         return None
 
+    def _none(self, why: str):
+        self.last_problem = why
+        self.problems.add(why)
+        return None
+
     def capture(self) -> RGBDFrame | None:
         pair = self._pair()
         if pair is None:
+            self.last_problem = f"{self.name}: no matched colour, depth and CameraInfo yet"
             return None
         t, im, dm, info = pair
         age = self.clock.now() - t
         if age > self.t.stale_s:
-            self.problems.add(f"{self.name}: the newest frame is {age:.1f} s old (max {self.t.stale_s} s): "
+            return self._none(f"{self.name}: the newest frame is {age:.1f} s old (max {self.t.stale_s} s): "
                               "is the camera still publishing?")
-            return None
         try:
             K = C.camera_info_to_intrinsics(info, self.t.require_rectified)
             rgb = C.image_to_rgb(im)
@@ -299,14 +304,12 @@ class RosCamera:
                 raise C.MessageError(f"colour {rgb.shape[1]}x{rgb.shape[0]}, depth {depth.shape[1]}x{depth.shape[0]} "
                                      f"and CameraInfo {K.width}x{K.height} differ: publish depth registered to colour")
         except C.MessageError as e:
-            self.problems.add(f"{self.name}: {e}")
-            return None
+            return self._none(f"{self.name}: {e}")
         frame = im.header.frame_id or self.frame_id
         r = self.tf.lookup(self.base, frame, t)
         if r is None:
-            self.problems.add(f"{self.name}: no transform {self.base} <- {frame} at the image stamp")
-            return None
-        self.frame_id = frame
+            return self._none(f"{self.name}: no transform {self.base} <- {frame} at the image stamp")
+        self.frame_id, self.last_problem = frame, None
         return RGBDFrame(rgb, depth, K, r[0], t, frame)
 
 
