@@ -218,6 +218,8 @@ def _bench(args) -> int:
         from sim.bench_dashboard import main as bench_main
     elif args.what == "learning":
         from sim.bench_learning import main as bench_main
+    elif args.what == "ros":
+        from sim.bench_ros import main as bench_main
     else:  # argparse's choices keep us from here
         raise SystemExit(f"unknown benchmark {args.what!r}")
     return bench_main(args)
@@ -296,7 +298,7 @@ def build_parser() -> argparse.ArgumentParser:
     hm.add_argument("--k", type=int, default=3, help="Markov steps from the gaze (IROS'23 used 1)")
     hm.set_defaults(fn=_heatmap)
     b = sub.add_parser("bench", help="benchmarks that print figures and write JSON")
-    b.add_argument("what", choices=["segmentation", "recording", "saliency", "dashboard", "learning"], help="which benchmark")
+    b.add_argument("what", choices=["segmentation", "recording", "saliency", "dashboard", "learning", "ros"], help="which benchmark")
     b.add_argument("--quick", action="store_true", help="a smaller set (under a minute)")
     b.add_argument("--json", help="write the figures to this JSON file")
     b.add_argument("--seed", type=int, default=0, help="scene seed")
