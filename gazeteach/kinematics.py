@@ -143,3 +143,27 @@ class UrdfKinematics:
             self.p.disconnect(physicsClientId=self.cid)
         except Exception:
             pass
+
+
+class KinematicArm:
+    """The Arm port's kinematic half, shared by the simulated and the ROS arm: delegates to
+    ``self.kin`` (a UrdfKinematics) with the IK tolerances ``self.ik_pos_tol``, ``self.ik_orn_tol``."""
+
+    kin: UrdfKinematics
+    ik_pos_tol: float = 0.005              # m; IK verification (overridden by the planner's config)
+    ik_orn_tol: float = float(np.radians(3.0))
+
+    def fk(self, q):
+        return self.kin.fk(q)
+
+    def local_ik(self, T_base_ee, seed, restarts: int = 10):
+        return self.kin.ik(T_base_ee, np.asarray(seed, float), self.ik_pos_tol, self.ik_orn_tol, restarts)
+
+    def in_collision(self, q, margin: float = 0.015) -> bool:
+        return self.kin.in_collision(q, margin)
+
+    def set_obstacle(self, name, lo, hi):
+        self.kin.set_obstacle(name, lo, hi)
+
+    def clear_obstacles(self):
+        self.kin.clear_obstacles()

@@ -6,7 +6,7 @@ import threading
 import numpy as np
 
 from gazeteach.geometry import mask_box
-from gazeteach.kinematics import UrdfKinematics
+from gazeteach.kinematics import KinematicArm, UrdfKinematics
 from gazeteach.types import CalibrationEstimate, GazeBatch, JointLimits, MotionState, RGBDFrame
 
 from .person import SimPerson
@@ -79,7 +79,7 @@ def _kinematics(world: SimWorld) -> UrdfKinematics:
                           table=([x0, y0, -0.04], [x1, y1, 0.0]))
 
 
-class SimArm:
+class SimArm(KinematicArm):
     joint_names = [f"panda_joint{i}" for i in range(1, 8)]
 
     def __init__(self, world: SimWorld, clock: SimClock):
@@ -98,20 +98,8 @@ class SimArm:
     def joint_positions(self) -> np.ndarray:
         return self.world.arm_q()
 
-    def fk(self, q):
-        return self.kin.fk(q)
-
     def ik(self, T_base_ee, seed, restarts: int = 10):
-        return self.kin.ik(T_base_ee, np.asarray(seed, float), self.ik_pos_tol, self.ik_orn_tol, restarts)
-
-    def in_collision(self, q, margin: float = 0.015) -> bool:
-        return self.kin.in_collision(q, margin)
-
-    def set_obstacle(self, name, lo, hi):
-        self.kin.set_obstacle(name, lo, hi)
-
-    def clear_obstacles(self):
-        self.kin.clear_obstacles()
+        return self.local_ik(T_base_ee, seed, restarts)
 
     def execute(self, trajectory):
         self._traj, self._t0 = trajectory, self.clock.now()

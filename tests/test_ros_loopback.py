@@ -31,6 +31,13 @@ def run_until(h, max_sim_s):
         h.loop.tick_once()
 
 
+def one_mug(tmp_path, cfg=None, max_sim_s=200):
+    """A loopback session teaching the mug, ticked until it ends; (handle, the object's result)."""
+    h = build_session("loopback", scenario_from("quick", teach=ONE_MUG), str(tmp_path / "s"), cfg or SessionConfig())
+    run_until(h, max_sim_s)
+    return h, h.get("/session/results")[0]
+
+
 def test_the_teach_tree_passes_over_the_ros_ports(tmp_path):
     sc = scenario_from("quick", teach=ONE_MUG)
     rep = run_session("loopback", sc, str(tmp_path / "s"), SessionConfig(), quiet=True, max_sim_s=300)
@@ -58,9 +65,7 @@ def test_a_silent_body_camera_fails_track_gaze_with_a_reason(tmp_path, monkeypat
     monkeypatch.setattr(SimBridge, "_camera", lambda self, which, t: [] if which == "body" else orig(self, which, t))
     cfg = SessionConfig()
     cfg.gaze.timeout_s, cfg.tree.gaze_attempts = 3.0, 1
-    h = build_session("loopback", scenario_from("quick", teach=ONE_MUG), str(tmp_path / "s"), cfg)
-    run_until(h, 30)
-    r = h.get("/session/results")[0]
+    h, r = one_mug(tmp_path, cfg, 30)
     assert r["phases"]["Track Gaze"] == "FAILURE" and r["failure"]["reason"] == "no_camera"
     assert any("camera" in text for _, _, text in h.backend.teacher.sent)
     finish_session(h, Status.SUCCESS, 0)
@@ -81,9 +86,7 @@ def test_a_controller_abort_fails_record_and_keeps_the_frames(tmp_path, monkeypa
         orig(self, t)
     goals_t0 = {}
     monkeypatch.setattr(SimBridge, "_follow", abort_the_sweep)
-    h = build_session("loopback", scenario_from("quick", teach=ONE_MUG), str(tmp_path / "s"), SessionConfig())
-    run_until(h, 200)
-    r = h.get("/session/results")[0]
+    h, r = one_mug(tmp_path)
     assert r["phases"]["Record"] == "FAILURE" and r["failure"]["reason"] == "arm"
     assert "ABORTED (PATH_TOLERANCE_VIOLATED): joint 3 left its path tolerance" in r["failure"]["message"]
     assert h.tree.root.status == Status.SUCCESS
@@ -106,9 +109,7 @@ def test_malformed_wrist_images_fail_record_with_the_reason(tmp_path, monkeypatc
                 msg.encoding = "yuv422"                  # a driver set to an encoding we do not read
         return out
     monkeypatch.setattr(SimBridge, "_camera", yuv)
-    h = build_session("loopback", scenario_from("quick", teach=ONE_MUG), str(tmp_path / "s"), SessionConfig())
-    run_until(h, 200)
-    r = h.get("/session/results")[0]
+    h, r = one_mug(tmp_path)
     assert r["phases"]["Record"] == "FAILURE" and r["failure"]["reason"] == "no_frames"
     assert "encoding 'yuv422' is not supported" in r["failure"]["message"]
     assert h.tree.root.status == Status.SUCCESS

@@ -17,6 +17,7 @@ from typing import Callable, Protocol
 import numpy as np
 from scipy.spatial.transform import Rotation, Slerp
 
+from gazeteach.kinematics import KinematicArm
 from gazeteach.types import CalibrationEstimate, GazeBatch, JointLimits, MotionState, RGBDFrame
 
 from . import convert as C
@@ -323,7 +324,7 @@ class TrajectoryAction(Protocol):
         """Send a goal; returns a handle with ``cancel()``. Callbacks come from any thread."""
 
 
-class RosArm:
+class RosArm(KinematicArm):
     def __init__(self, params: RosParams, clock, kin, action: TrajectoryAction, flavour, T_ee_camera,
                  problems: Problems, ik_service=None, ik_pos_tol: float = 0.005, ik_orn_tol: float = np.radians(3.0)):
         self.p, self.clock, self.kin, self.action, self.f = params, clock, kin, action, flavour
@@ -365,10 +366,7 @@ class RosArm:
             raise RuntimeError(f"no joint states on {self.p.joint_states_topic} yet: is the arm driver running?")
         return q.copy()
 
-    # kinematics
-    def fk(self, q):
-        return self.kin.fk(q)
-
+    # kinematics (fk, in_collision, obstacles: KinematicArm)
     def ik(self, T_base_ee, seed, restarts: int = 10):
         seed = np.asarray(seed, float)
         if self.ik_service is not None:
@@ -377,16 +375,7 @@ class RosArm:
                 return q
             if q is not None:
                 self.problems.add("MoveIt IK answered a pose our FK does not confirm: solved locally instead")
-        return self.kin.ik(T_base_ee, seed, self.ik_pos_tol, self.ik_orn_tol, restarts)
-
-    def in_collision(self, q, margin: float = 0.015) -> bool:
-        return self.kin.in_collision(q, margin)
-
-    def set_obstacle(self, name, lo, hi):
-        self.kin.set_obstacle(name, lo, hi)
-
-    def clear_obstacles(self):
-        self.kin.clear_obstacles()
+        return self.local_ik(T_base_ee, seed, restarts)
 
     # motion
     def execute(self, trajectory):
