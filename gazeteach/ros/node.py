@@ -190,10 +190,13 @@ class RosBackend:
                       "progress": node.create_publisher(KeyValue, params.progress_topic, fq),
                       "status": node.create_publisher(String, params.status_topic, 10)}
         self.teacher = RosTeacher(lambda key, msg: self._pubs[key].publish(msg), self.clock, params, self.f)
-        subs.append(node.create_subscription(Bool, params.confirm_topic, self.teacher.on_confirm, fq, callback_group=group))
-        subs.append(node.create_subscription(String, params.class_name_topic, self.teacher.on_class_name, fq,
+        # answers are subscribed volatile: that matches volatile and transient_local publishers alike,
+        # and a "yes" kept from an earlier session is never replayed into this one
+        aq = qos_profile(QoS(depth=params.feedback_qos.depth, reliability=params.feedback_qos.reliability))
+        subs.append(node.create_subscription(Bool, params.confirm_topic, self.teacher.on_confirm, aq, callback_group=group))
+        subs.append(node.create_subscription(String, params.class_name_topic, self.teacher.on_class_name, aq,
                                              callback_group=group))
-        subs.append(node.create_subscription(Bool, params.more_objects_topic, self.teacher.on_more_objects, fq,
+        subs.append(node.create_subscription(Bool, params.more_objects_topic, self.teacher.on_more_objects, aq,
                                              callback_group=group))
         self._subs = subs
         self.executor = MultiThreadedExecutor()
