@@ -13,7 +13,6 @@ The issue sets no targets here. Ours: a camera frame's conversion fits in one fr
 """
 from __future__ import annotations
 
-import json
 import os
 import statistics
 import tempfile
@@ -22,7 +21,6 @@ import time
 import numpy as np
 
 from gazeteach.config import SessionConfig
-from gazeteach.geometry import Intrinsics
 from gazeteach.ros import convert as C
 from gazeteach.ros.msgs import RosbagsFlavour
 from gazeteach.storage import atomic_write_json
@@ -45,7 +43,6 @@ def _median_ms(fn, reps):
 def conversions(reps: int) -> dict:
     f = RosbagsFlavour()
     rng = np.random.default_rng(0)
-    K = Intrinsics(640, 480, 525.0, 525.0, 320.0, 240.0)
     rgb = rng.integers(0, 256, (480, 640, 3), dtype=np.uint8)
     depth = rng.uniform(0.3, 2.0, (480, 640)).astype(np.float32)
     v, u = np.mgrid[0:480, 0:640]

@@ -6,7 +6,6 @@ test_ros_live.py, which runs only where rclpy imports."""
 import json
 import os
 
-import numpy as np
 import pytest
 from py_trees.common import Status
 

@@ -8,7 +8,7 @@ import numpy as np
 import pytest
 import yaml
 
-from gazeteach.geometry import Intrinsics, look_at
+from gazeteach.geometry import Intrinsics
 from gazeteach.ros import convert as C
 from gazeteach.ros.msgs import RosbagsFlavour
 from gazeteach.ros.params import DEFAULT_FILE, ParamsError, RosParams, load_params, params_to_dict

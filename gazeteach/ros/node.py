@@ -249,10 +249,3 @@ class RosBackend:
             if rclpy.ok():
                 rclpy.shutdown()
 
-
-def ros_available() -> tuple[bool, str]:
-    try:
-        import rclpy  # noqa: F401
-    except ImportError as e:
-        return False, f"rclpy is not importable ({e}); source /opt/ros/jazzy/setup.bash on a ROS 2 Jazzy machine"
-    return True, ""
