@@ -249,37 +249,37 @@ class LoopbackBackend:
         self.wrist_camera = _WithTruth(RosCamera("wrist_camera", self.tf, self.clock, self.p.wrist_camera,
                                                  self.p.base_frame, self.problems), self.bridge)
         self.teacher = RosTeacher(self._from_supervisor, self.clock, self.p, self.f)
+        self._arm, self.messages = None, 0
+        self._route = self._routes()
         self._deliver(self.bridge.outgoing(0.0, 0.0, _no_gaze()))
         kin = UrdfKinematics(self.p.urdf, self.p.joint_names, self.p.ee_link,
                              table=(self.p.table_min, self.p.table_max))
         r = self.tf.lookup(self.p.ee_link, self.p.wrist_camera_frame, None)
         if r is None:
             raise RuntimeError(f"no TF {self.p.ee_link} <- {self.p.wrist_camera_frame} from the bridge")
-        self.arm = RosArm(self.p, self.clock, kin, _LoopbackAction(self), self.f, r[0], self.problems)
+        self.arm = self._arm = RosArm(self.p, self.clock, kin, _LoopbackAction(self), self.f, r[0], self.problems)
         self._deliver(self.bridge.outgoing(0.0, 0.0, _no_gaze()))
-        self.messages = 0
 
     def wire(self, msg):
         """Through CDR and back: what a subscriber on another process would get."""
         return self.f.deserialize(self.f.serialize(msg), msg.__msgtype__)
 
     def _routes(self):
-        p = self
-        return {"tf": lambda m: p.tf.on_tf(m), "tf_static": lambda m: p.tf.on_tf(m, static=True),
-                "gaze_ray": p.gaze.on_ray, "gaze_hitpoint": p.gaze.on_hitpoint, "joint_states": p.arm.on_joint_state
-                if hasattr(p, "arm") else (lambda m: None),
-                "body_image": p.body_camera.on_image, "body_depth": p.body_camera.on_depth,
-                "body_cloud": p.body_camera.on_cloud, "body_info": p.body_camera.on_info,
-                "wrist_image": p.wrist_camera.on_image, "wrist_depth": p.wrist_camera.on_depth,
-                "wrist_cloud": p.wrist_camera.on_cloud, "wrist_info": p.wrist_camera.on_info,
-                "confirm": p.teacher.on_confirm, "class_name": p.teacher.on_class_name,
-                "more_objects": p.teacher.on_more_objects}
+        """Message key -> the callback of the port object made here. Bound once: the session may
+        wrap the backend's attributes (dashboard, bag tees) and the messages must still reach the
+        ports themselves, as rclpy's subscriptions do."""
+        g, b, w, t = self.gaze, self.body_camera, self.wrist_camera, self.teacher
+        return {"tf": self.tf.on_tf, "tf_static": lambda m: self.tf.on_tf(m, static=True),
+                "gaze_ray": g.on_ray, "gaze_hitpoint": g.on_hitpoint,
+                "joint_states": lambda m: self._arm.on_joint_state(m) if self._arm is not None else None,
+                "body_image": b.on_image, "body_depth": b.on_depth, "body_cloud": b.on_cloud, "body_info": b.on_info,
+                "wrist_image": w.on_image, "wrist_depth": w.on_depth, "wrist_cloud": w.on_cloud, "wrist_info": w.on_info,
+                "confirm": t.on_confirm, "class_name": t.on_class_name, "more_objects": t.on_more_objects}
 
     def _deliver(self, msgs):
-        routes = self._routes()
         for key, msg in msgs:
-            routes[key](self.wire(msg))
-            self.messages = getattr(self, "messages", 0) + 1
+            self._route[key](self.wire(msg))
+            self.messages += 1
 
     def _from_supervisor(self, key, msg):
         msg = self.wire(msg)
@@ -305,7 +305,7 @@ class LoopbackBackend:
         return self.sim.intended_object(index)
 
     def close(self):
-        self.arm.kin.close()
+        self._arm.kin.close()
         self.sim.close()
 
 

@@ -47,6 +47,21 @@ def test_the_teach_tree_passes_over_the_ros_ports(tmp_path):
     assert rep["input_problems"] == {}                   # nothing the bridge sent was dropped
 
 
+def test_answers_reach_the_ports_through_the_dashboard_and_bag_tees(tmp_path):
+    from trees.dashboard import TeacherTee
+    h = build_session("loopback", scenario_from("quick", teach=ONE_MUG), str(tmp_path / "s"), SessionConfig(), bag=True)
+    h.backend.teacher = TeacherTee(h.backend.teacher)        # what --dashboard does
+    t_end = h.backend.clock.now() + 40
+    def phase(name):
+        res = h.get("/session/results")
+        return res[0]["phases"][name] if res else None
+    while h.backend.clock.now() < t_end and phase("Get Class") != "SUCCESS":
+        h.loop.tick_once()
+    r = h.get("/session/results")[0]
+    assert r["phases"]["Await Confirm"] == "SUCCESS" and r["phases"]["Get Class"] == "SUCCESS"
+    finish_session(h, Status.INVALID, 0)
+
+
 def test_calibration_that_never_arrives_fails_cleanly(tmp_path):
     sc = scenario_from("quick", teach=ONE_MUG, person={"calibration_delay_s": 1e6})
     cfg = SessionConfig()

@@ -36,6 +36,12 @@ class TeacherTee:
         self._n = 0
         self._lock = threading.Lock()
 
+    def __getattr__(self, name):
+        """Anything else of the port (a ROS teacher's callbacks, say) is the real one's."""
+        if name == "inner":
+            raise AttributeError(name)
+        return getattr(self.inner, name)
+
     def _log(self, level, text):
         with self._lock:
             self._n += 1
