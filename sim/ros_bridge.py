@@ -20,6 +20,7 @@ import numpy as np
 
 from gazeteach.ros import convert as C
 from gazeteach.ros.params import RosParams, load_params
+from gazeteach.ros.ports import guarded
 from gazeteach.types import ObjectEstimate
 
 SIM_JOINTS = [f"panda_joint{i}" for i in range(1, 8)]
@@ -269,12 +270,14 @@ class LoopbackBackend:
         wrap the backend's attributes (dashboard, bag tees) and the messages must still reach the
         ports themselves, as rclpy's subscriptions do."""
         g, b, w, t = self.gaze, self.body_camera, self.wrist_camera, self.teacher
-        return {"tf": self.tf.on_tf, "tf_static": lambda m: self.tf.on_tf(m, static=True),
-                "gaze_ray": g.on_ray, "gaze_hitpoint": g.on_hitpoint,
-                "joint_states": lambda m: self._arm.on_joint_state(m) if self._arm is not None else None,
-                "body_image": b.on_image, "body_depth": b.on_depth, "body_cloud": b.on_cloud, "body_info": b.on_info,
-                "wrist_image": w.on_image, "wrist_depth": w.on_depth, "wrist_cloud": w.on_cloud, "wrist_info": w.on_info,
-                "confirm": t.on_confirm, "class_name": t.on_class_name, "more_objects": t.on_more_objects}
+        routes = {"tf": self.tf.on_tf, "tf_static": lambda m: self.tf.on_tf(m, static=True),
+                  "gaze_ray": g.on_ray, "gaze_hitpoint": g.on_hitpoint,
+                  "joint_states": lambda m: self._arm.on_joint_state(m) if self._arm is not None else None,
+                  "body_image": b.on_image, "body_depth": b.on_depth, "body_cloud": b.on_cloud, "body_info": b.on_info,
+                  "wrist_image": w.on_image, "wrist_depth": w.on_depth, "wrist_cloud": w.on_cloud,
+                  "wrist_info": w.on_info, "confirm": t.on_confirm, "class_name": t.on_class_name,
+                  "more_objects": t.on_more_objects}
+        return {k: guarded(fn, self.problems) for k, fn in routes.items()}     # as node.py subscribes them
 
     def _deliver(self, msgs):
         for key, msg in msgs:
@@ -395,8 +398,11 @@ class BridgeNode:
 
     def _locked(self, fn):
         def run(msg):
-            with self.lock:
-                return fn(msg)
+            try:
+                with self.lock:
+                    return fn(msg)
+            except Exception as e:          # a bad message must not end the bridge's spin
+                self.node.get_logger().warning(f"dropped a {type(msg).__name__}: {type(e).__name__}: {e}")
         return run
 
     def _publish(self, msgs):

@@ -316,6 +316,16 @@ def test_arm_ik_prefers_the_service_but_verifies_it():
     assert calls and np.allclose(q, [0.3, 0.2]) and any("does not confirm" in r for r in arm.problems.counts)
 
 
+def test_a_callback_that_raises_drops_its_message_and_keeps_the_spin_alive():
+    from gazeteach.ros.ports import guarded
+    probs = Problems()
+    cb = guarded(TfTree().on_tf, probs)
+    bad = tf_msg(np.eye(4), "base_link", "cam", 1.0)
+    bad.transforms[0].transform.rotation.w = float("nan")
+    cb(bad)                                                                  # raises inside: MessageError
+    assert any("TFMessage dropped: MessageError" in r for r in probs.counts)
+
+
 # ------------------------------------------------------------------------------------ teacher
 
 def test_teacher_publishes_and_takes_only_fresh_answers():

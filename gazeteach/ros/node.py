@@ -14,7 +14,7 @@ from gazeteach.kinematics import UrdfKinematics
 from . import convert as C
 from .msgs import RclpyFlavour
 from .params import ParamsError, QoS, RosParams
-from .ports import Problems, RosArm, RosCalibration, RosCamera, RosGazeSource, RosTeacher
+from .ports import Problems, RosArm, guarded, RosCalibration, RosCamera, RosGazeSource, RosTeacher
 
 
 def qos_profile(q: QoS):
@@ -169,20 +169,22 @@ class RosBackend:
         gq = qos_profile(params.gaze_qos)
         subs = []
         if params.gaze_ray_topic:
-            subs.append(node.create_subscription(PoseStamped, params.gaze_ray_topic, self.gaze.on_ray, gq, callback_group=group))
+            subs.append(node.create_subscription(PoseStamped, params.gaze_ray_topic, self._guard(self.gaze.on_ray), gq,
+                                                 callback_group=group))
         if params.gaze_hitpoint_topic:
-            subs.append(node.create_subscription(PointStamped, params.gaze_hitpoint_topic, self.gaze.on_hitpoint, gq,
+            subs.append(node.create_subscription(PointStamped, params.gaze_hitpoint_topic,
+                                                 self._guard(self.gaze.on_hitpoint), gq,
                                                  callback_group=group))
         self.body_camera = RosCamera("body_camera", tf, self.clock, params.body_camera, params.base_frame, self.problems)
         self.wrist_camera = RosCamera("wrist_camera", tf, self.clock, params.wrist_camera, params.base_frame, self.problems)
         for cam, t in ((self.body_camera, params.body_camera), (self.wrist_camera, params.wrist_camera)):
             q = qos_profile(t.qos)
-            subs.append(node.create_subscription(Image, t.image, cam.on_image, q, callback_group=group))
-            subs.append(node.create_subscription(CameraInfo, t.info, cam.on_info, q, callback_group=group))
+            subs.append(node.create_subscription(Image, t.image, self._guard(cam.on_image), q, callback_group=group))
+            subs.append(node.create_subscription(CameraInfo, t.info, self._guard(cam.on_info), q, callback_group=group))
             if t.depth:
-                subs.append(node.create_subscription(Image, t.depth, cam.on_depth, q, callback_group=group))
+                subs.append(node.create_subscription(Image, t.depth, self._guard(cam.on_depth), q, callback_group=group))
             else:
-                subs.append(node.create_subscription(PointCloud2, t.cloud, cam.on_cloud, q, callback_group=group))
+                subs.append(node.create_subscription(PointCloud2, t.cloud, self._guard(cam.on_cloud), q, callback_group=group))
         fq = qos_profile(params.feedback_qos)
         self._pubs = {"box": node.create_publisher(Detection3D, params.box_topic, fq),
                       "markers": node.create_publisher(MarkerArray, params.markers_topic, fq),
@@ -193,10 +195,13 @@ class RosBackend:
         # answers are subscribed volatile: that matches volatile and transient_local publishers alike,
         # and a "yes" kept from an earlier session is never replayed into this one
         aq = qos_profile(QoS(depth=params.feedback_qos.depth, reliability=params.feedback_qos.reliability))
-        subs.append(node.create_subscription(Bool, params.confirm_topic, self.teacher.on_confirm, aq, callback_group=group))
-        subs.append(node.create_subscription(String, params.class_name_topic, self.teacher.on_class_name, aq,
+        subs.append(node.create_subscription(Bool, params.confirm_topic, self._guard(self.teacher.on_confirm), aq,
                                              callback_group=group))
-        subs.append(node.create_subscription(Bool, params.more_objects_topic, self.teacher.on_more_objects, aq,
+        subs.append(node.create_subscription(String, params.class_name_topic, self._guard(self.teacher.on_class_name),
+                                             aq,
+                                             callback_group=group))
+        subs.append(node.create_subscription(Bool, params.more_objects_topic, self._guard(self.teacher.on_more_objects),
+                                             aq,
                                              callback_group=group))
         self._subs = subs
         self.executor = MultiThreadedExecutor()
@@ -215,9 +220,13 @@ class RosBackend:
             except ImportError:
                 log.warning("moveit_msgs is not installed: IK is solved locally (pybullet on the URDF)")
         self.arm = RosArm(params, self.clock, kin, action, self.f, T_ee_cam, self.problems, ik_service=ik)
-        self.arm_sub = node.create_subscription(JointState, params.joint_states_topic, self.arm.on_joint_state,
+        self.arm_sub = node.create_subscription(JointState, params.joint_states_topic,
+                                                self._guard(self.arm.on_joint_state),
                                                 qos_profile(QoS(depth=10, reliability="best_effort")),
                                                 callback_group=group)
+
+    def _guard(self, callback):
+        return guarded(callback, self.problems)
 
     def _wait_tf(self, target, source, timeout_s):
         import time

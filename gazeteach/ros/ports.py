@@ -47,6 +47,17 @@ class Problems:
             self._log(reason)
 
 
+def guarded(callback, problems: Problems):
+    """A message callback that cannot raise: an exception would end rclpy's spin thread, and with
+    it every input; it is counted and logged once instead, and the message dropped."""
+    def run(msg):
+        try:
+            callback(msg)
+        except Exception as e:
+            problems.add(f"{getattr(msg, '__msgtype__', type(msg).__name__)} dropped: {type(e).__name__}: {e}")
+    return run
+
+
 # ------------------------------------------------------------------------------------- TF
 
 class TfTree:
