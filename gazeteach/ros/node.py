@@ -208,8 +208,16 @@ class RosBackend:
         self.executor.add_node(node)
         self._spin = threading.Thread(target=self.executor.spin, name="ros-executor", daemon=True)
         self._spin.start()
-        kin = UrdfKinematics(params.urdf, params.joint_names, params.ee_link, table=(params.table_min, params.table_max))
-        T_ee_cam = self._wait_tf(params.ee_link, params.wrist_camera_frame, 10.0)
+        kin = None
+        try:
+            kin = UrdfKinematics(params.urdf, params.joint_names, params.ee_link,
+                                 table=(params.table_min, params.table_max))
+            T_ee_cam = self._wait_tf(params.ee_link, params.wrist_camera_frame, 10.0)
+        except Exception:                    # no half-started node left spinning behind the error
+            if kin is not None:
+                kin.close()
+            self._shutdown()
+            raise
         action = FollowJointTrajectoryClient(node, params.trajectory_action, group)
         if not action.client.wait_for_server(timeout_sec=params.action_timeout_s):
             log.warning(f"the action server {params.trajectory_action} is not up yet; the arm cannot move until it is")
@@ -247,14 +255,19 @@ class RosBackend:
     def step(self, dt: float):
         """Nothing to step: the real world runs on its own (the tick loop keeps wall-clock rate)."""
 
-    def close(self):
+    def _shutdown(self):
         import rclpy
         try:
-            self.arm.cancel()
-            self.arm.kin.close()
             self.executor.shutdown(timeout_sec=1.0)
             self.node.destroy_node()
         finally:
             if rclpy.ok():
                 rclpy.shutdown()
+
+    def close(self):
+        try:
+            self.arm.cancel()
+            self.arm.kin.close()
+        finally:
+            self._shutdown()
 
