@@ -149,7 +149,19 @@ class ForEachObject(py_trees.decorators.Decorator):
         self.bb = self.attach_blackboard_client(name=name)
         for k in ("/session/index", "/session/results", "/teach/failure"):
             self.bb.register_key(k, access=Access.WRITE)
-        self.bb.register_key("/backend", access=Access.READ)
+        for k in ("/backend", "/session/store", "/session/resume"):
+            self.bb.register_key(k, access=Access.READ)
+
+    def _save(self):
+        """progress.json: the dialogues so far (the last one may be running), for --resume."""
+        if not self.bb.exists("/session/store"):
+            return
+        from gazeteach.storage import StorageError, atomic_write_json
+        try:
+            atomic_write_json(self.bb.get("/session/store").path("progress.json"),
+                              {"index": self.bb.get("/session/index"), "results": self.bb.get("/session/results")})
+        except (StorageError, TypeError):
+            pass          # a full disk: the session goes on; a resume then starts from the last saved object
 
     def _begin(self, index: int):
         self.bb.set("/session/index", index)
@@ -158,11 +170,15 @@ class ForEachObject(py_trees.decorators.Decorator):
                     "frames": 0, "failure": None})
         self.bb.set("/session/results", res)
         self.bb.set("/teach/failure", None)
+        self._save()
         self.bb.get("/backend").teacher.begin_object(index)
 
     def initialise(self):
-        self.bb.set("/session/results", [])
-        self._begin(0)
+        """A fresh session starts at object 0; a resumed one after its last finished dialogue."""
+        resume = self.bb.get("/session/resume") if self.bb.exists("/session/resume") else None
+        done = list(resume["results"]) if resume else []
+        self.bb.set("/session/results", done)
+        self._begin(len(done))
 
     def update(self):
         s = self.decorated.status
@@ -173,6 +189,7 @@ class ForEachObject(py_trees.decorators.Decorator):
         res[idx]["outcome"] = s.name
         if s == Status.FAILURE:
             res[idx]["failure"] = self.bb.get("/teach/failure")
+        self._save()
         teacher = self.bb.get("/backend").teacher
         if teacher.more_objects():
             self._begin(idx + 1)

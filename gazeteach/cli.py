@@ -12,9 +12,28 @@ import sys
 
 def _teach(args) -> int:
     from gazeteach.config import ConfigError, load_config
-    from gazeteach.storage import StorageError
+    from gazeteach.storage import StorageError, read_json
+    if args.resume:
+        manifest_path = os.path.join(args.resume, "manifest.json")
+        if not os.path.exists(manifest_path):
+            print(f"error: {args.resume} is not a gazeteach session (no manifest.json); nothing to resume", file=sys.stderr)
+            return 2
+        m = read_json(manifest_path)
+        if m.get("state") == "finished":
+            print(f"error: the session in {args.resume} finished; nothing to resume", file=sys.stderr)
+            return 2
+        args.out, args.overwrite = args.resume, False
+        args.backend = m.get("backend", args.backend)
+        args.scenario = m.get("scenario", args.scenario)
+    elif not args.out:
+        print("error: --out DIR is required (or --resume DIR)", file=sys.stderr)
+        return 2
     try:
         cfg = load_config(args.config).set_from_strings(args.set)
+        if args.resume:
+            cfg = load_config(None)
+            cfg.update(read_json(os.path.join(args.resume, "manifest.json"))["config"], where="the session's manifest")
+            cfg.set_from_strings(args.set)
         if args.label_method:
             cfg.update({"label": {"method": args.label_method}}, where="--label-method")
     except ConfigError as e:
@@ -34,7 +53,8 @@ def _teach(args) -> int:
             dash = {"host": args.host, "port": args.port, "console": args.console}
         report = run_session(args.backend, args.scenario, args.out, cfg, overwrite=args.overwrite,
                              show_tree=args.tree, quiet=args.quiet, max_sim_s=args.max_sim_s, realtime=args.realtime,
-                             dashboard=dash, params=args.params, bag=args.bag if args.bag else None)
+                             dashboard=dash, params=args.params, bag=args.bag if args.bag else None,
+                             resume=bool(args.resume))
     except (BackendUnavailable, ScenarioError, StorageError, ConfigError, ParamsError, BagError, RuntimeError) as e:
         print(f"error: {e}", file=sys.stderr)
         return 2
@@ -238,7 +258,9 @@ def build_parser() -> argparse.ArgumentParser:
                    help="write the session as a rosbag2 (MCAP): gaze, fixations, boxes, images, trajectory, tree "
                    "status (default PATH: OUT/bag)")
     t.add_argument("--scenario", default="default", help="sim scenario name (sim/scenarios/*.yaml) or a YAML path")
-    t.add_argument("--out", required=True, help="session directory to write")
+    t.add_argument("--out", help="session directory to write")
+    t.add_argument("--resume", metavar="DIR", help="continue a stopped or killed session after its last finished "
+                   "object (backend, scenario and settings from its manifest; every complete frame is kept)")
     t.add_argument("--overwrite", action="store_true", help="replace an existing session directory")
     t.add_argument("--config", help="YAML or TOML file overriding the defaults (sections: tree, gaze, segment, ...)")
     t.add_argument("--set", action="append", default=[], metavar="SECTION.KEY=VALUE", help="override one setting")

@@ -18,6 +18,7 @@ Layout (like the original's ``<class>/<class>NN/{rgb,depth,roi,tf}``, DESIGN.md 
 """
 from __future__ import annotations
 
+import hashlib
 import json
 import os
 import queue
@@ -102,9 +103,13 @@ def load_depth_m(path: str) -> np.ndarray:
 
 
 class Session:
-    def __init__(self, root: str, overwrite: bool = False):
+    def __init__(self, root: str, overwrite: bool = False, resume: bool = False):
+        """A new session directory; ``resume``: open an existing one as it is (nothing deleted)."""
         self.root = os.path.abspath(root)
-        if os.path.exists(self.root) and os.listdir(self.root):
+        if resume:
+            if not os.path.exists(os.path.join(self.root, "manifest.json")):
+                raise StorageError(f"{self.root} is not a gazeteach session (no manifest.json); nothing to resume")
+        elif os.path.exists(self.root) and os.listdir(self.root):
             if not overwrite:
                 raise StorageError(f"{self.root} exists and is not empty; pass --overwrite to replace it "
                                    "or choose another --out")
@@ -149,6 +154,38 @@ def complete_frames(obj_dir: str) -> list[int]:
     return out
 
 
+def verify_frames(obj_dir: str) -> dict:
+    """Every frame of an object checked against the checksums in its pose file (written last):
+    ``complete`` (all files there, checksums match), ``corrupt`` (a file differs from what was
+    written, or a pose file cannot be read), ``partial`` (files of a frame whose pose file was never
+    written: the write was interrupted; not part of the recording)."""
+    out = {"complete": [], "corrupt": [], "partial": []}
+    poses = set()
+    pose_dir = os.path.join(obj_dir, "pose")
+    for f in sorted(os.listdir(pose_dir)) if os.path.isdir(pose_dir) else []:
+        if not f.endswith(".json") or f.startswith("."):
+            continue
+        i = int(f[:-5])
+        poses.add(i)
+        try:
+            sums = read_json(os.path.join(pose_dir, f)).get("sha256")
+            ok = True
+            for sub in ("rgb", "depth"):
+                with open(os.path.join(obj_dir, sub, f"{i:04d}.png"), "rb") as fh:
+                    if sums is not None and hashlib.sha256(fh.read()).hexdigest() != sums[sub]:
+                        ok = False
+        except (OSError, ValueError):
+            ok = False
+        out["complete" if ok else "corrupt"].append(i)
+    for sub in ("rgb", "depth"):
+        d = os.path.join(obj_dir, sub)
+        for f in os.listdir(d) if os.path.isdir(d) else []:
+            if f.endswith(".png") and not f.startswith(".") and int(f[:-4]) not in poses:
+                out["partial"].append(int(f[:-4]))
+    out["partial"] = sorted(set(out["partial"]))
+    return out
+
+
 class FrameWriter:
     """Writes recorded frames on a background thread (PNG encoding is slower than a tick).
 
@@ -184,8 +221,10 @@ class FrameWriter:
 
     def _write(self, i: int, frame, meta: dict):
         name = f"{i:04d}"
-        atomic_write_bytes(os.path.join(self.dir, "rgb", name + ".png"), encode_png(frame.rgb))
-        atomic_write_bytes(os.path.join(self.dir, "depth", name + ".png"), encode_png(depth_to_mm(frame.depth)))
+        rgb, depth = encode_png(frame.rgb), encode_png(depth_to_mm(frame.depth))
+        atomic_write_bytes(os.path.join(self.dir, "rgb", name + ".png"), rgb)
+        atomic_write_bytes(os.path.join(self.dir, "depth", name + ".png"), depth)
+        meta = {**meta, "sha256": {"rgb": hashlib.sha256(rgb).hexdigest(), "depth": hashlib.sha256(depth).hexdigest()}}
         if "gt_boxes" in frame.extras:
             atomic_write_json(os.path.join(self.dir, "gt", name + ".json"),
                               {"boxes": frame.extras["gt_boxes"], "pixels": frame.extras.get("gt_pixels", {})})

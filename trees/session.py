@@ -98,30 +98,69 @@ def _chain(*hooks):
     return on_tick
 
 
+def resume_state(root: str) -> dict:
+    """What a resumed session starts from: the finished dialogues of progress.json. Objects whose
+    recording was cut (the process killed mid-Record) keep every complete frame on disk, are
+    marked ``interrupted`` and are taught again; they are never trained on."""
+    from gazeteach.dataset import object_dirs
+    path = os.path.join(root, "progress.json")
+    prog = read_json(path) if os.path.exists(path) else {"results": []}
+    done = []
+    for r in prog["results"]:
+        if "outcome" not in r:
+            break                                  # the dialogue that was running when the session stopped
+        done.append(r)
+    kept = {r.get("object_dir") for r in done}
+    interrupted = []
+    for d in object_dirs(os.path.join(root, "dataset")):
+        meta_path = os.path.join(d, "object.json")
+        if d in kept or not os.path.exists(meta_path):
+            continue
+        meta = read_json(meta_path)
+        if meta.get("status") in ("recording", "halted"):
+            meta.update(status="interrupted", frames=len(complete_frames(d)))
+            atomic_write_json(meta_path, meta)
+            interrupted.append(d)
+    return {"results": done, "interrupted": interrupted}
+
+
 def build_session(backend_flag: str, scenario, out: str, cfg: SessionConfig, overwrite: bool = False,
                   on_tick=None, realtime: bool = False, params: str | None = None,
-                  bag: str | bool | None = None) -> SessionHandle:
+                  bag: str | bool | None = None, resume: bool = False) -> SessionHandle:
     """``params``: the ROS parameters file (ros, loopback); ``bag``: write a session bag (True: the
-    session directory's ``bag/``, or a path)."""
+    session directory's ``bag/``, or a path); ``resume``: continue the session in ``out`` after its
+    last finished object (``resume_state``)."""
     py_trees.blackboard.Blackboard.clear()
     bb = setup_blackboard(backend_flag, cfg)
     backend = backend_from_blackboard(scenario, params)  # the flag on the blackboard picks the world
     if getattr(backend, "scenario", None) is not None:
         cfg.update(backend.scenario.session, where=f"scenario {backend.scenario.name}: session")
     try:
-        store = Session(out, overwrite=overwrite)
+        store = Session(out, overwrite=overwrite, resume=resume)
     except Exception:
         backend.close()
         raise
     name = scenario if isinstance(scenario, str) else getattr(scenario, "name", str(scenario))
-    atomic_write_json(store.path("manifest.json"), {"backend": backend_flag, "scenario": name, "config": cfg.to_dict(),
-                                                    "state": "running", "started": time.time()})
+    manifest = {"backend": backend_flag, "scenario": name, "config": cfg.to_dict(), "state": "running",
+                "started": time.time()}
+    if resume:
+        state = resume_state(store.root)
+        bb.register_key("/session/resume", access=py_trees.common.Access.WRITE)
+        bb.set("/session/resume", state)
+        old = read_json(store.path("manifest.json"))
+        manifest = {**old, "state": "running", "resumed": old.get("resumed", []) + [
+            {"at": time.time(), "objects_done": len(state["results"]), "interrupted": state["interrupted"]}]}
+    atomic_write_json(store.path("manifest.json"), manifest)
     bb.set("/session/store", store)
     session_bag = bag_hook = None
     if bag:
         from gazeteach.bag import attach_bag
         try:
-            session_bag, bag_hook = attach_bag(backend, store.path("bag") if bag is True else str(bag))
+            path = store.path("bag") if bag is True else str(bag)
+            k = 1
+            while resume and bag is True and os.path.exists(path):
+                path, k = store.path(f"bag.{k}"), k + 1          # a resumed session's own bag next to the first
+            session_bag, bag_hook = attach_bag(backend, path)
         except Exception:
             backend.close()
             raise
@@ -183,7 +222,8 @@ def start_dashboard(h: SessionHandle, host: str = "127.0.0.1", port: int = 8765,
 
 def run_session(backend_flag: str, scenario, out: str, cfg: SessionConfig, overwrite: bool = False,
                 show_tree: bool = False, quiet: bool = False, max_sim_s: float = 7200.0, realtime: bool = False,
-                dashboard: dict | None = None, params: str | None = None, bag: str | bool | None = None) -> dict:
+                dashboard: dict | None = None, params: str | None = None, bag: str | bool | None = None,
+                resume: bool = False) -> dict:
     t_wall = time.time()
     on_tick = None
     if show_tree:
@@ -195,7 +235,8 @@ def run_session(backend_flag: str, scenario, out: str, cfg: SessionConfig, overw
                 _last[0] = key
     elif not quiet:
         on_tick = ProgressLine()
-    h = build_session(backend_flag, scenario, out, cfg, overwrite, on_tick, realtime, params=params, bag=bag)
+    h = build_session(backend_flag, scenario, out, cfg, overwrite, on_tick, realtime, params=params, bag=bag,
+                      resume=resume)
     dash = None
     if dashboard is not None:
         try:

@@ -1,0 +1,98 @@
+"""Killed mid-recording, resumed: every frame that was complete on disk is still there, byte for
+byte and matching the checksum written with it; the session goes on from its last finished object."""
+import glob
+import hashlib
+import json
+import os
+import subprocess
+import sys
+import time
+
+from gazeteach.storage import complete_frames, verify_frames
+
+REPO = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
+
+
+def _frames_on_disk(root):
+    out = {}
+    for d in glob.glob(os.path.join(root, "dataset", "*", "*")):
+        for i in complete_frames(d):
+            for sub in ("rgb", "depth"):
+                with open(os.path.join(d, sub, f"{i:04d}.png"), "rb") as fh:
+                    out[(os.path.relpath(d, root), sub, i)] = hashlib.sha256(fh.read()).hexdigest()
+    return out
+
+
+def test_kill_during_record_then_resume_loses_no_frame(tmp_path):
+    out = str(tmp_path / "s")
+    proc = subprocess.Popen([sys.executable, "-m", "gazeteach", "teach", "--scenario", "quick", "--out", out,
+                             "--set", "tree.train=false", "--quiet"], cwd=REPO,
+                            stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
+    deadline = time.time() + 300
+    try:
+        while time.time() < deadline and proc.poll() is None:
+            ball = glob.glob(os.path.join(out, "dataset", "ball", "ball00"))
+            if ball and len(complete_frames(ball[0])) >= 5:
+                break
+            time.sleep(0.1)
+    finally:
+        proc.kill()                                   # SIGKILL: no cleanup, as a crash or a pulled plug
+        proc.wait()
+    assert proc.returncode != 0, "the session finished before it could be killed"
+    before = _frames_on_disk(out)
+    assert any(k[0].startswith("dataset/ball") for k in before) and any(k[0].startswith("dataset/mug") for k in before)
+    for d in glob.glob(os.path.join(out, "dataset", "*", "*")):
+        assert verify_frames(d)["corrupt"] == []      # the kill left no half-written frame counted as complete
+
+    from gazeteach.cli import main
+    assert main(["teach", "--resume", out, "--quiet"]) == 0
+
+    after = _frames_on_disk(out)
+    assert all(after.get(k) == v for k, v in before.items())          # none lost, none changed
+    for d in glob.glob(os.path.join(out, "dataset", "*", "*")):
+        v = verify_frames(d)
+        assert v["corrupt"] == [] and v["complete"] == complete_frames(d)
+    with open(os.path.join(out, "report.json")) as fh:
+        rep = json.load(fh)
+    assert rep["final_status"] == "SUCCESS"
+    assert [(o["class"], o["outcome"]) for o in rep["objects"]] == [("mug", "SUCCESS"), ("ball", "SUCCESS")]
+    assert rep["objects"][1]["object_dir"] == "dataset/ball/ball01"    # taught again, next to the cut one
+    with open(os.path.join(out, "dataset", "ball", "ball00", "object.json")) as fh:
+        cut = json.load(fh)
+    assert cut["status"] == "interrupted" and cut["frames"] >= 5
+    with open(os.path.join(out, "manifest.json")) as fh:
+        m = json.load(fh)
+    assert m["state"] == "finished" and m["resumed"][0]["objects_done"] == 1
+    with open(os.path.join(out, "dataset", "coco.json")) as fh:
+        files = {im["file_name"] for im in json.load(fh)["images"]}
+    assert not any("ball00" in f for f in files)                       # the cut recording is not trained on
+
+
+def test_checksums_find_a_changed_frame(tmp_path):
+    from gazeteach.cli import main
+    out = str(tmp_path / "s")
+    assert main(["teach", "--scenario", "quick", "--out", out, "--set", "tree.train=false", "--quiet",
+                 "--max-sim-s", "60"]) in (0, 1)
+    d = glob.glob(os.path.join(out, "dataset", "mug", "mug00"))[0]
+    v = verify_frames(d)
+    assert v["complete"] and not v["corrupt"]
+    path = os.path.join(d, "rgb", f"{v['complete'][2]:04d}.png")
+    with open(path, "r+b") as fh:
+        fh.seek(100)
+        b = fh.read(1)
+        fh.seek(100)
+        fh.write(bytes([b[0] ^ 0xFF]))
+    assert verify_frames(d)["corrupt"] == [v["complete"][2]]
+    open(os.path.join(d, "rgb", "9999.png"), "wb").close()         # a frame whose pose never came
+    assert verify_frames(d)["partial"] == [9999]
+
+
+def test_resume_refuses_what_it_cannot_resume(tmp_path, capsys):
+    from gazeteach.cli import main
+    assert main(["teach", "--resume", str(tmp_path)]) == 2
+    assert "no manifest.json" in capsys.readouterr().err
+    (tmp_path / "manifest.json").write_text(json.dumps({"state": "finished"}))
+    assert main(["teach", "--resume", str(tmp_path)]) == 2
+    assert "finished; nothing to resume" in capsys.readouterr().err
+    assert main(["teach", "--scenario", "quick"]) == 2
+    assert "--out DIR is required" in capsys.readouterr().err
