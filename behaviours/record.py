@@ -64,6 +64,7 @@ class Record(Leaf):
         self.sweep, self.t_offset = plan.sweep, 0.0
         self.views_left = self.cfg.record.views
         self.camera_info_written = False
+        self.retries_left = self.cfg.record.motion_retries
         self.stage = "approach"
         self.backend.arm.execute(plan.approach)
 
@@ -88,6 +89,7 @@ class Record(Leaf):
             return
         self.sweep, self.t_offset = rest, p["t_done"]
         self.views_left = p["views_left"]
+        self.retries_left = self.cfg.record.motion_retries
         self.stage = "approach"
         self.backend.arm.execute(back)
         self.backend.teacher.tell(f"resuming the recording from frame {self.index}")
@@ -141,6 +143,12 @@ class Record(Leaf):
             self.writer.check()
         except Exception as e:
             return self._storage_failed(e)
+        if m.error and self.stage == "sweep" and self.retries_left > 0:
+            return self._retry_sweep(m.error)
+        if m.error and self.stage == "retreat":           # every frame is taken: keep the recording
+            self.backend.teacher.tell(f"the arm stopped on its way back ({m.error}); the recording is complete, "
+                                      "but check the arm", level="warning")
+            return self._finish("complete")
         if m.error:
             kept = self._stop_recording(f"the arm stopped: {m.error}")
             return self.fail("arm", f"the arm stopped: {m.error}. Recording stopped; the {kept} complete frames are "
@@ -187,6 +195,34 @@ class Record(Leaf):
             self.feedback_message = f"retreating, {self.index} frames"
             if not arm.motion().running:
                 return self._finish("complete")
+        return Status.RUNNING
+
+    def _sweep_time_done(self) -> float:
+        """Where along the planned sweep the arm is now (also right for an already resumed sweep)."""
+        q = self.backend.arm.joint_positions()
+        ts = np.arange(self.t_offset, self.plan.sweep.duration + 1e-9, 0.02)
+        return float(ts[np.argmin([np.abs(self.plan.sweep.sample(t) - q).max() for t in ts])]) \
+            if len(ts) else self.plan.sweep.duration
+
+    def _retry_sweep(self, error: str):
+        """The arm stopped part way through the sweep: back onto it from where it stopped, then on."""
+        from gazeteach.arc import remaining_sweep
+        from gazeteach.trajectory import TrajectoryError
+        self.retries_left -= 1
+        t_done = self._sweep_time_done()
+        self.backend.arm.cancel()
+        try:
+            back, rest = remaining_sweep(self.plan, t_done, self.backend.arm.joint_positions(), self.backend.arm,
+                                         self.cfg.trajectory, self.cfg.record.speed_scale)
+        except TrajectoryError as e:
+            kept = self._stop_recording(f"the arm stopped: {error}; no way back onto the sweep: {e}")
+            return self.fail("arm", f"the arm stopped: {error}, and cannot get back onto the sweep ({e}). Recording "
+                             f"stopped; the {kept} complete frames are kept in {self.dir}")
+        self.sweep, self.t_offset = rest, t_done
+        self.stage = "approach"
+        self.backend.arm.execute(back)
+        self.backend.teacher.tell(f"the arm stopped ({error}); continuing the recording from frame {self.index}",
+                                  level="warning")
         return Status.RUNNING
 
     def _storage_failed(self, e):
@@ -238,11 +274,7 @@ class Record(Leaf):
     def on_terminate(self, new_status):
         if new_status == Status.INVALID and self.stage != "none":
             if self.stage == "sweep" and self.writer is not None:
-                # where along the planned sweep the arm is (also right for an already resumed one)
-                q = self.backend.arm.joint_positions()
-                ts = np.arange(self.t_offset, self.plan.sweep.duration + 1e-9, 0.02)
-                t_done = float(ts[np.argmin([np.abs(self.plan.sweep.sample(t) - q).max() for t in ts])]) \
-                    if len(ts) else self.plan.sweep.duration
+                t_done = self._sweep_time_done()
                 self._paused = {"plan": self.plan, "class": self.meta["class"], "dir": self.dir, "meta": self.meta,
                                 "t_done": t_done, "views_left": self.views_left}
             self.backend.arm.cancel()

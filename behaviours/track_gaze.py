@@ -56,6 +56,11 @@ class TrackGaze(WorkerLeaf):
             if cal is None:
                 return self.fail("calibration_lost", "the headset calibration was lost; calibrate again, then look "
                                  "at the object once more", retryable=True)
+            age = self.now() - cal.stamp
+            if age > self.cfg.tree.calibration_max_age_s:       # stuck: the headset stopped updating it
+                return self.fail("calibration_stale", f"the headset calibration stopped updating ({age:.1f} s old, "
+                                 f"max {self.cfg.tree.calibration_max_age_s} s); check the headset, then look at the "
+                                 "object once more", retryable=True)
             self.bb.set("/teach/calibration", cal)
             batch = GazeBatch.concat(self.batches)
             self.start_job(_map_fixations, batch, cal.T_base_headset, self.frame, cfg)

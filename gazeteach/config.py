@@ -134,6 +134,9 @@ class RecordConfig:
                                            # rate_hz (the original stopped at 36 waypoints, one image each)
     speed_scale: float = 0.4               # extra scale on the trajectory limits while recording (original 0.5)
     settle_s: float = 0.3                  # s the arm rests at the arc start before frames are taken
+    motion_retries: int = 1                # a sweep the arm stops part way (protective stop, controller abort) is
+                                           # resumed from where it stopped this many times (our choice; Nav2 retries
+                                           # a failed action a bounded number of times before giving up)
 
 
 @dataclass

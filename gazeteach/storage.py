@@ -34,12 +34,24 @@ class StorageError(Exception):
     pass
 
 
+_write_check = None
+
+
+def set_write_check(fn):
+    """``fn(path, n_bytes)`` runs before every write and may raise OSError (the simulation's
+    full-disk fault, sim/faults.py); None removes it."""
+    global _write_check
+    _write_check = fn
+
+
 def atomic_write_bytes(path: str, data: bytes):
     """Temp file in the same directory, fsync, rename: a reader sees the old file or the new one."""
     d = os.path.dirname(path) or "."
     os.makedirs(d, exist_ok=True)
     tmp = os.path.join(d, f".{os.path.basename(path)}.{os.getpid()}.{threading.get_ident()}.tmp")
     try:
+        if _write_check is not None:
+            _write_check(path, len(data))
         with open(tmp, "wb") as fh:
             fh.write(data)
             fh.flush()

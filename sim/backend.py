@@ -191,6 +191,9 @@ class SimBackend:
                                       self.world.wrist_camera_pose)
         self.arm = SimArm(self.world, self.clock)
         self.teacher = SimTeacher(self.person, self.clock)
+        if scenario.faults is not None:
+            from .faults import apply_faults
+            apply_faults(self, scenario.faults)
 
     def step(self, dt: float):
         t0 = self.world.time
@@ -203,5 +206,7 @@ class SimBackend:
         return teach[index].object if 0 <= index < len(teach) else None
 
     def close(self):
+        from gazeteach.storage import set_write_check
+        set_write_check(None)               # a disk-quota fault ends with its session
         self.arm.kin.close()
         self.world.close()

@@ -58,6 +58,7 @@ class Scenario:
     heldout: dict = field(default_factory=dict)
     world: dict = field(default_factory=dict)
     source: str = ""
+    faults: object = None          # sim.faults.FaultConfig: what goes wrong on purpose (None: nothing)
 
 
 def available() -> list[str]:
@@ -107,7 +108,8 @@ def _check_keys(d: dict, allowed: set, where: str):
 def parse_scenario(data, source: str = "<dict>") -> Scenario:
     if not isinstance(data, dict):
         raise ScenarioError(f"scenario {source!r} must be a YAML mapping, got {type(data).__name__}")
-    _check_keys(data, {"name", "seed", "objects", "distractors", "teach", "person", "session", "heldout", "world"}, source)
+    _check_keys(data, {"name", "seed", "objects", "distractors", "teach", "person", "session", "heldout", "world",
+                       "faults"}, source)
     world = dict(data.get("world") or {})
     allowed_world = {"robot_urdf", "ee_link", "park_q", "renderer", "body_eye", "body_target"}
     if set(world) - allowed_world:
@@ -173,6 +175,12 @@ def parse_scenario(data, source: str = "<dict>") -> Scenario:
     sc = Scenario(str(data.get("name", os.path.splitext(os.path.basename(source))[0])), int(data.get("seed", 0)),
                   objects, distractors, teach, pcfg, dict(data.get("session") or {}), dict(data.get("heldout") or {}),
                   world, source)
+    if data.get("faults"):
+        from .faults import FaultConfig, FaultError
+        try:
+            sc.faults = FaultConfig.from_dict(data["faults"], where=f"{source}: faults")
+        except (FaultError, TypeError) as e:
+            raise ScenarioError(str(e)) from None
     _check_layout(sc)
     return sc
 

@@ -1,0 +1,213 @@
+"""Fault injection for the simulated robot, driven by a scenario's ``faults:`` block.
+
+Each fault wraps one port of the sim backend (the tree sees only the ports, as ever) or the disk:
+
+    faults:
+      gaze_nan_rate: 0.2            # fraction of gaze samples that come as NaN (flagged valid, as a bad driver does)
+      gaze_dropouts: [[3, 5]]       # sim-time windows [s] with no gaze samples at all
+      calibration_stuck_after_s: 8  # the calibration stops updating then (its stamp ages)
+      calibration_lag_s: 0.5        # every calibration arrives this late
+      camera_drop_rate: 0.3         # captures (body and wrist) that return nothing
+      camera_delay_rate: 0.2        # captures that return the previous frame again (its own stamp and pose)
+      push_during_record_m: 0.05    # the object is pushed this far, 2 s into the first recording sweep
+      ik_fail_rate: 0.3             # IK calls that find no solution
+      arm_stop_motions: [2]         # these motions (counted from 1 per session: 1 the approach, 2 the sweep, ...)
+      arm_stop_at: 0.5              # stop there (fraction of the motion) with a protective stop
+      disk_quota_mb: 2              # writes beyond this fail with "No space left on device"
+      seed: 0
+
+Person faults (rejecting, silence, invalid names) are the scenario's ``teach:`` items (``rejects``,
+``silent``, ``name: [...]``); the process being killed is done from outside (``sim.bench_faults``).
+"""
+from __future__ import annotations
+
+import errno
+from dataclasses import dataclass, field, fields
+
+import numpy as np
+
+from gazeteach import storage
+from gazeteach.types import GazeBatch, MotionState
+
+
+class FaultError(ValueError):
+    pass
+
+
+@dataclass
+class FaultConfig:
+    gaze_nan_rate: float = 0.0
+    gaze_dropouts: list = field(default_factory=list)
+    calibration_stuck_after_s: float = float("inf")
+    calibration_lag_s: float = 0.0
+    camera_drop_rate: float = 0.0
+    camera_delay_rate: float = 0.0
+    push_during_record_m: float = 0.0
+    ik_fail_rate: float = 0.0
+    arm_stop_motions: list = field(default_factory=list)
+    arm_stop_at: float = 0.5
+    disk_quota_mb: float = 0.0
+    seed: int = 0
+
+    @staticmethod
+    def from_dict(d: dict, where: str = "faults") -> "FaultConfig":
+        if not isinstance(d, dict):
+            raise FaultError(f"{where}: expected a mapping of fault settings")
+        known = {f.name for f in fields(FaultConfig)}
+        unknown = sorted(set(d) - known)
+        if unknown:
+            raise FaultError(f"{where}: unknown fault(s) {unknown}; known: {sorted(known)}")
+        c = FaultConfig(**d)
+        for k in ("gaze_nan_rate", "camera_drop_rate", "camera_delay_rate", "ik_fail_rate"):
+            if not 0.0 <= float(getattr(c, k)) <= 1.0:
+                raise FaultError(f"{where}.{k}: a rate in [0, 1], got {getattr(c, k)}")
+        if not 0.0 < c.arm_stop_at <= 1.0:
+            raise FaultError(f"{where}.arm_stop_at: a fraction in (0, 1], got {c.arm_stop_at}")
+        for w in c.gaze_dropouts:
+            if not (isinstance(w, (list, tuple)) and len(w) == 2 and w[0] < w[1]):
+                raise FaultError(f"{where}.gaze_dropouts: windows [start, end] in seconds, got {w!r}")
+        return c
+
+    def any(self) -> bool:
+        return self != FaultConfig(seed=self.seed)
+
+
+class _Wrap:
+    def __init__(self, inner):
+        self._inner = inner
+
+    def __getattr__(self, name):
+        return getattr(self._inner, name)
+
+
+class FaultyGaze(_Wrap):
+    def __init__(self, inner, cfg: FaultConfig, rng):
+        super().__init__(inner)
+        self.cfg, self.rng = cfg, rng
+
+    def push(self, batch: GazeBatch):
+        keep = np.ones(len(batch), bool)
+        for a, b in self.cfg.gaze_dropouts:
+            keep &= ~((batch.t >= a) & (batch.t < b))
+        b = GazeBatch(batch.t[keep], batch.origin[keep].copy(), batch.direction[keep].copy(), batch.valid[keep].copy())
+        nan = self.rng.random(len(b)) < self.cfg.gaze_nan_rate
+        b.direction[nan] = np.nan
+        b.valid[nan] = True                # a driver that flags NaN as valid: the tree must not trust the flag
+        self._inner.push(b)
+
+
+class FaultyCalibration(_Wrap):
+    def __init__(self, inner, cfg: FaultConfig, clock):
+        super().__init__(inner)
+        self.cfg, self.clock, self._stuck = cfg, clock, None
+
+    def headset_to_base(self):
+        now = self.clock.now()
+        if now >= self.cfg.calibration_stuck_after_s:
+            return self._stuck
+        est = self._inner.headset_to_base()
+        if est is not None and self.cfg.calibration_lag_s > 0:
+            est.stamp -= self.cfg.calibration_lag_s
+        self._stuck = est
+        return est
+
+
+class FaultyCamera(_Wrap):
+    def __init__(self, inner, cfg: FaultConfig, rng):
+        super().__init__(inner)
+        self.cfg, self.rng, self._last = cfg, rng, None
+
+    def capture(self):
+        r = self.rng.random()
+        if r < self.cfg.camera_drop_rate:
+            return None
+        if r < self.cfg.camera_drop_rate + self.cfg.camera_delay_rate and self._last is not None:
+            return self._last
+        self._last = self._inner.capture()
+        return self._last
+
+
+class FaultyArm(_Wrap):
+    """IK failures, protective stops part way, and a push of the object during the first sweep."""
+
+    PUSH_AFTER_S = 2.0
+
+    def __init__(self, inner, cfg: FaultConfig, rng, world, clock, target):
+        super().__init__(inner)
+        self.cfg, self.rng, self.world, self.clock, self.target = cfg, rng, world, clock, target
+        self._motions, self._stopped = 0, None
+        self.stops = 0
+        self._push_at, self.pushed = None, False
+
+    def ik(self, T_base_ee, seed, restarts: int = 10):
+        if self.rng.random() < self.cfg.ik_fail_rate:
+            return None
+        return self._inner.ik(T_base_ee, seed, restarts)
+
+    def execute(self, trajectory):
+        self._motions += 1
+        self._stopped = None
+        if self._motions == 2 and self.cfg.push_during_record_m > 0 and not self.pushed:
+            self._push_at = self.clock.now() + self.PUSH_AFTER_S      # the second motion of a dialogue: the sweep
+        return self._inner.execute(trajectory)
+
+    def motion(self) -> MotionState:
+        if self._stopped is not None:
+            return self._stopped
+        m = self._inner.motion()
+        if self._push_at is not None and self.clock.now() >= self._push_at:
+            self._push_at, self.pushed = None, True
+            name = self.target()
+            if name is not None:
+                push_object(self.world, name, self.cfg.push_during_record_m, self.rng)
+        if m.running and self._motions in self.cfg.arm_stop_motions and m.progress >= self.cfg.arm_stop_at:
+            self.stops += 1
+            self.cfg.arm_stop_motions = [k for k in self.cfg.arm_stop_motions if k != self._motions]
+            self._inner.cancel()
+            self._stopped = MotionState(False, m.progress, error=f"protective stop at {100 * m.progress:.0f} % of the "
+                                        "motion (joint 4 torque limit)")
+            return self._stopped
+        return m
+
+    def cancel(self):
+        self._stopped = None
+        return self._inner.cancel()
+
+
+def push_object(world, name: str, distance_m: float, rng):
+    p = world.p
+    uid = world.objects[name].uid
+    pos, orn = p.getBasePositionAndOrientation(uid, physicsClientId=world.cid)
+    a = rng.uniform(0, 2 * np.pi)
+    p.resetBasePositionAndOrientation(uid, [pos[0] + distance_m * np.cos(a), pos[1] + distance_m * np.sin(a), pos[2]],
+                                      orn, physicsClientId=world.cid)
+
+
+class DiskQuota:
+    """Every write of the session directory counted; past the quota they fail as a full disk does."""
+
+    def __init__(self, limit_bytes: int):
+        self.limit, self.used = int(limit_bytes), 0
+
+    def __call__(self, path: str, n: int):
+        if self.used + n > self.limit:
+            raise OSError(errno.ENOSPC, "No space left on device (fault injection)", path)
+        self.used += n
+
+
+def apply_faults(backend, cfg: FaultConfig):
+    """Wrap the sim backend's ports with the faults ``cfg`` names (nothing when it names none)."""
+    rng = np.random.default_rng(cfg.seed)
+    if cfg.gaze_nan_rate > 0 or cfg.gaze_dropouts:
+        backend.gaze = FaultyGaze(backend.gaze, cfg, rng)
+    if cfg.calibration_stuck_after_s < float("inf") or cfg.calibration_lag_s > 0:
+        backend.calibration = FaultyCalibration(backend.calibration, cfg, backend.clock)
+    if cfg.camera_drop_rate > 0 or cfg.camera_delay_rate > 0:
+        backend.body_camera = FaultyCamera(backend.body_camera, cfg, rng)
+        backend.wrist_camera = FaultyCamera(backend.wrist_camera, cfg, rng)
+    if cfg.ik_fail_rate > 0 or cfg.arm_stop_motions or cfg.push_during_record_m > 0:
+        backend.arm = FaultyArm(backend.arm, cfg, rng, backend.world, backend.clock,
+                                lambda: backend.intended_object(backend.person.index))
+    if cfg.disk_quota_mb > 0:
+        storage.set_write_check(DiskQuota(int(cfg.disk_quota_mb * 2**20)))
+    return backend

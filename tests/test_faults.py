@@ -1,0 +1,145 @@
+"""One test per injected fault (sim/faults.py): the supervisor keeps running, says what happened,
+and keeps every complete frame. Killing the process is test_resume.py."""
+import os
+
+import pytest
+from py_trees.common import Status
+
+from gazeteach.config import SessionConfig
+from gazeteach.dataset import object_dirs
+from gazeteach.storage import complete_frames, read_json, verify_frames
+from sim.scenario import ScenarioError
+from tests.conftest import scenario_from
+from trees.session import build_session, finish_session
+
+ONE_MUG = [{"object": "mug", "name": "mug"}]
+
+
+def run(tmp_path, faults=None, teach=ONE_MUG, cfg=None, max_sim_s=200, **changes):
+    cfg = cfg or SessionConfig()
+    cfg.tree.train = False
+    sc = scenario_from("quick", teach=teach, **({"faults": faults} if faults else {}), **changes)
+    h = build_session("sim", sc, str(tmp_path / "s"), cfg)
+    t_end = h.backend.clock.now() + max_sim_s
+    while h.backend.clock.now() < t_end and h.tree.root.status not in (Status.SUCCESS, Status.FAILURE):
+        h.loop.tick_once()
+    r = h.get("/session/results")[0]
+    told = [m for _, _, m in h.backend.person.messages]
+    backend = h.backend
+    rep = finish_session(h, h.tree.root.status, 0)
+    assert rep["final_status"] == "SUCCESS"                # the session ran to its end: no crash, no hang
+    for d in object_dirs(os.path.join(str(tmp_path / "s"), "dataset")):
+        assert verify_frames(d)["corrupt"] == []
+    return r, told, rep, backend
+
+
+def frames(tmp_path):
+    return sum(len(complete_frames(d)) for d in object_dirs(os.path.join(str(tmp_path / "s"), "dataset")))
+
+
+def test_nan_gaze_flagged_valid_is_not_trusted(tmp_path):
+    r, told, rep, _ = run(tmp_path, {"gaze_nan_rate": 0.3})
+    assert r["outcome"] == "SUCCESS" and r["frames"] > 20
+
+
+def test_gaze_dropout_is_reported_and_re_gazed(tmp_path):
+    cfg = SessionConfig()
+    cfg.gaze.timeout_s, cfg.tree.gaze_attempts = 4.0, 2
+    r, told, rep, _ = run(tmp_path, {"gaze_dropouts": [[0, 1000]]}, cfg=cfg)
+    assert r["phases"]["Track Gaze"] == "FAILURE" and r["attempts"]["Track Gaze"] == 2
+    assert sum("Track Gaze" in m for m in told) == 2
+
+
+def test_stuck_calibration_is_noticed_while_gazing(tmp_path):
+    cfg = SessionConfig()
+    cfg.tree.gaze_attempts = 2
+    r, told, rep, _ = run(tmp_path, {"calibration_stuck_after_s": 3.0}, cfg=cfg)
+    assert r["failure"]["reason"] == "calibration_stale" and "stopped updating" in r["failure"]["message"]
+    assert any("stopped updating" in m for m in told)
+
+
+def test_lagging_calibration_within_its_age_works_and_beyond_it_times_out(tmp_path):
+    r, _, _, _ = run(tmp_path / "a", {"calibration_lag_s": 0.5})
+    assert r["outcome"] == "SUCCESS"
+    cfg = SessionConfig()
+    cfg.tree.calibration_timeout_s = 3.0
+    r, told, _, _ = run(tmp_path / "b", {"calibration_lag_s": 5.0}, cfg=cfg)
+    assert r["failure"]["reason"] == "calibration_timeout" and "stale" in r["failure"]["message"]
+
+
+def test_dropped_and_repeated_camera_frames(tmp_path):
+    r0, _, _, _ = run(tmp_path / "clean")
+    r, _, _, _ = run(tmp_path / "faulty", {"camera_drop_rate": 0.3, "camera_delay_rate": 0.2})
+    assert r["outcome"] == "SUCCESS" and 0 < r["frames"] < r0["frames"]
+
+
+def test_object_pushed_during_record_still_ends_the_session(tmp_path):
+    r, _, rep, backend = run(tmp_path, {"push_during_record_m": 0.05})
+    assert backend.arm.pushed and r["outcome"] == "SUCCESS"
+    assert rep["objects"][0]["label_iou_mean"] is not None            # measured, lower: the labels follow the plan
+
+
+def test_ik_that_never_solves_fails_plan_arc_with_a_reason(tmp_path):
+    r, told, _, _ = run(tmp_path, {"ik_fail_rate": 1.0})
+    assert r["phases"]["Plan Arc"] == "FAILURE" and r["failure"]["reason"] in ("unreachable", "collision")
+    assert "%" in r["failure"]["message"]
+
+
+def test_a_protective_stop_mid_sweep_is_retried_from_where_it_stopped(tmp_path):
+    r, told, _, backend = run(tmp_path, {"arm_stop_motions": [2], "arm_stop_at": 0.5})     # motion 2 = the sweep
+    assert backend.arm.stops == 1 and r["outcome"] == "SUCCESS" and r["frames"] > 20
+    assert any("protective stop" in m and "continuing the recording from frame" in m for m in told)
+
+
+def test_a_second_stop_or_no_retries_fails_record_and_keeps_the_frames(tmp_path):
+    # motion 3 is the way back onto the sweep, 4 the rest of the sweep: it stops too
+    r, told, _, _ = run(tmp_path / "twice", {"arm_stop_motions": [2, 4], "arm_stop_at": 0.5})
+    assert r["phases"]["Record"] == "FAILURE" and r["failure"]["reason"] == "arm"
+    assert "protective stop" in r["failure"]["message"] and frames(tmp_path / "twice") >= 5
+    cfg = SessionConfig()
+    cfg.record.motion_retries = 0
+    r, _, _, _ = run(tmp_path / "none", {"arm_stop_motions": [2], "arm_stop_at": 0.5}, cfg=cfg)
+    assert r["phases"]["Record"] == "FAILURE" and "protective stop" in r["failure"]["message"]
+
+
+def test_a_stop_on_the_way_back_keeps_the_complete_recording(tmp_path):
+    r, told, _, _ = run(tmp_path, {"arm_stop_motions": [3], "arm_stop_at": 0.3})         # motion 3 = the retreat
+    assert r["outcome"] == "SUCCESS" and any("on its way back" in m for m in told)
+
+
+def test_full_disk_stops_recording_keeps_frames_and_ends_the_session(tmp_path):
+    r, told, _, _ = run(tmp_path, {"disk_quota_mb": 1.0})
+    assert r["phases"]["Record"] == "FAILURE" and r["failure"]["reason"] == "storage"
+    assert "No space left on device" in r["failure"]["message"]
+    assert frames(tmp_path) >= 1                                      # what was written before is complete
+
+
+def test_repeated_rejections_then_giving_up(tmp_path):
+    cfg = SessionConfig()
+    cfg.tree.gaze_attempts = 3
+    r, told, _, _ = run(tmp_path, teach=[{"object": "mug", "name": "mug", "rejects": 10}], cfg=cfg)
+    assert r["phases"]["Await Confirm"] == "FAILURE" and r["attempts"]["Await Confirm"] == 3
+
+
+def test_invalid_names_are_asked_again_then_given_up(tmp_path):
+    r, told, _, _ = run(tmp_path / "a", teach=[{"object": "mug", "name": ["../../etc", "a" * 200, "mug"]}])
+    assert r["outcome"] == "SUCCESS" and read_json(os.path.join(str(tmp_path / "a" / "s"), "dataset", "mug", "mug00",
+                                                                  "object.json"))["class"] == "mug"
+    from gazeteach.names import ClassNameError, validate_class_name
+    whys = []
+    for bad in ("../../etc", "a" * 200):
+        with pytest.raises(ClassNameError) as e:
+            validate_class_name(bad)
+        whys.append(str(e.value))
+    assert all(w in told for w in whys)                               # each bad name answered with why
+    r, told, _, _ = run(tmp_path / "b", teach=[{"object": "mug", "name": ["", "../x", "a" * 200]}])
+    assert r["phases"]["Get Class"] == "FAILURE" and r["failure"]["reason"] == "invalid_class_name"
+
+
+def test_bad_fault_blocks_are_scenario_errors():
+    with pytest.raises(ScenarioError, match="unknown fault"):
+        scenario_from("quick", faults={"gremlins": 1})
+    with pytest.raises(ScenarioError, match="rate in"):
+        scenario_from("quick", faults={"camera_drop_rate": 2})
+    with pytest.raises(ScenarioError, match="gaze_dropouts"):
+        scenario_from("quick", faults={"gaze_dropouts": [[5, 1]]})
