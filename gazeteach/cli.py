@@ -240,6 +240,8 @@ def _bench(args) -> int:
         from sim.bench_learning import main as bench_main
     elif args.what == "ros":
         from sim.bench_ros import main as bench_main
+    elif args.what == "faults":
+        from sim.bench_faults import main as bench_main
     else:  # argparse's choices keep us from here
         raise SystemExit(f"unknown benchmark {args.what!r}")
     return bench_main(args)
@@ -320,12 +322,13 @@ def build_parser() -> argparse.ArgumentParser:
     hm.add_argument("--k", type=int, default=3, help="Markov steps from the gaze (IROS'23 used 1)")
     hm.set_defaults(fn=_heatmap)
     b = sub.add_parser("bench", help="benchmarks that print figures and write JSON")
-    b.add_argument("what", choices=["segmentation", "recording", "saliency", "dashboard", "learning", "ros"], help="which benchmark")
+    b.add_argument("what", choices=["segmentation", "recording", "saliency", "dashboard", "learning", "ros", "faults"], help="which benchmark")
     b.add_argument("--quick", action="store_true", help="a smaller set (under a minute)")
     b.add_argument("--json", help="write the figures to this JSON file")
     b.add_argument("--seed", type=int, default=0, help="scene seed")
     b.add_argument("--scenes", type=int, help="number of scenes / objects (segmentation: 60, --quick 12; "
-                   "recording: 10, --quick 3; saliency: 8, --quick 3; learning: classes, 10, --quick 4)")
+                   "recording: 10, --quick 3; saliency: 8, --quick 3; learning: classes, 10, --quick 4; faults: sessions, "
+                   "100, --quick 20)")
     b.add_argument("--keep", help="recording: keep the recorded sessions in this directory")
     b.add_argument("--config", help="YAML or TOML file overriding the defaults")
     b.add_argument("--set", action="append", default=[], metavar="SECTION.KEY=VALUE", help="override one setting")

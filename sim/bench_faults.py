@@ -1,0 +1,199 @@
+"""``gazeteach bench faults``: seeded teaching sessions with random fault mixes, and what survived.
+
+Each session teaches one object of the quick scenario (no training, so a session takes seconds)
+with 1-3 faults drawn from sim/faults.py's catalogue and the person's own (rejecting, silence,
+invalid names), at random strengths. One session in five is also killed (SIGKILL, a separate
+process) at a random tick and then resumed with ``gazeteach teach --resume``.
+
+Figures: ``sessions``; ``sessions_clean``: the tree ended (no hang within the time cap, no
+exception out of the supervisor) and every object either completed or failed with a reason and a
+message; ``frames_written``: complete frames on disk; ``frames_corrupt``: frames whose files differ
+from their checksums; ``frames_lost``: frames complete on disk at the kill that are missing or
+changed after the resume; ``supervisor_crashes``; ``resumed_ok``: killed sessions whose resume
+finished. Targets (the issue's): clean = sessions, corrupt = lost = crashes = 0.
+"""
+from __future__ import annotations
+
+import copy
+import glob
+import hashlib
+import os
+import subprocess
+import sys
+import tempfile
+import time
+import traceback
+
+import numpy as np
+import yaml
+
+from gazeteach.config import SessionConfig
+from gazeteach.storage import atomic_write_json, complete_frames, read_json, verify_frames
+
+from .benchtable import metric_lines
+from .scenario import SCENARIO_DIR, parse_scenario
+
+MAX_SIM_S = 400.0          # s of simulated time a session may take before it counts as hung
+KILL_SHARE = 0.2           # sessions that are also killed and resumed
+
+
+def _fault_mix(rng) -> tuple[dict, dict, list]:
+    """(faults block, teach item, the fault kinds drawn) for one session."""
+    catalogue = {
+        "gaze_nan": lambda: {"gaze_nan_rate": float(rng.uniform(0.05, 0.6))},
+        "gaze_dropout": lambda: {"gaze_dropouts": [[float(a), float(a + rng.uniform(1, 8))] for a in [rng.uniform(0, 10)]]},
+        "calibration_stuck": lambda: {"calibration_stuck_after_s": float(rng.uniform(1, 30))},
+        "calibration_lag": lambda: {"calibration_lag_s": float(rng.uniform(0.1, 3.0))},
+        "camera": lambda: {"camera_drop_rate": float(rng.uniform(0, 0.5)), "camera_delay_rate": float(rng.uniform(0, 0.3))},
+        "push": lambda: {"push_during_record_m": float(rng.uniform(0.01, 0.08))},
+        "ik": lambda: {"ik_fail_rate": float(rng.uniform(0.1, 1.0))},
+        "arm_stop": lambda: {"arm_stop_motions": sorted({int(k) for k in rng.integers(1, 6, size=rng.integers(1, 3))}),
+                             "arm_stop_at": float(rng.uniform(0.1, 0.9))},
+        "disk": lambda: {"disk_quota_mb": float(rng.uniform(0.3, 6.0))},
+        "person": lambda: {},
+    }
+    keys = list(catalogue)
+    chosen = rng.choice(keys, size=int(rng.integers(1, 4)), replace=False)
+    faults = {"seed": int(rng.integers(1 << 30))}
+    item = {"object": str(rng.choice(["mug", "ball"]))}      # the quick scenario's reachable objects
+    for k in chosen:
+        faults.update(catalogue[k]())
+        if k == "person":
+            item["rejects"] = int(rng.integers(0, 4))
+            item["silent"] = bool(rng.random() < 0.15)
+            names = [str(x) for x in rng.choice(["", "../x", "a" * 60, "mug?!", "  "], size=int(rng.integers(0, 3)))]
+            item["name"] = names + [item["object"]]
+    return faults, item, [str(k) for k in chosen]
+
+
+def _scenario_data(faults, item, seed):
+    with open(os.path.join(SCENARIO_DIR, "quick.yaml")) as fh:
+        data = yaml.safe_load(fh)
+    data = copy.deepcopy(data)
+    data.update(name=f"faults-{seed}", seed=int(seed), teach=[item], faults=faults)
+    data["session"] = {**data.get("session", {}), "tree": {"train": False}}
+    return data
+
+
+def _frames(root):
+    out = {}
+    for d in glob.glob(os.path.join(root, "dataset", "*", "*")):
+        for i in complete_frames(d):
+            for sub in ("rgb", "depth"):
+                with open(os.path.join(d, sub, f"{i:04d}.png"), "rb") as fh:
+                    out[(os.path.relpath(d, root), sub, i)] = hashlib.sha256(fh.read()).hexdigest()
+    return out
+
+
+def _check(root) -> dict:
+    written = corrupt = 0
+    for d in glob.glob(os.path.join(root, "dataset", "*", "*")):
+        v = verify_frames(d)
+        written += len(v["complete"])
+        corrupt += len(v["corrupt"])
+    return {"written": written, "corrupt": corrupt}
+
+
+def _clean(rep: dict) -> bool:
+    if rep.get("final_status") != "SUCCESS":
+        return False
+    for o in rep["objects"]:
+        if o.get("outcome") == "SUCCESS":
+            continue
+        f = o.get("failure") or {}
+        if not (f.get("reason") and f.get("message")):
+            return False
+    return True
+
+
+def _in_process(data, out) -> dict:
+    from trees.session import build_session, finish_session
+    sc = parse_scenario(data, source=data["name"])
+    try:
+        h = build_session("sim", sc, out, SessionConfig())
+        status = h.loop.run(max_sim_s=MAX_SIM_S)
+        rep = finish_session(h, status, time.time())
+        return {"report": rep, "crash": None}
+    except Exception:
+        return {"report": None, "crash": traceback.format_exc(limit=3)}
+
+
+def _killed(data, out, rng) -> dict:
+    """Run in a process, SIGKILL it after a random number of ticks, then resume it."""
+    path = out + ".yaml"
+    with open(path, "w") as fh:
+        yaml.safe_dump(data, fh)
+    env = {**os.environ, "PYTHONUNBUFFERED": "1"}
+    cmd = [sys.executable, "-m", "gazeteach", "teach", "--scenario", path, "--out", out, "--quiet"]
+    kill_tick = int(rng.integers(30, 900))
+    p = subprocess.Popen(cmd, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL, env=env)
+    status = os.path.join(out, "status.jsonl")
+    t_end = time.time() + 300
+    while p.poll() is None and time.time() < t_end:
+        try:
+            with open(status) as fh:
+                if sum(1 for _ in fh) > kill_tick:
+                    break
+        except OSError:
+            pass
+        time.sleep(0.05)
+    killed = p.poll() is None
+    p.kill()
+    p.wait()
+    if not killed:                      # it ended before the kill tick: nothing to resume
+        rep_path = os.path.join(out, "report.json")
+        rep = read_json(rep_path) if os.path.exists(rep_path) else None
+        crash = None if p.returncode in (0, 1) and rep is not None else f"the session exited {p.returncode}"
+        return {"report": rep, "crash": crash, "killed": False, "lost": 0, "resumed": False}
+    before = _frames(out)
+    r = subprocess.run([sys.executable, "-m", "gazeteach", "teach", "--resume", out, "--quiet"],
+                       stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, text=True, env=env, timeout=600)
+    after = _frames(out)
+    lost = sum(1 for k, v in before.items() if after.get(k) != v)
+    rep = read_json(os.path.join(out, "report.json")) if os.path.exists(os.path.join(out, "report.json")) else None
+    crash = None if r.returncode in (0, 1) else f"resume exited {r.returncode}: {r.stderr[-400:]}"
+    return {"report": rep, "crash": crash, "killed": killed, "lost": lost,
+            "resumed": r.returncode in (0, 1) and rep is not None and read_json(
+                os.path.join(out, "manifest.json")).get("state") == "finished"}
+
+
+def main(args) -> int:
+    n = args.scenes or (20 if args.quick else 100)
+    rng = np.random.default_rng(args.seed)
+    m = {"sessions": 0, "sessions_clean": 0, "frames_written": 0, "frames_corrupt": 0, "frames_lost": 0,
+         "supervisor_crashes": 0, "killed": 0, "resumed_ok": 0}
+    rows, t0 = [], time.time()
+    with tempfile.TemporaryDirectory() as root:
+        for k in range(n):
+            faults, item, kinds = _fault_mix(rng)
+            data = _scenario_data(faults, item, args.seed * 1000 + k)
+            out = os.path.join(root, f"s{k:03d}")
+            kill = rng.random() < KILL_SHARE
+            r = _killed(data, out, rng) if kill else _in_process(data, out)
+            c = _check(out) if os.path.isdir(out) else {"written": 0, "corrupt": 0}
+            clean = r["crash"] is None and r["report"] is not None and _clean(r["report"])
+            m["sessions"] += 1
+            m["sessions_clean"] += clean
+            m["frames_written"] += c["written"]
+            m["frames_corrupt"] += c["corrupt"]
+            m["supervisor_crashes"] += r["crash"] is not None
+            if kill and r.get("killed"):
+                m["killed"] += 1
+                m["resumed_ok"] += bool(r.get("resumed"))
+                m["frames_lost"] += r.get("lost", 0)
+            outcome = ",".join(f"{o['outcome']}:{(o.get('failure') or {}).get('reason', '')}"
+                               for o in (r["report"] or {}).get("objects", []))
+            rows.append({"session": k, "faults": kinds + (["kill"] if kill else []), "clean": clean, "outcome": outcome,
+                         "frames": c["written"], "crash": r["crash"]})
+            print(f"{k:3d} {'+'.join(rows[-1]['faults']):45s} {'clean' if clean else 'NOT CLEAN':9s} {outcome:40s} "
+                  f"frames {c['written']:3d}" + (f"  CRASH {r['crash'].splitlines()[-1]}" if r["crash"] else ""),
+                  flush=True)
+    m["wall_s"] = round(time.time() - t0, 1)
+    targets = {"frames_corrupt": ("<=", 0), "frames_lost": ("<=", 0), "supervisor_crashes": ("<=", 0),
+               "sessions_clean": (">=", m["sessions"]), "resumed_ok": (">=", m["killed"])}
+    print("\n".join(metric_lines(m, targets, fmt="9.0f")))
+    if args.json:
+        atomic_write_json(args.json, {"bench": "faults", "metrics": m, "sessions": rows})
+        print(f"wrote {args.json}")
+    ok = all(m[k] <= t[1] if t[0] == "<=" else m[k] >= t[1] for k, t in targets.items())
+    return 0 if ok else 1
