@@ -34,6 +34,8 @@ class Leaf(py_trees.behaviour.Behaviour):
         self.bb = self.attach_blackboard_client(name=name)
         for k in ("/backend", "/config/session", "/session/results", "/session/index", *self.READS):
             self.bb.register_key(k, access=Access.READ)
+        if "/session/store" not in self.READS:
+            self.bb.register_key("/session/store", access=Access.READ)
         for k in ("/teach/failure", *self.WRITES):
             self.bb.register_key(k, access=Access.WRITE)
         self.t0 = 0.0
@@ -76,6 +78,7 @@ class Leaf(py_trees.behaviour.Behaviour):
         phases = res[idx]["phases"]
         phases[self.name] = "HALTED" if status == Status.INVALID else status.name
         res[idx]["attempts"][self.name] = res[idx]["attempts"].get(self.name, 0) + (status != Status.INVALID)
+        save_progress(self.get("/session/store"), idx, res)
 
     def terminate(self, new_status: Status):
         if new_status in (Status.SUCCESS, Status.FAILURE) or (new_status == Status.INVALID and self.status == Status.RUNNING):
@@ -140,6 +143,18 @@ class Regaze(py_trees.decorators.Decorator):
         return Status.FAILURE
 
 
+def save_progress(store, index, results):
+    """progress.json: the dialogues so far and each one's phases (the last may be running), written
+    whenever a phase ends, for ``teach --resume``."""
+    if store is None:
+        return
+    from gazeteach.storage import StorageError, atomic_write_json
+    try:
+        atomic_write_json(store.path("progress.json"), {"index": index, "results": results})
+    except (StorageError, TypeError):
+        pass          # a full disk: the session goes on; a resume starts from the last progress saved
+
+
 class ForEachObject(py_trees.decorators.Decorator):
     """One teaching dialogue per object the person wants to teach. A failed dialogue is recorded
     and the session moves on; SUCCESS when the person has no more objects."""
@@ -153,15 +168,8 @@ class ForEachObject(py_trees.decorators.Decorator):
             self.bb.register_key(k, access=Access.READ)
 
     def _save(self):
-        """progress.json: the dialogues so far (the last one may be running), for --resume."""
-        if not self.bb.exists("/session/store"):
-            return
-        from gazeteach.storage import StorageError, atomic_write_json
-        try:
-            atomic_write_json(self.bb.get("/session/store").path("progress.json"),
-                              {"index": self.bb.get("/session/index"), "results": self.bb.get("/session/results")})
-        except (StorageError, TypeError):
-            pass          # a full disk: the session goes on; a resume then starts from the last saved object
+        save_progress(self.bb.get("/session/store") if self.bb.exists("/session/store") else None,
+                      self.bb.get("/session/index"), self.bb.get("/session/results"))
 
     def _begin(self, index: int):
         self.bb.set("/session/index", index)
@@ -172,6 +180,17 @@ class ForEachObject(py_trees.decorators.Decorator):
         self.bb.set("/teach/failure", None)
         self._save()
         self.bb.get("/backend").teacher.begin_object(index)
+
+    def tick(self):
+        """A resumed session whose objects were all done (the person wants no more) succeeds at once."""
+        if self.status != Status.RUNNING:
+            resume = self.bb.get("/session/resume") if self.bb.exists("/session/resume") else None
+            if resume and resume.get("finished"):
+                self.bb.set("/session/results", list(resume["results"]))
+                self.status, self.feedback_message = Status.SUCCESS, f"{len(resume['results'])} object(s) done"
+                yield self
+                return
+        yield from super().tick()
 
     def initialise(self):
         """A fresh session starts at object 0; a resumed one after its last finished dialogue."""

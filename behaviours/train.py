@@ -12,6 +12,12 @@ from gazeteach.storage import read_json
 from .common import WorkerLeaf
 
 
+def train_after_object(job, store, cfg, index, init_from):
+    """The detector on every labelled frame so far, into model/after_object_NN (from its last.pt
+    when a training of this object was interrupted)."""
+    return _train(job, store, cfg, index, init_from)
+
+
 def _train(job, store, cfg, index, init_from):
     coco = read_json(os.path.join(store.dataset, "coco.json"))
     if not coco["annotations"]:
@@ -24,7 +30,9 @@ def _train(job, store, cfg, index, init_from):
     out = store.path("model", f"after_object_{index + 1:02d}")
     if init_from and not os.path.exists(init_from):
         init_from = None
-    res = train_detector(train, val, coco["categories"], cfg, out, job=job, log=lambda s: None, init_from=init_from)
+    resume = os.path.exists(os.path.join(out, "last.pt"))     # an interrupted training of this object goes on
+    res = train_detector(train, val, coco["categories"], cfg, out, job=job, log=lambda s: None, init_from=init_from,
+                         resume=resume)
     res["categories"] = coco["categories"]
     return res
 

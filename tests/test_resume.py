@@ -96,3 +96,44 @@ def test_resume_refuses_what_it_cannot_resume(tmp_path, capsys):
     assert "finished; nothing to resume" in capsys.readouterr().err
     assert main(["teach", "--scenario", "quick"]) == 2
     assert "--out DIR is required" in capsys.readouterr().err
+
+
+def test_kill_during_training_then_resume_continues_from_the_checkpoint(tmp_path):
+    out = str(tmp_path / "s")
+    sc = tmp_path / "one.yaml"
+    import yaml
+    with open(os.path.join(REPO, "sim", "scenarios", "quick.yaml")) as fh:
+        data = yaml.safe_load(fh)
+    data["teach"] = [{"object": "mug", "name": "mug"}]
+    data["session"]["train"] = {"epochs": 4, "image_size": 96}
+    sc.write_text(yaml.safe_dump(data))
+    proc = subprocess.Popen([sys.executable, "-m", "gazeteach", "teach", "--scenario", str(sc), "--out", out, "--quiet"],
+                            cwd=REPO, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
+    model = os.path.join(out, "model", "after_object_01")
+    deadline = time.time() + 400
+    try:
+        while time.time() < deadline and proc.poll() is None:
+            if os.path.exists(os.path.join(model, "epoch_002.pt")):
+                break
+            time.sleep(0.05)
+    finally:
+        proc.kill()
+        proc.wait()
+    assert proc.returncode != 0 and not os.path.exists(os.path.join(model, "epoch_004.pt")), "training ended first"
+    with open(os.path.join(model, "epoch_001.pt"), "rb") as fh:
+        first = hashlib.sha256(fh.read()).hexdigest()
+    frames_before = _frames_on_disk(out)
+
+    from gazeteach.cli import main
+    assert main(["teach", "--resume", out, "--quiet"]) == 0
+    with open(os.path.join(model, "epoch_001.pt"), "rb") as fh:
+        assert hashlib.sha256(fh.read()).hexdigest() == first             # epoch 1 was not trained again
+    assert os.path.exists(os.path.join(model, "epoch_004.pt")) and os.path.exists(os.path.join(model, "best.pt"))
+    with open(os.path.join(out, "report.json")) as fh:
+        rep = json.load(fh)
+    o = rep["objects"]
+    assert len(o) == 1 and o[0]["outcome"] == "SUCCESS" and o[0]["phases"]["Train"] == "SUCCESS"
+    assert o[0]["object_dir"] == "dataset/mug/mug00"                     # not taught again
+    assert rep["detector"] is not None
+    after = _frames_on_disk(out)
+    assert all(after.get(k) == v for k, v in frames_before.items())

@@ -105,12 +105,16 @@ def resume_state(root: str) -> dict:
     from gazeteach.dataset import object_dirs
     path = os.path.join(root, "progress.json")
     prog = read_json(path) if os.path.exists(path) else {"results": []}
-    done = []
+    done, train_pending = [], None
     for r in prog["results"]:
-        if "outcome" not in r:
-            break                                  # the dialogue that was running when the session stopped
+        if "outcome" not in r:                     # the dialogue that was running when the session stopped:
+            d = r.get("object_dir")                # recorded and labelled, only its training was cut?
+            if (r["phases"].get("Label") == "SUCCESS" and d and os.path.exists(os.path.join(d, "object.json"))
+                    and read_json(os.path.join(d, "object.json")).get("status") == "complete"):
+                train_pending = r
+            break
         done.append(r)
-    kept = {r.get("object_dir") for r in done}
+    kept = {r.get("object_dir") for r in done} | ({train_pending.get("object_dir")} if train_pending else set())
     interrupted = []
     for d in object_dirs(os.path.join(root, "dataset")):
         meta_path = os.path.join(d, "object.json")
@@ -121,7 +125,34 @@ def resume_state(root: str) -> dict:
             meta.update(status="interrupted", frames=len(complete_frames(d)))
             atomic_write_json(meta_path, meta)
             interrupted.append(d)
-    return {"results": done, "interrupted": interrupted}
+    return {"results": done, "interrupted": interrupted, "train_pending": train_pending}
+
+
+def finish_interrupted_training(store, cfg: SessionConfig, state: dict, bb):
+    """A session killed while training: the object is recorded and labelled, so the resumed session
+    first finishes that training (from its last epoch's checkpoint) instead of teaching it again."""
+    from behaviours.train import train_after_object
+    from gazeteach.worker import Job
+    r = state.pop("train_pending", None)
+    if r is None:
+        return
+    r["phases"]["Train"] = "RUNNING"
+    if cfg.tree.train:
+        job = Job("resume-train", train_after_object, store, cfg.train, r["index"], None).start()
+        job.done_event.wait()
+        if job.error is not None:
+            r.update(outcome="FAILURE", failure={"reason": "train_error", "message": f"training failed: {job.error_text}",
+                                                 "retryable": False})
+            r["phases"]["Train"] = "FAILURE"
+        else:
+            r["phases"]["Train"], r["outcome"] = "SUCCESS", "SUCCESS"
+            for k in ("/detector/result", "/detector/model_path"):
+                bb.register_key(k, access=py_trees.common.Access.WRITE)
+            bb.set("/detector/result", job.result)
+            bb.set("/detector/model_path", job.result["model_path"])
+    else:
+        r["phases"]["Train"], r["outcome"] = "NOT_RUN", "SUCCESS"
+    state["results"].append(r)
 
 
 def build_session(backend_flag: str, scenario, out: str, cfg: SessionConfig, overwrite: bool = False,
@@ -145,6 +176,15 @@ def build_session(backend_flag: str, scenario, out: str, cfg: SessionConfig, ove
                 "started": time.time()}
     if resume:
         state = resume_state(store.root)
+        finish_interrupted_training(store, cfg, state, bb)
+        if state["results"]:
+            # is there more to teach after the last finished object? Ask the person (the simulated one
+            # first takes up where it was: its teaching list is ground truth, not the tree's)
+            person = getattr(backend, "person", None)
+            if person is not None:
+                person.begin_object(len(state["results"]) - 1)
+            more = person.more_objects() if person is not None else backend.teacher.more_objects()
+            state["finished"] = not more
         bb.register_key("/session/resume", access=py_trees.common.Access.WRITE)
         bb.set("/session/resume", state)
         old = read_json(store.path("manifest.json"))
