@@ -59,7 +59,10 @@ def _teach(args) -> int:
         print(f"error: {e}", file=sys.stderr)
         return 2
     print(summary_table(report))
-    print(f"report: {os.path.join(os.path.abspath(args.out), 'report.json')}")
+    if report.get("report_error"):
+        print(f"warning: {report['report_error']}", file=sys.stderr)
+    else:
+        print(f"report: {os.path.join(os.path.abspath(args.out), 'report.json')}")
     return 0 if report["final_status"] == "SUCCESS" else 1
 
 

@@ -106,6 +106,15 @@ class DetectionSet:
     def from_coco(coco: dict, root: str, image_ids=None, max_side: int | None = None) -> "DetectionSet":
         from .storage import load_rgb
         import cv2
+        if (not isinstance(coco, dict) or not isinstance(coco.get("images"), list)
+                or not isinstance(coco.get("annotations"), list) or not isinstance(coco.get("categories", []), list)
+                or not all(isinstance(x, dict) for x in coco["images"] + coco["annotations"] + coco.get("categories", []))
+                or not all("id" in im and "file_name" in im for im in coco["images"])
+                or not all("image_id" in a for a in coco["annotations"])
+                or not all("id" in c for c in coco.get("categories", []))):
+            raise DatasetError("the COCO file is not a COCO dataset (it needs lists 'images' with id and file_name, "
+                               "'annotations' with image_id, and 'categories' with id); relabel the session "
+                               "('gazeteach label DIR')")
         anns: dict[int, list] = {}
         for a in coco["annotations"]:
             anns.setdefault(a["image_id"], []).append(a)

@@ -175,7 +175,7 @@ def verify_frames(obj_dir: str) -> dict:
     poses = set()
     pose_dir = os.path.join(obj_dir, "pose")
     for f in sorted(os.listdir(pose_dir)) if os.path.isdir(pose_dir) else []:
-        if not f.endswith(".json") or f.startswith("."):
+        if not f.endswith(".json") or f.startswith(".") or not f[:-5].isdigit():
             continue
         i = int(f[:-5])
         poses.add(i)
@@ -186,13 +186,13 @@ def verify_frames(obj_dir: str) -> dict:
                 with open(os.path.join(obj_dir, sub, f"{i:04d}.png"), "rb") as fh:
                     if sums is not None and hashlib.sha256(fh.read()).hexdigest() != sums[sub]:
                         ok = False
-        except (OSError, ValueError):
+        except (OSError, ValueError, TypeError, KeyError, AttributeError):   # unreadable or not what was written
             ok = False
         out["complete" if ok else "corrupt"].append(i)
     for sub in ("rgb", "depth"):
         d = os.path.join(obj_dir, sub)
         for f in os.listdir(d) if os.path.isdir(d) else []:
-            if f.endswith(".png") and not f.startswith(".") and int(f[:-4]) not in poses:
+            if f.endswith(".png") and not f.startswith(".") and f[:-4].isdigit() and int(f[:-4]) not in poses:
                 out["partial"].append(int(f[:-4]))
     out["partial"] = sorted(set(out["partial"]))
     return out

@@ -89,6 +89,21 @@ def _need(d: dict, key: str, where: str):
     return d[key]
 
 
+def _number(v, where: str, kind=float):
+    """A finite number (``kind`` int or float) or a ScenarioError naming the field."""
+    if isinstance(v, bool) or not isinstance(v, (int, float)) or not np.isfinite(v) or (kind is int and v != int(v)):
+        raise ScenarioError(f"{where} must be {'an integer' if kind is int else 'a finite number'}, got {v!r}")
+    return kind(v)
+
+
+def _mapping(v, where: str) -> dict:
+    if v is None:
+        return {}
+    if not isinstance(v, dict):
+        raise ScenarioError(f"{where} must be a mapping, got {type(v).__name__}")
+    return dict(v)
+
+
 def _xy(v, where: str):
     try:
         xy = tuple(float(a) for a in v)
@@ -106,11 +121,21 @@ def _check_keys(d: dict, allowed: set, where: str):
 
 
 def parse_scenario(data, source: str = "<dict>") -> Scenario:
+    try:
+        return _parse_scenario(data, source)
+    except ScenarioError:
+        raise
+    except (TypeError, ValueError, KeyError, AttributeError) as e:     # a value of the wrong kind somewhere
+        raise ScenarioError(f"{source}: a setting has a value of the wrong kind ({type(e).__name__}: {e}); "
+                            "compare with sim/scenarios/quick.yaml") from None
+
+
+def _parse_scenario(data, source: str) -> Scenario:
     if not isinstance(data, dict):
         raise ScenarioError(f"scenario {source!r} must be a YAML mapping, got {type(data).__name__}")
     _check_keys(data, {"name", "seed", "objects", "distractors", "teach", "person", "session", "heldout", "world",
                        "faults"}, source)
-    world = dict(data.get("world") or {})
+    world = _mapping(data.get("world"), f"{source}: world")
     allowed_world = {"robot_urdf", "ee_link", "park_q", "renderer", "body_eye", "body_target"}
     if set(world) - allowed_world:
         raise ScenarioError(f"{source}: world: unknown setting(s) {sorted(set(world) - allowed_world)}; "
@@ -129,14 +154,15 @@ def parse_scenario(data, source: str = "<dict>") -> Scenario:
         cls = _need(o, "class", where)
         if cls not in FAMILIES:
             raise ScenarioError(f"{where}: unknown class {cls!r}; known: {', '.join(sorted(FAMILIES))}")
-        inst = int(o.get("instance", 0))
+        inst = _number(o.get("instance", 0), f"{where}: instance", int)
         if not 0 <= inst < INSTANCES_PER_CLASS:
             raise ScenarioError(f"{where}: instance must be 0..{INSTANCES_PER_CLASS - 1}, got {inst}")
         name = str(o.get("name", f"{cls}_{inst}"))
         if name in names:
             raise ScenarioError(f"{where}: the name {name!r} is used twice")
         names.add(name)
-        objects.append(ObjectSpec(name, cls, inst, _xy(_need(o, "xy", where), where), float(o.get("yaw", 0.0))))
+        objects.append(ObjectSpec(name, cls, inst, _xy(_need(o, "xy", where), where),
+                                  _number(o.get("yaw", 0.0), f"{where}: yaw")))
     distractors = []
     for i, o in enumerate(data.get("distractors") or []):
         where = f"{source}: distractors[{i}]"
@@ -150,7 +176,8 @@ def parse_scenario(data, source: str = "<dict>") -> Scenario:
         if name in names:
             raise ScenarioError(f"{where}: the name {name!r} is used twice")
         names.add(name)
-        distractors.append(DistractorSpec(name, kind, _xy(_need(o, "xy", where), where), float(o.get("yaw", 0.0))))
+        distractors.append(DistractorSpec(name, kind, _xy(_need(o, "xy", where), where),
+                                          _number(o.get("yaw", 0.0), f"{where}: yaw")))
     teach = []
     raw_teach = data.get("teach") or []
     if not isinstance(raw_teach, list) or not raw_teach:
@@ -166,14 +193,25 @@ def parse_scenario(data, source: str = "<dict>") -> Scenario:
             raise ScenarioError(f"{where}: object {obj!r} is not on the table; objects: {sorted(obj_names)}")
         nm = t.get("name", next(o.class_name for o in objects if o.name == obj))
         nm = [str(x) for x in nm] if isinstance(nm, list) else [str(nm)]
-        teach.append(TeachItem(obj, nm, int(t.get("rejects", 0)), bool(t.get("silent", False))))
+        teach.append(TeachItem(obj, nm, _number(t.get("rejects", 0), f"{where}: rejects", int),
+                               bool(t.get("silent", False))))
     pcfg = PersonConfig()
-    for k, v in (data.get("person") or {}).items():
+    for k, v in _mapping(data.get("person"), f"{source}: person").items():
         if k not in {f.name for f in fields(PersonConfig)}:
             raise ScenarioError(f"{source}: person: unknown setting {k!r}; known: {sorted(f.name for f in fields(PersonConfig))}")
-        setattr(pcfg, k, tuple(v) if isinstance(v, list) else v)
-    sc = Scenario(str(data.get("name", os.path.splitext(os.path.basename(source))[0])), int(data.get("seed", 0)),
-                  objects, distractors, teach, pcfg, dict(data.get("session") or {}), dict(data.get("heldout") or {}),
+        default, where = getattr(pcfg, k), f"{source}: person.{k}"
+        if isinstance(default, (int, float)) and not isinstance(default, bool):
+            v = _number(v, where, type(default))
+        elif isinstance(default, tuple):
+            if not isinstance(v, (list, tuple)) or len(v) != len(default):
+                raise ScenarioError(f"{where} must be a list of {len(default)} numbers, got {v!r}")
+            v = tuple(_number(x, where) for x in v)
+        elif not isinstance(v, type(default)):
+            raise ScenarioError(f"{where} must be a {type(default).__name__}, got {v!r}")
+        setattr(pcfg, k, v)
+    sc = Scenario(str(data.get("name", os.path.splitext(os.path.basename(source))[0])),
+                  _number(data.get("seed", 0), f"{source}: seed", int), objects, distractors, teach, pcfg,
+                  _mapping(data.get("session"), f"{source}: session"), _mapping(data.get("heldout"), f"{source}: heldout"),
                   world, source)
     if data.get("faults"):
         from .faults import FaultConfig, FaultError

@@ -108,8 +108,9 @@ def test_a_stop_on_the_way_back_keeps_the_complete_recording(tmp_path):
 
 
 def test_full_disk_stops_recording_keeps_frames_and_ends_the_session(tmp_path):
-    r, told, _, _ = run(tmp_path, {"disk_quota_mb": 1.0})
+    r, told, rep, _ = run(tmp_path, {"disk_quota_mb": 1.0})
     assert r["phases"]["Record"] == "FAILURE" and r["failure"]["reason"] == "storage"
+    assert "report_error" not in rep or "only printed" in rep["report_error"]
     assert "No space left on device" in r["failure"]["message"]
     assert frames(tmp_path) >= 1                                      # what was written before is complete
 

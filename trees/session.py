@@ -13,7 +13,7 @@ from py_trees.common import Status
 
 from gazeteach.config import SessionConfig
 from gazeteach.geometry import box_iou
-from gazeteach.storage import Session, atomic_write_json, complete_frames, read_json
+from gazeteach.storage import Session, StorageError, atomic_write_json, complete_frames, read_json
 
 from .backends import backend_from_blackboard
 from .runner import TickLoop
@@ -213,24 +213,32 @@ def build_session(backend_flag: str, scenario, out: str, cfg: SessionConfig, ove
 
 
 def finish_session(h: SessionHandle, final: Status, t_wall: float) -> dict:
-    if final == Status.RUNNING:
-        h.loop.halt()
-    h.loop.close()
-    results = h.get("/session/results", [])
-    report = build_report(h.backend, results, h.get("/detector/result"), h.cfg, h.store)
-    report.update(final_status=final.name, ticks=h.loop.ticks, sim_s=round(h.backend.clock.now(), 2),
-                  wall_s=round(time.time() - t_wall, 1), scenario=h.scenario, backend=h.backend_flag)
-    if h.bag is not None:
-        report["bag"] = h.bag.close()
-    problems = getattr(h.backend, "problems", None)
-    if problems is not None:                      # ROS inputs dropped, by reason (ros, loopback)
-        report["input_problems"] = dict(problems.counts)
-    atomic_write_json(h.store.path("report.json"), report)
-    m = read_json(h.store.path("manifest.json"))
-    m.update(state="finished" if final == Status.SUCCESS else f"stopped ({final.name})", finished=time.time())
-    atomic_write_json(h.store.path("manifest.json"), m)
-    h.backend.close()
-    return report
+    """Halt what runs, write report.json and the manifest's final state, close the backend. A
+    report that cannot be written (a full disk) is still returned, with ``report_error`` saying so;
+    the recorded data are untouched."""
+    try:
+        if final == Status.RUNNING:
+            h.loop.halt()
+        h.loop.close()
+        results = h.get("/session/results", [])
+        report = build_report(h.backend, results, h.get("/detector/result"), h.cfg, h.store)
+        report.update(final_status=final.name, ticks=h.loop.ticks, sim_s=round(h.backend.clock.now(), 2),
+                      wall_s=round(time.time() - t_wall, 1), scenario=h.scenario, backend=h.backend_flag)
+        if h.bag is not None:
+            report["bag"] = h.bag.close()
+        problems = getattr(h.backend, "problems", None)
+        if problems is not None:                      # ROS inputs dropped, by reason (ros, loopback)
+            report["input_problems"] = dict(problems.counts)
+        try:
+            atomic_write_json(h.store.path("report.json"), report)
+            m = read_json(h.store.path("manifest.json"))
+            m.update(state="finished" if final == Status.SUCCESS else f"stopped ({final.name})", finished=time.time())
+            atomic_write_json(h.store.path("manifest.json"), m)
+        except StorageError as e:
+            report["report_error"] = f"{e}; the report is only printed, the session can be resumed (--resume)"
+        return report
+    finally:
+        h.backend.close()
 
 
 CONSOLE_WAIT_S = 600.0   # s a person at the console page has to click, confirm or type (the headset defaults are 20-60 s)
