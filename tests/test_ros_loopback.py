@@ -100,7 +100,9 @@ def test_a_controller_abort_fails_record_and_keeps_the_frames(tmp_path, monkeypa
         orig(self, t)
     goals_t0 = {}
     monkeypatch.setattr(SimBridge, "_follow", abort_the_sweep)
-    h, r = one_mug(tmp_path)
+    cfg = SessionConfig()
+    cfg.record.motion_retries = 0            # (with a retry the sweep goes on from there: test_faults.py)
+    h, r = one_mug(tmp_path, cfg)
     assert r["phases"]["Record"] == "FAILURE" and r["failure"]["reason"] == "arm"
     assert "ABORTED (PATH_TOLERANCE_VIOLATED): joint 3 left its path tolerance" in r["failure"]["message"]
     assert h.tree.root.status == Status.SUCCESS
