@@ -40,6 +40,13 @@ class Label(WorkerLeaf):
         own = job.result["objects"].get(os.path.relpath(self.get("/teach/object_dir") or "", self.get("/session/store").dataset), {})
         if own and own.get("labelled", 0) == 0:
             return self.fail("no_labels", "the object was not visible in any recorded frame")
+        if own and own.get("moved", 0):
+            n, total = own["moved"], own["labelled"]
+            text = (f"the object seems to have moved during the recording: from frame {own['first_moved']}, {n} of "
+                    f"{total} frames show empty space where it was. Those frames are kept but not trained on")
+            if n >= total:
+                return self.fail("object_moved", text + "; teach it again without touching it")
+            self.backend.teacher.tell(text, level="warning")
         fb = own.get("fallback", 0) if own else 0
         self.feedback_message = (f"{self.cfg.label.method}: {job.result['images']} images, {job.result['annotations']} boxes"
                                  + (f" ({fb} of this object's by projection: no gaze or no salient blob)" if fb else ""))

@@ -145,6 +145,11 @@ class LabelConfig:
                                            # the gaze points of each view refined by gaze-assisted saliency, Otsu box)
     min_visible_points: int = 20           # projected points needed for a label (our choice)
     occlusion_margin: float = 1.0          # x object diagonal: a point this far behind the depth is self-occluded, not hidden
+    moved_gap_m: float = 0.02              # m; a cloud point this far in front of the measured depth is in empty space
+    moved_fraction: float = 0.25           # the object's own label is "moved" (not trained on) when more of its points
+                                           # than this are in empty space: the object was pushed after it was
+                                           # segmented. Measured (quick scenario, mug, 56 frames): still 0.026 median,
+                                           # 0.07 max; pushed 2 cm 0.47 median, 5 cm 0.68 (label IoU 0.86 -> 0.62 / 0.37)
     complete_hidden_side: bool = True      # project the segmented cloud and its mirror image about the top's centre (the
                                            # body camera saw one side only): label IoU 0.85 -> 0.93, p10 0.71 -> 0.90
                                            # (105 frames, bench recording seed 1, measured)

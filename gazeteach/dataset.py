@@ -77,6 +77,12 @@ def label_frame(rgb, depth, T_base_cam, K: Intrinsics, taught: list[dict], own_d
         key = object_key(obj["dir"])
         lab = {"class": obj["class"], "object": key, "own": os.path.abspath(obj["dir"]) == own,
                "box": list(box), "method": "projection", "visible_points": info["visible"]}
+        if lab["own"]:                  # is the object still where it was segmented?
+            from .labels import free_space_fraction
+            fs = free_space_fraction(obj["cloud"], T_base_cam, K, depth, cfg.moved_gap_m)
+            lab["free_space"] = round(fs, 3)
+            if fs > cfg.moved_fraction:
+                lab["moved"] = True
         if cfg.method != "projection":
             done = (reuse or {}).get((key, cfg.method))
             if done is not None:
@@ -114,7 +120,8 @@ def label_object_dir(d: str, taught: list[dict], cfg: LabelConfig, fresh: bool =
     if cfg.method not in LABEL_METHODS:
         raise ValueError(f"unknown label method {cfg.method!r}; use one of {', '.join(LABEL_METHODS)}")
     K = Intrinsics.from_dict(read_json(os.path.join(d, "camera_info.json")))
-    n_frames = n_own = n_fallback = 0
+    n_frames = n_own = n_fallback = n_moved = 0
+    first_moved = None
     for i in complete_frames(d):
         pose = read_json(os.path.join(d, "pose", f"{i:04d}.json"))
         T = np.asarray(pose["T_base_cam"], float)
@@ -127,7 +134,10 @@ def label_object_dir(d: str, taught: list[dict], cfg: LabelConfig, fresh: bool =
         n_frames += 1
         n_own += any(l["own"] for l in labels)
         n_fallback += sum(1 for l in labels if l["own"] and "fallback" in l)
-    return {"frames": n_frames, "labelled": n_own, "fallback": n_fallback}
+        if any(l["own"] and l.get("moved") for l in labels):
+            n_moved += 1
+            first_moved = i if first_moved is None else first_moved
+    return {"frames": n_frames, "labelled": n_own, "fallback": n_fallback, "moved": n_moved, "first_moved": first_moved}
 
 
 class OnlineLabeller:
@@ -185,6 +195,8 @@ def build_coco(dataset_root: str, categories: list[str] | None = None) -> dict:
     """COCO dict of every labelled frame under dataset_root; file names relative to it."""
     dirs = object_dirs(dataset_root)
     metas = [read_json(os.path.join(d, "object.json")) for d in dirs]
+    keep = [k for k, m in enumerate(metas) if m.get("status") == "complete"]   # not cut or stopped recordings
+    dirs, metas = [dirs[k] for k in keep], [metas[k] for k in keep]
     names = list(categories or [])
     for m in metas:
         if m["class"] not in names:
@@ -198,6 +210,8 @@ def build_coco(dataset_root: str, categories: list[str] | None = None) -> dict:
             if not os.path.exists(roi_path):
                 continue
             roi = read_json(roi_path)
+            if any(lab.get("own") and lab.get("moved") for lab in roi["labels"]):
+                continue                 # the object had moved: its box would teach the wrong place
             img_id = len(images) + 1
             images.append({"id": img_id, "file_name": os.path.relpath(os.path.join(d, "rgb", f"{i:04d}.png"), dataset_root),
                            "width": K["width"], "height": K["height"], "object_dir": os.path.relpath(d, dataset_root),

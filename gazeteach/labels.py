@@ -48,6 +48,26 @@ def projection_roi(points_base: np.ndarray, T_base_cam: np.ndarray, K: Intrinsic
     return clip_box((float(u.min()), float(v.min()), float(u.max()), float(v.max())), K.width, K.height), info
 
 
+def free_space_fraction(points_base: np.ndarray, T_base_cam: np.ndarray, K: Intrinsics, depth: np.ndarray,
+                        gap_m: float) -> float:
+    """Of the object's cloud points that land in the image on a valid depth, the fraction lying
+    more than ``gap_m`` in front of the measured surface: in empty space, where the object cannot
+    be. Near 0 while the object stays where it was segmented; large once it has been moved."""
+    pts = np.asarray(points_base, float)
+    if len(pts) == 0:
+        return 0.0
+    uv, z = project(transform_points(invert(T_base_cam), pts), K)
+    col, row = np.floor(uv[:, 0]).astype(int), np.floor(uv[:, 1]).astype(int)
+    inside = (z > 1e-3) & (col >= 0) & (col < K.width) & (row >= 0) & (row < K.height)
+    if not inside.any():
+        return 0.0
+    d = np.asarray(depth, float)[row[inside], col[inside]]
+    ok = np.isfinite(d) & (d > 0)
+    if not ok.any():
+        return 0.0
+    return float(np.mean(z[inside][ok] < d[ok] - gap_m))
+
+
 def gaze_in_view(points_base: np.ndarray, T_base_cam: np.ndarray, K: Intrinsics) -> np.ndarray:
     """The 3D gaze points seen from a camera: (N, 3) rows of pixel u, v and depth, only points in
     front of the camera and inside the image (IROS'23 §3.2: transformed into the moving camera's

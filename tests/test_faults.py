@@ -73,10 +73,27 @@ def test_dropped_and_repeated_camera_frames(tmp_path):
     assert r["outcome"] == "SUCCESS" and 0 < r["frames"] < r0["frames"]
 
 
-def test_object_pushed_during_record_still_ends_the_session(tmp_path):
-    r, _, rep, backend = run(tmp_path, {"push_during_record_m": 0.05})
-    assert backend.arm.pushed and r["outcome"] == "SUCCESS"
-    assert rep["objects"][0]["label_iou_mean"] is not None            # measured, lower: the labels follow the plan
+def test_an_object_pushed_during_record_is_noticed_and_its_stale_labels_not_trained_on(tmp_path):
+    import json
+    r, told, rep, backend = run(tmp_path, {"push_during_record_m": 0.05, "seed": 3})
+    assert backend.arm.pushed and r["phases"]["Label"] in ("SUCCESS", "FAILURE")
+    assert any("seems to have moved during the recording" in m for m in told)
+    root = os.path.join(str(tmp_path / "s"), "dataset")
+    d = object_dirs(root)[0]
+    moved = [i for i in complete_frames(d)
+             if any(l.get("own") and l.get("moved") for l in read_json(os.path.join(d, "roi", f"{i:04d}.json"))["labels"])]
+    assert len(moved) > len(complete_frames(d)) // 2                  # 2 s into the sweep: most frames after the push
+    with open(os.path.join(root, "coco.json")) as fh:
+        frames_in_coco = {im["frame"] for im in json.load(fh)["images"]}
+    assert frames_in_coco and not frames_in_coco & set(moved)
+
+
+def test_a_still_object_is_never_called_moved(tmp_path):
+    r, told, rep, _ = run(tmp_path)
+    d = object_dirs(os.path.join(str(tmp_path / "s"), "dataset"))[0]
+    assert not any("moved" in m for m in told)
+    assert all(not l.get("moved") for i in complete_frames(d)
+               for l in read_json(os.path.join(d, "roi", f"{i:04d}.json"))["labels"])
 
 
 def test_ik_that_never_solves_fails_plan_arc_with_a_reason(tmp_path):
