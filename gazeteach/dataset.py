@@ -77,7 +77,7 @@ def label_frame(rgb, depth, T_base_cam, K: Intrinsics, taught: list[dict], own_d
         key = object_key(obj["dir"])
         lab = {"class": obj["class"], "object": key, "own": os.path.abspath(obj["dir"]) == own,
                "box": list(box), "method": "projection", "visible_points": info["visible"]}
-        if lab["own"]:                  # is the object still where it was segmented?
+        if lab["own"] and depth is not None:        # is the object still where it was segmented?
             from .labels import free_space_fraction
             fs = free_space_fraction(obj["cloud"], T_base_cam, K, depth, cfg.moved_gap_m)
             lab["free_space"] = round(fs, 3)
