@@ -198,6 +198,19 @@ def verify_frames(obj_dir: str) -> dict:
     return out
 
 
+def frame_digests(session_root: str) -> dict:
+    """{(object dir relative to the session, "rgb" | "depth", frame): SHA-256 of the file} for every
+    complete frame of a session: what a resume must leave as it was."""
+    import glob
+    out = {}
+    for d in glob.glob(os.path.join(session_root, "dataset", "*", "*")):
+        for i in complete_frames(d):
+            for sub in ("rgb", "depth"):
+                with open(os.path.join(d, sub, f"{i:04d}.png"), "rb") as fh:
+                    out[(os.path.relpath(d, session_root), sub, i)] = hashlib.sha256(fh.read()).hexdigest()
+    return out
+
+
 class FrameWriter:
     """Writes recorded frames on a background thread (PNG encoding is slower than a tick).
 

@@ -16,7 +16,6 @@ from __future__ import annotations
 
 import copy
 import glob
-import hashlib
 import os
 import subprocess
 import sys
@@ -28,7 +27,7 @@ import numpy as np
 import yaml
 
 from gazeteach.config import SessionConfig
-from gazeteach.storage import atomic_write_json, complete_frames, read_json, verify_frames
+from gazeteach.storage import atomic_write_json, frame_digests, read_json, verify_frames
 
 from .benchtable import metric_lines
 from .scenario import SCENARIO_DIR, parse_scenario
@@ -73,16 +72,6 @@ def _scenario_data(faults, item, seed):
     data.update(name=f"faults-{seed}", seed=int(seed), teach=[item], faults=faults)
     data["session"] = {**data.get("session", {}), "tree": {"train": False}}
     return data
-
-
-def _frames(root):
-    out = {}
-    for d in glob.glob(os.path.join(root, "dataset", "*", "*")):
-        for i in complete_frames(d):
-            for sub in ("rgb", "depth"):
-                with open(os.path.join(d, sub, f"{i:04d}.png"), "rb") as fh:
-                    out[(os.path.relpath(d, root), sub, i)] = hashlib.sha256(fh.read()).hexdigest()
-    return out
 
 
 def _check(root) -> dict:
@@ -145,10 +134,10 @@ def _killed(data, out, rng) -> dict:
         rep = read_json(rep_path) if os.path.exists(rep_path) else None
         crash = None if p.returncode in (0, 1) and rep is not None else f"the session exited {p.returncode}"
         return {"report": rep, "crash": crash, "killed": False, "lost": 0, "resumed": False}
-    before = _frames(out)
+    before = frame_digests(out)
     r = subprocess.run([sys.executable, "-m", "gazeteach", "teach", "--resume", out, "--quiet"],
                        stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, text=True, env=env, timeout=600)
-    after = _frames(out)
+    after = frame_digests(out)
     lost = sum(1 for k, v in before.items() if after.get(k) != v)
     rep = read_json(os.path.join(out, "report.json")) if os.path.exists(os.path.join(out, "report.json")) else None
     crash = None if r.returncode in (0, 1) else f"resume exited {r.returncode}: {r.stderr[-400:]}"

@@ -8,19 +8,9 @@ import subprocess
 import sys
 import time
 
-from gazeteach.storage import complete_frames, verify_frames
+from gazeteach.storage import complete_frames, frame_digests, verify_frames
 
 REPO = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
-
-
-def _frames_on_disk(root):
-    out = {}
-    for d in glob.glob(os.path.join(root, "dataset", "*", "*")):
-        for i in complete_frames(d):
-            for sub in ("rgb", "depth"):
-                with open(os.path.join(d, sub, f"{i:04d}.png"), "rb") as fh:
-                    out[(os.path.relpath(d, root), sub, i)] = hashlib.sha256(fh.read()).hexdigest()
-    return out
 
 
 def test_kill_during_record_then_resume_loses_no_frame(tmp_path):
@@ -39,7 +29,7 @@ def test_kill_during_record_then_resume_loses_no_frame(tmp_path):
         proc.kill()                                   # SIGKILL: no cleanup, as a crash or a pulled plug
         proc.wait()
     assert proc.returncode != 0, "the session finished before it could be killed"
-    before = _frames_on_disk(out)
+    before = frame_digests(out)
     assert any(k[0].startswith("dataset/ball") for k in before) and any(k[0].startswith("dataset/mug") for k in before)
     for d in glob.glob(os.path.join(out, "dataset", "*", "*")):
         assert verify_frames(d)["corrupt"] == []      # the kill left no half-written frame counted as complete
@@ -47,7 +37,7 @@ def test_kill_during_record_then_resume_loses_no_frame(tmp_path):
     from gazeteach.cli import main
     assert main(["teach", "--resume", out, "--quiet"]) == 0
 
-    after = _frames_on_disk(out)
+    after = frame_digests(out)
     assert all(after.get(k) == v for k, v in before.items())          # none lost, none changed
     for d in glob.glob(os.path.join(out, "dataset", "*", "*")):
         v = verify_frames(d)
@@ -122,7 +112,7 @@ def test_kill_during_training_then_resume_continues_from_the_checkpoint(tmp_path
     assert proc.returncode != 0 and not os.path.exists(os.path.join(model, "epoch_004.pt")), "training ended first"
     with open(os.path.join(model, "epoch_001.pt"), "rb") as fh:
         first = hashlib.sha256(fh.read()).hexdigest()
-    frames_before = _frames_on_disk(out)
+    frames_before = frame_digests(out)
 
     from gazeteach.cli import main
     assert main(["teach", "--resume", out, "--quiet"]) == 0
@@ -135,5 +125,5 @@ def test_kill_during_training_then_resume_continues_from_the_checkpoint(tmp_path
     assert len(o) == 1 and o[0]["outcome"] == "SUCCESS" and o[0]["phases"]["Train"] == "SUCCESS"
     assert o[0]["object_dir"] == "dataset/mug/mug00"                     # not taught again
     assert rep["detector"] is not None
-    after = _frames_on_disk(out)
+    after = frame_digests(out)
     assert all(after.get(k) == v for k, v in frames_before.items())
