@@ -12,20 +12,26 @@ from gazeteach.types import GazeBatch
 from .common import WorkerLeaf
 
 
-def _map_fixations(job, batch, T_base_headset, frame, cfg):
-    scene = DepthMeshScene(frame)
+def _map_fixations(job, batch, T_base_headset, frame, cfg, use_depth=True):
+    scene = DepthMeshScene(frame) if use_depth else None     # proposals: the image only, no depth
     job.check()
     return fixations_from_gaze(batch, T_base_headset, scene, cfg)
 
 
 class TrackGaze(WorkerLeaf):
     READS = ("/teach/calibration",)
-    WRITES = ("/teach/gaze_frame", "/teach/fixations", "/teach/calibration", "/teach/gaze_live")
+    WRITES = ("/teach/gaze_frame", "/teach/fixations", "/teach/calibration", "/teach/gaze_live", "/teach/headset_view")
+
+    @property
+    def proposals(self) -> bool:
+        return self.cfg.segment.method == "proposals"
 
     def on_initialise(self):
         self.backend.gaze.read()           # gaze from before this attempt is not about this object
         self.batches = []
         self.bb.set("/teach/fixations", [])
+        cam = getattr(self.backend, "headset_camera", None)
+        self.bb.set("/teach/headset_view", cam.capture() if (self.proposals and cam is not None) else None)
         self.frame = self.backend.body_camera.capture()
         self._publish_frame()
         self.next_eval = self.cfg.gaze.window_s
@@ -63,7 +69,7 @@ class TrackGaze(WorkerLeaf):
                                  "object once more", retryable=True)
             self.bb.set("/teach/calibration", cal)
             batch = GazeBatch.concat(self.batches)
-            self.start_job(_map_fixations, batch, cal.T_base_headset, self.frame, cfg)
+            self.start_job(_map_fixations, batch, cal.T_base_headset, self.frame, cfg, not self.proposals)
             self._batch = batch
             return Status.RUNNING
         if not self.job.done:
@@ -72,7 +78,8 @@ class TrackGaze(WorkerLeaf):
         if job.error is not None:
             return self.fail("gaze_error", f"gaze mapping failed: {job.error_text}", retryable=True)
         fixes = job.result
-        hits = [f for f in fixes if f.point is not None]
+        # proposals map the fixations by the headset camera's image: they need no point on the depth
+        hits = fixes if self.proposals else [f for f in fixes if f.point is not None]
         if len(hits) >= cfg.min_fixations:
             self.bb.set("/teach/gaze_frame", self.frame)
             self.bb.set("/teach/fixations", fixes)

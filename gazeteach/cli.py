@@ -36,6 +36,8 @@ def _teach(args) -> int:
             cfg.set_from_strings(args.set)
         if args.label_method:
             cfg.update({"label": {"method": args.label_method}}, where="--label-method")
+        if args.segment_method:
+            cfg.update({"segment": {"method": args.segment_method}}, where="--segment-method")
     except ConfigError as e:
         print(f"error: {e}", file=sys.stderr)
         return 2
@@ -245,6 +247,8 @@ def _bench(args) -> int:
         from sim.bench_ros import main as bench_main
     elif args.what == "faults":
         from sim.bench_faults import main as bench_main
+    elif args.what == "localisation":
+        from sim.bench_localisation import main as bench_main
     else:  # argparse's choices keep us from here
         raise SystemExit(f"unknown benchmark {args.what!r}")
     return bench_main(args)
@@ -274,6 +278,10 @@ def build_parser() -> argparse.ArgumentParser:
     t.add_argument("--realtime", action="store_true", help="tick at wall-clock rate instead of as fast as possible")
     t.add_argument("--label-method", choices=["projection", "ga-gbvs", "dga-gbvs"],
                    help="how Label boxes each frame (default label.method: projection)")
+    t.add_argument("--segment-method", choices=["cloud", "proposals"],
+                   help="how Segment finds the object: cloud (3D segmentation of the depth, default) or proposals "
+                   "(IROS'20, RGB only: gaze mapped by table markers, selective search distilled by it, the person "
+                   "picks among the first boxes)")
     t.add_argument("--max-sim-s", type=float, default=7200.0, help="stop after this much simulated time")
     t.add_argument("--dashboard", action="store_true", help="serve the live tree / camera / console page")
     t.add_argument("--console", action="store_true", help="teach from the page instead of the (simulated) headset: "
@@ -325,13 +333,13 @@ def build_parser() -> argparse.ArgumentParser:
     hm.add_argument("--k", type=int, default=3, help="Markov steps from the gaze (IROS'23 used 1)")
     hm.set_defaults(fn=_heatmap)
     b = sub.add_parser("bench", help="benchmarks that print figures and write JSON")
-    b.add_argument("what", choices=["segmentation", "recording", "saliency", "dashboard", "learning", "ros", "faults"], help="which benchmark")
+    b.add_argument("what", choices=["segmentation", "recording", "saliency", "dashboard", "learning", "ros", "faults", "localisation"], help="which benchmark")
     b.add_argument("--quick", action="store_true", help="a smaller set (under a minute)")
     b.add_argument("--json", help="write the figures to this JSON file")
     b.add_argument("--seed", type=int, default=0, help="scene seed")
     b.add_argument("--scenes", type=int, help="number of scenes / objects (segmentation: 60, --quick 12; "
                    "recording: 10, --quick 3; saliency: 8, --quick 3; learning: classes, 10, --quick 4; faults: sessions, "
-                   "100, --quick 20)")
+                   "100, --quick 20; localisation: scenes, 60, --quick 12)")
     b.add_argument("--keep", help="recording: keep the recorded sessions in this directory")
     b.add_argument("--config", help="YAML or TOML file overriding the defaults")
     b.add_argument("--set", action="append", default=[], metavar="SECTION.KEY=VALUE", help="override one setting")

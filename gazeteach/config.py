@@ -87,6 +87,13 @@ class SegmentConfig:
                                            # the thinnest sim objects (banana-like bars) are 2.8 cm wide
     split_upper_m: float = 0.02            # m; second try on the footprint of what stands higher than this (a cone's
                                            # base plate, 1 cm, joined it to a touching mug; measured)
+    # --segment-method proposals (IROS'20, RGB only; gazeteach.localisation): gaze mapped by table markers,
+    # selective search distilled by the gaze, the person picks among the first few boxes
+    method: str = "cloud"                  # cloud (HRI'22 3D segmentation) | proposals (IROS'20 2D proposals)
+    proposal_map_height_m: float = 0.05    # m above the markers: the plane the gaze homography maps (0 = the seed's
+                                           # marker plane; measured: bench localisation, homography_err_px@h)
+    proposal_mode: str = "quality"         # selective search mode (the seed's [L2366]) | fast
+    proposal_choices: int = 3              # boxes the person may pick from (IROS'20: 2nd or 3rd if better [L2266])
     split_saddle_ratio: float = 0.75       # parts whose neck is wider than this x the smaller part's inscribed radius
                                            # are one object. Two tangent discs give ~0.55 on the 4 mm grid (the cusp
                                            # closes up), a ring or a bent bar ~0.9 (measured in tests/test_segmentation)
@@ -243,7 +250,8 @@ class SessionConfig:
 LABEL_METHODS = ("projection", "ga-gbvs", "dga-gbvs")
 MODELS = ("tiny", "ssdlite320", "fasterrcnn_mobilenet_320", "fasterrcnn_mobilenet", "fasterrcnn_resnet50",
           "fcos_resnet50", "retinanet_resnet50", "ssd300_vgg16")
-CHOICES = {"label.method": LABEL_METHODS, "label.saliency_graph": ("separable", "sparse", "dense"), "train.model": MODELS}
+CHOICES = {"segment.method": ("cloud", "proposals"), "segment.proposal_mode": ("quality", "fast"),
+           "label.method": LABEL_METHODS, "label.saliency_graph": ("separable", "sparse", "dense"), "train.model": MODELS}
 
 
 def _coerce(current, value, where: str):

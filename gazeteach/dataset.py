@@ -69,7 +69,8 @@ def label_frame(rgb, depth, T_base_cam, K: Intrinsics, taught: list[dict], own_d
     for obj in taught:
         diag = float(np.linalg.norm(np.asarray(obj["aabb_max"]) - np.asarray(obj["aabb_min"])))
         pts = obj["cloud"]
-        if cfg.complete_hidden_side and len(pts):
+        measured = obj.get("source", "cloud") == "cloud"     # proposals: samples of a lifted box, not a surface
+        if cfg.complete_hidden_side and len(pts) and measured:
             pts = mirrored(pts, cfg.top_band_m)
         box, info = projection_roi(pts, T_base_cam, K, depth, cfg.min_visible_points, cfg.occlusion_margin * diag)
         if box is None:
@@ -77,7 +78,7 @@ def label_frame(rgb, depth, T_base_cam, K: Intrinsics, taught: list[dict], own_d
         key = object_key(obj["dir"])
         lab = {"class": obj["class"], "object": key, "own": os.path.abspath(obj["dir"]) == own,
                "box": list(box), "method": "projection", "visible_points": info["visible"]}
-        if lab["own"] and depth is not None:        # is the object still where it was segmented?
+        if lab["own"] and depth is not None and measured:     # is the object still where it was segmented?
             from .labels import free_space_fraction
             fs = free_space_fraction(obj["cloud"], T_base_cam, K, depth, cfg.moved_gap_m)
             lab["free_space"] = round(fs, 3)

@@ -102,6 +102,8 @@ class ObjectEstimate:
     votes: int = 0
     table_z: float = 0.0
     parts: int = 1              # footprint parts the chosen cluster had (> 1: touching objects were split)
+    source: str = "cloud"       # cloud: segmented from depth (HRI'22); proposals: a 2D box lifted onto the table
+                                # (IROS'20 proposals, RGB only): ``points`` then sample the lifted box, not a surface
 
     @property
     def center(self) -> np.ndarray:
@@ -115,7 +117,19 @@ class ObjectEstimate:
         return {"aabb_min": self.aabb_min.tolist(), "aabb_max": self.aabb_max.tolist(),
                 "obb_center": self.obb_center.tolist(), "obb_extent": self.obb_extent.tolist(),
                 "obb_yaw": float(self.obb_yaw), "box2d": list(self.box2d) if self.box2d else None,
-                "votes": int(self.votes), "parts": int(self.parts), "n_points": int(len(self.points)), "table_z": float(self.table_z)}
+                "votes": int(self.votes), "parts": int(self.parts), "n_points": int(len(self.points)), "table_z": float(self.table_z),
+                "source": self.source}
+
+
+@dataclass
+class HeadsetView:
+    """One image of the headset's scene (world) camera: what the person's head sees. Gaze
+    directions in the headset frame become its pixels through ``T_headset_cam``."""
+
+    rgb: np.ndarray             # (H, W, 3) uint8
+    intrinsics: Intrinsics
+    T_headset_cam: np.ndarray   # optical frame of the scene camera in the headset frame
+    stamp: float
 
 
 @dataclass

@@ -7,7 +7,7 @@ import numpy as np
 
 from gazeteach.geometry import mask_box
 from gazeteach.kinematics import KinematicArm, UrdfKinematics
-from gazeteach.types import CalibrationEstimate, GazeBatch, JointLimits, MotionState, RGBDFrame
+from gazeteach.types import CalibrationEstimate, GazeBatch, HeadsetView, JointLimits, MotionState, RGBDFrame
 
 from .person import SimPerson
 from .scenario import Scenario
@@ -68,6 +68,17 @@ class SimCamera:
         return RGBDFrame(rgb, depth, self.spec.intrinsics, T, self.world.time, self.frame_id,
                          extras={"gt_boxes": boxes, "gt_pixels": pixels, "gt_mask": seg,
                                  "gt_ids": self.world.uid_to_name()})
+
+
+class SimHeadsetCamera:
+    """The person's head-mounted scene camera (rendered from the true head pose)."""
+
+    def __init__(self, person: SimPerson, clock: SimClock):
+        self.person, self.clock = person, clock
+
+    def capture(self) -> HeadsetView:
+        rgb, _, _, K, T_headset_cam, _ = self.person.scene_view()
+        return HeadsetView(rgb, K, T_headset_cam, self.clock.now())
 
 
 def _kinematics(world: SimWorld) -> UrdfKinematics:
@@ -168,12 +179,13 @@ class SimBackend:
 
     name = "sim"
 
-    def __init__(self, scenario: Scenario, world_cfg: WorldConfig | None = None):
+    def __init__(self, scenario: Scenario, world_cfg: WorldConfig | None = None, markers: bool = False):
         self.scenario = scenario
         if world_cfg is None:
             world_cfg = WorldConfig()
             for k, v in scenario.world.items():
                 setattr(world_cfg, k, tuple(v) if isinstance(v, list) else v)
+            world_cfg.markers = world_cfg.markers or markers
         self.world = SimWorld(world_cfg)
         for o in scenario.objects:
             self.world.add_object(o.name, o.class_name, o.instance, o.xy, o.yaw)
@@ -191,6 +203,9 @@ class SimBackend:
                                       self.world.wrist_camera_pose)
         self.arm = SimArm(self.world, self.clock)
         self.teacher = SimTeacher(self.person, self.clock)
+        self.headset_camera = SimHeadsetCamera(self.person, self.clock)
+        # the table markers' corners (base_link): the robot's map of them, for the raised mapping plane
+        self.marker_board = dict(self.world.markers)
         if scenario.faults is not None:
             from .faults import apply_faults
             apply_faults(self, scenario.faults)

@@ -95,9 +95,9 @@ def _push_to_contact(world: SimWorld, mover: str, anchor: str, direction, gap: f
     return gap_at(lo)
 
 
-def build_scene(rng, index: int):
+def build_scene(rng, index: int, world_cfg=None):
     """A world with 3-6 objects; returns (world, target name, adjacent flag)."""
-    world = SimWorld()
+    world = SimWorld(world_cfg)
     n = int(rng.integers(3, 7))
     classes = list(FAMILIES)
     placed, names = [], []
@@ -152,9 +152,10 @@ def _body_frame(world: SimWorld) -> tuple[RGBDFrame, np.ndarray]:
     return RGBDFrame(rgb, depth, spec.intrinsics, world.T_base_body, 0.0, "body_camera_optical"), seg
 
 
-def gaze_fixations(world, target, rng, cfg: SessionConfig, seed: int):
+def gaze_fixations(world, target, rng, cfg: SessionConfig, seed: int, with_person: bool = False):
     """One gaze window of the simulated person (extended by 1 s steps, as Track Gaze does,
-    until min_fixations land on the scene or the timeout)."""
+    until min_fixations land on the scene or the timeout). ``with_person`` also returns the
+    person and the calibration estimate the fixations were mapped with."""
     pcfg = PersonConfig(offset_deg=float(rng.uniform(*OFFSET_DEG)), jitter_deg=float(rng.uniform(*JITTER_DEG)),
                         calibration_error_m=float(rng.uniform(*CALIB_ERR_M)),
                         calibration_error_deg=float(rng.uniform(*CALIB_ERR_DEG)),
@@ -175,6 +176,8 @@ def gaze_fixations(world, target, rng, cfg: SessionConfig, seed: int):
         if sum(f.point is not None for f in fixes) >= cfg.gaze.min_fixations:
             break
         window = 1.0
+    if with_person:
+        return frame, seg, fixes, person, T_est
     return frame, seg, fixes
 
 

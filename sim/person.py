@@ -38,6 +38,10 @@ class PersonConfig:
     # the person's eye view, rendered to find the visible surface of the object looked at (1 Hz);
     # 160x120 is ~4 mm per pixel at 1 m, plenty to pick fixation targets from, and 4x cheaper than 320x240
     view: CameraSpec = field(default_factory=lambda: CameraSpec(160, 120, 60.0, 0.05, 3.0))
+    # the headset's scene (world) camera, at the eye, pitched down at the table (IROS'20 mapped gaze
+    # from it by markers). 800x600 at 55 deg decodes all 8 table markers (measured); our choice.
+    scene_camera: CameraSpec = field(default_factory=lambda: CameraSpec(800, 600, 55.0, 0.05, 4.0))
+    scene_camera_pitch_deg: float = 45.0         # head bent down at the table (our choice)
 
 
 @dataclass
@@ -62,6 +66,12 @@ class SimPerson:
         terr = self.rng.normal(size=3)
         self.T_calibration_error = make_pose(axis_angle(axis, np.radians(cfg.calibration_error_deg)),
                                              cfg.calibration_error_m * terr / np.linalg.norm(terr))
+        # scene camera in the headset frame (x fwd, y left, z up): optical z along the pitched-down
+        # forward direction, image x to the right (-y), image y down
+        a = np.radians(cfg.scene_camera_pitch_deg)
+        zc = np.array([np.cos(a), 0.0, -np.sin(a)])
+        xc = np.array([0.0, -1.0, 0.0])
+        self.T_headset_scene = make_pose(np.stack([xc, np.cross(zc, xc), zc], 1), [0.0, 0.0, 0.0])
         self.index = -1
         self.messages: list[tuple[float, str, str]] = []     # (time, level, text) the robot told us
         self.progress: list[tuple[float, str, float]] = []
@@ -95,14 +105,25 @@ class SimPerson:
 
     def show_box(self, est, now: float):
         it = self.item
-        truth = self.world.object_aabb(it.object) if it else None
-        iou = aabb_iou(est.aabb_min, est.aabb_max, *truth) if truth is not None else 0.0
+        if getattr(est, "source", "cloud") == "proposals":
+            # a 2D proposal is judged as the person sees it drawn on the robot's camera image
+            iou = self._box2d_iou(it.object, est.box2d) if it else 0.0
+        else:
+            truth = self.world.object_aabb(it.object) if it else None
+            iou = aabb_iou(est.aabb_min, est.aabb_max, *truth) if truth is not None else 0.0
         ok = iou >= self.cfg.confirm_iou
         if ok and self._rejects_left > 0:
             self._rejects_left -= 1
             ok = False
-        self.shown.append({"t": now, "iou3d": iou, "answer": ok})
+        self.shown.append({"t": now, "iou2d" if getattr(est, "source", "cloud") == "proposals" else "iou3d": iou,
+                           "answer": ok})
         self._answer = None if (it is None or it.silent) else (now + self.cfg.reaction_s, ok)
+
+    def _box2d_iou(self, name: str, box) -> float:
+        from gazeteach.geometry import box_iou, mask_box
+        spec = self.world.cfg.body_camera
+        _, _, seg = self.world.render(self.world.T_base_body, spec)
+        return box_iou(tuple(box) if box is not None else None, mask_box(seg == self.world.objects[name].uid))
 
     def confirmation(self, now: float):
         if self._answer and now >= self._answer[0]:
@@ -193,6 +214,14 @@ class SimPerson:
         if n == 0:
             return GazeBatch.empty()
         return GazeBatch(np.array(ts), np.zeros((n, 3)), np.array(dirs), np.array(valid, bool))
+
+    def scene_view(self):
+        """The headset scene camera's image now: (rgb, depth, seg, intrinsics, T_headset_cam, T_base_cam).
+        Depth and seg are for benchmarks' ground truth only."""
+        spec = self.cfg.scene_camera
+        T = self.T_base_headset @ self.T_headset_scene
+        rgb, depth, seg = self.world.render(T, spec)
+        return rgb, depth, seg, spec.intrinsics, self.T_headset_scene.copy(), T
 
     def calibration(self, now: float):
         """(T_base_headset estimate, stamp) once the calibration is done, else None."""

@@ -136,7 +136,7 @@ def _parse_scenario(data, source: str) -> Scenario:
     _check_keys(data, {"name", "seed", "objects", "distractors", "teach", "person", "session", "heldout", "world",
                        "faults"}, source)
     world = _mapping(data.get("world"), f"{source}: world")
-    allowed_world = {"robot_urdf", "ee_link", "park_q", "renderer", "body_eye", "body_target"}
+    allowed_world = {"robot_urdf", "ee_link", "park_q", "renderer", "body_eye", "body_target", "markers"}
     if set(world) - allowed_world:
         raise ScenarioError(f"{source}: world: unknown setting(s) {sorted(set(world) - allowed_world)}; "
                             f"allowed: {sorted(allowed_world)}")

@@ -6,6 +6,7 @@ front of the robot (+x). Physics runs in DIRECT mode at ``physics_hz`` and is st
 """
 from __future__ import annotations
 
+import os
 import pkgutil
 from dataclasses import dataclass, field
 
@@ -57,6 +58,11 @@ class WorldConfig:
     ee_link: int = PANDA_EE_LINK                   # link the wrist camera is mounted on (Panda: panda_grasptarget)
     park_q: tuple = tuple(PANDA_PARK)
     renderer: str = "tiny"                         # "tiny" (CPU) or "egl" (Mesa/GPU through EGL)
+    # ArUco markers flat on the table (IROS'20 gaze mapping, gazeteach.localisation.markers): off by
+    # default; `teach --segment-method proposals` and `bench localisation` put them down.
+    markers: bool = False
+    marker_size_m: float = 0.1                     # printed side incl. the white quiet zone (our choice:
+                                                   # both cameras decode all 8 at 640x480 / 800x600, measured)
 
 
 @dataclass
@@ -100,6 +106,9 @@ class SimWorld:
         # axis, image "down" = hand +x (library-facts §3.2).
         self.T_ee_cam = make_pose(np.array([[0.0, 1.0, 0.0], [-1.0, 0.0, 0.0], [0.0, 0.0, 1.0]]), [0, 0, 0.01])
         self.T_base_body = look_at(self.cfg.body_eye, self.cfg.body_target)
+        self.markers: dict[int, np.ndarray] = {}
+        if self.cfg.markers:
+            self.add_markers()
 
     # ---------------------------------------------------------------- scene
     def _build_static(self):
@@ -121,6 +130,51 @@ class SimWorld:
     @property
     def table_top_z(self) -> float:
         return 0.0
+
+    def marker_layout(self):
+        """Where the markers lie: 8 along the table's rim, clear of the arm's base (id, x, y)."""
+        x0, x1 = self.cfg.table_x
+        y0, y1 = self.cfg.table_y
+        m = self.cfg.marker_size_m / 2 + 0.01
+        xs, ys = (x0 + 0.12, (x0 + x1) / 2, x1 - m), (y0 + m, y1 - m)
+        spots = [(xs[0], ys[0]), (xs[0], ys[1]), (xs[1], ys[0]), (xs[1], ys[1]), (xs[2], ys[0]), (xs[2], ys[1]),
+                 (xs[2], (y0 + y1) / 2 - 0.2), (xs[2], (y0 + y1) / 2 + 0.2)]
+        return [(i, x, y) for i, (x, y) in enumerate(spots)]
+
+    def add_markers(self):
+        """Textured quads (pybullet's renderers sample the texture by the OBJ's UVs) 0.5 mm above
+        the table; ``self.markers`` keeps each marker's 4 corners in base_link, in OpenCV's order."""
+        import cv2
+
+        from gazeteach.localisation.markers import marker_image
+        from .meshes import mesh_cache_dir
+        p, c = self.p, self.cid
+        s = self.cfg.marker_size_m
+        quad = os.path.join(mesh_cache_dir(), f"marker_quad_{s:.4f}.obj")
+        if not os.path.exists(quad):
+            h = s / 2
+            txt = (f"v {-h} {-h} 0\nv {h} {-h} 0\nv {h} {h} 0\nv {-h} {h} 0\n"
+                   "vt 0 0\nvt 1 0\nvt 1 1\nvt 0 1\nvn 0 0 1\nf 1/1/1 2/2/1 3/3/1\nf 1/1/1 3/3/1 4/4/1\n")
+            tmp = f"{quad}.{os.getpid()}.tmp"
+            with open(tmp, "w") as fh:
+                fh.write(txt)
+            os.replace(tmp, quad)
+        side, border = 120, 24                 # texture: 6 bits of 20 px + the quiet zone
+        inner = s * side / (side + 2 * border)
+        for mid, x, y in self.marker_layout():
+            png = os.path.join(mesh_cache_dir(), f"aruco4x4_{mid}.png")
+            if not os.path.exists(png):
+                tmp = f"{png}.{os.getpid()}.png"
+                cv2.imwrite(tmp, cv2.cvtColor(marker_image(mid, side, border), cv2.COLOR_GRAY2RGB))
+                os.replace(tmp, png)
+            vis = p.createVisualShape(p.GEOM_MESH, fileName=quad, physicsClientId=c)
+            uid = p.createMultiBody(0, -1, vis, [x, y, 0.0005], physicsClientId=c)
+            p.changeVisualShape(uid, -1, textureUniqueId=p.loadTexture(png, physicsClientId=c),
+                                rgbaColor=[1, 1, 1, 1], physicsClientId=c)
+            h = inner / 2
+            # the texture's top row lies at +y (v = 1): OpenCV's top-left corner is (-h, +h)
+            self.markers[mid] = np.array([[x - h, y + h, 0.0005], [x + h, y + h, 0.0005],
+                                          [x + h, y - h, 0.0005], [x - h, y - h, 0.0005]])
 
     def add_object(self, name: str, class_name: str, instance: int, xy, yaw: float = 0.0) -> SimObject:
         if name in self.objects:

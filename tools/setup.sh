@@ -37,6 +37,12 @@ stamp="$VENV/.gazeteach-installed"
 if [ ! -f "$stamp" ] || [ pyproject.toml -nt "$stamp" ]; then
   echo "[setup] installing gazeteach and its dependencies into $VENV (torch is large: a few minutes the first time)"
   "$VENV/bin/python" -m pip install -q --upgrade pip
+  # the contrib build of OpenCV replaces the plain one (both install the same cv2 package; an old
+  # venv may hold the plain one, which would shadow the contrib modules)
+  if "$VENV/bin/python" -m pip show -q opencv-python-headless >/dev/null 2>&1; then
+    "$VENV/bin/python" -m pip uninstall -y -q opencv-python-headless
+    "$VENV/bin/python" -m pip uninstall -y -q opencv-contrib-python-headless >/dev/null 2>&1 || true
+  fi
   "$VENV/bin/python" -m pip install -q -e '.[test]'
   touch "$stamp"
 fi

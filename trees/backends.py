@@ -16,19 +16,23 @@ def backend_from_blackboard(scenario=None, params: str | None = None):
     bb.register_key("/backend", access=py_trees.common.Access.WRITE)
     if not bb.exists("/config/backend"):
         raise BackendUnavailable("the blackboard has no /config/backend; set it to 'sim' or 'ros'")
-    backend = make_backend(bb.get("/config/backend"), scenario, params)
+    bb.register_key("/config/session", access=py_trees.common.Access.READ)
+    cfg = bb.get("/config/session") if bb.exists("/config/session") else None
+    markers = cfg is not None and cfg.segment.method == "proposals"
+    backend = make_backend(bb.get("/config/backend"), scenario, params, markers=markers)
     bb.set("/backend", backend)
     return backend
 
 
-def make_backend(flag: str, scenario=None, params: str | None = None):
+def make_backend(flag: str, scenario=None, params: str | None = None, markers: bool = False):
+    """``markers``: lay the IROS'20 ArUco markers on the sim table (--segment-method proposals)."""
     if flag == "sim":
         from sim.backend import SimBackend
         from sim.scenario import load_scenario
         sc = scenario if not isinstance(scenario, str) else load_scenario(scenario)
         if sc is None:
             sc = load_scenario("default")
-        return SimBackend(sc)
+        return SimBackend(sc, markers=markers)
     if flag == "loopback":      # the ROS backend's ports over the sim, in process, without rclpy
         from sim.ros_bridge import LoopbackBackend
         from sim.scenario import load_scenario

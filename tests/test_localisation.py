@@ -1,0 +1,241 @@
+"""The seed's earlier localisation systems (IROS'20 markers + proposals, IRC'22 gaze-only) and the
+tree's --segment-method proposals."""
+import numpy as np
+import pytest
+
+from gazeteach.config import SessionConfig
+from gazeteach.geometry import Intrinsics, box_iou, invert, look_at, project, transform_points
+from gazeteach.localisation import gazeonly
+from gazeteach.localisation.markers import (MappingError, detect_markers, fit_homography, gaze_pixels, map_points,
+                                            marker_image, plane_homography)
+from gazeteach.localisation.proposals import (distil, estimate_from_box, gaze_point, lift_box_to_table,
+                                              proposal_metrics, selective_search)
+
+from conftest import scenario_from
+
+
+def _board_image(ids, size=(480, 640)):
+    img = np.full(size, 255, np.uint8)
+    corners = {}
+    for k, i in enumerate(ids):
+        m = marker_image(i, 60, 10)
+        y, x = 40 + (k // 3) * 150, 40 + (k % 3) * 200
+        img[y:y + 80, x:x + 80] = m
+        corners[i] = np.array([[x + 10, y + 10], [x + 70, y + 10], [x + 70, y + 70], [x + 10, y + 70]], float)
+    return img, corners
+
+
+def test_homography_is_recovered_from_known_marker_corners():
+    import cv2
+    src, truth = _board_image([0, 1, 2, 3, 4, 5])
+    H_true = np.array([[0.9, 0.12, 25.0], [-0.05, 0.8, 40.0], [1e-4, 2e-4, 1.0]])
+    dst = cv2.warpPerspective(src, H_true, (640, 480), borderValue=255)
+    ds, dd = detect_markers(src), detect_markers(dst)
+    assert sorted(ds) == [0, 1, 2, 3, 4, 5] and len(dd) >= 4
+    for i, c in ds.items():                                   # the detector finds the printed corners
+        assert np.abs(c - truth[i]).max() < 1.5
+    h = fit_homography(ds, dd)
+    assert h.n_points == 4 * len(set(ds) & set(dd)) and h.rms_px < 1.0
+    probe = np.array([[100.0, 100.0], [320.0, 240.0], [500.0, 400.0]])
+    assert np.abs(map_points(h.H, probe) - map_points(H_true, probe)).max() < 1.5
+    # NaN gaze stays NaN instead of becoming a pixel
+    assert np.isnan(map_points(h.H, [[np.nan, 3.0]])).all()
+
+
+def test_too_few_shared_markers_is_a_clear_error():
+    src, _ = _board_image([0, 1])
+    dst, _ = _board_image([2, 3])
+    with pytest.raises(MappingError) as e:
+        fit_homography(detect_markers(src), detect_markers(dst))
+    assert e.value.reason == "too_few_markers" and "share 0 marker" in str(e.value)
+    with pytest.raises(MappingError):
+        fit_homography({}, {})
+
+
+def test_gaze_pixels_project_headset_directions():
+    K = Intrinsics.from_fov(800, 600, 55.0)
+    T = np.eye(4)
+    T[:3, :3] = np.array([[0.0, 0.0, 1.0], [-1.0, 0.0, 0.0], [0.0, -1.0, 0.0]])   # optical z = headset x
+    px = gaze_pixels(np.array([[1.0, 0.0, 0.0], [-1.0, 0.0, 0.0], [np.nan, 0, 0], [1.0, -0.1, 0.0]]), T, K)
+    assert np.allclose(px[0], [400.0, 300.0])
+    assert np.isnan(px[1]).all() and np.isnan(px[2]).all()        # behind the camera, invalid
+    assert px[3, 0] > 400.0                                          # to the right (-y) is image +x
+
+
+def test_distillation_keeps_order_and_only_boxes_holding_the_gaze():
+    boxes = np.array([[0, 0, 10, 10], [5, 5, 20, 20], [30, 30, 40, 40], [0, 0, 100, 100], [10, 10, 11, 11]], float)
+    kept = distil(boxes, (10, 10))
+    assert kept.tolist() == [0, 1, 3, 4]                 # bounds inclusive, original order
+    assert distil(boxes, (35, 35)).tolist() == [2, 3]
+    assert distil(boxes, (np.nan, 1)).tolist() == []
+    assert distil(boxes, (500, 500)).tolist() == []
+
+
+def test_proposal_metrics_are_the_seeds_definitions():
+    truth = (0.0, 0.0, 10.0, 10.0)
+    boxes = np.array([[50, 50, 60, 60], [0, 0, 10, 10], [0, 0, 9, 10], [0, 0, 40, 40], [60, 0, 70, 5]], float)
+    kept = distil(boxes, (5, 5))                          # -> 1, 2, 3
+    m = proposal_metrics(boxes, kept, truth, first_k=2)
+    assert m["proposals_before"] == 5 and m["proposals_after"] == 3
+    assert m["best_index_before"] == 2 and m["best_index_after"] == 1
+    assert m["best_of_k_iou"] == pytest.approx(1.0)
+    assert m["first_sufficient_after"] == 1
+    assert m["precision_before"] == pytest.approx(2 / 5) and m["precision_after"] == pytest.approx(2 / 3)
+    assert m["recall_after"] == pytest.approx(1.0)
+
+
+def test_gaze_point_is_a_weighted_median_and_ignores_a_stray_glance():
+    p = np.array([[10, 10], [12, 11], [11, 12], [300, 300], [np.nan, 1]])
+    assert np.allclose(gaze_point(p), [12, 12]) or np.allclose(gaze_point(p), [11, 11])
+    assert np.allclose(gaze_point(p, [5, 1, 1, 1, 1]), [10, 10])
+    assert np.isnan(gaze_point(np.full((2, 2), np.nan))).all()
+
+
+def test_a_box_on_the_table_is_lifted_back_to_its_place():
+    K = Intrinsics.from_fov(640, 480, 50.0)
+    T = look_at([-0.12, 0.0, 1.0], [0.62, 0.0, 0.0])
+    lo, hi = np.array([0.55, -0.04, 0.0]), np.array([0.63, 0.04, 0.08])
+    corners = np.array([[x, y, z] for x in (lo[0], hi[0]) for y in (lo[1], hi[1]) for z in (lo[2], hi[2])])
+    uv, _ = project(transform_points(invert(T), corners), K)
+    box = (uv[:, 0].min(), uv[:, 1].min(), uv[:, 0].max(), uv[:, 1].max())
+    got = lift_box_to_table(box, T, K)
+    assert got is not None
+    c_true, c_got = (lo + hi) / 2, (got[0] + got[1]) / 2
+    assert np.linalg.norm(c_true[:2] - c_got[:2]) < 0.03
+    assert abs((got[1] - got[0])[1] - 0.08) < 0.02 and 0.04 < got[1][2] < 0.14
+    est = estimate_from_box(box, T, K)
+    assert est.source == "proposals" and len(est.points) > 100
+    uv2, _ = project(transform_points(invert(T), est.points), K)
+    assert box_iou((uv2[:, 0].min(), uv2[:, 1].min(), uv2[:, 0].max(), uv2[:, 1].max()), box) > 0.6
+    # a box above the horizon cannot stand on the table
+    assert lift_box_to_table((300, 0, 340, 5), look_at([0, 0, 1.0], [2.0, 0, 1.2]), K) is None
+
+
+def test_selective_search_gives_ordered_boxes_and_rejects_bad_images():
+    from gazeteach.localisation.proposals import ProposalError
+    img = np.full((120, 160, 3), 200, np.uint8)
+    img[40:80, 50:100] = (200, 30, 30)
+    boxes = selective_search(img, "fast")
+    assert boxes.ndim == 2 and boxes.shape[1] == 4 and len(boxes) > 1
+    assert max(box_iou(tuple(b), (50, 40, 100, 80)) for b in boxes) > 0.9
+    with pytest.raises(ProposalError):
+        selective_search(np.zeros((10, 10), np.uint8))
+
+
+def test_heatmap_feature_is_a_distribution_over_the_grid():
+    f = gazeonly.heatmap_feature(np.array([[0, 0], [799, 599], [400, 300], [np.nan, 1]]), None, (800, 600), 10)
+    assert f.shape == (100,) and f.sum() == pytest.approx(1.0)
+    assert f[0] == pytest.approx(1 / 3) and f[99] == pytest.approx(1 / 3) and f[5 * 10 + 5] == pytest.approx(1 / 3)
+    f3 = gazeonly.heatmap_feature(np.array([[0, 0]]), np.array([10.0]), (800, 600), 4)
+    assert f3.shape == (64,) and f3[3] == 1.0                # deeper than R_z: the last depth cell
+    f3 = gazeonly.heatmap_feature(np.array([[0, 0]]), np.array([1.0]), (800, 600), 4, max_depth=2.0, grid_z=8)
+    assert f3.shape == (128,) and f3[4] == 1.0
+    assert not gazeonly.heatmap_feature(np.zeros((0, 2)), None, (800, 600), 5).any()   # empty window: zeros
+
+
+def _synthetic_recording(seed):
+    """A scene camera looking at a table (depth grows towards the top of the image) with 3 boxes
+    standing on it (nearer than the table behind them)."""
+    from sim import gaze_windows
+    rng = np.random.default_rng(seed)
+    H, W = 600, 800
+    rows = np.arange(H)[:, None] * np.ones((1, W))
+    depth = 1.6 - rows / H * 0.8
+    seg = np.zeros((H, W), int)
+    for k in range(3):
+        x, y = rng.integers(50, 650), rng.integers(150, 450)
+        w, h = rng.integers(60, 140), rng.integers(60, 140)
+        seg[y:y + h, x:x + w] = k + 1
+        depth[y:y + h, x:x + w] = depth[min(y + h, H - 1), x] - 0.12
+    K = Intrinsics.from_fov(W, H, 55.0)
+    return gaze_windows.record((seg, depth), K, rng, 30.0, object_ids=[1, 2, 3])
+
+
+def test_gaze_only_classifier_and_box_regressor_beat_chance_on_held_out_scenes():
+    recs = [_synthetic_recording(s) for s in range(6)]
+    ws = gazeonly.concat_windows([gazeonly.cut_windows(t, px, d, tg, bx, 0.25, (800, 600), g)
+                                  for g, (t, px, d, tg, bx) in enumerate(recs)])
+    assert 0.3 < ws.looked.mean() < 0.7 and len(ws.looked) > 500
+    r = gazeonly.cross_validate(ws, 5, True, clf="knn", reg="bagged_trees", folds=3)
+    majority = max(ws.looked.mean(), 1 - ws.looked.mean())
+    assert r["accuracy"] > max(0.7, majority + 0.1)          # scenes held out: the split is by scene
+    # the box from gaze alone: better than always answering the mean box
+    assert r["box_err_mean_pct"] < 10.0
+    with pytest.raises(ValueError):
+        gazeonly.classifier("magic")
+
+
+def test_sim_markers_are_seen_by_both_cameras_where_the_world_says(tmp_path):
+    from sim.person import PersonConfig, SimPerson
+    from sim.world import SimWorld, WorldConfig
+    w = SimWorld(WorldConfig(markers=True))
+    try:
+        person = SimPerson(w, PersonConfig(), [])
+        rgb, _, _ = w.render(w.T_base_body, w.cfg.body_camera)
+        body = detect_markers(rgb)
+        srgb, _, _, K, T_hc, T_bc = person.scene_view()
+        scene = detect_markers(srgb)
+        assert len(body) >= 6 and len(scene) >= 6
+        for i, c in body.items():
+            uv, _ = project(transform_points(invert(w.T_base_body), w.markers[i]), w.cfg.body_camera.intrinsics)
+            assert np.abs(uv - c).max() < 3.0
+        # the raised mapping plane maps a point 5 cm above the table better than the table's own homography
+        p = np.array([[0.6, 0.1, 0.05]])
+        s_uv, _ = project(transform_points(invert(T_bc), p), K)
+        b_uv, _ = project(transform_points(invert(w.T_base_body), p), w.cfg.body_camera.intrinsics)
+        flat = plane_homography(scene, body, w.markers, K, w.cfg.body_camera.intrinsics, 0.0).map(s_uv)
+        raised = plane_homography(scene, body, w.markers, K, w.cfg.body_camera.intrinsics, 0.05).map(s_uv)
+        assert np.linalg.norm(raised - b_uv) < 3.0 < np.linalg.norm(flat - b_uv)
+    finally:
+        w.close()
+
+
+def test_teaching_with_proposals_on_an_rgb_camera(tmp_path):
+    from trees.session import run_session
+    sc = scenario_from("quick", teach=[{"object": "mug", "name": "mug"}])
+    cfg = SessionConfig()
+    cfg.update({"segment": {"method": "proposals"}, "tree": {"train": False}})
+    rep = run_session("sim", sc, str(tmp_path / "s"), cfg, quiet=True)
+    assert rep["final_status"] == "SUCCESS", rep
+    o = rep["objects"][0]
+    assert o["outcome"] == "SUCCESS" and o["frames"] > 20 and o["label_iou_mean"] > 0.3
+    import json
+    meta = json.load(open(next((tmp_path / "s").rglob("object.json"))))
+    assert meta["source"] == "proposals"
+
+
+def test_proposals_without_a_headset_camera_say_so(tmp_path):
+    import py_trees
+    from py_trees.common import Access, Status
+
+    from behaviours.segment import Segment
+    from gazeteach.types import Fixation, RGBDFrame
+
+    class _T:
+        def tell(self, m, level="info"):
+            self.last = m
+
+    class _B:
+        teacher, clock = _T(), type("C", (), {"now": lambda self: 0.0})()
+
+    py_trees.blackboard.Blackboard.enable_activity_stream(0)
+    py_trees.blackboard.Blackboard.clear()
+    bb = py_trees.blackboard.Client(name="t")
+    for k in ("/backend", "/config/session", "/teach/gaze_frame", "/teach/fixations", "/teach/headset_view",
+              "/teach/calibration", "/session/results", "/session/index", "/session/store"):
+        bb.register_key(k, access=Access.WRITE)
+    cfg = SessionConfig()
+    cfg.update({"segment": {"method": "proposals"}})
+    K = Intrinsics.from_fov(64, 48, 50.0)
+    bb.set("/backend", _B())
+    bb.set("/config/session", cfg)
+    bb.set("/teach/gaze_frame", RGBDFrame(np.zeros((48, 64, 3), np.uint8), None, K, np.eye(4), 0.0, "body"))
+    bb.set("/teach/fixations", [Fixation(0, 0.3, np.zeros(3), np.array([1.0, 0, 0]), None, 15)])
+    bb.set("/teach/headset_view", None)
+    bb.set("/teach/calibration", None)
+    for k in ("/session/results", "/session/index", "/session/store"):
+        bb.set(k, None)
+    leaf = Segment("Segment")
+    leaf.tick_once()
+    assert leaf.status == Status.FAILURE
+    assert "headset" in leaf.feedback_message and "segment.method cloud" in leaf.feedback_message
