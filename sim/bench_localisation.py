@@ -113,7 +113,7 @@ def gaze_only_sweep(recordings: list, quick: bool, progress=print) -> list[dict]
     """The seed's configuration sweep (windows x grids x 2D/3D x models), cross-validated by scene."""
     res = (800, 600)
     rows = []
-    windows = (250, 500) if quick else gazeonly.WINDOWS_MS
+    windows = (250, 500, 1000) if quick else gazeonly.WINDOWS_MS
     models = ("knn", "svm") if quick else ("knn", "bagged_trees", "svm")
     for wms in windows:
         ws = gazeonly.concat_windows([gazeonly.cut_windows(t, px, d, tg, bx, wms / 1000.0, res, g)
@@ -123,6 +123,8 @@ def gaze_only_sweep(recordings: list, quick: bool, progress=print) -> list[dict]
                 for m in models:
                     if m == "bagged_trees" and (wms < 250 or grid > 15):
                         continue             # minutes per fold there, and never the best (measured)
+                    if m == "svm" and not quick and grid >= (15 if three_d else 30):
+                        continue             # minutes per fold on 60 scenes, never the best in --quick (measured)
                     t0 = time.perf_counter()
                     r = gazeonly.cross_validate(ws, grid, three_d, clf=m, reg=None)
                     r.update({"window_ms": wms, "grid": grid, "feature": "3D" if three_d else "2D", "model": m,

@@ -239,3 +239,47 @@ def test_proposals_without_a_headset_camera_say_so(tmp_path):
     leaf.tick_once()
     assert leaf.status == Status.FAILURE
     assert "headset" in leaf.feedback_message and "segment.method cloud" in leaf.feedback_message
+
+
+def test_a_rejected_proposal_is_followed_by_the_next_then_a_re_gaze():
+    import py_trees
+    from py_trees.common import Access, Status
+
+    from behaviours.confirm import AwaitConfirm
+
+    class _T:
+        def __init__(self):
+            self.answers, self.shown, self.told = [False, False, False], [], []
+
+        def confirmation(self):
+            return self.answers.pop(0) if self.answers else None
+
+        def show_box(self, est):
+            self.shown.append(est)
+
+        def tell(self, m, level="info"):
+            self.told.append(m)
+
+    class _B:
+        clock = type("C", (), {"now": lambda self: 0.0})()
+
+    b = _B()
+    b.teacher = _T()
+    py_trees.blackboard.Blackboard.clear()
+    bb = py_trees.blackboard.Client(name="t2")
+    for k in ("/backend", "/config/session", "/teach/candidates", "/teach/estimate", "/session/results",
+              "/session/index", "/session/store"):
+        bb.register_key(k, access=Access.WRITE)
+    bb.set("/backend", b)
+    bb.set("/config/session", SessionConfig())
+    bb.set("/teach/estimate", "first")
+    bb.set("/teach/candidates", ["second", "third"])
+    for k in ("/session/results", "/session/index", "/session/store"):
+        bb.set(k, None)
+    leaf = AwaitConfirm("Await Confirm")
+    leaf.tick_once()
+    assert leaf.status == Status.RUNNING and bb.get("/teach/estimate") == "second" and b.teacher.shown == ["second"]
+    leaf.tick_once()
+    assert leaf.status == Status.RUNNING and bb.get("/teach/estimate") == "third"
+    leaf.tick_once()                                  # the last one rejected too: back to gazing
+    assert leaf.status == Status.FAILURE and "rejected" in leaf.feedback_message

@@ -14,7 +14,7 @@ import numpy as np
 
 # The seed's values mentioned in the text: windows 100 and 250 ms, grids 15 and 30 (50 at most)
 # [L1560, L1584, L1628]; the sweep itself is in a figure the source lacks (§5.3).
-WINDOWS_MS = (100, 250, 500)
+WINDOWS_MS = (100, 250, 500, 1000)   # 1000 added: the seed found larger windows better for KNN and trees [L1523]
 GRIDS_2D = (5, 10, 15, 30)     # 5 added below the seed's values: scenes held out, coarse cells generalise (measured)
 GRIDS_3D = (5, 10, 15)
 DEPTH_CELLS = 2                # G_z = 2 G: the equation has its own G_z; depth needs finer cells than the image
