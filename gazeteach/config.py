@@ -94,6 +94,9 @@ class SegmentConfig:
                                            # marker plane; measured: bench localisation, homography_err_px@h)
     proposal_mode: str = "quality"         # selective search mode (the seed's [L2366]) | fast
     proposal_choices: int = 3              # boxes the person may pick from (IROS'20: 2nd or 3rd if better [L2266])
+    proposal_dedup_iou: float = 0.9        # drop a box this close to an earlier one (1 = keep all). Measured on 12 bench
+                                           # scenes: 2242 -> 812 boxes, 361 -> 51 holding the gaze, the best box's index
+                                           # there 61 -> 9, best of the first 3 unchanged (0.63); 0.8: best IoU 0.85 -> 0.79
     split_saddle_ratio: float = 0.75       # parts whose neck is wider than this x the smaller part's inscribed radius
                                            # are one object. Two tangent discs give ~0.55 on the 4 mm grid (the cusp
                                            # closes up), a ring or a bent bar ~0.9 (measured in tests/test_segmentation)

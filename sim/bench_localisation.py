@@ -24,7 +24,7 @@ from gazeteach.config import SessionConfig
 from gazeteach.geometry import box_iou, invert, mask_box, project, transform_points
 from gazeteach.localisation import gazeonly
 from gazeteach.localisation.markers import MappingError, detect_markers, gaze_pixels, plane_homography
-from gazeteach.localisation.proposals import distil, gaze_point, proposal_metrics, selective_search
+from gazeteach.localisation.proposals import dedup, distil, gaze_point, proposal_metrics, selective_search
 from gazeteach.segmentation import SegmentationError, segment_object
 from gazeteach.storage import atomic_write_json
 
@@ -94,9 +94,11 @@ def run_scene(index: int, seed: int, cfg: SessionConfig, mode: str = "quality") 
                                 and truth[1] <= g_marker[1] <= truth[3])
     # --- IROS'20 proposals, distilled by the marker-mapped gaze (and, for comparison, the depth-mapped gaze)
     t0 = time.perf_counter()
-    boxes = selective_search(frame.rgb, mode)
+    raw = selective_search(frame.rgb, mode)
+    boxes = dedup(raw, cfg.segment.proposal_dedup_iou)
     out["proposal_s"] = time.perf_counter() - t0
     out["proposals"] = proposal_metrics(boxes, distil(boxes, g_marker), truth, FIRST_K)
+    out["proposals_raw"] = proposal_metrics(raw, distil(raw, g_marker), truth, FIRST_K)   # without de-duplication
     out["proposals_depth_gaze"] = proposal_metrics(boxes, distil(boxes, g_depth), truth, FIRST_K)
     # --- HRI'22 3D segmentation on the same fixations
     try:
@@ -121,10 +123,8 @@ def gaze_only_sweep(recordings: list, quick: bool, progress=print) -> list[dict]
         for three_d in (False, True):
             for grid in (gazeonly.GRIDS_3D if three_d else gazeonly.GRIDS_2D):
                 for m in models:
-                    if m == "bagged_trees" and (wms < 250 or grid > 15):
+                    if m == "bagged_trees" and (wms < 250 or grid >= (15 if three_d else 30)):
                         continue             # minutes per fold there, and never the best (measured)
-                    if m == "svm" and not quick and grid >= (15 if three_d else 30):
-                        continue             # minutes per fold on 60 scenes, never the best in --quick (measured)
                     t0 = time.perf_counter()
                     r = gazeonly.cross_validate(ws, grid, three_d, clf=m, reg=None)
                     r.update({"window_ms": wms, "grid": grid, "feature": "3D" if three_d else "2D", "model": m,
@@ -183,6 +183,15 @@ def summarise(scenes: list[dict], clf_rows: list[dict], reg_rows: list[dict]) ->
         "best_iou_full_set": _mean([p["best_iou"] for p in P]),
         "first_sufficient_after": _mean([p["first_sufficient_after"] for p in P if p["first_sufficient_after"] > 0]),
         "no_sufficient_box_kept": int(sum(p["first_sufficient_after"] == 0 for p in P)),
+        # selective search's own list, without de-duplication (segment.proposal_dedup_iou = 1)
+        "proposals_before_raw": _mean([s["proposals_raw"]["proposals_before"] for s in scenes]),
+        "proposals_after_raw": _mean([s["proposals_raw"]["proposals_after"] for s in scenes]),
+        "best_index_before_raw": _mean([s["proposals_raw"]["best_index_before"] for s in scenes]),
+        "best_index_after_raw": _mean([s["proposals_raw"]["best_index_after"] for s in scenes
+                                       if s["proposals_raw"]["best_index_after"] > 0]),
+        "precision_gain_raw": (_mean([s["proposals_raw"]["precision_after"] for s in scenes])
+                               / max(_mean([s["proposals_raw"]["precision_before"] for s in scenes]), 1e-12)),
+        "best_of_3_iou_raw": _mean([s["proposals_raw"]["best_of_k_iou"] for s in scenes]),
         "best_of_3_iou_depth_gaze": _mean([s["proposals_depth_gaze"]["best_of_k_iou"] for s in scenes]),
         "homography_err_px": _mean([s["homography_err_px"] for s in scenes]),
         "mapping_failures": int(sum(s["mapping"] != "ok" for s in scenes)),

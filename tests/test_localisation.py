@@ -71,6 +71,13 @@ def test_distillation_keeps_order_and_only_boxes_holding_the_gaze():
     assert distil(boxes, (500, 500)).tolist() == []
 
 
+def test_near_duplicate_boxes_go_and_the_order_stays():
+    from gazeteach.localisation.proposals import dedup
+    b = np.array([[0, 0, 10, 10], [50, 50, 60, 60], [0, 0, 10, 10.2], [20, 20, 40, 40], [50, 50, 60.1, 60]], float)
+    assert dedup(b, 0.9).tolist() == [[0, 0, 10, 10], [50, 50, 60, 60], [20, 20, 40, 40]]
+    assert len(dedup(b, 1.0)) == 5
+
+
 def test_proposal_metrics_are_the_seeds_definitions():
     truth = (0.0, 0.0, 10.0, 10.0)
     boxes = np.array([[50, 50, 60, 60], [0, 0, 10, 10], [0, 0, 9, 10], [0, 0, 40, 40], [60, 0, 70, 5]], float)

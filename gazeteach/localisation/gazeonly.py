@@ -131,10 +131,13 @@ def regressor(name: str, seed: int = 0):
 
 
 def cross_validate(w: Windows, grid: int, three_d: bool, clf: str = "knn", reg: str | None = "gp",
-                   folds: int = 5, max_reg_train: int = 1500, seed: int = 0) -> dict:
+                   folds: int = 5, max_reg_train: int = 1500, max_clf_train: int = 4000, seed: int = 0) -> dict:
     """Accuracy of the classifier and mean absolute box error (% of the image size) of the
     regressor, k-fold split by scene (GroupKFold: a scene's windows are never on both sides; the
-    seed's split is not given, §6.17). The regressor trains on windows that look at an object."""
+    seed's split is not given, §6.17). The regressor trains on windows that look at an object.
+    A fold trains on at most ``max_clf_train`` / ``max_reg_train`` random windows (a kernel SVM is
+    quadratic and a GP cubic in them: 9 min for one SVM fold set on 14 400 windows, measured);
+    every test window is scored."""
     from sklearn.model_selection import GroupKFold
     X = features(w, grid, three_d)
     y = w.looked
@@ -147,6 +150,8 @@ def cross_validate(w: Windows, grid: int, three_d: bool, clf: str = "knn", reg: 
     scale = np.array([Rx, Ry, Rx, Ry], float)
     rng = np.random.default_rng(seed)
     for tr, te in GroupKFold(n_splits=k).split(X, y, w.group):
+        if len(tr) > max_clf_train:
+            tr = np.sort(rng.choice(tr, max_clf_train, replace=False))
         if len(np.unique(y[tr])) < 2:
             continue
         m = classifier(clf, seed).fit(X[tr], y[tr])

@@ -46,6 +46,21 @@ def selective_search(image_rgb: np.ndarray, mode: str = "quality", threads: int 
     return np.stack([r[:, 0], r[:, 1], r[:, 0] + r[:, 2], r[:, 1] + r[:, 3]], 1)
 
 
+def dedup(boxes: np.ndarray, iou: float) -> np.ndarray:
+    """Drop near-duplicates, keeping the earliest of each group: the order of what is kept is
+    unchanged. Selective search's quality mode merges regions under 8 strategies and colour
+    spaces, so one region comes back many times, a pixel apart (our choice; the seed says nothing
+    of duplicates, §1.4). ``torchvision.ops.nms`` with the earlier box scoring higher; ``iou``
+    >= 1 keeps everything."""
+    b = np.asarray(boxes, float).reshape(-1, 4)
+    if iou >= 1.0 or len(b) < 2:
+        return b
+    import torch
+    from torchvision.ops import nms
+    keep = nms(torch.as_tensor(b, dtype=torch.float64), -torch.arange(len(b), dtype=torch.float64), float(iou))
+    return b[np.sort(keep.numpy())]
+
+
 def distil(boxes: np.ndarray, gaze_xy) -> np.ndarray:
     """Indices (into ``boxes``, ascending: order preserved) of the boxes holding the gaze point,
     bounds inclusive (IROS'20 [L2229]). A non-finite gaze point keeps nothing."""
@@ -198,7 +213,7 @@ def gaze_proposals(frame, view, fixations, T_base_headset: np.ndarray, cfg, boar
     if not np.all(np.isfinite(g)) or not (0 <= g[0] <= K.width and 0 <= g[1] <= K.height):
         raise MappingError("gaze_outside_image", f"the mapped gaze point {np.round(g, 1).tolist()} is outside "
                            f"the robot camera's {K.width}x{K.height} image; look at an object the robot can see")
-    boxes = selective_search(frame.rgb, cfg.proposal_mode)
+    boxes = dedup(selective_search(frame.rgb, cfg.proposal_mode), cfg.proposal_dedup_iou)
     kept = distil(boxes, g)
     if not len(kept):
         raise ProposalError("no_proposals", f"none of the {len(boxes)} proposals holds the gaze point; look at "
