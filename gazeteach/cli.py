@@ -148,8 +148,8 @@ def _train(args) -> int:
 
 
 def _pretrain(args) -> int:
-    from sim.pretrain import pretrained_weights
-    path = pretrained_weights(args.model, args.image_size, args.scenes, args.epochs, log=print,
+    from sim.pretrain import EPOCHS, SCENES, pretrained_weights
+    path = pretrained_weights(args.model, args.image_size, args.scenes or SCENES, args.epochs or EPOCHS, log=print,
                               progress=_Bar(f"objectness {args.model}"))
     print(f"weights: {path}  (use: --set train.weights=pretrain, or --set train.weights={path})")
     return 0
@@ -300,8 +300,8 @@ def build_parser() -> argparse.ArgumentParser:
     pt = sub.add_parser("pretrain", help="objectness pretraining on sim distractor scenes (cached)")
     pt.add_argument("--model", default="tiny")
     pt.add_argument("--image-size", type=int, default=160)
-    pt.add_argument("--scenes", type=int, default=40)
-    pt.add_argument("--epochs", type=int, default=8)
+    pt.add_argument("--scenes", type=int, default=None, help="sim scenes of irrelevant objects (default: sim.pretrain.SCENES)")
+    pt.add_argument("--epochs", type=int, default=None, help="default: sim.pretrain.EPOCHS")
     pt.set_defaults(fn=_pretrain)
     de = sub.add_parser("detect", help="redetection: the person looks at an object, the robot names it")
     de.add_argument("--model", required=True, help="a trained detector (best.pt)")

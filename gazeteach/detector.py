@@ -396,8 +396,12 @@ def train_detector(train: DetectionSet, val: DetectionSet, categories: list[dict
     if init_from:
         warm_start(model, init_from)
         epochs = cfg.warm_epochs
+        if cfg.weights and cfg.freeze_features:   # the previous model's features came frozen from the weights: keep them
+            for n, p in model.named_parameters():
+                if _is_feature(n):
+                    p.requires_grad_(False)
     elif cfg.weights:
-        transfer = load_pretrained(model, resolve_weights(cfg), cfg.freeze_features)
+        transfer = load_pretrained(model, resolve_weights(cfg, job=job, log=log), cfg.freeze_features)
     model.to(device)
     params = [p for p in model.parameters() if p.requires_grad]
     opt = torch.optim.SGD(params, lr=cfg.lr, momentum=cfg.momentum, weight_decay=cfg.weight_decay)
@@ -425,8 +429,12 @@ def train_detector(train: DetectionSet, val: DetectionSet, categories: list[dict
     if job is not None:
         job.history = history             # read live (the dashboard's loss / AP curve)
     meta = {"model": cfg.model, "categories": categories, "image_size": cfg.image_size, "config": asdict(cfg)}
+    frozen_bn = [m for n, m in model.named_modules() if _is_feature(n + ".") and isinstance(m, torch.nn.BatchNorm2d)
+                 and not any(p.requires_grad for p in m.parameters())]
     for epoch in range(start, epochs):
         model.train()
+        for m in frozen_bn:          # frozen features keep their batch-norm statistics too (TL-F)
+            m.eval()
         order = rng.permutation(len(train))
         t0, losses = time.time(), []
         try:
@@ -481,12 +489,13 @@ def train_detector(train: DetectionSet, val: DetectionSet, categories: list[dict
     return result
 
 
-def resolve_weights(cfg: TrainConfig) -> str:
-    """train.weights: a file, or "pretrain" for the cached objectness pretraining of this model
-    (``gazeteach pretrain``; made now when missing)."""
+def resolve_weights(cfg: TrainConfig, job=None, log=lambda s: None) -> str:
+    """train.weights: a file, or "pretrain" for the cached pretraining of this model on sim scenes
+    of irrelevant objects (``gazeteach pretrain``; made now when missing, minutes, and halted with
+    the job)."""
     if cfg.weights == "pretrain":
         from sim.pretrain import pretrained_weights
-        return pretrained_weights(cfg.model, cfg.image_size)
+        return pretrained_weights(cfg.model, cfg.image_size, log=log, job=job)
     return cfg.weights
 
 

@@ -132,6 +132,13 @@ def run_bench(quick: bool = False, seed: int = 0, cfg: SessionConfig | None = No
         tc = cfg.train
         sets = training_sets(taught, cat_id, int(tc.image_size * 4 / 3), tc.val_fraction)
         test = test_set(classes, cat_id, 6 if quick else 12, seed)
+        t_pre, pre_cached = 0.0, None
+        if tc.weights == "pretrain":          # made once and cached (like the seed's COCO weights): timed apart from train_s
+            from sim.pretrain import pretrained_weights, weights_path
+            pre_cached = os.path.exists(weights_path(tc.model, tc.image_size))
+            t1 = time.perf_counter()
+            tc.weights = pretrained_weights(tc.model, tc.image_size, log=progress or (lambda s: None))
+            t_pre = time.perf_counter() - t1
         res, models = {}, {}
         for kind in ("auto", "gt"):
             t1 = time.perf_counter()
@@ -150,12 +157,14 @@ def run_bench(quick: bool = False, seed: int = 0, cfg: SessionConfig | None = No
                    "map50_gt": g["AP50"], "map_gt": g["AP"], "map75_gt": g["AP75"],
                    "ratio_map50": a["AP50"] / g["AP50"] if g["AP50"] > 0 else float("nan"),
                    "ratio_map": a["AP"] / g["AP"] if g["AP"] > 0 else float("nan"),
-                   "train_s": res["auto"]["train_s"], "train_s_gt": res["gt"]["train_s"], "teach_s": t_teach}
+                   "train_s": res["auto"]["train_s"], "train_s_gt": res["gt"]["train_s"], "teach_s": t_teach,
+                   "pretrain_s": t_pre, "pretrain_was_cached": pre_cached}
     finally:
         if keep is None:
             shutil.rmtree(root, ignore_errors=True)
     return {"bench": "learning", "metrics": metrics, "quick": quick, "seed": seed, "classes": classes,
             "label_method": cfg.label.method, "model": cfg.train.model, "weights": cfg.train.weights or None,
+            "hue_jitter": cfg.train.hue_jitter, "grayscale": cfg.train.grayscale,
             "auto": {k: v for k, v in res["auto"].items()}, "gt": {k: v for k, v in res["gt"].items()},
             "wall_s": time.perf_counter() - t0}
 

@@ -184,6 +184,28 @@ DISTRACTORS = {
 }
 
 
+def rock(seed: int) -> ObjectModel:
+    """An irregular pebble (the convex hull of random points in a random ellipsoid, 4-12 cm) of a
+    random colour: an "irrelevant object" for objectness pretraining that is none of the taught
+    families' shapes (no lathe profile, box, tube or torus)."""
+    from scipy.spatial import ConvexHull
+    rng = np.random.default_rng(zlib.crc32(f"rock:{seed}".encode()))
+    axes = rng.uniform(0.02, 0.06, 3)
+    pts = rng.normal(size=(int(rng.integers(10, 24)), 3))
+    pts = pts / np.linalg.norm(pts, axis=1, keepdims=True) * rng.uniform(0.6, 1.0, (len(pts), 1)) * axes
+    hull = ConvexHull(pts)
+    v = pts[hull.vertices]
+    remap = {int(o): k for k, o in enumerate(hull.vertices)}
+    f = np.array([[remap[int(i)] for i in tri] for tri in hull.simplices], int)
+    v = v - [0.0, 0.0, v[:, 2].min()]
+    c = v.mean(axis=0)
+    flip = np.einsum("ij,ij->i", np.cross(v[f[:, 1]] - v[f[:, 0]], v[f[:, 2]] - v[f[:, 0]]), v[f[:, 0]] - c) < 0
+    f[flip] = f[flip][:, ::-1]
+    m = Mesh(v, f)
+    col = tuple(float(x) for x in rng.uniform(0.05, 0.95, 3)) + (1.0,)
+    return ObjectModel("rock", seed, [m], [col], [m], mass=0.1, params={"axes": axes.tolist()})
+
+
 def make_object(class_name: str, instance: int) -> ObjectModel:
     if class_name not in FAMILIES:
         raise KeyError(f"unknown object class {class_name!r}; known classes: {', '.join(sorted(FAMILIES))}")

@@ -176,11 +176,12 @@ class SimWorld:
             self.markers[mid] = np.array([[x - h, y + h, 0.0005], [x + h, y + h, 0.0005],
                                           [x + h, y - h, 0.0005], [x - h, y - h, 0.0005]])
 
-    def add_object(self, name: str, class_name: str, instance: int, xy, yaw: float = 0.0) -> SimObject:
+    def add_object(self, name: str, class_name: str, instance: int, xy, yaw: float = 0.0, model=None) -> SimObject:
+        """A procedural object (``model``: an ObjectModel made elsewhere, e.g. objects.rock)."""
         if name in self.objects:
             raise ValueError(f"object name {name!r} is used twice in the scene")
         p, c = self.p, self.cid
-        model = make_object(class_name, instance)
+        model = model if model is not None else make_object(class_name, instance)
         files = [write_obj(m) for m in model.visual]
         vis = p.createVisualShapeArray(shapeTypes=[p.GEOM_MESH] * len(files), fileNames=files,
                                        rgbaColors=[list(col) for col in model.colors], physicsClientId=c)

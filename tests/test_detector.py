@@ -11,6 +11,8 @@ from gazeteach.detector import (DatasetError, DetectionSet, TrainingError, Weigh
                                 warm_start)
 
 CATS = [{"id": 1, "name": "red"}, {"id": 2, "name": "blue"}]
+# the synthetic classes differ by colour alone, and these tests train from scratch: no colour augmentation, no weights
+SCRATCH = {"weights": "", "hue_jitter": 0.0, "grayscale": 0.0}
 
 
 def _synthetic(n, seed):
@@ -39,7 +41,7 @@ def test_coco_evaluation_of_perfect_and_empty_predictions():
 
 def test_training_learns_and_checkpoints(tmp_path):
     torch.set_num_threads(2)
-    cfg = TrainConfig(epochs=6, image_size=96, batch_size=4, warmup_iters=10)
+    cfg = TrainConfig(epochs=6, image_size=96, batch_size=4, warmup_iters=10, **SCRATCH)
     res = train_detector(_synthetic(32, 1), _synthetic(8, 2), CATS, cfg, str(tmp_path), log=lambda s: None)
     h = res["history"]
     assert h[-1]["loss"] < h[0]["loss"]
@@ -53,7 +55,7 @@ def test_training_learns_and_checkpoints(tmp_path):
 def test_a_model_overfits_a_tiny_dataset_and_then_detects_it(tmp_path):
     torch.set_num_threads(2)
     tiny = _synthetic(8, 5)
-    cfg = TrainConfig(epochs=30, image_size=96, batch_size=4, warmup_iters=10, lr=0.02, lr_steps=(0.8, 0.95))
+    cfg = TrainConfig(epochs=30, image_size=96, batch_size=4, warmup_iters=10, lr=0.02, lr_steps=(0.8, 0.95), **SCRATCH)
     res = train_detector(tiny, tiny, CATS, cfg, str(tmp_path), log=lambda s: None)
     model, _ = load_model(res["model_path"])
     m = coco_evaluate(tiny, predict(model, tiny.images), CATS)
@@ -104,7 +106,7 @@ def test_curves_plot(tmp_path):
 
 def test_resume_continues_from_the_last_epoch(tmp_path):
     torch.set_num_threads(2)
-    cfg = TrainConfig(epochs=3, image_size=96, batch_size=4, warmup_iters=5)
+    cfg = TrainConfig(epochs=3, image_size=96, batch_size=4, warmup_iters=5, **SCRATCH)
     train, val = _synthetic(12, 1), _synthetic(4, 2)
 
     class StopAfter:                           # a halted Train leaf: cancels between steps
@@ -126,7 +128,7 @@ def test_resume_continues_from_the_last_epoch(tmp_path):
 
 
 def test_bad_training_input_is_refused_clearly(tmp_path, monkeypatch):
-    cfg = TrainConfig(epochs=2, image_size=96, batch_size=4, warmup_iters=5)
+    cfg = TrainConfig(epochs=2, image_size=96, batch_size=4, warmup_iters=5, **SCRATCH)
     with pytest.raises(DatasetError, match="no training images"):
         train_detector(DetectionSet([], [], []), DetectionSet([], [], []), CATS, cfg, str(tmp_path / "e"))
     # a one-class dataset with 3 frames trains
@@ -182,3 +184,38 @@ def test_transfer_learning_loads_features_and_refuses_the_wrong_architecture(tmp
     (tmp_path / "junk.pt").write_bytes(b"junk")
     with pytest.raises(WeightsError, match="cannot read"):
         load_pretrained(build_model("tiny", 3, 96), str(tmp_path / "junk.pt"))
+
+
+def test_frozen_features_keep_their_batch_norm_statistics(tmp_path):
+    torch.set_num_threads(2)
+    src = build_model("tiny", 2, 96)
+    with torch.no_grad():
+        src.backbone[0][1].running_mean.fill_(0.25)
+    torch.save({"state_dict": src.state_dict(), "meta": {}}, tmp_path / "objectness.pt")
+    cfg = TrainConfig(epochs=1, image_size=96, batch_size=4, warmup_iters=2, **(SCRATCH | {"weights": str(tmp_path / "objectness.pt")}))
+    res = train_detector(_synthetic(8, 1), DetectionSet([], [], []), CATS, cfg, str(tmp_path / "tl"), log=lambda s: None)
+    model, _ = load_model(res["model_path"])
+    assert torch.allclose(model.backbone[0][1].running_mean, torch.tensor(0.25))
+    assert torch.equal(model.backbone[0][0].weight, src.backbone[0][0].weight)              # frozen
+    assert not torch.equal(model.roi_heads.box_head.fc6.weight, src.roi_heads.box_head.fc6.weight)   # trained
+    cats3 = CATS + [{"id": 3, "name": "green"}]           # the next object warm-starts and keeps the features frozen
+    res2 = train_detector(_synthetic(8, 2), DetectionSet([], [], []), cats3, cfg, str(tmp_path / "tl2"),
+                          log=lambda s: None, init_from=res["model_path"])
+    model2, _ = load_model(res2["model_path"])
+    assert torch.equal(model2.backbone[0][0].weight, src.backbone[0][0].weight)
+    assert torch.allclose(model2.backbone[0][1].running_mean, torch.tensor(0.25))
+
+
+def test_pretraining_is_made_once_and_cached_by_its_settings(tmp_path, monkeypatch):
+    torch.set_num_threads(2)
+    import sim.pretrain as P
+    monkeypatch.setenv("GAZETEACH_CACHE", str(tmp_path))
+    path = P.pretrained_weights("tiny", 96, scenes=2, epochs=1)
+    _, meta = load_model(path)
+    assert meta["categories"] == [{"id": 1, "name": "object"}]
+
+    def no_render(*a, **k):
+        raise AssertionError("rendered again although cached")
+    monkeypatch.setattr(P, "render_pretrain_set", no_render)
+    assert P.pretrained_weights("tiny", 96, scenes=2, epochs=1) == path
+    assert P.weights_path("tiny", 96, scenes=3, epochs=1) != path                  # other settings, other file

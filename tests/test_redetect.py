@@ -41,7 +41,7 @@ def test_redetect_names_a_taught_object_in_the_sim(tmp_path):
                       [np.array([cid[n] for n in b if n in cid], np.int64) for b in boxes])
     cats = [{"id": 1, "name": "mug"}, {"id": 2, "name": "ball"}]
     res = train_detector(ds, DetectionSet(ds.images[:8], ds.boxes[:8], ds.labels[:8]), cats,
-                         TrainConfig(epochs=10, image_size=160), str(tmp_path / "m"), log=lambda s: None)
+                         TrainConfig(epochs=10, image_size=160, weights="", hue_jitter=0.0, grayscale=0.0), str(tmp_path / "m"), log=lambda s: None)
     cfg = SessionConfig()
     r = run_redetect("sim", sc, res["model_path"], cfg, index=0)
     assert r["final_status"] == "SUCCESS" and r["named"]["class"] == "mug" and r["correct"], r

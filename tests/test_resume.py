@@ -95,7 +95,7 @@ def test_kill_during_training_then_resume_continues_from_the_checkpoint(tmp_path
     with open(os.path.join(REPO, "sim", "scenarios", "quick.yaml")) as fh:
         data = yaml.safe_load(fh)
     data["teach"] = [{"object": "mug", "name": "mug"}]
-    data["session"]["train"] = {"epochs": 4, "image_size": 96}
+    data["session"]["train"] = {"epochs": 4, "image_size": 96, "weights": ""}
     sc.write_text(yaml.safe_dump(data))
     proc = subprocess.Popen([sys.executable, "-m", "gazeteach", "teach", "--scenario", str(sc), "--out", out, "--quiet"],
                             cwd=REPO, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)

@@ -1,4 +1,5 @@
-# Two objects, few frames, a short training: for tests and a first look (about a minute).
+# Two objects, few frames, a short training from scratch (no pretraining to wait for): for tests and
+# a first look (about a minute).
 name: quick
 seed: 3
 objects:
@@ -13,5 +14,5 @@ teach:
 session:
   record: {rate_hz: 2.0}
   arc: {waypoints: 18}
-  train: {epochs: 2, image_size: 160}
+  train: {epochs: 2, image_size: 160, weights: ""}
 heldout: {views_per_object: 4}
