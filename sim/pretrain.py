@@ -121,9 +121,27 @@ def pretrained_weights(model: str, image_size: int, scenes: int = SCENES, epochs
                       weights="")
     tmp = tempfile.mkdtemp(prefix="gazeteach-pretrain-")
     try:
-        res = train_detector(train, val, [{"id": 1, "name": "object"}], cfg, tmp, log=log, progress=progress, job=job)
+        res = train_detector(train, val, [{"id": 1, "name": "object"}], cfg, tmp, log=log, progress=progress,
+                             job=_PretrainJob(job) if job is not None else None)
         with open(res["model_path"], "rb") as fh:
             atomic_write_bytes(path, fh.read())
     finally:
         shutil.rmtree(tmp, ignore_errors=True)
     return path
+
+
+class _PretrainJob:
+    """What the Train leaf's job sees while the pretraining runs inside it: halting still works,
+    and the status says "pretraining" (progress and loss curve stay the Train phase's own)."""
+
+    def __init__(self, job):
+        self._job = job
+
+    def check(self):
+        self._job.check()
+
+    def __setattr__(self, name, value):
+        if name == "_job":
+            object.__setattr__(self, name, value)
+        elif name == "status":
+            self._job.status = f"pretraining (first use, cached afterwards): {value}"

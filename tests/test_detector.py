@@ -219,3 +219,21 @@ def test_pretraining_is_made_once_and_cached_by_its_settings(tmp_path, monkeypat
     monkeypatch.setattr(P, "render_pretrain_set", no_render)
     assert P.pretrained_weights("tiny", 96, scenes=2, epochs=1) == path
     assert P.weights_path("tiny", 96, scenes=3, epochs=1) != path                  # other settings, other file
+
+
+def test_halting_the_train_phase_stops_its_pretraining_and_caches_nothing(tmp_path, monkeypatch):
+    import sim.pretrain as P
+    from gazeteach.worker import Cancelled
+    monkeypatch.setenv("GAZETEACH_CACHE", str(tmp_path))
+
+    class Job:
+        calls, status = 0, ""
+
+        def check(self):
+            Job.calls += 1
+            if Job.calls > 2:
+                raise Cancelled()
+    job = Job()
+    with pytest.raises(Cancelled):
+        P.pretrained_weights("tiny", 96, scenes=2, epochs=2, job=job)
+    assert job.status.startswith("pretraining") and not os.path.exists(P.weights_path("tiny", 96, scenes=2, epochs=2))
