@@ -155,17 +155,30 @@ class DetectionSet:
 def _augment(hue: float = 0.0, grayscale: float = 0.0):
     """Photometric distortion, zoom-out, IoU crop, horizontal flip: the seed's augmentation
     (HRI'23 [seed L3366]; torchvision references' "ssd" policy), from torchvision.transforms.v2.
-    ``hue`` (0-0.5) and ``grayscale`` (probability) add colour changes beyond it (train.hue_jitter,
-    train.grayscale): instances of a class that differ in colour then look alike to the detector."""
+    ``grayscale`` (probability) and a hue shift (``hue``, 0-0.5 of the colour circle; done by
+    _hue_shift) add colour changes beyond it (train.hue_jitter, train.grayscale): instances of a
+    class that differ in colour then look alike to the detector."""
     from torchvision.transforms import v2 as T
-    extra = []
-    if hue > 0:
-        extra.append(T.ColorJitter(hue=min(0.5, hue)))
-    if grayscale > 0:
-        extra.append(T.RandomGrayscale(p=grayscale))
-    return T.Compose([T.RandomPhotometricDistort(p=0.5), *extra,
-                      T.RandomZoomOut(fill=(124, 116, 104), side_range=(1.0, 2.0), p=0.3),
-                      T.RandomIoUCrop(), T.RandomHorizontalFlip(0.5), T.SanitizeBoundingBoxes()])
+    extra = [T.RandomGrayscale(p=grayscale)] if grayscale > 0 else []
+    aug = T.Compose([T.RandomPhotometricDistort(p=0.5), *extra,
+                     T.RandomZoomOut(fill=(124, 116, 104), side_range=(1.0, 2.0), p=0.3),
+                     T.RandomIoUCrop(), T.RandomHorizontalFlip(0.5), T.SanitizeBoundingBoxes()])
+    aug.hue = min(0.5, hue)
+    return aug
+
+
+def _hue_shift(img: np.ndarray, hue: float) -> np.ndarray:
+    """The image's hue turned by a uniform random fraction of the colour circle in [-hue, hue]
+    (torch's RNG, so a seeded run repeats). OpenCV's HSV conversion: 5 ms less per 213x160 image
+    than torchvision's ColorJitter(hue) on this CPU (measured), a quarter of the augmentation."""
+    import cv2
+    torch, _ = _torch()
+    d = int(round((float(torch.rand(())) * 2 - 1) * hue * 180))     # OpenCV's 8-bit hue runs 0..179
+    if d == 0:
+        return img
+    hsv = cv2.cvtColor(img, cv2.COLOR_RGB2HSV)
+    hsv[..., 0] = ((hsv[..., 0].astype(np.int16) + d) % 180).astype(np.uint8)
+    return cv2.cvtColor(hsv, cv2.COLOR_HSV2RGB)
 
 
 def _to_targets(ds: DetectionSet, idx, aug):
@@ -173,7 +186,10 @@ def _to_targets(ds: DetectionSet, idx, aug):
     from torchvision import tv_tensors
     imgs, tgts = [], []
     for i in idx:
-        img = tv_tensors.Image(torch.from_numpy(ds.images[i]).permute(2, 0, 1))
+        im = ds.images[i]
+        if aug is not None and getattr(aug, "hue", 0) > 0:
+            im = _hue_shift(np.ascontiguousarray(im), aug.hue)
+        img = tv_tensors.Image(torch.from_numpy(im).permute(2, 0, 1))
         h, w = ds.images[i].shape[:2]
         boxes = tv_tensors.BoundingBoxes(torch.from_numpy(ds.boxes[i]), format="XYXY", canvas_size=(h, w))
         t = {"boxes": boxes, "labels": torch.from_numpy(ds.labels[i])}

@@ -237,3 +237,20 @@ def test_halting_the_train_phase_stops_its_pretraining_and_caches_nothing(tmp_pa
     with pytest.raises(Cancelled):
         P.pretrained_weights("tiny", 96, scenes=2, epochs=2, job=job)
     assert job.status.startswith("pretraining") and not os.path.exists(P.weights_path("tiny", 96, scenes=2, epochs=2))
+
+
+def test_hue_shift_turns_colours_like_torchvision_and_repeats_with_the_seed():
+    from torchvision.transforms.v2 import functional as F
+    from gazeteach.detector import _hue_shift
+    img = np.zeros((8, 8, 3), np.uint8)
+    img[:4] = (200, 40, 30)
+    img[4:] = (30, 90, 210)
+    torch.manual_seed(3)
+    a = _hue_shift(img, 0.5)
+    torch.manual_seed(3)
+    d = (float(torch.rand(())) * 2 - 1) * 0.5
+    b = F.adjust_hue(torch.from_numpy(img).permute(2, 0, 1), d).permute(1, 2, 0).numpy()
+    assert abs(d) > 0.05 and np.abs(a.astype(int) - b.astype(int)).max() <= 8     # 8-bit HSV rounding
+    torch.manual_seed(3)
+    assert np.array_equal(_hue_shift(img, 0.5), a)
+    assert np.array_equal(_hue_shift(img, 0.0), img)
