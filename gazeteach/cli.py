@@ -150,7 +150,7 @@ def _train(args) -> int:
 def _pretrain(args) -> int:
     from sim.pretrain import EPOCHS, SCENES, pretrained_weights
     path = pretrained_weights(args.model, args.image_size, args.scenes or SCENES, args.epochs or EPOCHS, log=print,
-                              progress=_Bar(f"objectness {args.model}"))
+                              progress=_Bar(f"pretraining {args.model}"))
     print(f"weights: {path}  (use: --set train.weights=pretrain, or --set train.weights={path})")
     return 0
 
@@ -297,7 +297,7 @@ def build_parser() -> argparse.ArgumentParser:
     tr.add_argument("--config")
     tr.add_argument("--set", action="append", default=[], metavar="SECTION.KEY=VALUE")
     tr.set_defaults(fn=_train)
-    pt = sub.add_parser("pretrain", help="objectness pretraining on sim distractor scenes (cached)")
+    pt = sub.add_parser("pretrain", help="detector pretraining on sim scenes of irrelevant objects (cached; Train's default start)")
     pt.add_argument("--model", default="tiny")
     pt.add_argument("--image-size", type=int, default=160)
     pt.add_argument("--scenes", type=int, default=None, help="sim scenes of irrelevant objects (default: sim.pretrain.SCENES)")
