@@ -97,6 +97,11 @@ class SegmentConfig:
     proposal_dedup_iou: float = 0.9        # drop a box this close to an earlier one (1 = keep all). Measured on 12 bench
                                            # scenes: 2242 -> 812 boxes, 361 -> 51 holding the gaze, the best box's index
                                            # there 61 -> 9, best of the first 3 unchanged (0.63); 0.8: best IoU 0.85 -> 0.79
+    proposal_max_object_m: float = 0.4     # m; a box holding the gaze whose lifted size (footprint width or height) is
+                                           # larger is dropped: it is not one object the arm can circle (a 0.2 m cube:
+                                           # 42-58 % of the ring reachable, 0.4 m: 0 %, measured with plan_arc at two
+                                           # table places; the sim's objects lift to <= 0.18 m). Our addition; 0 = the
+                                           # seed's rule alone. bench localisation reports both
     split_saddle_ratio: float = 0.75       # parts whose neck is wider than this x the smaller part's inscribed radius
                                            # are one object. Two tangent discs give ~0.55 on the 4 mm grid (the cusp
                                            # closes up), a ring or a bent bar ~0.9 (measured in tests/test_segmentation)

@@ -7,7 +7,9 @@ Per scene, with ArUco markers on the table's rim:
   point (weighted median). Its error is measured against where the fixation rays really hit the
   scene (the depth mesh), projected into the body camera.
 - **IROS'20 distillation**: selective search ("quality") on the body RGB image; boxes holding the
-  mapped gaze point, order kept; the seed's figures against the target's rendered box.
+  mapped gaze point, order kept; of those, the boxes that one table-top object can fill once lifted
+  onto the marker plane (``segment.proposal_max_object_m``, our addition), as Segment shows them;
+  the seed's figures against the target's rendered box, and (``*_seed_rule``) without that filter.
 - **HRI'22 3D segmentation** on the same fixations: its 2D box's IoU (``seg3d_iou2d``).
 - **IRC'22 gaze-only**: a 30 s recording of the person looking around the scene (objects and
   elsewhere) in the scene camera, cut into windows -> 2D/3D heatmaps -> classifier and box
@@ -24,7 +26,8 @@ from gazeteach.config import SessionConfig
 from gazeteach.geometry import box_iou, invert, mask_box, project, transform_points
 from gazeteach.localisation import gazeonly
 from gazeteach.localisation.markers import MappingError, detect_markers, gaze_pixels, plane_homography
-from gazeteach.localisation.proposals import dedup, distil, gaze_point, proposal_metrics, selective_search
+from gazeteach.localisation.proposals import (dedup, distil, gaze_point, plausible, proposal_metrics,
+                                              selective_search)
 from gazeteach.segmentation import SegmentationError, segment_object
 from gazeteach.storage import atomic_write_json
 
@@ -97,9 +100,15 @@ def run_scene(index: int, seed: int, cfg: SessionConfig, mode: str = "quality") 
     raw = selective_search(frame.rgb, mode)
     boxes = dedup(raw, cfg.segment.proposal_dedup_iou)
     out["proposal_s"] = time.perf_counter() - t0
-    out["proposals"] = proposal_metrics(boxes, distil(boxes, g_marker), truth, FIRST_K)
-    out["proposals_raw"] = proposal_metrics(raw, distil(raw, g_marker), truth, FIRST_K)   # without de-duplication
-    out["proposals_depth_gaze"] = proposal_metrics(boxes, distil(boxes, g_depth), truth, FIRST_K)
+    table_z = float(np.mean([c[:, 2].mean() for c in board.values()]))
+    max_m = cfg.segment.proposal_max_object_m
+
+    def shown(bx, g):      # what Segment offers the person: distilled, then only boxes one object can fill
+        return plausible(bx, distil(bx, g), frame.T_base_cam, frame.intrinsics, table_z, max_m)
+    out["proposals"] = proposal_metrics(boxes, shown(boxes, g_marker), truth, FIRST_K)
+    out["proposals_seed_rule"] = proposal_metrics(boxes, distil(boxes, g_marker), truth, FIRST_K)   # IROS'20 alone
+    out["proposals_raw"] = proposal_metrics(raw, distil(raw, g_marker), truth, FIRST_K)   # ... without de-duplication
+    out["proposals_depth_gaze"] = proposal_metrics(boxes, shown(boxes, g_depth), truth, FIRST_K)
     # --- HRI'22 3D segmentation on the same fixations
     try:
         pts, rgb = frame.colored_cloud(stride=cfg.segment.cloud_stride)
@@ -183,7 +192,16 @@ def summarise(scenes: list[dict], clf_rows: list[dict], reg_rows: list[dict]) ->
         "best_iou_full_set": _mean([p["best_iou"] for p in P]),
         "first_sufficient_after": _mean([p["first_sufficient_after"] for p in P if p["first_sufficient_after"] > 0]),
         "no_sufficient_box_kept": int(sum(p["first_sufficient_after"] == 0 for p in P)),
-        # selective search's own list, without de-duplication (segment.proposal_dedup_iou = 1)
+        # the seed's distillation alone (segment.proposal_max_object_m = 0: every box holding the gaze)
+        "proposals_after_seed_rule": _mean([s["proposals_seed_rule"]["proposals_after"] for s in scenes]),
+        "best_index_after_seed_rule": _mean([s["proposals_seed_rule"]["best_index_after"] for s in scenes
+                                             if s["proposals_seed_rule"]["best_index_after"] > 0]),
+        "precision_gain_seed_rule": (_mean([s["proposals_seed_rule"]["precision_after"] for s in scenes])
+                                     / max(pb, 1e-12)),
+        "best_of_3_iou_seed_rule": _mean([s["proposals_seed_rule"]["best_of_k_iou"] for s in scenes]),
+        "best_of_3_iou_ge_0_7_seed_rule": float(np.mean([s["proposals_seed_rule"]["best_of_k_iou"] >= 0.7
+                                                         for s in scenes])),
+        # selective search's own list, without de-duplication (segment.proposal_dedup_iou = 1), seed rule
         "proposals_before_raw": _mean([s["proposals_raw"]["proposals_before"] for s in scenes]),
         "proposals_after_raw": _mean([s["proposals_raw"]["proposals_after"] for s in scenes]),
         "best_index_before_raw": _mean([s["proposals_raw"]["best_index_before"] for s in scenes]),

@@ -9,7 +9,7 @@ from gazeteach.localisation import gazeonly
 from gazeteach.localisation.markers import (MappingError, detect_markers, fit_homography, gaze_pixels, map_points,
                                             marker_image, plane_homography)
 from gazeteach.localisation.proposals import (distil, estimate_from_box, gaze_point, lift_box_to_table,
-                                              proposal_metrics, selective_search)
+                                              lifted_size, plausible, proposal_metrics, selective_search)
 
 from conftest import scenario_from
 
@@ -116,6 +116,27 @@ def test_a_box_on_the_table_is_lifted_back_to_its_place():
     assert box_iou((uv2[:, 0].min(), uv2[:, 1].min(), uv2[:, 0].max(), uv2[:, 1].max()), box) > 0.6
     # a box above the horizon cannot stand on the table
     assert lift_box_to_table((300, 0, 340, 5), look_at([0, 0, 1.0], [2.0, 0, 1.2]), K) is None
+
+
+def test_boxes_no_object_can_fill_are_dropped_in_order():
+    K = Intrinsics.from_fov(640, 480, 50.0)
+    T = look_at([-0.12, 0.0, 1.0], [0.62, 0.0, 0.0])
+
+    def box_of(lo, hi):
+        c = np.array([[x, y, z] for x in (lo[0], hi[0]) for y in (lo[1], hi[1]) for z in (lo[2], hi[2])])
+        uv, _ = project(transform_points(invert(T), c), K)
+        return [uv[:, 0].min(), uv[:, 1].min(), uv[:, 0].max(), uv[:, 1].max()]
+    mug = box_of([0.58, -0.04, 0.0], [0.66, 0.04, 0.1])                 # 8 x 8 x 10 cm
+    row = box_of([0.5, -0.35, 0.0], [0.7, 0.35, 0.12])                  # 70 cm of table
+    small = box_of([0.60, -0.01, 0.0], [0.62, 0.01, 0.02])
+    sky = [300.0, 0.0, 340.0, 5.0]                                       # above the horizon: never on the table
+    boxes = np.array([row, mug, sky, small, row])
+    assert 0.07 < lifted_size(mug, T, K) < 0.16 and lifted_size(row, T, K) > 0.6
+    assert lifted_size(sky, look_at([0, 0, 1.0], [2.0, 0, 1.2]), K) == float("inf")
+    kept = plausible(boxes, np.array([0, 1, 3, 4]), T, K, 0.0, 0.4)
+    assert kept.tolist() == [1, 3]                                       # order kept, the 70 cm boxes gone
+    assert plausible(boxes, np.array([0, 1, 4]), T, K, 0.0, 0.0).tolist() == [0, 1, 4]   # 0: the seed's rule
+    assert plausible(boxes, np.zeros(0, int), T, K, 0.0, 0.4).tolist() == []
 
 
 def test_selective_search_gives_ordered_boxes_and_rejects_bad_images():

@@ -163,6 +163,30 @@ def lift_box_to_table(box2d, T_base_cam: np.ndarray, K, table_z: float = 0.0):
     return lo, hi
 
 
+def lifted_size(box2d, T_base_cam: np.ndarray, K, table_z: float = 0.0) -> float:
+    """The larger of the footprint width and the height (m) of a 2D box lifted onto the table
+    (``lift_box_to_table``); inf when it cannot be lifted (its bottom does not look down at the table)."""
+    lifted = lift_box_to_table(box2d, T_base_cam, K, table_z)
+    if lifted is None:
+        return float("inf")
+    e = lifted[1] - lifted[0]
+    return float(max(e[0], e[2]))
+
+
+def plausible(boxes: np.ndarray, kept: np.ndarray, T_base_cam: np.ndarray, K, table_z: float,
+              max_object_m: float) -> np.ndarray:
+    """Of the distilled indices ``kept``, those (order preserved) whose box, lifted onto the table,
+    is no larger than ``max_object_m``: a box holding the gaze that spans a table top, a row of
+    objects or the robot is not one object the arm can circle. Our addition to the seed's
+    distillation (IROS'20 kept every box holding the gaze); ``max_object_m`` <= 0 keeps them all
+    but those that cannot be lifted at all."""
+    b = np.asarray(boxes, float).reshape(-1, 4)
+    kept = np.asarray(kept, int)
+    limit = float(max_object_m) if max_object_m and max_object_m > 0 else float("inf")
+    ok = [i for i in kept if lifted_size(b[i], T_base_cam, K, table_z) <= limit]
+    return np.asarray(ok, int)
+
+
 def estimate_from_box(box2d, T_base_cam: np.ndarray, K, table_z: float = 0.0, samples: int = 8):
     """An ObjectEstimate for a 2D box on an RGB-only robot: the box lifted onto the table
     (``lift_box_to_table``); its ``points`` sample the lifted box's faces so the later phases
@@ -191,8 +215,8 @@ def estimate_from_box(box2d, T_base_cam: np.ndarray, K, table_z: float = 0.0, sa
 def gaze_proposals(frame, view, fixations, T_base_headset: np.ndarray, cfg, board: dict | None = None) -> dict:
     """IROS'20 end to end on one body-camera RGB image: the fixations' directions as the headset
     scene camera's pixels, mapped into the body image by the table markers, one gaze point,
-    selective search distilled by it, the first ``cfg.proposal_choices`` boxes lifted to
-    estimates. ``cfg``: SegmentConfig. Raises MappingError / ProposalError with a reason."""
+    selective search distilled by it, the boxes too large for one table-top object dropped
+    (``plausible``), the first ``cfg.proposal_choices`` lifted to estimates. ``cfg``: SegmentConfig. Raises MappingError / ProposalError with a reason."""
     from .markers import MappingError, detect_markers, gaze_pixels, plane_homography
     if not fixations:
         raise ProposalError("no_gaze_points", "there are no fixations to map; look at the object")
@@ -214,20 +238,17 @@ def gaze_proposals(frame, view, fixations, T_base_headset: np.ndarray, cfg, boar
         raise MappingError("gaze_outside_image", f"the mapped gaze point {np.round(g, 1).tolist()} is outside "
                            f"the robot camera's {K.width}x{K.height} image; look at an object the robot can see")
     boxes = dedup(selective_search(frame.rgb, cfg.proposal_mode), cfg.proposal_dedup_iou)
-    kept = distil(boxes, g)
-    if not len(kept):
+    distilled = distil(boxes, g)
+    if not len(distilled):
         raise ProposalError("no_proposals", f"none of the {len(boxes)} proposals holds the gaze point; look at "
                             "the object again")
     table_z = float(np.mean([c[:, 2].mean() for c in board.values()])) if board else 0.0
-    cands = []
-    for i in kept:
-        est = estimate_from_box(boxes[i], frame.T_base_cam, K, table_z)
-        if est is not None:
-            cands.append((int(i) + 1, est))
-        if len(cands) >= cfg.proposal_choices:
-            break
-    if not cands:
-        raise ProposalError("no_proposals", "no box holding the gaze stands on the table; look at the object again")
+    kept = plausible(boxes, distilled, frame.T_base_cam, K, table_z, cfg.proposal_max_object_m)
+    if not len(kept):
+        raise ProposalError("no_proposals", f"none of the {len(distilled)} boxes holding the gaze is an object on the "
+                            f"table under {cfg.proposal_max_object_m:g} m; look at the object again")
+    cands = [(int(i) + 1, estimate_from_box(boxes[i], frame.T_base_cam, K, table_z))
+             for i in kept[:cfg.proposal_choices]]
     return {"candidates": [e for _, e in cands], "indices": [i for i, _ in cands], "gaze_px": g.tolist(),
-            "proposals": int(len(boxes)), "distilled": int(len(kept)), "markers": h.marker_ids,
-            "homography_rms_px": h.rms_px}
+            "proposals": int(len(boxes)), "distilled": int(len(distilled)), "plausible": int(len(kept)),
+            "markers": h.marker_ids, "homography_rms_px": h.rms_px}
