@@ -251,8 +251,8 @@ def _footprint_parts(points: np.ndarray, cfg: SegmentConfig) -> np.ndarray:
     The footprint (points dropped onto the table, ``split_cell_m`` grid) gets its distance
     transform (OpenCV); its local maxima at least ``split_min_peak_m`` thick are object
     candidates. Two stay one object when the footprint still joins them where it is at least
-    ``split_saddle_ratio`` times the smaller one's inscribed radius thick, so a ring, a bent bar
-    or a mug with its handle is not cut up; cells then go to the nearest inscribed disc. Written
+    ``split_saddle_ratio`` times the smaller one's inscribed radius thick, or at most one cell
+    thinner than it, so a ring, a bent bar or a mug with its handle is not cut up; cells then go to the nearest inscribed disc. Written
     here because neither library merges basins by prominence (OpenCV's watershed floods by colour
     differences, scipy's watershed_ift floods the whole footprint from one marker on a smooth
     distance map, measured); the merge is a small union-find.
@@ -291,10 +291,13 @@ def _footprint_parts(points: np.ndarray, cfg: SegmentConfig) -> np.ndarray:
         return a
 
     # two peaks are one object when the footprint joins them above the neck level
-    # ratio * smaller radius ({dist >= level} connects them)
+    # ratio * smaller radius ({dist >= level} connects them), or when the neck is at most one grid
+    # cell thinner than the smaller part: on a thin bar (a banana seen from one side, ~3 cells of
+    # inscribed radius) one cell of quantisation is a ratio of 0.7 (measured), not a neck
     for i in range(m):
         for j in range(i + 1, m):
-            level = cfg.split_saddle_ratio * min(radius[i], radius[j])
+            r_min = min(radius[i], radius[j])
+            level = min(cfg.split_saddle_ratio * r_min, r_min - g)
             _, comp = cv2.connectedComponents((dist >= level).astype(np.uint8), connectivity=8)
             (ri, ci), (rj, cj) = np.round(centre[i]).astype(int), np.round(centre[j]).astype(int)
             if comp[ri, ci] == comp[rj, cj]:

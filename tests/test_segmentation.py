@@ -143,3 +143,23 @@ def test_a_ring_or_a_bar_is_not_cut_up():
     assert est.parts == 1 and est.extent[0] > 0.12 and est.extent[1] > 0.12
     est = segment_object(pts, _fix([0.45, -0.285, 0.03]), SegmentConfig())
     assert est.parts == 1 and est.extent[0] > 0.19
+
+
+
+def _bar_footprint(w_end: int, w_neck: int, cell: float) -> np.ndarray:
+    """Points, one per footprint cell, of a bar 40 cells long: w_end cells wide at both ends and
+    w_neck cells wide in its middle 12."""
+    pts = [[x * cell + cell / 2, (y - w / 2) * cell + cell / 2, 0.01]
+           for x in range(40) for w in [w_neck if 14 <= x < 26 else w_end] for y in range(w)]
+    return np.array(pts)
+
+
+def test_a_thin_bar_one_cell_narrower_in_the_middle_is_one_object():
+    """What one camera sees of a bent banana on its side: a bar 2.5-3 cm wide, one 5 mm cell
+    narrower in its middle. The ratio test alone (neck / part 0.67-0.71 < 0.75) cut it in two;
+    a neck two cells narrower than a 4 cm bar is still a neck."""
+    from gazeteach.segmentation import split_footprint
+    cfg = SegmentConfig()
+    for w_end, w_neck in ((6, 4), (5, 4), (6, 5)):
+        assert split_footprint(_bar_footprint(w_end, w_neck, cfg.split_cell_m), cfg).max() == 0
+    assert split_footprint(_bar_footprint(8, 4, cfg.split_cell_m), cfg).max() == 1
