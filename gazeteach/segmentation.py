@@ -252,8 +252,8 @@ def _footprint_parts(points: np.ndarray, cfg: SegmentConfig) -> np.ndarray:
     transform (OpenCV); its local maxima at least ``split_min_peak_m`` thick are object
     candidates. Two stay one object when the footprint still joins them where it is at least
     ``split_saddle_ratio`` times the smaller one's inscribed radius thick, or at most one cell
-    thinner than it, so a ring, a bent bar or a mug with its handle is not cut up; cells then go to the nearest inscribed disc. Written
-    here because neither library merges basins by prominence (OpenCV's watershed floods by colour
+    thinner than it, so a ring, a bent bar or a mug with its handle is not cut up; cells then go
+    to the nearest inscribed disc. Written here because neither library merges basins by prominence (OpenCV's watershed floods by colour
     differences, scipy's watershed_ift floods the whole footprint from one marker on a smooth
     distance map, measured); the merge is a small union-find.
     """

@@ -216,7 +216,8 @@ def gaze_proposals(frame, view, fixations, T_base_headset: np.ndarray, cfg, boar
     """IROS'20 end to end on one body-camera RGB image: the fixations' directions as the headset
     scene camera's pixels, mapped into the body image by the table markers, one gaze point,
     selective search distilled by it, the boxes too large for one table-top object dropped
-    (``plausible``), the first ``cfg.proposal_choices`` lifted to estimates. ``cfg``: SegmentConfig. Raises MappingError / ProposalError with a reason."""
+    (``plausible``), the first ``cfg.proposal_choices`` lifted to estimates. ``cfg``:
+    SegmentConfig. Raises MappingError / ProposalError with a reason."""
     from .markers import MappingError, detect_markers, gaze_pixels, plane_homography
     if not fixations:
         raise ProposalError("no_gaze_points", "there are no fixations to map; look at the object")
@@ -245,8 +246,9 @@ def gaze_proposals(frame, view, fixations, T_base_headset: np.ndarray, cfg, boar
     table_z = float(np.mean([c[:, 2].mean() for c in board.values()])) if board else 0.0
     kept = plausible(boxes, distilled, frame.T_base_cam, K, table_z, cfg.proposal_max_object_m)
     if not len(kept):
-        raise ProposalError("no_proposals", f"none of the {len(distilled)} boxes holding the gaze is an object on the "
-                            f"table under {cfg.proposal_max_object_m:g} m; look at the object again")
+        size = f" under {cfg.proposal_max_object_m:g} m" if cfg.proposal_max_object_m > 0 else ""
+        raise ProposalError("no_proposals", f"none of the {len(distilled)} boxes holding the gaze is an object standing "
+                            f"on the table{size}; look at the object again")
     cands = [(int(i) + 1, estimate_from_box(boxes[i], frame.T_base_cam, K, table_z))
              for i in kept[:cfg.proposal_choices]]
     return {"candidates": [e for _, e in cands], "indices": [i for i, _ in cands], "gaze_px": g.tolist(),
