@@ -97,6 +97,13 @@ class SegmentConfig:
     proposal_dedup_iou: float = 0.9        # drop a box this close to an earlier one (1 = keep all). Measured on 12 bench
                                            # scenes: 2242 -> 812 boxes, 361 -> 51 holding the gaze, the best box's index
                                            # there 61 -> 9, best of the first 3 unchanged (0.63); 0.8: best IoU 0.85 -> 0.79
+    proposal_gaze_top_m: float = 0.2       # m; distil by the stretch of the gaze ray from the table up to this height
+                                           # (a box holding any point of it is kept), not by its one point on the
+                                           # mapping plane: the gaze on a tall object's top maps behind it. 0.2 m, the
+                                           # tallest object the arm can circle (the cube table below: 0.3 m, 28 %).
+                                           # Our addition; 0 = the seed's one point. 120 bench scenes, best of 3 IoU
+                                           # (seed 0 / seed 1): point .760/.598, 0.1 m .845/.794, 0.2 m .810/.772,
+                                           # 0.3 m .807/.749; bench localisation reports the point rule beside it
     proposal_max_object_m: float = 0.4     # m; a box holding the gaze whose lifted size (footprint width or height) is
                                            # larger is dropped: it is not one object the arm can circle (a 0.2 m cube:
                                            # 42-58 % of the ring reachable, 0.4 m: 0 %, measured with plan_arc at two

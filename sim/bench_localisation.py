@@ -25,8 +25,9 @@ import numpy as np
 from gazeteach.config import SessionConfig
 from gazeteach.geometry import box_iou, invert, mask_box, project, transform_points
 from gazeteach.localisation import gazeonly
-from gazeteach.localisation.markers import MappingError, detect_markers, gaze_pixels, plane_homography
-from gazeteach.localisation.proposals import (dedup, distil, gaze_point, plausible, proposal_metrics,
+from gazeteach.localisation.markers import (MappingError, detect_markers, gaze_pixels, gaze_ray_segment,
+                                            plane_homography)
+from gazeteach.localisation.proposals import (dedup, distil, distil_segment, gaze_point, plausible, proposal_metrics,
                                               selective_search)
 from gazeteach.segmentation import SegmentationError, segment_object
 from gazeteach.storage import atomic_write_json
@@ -93,6 +94,15 @@ def run_scene(index: int, seed: int, cfg: SessionConfig, mode: str = "quality") 
     out["homography_err_px"] = out[f"homography_err_px@{cfg.segment.proposal_map_height_m:g}"]
     g_marker = gaze_point(bpx, w)
     g_depth = gaze_point(ref, w)
+    # the stretch of the gaze ray over the table (segment.proposal_gaze_top_m; 0 = the one point g_marker)
+    seg = np.stack([g_marker, g_marker])
+    if cfg.segment.proposal_gaze_top_m > 0:
+        try:
+            seg = gaze_ray_segment(ds, db, board, sK, frame.intrinsics, gaze_point(spx, w),
+                                   cfg.segment.proposal_gaze_top_m)
+        except MappingError as e:
+            seg = np.full((2, 2), np.nan)
+            out["mapping"] = e.reason
     out["gaze_in_truth"] = bool(np.isfinite(g_marker).all() and truth[0] <= g_marker[0] <= truth[2]
                                 and truth[1] <= g_marker[1] <= truth[3])
     # --- IROS'20 proposals, distilled by the marker-mapped gaze (and, for comparison, the depth-mapped gaze)
@@ -103,12 +113,13 @@ def run_scene(index: int, seed: int, cfg: SessionConfig, mode: str = "quality") 
     table_z = float(np.mean([c[:, 2].mean() for c in board.values()]))
     max_m = cfg.segment.proposal_max_object_m
 
-    def shown(bx, g):      # what Segment offers the person: distilled, then only boxes one object can fill
-        return plausible(bx, distil(bx, g), frame.T_base_cam, frame.intrinsics, table_z, max_m)
-    out["proposals"] = proposal_metrics(boxes, shown(boxes, g_marker), truth, FIRST_K)
+    def shown(bx, kept):   # what Segment offers the person: distilled, then only boxes one object can fill
+        return plausible(bx, kept, frame.T_base_cam, frame.intrinsics, table_z, max_m)
+    out["proposals"] = proposal_metrics(boxes, shown(boxes, distil_segment(boxes, seg[0], seg[1])), truth, FIRST_K)
+    out["proposals_point_rule"] = proposal_metrics(boxes, shown(boxes, distil(boxes, g_marker)), truth, FIRST_K)
     out["proposals_seed_rule"] = proposal_metrics(boxes, distil(boxes, g_marker), truth, FIRST_K)   # IROS'20 alone
     out["proposals_raw"] = proposal_metrics(raw, distil(raw, g_marker), truth, FIRST_K)   # ... without de-duplication
-    out["proposals_depth_gaze"] = proposal_metrics(boxes, shown(boxes, g_depth), truth, FIRST_K)
+    out["proposals_depth_gaze"] = proposal_metrics(boxes, shown(boxes, distil(boxes, g_depth)), truth, FIRST_K)
     # --- HRI'22 3D segmentation on the same fixations
     try:
         pts, rgb = frame.colored_cloud(stride=cfg.segment.cloud_stride)
@@ -192,7 +203,14 @@ def summarise(scenes: list[dict], clf_rows: list[dict], reg_rows: list[dict]) ->
         "best_iou_full_set": _mean([p["best_iou"] for p in P]),
         "first_sufficient_after": _mean([p["first_sufficient_after"] for p in P if p["first_sufficient_after"] > 0]),
         "no_sufficient_box_kept": int(sum(p["first_sufficient_after"] == 0 for p in P)),
-        # the seed's distillation alone (segment.proposal_max_object_m = 0: every box holding the gaze)
+        # distilled by the one mapped gaze point (segment.proposal_gaze_top_m = 0), then the size check
+        "proposals_after_point_rule": _mean([s["proposals_point_rule"]["proposals_after"] for s in scenes]),
+        "precision_gain_point_rule": (_mean([s["proposals_point_rule"]["precision_after"] for s in scenes])
+                                      / max(pb, 1e-12)),
+        "best_of_3_iou_point_rule": _mean([s["proposals_point_rule"]["best_of_k_iou"] for s in scenes]),
+        "no_sufficient_box_kept_point_rule": int(sum(s["proposals_point_rule"]["first_sufficient_after"] == 0
+                                                     for s in scenes)),
+        # the seed's distillation alone (one gaze point, proposal_max_object_m = 0: every box holding it)
         "proposals_after_seed_rule": _mean([s["proposals_seed_rule"]["proposals_after"] for s in scenes]),
         "best_index_after_seed_rule": _mean([s["proposals_seed_rule"]["best_index_after"] for s in scenes
                                              if s["proposals_seed_rule"]["best_index_after"] > 0]),

@@ -6,9 +6,9 @@ import pytest
 from gazeteach.config import SessionConfig
 from gazeteach.geometry import Intrinsics, box_iou, invert, look_at, project, transform_points
 from gazeteach.localisation import gazeonly
-from gazeteach.localisation.markers import (MappingError, detect_markers, fit_homography, gaze_pixels, map_points,
-                                            marker_image, plane_homography)
-from gazeteach.localisation.proposals import (distil, estimate_from_box, gaze_point, lift_box_to_table,
+from gazeteach.localisation.markers import (MappingError, detect_markers, fit_homography, gaze_pixels,
+                                            gaze_ray_segment, map_points, marker_image, plane_homography)
+from gazeteach.localisation.proposals import (distil, distil_segment, estimate_from_box, gaze_point, lift_box_to_table,
                                               lifted_size, plausible, proposal_metrics, selective_search)
 
 from conftest import scenario_from
@@ -69,6 +69,61 @@ def test_distillation_keeps_order_and_only_boxes_holding_the_gaze():
     assert distil(boxes, (35, 35)).tolist() == [2, 3]
     assert distil(boxes, (np.nan, 1)).tolist() == []
     assert distil(boxes, (500, 500)).tolist() == []
+
+
+def test_distillation_by_a_gaze_segment_keeps_order_and_the_boxes_it_crosses():
+    boxes = np.array([[40, 40, 60, 60], [40, 0, 60, 10], [0, 45, 5, 55], [90, 0, 99, 100], [120, 40, 130, 60],
+                      [10, 10, 20, 20]], float)
+    # neither end lies in box 0 or box 3, the segment crosses both; box 1 is above it, box 4 beyond its end
+    assert distil_segment(boxes, (0, 50), (100, 50)).tolist() == [0, 2, 3]
+    assert distil_segment(boxes, (100, 50), (0, 50)).tolist() == [0, 2, 3]          # direction does not matter
+    assert distil_segment(boxes, (50, 0), (50, 100)).tolist() == [0, 1]            # vertical
+    assert distil_segment(boxes, (0, 0), (30, 30)).tolist() == [5]                 # diagonal through a corner box
+    for p in [(50, 50), (15, 15), (200, 200)]:                                     # a point: the seed's rule
+        assert distil_segment(boxes, p, p).tolist() == distil(boxes, p).tolist()
+    assert distil_segment(boxes, (np.nan, 0), (1, 1)).tolist() == []
+
+
+def _two_cameras_over_a_board():
+    K = Intrinsics.from_fov(640, 480, 50.0)
+    T_robot = look_at([-0.1, 0.0, 0.9], [0.6, 0.0, 0.0])
+    T_head = look_at([1.3, 0.4, 0.6], [0.6, 0.0, 0.05])
+    board = {}
+    for i, (x, y) in enumerate([(0.4, -0.3), (0.4, 0.3), (0.8, -0.3), (0.8, 0.3)]):
+        board[i] = np.array([[x, y, 0.0], [x + 0.05, y, 0.0], [x + 0.05, y + 0.05, 0.0], [x, y + 0.05, 0.0]])
+
+    def seen(T):
+        return {i: project(transform_points(invert(T), c), K)[0] for i, c in board.items()}
+    return K, T_robot, T_head, board, seen(T_head), seen(T_robot)
+
+
+def test_the_gaze_segment_runs_from_the_table_to_the_top_plane_through_the_looked_at_point():
+    K, T_robot, T_head, board, s_seen, r_seen = _two_cameras_over_a_board()
+    p = np.array([0.6, 0.05, 0.1])                                 # the top of a 10 cm object
+    gaze = project(transform_points(invert(T_head), p[None]), K)[0][0]
+    seg = gaze_ray_segment(s_seen, r_seen, board, K, K, gaze, 0.2)
+    d = p - T_head[:3, 3]
+    want = [T_head[:3, 3] + d * (T_head[2, 3] - z) / (T_head[2, 3] - p[2]) for z in (0.0, 0.2)]
+    uv_want = project(transform_points(invert(T_robot), np.array(want)), K)[0]
+    assert np.abs(seg - uv_want).max() < 1.0                      # the ray's points at 0 and 0.2 m, as seen
+    uv_p = project(transform_points(invert(T_robot), p[None]), K)[0][0]
+    a, b = seg
+    off = abs((b - a)[0] * (uv_p - a)[1] - (b - a)[1] * (uv_p - a)[0]) / np.linalg.norm(b - a)
+    assert off < 1.0 and np.linalg.norm(uv_p - a) > 10.0           # it passes through the object's top ...
+    flat = plane_homography(s_seen, r_seen, board, K, K, 0.0).map(gaze[None])[0]
+    assert np.linalg.norm(flat - a) < 1.0                          # ... and starts at the seed's marker-plane point
+    box = [uv_p[0] - 5, uv_p[1] - 5, uv_p[0] + 5, uv_p[1] + 5]
+    assert distil_segment(np.array([box]), a, b).tolist() == [0] and distil(np.array([box]), flat).tolist() == []
+    T_level = look_at([1.3, 0.4, 0.6], [0.0, 0.0, 0.65])             # a head looking a little up
+    level_seen = {i: project(transform_points(invert(T_level), c), K)[0] for i, c in board.items()}
+    with pytest.raises(MappingError) as e:                         # a gaze above the horizon never meets the table
+        gaze_ray_segment(level_seen, r_seen, board, K, K, (320.0, 240.0), 0.2)
+    assert e.value.reason == "gaze_not_on_table" and "look at an object on the table" in str(e.value)
+    with pytest.raises(MappingError):
+        gaze_ray_segment(s_seen, r_seen, board, K, K, (np.nan, 1.0), 0.2)
+    with pytest.raises(MappingError) as e:
+        gaze_ray_segment({7: s_seen[0]}, r_seen, board, K, K, gaze, 0.2)
+    assert e.value.reason == "markers_unknown"
 
 
 def test_near_duplicate_boxes_go_and_the_order_stays():

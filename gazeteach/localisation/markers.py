@@ -155,6 +155,36 @@ def plane_homography(src: dict, dst: dict, board: dict, K_src, K_dst, height: fl
     return Homography(H, base.marker_ids, base.n_points, base.n_inliers, base.rms_px)
 
 
+def gaze_ray_segment(src: dict, dst: dict, board: dict, K_src, K_dst, scene_px, top_m: float) -> np.ndarray:
+    """(2, 2) robot-image pixels of the gaze ray's stretch between the marker plane and the plane
+    ``top_m`` above it: where the gaze, looking down, could have met an object standing on the
+    table. Each camera's pose comes from the markers it sees (``camera_pose_from_markers``), as for
+    ``plane_homography``; a perspective camera sees a 3D segment as a 2D segment, so the two
+    end points say it all. The seed's one mapped point [SYN L906-L907] is the point of this
+    stretch at the mapping plane's height; the stretch is our addition for the parallax the seed
+    does not discuss (the gaze on an object's top maps behind it). Raises MappingError."""
+    px = np.asarray(scene_px, float).reshape(2)
+    if not np.all(np.isfinite(px)):
+        raise MappingError("no_gaze_points", "the gaze pixel is not finite; look at the object again")
+    T_s, T_d = camera_pose_from_markers(src, board, K_src), camera_pose_from_markers(dst, board, K_dst)
+    if T_s is None or T_d is None:
+        raise MappingError("markers_unknown", "the camera poses cannot be found from the markers seen (none of "
+                           "them is on the known board)")
+    z0 = float(np.mean([np.asarray(c, float)[:, 2].mean() for c in board.values()]))
+    o = T_s[:3, 3]
+    d = T_s[:3, :3] @ np.array([(px[0] - K_src.cx) / K_src.fx, (px[1] - K_src.cy) / K_src.fy, 1.0])
+    if d[2] >= -1e-9 or o[2] <= z0:
+        raise MappingError("gaze_not_on_table", "the gaze does not look down at the table the markers lie on; "
+                           "look at an object on the table")
+    # the ray's parameter at the marker plane and at top_m above it (the near end clipped to the eye)
+    t = np.array([(z0 - o[2]) / d[2], max((z0 + max(float(top_m), 0.0) - o[2]) / d[2], 0.0)])
+    c = transform_points(invert(T_d), o + t[:, None] * d)
+    if np.any(c[:, 2] <= 1e-6):
+        raise MappingError("gaze_behind_robot_camera", "the gaze ray passes behind the robot camera; look at an "
+                           "object the robot can see")
+    return np.stack([K_dst.fx * c[:, 0] / c[:, 2] + K_dst.cx, K_dst.fy * c[:, 1] / c[:, 2] + K_dst.cy], 1)
+
+
 def map_points(H: np.ndarray, points) -> np.ndarray:
     """Pixels (N, 2) through the homography (``cv2.perspectiveTransform``); NaN stays NaN."""
     import cv2

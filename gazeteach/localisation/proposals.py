@@ -73,6 +73,28 @@ def distil(boxes: np.ndarray, gaze_xy) -> np.ndarray:
     return np.flatnonzero(keep)
 
 
+def distil_segment(boxes: np.ndarray, p0, p1) -> np.ndarray:
+    """Indices (ascending: order preserved) of the boxes the segment ``p0``-``p1`` (pixels) passes
+    through, bounds inclusive: ``distil`` for a gaze known only up to a stretch of its ray
+    (``markers.gaze_ray_segment``). With ``p0 == p1`` it is ``distil``. Liang-Barsky clipping,
+    by hand: a dozen lines of numpy over every box at once (no library we use clips a segment
+    against many boxes)."""
+    b = np.asarray(boxes, float).reshape(-1, 4)
+    a, e = np.asarray(p0, float).reshape(2), np.asarray(p1, float).reshape(2)
+    if not (np.all(np.isfinite(a)) and np.all(np.isfinite(e))):
+        return np.zeros(0, int)
+    lo, hi = np.zeros(len(b)), np.ones(len(b))
+    ok = np.ones(len(b), bool)
+    for k in range(2):
+        d = e[k] - a[k]
+        if abs(d) < 1e-12:
+            ok &= (b[:, k] <= a[k]) & (a[k] <= b[:, k + 2])
+            continue
+        t0, t1 = (b[:, k] - a[k]) / d, (b[:, k + 2] - a[k]) / d
+        lo, hi = np.maximum(lo, np.minimum(t0, t1)), np.minimum(hi, np.maximum(t0, t1))
+    return np.flatnonzero(ok & (lo <= hi))
+
+
 def gaze_point(pixels, weights=None) -> np.ndarray:
     """One gaze point from the mapped fixation pixels: their (weighted) coordinate-wise median.
     The seed distils with one gaze point and leaves combining several open (§1.5); the median
@@ -215,10 +237,11 @@ def estimate_from_box(box2d, T_base_cam: np.ndarray, K, table_z: float = 0.0, sa
 def gaze_proposals(frame, view, fixations, T_base_headset: np.ndarray, cfg, board: dict | None = None) -> dict:
     """IROS'20 end to end on one body-camera RGB image: the fixations' directions as the headset
     scene camera's pixels, mapped into the body image by the table markers, one gaze point,
-    selective search distilled by it, the boxes too large for one table-top object dropped
+    selective search distilled by it (or by the gaze ray's stretch over the table,
+    ``cfg.proposal_gaze_top_m``: ``distil_segment``), the boxes too large for one table-top object dropped
     (``plausible``), the first ``cfg.proposal_choices`` lifted to estimates. ``cfg``:
     SegmentConfig. Raises MappingError / ProposalError with a reason."""
-    from .markers import MappingError, detect_markers, gaze_pixels, plane_homography
+    from .markers import MappingError, detect_markers, gaze_pixels, gaze_ray_segment, plane_homography
     if not fixations:
         raise ProposalError("no_gaze_points", "there are no fixations to map; look at the object")
     R = np.asarray(T_base_headset, float)[:3, :3]
@@ -230,18 +253,23 @@ def gaze_proposals(frame, view, fixations, T_base_headset: np.ndarray, cfg, boar
                            "look at the object on the table")
     board = board or {}
     height = cfg.proposal_map_height_m if board else 0.0
-    h = plane_homography(detect_markers(view.rgb), detect_markers(frame.rgb), board, view.intrinsics,
-                         frame.intrinsics, height)
+    seen_s, seen_b = detect_markers(view.rgb), detect_markers(frame.rgb)
+    h = plane_homography(seen_s, seen_b, board, view.intrinsics, frame.intrinsics, height)
     bpx = h.map(spx)
     g = gaze_point(bpx, w)
     K = frame.intrinsics
-    if not np.all(np.isfinite(g)) or not (0 <= g[0] <= K.width and 0 <= g[1] <= K.height):
-        raise MappingError("gaze_outside_image", f"the mapped gaze point {np.round(g, 1).tolist()} is outside "
+    # the seed's one gaze point, or the stretch of the gaze ray over the table (proposal_gaze_top_m)
+    seg = np.stack([g, g])
+    if board and cfg.proposal_gaze_top_m > 0:
+        seg = gaze_ray_segment(seen_s, seen_b, board, view.intrinsics, K, gaze_point(spx, w), cfg.proposal_gaze_top_m)
+    image = np.array([[0.0, 0.0, K.width, K.height]])
+    if not len(distil_segment(image, seg[0], seg[1])):
+        raise MappingError("gaze_outside_image", f"the mapped gaze {np.round(seg, 1).tolist()} is outside "
                            f"the robot camera's {K.width}x{K.height} image; look at an object the robot can see")
     boxes = dedup(selective_search(frame.rgb, cfg.proposal_mode), cfg.proposal_dedup_iou)
-    distilled = distil(boxes, g)
+    distilled = distil_segment(boxes, seg[0], seg[1])
     if not len(distilled):
-        raise ProposalError("no_proposals", f"none of the {len(boxes)} proposals holds the gaze point; look at "
+        raise ProposalError("no_proposals", f"none of the {len(boxes)} proposals holds the gaze; look at "
                             "the object again")
     table_z = float(np.mean([c[:, 2].mean() for c in board.values()])) if board else 0.0
     kept = plausible(boxes, distilled, frame.T_base_cam, K, table_z, cfg.proposal_max_object_m)
@@ -252,5 +280,6 @@ def gaze_proposals(frame, view, fixations, T_base_headset: np.ndarray, cfg, boar
     cands = [(int(i) + 1, estimate_from_box(boxes[i], frame.T_base_cam, K, table_z))
              for i in kept[:cfg.proposal_choices]]
     return {"candidates": [e for _, e in cands], "indices": [i for i, _ in cands], "gaze_px": g.tolist(),
+            "gaze_segment_px": seg.tolist(),
             "proposals": int(len(boxes)), "distilled": int(len(distilled)), "plausible": int(len(kept)),
             "markers": h.marker_ids, "homography_rms_px": h.rms_px}
