@@ -194,7 +194,9 @@ class LabelConfig:
 class TrainConfig:
     model: str = "tiny"                    # tiny | ssdlite320 | fasterrcnn_mobilenet_320 | fasterrcnn_mobilenet |
                                            # fasterrcnn_resnet50 | fcos_resnet50 | retinanet_resnet50 | ssd300_vgg16
-    epochs: int = 12                       # from scratch (the seed: 26 epochs with pretrained features; best at epoch 3)
+    epochs: int = 10                       # the seed: 26 epochs with pretrained features, best at epoch 3. bench learning
+                                           # (10 classes, one run each): 12 epochs map50_auto .288, train_s 333 s; 10:
+                                           # .283, 282 s (the budget is 300 s; run-to-run spread ~.03)
     warm_epochs: int = 4                   # when a later object warm-starts from the previous model (our choice)
     warm_start: bool = True                # Train after object k starts from the model after object k-1
     batch_size: int = 4
