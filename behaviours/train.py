@@ -1,24 +1,24 @@
 """Train: (re)train the detector on every object taught so far (COCO of the session), pick the
-best epoch on held-back frames, and say how well it does. Reads /session/store; writes
-/detector/result, /detector/model_path and /detector/progress (epochs so far). Halting cancels training between steps."""
+best epoch on held-back frames, and say how well it does. Reads /session/store and
+/config/pretraining (the application's maker of train.weights=pretrain, optional); writes
+/detector/result, /detector/model_path and /detector/progress (epochs so far). Halting cancels
+training between steps. Under TL-F the frozen features of each frame are computed once per
+session and reused by the Train phases of the later objects (one feature cache per leaf)."""
 import os
 
 from py_trees.common import Status
 
 from gazeteach.dataset import split_by_object
-from gazeteach.detector import DetectionSet, train_detector
+from gazeteach.detector import DetectionSet, detector_weights, train_detector
 from gazeteach.storage import read_json
 
 from .common import WorkerLeaf
 
 
-def train_after_object(job, store, cfg, index, init_from):
+def train_after_object(job, store, cfg, index, init_from, pretraining=None, cache=None):
     """The detector on every labelled frame so far, into model/after_object_NN (from its last.pt
-    when a training of this object was interrupted)."""
-    return _train(job, store, cfg, index, init_from)
-
-
-def _train(job, store, cfg, index, init_from):
+    when a training of this object was interrupted). ``pretraining``: makes the weights of
+    train.weights=pretrain (the application provides it; see detector.detector_weights)."""
     coco = read_json(os.path.join(store.dataset, "coco.json"))
     if not coco["annotations"]:
         raise ValueError("there are no labelled frames to train on")
@@ -31,19 +31,28 @@ def _train(job, store, cfg, index, init_from):
     if init_from and not os.path.exists(init_from):
         init_from = None
     resume = os.path.exists(os.path.join(out, "last.pt"))     # an interrupted training of this object goes on
+    weights = None if init_from else detector_weights(cfg, pretraining, job=job)
     res = train_detector(train, val, coco["categories"], cfg, out, job=job, log=lambda s: None, init_from=init_from,
-                         resume=resume)
+                         resume=resume, weights_path=weights, cache=cache)
     res["categories"] = coco["categories"]
     return res
 
 
 class Train(WorkerLeaf):
-    READS = ("/session/store", "/detector/model_path")
+    READS = ("/session/store", "/detector/model_path", "/config/pretraining")
     WRITES = ("/detector/result", "/detector/model_path", "/detector/progress")
+
+    def __init__(self, name: str):
+        super().__init__(name)
+        self._cache = None
 
     def on_initialise(self):
         prev = self.get("/detector/model_path") if self.cfg.train.warm_start else None
-        self.start_job(_train, self.get("/session/store"), self.cfg.train, self.get("/session/index", 0), prev)
+        if self._cache is None:
+            from gazeteach.featcache import FeatureCache
+            self._cache = FeatureCache()
+        self.start_job(train_after_object, self.get("/session/store"), self.cfg.train, self.get("/session/index", 0), prev,
+                       self.get("/config/pretraining"), self._cache)
 
     def update(self):
         if not self.job.done:

@@ -117,8 +117,11 @@ class _Bar:
 def _train(args) -> int:
     from gazeteach.config import ConfigError, load_config
     from gazeteach.dataset import split_by_object
-    from gazeteach.detector import DatasetError, DetectionSet, TrainingError, WeightsError, evaluation_table, train_detector
+    from gazeteach.backbone import BackboneWeightsError
+    from gazeteach.detector import (DatasetError, DetectionSet, TrainingError, WeightsError, detector_weights,
+                                    evaluation_table, train_detector)
     from gazeteach.storage import read_json
+    from sim.pretrain import pretrained_weights
     try:
         cfg = load_config(args.config).set_from_strings(args.set)
     except ConfigError as e:
@@ -137,9 +140,10 @@ def _train(args) -> int:
         root = os.path.dirname(coco_path)
         train = DetectionSet.from_coco(coco, root, tr, max_side=side)
         val = DetectionSet.from_coco(coco, root, va, max_side=side)
+        weights = detector_weights(tc, pretrained_weights, log=print)
         res = train_detector(train, val, coco["categories"], tc, out, resume=args.resume, log=print,
-                             progress=_Bar(f"{tc.model} on {len(train)} images"))
-    except (DatasetError, WeightsError, TrainingError) as e:
+                             progress=_Bar(f"{tc.model} ({tc.transfer}) on {len(train)} images"), weights_path=weights)
+    except (DatasetError, WeightsError, TrainingError, BackboneWeightsError) as e:
         print(f"error: {e}", file=sys.stderr)
         return 2
     print(evaluation_table(res["val"], f"best epoch {res['best_epoch']} on the validation frames, %"))
@@ -151,7 +155,7 @@ def _pretrain(args) -> int:
     from sim.pretrain import EPOCHS, SCENES, pretrained_weights
     path = pretrained_weights(args.model, args.image_size, args.scenes or SCENES, args.epochs or EPOCHS, log=print,
                               progress=_Bar(f"pretraining {args.model}"))
-    print(f"weights: {path}  (use: --set train.weights=pretrain, or --set train.weights={path})")
+    print(f"weights: {path}  (use: --set train.transfer=tlf --set train.weights=pretrain, or train.weights={path})")
     return 0
 
 
@@ -297,8 +301,9 @@ def build_parser() -> argparse.ArgumentParser:
     tr.add_argument("--config")
     tr.add_argument("--set", action="append", default=[], metavar="SECTION.KEY=VALUE")
     tr.set_defaults(fn=_train)
-    pt = sub.add_parser("pretrain", help="detector pretraining on sim scenes of irrelevant objects (cached; Train's default start)")
-    pt.add_argument("--model", default="tiny")
+    pt = sub.add_parser("pretrain", help="detector pretraining on sim scenes of irrelevant objects (cached; what "
+                        "train.transfer tlf / tlu start from)")
+    pt.add_argument("--model", default="fasterrcnn_lite0")
     pt.add_argument("--image-size", type=int, default=160)
     pt.add_argument("--scenes", type=int, default=None, help="sim scenes of irrelevant objects (default: sim.pretrain.SCENES)")
     pt.add_argument("--epochs", type=int, default=None, help="default: sim.pretrain.EPOCHS")
@@ -341,6 +346,8 @@ def build_parser() -> argparse.ArgumentParser:
                    "recording: 10, --quick 3; saliency: 8, --quick 3; learning: classes, 10, --quick 4; faults: sessions, "
                    "100, --quick 20; localisation: scenes, 60, --quick 12)")
     b.add_argument("--keep", help="recording: keep the recorded sessions in this directory")
+    b.add_argument("--variants", help="learning: training variants to compare besides train.transfer, comma-separated "
+                   "from tlf,tlu,s,tlf-nocache (default: all in the full run, none with --quick)")
     b.add_argument("--config", help="YAML or TOML file overriding the defaults")
     b.add_argument("--set", action="append", default=[], metavar="SECTION.KEY=VALUE", help="override one setting")
     b.set_defaults(fn=_bench)

@@ -192,32 +192,38 @@ class LabelConfig:
 
 @dataclass
 class TrainConfig:
-    model: str = "tiny"                    # tiny | ssdlite320 | fasterrcnn_mobilenet_320 | fasterrcnn_mobilenet |
-                                           # fasterrcnn_resnet50 | fcos_resnet50 | retinanet_resnet50 | ssd300_vgg16
-    epochs: int = 10                       # the seed: 26 epochs with pretrained features, best at epoch 3. bench learning
-                                           # (10 classes, one run each): 12 epochs map50_auto .288, train_s 333 s; 10:
-                                           # .283, 282 s (the issue's budget is 300 s; run-to-run spread ~.03)
+    model: str = "fasterrcnn_lite0"        # ImageNet EfficientNet-Lite0 + FPN + Faster R-CNN (gazeteach/backbone.py);
+                                           # or fcos_lite0, tiny, or one of the seed's torchvision models (MODELS)
+    transfer: str = "s"                    # the seed's training variants [seed L3279-3280, L3428-3450]: tlf = start from
+                                           # the detector weights (train.weights), class layers fresh, everything else
+                                           # frozen; tlu = the same start, everything trains; s = ImageNet backbone
+                                           # (frozen), everything after it from scratch. SimOMD seed 0 (bench learning):
+                                           # S mAP50 .87 in 224 s; TL-F after the sim pretraining .43 (measured)
+    weights: str = "pretrain"              # detector weights for tlf / tlu: "pretrain" = the sim pretraining of this model
+                                           # on irrelevant objects ('gazeteach pretrain', the seed's COCO-without-the-
+                                           # taught-classes step [seed L3362-3364]; made on first use and cached), or
+                                           # a local weights file (ours or torchvision's); not used by s
+    backbone: str = "imagenet"             # imagenet = the backbone starts from the wheel's ImageNet weights (the
+                                           # seed's backbones); scratch = random (only when asked for)
+    cache_augmentations: int = 4           # augmented copies of each image whose frozen layers' output (S: the body's
+                                           # maps; TL-F: the box head's) is computed once and reused by the epochs;
+                                           # 0 = none, a fresh augmentation every epoch. S: 224 s vs 384 s, test mAP50
+                                           # .87 vs .92 (SimOMD seed 0, measured)
+    epochs: int = 10                       # the seed: 26 epochs with pretrained features, best at epoch 3
     warm_epochs: int = 4                   # when a later object warm-starts from the previous model (our choice)
     warm_start: bool = True                # Train after object k starts from the model after object k-1
     batch_size: int = 4
-    lr: float = 0.02                       # SGD; the original used 0.0025 for batch 2 with pretrained features; from
-                                           # scratch 0.02 gave held-out AP50 0.58 vs 0.48 at 0.01 (default scenario, measured)
+    lr: float = 0.01                       # SGD, one recipe for every variant as the seed [seed L3364]; 0.02 diverged
+                                           # with S (measured); the original used 0.0025 for batch 2
     momentum: float = 0.9                  # original
     weight_decay: float = 1e-4             # original
     warmup_iters: int = 50                 # linear warm-up (original: min(1000, len(loader)-1))
     lr_steps: tuple = (0.67, 0.9)          # fractions of the epochs (original milestones 16/22 of 26)
-    image_size: int = 160                  # px, longer side fed to the detector (160: better held-out AP50 than 224
-                                           # on the 320x240 wrist frames and ~2x faster, measured)
-    val_fraction: float = 0.15             # of each object's frames, evenly spaced, for best-epoch selection
+    image_size: int = 160                  # px, shorter side fed to the detector (the wrist frames are 320x240)
+    val_fraction: float = 0.15             # of each object's sweep: one contiguous stretch for best-epoch selection
+                                           # (not near-duplicates of training frames, as evenly spaced frames were)
     seed: int = 42                         # original
     score_threshold: float = 0.05
-    weights: str = "pretrain"              # transfer learning, as the seed (COCO-trained detectors without the taught
-                                           # classes [seed L3362-3364]): "pretrain" = the cached pretraining on sim scenes
-                                           # of irrelevant objects ('gazeteach pretrain', made on first use, ~7 min on 2
-                                           # CPU cores), a local weights file, or "" = from scratch. SimOMD, 4 classes,
-                                           # same frames: test AP50 0.39 scratch -> 0.52 pretrained + frozen, train time
-                                           # 316 s -> 138 s (bench learning; measured)
-    freeze_features: bool = True           # with weights: freeze the backbone, train the heads (the seed's TL-F [seed L3279])
     hue_jitter: float = 0.5                # colour augmentation beyond the seed's: hue shift range (0-0.5). Instances of
                                            # a class differ in colour: SimOMD 4 classes, pretrained: test AP50 0.52 -> 0.56
                                            # with 0.5 / 0.3 (measured); 0 / 0 is the seed's augmentation
@@ -271,10 +277,11 @@ class SessionConfig:
 
 
 LABEL_METHODS = ("projection", "ga-gbvs", "dga-gbvs")
-MODELS = ("tiny", "ssdlite320", "fasterrcnn_mobilenet_320", "fasterrcnn_mobilenet", "fasterrcnn_resnet50",
+MODELS = ("fasterrcnn_lite0", "fcos_lite0", "tiny", "ssdlite320", "fasterrcnn_mobilenet_320", "fasterrcnn_mobilenet", "fasterrcnn_resnet50",
           "fcos_resnet50", "retinanet_resnet50", "ssd300_vgg16")
 CHOICES = {"segment.method": ("cloud", "proposals"), "segment.proposal_mode": ("quality", "fast"),
-           "label.method": LABEL_METHODS, "label.saliency_graph": ("separable", "sparse", "dense"), "train.model": MODELS}
+           "label.method": LABEL_METHODS, "label.saliency_graph": ("separable", "sparse", "dense"), "train.model": MODELS,
+           "train.transfer": ("tlf", "tlu", "s"), "train.backbone": ("imagenet", "scratch")}
 
 
 def _coerce(current, value, where: str):

@@ -231,16 +231,28 @@ def write_coco(dataset_root: str) -> dict:
     return coco
 
 
+def validation_stretch(n: int, val_fraction: float) -> range:
+    """The validation frames of one sweep of ``n`` frames: one contiguous stretch of
+    round(n * val_fraction) frames in its middle. Evenly spaced frames (what the seed did to thin
+    its sequences [seed L3490]) sit between training frames a few degrees away and are
+    near-duplicates of them; a stretch has training neighbours only at its two ends."""
+    k = int(round(n * val_fraction))
+    if k <= 0 or n < 2:
+        return range(0)
+    k = min(k, n - 1)
+    start = (n - k) // 2
+    return range(start, start + k)
+
+
 def split_by_object(coco: dict, val_fraction: float):
-    """Evenly spaced validation frames from every object's sequence (the seed thinned its
-    sequences the same way [seed L3490]); the rest trains."""
+    """Per object (in recording order), a contiguous stretch of its sweep validates
+    (validation_stretch); the rest trains."""
     by_obj: dict[str, list[int]] = {}
     for im in coco["images"]:
         by_obj.setdefault(im["object_dir"], []).append(im["id"])
     train, val = [], []
     for ids in by_obj.values():
-        n_val = int(round(len(ids) * val_fraction))
-        pick = set(np.linspace(0, len(ids) - 1, n_val + 2)[1:-1].round().astype(int).tolist()) if n_val else set()
+        pick = set(validation_stretch(len(ids), val_fraction))
         for k, i in enumerate(ids):
             (val if k in pick else train).append(i)
     return train, val

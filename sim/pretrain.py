@@ -2,11 +2,17 @@
 pretraining on COCO without the classes to be taught [seed L3362-3364]: scenes of irrelevant
 objects only (pybullet_data's duck, lego, jenga, cube, teddy, and procedural pebbles of random
 colour, objects.rock; never a taught class), rendered from wrist-camera-like viewpoints, every
-object one class-agnostic box ("object"), trained with the colour augmentation of Train. The trained
-detector's features (and RPN / box head) then start the Train phase (train.weights=pretrain).
+object one class-agnostic box ("object"), trained with the colour augmentation of Train.
+
+It is a stage on top of the ImageNet backbone: the model's EfficientNet-Lite body keeps its
+ImageNet weights (frozen, train.transfer=s) and the FPN, RPN and box head learn objectness on
+these scenes. TL-F and TL-U then start from it (train.weights=pretrain).
 
 The weights are cached under ``$GAZETEACH_CACHE`` (default ~/.cache/gazeteach) by a hash of
-everything that makes them: model, image size, scenes, epochs, seed and this file's version.
+everything that shapes them: the settings below, the training settings, the source of the
+modules that make the scenes, the objects and the detector (this file, objects.py, meshes.py,
+world.py, gazeteach/detector.py, gazeteach/backbone.py), the distractor list with the
+pybullet_data files it names, and the ImageNet weights file.
 """
 from __future__ import annotations
 
@@ -22,7 +28,6 @@ from gazeteach.storage import atomic_write_bytes
 
 from .objects import DISTRACTORS, rock
 
-VERSION = 2
 SCENES, VIEWS_PER_SCENE, EPOCHS = 80, 4, 12       # 320 images
 ROCK_SHARE = 0.6                                  # of the objects in a pretraining scene (the rest: distractors)
 HUE, GRAYSCALE = 0.5, 0.3                         # colour augmentation while pretraining (train.hue_jitter / grayscale)
@@ -91,10 +96,39 @@ def render_pretrain_set(scenes: int = SCENES, views: int = VIEWS_PER_SCENE, seed
     return DetectionSet(imgs, boxes, labels)
 
 
+def _pretrain_config(model: str, image_size: int, epochs: int, seed: int):
+    from gazeteach.config import TrainConfig
+    return TrainConfig(model=model, image_size=image_size, epochs=epochs, seed=seed, hue_jitter=HUE, grayscale=GRAYSCALE,
+                       transfer="s", weights="", lr=0.01)
+
+
+def _file_digest(path: str) -> str:
+    h = hashlib.sha256()
+    with open(path, "rb") as fh:
+        for chunk in iter(lambda: fh.read(1 << 20), b""):
+            h.update(chunk)
+    return h.hexdigest()
+
+
 def weights_key(model: str, image_size: int, scenes: int, epochs: int, seed: int) -> str:
+    """The cache key: every setting and every file that shapes the pretrained weights."""
+    from dataclasses import asdict
+
+    import pybullet_data
+
+    import gazeteach.backbone
+    import gazeteach.detector
+
+    from . import meshes, objects, world
+    files = [__file__, objects.__file__, meshes.__file__, world.__file__, gazeteach.detector.__file__,
+             gazeteach.backbone.__file__]
+    files += [os.path.join(pybullet_data.getDataPath(), f) for f, _ in sorted(DISTRACTORS.values())]
+    if model.endswith("_lite0"):
+        files.append(gazeteach.backbone.weights_file("lite0"))
     blob = json.dumps({"model": model, "image_size": image_size, "scenes": scenes, "views": VIEWS_PER_SCENE,
-                       "epochs": epochs, "seed": seed, "version": VERSION,
-                       "rocks": ROCK_SHARE, "hue": HUE, "gray": GRAYSCALE}, sort_keys=True)
+                       "epochs": epochs, "seed": seed, "rocks": ROCK_SHARE, "distractors": DISTRACTORS,
+                       "train": asdict(_pretrain_config(model, image_size, epochs, seed)),
+                       "files": {os.path.basename(f): _file_digest(f) for f in files}}, sort_keys=True, default=str)
     return hashlib.sha256(blob.encode()).hexdigest()[:16]
 
 
@@ -106,7 +140,6 @@ def pretrained_weights(model: str, image_size: int, scenes: int = SCENES, epochs
                        log=lambda s: None, progress=None, job=None) -> str:
     """The path of the cached pretrained weights for this model, made first when missing (``job``:
     a worker job whose halt stops the pretraining; nothing is cached then)."""
-    from gazeteach.config import TrainConfig
     from gazeteach.detector import DetectionSet, train_detector
     path = weights_path(model, image_size, scenes, epochs, seed)
     if os.path.exists(path):
@@ -117,8 +150,7 @@ def pretrained_weights(model: str, image_size: int, scenes: int = SCENES, epochs
     n_val = max(1, len(ds) // 10)
     val = DetectionSet(ds.images[:n_val], ds.boxes[:n_val], ds.labels[:n_val])
     train = DetectionSet(ds.images[n_val:], ds.boxes[n_val:], ds.labels[n_val:])
-    cfg = TrainConfig(model=model, image_size=image_size, epochs=epochs, seed=seed, hue_jitter=HUE, grayscale=GRAYSCALE,
-                      weights="")
+    cfg = _pretrain_config(model, image_size, epochs, seed)
     tmp = tempfile.mkdtemp(prefix="gazeteach-pretrain-")
     try:
         res = train_detector(train, val, [{"id": 1, "name": "object"}], cfg, tmp, log=log, progress=progress,

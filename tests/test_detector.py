@@ -1,4 +1,5 @@
 import os
+from dataclasses import replace
 
 import numpy as np
 import torch
@@ -6,13 +7,14 @@ import torch
 from gazeteach.config import TrainConfig
 import pytest
 
-from gazeteach.detector import (DatasetError, DetectionSet, TrainingError, WeightsError, build_model, coco_evaluate,
-                                evaluation_table, load_model, load_pretrained, plot_curves, predict, train_detector,
-                                warm_start)
+from gazeteach.detector import (DatasetError, DetectionSet, TrainingError, WeightsError, apply_transfer, build_model,
+                                coco_evaluate, detector_weights, evaluation_table, load_detector_weights, load_model,
+                                plot_curves, predict, train_detector, warm_start)
 
 CATS = [{"id": 1, "name": "red"}, {"id": 2, "name": "blue"}]
-# the synthetic classes differ by colour alone, and these tests train from scratch: no colour augmentation, no weights
-SCRATCH = {"weights": "", "hue_jitter": 0.0, "grayscale": 0.0}
+# the synthetic classes differ by colour alone, and these tests train the small model from scratch (S on a model
+# without ImageNet weights): no colour augmentation, no weights
+SCRATCH = {"model": "tiny", "transfer": "s", "weights": "", "hue_jitter": 0.0, "grayscale": 0.0}
 
 
 def _synthetic(n, seed):
@@ -55,7 +57,9 @@ def test_training_learns_and_checkpoints(tmp_path):
 def test_a_model_overfits_a_tiny_dataset_and_then_detects_it(tmp_path):
     torch.set_num_threads(2)
     tiny = _synthetic(8, 5)
-    cfg = TrainConfig(epochs=30, image_size=96, batch_size=4, warmup_iters=10, lr=0.02, lr_steps=(0.8, 0.95), **SCRATCH)
+    # the default model, heads from scratch on the ImageNet backbone (S)
+    cfg = TrainConfig(epochs=12, image_size=96, batch_size=4, warmup_iters=10, lr=0.01, lr_steps=(0.8, 0.95),
+                      transfer="s", hue_jitter=0.0, grayscale=0.0)
     res = train_detector(tiny, tiny, CATS, cfg, str(tmp_path), log=lambda s: None)
     model, _ = load_model(res["model_path"])
     m = coco_evaluate(tiny, predict(model, tiny.images), CATS)
@@ -167,23 +171,66 @@ def test_bad_training_input_is_refused_clearly(tmp_path, monkeypatch):
     assert "kept" in str(e.value) and os.path.exists(tmp_path / "oom" / "epoch_001.pt")
 
 
-def test_transfer_learning_loads_features_and_refuses_the_wrong_architecture(tmp_path):
+def test_transfer_learning_loads_all_but_the_class_layers_and_refuses_the_wrong_architecture(tmp_path):
     src = build_model("tiny", 2, 96)
     torch.save({"state_dict": src.state_dict(), "meta": {}}, tmp_path / "objectness.pt")
     dst = build_model("tiny", 5, 96)
-    info = load_pretrained(dst, str(tmp_path / "objectness.pt"), freeze_features=True)
-    assert info["frozen"] > 0 and info["fresh"] == 4             # the 4 class-count tensors stay fresh
+    fresh = dst.roi_heads.box_predictor.cls_score.weight.clone()
+    info = load_detector_weights(dst, str(tmp_path / "objectness.pt"))
+    assert info["fresh"] == 4                                  # the 4 class-layer tensors stay fresh
     assert torch.equal(dst.state_dict()["backbone.0.0.weight"], src.state_dict()["backbone.0.0.weight"])
-    assert not dst.backbone[0][0].weight.requires_grad and dst.roi_heads.box_predictor.cls_score.weight.requires_grad
+    assert torch.equal(dst.roi_heads.box_head.fc6.weight, src.roi_heads.box_head.fc6.weight)
+    assert torch.equal(dst.roi_heads.box_predictor.cls_score.weight, fresh)
+    same = build_model("tiny", 2, 96)                          # same class count: still re-initialised (TL-F)
+    before = same.roi_heads.box_predictor.bbox_pred.weight.clone()
+    load_detector_weights(same, str(tmp_path / "objectness.pt"))
+    assert torch.equal(same.roi_heads.box_predictor.bbox_pred.weight, before)
     other = build_model("ssdlite320", 3, 96)
     torch.save(other.state_dict(), tmp_path / "ssd.pt")
     with pytest.raises(WeightsError, match="does not fit this model"):
-        load_pretrained(build_model("tiny", 3, 96), str(tmp_path / "ssd.pt"))
+        load_detector_weights(build_model("tiny", 3, 96), str(tmp_path / "ssd.pt"))
     with pytest.raises(WeightsError, match="does not exist"):
-        load_pretrained(build_model("tiny", 3, 96), str(tmp_path / "none.pt"))
+        load_detector_weights(build_model("tiny", 3, 96), str(tmp_path / "none.pt"))
     (tmp_path / "junk.pt").write_bytes(b"junk")
     with pytest.raises(WeightsError, match="cannot read"):
-        load_pretrained(build_model("tiny", 3, 96), str(tmp_path / "junk.pt"))
+        load_detector_weights(build_model("tiny", 3, 96), str(tmp_path / "junk.pt"))
+
+
+def _trainable(model) -> set[str]:
+    return {n.split(".weight")[0].split(".bias")[0] for n, p in model.named_parameters() if p.requires_grad}
+
+
+def test_each_training_variant_freezes_exactly_what_the_seed_says():
+    m = build_model("fasterrcnn_lite0", 4, 96, load=False)
+    apply_transfer(m, "tlf")              # TL-F: only the last classification layers train [seed L3279-3280]
+    assert _trainable(m) == {"roi_heads.box_predictor.cls_score", "roi_heads.box_predictor.bbox_pred"}
+    apply_transfer(m, "tlu")              # TL-U: everything trains
+    assert all(p.requires_grad for p in m.parameters())
+    apply_transfer(m, "s")                # S: the ImageNet body is kept, everything after it trains
+    groups = {}
+    for n, p in m.named_parameters():
+        groups.setdefault(n.split(".")[0] + "." + n.split(".")[1], set()).add(p.requires_grad)
+    assert groups == {"backbone.body": {False}, "backbone.fpn": {True}, "rpn.head": {True},
+                      "roi_heads.box_head": {True}, "roi_heads.box_predictor": {True}}
+    f = build_model("fcos_lite0", 4, 96, load=False)
+    apply_transfer(f, "tlf")
+    assert _trainable(f) == {"head.classification_head.cls_logits"}
+    with pytest.raises(ValueError, match="tlf, tlu or s"):
+        apply_transfer(f, "frozen")
+
+
+def test_tlf_and_tlu_need_detector_weights_and_say_where_they_come_from(tmp_path):
+    from gazeteach.config import TrainConfig as TC
+    with pytest.raises(WeightsError, match="needs the pretraining"):
+        detector_weights(TC(transfer="tlf", weights="pretrain"))
+    with pytest.raises(WeightsError, match="needs detector weights"):
+        detector_weights(TC(transfer="tlu", weights=""))
+    assert detector_weights(TC(transfer="s", weights="pretrain")) is None
+    assert detector_weights(TC(transfer="tlf", weights="pretrain"), lambda m, s, job=None, log=None: f"{m}-{s}.pt") \
+        == "fasterrcnn_lite0-160.pt"
+    cfg = TrainConfig(epochs=1, image_size=96, **(SCRATCH | {"transfer": "tlf"}))
+    with pytest.raises(WeightsError, match="none were given"):
+        train_detector(_synthetic(4, 1), _synthetic(2, 2), CATS, cfg, str(tmp_path / "x"), log=lambda s: None)
 
 
 def test_frozen_features_keep_their_batch_norm_statistics(tmp_path):
@@ -192,18 +239,25 @@ def test_frozen_features_keep_their_batch_norm_statistics(tmp_path):
     with torch.no_grad():
         src.backbone[0][1].running_mean.fill_(0.25)
     torch.save({"state_dict": src.state_dict(), "meta": {}}, tmp_path / "objectness.pt")
-    cfg = TrainConfig(epochs=1, image_size=96, batch_size=4, warmup_iters=2, **(SCRATCH | {"weights": str(tmp_path / "objectness.pt")}))
-    res = train_detector(_synthetic(8, 1), DetectionSet([], [], []), CATS, cfg, str(tmp_path / "tl"), log=lambda s: None)
+    cfg = TrainConfig(epochs=1, image_size=96, batch_size=4, warmup_iters=2, **(SCRATCH | {"transfer": "tlf"}))
+    res = train_detector(_synthetic(8, 1), DetectionSet([], [], []), CATS, cfg, str(tmp_path / "tl"), log=lambda s: None,
+                         weights_path=str(tmp_path / "objectness.pt"))
     model, _ = load_model(res["model_path"])
     assert torch.allclose(model.backbone[0][1].running_mean, torch.tensor(0.25))
     assert torch.equal(model.backbone[0][0].weight, src.backbone[0][0].weight)              # frozen
-    assert not torch.equal(model.roi_heads.box_head.fc6.weight, src.roi_heads.box_head.fc6.weight)   # trained
+    assert torch.equal(model.roi_heads.box_head.fc6.weight, src.roi_heads.box_head.fc6.weight)   # frozen too (TL-F)
     cats3 = CATS + [{"id": 3, "name": "green"}]           # the next object warm-starts and keeps the features frozen
     res2 = train_detector(_synthetic(8, 2), DetectionSet([], [], []), cats3, cfg, str(tmp_path / "tl2"),
                           log=lambda s: None, init_from=res["model_path"])
     model2, _ = load_model(res2["model_path"])
     assert torch.equal(model2.backbone[0][0].weight, src.backbone[0][0].weight)
     assert torch.allclose(model2.backbone[0][1].running_mean, torch.tensor(0.25))
+    assert not torch.equal(model2.roi_heads.box_predictor.cls_score.weight[:3],
+                           model.roi_heads.box_predictor.cls_score.weight)          # the class layers went on training
+    tlu = train_detector(_synthetic(8, 1), DetectionSet([], [], []), CATS, replace(cfg, transfer="tlu"),
+                         str(tmp_path / "tlu"), log=lambda s: None, weights_path=str(tmp_path / "objectness.pt"))
+    model3, _ = load_model(tlu["model_path"])
+    assert not torch.equal(model3.backbone[0][0].weight, src.backbone[0][0].weight)          # TL-U trains it all
 
 
 def test_pretraining_is_made_once_and_cached_by_its_settings(tmp_path, monkeypatch):
