@@ -213,8 +213,9 @@ class TrainConfig:
     warm_epochs: int = 4                   # when a later object warm-starts from the previous model (our choice)
     warm_start: bool = True                # Train after object k starts from the model after object k-1
     batch_size: int = 4
-    lr: float = 0.01                       # SGD, one recipe for every variant as the seed [seed L3364]; 0.02 diverged
-                                           # with S (measured); the original used 0.0025 for batch 2
+    lr: float = 0.005                      # SGD, one recipe for every variant as the seed [seed L3364]: torchvision's
+                                           # detection reference (0.02 for batch 16) scaled to batch 4. 0.01 diverged
+                                           # now and then (S on a tiny set, TL-U on SimOMD; measured)
     momentum: float = 0.9                  # original
     weight_decay: float = 1e-4             # original
     warmup_iters: int = 50                 # linear warm-up (original: min(1000, len(loader)-1))

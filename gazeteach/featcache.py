@@ -105,12 +105,18 @@ def supports(model) -> bool:
     return level(model) == "roi"
 
 
+def _features(model, images):
+    """The backbone's maps as GeneralizedRCNN hands them on (a single map becomes level "0")."""
+    f = model.backbone(images.tensors)
+    return OrderedDict([("0", f)]) if isinstance(f, torch.Tensor) else f
+
+
 @torch.no_grad()
 def roi_entry(model, img: torch.Tensor, target: dict):
     """One augmented image (float [0, 1], C x H x W) in training mode: the sampled RoIs' box-head
     features, their labels and regression targets (what roi_heads hands its predictor)."""
     images, targets = model.transform([img], [target])
-    features = model.backbone(images.tensors)
+    features = _features(model, images)
     proposals, _ = model.rpn(images, features, targets)
     proposals, _, labels, regression_targets = model.roi_heads.select_training_samples(proposals, targets)
     feats = model.roi_heads.box_head(model.roi_heads.box_roi_pool(features, proposals, images.image_sizes))
@@ -130,7 +136,7 @@ def eval_entry(model, img: torch.Tensor):
     """One image in eval mode: its proposals, their box-head features and the sizes that
     post-processing needs."""
     images, _ = model.transform([img])
-    features = model.backbone(images.tensors)
+    features = _features(model, images)
     proposals, _ = model.rpn(images, features)
     feats = model.roi_heads.box_head(model.roi_heads.box_roi_pool(features, proposals, images.image_sizes))
     return feats, proposals[0], tuple(images.image_sizes[0]), tuple(img.shape[-2:])

@@ -8,10 +8,13 @@ Train), 36 views each; instances 2 and 3 appear only in the test set: each alone
 with a distractor, rendered from wrist-camera viewpoints at elevations and distances the
 recording does not use, ground truth from the instance mask.
 
-Two detectors train on the same recorded frames: ``auto`` on the labels the robot made, ``gt``
-on the rendered ground-truth boxes of those frames (the upper bound). Both are evaluated on the
-test set with faster-coco-eval and printed like the seed's tables, with the seed's three
-curves as a PNG.
+Detectors trained on the same recorded frames (the default model and train.transfer, TL-F):
+``auto`` on the labels the robot made, ``gt`` on the rendered ground-truth boxes of those frames
+(the upper bound); then, on the robot's labels, the seed's other training variants TL-U and S
+[seed L3428-3450], and TL-F and S without their feature caches. All are evaluated on the test set with
+faster-coco-eval and printed like the seed's tables, with the seed's three curves as a PNG.
+The default run's every epoch is also scored on the test set, to show how the validation AP
+that picks the best epoch tracks the test AP.
 """
 from __future__ import annotations
 
@@ -19,18 +22,25 @@ import os
 import shutil
 import tempfile
 import time
+from dataclasses import replace
 
 import numpy as np
 
 from gazeteach.config import SessionConfig
-from gazeteach.detector import DetectionSet, coco_evaluate, evaluation_table, plot_curves, predict, train_detector
+from gazeteach.detector import (DetectionSet, TrainingError, coco_evaluate, evaluation_table, plot_curves, predict,
+                                train_detector)
 from gazeteach.storage import atomic_write_json, complete_frames, load_rgb, read_json
 
 from .objects import FAMILIES
 from .scenario import parse_scenario
 
 TRAIN_INSTANCES, TEST_INSTANCES = (0, 1), (2, 3)
-TARGETS = {"ratio_map50": (">=", 0.95), "map50_auto": (">=", 0.74), "train_s": ("<=", 300.0)}
+TARGETS = {"ratio_map50": (">=", 0.95), "map50_auto": (">=", 0.74), "train_s": ("<=", 300.0),
+           "peak_rss_mb": ("<=", 6000.0), "detect_ms_p50": ("<=", 250.0)}
+# The seed's Faster R-CNN (ResNet-50-FPN) on OMD's test set, S / TL-U / TL-F, % [seed L3428-3450]
+SEED_TABLE = {"mAP50": (62.8, 68.8, 66.9), "mAP75": (9.8, 7.5, 31.4), "mAP": (22.8, 23.6, 33.6)}
+VARIANTS = ("tlf", "tlu", "s")
+NOCACHE = ("tlf-nocache", "s-nocache")            # the same without the frozen-feature cache: what it saves
 
 
 def teach_scenario(cls: str, inst: int, k: int, seed: int, rng):
@@ -62,15 +72,16 @@ def teach_all(classes, seed, cfg, root, progress=print) -> list[dict]:
 
 def training_sets(taught, cat_id, max_side, val_fraction):
     """(auto train, auto val, gt train, gt val): the same frames, the robot's labels or the
-    rendered boxes; validation frames evenly spaced in every object's sequence."""
+    rendered boxes; validation frames one contiguous stretch of every object's sweep, as Train
+    (dataset.validation_stretch)."""
+    from gazeteach.dataset import validation_stretch
     sets = {("auto", "train"): ([], [], []), ("auto", "val"): ([], [], []),
             ("gt", "train"): ([], [], []), ("gt", "val"): ([], [], [])}
     import cv2
     for t in taught:
         d = t["dir"]
         frames = complete_frames(d)
-        n_val = int(round(len(frames) * val_fraction))
-        val_idx = set(np.linspace(0, len(frames) - 1, n_val + 2)[1:-1].round().astype(int).tolist()) if n_val else set()
+        val_idx = set(validation_stretch(len(frames), val_fraction))
         for k, i in enumerate(frames):
             roi_p, gt_p = os.path.join(d, "roi", f"{i:04d}.json"), os.path.join(d, "gt", f"{i:04d}.json")
             auto = next((l["box"] for l in read_json(roi_p)["labels"] if l["own"]), None) if os.path.exists(roi_p) else None
@@ -92,90 +103,231 @@ def training_sets(taught, cat_id, max_side, val_fraction):
 
 
 def test_set(classes, cat_id, views: int, seed: int):
-    from .pretrain import views_around
+    from .heldout import instance_views
+    return DetectionSet(*instance_views([(c, i) for c in classes for i in TEST_INSTANCES], cat_id, views, seed))
+
+
+def _reset_peak_rss():
+    """Start a new peak of this process's resident memory (Linux: clear_refs 5 resets VmHWM)."""
+    try:
+        with open("/proc/self/clear_refs", "w") as fh:
+            fh.write("5")
+    except OSError:
+        pass
+
+
+def _peak_rss_mb() -> float:
+    try:
+        with open("/proc/self/status") as fh:
+            for line in fh:
+                if line.startswith("VmHWM:"):
+                    return int(line.split()[1]) / 1024
+    except OSError:
+        pass
+    import resource
+    return resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024
+
+
+def detect_timing(model_path: str, seed: int, classes, repeats: int = 15) -> dict:
+    """Redetection's cost: the detector on one 640x480 body-camera frame of a SimOMD scene (and on
+    the Detect leaf's window of it), median of ``repeats`` after one warm-up, 2 threads."""
+    import torch
+
+    from behaviours.detect import crop_window
+    from gazeteach.detector import load_model
+
     from .world import SimWorld
-    rng = np.random.default_rng(seed + 99)
-    imgs, boxes, labels = [], [], []
-    for cls in classes:
-        for inst in TEST_INSTANCES:
-            w = SimWorld()
-            try:
-                b = np.radians(rng.uniform(-30, 30))
-                r = rng.uniform(0.42, 0.65)
-                w.add_object("target", cls, inst, [r * np.cos(b), r * np.sin(b)], float(rng.uniform(-np.pi, np.pi)))
-                w.add_distractor("other", ["duck", "lego", "jenga", "cube", "teddy"][int(rng.integers(5))],
-                                 [r * np.cos(b) + 0.18, r * np.sin(b) + float(rng.choice([-0.15, 0.15]))], 0.0)
-                w.settle(0.5)
-                ims, bxs = views_around(w, ["target"], rng, views, el_deg=(25, 70), dist=(1.2, 2.6))
-            finally:
-                w.close()
-            for im, bx in zip(ims, bxs):
-                imgs.append(im)
-                boxes.append(np.array([bx["target"]], np.float32).reshape(-1, 4) if "target" in bx else np.zeros((0, 4), np.float32))
-                labels.append(np.array([cat_id[cls]] if "target" in bx else [], np.int64))
-    return DetectionSet(imgs, boxes, labels)
+    rng = np.random.default_rng(seed + 7)
+    w = SimWorld()
+    try:
+        for k, cls in enumerate(classes[:4]):
+            w.add_object(f"o{k}", cls, TEST_INSTANCES[0], [0.45 + 0.1 * (k % 2), -0.2 + 0.13 * k], float(rng.uniform(-3, 3)))
+        w.settle(0.5)
+        frame, _, _ = w.render(w.T_base_body, w.cfg.body_camera)
+    finally:
+        w.close()
+    model, _ = load_model(model_path)
+    threads = torch.get_num_threads()
+    torch.set_num_threads(2)
+    out = {}
+    try:
+        x0, y0, x1, y1 = crop_window(frame.shape, (frame.shape[1] / 2, frame.shape[0] / 2))
+        for name, img in (("detect_ms_p50", frame), ("detect_window_ms_p50", np.ascontiguousarray(frame[y0:y1, x0:x1]))):
+            predict(model, [img])
+            times = []
+            for _ in range(repeats):
+                t = time.perf_counter()
+                predict(model, [img])
+                times.append(1000 * (time.perf_counter() - t))
+            out[name] = float(np.median(times))
+    finally:
+        torch.set_num_threads(threads)
+    return out
+
+
+def epoch_test_ap(model_dir: str, history, test, cats, score_threshold: float, transfer: str) -> list[float]:
+    """Test AP50 of every epoch's checkpoint of a run (the frozen layers' output on the test
+    images computed once)."""
+    import torch
+
+    from gazeteach.detector import apply_transfer, load_model, predict_cached
+    from gazeteach.featcache import FeatureCache
+    cache, out, model = FeatureCache(), [], None
+    for h in history:
+        path = os.path.join(model_dir, f"epoch_{h['epoch']:03d}.pt")
+        if model is None:
+            model, _ = load_model(path)
+            apply_transfer(model, transfer)         # what was frozen: its output on the test images is computed once
+        else:
+            model.load_state_dict(torch.load(path, map_location="cpu", weights_only=False)["state_dict"])
+        out.append(coco_evaluate(test, predict_cached(model, test, cache, score_threshold), cats)["AP50"])
+    return out
 
 
 def run_bench(quick: bool = False, seed: int = 0, cfg: SessionConfig | None = None, keep: str | None = None,
-              n_classes: int | None = None, progress=print) -> dict:
+              n_classes: int | None = None, progress=print, variants=None) -> dict:
+    """``variants``: the training variants to compare on the robot's labels besides the default
+    one (default: TL-U and S and TL-F without its cache in the full run; none with ``quick``)."""
+    from gazeteach.detector import detector_weights, load_model
     cfg = SessionConfig().update((cfg or SessionConfig()).to_dict())
     classes = sorted(FAMILIES)[: (n_classes or (4 if quick else 10))]
     if quick:
         cfg.record.views = cfg.record.views or 24
+    extra = [v for v in (variants if variants is not None else ([] if quick else list(VARIANTS + NOCACHE)))
+             if v != cfg.train.transfer]
+    bad = [v for v in extra if v not in VARIANTS + NOCACHE]
+    if bad:
+        raise ValueError(f"unknown training variant(s) {bad}; choose from {', '.join(VARIANTS + NOCACHE)}")
     root = keep or tempfile.mkdtemp(prefix="gazeteach-bench-learning-")
     t0 = time.perf_counter()
     cats = [{"id": k + 1, "name": c, "supercategory": "object"} for k, c in enumerate(classes)]
     cat_id = {c: k + 1 for k, c in enumerate(classes)}
+    log = progress or (lambda s: None)
     try:
         taught = teach_all(classes, seed, cfg, root, progress)
         t_teach = time.perf_counter() - t0
         tc = cfg.train
         sets = training_sets(taught, cat_id, int(tc.image_size * 4 / 3), tc.val_fraction)
         test = test_set(classes, cat_id, 6 if quick else 12, seed)
-        t_pre, pre_cached = 0.0, None
-        if tc.weights == "pretrain":          # made once and cached (like the seed's COCO weights): timed apart from train_s
-            from sim.pretrain import pretrained_weights, weights_path
-            pre_cached = os.path.exists(weights_path(tc.model, tc.image_size))
+        from .pretrain import pretrained_weights, weights_path
+        pre_cached = os.path.exists(weights_path(tc.model, tc.image_size))
+        t1 = time.perf_counter()
+        weights = None          # made once and cached (like the seed's COCO weights): timed apart from train_s
+        if tc.transfer != "s" or any(not v.startswith("s") for v in extra):
+            weights = detector_weights(replace(tc, transfer="tlf"), pretrained_weights, log=log)
+        t_pre = time.perf_counter() - t1
+        runs, peak = {}, 0.0
+
+        def run(name, kind, tcfg):
+            _reset_peak_rss()
             t1 = time.perf_counter()
-            tc.weights = pretrained_weights(tc.model, tc.image_size, log=progress or (lambda s: None))
-            t_pre = time.perf_counter() - t1
-        res, models = {}, {}
-        for kind in ("auto", "gt"):
-            t1 = time.perf_counter()
-            r = train_detector(sets[(kind, "train")], sets[(kind, "val")], cats, tc, os.path.join(root, f"model_{kind}"),
-                               log=(lambda s, k=kind: progress(f"[{k}] {s.strip()}")) if progress else (lambda s: None))
+            out_dir = os.path.join(root, f"model_{name}")
+            diverged = []
+            while True:        # a variant that diverges is trained again at half the learning rate, and says so
+                try:
+                    r = train_detector(sets[(kind, "train")], sets[(kind, "val")], cats, tcfg, out_dir,
+                                       log=lambda s: log(f"[{name}] {s.strip()}"), weights_path=weights)
+                    break
+                except TrainingError as e:
+                    if "diverged" not in str(e) or len(diverged) >= 2:
+                        raise
+                    diverged.append(tcfg.lr)
+                    log(f"[{name}] diverged at lr {tcfg.lr:g}; again at {tcfg.lr / 2:g}")
+                    shutil.rmtree(out_dir, ignore_errors=True)
+                    tcfg = replace(tcfg, lr=tcfg.lr / 2)
+                    t1 = time.perf_counter()
             train_s = time.perf_counter() - t1
-            from gazeteach.detector import load_model
+            rss = _peak_rss_mb()
             model, _ = load_model(r["model_path"])
-            m = coco_evaluate(test, predict(model, test.images, score_threshold=tc.score_threshold), cats)
-            res[kind], models[kind] = {"metrics": m, "train_s": train_s, "best_epoch": r["best_epoch"],
-                                       "train_images": r["train_images"]}, r["model_path"]
-        a, g = res["auto"]["metrics"], res["gt"]["metrics"]
+            m = coco_evaluate(test, predict(model, test.images, score_threshold=tcfg.score_threshold), cats)
+            runs[name] = {"metrics": m, "train_s": train_s, "best_epoch": r["best_epoch"], "history": r["history"],
+                          "train_images": r["train_images"], "val_images": r["val_images"], "peak_rss_mb": rss,
+                          "feature_cache": r.get("feature_cache"), "transfer": tcfg.transfer, "lr": tcfg.lr,
+                          "diverged_at_lr": diverged,
+                          "model_path": r["model_path"], "model_dir": out_dir}
+            return rss
+
+        peak = max(peak, run("auto", "auto", tc))
+        peak = max(peak, run("gt", "gt", tc))
+        for v in extra:
+            tv = replace(tc, transfer=v.split("-")[0], cache_augmentations=0 if v.endswith("-nocache") else
+                         tc.cache_augmentations)
+            peak = max(peak, run(v, "auto", tv))
+        a, g = runs["auto"]["metrics"], runs["gt"]["metrics"]
+        test_ap = epoch_test_ap(runs["auto"]["model_dir"], runs["auto"]["history"], test, cats, tc.score_threshold,
+                                tc.transfer)
+        val_ap = [h["val_AP50"] for h in runs["auto"]["history"]]
+        from scipy.stats import spearmanr
+        rho = spearmanr(val_ap, test_ap).statistic if len(set(val_ap)) > 1 and len(set(test_ap)) > 1 else float("nan")
+        track = {"val_ap50_by_epoch": val_ap, "test_ap50_by_epoch": test_ap, "val_test_spearman": float(rho),
+                 "test_map50_best_epoch": float(max(test_ap)), "best_test_epoch": int(np.argmax(test_ap)) + 1}
         metrics = {"classes": len(classes), "taught_objects": len(taught), "test_images": len(test),
-                   "train_images": res["auto"]["train_images"],
+                   "train_images": runs["auto"]["train_images"], "val_images": runs["auto"]["val_images"],
                    "map50_auto": a["AP50"], "map_auto": a["AP"], "map75_auto": a["AP75"], "mar100_auto": a["AR100"],
                    "map50_gt": g["AP50"], "map_gt": g["AP"], "map75_gt": g["AP75"],
                    "ratio_map50": a["AP50"] / g["AP50"] if g["AP50"] > 0 else float("nan"),
                    "ratio_map": a["AP"] / g["AP"] if g["AP"] > 0 else float("nan"),
-                   "train_s": res["auto"]["train_s"], "train_s_gt": res["gt"]["train_s"], "teach_s": t_teach,
-                   "pretrain_s": t_pre, "pretrain_was_cached": pre_cached}
+                   "train_s": runs["auto"]["train_s"], "train_s_gt": runs["gt"]["train_s"], "teach_s": t_teach,
+                   "pretrain_s": t_pre, "pretrain_was_cached": pre_cached, "peak_rss_mb": peak,
+                   "best_epoch_auto": runs["auto"]["best_epoch"]}
+        for v in VARIANTS + NOCACHE:
+            name = "auto" if v == tc.transfer else v
+            if name in runs:
+                key = v.replace("-", "_")
+                m = runs[name]["metrics"]
+                metrics.update({f"map50_{key}": m["AP50"], f"map75_{key}": m["AP75"], f"map_{key}": m["AP"],
+                                f"train_s_{key}": runs[name]["train_s"]})
+        metrics.update(track)
+        metrics.update(detect_timing(runs["auto"]["model_path"], seed, classes))
     finally:
         if keep is None:
             shutil.rmtree(root, ignore_errors=True)
+    for r in runs.values():
+        r.pop("model_dir", None)
+        if keep is None:
+            r.pop("model_path", None)
     return {"bench": "learning", "metrics": metrics, "quick": quick, "seed": seed, "classes": classes,
-            "label_method": cfg.label.method, "model": cfg.train.model, "weights": cfg.train.weights or None,
-            "hue_jitter": cfg.train.hue_jitter, "grayscale": cfg.train.grayscale,
-            "auto": {k: v for k, v in res["auto"].items()}, "gt": {k: v for k, v in res["gt"].items()},
-            "wall_s": time.perf_counter() - t0}
+            "label_method": cfg.label.method, "model": cfg.train.model, "transfer": cfg.train.transfer,
+            "weights": weights, "hue_jitter": cfg.train.hue_jitter, "grayscale": cfg.train.grayscale,
+            "cache_augmentations": cfg.train.cache_augmentations, "runs": runs,
+            "auto": runs["auto"], "gt": runs["gt"], "wall_s": time.perf_counter() - t0}
+
+
+def variant_table(out: dict) -> str:
+    """The seed's comparison of training variants: per class AP (%) for S / TL-U / TL-F on the
+    robot's labels, the class means, and the seed's own means (OMD, Faster R-CNN R50-FPN)."""
+    names = {"s": "S", "tlu": "TL-U", "tlf": "TL-F"}
+    cols = [(v, "auto" if v == out["transfer"] else v) for v in ("s", "tlu", "tlf")]
+    cols = [(v, r) for v, r in cols if r in out["runs"]]
+    lines = ["training variants on the robot's labels, SimOMD test set, AP %",
+             f"{'class':14s} " + " ".join(f"{names[v]:>6s}" for v, _ in cols)]
+    for c in out["classes"]:
+        lines.append(f"{c:14s} " + " ".join(f"{100 * out['runs'][r]['metrics']['per_class'][c]['AP']:6.1f}" for _, r in cols))
+    lines.append(f"{'lr':14s} " + " ".join(f"{out['runs'][r]['lr']:6g}" for _, r in cols))
+    for key, seed_i in (("AP50", 0), ("AP75", 1), ("AP", 2)):
+        label = {"AP50": "mAP50", "AP75": "mAP75", "AP": "mAP"}[key]
+        ours = " ".join(f"{100 * out['runs'][r]['metrics'][key]:6.1f}" for _, r in cols)
+        seeds = " ".join(f"{SEED_TABLE[label][('s', 'tlu', 'tlf').index(v)]:6.1f}" for v, _ in cols)
+        lines.append(f"{label:14s} {ours}   seed (OMD): {seeds}")
+    return "\n".join(lines)
 
 
 def main(args) -> int:
+    variants = getattr(args, "variants", None)
     out = run_bench(args.quick, args.seed, getattr(args, "cfg", None), keep=getattr(args, "keep", None),
-                    n_classes=args.scenes)
+                    n_classes=args.scenes, variants=variants.split(",") if variants else None)
     print(evaluation_table(out["auto"]["metrics"], "trained on the robot's labels (auto), SimOMD test set, %"))
     print(evaluation_table(out["gt"]["metrics"], "trained on ground-truth boxes of the same frames (gt), %"))
+    if len(out["runs"]) > 2:
+        print(variant_table(out))
+    m = out["metrics"]
+    if "test_ap50_by_epoch" in m:
+        print("epoch   val AP50  test AP50   (the best validation epoch is the model)")
+        for k, (v, t) in enumerate(zip(m["val_ap50_by_epoch"], m["test_ap50_by_epoch"])):
+            print(f"{k + 1:5d}   {v:8.3f}  {t:9.3f}" + ("   <- chosen" if k + 1 == m["best_epoch_auto"] else ""))
     from .benchtable import metric_lines
-    print("\n".join(metric_lines(out["metrics"], TARGETS, width=18, fmt="10.4f")))
+    shown = {k: v for k, v in m.items() if not isinstance(v, list)}
+    print("\n".join(metric_lines(shown, TARGETS, width=22, fmt="10.4f")))
     print(f"wall {out['wall_s']:.0f} s")
     png = (os.path.splitext(args.json)[0] + ".png") if args.json else "bench-learning.png"
     plot_curves(out["auto"]["metrics"], png, "SimOMD test set, trained on the robot's labels")

@@ -1,6 +1,10 @@
-"""Held-out views of the taught objects, for measuring the trained detector against the sim's
-ground truth: virtual wrist-camera views from elevations and distances the Record sweep does not
-use (30-35 deg and 55-65 deg, random azimuths), with every other object still on the table."""
+"""Views for measuring the trained detector against the sim's ground truth.
+
+- instance_views of unseen_instances: other instances of the taught classes, never on the table
+  while teaching, as the seed's test set [seed L3798]. This is the session report's mAP.
+- heldout_views: other views of the taught objects themselves (elevations and distances the
+  Record sweep does not use: 30-35 deg and 55-65 deg, random azimuths), with every other object
+  still on the table; reported apart, as what it is."""
 from __future__ import annotations
 
 import numpy as np
@@ -41,3 +45,42 @@ def heldout_views(world: SimWorld, taught: list[tuple[str, str]], category_ids: 
             boxes.append(np.array(b, np.float32).reshape(-1, 4))
             labels.append(np.array(l, np.int64))
     return images, boxes, labels
+
+
+def unseen_instances(scene: list[tuple[str, int]], classes: list[str], per_class: int = 2) -> list[tuple[str, int]]:
+    """For each class in ``classes``, the first ``per_class`` instances that are not on the
+    table in ``scene`` ((class, instance) of every procedural object there, taught or not): the
+    seed's test set holds other instances of the taught classes [seed L3798]."""
+    from .objects import INSTANCES_PER_CLASS
+    seen = set(scene)
+    out = []
+    for cls in classes:
+        free = [i for i in range(INSTANCES_PER_CLASS) if (cls, i) not in seen]
+        out += [(cls, i) for i in free[:per_class]]
+    return out
+
+
+def instance_views(instances: list[tuple[str, int]], category_of: dict[str, int], views: int, seed: int = 0):
+    """Wrist-camera views of each (class, instance), alone on the table with one distractor, from
+    random elevations (25-70 deg) and distances; ground truth from the instance mask (>= 150
+    pixels). Returns (images, boxes, labels) lists; ``category_of``: class -> category id."""
+    from .pretrain import views_around
+    rng = np.random.default_rng(seed + 99)
+    imgs, boxes, labels = [], [], []
+    for cls, inst in instances:
+        w = SimWorld()
+        try:
+            b = np.radians(rng.uniform(-30, 30))
+            r = rng.uniform(0.42, 0.65)
+            w.add_object("target", cls, inst, [r * np.cos(b), r * np.sin(b)], float(rng.uniform(-np.pi, np.pi)))
+            w.add_distractor("other", ["duck", "lego", "jenga", "cube", "teddy"][int(rng.integers(5))],
+                             [r * np.cos(b) + 0.18, r * np.sin(b) + float(rng.choice([-0.15, 0.15]))], 0.0)
+            w.settle(0.5)
+            ims, bxs = views_around(w, ["target"], rng, views, el_deg=(25, 70), dist=(1.2, 2.6))
+        finally:
+            w.close()
+        for im, bx in zip(ims, bxs):
+            imgs.append(im)
+            boxes.append(np.array([bx["target"]], np.float32).reshape(-1, 4) if "target" in bx else np.zeros((0, 4), np.float32))
+            labels.append(np.array([category_of[cls]] if "target" in bx else [], np.int64))
+    return imgs, boxes, labels

@@ -99,7 +99,7 @@ def render_pretrain_set(scenes: int = SCENES, views: int = VIEWS_PER_SCENE, seed
 def _pretrain_config(model: str, image_size: int, epochs: int, seed: int):
     from gazeteach.config import TrainConfig
     return TrainConfig(model=model, image_size=image_size, epochs=epochs, seed=seed, hue_jitter=HUE, grayscale=GRAYSCALE,
-                       transfer="s", weights="", lr=0.01)
+                       transfer="s", weights="")
 
 
 def _file_digest(path: str) -> str:

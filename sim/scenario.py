@@ -7,7 +7,7 @@
     teach:      [{object: mug, name: mug}, {object: ball, name: [" ", "ball"], rejects: 1}]
     person:     {offset_deg: 1.5, ...}       # PersonConfig overrides
     session:    {record: {rate_hz: 4}, ...}  # gazeteach SessionConfig overrides
-    heldout:    {views_per_object: 8}
+    heldout:    {views_per_object: 8, unseen_per_class: 2}   # views per instance; other instances per class
     world:      {robot_urdf: franka_panda/panda.urdf, ee_link: 11, park_q: [...], renderer: tiny}
 """
 from __future__ import annotations

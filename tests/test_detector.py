@@ -58,8 +58,8 @@ def test_a_model_overfits_a_tiny_dataset_and_then_detects_it(tmp_path):
     torch.set_num_threads(2)
     tiny = _synthetic(8, 5)
     # the default model, heads from scratch on the ImageNet backbone (S)
-    cfg = TrainConfig(epochs=12, image_size=96, batch_size=4, warmup_iters=10, lr=0.01, lr_steps=(0.8, 0.95),
-                      transfer="s", hue_jitter=0.0, grayscale=0.0)
+    cfg = TrainConfig(epochs=40, image_size=96, batch_size=4, warmup_iters=10, lr_steps=(0.8, 0.95),
+                      transfer="s", hue_jitter=0.0, grayscale=0.0)      # AP50 .81-.95 over training seeds 1-4 (measured)
     res = train_detector(tiny, tiny, CATS, cfg, str(tmp_path), log=lambda s: None)
     model, _ = load_model(res["model_path"])
     m = coco_evaluate(tiny, predict(model, tiny.images), CATS)
@@ -273,6 +273,20 @@ def test_pretraining_is_made_once_and_cached_by_its_settings(tmp_path, monkeypat
     monkeypatch.setattr(P, "render_pretrain_set", no_render)
     assert P.pretrained_weights("tiny", 96, scenes=2, epochs=1) == path
     assert P.weights_path("tiny", 96, scenes=3, epochs=1) != path                  # other settings, other file
+    # the key covers what shapes the weights: the distractor list, the object models, the world
+    monkeypatch.setitem(P.DISTRACTORS, "duck", ("duck_vhacd.urdf", 0.5))
+    assert P.weights_path("tiny", 96, scenes=2, epochs=1) != path
+    monkeypatch.setitem(P.DISTRACTORS, "duck", ("duck_vhacd.urdf", 0.7))
+    assert P.weights_path("tiny", 96, scenes=2, epochs=1) == path
+    import sim.objects
+    import sim.world
+    for mod in (sim.objects, sim.world):
+        edited = tmp_path / os.path.basename(mod.__file__)
+        edited.write_text(open(mod.__file__).read() + "\n# an edit\n")
+        monkeypatch.setattr(mod, "__file__", str(edited))
+        assert P.weights_path("tiny", 96, scenes=2, epochs=1) != path
+        monkeypatch.undo()
+        monkeypatch.setenv("GAZETEACH_CACHE", str(tmp_path))
 
 
 def test_halting_the_train_phase_stops_its_pretraining_and_caches_nothing(tmp_path, monkeypatch):

@@ -14,6 +14,9 @@ from trees.session import build_session, finish_session, run_session
 from conftest import scenario_from
 
 ONE_MUG = [{"object": "mug", "name": "mug"}]
+# the quick scenario's unseen-instance mAP50 (2 epochs of S): measured QUICK_MEASURED, the floor leaves room for the
+# run-to-run spread
+QUICK_MEASURED, QUICK_MAP50_FLOOR = 0.399, 0.2
 
 
 def run_until(h, pred, max_sim_s=300.0):
@@ -49,7 +52,13 @@ def test_quick_scenario_teaches_both_objects(tmp_path):
     assert {c["name"] for c in coco["categories"]} == {"mug", "ball"}
     assert len(coco["images"]) == sum(o["frames"] for o in rep["objects"])
     assert os.path.exists(os.path.join(out, rep["detector"]["model_path"]))
-    assert 0.0 <= rep["detector"]["mAP50"] <= 1.0 and rep["detector"]["heldout_images"] == 8
+    det = rep["detector"]
+    scene = {("mug", 0), ("ball", 1), ("box", 2)}                 # every procedural object of the quick scenario
+    assert {u["class"] for u in det["unseen_instances"]} == {"mug", "ball"}
+    assert not scene & {(u["class"], u["instance"]) for u in det["unseen_instances"]}   # never a taught instance
+    assert det["heldout_images"] == 2 * 2 * 4                      # 2 classes x 2 unseen instances x 4 views
+    assert det["mAP50"] > QUICK_MAP50_FLOOR
+    assert det["taught_objects_other_views"]["images"] == 8
     lines = open(os.path.join(out, "status.jsonl")).read().splitlines()
     assert len(lines) == rep["ticks"] + 1          # layout line + one per tick
     for d in ("mug/mug00", "ball/ball00"):

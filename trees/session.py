@@ -1,6 +1,6 @@
 """Run a whole teaching session: backend, session directory, blackboard, tree, tick loop,
 then the report (per object: phases, frames, label IoU against ground truth; the detector's
-mAP on held-out views, in simulation)."""
+mAP on unseen instances of the taught classes, in simulation)."""
 from __future__ import annotations
 
 import os
@@ -21,11 +21,16 @@ from .teach import create_teach_tree
 
 
 def setup_blackboard(backend_flag: str, cfg: SessionConfig):
+    """The flag, the settings, and /config/pretraining: what makes train.weights=pretrain (the
+    detector pretraining on sim scenes of irrelevant objects, cached; the library's Train only
+    receives it)."""
+    from sim.pretrain import pretrained_weights
     bb = py_trees.blackboard.Client(name="session")
-    for k in ("/config/backend", "/config/session", "/session/store"):
+    for k in ("/config/backend", "/config/session", "/session/store", "/config/pretraining"):
         bb.register_key(k, access=py_trees.common.Access.WRITE)
     bb.set("/config/backend", backend_flag)
     bb.set("/config/session", cfg)
+    bb.set("/config/pretraining", pretrained_weights)
     return bb
 
 
@@ -138,7 +143,11 @@ def finish_interrupted_training(store, cfg: SessionConfig, state: dict, bb):
         return
     r["phases"]["Train"] = "RUNNING"
     if cfg.tree.train:
-        job = Job("resume-train", train_after_object, store, cfg.train, r["index"], None).start()
+        from sim.pretrain import pretrained_weights
+        # the same start as the cut training: warm from the previous object's model (its epoch budget too)
+        prev = store.path("model", f"after_object_{r['index']:02d}", "best.pt")
+        prev = prev if cfg.train.warm_start and r["index"] > 0 and os.path.exists(prev) else None
+        job = Job("resume-train", train_after_object, store, cfg.train, r["index"], prev, pretrained_weights).start()
         job.done_event.wait()
         if job.error is not None:
             r.update(outcome="FAILURE", failure={"reason": "train_error", "message": f"training failed: {job.error_text}",
@@ -341,8 +350,11 @@ def build_report(backend, results, det, cfg, store) -> dict:
 
 
 def heldout_evaluation(backend, results, det, store) -> dict:
+    """The trained detector on **unseen instances** of the taught classes (other instances of
+    their SimOMD families, none of which was on the table: the seed's test set), and apart, on
+    other views of the taught objects themselves."""
     from gazeteach.detector import DetectionSet, coco_evaluate, load_model, predict
-    from sim.heldout import heldout_views
+    from sim.heldout import heldout_views, instance_views, unseen_instances
     cats = det["categories"]
     cid = {c["name"]: c["id"] for c in cats}
     taught = []
@@ -352,13 +364,22 @@ def heldout_evaluation(backend, results, det, store) -> dict:
             taught.append((backend.intended_object(r["index"]), read_json(os.path.join(d, "object.json"))["class"]))
     taught = [t for t in taught if t[1] in cid]
     n = int(backend.scenario.heldout.get("views_per_object", 12))
-    imgs, boxes, labels = heldout_views(backend.world, taught, cid, n, seed=backend.scenario.seed)
-    ds = DetectionSet(imgs, boxes, labels)
     model, meta = load_model(det["model_path"])
+    objs = backend.world.objects
+    scene = [(o.class_name, o.model.instance) for o in objs.values() if o.model is not None and not o.distractor]
+    family_cat = {objs[name].class_name: cid[cls] for name, cls in taught}     # the family seen -> the name given
+    unseen = unseen_instances(scene, sorted(family_cat), int(backend.scenario.heldout.get("unseen_per_class", 2)))
+    imgs, boxes, labels = instance_views(unseen, family_cat, n, seed=backend.scenario.seed)
+    ds = DetectionSet(imgs, boxes, labels)
     m = coco_evaluate(ds, predict(model, imgs), cats)
-    return {"mAP50": m["AP50"], "mAP": m["AP"], "mAP75": m["AP75"], "mAR1": m["AR1"], "mAR10": m["AR10"],
-            "mAR100": m["AR100"], "per_class": m["per_class"], "heldout_images": len(imgs),
-            "heldout_boxes": int(sum(len(b) for b in boxes))}
+    out = {"mAP50": m["AP50"], "mAP": m["AP"], "mAP75": m["AP75"], "mAR1": m["AR1"], "mAR10": m["AR10"],
+           "mAR100": m["AR100"], "per_class": m["per_class"], "heldout_images": len(imgs),
+           "heldout_boxes": int(sum(len(b) for b in boxes)),
+           "unseen_instances": [{"class": c, "instance": i} for c, i in unseen]}
+    imgs, boxes, labels = heldout_views(backend.world, taught, cid, n, seed=backend.scenario.seed)
+    t = coco_evaluate(DetectionSet(imgs, boxes, labels), predict(model, imgs), cats)
+    out["taught_objects_other_views"] = {"mAP50": t["AP50"], "mAP": t["AP"], "images": len(imgs)}
+    return out
 
 
 def summary_table(report: dict) -> str:
@@ -370,7 +391,13 @@ def summary_table(report: dict) -> str:
                     f"{(fail.get('phase', '') + ': ' + fail.get('reason', '')) if fail else ''}")
     d = report.get("detector")
     if d:
-        rows.append(f"detector {d['model']}: held-out mAP50 {d.get('mAP50', float('nan')):.3f}, mAP {d.get('mAP', float('nan')):.3f} "
-                    f"on {d.get('heldout_images', 0)} views; val AP50 {d['val_AP50']:.3f} (best epoch {d['best_epoch']})")
+        rows.append(f"detector {d['model']}: unseen-instance mAP50 {d.get('mAP50', float('nan')):.3f}, "
+                    f"mAP {d.get('mAP', float('nan')):.3f} on {d.get('heldout_images', 0)} views of "
+                    f"{len(d.get('unseen_instances', []))} instances never taught; val AP50 {d['val_AP50']:.3f} "
+                    f"(best epoch {d['best_epoch']})")
+        tv = d.get("taught_objects_other_views")
+        if tv:
+            rows.append(f"         other views of the taught objects themselves: mAP50 {tv['mAP50']:.3f}, "
+                        f"mAP {tv['mAP']:.3f} on {tv['images']} views")
     rows.append(f"wall {report['wall_s']:.0f} s, simulated {report['sim_s']:.0f} s, {report['ticks']} ticks, final {report['final_status']}")
     return "\n".join(rows)

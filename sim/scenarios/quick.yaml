@@ -14,5 +14,5 @@ teach:
 session:
   record: {rate_hz: 2.0}
   arc: {waypoints: 18}
-  train: {epochs: 2, image_size: 160, weights: ""}
+  train: {epochs: 2, image_size: 160, transfer: s}   # heads from scratch on the ImageNet backbone
 heldout: {views_per_object: 4}
