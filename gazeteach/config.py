@@ -198,7 +198,8 @@ class TrainConfig:
                                            # the detector weights (train.weights), class layers fresh, everything else
                                            # frozen; tlu = the same start, everything trains; s = ImageNet backbone
                                            # (frozen), everything after it from scratch. SimOMD seed 0 (bench learning):
-                                           # S mAP50 .87 in 224 s; TL-F after the sim pretraining .43 (measured)
+                                           # S mAP50 .85 in 197 s; TL-U .88 in 698 s; TL-F after the sim pretraining .35
+                                           # (measured)
     weights: str = "pretrain"              # detector weights for tlf / tlu: "pretrain" = the sim pretraining of this model
                                            # on irrelevant objects ('gazeteach pretrain', the seed's COCO-without-the-
                                            # taught-classes step [seed L3362-3364]; made on first use and cached), or
@@ -207,8 +208,8 @@ class TrainConfig:
                                            # seed's backbones); scratch = random (only when asked for)
     cache_augmentations: int = 4           # augmented copies of each image whose frozen layers' output (S: the body's
                                            # maps; TL-F: the box head's) is computed once and reused by the epochs;
-                                           # 0 = none, a fresh augmentation every epoch. S: 224 s vs 384 s, test mAP50
-                                           # .87 vs .92 (SimOMD seed 0, measured)
+                                           # 0 = none, a fresh augmentation every epoch. S: 197 s vs 415 s, test mAP50
+                                           # .85 vs .84 (SimOMD seed 0, measured)
     epochs: int = 10                       # the seed: 26 epochs with pretrained features, best at epoch 3
     warm_epochs: int = 4                   # when a later object warm-starts from the previous model (our choice)
     warm_start: bool = True                # Train after object k starts from the model after object k-1

@@ -56,7 +56,7 @@ def _torch():
     return torch, torchvision
 
 
-# The EfficientNet-Lite detectors' sizes, our choice for 2 CPU cores (SimOMD seed 0, S, 10 epochs, uncached,
+# The EfficientNet-Lite detectors' sizes, our choice for 2 CPU cores (SimOMD seed 0, S, 10 epochs, uncached, lr 0.01,
 # measured): 64 FPN channels, RoIAlign with 1 sample per bin and 64 RoIs per image train 2x faster than 128 / 2 / 128
 # (384 vs 760 s) at test mAP50 0.916 vs 0.962. RoIAlign's backward is single-threaded on the CPU and took half of a
 # step. A 512-wide box head; anchors a factor 2 apart from 16 px at stride 8.

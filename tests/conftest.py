@@ -7,6 +7,19 @@ import yaml
 from sim.scenario import SCENARIO_DIR, parse_scenario
 
 
+class StopAfter:
+    """A halted Train leaf for train_detector's ``job``: cancels at the check after ``steps``
+    training steps."""
+
+    def __init__(self, steps):
+        self.steps, self.n, self.progress, self.status = steps, 0, 0, ""
+
+    def check(self):
+        self.n += 1
+        if self.n > self.steps:
+            raise KeyboardInterrupt("halted")
+
+
 def scenario_from(name: str, **changes):
     """A shipped scenario with top-level keys replaced (dicts merged one level deep)."""
     with open(os.path.join(SCENARIO_DIR, f"{name}.yaml")) as fh:

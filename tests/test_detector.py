@@ -2,11 +2,11 @@ import os
 from dataclasses import replace
 
 import numpy as np
+import pytest
 import torch
+from conftest import StopAfter
 
 from gazeteach.config import TrainConfig
-import pytest
-
 from gazeteach.detector import (DatasetError, DetectionSet, TrainingError, WeightsError, apply_transfer, build_model,
                                 coco_evaluate, detector_weights, evaluation_table, load_detector_weights, load_model,
                                 plot_curves, predict, train_detector, warm_start)
@@ -113,14 +113,6 @@ def test_resume_continues_from_the_last_epoch(tmp_path):
     cfg = TrainConfig(epochs=3, image_size=96, batch_size=4, warmup_iters=5, **SCRATCH)
     train, val = _synthetic(12, 1), _synthetic(4, 2)
 
-    class StopAfter:                           # a halted Train leaf: cancels between steps
-        def __init__(self, steps):
-            self.steps, self.n, self.progress, self.status = steps, 0, 0, ""
-
-        def check(self):
-            self.n += 1
-            if self.n > self.steps:
-                raise KeyboardInterrupt("halted")
     with pytest.raises(KeyboardInterrupt):
         train_detector(train, val, CATS, cfg, str(tmp_path), job=StopAfter(3 + 3 + 1), log=lambda s: None)
     assert os.path.exists(tmp_path / "epoch_002.pt") and not os.path.exists(tmp_path / "epoch_003.pt")

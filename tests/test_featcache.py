@@ -3,6 +3,7 @@ cache is reused by the epochs and by later trainings."""
 import numpy as np
 import pytest
 import torch
+from conftest import StopAfter
 
 from gazeteach import featcache
 from gazeteach.config import TrainConfig
@@ -105,14 +106,6 @@ def test_a_killed_tlf_training_resumes_to_the_uninterrupted_result(tmp_path):
     w = str(tmp_path / "w.pt")
     train_detector(ds, ds, CATS, cfg, str(tmp_path / "full"), log=lambda s: None, weights_path=w)
 
-    class StopAfter:                                   # a halted Train leaf: cancels between steps
-        def __init__(self, steps):
-            self.steps, self.n, self.progress, self.status = steps, 0, 0, ""
-
-        def check(self):
-            self.n += 1
-            if self.n > self.steps:
-                raise KeyboardInterrupt("halted")
     with pytest.raises(KeyboardInterrupt):             # 3 steps an epoch: cut in epoch 3
         train_detector(ds, ds, CATS, cfg, str(tmp_path / "cut"), log=lambda s: None, weights_path=w, job=StopAfter(7))
     res = train_detector(ds, ds, CATS, cfg, str(tmp_path / "cut"), log=lambda s: None, weights_path=w, resume=True)

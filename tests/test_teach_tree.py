@@ -14,9 +14,9 @@ from trees.session import build_session, finish_session, run_session
 from conftest import scenario_from
 
 ONE_MUG = [{"object": "mug", "name": "mug"}]
-# the quick scenario's unseen-instance mAP50 (2 epochs of S): measured QUICK_MEASURED, the floor leaves room for the
-# run-to-run spread
-QUICK_MEASURED, QUICK_MAP50_FLOOR = 0.399, 0.2
+# the quick scenario's unseen-instance mAP50 after 2 epochs of S measured 0.399; half of it leaves room for the
+# run-to-run spread, and a detector that learned nothing scores about 0
+QUICK_MAP50_FLOOR = 0.2
 
 
 def run_until(h, pred, max_sim_s=300.0):
