@@ -636,7 +636,11 @@ def train_detector(train: DetectionSet, val: DetectionSet, categories: list[dict
         order = np.random.default_rng(cfg.seed * 1000 + epoch).permutation(len(train))
         t0, losses = time.time(), []
         try:
-            for idx in batches.epoch(epoch, order):
+            epoch_batches = batches.epoch(epoch, order)
+            # batches grouped by padded size (cached S) can outnumber the nominal steps the lr milestones use:
+            # progress counts the batches there are
+            shown_total = it + len(epoch_batches) * (epochs - epoch)
+            for idx in epoch_batches:
                 if job is not None:
                     job.check()
                 for g in opt.param_groups:
@@ -652,10 +656,10 @@ def train_detector(train: DetectionSet, val: DetectionSet, categories: list[dict
                 losses.append(loss.item())
                 it += 1
                 if job is not None:
-                    job.progress = min(1.0, it / total)
+                    job.progress = min(1.0, it / shown_total)
                     job.status = f"epoch {epoch + 1}/{epochs} loss {np.mean(losses):.3f}"
                 if progress is not None:
-                    progress(it, total, float(np.mean(losses)))
+                    progress(it, shown_total, float(np.mean(losses)))
             val_m = coco_evaluate(val, batches.predict(val, cfg.score_threshold), categories) if len(val) else {}
         except (torch.OutOfMemoryError, MemoryError) as e:
             raise TrainingError(f"out of memory at epoch {epoch + 1} ({type(e).__name__}); lower train.batch_size or "

@@ -197,3 +197,18 @@ def test_a_killed_s_training_resumes_to_the_uninterrupted_result(tmp_path):
     a = torch.load(tmp_path / "full" / "epoch_003.pt", weights_only=False)["state_dict"]
     b = torch.load(tmp_path / "cut" / "epoch_003.pt", weights_only=False)["state_dict"]
     assert all(torch.equal(a[k], b[k]) for k in a)
+
+
+def test_progress_counts_the_batches_that_padded_size_groups_make(tmp_path):
+    torch.set_num_threads(2)
+    scenes = [_scene(s) for s in range(50, 56)]
+    tall = [(np.ascontiguousarray(im.transpose(1, 0, 2)), b[:, [1, 0, 3, 2]], lb) for im, b, lb in scenes[:3]]  # transposed
+    ds = DetectionSet(*map(list, zip(*(tall + scenes[3:]))))          # 3 tall + 3 wide: at least 2 + 2 batches
+    cfg = TrainConfig(model="fasterrcnn_lite0", image_size=96, epochs=2, batch_size=2, warmup_iters=2,
+                      cache_augmentations=1, transfer="s")
+    calls = []
+    train_detector(ds, ds, CATS, cfg, str(tmp_path), log=lambda s: None, progress=lambda i, n, loss: calls.append((i, n)))
+    steps = len(calls)
+    assert steps > 2 * 3                                              # more batches than the nominal 3 an epoch
+    assert [i for i, _ in calls] == list(range(1, steps + 1))
+    assert all(i <= n for i, n in calls) and calls[-1] == (steps, steps)
