@@ -1,17 +1,23 @@
-"""py_trees leaves of the teaching dialogue, one module per phase. Thin: read the blackboard,
-call gazeteach, write the blackboard. Every leaf takes its ports from the backend object on the
-blackboard (``/backend``), so swapping ``/config/backend`` swaps every leaf's world."""
+"""py_trees leaves of the teaching dialogue, one module per phase, and the dialogue's small
+leaves and two control nodes. Thin: read the blackboard, call gazeteach, write the blackboard.
+Every leaf takes its ports from the backend object on the blackboard (``/backend``), so swapping
+``/config/backend`` swaps every leaf's world."""
 
-from .calibration import AwaitCalibration
+from .calibration import AwaitCalibration, CalibrationFresh
 from .track_gaze import TrackGaze
 from .segment import Segment
-from .confirm import AwaitConfirm
-from .get_class import GetClass
+from .confirm import AwaitConfirm, BoxConfirmed, ShowBoxAgain
+from .get_class import AskClassName, GetClass, NameKnown, ValidateName
 from .plan_arc import PlanArc
+from .move import AskToMoveCloser, AwaitMoved
 from .record import Record
 from .label import Label
-from .train import Train
-from .common import Regaze, ForEachObject, PHASES
+from .train import DeferTraining, Train
+from .dialogue import BeginObject, FailureIs, FinishObject, GiveUpObject, OneMoreObject, SessionFinished, Tell
+from .idioms import ClockTimeout, Recovery
+from .common import PHASES
 
-__all__ = ["AwaitCalibration", "TrackGaze", "Segment", "AwaitConfirm", "GetClass", "PlanArc", "Record",
-           "Label", "Train", "Regaze", "ForEachObject", "PHASES"]
+__all__ = ["AwaitCalibration", "CalibrationFresh", "TrackGaze", "Segment", "AwaitConfirm", "BoxConfirmed",
+           "ShowBoxAgain", "AskClassName", "GetClass", "NameKnown", "ValidateName", "PlanArc", "AskToMoveCloser",
+           "AwaitMoved", "Record", "Label", "Train", "DeferTraining", "BeginObject", "FailureIs", "FinishObject",
+           "GiveUpObject", "OneMoreObject", "SessionFinished", "Tell", "ClockTimeout", "Recovery", "PHASES"]

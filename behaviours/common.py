@@ -1,42 +1,52 @@
-"""Shared leaf machinery: blackboard access, failure reporting, workers, the re-gaze and
-per-object decorators.
+"""Shared leaf machinery: blackboard access, failures, the dialogue's record, and one worker template.
 
 Blackboard keys (absolute):
   /config/backend   "sim" | "ros"            /config/session  SessionConfig
   /backend          the backend object (ports: clock, calibration, gaze, body_camera,
                     wrist_camera, arm, teacher)
-  /session/store    gazeteach.storage.Session      /session/index   current object (0-based)
-  /session/results  list of per-object result dicts (phases, class, frames, failure, ...)
-  /session/taught   list of taught objects (class, dir) for training
-  /teach/*          the current dialogue: calibration, gaze_frame, fixations, estimate,
-                    class_name, plan, object_dir, frames, labels, failure
-  /detector/*       result (metrics), model_path
+  /session/store    gazeteach.storage.Session
+  /session/results  the finished dialogues (one writer: Finish Object)
+  /session/resume   what a resumed session starts from (trees.session.resume_state)
+  /teach/record     the running dialogue's record: index, phases, attempts, class, frames, ...
+  /teach/failure    why the last thing failed: phase, reason, message, retryable
+  /teach/*          the current dialogue: calibration, gaze_frame, fixations, estimate, answer,
+                    rejected, raw_name, class_name, plan, object_dir, frames, labels
+  /detector/*       result (metrics), model_path, progress
+
+Every leaf reads /backend, /config/session and /session/store and may write /teach/failure
+(``COMMON_READS`` / ``COMMON_WRITES``); its docstring lists the other keys it uses on lines
+``Reads: ...`` and ``Writes: ...`` (a test checks them against what it registers).
 """
 from __future__ import annotations
 
 import py_trees
 from py_trees.common import Access, Status
 
-from gazeteach.worker import Job
+from gazeteach.worker import Cancelled, Job
 
 PHASES = ["Await Calibration", "Track Gaze", "Segment", "Await Confirm", "Get Class", "Plan Arc", "Record",
           "Label", "Train"]
+COMMON_READS = ("/backend", "/config/session", "/session/store")
+COMMON_WRITES = ("/teach/failure",)
+PHASE_KEYS = ("/teach/record", "/session/results")     # what a leaf with a PHASE also uses (write, read)
 
 
 class Leaf(py_trees.behaviour.Behaviour):
-    """Base leaf. Subclasses list their blackboard keys in READS / WRITES (absolute keys)."""
+    """Base leaf. Subclasses list their blackboard keys in READS / WRITES (absolute keys). A leaf
+    with a ``PHASE`` (one of PHASES) counts its ends into the dialogue's record (phases, attempts)."""
 
     READS: tuple = ()
     WRITES: tuple = ()
+    PHASE: str | None = None
 
     def __init__(self, name: str):
         super().__init__(name=name)
         self.bb = self.attach_blackboard_client(name=name)
-        for k in ("/backend", "/config/session", "/session/results", "/session/index", *self.READS):
+        reads = set(COMMON_READS) | set(self.READS) | ({"/session/results"} if self.PHASE else set())
+        writes = set(COMMON_WRITES) | set(self.WRITES) | ({"/teach/record"} if self.PHASE else set())
+        for k in sorted(reads - writes):
             self.bb.register_key(k, access=Access.READ)
-        if "/session/store" not in self.READS:
-            self.bb.register_key("/session/store", access=Access.READ)
-        for k in ("/teach/failure", *self.WRITES):
+        for k in sorted(writes):
             self.bb.register_key(k, access=Access.WRITE)
         self.t0 = 0.0
 
@@ -59,29 +69,29 @@ class Leaf(py_trees.behaviour.Behaviour):
         return self.bb.get(key) if self.bb.exists(key) else default
 
     def fail(self, reason: str, message: str, retryable: bool = False) -> Status:
-        """Tell the person, record why, return FAILURE (never raise out of a tick)."""
+        """Record why and return FAILURE (never raise out of a tick). The person is told by the
+        branch that handles the failure (look again, recalibrate, give up), not here."""
         self.bb.set("/teach/failure", {"phase": self.name, "reason": reason, "message": message,
                                        "retryable": retryable, "t": self.now()})
         self.feedback_message = f"{reason}: {message}"
         self.logger.info(self.feedback_message)
-        try:
-            self.backend.teacher.tell(f"{self.name}: {message}", level="warning" if retryable else "error")
-        except Exception:
-            pass
         return Status.FAILURE
 
+    def record(self) -> dict | None:
+        """The running dialogue's record (leaves with a PHASE write into it)."""
+        return self.get("/teach/record")
+
     def _record_phase(self, status: Status):
-        res = self.get("/session/results")
-        idx = self.get("/session/index")
-        if res is None or idx is None or idx >= len(res):
+        rec = self.record()
+        if rec is None:
             return
-        phases = res[idx]["phases"]
-        phases[self.name] = "HALTED" if status == Status.INVALID else status.name
-        res[idx]["attempts"][self.name] = res[idx]["attempts"].get(self.name, 0) + (status != Status.INVALID)
-        save_progress(self.get("/session/store"), idx, res)
+        rec["phases"][self.PHASE] = "HALTED" if status == Status.INVALID else status.name
+        rec["attempts"][self.PHASE] = rec["attempts"].get(self.PHASE, 0) + (status != Status.INVALID)
+        save_progress(self.get("/session/store"), self.get("/session/results") or [], rec)
 
     def terminate(self, new_status: Status):
-        if new_status in (Status.SUCCESS, Status.FAILURE) or (new_status == Status.INVALID and self.status == Status.RUNNING):
+        if self.PHASE and (new_status in (Status.SUCCESS, Status.FAILURE)
+                           or (new_status == Status.INVALID and self.status == Status.RUNNING)):
             self._record_phase(new_status)
         self.on_terminate(new_status)
 
@@ -98,122 +108,83 @@ class Leaf(py_trees.behaviour.Behaviour):
 
 
 class WorkerLeaf(Leaf):
-    """A leaf whose work runs in a Job: RUNNING until it finishes, cancelled when halted."""
+    """The one worker template (Nav2's BtActionNode: on_success / on_aborted / on_cancelled).
+
+    ``start()`` starts the work with ``start_job(fn, *args)`` (``fn(job, *args)`` runs off the tick
+    thread and calls ``job.check()`` between steps) or returns a Status to end at once (a missing
+    input). Then the leaf is RUNNING (``running(job)`` may set feedback) until the job ends:
+    ``on_success(result)`` or ``on_error(job)`` decides the status. Halting the leaf cancels the
+    job without waiting for it (the tick is never held up; the job stops at its next check) and
+    calls ``on_cancelled()``."""
+
+    ERROR_REASON = "worker_error"
+    RETRYABLE_ERRORS = False
 
     def __init__(self, name: str):
         super().__init__(name)
         self.job: Job | None = None
+        self._early: Status | None = None
 
     def start_job(self, fn, *args, **kwargs) -> Job:
         self.job = Job(self.name, fn, *args, **kwargs).start()
         return self.job
 
+    def on_initialise(self):
+        self.job = None
+        self._early = self.start()
+
+    def start(self) -> Status | None:
+        raise NotImplementedError
+
+    def before_job(self) -> Status:
+        """Ticks before the job is started (a leaf that first collects, like Track Gaze, starts
+        its job from here)."""
+        return self.fail("not_started", f"{self.name} started no work")
+
+    def running(self, job: Job) -> Status:
+        if job.progress:
+            self.feedback_message = f"{100 * job.progress:.0f} %"
+        return Status.RUNNING
+
+    def on_success(self, result) -> Status:
+        return Status.SUCCESS
+
+    def on_error(self, job: Job) -> Status:
+        return self.fail(self.ERROR_REASON, f"{self.name} failed: {job.error_text}", retryable=self.RETRYABLE_ERRORS)
+
+    def on_cancelled(self):
+        pass
+
+    def update(self):
+        if self._early is not None:
+            return self._early
+        if self.job is None:
+            return self.before_job()
+        if not self.job.done:
+            return self.running(self.job)
+        job, self.job = self.job, None
+        if isinstance(job.error, Cancelled):
+            return self.fail("cancelled", f"{self.name} was cancelled")
+        if job.error is not None:
+            return self.on_error(job)
+        return self.on_success(job.result)
+
     def on_terminate(self, new_status: Status):
         if self.job is not None and not self.job.done:
-            self.job.cancel(wait=10.0)
+            self.job.cancel(wait=None)          # never blocks the tick: the job stops at its next check
             self.feedback_message = "cancelled"
+            self.on_cancelled()
         self.job = None
 
 
-class Regaze(py_trees.decorators.Decorator):
-    """Re-runs the gaze-segment-confirm child after a *retryable* failure (a rejected box, no
-    fixations, gaze on the table), up to ``attempts`` times; any other failure passes through."""
-
-    def __init__(self, name: str, child, attempts: int):
-        super().__init__(name=name, child=child)
-        self.attempts = attempts
-        self.bb = self.attach_blackboard_client(name=name)
-        self.bb.register_key("/teach/failure", access=Access.READ)
-        self.count = 0
-
-    def initialise(self):
-        self.count = 0
-
-    def update(self):
-        s = self.decorated.status
-        if s != Status.FAILURE:
-            return s
-        f = self.bb.get("/teach/failure") if self.bb.exists("/teach/failure") else None
-        self.count += 1
-        if f and f.get("retryable") and self.count < self.attempts:
-            self.feedback_message = f"attempt {self.count + 1}/{self.attempts} after: {f['reason']}"
-            self.decorated.stop(Status.INVALID)
-            return Status.RUNNING
-        self.feedback_message = f"gave up after {self.count} attempt(s)"
-        return Status.FAILURE
-
-
-def save_progress(store, index, results):
-    """progress.json: the dialogues so far and each one's phases (the last may be running), written
-    whenever a phase ends, for ``teach --resume``."""
+def save_progress(store, results, record=None):
+    """progress.json: the dialogues so far and the running one (its phases so far), written
+    whenever a phase or a dialogue ends, for ``teach --resume``."""
     if store is None:
         return
     from gazeteach.storage import StorageError, atomic_write_json
+    rows = list(results) + ([record] if record is not None else [])
     try:
-        atomic_write_json(store.path("progress.json"), {"index": index, "results": results})
+        atomic_write_json(store.path("progress.json"), {"index": len(rows) - 1, "results": rows})
     except (StorageError, TypeError):
         pass          # a full disk: the session goes on; a resume starts from the last progress saved
-
-
-class ForEachObject(py_trees.decorators.Decorator):
-    """One teaching dialogue per object the person wants to teach. A failed dialogue is recorded
-    and the session moves on; SUCCESS when the person has no more objects."""
-
-    def __init__(self, name: str, child):
-        super().__init__(name=name, child=child)
-        self.bb = self.attach_blackboard_client(name=name)
-        for k in ("/session/index", "/session/results", "/teach/failure"):
-            self.bb.register_key(k, access=Access.WRITE)
-        for k in ("/backend", "/session/store", "/session/resume"):
-            self.bb.register_key(k, access=Access.READ)
-
-    def _save(self):
-        save_progress(self.bb.get("/session/store") if self.bb.exists("/session/store") else None,
-                      self.bb.get("/session/index"), self.bb.get("/session/results"))
-
-    def _begin(self, index: int):
-        self.bb.set("/session/index", index)
-        res = self.bb.get("/session/results") if self.bb.exists("/session/results") else []
-        res.append({"index": index, "phases": {p: "NOT_RUN" for p in PHASES}, "attempts": {}, "class": None,
-                    "frames": 0, "failure": None})
-        self.bb.set("/session/results", res)
-        self.bb.set("/teach/failure", None)
-        self._save()
-        self.bb.get("/backend").teacher.begin_object(index)
-
-    def tick(self):
-        """A resumed session whose objects were all done (the person wants no more) succeeds at once."""
-        if self.status != Status.RUNNING:
-            resume = self.bb.get("/session/resume") if self.bb.exists("/session/resume") else None
-            if resume and resume.get("finished"):
-                self.bb.set("/session/results", list(resume["results"]))
-                self.status, self.feedback_message = Status.SUCCESS, f"{len(resume['results'])} object(s) done"
-                yield self
-                return
-        yield from super().tick()
-
-    def initialise(self):
-        """A fresh session starts at object 0; a resumed one after its last finished dialogue."""
-        resume = self.bb.get("/session/resume") if self.bb.exists("/session/resume") else None
-        done = list(resume["results"]) if resume else []
-        self.bb.set("/session/results", done)
-        self._begin(len(done))
-
-    def update(self):
-        s = self.decorated.status
-        if s not in (Status.SUCCESS, Status.FAILURE):
-            return Status.RUNNING
-        idx = self.bb.get("/session/index")
-        res = self.bb.get("/session/results")
-        res[idx]["outcome"] = s.name
-        if s == Status.FAILURE:
-            res[idx]["failure"] = self.bb.get("/teach/failure")
-        self._save()
-        teacher = self.bb.get("/backend").teacher
-        if teacher.more_objects():
-            self._begin(idx + 1)
-            self.decorated.stop(Status.INVALID)
-            self.feedback_message = f"object {idx + 2}"
-            return Status.RUNNING
-        self.feedback_message = f"{len(res)} object(s) done"
-        return Status.SUCCESS

@@ -1,35 +1,60 @@
-"""Await Confirm: the person confirms the shown box (SUCCESS) or rejects it (retryable FAILURE:
-the tree goes back to Track Gaze). With 2D proposals (segment.method proposals) a rejected box
-is followed by the next of /teach/candidates, so the person picks among the first few (IROS'20).
-No answer within tree.confirm_timeout_s fails for good."""
+"""The box question: Await Confirm waits for the person's answer to the shown box (the tree's
+timeout decides how long), Show Box Again asks once more, Box Confirmed? turns a rejection into
+the failure the re-gaze branch handles."""
 from py_trees.common import Status
 
 from .common import Leaf
 
 
 class AwaitConfirm(Leaf):
-    READS = ("/teach/candidates",)
-    WRITES = ("/teach/estimate", "/teach/candidates")
+    """RUNNING until the person answers; then SUCCESS with /teach/answer True (confirmed) or False
+    (rejected: the box joins /teach/rejected, which the next Segment excludes).
+
+    Reads: /teach/estimate, /teach/rejected. Writes: /teach/answer, /teach/rejected."""
+
+    READS = ("/teach/estimate", "/teach/rejected")
+    WRITES = ("/teach/answer", "/teach/rejected")
+    PHASE = "Await Confirm"
+
+    def on_initialise(self):
+        self.bb.set("/teach/answer", None)
 
     def update(self):
         ans = self.backend.teacher.confirmation()
-        if ans is True:
+        if ans is None:
+            self.feedback_message = f"waiting for confirm ({self.elapsed():.0f} s)"
+            return Status.RUNNING
+        self.bb.set("/teach/answer", bool(ans))
+        if not ans:
+            self.bb.set("/teach/rejected", list(self.get("/teach/rejected") or []) + [self.get("/teach/estimate")])
+        self.feedback_message = "confirmed" if ans else "rejected"
+        return Status.SUCCESS
+
+
+class ShowBoxAgain(Leaf):
+    """Ask again: the same box shown once more, with a word to the person.
+
+    Reads: /teach/estimate."""
+
+    READS = ("/teach/estimate",)
+
+    def update(self):
+        self.backend.teacher.tell("I did not get an answer: is this the object? Confirm or reject the box", "prompt")
+        self.backend.teacher.show_box(self.get("/teach/estimate"))
+        return Status.SUCCESS
+
+
+class BoxConfirmed(Leaf):
+    """Condition: SUCCESS when the person confirmed the box; a rejection fails (retryable, reason
+    ``rejected``) so the tree re-gazes.
+
+    Reads: /teach/answer, /teach/rejected."""
+
+    READS = ("/teach/answer", "/teach/rejected")
+
+    def update(self):
+        if self.get("/teach/answer") is True:
             self.feedback_message = "confirmed"
             return Status.SUCCESS
-        nxt = self.get("/teach/candidates") or []
-        if ans is False and nxt:
-            est, rest = nxt[0], nxt[1:]
-            self.bb.set("/teach/estimate", est)
-            self.bb.set("/teach/candidates", rest)
-            self.backend.teacher.tell(f"showing the next box ({len(rest)} more after it)")
-            self.backend.teacher.show_box(est)
-            self.t0 = self.now()               # the person gets the full time for each box
-            self.feedback_message = "rejected; next box shown"
-            return Status.RUNNING
-        if ans is False:
-            return self.fail("rejected", "you rejected the box; look at the object again", retryable=True)
-        t = self.cfg.tree.confirm_timeout_s
-        if self.elapsed() > t:
-            return self.fail("confirm_timeout", f"no confirmation within {t:.0f} s; stopped teaching this object")
-        self.feedback_message = f"waiting for confirm ({self.elapsed():.0f}/{t:.0f} s)"
-        return Status.RUNNING
+        n = len(self.get("/teach/rejected") or [])
+        return self.fail("rejected", f"you rejected the box ({n} so far); I will not show it again", retryable=True)

@@ -1,7 +1,6 @@
 """Redetection leaves: Detect runs the trained detector on the body camera's frame (the one the
 fixations were mapped onto); Name picks the detection the person is looking at and says its
-class. Reads /teach/gaze_frame, /teach/fixations, /detector/model_path; writes /detect/detections
-and /detect/named."""
+class."""
 import numpy as np
 from py_trees.common import Status
 
@@ -62,35 +61,36 @@ def pick_looked_at(detections: list[dict], gaze_px: np.ndarray, margin_px: float
 
 
 class Detect(WorkerLeaf):
+    """The trained detector on a window of the body frame around the fixations.
+
+    Reads: /teach/gaze_frame, /detector/model_path, /teach/fixations. Writes: /detect/detections."""
+
     READS = ("/teach/gaze_frame", "/detector/model_path", "/teach/fixations")
     WRITES = ("/detect/detections",)
+    ERROR_REASON = "detector_error"
 
-    def on_initialise(self):
+    def start(self):
         frame, path = self.get("/teach/gaze_frame"), self.get("/detector/model_path")
-        self.job = None
-        self._missing = None if path else "no trained detector; teach an object first (or pass --model)"
-        if frame is not None and path:
-            g = fixation_pixels(frame, self.get("/teach/fixations"))
-            centre = np.median(g, axis=0) if len(g) else (frame.intrinsics.width / 2, frame.intrinsics.height / 2)
-            self.window = crop_window(frame.rgb.shape, centre)
-            self.start_job(_detect, path, frame.rgb, self.window, self.cfg.train.score_threshold)
-
-    def update(self):
-        if self._missing:
-            return self.fail("no_model", self._missing)
-        if self.job is None:
+        if not path:
+            return self.fail("no_model", "no trained detector; teach an object first (or pass --model)")
+        if frame is None:
             return self.fail("no_frame", "no body camera frame to detect in; look at the object", retryable=True)
-        if not self.job.done:
-            return Status.RUNNING
-        job, self.job = self.job, None
-        if job.error is not None:
-            return self.fail("detector_error", f"the detector failed: {job.error_text}")
-        self.bb.set("/detect/detections", job.result)
-        self.feedback_message = f"{len(job.result)} detections"
+        g = fixation_pixels(frame, self.get("/teach/fixations"))
+        centre = np.median(g, axis=0) if len(g) else (frame.intrinsics.width / 2, frame.intrinsics.height / 2)
+        self.window = crop_window(frame.rgb.shape, centre)
+        self.start_job(_detect, path, frame.rgb, self.window, self.cfg.train.score_threshold)
+
+    def on_success(self, dets):
+        self.bb.set("/detect/detections", dets)
+        self.feedback_message = f"{len(dets)} detections"
         return Status.SUCCESS
 
 
 class Name(Leaf):
+    """The detection holding the fixations, said to the person.
+
+    Reads: /detect/detections, /teach/fixations, /teach/gaze_frame. Writes: /detect/named."""
+
     READS = ("/detect/detections", "/teach/fixations", "/teach/gaze_frame")
     WRITES = ("/detect/named",)
     MIN_SCORE = 0.3      # detections below this are not named (our choice; COCO evaluation keeps >= 0.05)

@@ -1,6 +1,6 @@
-"""Get Class: ask for the object's name and validate it (gazeteach.names). An invalid name is
-explained to the person and asked for again, up to tree.class_name_attempts. Writes
-/teach/class_name."""
+"""The name question: Ask Class Name prompts, Get Class waits for the answer (the tree's timeout
+decides how long), Validate Name checks it (gazeteach.names) and explains what is wrong; the tree
+asks again."""
 from py_trees.common import Status
 
 from gazeteach.names import ClassNameError, validate_class_name
@@ -10,34 +10,65 @@ from .common import Leaf
 PROMPT = "What is this object called?"
 
 
-class GetClass(Leaf):
-    WRITES = ("/teach/class_name",)
+class AskClassName(Leaf):
+    """Prompt the person for the object's name (``again``: after a silence)."""
 
-    def on_initialise(self):
-        self.invalid = 0
-        self.asked_at = self.now()
-        self.backend.teacher.request_class_name(PROMPT)
+    def __init__(self, name: str, again: bool = False):
+        super().__init__(name)
+        self.again = again
 
     def update(self):
-        cfg = self.cfg.tree
+        self.backend.teacher.request_class_name(("I did not hear a name. " if self.again else "") + PROMPT)
+        return Status.SUCCESS
+
+
+class GetClass(Leaf):
+    """RUNNING until the person types or says a name; SUCCESS with it in /teach/raw_name.
+
+    Writes: /teach/raw_name."""
+
+    WRITES = ("/teach/raw_name",)
+    PHASE = "Get Class"
+
+    def update(self):
         raw = self.backend.teacher.class_name()
         if raw is None:
-            if self.now() - self.asked_at > cfg.class_name_timeout_s:
-                return self.fail("class_name_timeout", f"no class name within {cfg.class_name_timeout_s:.0f} s; "
-                                 "stopped teaching this object")
-            self.feedback_message = "waiting for a class name"
+            self.feedback_message = f"waiting for a class name ({self.elapsed():.0f} s)"
             return Status.RUNNING
+        self.bb.set("/teach/raw_name", raw)
+        self.feedback_message = f"heard {raw!r}"
+        return Status.SUCCESS
+
+
+class ValidateName(Leaf):
+    """/teach/raw_name as a class name: SUCCESS into /teach/class_name, or FAILURE (reason
+    ``invalid_class_name``) with what is wrong, for the tree to explain and ask again.
+
+    Reads: /teach/raw_name. Writes: /teach/class_name."""
+
+    READS = ("/teach/raw_name",)
+    WRITES = ("/teach/class_name",)
+
+    def update(self):
+        raw = self.get("/teach/raw_name")
         try:
             name = validate_class_name(raw)
         except ClassNameError as e:
-            self.invalid += 1
-            if self.invalid >= cfg.class_name_attempts:
-                return self.fail("invalid_class_name", f"{e} (gave up after {self.invalid} names)")
-            self.backend.teacher.tell(f"{e}", level="warning")
-            self.backend.teacher.request_class_name(PROMPT)
-            self.asked_at = self.now()
-            self.feedback_message = f"invalid name {raw!r}, asked again"
-            return Status.RUNNING
+            return self.fail("invalid_class_name", str(e), retryable=True)
         self.bb.set("/teach/class_name", name)
         self.feedback_message = f"class {name!r}"
         return Status.SUCCESS
+
+
+class NameKnown(Leaf):
+    """Condition: the dialogue already has a valid class name (kept when the object is moved and
+    located again).
+
+    Reads: /teach/class_name."""
+
+    READS = ("/teach/class_name",)
+
+    def update(self):
+        name = self.get("/teach/class_name")
+        self.feedback_message = f"{name!r}" if name else "not yet"
+        return Status.SUCCESS if name else Status.FAILURE

@@ -1,6 +1,8 @@
 """Label: a label for every recorded frame of every taught object in view, by the configured
 method (label.method: projection | ga-gbvs | dga-gbvs; saliency labels made online during Record
-are reused), then the session's COCO file. Reads /session/store; writes /teach/labels."""
+are reused), then the session's COCO file.
+
+Reads: /teach/object_dir. Writes: /teach/labels."""
 import os
 
 from py_trees.common import Status
@@ -24,20 +26,17 @@ def _label(job, dataset_root, cfg):
 
 
 class Label(WorkerLeaf):
-    READS = ("/session/store", "/teach/object_dir")
+    READS = ("/teach/object_dir",)
     WRITES = ("/teach/labels",)
+    PHASE = "Label"
+    ERROR_REASON = "label_error"
 
-    def on_initialise(self):
+    def start(self):
         self.start_job(_label, self.get("/session/store").dataset, self.cfg.label)
 
-    def update(self):
-        if not self.job.done:
-            return Status.RUNNING
-        job, self.job = self.job, None
-        if job.error is not None:
-            return self.fail("label_error", f"labelling failed: {job.error_text}")
-        self.bb.set("/teach/labels", job.result)
-        own = job.result["objects"].get(os.path.relpath(self.get("/teach/object_dir") or "", self.get("/session/store").dataset), {})
+    def on_success(self, result):
+        self.bb.set("/teach/labels", result)
+        own = result["objects"].get(os.path.relpath(self.get("/teach/object_dir") or "", self.get("/session/store").dataset), {})
         if own and own.get("labelled", 0) == 0:
             return self.fail("no_labels", "the object was not visible in any recorded frame")
         if own and own.get("moved", 0):
@@ -48,6 +47,6 @@ class Label(WorkerLeaf):
                 return self.fail("object_moved", text + "; teach it again without touching it")
             self.backend.teacher.tell(text, level="warning")
         fb = own.get("fallback", 0) if own else 0
-        self.feedback_message = (f"{self.cfg.label.method}: {job.result['images']} images, {job.result['annotations']} boxes"
+        self.feedback_message = (f"{self.cfg.label.method}: {result['images']} images, {result['annotations']} boxes"
                                  + (f" ({fb} of this object's by projection: no gaze or no salient blob)" if fb else ""))
         return Status.SUCCESS

@@ -1,8 +1,11 @@
 """Track Gaze: collect gaze for a window, find fixations, put them on the body camera's scene.
 
-Reads /teach/calibration. Writes /teach/gaze_frame (the body RGB-D frame the fixations are
-mapped onto, set when gazing starts), /teach/fixations, and /teach/gaze_live (the samples of
-this attempt so far, for the dashboard). Retryable failure when too few fixations land on the scene.
+Runs under the calibration guard (Calibration Fresh? is ticked before it every tick). Retryable
+failure when too few fixations land on the scene.
+
+Reads: /teach/calibration. Writes: /teach/gaze_frame (the body RGB-D frame the fixations are
+mapped onto), /teach/fixations, /teach/calibration, /teach/gaze_live (this attempt's samples so
+far, for the dashboard), /teach/headset_view.
 """
 from py_trees.common import Status
 
@@ -21,12 +24,14 @@ def _map_fixations(job, batch, T_base_headset, frame, cfg, use_depth=True):
 class TrackGaze(WorkerLeaf):
     READS = ("/teach/calibration",)
     WRITES = ("/teach/gaze_frame", "/teach/fixations", "/teach/calibration", "/teach/gaze_live", "/teach/headset_view")
+    PHASE = "Track Gaze"
+    ERROR_REASON, RETRYABLE_ERRORS = "gaze_error", True
 
     @property
     def proposals(self) -> bool:
         return self.cfg.segment.method == "proposals"
 
-    def on_initialise(self):
+    def start(self):
         self.backend.gaze.read()           # gaze from before this attempt is not about this object
         self.batches = []
         self.bb.set("/teach/fixations", [])
@@ -35,7 +40,7 @@ class TrackGaze(WorkerLeaf):
         self.frame = self.backend.body_camera.capture()
         self._publish_frame()
         self.next_eval = self.cfg.gaze.window_s
-        self.job = None
+        return None                        # gaze is collected first (before_job), then mapped in a job
 
     def _publish_frame(self):
         if self.frame is not None:
@@ -44,7 +49,7 @@ class TrackGaze(WorkerLeaf):
             self.bb.set("/teach/gaze_live", {"batches": self.batches,
                                              "T_base_headset": None if cal is None else cal.T_base_headset})
 
-    def update(self):
+    def before_job(self):
         cfg = self.cfg.gaze
         self.batches.append(self.backend.gaze.read())
         if self.frame is None:
@@ -54,30 +59,22 @@ class TrackGaze(WorkerLeaf):
                 if self.elapsed() > cfg.timeout_s:
                     return self.fail("no_camera", "the body camera sends no images; check the camera")
                 return Status.RUNNING
-        if self.job is None:
-            if self.elapsed() < self.next_eval:
-                self.feedback_message = f"gazing {self.elapsed():.1f}/{cfg.window_s:.1f} s"
-                return Status.RUNNING
-            cal = self.backend.calibration.headset_to_base()
-            if cal is None:
-                return self.fail("calibration_lost", "the headset calibration was lost; calibrate again, then look "
-                                 "at the object once more", retryable=True)
-            age = self.now() - cal.stamp
-            if age > self.cfg.tree.calibration_max_age_s:       # stuck: the headset stopped updating it
-                return self.fail("calibration_stale", f"the headset calibration stopped updating ({age:.1f} s old, "
-                                 f"max {self.cfg.tree.calibration_max_age_s} s); check the headset, then look at the "
-                                 "object once more", retryable=True)
-            self.bb.set("/teach/calibration", cal)
-            batch = GazeBatch.concat(self.batches)
-            self.start_job(_map_fixations, batch, cal.T_base_headset, self.frame, cfg, not self.proposals)
-            self._batch = batch
+        if self.elapsed() < self.next_eval:
+            self.feedback_message = f"gazing {self.elapsed():.1f}/{cfg.window_s:.1f} s"
             return Status.RUNNING
-        if not self.job.done:
-            return Status.RUNNING
-        job, self.job = self.job, None
-        if job.error is not None:
-            return self.fail("gaze_error", f"gaze mapping failed: {job.error_text}", retryable=True)
-        fixes = job.result
+        cal = self.backend.calibration.headset_to_base()
+        if cal is None:                    # the guard above checks every tick; this is its last word
+            return self.fail("calibration_lost", "the headset calibration was lost")
+        self.bb.set("/teach/calibration", cal)
+        self._batch = GazeBatch.concat(self.batches)
+        self.start_job(_map_fixations, self._batch, cal.T_base_headset, self.frame, cfg, not self.proposals)
+        return Status.RUNNING
+
+    def running(self, job):
+        return Status.RUNNING
+
+    def on_success(self, fixes):
+        cfg = self.cfg.gaze
         # proposals map the fixations by the headset camera's image: they need no point on the depth
         hits = fixes if self.proposals else [f for f in fixes if f.point is not None]
         if len(hits) >= cfg.min_fixations:

@@ -1,9 +1,12 @@
 """Train: (re)train the detector on every object taught so far (COCO of the session), pick the
-best epoch on held-back frames, and say how well it does. Reads /session/store and
-/config/pretraining (the application's maker of train.weights=pretrain, optional); writes
-/detector/result, /detector/model_path and /detector/progress (epochs so far). Halting cancels
+best epoch on held-back frames, and say how well it does. /config/pretraining is the
+application's maker of train.weights=pretrain (optional); /detector/progress holds the epochs so
+far. Halting cancels
 training between steps. Under TL-F the frozen features of each frame are computed once per
-session and reused by the Train phases of the later objects (one feature cache per leaf)."""
+session and reused by the Train phases of the later objects (one feature cache per leaf).
+
+Reads: /detector/model_path, /config/pretraining. Writes: /detector/result, /detector/model_path,
+/detector/progress."""
 import os
 
 from py_trees.common import Status
@@ -12,7 +15,7 @@ from gazeteach.dataset import split_by_object
 from gazeteach.detector import DetectionSet, detector_weights, train_detector
 from gazeteach.storage import read_json
 
-from .common import WorkerLeaf
+from .common import Leaf, WorkerLeaf
 
 
 def train_after_object(job, store, cfg, index, init_from, pretraining=None, cache=None):
@@ -39,35 +42,59 @@ def train_after_object(job, store, cfg, index, init_from, pretraining=None, cach
 
 
 class Train(WorkerLeaf):
-    READS = ("/session/store", "/detector/model_path", "/config/pretraining")
+    READS = ("/detector/model_path", "/config/pretraining")
     WRITES = ("/detector/result", "/detector/model_path", "/detector/progress")
+    PHASE = "Train"
+    ERROR_REASON = "train_error"
 
     def __init__(self, name: str):
         super().__init__(name)
         self._cache = None
 
-    def on_initialise(self):
+    def start(self):
         prev = self.get("/detector/model_path") if self.cfg.train.warm_start else None
         if self._cache is None:
             from gazeteach.featcache import FeatureCache
             self._cache = FeatureCache()
-        self.start_job(train_after_object, self.get("/session/store"), self.cfg.train, self.get("/session/index", 0), prev,
+        self.start_job(train_after_object, self.get("/session/store"), self.cfg.train, self.record()["index"], prev,
                        self.get("/config/pretraining"), self._cache)
 
-    def update(self):
-        if not self.job.done:
-            self.feedback_message = self.job.status or "preparing data"
-            self.bb.set("/detector/progress", {"status": self.job.status, "history": getattr(self.job, "history", [])})
-            self.backend.teacher.progress("Train", self.job.progress)
-            return Status.RUNNING
-        job, self.job = self.job, None
-        if job.error is not None:
-            return self.fail("train_error", f"training failed: {job.error_text}")
-        res = job.result
+    def running(self, job):
+        self.feedback_message = job.status or "preparing data"
+        self.bb.set("/detector/progress", {"status": job.status, "history": getattr(job, "history", [])})
+        self.backend.teacher.progress("Train", job.progress)
+        return Status.RUNNING
+
+    def on_error(self, job):
+        if isinstance(job.error, MemoryError) or "out of memory" in (job.error_text or "").lower():
+            return self.fail("train_out_of_memory", f"training ran out of memory ({job.error_text}); try a smaller "
+                             "train.image_size or train.batch_size")
+        return super().on_error(job)
+
+    def on_success(self, res):
         self.bb.set("/detector/result", res)
         self.bb.set("/detector/model_path", res["model_path"])
         ap50 = res["val"].get("AP50", float("nan"))
         names = ", ".join(c["name"] for c in res["categories"])
         self.backend.teacher.tell(f"I can now detect: {names} (validation AP50 {ap50:.2f})")
         self.feedback_message = f"best epoch {res['best_epoch']}, val AP50 {ap50:.2f}"
+        return Status.SUCCESS
+
+
+class DeferTraining(Leaf):
+    """Training failed, but the object is recorded and labelled: it counts as taught. Say so, keep
+    the failure in the record (``train_failure``); the next object's Train trains on every object
+    so far, this one included. SUCCESS.
+
+    Reads: /teach/failure. Writes: /teach/record."""
+
+    READS = ("/teach/failure",)
+    WRITES = ("/teach/record",)
+
+    def update(self):
+        f = self.get("/teach/failure") or {}
+        self.record()["train_failure"] = f
+        self.backend.teacher.tell(f"{f.get('message', 'training failed')}. The object is recorded and labelled; I will "
+                                  "train again after the next object", level="warning")
+        self.feedback_message = f"deferred: {f.get('reason')}"
         return Status.SUCCESS

@@ -214,6 +214,10 @@ class TeacherBagTee(_Tee):
         self._bag.put("/gazeteach/message", self._clock.now(), lambda f, s: C.message_msg(f, prompt, "prompt"))
         return self._inner.request_class_name(prompt)
 
+    def request_move(self, prompt):
+        self._bag.put("/gazeteach/message", self._clock.now(), lambda f, s: C.message_msg(f, prompt, "prompt"))
+        return self._inner.request_move(prompt)
+
     PROGRESS_EVERY_S = 0.2      # s of backend time per phase (and always at 1.0): leaves report every tick
 
     def progress(self, phase, fraction):

@@ -23,7 +23,12 @@ class TreeConfig:
     class_name_timeout_s: float = 60.0     # s to type or say a name (our choice)
     class_name_attempts: int = 3           # invalid names tolerated before Get Class fails
     train: bool = True                     # False: record and label only (train later, e.g. on a GPU machine)
-    gaze_attempts: int = 5                 # rejected boxes / failed segmentations before giving up on an object
+    gaze_attempts: int = 5                 # tries at the box (rejected boxes, failed segmentations) per object
+    recalibrations: int = 3                # calibrations lost while gazing that are waited out, per try (our choice)
+    recalibration_timeout_s: float = 30.0  # s to wait for a lost calibration to come back (our choice: half of
+                                           # calibration_timeout_s; the person redoes a QR look, not the whole setup)
+    move_attempts: int = 2                 # times the person is asked to move an unreachable object closer
+    move_timeout_s: float = 60.0           # s for the person to move it and say done (our choice)
 
 
 @dataclass
@@ -54,6 +59,10 @@ class SegmentConfig:
     plane_iterations: int = 1000           # RANSAC iterations, at most (original: 1000)
     plane_probability: float = 0.9999      # RANSAC stops early once a plane this certain is found (open3d's criterion)
     plane_max_tilt_deg: float = 30.0       # deg between the plane normal and "up" (HRI'22: 30 deg [seed L2826])
+    reject_overlap: float = 0.5            # share of a part's voxels inside a rejected box that excludes it from the
+                                           # next attempt (our choice: a majority; a neighbour's box may clip an edge)
+    reject_iou2d: float = 0.5              # proposals: a box with this IoU with a rejected one is not shown again
+                                           # (our choice: the PASCAL match threshold)
     cluster_eps_m: float = 0.015           # m; DBSCAN eps = 3 voxels (original: 5 mm at 2 mm voxels); 12.5 mm cut a far
                                            # mug's near wall from its inner wall at cloud_stride 2 (measured)
     cluster_min_points: int = 5            # DBSCAN min_points (voxels); oblique sides of objects are sampled sparsely

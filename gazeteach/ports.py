@@ -89,6 +89,12 @@ class Teacher(Protocol):
     def class_name(self) -> str | None:
         """The name typed or said since the last request, or None while waiting."""
 
+    def request_move(self, prompt: str) -> None:
+        """Ask the person to move the object (closer to the robot) and say when it is done."""
+
+    def moved(self) -> bool | None:
+        """True once the person says the object is moved (since the last request_move), else None."""
+
     def tell(self, message: str, level: str = "info") -> None: ...
 
     def progress(self, phase: str, fraction: float) -> None: ...

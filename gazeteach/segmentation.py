@@ -38,11 +38,16 @@ def _o3d():
 
 def segment_object(points: np.ndarray, fixations, cfg: SegmentConfig,
                    up=(0.0, 0.0, 1.0), T_base_cam: np.ndarray | None = None,
-                   intrinsics: Intrinsics | None = None, colors: np.ndarray | None = None) -> ObjectEstimate:
+                   intrinsics: Intrinsics | None = None, colors: np.ndarray | None = None,
+                   exclude=(), check=None) -> ObjectEstimate:
     """``points``: scene cloud (base_link); ``fixations``: Fixation objects (base_link rays and,
     where the ray met the scene, their 3D points); ``colors``: the points' RGB (uint8), used to
-    split touching objects. The crop is centred on the median of the fixations' 3D points."""
+    split touching objects. The crop is centred on the median of the fixations' 3D points.
+    ``exclude``: boxes (aabb_min, aabb_max) the person rejected; a part with at least
+    ``cfg.reject_overlap`` of its voxels inside one is no candidate, so a rejected box is never
+    shown again. ``check``: called between stages (a cancelled job raises from it)."""
     o3d = _o3d()
+    check = check or (lambda: None)
     from scipy.spatial import cKDTree
 
     pts = np.asarray(points, float).reshape(-1, 3)
@@ -82,7 +87,9 @@ def segment_object(points: np.ndarray, fixations, cfg: SegmentConfig,
     if rgb is not None:
         pcd.colors = o3d.utility.Vector3dVector(rgb[in_crop].astype(float) / (255.0 if rgb.dtype == np.uint8 else 1.0))
     down = pcd.voxel_down_sample(cfg.voxel_m)
+    check()
     plane = _support_plane(down, up, cfg)
+    check()
     vox = np.asarray(down.points)
     height = vox @ plane[:3] + plane[3]
     # objects are clustered near the gaze only; the wider crop is for the table plane
@@ -123,6 +130,19 @@ def segment_object(points: np.ndarray, fixations, cfg: SegmentConfig,
         part[idx] = sub + n_parts
         split_into[int(k)] = int(sub.max() + 1)
         n_parts += int(sub.max() + 1)
+    check()
+    rejected = 0
+    for lo_r, hi_r in exclude:
+        lo_r, hi_r = np.asarray(lo_r, float), np.asarray(hi_r, float)
+        inside = np.all((above >= lo_r) & (above <= hi_r), axis=1)
+        for j in np.unique(part[part >= 0]):
+            m = part == j
+            if inside[m].mean() >= cfg.reject_overlap:
+                part[m] = -1
+                rejected += 1
+    if rejected and not (part >= 0).any():
+        raise SegmentationError("all_rejected", f"you rejected every object I find where you look ({rejected}); "
+                                "look at the object you want to teach")
     cand = part >= 0
     if cfg.choose not in ("likelihood", "vote"):
         raise ValueError(f"segment.choose must be 'likelihood' or 'vote', not {cfg.choose!r}")

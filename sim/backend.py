@@ -167,6 +167,13 @@ class SimTeacher:
     def class_name(self):
         return self.person.class_name(self.clock.now())
 
+    def request_move(self, prompt: str):
+        self.person.messages.append((self.clock.now(), "prompt", prompt))
+        self.person.request_move(self.clock.now())
+
+    def moved(self):
+        return self.person.moved(self.clock.now())
+
     def tell(self, message: str, level: str = "info"):
         self.person.messages.append((self.clock.now(), level, message))
 

@@ -48,8 +48,10 @@ class PersonConfig:
 class TeachItem:
     object: str                 # scene object name
     names: list                 # what the person types, in order, when asked for a class name
-    rejects: int = 0            # reject this many correct boxes first
+    rejects: int = 0            # reject this many correct boxes first (a mis-click: the box is then excluded)
     silent: bool = False        # never answers
+    glances: dict = field(default_factory=dict)   # other object -> share of fixations on it (eyes that wander)
+    move_to: tuple | None = None  # where the person puts the object when asked to move it closer (None: never)
 
 
 class SimPerson:
@@ -77,6 +79,7 @@ class SimPerson:
         self.progress: list[tuple[float, str, float]] = []
         self.shown: list[dict] = []
         self._answer = None
+        self._move_due = None
         self._names_left: list = []
         self._name_due = None
         self._rejects_left = 0
@@ -85,7 +88,7 @@ class SimPerson:
         self._fix_end = -1.0
         self._saccade = None
         self._blink_until = -1.0
-        self._visible_cache = (None, -1e9, None)
+        self._visible_cache: dict = {}
 
     # ------------------------------------------------------------ dialogue
     @property
@@ -98,6 +101,7 @@ class SimPerson:
         self._rejects_left = it.rejects if it else 0
         self._names_left = list(it.names) if it else []
         self._answer = None
+        self._move_due = None
         self._fix_end = -1.0
 
     def more_objects(self) -> bool:
@@ -116,7 +120,8 @@ class SimPerson:
             self._rejects_left -= 1
             ok = False
         self.shown.append({"t": now, "iou2d" if getattr(est, "source", "cloud") == "proposals" else "iou3d": iou,
-                           "answer": ok})
+                           "answer": ok, "aabb": [np.asarray(est.aabb_min).tolist(), np.asarray(est.aabb_max).tolist()],
+                           "box2d": None if est.box2d is None else list(est.box2d)})
         self._answer = None if (it is None or it.silent) else (now + self.cfg.reaction_s, ok)
 
     def _box2d_iou(self, name: str, box) -> float:
@@ -144,13 +149,29 @@ class SimPerson:
             return None
         return self._names_left.pop(0) if len(self._names_left) > 1 else self._names_left[0]
 
-    # ------------------------------------------------------------ gaze
-    def _visible_points(self, now: float) -> np.ndarray | None:
-        """Surface points of the intended object visible from the head (rendered, refreshed 1 Hz)."""
+    def request_move(self, now: float):
+        """Asked to move the object closer: a scenario item with ``move_to`` puts it there after the
+        reaction time and says done; without one the person does nothing."""
         it = self.item
-        name = it.object if it else None
-        cached_name, t_cached, pts = self._visible_cache
-        if name == cached_name and now - t_cached < 1.0:
+        self._move_due = None if (it is None or it.silent or it.move_to is None) else now + 2 * self.cfg.reaction_s
+
+    def moved(self, now: float):
+        if self._move_due is None or now < self._move_due:
+            return None
+        self._move_due = None
+        self.world.move_object(self.item.object, self.item.move_to)
+        self._visible_cache.clear()
+        return True
+
+    # ------------------------------------------------------------ gaze
+    def _visible_points(self, now: float, name: str | None = None) -> np.ndarray | None:
+        """Surface points of an object (default: the intended one) visible from the head (rendered,
+        refreshed 1 Hz)."""
+        it = self.item
+        if name is None:
+            name = it.object if it else None
+        t_cached, pts = self._visible_cache.get(name, (-1e9, None))
+        if now - t_cached < 1.0:
             return pts
         if name is None:
             pts = None
@@ -164,10 +185,20 @@ class SimPerson:
             else:
                 p_cam, _ = backproject(depth, self.cfg.view.intrinsics, mask)
                 pts = transform_points(T_base_eye, p_cam)
-        self._visible_cache = (name, now, pts)
+        self._visible_cache[name] = (now, pts)
         return pts
 
     def _new_target(self, now: float):
+        it = self.item
+        if it is not None and it.glances:
+            u, acc = self.rng.uniform(), 0.0
+            for other, share in it.glances.items():
+                acc += share
+                if u < acc:
+                    pts = self._visible_points(now, other)
+                    if pts is not None:
+                        return pts[self.rng.integers(len(pts))]
+                    break
         pts = self._visible_points(now)
         if pts is None or self.rng.uniform() < self.cfg.off_target_prob:
             x0, x1 = self.world.cfg.table_x

@@ -5,6 +5,9 @@
     objects:    [{name: mug, class: mug, instance: 0, xy: [0.55, 0.15], yaw: 0.4}, ...]
     distractors: [{name: duck, kind: duck, xy: [0.7, -0.3]}]
     teach:      [{object: mug, name: mug}, {object: ball, name: [" ", "ball"], rejects: 1}]
+                # per item also: silent: true (never answers), glances: {ball: 0.4} (a share of the
+                # fixations on another object), move_to: [x, y] (where the person puts the object
+                # when the robot asks to move it closer)
     person:     {offset_deg: 1.5, ...}       # PersonConfig overrides
     session:    {record: {rate_hz: 4}, ...}  # gazeteach SessionConfig overrides
     heldout:    {views_per_object: 8, unseen_per_class: 2}   # views per instance; other instances per class
@@ -187,14 +190,23 @@ def _parse_scenario(data, source: str) -> Scenario:
         where = f"{source}: teach[{i}]"
         if not isinstance(t, dict):
             raise ScenarioError(f"{where} must be a mapping")
-        _check_keys(t, {"object", "name", "rejects", "silent"}, where)
+        _check_keys(t, {"object", "name", "rejects", "silent", "glances", "move_to"}, where)
         obj = _need(t, "object", where)
         if obj not in obj_names:
             raise ScenarioError(f"{where}: object {obj!r} is not on the table; objects: {sorted(obj_names)}")
         nm = t.get("name", next(o.class_name for o in objects if o.name == obj))
         nm = [str(x) for x in nm] if isinstance(nm, list) else [str(nm)]
+        glances = _mapping(t.get("glances"), f"{where}: glances")
+        for other, share in glances.items():
+            if other not in names or other == obj:
+                raise ScenarioError(f"{where}: glances: {other!r} is not another object on the table; "
+                                    f"objects: {sorted(names - {obj})}")
+            glances[other] = _number(share, f"{where}: glances.{other}")
+        if not all(0 <= v for v in glances.values()) or sum(glances.values()) > 1:
+            raise ScenarioError(f"{where}: glances are shares of the fixations: each >= 0, together at most 1")
+        move_to = _xy(t["move_to"], f"{where}: move_to") if t.get("move_to") is not None else None
         teach.append(TeachItem(obj, nm, _number(t.get("rejects", 0), f"{where}: rejects", int),
-                               bool(t.get("silent", False))))
+                               bool(t.get("silent", False)), glances, move_to))
     pcfg = PersonConfig()
     for k, v in _mapping(data.get("person"), f"{source}: person").items():
         if k not in {f.name for f in fields(PersonConfig)}:

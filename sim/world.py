@@ -284,6 +284,12 @@ class SimWorld:
         pts = self.object_points(name)
         return pts.min(axis=0), pts.max(axis=0)
 
+    def move_object(self, name: str, xy) -> None:
+        """Put an object elsewhere on the table (as a person does by hand), keeping its yaw."""
+        p, uid = self.p, self.objects[name].uid
+        pos, orn = p.getBasePositionAndOrientation(uid, physicsClientId=self.cid)
+        p.resetBasePositionAndOrientation(uid, [float(xy[0]), float(xy[1]), pos[2]], orn, physicsClientId=self.cid)
+
     def uid_to_name(self) -> dict[int, str]:
         return {o.uid: n for n, o in self.objects.items()}
 

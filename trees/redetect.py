@@ -2,12 +2,13 @@
 detector.
 
     Sequence "Redetect" (memory)
-    ├── Await Calibration
-    └── Regaze "Until Named"                 (re-gaze after a retryable failure)
-        └── Sequence "Look" (memory)
-            ├── Track Gaze
-            ├── Detect                        (the detector on the body frame)
-            └── Name                          (the detection holding the fixations)
+    ├── Timeout "Calibration Timeout" ─ Await Calibration
+    └── Recovery "Until Named"                (look again after a retryable failure)
+        ├── Sequence "Look" (memory)
+        │   ├── Track Gaze
+        │   ├── Detect                        (the detector on the body frame)
+        │   └── Name                          (the detection holding the fixations)
+        └── Sequence "Look Again" ─ Unclear?, Ask To Look Again
 """
 from __future__ import annotations
 
@@ -16,15 +17,20 @@ import time
 import py_trees
 from py_trees.common import Access, Status
 
-from behaviours import AwaitCalibration, Regaze, TrackGaze
+from behaviours import AwaitCalibration, ClockTimeout, FailureIs, Recovery, Tell, TrackGaze
 from behaviours.detect import Detect, Name
 from gazeteach.config import SessionConfig
 
 
 def create_redetect_tree(cfg: SessionConfig) -> py_trees.behaviour.Behaviour:
     look = py_trees.composites.Sequence("Look", memory=True, children=[TrackGaze("Track Gaze"), Detect("Detect"), Name("Name")])
+    again = py_trees.composites.Sequence("Look Again", memory=True, children=[
+        FailureIs("Unclear?", retryable=True), Tell("Ask To Look Again", "{failure}. Please look at the object again")])
     return py_trees.composites.Sequence("Redetect", memory=True, children=[
-        AwaitCalibration("Await Calibration"), Regaze("Until Named", look, attempts=cfg.tree.gaze_attempts)])
+        ClockTimeout("Calibration Timeout", AwaitCalibration("Await Calibration"), cfg.tree.calibration_timeout_s,
+                     "calibration_timeout", "no fresh headset calibration within {s:.0f} s; run the headset "
+                     "calibration (look at the robot's QR markers)"),
+        Recovery("Until Named", look, again, retries=max(cfg.tree.gaze_attempts - 1, 0))])
 
 
 def run_redetect(backend_flag: str, scenario, model_path: str, cfg: SessionConfig, index: int = 0,
@@ -36,13 +42,13 @@ def run_redetect(backend_flag: str, scenario, model_path: str, cfg: SessionConfi
     py_trees.blackboard.Blackboard.clear()
     setup_blackboard(backend_flag, cfg)
     bb = py_trees.blackboard.Client(name="redetect")
-    for k in ("/session/results", "/session/index", "/detector/model_path", "/detect/named", "/teach/failure"):
+    for k in ("/session/results", "/teach/record", "/detector/model_path", "/detect/named", "/teach/failure"):
         bb.register_key(k, access=Access.WRITE)
     backend = backend_from_blackboard(scenario)
     if getattr(backend, "scenario", None) is not None:
         cfg.update(backend.scenario.session, where=f"scenario {backend.scenario.name}: session")
-    bb.set("/session/results", [{"index": 0, "phases": {}, "attempts": {}}])
-    bb.set("/session/index", 0)
+    bb.set("/session/results", [])
+    bb.set("/teach/record", {"index": index, "phases": {}, "attempts": {}})
     bb.set("/detector/model_path", model_path)
     bb.set("/teach/failure", None)
     tree = py_trees.trees.BehaviourTree(create_redetect_tree(cfg))

@@ -26,6 +26,25 @@ def tree_layout(root) -> list:
 _LETTER = {Status.SUCCESS: "S", Status.FAILURE: "F", Status.RUNNING: "R", Status.INVALID: "-"}
 
 
+def visits(status_path: str) -> list[tuple[int, str, str]]:
+    """The path through the tree from a session's status.jsonl: (tick, node, letter) each time a
+    node's status changes to running (R), success (S) or failure (F), in order (within a tick, in
+    tree order)."""
+    out, names, prev = [], None, None
+    with open(status_path) as fh:
+        for line in fh:
+            d = json.loads(line)
+            if "layout" in d:
+                names, prev = [n["name"] for n in d["layout"]], None
+                continue
+            s = d["s"]
+            for k, c in enumerate(s):
+                if c != "-" and (prev is None or prev[k] != c):
+                    out.append((d["tick"], names[k], c))
+            prev = s
+    return out
+
+
 class TickLoop:
     FLUSH_S = 0.5
     def __init__(self, tree: py_trees.trees.BehaviourTree, backend, tick_hz: float, status_path: str | None = None,

@@ -26,11 +26,12 @@ def setup_blackboard(backend_flag: str, cfg: SessionConfig):
     receives it)."""
     from sim.pretrain import pretrained_weights
     bb = py_trees.blackboard.Client(name="session")
-    for k in ("/config/backend", "/config/session", "/session/store", "/config/pretraining"):
+    for k in ("/config/backend", "/config/session", "/session/store", "/config/pretraining", "/session/results"):
         bb.register_key(k, access=py_trees.common.Access.WRITE)
     bb.set("/config/backend", backend_flag)
     bb.set("/config/session", cfg)
     bb.set("/config/pretraining", pretrained_weights)
+    bb.set("/session/results", [])         # the tree's Finish Object appends to it (its one writer)
     return bb
 
 
@@ -82,7 +83,7 @@ class SessionHandle:
         self.backend_flag, self.scenario, self.backend, self.cfg = backend_flag, scenario, backend, cfg
         self.store, self.tree, self.loop, self.bag = store, tree, loop, bag
         self.bb = py_trees.blackboard.Client(name="session-handle")
-        for k in ("/session/results", "/detector/result", "/teach/failure", "/session/index"):
+        for k in ("/session/results", "/detector/result", "/teach/failure", "/teach/record"):
             self.bb.register_key(k, access=py_trees.common.Access.READ)
 
     def get(self, key, default=None):
@@ -90,6 +91,12 @@ class SessionHandle:
 
     def leaf(self, name):
         return next(n for n in self.tree.root.iterate() if n.name == name)
+
+    def results(self) -> list:
+        """The finished dialogues and the running one (its record so far)."""
+        done = list(self.get("/session/results", []))
+        rec = self.get("/teach/record")
+        return done + ([rec] if rec is not None and (not done or done[-1] is not rec) else [])
 
 
 def _chain(*hooks):
@@ -126,7 +133,7 @@ def resume_state(root: str) -> dict:
         if d in kept or not os.path.exists(meta_path):
             continue
         meta = read_json(meta_path)
-        if meta.get("status") in ("recording", "halted"):
+        if meta.get("status") in ("recording", "halted", "paused"):
             meta.update(status="interrupted", frames=len(complete_frames(d)))
             atomic_write_json(meta_path, meta)
             interrupted.append(d)
@@ -150,8 +157,11 @@ def finish_interrupted_training(store, cfg: SessionConfig, state: dict, bb):
         job = Job("resume-train", train_after_object, store, cfg.train, r["index"], prev, pretrained_weights).start()
         job.done_event.wait()
         if job.error is not None:
-            r.update(outcome="FAILURE", failure={"reason": "train_error", "message": f"training failed: {job.error_text}",
-                                                 "retryable": False})
+            # as in the tree's Train or Defer: the object is recorded and labelled, so it is taught;
+            # the next object's training includes it
+            r.update(outcome="SUCCESS", train_failure={"phase": "Train", "reason": "train_error",
+                                                       "message": f"training failed: {job.error_text}",
+                                                       "retryable": False})
             r["phases"]["Train"] = "FAILURE"
         else:
             r["phases"]["Train"], r["outcome"] = "SUCCESS", "SUCCESS"
@@ -196,6 +206,7 @@ def build_session(backend_flag: str, scenario, out: str, cfg: SessionConfig, ove
             state["finished"] = not more
         bb.register_key("/session/resume", access=py_trees.common.Access.WRITE)
         bb.set("/session/resume", state)
+        bb.set("/session/results", list(state["results"]))
         old = read_json(store.path("manifest.json"))
         manifest = {**old, "state": "running", "resumed": old.get("resumed", []) + [
             {"at": time.time(), "objects_done": len(state["results"]), "interrupted": state["interrupted"]}]}
@@ -229,7 +240,7 @@ def finish_session(h: SessionHandle, final: Status, t_wall: float) -> dict:
         if final == Status.RUNNING:
             h.loop.halt()
         h.loop.close()
-        results = h.get("/session/results", [])
+        results = h.results()
         report = build_report(h.backend, results, h.get("/detector/result"), h.cfg, h.store)
         report.update(final_status=final.name, ticks=h.loop.ticks, sim_s=round(h.backend.clock.now(), 2),
                       wall_s=round(time.time() - t_wall, 1), scenario=h.scenario, backend=h.backend_flag)
@@ -326,7 +337,7 @@ def build_report(backend, results, det, cfg, store) -> dict:
         o = {"class": None, "phases": r["phases"], "frames": r.get("frames", 0), "label_iou_mean": None,
              "attempts": r.get("attempts", {}), "outcome": r.get("outcome"),
              "reachable_fraction": r.get("reachable_fraction"),
-             "failure": r.get("failure")}
+             "failure": r.get("failure"), "train_failure": r.get("train_failure")}
         d = r.get("object_dir")
         if d and os.path.exists(os.path.join(d, "object.json")):
             o["class"] = read_json(os.path.join(d, "object.json"))["class"]

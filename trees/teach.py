@@ -1,35 +1,144 @@
-"""The teaching tree: one dialogue per object, nine phases.
+"""The teaching tree: the whole dialogue, every branch of it a node the dashboard shows.
 
-    ForEachObject "Teaching Session"
-    └── Sequence "Teach Object" (memory)
-        ├── Await Calibration
-        ├── Regaze "Until Confirmed"            (retries after a rejected box or bad gaze)
-        │   └── Sequence "Identify" (memory)
-        │       ├── Track Gaze
-        │       ├── Segment
-        │       └── Await Confirm
-        ├── Get Class
-        ├── Plan Arc
-        ├── Record
-        ├── Label
-        └── Train                               (left out with tree.train = false)
+    Selector "Teaching Session"
+    ├── Session Finished?                           a resumed session with nothing left to teach
+    ├── Repeat "For Each Object"                    until the person wants no more
+    │   └── Sequence "Object"
+    │       ├── Begin Object
+    │       ├── Selector "Teach or Give Up"
+    │       │   ├── Sequence "Teach Object"
+    │       │   │   ├── Timeout "Calibration Timeout" ─ Await Calibration
+    │       │   │   ├── Recovery "Until Reachable"
+    │       │   │   │   ├── Sequence "Locate"
+    │       │   │   │   │   ├── Recovery "Until Confirmed"              a rejected box: look again
+    │       │   │   │   │   │   ├── Recovery "Keep Calibrated"          a lost calibration: recalibrate
+    │       │   │   │   │   │   │   ├── Sequence "Identify"
+    │       │   │   │   │   │   │   │   ├── Sequence "Gaze While Calibrated"   (eternal guard)
+    │       │   │   │   │   │   │   │   │   ├── Calibration Fresh?
+    │       │   │   │   │   │   │   │   │   └── Sequence "Gaze and Segment" ─ Track Gaze, Segment
+    │       │   │   │   │   │   │   │   ├── Selector "Answer or Ask Again"
+    │       │   │   │   │   │   │   │   │   ├── Timeout "Confirm Timeout" ─ Await Confirm
+    │       │   │   │   │   │   │   │   │   └── Sequence "Ask Again" ─ Show Box Again, Timeout ─ Await Confirm (again)
+    │       │   │   │   │   │   │   │   └── Box Confirmed?
+    │       │   │   │   │   │   │   └── Sequence "Recalibrate" ─ Calibration Lost?, Ask To Recalibrate,
+    │       │   │   │   │   │   │                                Timeout ─ Await Recalibration
+    │       │   │   │   │   │   └── Sequence "Look Again" ─ Rejected or Unclear?, Ask To Look Again
+    │       │   │   │   │   ├── Selector "Name Object"
+    │       │   │   │   │   │   ├── Name Known?                      kept when the object was moved
+    │       │   │   │   │   │   └── Recovery "Until Valid Name"
+    │       │   │   │   │   │       ├── Sequence "Ask Name" ─ Ask Class Name, Selector "Name or Ask Again"
+    │       │   │   │   │   │       │   (Timeout ─ Get Class | Ask Class Name (again), Timeout ─ Get Class (again)),
+    │       │   │   │   │   │       │   Validate Name
+    │       │   │   │   │   │       └── Sequence "Explain Name" ─ Name Invalid?, Explain The Name
+    │       │   │   │   │   └── Plan Arc
+    │       │   │   │   └── Sequence "Move It Closer" ─ Unreachable?, Ask To Move Closer, Timeout ─ Await Moved
+    │       │   │   ├── Recovery "Until Recorded" ─ Record | Sequence "Resume Sweep" ─ Arm Stopped?, Tell Resuming
+    │       │   │   ├── Label
+    │       │   │   └── Selector "Train or Defer" ─ Train | Defer Training    (left out with tree.train = false)
+    │       │   └── Give Up Object                  tell why, keep the record, go on
+    │       ├── Finish Object
+    │       └── One More Object?
+    └── No More Objects
+
+Recovery (behaviours.idioms) is Nav2's RecoveryNode: run the first child; when it fails, run
+the second (a condition on why it failed, then what to do); when that succeeds, run the first
+again. Timeout is py_trees' Timeout on the backend clock (ClockTimeout).
 """
 from __future__ import annotations
 
 import py_trees
+from py_trees.composites import Selector, Sequence
 
-from behaviours import (AwaitCalibration, AwaitConfirm, ForEachObject, GetClass, Label, PlanArc, Record, Regaze,
-                        Segment, TrackGaze, Train)
+from behaviours import (AskClassName, AskToMoveCloser, AwaitCalibration, AwaitConfirm, AwaitMoved, BeginObject,
+                        BoxConfirmed, CalibrationFresh, ClockTimeout, DeferTraining, FailureIs, FinishObject,
+                        GetClass, GiveUpObject, Label, NameKnown, OneMoreObject, PlanArc, Record, Recovery, Segment,
+                        SessionFinished, ShowBoxAgain, Tell, TrackGaze, Train, ValidateName)
 from gazeteach.config import SessionConfig
+
+RECALIBRATE = "{failure}: please calibrate the headset again (look at the robot's QR markers)"
+
+
+def answer_or_ask_again(name: str, wait, wait_again, ask_again, timeout_s: float, reason: str, message: str):
+    """Wait for an answer; after ``timeout_s`` of silence ask once more and wait again; then fail
+    with ``reason`` (the object is given up with ``message``)."""
+    return Selector(name, memory=True, children=[
+        ClockTimeout(f"{wait.name} Timeout", wait, timeout_s, f"{reason}_once", "no answer within {s:.0f} s"),
+        Sequence(f"Ask Again ({wait.name})", memory=True, children=[
+            ask_again, ClockTimeout(f"{wait_again.name} Timeout", wait_again, timeout_s, reason, message)])])
+
+
+def identify(cfg: SessionConfig):
+    """Gaze, segment, show the box, get a confirm: retried after a rejection (the box is not shown
+    again), with the calibration guarded every tick while gazing and segmenting."""
+    t = cfg.tree
+    gaze = Sequence("Gaze While Calibrated", memory=False, children=[       # the eternal guard idiom
+        CalibrationFresh("Calibration Fresh?"),
+        Sequence("Gaze and Segment", memory=True, children=[TrackGaze("Track Gaze"), Segment("Segment")])])
+    answer = answer_or_ask_again(
+        "Answer or Ask Again", AwaitConfirm("Await Confirm"), AwaitConfirm("Await Confirm (again)"),
+        ShowBoxAgain("Show Box Again"), t.confirm_timeout_s, "confirm_timeout",
+        "no confirmation within {s:.0f} s, asked twice; stopped teaching this object")
+    attempt = Sequence("Identify", memory=True, children=[gaze, answer, BoxConfirmed("Box Confirmed?")])
+    recalibrate = Sequence("Recalibrate", memory=True, children=[
+        FailureIs("Calibration Lost?", reasons={"calibration_lost"}),
+        Tell("Ask To Recalibrate", RECALIBRATE),
+        ClockTimeout("Recalibration Timeout", AwaitCalibration("Await Recalibration"), t.recalibration_timeout_s,
+                     "calibration_timeout", "the headset calibration did not come back within {s:.0f} s; calibrate "
+                     "the headset (look at the robot's QR markers), then teach the object again")])
+    calibrated = Recovery("Keep Calibrated", attempt, recalibrate, retries=t.recalibrations)
+    look_again = Sequence("Look Again", memory=True, children=[
+        FailureIs("Rejected or Unclear?", retryable=True, unless={"calibration_lost"}),
+        Tell("Ask To Look Again", "{failure}. Please look at the object again")])
+    return Recovery("Until Confirmed", calibrated, look_again, retries=max(t.gaze_attempts - 1, 0))
+
+
+def name_object(cfg: SessionConfig):
+    """Ask for the class name until a valid one comes (each invalid one explained); skipped when
+    the dialogue already has one."""
+    t = cfg.tree
+    answer = answer_or_ask_again(
+        "Name or Ask Again", GetClass("Get Class"), GetClass("Get Class (again)"),
+        AskClassName("Ask Class Name (again)", again=True), t.class_name_timeout_s, "class_name_timeout",
+        "no class name within {s:.0f} s, asked twice; stopped teaching this object")
+    ask = Sequence("Ask Name", memory=True, children=[AskClassName("Ask Class Name"), answer,
+                                                      ValidateName("Validate Name")])
+    explain = Sequence("Explain Name", memory=True, children=[
+        FailureIs("Name Invalid?", reasons={"invalid_class_name"}),
+        Tell("Explain The Name", "{failure}; please give another name")])
+    return Selector("Name Object", memory=True, children=[
+        NameKnown("Name Known?"),
+        Recovery("Until Valid Name", ask, explain, retries=max(t.class_name_attempts - 1, 0))])
+
+
+def move_it_closer(cfg: SessionConfig):
+    return Sequence("Move It Closer", memory=True, children=[
+        FailureIs("Unreachable?", reasons={"unreachable"}),
+        AskToMoveCloser("Ask To Move Closer"),
+        ClockTimeout("Move Timeout", AwaitMoved("Await Moved"), cfg.tree.move_timeout_s, "move_timeout",
+                     "the object was not moved closer within {s:.0f} s; stopped teaching this object")])
+
+
+def record(cfg: SessionConfig):
+    resume = Sequence("Resume Sweep", memory=True, children=[
+        FailureIs("Arm Stopped?", reasons={"arm_stop"}),
+        Tell("Tell Resuming", "{failure}. I will go on from where the arm stopped")])
+    return Recovery("Until Recorded", Record("Record"), resume, retries=cfg.record.motion_retries)
 
 
 def create_teach_tree(cfg: SessionConfig) -> py_trees.behaviour.Behaviour:
-    identify = py_trees.composites.Sequence("Identify", memory=True,
-                                            children=[TrackGaze("Track Gaze"), Segment("Segment"),
-                                                      AwaitConfirm("Await Confirm")])
-    dialogue = py_trees.composites.Sequence("Teach Object", memory=True, children=[
-        AwaitCalibration("Await Calibration"),
-        Regaze("Until Confirmed", identify, attempts=cfg.tree.gaze_attempts),
-        GetClass("Get Class"), PlanArc("Plan Arc"), Record("Record"), Label("Label")]
-        + ([Train("Train")] if cfg.tree.train else []))
-    return ForEachObject("Teaching Session", dialogue)
+    locate = Sequence("Locate", memory=True, children=[identify(cfg), name_object(cfg), PlanArc("Plan Arc")])
+    steps = [ClockTimeout("Calibration Timeout", AwaitCalibration("Await Calibration"), cfg.tree.calibration_timeout_s,
+                          "calibration_timeout", "no fresh headset calibration within {s:.0f} s; run the headset "
+                          "calibration (look at the robot's QR markers)"),
+             Recovery("Until Reachable", locate, move_it_closer(cfg), retries=cfg.tree.move_attempts),
+             record(cfg), Label("Label")]
+    if cfg.tree.train:
+        steps.append(Selector("Train or Defer", memory=True, children=[Train("Train"), DeferTraining("Defer Training")]))
+    teach = Selector("Teach or Give Up", memory=True, children=[
+        Sequence("Teach Object", memory=True, children=steps), GiveUpObject("Give Up Object")])
+    one_object = Sequence("Object", memory=True, children=[
+        BeginObject("Begin Object"), teach, FinishObject("Finish Object"), OneMoreObject("One More Object?")])
+    return Selector("Teaching Session", memory=False, children=[
+        SessionFinished("Session Finished?"),
+        py_trees.decorators.Repeat("For Each Object", one_object, num_success=-1),
+        py_trees.behaviours.Success("No More Objects")])

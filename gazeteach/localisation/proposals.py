@@ -234,13 +234,17 @@ def estimate_from_box(box2d, T_base_cam: np.ndarray, K, table_z: float = 0.0, sa
                           table_z=float(table_z), source="proposals")
 
 
-def gaze_proposals(frame, view, fixations, T_base_headset: np.ndarray, cfg, board: dict | None = None) -> dict:
+def gaze_proposals(frame, view, fixations, T_base_headset: np.ndarray, cfg, board: dict | None = None,
+                   exclude=(), check=None) -> dict:
     """IROS'20 end to end on one body-camera RGB image: the fixations' directions as the headset
     scene camera's pixels, mapped into the body image by the table markers, one gaze point,
     selective search distilled by it (or by the gaze ray's stretch over the table,
     ``cfg.proposal_gaze_top_m``: ``distil_segment``), the boxes too large for one table-top object dropped
     (``plausible``), the first ``cfg.proposal_choices`` lifted to estimates. ``cfg``:
-    SegmentConfig. Raises MappingError / ProposalError with a reason."""
+    SegmentConfig. ``exclude``: 2D boxes the person rejected; a proposal overlapping one by
+    ``cfg.reject_iou2d`` (IoU) is not offered again. ``check``: called between stages (a cancelled
+    job raises from it). Raises MappingError / ProposalError with a reason."""
+    check = check or (lambda: None)
     from .markers import MappingError, detect_markers, gaze_pixels, gaze_ray_segment, plane_homography
     if not fixations:
         raise ProposalError("no_gaze_points", "there are no fixations to map; look at the object")
@@ -266,7 +270,9 @@ def gaze_proposals(frame, view, fixations, T_base_headset: np.ndarray, cfg, boar
     if not len(distil_segment(image, seg[0], seg[1])):
         raise MappingError("gaze_outside_image", f"the mapped gaze {np.round(seg, 1).tolist()} is outside "
                            f"the robot camera's {K.width}x{K.height} image; look at an object the robot can see")
+    check()
     boxes = dedup(selective_search(frame.rgb, cfg.proposal_mode), cfg.proposal_dedup_iou)
+    check()
     distilled = distil_segment(boxes, seg[0], seg[1])
     if not len(distilled):
         raise ProposalError("no_proposals", f"none of the {len(boxes)} proposals holds the gaze; look at "
@@ -277,6 +283,13 @@ def gaze_proposals(frame, view, fixations, T_base_headset: np.ndarray, cfg, boar
         size = f" under {cfg.proposal_max_object_m:g} m" if cfg.proposal_max_object_m > 0 else ""
         raise ProposalError("no_proposals", f"none of the {len(distilled)} boxes holding the gaze is an object standing "
                             f"on the table{size}; look at the object again")
+    if len(exclude):
+        n = len(kept)
+        kept = np.array([i for i in kept if all(box_iou(tuple(boxes[i]), tuple(r)) < cfg.reject_iou2d
+                                                for r in exclude if r is not None)], int)
+        if not len(kept):
+            raise ProposalError("all_rejected", f"you rejected every box ({n}) I find where you look; look at "
+                                "the object you want to teach")
     cands = [(int(i) + 1, estimate_from_box(boxes[i], frame.T_base_cam, K, table_z))
              for i in kept[:cfg.proposal_choices]]
     return {"candidates": [e for _, e in cands], "indices": [i for i, _ in cands], "gaze_px": g.tolist(),

@@ -515,6 +515,20 @@ class RosTeacher:
             return None
         return n[1]
 
+    def request_move(self, prompt: str):
+        """The headset shows the prompt with a done button; its confirm (True) after the prompt is
+        the answer."""
+        with self._lock:
+            self._t_move = self.clock.now()
+        self.tell(prompt, "prompt", ask="move")
+
+    def moved(self):
+        with self._lock:
+            c, t0 = self._confirm, getattr(self, "_t_move", None)
+        if c is None or t0 is None or c[0] < t0:
+            return None
+        return True if c[1] else None
+
     def tell(self, message: str, level: str = "info", **extra):
         """``extra``: what the headset should do ({"ask": "class_name"} opens its keyboard,
         {"ask": "object", "object": i} starts object i), next to the text it shows."""

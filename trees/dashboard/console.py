@@ -109,6 +109,18 @@ class ConsoleTeacher:
                 self.waiting_for = None
             return n
 
+    def request_move(self, prompt: str):
+        with self._lock:
+            self._answer, self.waiting_for = None, "moved"
+
+    def moved(self):
+        with self._lock:
+            a = self._answer if self.waiting_for == "moved" else None
+            if a:
+                self._answer, self.waiting_for = None, None
+                return True
+            return None
+
     def tell(self, message: str, level: str = "info"):
         pass                      # the dashboard's teacher tee shows every message
 
@@ -120,8 +132,8 @@ class ConsoleTeacher:
         if not isinstance(ok, bool):
             raise ConsoleInputError("confirm needs ok: true or false")
         with self._lock:
-            if self.waiting_for != "confirm":
-                raise ConsoleInputError("no box is waiting for a confirmation")
+            if self.waiting_for not in ("confirm", "moved"):
+                raise ConsoleInputError("no box is waiting for a confirmation (nor a moved object for a done)")
             self._answer = ok
 
     def give_name(self, name) -> None:

@@ -72,6 +72,14 @@ class TeacherTee:
     def class_name(self):
         return self.inner.class_name()
 
+    def request_move(self, prompt):
+        self.prompt = prompt
+        self._log("prompt", prompt)
+        return self.inner.request_move(prompt)
+
+    def moved(self):
+        return self.inner.moved()
+
     def tell(self, message, level="info"):
         self._log(level, message)
         return self.inner.tell(message, level)

@@ -1,0 +1,32 @@
+"""The move-it-closer branch: ask the person to bring the object nearer the robot, wait until
+they say it is done (the tree's timeout decides how long)."""
+from py_trees.common import Status
+
+from .common import Leaf
+
+
+class AskToMoveCloser(Leaf):
+    """Ask the person to move the object closer (Teacher.request_move), saying how much of the
+    way around it the arm reaches now.
+
+    Reads: /teach/failure, /teach/class_name."""
+
+    READS = ("/teach/failure", "/teach/class_name")
+
+    def update(self):
+        f = self.get("/teach/failure") or {}
+        name = self.get("/teach/class_name") or "object"
+        self.backend.teacher.request_move(f"I cannot reach around the {name} ({f.get('message', 'out of reach')}). "
+                                          "Please move it closer to me, then say done")
+        return Status.SUCCESS
+
+
+class AwaitMoved(Leaf):
+    """RUNNING until the person says the object is moved (Teacher.moved), then SUCCESS."""
+
+    def update(self):
+        if self.backend.teacher.moved():
+            self.feedback_message = "moved"
+            return Status.SUCCESS
+        self.feedback_message = f"waiting for the object to be moved ({self.elapsed():.0f} s)"
+        return Status.RUNNING
