@@ -10,7 +10,10 @@ exception out of the supervisor) and every object either completed or failed wit
 message; ``frames_written``: complete frames on disk; ``frames_corrupt``: frames whose files differ
 from their checksums; ``frames_lost``: frames complete on disk at the kill that are missing or
 changed after the resume; ``supervisor_crashes``; ``resumed_ok``: killed sessions whose resume
-finished. Targets (the issue's): clean = sessions, corrupt = lost = crashes = 0.
+finished; ``recovered``: sessions whose object was taught through one of the tree's recovery
+branches (``RECOVERIES``: look again, recalibrate, explain the name, move it closer, resume the
+sweep, defer training, ask again), read from the path in status.jsonl. Targets (the issue's):
+clean = sessions, corrupt = lost = crashes = 0.
 """
 from __future__ import annotations
 
@@ -32,6 +35,8 @@ from gazeteach.storage import atomic_write_json, frame_digests, read_json, verif
 from .benchtable import metric_lines
 from .scenario import SCENARIO_DIR, parse_scenario
 
+RECOVERIES = ("Look Again", "Recalibrate", "Explain Name", "Move It Closer", "Resume Sweep", "Defer Training",
+              "Ask Again (Await Confirm)", "Ask Again (Get Class)")
 MAX_SIM_S = 400.0          # s of simulated time a session may take before it counts as hung
 KILL_SHARE = 0.2           # sessions that are also killed and resumed
 
@@ -95,6 +100,15 @@ def _clean(rep: dict) -> bool:
     return True
 
 
+def _recoveries(out) -> list:
+    """The recovery branches the session went through (each time one succeeded), in order."""
+    from trees.runner import visits
+    path = os.path.join(out, "status.jsonl")
+    if not os.path.exists(path):
+        return []
+    return [n for _, n, c in visits(path) if n in RECOVERIES and c == "S"]
+
+
 def _in_process(data, out) -> dict:
     from trees.session import build_session, finish_session
     sc = parse_scenario(data, source=data["name"])
@@ -150,7 +164,8 @@ def main(args) -> int:
     n = args.scenes or (20 if args.quick else 100)
     rng = np.random.default_rng(args.seed)
     m = {"sessions": 0, "sessions_clean": 0, "frames_written": 0, "frames_corrupt": 0, "frames_lost": 0,
-         "supervisor_crashes": 0, "killed": 0, "resumed_ok": 0}
+         "supervisor_crashes": 0, "killed": 0, "resumed_ok": 0, "recovered": 0}
+    by_branch: dict = {}
     rows, t0 = [], time.time()
     with tempfile.TemporaryDirectory() as root:
         for k in range(n):
@@ -170,17 +185,26 @@ def main(args) -> int:
                 m["killed"] += 1
                 m["resumed_ok"] += bool(r.get("resumed"))
                 m["frames_lost"] += r.get("lost", 0)
+            recs = _recoveries(out)
+            taught = any(o.get("outcome") == "SUCCESS" for o in (r["report"] or {}).get("objects", []))
+            m["recovered"] += bool(recs) and taught
+            for n in set(recs):
+                by_branch[n] = by_branch.get(n, 0) + 1
             outcome = ",".join(f"{o['outcome']}:{(o.get('failure') or {}).get('reason', '')}"
                                for o in (r["report"] or {}).get("objects", []))
             rows.append({"session": k, "faults": kinds + (["kill"] if kill else []), "clean": clean, "outcome": outcome,
-                         "frames": c["written"], "crash": r["crash"]})
+                         "frames": c["written"], "crash": r["crash"], "recoveries": recs})
             print(f"{k:3d} {'+'.join(rows[-1]['faults']):45s} {'clean' if clean else 'NOT CLEAN':9s} {outcome:40s} "
-                  f"frames {c['written']:3d}" + (f"  CRASH {r['crash'].splitlines()[-1]}" if r["crash"] else ""),
+                  f"frames {c['written']:3d}" + (f"  via {'+'.join(sorted(set(recs)))}" if recs else "")
+                  + (f"  CRASH {r['crash'].splitlines()[-1]}" if r["crash"] else ""),
                   flush=True)
     m["wall_s"] = round(time.time() - t0, 1)
     targets = {"frames_corrupt": ("<=", 0), "frames_lost": ("<=", 0), "supervisor_crashes": ("<=", 0),
                "sessions_clean": (">=", m["sessions"]), "resumed_ok": (">=", m["killed"])}
     print("\n".join(metric_lines(m, targets, fmt="9.0f")))
+    print("recovery branches (sessions that went through each): "
+          + (", ".join(f"{k} {v}" for k, v in sorted(by_branch.items())) or "none"))
+    m["recovered_by_branch"] = by_branch
     if args.json:
         atomic_write_json(args.json, {"bench": "faults", "metrics": m, "sessions": rows})
         print(f"wrote {args.json}")

@@ -82,11 +82,45 @@ def test_teach_an_object_from_the_page_in_a_real_browser(tmp_path):
             page.wait_for_timeout(1500)
             page.screenshot(path=os.path.join(ARTIFACTS, "dashboard.png"), full_page=True)
             browser.close()
-        res = h.get("/session/results")[0]
+        res = h.results()[0]
         assert res["phases"]["Get Class"] == "SUCCESS" and res["phases"]["Await Confirm"] == "SUCCESS"
     finally:
         _end(h, d, stop, t)
     assert os.path.getsize(os.path.join(ARTIFACTS, "dashboard.png")) > 10000
+
+
+def test_the_dashboard_shows_the_move_it_closer_branch_running(tmp_path):
+    """The unreachable scenario: the page's tree opens the recovery branch while it runs."""
+    if not os.path.exists(CHROMIUM):
+        pytest.fail(f"no Chromium at {CHROMIUM}: run 'make setup' as root or point GAZETEACH_CHROMIUM at one")
+    from playwright.sync_api import expect, sync_playwright
+    sc = scenario_from("quick", teach=[{"object": "mug", "name": "mug", "move_to": [0.45, 0.1]}],
+                       objects=[{"name": "mug", "class": "mug", "instance": 0, "xy": [0.92, 0.0]}], distractors=[])
+    cfg = SessionConfig()
+    cfg.tree.train = False
+    h = build_session("sim", sc, str(tmp_path / "s"), cfg)
+    h.backend.person.cfg.reaction_s = 3.0            # the person takes 6 s to move it: time to look
+    d = start_dashboard(h, port=0)
+    h.loop.realtime = True                           # the simulation at the wall clock's pace, as a person sees it
+    stop = threading.Event()
+    t = threading.Thread(target=lambda: h.loop.run(max_sim_s=900, should_stop=lambda loop: stop.is_set()), daemon=True)
+    t.start()
+    try:
+        with sync_playwright() as p:
+            browser = p.chromium.launch(executable_path=CHROMIUM, args=["--no-sandbox"])
+            page = browser.new_page(viewport={"width": 1400, "height": 1200})
+            page.goto(d.url())
+            expect(page.locator('#tree [data-node="Teaching Session"]')).to_have_count(1, timeout=30000)
+            expect(page.locator('#tree [data-node="Move It Closer"][data-status="R"]')).to_have_count(1, timeout=120000)
+            expect(page.locator('#tree [data-node="Await Moved"][data-status="R"]')).to_have_count(1)
+            expect(page.locator('#tree [data-node="Until Reachable"][data-status="R"]')).to_have_count(1)
+            os.makedirs(ARTIFACTS, exist_ok=True)
+            page.screenshot(path=os.path.join(ARTIFACTS, "dashboard-move-closer.png"), full_page=True)
+            expect(page.locator('#tree [data-node="Record"][data-status="R"]')).to_have_count(1, timeout=120000)
+            browser.close()
+        assert h.results()[0]["phases"]["Plan Arc"] == "SUCCESS" and h.results()[0]["attempts"]["Get Class"] == 1
+    finally:
+        _end(h, d, stop, t)
 
 
 def test_a_request_without_the_token_is_refused(tmp_path):

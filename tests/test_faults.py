@@ -23,7 +23,7 @@ def run(tmp_path, faults=None, teach=ONE_MUG, cfg=None, max_sim_s=200, **changes
     t_end = h.backend.clock.now() + max_sim_s
     while h.backend.clock.now() < t_end and h.tree.root.status not in (Status.SUCCESS, Status.FAILURE):
         h.loop.tick_once()
-    r = h.get("/session/results")[0]
+    r = h.results()[0]
     told = [m for _, _, m in h.backend.person.messages]
     backend = h.backend
     rep = finish_session(h, h.tree.root.status, 0)
@@ -47,15 +47,18 @@ def test_gaze_dropout_is_reported_and_re_gazed(tmp_path):
     cfg.gaze.timeout_s, cfg.tree.gaze_attempts = 4.0, 2
     r, told, rep, _ = run(tmp_path, {"gaze_dropouts": [[0, 1000]]}, cfg=cfg)
     assert r["phases"]["Track Gaze"] == "FAILURE" and r["attempts"]["Track Gaze"] == 2
-    assert sum("Track Gaze" in m for m in told) == 2
+    assert sum("Please look at the object again" in m for m in told) == 1       # one re-gaze, then given up
+    assert any(m.startswith("Track Gaze: no gaze samples arrived") for m in told)
 
 
 def test_stuck_calibration_is_noticed_while_gazing(tmp_path):
     cfg = SessionConfig()
     cfg.tree.gaze_attempts = 2
+    cfg.tree.recalibration_timeout_s = 5.0
     r, told, rep, _ = run(tmp_path, {"calibration_stuck_after_s": 3.0}, cfg=cfg)
-    assert r["failure"]["reason"] == "calibration_stale" and "stopped updating" in r["failure"]["message"]
-    assert any("stopped updating" in m for m in told)
+    # the guard notices it while gazing; the recalibration it asks for never comes
+    assert any("stopped updating" in m and "please calibrate the headset again" in m for m in told)
+    assert r["failure"]["reason"] == "calibration_timeout" and "did not come back within 5 s" in r["failure"]["message"]
 
 
 def test_lagging_calibration_within_its_age_works_and_beyond_it_times_out(tmp_path):
@@ -64,7 +67,7 @@ def test_lagging_calibration_within_its_age_works_and_beyond_it_times_out(tmp_pa
     cfg = SessionConfig()
     cfg.tree.calibration_timeout_s = 3.0
     r, told, _, _ = run(tmp_path / "b", {"calibration_lag_s": 5.0}, cfg=cfg)
-    assert r["failure"]["reason"] == "calibration_timeout" and "stale" in r["failure"]["message"]
+    assert r["failure"]["reason"] == "calibration_timeout" and "no fresh headset calibration" in r["failure"]["message"]
 
 
 def test_dropped_and_repeated_camera_frames(tmp_path):
@@ -97,21 +100,26 @@ def test_a_still_object_is_never_called_moved(tmp_path):
 
 
 def test_ik_that_never_solves_fails_plan_arc_with_a_reason(tmp_path):
-    r, told, _, _ = run(tmp_path, {"ik_fail_rate": 1.0})
-    assert r["phases"]["Plan Arc"] == "FAILURE" and r["failure"]["reason"] in ("unreachable", "collision")
-    assert "%" in r["failure"]["message"]
+    cfg = SessionConfig()
+    cfg.tree.move_timeout_s = 10.0
+    r, told, _, _ = run(tmp_path, {"ik_fail_rate": 1.0}, cfg=cfg)
+    assert r["phases"]["Plan Arc"] == "FAILURE" and r["reachable_fraction"] == 0.0
+    # unreachable: the person is asked to move it closer (this one does not), then it is given up
+    assert any("Please move it closer" in m and "%" in m for m in told)
+    assert r["failure"]["reason"] == "move_timeout"
 
 
 def test_a_protective_stop_mid_sweep_is_retried_from_where_it_stopped(tmp_path):
     r, told, _, backend = run(tmp_path, {"arm_stop_motions": [2], "arm_stop_at": 0.5})     # motion 2 = the sweep
     assert backend.arm.stops == 1 and r["outcome"] == "SUCCESS" and r["frames"] > 20
-    assert any("protective stop" in m and "continuing the recording from frame" in m for m in told)
+    assert any("protective stop" in m and "I will go on from where the arm stopped" in m for m in told)
+    assert any(m.startswith("resuming the recording from frame") for m in told)
 
 
 def test_a_second_stop_or_no_retries_fails_record_and_keeps_the_frames(tmp_path):
     # motion 3 is the way back onto the sweep, 4 the rest of the sweep: it stops too
     r, told, _, _ = run(tmp_path / "twice", {"arm_stop_motions": [2, 4], "arm_stop_at": 0.5})
-    assert r["phases"]["Record"] == "FAILURE" and r["failure"]["reason"] == "arm"
+    assert r["phases"]["Record"] == "FAILURE" and r["failure"]["reason"] == "arm_stop"
     assert "protective stop" in r["failure"]["message"] and frames(tmp_path / "twice") >= 5
     cfg = SessionConfig()
     cfg.record.motion_retries = 0
@@ -136,7 +144,9 @@ def test_repeated_rejections_then_giving_up(tmp_path):
     cfg = SessionConfig()
     cfg.tree.gaze_attempts = 3
     r, told, _, _ = run(tmp_path, teach=[{"object": "mug", "name": "mug", "rejects": 10}], cfg=cfg)
-    assert r["phases"]["Await Confirm"] == "FAILURE" and r["attempts"]["Await Confirm"] == 3
+    # the right box rejected is not shown again: the tries that follow show other boxes or none
+    assert r["outcome"] == "FAILURE" and r["failure"]["reason"] in ("rejected", "all_rejected", "gaze_on_table")
+    assert r["attempts"]["Segment"] == 3 and r["phases"]["Get Class"] == "NOT_RUN"
 
 
 def test_invalid_names_are_asked_again_then_given_up(tmp_path):
@@ -149,9 +159,9 @@ def test_invalid_names_are_asked_again_then_given_up(tmp_path):
         with pytest.raises(ClassNameError) as e:
             validate_class_name(bad)
         whys.append(str(e.value))
-    assert all(w in told for w in whys)                               # each bad name answered with why
+    assert all(any(w in m for m in told) for w in whys)               # each bad name answered with why
     r, told, _, _ = run(tmp_path / "b", teach=[{"object": "mug", "name": ["", "../x", "a" * 200]}])
-    assert r["phases"]["Get Class"] == "FAILURE" and r["failure"]["reason"] == "invalid_class_name"
+    assert r["outcome"] == "FAILURE" and r["failure"]["reason"] == "invalid_class_name"
 
 
 def test_bad_fault_blocks_are_scenario_errors():

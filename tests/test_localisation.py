@@ -305,7 +305,7 @@ def test_proposals_without_a_headset_camera_say_so(tmp_path):
     py_trees.blackboard.Blackboard.clear()
     bb = py_trees.blackboard.Client(name="t")
     for k in ("/backend", "/config/session", "/teach/gaze_frame", "/teach/fixations", "/teach/headset_view",
-              "/teach/calibration", "/session/results", "/session/index", "/session/store"):
+              "/teach/calibration", "/teach/rejected", "/session/results", "/teach/record", "/session/store"):
         bb.register_key(k, access=Access.WRITE)
     cfg = SessionConfig()
     cfg.update({"segment": {"method": "proposals"}})
@@ -316,7 +316,7 @@ def test_proposals_without_a_headset_camera_say_so(tmp_path):
     bb.set("/teach/fixations", [Fixation(0, 0.3, np.zeros(3), np.array([1.0, 0, 0]), None, 15)])
     bb.set("/teach/headset_view", None)
     bb.set("/teach/calibration", None)
-    for k in ("/session/results", "/session/index", "/session/store"):
+    for k in ("/session/results", "/teach/record", "/session/store", "/teach/rejected"):
         bb.set(k, None)
     leaf = Segment("Segment")
     leaf.tick_once()
@@ -324,24 +324,18 @@ def test_proposals_without_a_headset_camera_say_so(tmp_path):
     assert "headset" in leaf.feedback_message and "segment.method cloud" in leaf.feedback_message
 
 
-def test_a_rejected_proposal_is_followed_by_the_next_then_a_re_gaze():
+def test_a_rejection_is_remembered_and_the_next_segment_excludes_it():
     import py_trees
     from py_trees.common import Access, Status
 
-    from behaviours.confirm import AwaitConfirm
+    from behaviours.confirm import AwaitConfirm, BoxConfirmed
 
     class _T:
         def __init__(self):
-            self.answers, self.shown, self.told = [False, False, False], [], []
+            self.answers = [None, False]
 
         def confirmation(self):
             return self.answers.pop(0) if self.answers else None
-
-        def show_box(self, est):
-            self.shown.append(est)
-
-        def tell(self, m, level="info"):
-            self.told.append(m)
 
     class _B:
         clock = type("C", (), {"now": lambda self: 0.0})()
@@ -350,19 +344,19 @@ def test_a_rejected_proposal_is_followed_by_the_next_then_a_re_gaze():
     b.teacher = _T()
     py_trees.blackboard.Blackboard.clear()
     bb = py_trees.blackboard.Client(name="t2")
-    for k in ("/backend", "/config/session", "/teach/candidates", "/teach/estimate", "/session/results",
-              "/session/index", "/session/store"):
+    for k in ("/backend", "/config/session", "/teach/estimate", "/teach/rejected", "/teach/record", "/session/results",
+              "/session/store"):
         bb.register_key(k, access=Access.WRITE)
     bb.set("/backend", b)
     bb.set("/config/session", SessionConfig())
     bb.set("/teach/estimate", "first")
-    bb.set("/teach/candidates", ["second", "third"])
-    for k in ("/session/results", "/session/index", "/session/store"):
+    bb.set("/teach/rejected", [])
+    for k in ("/teach/record", "/session/results", "/session/store"):
         bb.set(k, None)
-    leaf = AwaitConfirm("Await Confirm")
+    leaf, confirmed = AwaitConfirm("Await Confirm"), BoxConfirmed("Box Confirmed?")
     leaf.tick_once()
-    assert leaf.status == Status.RUNNING and bb.get("/teach/estimate") == "second" and b.teacher.shown == ["second"]
+    assert leaf.status == Status.RUNNING
     leaf.tick_once()
-    assert leaf.status == Status.RUNNING and bb.get("/teach/estimate") == "third"
-    leaf.tick_once()                                  # the last one rejected too: back to gazing
-    assert leaf.status == Status.FAILURE and "rejected" in leaf.feedback_message
+    assert leaf.status == Status.SUCCESS and bb.get("/teach/rejected") == ["first"]
+    confirmed.tick_once()
+    assert confirmed.status == Status.FAILURE and "rejected" in confirmed.feedback_message

@@ -135,8 +135,8 @@ def test_a_halted_recording_resumes_from_its_last_complete_frame(tmp_path):
     cfg.tree.train = False
     h = build_session("sim", sc, str(tmp_path / "s"), cfg)
     rec = h.leaf("Record")
-    assert _run_until(h, lambda h: rec.status == Status.RUNNING and rec.stage == "sweep" and rec.index >= 4, 200)
-    obj_dir = rec.dir
+    assert _run_until(h, lambda h: rec.status == Status.RUNNING and rec.rec.stage == "sweep" and rec.rec.index >= 4, 200)
+    obj_dir = rec.rec.dir
     rec.stop(Status.INVALID)                 # a parent pausing the recording: the arm stops
     assert h.backend.arm.motion().cancelled
     for _ in range(10):                      # the pause lasts a second
@@ -161,8 +161,8 @@ def test_a_full_disk_stops_the_recording_and_keeps_the_complete_frames(tmp_path,
     cfg.tree.train = False
     h = build_session("sim", sc, str(tmp_path / "s"), cfg)
     rec = h.leaf("Record")
-    assert _run_until(h, lambda h: rec.status == Status.RUNNING and rec.index >= 3
-                      and len(complete_frames(rec.dir)) >= 3, 200)
+    assert _run_until(h, lambda h: rec.status == Status.RUNNING and rec.rec.index >= 3
+                      and len(complete_frames(rec.rec.dir)) >= 3, 200)
     real = storage.atomic_write_bytes
 
     def full(path, data):
@@ -170,9 +170,9 @@ def test_a_full_disk_stops_the_recording_and_keeps_the_complete_frames(tmp_path,
             raise storage.StorageError(f"could not write {path}: No space left on device; free disk space")
         return real(path, data)
     monkeypatch.setattr(storage, "atomic_write_bytes", full)
-    obj_dir = rec.dir
+    obj_dir = rec.rec.dir
     _run_until(h, lambda h: rec.status == Status.FAILURE, 100)
-    r = h.get("/session/results")[0]
+    r = h.results()[0]
     assert r["phases"]["Record"] == "FAILURE" and r["failure"]["reason"] == "storage"
     assert "free disk space" in r["failure"]["message"] and "complete frames are kept" in r["failure"]["message"]
     assert h.backend.arm.motion().cancelled or not h.backend.arm.motion().running
@@ -234,7 +234,7 @@ def test_every_frame_carries_the_gaze_points_seen_from_it(tmp_path):
     h = build_session("sim", sc, str(tmp_path / "s"), cfg)
     _run_until(h, lambda h: False, 300)
     assert h.tree.root.status == Status.SUCCESS
-    obj_dir = h.get("/session/results")[0]["object_dir"]
+    obj_dir = h.results()[0]["object_dir"]
     near, total = 0, 0
     for i in complete_frames(obj_dir):
         pose = read_json(os.path.join(obj_dir, "pose", f"{i:04d}.json"))

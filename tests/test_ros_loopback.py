@@ -34,7 +34,7 @@ def one_mug(tmp_path, cfg=None, max_sim_s=200):
     """A loopback session teaching the mug, ticked until it ends; (handle, the object's result)."""
     h = build_session("loopback", scenario_from("quick", teach=ONE_MUG), str(tmp_path / "s"), cfg or SessionConfig())
     run_until(h, max_sim_s)
-    return h, h.get("/session/results")[0]
+    return h, h.results()[0]
 
 
 def test_the_teach_tree_passes_over_the_ros_ports(tmp_path):
@@ -53,11 +53,11 @@ def test_answers_reach_the_ports_through_the_dashboard_and_bag_tees(tmp_path):
     h.backend.teacher = TeacherTee(h.backend.teacher)        # what --dashboard does
     t_end = h.backend.clock.now() + 40
     def phase(name):
-        res = h.get("/session/results")
+        res = h.results()
         return res[0]["phases"][name] if res else None
     while h.backend.clock.now() < t_end and phase("Get Class") != "SUCCESS":
         h.loop.tick_once()
-    r = h.get("/session/results")[0]
+    r = h.results()[0]
     assert r["phases"]["Await Confirm"] == "SUCCESS" and r["phases"]["Get Class"] == "SUCCESS"
     finish_session(h, Status.INVALID, 0)
 
@@ -68,8 +68,8 @@ def test_calibration_that_never_arrives_fails_cleanly(tmp_path):
     cfg.tree.calibration_timeout_s = 2.0
     h = build_session("loopback", sc, str(tmp_path / "s"), cfg)
     run_until(h, 20)
-    r = h.get("/session/results")[0]
-    assert r["phases"]["Await Calibration"] == "FAILURE" and r["failure"]["reason"] == "calibration_timeout"
+    r = h.results()[0]
+    assert r["phases"]["Await Calibration"] == "HALTED" and r["failure"]["reason"] == "calibration_timeout"
     assert h.tree.root.status == Status.SUCCESS              # the supervisor finished the session, no hang
     finish_session(h, Status.SUCCESS, 0)
 
@@ -103,7 +103,7 @@ def test_a_controller_abort_fails_record_and_keeps_the_frames(tmp_path, monkeypa
     cfg = SessionConfig()
     cfg.record.motion_retries = 0            # (with a retry the sweep goes on from there: test_faults.py)
     h, r = one_mug(tmp_path, cfg)
-    assert r["phases"]["Record"] == "FAILURE" and r["failure"]["reason"] == "arm"
+    assert r["phases"]["Record"] == "FAILURE" and r["failure"]["reason"] == "arm_stop"
     assert "ABORTED (PATH_TOLERANCE_VIOLATED): joint 3 left its path tolerance" in r["failure"]["message"]
     assert h.tree.root.status == Status.SUCCESS
     rep = finish_session(h, Status.SUCCESS, 0)
@@ -111,7 +111,7 @@ def test_a_controller_abort_fails_record_and_keeps_the_frames(tmp_path, monkeypa
     from gazeteach.storage import complete_frames
     dirs = object_dirs(os.path.join(str(tmp_path / "s"), "dataset"))
     assert len(dirs) == 1 and len(complete_frames(dirs[0])) >= 3     # what was recorded before the abort stays
-    assert load_object(dirs[0])["status"] == "stopped"
+    assert load_object(dirs[0])["status"] == "paused"          # stopped where it could go on; not trained on
     assert rep["final_status"] == "SUCCESS"
 
 

@@ -34,7 +34,7 @@ def test_saliency_labels_online_in_a_session_then_relabelled(tmp_path, capsys):
     h = build_session("sim", sc, str(tmp_path / "s"), cfg)
     final = h.loop.run(max_sim_s=300)
     assert final == Status.SUCCESS
-    obj_dir = h.get("/session/results")[0]["object_dir"]
+    obj_dir = h.results()[0]["object_dir"]
     meta = read_json(os.path.join(obj_dir, "object.json"))
     frames = complete_frames(obj_dir)
     assert meta["online_labels"]["online"] > 0                     # made while the arm moved

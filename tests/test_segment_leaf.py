@@ -98,7 +98,7 @@ def test_segment_leaf_reports_bad_input_to_the_person(name, depth_fn, points, re
     status, failure, teacher = _tick_segment(_table_frame(depth_fn), _fixations(points))
     assert status == Status.FAILURE, name
     assert failure["reason"] == reason and failure["retryable"], (name, failure)
-    assert teacher.told and "Segment" in teacher.told[-1][1] and not teacher.shown
+    assert failure["phase"] == "Segment" and failure["message"] and not teacher.shown   # the tree's Look Again says it
 
 
 def test_segment_leaf_shows_the_box_of_a_good_segmentation():

@@ -54,6 +54,31 @@ def test_votes_beat_a_single_stray_fixation():
     assert est.center[1] > 0.0
 
 
+def test_a_rejected_box_is_excluded_from_the_next_segmentation():
+    pts, (lo, hi) = _scene()
+    fx = _fix([0.49, 0.09, 0.1], n=4) + _fix([0.63, -0.12, 0.06], n=1, seed=3)
+    first = segment_object(pts, fx, SegmentConfig())
+    assert first.center[1] > 0.0                                   # the voted-for box
+    second = segment_object(pts, fx, SegmentConfig(), exclude=[(first.aabb_min, first.aabb_max)])
+    assert second.center[0] > 0.58 and second.center[1] < -0.05    # the other one the gaze touched
+    with pytest.raises(SegmentationError, match="rejected every object") as e:
+        segment_object(pts, fx, SegmentConfig(), exclude=[(first.aabb_min, first.aabb_max),
+                                                          (second.aabb_min, second.aabb_max)])
+    assert e.value.reason == "all_rejected"
+    # a box that only clips a part's edge does not exclude it
+    clip = (first.aabb_min, first.aabb_min + 0.02)
+    assert segment_object(pts, fx, SegmentConfig(), exclude=[clip]).center[1] > 0.0
+
+
+def test_segmentation_stops_when_its_job_is_cancelled():
+    pts, _ = _scene()
+
+    def cancelled():
+        raise KeyboardInterrupt("cancelled")
+    with pytest.raises(KeyboardInterrupt):
+        segment_object(pts, _fix([0.49, 0.09, 0.1]), SegmentConfig(), check=cancelled)
+
+
 def test_empty_and_nan_clouds():
     with pytest.raises(SegmentationError) as e:
         segment_object(np.zeros((0, 3)), _fix([0.5, 0, 0]), SegmentConfig())

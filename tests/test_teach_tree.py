@@ -31,7 +31,7 @@ def run_until(h, pred, max_sim_s=300.0):
 
 
 def result(h, k=0):
-    return h.get("/session/results")[k]
+    return h.results()[k]
 
 
 def test_tree_has_the_nine_phases():
@@ -69,44 +69,13 @@ def test_quick_scenario_teaches_both_objects(tmp_path):
         assert load_depth_m(os.path.join(obj, "depth", "0000.png")).max() > 0.1
 
 
-def test_rejected_box_goes_back_to_gazing_and_bad_names_are_asked_again(tmp_path):
-    sc = scenario_from("quick", teach=[{"object": "mug", "name": ["", "a/b", "mug"], "rejects": 1}])
-    h = build_session("sim", sc, str(tmp_path / "s"), SessionConfig())
-    assert run_until(h, lambda h: h.leaf("Get Class").status == Status.SUCCESS, 120)
-    person = h.backend.person
-    assert [s["answer"] for s in person.shown] == [False, True]
-    r = result(h)
-    assert r["attempts"]["Track Gaze"] == 2 and r["attempts"]["Await Confirm"] == 2
-    assert r["phases"]["Await Confirm"] == "SUCCESS"
-    said = " | ".join(m for _, _, m in person.messages)
-    assert "rejected" in said and "empty" in said and "path separator" in said
-    assert h.leaf("Get Class").bb.get("/teach/class_name") == "mug"
-    assert not os.path.exists(os.path.join(h.store.dataset, "a"))
-    finish_session(h, Status.RUNNING, 0)
-
-
-def test_person_never_answers_and_the_await_times_out(tmp_path):
-    sc = scenario_from("quick", teach=[{"object": "mug", "silent": True}])
-    cfg = SessionConfig()
-    cfg.tree.confirm_timeout_s = 5.0
-    h = build_session("sim", sc, str(tmp_path / "s"), cfg)
-    run_until(h, lambda h: False, 60)
-    assert h.tree.root.status == Status.SUCCESS          # the session ends, reporting the failure
-    r = result(h)
-    assert r["outcome"] == "FAILURE" and r["failure"]["reason"] == "confirm_timeout"
-    assert r["phases"]["Await Confirm"] == "FAILURE" and r["phases"]["Get Class"] == "NOT_RUN"
-    assert any("no confirmation within 5 s" in m for _, _, m in h.backend.person.messages)
-    rep = finish_session(h, Status.SUCCESS, 0)
-    assert rep["objects"][0]["failure"]["phase"] == "Await Confirm"
-
-
 def test_halting_during_record_stops_the_arm_and_leaves_no_half_frame(tmp_path):
     sc = scenario_from("quick", teach=ONE_MUG)
     h = build_session("sim", sc, str(tmp_path / "s"), SessionConfig())
     rec = h.leaf("Record")
-    assert run_until(h, lambda h: rec.status == Status.RUNNING and rec.index >= 4, 200)
-    captured = rec.index
-    obj_dir = rec.dir
+    assert run_until(h, lambda h: rec.status == Status.RUNNING and rec.rec.index >= 4, 200)
+    captured = rec.rec.index
+    obj_dir = rec.rec.dir
     h.loop.halt()
     arm = h.backend.arm
     assert not arm.motion().running and arm.motion().cancelled
@@ -126,9 +95,12 @@ def test_halting_during_record_stops_the_arm_and_leaves_no_half_frame(tmp_path):
 
 
 def test_object_out_of_reach_fails_plan_arc_with_a_reason(tmp_path):
+    # with no asking to move it (tree.move_attempts 0; the move-closer branch: test_dialogue_tree)
     sc = scenario_from("quick", objects=[{"name": "mug", "class": "mug", "instance": 0, "xy": [0.92, 0.0]}],
                        distractors=[], teach=ONE_MUG)
-    h = build_session("sim", sc, str(tmp_path / "s"), SessionConfig())
+    cfg = SessionConfig()
+    cfg.tree.move_attempts = 0
+    h = build_session("sim", sc, str(tmp_path / "s"), cfg)
     run_until(h, lambda h: False, 120)
     r = result(h)
     assert r["phases"]["Plan Arc"] == "FAILURE" and r["phases"]["Record"] == "NOT_RUN"
@@ -144,7 +116,7 @@ def test_calibration_that_never_comes_times_out(tmp_path):
     h = build_session("sim", sc, str(tmp_path / "s"), cfg)
     run_until(h, lambda h: False, 30)
     r = result(h)
-    assert r["phases"]["Await Calibration"] == "FAILURE" and r["failure"]["reason"] == "calibration_timeout"
+    assert r["phases"]["Await Calibration"] == "HALTED" and r["failure"]["reason"] == "calibration_timeout"
     assert "calibration" in r["failure"]["message"]
     finish_session(h, Status.SUCCESS, 0)
 
@@ -158,7 +130,9 @@ def test_gaze_dropouts_are_reported_and_re_gazed(tmp_path):
     r = result(h)
     assert r["attempts"]["Track Gaze"] == 2 and r["phases"]["Track Gaze"] == "FAILURE"
     assert r["failure"]["reason"] in ("invalid_gaze", "few_fixations")
-    assert sum("Track Gaze" in m for _, _, m in h.backend.person.messages) == 2
+    said = [m for _, _, m in h.backend.person.messages]
+    assert sum("Please look at the object again" in m for m in said) == 1      # the one re-gaze
+    assert any(m.startswith("Track Gaze: ") and "I stop teaching this object" in m for m in said)
     finish_session(h, Status.SUCCESS, 0)
 
 
@@ -196,26 +170,3 @@ def test_the_blackboard_flag_picks_the_backend(tmp_path):
     bb.set("/config/backend", "ros")
     with pytest.raises(BackendUnavailable, match="rclpy"):
         backend_from_blackboard()
-
-
-def test_calibration_lost_while_gazing_is_reported_and_re_gazed(tmp_path):
-    sc = scenario_from("quick", teach=ONE_MUG)
-    h = build_session("sim", sc, str(tmp_path / "s"), SessionConfig())
-    cal = h.backend.calibration
-    real = cal.headset_to_base
-    lost = {"until": None}
-
-    def flaky():
-        now = h.backend.clock.now()
-        if lost["until"] is None and h.leaf("Track Gaze").status == Status.RUNNING:
-            lost["until"] = now + 4.0            # drops out for 4 s while the person gazes
-        if lost["until"] is not None and now < lost["until"] and h.leaf("Track Gaze").status == Status.RUNNING \
-                and h.leaf("Track Gaze").elapsed() > 1.0:
-            return None
-        return real()
-    cal.headset_to_base = flaky
-    assert run_until(h, lambda h: result(h)["phases"]["Await Confirm"] == "SUCCESS", 120)
-    r = result(h)
-    assert r["attempts"]["Track Gaze"] >= 2
-    assert any("calibration was lost" in m for _, _, m in h.backend.person.messages)
-    finish_session(h, Status.INVALID, 0)

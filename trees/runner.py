@@ -29,15 +29,20 @@ _LETTER = {Status.SUCCESS: "S", Status.FAILURE: "F", Status.RUNNING: "R", Status
 def visits(status_path: str) -> list[tuple[int, str, str]]:
     """The path through the tree from a session's status.jsonl: (tick, node, letter) each time a
     node's status changes to running (R), success (S) or failure (F), in order (within a tick, in
-    tree order)."""
+    tree order). A line cut short (the process killed mid-write) is skipped."""
     out, names, prev = [], None, None
     with open(status_path) as fh:
         for line in fh:
-            d = json.loads(line)
+            try:
+                d = json.loads(line)
+            except ValueError:
+                continue
             if "layout" in d:
                 names, prev = [n["name"] for n in d["layout"]], None
                 continue
             s = d["s"]
+            if names is None or len(s) != len(names):
+                continue
             for k, c in enumerate(s):
                 if c != "-" and (prev is None or prev[k] != c):
                     out.append((d["tick"], names[k], c))

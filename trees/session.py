@@ -298,7 +298,10 @@ def run_session(backend_flag: str, scenario, out: str, cfg: SessionConfig, overw
         def on_tick(loop, _last=[None]):
             key = "".join(n.status.name[0] for n in loop.tree.root.iterate())   # print when a status changes
             if key != _last[0]:
-                txt = py_trees.display.unicode_tree(loop.tree.root, show_status=True)
+                # the active part only (the whole tree is ~75 nodes): what is running or has ended
+                visited = {n.id: n.status for n in loop.tree.root.iterate() if n.status != Status.INVALID}
+                txt = py_trees.display.unicode_tree(loop.tree.root, show_status=True, show_only_visited=True,
+                                                    visited=visited)
                 print(f"--- tick {loop.ticks}, sim {loop.backend.clock.now():.1f} s\n{txt}", flush=True)
                 _last[0] = key
     elif not quiet:
