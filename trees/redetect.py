@@ -15,7 +15,7 @@ from __future__ import annotations
 import time
 
 import py_trees
-from py_trees.common import Access, Status
+from py_trees.common import Access
 
 from behaviours import AwaitCalibration, ClockTimeout, FailureIs, Recovery, Tell, TrackGaze
 from behaviours.detect import Detect, Name

@@ -293,7 +293,6 @@ def run_session(backend_flag: str, scenario, out: str, cfg: SessionConfig, overw
                 dashboard: dict | None = None, params: str | None = None, bag: str | bool | None = None,
                 resume: bool = False) -> dict:
     t_wall = time.time()
-    on_tick = None
     if show_tree:
         def on_tick(loop, _last=[None]):
             key = "".join(n.status.name[0] for n in loop.tree.root.iterate())   # print when a status changes
@@ -304,8 +303,8 @@ def run_session(backend_flag: str, scenario, out: str, cfg: SessionConfig, overw
                                                     visited=visited)
                 print(f"--- tick {loop.ticks}, sim {loop.backend.clock.now():.1f} s\n{txt}", flush=True)
                 _last[0] = key
-    elif not quiet:
-        on_tick = ProgressLine()
+    else:
+        on_tick = ProgressLine() if not quiet else None
     h = build_session(backend_flag, scenario, out, cfg, overwrite, on_tick, realtime, params=params, bag=bag,
                       resume=resume)
     dash = None

@@ -1,0 +1,99 @@
+"""The worker template (behaviours.common.WorkerLeaf): done, error and cancel each reach their
+hook, and a halt does not wait for the work behind it."""
+import threading
+
+import py_trees
+import pytest
+from py_trees.common import Access, Status
+
+from behaviours.common import WorkerLeaf
+
+
+class _Clock:
+    def now(self):
+        return 0.0
+
+
+class _Backend:
+    clock = _Clock()
+
+
+class Work(WorkerLeaf):
+    def __init__(self, name, fn):
+        super().__init__(name)
+        self.fn, self.calls = fn, []
+
+    def start(self):
+        self.start_job(self.fn)
+
+    def on_success(self, result):
+        self.calls.append(("success", result))
+        return Status.SUCCESS
+
+    def on_cancelled(self):
+        self.calls.append(("cancelled",))
+
+
+@pytest.fixture(autouse=True)
+def bb():
+    py_trees.blackboard.Blackboard.clear()
+    c = py_trees.blackboard.Client(name="t")
+    for k in ("/backend", "/config/session", "/session/store", "/teach/failure"):
+        c.register_key(k, access=Access.WRITE)
+    c.set("/backend", _Backend())
+    c.set("/config/session", None)
+    c.set("/session/store", None)
+    return c
+
+
+def _until_done(leaf):
+    leaf.tick_once()
+    if leaf.job is not None:                # not finished within the first tick
+        leaf.job.done_event.wait(10)
+        leaf.tick_once()
+    return leaf.status
+
+
+def test_done_reaches_on_success():
+    leaf = Work("w", lambda job: 42)
+    assert _until_done(leaf) == Status.SUCCESS and leaf.calls == [("success", 42)]
+
+
+def test_an_error_fails_with_the_reason_and_the_text(bb):
+    def boom(job):
+        raise RuntimeError("the disk is on fire")
+    leaf = Work("w", boom)
+    leaf.ERROR_REASON = "fire"
+    assert _until_done(leaf) == Status.FAILURE
+    f = bb.get("/teach/failure")
+    assert f["reason"] == "fire" and "the disk is on fire" in f["message"] and not f["retryable"]
+
+
+def test_a_halt_cancels_without_waiting_for_the_work():
+    release, stopped = threading.Event(), threading.Event()
+
+    def slow(job):
+        while not release.wait(0.01):
+            pass
+        try:
+            job.check()                     # the next step's check: cancelled
+        finally:
+            stopped.set()
+    leaf = Work("w", slow)
+    leaf.tick_once()
+    job = leaf.job
+    assert leaf.status == Status.RUNNING
+    leaf.stop(Status.INVALID)               # returns while the work is still in its step
+    assert job.cancelled and not job.done and leaf.calls == [("cancelled",)] and leaf.job is None
+    release.set()
+    assert stopped.wait(10) and job.done_event.wait(10)
+    assert type(job.error).__name__ == "Cancelled"
+
+
+def test_a_missing_input_ends_the_leaf_at_once(bb):
+    class Needs(WorkerLeaf):
+        def start(self):
+            return self.fail("no_input", "nothing to work on")
+    leaf = Needs("n")
+    leaf.tick_once()
+    assert leaf.status == Status.FAILURE and bb.get("/teach/failure")["reason"] == "no_input" and leaf.job is None
