@@ -2,8 +2,8 @@
 
 Each session teaches one object of the quick scenario (no training, so a session takes seconds)
 with 1-3 faults drawn from sim/faults.py's catalogue and the person's own (rejecting, silence,
-invalid names), at random strengths. One session in five is also killed (SIGKILL, a separate
-process) at a random tick and then resumed with ``gazeteach teach --resume``.
+invalid names; glances: a share of the fixations on a neighbour), at random strengths. One session
+in five is also killed (SIGKILL, a separate process) at a random tick and then resumed with ``gazeteach teach --resume``.
 
 Figures: ``sessions``; ``sessions_clean``: the tree ended (no hang within the time cap, no
 exception out of the supervisor) and every object either completed or failed with a reason and a
@@ -55,6 +55,7 @@ def _fault_mix(rng) -> tuple[dict, dict, list]:
                              "arm_stop_at": float(rng.uniform(0.1, 0.9))},
         "disk": lambda: {"disk_quota_mb": float(rng.uniform(0.3, 6.0))},
         "person": lambda: {},
+        "glances": lambda: {},
     }
     keys = list(catalogue)
     chosen = rng.choice(keys, size=int(rng.integers(1, 4)), replace=False)
@@ -67,6 +68,9 @@ def _fault_mix(rng) -> tuple[dict, dict, list]:
             item["silent"] = bool(rng.random() < 0.15)
             names = [str(x) for x in rng.choice(["", "../x", "a" * 60, "mug?!", "  "], size=int(rng.integers(0, 3)))]
             item["name"] = names + [item["object"]]
+        if k == "glances":       # eyes that wander to a neighbour: its box comes first, is rejected, excluded
+            other = str(rng.choice([o for o in ("mug", "ball", "box", "duck") if o != item["object"]]))
+            item["glances"] = {other: float(rng.uniform(0.3, 0.7))}
     return faults, item, [str(k) for k in chosen]
 
 

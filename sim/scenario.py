@@ -250,6 +250,13 @@ def _check_layout(sc: Scenario):
         if not (wc.table_x[0] + r <= xy[0] <= wc.table_x[1] - r and wc.table_y[0] + r <= xy[1] <= wc.table_y[1] - r):
             raise ScenarioError(f"{sc.source}: {name!r} at {tuple(xy)} is not on the table "
                                 f"(x in {wc.table_x}, y in {wc.table_y}, minus the object's radius {r:.2f} m)")
+    radius = {name: r for name, _, r in foot}
+    for t in sc.teach:
+        if t.move_to is not None:
+            x, y, r = t.move_to[0], t.move_to[1], radius[t.object]
+            if not (wc.table_x[0] + r <= x <= wc.table_x[1] - r and wc.table_y[0] + r <= y <= wc.table_y[1] - r):
+                raise ScenarioError(f"{sc.source}: teach {t.object!r}: move_to {tuple(t.move_to)} is not on the table "
+                                    f"(x in {wc.table_x}, y in {wc.table_y}, minus its radius {r:.2f} m)")
     for i in range(len(foot)):
         for j in range(i + 1, len(foot)):
             a, b = foot[i], foot[j]

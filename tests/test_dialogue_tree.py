@@ -210,7 +210,8 @@ def test_the_tree_has_the_dialogues_branches_as_nodes():
 
 @pytest.mark.parametrize("item, why", [({"object": "mug", "glances": {"nope": 0.3}}, "not another object"),
                                        ({"object": "mug", "glances": {"ball": 0.8, "box": 0.5}}, "at most 1"),
-                                       ({"object": "mug", "move_to": [0.4]}, "two finite numbers")])
+                                       ({"object": "mug", "move_to": [0.4]}, "two finite numbers"),
+                                       ({"object": "mug", "move_to": [3.0, 0.0]}, "not on the table")])
 def test_bad_person_items_are_refused(item, why):
     from sim.scenario import ScenarioError
     with pytest.raises(ScenarioError, match=why):

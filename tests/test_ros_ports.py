@@ -354,3 +354,11 @@ def test_teacher_publishes_and_takes_only_fresh_answers():
     t.progress("Record", 0.2)                                                # throttled
     t.progress("Record", 1.0)                                                # the end always goes out
     assert [float(m.value) for k, m in sent if k == "progress"] == [0.1, 1.0]
+    # asked to move the object closer: only a confirm after the request is "done"
+    clock.t = 9.0
+    t.request_move("please move it closer")
+    assert json.loads(sent[-1][1].data) == {"level": "prompt", "text": "please move it closer", "ask": "move"}
+    assert t.moved() is None                                                 # the "no" of 7 s is older
+    clock.t = 10.0
+    t.on_confirm(wire(F.new("std_msgs/msg/Bool", data=True)))
+    assert t.moved() is True
