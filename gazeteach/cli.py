@@ -284,8 +284,8 @@ def build_parser() -> argparse.ArgumentParser:
                    help="how Label boxes each frame (default label.method: projection)")
     t.add_argument("--segment-method", choices=["cloud", "proposals"],
                    help="how Segment finds the object: cloud (3D segmentation of the depth, default) or proposals "
-                   "(IROS'20, RGB only: gaze mapped by table markers, selective search distilled by it, the person "
-                   "picks among the first boxes)")
+                   "(IROS'20, RGB only: gaze mapped by table markers, selective search distilled by it, the best box "
+                   "not rejected yet shown)")
     t.add_argument("--max-sim-s", type=float, default=7200.0, help="stop after this much simulated time")
     t.add_argument("--dashboard", action="store_true", help="serve the live tree / camera / console page")
     t.add_argument("--console", action="store_true", help="teach from the page instead of the (simulated) headset: "

@@ -97,12 +97,13 @@ class SegmentConfig:
     split_upper_m: float = 0.02            # m; second try on the footprint of what stands higher than this (a cone's
                                            # base plate, 1 cm, joined it to a touching mug; measured)
     # --segment-method proposals (IROS'20, RGB only; gazeteach.localisation): gaze mapped by table markers,
-    # selective search distilled by the gaze, the person picks among the first few boxes
+    # selective search distilled by the gaze; the best box not rejected yet is shown (a rejection re-gazes)
     method: str = "cloud"                  # cloud (HRI'22 3D segmentation) | proposals (IROS'20 2D proposals)
     proposal_map_height_m: float = 0.05    # m above the markers: the plane the gaze homography maps (0 = the seed's
                                            # marker plane; measured: bench localisation, homography_err_px@h)
     proposal_mode: str = "quality"         # selective search mode (the seed's [L2366]) | fast
-    proposal_choices: int = 3              # boxes the person may pick from (IROS'20: 2nd or 3rd if better [L2266])
+    proposal_choices: int = 3              # boxes lifted to estimates per search (IROS'20: 2nd or 3rd if better
+                                           # [L2266]); the first is shown, a rejected one is excluded next time
     proposal_dedup_iou: float = 0.9        # drop a box this close to an earlier one (1 = keep all). Measured on 12 bench
                                            # scenes: 2242 -> 812 boxes, 361 -> 51 holding the gaze, the best box's index
                                            # there 61 -> 9, best of the first 3 unchanged (0.63); 0.8: best IoU 0.85 -> 0.79
