@@ -1,19 +1,24 @@
-# make demo : a whole teaching session in simulation (default scenario), summary table at the end
-# make test : the test suite (tick tests against the simulation included)
-# Both build .venv from nothing first (tools/setup.sh).
+# make demo : a whole teaching session in simulation (default scenario), watchable live on the
+#             dashboard (its URL is printed first); ends in a summary table and runs/demo/summary.png
+# make test : the test suite (tick tests against the simulation, the browser test included)
+# Both build .venv from nothing first (tools/setup.sh; the demo installs less than the tests).
 VENV ?= .venv
 PY := $(VENV)/bin/python
 OUT ?= runs/demo
+DEMO_ARGS ?=
 
-.PHONY: setup demo test bench clean
+.PHONY: setup setup-test demo test bench clean
 setup:
 	@bash tools/setup.sh
 
-demo: setup
-	$(PY) -m gazeteach teach --backend sim --scenario default --out $(OUT) --overwrite
+setup-test:
+	@bash tools/setup.sh --test
 
-test: setup
+demo: setup
+	$(PY) -m gazeteach teach --backend sim --scenario default --out $(OUT) --overwrite --dashboard $(DEMO_ARGS)
+
+test: setup-test
 	$(PY) -m pytest -q
 
 clean:
-	rm -rf runs .pytest_cache
+	rm -rf runs .pytest_cache setup.log

@@ -19,6 +19,8 @@ Every leaf reads /backend, /config/session and /session/store and may write /tea
 """
 from __future__ import annotations
 
+import time
+
 import py_trees
 from py_trees.common import Access, Status
 
@@ -49,6 +51,7 @@ class Leaf(py_trees.behaviour.Behaviour):
         for k in sorted(writes):
             self.bb.register_key(k, access=Access.WRITE)
         self.t0 = 0.0
+        self._wall0 = time.monotonic()
 
     # ports and config
     @property
@@ -87,6 +90,8 @@ class Leaf(py_trees.behaviour.Behaviour):
             return
         rec["phases"][self.PHASE] = "HALTED" if status == Status.INVALID else status.name
         rec["attempts"][self.PHASE] = rec["attempts"].get(self.PHASE, 0) + (status != Status.INVALID)
+        wall = rec.setdefault("wall_s", {})        # wall-clock seconds the phase ran (report.json's phase shares)
+        wall[self.PHASE] = round(wall.get(self.PHASE, 0.0) + time.monotonic() - self._wall0, 3)
         save_progress(self.get("/session/store"), self.get("/session/results") or [], rec)
 
     def terminate(self, new_status: Status):
@@ -100,6 +105,7 @@ class Leaf(py_trees.behaviour.Behaviour):
 
     def initialise(self):
         self.t0 = self.now()
+        self._wall0 = time.monotonic()
         self.feedback_message = ""
         self.on_initialise()
 

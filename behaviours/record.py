@@ -7,7 +7,8 @@ keeps where it stopped: when the tree runs Record again with the same plan (its 
 the arm, writes what was captured and marks the object "halted" (resumable the same way).
 Otherwise a halted or stopped directory stays out of the dataset and a new one is started.
 
-Reads: /teach/plan, /teach/estimate, /teach/class_name, /teach/fixations.
+Reads: /teach/plan, /teach/estimate, /teach/class_name, /teach/fixations, /teach/gaze_frame (its image is
+kept as body.png, the picture the person's box was drawn on).
 Writes: /teach/object_dir, /teach/frames, /teach/last_view (the newest frame, for the dashboard).
 """
 import os
@@ -20,7 +21,7 @@ from .common import Leaf
 
 
 class Record(Leaf):
-    READS = ("/teach/plan", "/teach/estimate", "/teach/class_name", "/teach/fixations")
+    READS = ("/teach/plan", "/teach/estimate", "/teach/class_name", "/teach/fixations", "/teach/gaze_frame")
     WRITES = ("/teach/object_dir", "/teach/frames", "/teach/last_view")
     PHASE = "Record"
 
@@ -47,7 +48,9 @@ class Record(Leaf):
                         "plan": plan.summary(), "gaze_points": [f.point.tolist() for f in fixes if f.point is not None],
                         "gaze_rays": [{"origin": f.origin.tolist(), "direction": f.direction.tolist(),
                                        "t": [f.t_start, f.t_end]} for f in fixes]}
-                obj_dir = new_object_dir(self.get("/session/store"), cls, meta, est.points)
+                frame = self.get("/teach/gaze_frame")
+                obj_dir = new_object_dir(self.get("/session/store"), cls, meta, est.points,
+                                         None if frame is None else frame.rgb)
             self.rec = SweepRecorder(b.arm, b.wrist_camera, plan, c.record, c.trajectory, c.label, obj_dir, meta,
                                      resume=paused if resume else None)
         except (RecordingError, OSError) as e:

@@ -52,7 +52,7 @@ def _teach(args) -> int:
     try:
         dash = None
         if args.dashboard or args.console:
-            dash = {"host": args.host, "port": args.port, "console": args.console}
+            dash = {"host": args.host, "port": args.port, "console": args.console, "any_port_if_taken": True}
         report = run_session(args.backend, args.scenario, args.out, cfg, overwrite=args.overwrite,
                              show_tree=args.tree, quiet=args.quiet, max_sim_s=args.max_sim_s, realtime=args.realtime,
                              dashboard=dash, params=args.params, bag=args.bag if args.bag else None,
@@ -95,27 +95,9 @@ def _label(args) -> int:
     return 0
 
 
-class _Bar:
-    """A one-line progress bar with the running loss (stderr)."""
-
-    def __init__(self, label):
-        self.label, self.last = label, 0.0
-
-    def __call__(self, it, total, loss):
-        import time as _t
-        now = _t.monotonic()
-        if now - self.last < 0.5 and it < total:
-            return
-        self.last = now
-        n = int(30 * it / max(1, total))
-        sys.stderr.write(f"\r{self.label} [{'#' * n}{'.' * (30 - n)}] {it}/{total} loss {loss:.3f}")
-        if it >= total:
-            sys.stderr.write("\n")
-        sys.stderr.flush()
-
-
 def _train(args) -> int:
     from gazeteach.config import ConfigError, load_config
+    from gazeteach.progress import Progress
     from gazeteach.dataset import split_by_object
     from gazeteach.backbone import BackboneWeightsError
     from gazeteach.detector import (DatasetError, DetectionSet, TrainingError, WeightsError, detector_weights,
@@ -142,7 +124,7 @@ def _train(args) -> int:
         val = DetectionSet.from_coco(coco, root, va, max_side=side)
         weights = detector_weights(tc, pretrained_weights, log=print)
         res = train_detector(train, val, coco["categories"], tc, out, resume=args.resume, log=print,
-                             progress=_Bar(f"{tc.model} ({tc.transfer}) on {len(train)} images"), weights_path=weights)
+                             progress=Progress(f"{tc.model} ({tc.transfer}) on {len(train)} images"), weights_path=weights)
     except (DatasetError, WeightsError, TrainingError, BackboneWeightsError) as e:
         print(f"error: {e}", file=sys.stderr)
         return 2
@@ -152,15 +134,16 @@ def _train(args) -> int:
 
 
 def _pretrain(args) -> int:
+    from gazeteach.progress import Progress
     from sim.pretrain import EPOCHS, SCENES, pretrained_weights
     path = pretrained_weights(args.model, args.image_size, args.scenes or SCENES, args.epochs or EPOCHS, log=print,
-                              progress=_Bar(f"pretraining {args.model}"))
+                              progress=Progress(f"pretraining {args.model}"))
     print(f"weights: {path}  (use: --set train.transfer=tlf --set train.weights=pretrain, or train.weights={path})")
     return 0
 
 
 def _detect(args) -> int:
-    from gazeteach.config import ConfigError, load_config
+    from gazeteach.config import load_config
     from trees.redetect import run_redetect
     if not os.path.exists(args.model):
         print(f"error: model {args.model} does not exist (a best.pt written by Train)", file=sys.stderr)
@@ -287,7 +270,9 @@ def build_parser() -> argparse.ArgumentParser:
                    "(IROS'20, RGB only: gaze mapped by table markers, selective search distilled by it, the best box "
                    "not rejected yet shown)")
     t.add_argument("--max-sim-s", type=float, default=7200.0, help="stop after this much simulated time")
-    t.add_argument("--dashboard", action="store_true", help="serve the live tree / camera / console page")
+    t.add_argument("--dashboard", action="store_true", help="serve the live tree / camera / console page (make demo "
+                   "does; a taken --port is replaced by a free one)")
+    t.add_argument("--no-dashboard", dest="dashboard", action="store_false", help="no page (the last of the two wins)")
     t.add_argument("--console", action="store_true", help="teach from the page instead of the (simulated) headset: "
                    "clicks on the body image are fixations, buttons confirm, a field names (implies --dashboard, "
                    "--realtime)")

@@ -35,12 +35,16 @@ class Step:
     message: str = ""
 
 
-def new_object_dir(store, cls: str, meta: dict, cloud) -> str:
-    """The object's directory with its object.json (status ``recording``) and segmented cloud."""
+def new_object_dir(store, cls: str, meta: dict, cloud, body_rgb=None) -> str:
+    """The object's directory with its object.json (status ``recording``), segmented cloud and
+    (``body_rgb``) the body camera's image the person's box was drawn on (body.png)."""
     from .dataset import save_cloud
+    from .storage import atomic_write_bytes, encode_png
     try:
         d = store.new_object_dir(cls)
         save_cloud(os.path.join(d, "cloud.npy"), cloud)
+        if body_rgb is not None:
+            atomic_write_bytes(os.path.join(d, "body.png"), encode_png(body_rgb))
         atomic_write_json(os.path.join(d, "object.json"), meta)
     except (StorageError, OSError) as e:
         raise RecordingError("storage", f"cannot store the recording: {e}") from None

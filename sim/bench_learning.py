@@ -29,6 +29,7 @@ import numpy as np
 from gazeteach.config import SessionConfig
 from gazeteach.detector import (DetectionSet, TrainingError, coco_evaluate, evaluation_table, plot_curves, predict,
                                 train_detector)
+from gazeteach.progress import Progress
 from gazeteach.storage import atomic_write_json, complete_frames, load_rgb, read_json
 
 from .objects import FAMILIES
@@ -225,8 +226,10 @@ def run_bench(quick: bool = False, seed: int = 0, cfg: SessionConfig | None = No
             diverged = []
             while True:        # a variant that diverges is trained again at half the learning rate, and says so
                 try:
+                    bar = Progress(f"[{name}] training") if progress else None
                     r = train_detector(sets[(kind, "train")], sets[(kind, "val")], cats, tcfg, out_dir,
-                                       log=lambda s: log(f"[{name}] {s.strip()}"), weights_path=weights)
+                                       log=lambda s: log(f"[{name}] {s.strip()}"), weights_path=weights,
+                                       progress=bar)
                     break
                 except TrainingError as e:
                     if "diverged" not in str(e) or len(diverged) >= 2:

@@ -123,6 +123,22 @@ def test_the_dashboard_shows_the_move_it_closer_branch_running(tmp_path):
         _end(h, d, stop, t)
 
 
+def test_a_taken_port_is_replaced_by_a_free_one():
+    import socket
+    with socket.socket() as busy:
+        busy.bind(("127.0.0.1", 0))
+        busy.listen(1)
+        taken = busy.getsockname()[1]
+        d = Dashboard(host="127.0.0.1", port=taken, history={"layout": []}).start(any_port_if_taken=True)
+        try:
+            assert d.taken_port == taken and d.port not in (0, taken)
+            assert _get(f"http://127.0.0.1:{d.port}/api/layout")[0] == 200
+        finally:
+            d.stop()
+        with pytest.raises(RuntimeError, match="port in use"):
+            Dashboard(host="127.0.0.1", port=taken, history={"layout": []}).start()
+
+
 def test_a_request_without_the_token_is_refused(tmp_path):
     h, d, stop, t = _session(tmp_path, console=False, )
     _end(h, d, stop, t)

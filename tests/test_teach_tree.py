@@ -59,6 +59,12 @@ def test_quick_scenario_teaches_both_objects(tmp_path):
     assert det["heldout_images"] == 2 * 2 * 4                      # 2 classes x 2 unseen instances x 4 views
     assert det["mAP50"] > QUICK_MAP50_FLOOR
     assert det["taught_objects_other_views"]["images"] == 8
+    from gazeteach.storage import load_rgb
+    sheet = load_rgb(os.path.join(out, rep["summary_png"]))          # the picture: 2 object rows, unseen views
+    assert rep["summary_png"] == "summary.png" and sheet.shape[0] > 4 * 180 and sheet.shape[1] == 4 * 240
+    t = rep["timing"]
+    assert set(t["phases_s"]) >= {"Track Gaze", "Record", "Label", "Train"} and t["report_s"] > 0
+    assert 0.5 < sum(t["share_of_tree"].values()) <= 1.0 + 1e-6      # the phases account for the tree's time
     lines = open(os.path.join(out, "status.jsonl")).read().splitlines()
     assert len(lines) == rep["ticks"] + 1          # layout line + one per tick
     for d in ("mug/mug00", "ball/ball00"):
@@ -134,6 +140,17 @@ def test_gaze_dropouts_are_reported_and_re_gazed(tmp_path):
     assert sum("Please look at the object again" in m for m in said) == 1      # the one re-gaze
     assert any(m.startswith("Track Gaze: ") and "I stop teaching this object" in m for m in said)
     finish_session(h, Status.SUCCESS, 0)
+
+
+def test_a_disk_too_full_is_refused_before_the_first_frame(tmp_path, monkeypatch):
+    import shutil
+    from collections import namedtuple
+    from gazeteach.storage import StorageError
+    usage = namedtuple("usage", "total used free")
+    monkeypatch.setattr(shutil, "disk_usage", lambda p: usage(10**9, 10**9 - 50 * 10**6, 50 * 10**6))
+    with pytest.raises(StorageError, match=r"50 MB free and teaching 2 object\(s\) writes about 400 MB"):
+        build_session("sim", "quick", str(tmp_path / "s"), SessionConfig())
+    assert not os.path.exists(tmp_path / "s")                     # nothing written
 
 
 def test_ros_backend_without_rclpy_says_so():

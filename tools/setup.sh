@@ -1,48 +1,71 @@
 #!/usr/bin/env bash
-# Creates .venv from nothing: the Debian library open3d links against, then the package.
-# Used by `make demo` and `make test`; safe to run again (it only does what is missing).
+# Creates .venv from nothing and installs what a command needs; safe to run again (it only does
+# what is missing). `tools/setup.sh` (make demo): the Debian library open3d links against, then the
+# package. `tools/setup.sh --test` (make test): also the test tools and Debian's Chromium for the
+# dashboard's browser test. apt and pip write to one log file; each step is one line, and on a
+# failure the log's path and its last lines are printed.
 set -euo pipefail
 cd "$(dirname "$0")/.."
 VENV=${VENV:-.venv}
 PYTHON=${PYTHON:-python3}
+LOG=${GAZETEACH_SETUP_LOG:-$PWD/setup.log}
+WITH_TEST=0
+[ "${1:-}" = "--test" ] && WITH_TEST=1
+
+step() {   # step "what it does" command...: one line, the output into $LOG
+  local what=$1; shift
+  printf '[setup] %s ... ' "$what"
+  local t0=$SECONDS
+  if { echo "=== $(date -Is) $what: $*"; "$@"; } >>"$LOG" 2>&1; then
+    echo "done ($((SECONDS - t0)) s)"
+  else
+    echo "FAILED"
+    echo "[setup] the full log is $LOG; its last lines:" >&2
+    tail -n 25 "$LOG" >&2
+    exit 1
+  fi
+}
+
+apt_install() {   # apt_install PACKAGE "why": as root, quietly; otherwise say what to run
+  if [ "$(id -u)" = "0" ]; then
+    step "installing the Debian package $1 ($2)" \
+      env DEBIAN_FRONTEND=noninteractive sh -c "apt-get update -qq && apt-get install -y -qq --no-install-recommends $1"
+  else
+    echo "[setup] $2 needs the Debian package $1, which is missing. Run:" >&2
+    echo "    sudo apt-get update && sudo apt-get install -y $1" >&2
+    return 1
+  fi
+}
 
 # open3d's wheel links libusb-1.0.so.0, which Debian ships in libusb-1.0-0.
 if ! ldconfig -p 2>/dev/null | grep -q 'libusb-1.0.so.0'; then
-  if [ "$(id -u)" = "0" ]; then
-    echo "[setup] installing the Debian package libusb-1.0-0 (needed by open3d)"
-    apt-get update -qq && DEBIAN_FRONTEND=noninteractive apt-get install -y -qq libusb-1.0-0
-  else
-    echo "[setup] open3d needs the Debian package libusb-1.0-0, which is missing. Run:" >&2
-    echo "    sudo apt-get update && sudo apt-get install -y libusb-1.0-0" >&2
-    exit 1
-  fi
+  apt_install libusb-1.0-0 "open3d" || exit 1
 fi
 
-# The dashboard's browser test drives Debian's Chromium (Playwright, no downloaded browser).
-if [ ! -x /usr/bin/chromium ] && [ "${GAZETEACH_NO_CHROMIUM:-0}" != "1" ]; then
-  if [ "$(id -u)" = "0" ]; then
-    echo "[setup] installing the Debian package chromium (the dashboard's browser test)"
-    apt-get update -qq && DEBIAN_FRONTEND=noninteractive apt-get install -y -qq chromium
-  else
-    echo "[setup] note: /usr/bin/chromium is missing, so the dashboard's browser test will fail. Run:" >&2
-    echo "    sudo apt-get install -y chromium" >&2
-  fi
+# Only the tests drive a browser (Playwright on Debian's Chromium, no downloaded browser).
+if [ "$WITH_TEST" = "1" ] && [ ! -x /usr/bin/chromium ] && [ "${GAZETEACH_NO_CHROMIUM:-0}" != "1" ]; then
+  apt_install chromium "the dashboard's browser test" || echo "[setup] note: without it that test fails" >&2
 fi
 
 if [ ! -x "$VENV/bin/python" ]; then
-  echo "[setup] creating $VENV"
-  "$PYTHON" -m venv "$VENV"
+  step "creating $VENV" "$PYTHON" -m venv "$VENV"
 fi
 stamp="$VENV/.gazeteach-installed"
 if [ ! -f "$stamp" ] || [ pyproject.toml -nt "$stamp" ]; then
-  echo "[setup] installing gazeteach and its dependencies into $VENV (torch is large: a few minutes the first time)"
-  "$VENV/bin/python" -m pip install -q --upgrade pip
+  echo "[setup] first run: pip installs torch, open3d and the rest (about 5 GB in $VENV; 3-4 minutes here)"
+  step "upgrading pip" "$VENV/bin/python" -m pip install -q --upgrade pip
   # the contrib build of OpenCV replaces the plain one (both install the same cv2 package; an old
   # venv may hold the plain one, which would shadow the contrib modules)
   if "$VENV/bin/python" -m pip show -q opencv-python-headless >/dev/null 2>&1; then
-    "$VENV/bin/python" -m pip uninstall -y -q opencv-python-headless
-    "$VENV/bin/python" -m pip uninstall -y -q opencv-contrib-python-headless >/dev/null 2>&1 || true
+    step "removing the plain OpenCV build" sh -c "'$VENV/bin/python' -m pip uninstall -y -q opencv-python-headless; \
+      '$VENV/bin/python' -m pip uninstall -y -q opencv-contrib-python-headless || true"
   fi
-  "$VENV/bin/python" -m pip install -q -e '.[test]'
+  step "installing gazeteach and its dependencies into $VENV" "$VENV/bin/python" -m pip install -q -e .
   touch "$stamp"
+  rm -f "$VENV/.gazeteach-test-installed"
+fi
+tstamp="$VENV/.gazeteach-test-installed"
+if [ "$WITH_TEST" = "1" ] && [ ! -f "$tstamp" ]; then
+  step "installing the test tools (pytest, playwright, hypothesis)" "$VENV/bin/python" -m pip install -q -e '.[test]'
+  touch "$tstamp"
 fi

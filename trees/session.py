@@ -174,6 +174,24 @@ def finish_interrupted_training(store, cfg: SessionConfig, state: dict, bb):
     state["results"].append(r)
 
 
+MB_PER_OBJECT = 200      # disk one taught object takes: make demo wrote 645 MB for 4 (frames 8 MB, the detector's
+                         # checkpoints 153 MB per object; measured), rounded up
+
+
+def check_free_space(out: str, objects: int, free_bytes=None):
+    """Refuse to start, before the first frame, a session whose disk cannot hold it."""
+    import shutil
+    where = os.path.abspath(out)
+    while not os.path.exists(where):
+        where = os.path.dirname(where)
+    free = shutil.disk_usage(where).free if free_bytes is None else free_bytes
+    need = objects * MB_PER_OBJECT * 1e6
+    if free < need:
+        raise StorageError(f"{out}: the disk has {free / 1e6:.0f} MB free and teaching {objects} object(s) writes about "
+                           f"{need / 1e6:.0f} MB (frames and the detector's checkpoints, ~{MB_PER_OBJECT} MB each); free "
+                           "some space or give --out on another disk")
+
+
 def build_session(backend_flag: str, scenario, out: str, cfg: SessionConfig, overwrite: bool = False,
                   on_tick=None, realtime: bool = False, params: str | None = None,
                   bag: str | bool | None = None, resume: bool = False) -> SessionHandle:
@@ -186,6 +204,7 @@ def build_session(backend_flag: str, scenario, out: str, cfg: SessionConfig, ove
     if getattr(backend, "scenario", None) is not None:
         cfg.update(backend.scenario.session, where=f"scenario {backend.scenario.name}: session")
     try:
+        check_free_space(out, len(getattr(getattr(backend, "scenario", None), "teach", None) or [None]))
         store = Session(out, overwrite=overwrite, resume=resume)
     except Exception:
         backend.close()
@@ -232,18 +251,72 @@ def build_session(backend_flag: str, scenario, out: str, cfg: SessionConfig, ove
     return SessionHandle(backend_flag, name, backend, cfg, store, tree, loop, session_bag)
 
 
-def finish_session(h: SessionHandle, final: Status, t_wall: float) -> dict:
+def write_summary(store, results, unseen: list, report: dict, views_per_object: int = 3) -> str:
+    """summary.png in the session directory (gazeteach.summary.contact_sheet): per taught object the
+    body image with the confirmed box and a few recorded views with their labels; the detector on
+    unseen instances (``unseen``: heldout_evaluation's views with its detections)."""
+    from gazeteach.storage import load_rgb
+    from gazeteach.summary import contact_sheet, write_sheet
+    objects = []
+    for r in results:
+        d = r.get("object_dir")
+        if r.get("outcome") != "SUCCESS" or not d or not os.path.exists(os.path.join(d, "object.json")):
+            continue
+        meta = read_json(os.path.join(d, "object.json"))
+        body = os.path.join(d, "body.png")
+        frames = complete_frames(d)
+        views = []
+        for i in np.unique(np.linspace(0, len(frames) - 1, min(views_per_object, len(frames))).round().astype(int)) \
+                if frames else []:
+            k = frames[i]
+            roi = os.path.join(d, "roi", f"{k:04d}.json")
+            lab = next((l["box"] for l in read_json(roi)["labels"] if l["own"]), None) if os.path.exists(roi) else None
+            views.append((load_rgb(os.path.join(d, "rgb", f"{k:04d}.png")), lab))
+        objects.append({"class": meta["class"], "body": load_rgb(body) if os.path.exists(body) else None,
+                        "box": meta.get("box2d"), "views": views})
+    names = {c["id"]: c["name"] for c in ((report.get("detector") or {}).get("categories") or [])}
+    if not names:
+        coco = store.path("dataset", "coco.json")
+        names = {c["id"]: c["name"] for c in read_json(coco)["categories"]} if os.path.exists(coco) else {}
+    return write_sheet(store.path("summary.png"), contact_sheet(objects, unseen, names))
+
+
+def phase_timing(results, tree_s: float | None) -> dict:
+    """Wall-clock seconds per phase over all objects (from each record's ``wall_s``) and, with the
+    tree's own wall time, each phase's share of it."""
+    phases: dict = {}
+    for r in results:
+        for k, v in (r.get("wall_s") or {}).items():
+            phases[k] = round(phases.get(k, 0.0) + v, 2)
+    out = {"phases_s": phases}
+    if tree_s:
+        out["tree_s"] = round(tree_s, 2)
+        out["share_of_tree"] = {k: round(v / tree_s, 3) for k, v in phases.items()}
+    return out
+
+
+def finish_session(h: SessionHandle, final: Status, t_wall: float, timing: dict | None = None) -> dict:
     """Halt what runs, write report.json and the manifest's final state, close the backend. A
     report that cannot be written (a full disk) is still returned, with ``report_error`` saying so;
-    the recorded data are untouched."""
+    the recorded data are untouched. ``timing``: wall seconds measured by the caller (setup_s,
+    tree_s), completed here with the phases' and the report's own."""
     try:
         if final == Status.RUNNING:
             h.loop.halt()
         h.loop.close()
         results = h.results()
+        t_report = time.time()
         report = build_report(h.backend, results, h.get("/detector/result"), h.cfg, h.store)
+        sheet = (report.get("detector") or {}).pop("_sheet", [])
+        try:
+            report["summary_png"] = os.path.relpath(write_summary(h.store, results, sheet, report), h.store.root)
+        except Exception as e:          # the picture is a view of the data; its failure loses nothing
+            report["summary_error"] = f"{type(e).__name__}: {e}"
+        timing = {**(timing or {}), **phase_timing(results, (timing or {}).get("tree_s"))}
+        timing["report_s"] = round(time.time() - t_report, 2)      # the held-out evaluation, mostly
         report.update(final_status=final.name, ticks=h.loop.ticks, sim_s=round(h.backend.clock.now(), 2),
-                      wall_s=round(time.time() - t_wall, 1), scenario=h.scenario, backend=h.backend_flag)
+                      wall_s=round(time.time() - t_wall, 1), scenario=h.scenario, backend=h.backend_flag,
+                      timing=timing)
         if h.bag is not None:
             report["bag"] = h.bag.close()
         problems = getattr(h.backend, "problems", None)
@@ -264,7 +337,8 @@ def finish_session(h: SessionHandle, final: Status, t_wall: float) -> dict:
 CONSOLE_WAIT_S = 600.0   # s a person at the console page has to click, confirm or type (the headset defaults are 20-60 s)
 
 
-def start_dashboard(h: SessionHandle, host: str = "127.0.0.1", port: int = 8765, console: bool = False):
+def start_dashboard(h: SessionHandle, host: str = "127.0.0.1", port: int = 8765, console: bool = False,
+                    any_port_if_taken: bool = False):
     """Serve the live page for a built session; with ``console`` the page is the person (its
     clicks the gaze, its buttons the answers) and the session runs at wall-clock rate."""
     from trees.dashboard import Dashboard, TeacherTee, attach_console
@@ -277,7 +351,7 @@ def start_dashboard(h: SessionHandle, host: str = "127.0.0.1", port: int = 8765,
         h.cfg.gaze.timeout_s = max(h.cfg.gaze.timeout_s, CONSOLE_WAIT_S)
     else:
         h.backend.teacher = TeacherTee(h.backend.teacher)
-    dash = Dashboard(h.loop, h.backend, host, port, console=ports).start()
+    dash = Dashboard(h.loop, h.backend, host, port, console=ports).start(any_port_if_taken=any_port_if_taken)
     prev = h.loop.on_tick
 
     def on_tick(loop):
@@ -307,6 +381,7 @@ def run_session(backend_flag: str, scenario, out: str, cfg: SessionConfig, overw
         on_tick = ProgressLine() if not quiet else None
     h = build_session(backend_flag, scenario, out, cfg, overwrite, on_tick, realtime, params=params, bag=bag,
                       resume=resume)
+    timing = {"setup_s": round(time.time() - t_wall, 2)}
     dash = None
     if dashboard is not None:
         try:
@@ -314,9 +389,11 @@ def run_session(backend_flag: str, scenario, out: str, cfg: SessionConfig, overw
         except Exception:
             finish_session(h, Status.INVALID, t_wall)
             raise
-        print(f"dashboard: {dash.url()}" + ("  (the token is needed on every request; it is printed only here)"
-                                             if dash.token else ""), flush=True)
+        print(f"dashboard: {dash.url()}  (open it to watch the tree and the cameras live)"
+              + (f"  (port {dash.taken_port} was taken; this one was free)" if dash.taken_port else "")
+              + ("  (the token is needed on every request; it is printed only here)" if dash.token else ""), flush=True)
     final = Status.INVALID
+    t_tree = time.time()
     try:
         final = h.loop.run(max_sim_s=max_sim_s)
     except KeyboardInterrupt:
@@ -330,7 +407,8 @@ def run_session(backend_flag: str, scenario, out: str, cfg: SessionConfig, overw
             dash.seq += 1
             time.sleep(0.5)              # the last state reaches the open pages
             dash.stop()
-    return finish_session(h, final, t_wall)
+        timing["tree_s"] = round(time.time() - t_tree, 2)
+    return finish_session(h, final, t_wall, timing)
 
 
 def build_report(backend, results, det, cfg, store) -> dict:
@@ -339,7 +417,7 @@ def build_report(backend, results, det, cfg, store) -> dict:
         o = {"class": None, "phases": r["phases"], "frames": r.get("frames", 0), "label_iou_mean": None,
              "attempts": r.get("attempts", {}), "outcome": r.get("outcome"),
              "reachable_fraction": r.get("reachable_fraction"),
-             "failure": r.get("failure"), "train_failure": r.get("train_failure")}
+             "failure": r.get("failure"), "train_failure": r.get("train_failure"), "wall_s": r.get("wall_s", {})}
         d = r.get("object_dir")
         if d and os.path.exists(os.path.join(d, "object.json")):
             o["class"] = read_json(os.path.join(d, "object.json"))["class"]
@@ -384,11 +462,18 @@ def heldout_evaluation(backend, results, det, store) -> dict:
     unseen = unseen_instances(scene, sorted(family_cat), int(backend.scenario.heldout.get("unseen_per_class", 2)))
     imgs, boxes, labels = instance_views(unseen, family_cat, n, seed=backend.scenario.seed)
     ds = DetectionSet(imgs, boxes, labels)
-    m = coco_evaluate(ds, predict(model, imgs), cats)
+    preds = predict(model, imgs)
+    m = coco_evaluate(ds, preds, cats)
     out = {"mAP50": m["AP50"], "mAP": m["AP"], "mAP75": m["AP75"], "mAR1": m["AR1"], "mAR10": m["AR10"],
            "mAR100": m["AR100"], "per_class": m["per_class"], "heldout_images": len(imgs),
            "heldout_boxes": int(sum(len(b) for b in boxes)),
            "unseen_instances": [{"class": c, "instance": i} for c, i in unseen]}
+    # for the summary picture: a dozen of those views, spread over the instances
+    per = len(imgs) // max(len(unseen), 1)
+    pick = np.unique(np.linspace(0, len(imgs) - 1, min(12, len(imgs))).round().astype(int)) if imgs else []
+    out["_sheet"] = [{"image": imgs[i], "true_boxes": boxes[i], "true_labels": labels[i], "boxes": preds[i]["boxes"],
+                      "labels": preds[i]["labels"], "scores": preds[i]["scores"],
+                      "what": "unseen {} #{}".format(*unseen[min(i // max(per, 1), len(unseen) - 1)])} for i in pick]
     imgs, boxes, labels = heldout_views(backend.world, taught, cid, n, seed=backend.scenario.seed)
     t = coco_evaluate(DetectionSet(imgs, boxes, labels), predict(model, imgs), cats)
     out["taught_objects_other_views"] = {"mAP50": t["AP50"], "mAP": t["AP"], "images": len(imgs)}
@@ -412,5 +497,10 @@ def summary_table(report: dict) -> str:
         if tv:
             rows.append(f"         other views of the taught objects themselves: mAP50 {tv['mAP50']:.3f}, "
                         f"mAP {tv['mAP']:.3f} on {tv['images']} views")
+    t = report.get("timing") or {}
+    if t.get("share_of_tree"):
+        top = sorted(t["phases_s"].items(), key=lambda kv: -kv[1])
+        rows.append("wall time by phase: " + ", ".join(f"{k} {v:.0f} s" for k, v in top if v >= 0.5)
+                    + f"; setup {t.get('setup_s', 0):.0f} s, report {t.get('report_s', 0):.0f} s")
     rows.append(f"wall {report['wall_s']:.0f} s, simulated {report['sim_s']:.0f} s, {report['ticks']} ticks, final {report['final_status']}")
     return "\n".join(rows)

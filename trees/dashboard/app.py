@@ -64,6 +64,15 @@ def make_app(dash) -> Starlette:
             return JSONResponse({"error": "no image yet"}, status_code=404)
         return Response(data, media_type="image/jpeg", headers={"Cache-Control": "no-store"})
 
+    async def summary(request):
+        """A finished session's summary.png (the replay shows it)."""
+        path = os.path.join(dash.history["dir"], "summary.png") if dash.history and dash.history.get("dir") else None
+        if path is None or not os.path.exists(path):
+            return JSONResponse({"error": "no summary.png (a live session, or one that trained no detector)"},
+                                status_code=404)
+        with open(path, "rb") as fh:
+            return Response(fh.read(), media_type="image/png")
+
     async def history(request):
         if dash.history is None:
             return JSONResponse({"error": "this is a live session; the history is its status.jsonl"}, status_code=404)
@@ -102,6 +111,7 @@ def make_app(dash) -> Starlette:
         Route("/api/body", body),
         Route("/api/wrist", wrist),
         Route("/api/history", history),
+        Route("/summary.png", summary),
         Route("/img/{which:str}.jpg", image),
         Route("/events", events),
         Route("/api/click", _console_action(lambda d: gaze.click(d.get("u"), d.get("v"))), methods=["POST"]),

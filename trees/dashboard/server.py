@@ -125,7 +125,7 @@ def load_history(session_dir: str) -> dict:
                 ticks.append(rec)
     if layout is None:
         raise ValueError(f"{path} has no tree layout line; it was not written by a gazeteach session")
-    return {"layout": layout, "tick_hz": tick_hz, "ticks": ticks}
+    return {"layout": layout, "tick_hz": tick_hz, "ticks": ticks, "dir": os.path.abspath(session_dir)}
 
 
 # ------------------------------------------------------------------ what the page is shown
@@ -321,10 +321,21 @@ class Dashboard:
         host = self.host if ":" not in self.host else f"[{self.host}]"
         return f"http://{host}:{self.port}/" + (f"?token={self.token}" if self.token else "")
 
-    def start(self, timeout: float = 10.0) -> "Dashboard":
+    def start(self, timeout: float = 10.0, any_port_if_taken: bool = False) -> "Dashboard":
+        """Serve on a thread. ``any_port_if_taken``: when the port is in use, take a free one
+        (``taken_port`` says which was asked for) instead of failing."""
+        import socket
+
         import uvicorn
 
         from .app import make_app
+        self.taken_port = None
+        if any_port_if_taken and self.port:
+            with socket.socket(socket.AF_INET6 if ":" in self.host else socket.AF_INET) as probe:
+                try:
+                    probe.bind((self.host, self.port))
+                except OSError:
+                    self.taken_port, self.port = self.port, 0
         config = uvicorn.Config(make_app(self), host=self.host, port=self.port, log_level="warning",
                                 lifespan="off", access_log=False)
         self._server = uvicorn.Server(config)
