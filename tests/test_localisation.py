@@ -287,6 +287,26 @@ def test_teaching_with_proposals_on_an_rgb_camera(tmp_path):
     assert meta["source"] == "proposals"
 
 
+def test_a_rejected_proposal_is_not_shown_again(tmp_path):
+    """The person rejects the right box once: the next search leaves it (and anything overlapping
+    it by segment.reject_iou2d) out, so the second box shown is another one (without the exclusion,
+    reject_iou2d 1.1, the re-gaze showed the same box again: IoU 0.92, measured)."""
+    from trees.session import build_session, finish_session
+    from gazeteach.geometry import box_iou
+    sc = scenario_from("quick", teach=[{"object": "mug", "name": "mug", "rejects": 1}])
+    cfg = SessionConfig()
+    cfg.update({"segment": {"method": "proposals"}, "tree": {"train": False, "gaze_attempts": 2}})
+    h = build_session("sim", sc, str(tmp_path / "s"), cfg)
+    t_end = h.backend.clock.now() + 120
+    while h.backend.clock.now() < t_end and len(h.backend.person.shown) < 2 \
+            and h.tree.root.status.name not in ("SUCCESS", "FAILURE"):
+        h.loop.tick_once()
+    shown = h.backend.person.shown
+    finish_session(h, h.tree.root.status, 0)
+    assert len(shown) == 2 and not shown[0]["answer"]
+    assert box_iou(tuple(shown[0]["box2d"]), tuple(shown[1]["box2d"])) < 0.5
+
+
 def test_proposals_without_a_headset_camera_say_so(tmp_path):
     import py_trees
     from py_trees.common import Access, Status
