@@ -15,7 +15,7 @@ setup-test:
 	@bash tools/setup.sh --test
 
 demo: setup
-	$(PY) -m gazeteach teach --backend sim --scenario default --out $(OUT) --overwrite --dashboard $(DEMO_ARGS)
+	$(PY) -m app teach --backend sim --scenario default --out $(OUT) --overwrite --dashboard $(DEMO_ARGS)
 
 test: setup-test
 	$(PY) -m pytest -q

@@ -6,7 +6,7 @@ Blackboard keys (absolute):
                     wrist_camera, arm, teacher)
   /session/store    gazeteach.storage.Session
   /session/results  the finished dialogues (one writer: Finish Object)
-  /session/resume   what a resumed session starts from (trees.session.resume_state)
+  /session/resume   what a resumed session starts from (app.session.resume_state)
   /teach/record     the running dialogue's record: index, phases, attempts, class, frames, ...
   /teach/failure    why the last thing failed: phase, reason, message, retryable
   /teach/*          the current dialogue: calibration, gaze_frame, fixations, estimate, answer,

@@ -17,7 +17,7 @@ Each fault wraps one port of the sim backend (the tree sees only the ports, as e
       seed: 0
 
 Person faults (rejecting, silence, invalid names) are the scenario's ``teach:`` items (``rejects``,
-``silent``, ``name: [...]``); the process being killed is done from outside (``sim.bench_faults``).
+``silent``, ``name: [...]``); the process being killed is done from outside (``bench.faults``).
 """
 from __future__ import annotations
 

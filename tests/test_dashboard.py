@@ -12,9 +12,9 @@ import pytest
 from py_trees.common import Status
 
 from gazeteach.config import SessionConfig
-from trees.dashboard import Dashboard, load_history
-from trees.dashboard.console import ConsoleInputError, ConsoleTeacher
-from trees.session import build_session, finish_session, start_dashboard
+from app.dashboard import Dashboard, load_history
+from app.dashboard.console import ConsoleInputError, ConsoleTeacher
+from app.session import build_session, finish_session, start_dashboard
 
 from conftest import scenario_from
 

@@ -10,7 +10,7 @@ from gazeteach.config import SessionConfig
 from gazeteach.geometry import aabb_iou
 from gazeteach.storage import complete_frames, read_json
 from trees.runner import visits
-from trees.session import build_session, finish_session
+from app.session import build_session, finish_session
 
 from conftest import scenario_from
 

@@ -10,7 +10,7 @@ from gazeteach.dataset import object_dirs
 from gazeteach.storage import complete_frames, read_json, verify_frames
 from sim.scenario import ScenarioError
 from tests.conftest import scenario_from
-from trees.session import build_session, finish_session
+from app.session import build_session, finish_session
 
 ONE_MUG = [{"object": "mug", "name": "mug"}]
 

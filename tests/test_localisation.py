@@ -274,7 +274,7 @@ def test_sim_markers_are_seen_by_both_cameras_where_the_world_says(tmp_path):
 
 
 def test_teaching_with_proposals_on_an_rgb_camera(tmp_path):
-    from trees.session import run_session
+    from app.session import run_session
     sc = scenario_from("quick", teach=[{"object": "mug", "name": "mug"}])
     cfg = SessionConfig()
     cfg.update({"segment": {"method": "proposals"}, "tree": {"train": False}})
@@ -291,7 +291,7 @@ def test_a_rejected_proposal_is_not_shown_again(tmp_path):
     """The person rejects the right box once: the next search leaves it (and anything overlapping
     it by segment.reject_iou2d) out, so the second box shown is another one (without the exclusion,
     reject_iou2d 1.1, the re-gaze showed the same box again: IoU 0.92, measured)."""
-    from trees.session import build_session, finish_session
+    from app.session import build_session, finish_session
     from gazeteach.geometry import box_iou
     sc = scenario_from("quick", teach=[{"object": "mug", "name": "mug", "rejects": 1}])
     cfg = SessionConfig()

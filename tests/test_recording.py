@@ -13,7 +13,8 @@ from gazeteach.segmentation import mirrored
 from gazeteach.storage import complete_frames, read_json
 from gazeteach.trajectory import limit_violations
 from gazeteach.types import ObjectEstimate
-from trees.session import build_session, finish_session, label_iou_for
+from app.report import label_iou_for
+from app.session import build_session, finish_session
 
 from conftest import scenario_from
 

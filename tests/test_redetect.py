@@ -5,7 +5,7 @@ import torch
 from gazeteach.config import SessionConfig, TrainConfig
 from gazeteach.detector import DetectionSet, train_detector
 from behaviours.detect import pick_looked_at
-from trees.redetect import run_redetect
+from app.redetect import run_redetect
 
 from conftest import scenario_from
 

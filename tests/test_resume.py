@@ -34,7 +34,7 @@ def test_kill_during_record_then_resume_loses_no_frame(tmp_path):
     for d in glob.glob(os.path.join(out, "dataset", "*", "*")):
         assert verify_frames(d)["corrupt"] == []      # the kill left no half-written frame counted as complete
 
-    from gazeteach.cli import main
+    from app.cli import main
     assert main(["teach", "--resume", out, "--quiet"]) == 0
 
     after = frame_digests(out)
@@ -59,7 +59,7 @@ def test_kill_during_record_then_resume_loses_no_frame(tmp_path):
 
 
 def test_checksums_find_a_changed_frame(tmp_path):
-    from gazeteach.cli import main
+    from app.cli import main
     out = str(tmp_path / "s")
     assert main(["teach", "--scenario", "quick", "--out", out, "--set", "tree.train=false", "--quiet",
                  "--max-sim-s", "60"]) in (0, 1)
@@ -78,7 +78,7 @@ def test_checksums_find_a_changed_frame(tmp_path):
 
 
 def test_resume_refuses_what_it_cannot_resume(tmp_path, capsys):
-    from gazeteach.cli import main
+    from app.cli import main
     assert main(["teach", "--resume", str(tmp_path)]) == 2
     assert "no manifest.json" in capsys.readouterr().err
     (tmp_path / "manifest.json").write_text(json.dumps({"state": "finished"}))
@@ -114,7 +114,7 @@ def test_kill_during_training_then_resume_continues_from_the_checkpoint(tmp_path
         first = hashlib.sha256(fh.read()).hexdigest()
     frames_before = frame_digests(out)
 
-    from gazeteach.cli import main
+    from app.cli import main
     assert main(["teach", "--resume", out, "--quiet"]) == 0
     with open(os.path.join(model, "epoch_001.pt"), "rb") as fh:
         assert hashlib.sha256(fh.read()).hexdigest() == first             # epoch 1 was not trained again

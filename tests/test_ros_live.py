@@ -23,7 +23,7 @@ def test_teach_one_object_over_ros(tmp_path):
     from sim.ros_bridge import BridgeNode, sim_params
     from gazeteach.ros.params import load_params
     from tests.conftest import scenario_from
-    from trees.session import run_session
+    from app.session import run_session
     params_file = os.path.join(os.path.dirname(DEFAULT_FILE), "sim.yaml")
     sc = scenario_from("quick", teach=[{"object": "mug", "name": "mug"}])
     rclpy.init()

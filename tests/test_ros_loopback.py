@@ -12,7 +12,7 @@ from py_trees.common import Status
 from gazeteach.config import SessionConfig
 from sim.ros_bridge import LoopbackBackend, SimBridge
 from tests.conftest import scenario_from
-from trees.session import build_session, finish_session, run_session
+from app.session import build_session, finish_session, run_session
 
 ONE_MUG = [{"object": "mug", "name": "mug"}]
 
@@ -48,7 +48,7 @@ def test_the_teach_tree_passes_over_the_ros_ports(tmp_path):
 
 
 def test_answers_reach_the_ports_through_the_dashboard_and_bag_tees(tmp_path):
-    from trees.dashboard import TeacherTee
+    from app.dashboard import TeacherTee
     h = build_session("loopback", scenario_from("quick", teach=ONE_MUG), str(tmp_path / "s"), SessionConfig(), bag=True)
     h.backend.teacher = TeacherTee(h.backend.teacher)        # what --dashboard does
     t_end = h.backend.clock.now() + 40

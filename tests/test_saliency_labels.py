@@ -9,12 +9,13 @@ import pytest
 from py_trees.common import Status
 
 from gazeteach import dataset
-from gazeteach.cli import main as cli
+from app.cli import main as cli
 from gazeteach.config import ConfigError, LabelConfig, SessionConfig
 from gazeteach.geometry import Intrinsics
 from gazeteach.labels import gaze_in_view, saliency_roi
 from gazeteach.storage import complete_frames, read_json
-from trees.session import build_session, finish_session, label_iou_for
+from app.report import label_iou_for
+from app.session import build_session, finish_session
 
 from conftest import scenario_from
 

@@ -117,6 +117,21 @@ def test_segment_leaf_shows_the_box_of_a_good_segmentation():
     (0, "a can whose gaze lands on the taller mug in front of it"),
 ])
 def test_known_sim_scenes(index, what):
-    from sim.bench_segmentation import run_scene
-    r = run_scene(index, 0, SessionConfig())
-    assert r.iou3d >= 0.7 and r.iou2d >= 0.6, (what, r)
+    import numpy as np
+
+    from gazeteach.geometry import aabb_iou, box_iou, mask_box
+    from gazeteach.segmentation import segment_object
+    from sim.scenes import build_scene, gaze_fixations
+    cfg = SessionConfig()
+    rng = np.random.default_rng([0, index])            # the benchmark's seed-0 stream for this scene
+    world, target, _ = build_scene(rng, index)
+    try:
+        frame, seg, fixes = gaze_fixations(world, target, rng, cfg, index)
+        gt_lo, gt_hi = world.object_aabb(target)
+        gt_2d = mask_box(seg == world.objects[target].uid)
+    finally:
+        world.close()
+    pts, rgb = frame.colored_cloud(stride=cfg.segment.cloud_stride)
+    est = segment_object(pts, fixes, cfg.segment, T_base_cam=frame.T_base_cam, intrinsics=frame.intrinsics, colors=rgb)
+    iou3d, iou2d = aabb_iou(est.aabb_min, est.aabb_max, gt_lo, gt_hi), box_iou(est.box2d, gt_2d)
+    assert iou3d >= 0.7 and iou2d >= 0.6, (what, iou3d, iou2d)

@@ -8,8 +8,8 @@ from py_trees.common import Status
 from behaviours import PHASES
 from gazeteach.config import SessionConfig
 from gazeteach.storage import complete_frames, load_depth_m, load_rgb, read_json
-from trees.backends import BackendUnavailable, make_backend
-from trees.session import build_session, finish_session, run_session
+from app.backends import BackendUnavailable, make_backend
+from app.session import build_session, finish_session, run_session
 
 from conftest import scenario_from
 
@@ -161,7 +161,7 @@ def test_ros_backend_without_rclpy_says_so():
 
 
 def test_cli_bad_input_exits_cleanly(tmp_path, capsys):
-    from gazeteach.cli import main
+    from app.cli import main
     assert main(["teach", "--scenario", "nope", "--out", str(tmp_path / "a")]) == 2
     assert "unknown scenario 'nope'" in capsys.readouterr().err
     assert main(["teach", "--set", "record.speed=3", "--out", str(tmp_path / "b")]) == 2
@@ -173,7 +173,7 @@ def test_cli_bad_input_exits_cleanly(tmp_path, capsys):
 
 def test_the_blackboard_flag_picks_the_backend(tmp_path):
     import py_trees
-    from trees.backends import backend_from_blackboard
+    from app.backends import backend_from_blackboard
     py_trees.blackboard.Blackboard.clear()
     bb = py_trees.blackboard.Client(name="t")
     bb.register_key("/config/backend", access=py_trees.common.Access.WRITE)

@@ -1,1 +1,1 @@
-"""Tree builders (teach, redetect), the backend factory and the tick loop."""
+"""Tree builders (teach, redetect) and the tick loop. Above them: the application (app/)."""

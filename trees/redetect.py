@@ -12,10 +12,7 @@ detector.
 """
 from __future__ import annotations
 
-import time
-
 import py_trees
-from py_trees.common import Access
 
 from behaviours import AwaitCalibration, ClockTimeout, FailureIs, Recovery, Tell, TrackGaze
 from behaviours.detect import Detect, Name
@@ -31,42 +28,3 @@ def create_redetect_tree(cfg: SessionConfig) -> py_trees.behaviour.Behaviour:
                      "calibration_timeout", "no fresh headset calibration within {s:.0f} s; run the headset "
                      "calibration (look at the robot's QR markers)"),
         Recovery("Until Named", look, again, retries=max(cfg.tree.gaze_attempts - 1, 0))])
-
-
-def run_redetect(backend_flag: str, scenario, model_path: str, cfg: SessionConfig, index: int = 0,
-                 max_sim_s: float = 120.0) -> dict:
-    """Run the tree once: the (simulated) person looks at teach item ``index`` of the scenario."""
-    from trees.backends import backend_from_blackboard
-    from trees.runner import TickLoop
-    from trees.session import setup_blackboard
-    py_trees.blackboard.Blackboard.clear()
-    setup_blackboard(backend_flag, cfg)
-    bb = py_trees.blackboard.Client(name="redetect")
-    for k in ("/session/results", "/teach/record", "/detector/model_path", "/detect/named", "/teach/failure"):
-        bb.register_key(k, access=Access.WRITE)
-    backend = backend_from_blackboard(scenario)
-    if getattr(backend, "scenario", None) is not None:
-        cfg.update(backend.scenario.session, where=f"scenario {backend.scenario.name}: session")
-    bb.set("/session/results", [])
-    bb.set("/teach/record", {"index": index, "phases": {}, "attempts": {}})
-    bb.set("/detector/model_path", model_path)
-    bb.set("/teach/failure", None)
-    tree = py_trees.trees.BehaviourTree(create_redetect_tree(cfg))
-    tree.setup(timeout=15)
-    backend.teacher.begin_object(index)
-    loop = TickLoop(tree, backend, cfg.tree.tick_hz)
-    t0 = time.time()
-    try:
-        final = loop.run(max_sim_s=max_sim_s)
-        named = bb.get("/detect/named") if bb.exists("/detect/named") else None
-        failure = bb.get("/teach/failure")
-        looked_at = backend.intended_object(index) if hasattr(backend, "intended_object") else None
-        truth = None
-        if looked_at and hasattr(backend, "world"):
-            truth = backend.world.objects[looked_at].class_name
-        return {"final_status": final.name, "named": named, "looked_at": looked_at, "true_class": truth,
-                "correct": (named or {}).get("class") == truth if truth else None, "failure": failure,
-                "sim_s": round(backend.clock.now(), 2), "wall_s": round(time.time() - t0, 2)}
-    finally:
-        loop.close()
-        backend.close()

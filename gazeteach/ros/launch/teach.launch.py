@@ -20,7 +20,7 @@ PARAMS = os.path.join(os.path.dirname(os.path.dirname(os.path.abspath(__file__))
 def generate_launch_description():
     py, params, out = LaunchConfiguration("python"), LaunchConfiguration("params"), LaunchConfiguration("out")
     sim, scenario, sim_params = LaunchConfiguration("sim"), LaunchConfiguration("scenario"), LaunchConfiguration("sim_params")
-    teach = ["-m", "gazeteach", "teach", "--backend", "ros", "--out", out, "--overwrite", "--bag"]
+    teach = ["-m", "app", "teach", "--backend", "ros", "--out", out, "--overwrite", "--bag"]
     return LaunchDescription([
         DeclareLaunchArgument("python", default_value=sys.executable, description="interpreter with gazeteach and rclpy"),
         DeclareLaunchArgument("params", default_value=os.path.join(PARAMS, "gazeteach.yaml"),

@@ -1,13 +1,12 @@
-"""Command line: ``gazeteach teach``, ``gazeteach label``, ``gazeteach bench``.
-
-The session machinery (trees/, sim/) is imported inside the commands, so ``import gazeteach``
-stays free of py_trees leaves, pybullet and rclpy (DESIGN.md dependency direction).
-"""
+"""The ``gazeteach`` command line: teach, train, pretrain, detect, replay, label, heatmap; and
+``bench``, which the benchmarks package adds through the ``gazeteach.commands`` entry point.
+Each command imports what it needs inside it, so ``gazeteach --help`` starts in a moment."""
 from __future__ import annotations
 
 import argparse
 import os
 import sys
+from importlib.metadata import entry_points
 
 
 def _teach(args) -> int:
@@ -43,8 +42,9 @@ def _teach(args) -> int:
         return 2
     from gazeteach.bag import BagError
     from gazeteach.ros.params import ParamsError
-    from trees.backends import BackendUnavailable
-    from trees.session import run_session, summary_table
+    from app.backends import BackendUnavailable
+    from app.report import summary_table
+    from app.session import run_session
     try:
         from sim.scenario import ScenarioError
     except ImportError:  # pragma: no cover
@@ -144,7 +144,7 @@ def _pretrain(args) -> int:
 
 def _detect(args) -> int:
     from gazeteach.config import load_config
-    from trees.redetect import run_redetect
+    from app.redetect import run_redetect
     if not os.path.exists(args.model):
         print(f"error: model {args.model} does not exist (a best.pt written by Train)", file=sys.stderr)
         return 2
@@ -167,7 +167,7 @@ def _detect(args) -> int:
 def _replay(args) -> int:
     import time as _time
 
-    from trees.dashboard import Dashboard, load_history
+    from app.dashboard import Dashboard, load_history
     try:
         hist = load_history(args.dir)
         dash = Dashboard(host=args.host, port=args.port, history=hist).start()
@@ -211,34 +211,6 @@ def _heatmap(args) -> int:
     print(f"{args.out}: {info['gaze_in_image']}/{info['gaze_points']} gaze points in the image; box "
           + ("none" if box is None else "(" + ", ".join(f"{v:.0f}" for v in box) + ")"))
     return 0
-
-
-def _bench(args) -> int:
-    from gazeteach.config import ConfigError, load_config
-    try:
-        args.cfg = load_config(args.config).set_from_strings(args.set)
-    except ConfigError as e:
-        print(f"error: {e}", file=sys.stderr)
-        return 2
-    if args.what == "segmentation":
-        from sim.bench_segmentation import main as bench_main
-    elif args.what == "recording":
-        from sim.bench_recording import main as bench_main
-    elif args.what == "saliency":
-        from sim.bench_saliency import main as bench_main
-    elif args.what == "dashboard":
-        from sim.bench_dashboard import main as bench_main
-    elif args.what == "learning":
-        from sim.bench_learning import main as bench_main
-    elif args.what == "ros":
-        from sim.bench_ros import main as bench_main
-    elif args.what == "faults":
-        from sim.bench_faults import main as bench_main
-    elif args.what == "localisation":
-        from sim.bench_localisation import main as bench_main
-    else:  # argparse's choices keep us from here
-        raise SystemExit(f"unknown benchmark {args.what!r}")
-    return bench_main(args)
 
 
 def build_parser() -> argparse.ArgumentParser:
@@ -322,20 +294,8 @@ def build_parser() -> argparse.ArgumentParser:
     hm.add_argument("--sigma-frac", type=float, default=0.2, help="sigma as a fraction of the mean map size")
     hm.add_argument("--k", type=int, default=3, help="Markov steps from the gaze (IROS'23 used 1)")
     hm.set_defaults(fn=_heatmap)
-    b = sub.add_parser("bench", help="benchmarks that print figures and write JSON")
-    b.add_argument("what", choices=["segmentation", "recording", "saliency", "dashboard", "learning", "ros", "faults", "localisation"], help="which benchmark")
-    b.add_argument("--quick", action="store_true", help="a smaller set (under a minute)")
-    b.add_argument("--json", help="write the figures to this JSON file")
-    b.add_argument("--seed", type=int, default=0, help="scene seed")
-    b.add_argument("--scenes", type=int, help="number of scenes / objects (segmentation: 60, --quick 12; "
-                   "recording: 10, --quick 3; saliency: 8, --quick 3; learning: classes, 10, --quick 4; faults: sessions, "
-                   "100, --quick 20; localisation: scenes, 60, --quick 12)")
-    b.add_argument("--keep", help="recording: keep the recorded sessions in this directory")
-    b.add_argument("--variants", help="learning: training variants to compare besides train.transfer, comma-separated "
-                   "from tlf,tlu,s,tlf-nocache (default: all in the full run, none with --quick)")
-    b.add_argument("--config", help="YAML or TOML file overriding the defaults")
-    b.add_argument("--set", action="append", default=[], metavar="SECTION.KEY=VALUE", help="override one setting")
-    b.set_defaults(fn=_bench)
+    for ep in entry_points(group="gazeteach.commands"):    # bench (the benchmarks sit above this layer)
+        ep.load()(sub)
     return p
 
 

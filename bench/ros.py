@@ -25,7 +25,7 @@ from gazeteach.ros import convert as C
 from gazeteach.ros.msgs import RosbagsFlavour
 from gazeteach.storage import atomic_write_json
 
-from .benchtable import metric_lines
+from .table import metric_lines
 
 TARGETS = {"image_rgb_ms": ("<=", 33.0), "image_depth_ms": ("<=", 33.0), "cloud_rgb_ms": ("<=", 33.0),
            "label_iou_gap": ("<=", 0.05)}
@@ -73,9 +73,9 @@ def conversions(reps: int) -> dict:
 
 
 def _session(backend: str, root: str, bag: bool = False) -> dict:
-    from trees.session import run_session
+    from app.session import run_session
 
-    from .scenario import load_scenario
+    from sim.scenario import load_scenario
     sc = load_scenario("quick")
     sc.teach = sc.teach[:1]
     cfg = SessionConfig()

@@ -21,8 +21,8 @@ from gazeteach.config import SessionConfig
 from gazeteach.storage import atomic_write_json
 from gazeteach.trajectory import Limits, limit_violations
 
-from .objects import FAMILIES, INSTANCES_PER_CLASS
-from .scenario import parse_scenario
+from sim.objects import FAMILIES, INSTANCES_PER_CLASS
+from sim.scenario import parse_scenario
 
 # where objects are put (polar, about the arm's base): the part of the table a Panda standing
 # beside it can circle (past ~0.75 m it reaches under 60 % of the ring, measured)
@@ -63,7 +63,7 @@ class _PhaseClock:
 
 def run_object(index: int, seed: int, cfg_base: SessionConfig, root: str, scenario=None) -> dict:
     """One single-object teaching session (``scenario``, or a random one from the seed)."""
-    from trees.session import build_session, finish_session
+    from app.session import build_session, finish_session
     rng = np.random.default_rng([seed, index])
     sc = scenario if scenario is not None else bench_scenario(rng, index, seed)
     cfg = SessionConfig().update(cfg_base.to_dict())
@@ -90,7 +90,7 @@ def run_object(index: int, seed: int, cfg_base: SessionConfig, root: str, scenar
     o = report["objects"][0] if report["objects"] else {}
     ious = []
     if o.get("object_dir"):
-        from trees.session import label_iou_for
+        from app.report import label_iou_for
         ious = label_iou_for(os.path.join(h.store.root, o["object_dir"]), "target")
     spec = sc.objects[0]
     return {"index": index, "class": spec.class_name, "xy": list(spec.xy), "outcome": o.get("outcome"),
@@ -124,7 +124,7 @@ TARGETS = {"label_iou_mean": (">=", 0.90), "limit_violations": ("<=", 0), "wall_
 
 
 def table(metrics: dict, rows: list[dict]) -> str:
-    from .benchtable import metric_lines
+    from .table import metric_lines
     lines = metric_lines(metrics, TARGETS)
     for r in rows:
         if r["outcome"] != "SUCCESS":

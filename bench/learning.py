@@ -32,8 +32,8 @@ from gazeteach.detector import (DetectionSet, TrainingError, coco_evaluate, eval
 from gazeteach.progress import Progress
 from gazeteach.storage import atomic_write_json, complete_frames, load_rgb, read_json
 
-from .objects import FAMILIES
-from .scenario import parse_scenario
+from sim.objects import FAMILIES
+from sim.scenario import parse_scenario
 
 TRAIN_INSTANCES, TEST_INSTANCES = (0, 1), (2, 3)
 TARGETS = {"ratio_map50": (">=", 0.95), "map50_auto": (">=", 0.74), "train_s": ("<=", 300.0),
@@ -55,7 +55,7 @@ def teach_scenario(cls: str, inst: int, k: int, seed: int, rng):
 
 
 def teach_all(classes, seed, cfg, root, progress=print) -> list[dict]:
-    from .bench_recording import run_object
+    from .recording import run_object
     rng = np.random.default_rng(seed + 5)
     taught = []
     for k, (cls, inst) in enumerate((c, i) for c in classes for i in TRAIN_INSTANCES):
@@ -104,7 +104,7 @@ def training_sets(taught, cat_id, max_side, val_fraction):
 
 
 def test_set(classes, cat_id, views: int, seed: int):
-    from .heldout import instance_views
+    from sim.heldout import instance_views
     return DetectionSet(*instance_views([(c, i) for c in classes for i in TEST_INSTANCES], cat_id, views, seed))
 
 
@@ -137,7 +137,7 @@ def detect_timing(model_path: str, seed: int, classes, repeats: int = 15) -> dic
     from behaviours.detect import crop_window
     from gazeteach.detector import load_model
 
-    from .world import SimWorld
+    from sim.world import SimWorld
     rng = np.random.default_rng(seed + 7)
     w = SimWorld()
     try:
@@ -210,7 +210,7 @@ def run_bench(quick: bool = False, seed: int = 0, cfg: SessionConfig | None = No
         tc = cfg.train
         sets = training_sets(taught, cat_id, int(tc.image_size * 4 / 3), tc.val_fraction)
         test = test_set(classes, cat_id, 6 if quick else 12, seed)
-        from .pretrain import pretrained_weights, weights_path
+        from sim.pretrain import pretrained_weights, weights_path
         pre_cached = os.path.exists(weights_path(tc.model, tc.image_size))
         t1 = time.perf_counter()
         weights = None          # made once and cached (like the seed's COCO weights): timed apart from train_s
@@ -328,7 +328,7 @@ def main(args) -> int:
         print("epoch   val AP50  test AP50   (the best validation epoch is the model)")
         for k, (v, t) in enumerate(zip(m["val_ap50_by_epoch"], m["test_ap50_by_epoch"])):
             print(f"{k + 1:5d}   {v:8.3f}  {t:9.3f}" + ("   <- chosen" if k + 1 == m["best_epoch_auto"] else ""))
-    from .benchtable import metric_lines
+    from .table import metric_lines
     shown = {k: v for k, v in m.items() if not isinstance(v, list)}
     print("\n".join(metric_lines(shown, TARGETS, width=22, fmt="10.4f")))
     print(f"wall {out['wall_s']:.0f} s")

@@ -32,9 +32,9 @@ from gazeteach.localisation.proposals import (dedup, distil, distil_segment, gaz
 from gazeteach.segmentation import SegmentationError, segment_object
 from gazeteach.storage import atomic_write_json
 
-from . import gaze_windows
-from .bench_segmentation import build_scene, gaze_fixations
-from .world import WorldConfig
+from sim import gaze_windows
+from sim.scenes import build_scene, gaze_fixations
+from sim.world import WorldConfig
 
 RECORDING_S = 30.0     # s of free looking per scene for the gaze-only windows (our choice)
 FIRST_K = 3            # the person picks among the first 3 distilled boxes (IROS'20 [L2266, L2271-L2272])
@@ -240,7 +240,7 @@ def summarise(scenes: list[dict], clf_rows: list[dict], reg_rows: list[dict]) ->
 
 
 def table(m: dict) -> str:
-    from .benchtable import target_text, verdict
+    from .table import target_text, verdict
     lines = [f"{'metric':28s} {'value':>9s}  {'target':>9s}  {'seed':>9s}"]
     for k, v in m.items():
         if isinstance(v, dict):

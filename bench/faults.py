@@ -32,8 +32,8 @@ import yaml
 from gazeteach.config import SessionConfig
 from gazeteach.storage import atomic_write_json, frame_digests, read_json, verify_frames
 
-from .benchtable import metric_lines
-from .scenario import SCENARIO_DIR, parse_scenario
+from .table import metric_lines
+from sim.scenario import SCENARIO_DIR, parse_scenario
 
 RECOVERIES = ("Look Again", "Recalibrate", "Explain Name", "Move It Closer", "Resume Sweep", "Defer Training",
               "Ask Again (Await Confirm)", "Ask Again (Get Class)")
@@ -114,7 +114,7 @@ def _recoveries(out) -> list:
 
 
 def _in_process(data, out) -> dict:
-    from trees.session import build_session, finish_session
+    from app.session import build_session, finish_session
     sc = parse_scenario(data, source=data["name"])
     try:
         h = build_session("sim", sc, out, SessionConfig())

@@ -328,7 +328,7 @@ class Dashboard:
 
         import uvicorn
 
-        from .app import make_app
+        from .routes import make_app
         self.taken_port = None
         if any_port_if_taken and self.port:
             with socket.socket(socket.AF_INET6 if ":" in self.host else socket.AF_INET) as probe:

@@ -168,7 +168,7 @@ def plot(metrics: dict, path: str):
 
 
 def record_objects(n: int, seed: int, cfg: SessionConfig, root: str, progress=print) -> list[str]:
-    from .bench_recording import run_object
+    from .recording import run_object
     dirs = []
     for i in range(n):
         r = run_object(i, seed, cfg, root)
@@ -182,7 +182,7 @@ def record_objects(n: int, seed: int, cfg: SessionConfig, root: str, progress=pr
 
 
 def table(metrics: dict) -> str:
-    from .benchtable import metric_lines
+    from .table import metric_lines
     lines = metric_lines(metrics, TARGETS, fmt="10.4f", none_text=f"not run (over {SPARSE_MAX_EDGES:.0e} edges)")
     ga = [e for e in ERRORS_CM if e >= 2]
     beats = all(metrics[f"iou_ga_gbvs_{e}cm"] >= metrics[f"iou_projection_{e}cm"] for e in ga)

@@ -21,7 +21,7 @@ import numpy as np
 from gazeteach.config import SessionConfig
 from gazeteach.storage import atomic_write_json
 
-from .scenario import load_scenario
+from sim.scenario import load_scenario
 
 TARGETS = {"tick_overhead_ms_p50": ("<=", 0.5)}
 
@@ -33,7 +33,7 @@ def _scenario():
 
 
 def _run(ticks: int, dashboard: bool, root: str) -> dict:
-    from trees.session import build_session, finish_session, start_dashboard
+    from app.session import build_session, finish_session, start_dashboard
     cfg = SessionConfig()
     cfg.tree.train = False
     h = build_session("sim", _scenario(), f"{root}/{'on' if dashboard else 'off'}", cfg, overwrite=True)
@@ -107,7 +107,7 @@ def run_bench(quick: bool = False) -> dict:
 
 def main(args) -> int:
     out = run_bench(args.quick)
-    from .benchtable import metric_lines
+    from .table import metric_lines
     print("\n".join(metric_lines(out["metrics"], TARGETS, width=24, fmt="10.4f")))
     if args.json:
         atomic_write_json(args.json, out)
