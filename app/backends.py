@@ -1,4 +1,5 @@
-"""The one place that maps the /config/backend flag to a backend factory."""
+"""The one place that maps the /config/backend flag to a backend factory; a scenario's faults
+block wraps the backend it makes (sim.faults.with_faults)."""
 from __future__ import annotations
 
 BACKENDS = ("sim", "ros", "loopback")
@@ -32,13 +33,14 @@ def make_backend(flag: str, scenario=None, params: str | None = None, markers: b
         sc = scenario if not isinstance(scenario, str) else load_scenario(scenario)
         if sc is None:
             sc = load_scenario("default")
-        return SimBackend(sc, markers=markers)
+        return _faulty(SimBackend(sc, markers=markers), sc)
     if flag == "loopback":      # the ROS backend's ports over the sim, in process, without rclpy
         from sim.ros_bridge import LoopbackBackend
         from sim.scenario import load_scenario
         from gazeteach.ros.params import load_params
         sc = scenario if not isinstance(scenario, str) else load_scenario(scenario)
-        return LoopbackBackend(sc if sc is not None else load_scenario("default"), load_params(params))
+        sc = sc if sc is not None else load_scenario("default")
+        return _faulty(LoopbackBackend(sc, load_params(params)), sc)
     if flag == "ros":
         from gazeteach.ros.params import load_params
         try:
@@ -51,3 +53,14 @@ def make_backend(flag: str, scenario=None, params: str | None = None, markers: b
         from gazeteach.ros.node import RosBackend
         return RosBackend(load_params(params))
     raise BackendUnavailable(f"unknown backend {flag!r}; choose one of {', '.join(BACKENDS)}")
+
+
+def _faulty(backend, scenario):
+    if scenario.faults is None:
+        return backend
+    from sim.faults import with_faults
+    try:
+        return with_faults(backend, scenario.faults)
+    except Exception:
+        backend.close()
+        raise

@@ -23,8 +23,9 @@ def run_redetect(backend_flag: str, scenario, model_path: str, cfg: SessionConfi
     for k in ("/session/results", "/teach/record", "/detector/model_path", "/detect/named", "/teach/failure"):
         bb.register_key(k, access=Access.WRITE)
     backend = backend_from_blackboard(scenario)
-    if getattr(backend, "scenario", None) is not None:
-        cfg.update(backend.scenario.session, where=f"scenario {backend.scenario.name}: session")
+    truth = backend.capability("ground_truth")
+    if truth is not None:
+        cfg.update(truth.scenario.session, where=f"scenario {truth.scenario.name}: session")
     bb.set("/session/results", [])
     bb.set("/teach/record", {"index": index, "phases": {}, "attempts": {}})
     bb.set("/detector/model_path", model_path)
@@ -38,12 +39,10 @@ def run_redetect(backend_flag: str, scenario, model_path: str, cfg: SessionConfi
         final = loop.run(max_sim_s=max_sim_s)
         named = bb.get("/detect/named") if bb.exists("/detect/named") else None
         failure = bb.get("/teach/failure")
-        looked_at = backend.intended_object(index) if hasattr(backend, "intended_object") else None
-        truth = None
-        if looked_at and hasattr(backend, "world"):
-            truth = backend.world.objects[looked_at].class_name
-        return {"final_status": final.name, "named": named, "looked_at": looked_at, "true_class": truth,
-                "correct": (named or {}).get("class") == truth if truth else None, "failure": failure,
+        looked_at = truth.intended_object(index) if truth is not None else None
+        true_class = truth.true_class(looked_at) if looked_at else None
+        return {"final_status": final.name, "named": named, "looked_at": looked_at, "true_class": true_class,
+                "correct": (named or {}).get("class") == true_class if true_class else None, "failure": failure,
                 "sim_s": round(backend.clock.now(), 2), "wall_s": round(time.time() - t0, 2)}
     finally:
         loop.close()

@@ -74,6 +74,7 @@ def phase_timing(results, tree_s: float | None) -> dict:
 
 
 def build_report(backend, results, det, cfg, store) -> dict:
+    truth = backend.capability("ground_truth")        # None on ROS: no label IoU, no held-out set
     objects = []
     for r in results:
         o = {"class": None, "phases": r["phases"], "frames": r.get("frames", 0), "label_iou_mean": None,
@@ -84,7 +85,7 @@ def build_report(backend, results, det, cfg, store) -> dict:
         if d and os.path.exists(os.path.join(d, "object.json")):
             o["class"] = read_json(os.path.join(d, "object.json"))["class"]
             o["object_dir"] = os.path.relpath(d, store.root)
-            gt_name = backend.intended_object(r["index"]) if hasattr(backend, "intended_object") else None
+            gt_name = truth.intended_object(r["index"]) if truth is not None else None
             if gt_name:
                 ious = label_iou_for(d, gt_name)
                 if ious:
@@ -97,12 +98,12 @@ def build_report(backend, results, det, cfg, store) -> dict:
         detector = {"model": cfg.train.model, "model_path": os.path.relpath(det["model_path"], store.root),
                     "best_epoch": det["best_epoch"], "train_images": det["train_images"], "val_images": det["val_images"],
                     "val_AP50": det["val"].get("AP50"), "val_AP": det["val"].get("AP"), "device": det["device"]}
-        if hasattr(backend, "world"):
-            detector.update(heldout_evaluation(backend, results, det, store))
+        if truth is not None:
+            detector.update(heldout_evaluation(truth, results, det, store))
     return {"objects": objects, "detector": detector}
 
 
-def heldout_evaluation(backend, results, det, store) -> dict:
+def heldout_evaluation(truth, results, det, store) -> dict:
     """The trained detector on **unseen instances** of the taught classes (other instances of
     their SimOMD families, none of which was on the table: the seed's test set), and apart, on
     other views of the taught objects themselves."""
@@ -114,15 +115,15 @@ def heldout_evaluation(backend, results, det, store) -> dict:
     for r in results:
         d = r.get("object_dir")
         if r.get("outcome") == "SUCCESS" and d:
-            taught.append((backend.intended_object(r["index"]), read_json(os.path.join(d, "object.json"))["class"]))
+            taught.append((truth.intended_object(r["index"]), read_json(os.path.join(d, "object.json"))["class"]))
     taught = [t for t in taught if t[1] in cid]
-    n = int(backend.scenario.heldout.get("views_per_object", 12))
+    n = int(truth.scenario.heldout.get("views_per_object", 12))
     model, meta = load_model(det["model_path"])
-    objs = backend.world.objects
+    objs = truth.world.objects
     scene = [(o.class_name, o.model.instance) for o in objs.values() if o.model is not None and not o.distractor]
     family_cat = {objs[name].class_name: cid[cls] for name, cls in taught}     # the family seen -> the name given
-    unseen = unseen_instances(scene, sorted(family_cat), int(backend.scenario.heldout.get("unseen_per_class", 2)))
-    imgs, boxes, labels = instance_views(unseen, family_cat, n, seed=backend.scenario.seed)
+    unseen = unseen_instances(scene, sorted(family_cat), int(truth.scenario.heldout.get("unseen_per_class", 2)))
+    imgs, boxes, labels = instance_views(unseen, family_cat, n, seed=truth.scenario.seed)
     ds = DetectionSet(imgs, boxes, labels)
     preds = predict(model, imgs)
     m = coco_evaluate(ds, preds, cats)
@@ -136,7 +137,7 @@ def heldout_evaluation(backend, results, det, store) -> dict:
     out["_sheet"] = [{"image": imgs[i], "true_boxes": boxes[i], "true_labels": labels[i], "boxes": preds[i]["boxes"],
                       "labels": preds[i]["labels"], "scores": preds[i]["scores"],
                       "what": "unseen {} #{}".format(*unseen[min(i // max(per, 1), len(unseen) - 1)])} for i in pick]
-    imgs, boxes, labels = heldout_views(backend.world, taught, cid, n, seed=backend.scenario.seed)
+    imgs, boxes, labels = heldout_views(truth.world, taught, cid, n, seed=truth.scenario.seed)
     t = coco_evaluate(DetectionSet(imgs, boxes, labels), predict(model, imgs), cats)
     out["taught_objects_other_views"] = {"mAP50": t["AP50"], "mAP": t["AP"], "images": len(imgs)}
     return out

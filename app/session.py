@@ -10,6 +10,7 @@ import py_trees
 from py_trees.common import Status
 
 from gazeteach.config import SessionConfig
+from gazeteach.ports import BackendView
 from gazeteach.storage import Session, StorageError, atomic_write_json, complete_frames, read_json
 
 from trees.runner import TickLoop
@@ -63,12 +64,28 @@ class SessionHandle:
     def __init__(self, backend_flag, scenario, backend, cfg, store, tree, loop, bag=None):
         self.backend_flag, self.scenario, self.backend, self.cfg = backend_flag, scenario, backend, cfg
         self.store, self.tree, self.loop, self.bag = store, tree, loop, bag
+        self.closed = False              # finish_session closed it
         self.bb = py_trees.blackboard.Client(name="session-handle")
         for k in ("/session/results", "/detector/result", "/teach/failure", "/teach/record"):
             self.bb.register_key(k, access=py_trees.common.Access.READ)
 
     def get(self, key, default=None):
         return self.bb.get(key) if self.bb.exists(key) else default
+
+    @property
+    def truth(self):
+        """The backend's ground truth (the simulated world and person), or None (ROS)."""
+        return self.backend.capability("ground_truth")
+
+    def wrap(self, **ports):
+        """See the session's backend through a ``BackendView`` with ``ports`` replaced (the dashboard's
+        tee, the console): the loop, the blackboard's /backend and this handle all get the view."""
+        self.backend = BackendView(self.backend, **ports)
+        self.loop.backend = self.backend
+        bb = py_trees.blackboard.Client(name="session-wrap")
+        bb.register_key("/backend", access=py_trees.common.Access.WRITE)
+        bb.set("/backend", self.backend)
+        return self.backend
 
     def leaf(self, name):
         return next(n for n in self.tree.root.iterate() if n.name == name)
@@ -182,10 +199,11 @@ def build_session(backend_flag: str, scenario, out: str, cfg: SessionConfig, ove
     py_trees.blackboard.Blackboard.clear()
     bb = setup_blackboard(backend_flag, cfg)
     backend = backend_from_blackboard(scenario, params)  # the flag on the blackboard picks the world
-    if getattr(backend, "scenario", None) is not None:
-        cfg.update(backend.scenario.session, where=f"scenario {backend.scenario.name}: session")
+    truth = backend.capability("ground_truth")
+    if truth is not None:
+        cfg.update(truth.scenario.session, where=f"scenario {truth.scenario.name}: session")
     try:
-        check_free_space(out, len(getattr(getattr(backend, "scenario", None), "teach", None) or [None]))
+        check_free_space(out, len(truth.scenario.teach) if truth is not None else 1)
         store = Session(out, overwrite=overwrite, resume=resume)
     except Exception:
         backend.close()
@@ -199,7 +217,7 @@ def build_session(backend_flag: str, scenario, out: str, cfg: SessionConfig, ove
         if state["results"]:
             # is there more to teach after the last finished object? Ask the person (the simulated one
             # first takes up where it was: its teaching list is ground truth, not the tree's)
-            person = getattr(backend, "person", None)
+            person = truth.person if truth is not None else None
             if person is not None:
                 person.begin_object(len(state["results"]) - 1)
             more = person.more_objects() if person is not None else backend.teacher.more_objects()
@@ -220,15 +238,17 @@ def build_session(backend_flag: str, scenario, out: str, cfg: SessionConfig, ove
             k = 1
             while resume and bag is True and os.path.exists(path):
                 path, k = store.path(f"bag.{k}"), k + 1          # a resumed session's own bag next to the first
-            session_bag, bag_hook = attach_bag(backend, path)
+            backend, session_bag, bag_hook = attach_bag(backend, path)
         except Exception:
             backend.close()
             raise
+        bb.register_key("/backend", access=py_trees.common.Access.WRITE)
+        bb.set("/backend", backend)                              # the leaves' ports are the tees
     tree = py_trees.trees.BehaviourTree(create_teach_tree(cfg))
     tree.setup(timeout=15)
-    realtime = realtime or getattr(backend, "realtime", False)     # a real robot does not wait for the tree
+    realtime = realtime or backend.realtime          # a real robot does not wait for the tree
     loop = TickLoop(tree, backend, cfg.tree.tick_hz, store.path("status.jsonl"),
-                    on_tick=_chain(getattr(backend, "on_tick", None), bag_hook, on_tick), realtime=realtime)
+                    on_tick=_chain(backend.capability("tick_hook"), bag_hook, on_tick), realtime=realtime)
     return SessionHandle(backend_flag, name, backend, cfg, store, tree, loop, session_bag)
 
 
@@ -256,7 +276,7 @@ def finish_session(h: SessionHandle, final: Status, t_wall: float, timing: dict 
                       timing=timing)
         if h.bag is not None:
             report["bag"] = h.bag.close()
-        problems = getattr(h.backend, "problems", None)
+        problems = h.backend.capability("input_problems")
         if problems is not None:                      # ROS inputs dropped, by reason (ros, loopback)
             report["input_problems"] = dict(problems.counts)
         try:
@@ -268,6 +288,7 @@ def finish_session(h: SessionHandle, final: Status, t_wall: float, timing: dict 
             report["report_error"] = f"{e}; the report is only printed, the session can be resumed (--resume)"
         return report
     finally:
+        h.closed = True
         h.backend.close()
 
 
@@ -278,16 +299,17 @@ def start_dashboard(h: SessionHandle, host: str = "127.0.0.1", port: int = 8765,
                     any_port_if_taken: bool = False):
     """Serve the live page for a built session; with ``console`` the page is the person (its
     clicks the gaze, its buttons the answers) and the session runs at wall-clock rate."""
-    from app.dashboard import Dashboard, TeacherTee, attach_console
+    from app.dashboard import Dashboard, TeacherTee, console_ports
     ports = None
     if console:
-        ports = attach_console(h.backend)
+        view = h.wrap(**console_ports(h.backend))
+        ports = (view.teacher.inner, view.gaze)
         h.loop.realtime = True
         h.cfg.tree.confirm_timeout_s = max(h.cfg.tree.confirm_timeout_s, CONSOLE_WAIT_S)
         h.cfg.tree.class_name_timeout_s = max(h.cfg.tree.class_name_timeout_s, CONSOLE_WAIT_S)
         h.cfg.gaze.timeout_s = max(h.cfg.gaze.timeout_s, CONSOLE_WAIT_S)
     else:
-        h.backend.teacher = TeacherTee(h.backend.teacher)
+        h.wrap(teacher=TeacherTee(h.backend.teacher))
     dash = Dashboard(h.loop, h.backend, host, port, console=ports).start(any_port_if_taken=any_port_if_taken)
     prev = h.loop.on_tick
 

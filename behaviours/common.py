@@ -2,8 +2,8 @@
 
 Blackboard keys (absolute):
   /config/backend   "sim" | "ros"            /config/session  SessionConfig
-  /backend          the backend object (ports: clock, calibration, gaze, body_camera,
-                    wrist_camera, arm, teacher)
+  /backend          the backend (gazeteach.ports.Backend: ports clock, calibration, gaze,
+                    body_camera, wrist_camera, arm, teacher; optional capabilities by name)
   /session/store    gazeteach.storage.Session
   /session/results  the finished dialogues (one writer: Finish Object)
   /session/resume   what a resumed session starts from (app.session.resume_state)
@@ -24,6 +24,7 @@ import time
 import py_trees
 from py_trees.common import Access, Status
 
+from gazeteach.ports import check_backend
 from gazeteach.worker import Cancelled, Job
 
 PHASES = ["Await Calibration", "Track Gaze", "Segment", "Await Confirm", "Get Class", "Plan Arc", "Record",
@@ -52,6 +53,16 @@ class Leaf(py_trees.behaviour.Behaviour):
             self.bb.register_key(k, access=Access.WRITE)
         self.t0 = 0.0
         self._wall0 = time.monotonic()
+
+    def setup(self, **kwargs):
+        """At tree setup: the backend has every required port, and what this leaf needs of it
+        (``check_backend``, then ``needs``), so a missing port fails here and not at a tick."""
+        if self.bb.exists("/backend"):
+            check_backend(self.backend)
+            self.needs(self.backend)
+
+    def needs(self, backend) -> None:
+        """Raise gazeteach.ports.BackendError when the settings need a capability the backend lacks."""
 
     # ports and config
     @property

@@ -15,6 +15,8 @@ from gazeteach.localisation.markers import MappingError
 from gazeteach.localisation.proposals import ProposalError, gaze_proposals
 from gazeteach.segmentation import SegmentationError, segment_object
 
+from gazeteach.ports import require
+
 from .common import WorkerLeaf
 
 
@@ -35,6 +37,11 @@ class Segment(WorkerLeaf):
     PHASE = "Segment"
     ERROR_REASON, RETRYABLE_ERRORS = "segmentation_error", True
 
+    def needs(self, backend):
+        if self.cfg.segment.method == "proposals":
+            require(backend, "headset_camera", f"{self.name} with segment.method proposals",
+                    "set segment.method: cloud (--segment-method cloud), or give the backend a headset camera")
+
     def start(self):
         frame, fixes = self.get("/teach/gaze_frame"), self.get("/teach/fixations")
         rejected = self.get("/teach/rejected") or []
@@ -46,7 +53,7 @@ class Segment(WorkerLeaf):
                 return self.fail("no_headset_camera", "segment.method proposals maps gaze through the headset's "
                                  "scene camera, and this backend sends no headset images; use segment.method cloud")
             self.start_job(_propose, frame, view, fixes, cal.T_base_headset, self.cfg.segment,
-                           getattr(self.backend, "marker_board", None), [r.box2d for r in rejected])
+                           self.backend.capability("markers"), [r.box2d for r in rejected])
             return None
         self.start_job(_segment, frame, fixes, self.cfg.segment, [(r.aabb_min, r.aabb_max) for r in rejected])
         return None

@@ -35,8 +35,8 @@ class TrackGaze(WorkerLeaf):
         self.backend.gaze.read()           # gaze from before this attempt is not about this object
         self.batches = []
         self.bb.set("/teach/fixations", [])
-        cam = getattr(self.backend, "headset_camera", None)
-        self.bb.set("/teach/headset_view", cam.capture() if (self.proposals and cam is not None) else None)
+        cam = self.backend.capability("headset_camera") if self.proposals else None
+        self.bb.set("/teach/headset_view", cam.capture() if cam is not None else None)
         self.frame = self.backend.body_camera.capture()
         self._publish_frame()
         self.next_eval = self.cfg.gaze.window_s

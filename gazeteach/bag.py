@@ -1,8 +1,8 @@
 """Session bags: a teaching session (sim, loopback or ROS) as a rosbag2 in MCAP, written with
 rosbags, so ``ros2 bag info`` / ``ros2 bag play`` and Foxglove open it.
 
-``attach_bag`` puts thin tees on the backend's ports (the tree does not change) and a hook on the
-tick loop. What lands in the bag:
+``attach_bag`` returns the backend seen through thin tees on its ports (a ``BackendView``; the
+tree does not change) and a hook on the tick loop. What lands in the bag:
 
 | topic | type | when |
 |---|---|---|
@@ -32,6 +32,7 @@ from collections import Counter
 import numpy as np
 
 from .geometry import Intrinsics
+from .ports import BackendView
 from .ros import convert as C
 from .ros.msgs import RosbagsFlavour
 
@@ -270,18 +271,19 @@ class BagHook:
             self.backend.teacher.tell(f"{self.bag.error}; the session goes on without its bag", "warning")
 
 
-def attach_bag(backend, path: str, image_scale: float = 0.5, base_frame: str = "base_link",
-               headset_frame: str = "headset") -> tuple[SessionBag, BagHook]:
-    """Tee the backend's ports into a new bag at ``path``; returns the bag and the tick hook."""
+def attach_bag(backend, path: str, image_scale: float = 0.5) -> tuple[BackendView, SessionBag, BagHook]:
+    """A view of ``backend`` whose ports also write a new bag at ``path``; returns the view, the
+    bag and the tick hook. Frame names from the backend's ``frames`` capability (ROS), else the
+    simulation's (base_link, headset)."""
     offset = time.time() - backend.clock.now() if backend.name != "ros" else 0.0
-    p = getattr(backend, "p", None)
-    if p is not None:
-        base_frame, headset_frame = p.base_frame, p.headset_frame
+    frames = backend.capability("frames") or {}
+    base_frame, headset_frame = frames.get("base", "base_link"), frames.get("headset", "headset")
     bag = SessionBag(path, offset, image_scale)
-    backend.gaze = GazeTee(backend.gaze, bag, headset_frame)
-    backend.calibration = CalibrationTee(backend.calibration, bag, base_frame, headset_frame)
-    backend.body_camera = CameraTee(backend.body_camera, bag, "body", base_frame)
-    backend.wrist_camera = CameraTee(backend.wrist_camera, bag, "wrist", base_frame)
-    backend.arm = ArmTee(backend.arm, bag, backend.clock)
-    backend.teacher = TeacherBagTee(backend.teacher, bag, backend.clock, base_frame)
-    return bag, BagHook(bag, backend, base_frame)
+    view = BackendView(backend,
+                       gaze=GazeTee(backend.gaze, bag, headset_frame),
+                       calibration=CalibrationTee(backend.calibration, bag, base_frame, headset_frame),
+                       body_camera=CameraTee(backend.body_camera, bag, "body", base_frame),
+                       wrist_camera=CameraTee(backend.wrist_camera, bag, "wrist", base_frame),
+                       arm=ArmTee(backend.arm, bag, backend.clock),
+                       teacher=TeacherBagTee(backend.teacher, bag, backend.clock, base_frame))
+    return view, bag, BagHook(bag, view, base_frame)

@@ -1,11 +1,15 @@
-"""The ports the behaviour tree's leaves use to reach the world (DESIGN.md, "Ports").
+"""The ports the behaviour tree's leaves use to reach the world, and the ``Backend`` that holds them.
 
-Two implementations: the PyBullet simulation (``sim/backend.py``) and ROS 2 (``gazeteach/ros``,
-issue 8). Leaves never see anything but these protocols.
+A backend has the seven required ports of ``REQUIRED_PORTS`` and offers optional capabilities by
+name (``CAPABILITIES``); a leaf asks ``backend.capability(name)`` instead of probing attributes.
+Implementations: the simulation (``sim/backend.py``), the ROS 2 node (``gazeteach/ros/node.py``)
+and the ROS ports over the simulation (``sim/ros_bridge.py``). Wrappers (the session bag, the
+dashboard's console, fault injection) never change a backend: they make a ``BackendView`` with
+some ports replaced, which is the one way to wrap one.
 """
 from __future__ import annotations
 
-from typing import Protocol, runtime_checkable
+from typing import Any, Callable, Protocol, runtime_checkable
 
 import numpy as np
 
@@ -98,3 +102,110 @@ class Teacher(Protocol):
     def tell(self, message: str, level: str = "info") -> None: ...
 
     def progress(self, phase: str, fraction: float) -> None: ...
+
+
+REQUIRED_PORTS = {"clock": Clock, "calibration": Calibration, "gaze": GazeSource, "body_camera": Camera,
+                  "wrist_camera": Camera, "arm": Arm, "teacher": Teacher}
+
+CAPABILITIES = {
+    "headset_camera": "the headset's scene camera, a Camera of HeadsetView frames (segment.method proposals)",
+    "markers": "the table markers' corners in base_link, {id: 4x3 array} (segment.method proposals)",
+    "ground_truth": "the simulated world behind the ports: scenario, world, person (reports, benchmarks; never a leaf)",
+    "input_problems": "counts of dropped inputs by reason (ROS), for the report",
+    "frames": "the robot's frame names, {'base': ..., 'headset': ...}, for the session bag",
+    "tick_hook": "a callable(loop) run after every tick (ROS: publishes the tree's status)",
+}
+
+
+class BackendError(RuntimeError):
+    """A backend that lacks a port or a capability the tree needs."""
+
+
+@runtime_checkable
+class Backend(Protocol):
+    name: str                 # the /config/backend flag it answers to: "sim", "ros", "loopback"
+    realtime: bool            # True: the world does not wait for the tree (tick at wall-clock rate)
+    clock: Clock
+    calibration: Calibration
+    gaze: GazeSource
+    body_camera: Camera
+    wrist_camera: Camera
+    arm: Arm
+    teacher: Teacher
+
+    def capability(self, name: str) -> Any | None:
+        """The capability ``name`` (a key of CAPABILITIES), or None when this backend lacks it."""
+
+    def step(self, dt: float) -> None:
+        """Advance the world by one tick (simulation); nothing where the world runs on its own."""
+
+    def close(self) -> None: ...
+
+
+class BackendBase:
+    """What every backend shares: the capability table, set by the subclass in ``capabilities``."""
+
+    name = "?"
+    realtime = False
+    capabilities: dict[str, Any] = {}
+
+    def capability(self, name: str) -> Any | None:
+        if name not in CAPABILITIES:
+            raise KeyError(f"unknown capability {name!r}; known: {', '.join(CAPABILITIES)}")
+        return self.capabilities.get(name)
+
+    def step(self, dt: float) -> None:
+        pass
+
+    def close(self) -> None:
+        pass
+
+
+class BackendView(BackendBase):
+    """``inner`` with some ports (and capabilities) replaced: how the bag, the console and the
+    faults wrap a backend. Every other port, capability, ``step`` and ``close`` is the inner one's;
+    ``on_close`` runs first when the view is closed. Views stack: the outermost is the session's."""
+
+    def __init__(self, inner, *, capabilities: dict | None = None, on_close: Callable[[], None] | None = None,
+                 **ports):
+        unknown = set(ports) - set(REQUIRED_PORTS)
+        if unknown:
+            raise TypeError(f"BackendView replaces ports ({', '.join(REQUIRED_PORTS)}), not {', '.join(sorted(unknown))}")
+        self.inner, self.name, self.realtime = inner, inner.name, inner.realtime
+        for k in REQUIRED_PORTS:
+            setattr(self, k, ports.get(k, getattr(inner, k)))
+        self._caps, self._on_close = dict(capabilities or {}), on_close
+
+    def capability(self, name: str) -> Any | None:
+        if name in self._caps:
+            return self._caps[name]
+        return self.inner.capability(name)
+
+    def step(self, dt: float) -> None:
+        self.inner.step(dt)
+
+    def close(self) -> None:
+        try:
+            if self._on_close is not None:
+                self._on_close()
+        finally:
+            self.inner.close()
+
+
+def check_backend(backend) -> None:
+    """Raise BackendError naming every required port the backend lacks (or offers in a wrong shape)."""
+    missing = [k for k, proto in REQUIRED_PORTS.items()
+               if getattr(backend, k, None) is None or not isinstance(getattr(backend, k), proto)]
+    if missing or not callable(getattr(backend, "capability", None)):
+        what = ", ".join(missing) if missing else "capability()"
+        raise BackendError(f"the {getattr(backend, 'name', type(backend).__name__)} backend lacks the required "
+                           f"port(s) {what} (gazeteach.ports.REQUIRED_PORTS); a backend offers all seven")
+
+
+def require(backend, name: str, needed_for: str, setting: str):
+    """The capability ``name``, or a BackendError that says what needs it and which setting to change."""
+    cap = backend.capability(name)
+    if cap is None:
+        raise BackendError(f"{needed_for} needs the backend's {name!r} capability ({CAPABILITIES[name]}), which the "
+                           f"{backend.name} backend lacks; {setting}")
+    return cap

@@ -2,11 +2,13 @@
 from __future__ import annotations
 
 import threading
+from dataclasses import dataclass
 
 import numpy as np
 
 from gazeteach.geometry import mask_box
 from gazeteach.kinematics import KinematicArm, UrdfKinematics
+from gazeteach.ports import BackendBase
 from gazeteach.types import CalibrationEstimate, GazeBatch, HeadsetView, JointLimits, MotionState, RGBDFrame
 
 from .person import SimPerson
@@ -72,6 +74,8 @@ class SimCamera:
 
 class SimHeadsetCamera:
     """The person's head-mounted scene camera (rendered from the true head pose)."""
+
+    frame_id = "headset_camera_optical"
 
     def __init__(self, person: SimPerson, clock: SimClock):
         self.person, self.clock = person, clock
@@ -181,8 +185,26 @@ class SimTeacher:
         self.person.progress.append((self.clock.now(), phase, float(fraction)))
 
 
-class SimBackend:
-    """Owns the world and the person; ``step(dt)`` advances both by one tick of simulated time."""
+@dataclass
+class SimTruth:
+    """The ``ground_truth`` capability: what the ports do not say (reports, benchmarks, resume)."""
+
+    scenario: Scenario
+    world: SimWorld
+    person: SimPerson
+
+    def intended_object(self, index: int) -> str | None:
+        """The object the person means to teach as teach item ``index``."""
+        teach = self.scenario.teach
+        return teach[index].object if 0 <= index < len(teach) else None
+
+    def true_class(self, name: str) -> str:
+        return self.world.objects[name].class_name
+
+
+class SimBackend(BackendBase):
+    """Owns the world and the person; ``step(dt)`` advances both by one tick of simulated time.
+    Capabilities: headset_camera, markers, ground_truth."""
 
     name = "sim"
 
@@ -210,25 +232,16 @@ class SimBackend:
                                       self.world.wrist_camera_pose)
         self.arm = SimArm(self.world, self.clock)
         self.teacher = SimTeacher(self.person, self.clock)
-        self.headset_camera = SimHeadsetCamera(self.person, self.clock)
-        # the table markers' corners (base_link): the robot's map of them, for the raised mapping plane
-        self.marker_board = dict(self.world.markers)
-        if scenario.faults is not None:
-            from .faults import apply_faults
-            apply_faults(self, scenario.faults)
+        self.truth = SimTruth(scenario, self.world, self.person)
+        # markers: the table markers' corners (base_link), the robot's map of them (raised mapping plane)
+        self.capabilities = {"headset_camera": SimHeadsetCamera(self.person, self.clock),
+                             "markers": dict(self.world.markers) or None, "ground_truth": self.truth}
 
     def step(self, dt: float):
         t0 = self.world.time
         self.world.step(dt, self.arm.q_at)
         self.gaze.push(self.person.gaze(t0, self.world.time))
 
-    # ground truth, for reports and benchmarks only (the tree never reads it)
-    def intended_object(self, index: int) -> str | None:
-        teach = self.scenario.teach
-        return teach[index].object if 0 <= index < len(teach) else None
-
     def close(self):
-        from gazeteach.storage import set_write_check
-        set_write_check(None)               # a disk-quota fault ends with its session
         self.arm.kin.close()
         self.world.close()

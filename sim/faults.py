@@ -27,6 +27,7 @@ from dataclasses import dataclass, field, fields
 import numpy as np
 
 from gazeteach import storage
+from gazeteach.ports import BackendView
 from gazeteach.types import GazeBatch, MotionState
 
 
@@ -85,7 +86,8 @@ class FaultyGaze(_Wrap):
         super().__init__(inner)
         self.cfg, self.rng = cfg, rng
 
-    def push(self, batch: GazeBatch):
+    def read(self) -> GazeBatch:
+        batch = self._inner.read()
         keep = np.ones(len(batch), bool)
         for a, b in self.cfg.gaze_dropouts:
             keep &= ~((batch.t >= a) & (batch.t < b))
@@ -93,7 +95,7 @@ class FaultyGaze(_Wrap):
         nan = self.rng.random(len(b)) < self.cfg.gaze_nan_rate
         b.direction[nan] = np.nan
         b.valid[nan] = True                # a driver that flags NaN as valid: the tree must not trust the flag
-        self._inner.push(b)
+        return b
 
 
 class FaultyCalibration(_Wrap):
@@ -195,19 +197,28 @@ class DiskQuota:
         self.used += n
 
 
-def apply_faults(backend, cfg: FaultConfig):
-    """Wrap the sim backend's ports with the faults ``cfg`` names (nothing when it names none)."""
+def with_faults(backend, cfg: FaultConfig):
+    """``backend`` seen through the faults ``cfg`` names (a gazeteach.ports.BackendView; the
+    backend itself when it names none). Pushing the object needs the sim's ground truth."""
     rng = np.random.default_rng(cfg.seed)
+    ports = {}
     if cfg.gaze_nan_rate > 0 or cfg.gaze_dropouts:
-        backend.gaze = FaultyGaze(backend.gaze, cfg, rng)
+        ports["gaze"] = FaultyGaze(backend.gaze, cfg, rng)
     if cfg.calibration_stuck_after_s < float("inf") or cfg.calibration_lag_s > 0:
-        backend.calibration = FaultyCalibration(backend.calibration, cfg, backend.clock)
+        ports["calibration"] = FaultyCalibration(backend.calibration, cfg, backend.clock)
     if cfg.camera_drop_rate > 0 or cfg.camera_delay_rate > 0:
-        backend.body_camera = FaultyCamera(backend.body_camera, cfg, rng)
-        backend.wrist_camera = FaultyCamera(backend.wrist_camera, cfg, rng)
+        ports["body_camera"] = FaultyCamera(backend.body_camera, cfg, rng)
+        ports["wrist_camera"] = FaultyCamera(backend.wrist_camera, cfg, rng)
     if cfg.ik_fail_rate > 0 or cfg.arm_stop_motions or cfg.push_during_record_m > 0:
-        backend.arm = FaultyArm(backend.arm, cfg, rng, backend.world, backend.clock,
-                                lambda: backend.intended_object(backend.person.index))
+        truth = backend.capability("ground_truth")
+        if truth is None and cfg.push_during_record_m > 0:
+            raise FaultError("faults.push_during_record_m moves a simulated object: the backend has no ground_truth")
+        ports["arm"] = FaultyArm(backend.arm, cfg, rng, truth and truth.world, backend.clock,
+                                 lambda: truth.intended_object(truth.person.index))
+    on_close = None
     if cfg.disk_quota_mb > 0:
         storage.set_write_check(DiskQuota(int(cfg.disk_quota_mb * 2**20)))
-    return backend
+
+        def on_close():
+            storage.set_write_check(None)             # a disk-quota fault ends with its session
+    return BackendView(backend, on_close=on_close, **ports) if ports or on_close else backend

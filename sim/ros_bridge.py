@@ -18,6 +18,7 @@ import threading
 
 import numpy as np
 
+from gazeteach.ports import BackendBase
 from gazeteach.ros import convert as C
 from gazeteach.ros.params import RosParams, load_params
 from gazeteach.ros.ports import guarded
@@ -220,8 +221,9 @@ class _LoopbackAction:
         return goal if goal is not None else _Goal(None, None)
 
 
-class LoopbackBackend:
-    """The ROS backend's ports over the simulation, without rclpy (module docstring)."""
+class LoopbackBackend(BackendBase):
+    """The ROS backend's ports over the simulation, without rclpy (module docstring). Capabilities:
+    ground_truth (the simulation's), input_problems, frames; no headset camera, as on ROS."""
 
     name = "loopback"
     RATES = {"body_hz": 5.0, "wrist_hz": 10.0}    # Hz the simulated cameras stream at (tests lower them)
@@ -260,6 +262,8 @@ class LoopbackBackend:
             raise RuntimeError(f"no TF {self.p.ee_link} <- {self.p.wrist_camera_frame} from the bridge")
         self.arm = self._arm = RosArm(self.p, self.clock, kin, _LoopbackAction(self), self.f, r[0], self.problems)
         self._deliver(self.bridge.outgoing(0.0, 0.0, _no_gaze()))
+        self.capabilities = {"ground_truth": self.sim.truth, "input_problems": self.problems,
+                             "frames": {"base": self.p.base_frame, "headset": self.p.headset_frame}}
 
     def wire(self, msg):
         """Through CDR and back: what a subscriber on another process would get."""
@@ -303,9 +307,6 @@ class LoopbackBackend:
             if goal.status != 2:
                 self.watch.remove((goal, on_result))
                 on_result(goal.status, goal.code, goal.text)
-
-    def intended_object(self, index: int):
-        return self.sim.intended_object(index)
 
     def close(self):
         self._arm.kin.close()

@@ -1,6 +1,10 @@
+"""Shared fixtures and hooks: scenarios with changes, a world, and for every test that builds a
+session: it is marked slow, it is closed at the end (no PyBullet world leaks from a failed test),
+and a failure shows its tree with statuses."""
 import copy
 import os
 
+import py_trees
 import pytest
 import yaml
 
@@ -39,3 +43,43 @@ def world():
     w = SimWorld()
     yield w
     w.close()
+
+
+@pytest.fixture(autouse=True)
+def sessions(request, monkeypatch):
+    """Every session a test builds: closed after the test (unless finish_session did); a test that
+    builds one must be marked slow (``pytest -m "not slow"`` is the quick run)."""
+    from app import session
+    built = []
+    init = session.SessionHandle.__init__
+
+    def tracked(self, *a, **k):
+        if request.node.get_closest_marker("slow") is None:
+            pytest.fail(f"{request.node.name} runs a whole session: mark it @pytest.mark.slow", pytrace=False)
+        init(self, *a, **k)
+        built.append(self)
+    monkeypatch.setattr(session.SessionHandle, "__init__", tracked)
+    request.node.stash[SESSIONS] = built
+    yield built
+    for h in built:
+        if not h.closed:
+            try:
+                h.loop.halt()
+                h.loop.close()
+            finally:
+                h.closed = True
+                h.backend.close()
+
+
+SESSIONS = pytest.StashKey[list]()
+
+
+@pytest.hookimpl(wrapper=True)
+def pytest_runtest_makereport(item, call):
+    """On a failed test that built a session: its tree as text, with each node's status."""
+    report = yield
+    if report.failed and call.when == "call":
+        for k, h in enumerate(item.stash.get(SESSIONS, [])):
+            txt = py_trees.display.unicode_tree(h.tree.root, show_status=True)
+            report.sections.append((f"tree of session {k + 1} at tick {h.loop.ticks}", txt))
+    return report

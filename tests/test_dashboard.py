@@ -46,6 +46,7 @@ def _get(url, headers=None):
     return _get_req(urllib.request.Request(url, headers=headers or {}))
 
 
+@pytest.mark.slow
 def test_teach_an_object_from_the_page_in_a_real_browser(tmp_path):
     if not os.path.exists(CHROMIUM):
         pytest.fail(f"no Chromium at {CHROMIUM}: run 'make setup' as root (it installs the Debian package chromium) "
@@ -89,6 +90,7 @@ def test_teach_an_object_from_the_page_in_a_real_browser(tmp_path):
     assert os.path.getsize(os.path.join(ARTIFACTS, "dashboard.png")) > 10000
 
 
+@pytest.mark.slow
 def test_the_dashboard_shows_the_move_it_closer_branch_running(tmp_path):
     """The unreachable scenario: the page's tree opens the recovery branch while it runs."""
     if not os.path.exists(CHROMIUM):
@@ -99,7 +101,7 @@ def test_the_dashboard_shows_the_move_it_closer_branch_running(tmp_path):
     cfg = SessionConfig()
     cfg.tree.train = False
     h = build_session("sim", sc, str(tmp_path / "s"), cfg)
-    h.backend.person.cfg.reaction_s = 3.0            # the person takes 6 s to move it: time to look
+    h.truth.person.cfg.reaction_s = 3.0            # the person takes 6 s to move it: time to look
     d = start_dashboard(h, port=0)
     h.loop.realtime = True                           # the simulation at the wall clock's pace, as a person sees it
     stop = threading.Event()
@@ -139,6 +141,7 @@ def test_a_taken_port_is_replaced_by_a_free_one():
             Dashboard(host="127.0.0.1", port=taken, history={"layout": []}).start()
 
 
+@pytest.mark.slow
 def test_a_request_without_the_token_is_refused(tmp_path):
     h, d, stop, t = _session(tmp_path, console=False, )
     _end(h, d, stop, t)
@@ -155,6 +158,7 @@ def test_a_request_without_the_token_is_refused(tmp_path):
     assert Dashboard(host="0.0.0.0", port=0, history={"layout": []}).token      # off the loopback: always a token
 
 
+@pytest.mark.slow
 def test_console_input_is_validated(tmp_path):
     h, d, stop, t = _session(tmp_path)
     try:
@@ -193,6 +197,7 @@ def _get_req(req):
         return e.code, e.read()
 
 
+@pytest.mark.slow
 def test_replay_serves_the_status_log_of_a_finished_session(tmp_path):
     h, d, stop, t = _session(tmp_path, console=False)
     time.sleep(2)

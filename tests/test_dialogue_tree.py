@@ -40,14 +40,15 @@ def order(path, names):
 
 
 def said(h):
-    return " | ".join(m for _, _, m in h.backend.person.messages)
+    return " | ".join(m for _, _, m in h.truth.person.messages)
 
 
+@pytest.mark.slow
 def test_reject_twice_then_confirm_shows_three_different_boxes(tmp_path):
     # the person's eyes wander: most fixations land on the ball and the box, so without excluding
     # rejected boxes the ball's box comes back every time (measured: 5 times, then given up)
     h, rep, path = run(tmp_path, teach=[{"object": "mug", "name": "mug", "glances": {"ball": 0.6, "box": 0.25}}])
-    shown = h.backend.person.shown
+    shown = h.truth.person.shown
     assert [s["answer"] for s in shown] == [False, False, True]
     boxes = [(np.array(s["aabb"][0]), np.array(s["aabb"][1])) for s in shown]
     for i in range(3):
@@ -76,6 +77,7 @@ def _drop_calibration(h, lost_s, after_s=1.0):
     cal.headset_to_base = flaky
 
 
+@pytest.mark.slow
 def test_calibration_lost_mid_gaze_then_restored_uses_no_attempt(tmp_path):
     h, rep, path = run(tmp_path, patch=lambda h: _drop_calibration(h, lost_s=4.0))
     o = rep["objects"][0]
@@ -88,6 +90,7 @@ def test_calibration_lost_mid_gaze_then_restored_uses_no_attempt(tmp_path):
     assert "calibration was lost: please calibrate the headset again" in said(h)
 
 
+@pytest.mark.slow
 def test_calibration_never_restored_gives_the_object_up_with_a_message(tmp_path):
     cfg = SessionConfig()
     cfg.tree.recalibration_timeout_s = 5.0
@@ -101,6 +104,7 @@ def test_calibration_never_restored_gives_the_object_up_with_a_message(tmp_path)
     assert "did not come back within 5 s" in said(h)
 
 
+@pytest.mark.slow
 def test_unreachable_then_moved_is_taught_with_the_same_class_name(tmp_path):
     h, rep, path = run(tmp_path, teach=[{"object": "mug", "name": "cup", "move_to": [0.45, 0.1]}],
                        objects=[{"name": "mug", "class": "mug", "instance": 0, "xy": [0.92, 0.0]}], distractors=[])
@@ -114,6 +118,7 @@ def test_unreachable_then_moved_is_taught_with_the_same_class_name(tmp_path):
     assert read_json(os.path.join(h.store.root, o["object_dir"], "object.json"))["class"] == "cup"
 
 
+@pytest.mark.slow
 def test_unreachable_and_never_moved_times_out(tmp_path):
     cfg = SessionConfig()
     cfg.tree.move_timeout_s = 5.0
@@ -124,6 +129,7 @@ def test_unreachable_and_never_moved_times_out(tmp_path):
     assert entered(path, "Move Timeout", "F") == 1 and entered(path, "Give Up Object", "S") == 1
 
 
+@pytest.mark.slow
 def test_two_invalid_names_then_a_valid_one(tmp_path):
     h, rep, path = run(tmp_path, teach=[{"object": "mug", "name": ["", "a/b", "mug"]}])
     o = rep["objects"][0]
@@ -135,6 +141,7 @@ def test_two_invalid_names_then_a_valid_one(tmp_path):
     assert not os.path.exists(os.path.join(h.store.dataset, "a"))
 
 
+@pytest.mark.slow
 def test_silence_at_the_box_asks_again_then_gives_up(tmp_path):
     cfg = SessionConfig()
     cfg.tree.confirm_timeout_s = 5.0
@@ -145,10 +152,11 @@ def test_silence_at_the_box_asks_again_then_gives_up(tmp_path):
     assert order(path, {"Await Confirm Timeout", "Show Box Again", "Await Confirm (again) Timeout", "Give Up Object"}) == [
         ("Await Confirm Timeout", "R"), ("Await Confirm Timeout", "F"), ("Show Box Again", "S"),
         ("Await Confirm (again) Timeout", "R"), ("Await Confirm (again) Timeout", "F"), ("Give Up Object", "S")]
-    assert len(h.backend.person.shown) == 2                     # the box, then the same box asked again
+    assert len(h.truth.person.shown) == 2                     # the box, then the same box asked again
     assert "I did not get an answer" in said(h) and "asked twice" in said(h)
 
 
+@pytest.mark.slow
 def test_silence_at_the_name_asks_again_then_gives_up(tmp_path):
     cfg = SessionConfig()
     cfg.tree.class_name_timeout_s = 5.0
@@ -158,6 +166,7 @@ def test_silence_at_the_name_asks_again_then_gives_up(tmp_path):
     assert entered(path, "Ask Class Name (again)", "S") == 1 and entered(path, "Get Class (again) Timeout", "F") == 1
 
 
+@pytest.mark.slow
 def test_an_arm_stop_during_record_is_resumed_by_the_tree(tmp_path):
     h, rep, path = run(tmp_path, faults={"arm_stop_motions": [2], "arm_stop_at": 0.5})
     o = rep["objects"][0]
@@ -172,6 +181,7 @@ def test_an_arm_stop_during_record_is_resumed_by_the_tree(tmp_path):
     assert "protective stop" in said(h) and "resuming the recording" in said(h)
 
 
+@pytest.mark.slow
 def test_training_out_of_memory_keeps_the_object_and_the_next_one_trains(tmp_path, monkeypatch):
     import behaviours.train as T
     calls = []

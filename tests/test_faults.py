@@ -3,13 +3,13 @@ and keeps every complete frame. Killing the process is test_resume.py."""
 import os
 
 import pytest
-from py_trees.common import Status
 
 from gazeteach.config import SessionConfig
 from gazeteach.dataset import object_dirs
 from gazeteach.storage import complete_frames, read_json, verify_frames
 from sim.scenario import ScenarioError
-from tests.conftest import scenario_from
+from fakes import run_until
+from conftest import scenario_from
 from app.session import build_session, finish_session
 
 ONE_MUG = [{"object": "mug", "name": "mug"}]
@@ -20,11 +20,9 @@ def run(tmp_path, faults=None, teach=ONE_MUG, cfg=None, max_sim_s=200, **changes
     cfg.tree.train = False
     sc = scenario_from("quick", teach=teach, **({"faults": faults} if faults else {}), **changes)
     h = build_session("sim", sc, str(tmp_path / "s"), cfg)
-    t_end = h.backend.clock.now() + max_sim_s
-    while h.backend.clock.now() < t_end and h.tree.root.status not in (Status.SUCCESS, Status.FAILURE):
-        h.loop.tick_once()
+    run_until(h, max_sim_s=max_sim_s)
     r = h.results()[0]
-    told = [m for _, _, m in h.backend.person.messages]
+    told = [m for _, _, m in h.truth.person.messages]
     backend = h.backend
     rep = finish_session(h, h.tree.root.status, 0)
     assert rep["final_status"] == "SUCCESS"                # the session ran to its end: no crash, no hang
@@ -37,11 +35,13 @@ def frames(tmp_path):
     return sum(len(complete_frames(d)) for d in object_dirs(os.path.join(str(tmp_path / "s"), "dataset")))
 
 
+@pytest.mark.slow
 def test_nan_gaze_flagged_valid_is_not_trusted(tmp_path):
     r, told, rep, _ = run(tmp_path, {"gaze_nan_rate": 0.3})
     assert r["outcome"] == "SUCCESS" and r["frames"] > 20
 
 
+@pytest.mark.slow
 def test_gaze_dropout_is_reported_and_re_gazed(tmp_path):
     cfg = SessionConfig()
     cfg.gaze.timeout_s, cfg.tree.gaze_attempts = 4.0, 2
@@ -51,6 +51,7 @@ def test_gaze_dropout_is_reported_and_re_gazed(tmp_path):
     assert any(m.startswith("Track Gaze: no gaze samples arrived") for m in told)
 
 
+@pytest.mark.slow
 def test_stuck_calibration_is_noticed_while_gazing(tmp_path):
     cfg = SessionConfig()
     cfg.tree.gaze_attempts = 2
@@ -61,6 +62,7 @@ def test_stuck_calibration_is_noticed_while_gazing(tmp_path):
     assert r["failure"]["reason"] == "calibration_timeout" and "did not come back within 5 s" in r["failure"]["message"]
 
 
+@pytest.mark.slow
 def test_lagging_calibration_within_its_age_works_and_beyond_it_times_out(tmp_path):
     r, _, _, _ = run(tmp_path / "a", {"calibration_lag_s": 0.5})
     assert r["outcome"] == "SUCCESS"
@@ -70,12 +72,14 @@ def test_lagging_calibration_within_its_age_works_and_beyond_it_times_out(tmp_pa
     assert r["failure"]["reason"] == "calibration_timeout" and "no fresh headset calibration" in r["failure"]["message"]
 
 
+@pytest.mark.slow
 def test_dropped_and_repeated_camera_frames(tmp_path):
     r0, _, _, _ = run(tmp_path / "clean")
     r, _, _, _ = run(tmp_path / "faulty", {"camera_drop_rate": 0.3, "camera_delay_rate": 0.2})
     assert r["outcome"] == "SUCCESS" and 0 < r["frames"] < r0["frames"]
 
 
+@pytest.mark.slow
 def test_an_object_pushed_during_record_is_noticed_and_its_stale_labels_not_trained_on(tmp_path):
     import json
     r, told, rep, backend = run(tmp_path, {"push_during_record_m": 0.05, "seed": 3})
@@ -91,6 +95,7 @@ def test_an_object_pushed_during_record_is_noticed_and_its_stale_labels_not_trai
     assert frames_in_coco and not frames_in_coco & set(moved)
 
 
+@pytest.mark.slow
 def test_a_still_object_is_never_called_moved(tmp_path):
     r, told, rep, _ = run(tmp_path)
     d = object_dirs(os.path.join(str(tmp_path / "s"), "dataset"))[0]
@@ -99,6 +104,7 @@ def test_a_still_object_is_never_called_moved(tmp_path):
                for l in read_json(os.path.join(d, "roi", f"{i:04d}.json"))["labels"])
 
 
+@pytest.mark.slow
 def test_ik_that_never_solves_fails_plan_arc_with_a_reason(tmp_path):
     cfg = SessionConfig()
     cfg.tree.move_timeout_s = 10.0
@@ -109,6 +115,7 @@ def test_ik_that_never_solves_fails_plan_arc_with_a_reason(tmp_path):
     assert r["failure"]["reason"] == "move_timeout"
 
 
+@pytest.mark.slow
 def test_a_protective_stop_mid_sweep_is_retried_from_where_it_stopped(tmp_path):
     r, told, _, backend = run(tmp_path, {"arm_stop_motions": [2], "arm_stop_at": 0.5})     # motion 2 = the sweep
     assert backend.arm.stops == 1 and r["outcome"] == "SUCCESS" and r["frames"] > 20
@@ -116,6 +123,7 @@ def test_a_protective_stop_mid_sweep_is_retried_from_where_it_stopped(tmp_path):
     assert any(m.startswith("resuming the recording from frame") for m in told)
 
 
+@pytest.mark.slow
 def test_a_second_stop_or_no_retries_fails_record_and_keeps_the_frames(tmp_path):
     # motion 3 is the way back onto the sweep, 4 the rest of the sweep: it stops too
     r, told, _, _ = run(tmp_path / "twice", {"arm_stop_motions": [2, 4], "arm_stop_at": 0.5})
@@ -127,11 +135,13 @@ def test_a_second_stop_or_no_retries_fails_record_and_keeps_the_frames(tmp_path)
     assert r["phases"]["Record"] == "FAILURE" and "protective stop" in r["failure"]["message"]
 
 
+@pytest.mark.slow
 def test_a_stop_on_the_way_back_keeps_the_complete_recording(tmp_path):
     r, told, _, _ = run(tmp_path, {"arm_stop_motions": [3], "arm_stop_at": 0.3})         # motion 3 = the retreat
     assert r["outcome"] == "SUCCESS" and any("on its way back" in m for m in told)
 
 
+@pytest.mark.slow
 def test_full_disk_stops_recording_keeps_frames_and_ends_the_session(tmp_path):
     r, told, rep, _ = run(tmp_path, {"disk_quota_mb": 1.0})
     assert r["phases"]["Record"] == "FAILURE" and r["failure"]["reason"] == "storage"
@@ -140,6 +150,7 @@ def test_full_disk_stops_recording_keeps_frames_and_ends_the_session(tmp_path):
     assert frames(tmp_path) >= 1                                      # what was written before is complete
 
 
+@pytest.mark.slow
 def test_repeated_rejections_then_giving_up(tmp_path):
     cfg = SessionConfig()
     cfg.tree.gaze_attempts = 3
@@ -149,6 +160,7 @@ def test_repeated_rejections_then_giving_up(tmp_path):
     assert r["attempts"]["Segment"] == 3 and r["phases"]["Get Class"] == "NOT_RUN"
 
 
+@pytest.mark.slow
 def test_invalid_names_are_asked_again_then_given_up(tmp_path):
     r, told, _, _ = run(tmp_path / "a", teach=[{"object": "mug", "name": ["../../etc", "a" * 200, "mug"]}])
     assert r["outcome"] == "SUCCESS" and read_json(os.path.join(str(tmp_path / "a" / "s"), "dataset", "mug", "mug00",

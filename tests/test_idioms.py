@@ -1,39 +1,18 @@
 """Tiny-tree tests of the dialogue's own control nodes and condition leaves, in py_trees' style:
 scripted child statuses, assertions after each tick."""
-import py_trees
 import pytest
 from py_trees.behaviours import StatusQueue
-from py_trees.common import Access, Status
+from py_trees.common import Status
 
 from behaviours import ClockTimeout, FailureIs, Recovery
+from fakes import leaf_blackboard
 
 S, F, R = Status.SUCCESS, Status.FAILURE, Status.RUNNING
 
 
-class Clock:
-    def __init__(self):
-        self.t = 0.0
-
-    def now(self):
-        return self.t
-
-
-class Backend:
-    def __init__(self):
-        self.clock = Clock()
-
-
 @pytest.fixture
 def bb():
-    py_trees.blackboard.Blackboard.clear()
-    c = py_trees.blackboard.Client(name="test")
-    for k in ("/backend", "/teach/failure", "/config/session", "/session/store"):
-        c.register_key(k, access=Access.WRITE)
-    c.set("/backend", Backend())
-    c.set("/teach/failure", None)
-    c.set("/config/session", None)
-    c.set("/session/store", None)
-    return c
+    return leaf_blackboard()
 
 
 def queue(name, statuses, eventually=None):

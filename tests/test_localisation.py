@@ -11,6 +11,7 @@ from gazeteach.localisation.markers import (MappingError, detect_markers, fit_ho
 from gazeteach.localisation.proposals import (distil, distil_segment, estimate_from_box, gaze_point, lift_box_to_table,
                                               lifted_size, plausible, proposal_metrics, selective_search)
 
+from fakes import FakeBackend, FakeCamera, FakeTeacher, leaf_blackboard, run_until
 from conftest import scenario_from
 
 
@@ -273,6 +274,7 @@ def test_sim_markers_are_seen_by_both_cameras_where_the_world_says(tmp_path):
         w.close()
 
 
+@pytest.mark.slow
 def test_teaching_with_proposals_on_an_rgb_camera(tmp_path):
     from app.session import run_session
     sc = scenario_from("quick", teach=[{"object": "mug", "name": "mug"}])
@@ -287,6 +289,7 @@ def test_teaching_with_proposals_on_an_rgb_camera(tmp_path):
     assert meta["source"] == "proposals"
 
 
+@pytest.mark.slow
 def test_a_rejected_proposal_is_not_shown_again(tmp_path):
     """The person rejects the right box once: the next search leaves it (and anything overlapping
     it by segment.reject_iou2d) out, so the second box shown is another one (without the exclusion,
@@ -297,82 +300,52 @@ def test_a_rejected_proposal_is_not_shown_again(tmp_path):
     cfg = SessionConfig()
     cfg.update({"segment": {"method": "proposals"}, "tree": {"train": False, "gaze_attempts": 2}})
     h = build_session("sim", sc, str(tmp_path / "s"), cfg)
-    t_end = h.backend.clock.now() + 120
-    while h.backend.clock.now() < t_end and len(h.backend.person.shown) < 2 \
-            and h.tree.root.status.name not in ("SUCCESS", "FAILURE"):
-        h.loop.tick_once()
-    shown = h.backend.person.shown
+    run_until(h, lambda h: len(h.truth.person.shown) >= 2, 120)
+    shown = h.truth.person.shown
     finish_session(h, h.tree.root.status, 0)
     assert len(shown) == 2 and not shown[0]["answer"]
     assert box_iou(tuple(shown[0]["box2d"]), tuple(shown[1]["box2d"])) < 0.5
 
 
-def test_proposals_without_a_headset_camera_say_so(tmp_path):
-    import py_trees
-    from py_trees.common import Access, Status
+def test_proposals_on_a_backend_without_a_headset_camera_fail_at_setup():
+    """ROS has no headset scene camera: the tree refuses at setup, naming the capability and the setting."""
+    from behaviours.segment import Segment
+    from gazeteach.ports import BackendError
+    cfg = SessionConfig()
+    cfg.update({"segment": {"method": "proposals"}})
+    leaf_blackboard(FakeBackend(), cfg)
+    with pytest.raises(BackendError, match="'headset_camera' capability.*segment.method: cloud"):
+        Segment("Segment").setup()
+    cfg.update({"segment": {"method": "cloud"}})
+    Segment("Segment").setup()                      # the cloud method needs no headset camera
+
+
+def test_proposals_without_a_headset_view_say_so():
+    from py_trees.common import Status
 
     from behaviours.segment import Segment
     from gazeteach.types import Fixation, RGBDFrame
-
-    class _T:
-        def tell(self, m, level="info"):
-            self.last = m
-
-    class _B:
-        teacher, clock = _T(), type("C", (), {"now": lambda self: 0.0})()
-
-    py_trees.blackboard.Blackboard.enable_activity_stream(0)
-    py_trees.blackboard.Blackboard.clear()
-    bb = py_trees.blackboard.Client(name="t")
-    for k in ("/backend", "/config/session", "/teach/gaze_frame", "/teach/fixations", "/teach/headset_view",
-              "/teach/calibration", "/teach/rejected", "/session/results", "/teach/record", "/session/store"):
-        bb.register_key(k, access=Access.WRITE)
     cfg = SessionConfig()
     cfg.update({"segment": {"method": "proposals"}})
     K = Intrinsics.from_fov(64, 48, 50.0)
-    bb.set("/backend", _B())
-    bb.set("/config/session", cfg)
-    bb.set("/teach/gaze_frame", RGBDFrame(np.zeros((48, 64, 3), np.uint8), None, K, np.eye(4), 0.0, "body"))
-    bb.set("/teach/fixations", [Fixation(0, 0.3, np.zeros(3), np.array([1.0, 0, 0]), None, 15)])
-    bb.set("/teach/headset_view", None)
-    bb.set("/teach/calibration", None)
-    for k in ("/session/results", "/teach/record", "/session/store", "/teach/rejected"):
-        bb.set(k, None)
+    leaf_blackboard(FakeBackend({"headset_camera": FakeCamera(None, "headset_camera_optical")}), cfg,
+                    teach__gaze_frame=RGBDFrame(np.zeros((48, 64, 3), np.uint8), None, K, np.eye(4), 0.0, "body"),
+                    teach__fixations=[Fixation(0, 0.3, np.zeros(3), np.array([1.0, 0, 0]), None, 15)],
+                    teach__headset_view=None, teach__calibration=None, teach__rejected=None, teach__record=None,
+                    session__results=None)
     leaf = Segment("Segment")
+    leaf.setup()
     leaf.tick_once()
     assert leaf.status == Status.FAILURE
     assert "headset" in leaf.feedback_message and "segment.method cloud" in leaf.feedback_message
 
 
 def test_a_rejection_is_remembered_and_the_next_segment_excludes_it():
-    import py_trees
-    from py_trees.common import Access, Status
+    from py_trees.common import Status
 
     from behaviours.confirm import AwaitConfirm, BoxConfirmed
-
-    class _T:
-        def __init__(self):
-            self.answers = [None, False]
-
-        def confirmation(self):
-            return self.answers.pop(0) if self.answers else None
-
-    class _B:
-        clock = type("C", (), {"now": lambda self: 0.0})()
-
-    b = _B()
-    b.teacher = _T()
-    py_trees.blackboard.Blackboard.clear()
-    bb = py_trees.blackboard.Client(name="t2")
-    for k in ("/backend", "/config/session", "/teach/estimate", "/teach/rejected", "/teach/record", "/session/results",
-              "/session/store"):
-        bb.register_key(k, access=Access.WRITE)
-    bb.set("/backend", b)
-    bb.set("/config/session", SessionConfig())
-    bb.set("/teach/estimate", "first")
-    bb.set("/teach/rejected", [])
-    for k in ("/teach/record", "/session/results", "/session/store"):
-        bb.set(k, None)
+    bb = leaf_blackboard(FakeBackend(teacher=FakeTeacher(confirmations=[None, False])), SessionConfig(),
+                         teach__estimate="first", teach__rejected=[], teach__record=None, session__results=None)
     leaf, confirmed = AwaitConfirm("Await Confirm"), BoxConfirmed("Box Confirmed?")
     leaf.tick_once()
     assert leaf.status == Status.RUNNING

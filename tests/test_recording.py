@@ -16,6 +16,7 @@ from gazeteach.types import ObjectEstimate
 from app.report import label_iou_for
 from app.session import build_session, finish_session
 
+from fakes import run_until
 from conftest import scenario_from
 
 
@@ -121,22 +122,14 @@ def test_projection_label_matches_the_rendered_object(backend):
     assert np.mean(ious_mirror) > 0.85
 
 
-def _run_until(h, pred, max_sim_s):
-    t_end = h.backend.clock.now() + max_sim_s
-    while h.backend.clock.now() < t_end:
-        h.loop.tick_once()
-        if pred(h) or h.tree.root.status in (Status.SUCCESS, Status.FAILURE):
-            return pred(h)
-    return False
-
-
+@pytest.mark.slow
 def test_a_halted_recording_resumes_from_its_last_complete_frame(tmp_path):
     sc = scenario_from("quick", teach=[{"object": "mug", "name": "mug"}])
     cfg = SessionConfig()
     cfg.tree.train = False
     h = build_session("sim", sc, str(tmp_path / "s"), cfg)
     rec = h.leaf("Record")
-    assert _run_until(h, lambda h: rec.status == Status.RUNNING and rec.rec.stage == "sweep" and rec.rec.index >= 4, 200)
+    assert run_until(h, lambda h: rec.status == Status.RUNNING and rec.rec.stage == "sweep" and rec.rec.index >= 4, 200)
     obj_dir = rec.rec.dir
     rec.stop(Status.INVALID)                 # a parent pausing the recording: the arm stops
     assert h.backend.arm.motion().cancelled
@@ -144,7 +137,7 @@ def test_a_halted_recording_resumes_from_its_last_complete_frame(tmp_path):
         h.backend.step(0.1)
     before = complete_frames(obj_dir)
     assert read_json(os.path.join(obj_dir, "object.json"))["status"] == "halted"
-    _run_until(h, lambda h: False, 300)     # the parent ticks Record again: it resumes
+    run_until(h, lambda h: False, 300)     # the parent ticks Record again: it resumes
     meta = read_json(os.path.join(obj_dir, "object.json"))
     frames = complete_frames(obj_dir)
     assert h.tree.root.status == Status.SUCCESS
@@ -155,6 +148,7 @@ def test_a_halted_recording_resumes_from_its_last_complete_frame(tmp_path):
     finish_session(h, Status.SUCCESS, 0)
 
 
+@pytest.mark.slow
 def test_a_full_disk_stops_the_recording_and_keeps_the_complete_frames(tmp_path, monkeypatch):
     from gazeteach import storage
     sc = scenario_from("quick", teach=[{"object": "mug", "name": "mug"}])
@@ -162,7 +156,7 @@ def test_a_full_disk_stops_the_recording_and_keeps_the_complete_frames(tmp_path,
     cfg.tree.train = False
     h = build_session("sim", sc, str(tmp_path / "s"), cfg)
     rec = h.leaf("Record")
-    assert _run_until(h, lambda h: rec.status == Status.RUNNING and rec.rec.index >= 3
+    assert run_until(h, lambda h: rec.status == Status.RUNNING and rec.rec.index >= 3
                       and len(complete_frames(rec.rec.dir)) >= 3, 200)
     real = storage.atomic_write_bytes
 
@@ -172,7 +166,7 @@ def test_a_full_disk_stops_the_recording_and_keeps_the_complete_frames(tmp_path,
         return real(path, data)
     monkeypatch.setattr(storage, "atomic_write_bytes", full)
     obj_dir = rec.rec.dir
-    _run_until(h, lambda h: rec.status == Status.FAILURE, 100)
+    run_until(h, lambda h: rec.status == Status.FAILURE, 100)
     r = h.results()[0]
     assert r["phases"]["Record"] == "FAILURE" and r["failure"]["reason"] == "storage"
     assert "free disk space" in r["failure"]["message"] and "complete frames are kept" in r["failure"]["message"]
@@ -228,12 +222,13 @@ def test_extra_rings_add_views_from_other_elevations(backend):
         assert np.isclose(np.linalg.norm(axis), plan.radius, atol=1e-6)
 
 
+@pytest.mark.slow
 def test_every_frame_carries_the_gaze_points_seen_from_it(tmp_path):
     sc = scenario_from("quick", teach=[{"object": "mug", "name": "mug"}])
     cfg = SessionConfig()
     cfg.tree.train = False
     h = build_session("sim", sc, str(tmp_path / "s"), cfg)
-    _run_until(h, lambda h: False, 300)
+    run_until(h, lambda h: False, 300)
     assert h.tree.root.status == Status.SUCCESS
     obj_dir = h.results()[0]["object_dir"]
     near, total = 0, 0

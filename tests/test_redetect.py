@@ -1,4 +1,5 @@
 """Redetection: the person looks at an object, the robot names it (issue: learning and redetection)."""
+import pytest
 import numpy as np
 import torch
 
@@ -21,6 +22,7 @@ def test_the_detection_holding_the_fixations_is_named():
     assert pick_looked_at([], g) is None
 
 
+@pytest.mark.slow
 def test_redetect_names_a_taught_object_in_the_sim(tmp_path):
     """A detector trained on wrist views of the quick scene's mug and ball; the simulated person
     looks at the mug (then the ball); the tree names what they look at."""
@@ -49,6 +51,7 @@ def test_redetect_names_a_taught_object_in_the_sim(tmp_path):
     assert r["named"] is not None and r["correct"], r
 
 
+@pytest.mark.slow
 def test_redetect_without_a_model_says_so(tmp_path):
     r = run_redetect("sim", scenario_from("quick"), "", SessionConfig(), index=0)
     assert r["final_status"] == "FAILURE" and r["failure"]["reason"] == "no_model"

@@ -1,5 +1,6 @@
 """Killed mid-recording, resumed: every frame that was complete on disk is still there, byte for
 byte and matching the checksum written with it; the session goes on from its last finished object."""
+import pytest
 import glob
 import hashlib
 import json
@@ -13,6 +14,7 @@ from gazeteach.storage import complete_frames, frame_digests, verify_frames
 REPO = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
 
 
+@pytest.mark.slow
 def test_kill_during_record_then_resume_loses_no_frame(tmp_path):
     out = str(tmp_path / "s")
     proc = subprocess.Popen([sys.executable, "-m", "gazeteach", "teach", "--scenario", "quick", "--out", out,
@@ -58,6 +60,7 @@ def test_kill_during_record_then_resume_loses_no_frame(tmp_path):
     assert not any("ball00" in f for f in files)                       # the cut recording is not trained on
 
 
+@pytest.mark.slow
 def test_checksums_find_a_changed_frame(tmp_path):
     from app.cli import main
     out = str(tmp_path / "s")
@@ -77,6 +80,7 @@ def test_checksums_find_a_changed_frame(tmp_path):
     assert verify_frames(d)["partial"] == [9999]
 
 
+@pytest.mark.slow
 def test_resume_refuses_what_it_cannot_resume(tmp_path, capsys):
     from app.cli import main
     assert main(["teach", "--resume", str(tmp_path)]) == 2
@@ -88,6 +92,7 @@ def test_resume_refuses_what_it_cannot_resume(tmp_path, capsys):
     assert "--out DIR is required" in capsys.readouterr().err
 
 
+@pytest.mark.slow
 def test_kill_during_training_then_resume_continues_from_the_checkpoint(tmp_path):
     out = str(tmp_path / "s")
     sc = tmp_path / "one.yaml"

@@ -17,6 +17,7 @@ pytest.importorskip("control_msgs", reason="control_msgs is not installed (apt i
 pytest.importorskip("vision_msgs", reason="vision_msgs is not installed (apt install ros-jazzy-vision-msgs)")
 
 
+@pytest.mark.slow
 def test_teach_one_object_over_ros(tmp_path):
     from gazeteach.config import SessionConfig
     from gazeteach.ros.params import DEFAULT_FILE

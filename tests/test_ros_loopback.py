@@ -11,7 +11,8 @@ from py_trees.common import Status
 
 from gazeteach.config import SessionConfig
 from sim.ros_bridge import LoopbackBackend, SimBridge
-from tests.conftest import scenario_from
+from fakes import run_until
+from conftest import scenario_from
 from app.session import build_session, finish_session, run_session
 
 ONE_MUG = [{"object": "mug", "name": "mug"}]
@@ -24,19 +25,14 @@ def slow_cameras(monkeypatch):
     monkeypatch.setattr(LoopbackBackend, "RATES", {"body_hz": 1.0, "wrist_hz": 2.0})
 
 
-def run_until(h, max_sim_s):
-    t_end = h.backend.clock.now() + max_sim_s
-    while h.backend.clock.now() < t_end and h.tree.root.status not in (Status.SUCCESS, Status.FAILURE):
-        h.loop.tick_once()
-
-
 def one_mug(tmp_path, cfg=None, max_sim_s=200):
     """A loopback session teaching the mug, ticked until it ends; (handle, the object's result)."""
     h = build_session("loopback", scenario_from("quick", teach=ONE_MUG), str(tmp_path / "s"), cfg or SessionConfig())
-    run_until(h, max_sim_s)
+    run_until(h, max_sim_s=max_sim_s)
     return h, h.results()[0]
 
 
+@pytest.mark.slow
 def test_the_teach_tree_passes_over_the_ros_ports(tmp_path):
     sc = scenario_from("quick", teach=ONE_MUG)
     rep = run_session("loopback", sc, str(tmp_path / "s"), SessionConfig(), quiet=True, max_sim_s=300)
@@ -47,10 +43,11 @@ def test_the_teach_tree_passes_over_the_ros_ports(tmp_path):
     assert rep["input_problems"] == {}                   # nothing the bridge sent was dropped
 
 
+@pytest.mark.slow
 def test_answers_reach_the_ports_through_the_dashboard_and_bag_tees(tmp_path):
     from app.dashboard import TeacherTee
     h = build_session("loopback", scenario_from("quick", teach=ONE_MUG), str(tmp_path / "s"), SessionConfig(), bag=True)
-    h.backend.teacher = TeacherTee(h.backend.teacher)        # what --dashboard does
+    h.wrap(teacher=TeacherTee(h.backend.teacher))            # what --dashboard does
     t_end = h.backend.clock.now() + 40
     def phase(name):
         res = h.results()
@@ -62,18 +59,20 @@ def test_answers_reach_the_ports_through_the_dashboard_and_bag_tees(tmp_path):
     finish_session(h, Status.INVALID, 0)
 
 
+@pytest.mark.slow
 def test_calibration_that_never_arrives_fails_cleanly(tmp_path):
     sc = scenario_from("quick", teach=ONE_MUG, person={"calibration_delay_s": 1e6})
     cfg = SessionConfig()
     cfg.tree.calibration_timeout_s = 2.0
     h = build_session("loopback", sc, str(tmp_path / "s"), cfg)
-    run_until(h, 20)
+    run_until(h, max_sim_s=20)
     r = h.results()[0]
     assert r["phases"]["Await Calibration"] == "HALTED" and r["failure"]["reason"] == "calibration_timeout"
     assert h.tree.root.status == Status.SUCCESS              # the supervisor finished the session, no hang
     finish_session(h, Status.SUCCESS, 0)
 
 
+@pytest.mark.slow
 def test_a_silent_body_camera_fails_track_gaze_with_a_reason(tmp_path, monkeypatch):
     orig = SimBridge._camera
     monkeypatch.setattr(SimBridge, "_camera", lambda self, which, t: [] if which == "body" else orig(self, which, t))
@@ -85,6 +84,7 @@ def test_a_silent_body_camera_fails_track_gaze_with_a_reason(tmp_path, monkeypat
     finish_session(h, Status.SUCCESS, 0)
 
 
+@pytest.mark.slow
 def test_a_controller_abort_fails_record_and_keeps_the_frames(tmp_path, monkeypatch):
     orig = SimBridge._follow
     goals = []
@@ -115,6 +115,7 @@ def test_a_controller_abort_fails_record_and_keeps_the_frames(tmp_path, monkeypa
     assert rep["final_status"] == "SUCCESS"
 
 
+@pytest.mark.slow
 def test_malformed_wrist_images_fail_record_with_the_reason(tmp_path, monkeypatch):
     orig = SimBridge._camera
 
@@ -148,6 +149,7 @@ def _read_bag(path):
     return counts, types, first
 
 
+@pytest.mark.slow
 def test_a_sim_session_bag_reads_back(tmp_path):
     out = str(tmp_path / "s")
     rep = run_session("sim", scenario_from("quick", teach=ONE_MUG), out, SessionConfig(), quiet=True, bag=True)
@@ -171,6 +173,7 @@ def test_a_sim_session_bag_reads_back(tmp_path):
     assert first["/gazeteach/gaze"].header.stamp.sec > 1.7e9
 
 
+@pytest.mark.slow
 def test_a_full_disk_stops_the_bag_not_the_session(tmp_path, monkeypatch):
     from rosbags.rosbag2 import Writer
     orig, n = Writer.write, [0]
@@ -183,8 +186,8 @@ def test_a_full_disk_stops_the_bag_not_the_session(tmp_path, monkeypatch):
     monkeypatch.setattr(Writer, "write", write)
     out = str(tmp_path / "s")
     h = build_session("sim", scenario_from("quick", teach=ONE_MUG), out, SessionConfig(), bag=True)
-    run_until(h, 12)
-    told = [m for _, level, m in h.backend.person.messages if "session bag" in m]
+    run_until(h, max_sim_s=12)
+    told = [m for _, level, m in h.truth.person.messages if "session bag" in m]
     rep = finish_session(h, h.tree.root.status, 0)
     assert "No space left on device" in rep["bag"]["error"]
     assert sum(rep["bag"]["messages"].values()) == 50
@@ -193,6 +196,7 @@ def test_a_full_disk_stops_the_bag_not_the_session(tmp_path, monkeypatch):
         assert sum(1 for _ in f) == rep["ticks"] + 1         # the tree kept ticking (layout line + one per tick)
 
 
+@pytest.mark.slow
 def test_a_bag_path_that_exists_is_refused(tmp_path):
     from gazeteach.bag import BagError
     (tmp_path / "b").mkdir()

@@ -27,6 +27,7 @@ def _scene():
     return np.clip(img + rng.normal(0, 3, img.shape), 0, 255).astype(np.uint8)
 
 
+@pytest.mark.slow
 def test_saliency_labels_online_in_a_session_then_relabelled(tmp_path, capsys):
     sc = scenario_from("quick", teach=[{"object": "mug", "name": "mug"}])
     cfg = SessionConfig()

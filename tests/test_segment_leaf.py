@@ -2,35 +2,14 @@
 import time
 
 import numpy as np
-import py_trees
 import pytest
-from py_trees.common import Access, Status
+from py_trees.common import Status
 
 from behaviours.segment import Segment
 from gazeteach.config import SessionConfig
 from gazeteach.geometry import Intrinsics, look_at
 from gazeteach.types import Fixation, RGBDFrame
-
-
-class _Teacher:
-    def __init__(self):
-        self.told, self.shown = [], []
-
-    def tell(self, message, level="info"):
-        self.told.append((level, message))
-
-    def show_box(self, est):
-        self.shown.append(est)
-
-
-class _Clock:
-    def now(self):
-        return 0.0
-
-
-class _Backend:
-    def __init__(self):
-        self.teacher, self.clock = _Teacher(), _Clock()
+from fakes import FakeBackend, leaf_blackboard
 
 
 def _table_frame(depth_fn=None):
@@ -66,15 +45,8 @@ def _fixations(points):
 
 
 def _tick_segment(frame, fixes):
-    py_trees.blackboard.Blackboard.clear()
-    backend = _Backend()
-    bb = py_trees.blackboard.Client(name="test")
-    for k in ("/backend", "/config/session", "/teach/gaze_frame", "/teach/fixations", "/teach/failure"):
-        bb.register_key(k, access=Access.WRITE)
-    bb.set("/backend", backend)
-    bb.set("/config/session", SessionConfig())
-    bb.set("/teach/gaze_frame", frame)
-    bb.set("/teach/fixations", fixes)
+    backend = FakeBackend()
+    bb = leaf_blackboard(backend, SessionConfig(), teach__gaze_frame=frame, teach__fixations=fixes)
     leaf = Segment("Segment")
     leaf.setup()
     status = Status.RUNNING

@@ -11,23 +11,13 @@ from gazeteach.storage import complete_frames, load_depth_m, load_rgb, read_json
 from app.backends import BackendUnavailable, make_backend
 from app.session import build_session, finish_session, run_session
 
+from fakes import run_until
 from conftest import scenario_from
 
 ONE_MUG = [{"object": "mug", "name": "mug"}]
 # the quick scenario's unseen-instance mAP50 after 2 epochs of S measured 0.399; half of it leaves room for the
 # run-to-run spread, and a detector that learned nothing scores about 0
 QUICK_MAP50_FLOOR = 0.2
-
-
-def run_until(h, pred, max_sim_s=300.0):
-    t_end = h.backend.clock.now() + max_sim_s
-    while h.backend.clock.now() < t_end:
-        h.loop.tick_once()
-        if pred(h):
-            return True
-        if h.tree.root.status in (Status.SUCCESS, Status.FAILURE):
-            return pred(h)
-    return False
 
 
 def result(h, k=0):
@@ -40,6 +30,7 @@ def test_tree_has_the_nine_phases():
     assert all(names.count(p) == 1 for p in PHASES)
 
 
+@pytest.mark.slow
 def test_quick_scenario_teaches_both_objects(tmp_path):
     out = str(tmp_path / "s")
     rep = run_session("sim", "quick", out, SessionConfig(), quiet=True)
@@ -75,6 +66,7 @@ def test_quick_scenario_teaches_both_objects(tmp_path):
         assert load_depth_m(os.path.join(obj, "depth", "0000.png")).max() > 0.1
 
 
+@pytest.mark.slow
 def test_halting_during_record_stops_the_arm_and_leaves_no_half_frame(tmp_path):
     sc = scenario_from("quick", teach=ONE_MUG)
     h = build_session("sim", sc, str(tmp_path / "s"), SessionConfig())
@@ -100,6 +92,7 @@ def test_halting_during_record_stops_the_arm_and_leaves_no_half_frame(tmp_path):
     finish_session(h, Status.INVALID, 0)
 
 
+@pytest.mark.slow
 def test_object_out_of_reach_fails_plan_arc_with_a_reason(tmp_path):
     # with no asking to move it (tree.move_attempts 0; the move-closer branch: test_dialogue_tree)
     sc = scenario_from("quick", objects=[{"name": "mug", "class": "mug", "instance": 0, "xy": [0.92, 0.0]}],
@@ -115,6 +108,7 @@ def test_object_out_of_reach_fails_plan_arc_with_a_reason(tmp_path):
     finish_session(h, Status.SUCCESS, 0)
 
 
+@pytest.mark.slow
 def test_calibration_that_never_comes_times_out(tmp_path):
     sc = scenario_from("quick", teach=ONE_MUG, person={"calibration_delay_s": 1e6})
     cfg = SessionConfig()
@@ -127,6 +121,7 @@ def test_calibration_that_never_comes_times_out(tmp_path):
     finish_session(h, Status.SUCCESS, 0)
 
 
+@pytest.mark.slow
 def test_gaze_dropouts_are_reported_and_re_gazed(tmp_path):
     sc = scenario_from("quick", teach=ONE_MUG, person={"blink_rate_hz": 100.0, "blink_s": [2.0, 3.0]})
     cfg = SessionConfig()
@@ -136,12 +131,13 @@ def test_gaze_dropouts_are_reported_and_re_gazed(tmp_path):
     r = result(h)
     assert r["attempts"]["Track Gaze"] == 2 and r["phases"]["Track Gaze"] == "FAILURE"
     assert r["failure"]["reason"] in ("invalid_gaze", "few_fixations")
-    said = [m for _, _, m in h.backend.person.messages]
+    said = [m for _, _, m in h.truth.person.messages]
     assert sum("Please look at the object again" in m for m in said) == 1      # the one re-gaze
     assert any(m.startswith("Track Gaze: ") and "I stop teaching this object" in m for m in said)
     finish_session(h, Status.SUCCESS, 0)
 
 
+@pytest.mark.slow
 def test_a_disk_too_full_is_refused_before_the_first_frame(tmp_path, monkeypatch):
     import shutil
     from collections import namedtuple
@@ -160,6 +156,7 @@ def test_ros_backend_without_rclpy_says_so():
         make_backend("gazebo")
 
 
+@pytest.mark.slow
 def test_cli_bad_input_exits_cleanly(tmp_path, capsys):
     from app.cli import main
     assert main(["teach", "--scenario", "nope", "--out", str(tmp_path / "a")]) == 2

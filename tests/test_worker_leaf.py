@@ -2,20 +2,11 @@
 hook, and a halt does not wait for the work behind it."""
 import threading
 
-import py_trees
 import pytest
-from py_trees.common import Access, Status
+from py_trees.common import Status
 
 from behaviours.common import WorkerLeaf
-
-
-class _Clock:
-    def now(self):
-        return 0.0
-
-
-class _Backend:
-    clock = _Clock()
+from fakes import leaf_blackboard
 
 
 class Work(WorkerLeaf):
@@ -36,14 +27,7 @@ class Work(WorkerLeaf):
 
 @pytest.fixture(autouse=True)
 def bb():
-    py_trees.blackboard.Blackboard.clear()
-    c = py_trees.blackboard.Client(name="t")
-    for k in ("/backend", "/config/session", "/session/store", "/teach/failure"):
-        c.register_key(k, access=Access.WRITE)
-    c.set("/backend", _Backend())
-    c.set("/config/session", None)
-    c.set("/session/store", None)
-    return c
+    return leaf_blackboard()
 
 
 def _until_done(leaf):

@@ -1,4 +1,4 @@
 """Live dashboard and operator console (``gazeteach teach --dashboard``, ``gazeteach replay``)."""
-from .server import Dashboard, TeacherTee, attach_console, load_history
+from .server import Dashboard, TeacherTee, console_ports, load_history
 
-__all__ = ["Dashboard", "TeacherTee", "attach_console", "load_history"]
+__all__ = ["Dashboard", "TeacherTee", "console_ports", "load_history"]

@@ -89,19 +89,16 @@ class TeacherTee:
         return self.inner.progress(phase, fraction)
 
 
-def attach_console(backend):
-    """Make the page the person: its clicks the gaze, its buttons the answers, the body camera
-    the 'headset'. Returns (ConsoleTeacher, ConsoleGaze)."""
+def console_ports(backend) -> dict:
+    """The ports that make the page the person: its clicks the gaze, its buttons the answers, the
+    body camera the 'headset' (for a ``BackendView``: ``gaze``, ``calibration``, ``teacher``)."""
     from .console import ConsoleCalibration, ConsoleGaze, ConsoleTeacher
     frame = backend.body_camera.capture()
     if frame is None:
         raise RuntimeError("the body camera sends no image; the console needs one to click on")
-    teacher = ConsoleTeacher()
-    gaze = ConsoleGaze(backend.clock, frame.intrinsics)
-    backend.gaze = gaze
-    backend.calibration = ConsoleCalibration(backend.clock, frame.T_base_cam)
-    backend.teacher = TeacherTee(teacher)
-    return teacher, gaze
+    return {"gaze": ConsoleGaze(backend.clock, frame.intrinsics),
+            "calibration": ConsoleCalibration(backend.clock, frame.T_base_cam),
+            "teacher": TeacherTee(ConsoleTeacher())}
 
 
 def load_history(session_dir: str) -> dict:

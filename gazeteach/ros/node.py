@@ -10,6 +10,7 @@ from __future__ import annotations
 import threading
 
 from gazeteach.kinematics import UrdfKinematics
+from gazeteach.ports import BackendBase
 
 from . import convert as C
 from .msgs import RclpyFlavour
@@ -132,12 +133,12 @@ class MoveItIK:
             return None
 
 
-class RosBackend:
-    """Every port of gazeteach.ports on a live ROS 2 graph (topics and frames from ``params``)."""
+class RosBackend(BackendBase):
+    """Every port of gazeteach.ports on a live ROS 2 graph (topics and frames from ``params``).
+    Capabilities: input_problems, frames, tick_hook (the tree's status on a topic)."""
 
     name = "ros"
     realtime = True          # the tick loop runs at wall-clock rate: the world does not wait for us
-    scenario = None
 
     def __init__(self, params: RosParams):
         import rclpy
@@ -232,6 +233,8 @@ class RosBackend:
                                                 self._guard(self.arm.on_joint_state),
                                                 qos_profile(QoS(depth=10, reliability="best_effort")),
                                                 callback_group=group)
+        self.capabilities = {"input_problems": self.problems, "tick_hook": self.on_tick,
+                             "frames": {"base": params.base_frame, "headset": params.headset_frame}}
 
     def _guard(self, callback):
         return guarded(callback, self.problems)
