@@ -1,6 +1,7 @@
 """The ``gazeteach`` command line: teach, train, pretrain, detect, replay, label, heatmap; and
 ``bench``, which the benchmarks package adds through the ``gazeteach.commands`` entry point.
 Each command imports what it needs inside it, so ``gazeteach --help`` starts in a moment."""
+
 from __future__ import annotations
 
 import argparse
@@ -12,10 +13,14 @@ from importlib.metadata import entry_points
 def _teach(args) -> int:
     from gazeteach.config import ConfigError, load_config
     from gazeteach.storage import StorageError, read_json
+
     if args.resume:
         manifest_path = os.path.join(args.resume, "manifest.json")
         if not os.path.exists(manifest_path):
-            print(f"error: {args.resume} is not a gazeteach session (no manifest.json); nothing to resume", file=sys.stderr)
+            print(
+                f"error: {args.resume} is not a gazeteach session (no manifest.json); nothing to resume",
+                file=sys.stderr,
+            )
             return 2
         m = read_json(manifest_path)
         if m.get("state") == "finished":
@@ -40,11 +45,12 @@ def _teach(args) -> int:
     except ConfigError as e:
         print(f"error: {e}", file=sys.stderr)
         return 2
-    from gazeteach.bag import BagError
-    from gazeteach.ros.params import ParamsError
     from app.backends import BackendUnavailable
     from app.report import summary_table
     from app.session import run_session
+    from gazeteach.bag import BagError
+    from gazeteach.ros.params import ParamsError
+
     try:
         from sim.scenario import ScenarioError
     except ImportError:  # pragma: no cover
@@ -53,10 +59,21 @@ def _teach(args) -> int:
         dash = None
         if args.dashboard or args.console:
             dash = {"host": args.host, "port": args.port, "console": args.console, "any_port_if_taken": True}
-        report = run_session(args.backend, args.scenario, args.out, cfg, overwrite=args.overwrite,
-                             show_tree=args.tree, quiet=args.quiet, max_sim_s=args.max_sim_s, realtime=args.realtime,
-                             dashboard=dash, params=args.params, bag=args.bag if args.bag else None,
-                             resume=bool(args.resume))
+        report = run_session(
+            args.backend,
+            args.scenario,
+            args.out,
+            cfg,
+            overwrite=args.overwrite,
+            show_tree=args.tree,
+            quiet=args.quiet,
+            max_sim_s=args.max_sim_s,
+            realtime=args.realtime,
+            dashboard=dash,
+            params=args.params,
+            bag=args.bag if args.bag else None,
+            resume=bool(args.resume),
+        )
     except (BackendUnavailable, ScenarioError, StorageError, ConfigError, ParamsError, BagError, RuntimeError) as e:
         print(f"error: {e}", file=sys.stderr)
         return 2
@@ -71,10 +88,13 @@ def _teach(args) -> int:
 def _label(args) -> int:
     from gazeteach.config import ConfigError, load_config
     from gazeteach.dataset import label_object_dir, load_object, object_dirs, write_coco
+
     root = os.path.join(args.dir, "dataset")
     if not os.path.isdir(root):
-        print(f"error: {args.dir} has no dataset/ directory; give a session directory written by 'gazeteach teach'",
-              file=sys.stderr)
+        print(
+            f"error: {args.dir} has no dataset/ directory; give a session directory written by 'gazeteach teach'",
+            file=sys.stderr,
+        )
         return 2
     try:
         cfg = load_config(args.config).set_from_strings(args.set)
@@ -96,14 +116,22 @@ def _label(args) -> int:
 
 
 def _train(args) -> int:
-    from gazeteach.config import ConfigError, load_config
-    from gazeteach.progress import Progress
-    from gazeteach.dataset import split_by_object
     from gazeteach.backbone import BackboneWeightsError
-    from gazeteach.detector import (DatasetError, DetectionSet, TrainingError, WeightsError, detector_weights,
-                                    evaluation_table, train_detector)
+    from gazeteach.config import ConfigError, load_config
+    from gazeteach.dataset import split_by_object
+    from gazeteach.detector import (
+        DatasetError,
+        DetectionSet,
+        TrainingError,
+        WeightsError,
+        detector_weights,
+        evaluation_table,
+        train_detector,
+    )
+    from gazeteach.progress import Progress
     from gazeteach.storage import read_json
     from sim.pretrain import pretrained_weights
+
     try:
         cfg = load_config(args.config).set_from_strings(args.set)
     except ConfigError as e:
@@ -111,7 +139,10 @@ def _train(args) -> int:
         return 2
     coco_path = os.path.join(args.dir, "dataset", "coco.json")
     if not os.path.exists(coco_path):
-        print(f"error: {coco_path} does not exist; label the session first ('gazeteach label {args.dir}')", file=sys.stderr)
+        print(
+            f"error: {coco_path} does not exist; label the session first ('gazeteach label {args.dir}')",
+            file=sys.stderr,
+        )
         return 2
     tc = cfg.train
     coco = read_json(coco_path)
@@ -123,8 +154,17 @@ def _train(args) -> int:
         train = DetectionSet.from_coco(coco, root, tr, max_side=side)
         val = DetectionSet.from_coco(coco, root, va, max_side=side)
         weights = detector_weights(tc, pretrained_weights, log=print)
-        res = train_detector(train, val, coco["categories"], tc, out, resume=args.resume, log=print,
-                             progress=Progress(f"{tc.model} ({tc.transfer}) on {len(train)} images"), weights_path=weights)
+        res = train_detector(
+            train,
+            val,
+            coco["categories"],
+            tc,
+            out,
+            resume=args.resume,
+            log=print,
+            progress=Progress(f"{tc.model} ({tc.transfer}) on {len(train)} images"),
+            weights_path=weights,
+        )
     except (DatasetError, WeightsError, TrainingError, BackboneWeightsError) as e:
         print(f"error: {e}", file=sys.stderr)
         return 2
@@ -136,15 +176,23 @@ def _train(args) -> int:
 def _pretrain(args) -> int:
     from gazeteach.progress import Progress
     from sim.pretrain import EPOCHS, SCENES, pretrained_weights
-    path = pretrained_weights(args.model, args.image_size, args.scenes or SCENES, args.epochs or EPOCHS, log=print,
-                              progress=Progress(f"pretraining {args.model}"))
+
+    path = pretrained_weights(
+        args.model,
+        args.image_size,
+        args.scenes or SCENES,
+        args.epochs or EPOCHS,
+        log=print,
+        progress=Progress(f"pretraining {args.model}"),
+    )
     print(f"weights: {path}  (use: --set train.transfer=tlf --set train.weights=pretrain, or train.weights={path})")
     return 0
 
 
 def _detect(args) -> int:
-    from gazeteach.config import load_config
     from app.redetect import run_redetect
+    from gazeteach.config import load_config
+
     if not os.path.exists(args.model):
         print(f"error: model {args.model} does not exist (a best.pt written by Train)", file=sys.stderr)
         return 2
@@ -168,6 +216,7 @@ def _replay(args) -> int:
     import time as _time
 
     from app.dashboard import Dashboard, load_history
+
     try:
         hist = load_history(args.dir)
         dash = Dashboard(host=args.host, port=args.port, history=hist).start()
@@ -188,6 +237,7 @@ def _heatmap(args) -> int:
 
     from gazeteach.saliency.gbvs import GBVSConfig
     from gazeteach.saliency.heatmap import HeatmapInputError, read_gaze_csv, render
+
     img = cv2.imread(args.image, cv2.IMREAD_COLOR)
     if img is None:
         print(f"error: cannot read image {args.image} (PNG or JPEG expected)", file=sys.stderr)
@@ -200,16 +250,22 @@ def _heatmap(args) -> int:
     if args.map_width < 8 or not 0 < args.sigma_frac <= 1 or args.k < 0:
         print("error: --map-width must be at least 8, --sigma-frac in (0, 1] and --k at least 0", file=sys.stderr)
         return 2
-    panel, info = render(img[:, :, ::-1].copy(), gaze, args.method,
-                         GBVSConfig(map_width=args.map_width, sigma_frac=args.sigma_frac, k=args.k))
+    panel, info = render(
+        img[:, :, ::-1].copy(),
+        gaze,
+        args.method,
+        GBVSConfig(map_width=args.map_width, sigma_frac=args.sigma_frac, k=args.k),
+    )
     if info["fallback"]:
         print(f"warning: {info['fallback']}", file=sys.stderr)
     if not cv2.imwrite(args.out, panel[:, :, ::-1]):
         print(f"error: cannot write {args.out}", file=sys.stderr)
         return 2
     box = info["box"]
-    print(f"{args.out}: {info['gaze_in_image']}/{info['gaze_points']} gaze points in the image; box "
-          + ("none" if box is None else "(" + ", ".join(f"{v:.0f}" for v in box) + ")"))
+    print(
+        f"{args.out}: {info['gaze_in_image']}/{info['gaze_points']} gaze points in the image; box "
+        + ("none" if box is None else "(" + ", ".join(f"{v:.0f}" for v in box) + ")")
+    )
     return 0
 
 
@@ -217,37 +273,67 @@ def build_parser() -> argparse.ArgumentParser:
     p = argparse.ArgumentParser(prog="gazeteach", description="Teach a robot unknown objects by gaze.")
     sub = p.add_subparsers(dest="cmd", required=True)
     t = sub.add_parser("teach", help="run a teaching session")
-    t.add_argument("--backend", default="sim", choices=["sim", "ros", "loopback"],
-                   help="sim (PyBullet, default), ros (ROS 2 Jazzy), or loopback (the ROS backend's ports over the "
-                   "simulation, through CDR, without ROS)")
-    t.add_argument("--params", help="ROS parameters YAML (topics, frames, QoS) for --backend ros / loopback "
-                   "(default: gazeteach/ros/params/gazeteach.yaml's values)")
-    t.add_argument("--bag", nargs="?", const=True, default=None, metavar="PATH",
-                   help="write the session as a rosbag2 (MCAP): gaze, fixations, boxes, images, trajectory, tree "
-                   "status (default PATH: OUT/bag)")
+    t.add_argument(
+        "--backend",
+        default="sim",
+        choices=["sim", "ros", "loopback"],
+        help="sim (PyBullet, default), ros (ROS 2 Jazzy), or loopback (the ROS backend's ports over the "
+        "simulation, through CDR, without ROS)",
+    )
+    t.add_argument(
+        "--params",
+        help="ROS parameters YAML (topics, frames, QoS) for --backend ros / loopback "
+        "(default: gazeteach/ros/params/gazeteach.yaml's values)",
+    )
+    t.add_argument(
+        "--bag",
+        nargs="?",
+        const=True,
+        default=None,
+        metavar="PATH",
+        help="write the session as a rosbag2 (MCAP): gaze, fixations, boxes, images, trajectory, tree "
+        "status (default PATH: OUT/bag)",
+    )
     t.add_argument("--scenario", default="default", help="sim scenario name (sim/scenarios/*.yaml) or a YAML path")
     t.add_argument("--out", help="session directory to write")
-    t.add_argument("--resume", metavar="DIR", help="continue a stopped or killed session after its last finished "
-                   "object (backend, scenario and settings from its manifest; every complete frame is kept)")
+    t.add_argument(
+        "--resume",
+        metavar="DIR",
+        help="continue a stopped or killed session after its last finished "
+        "object (backend, scenario and settings from its manifest; every complete frame is kept)",
+    )
     t.add_argument("--overwrite", action="store_true", help="replace an existing session directory")
     t.add_argument("--config", help="YAML or TOML file overriding the defaults (sections: tree, gaze, segment, ...)")
     t.add_argument("--set", action="append", default=[], metavar="SECTION.KEY=VALUE", help="override one setting")
     t.add_argument("--tree", action="store_true", help="print the tree with statuses whenever it changes")
     t.add_argument("--quiet", action="store_true", help="no progress line")
     t.add_argument("--realtime", action="store_true", help="tick at wall-clock rate instead of as fast as possible")
-    t.add_argument("--label-method", choices=["projection", "ga-gbvs", "dga-gbvs"],
-                   help="how Label boxes each frame (default label.method: projection)")
-    t.add_argument("--segment-method", choices=["cloud", "proposals"],
-                   help="how Segment finds the object: cloud (3D segmentation of the depth, default) or proposals "
-                   "(IROS'20, RGB only: gaze mapped by table markers, selective search distilled by it, the best box "
-                   "not rejected yet shown)")
+    t.add_argument(
+        "--label-method",
+        choices=["projection", "ga-gbvs", "dga-gbvs"],
+        help="how Label boxes each frame (default label.method: projection)",
+    )
+    t.add_argument(
+        "--segment-method",
+        choices=["cloud", "proposals"],
+        help="how Segment finds the object: cloud (3D segmentation of the depth, default) or proposals "
+        "(IROS'20, RGB only: gaze mapped by table markers, selective search distilled by it, the best box "
+        "not rejected yet shown)",
+    )
     t.add_argument("--max-sim-s", type=float, default=7200.0, help="stop after this much simulated time")
-    t.add_argument("--dashboard", action="store_true", help="serve the live tree / camera / console page (make demo "
-                   "does; a taken --port is replaced by a free one)")
+    t.add_argument(
+        "--dashboard",
+        action="store_true",
+        help="serve the live tree / camera / console page (make demo does; a taken --port is replaced by a free one)",
+    )
     t.add_argument("--no-dashboard", dest="dashboard", action="store_false", help="no page (the last of the two wins)")
-    t.add_argument("--console", action="store_true", help="teach from the page instead of the (simulated) headset: "
-                   "clicks on the body image are fixations, buttons confirm, a field names (implies --dashboard, "
-                   "--realtime)")
+    t.add_argument(
+        "--console",
+        action="store_true",
+        help="teach from the page instead of the (simulated) headset: "
+        "clicks on the body image are fixations, buttons confirm, a field names (implies --dashboard, "
+        "--realtime)",
+    )
     t.add_argument("--host", default="127.0.0.1", help="dashboard address (off the loopback a token is required)")
     t.add_argument("--port", type=int, default=8765, help="dashboard port (0: any free port)")
     t.set_defaults(fn=_teach)
@@ -258,11 +344,16 @@ def build_parser() -> argparse.ArgumentParser:
     tr.add_argument("--config")
     tr.add_argument("--set", action="append", default=[], metavar="SECTION.KEY=VALUE")
     tr.set_defaults(fn=_train)
-    pt = sub.add_parser("pretrain", help="detector pretraining on sim scenes of irrelevant objects (cached; what "
-                        "train.transfer tlf / tlu start from)")
+    pt = sub.add_parser(
+        "pretrain",
+        help="detector pretraining on sim scenes of irrelevant objects (cached; what "
+        "train.transfer tlf / tlu start from)",
+    )
     pt.add_argument("--model", default="fasterrcnn_lite0")
     pt.add_argument("--image-size", type=int, default=160)
-    pt.add_argument("--scenes", type=int, default=None, help="sim scenes of irrelevant objects (default: sim.pretrain.SCENES)")
+    pt.add_argument(
+        "--scenes", type=int, default=None, help="sim scenes of irrelevant objects (default: sim.pretrain.SCENES)"
+    )
     pt.add_argument("--epochs", type=int, default=None, help="default: sim.pretrain.EPOCHS")
     pt.set_defaults(fn=_pretrain)
     de = sub.add_parser("detect", help="redetection: the person looks at an object, the robot names it")
@@ -280,8 +371,12 @@ def build_parser() -> argparse.ArgumentParser:
     r.set_defaults(fn=_replay)
     lab = sub.add_parser("label", help="(re)label a recorded session")
     lab.add_argument("dir", help="session directory")
-    lab.add_argument("--method", default="projection", choices=["projection", "ga-gbvs", "dga-gbvs"],
-                     help="projection of the segmented cloud, or gaze-assisted saliency (GA-/DGA-GBVS)")
+    lab.add_argument(
+        "--method",
+        default="projection",
+        choices=["projection", "ga-gbvs", "dga-gbvs"],
+        help="projection of the segmented cloud, or gaze-assisted saliency (GA-/DGA-GBVS)",
+    )
     lab.add_argument("--config", help="YAML or TOML file overriding the defaults (section label)")
     lab.add_argument("--set", action="append", default=[], metavar="SECTION.KEY=VALUE", help="override one setting")
     lab.set_defaults(fn=_label)
@@ -294,7 +389,7 @@ def build_parser() -> argparse.ArgumentParser:
     hm.add_argument("--sigma-frac", type=float, default=0.2, help="sigma as a fraction of the mean map size")
     hm.add_argument("--k", type=int, default=3, help="Markov steps from the gaze (IROS'23 used 1)")
     hm.set_defaults(fn=_heatmap)
-    for ep in entry_points(group="gazeteach.commands"):    # bench (the benchmarks sit above this layer)
+    for ep in entry_points(group="gazeteach.commands"):  # bench (the benchmarks sit above this layer)
         ep.load()(sub)
     return p
 

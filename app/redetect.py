@@ -1,4 +1,5 @@
 """``gazeteach detect``: run the redetection tree (trees/redetect.py) once against a backend."""
+
 from __future__ import annotations
 
 import time
@@ -14,8 +15,9 @@ from .backends import backend_from_blackboard
 from .session import setup_blackboard
 
 
-def run_redetect(backend_flag: str, scenario, model_path: str, cfg: SessionConfig, index: int = 0,
-                 max_sim_s: float = 120.0) -> dict:
+def run_redetect(
+    backend_flag: str, scenario, model_path: str, cfg: SessionConfig, index: int = 0, max_sim_s: float = 120.0
+) -> dict:
     """Run the tree once: the (simulated) person looks at teach item ``index`` of the scenario."""
     py_trees.blackboard.Blackboard.clear()
     setup_blackboard(backend_flag, cfg)
@@ -41,9 +43,16 @@ def run_redetect(backend_flag: str, scenario, model_path: str, cfg: SessionConfi
         failure = bb.get("/teach/failure")
         looked_at = truth.intended_object(index) if truth is not None else None
         true_class = truth.true_class(looked_at) if looked_at else None
-        return {"final_status": final.name, "named": named, "looked_at": looked_at, "true_class": true_class,
-                "correct": (named or {}).get("class") == true_class if true_class else None, "failure": failure,
-                "sim_s": round(backend.clock.now(), 2), "wall_s": round(time.time() - t0, 2)}
+        return {
+            "final_status": final.name,
+            "named": named,
+            "looked_at": looked_at,
+            "true_class": true_class,
+            "correct": (named or {}).get("class") == true_class if true_class else None,
+            "failure": failure,
+            "sim_s": round(backend.clock.now(), 2),
+            "wall_s": round(time.time() - t0, 2),
+        }
     finally:
         loop.close()
         backend.close()

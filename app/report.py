@@ -1,6 +1,7 @@
 """The session's report: per taught object its phases, frames and label IoU against the ground
 truth; the detector's mAP on unseen instances of the taught classes (in simulation); the
 summary picture and the summary table."""
+
 from __future__ import annotations
 
 import os
@@ -35,6 +36,7 @@ def write_summary(store, results, unseen: list, report: dict, views_per_object: 
     unseen instances (``unseen``: heldout_evaluation's views with its detections)."""
     from gazeteach.storage import load_rgb
     from gazeteach.summary import contact_sheet, write_sheet
+
     objects = []
     for r in results:
         d = r.get("object_dir")
@@ -44,14 +46,23 @@ def write_summary(store, results, unseen: list, report: dict, views_per_object: 
         body = os.path.join(d, "body.png")
         frames = complete_frames(d)
         views = []
-        for i in np.unique(np.linspace(0, len(frames) - 1, min(views_per_object, len(frames))).round().astype(int)) \
-                if frames else []:
+        for i in (
+            np.unique(np.linspace(0, len(frames) - 1, min(views_per_object, len(frames))).round().astype(int))
+            if frames
+            else []
+        ):
             k = frames[i]
             roi = os.path.join(d, "roi", f"{k:04d}.json")
             lab = next((l["box"] for l in read_json(roi)["labels"] if l["own"]), None) if os.path.exists(roi) else None
             views.append((load_rgb(os.path.join(d, "rgb", f"{k:04d}.png")), lab))
-        objects.append({"class": meta["class"], "body": load_rgb(body) if os.path.exists(body) else None,
-                        "box": meta.get("box2d"), "views": views})
+        objects.append(
+            {
+                "class": meta["class"],
+                "body": load_rgb(body) if os.path.exists(body) else None,
+                "box": meta.get("box2d"),
+                "views": views,
+            }
+        )
     names = {c["id"]: c["name"] for c in ((report.get("detector") or {}).get("categories") or [])}
     if not names:
         coco = store.path("dataset", "coco.json")
@@ -74,13 +85,21 @@ def phase_timing(results, tree_s: float | None) -> dict:
 
 
 def build_report(backend, results, det, cfg, store) -> dict:
-    truth = backend.capability("ground_truth")        # None on ROS: no label IoU, no held-out set
+    truth = backend.capability("ground_truth")  # None on ROS: no label IoU, no held-out set
     objects = []
     for r in results:
-        o = {"class": None, "phases": r["phases"], "frames": r.get("frames", 0), "label_iou_mean": None,
-             "attempts": r.get("attempts", {}), "outcome": r.get("outcome"),
-             "reachable_fraction": r.get("reachable_fraction"),
-             "failure": r.get("failure"), "train_failure": r.get("train_failure"), "wall_s": r.get("wall_s", {})}
+        o = {
+            "class": None,
+            "phases": r["phases"],
+            "frames": r.get("frames", 0),
+            "label_iou_mean": None,
+            "attempts": r.get("attempts", {}),
+            "outcome": r.get("outcome"),
+            "reachable_fraction": r.get("reachable_fraction"),
+            "failure": r.get("failure"),
+            "train_failure": r.get("train_failure"),
+            "wall_s": r.get("wall_s", {}),
+        }
         d = r.get("object_dir")
         if d and os.path.exists(os.path.join(d, "object.json")):
             o["class"] = read_json(os.path.join(d, "object.json"))["class"]
@@ -95,9 +114,16 @@ def build_report(backend, results, det, cfg, store) -> dict:
         objects.append(o)
     detector = None
     if det is not None:
-        detector = {"model": cfg.train.model, "model_path": os.path.relpath(det["model_path"], store.root),
-                    "best_epoch": det["best_epoch"], "train_images": det["train_images"], "val_images": det["val_images"],
-                    "val_AP50": det["val"].get("AP50"), "val_AP": det["val"].get("AP"), "device": det["device"]}
+        detector = {
+            "model": cfg.train.model,
+            "model_path": os.path.relpath(det["model_path"], store.root),
+            "best_epoch": det["best_epoch"],
+            "train_images": det["train_images"],
+            "val_images": det["val_images"],
+            "val_AP50": det["val"].get("AP50"),
+            "val_AP": det["val"].get("AP"),
+            "device": det["device"],
+        }
         if truth is not None:
             detector.update(heldout_evaluation(truth, results, det, store))
     return {"objects": objects, "detector": detector}
@@ -109,6 +135,7 @@ def heldout_evaluation(truth, results, det, store) -> dict:
     other views of the taught objects themselves."""
     from gazeteach.detector import DetectionSet, coco_evaluate, load_model, predict
     from sim.heldout import heldout_views, instance_views, unseen_instances
+
     cats = det["categories"]
     cid = {c["name"]: c["id"] for c in cats}
     taught = []
@@ -121,22 +148,39 @@ def heldout_evaluation(truth, results, det, store) -> dict:
     model, meta = load_model(det["model_path"])
     objs = truth.world.objects
     scene = [(o.class_name, o.model.instance) for o in objs.values() if o.model is not None and not o.distractor]
-    family_cat = {objs[name].class_name: cid[cls] for name, cls in taught}     # the family seen -> the name given
+    family_cat = {objs[name].class_name: cid[cls] for name, cls in taught}  # the family seen -> the name given
     unseen = unseen_instances(scene, sorted(family_cat), int(truth.scenario.heldout.get("unseen_per_class", 2)))
     imgs, boxes, labels = instance_views(unseen, family_cat, n, seed=truth.scenario.seed)
     ds = DetectionSet(imgs, boxes, labels)
     preds = predict(model, imgs)
     m = coco_evaluate(ds, preds, cats)
-    out = {"mAP50": m["AP50"], "mAP": m["AP"], "mAP75": m["AP75"], "mAR1": m["AR1"], "mAR10": m["AR10"],
-           "mAR100": m["AR100"], "per_class": m["per_class"], "heldout_images": len(imgs),
-           "heldout_boxes": int(sum(len(b) for b in boxes)),
-           "unseen_instances": [{"class": c, "instance": i} for c, i in unseen]}
+    out = {
+        "mAP50": m["AP50"],
+        "mAP": m["AP"],
+        "mAP75": m["AP75"],
+        "mAR1": m["AR1"],
+        "mAR10": m["AR10"],
+        "mAR100": m["AR100"],
+        "per_class": m["per_class"],
+        "heldout_images": len(imgs),
+        "heldout_boxes": int(sum(len(b) for b in boxes)),
+        "unseen_instances": [{"class": c, "instance": i} for c, i in unseen],
+    }
     # for the summary picture: a dozen of those views, spread over the instances
     per = len(imgs) // max(len(unseen), 1)
     pick = np.unique(np.linspace(0, len(imgs) - 1, min(12, len(imgs))).round().astype(int)) if imgs else []
-    out["_sheet"] = [{"image": imgs[i], "true_boxes": boxes[i], "true_labels": labels[i], "boxes": preds[i]["boxes"],
-                      "labels": preds[i]["labels"], "scores": preds[i]["scores"],
-                      "what": "unseen {} #{}".format(*unseen[min(i // max(per, 1), len(unseen) - 1)])} for i in pick]
+    out["_sheet"] = [
+        {
+            "image": imgs[i],
+            "true_boxes": boxes[i],
+            "true_labels": labels[i],
+            "boxes": preds[i]["boxes"],
+            "labels": preds[i]["labels"],
+            "scores": preds[i]["scores"],
+            "what": "unseen {} #{}".format(*unseen[min(i // max(per, 1), len(unseen) - 1)]),
+        }
+        for i in pick
+    ]
     imgs, boxes, labels = heldout_views(truth.world, taught, cid, n, seed=truth.scenario.seed)
     t = coco_evaluate(DetectionSet(imgs, boxes, labels), predict(model, imgs), cats)
     out["taught_objects_other_views"] = {"mAP50": t["AP50"], "mAP": t["AP"], "images": len(imgs)}
@@ -147,23 +191,35 @@ def summary_table(report: dict) -> str:
     rows = [f"{'#':>2} {'class':<12} {'outcome':<8} {'frames':>6} {'label IoU':>9}  failed phase / reason"]
     for k, o in enumerate(report["objects"]):
         fail = o.get("failure") or {}
-        rows.append(f"{k + 1:>2} {str(o['class'] or '-'):<12} {str(o['outcome'] or '-'):<8} {o['frames']:>6} "
-                    f"{(o['label_iou_mean'] if o['label_iou_mean'] is not None else float('nan')):>9.3f}  "
-                    f"{(fail.get('phase', '') + ': ' + fail.get('reason', '')) if fail else ''}")
+        rows.append(
+            f"{k + 1:>2} {str(o['class'] or '-'):<12} {str(o['outcome'] or '-'):<8} {o['frames']:>6} "
+            f"{(o['label_iou_mean'] if o['label_iou_mean'] is not None else float('nan')):>9.3f}  "
+            f"{(fail.get('phase', '') + ': ' + fail.get('reason', '')) if fail else ''}"
+        )
     d = report.get("detector")
     if d:
-        rows.append(f"detector {d['model']}: unseen-instance mAP50 {d.get('mAP50', float('nan')):.3f}, "
-                    f"mAP {d.get('mAP', float('nan')):.3f} on {d.get('heldout_images', 0)} views of "
-                    f"{len(d.get('unseen_instances', []))} instances never taught; val AP50 {d['val_AP50']:.3f} "
-                    f"(best epoch {d['best_epoch']})")
+        rows.append(
+            f"detector {d['model']}: unseen-instance mAP50 {d.get('mAP50', float('nan')):.3f}, "
+            f"mAP {d.get('mAP', float('nan')):.3f} on {d.get('heldout_images', 0)} views of "
+            f"{len(d.get('unseen_instances', []))} instances never taught; val AP50 {d['val_AP50']:.3f} "
+            f"(best epoch {d['best_epoch']})"
+        )
         tv = d.get("taught_objects_other_views")
         if tv:
-            rows.append(f"         other views of the taught objects themselves: mAP50 {tv['mAP50']:.3f}, "
-                        f"mAP {tv['mAP']:.3f} on {tv['images']} views")
+            rows.append(
+                f"         other views of the taught objects themselves: mAP50 {tv['mAP50']:.3f}, "
+                f"mAP {tv['mAP']:.3f} on {tv['images']} views"
+            )
     t = report.get("timing") or {}
     if t.get("share_of_tree"):
         top = sorted(t["phases_s"].items(), key=lambda kv: -kv[1])
-        rows.append("wall time by phase: " + ", ".join(f"{k} {v:.0f} s" for k, v in top if v >= 0.5)
-                    + f"; setup {t.get('setup_s', 0):.0f} s, report {t.get('report_s', 0):.0f} s")
-    rows.append(f"wall {report['wall_s']:.0f} s, simulated {report['sim_s']:.0f} s, {report['ticks']} ticks, final {report['final_status']}")
+        rows.append(
+            "wall time by phase: "
+            + ", ".join(f"{k} {v:.0f} s" for k, v in top if v >= 0.5)
+            + f"; setup {t.get('setup_s', 0):.0f} s, report {t.get('report_s', 0):.0f} s"
+        )
+    rows.append(
+        f"wall {report['wall_s']:.0f} s, simulated {report['sim_s']:.0f} s, {report['ticks']} ticks, "
+        f"final {report['final_status']}"
+    )
     return "\n".join(rows)

@@ -1,5 +1,6 @@
 """Run a whole teaching session: backend, session directory, blackboard, tree, tick loop, then
 the report (app/report.py)."""
+
 from __future__ import annotations
 
 import os
@@ -12,7 +13,6 @@ from py_trees.common import Status
 from gazeteach.config import SessionConfig
 from gazeteach.ports import BackendView
 from gazeteach.storage import Session, StorageError, atomic_write_json, complete_frames, read_json
-
 from trees.runner import TickLoop
 from trees.teach import create_teach_tree
 
@@ -25,13 +25,14 @@ def setup_blackboard(backend_flag: str, cfg: SessionConfig):
     detector pretraining on sim scenes of irrelevant objects, cached; the library's Train only
     receives it)."""
     from sim.pretrain import pretrained_weights
+
     bb = py_trees.blackboard.Client(name="session")
     for k in ("/config/backend", "/config/session", "/session/store", "/config/pretraining", "/session/results"):
         bb.register_key(k, access=py_trees.common.Access.WRITE)
     bb.set("/config/backend", backend_flag)
     bb.set("/config/session", cfg)
     bb.set("/config/pretraining", pretrained_weights)
-    bb.set("/session/results", [])         # the tree's Finish Object appends to it (its one writer)
+    bb.set("/session/results", [])  # the tree's Finish Object appends to it (its one writer)
     return bb
 
 
@@ -52,7 +53,9 @@ class ProgressLine:
         if now - self._last < self.every and (self.tty or leaf == self._leaf):
             return
         self._last, self._leaf = now, leaf
-        line = f"[sim {loop.backend.clock.now():7.1f} s] {tip.name if tip else '-'}: {tip.feedback_message if tip else ''}"
+        line = (
+            f"[sim {loop.backend.clock.now():7.1f} s] {tip.name if tip else '-'}: {tip.feedback_message if tip else ''}"
+        )
         line = line[:110]
         self.stream.write(("\r" + line.ljust(110)) if self.tty else line + "\n")
         self.stream.flush()
@@ -64,7 +67,7 @@ class SessionHandle:
     def __init__(self, backend_flag, scenario, backend, cfg, store, tree, loop, bag=None):
         self.backend_flag, self.scenario, self.backend, self.cfg = backend_flag, scenario, backend, cfg
         self.store, self.tree, self.loop, self.bag = store, tree, loop, bag
-        self.closed = False              # finish_session closed it
+        self.closed = False  # finish_session closed it
         self.bb = py_trees.blackboard.Client(name="session-handle")
         for k in ("/session/results", "/detector/result", "/teach/failure", "/teach/record"):
             self.bb.register_key(k, access=py_trees.common.Access.READ)
@@ -105,6 +108,7 @@ def _chain(*hooks):
     def on_tick(loop):
         for h in hooks:
             h(loop)
+
     return on_tick
 
 
@@ -113,14 +117,19 @@ def resume_state(root: str) -> dict:
     recording was cut (the process killed mid-Record) keep every complete frame on disk, are
     marked ``interrupted`` and are taught again; they are never trained on."""
     from gazeteach.dataset import object_dirs
+
     path = os.path.join(root, "progress.json")
     prog = read_json(path) if os.path.exists(path) else {"results": []}
     done, train_pending = [], None
     for r in prog["results"]:
-        if "outcome" not in r:                     # the dialogue that was running when the session stopped:
-            d = r.get("object_dir")                # recorded and labelled, only its training was cut?
-            if (r["phases"].get("Label") == "SUCCESS" and d and os.path.exists(os.path.join(d, "object.json"))
-                    and read_json(os.path.join(d, "object.json")).get("status") == "complete"):
+        if "outcome" not in r:  # the dialogue that was running when the session stopped:
+            d = r.get("object_dir")  # recorded and labelled, only its training was cut?
+            if (
+                r["phases"].get("Label") == "SUCCESS"
+                and d
+                and os.path.exists(os.path.join(d, "object.json"))
+                and read_json(os.path.join(d, "object.json")).get("status") == "complete"
+            ):
                 train_pending = r
             break
         done.append(r)
@@ -143,12 +152,14 @@ def finish_interrupted_training(store, cfg: SessionConfig, state: dict, bb):
     first finishes that training (from its last epoch's checkpoint) instead of teaching it again."""
     from behaviours.train import train_after_object
     from gazeteach.worker import Job
+
     r = state.pop("train_pending", None)
     if r is None:
         return
     r["phases"]["Train"] = "RUNNING"
     if cfg.tree.train:
         from sim.pretrain import pretrained_weights
+
         # the same start as the cut training: warm from the previous object's model (its epoch budget too)
         prev = store.path("model", f"after_object_{r['index']:02d}", "best.pt")
         prev = prev if cfg.train.warm_start and r["index"] > 0 and os.path.exists(prev) else None
@@ -157,9 +168,15 @@ def finish_interrupted_training(store, cfg: SessionConfig, state: dict, bb):
         if job.error is not None:
             # as in the tree's Train or Defer: the object is recorded and labelled, so it is taught;
             # the next object's training includes it
-            r.update(outcome="SUCCESS", train_failure={"phase": "Train", "reason": "train_error",
-                                                       "message": f"training failed: {job.error_text}",
-                                                       "retryable": False})
+            r.update(
+                outcome="SUCCESS",
+                train_failure={
+                    "phase": "Train",
+                    "reason": "train_error",
+                    "message": f"training failed: {job.error_text}",
+                    "retryable": False,
+                },
+            )
             r["phases"]["Train"] = "FAILURE"
         else:
             r["phases"]["Train"], r["outcome"] = "SUCCESS", "SUCCESS"
@@ -172,27 +189,39 @@ def finish_interrupted_training(store, cfg: SessionConfig, state: dict, bb):
     state["results"].append(r)
 
 
-MB_PER_OBJECT = 200      # disk one taught object takes: make demo wrote 645 MB for 4 (frames 8 MB, the detector's
-                         # checkpoints 153 MB per object; measured), rounded up
+MB_PER_OBJECT = 200  # disk one taught object takes: make demo wrote 645 MB for 4 (frames 8 MB, the detector's
+# checkpoints 153 MB per object; measured), rounded up
 
 
 def check_free_space(out: str, objects: int, free_bytes=None):
     """Refuse to start, before the first frame, a session whose disk cannot hold it."""
     import shutil
+
     where = os.path.abspath(out)
     while not os.path.exists(where):
         where = os.path.dirname(where)
     free = shutil.disk_usage(where).free if free_bytes is None else free_bytes
     need = objects * MB_PER_OBJECT * 1e6
     if free < need:
-        raise StorageError(f"{out}: the disk has {free / 1e6:.0f} MB free and teaching {objects} object(s) writes about "
-                           f"{need / 1e6:.0f} MB (frames and the detector's checkpoints, ~{MB_PER_OBJECT} MB each); free "
-                           "some space or give --out on another disk")
+        raise StorageError(
+            f"{out}: the disk has {free / 1e6:.0f} MB free and teaching {objects} object(s) writes about "
+            f"{need / 1e6:.0f} MB (frames and the detector's checkpoints, ~{MB_PER_OBJECT} MB each); free "
+            "some space or give --out on another disk"
+        )
 
 
-def build_session(backend_flag: str, scenario, out: str, cfg: SessionConfig, overwrite: bool = False,
-                  on_tick=None, realtime: bool = False, params: str | None = None,
-                  bag: str | bool | None = None, resume: bool = False) -> SessionHandle:
+def build_session(
+    backend_flag: str,
+    scenario,
+    out: str,
+    cfg: SessionConfig,
+    overwrite: bool = False,
+    on_tick=None,
+    realtime: bool = False,
+    params: str | None = None,
+    bag: str | bool | None = None,
+    resume: bool = False,
+) -> SessionHandle:
     """``params``: the ROS parameters file (ros, loopback); ``bag``: write a session bag (True: the
     session directory's ``bag/``, or a path); ``resume``: continue the session in ``out`` after its
     last finished object (``resume_state``)."""
@@ -209,8 +238,13 @@ def build_session(backend_flag: str, scenario, out: str, cfg: SessionConfig, ove
         backend.close()
         raise
     name = scenario if isinstance(scenario, str) else getattr(scenario, "name", str(scenario))
-    manifest = {"backend": backend_flag, "scenario": name, "config": cfg.to_dict(), "state": "running",
-                "started": time.time()}
+    manifest = {
+        "backend": backend_flag,
+        "scenario": name,
+        "config": cfg.to_dict(),
+        "state": "running",
+        "started": time.time(),
+    }
     if resume:
         state = resume_state(store.root)
         finish_interrupted_training(store, cfg, state, bb)
@@ -226,29 +260,40 @@ def build_session(backend_flag: str, scenario, out: str, cfg: SessionConfig, ove
         bb.set("/session/resume", state)
         bb.set("/session/results", list(state["results"]))
         old = read_json(store.path("manifest.json"))
-        manifest = {**old, "state": "running", "resumed": old.get("resumed", []) + [
-            {"at": time.time(), "objects_done": len(state["results"]), "interrupted": state["interrupted"]}]}
+        manifest = {
+            **old,
+            "state": "running",
+            "resumed": old.get("resumed", [])
+            + [{"at": time.time(), "objects_done": len(state["results"]), "interrupted": state["interrupted"]}],
+        }
     atomic_write_json(store.path("manifest.json"), manifest)
     bb.set("/session/store", store)
     session_bag = bag_hook = None
     if bag:
         from gazeteach.bag import attach_bag
+
         try:
             path = store.path("bag") if bag is True else str(bag)
             k = 1
             while resume and bag is True and os.path.exists(path):
-                path, k = store.path(f"bag.{k}"), k + 1          # a resumed session's own bag next to the first
+                path, k = store.path(f"bag.{k}"), k + 1  # a resumed session's own bag next to the first
             backend, session_bag, bag_hook = attach_bag(backend, path)
         except Exception:
             backend.close()
             raise
         bb.register_key("/backend", access=py_trees.common.Access.WRITE)
-        bb.set("/backend", backend)                              # the leaves' ports are the tees
+        bb.set("/backend", backend)  # the leaves' ports are the tees
     tree = py_trees.trees.BehaviourTree(create_teach_tree(cfg))
     tree.setup(timeout=15)
-    realtime = realtime or backend.realtime          # a real robot does not wait for the tree
-    loop = TickLoop(tree, backend, cfg.tree.tick_hz, store.path("status.jsonl"),
-                    on_tick=_chain(backend.capability("tick_hook"), bag_hook, on_tick), realtime=realtime)
+    realtime = realtime or backend.realtime  # a real robot does not wait for the tree
+    loop = TickLoop(
+        tree,
+        backend,
+        cfg.tree.tick_hz,
+        store.path("status.jsonl"),
+        on_tick=_chain(backend.capability("tick_hook"), bag_hook, on_tick),
+        realtime=realtime,
+    )
     return SessionHandle(backend_flag, name, backend, cfg, store, tree, loop, session_bag)
 
 
@@ -267,17 +312,23 @@ def finish_session(h: SessionHandle, final: Status, t_wall: float, timing: dict 
         sheet = (report.get("detector") or {}).pop("_sheet", [])
         try:
             report["summary_png"] = os.path.relpath(write_summary(h.store, results, sheet, report), h.store.root)
-        except Exception as e:          # the picture is a view of the data; its failure loses nothing
+        except Exception as e:  # the picture is a view of the data; its failure loses nothing
             report["summary_error"] = f"{type(e).__name__}: {e}"
         timing = {**(timing or {}), **phase_timing(results, (timing or {}).get("tree_s"))}
-        timing["report_s"] = round(time.time() - t_report, 2)      # the held-out evaluation, mostly
-        report.update(final_status=final.name, ticks=h.loop.ticks, sim_s=round(h.backend.clock.now(), 2),
-                      wall_s=round(time.time() - t_wall, 1), scenario=h.scenario, backend=h.backend_flag,
-                      timing=timing)
+        timing["report_s"] = round(time.time() - t_report, 2)  # the held-out evaluation, mostly
+        report.update(
+            final_status=final.name,
+            ticks=h.loop.ticks,
+            sim_s=round(h.backend.clock.now(), 2),
+            wall_s=round(time.time() - t_wall, 1),
+            scenario=h.scenario,
+            backend=h.backend_flag,
+            timing=timing,
+        )
         if h.bag is not None:
             report["bag"] = h.bag.close()
         problems = h.backend.capability("input_problems")
-        if problems is not None:                      # ROS inputs dropped, by reason (ros, loopback)
+        if problems is not None:  # ROS inputs dropped, by reason (ros, loopback)
             report["input_problems"] = dict(problems.counts)
         try:
             atomic_write_json(h.store.path("report.json"), report)
@@ -292,14 +343,18 @@ def finish_session(h: SessionHandle, final: Status, t_wall: float, timing: dict 
         h.backend.close()
 
 
-CONSOLE_WAIT_S = 600.0   # s a person at the console page has to click, confirm or type (the headset defaults are 20-60 s)
+CONSOLE_WAIT_S = (
+    600.0  # s a person at the console page has to click, confirm or type (the headset defaults are 20-60 s)
+)
 
 
-def start_dashboard(h: SessionHandle, host: str = "127.0.0.1", port: int = 8765, console: bool = False,
-                    any_port_if_taken: bool = False):
+def start_dashboard(
+    h: SessionHandle, host: str = "127.0.0.1", port: int = 8765, console: bool = False, any_port_if_taken: bool = False
+):
     """Serve the live page for a built session; with ``console`` the page is the person (its
     clicks the gaze, its buttons the answers) and the session runs at wall-clock rate."""
     from app.dashboard import Dashboard, TeacherTee, console_ports
+
     ports = None
     if console:
         view = h.wrap(**console_ports(h.backend))
@@ -317,29 +372,45 @@ def start_dashboard(h: SessionHandle, host: str = "127.0.0.1", port: int = 8765,
         if prev is not None:
             prev(loop)
         dash.on_tick(loop)
+
     h.loop.on_tick = on_tick
     return dash
 
 
-def run_session(backend_flag: str, scenario, out: str, cfg: SessionConfig, overwrite: bool = False,
-                show_tree: bool = False, quiet: bool = False, max_sim_s: float = 7200.0, realtime: bool = False,
-                dashboard: dict | None = None, params: str | None = None, bag: str | bool | None = None,
-                resume: bool = False) -> dict:
+def run_session(
+    backend_flag: str,
+    scenario,
+    out: str,
+    cfg: SessionConfig,
+    overwrite: bool = False,
+    show_tree: bool = False,
+    quiet: bool = False,
+    max_sim_s: float = 7200.0,
+    realtime: bool = False,
+    dashboard: dict | None = None,
+    params: str | None = None,
+    bag: str | bool | None = None,
+    resume: bool = False,
+) -> dict:
     t_wall = time.time()
     if show_tree:
-        def on_tick(loop, _last=[None]):
-            key = "".join(n.status.name[0] for n in loop.tree.root.iterate())   # print when a status changes
-            if key != _last[0]:
+        last = [None]  # the status string printed last
+
+        def on_tick(loop):
+            key = "".join(n.status.name[0] for n in loop.tree.root.iterate())  # print when a status changes
+            if key != last[0]:
                 # the active part only (the whole tree is ~75 nodes): what is running or has ended
                 visited = {n.id: n.status for n in loop.tree.root.iterate() if n.status != Status.INVALID}
-                txt = py_trees.display.unicode_tree(loop.tree.root, show_status=True, show_only_visited=True,
-                                                    visited=visited)
+                txt = py_trees.display.unicode_tree(
+                    loop.tree.root, show_status=True, show_only_visited=True, visited=visited
+                )
                 print(f"--- tick {loop.ticks}, sim {loop.backend.clock.now():.1f} s\n{txt}", flush=True)
-                _last[0] = key
+                last[0] = key
     else:
         on_tick = ProgressLine() if not quiet else None
-    h = build_session(backend_flag, scenario, out, cfg, overwrite, on_tick, realtime, params=params, bag=bag,
-                      resume=resume)
+    h = build_session(
+        backend_flag, scenario, out, cfg, overwrite, on_tick, realtime, params=params, bag=bag, resume=resume
+    )
     timing = {"setup_s": round(time.time() - t_wall, 2)}
     dash = None
     if dashboard is not None:
@@ -348,9 +419,12 @@ def run_session(backend_flag: str, scenario, out: str, cfg: SessionConfig, overw
         except Exception:
             finish_session(h, Status.INVALID, t_wall)
             raise
-        print(f"dashboard: {dash.url()}  (open it to watch the tree and the cameras live)"
-              + (f"  (port {dash.taken_port} was taken; this one was free)" if dash.taken_port else "")
-              + ("  (the token is needed on every request; it is printed only here)" if dash.token else ""), flush=True)
+        print(
+            f"dashboard: {dash.url()}  (open it to watch the tree and the cameras live)"
+            + (f"  (port {dash.taken_port} was taken; this one was free)" if dash.taken_port else "")
+            + ("  (the token is needed on every request; it is printed only here)" if dash.token else ""),
+            flush=True,
+        )
     final = Status.INVALID
     t_tree = time.time()
     try:
@@ -364,9 +438,7 @@ def run_session(backend_flag: str, scenario, out: str, cfg: SessionConfig, overw
         if dash is not None:
             dash.final = final.name
             dash.seq += 1
-            time.sleep(0.5)              # the last state reaches the open pages
+            time.sleep(0.5)  # the last state reaches the open pages
             dash.stop()
         timing["tree_s"] = round(time.time() - t_tree, 2)
     return finish_session(h, final, t_wall, timing)
-
-

@@ -4,20 +4,46 @@ Every leaf takes its ports from the backend object on the blackboard (``/backend
 ``/config/backend`` swaps every leaf's world."""
 
 from .calibration import AwaitCalibration, CalibrationFresh
-from .track_gaze import TrackGaze
-from .segment import Segment
-from .confirm import AwaitConfirm, BoxConfirmed, ShowBoxAgain
-from .get_class import AskClassName, GetClass, NameKnown, ValidateName
-from .plan_arc import PlanArc
-from .move import AskToMoveCloser, AwaitMoved
-from .record import Record
-from .label import Label
-from .train import DeferTraining, Train
-from .dialogue import BeginObject, FailureIs, FinishObject, GiveUpObject, OneMoreObject, SessionFinished, Tell
-from .idioms import ClockTimeout, Recovery
 from .common import PHASES
+from .confirm import AwaitConfirm, BoxConfirmed, ShowBoxAgain
+from .dialogue import BeginObject, FailureIs, FinishObject, GiveUpObject, OneMoreObject, SessionFinished, Tell
+from .get_class import AskClassName, GetClass, NameKnown, ValidateName
+from .idioms import ClockTimeout, Recovery
+from .label import Label
+from .move import AskToMoveCloser, AwaitMoved
+from .plan_arc import PlanArc
+from .record import Record
+from .segment import Segment
+from .track_gaze import TrackGaze
+from .train import DeferTraining, Train
 
-__all__ = ["AwaitCalibration", "CalibrationFresh", "TrackGaze", "Segment", "AwaitConfirm", "BoxConfirmed",
-           "ShowBoxAgain", "AskClassName", "GetClass", "NameKnown", "ValidateName", "PlanArc", "AskToMoveCloser",
-           "AwaitMoved", "Record", "Label", "Train", "DeferTraining", "BeginObject", "FailureIs", "FinishObject",
-           "GiveUpObject", "OneMoreObject", "SessionFinished", "Tell", "ClockTimeout", "Recovery", "PHASES"]
+__all__ = [
+    "AwaitCalibration",
+    "CalibrationFresh",
+    "TrackGaze",
+    "Segment",
+    "AwaitConfirm",
+    "BoxConfirmed",
+    "ShowBoxAgain",
+    "AskClassName",
+    "GetClass",
+    "NameKnown",
+    "ValidateName",
+    "PlanArc",
+    "AskToMoveCloser",
+    "AwaitMoved",
+    "Record",
+    "Label",
+    "Train",
+    "DeferTraining",
+    "BeginObject",
+    "FailureIs",
+    "FinishObject",
+    "GiveUpObject",
+    "OneMoreObject",
+    "SessionFinished",
+    "Tell",
+    "ClockTimeout",
+    "Recovery",
+    "PHASES",
+]

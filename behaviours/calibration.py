@@ -1,6 +1,7 @@
 """Calibration: wait until the headset -> base_link transform is known and fresh (Await
 Calibration, under a ClockTimeout), and the guard that checks it every tick while the person
 gazes (Calibration Fresh?)."""
+
 from py_trees.common import Status
 
 from .common import Leaf
@@ -28,8 +29,11 @@ class AwaitCalibration(Leaf):
             self.bb.set("/teach/calibration", est)
             self.feedback_message = f"calibrated (age {age:.2f} s)"
             return Status.SUCCESS
-        self.feedback_message = ("waiting for the headset calibration" if est is None else
-                                 f"calibration is {age:.1f} s old (max {max_age} s)")
+        self.feedback_message = (
+            "waiting for the headset calibration"
+            if est is None
+            else f"calibration is {age:.1f} s old (max {max_age} s)"
+        )
         return Status.RUNNING
 
 
@@ -43,6 +47,9 @@ class CalibrationFresh(Leaf):
         if est is not None and age <= max_age:
             self.feedback_message = f"age {age:.2f} s"
             return Status.SUCCESS
-        why = "the headset calibration was lost" if est is None else \
-            f"the headset calibration stopped updating ({age:.1f} s old, max {max_age} s)"
+        why = (
+            "the headset calibration was lost"
+            if est is None
+            else f"the headset calibration stopped updating ({age:.1f} s old, max {max_age} s)"
+        )
         return self.fail("calibration_lost", why)

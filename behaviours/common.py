@@ -17,6 +17,7 @@ Every leaf reads /backend, /config/session and /session/store and may write /tea
 (``COMMON_READS`` / ``COMMON_WRITES``); its docstring lists the other keys it uses on lines
 ``Reads: ...`` and ``Writes: ...`` (a test checks them against what it registers).
 """
+
 from __future__ import annotations
 
 import time
@@ -27,11 +28,20 @@ from py_trees.common import Access, Status
 from gazeteach.ports import check_backend
 from gazeteach.worker import Cancelled, Job
 
-PHASES = ["Await Calibration", "Track Gaze", "Segment", "Await Confirm", "Get Class", "Plan Arc", "Record",
-          "Label", "Train"]
+PHASES = [
+    "Await Calibration",
+    "Track Gaze",
+    "Segment",
+    "Await Confirm",
+    "Get Class",
+    "Plan Arc",
+    "Record",
+    "Label",
+    "Train",
+]
 COMMON_READS = ("/backend", "/config/session", "/session/store")
 COMMON_WRITES = ("/teach/failure",)
-PHASE_KEYS = ("/teach/record", "/session/results")     # what a leaf with a PHASE also uses (write, read)
+PHASE_KEYS = ("/teach/record", "/session/results")  # what a leaf with a PHASE also uses (write, read)
 
 
 class Leaf(py_trees.behaviour.Behaviour):
@@ -85,8 +95,10 @@ class Leaf(py_trees.behaviour.Behaviour):
     def fail(self, reason: str, message: str, retryable: bool = False) -> Status:
         """Record why and return FAILURE (never raise out of a tick). The person is told by the
         branch that handles the failure (look again, recalibrate, give up), not here."""
-        self.bb.set("/teach/failure", {"phase": self.name, "reason": reason, "message": message,
-                                       "retryable": retryable, "t": self.now()})
+        self.bb.set(
+            "/teach/failure",
+            {"phase": self.name, "reason": reason, "message": message, "retryable": retryable, "t": self.now()},
+        )
         self.feedback_message = f"{reason}: {message}"
         self.logger.info(self.feedback_message)
         return Status.FAILURE
@@ -101,13 +113,15 @@ class Leaf(py_trees.behaviour.Behaviour):
             return
         rec["phases"][self.PHASE] = "HALTED" if status == Status.INVALID else status.name
         rec["attempts"][self.PHASE] = rec["attempts"].get(self.PHASE, 0) + (status != Status.INVALID)
-        wall = rec.setdefault("wall_s", {})        # wall-clock seconds the phase ran (report.json's phase shares)
+        wall = rec.setdefault("wall_s", {})  # wall-clock seconds the phase ran (report.json's phase shares)
         wall[self.PHASE] = round(wall.get(self.PHASE, 0.0) + time.monotonic() - self._wall0, 3)
         save_progress(self.get("/session/store"), self.get("/session/results") or [], rec)
 
     def terminate(self, new_status: Status):
-        if self.PHASE and (new_status in (Status.SUCCESS, Status.FAILURE)
-                           or (new_status == Status.INVALID and self.status == Status.RUNNING)):
+        if self.PHASE and (
+            new_status in (Status.SUCCESS, Status.FAILURE)
+            or (new_status == Status.INVALID and self.status == Status.RUNNING)
+        ):
             self._record_phase(new_status)
         self.on_terminate(new_status)
 
@@ -188,7 +202,7 @@ class WorkerLeaf(Leaf):
 
     def on_terminate(self, new_status: Status):
         if self.job is not None and not self.job.done:
-            self.job.cancel(wait=None)          # never blocks the tick: the job stops at its next check
+            self.job.cancel(wait=None)  # never blocks the tick: the job stops at its next check
             self.feedback_message = "cancelled"
             self.on_cancelled()
         self.job = None
@@ -200,8 +214,9 @@ def save_progress(store, results, record=None):
     if store is None:
         return
     from gazeteach.storage import StorageError, atomic_write_json
+
     rows = list(results) + ([record] if record is not None else [])
     try:
         atomic_write_json(store.path("progress.json"), {"index": len(rows) - 1, "results": rows})
     except (StorageError, TypeError):
-        pass          # a full disk: the session goes on; a resume starts from the last progress saved
+        pass  # a full disk: the session goes on; a resume starts from the last progress saved

@@ -1,6 +1,7 @@
 """The box question: Await Confirm waits for the person's answer to the shown box (the tree's
 timeout decides how long), Show Box Again asks once more, Box Confirmed? turns a rejection into
 the failure the re-gaze branch handles."""
+
 from py_trees.common import Status
 
 from .common import Leaf

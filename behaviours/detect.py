@@ -1,12 +1,13 @@
 """Redetection leaves: Detect runs the trained detector on the body camera's frame (the one the
 fixations were mapped onto); Name picks the detection the person is looking at and says its
 class."""
+
 import numpy as np
 from py_trees.common import Status
 
 from .common import Leaf, WorkerLeaf
 
-_MODELS: dict = {}        # model path -> (model, meta), loaded once per process
+_MODELS: dict = {}  # model path -> (model, meta), loaded once per process
 
 
 # The detector runs on a window of the body image around the fixations: from the body camera
@@ -26,6 +27,7 @@ def crop_window(shape, centre, size=CROP):
 
 def _detect(job, model_path, rgb, window, score_threshold):
     from gazeteach.detector import load_model, predict
+
     if model_path not in _MODELS:
         _MODELS[model_path] = load_model(model_path)
     model, meta = _MODELS[model_path]
@@ -33,13 +35,19 @@ def _detect(job, model_path, rgb, window, score_threshold):
     x0, y0, x1, y1 = window
     p = predict(model, [np.ascontiguousarray(rgb[y0:y1, x0:x1])], score_threshold=score_threshold)[0]
     names = {c["id"]: c["name"] for c in meta["categories"]}
-    return [{"box": [float(b[0] + x0), float(b[1] + y0), float(b[2] + x0), float(b[3] + y0)],
-             "class": names.get(int(l), str(int(l))), "score": float(s)}
-            for b, l, s in zip(p["boxes"], p["labels"], p["scores"])]
+    return [
+        {
+            "box": [float(b[0] + x0), float(b[1] + y0), float(b[2] + x0), float(b[3] + y0)],
+            "class": names.get(int(l), str(int(l))),
+            "score": float(s),
+        }
+        for b, l, s in zip(p["boxes"], p["labels"], p["scores"])
+    ]
 
 
 def fixation_pixels(frame, fixations) -> np.ndarray:
     from gazeteach.labels import gaze_in_view
+
     pts = [f.point for f in (fixations or []) if f.point is not None]
     if not pts:
         return np.zeros((0, 2))
@@ -53,8 +61,14 @@ def pick_looked_at(detections: list[dict], gaze_px: np.ndarray, margin_px: float
     g = np.asarray(gaze_px, float).reshape(-1, 2)
     for d in detections:
         x0, y0, x1, y1 = d["box"]
-        n = int(np.sum((g[:, 0] >= x0 - margin_px) & (g[:, 0] <= x1 + margin_px) &
-                       (g[:, 1] >= y0 - margin_px) & (g[:, 1] <= y1 + margin_px)))
+        n = int(
+            np.sum(
+                (g[:, 0] >= x0 - margin_px)
+                & (g[:, 0] <= x1 + margin_px)
+                & (g[:, 1] >= y0 - margin_px)
+                & (g[:, 1] <= y1 + margin_px)
+            )
+        )
         if n and (n, d["score"]) > best_key:
             best, best_key = {**d, "fixations_inside": n}, (n, d["score"])
     return best
@@ -93,15 +107,19 @@ class Name(Leaf):
 
     READS = ("/detect/detections", "/teach/fixations", "/teach/gaze_frame")
     WRITES = ("/detect/named",)
-    MIN_SCORE = 0.3      # detections below this are not named (our choice; COCO evaluation keeps >= 0.05)
+    MIN_SCORE = 0.3  # detections below this are not named (our choice; COCO evaluation keeps >= 0.05)
 
     def update(self):
         dets = [d for d in (self.get("/detect/detections") or []) if d["score"] >= self.MIN_SCORE]
         g = fixation_pixels(self.get("/teach/gaze_frame"), self.get("/teach/fixations"))
         best = pick_looked_at(dets, g)
         if best is None:
-            return self.fail("not_recognised", f"I do not recognise what you are looking at ({len(dets)} detections, "
-                             "none where you look); look at it again", retryable=True)
+            return self.fail(
+                "not_recognised",
+                f"I do not recognise what you are looking at ({len(dets)} detections, "
+                "none where you look); look at it again",
+                retryable=True,
+            )
         self.bb.set("/detect/named", best)
         self.backend.teacher.tell(f"that is a {best['class']} ({best['score']:.2f})")
         self.feedback_message = f"{best['class']} ({best['score']:.2f})"

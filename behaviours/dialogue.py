@@ -1,5 +1,6 @@
 """The dialogue's small leaves: conditions the recovery branches start with, telling the person,
 giving an object up, and the per-object bookkeeping under the session's repeat."""
+
 from __future__ import annotations
 
 from py_trees.common import Status
@@ -56,8 +57,10 @@ class GiveUpObject(Leaf):
     WRITES = ("/teach/record",)
 
     def update(self):
-        f = dict(self.get("/teach/failure") or {"phase": "?", "reason": "unknown", "message": "it failed",
-                                                "retryable": False})
+        f = dict(
+            self.get("/teach/failure")
+            or {"phase": "?", "reason": "unknown", "message": "it failed", "retryable": False}
+        )
         rec = self.record()
         if rec is not None:
             rec["failure"] = f
@@ -67,8 +70,14 @@ class GiveUpObject(Leaf):
 
 
 def new_record(index: int) -> dict:
-    return {"index": index, "phases": {p: "NOT_RUN" for p in PHASES}, "attempts": {}, "class": None,
-            "frames": 0, "failure": None}
+    return {
+        "index": index,
+        "phases": {p: "NOT_RUN" for p in PHASES},
+        "attempts": {},
+        "class": None,
+        "frames": 0,
+        "failure": None,
+    }
 
 
 class BeginObject(Leaf):
@@ -79,15 +88,29 @@ class BeginObject(Leaf):
     /teach/answer, /teach/plan, /teach/object_dir, /teach/fixations."""
 
     READS = ("/session/results",)
-    WRITES = ("/teach/record", "/teach/class_name", "/teach/estimate", "/teach/rejected", "/teach/answer",
-              "/teach/plan", "/teach/object_dir", "/teach/fixations")
+    WRITES = (
+        "/teach/record",
+        "/teach/class_name",
+        "/teach/estimate",
+        "/teach/rejected",
+        "/teach/answer",
+        "/teach/plan",
+        "/teach/object_dir",
+        "/teach/fixations",
+    )
 
     def update(self):
         index = len(self.get("/session/results") or [])
         rec = new_record(index)
         self.bb.set("/teach/record", rec)
-        for k in ("/teach/class_name", "/teach/estimate", "/teach/answer", "/teach/plan", "/teach/object_dir",
-                  "/teach/failure"):
+        for k in (
+            "/teach/class_name",
+            "/teach/estimate",
+            "/teach/answer",
+            "/teach/plan",
+            "/teach/object_dir",
+            "/teach/failure",
+        ):
             self.bb.set(k, None)
         self.bb.set("/teach/rejected", [])
         self.bb.set("/teach/fixations", [])

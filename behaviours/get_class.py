@@ -1,6 +1,7 @@
 """The name question: Ask Class Name prompts, Get Class waits for the answer (the tree's timeout
 decides how long), Validate Name checks it (gazeteach.names) and explains what is wrong; the tree
 asks again."""
+
 from py_trees.common import Status
 
 from gazeteach.names import ClassNameError, validate_class_name

@@ -11,6 +11,7 @@ reads ``time.monotonic``; the simulated clock runs many times faster than the wa
 wait for an answer must be 30 s of *backend* time. On timeout it writes why to ``/teach/failure``
 (the person is told by the branch that gives up), otherwise it is py_trees' Timeout.
 """
+
 from __future__ import annotations
 
 import typing
@@ -24,8 +25,9 @@ class Recovery(py_trees.composites.Composite):
     ``recovery`` fails or after ``retries`` recoveries; a recovery that succeeds restarts ``main``.
     The feedback says which try runs ("try 2/4")."""
 
-    def __init__(self, name: str, main: py_trees.behaviour.Behaviour, recovery: py_trees.behaviour.Behaviour,
-                 retries: int):
+    def __init__(
+        self, name: str, main: py_trees.behaviour.Behaviour, recovery: py_trees.behaviour.Behaviour, retries: int
+    ):
         if retries < 0:
             raise ValueError(f"{name}: retries must be >= 0, got {retries}")
         super().__init__(name=name, children=[main, recovery])
@@ -48,7 +50,7 @@ class Recovery(py_trees.composites.Composite):
         self.feedback_message = f"try {self.recoveries + 1}/{self.retries + 1}"
 
     def tick(self) -> typing.Iterator[py_trees.behaviour.Behaviour]:
-        if self.status != Status.RUNNING:             # a fresh start: both children from the beginning
+        if self.status != Status.RUNNING:  # a fresh start: both children from the beginning
             for c in self.children:
                 if c.status != Status.INVALID:
                     c.stop(Status.INVALID)
@@ -57,7 +59,7 @@ class Recovery(py_trees.composites.Composite):
         while True:
             child = self.current_child
             if child is self.main and self.main.status != Status.RUNNING and self.recovery.status != Status.INVALID:
-                self.recovery.stop(Status.INVALID)       # main starts again: the last recovery is over
+                self.recovery.stop(Status.INVALID)  # main starts again: the last recovery is over
             for node in child.tick():
                 yield node
             s = child.status
@@ -72,9 +74,9 @@ class Recovery(py_trees.composites.Composite):
                     self.feedback_message = f"gave up after {self.recoveries + 1} tries"
                     self.stop(Status.FAILURE)
                     break
-                self.current_child = self.recovery       # same tick: start the recovery
+                self.current_child = self.recovery  # same tick: start the recovery
                 continue
-            if s == Status.FAILURE:                      # the recovery does not apply, or failed
+            if s == Status.FAILURE:  # the recovery does not apply, or failed
                 self.stop(Status.FAILURE)
                 break
             # recovered: main again from its start, next tick. Both children keep their ends on show
@@ -113,8 +115,16 @@ class ClockTimeout(py_trees.decorators.Timeout):
         if self.decorated.status == Status.RUNNING and now > self.finish_time:
             self.decorated.stop(Status.INVALID)
             self.feedback_message = f"timed out after {self.duration:.0f} s"
-            self.bb.set("/teach/failure", {"phase": self.name, "reason": self.reason, "retryable": False, "t": now,
-                                           "message": self.message.format(s=self.duration)})
+            self.bb.set(
+                "/teach/failure",
+                {
+                    "phase": self.name,
+                    "reason": self.reason,
+                    "retryable": False,
+                    "t": now,
+                    "message": self.message.format(s=self.duration),
+                },
+            )
             return Status.FAILURE
         if self.decorated.status == Status.RUNNING:
             self.feedback_message = f"{self.finish_time - now:.0f} s left"

@@ -3,6 +3,7 @@ method (label.method: projection | ga-gbvs | dga-gbvs; saliency labels made onli
 are reused), then the session's COCO file.
 
 Reads: /teach/object_dir. Writes: /teach/labels."""
+
 import os
 
 from py_trees.common import Status
@@ -36,17 +37,22 @@ class Label(WorkerLeaf):
 
     def on_success(self, result):
         self.bb.set("/teach/labels", result)
-        own = result["objects"].get(os.path.relpath(self.get("/teach/object_dir") or "", self.get("/session/store").dataset), {})
+        own = result["objects"].get(
+            os.path.relpath(self.get("/teach/object_dir") or "", self.get("/session/store").dataset), {}
+        )
         if own and own.get("labelled", 0) == 0:
             return self.fail("no_labels", "the object was not visible in any recorded frame")
         if own and own.get("moved", 0):
             n, total = own["moved"], own["labelled"]
-            text = (f"the object seems to have moved during the recording: from frame {own['first_moved']}, {n} of "
-                    f"{total} frames show empty space where it was. Those frames are kept but not trained on")
+            text = (
+                f"the object seems to have moved during the recording: from frame {own['first_moved']}, {n} of "
+                f"{total} frames show empty space where it was. Those frames are kept but not trained on"
+            )
             if n >= total:
                 return self.fail("object_moved", text + "; teach it again without touching it")
             self.backend.teacher.tell(text, level="warning")
         fb = own.get("fallback", 0) if own else 0
-        self.feedback_message = (f"{self.cfg.label.method}: {result['images']} images, {result['annotations']} boxes"
-                                 + (f" ({fb} of this object's by projection: no gaze or no salient blob)" if fb else ""))
+        self.feedback_message = f"{self.cfg.label.method}: {result['images']} images, {result['annotations']} boxes" + (
+            f" ({fb} of this object's by projection: no gaze or no salient blob)" if fb else ""
+        )
         return Status.SUCCESS

@@ -1,5 +1,6 @@
 """The move-it-closer branch: ask the person to bring the object nearer the robot, wait until
 they say it is done (the tree's timeout decides how long)."""
+
 from py_trees.common import Status
 
 from .common import Leaf
@@ -16,8 +17,10 @@ class AskToMoveCloser(Leaf):
     def update(self):
         f = self.get("/teach/failure") or {}
         name = self.get("/teach/class_name") or "object"
-        self.backend.teacher.request_move(f"I cannot reach around the {name} ({f.get('message', 'out of reach')}). "
-                                          "Please move it closer to me, then say done")
+        self.backend.teacher.request_move(
+            f"I cannot reach around the {name} ({f.get('message', 'out of reach')}). "
+            "Please move it closer to me, then say done"
+        )
         return Status.SUCCESS
 
 

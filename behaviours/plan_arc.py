@@ -3,6 +3,7 @@ unreachable object fails with the reachable share (reason ``unreachable``: the t
 person to move it closer).
 
 Reads: /teach/estimate. Writes: /teach/plan, /teach/record (reachable_fraction)."""
+
 from py_trees.common import Status
 
 from gazeteach.arc import PlanningError, plan_arc
@@ -21,8 +22,11 @@ class PlanArc(WorkerLeaf):
         if est is None:
             return self.fail("no_estimate", "there is no segmented object to plan around")
         cfg, arm = self.cfg, self.backend.arm
-        self.start_job(lambda job: plan_arc(arm, est, cfg.arc, cfg.trajectory, arm.joint_positions(),
-                                            cfg.record.speed_scale, job=job))
+        self.start_job(
+            lambda job: plan_arc(
+                arm, est, cfg.arc, cfg.trajectory, arm.joint_positions(), cfg.record.speed_scale, job=job
+            )
+        )
         return None
 
     def running(self, job):
@@ -40,5 +44,7 @@ class PlanArc(WorkerLeaf):
         self.record()["reachable_fraction"] = plan.fraction
         s = plan.summary()
         self.feedback_message = f"{s['kept']}/{s['waypoints']} poses, sweep {s['sweep_s']:.0f} s"
-        self.backend.teacher.tell(f"I will record the object from {100 * s['reachable_fraction']:.0f} % of the way around it")
+        self.backend.teacher.tell(
+            f"I will record the object from {100 * s['reachable_fraction']:.0f} % of the way around it"
+        )
         return Status.SUCCESS

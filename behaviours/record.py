@@ -11,6 +11,7 @@ Reads: /teach/plan, /teach/estimate, /teach/class_name, /teach/fixations, /teach
 kept as body.png, the picture the person's box was drawn on).
 Writes: /teach/object_dir, /teach/frames, /teach/last_view (the newest frame, for the dashboard).
 """
+
 import os
 
 from py_trees.common import Status
@@ -27,7 +28,7 @@ class Record(Leaf):
 
     def __init__(self, name: str):
         super().__init__(name)
-        self._paused = None          # where a stopped or halted recording can go on
+        self._paused = None  # where a stopped or halted recording can go on
         self.rec = None
 
     def on_initialise(self):
@@ -37,22 +38,42 @@ class Record(Leaf):
             self._error = ("not_ready", "nothing to record: no plan, box or class name")
             return
         paused, self._paused = self._paused, None
-        resume = paused is not None and paused["plan"] is plan and paused["class"] == cls and os.path.isdir(paused["dir"])
+        resume = (
+            paused is not None and paused["plan"] is plan and paused["class"] == cls and os.path.isdir(paused["dir"])
+        )
         c, b = self.cfg, self.backend
         try:
             if resume:
                 obj_dir, meta = paused["dir"], paused["meta"]
             else:
                 fixes = self.get("/teach/fixations") or []
-                meta = {"class": cls, "order": self.record()["index"], "status": "recording", **est.to_dict(),
-                        "plan": plan.summary(), "gaze_points": [f.point.tolist() for f in fixes if f.point is not None],
-                        "gaze_rays": [{"origin": f.origin.tolist(), "direction": f.direction.tolist(),
-                                       "t": [f.t_start, f.t_end]} for f in fixes]}
+                meta = {
+                    "class": cls,
+                    "order": self.record()["index"],
+                    "status": "recording",
+                    **est.to_dict(),
+                    "plan": plan.summary(),
+                    "gaze_points": [f.point.tolist() for f in fixes if f.point is not None],
+                    "gaze_rays": [
+                        {"origin": f.origin.tolist(), "direction": f.direction.tolist(), "t": [f.t_start, f.t_end]}
+                        for f in fixes
+                    ],
+                }
                 frame = self.get("/teach/gaze_frame")
-                obj_dir = new_object_dir(self.get("/session/store"), cls, meta, est.points,
-                                         None if frame is None else frame.rgb)
-            self.rec = SweepRecorder(b.arm, b.wrist_camera, plan, c.record, c.trajectory, c.label, obj_dir, meta,
-                                     resume=paused if resume else None)
+                obj_dir = new_object_dir(
+                    self.get("/session/store"), cls, meta, est.points, None if frame is None else frame.rgb
+                )
+            self.rec = SweepRecorder(
+                b.arm,
+                b.wrist_camera,
+                plan,
+                c.record,
+                c.trajectory,
+                c.label,
+                obj_dir,
+                meta,
+                resume=paused if resume else None,
+            )
         except (RecordingError, OSError) as e:
             self._error = (getattr(e, "reason", "storage"), str(e))
             return

@@ -9,13 +9,13 @@ selective search is distilled by it, and the best box not rejected yet is shown.
 
 Reads: /teach/gaze_frame, /teach/fixations, /teach/headset_view, /teach/calibration, /teach/rejected.
 Writes: /teach/estimate."""
+
 from py_trees.common import Status
 
 from gazeteach.localisation.markers import MappingError
 from gazeteach.localisation.proposals import ProposalError, gaze_proposals
-from gazeteach.segmentation import SegmentationError, segment_object
-
 from gazeteach.ports import require
+from gazeteach.segmentation import SegmentationError, segment_object
 
 from .common import WorkerLeaf
 
@@ -23,8 +23,16 @@ from .common import WorkerLeaf
 def _segment(job, frame, fixations, cfg, exclude):
     pts, rgb = frame.colored_cloud(stride=cfg.cloud_stride)
     job.check()
-    return segment_object(pts, fixations, cfg, T_base_cam=frame.T_base_cam, intrinsics=frame.intrinsics, colors=rgb,
-                          exclude=exclude, check=job.check)
+    return segment_object(
+        pts,
+        fixations,
+        cfg,
+        T_base_cam=frame.T_base_cam,
+        intrinsics=frame.intrinsics,
+        colors=rgb,
+        exclude=exclude,
+        check=job.check,
+    )
 
 
 def _propose(job, frame, view, fixations, T_base_headset, cfg, board, exclude):
@@ -39,8 +47,12 @@ class Segment(WorkerLeaf):
 
     def needs(self, backend):
         if self.cfg.segment.method == "proposals":
-            require(backend, "headset_camera", f"{self.name} with segment.method proposals",
-                    "set segment.method: cloud (--segment-method cloud), or give the backend a headset camera")
+            require(
+                backend,
+                "headset_camera",
+                f"{self.name} with segment.method proposals",
+                "set segment.method: cloud (--segment-method cloud), or give the backend a headset camera",
+            )
 
     def start(self):
         frame, fixes = self.get("/teach/gaze_frame"), self.get("/teach/fixations")
@@ -50,10 +62,21 @@ class Segment(WorkerLeaf):
         if self.cfg.segment.method == "proposals":
             view, cal = self.get("/teach/headset_view"), self.get("/teach/calibration")
             if view is None or cal is None:
-                return self.fail("no_headset_camera", "segment.method proposals maps gaze through the headset's "
-                                 "scene camera, and this backend sends no headset images; use segment.method cloud")
-            self.start_job(_propose, frame, view, fixes, cal.T_base_headset, self.cfg.segment,
-                           self.backend.capability("markers"), [r.box2d for r in rejected])
+                return self.fail(
+                    "no_headset_camera",
+                    "segment.method proposals maps gaze through the headset's "
+                    "scene camera, and this backend sends no headset images; use segment.method cloud",
+                )
+            self.start_job(
+                _propose,
+                frame,
+                view,
+                fixes,
+                cal.T_base_headset,
+                self.cfg.segment,
+                self.backend.capability("markers"),
+                [r.box2d for r in rejected],
+            )
             return None
         self.start_job(_segment, frame, fixes, self.cfg.segment, [(r.aabb_min, r.aabb_max) for r in rejected])
         return None
@@ -69,14 +92,18 @@ class Segment(WorkerLeaf):
 
     def on_success(self, est):
         n_rej = len(self.get("/teach/rejected") or [])
-        if isinstance(est, dict):            # proposals: the best box not rejected yet
+        if isinstance(est, dict):  # proposals: the best box not rejected yet
             res, est = est, est["candidates"][0]
-            self.feedback_message = (f"proposal {res['indices'][0]} of {res['distilled']} holding the gaze "
-                                     f"({res['proposals']} in all, {n_rej} rejected)")
+            self.feedback_message = (
+                f"proposal {res['indices'][0]} of {res['distilled']} holding the gaze "
+                f"({res['proposals']} in all, {n_rej} rejected)"
+            )
         else:
             e = est.extent
-            self.feedback_message = (f"box {e[0]*100:.0f}x{e[1]*100:.0f}x{e[2]*100:.0f} cm, {len(est.points)} points"
-                                     + (f", {n_rej} rejected box(es) excluded" if n_rej else ""))
+            self.feedback_message = (
+                f"box {e[0] * 100:.0f}x{e[1] * 100:.0f}x{e[2] * 100:.0f} cm, {len(est.points)} points"
+                + (f", {n_rej} rejected box(es) excluded" if n_rej else "")
+            )
         self.bb.set("/teach/estimate", est)
         self.backend.teacher.show_box(est)
         return Status.SUCCESS

@@ -7,6 +7,7 @@ Reads: /teach/calibration. Writes: /teach/gaze_frame (the body RGB-D frame the f
 mapped onto), /teach/fixations, /teach/calibration, /teach/gaze_live (this attempt's samples so
 far, for the dashboard), /teach/headset_view.
 """
+
 from py_trees.common import Status
 
 from gazeteach.gaze import DepthMeshScene, fixations_from_gaze, summarise_gaze
@@ -16,7 +17,7 @@ from .common import WorkerLeaf
 
 
 def _map_fixations(job, batch, T_base_headset, frame, cfg, use_depth=True):
-    scene = DepthMeshScene(frame) if use_depth else None     # proposals: the image only, no depth
+    scene = DepthMeshScene(frame) if use_depth else None  # proposals: the image only, no depth
     job.check()
     return fixations_from_gaze(batch, T_base_headset, scene, cfg)
 
@@ -32,7 +33,7 @@ class TrackGaze(WorkerLeaf):
         return self.cfg.segment.method == "proposals"
 
     def start(self):
-        self.backend.gaze.read()           # gaze from before this attempt is not about this object
+        self.backend.gaze.read()  # gaze from before this attempt is not about this object
         self.batches = []
         self.bb.set("/teach/fixations", [])
         cam = self.backend.capability("headset_camera") if self.proposals else None
@@ -40,14 +41,16 @@ class TrackGaze(WorkerLeaf):
         self.frame = self.backend.body_camera.capture()
         self._publish_frame()
         self.next_eval = self.cfg.gaze.window_s
-        return None                        # gaze is collected first (before_job), then mapped in a job
+        return None  # gaze is collected first (before_job), then mapped in a job
 
     def _publish_frame(self):
         if self.frame is not None:
             cal = self.backend.calibration.headset_to_base()
             self.bb.set("/teach/gaze_frame", self.frame)
-            self.bb.set("/teach/gaze_live", {"batches": self.batches,
-                                             "T_base_headset": None if cal is None else cal.T_base_headset})
+            self.bb.set(
+                "/teach/gaze_live",
+                {"batches": self.batches, "T_base_headset": None if cal is None else cal.T_base_headset},
+            )
 
     def before_job(self):
         cfg = self.cfg.gaze
@@ -63,7 +66,7 @@ class TrackGaze(WorkerLeaf):
             self.feedback_message = f"gazing {self.elapsed():.1f}/{cfg.window_s:.1f} s"
             return Status.RUNNING
         cal = self.backend.calibration.headset_to_base()
-        if cal is None:                    # the guard above checks every tick; this is its last word
+        if cal is None:  # the guard above checks every tick; this is its last word
             return self.fail("calibration_lost", "the headset calibration was lost")
         self.bb.set("/teach/calibration", cal)
         self._batch = GazeBatch.concat(self.batches)
@@ -83,7 +86,7 @@ class TrackGaze(WorkerLeaf):
             self.feedback_message = f"{len(hits)} fixations on the scene"
             return Status.SUCCESS
         if self.elapsed() + 1.0 <= cfg.timeout_s:
-            self.next_eval = self.elapsed() + 1.0    # keep gazing, look again in a second
+            self.next_eval = self.elapsed() + 1.0  # keep gazing, look again in a second
             self.feedback_message = f"{len(hits)}/{cfg.min_fixations} fixations so far"
             return Status.RUNNING
         s = summarise_gaze(self._batch)
@@ -94,8 +97,10 @@ class TrackGaze(WorkerLeaf):
             msg = f"all {s['samples']} gaze samples were invalid (eyes closed or tracking lost); look at the object"
             reason = "invalid_gaze"
         else:
-            msg = (f"only {len(hits)} of {cfg.min_fixations} needed fixations landed on the scene in "
-                   f"{cfg.timeout_s:.0f} s ({len(fixes)} fixations, {s['valid']}/{s['samples']} valid samples); "
-                   "look steadily at the object")
+            msg = (
+                f"only {len(hits)} of {cfg.min_fixations} needed fixations landed on the scene in "
+                f"{cfg.timeout_s:.0f} s ({len(fixes)} fixations, {s['valid']}/{s['samples']} valid samples); "
+                "look steadily at the object"
+            )
             reason = "few_fixations"
         return self.fail(reason, msg, retryable=True)

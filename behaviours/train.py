@@ -7,6 +7,7 @@ session and reused by the Train phases of the later objects (one feature cache p
 
 Reads: /detector/model_path, /config/pretraining. Writes: /detector/result, /detector/model_path,
 /detector/progress."""
+
 import os
 
 from py_trees.common import Status
@@ -33,10 +34,21 @@ def train_after_object(job, store, cfg, index, init_from, pretraining=None, cach
     out = store.path("model", f"after_object_{index + 1:02d}")
     if init_from and not os.path.exists(init_from):
         init_from = None
-    resume = os.path.exists(os.path.join(out, "last.pt"))     # an interrupted training of this object goes on
+    resume = os.path.exists(os.path.join(out, "last.pt"))  # an interrupted training of this object goes on
     weights = None if init_from else detector_weights(cfg, pretraining, job=job)
-    res = train_detector(train, val, coco["categories"], cfg, out, job=job, log=lambda s: None, init_from=init_from,
-                         resume=resume, weights_path=weights, cache=cache)
+    res = train_detector(
+        train,
+        val,
+        coco["categories"],
+        cfg,
+        out,
+        job=job,
+        log=lambda s: None,
+        init_from=init_from,
+        resume=resume,
+        weights_path=weights,
+        cache=cache,
+    )
     res["categories"] = coco["categories"]
     return res
 
@@ -55,9 +67,17 @@ class Train(WorkerLeaf):
         prev = self.get("/detector/model_path") if self.cfg.train.warm_start else None
         if self._cache is None:
             from gazeteach.featcache import FeatureCache
+
             self._cache = FeatureCache()
-        self.start_job(train_after_object, self.get("/session/store"), self.cfg.train, self.record()["index"], prev,
-                       self.get("/config/pretraining"), self._cache)
+        self.start_job(
+            train_after_object,
+            self.get("/session/store"),
+            self.cfg.train,
+            self.record()["index"],
+            prev,
+            self.get("/config/pretraining"),
+            self._cache,
+        )
 
     def running(self, job):
         self.feedback_message = job.status or "preparing data"
@@ -67,8 +87,10 @@ class Train(WorkerLeaf):
 
     def on_error(self, job):
         if isinstance(job.error, MemoryError) or "out of memory" in (job.error_text or "").lower():
-            return self.fail("train_out_of_memory", f"training ran out of memory ({job.error_text}); try a smaller "
-                             "train.image_size or train.batch_size")
+            return self.fail(
+                "train_out_of_memory",
+                f"training ran out of memory ({job.error_text}); try a smaller train.image_size or train.batch_size",
+            )
         return super().on_error(job)
 
     def on_success(self, res):
@@ -94,7 +116,10 @@ class DeferTraining(Leaf):
     def update(self):
         f = self.get("/teach/failure") or {}
         self.record()["train_failure"] = f
-        self.backend.teacher.tell(f"{f.get('message', 'training failed')}. The object is recorded and labelled; I will "
-                                  "train again after the next object", level="warning")
+        self.backend.teacher.tell(
+            f"{f.get('message', 'training failed')}. The object is recorded and labelled; I will "
+            "train again after the next object",
+            level="warning",
+        )
         self.feedback_message = f"deferred: {f.get('reason')}"
         return Status.SUCCESS

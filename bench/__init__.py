@@ -2,6 +2,7 @@
 ``main(args) -> int``, prints its figures and, with ``--json FILE``, writes them. The command line
 finds them in ``BENCHMARKS`` through the ``gazeteach.commands`` entry point (pyproject.toml), so the
 application layer never imports this package. What each measures: bench/README.md."""
+
 from __future__ import annotations
 
 import importlib
@@ -23,15 +24,19 @@ BENCHMARKS = {
 def add_command(sub) -> None:
     """Add ``bench NAME`` to the ``gazeteach`` command line (its subparsers ``sub``)."""
     b = sub.add_parser("bench", help="benchmarks that print figures and write JSON (bench/README.md)")
-    b.add_argument("what", choices=list(BENCHMARKS), metavar="NAME",
-                   help="; ".join(f"{k}: {v[1]}" for k, v in BENCHMARKS.items()))
+    b.add_argument(
+        "what", choices=list(BENCHMARKS), metavar="NAME", help="; ".join(f"{k}: {v[1]}" for k, v in BENCHMARKS.items())
+    )
     b.add_argument("--quick", action="store_true", help="a smaller set (under a minute)")
     b.add_argument("--json", help="write the figures to this JSON file")
     b.add_argument("--seed", type=int, default=0, help="scene seed (tune on 0; report 1 and 2 untouched)")
     b.add_argument("--scenes", type=int, help="number of scenes, objects, classes or sessions (bench/README.md)")
     b.add_argument("--keep", help="recording, saliency, learning: keep the recorded sessions in this directory")
-    b.add_argument("--variants", help="learning: training variants to compare besides train.transfer, comma-separated "
-                   "from tlf,tlu,s,tlf-nocache (default: all in the full run, none with --quick)")
+    b.add_argument(
+        "--variants",
+        help="learning: training variants to compare besides train.transfer, comma-separated "
+        "from tlf,tlu,s,tlf-nocache (default: all in the full run, none with --quick)",
+    )
     b.add_argument("--config", help="YAML or TOML file overriding the defaults")
     b.add_argument("--set", action="append", default=[], metavar="SECTION.KEY=VALUE", help="override one setting")
     b.set_defaults(fn=run)
@@ -39,6 +44,7 @@ def add_command(sub) -> None:
 
 def run(args) -> int:
     from gazeteach.config import ConfigError, load_config
+
     try:
         args.cfg = load_config(args.config).set_from_strings(args.set)
     except ConfigError as e:

@@ -3,7 +3,8 @@
 Each session teaches one object of the quick scenario (no training, so a session takes seconds)
 with 1-3 faults drawn from sim/faults.py's catalogue and the person's own (rejecting, silence,
 invalid names; glances: a share of the fixations on a neighbour), at random strengths. One session
-in five is also killed (SIGKILL, a separate process) at a random tick and then resumed with ``gazeteach teach --resume``.
+in five is also killed (SIGKILL, a separate process) at a random tick and then resumed with
+``gazeteach teach --resume``.
 
 Figures: ``sessions``; ``sessions_clean``: the tree ended (no hang within the time cap, no
 exception out of the supervisor) and every object either completed or failed with a reason and a
@@ -15,6 +16,7 @@ branches (``RECOVERIES``: look again, recalibrate, explain the name, move it clo
 sweep, defer training, ask again), read from the path in status.jsonl. Targets (the issue's):
 clean = sessions, corrupt = lost = crashes = 0.
 """
+
 from __future__ import annotations
 
 import copy
@@ -31,28 +33,43 @@ import yaml
 
 from gazeteach.config import SessionConfig
 from gazeteach.storage import atomic_write_json, frame_digests, read_json, verify_frames
-
-from .table import metric_lines
 from sim.scenario import SCENARIO_DIR, parse_scenario
 
-RECOVERIES = ("Look Again", "Recalibrate", "Explain Name", "Move It Closer", "Resume Sweep", "Defer Training",
-              "Ask Again (Await Confirm)", "Ask Again (Get Class)")
-MAX_SIM_S = 400.0          # s of simulated time a session may take before it counts as hung
-KILL_SHARE = 0.2           # sessions that are also killed and resumed
+from .table import metric_lines
+
+RECOVERIES = (
+    "Look Again",
+    "Recalibrate",
+    "Explain Name",
+    "Move It Closer",
+    "Resume Sweep",
+    "Defer Training",
+    "Ask Again (Await Confirm)",
+    "Ask Again (Get Class)",
+)
+MAX_SIM_S = 400.0  # s of simulated time a session may take before it counts as hung
+KILL_SHARE = 0.2  # sessions that are also killed and resumed
 
 
 def _fault_mix(rng) -> tuple[dict, dict, list]:
     """(faults block, teach item, the fault kinds drawn) for one session."""
     catalogue = {
         "gaze_nan": lambda: {"gaze_nan_rate": float(rng.uniform(0.05, 0.6))},
-        "gaze_dropout": lambda: {"gaze_dropouts": [[float(a), float(a + rng.uniform(1, 8))] for a in [rng.uniform(0, 10)]]},
+        "gaze_dropout": lambda: {
+            "gaze_dropouts": [[float(a), float(a + rng.uniform(1, 8))] for a in [rng.uniform(0, 10)]]
+        },
         "calibration_stuck": lambda: {"calibration_stuck_after_s": float(rng.uniform(1, 30))},
         "calibration_lag": lambda: {"calibration_lag_s": float(rng.uniform(0.1, 3.0))},
-        "camera": lambda: {"camera_drop_rate": float(rng.uniform(0, 0.5)), "camera_delay_rate": float(rng.uniform(0, 0.3))},
+        "camera": lambda: {
+            "camera_drop_rate": float(rng.uniform(0, 0.5)),
+            "camera_delay_rate": float(rng.uniform(0, 0.3)),
+        },
         "push": lambda: {"push_during_record_m": float(rng.uniform(0.01, 0.08))},
         "ik": lambda: {"ik_fail_rate": float(rng.uniform(0.1, 1.0))},
-        "arm_stop": lambda: {"arm_stop_motions": sorted({int(k) for k in rng.integers(1, 6, size=rng.integers(1, 3))}),
-                             "arm_stop_at": float(rng.uniform(0.1, 0.9))},
+        "arm_stop": lambda: {
+            "arm_stop_motions": sorted({int(k) for k in rng.integers(1, 6, size=rng.integers(1, 3))}),
+            "arm_stop_at": float(rng.uniform(0.1, 0.9)),
+        },
         "disk": lambda: {"disk_quota_mb": float(rng.uniform(0.3, 6.0))},
         "person": lambda: {},
         "glances": lambda: {},
@@ -60,7 +77,7 @@ def _fault_mix(rng) -> tuple[dict, dict, list]:
     keys = list(catalogue)
     chosen = rng.choice(keys, size=int(rng.integers(1, 4)), replace=False)
     faults = {"seed": int(rng.integers(1 << 30))}
-    item = {"object": str(rng.choice(["mug", "ball"]))}      # the quick scenario's reachable objects
+    item = {"object": str(rng.choice(["mug", "ball"]))}  # the quick scenario's reachable objects
     for k in chosen:
         faults.update(catalogue[k]())
         if k == "person":
@@ -68,7 +85,7 @@ def _fault_mix(rng) -> tuple[dict, dict, list]:
             item["silent"] = bool(rng.random() < 0.15)
             names = [str(x) for x in rng.choice(["", "../x", "a" * 60, "mug?!", "  "], size=int(rng.integers(0, 3)))]
             item["name"] = names + [item["object"]]
-        if k == "glances":       # eyes that wander to a neighbour: its box comes first, is rejected, excluded
+        if k == "glances":  # eyes that wander to a neighbour: its box comes first, is rejected, excluded
             other = str(rng.choice([o for o in ("mug", "ball", "box", "duck") if o != item["object"]]))
             item["glances"] = {other: float(rng.uniform(0.3, 0.7))}
     return faults, item, [str(k) for k in chosen]
@@ -107,6 +124,7 @@ def _clean(rep: dict) -> bool:
 def _recoveries(out) -> list:
     """The recovery branches the session went through (each time one succeeded), in order."""
     from trees.runner import visits
+
     path = os.path.join(out, "status.jsonl")
     if not os.path.exists(path):
         return []
@@ -115,6 +133,7 @@ def _recoveries(out) -> list:
 
 def _in_process(data, out) -> dict:
     from app.session import build_session, finish_session
+
     sc = parse_scenario(data, source=data["name"])
     try:
         h = build_session("sim", sc, out, SessionConfig())
@@ -131,7 +150,7 @@ def _killed(data, out, rng) -> dict:
     with open(path, "w") as fh:
         yaml.safe_dump(data, fh)
     env = {**os.environ, "PYTHONUNBUFFERED": "1"}
-    cmd = [sys.executable, "-m", "gazeteach", "teach", "--scenario", path, "--out", out, "--quiet"]
+    cmd = [sys.executable, "-m", "app", "teach", "--scenario", path, "--out", out, "--quiet"]
     kill_tick = int(rng.integers(30, 900))
     p = subprocess.Popen(cmd, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL, env=env)
     status = os.path.join(out, "status.jsonl")
@@ -147,28 +166,49 @@ def _killed(data, out, rng) -> dict:
     killed = p.poll() is None
     p.kill()
     p.wait()
-    if not killed:                      # it ended before the kill tick: nothing to resume
+    if not killed:  # it ended before the kill tick: nothing to resume
         rep_path = os.path.join(out, "report.json")
         rep = read_json(rep_path) if os.path.exists(rep_path) else None
         crash = None if p.returncode in (0, 1) and rep is not None else f"the session exited {p.returncode}"
         return {"report": rep, "crash": crash, "killed": False, "lost": 0, "resumed": False}
     before = frame_digests(out)
-    r = subprocess.run([sys.executable, "-m", "gazeteach", "teach", "--resume", out, "--quiet"],
-                       stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, text=True, env=env, timeout=600)
+    r = subprocess.run(
+        [sys.executable, "-m", "app", "teach", "--resume", out, "--quiet"],
+        stdout=subprocess.DEVNULL,
+        stderr=subprocess.PIPE,
+        text=True,
+        env=env,
+        timeout=600,
+    )
     after = frame_digests(out)
     lost = sum(1 for k, v in before.items() if after.get(k) != v)
     rep = read_json(os.path.join(out, "report.json")) if os.path.exists(os.path.join(out, "report.json")) else None
     crash = None if r.returncode in (0, 1) else f"resume exited {r.returncode}: {r.stderr[-400:]}"
-    return {"report": rep, "crash": crash, "killed": killed, "lost": lost,
-            "resumed": r.returncode in (0, 1) and rep is not None and read_json(
-                os.path.join(out, "manifest.json")).get("state") == "finished"}
+    return {
+        "report": rep,
+        "crash": crash,
+        "killed": killed,
+        "lost": lost,
+        "resumed": r.returncode in (0, 1)
+        and rep is not None
+        and read_json(os.path.join(out, "manifest.json")).get("state") == "finished",
+    }
 
 
 def main(args) -> int:
     n = args.scenes or (20 if args.quick else 100)
     rng = np.random.default_rng(args.seed)
-    m = {"sessions": 0, "sessions_clean": 0, "frames_written": 0, "frames_corrupt": 0, "frames_lost": 0,
-         "supervisor_crashes": 0, "killed": 0, "resumed_ok": 0, "recovered": 0}
+    m = {
+        "sessions": 0,
+        "sessions_clean": 0,
+        "frames_written": 0,
+        "frames_corrupt": 0,
+        "frames_lost": 0,
+        "supervisor_crashes": 0,
+        "killed": 0,
+        "resumed_ok": 0,
+        "recovered": 0,
+    }
     by_branch: dict = {}
     rows, t0 = [], time.time()
     with tempfile.TemporaryDirectory() as root:
@@ -194,20 +234,41 @@ def main(args) -> int:
             m["recovered"] += bool(recs) and taught
             for n in set(recs):
                 by_branch[n] = by_branch.get(n, 0) + 1
-            outcome = ",".join(f"{o['outcome']}:{(o.get('failure') or {}).get('reason', '')}"
-                               for o in (r["report"] or {}).get("objects", []))
-            rows.append({"session": k, "faults": kinds + (["kill"] if kill else []), "clean": clean, "outcome": outcome,
-                         "frames": c["written"], "crash": r["crash"], "recoveries": recs})
-            print(f"{k:3d} {'+'.join(rows[-1]['faults']):45s} {'clean' if clean else 'NOT CLEAN':9s} {outcome:40s} "
-                  f"frames {c['written']:3d}" + (f"  via {'+'.join(sorted(set(recs)))}" if recs else "")
-                  + (f"  CRASH {r['crash'].splitlines()[-1]}" if r["crash"] else ""),
-                  flush=True)
+            outcome = ",".join(
+                f"{o['outcome']}:{(o.get('failure') or {}).get('reason', '')}"
+                for o in (r["report"] or {}).get("objects", [])
+            )
+            rows.append(
+                {
+                    "session": k,
+                    "faults": kinds + (["kill"] if kill else []),
+                    "clean": clean,
+                    "outcome": outcome,
+                    "frames": c["written"],
+                    "crash": r["crash"],
+                    "recoveries": recs,
+                }
+            )
+            print(
+                f"{k:3d} {'+'.join(rows[-1]['faults']):45s} {'clean' if clean else 'NOT CLEAN':9s} {outcome:40s} "
+                f"frames {c['written']:3d}"
+                + (f"  via {'+'.join(sorted(set(recs)))}" if recs else "")
+                + (f"  CRASH {r['crash'].splitlines()[-1]}" if r["crash"] else ""),
+                flush=True,
+            )
     m["wall_s"] = round(time.time() - t0, 1)
-    targets = {"frames_corrupt": ("<=", 0), "frames_lost": ("<=", 0), "supervisor_crashes": ("<=", 0),
-               "sessions_clean": (">=", m["sessions"]), "resumed_ok": (">=", m["killed"])}
+    targets = {
+        "frames_corrupt": ("<=", 0),
+        "frames_lost": ("<=", 0),
+        "supervisor_crashes": ("<=", 0),
+        "sessions_clean": (">=", m["sessions"]),
+        "resumed_ok": (">=", m["killed"]),
+    }
     print("\n".join(metric_lines(m, targets, fmt="9.0f")))
-    print("recovery branches (sessions that went through each): "
-          + (", ".join(f"{k} {v}" for k, v in sorted(by_branch.items())) or "none"))
+    print(
+        "recovery branches (sessions that went through each): "
+        + (", ".join(f"{k} {v}" for k, v in sorted(by_branch.items())) or "none")
+    )
     m["recovered_by_branch"] = by_branch
     if args.json:
         atomic_write_json(args.json, {"bench": "faults", "metrics": m, "sessions": rows})

@@ -16,6 +16,7 @@ faster-coco-eval and printed like the seed's tables, with the seed's three curve
 The default run's every epoch is also scored on the test set, to show how the validation AP
 that picks the best epoch tracks the test AP.
 """
+
 from __future__ import annotations
 
 import os
@@ -27,47 +28,76 @@ from dataclasses import replace
 import numpy as np
 
 from gazeteach.config import SessionConfig
-from gazeteach.detector import (DetectionSet, TrainingError, coco_evaluate, evaluation_table, plot_curves, predict,
-                                train_detector)
+from gazeteach.detector import (
+    DetectionSet,
+    TrainingError,
+    coco_evaluate,
+    evaluation_table,
+    plot_curves,
+    predict,
+    train_detector,
+)
 from gazeteach.progress import Progress
 from gazeteach.storage import atomic_write_json, complete_frames, load_rgb, read_json
-
 from sim.objects import FAMILIES
 from sim.scenario import parse_scenario
 
 TRAIN_INSTANCES, TEST_INSTANCES = (0, 1), (2, 3)
-TARGETS = {"ratio_map50": (">=", 0.95), "map50_auto": (">=", 0.74), "train_s": ("<=", 300.0),
-           "peak_rss_mb": ("<=", 6000.0), "detect_ms_p50": ("<=", 250.0)}
+TARGETS = {
+    "ratio_map50": (">=", 0.95),
+    "map50_auto": (">=", 0.74),
+    "train_s": ("<=", 300.0),
+    "peak_rss_mb": ("<=", 6000.0),
+    "detect_ms_p50": ("<=", 250.0),
+}
 # The seed's Faster R-CNN (ResNet-50-FPN) on OMD's test set, S / TL-U / TL-F, % [seed L3428-3450]
 SEED_TABLE = {"mAP50": (62.8, 68.8, 66.9), "mAP75": (9.8, 7.5, 31.4), "mAP": (22.8, 23.6, 33.6)}
 VARIANTS = ("tlf", "tlu", "s")
-NOCACHE = ("tlf-nocache", "s-nocache")            # the same without the frozen-feature cache: what it saves
+NOCACHE = ("tlf-nocache", "s-nocache")  # the same without the frozen-feature cache: what it saves
 
 
 def teach_scenario(cls: str, inst: int, k: int, seed: int, rng):
     b = np.radians(rng.uniform(-25, 25))
     r = rng.uniform(0.45, 0.6)
-    data = {"name": f"simomd-{cls}{inst}", "seed": int(seed * 1000 + k),
-            "objects": [{"name": "target", "class": cls, "instance": inst, "xy": [r * float(np.cos(b)), r * float(np.sin(b))],
-                         "yaw": float(rng.uniform(-np.pi, np.pi))}],
-            "distractors": [], "teach": [{"object": "target", "name": cls}], "heldout": {"views_per_object": 0}}
+    data = {
+        "name": f"simomd-{cls}{inst}",
+        "seed": int(seed * 1000 + k),
+        "objects": [
+            {
+                "name": "target",
+                "class": cls,
+                "instance": inst,
+                "xy": [r * float(np.cos(b)), r * float(np.sin(b))],
+                "yaw": float(rng.uniform(-np.pi, np.pi)),
+            }
+        ],
+        "distractors": [],
+        "teach": [{"object": "target", "name": cls}],
+        "heldout": {"views_per_object": 0},
+    }
     return parse_scenario(data, source=f"SimOMD {cls} {inst}")
 
 
 def teach_all(classes, seed, cfg, root, progress=print) -> list[dict]:
     from .recording import run_object
+
     rng = np.random.default_rng(seed + 5)
     taught = []
     for k, (cls, inst) in enumerate((c, i) for c in classes for i in TRAIN_INSTANCES):
         r = run_object(k, seed, cfg, root, scenario=teach_scenario(cls, inst, k, seed, rng))
         sess = os.path.join(root, f"object{k:02d}", "dataset")
-        dirs = [dp for dp, _, fs in os.walk(sess) if "object.json" in fs
-                and read_json(os.path.join(dp, "object.json")).get("status") == "complete"]
+        dirs = [
+            dp
+            for dp, _, fs in os.walk(sess)
+            if "object.json" in fs and read_json(os.path.join(dp, "object.json")).get("status") == "complete"
+        ]
         taught += [{"class": cls, "instance": inst, "dir": d} for d in dirs]
         if progress:
             iou = np.mean(r["label_ious"]) if r["label_ious"] else float("nan")
-            progress(f"taught {k + 1}/{len(classes) * len(TRAIN_INSTANCES)}: {cls} #{inst} {r['outcome']}, "
-                     f"{r['frames']} frames, label IoU {iou:.3f}")
+            progress(
+                f"taught {k + 1}/{len(classes) * len(TRAIN_INSTANCES)}: {cls} #{inst} {r['outcome']}, "
+                f"{r['frames']} frames, label IoU {iou:.3f}"
+            )
     return taught
 
 
@@ -76,16 +106,26 @@ def training_sets(taught, cat_id, max_side, val_fraction):
     rendered boxes; validation frames one contiguous stretch of every object's sweep, as Train
     (dataset.validation_stretch)."""
     from gazeteach.dataset import validation_stretch
-    sets = {("auto", "train"): ([], [], []), ("auto", "val"): ([], [], []),
-            ("gt", "train"): ([], [], []), ("gt", "val"): ([], [], [])}
+
+    sets = {
+        ("auto", "train"): ([], [], []),
+        ("auto", "val"): ([], [], []),
+        ("gt", "train"): ([], [], []),
+        ("gt", "val"): ([], [], []),
+    }
     import cv2
+
     for t in taught:
         d = t["dir"]
         frames = complete_frames(d)
         val_idx = set(validation_stretch(len(frames), val_fraction))
         for k, i in enumerate(frames):
             roi_p, gt_p = os.path.join(d, "roi", f"{i:04d}.json"), os.path.join(d, "gt", f"{i:04d}.json")
-            auto = next((l["box"] for l in read_json(roi_p)["labels"] if l["own"]), None) if os.path.exists(roi_p) else None
+            auto = (
+                next((l["box"] for l in read_json(roi_p)["labels"] if l["own"]), None)
+                if os.path.exists(roi_p)
+                else None
+            )
             gt = read_json(gt_p) if os.path.exists(gt_p) else {"boxes": {}, "pixels": {}}
             gbox = gt["boxes"].get("target") if gt["pixels"].get("target", 0) >= 50 else None
             if auto is None and gbox is None:
@@ -98,13 +138,16 @@ def training_sets(taught, cat_id, max_side, val_fraction):
             for kind, box in (("auto", auto), ("gt", gbox)):
                 ims, bxs, lbs = sets[(kind, split)]
                 ims.append(img)
-                bxs.append(np.array([box], np.float32).reshape(-1, 4) * s if box is not None else np.zeros((0, 4), np.float32))
+                bxs.append(
+                    np.array([box], np.float32).reshape(-1, 4) * s if box is not None else np.zeros((0, 4), np.float32)
+                )
                 lbs.append(np.array([cat_id[t["class"]]] if box is not None else [], np.int64))
     return {k: DetectionSet(*v) for k, v in sets.items()}
 
 
 def test_set(classes, cat_id, views: int, seed: int):
     from sim.heldout import instance_views
+
     return DetectionSet(*instance_views([(c, i) for c in classes for i in TEST_INSTANCES], cat_id, views, seed))
 
 
@@ -126,6 +169,7 @@ def _peak_rss_mb() -> float:
     except OSError:
         pass
     import resource
+
     return resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024
 
 
@@ -136,13 +180,15 @@ def detect_timing(model_path: str, seed: int, classes, repeats: int = 15) -> dic
 
     from behaviours.detect import crop_window
     from gazeteach.detector import load_model
-
     from sim.world import SimWorld
+
     rng = np.random.default_rng(seed + 7)
     w = SimWorld()
     try:
         for k, cls in enumerate(classes[:4]):
-            w.add_object(f"o{k}", cls, TEST_INSTANCES[0], [0.45 + 0.1 * (k % 2), -0.2 + 0.13 * k], float(rng.uniform(-3, 3)))
+            w.add_object(
+                f"o{k}", cls, TEST_INSTANCES[0], [0.45 + 0.1 * (k % 2), -0.2 + 0.13 * k], float(rng.uniform(-3, 3))
+            )
         w.settle(0.5)
         frame, _, _ = w.render(w.T_base_body, w.cfg.body_camera)
     finally:
@@ -153,7 +199,10 @@ def detect_timing(model_path: str, seed: int, classes, repeats: int = 15) -> dic
     out = {}
     try:
         x0, y0, x1, y1 = crop_window(frame.shape, (frame.shape[1] / 2, frame.shape[0] / 2))
-        for name, img in (("detect_ms_p50", frame), ("detect_window_ms_p50", np.ascontiguousarray(frame[y0:y1, x0:x1]))):
+        for name, img in (
+            ("detect_ms_p50", frame),
+            ("detect_window_ms_p50", np.ascontiguousarray(frame[y0:y1, x0:x1])),
+        ):
             predict(model, [img])
             times = []
             for _ in range(repeats):
@@ -173,29 +222,41 @@ def epoch_test_ap(model_dir: str, history, test, cats, score_threshold: float, t
 
     from gazeteach.detector import apply_transfer, load_model, predict_cached
     from gazeteach.featcache import FeatureCache
+
     cache, out, model = FeatureCache(), [], None
     for h in history:
         path = os.path.join(model_dir, f"epoch_{h['epoch']:03d}.pt")
         if model is None:
             model, _ = load_model(path)
-            apply_transfer(model, transfer)         # what was frozen: its output on the test images is computed once
+            apply_transfer(model, transfer)  # what was frozen: its output on the test images is computed once
         else:
             model.load_state_dict(torch.load(path, map_location="cpu", weights_only=False)["state_dict"])
         out.append(coco_evaluate(test, predict_cached(model, test, cache, score_threshold), cats)["AP50"])
     return out
 
 
-def run_bench(quick: bool = False, seed: int = 0, cfg: SessionConfig | None = None, keep: str | None = None,
-              n_classes: int | None = None, progress=print, variants=None) -> dict:
+def run_bench(
+    quick: bool = False,
+    seed: int = 0,
+    cfg: SessionConfig | None = None,
+    keep: str | None = None,
+    n_classes: int | None = None,
+    progress=print,
+    variants=None,
+) -> dict:
     """``variants``: the training variants to compare on the robot's labels besides the default
     one (default: TL-U and S and TL-F without its cache in the full run; none with ``quick``)."""
     from gazeteach.detector import detector_weights, load_model
+
     cfg = SessionConfig().update((cfg or SessionConfig()).to_dict())
     classes = sorted(FAMILIES)[: (n_classes or (4 if quick else 10))]
     if quick:
         cfg.record.views = cfg.record.views or 24
-    extra = [v for v in (variants if variants is not None else ([] if quick else list(VARIANTS + NOCACHE)))
-             if v != cfg.train.transfer]
+    extra = [
+        v
+        for v in (variants if variants is not None else ([] if quick else list(VARIANTS + NOCACHE)))
+        if v != cfg.train.transfer
+    ]
     bad = [v for v in extra if v not in VARIANTS + NOCACHE]
     if bad:
         raise ValueError(f"unknown training variant(s) {bad}; choose from {', '.join(VARIANTS + NOCACHE)}")
@@ -211,9 +272,10 @@ def run_bench(quick: bool = False, seed: int = 0, cfg: SessionConfig | None = No
         sets = training_sets(taught, cat_id, int(tc.image_size * 4 / 3), tc.val_fraction)
         test = test_set(classes, cat_id, 6 if quick else 12, seed)
         from sim.pretrain import pretrained_weights, weights_path
+
         pre_cached = os.path.exists(weights_path(tc.model, tc.image_size))
         t1 = time.perf_counter()
-        weights = None          # made once and cached (like the seed's COCO weights): timed apart from train_s
+        weights = None  # made once and cached (like the seed's COCO weights): timed apart from train_s
         if tc.transfer != "s" or any(not v.startswith("s") for v in extra):
             weights = detector_weights(replace(tc, transfer="tlf"), pretrained_weights, log=log)
         t_pre = time.perf_counter() - t1
@@ -224,12 +286,19 @@ def run_bench(quick: bool = False, seed: int = 0, cfg: SessionConfig | None = No
             t1 = time.perf_counter()
             out_dir = os.path.join(root, f"model_{name}")
             diverged = []
-            while True:        # a variant that diverges is trained again at half the learning rate, and says so
+            while True:  # a variant that diverges is trained again at half the learning rate, and says so
                 try:
                     bar = Progress(f"[{name}] training") if progress else None
-                    r = train_detector(sets[(kind, "train")], sets[(kind, "val")], cats, tcfg, out_dir,
-                                       log=lambda s: log(f"[{name}] {s.strip()}"), weights_path=weights,
-                                       progress=bar)
+                    r = train_detector(
+                        sets[(kind, "train")],
+                        sets[(kind, "val")],
+                        cats,
+                        tcfg,
+                        out_dir,
+                        log=lambda s: log(f"[{name}] {s.strip()}"),
+                        weights_path=weights,
+                        progress=bar,
+                    )
                     break
                 except TrainingError as e:
                     if "diverged" not in str(e) or len(diverged) >= 2:
@@ -243,43 +312,83 @@ def run_bench(quick: bool = False, seed: int = 0, cfg: SessionConfig | None = No
             rss = _peak_rss_mb()
             model, _ = load_model(r["model_path"])
             m = coco_evaluate(test, predict(model, test.images, score_threshold=tcfg.score_threshold), cats)
-            runs[name] = {"metrics": m, "train_s": train_s, "best_epoch": r["best_epoch"], "history": r["history"],
-                          "train_images": r["train_images"], "val_images": r["val_images"], "peak_rss_mb": rss,
-                          "feature_cache": r.get("feature_cache"), "transfer": tcfg.transfer, "lr": tcfg.lr,
-                          "diverged_at_lr": diverged,
-                          "model_path": r["model_path"], "model_dir": out_dir}
+            runs[name] = {
+                "metrics": m,
+                "train_s": train_s,
+                "best_epoch": r["best_epoch"],
+                "history": r["history"],
+                "train_images": r["train_images"],
+                "val_images": r["val_images"],
+                "peak_rss_mb": rss,
+                "feature_cache": r.get("feature_cache"),
+                "transfer": tcfg.transfer,
+                "lr": tcfg.lr,
+                "diverged_at_lr": diverged,
+                "model_path": r["model_path"],
+                "model_dir": out_dir,
+            }
             return rss
 
         peak = max(peak, run("auto", "auto", tc))
         peak = max(peak, run("gt", "gt", tc))
         for v in extra:
-            tv = replace(tc, transfer=v.split("-")[0], cache_augmentations=0 if v.endswith("-nocache") else
-                         tc.cache_augmentations)
+            tv = replace(
+                tc,
+                transfer=v.split("-")[0],
+                cache_augmentations=0 if v.endswith("-nocache") else tc.cache_augmentations,
+            )
             peak = max(peak, run(v, "auto", tv))
         a, g = runs["auto"]["metrics"], runs["gt"]["metrics"]
-        test_ap = epoch_test_ap(runs["auto"]["model_dir"], runs["auto"]["history"], test, cats, tc.score_threshold,
-                                tc.transfer)
+        test_ap = epoch_test_ap(
+            runs["auto"]["model_dir"], runs["auto"]["history"], test, cats, tc.score_threshold, tc.transfer
+        )
         val_ap = [h["val_AP50"] for h in runs["auto"]["history"]]
         from scipy.stats import spearmanr
+
         rho = spearmanr(val_ap, test_ap).statistic if len(set(val_ap)) > 1 and len(set(test_ap)) > 1 else float("nan")
-        track = {"val_ap50_by_epoch": val_ap, "test_ap50_by_epoch": test_ap, "val_test_spearman": float(rho),
-                 "test_map50_best_epoch": float(max(test_ap)), "best_test_epoch": int(np.argmax(test_ap)) + 1}
-        metrics = {"classes": len(classes), "taught_objects": len(taught), "test_images": len(test),
-                   "train_images": runs["auto"]["train_images"], "val_images": runs["auto"]["val_images"],
-                   "map50_auto": a["AP50"], "map_auto": a["AP"], "map75_auto": a["AP75"], "mar100_auto": a["AR100"],
-                   "map50_gt": g["AP50"], "map_gt": g["AP"], "map75_gt": g["AP75"],
-                   "ratio_map50": a["AP50"] / g["AP50"] if g["AP50"] > 0 else float("nan"),
-                   "ratio_map": a["AP"] / g["AP"] if g["AP"] > 0 else float("nan"),
-                   "train_s": runs["auto"]["train_s"], "train_s_gt": runs["gt"]["train_s"], "teach_s": t_teach,
-                   "pretrain_s": t_pre, "pretrain_was_cached": pre_cached, "peak_rss_mb": peak,
-                   "best_epoch_auto": runs["auto"]["best_epoch"]}
+        track = {
+            "val_ap50_by_epoch": val_ap,
+            "test_ap50_by_epoch": test_ap,
+            "val_test_spearman": float(rho),
+            "test_map50_best_epoch": float(max(test_ap)),
+            "best_test_epoch": int(np.argmax(test_ap)) + 1,
+        }
+        metrics = {
+            "classes": len(classes),
+            "taught_objects": len(taught),
+            "test_images": len(test),
+            "train_images": runs["auto"]["train_images"],
+            "val_images": runs["auto"]["val_images"],
+            "map50_auto": a["AP50"],
+            "map_auto": a["AP"],
+            "map75_auto": a["AP75"],
+            "mar100_auto": a["AR100"],
+            "map50_gt": g["AP50"],
+            "map_gt": g["AP"],
+            "map75_gt": g["AP75"],
+            "ratio_map50": a["AP50"] / g["AP50"] if g["AP50"] > 0 else float("nan"),
+            "ratio_map": a["AP"] / g["AP"] if g["AP"] > 0 else float("nan"),
+            "train_s": runs["auto"]["train_s"],
+            "train_s_gt": runs["gt"]["train_s"],
+            "teach_s": t_teach,
+            "pretrain_s": t_pre,
+            "pretrain_was_cached": pre_cached,
+            "peak_rss_mb": peak,
+            "best_epoch_auto": runs["auto"]["best_epoch"],
+        }
         for v in VARIANTS + NOCACHE:
             name = "auto" if v == tc.transfer else v
             if name in runs:
                 key = v.replace("-", "_")
                 m = runs[name]["metrics"]
-                metrics.update({f"map50_{key}": m["AP50"], f"map75_{key}": m["AP75"], f"map_{key}": m["AP"],
-                                f"train_s_{key}": runs[name]["train_s"]})
+                metrics.update(
+                    {
+                        f"map50_{key}": m["AP50"],
+                        f"map75_{key}": m["AP75"],
+                        f"map_{key}": m["AP"],
+                        f"train_s_{key}": runs[name]["train_s"],
+                    }
+                )
         metrics.update(track)
         metrics.update(detect_timing(runs["auto"]["model_path"], seed, classes))
     finally:
@@ -289,11 +398,24 @@ def run_bench(quick: bool = False, seed: int = 0, cfg: SessionConfig | None = No
         r.pop("model_dir", None)
         if keep is None:
             r.pop("model_path", None)
-    return {"bench": "learning", "metrics": metrics, "quick": quick, "seed": seed, "classes": classes,
-            "label_method": cfg.label.method, "model": cfg.train.model, "transfer": cfg.train.transfer,
-            "weights": weights, "hue_jitter": cfg.train.hue_jitter, "grayscale": cfg.train.grayscale,
-            "cache_augmentations": cfg.train.cache_augmentations, "runs": runs,
-            "auto": runs["auto"], "gt": runs["gt"], "wall_s": time.perf_counter() - t0}
+    return {
+        "bench": "learning",
+        "metrics": metrics,
+        "quick": quick,
+        "seed": seed,
+        "classes": classes,
+        "label_method": cfg.label.method,
+        "model": cfg.train.model,
+        "transfer": cfg.train.transfer,
+        "weights": weights,
+        "hue_jitter": cfg.train.hue_jitter,
+        "grayscale": cfg.train.grayscale,
+        "cache_augmentations": cfg.train.cache_augmentations,
+        "runs": runs,
+        "auto": runs["auto"],
+        "gt": runs["gt"],
+        "wall_s": time.perf_counter() - t0,
+    }
 
 
 def variant_table(out: dict) -> str:
@@ -302,12 +424,16 @@ def variant_table(out: dict) -> str:
     names = {"s": "S", "tlu": "TL-U", "tlf": "TL-F"}
     cols = [(v, "auto" if v == out["transfer"] else v) for v in ("s", "tlu", "tlf")]
     cols = [(v, r) for v, r in cols if r in out["runs"]]
-    lines = ["training variants on the robot's labels, SimOMD test set, AP %",
-             f"{'class':14s} " + " ".join(f"{names[v]:>6s}" for v, _ in cols)]
+    lines = [
+        "training variants on the robot's labels, SimOMD test set, AP %",
+        f"{'class':14s} " + " ".join(f"{names[v]:>6s}" for v, _ in cols),
+    ]
     for c in out["classes"]:
-        lines.append(f"{c:14s} " + " ".join(f"{100 * out['runs'][r]['metrics']['per_class'][c]['AP']:6.1f}" for _, r in cols))
+        lines.append(
+            f"{c:14s} " + " ".join(f"{100 * out['runs'][r]['metrics']['per_class'][c]['AP']:6.1f}" for _, r in cols)
+        )
     lines.append(f"{'lr':14s} " + " ".join(f"{out['runs'][r]['lr']:6g}" for _, r in cols))
-    for key, seed_i in (("AP50", 0), ("AP75", 1), ("AP", 2)):
+    for key, _seed_i in (("AP50", 0), ("AP75", 1), ("AP", 2)):
         label = {"AP50": "mAP50", "AP75": "mAP75", "AP": "mAP"}[key]
         ours = " ".join(f"{100 * out['runs'][r]['metrics'][key]:6.1f}" for _, r in cols)
         seeds = " ".join(f"{SEED_TABLE[label][('s', 'tlu', 'tlf').index(v)]:6.1f}" for v, _ in cols)
@@ -317,8 +443,14 @@ def variant_table(out: dict) -> str:
 
 def main(args) -> int:
     variants = getattr(args, "variants", None)
-    out = run_bench(args.quick, args.seed, getattr(args, "cfg", None), keep=getattr(args, "keep", None),
-                    n_classes=args.scenes, variants=variants.split(",") if variants else None)
+    out = run_bench(
+        args.quick,
+        args.seed,
+        getattr(args, "cfg", None),
+        keep=getattr(args, "keep", None),
+        n_classes=args.scenes,
+        variants=variants.split(",") if variants else None,
+    )
     print(evaluation_table(out["auto"]["metrics"], "trained on the robot's labels (auto), SimOMD test set, %"))
     print(evaluation_table(out["gt"]["metrics"], "trained on ground-truth boxes of the same frames (gt), %"))
     if len(out["runs"]) > 2:
@@ -329,6 +461,7 @@ def main(args) -> int:
         for k, (v, t) in enumerate(zip(m["val_ap50_by_epoch"], m["test_ap50_by_epoch"])):
             print(f"{k + 1:5d}   {v:8.3f}  {t:9.3f}" + ("   <- chosen" if k + 1 == m["best_epoch_auto"] else ""))
     from .table import metric_lines
+
     shown = {k: v for k, v in m.items() if not isinstance(v, list)}
     print("\n".join(metric_lines(shown, TARGETS, width=22, fmt="10.4f")))
     print(f"wall {out['wall_s']:.0f} s")

@@ -16,6 +16,7 @@ Per scene, with ArUco markers on the table's rim:
   regressor, 5-fold cross-validated by scene, swept over window sizes, grids and models as the
   seed did; the best configuration is reported, the whole sweep is in the JSON.
 """
+
 from __future__ import annotations
 
 import time
@@ -25,28 +26,47 @@ import numpy as np
 from gazeteach.config import SessionConfig
 from gazeteach.geometry import box_iou, invert, mask_box, project, transform_points
 from gazeteach.localisation import gazeonly
-from gazeteach.localisation.markers import (MappingError, detect_markers, gaze_pixels, gaze_ray_segment,
-                                            plane_homography)
-from gazeteach.localisation.proposals import (dedup, distil, distil_segment, gaze_point, plausible, proposal_metrics,
-                                              selective_search)
+from gazeteach.localisation.markers import MappingError, detect_markers, gaze_pixels, gaze_ray_segment, plane_homography
+from gazeteach.localisation.proposals import (
+    dedup,
+    distil,
+    distil_segment,
+    gaze_point,
+    plausible,
+    proposal_metrics,
+    selective_search,
+)
 from gazeteach.segmentation import SegmentationError, segment_object
 from gazeteach.storage import atomic_write_json
-
 from sim import gaze_windows
 from sim.scenes import build_scene, gaze_fixations
 from sim.world import WorldConfig
 
-RECORDING_S = 30.0     # s of free looking per scene for the gaze-only windows (our choice)
-FIRST_K = 3            # the person picks among the first 3 distilled boxes (IROS'20 [L2266, L2271-L2272])
+RECORDING_S = 30.0  # s of free looking per scene for the gaze-only windows (our choice)
+FIRST_K = 3  # the person picks among the first 3 distilled boxes (IROS'20 [L2266, L2271-L2272])
 
 # the seed's figures (seed-pipeline.md §1.8, seed-saliency.md §5.6-§5.7) and the issue's targets
-SEED = {"proposals_before": 2198, "proposals_after": 126.8, "best_index_before": 1314.9, "best_index_after": 61.5,
-        "precision_gain": 21.0, "best_of_3_iou": 0.7, "gaze_only_accuracy": 0.92, "gaze_only_box_err": 8.3}
-TARGETS = {"proposals_after": ("<=", 126.8), "best_index_after": ("<=", 61.5), "precision_gain": (">=", 21.0),
-           "best_of_3_iou": (">=", 0.7), "gaze_only_accuracy": (">=", 0.92), "gaze_only_box_err": ("<=", 8.3)}
+SEED = {
+    "proposals_before": 2198,
+    "proposals_after": 126.8,
+    "best_index_before": 1314.9,
+    "best_index_after": 61.5,
+    "precision_gain": 21.0,
+    "best_of_3_iou": 0.7,
+    "gaze_only_accuracy": 0.92,
+    "gaze_only_box_err": 8.3,
+}
+TARGETS = {
+    "proposals_after": ("<=", 126.8),
+    "best_index_after": ("<=", 61.5),
+    "precision_gain": (">=", 21.0),
+    "best_of_3_iou": (">=", 0.7),
+    "gaze_only_accuracy": (">=", 0.92),
+    "gaze_only_box_err": ("<=", 8.3),
+}
 
 
-MAP_HEIGHTS = (0.0, 0.03, 0.05, 0.08)   # m above the table: mapping planes measured side by side
+MAP_HEIGHTS = (0.0, 0.03, 0.05, 0.08)  # m above the table: mapping planes measured side by side
 
 
 def run_scene(index: int, seed: int, cfg: SessionConfig, mode: str = "quality") -> dict:
@@ -54,16 +74,24 @@ def run_scene(index: int, seed: int, cfg: SessionConfig, mode: str = "quality") 
     world, target, adjacent = build_scene(rng, index, WorldConfig(markers=True))
     out = {"scene": index, "adjacent": bool(adjacent)}
     try:
-        frame, seg, fixes, person, T_est = gaze_fixations(world, target, rng, cfg, seed * 1000 + index,
-                                                          with_person=True)
+        frame, seg, fixes, person, T_est = gaze_fixations(
+            world, target, rng, cfg, seed * 1000 + index, with_person=True
+        )
         uid = world.objects[target].uid
         truth = mask_box(seg == uid)
         out["target_class"] = world.objects[target].class_name
         srgb, sdepth, sseg, sK, T_head_scene, T_base_scene = person.scene_view()
         board = dict(world.markers)
         ids = [o.uid for o in world.objects.values()]
-        rec = gaze_windows.record((sseg, sdepth), sK, np.random.default_rng([seed, index, 7]), RECORDING_S,
-                                  offset_deg=person.cfg.offset_deg, jitter_deg=person.cfg.jitter_deg, object_ids=ids)
+        rec = gaze_windows.record(
+            (sseg, sdepth),
+            sK,
+            np.random.default_rng([seed, index, 7]),
+            RECORDING_S,
+            offset_deg=person.cfg.offset_deg,
+            jitter_deg=person.cfg.jitter_deg,
+            object_ids=ids,
+        )
     finally:
         world.close()
     out["recording"] = rec
@@ -98,13 +126,15 @@ def run_scene(index: int, seed: int, cfg: SessionConfig, mode: str = "quality") 
     seg = np.stack([g_marker, g_marker])
     if cfg.segment.proposal_gaze_top_m > 0:
         try:
-            seg = gaze_ray_segment(ds, db, board, sK, frame.intrinsics, gaze_point(spx, w),
-                                   cfg.segment.proposal_gaze_top_m)
+            seg = gaze_ray_segment(
+                ds, db, board, sK, frame.intrinsics, gaze_point(spx, w), cfg.segment.proposal_gaze_top_m
+            )
         except MappingError as e:
             seg = np.full((2, 2), np.nan)
             out["mapping"] = e.reason
-    out["gaze_in_truth"] = bool(np.isfinite(g_marker).all() and truth[0] <= g_marker[0] <= truth[2]
-                                and truth[1] <= g_marker[1] <= truth[3])
+    out["gaze_in_truth"] = bool(
+        np.isfinite(g_marker).all() and truth[0] <= g_marker[0] <= truth[2] and truth[1] <= g_marker[1] <= truth[3]
+    )
     # --- IROS'20 proposals, distilled by the marker-mapped gaze (and, for comparison, the depth-mapped gaze)
     t0 = time.perf_counter()
     raw = selective_search(frame.rgb, mode)
@@ -113,18 +143,20 @@ def run_scene(index: int, seed: int, cfg: SessionConfig, mode: str = "quality") 
     table_z = float(np.mean([c[:, 2].mean() for c in board.values()]))
     max_m = cfg.segment.proposal_max_object_m
 
-    def shown(bx, kept):   # what Segment offers the person: distilled, then only boxes one object can fill
+    def shown(bx, kept):  # what Segment offers the person: distilled, then only boxes one object can fill
         return plausible(bx, kept, frame.T_base_cam, frame.intrinsics, table_z, max_m)
+
     out["proposals"] = proposal_metrics(boxes, shown(boxes, distil_segment(boxes, seg[0], seg[1])), truth, FIRST_K)
     out["proposals_point_rule"] = proposal_metrics(boxes, shown(boxes, distil(boxes, g_marker)), truth, FIRST_K)
-    out["proposals_seed_rule"] = proposal_metrics(boxes, distil(boxes, g_marker), truth, FIRST_K)   # IROS'20 alone
-    out["proposals_raw"] = proposal_metrics(raw, distil(raw, g_marker), truth, FIRST_K)   # ... without de-duplication
+    out["proposals_seed_rule"] = proposal_metrics(boxes, distil(boxes, g_marker), truth, FIRST_K)  # IROS'20 alone
+    out["proposals_raw"] = proposal_metrics(raw, distil(raw, g_marker), truth, FIRST_K)  # ... without de-duplication
     out["proposals_depth_gaze"] = proposal_metrics(boxes, shown(boxes, distil(boxes, g_depth)), truth, FIRST_K)
     # --- HRI'22 3D segmentation on the same fixations
     try:
         pts, rgb = frame.colored_cloud(stride=cfg.segment.cloud_stride)
-        est = segment_object(pts, fixes, cfg.segment, T_base_cam=frame.T_base_cam, intrinsics=frame.intrinsics,
-                             colors=rgb)
+        est = segment_object(
+            pts, fixes, cfg.segment, T_base_cam=frame.T_base_cam, intrinsics=frame.intrinsics, colors=rgb
+        )
         out["seg3d_iou2d"] = box_iou(est.box2d, truth)
     except SegmentationError as e:
         out["seg3d_iou2d"], out["seg3d_reason"] = 0.0, e.reason
@@ -138,42 +170,69 @@ def gaze_only_sweep(recordings: list, quick: bool, progress=print) -> list[dict]
     windows = (250, 500, 1000) if quick else gazeonly.WINDOWS_MS
     models = ("knn", "svm") if quick else ("knn", "bagged_trees", "svm")
     for wms in windows:
-        ws = gazeonly.concat_windows([gazeonly.cut_windows(t, px, d, tg, bx, wms / 1000.0, res, g)
-                                      for g, (t, px, d, tg, bx) in enumerate(recordings)])
+        ws = gazeonly.concat_windows(
+            [
+                gazeonly.cut_windows(t, px, d, tg, bx, wms / 1000.0, res, g)
+                for g, (t, px, d, tg, bx) in enumerate(recordings)
+            ]
+        )
         for three_d in (False, True):
-            for grid in (gazeonly.GRIDS_3D if three_d else gazeonly.GRIDS_2D):
+            for grid in gazeonly.GRIDS_3D if three_d else gazeonly.GRIDS_2D:
                 for m in models:
                     if m == "bagged_trees" and (wms < 250 or grid >= (15 if three_d else 30)):
-                        continue             # minutes per fold there, and never the best (measured)
+                        continue  # minutes per fold there, and never the best (measured)
                     t0 = time.perf_counter()
                     r = gazeonly.cross_validate(ws, grid, three_d, clf=m, reg=None)
-                    r.update({"window_ms": wms, "grid": grid, "feature": "3D" if three_d else "2D", "model": m,
-                              "cv_s": time.perf_counter() - t0})
+                    r.update(
+                        {
+                            "window_ms": wms,
+                            "grid": grid,
+                            "feature": "3D" if three_d else "2D",
+                            "model": m,
+                            "cv_s": time.perf_counter() - t0,
+                        }
+                    )
                     rows.append(r)
                     if progress:
-                        progress(f"  gaze-only {r['feature']} window {wms} ms grid {grid} {m:12s} "
-                                 f"accuracy {r['accuracy']:.3f} ({r['windows']} windows, {r['cv_s']:.1f} s)")
+                        progress(
+                            f"  gaze-only {r['feature']} window {wms} ms grid {grid} {m:12s} "
+                            f"accuracy {r['accuracy']:.3f} ({r['windows']} windows, {r['cv_s']:.1f} s)"
+                        )
     return rows
 
 
 def gaze_only_regression(recordings: list, best: dict, quick: bool, progress=print) -> list[dict]:
     res = (800, 600)
-    ws = gazeonly.concat_windows([gazeonly.cut_windows(t, px, d, tg, bx, best["window_ms"] / 1000.0, res, g)
-                                  for g, (t, px, d, tg, bx) in enumerate(recordings)])
+    ws = gazeonly.concat_windows(
+        [
+            gazeonly.cut_windows(t, px, d, tg, bx, best["window_ms"] / 1000.0, res, g)
+            for g, (t, px, d, tg, bx) in enumerate(recordings)
+        ]
+    )
     rows = []
     for three_d in (False, True):
         grid = best["grid"]
-        for reg in (("gp",) if quick else ("gp", "bagged_trees")):
+        for reg in ("gp",) if quick else ("gp", "bagged_trees"):
             t0 = time.perf_counter()
-            r = gazeonly.cross_validate(ws, grid, three_d, clf=best["model"], reg=reg,
-                                        max_reg_train=800 if quick else 1500)
-            r.update({"window_ms": best["window_ms"], "grid": grid, "feature": "3D" if three_d else "2D",
-                      "regressor": reg, "cv_s": time.perf_counter() - t0})
+            r = gazeonly.cross_validate(
+                ws, grid, three_d, clf=best["model"], reg=reg, max_reg_train=800 if quick else 1500
+            )
+            r.update(
+                {
+                    "window_ms": best["window_ms"],
+                    "grid": grid,
+                    "feature": "3D" if three_d else "2D",
+                    "regressor": reg,
+                    "cv_s": time.perf_counter() - t0,
+                }
+            )
             rows.append(r)
             if progress:
                 e = r["box_err_pct"]
-                progress(f"  box regression {r['feature']} grid {grid} {reg:12s} x {e['x']:.1f} y {e['y']:.1f} "
-                         f"w {e['w']:.1f} h {e['h']:.1f} % ({r['cv_s']:.1f} s)")
+                progress(
+                    f"  box regression {r['feature']} grid {grid} {reg:12s} x {e['x']:.1f} y {e['y']:.1f} "
+                    f"w {e['w']:.1f} h {e['h']:.1f} % ({r['cv_s']:.1f} s)"
+                )
     return rows
 
 
@@ -205,28 +264,40 @@ def summarise(scenes: list[dict], clf_rows: list[dict], reg_rows: list[dict]) ->
         "no_sufficient_box_kept": int(sum(p["first_sufficient_after"] == 0 for p in P)),
         # distilled by the one mapped gaze point (segment.proposal_gaze_top_m = 0), then the size check
         "proposals_after_point_rule": _mean([s["proposals_point_rule"]["proposals_after"] for s in scenes]),
-        "precision_gain_point_rule": (_mean([s["proposals_point_rule"]["precision_after"] for s in scenes])
-                                      / max(pb, 1e-12)),
+        "precision_gain_point_rule": (
+            _mean([s["proposals_point_rule"]["precision_after"] for s in scenes]) / max(pb, 1e-12)
+        ),
         "best_of_3_iou_point_rule": _mean([s["proposals_point_rule"]["best_of_k_iou"] for s in scenes]),
-        "no_sufficient_box_kept_point_rule": int(sum(s["proposals_point_rule"]["first_sufficient_after"] == 0
-                                                     for s in scenes)),
+        "no_sufficient_box_kept_point_rule": int(
+            sum(s["proposals_point_rule"]["first_sufficient_after"] == 0 for s in scenes)
+        ),
         # the seed's distillation alone (one gaze point, proposal_max_object_m = 0: every box holding it)
         "proposals_after_seed_rule": _mean([s["proposals_seed_rule"]["proposals_after"] for s in scenes]),
-        "best_index_after_seed_rule": _mean([s["proposals_seed_rule"]["best_index_after"] for s in scenes
-                                             if s["proposals_seed_rule"]["best_index_after"] > 0]),
-        "precision_gain_seed_rule": (_mean([s["proposals_seed_rule"]["precision_after"] for s in scenes])
-                                     / max(pb, 1e-12)),
+        "best_index_after_seed_rule": _mean(
+            [
+                s["proposals_seed_rule"]["best_index_after"]
+                for s in scenes
+                if s["proposals_seed_rule"]["best_index_after"] > 0
+            ]
+        ),
+        "precision_gain_seed_rule": (
+            _mean([s["proposals_seed_rule"]["precision_after"] for s in scenes]) / max(pb, 1e-12)
+        ),
         "best_of_3_iou_seed_rule": _mean([s["proposals_seed_rule"]["best_of_k_iou"] for s in scenes]),
-        "best_of_3_iou_ge_0_7_seed_rule": float(np.mean([s["proposals_seed_rule"]["best_of_k_iou"] >= 0.7
-                                                         for s in scenes])),
+        "best_of_3_iou_ge_0_7_seed_rule": float(
+            np.mean([s["proposals_seed_rule"]["best_of_k_iou"] >= 0.7 for s in scenes])
+        ),
         # selective search's own list, without de-duplication (segment.proposal_dedup_iou = 1), seed rule
         "proposals_before_raw": _mean([s["proposals_raw"]["proposals_before"] for s in scenes]),
         "proposals_after_raw": _mean([s["proposals_raw"]["proposals_after"] for s in scenes]),
         "best_index_before_raw": _mean([s["proposals_raw"]["best_index_before"] for s in scenes]),
-        "best_index_after_raw": _mean([s["proposals_raw"]["best_index_after"] for s in scenes
-                                       if s["proposals_raw"]["best_index_after"] > 0]),
-        "precision_gain_raw": (_mean([s["proposals_raw"]["precision_after"] for s in scenes])
-                               / max(_mean([s["proposals_raw"]["precision_before"] for s in scenes]), 1e-12)),
+        "best_index_after_raw": _mean(
+            [s["proposals_raw"]["best_index_after"] for s in scenes if s["proposals_raw"]["best_index_after"] > 0]
+        ),
+        "precision_gain_raw": (
+            _mean([s["proposals_raw"]["precision_after"] for s in scenes])
+            / max(_mean([s["proposals_raw"]["precision_before"] for s in scenes]), 1e-12)
+        ),
         "best_of_3_iou_raw": _mean([s["proposals_raw"]["best_of_k_iou"] for s in scenes]),
         "best_of_3_iou_depth_gaze": _mean([s["proposals_depth_gaze"]["best_of_k_iou"] for s in scenes]),
         "homography_err_px": _mean([s["homography_err_px"] for s in scenes]),
@@ -241,6 +312,7 @@ def summarise(scenes: list[dict], clf_rows: list[dict], reg_rows: list[dict]) ->
 
 def table(m: dict) -> str:
     from .table import target_text, verdict
+
     lines = [f"{'metric':28s} {'value':>9s}  {'target':>9s}  {'seed':>9s}"]
     for k, v in m.items():
         if isinstance(v, dict):
@@ -252,8 +324,14 @@ def table(m: dict) -> str:
     return "\n".join(lines)
 
 
-def run_bench(quick: bool = False, seed: int = 0, scenes: int | None = None, cfg: SessionConfig | None = None,
-              progress=print, mode: str = "quality") -> dict:
+def run_bench(
+    quick: bool = False,
+    seed: int = 0,
+    scenes: int | None = None,
+    cfg: SessionConfig | None = None,
+    progress=print,
+    mode: str = "quality",
+) -> dict:
     cfg = cfg or SessionConfig()
     n = scenes or (12 if quick else 60)
     t0 = time.perf_counter()
@@ -263,19 +341,29 @@ def run_bench(quick: bool = False, seed: int = 0, scenes: int | None = None, cfg
         results.append(r)
         if progress:
             p = r["proposals"]
-            progress(f"[{i + 1}/{n}] {r.get('target_class', '?'):8s} markers {r['markers_scene']}/{r['markers_body']} "
-                     f"map err {r['homography_err_px']:.0f} px, proposals {p['proposals_before']} -> "
-                     f"{p['proposals_after']}, best index {p['best_index_before']} -> {p['best_index_after']}, "
-                     f"best of 3 IoU {p['best_of_k_iou']:.2f} (depth gaze "
-                     f"{r['proposals_depth_gaze']['best_of_k_iou']:.2f}), 3D seg 2D IoU {r['seg3d_iou2d']:.2f}")
+            progress(
+                f"[{i + 1}/{n}] {r.get('target_class', '?'):8s} markers {r['markers_scene']}/{r['markers_body']} "
+                f"map err {r['homography_err_px']:.0f} px, proposals {p['proposals_before']} -> "
+                f"{p['proposals_after']}, best index {p['best_index_before']} -> {p['best_index_after']}, "
+                f"best of 3 IoU {p['best_of_k_iou']:.2f} (depth gaze "
+                f"{r['proposals_depth_gaze']['best_of_k_iou']:.2f}), 3D seg 2D IoU {r['seg3d_iou2d']:.2f}"
+            )
     recs = [r.pop("recording") for r in results]
     clf = gaze_only_sweep(recs, quick, progress)
     best = max(clf, key=lambda r: r["accuracy"])
     reg = gaze_only_regression(recs, best, quick, progress)
     metrics = summarise(results, clf, reg)
-    return {"bench": "localisation", "metrics": metrics, "seed": seed, "quick": quick, "mode": mode,
-            "wall_s": time.perf_counter() - t0, "scenes": results, "gaze_only_classification": clf,
-            "gaze_only_regression": reg}
+    return {
+        "bench": "localisation",
+        "metrics": metrics,
+        "seed": seed,
+        "quick": quick,
+        "mode": mode,
+        "wall_s": time.perf_counter() - t0,
+        "scenes": results,
+        "gaze_only_classification": clf,
+        "gaze_only_regression": reg,
+    }
 
 
 def main(args) -> int:

@@ -8,6 +8,7 @@ arm executed checked sample by sample (1 ms finite differences) against the Pand
 acceleration and jerk limits (and against the stricter planning limits). Wall time is the whole
 session per object (world set-up, gaze, segmentation, planning, recording, labelling).
 """
+
 from __future__ import annotations
 
 import os
@@ -20,14 +21,13 @@ import numpy as np
 from gazeteach.config import SessionConfig
 from gazeteach.storage import atomic_write_json
 from gazeteach.trajectory import Limits, limit_violations
-
 from sim.objects import FAMILIES, INSTANCES_PER_CLASS
 from sim.scenario import parse_scenario
 
 # where objects are put (polar, about the arm's base): the part of the table a Panda standing
 # beside it can circle (past ~0.75 m it reaches under 60 % of the ring, measured)
 RANGE_M, BEARING_DEG = (0.38, 0.72), (-45.0, 45.0)
-VIEWS = 36           # the original's 36 waypoints, one view each
+VIEWS = 36  # the original's 36 waypoints, one view each
 
 
 def _polar(r: float, bearing_deg: float) -> list:
@@ -37,12 +37,22 @@ def _polar(r: float, bearing_deg: float) -> list:
 
 def bench_scenario(rng, index: int, seed: int):
     cls = sorted(FAMILIES)[int(rng.integers(len(FAMILIES)))]
-    data = {"name": f"bench-recording-{index}", "seed": int(seed * 1000 + index),
-            "objects": [{"name": "target", "class": cls, "instance": int(rng.integers(INSTANCES_PER_CLASS)),
-                         "xy": _polar(float(rng.uniform(*RANGE_M)), float(rng.uniform(*BEARING_DEG))),
-                         "yaw": float(rng.uniform(-np.pi, np.pi))}],
-            "distractors": [], "teach": [{"object": "target", "name": cls}],
-            "heldout": {"views_per_object": 0}}
+    data = {
+        "name": f"bench-recording-{index}",
+        "seed": int(seed * 1000 + index),
+        "objects": [
+            {
+                "name": "target",
+                "class": cls,
+                "instance": int(rng.integers(INSTANCES_PER_CLASS)),
+                "xy": _polar(float(rng.uniform(*RANGE_M)), float(rng.uniform(*BEARING_DEG))),
+                "yaw": float(rng.uniform(-np.pi, np.pi)),
+            }
+        ],
+        "distractors": [],
+        "teach": [{"object": "target", "name": cls}],
+        "heldout": {"views_per_object": 0},
+    }
     return parse_scenario(data, source=f"bench recording scene {index}")
 
 
@@ -64,6 +74,7 @@ class _PhaseClock:
 def run_object(index: int, seed: int, cfg_base: SessionConfig, root: str, scenario=None) -> dict:
     """One single-object teaching session (``scenario``, or a random one from the seed)."""
     from app.session import build_session, finish_session
+
     rng = np.random.default_rng([seed, index])
     sc = scenario if scenario is not None else bench_scenario(rng, index, seed)
     cfg = SessionConfig().update(cfg_base.to_dict())
@@ -91,15 +102,25 @@ def run_object(index: int, seed: int, cfg_base: SessionConfig, root: str, scenar
     ious = []
     if o.get("object_dir"):
         from app.report import label_iou_for
+
         ious = label_iou_for(os.path.join(h.store.root, o["object_dir"]), "target")
     spec = sc.objects[0]
-    return {"index": index, "class": spec.class_name, "xy": list(spec.xy), "outcome": o.get("outcome"),
-            "phases": o.get("phases"), "failure": (o.get("failure") or {}).get("reason"),
-            "reachable_fraction": o.get("reachable_fraction"),
-            "frames": int(o.get("frames") or 0), "label_ious": [round(float(x), 4) for x in ious],
-            "violations_hard": viol["hard"], "violations_planned": viol["planned"],
-            "trajectory_samples": viol["samples"], "wall_s": wall,
-            "wall_s_by_phase": {k: round(v, 2) for k, v in clock.wall.items()}}
+    return {
+        "index": index,
+        "class": spec.class_name,
+        "xy": list(spec.xy),
+        "outcome": o.get("outcome"),
+        "phases": o.get("phases"),
+        "failure": (o.get("failure") or {}).get("reason"),
+        "reachable_fraction": o.get("reachable_fraction"),
+        "frames": int(o.get("frames") or 0),
+        "label_ious": [round(float(x), 4) for x in ious],
+        "violations_hard": viol["hard"],
+        "violations_planned": viol["planned"],
+        "trajectory_samples": viol["samples"],
+        "wall_s": wall,
+        "wall_s_by_phase": {k: round(v, 2) for k, v in clock.wall.items()},
+    }
 
 
 def summarise(rows: list[dict]) -> dict:
@@ -116,7 +137,9 @@ def summarise(rows: list[dict]) -> dict:
         "limit_violations_planned": int(sum(r["violations_planned"] for r in rows)),
         "reachable_fraction_mean": float(np.mean(fr)) if fr else float("nan"),
         "wall_s_per_object": float(np.mean([r["wall_s"] for r in rec])) if rec else float("nan"),
-        "record_wall_s_per_object": float(np.mean([r["wall_s_by_phase"].get("Record", 0.0) for r in rec])) if rec else float("nan"),
+        "record_wall_s_per_object": float(np.mean([r["wall_s_by_phase"].get("Record", 0.0) for r in rec]))
+        if rec
+        else float("nan"),
     }
 
 
@@ -125,16 +148,25 @@ TARGETS = {"label_iou_mean": (">=", 0.90), "limit_violations": ("<=", 0), "wall_
 
 def table(metrics: dict, rows: list[dict]) -> str:
     from .table import metric_lines
+
     lines = metric_lines(metrics, TARGETS)
     for r in rows:
         if r["outcome"] != "SUCCESS":
-            lines.append(f"object {r['index']} {r['class']} at ({r['xy'][0]:.2f}, {r['xy'][1]:.2f}): "
-                         f"not recorded ({r['failure']}, reachable {r['reachable_fraction']})")
+            lines.append(
+                f"object {r['index']} {r['class']} at ({r['xy'][0]:.2f}, {r['xy'][1]:.2f}): "
+                f"not recorded ({r['failure']}, reachable {r['reachable_fraction']})"
+            )
     return "\n".join(lines)
 
 
-def run_bench(quick: bool = False, seed: int = 0, n: int | None = None, cfg: SessionConfig | None = None,
-              keep: str | None = None, progress=print) -> dict:
+def run_bench(
+    quick: bool = False,
+    seed: int = 0,
+    n: int | None = None,
+    cfg: SessionConfig | None = None,
+    keep: str | None = None,
+    progress=print,
+) -> dict:
     cfg = cfg or SessionConfig()
     n = n or (3 if quick else 10)
     root = keep or tempfile.mkdtemp(prefix="gazeteach-bench-recording-")
@@ -146,16 +178,25 @@ def run_bench(quick: bool = False, seed: int = 0, n: int | None = None, cfg: Ses
             rows.append(r)
             if progress:
                 iou = np.mean(r["label_ious"]) if r["label_ious"] else float("nan")
-                progress(f"[{i + 1}/{n}] {r['class']:7s} at ({r['xy'][0]:.2f}, {r['xy'][1]:+.2f}) {r['outcome']}"
-                         f"{' (' + str(r['failure']) + ')' if r['failure'] else ''}: reachable "
-                         f"{r['reachable_fraction'] if r['reachable_fraction'] is None else round(r['reachable_fraction'], 2)}, "
-                         f"{r['frames']} frames, label IoU {iou:.3f}, violations {r['violations_hard']}, "
-                         f"wall {r['wall_s']:.1f} s (record {r['wall_s_by_phase'].get('Record', 0):.1f} s)")
+                progress(
+                    f"[{i + 1}/{n}] {r['class']:7s} at ({r['xy'][0]:.2f}, {r['xy'][1]:+.2f}) {r['outcome']}"
+                    f"{' (' + str(r['failure']) + ')' if r['failure'] else ''}: reachable "
+                    f"{None if r['reachable_fraction'] is None else round(r['reachable_fraction'], 2)}, "
+                    f"{r['frames']} frames, label IoU {iou:.3f}, violations {r['violations_hard']}, "
+                    f"wall {r['wall_s']:.1f} s (record {r['wall_s_by_phase'].get('Record', 0):.1f} s)"
+                )
     finally:
         if keep is None:
             shutil.rmtree(root, ignore_errors=True)
-    return {"bench": "recording", "metrics": summarise(rows), "seed": seed, "quick": quick,
-            "views": cfg.record.views or VIEWS, "wall_s": time.perf_counter() - t0, "objects": rows}
+    return {
+        "bench": "recording",
+        "metrics": summarise(rows),
+        "seed": seed,
+        "quick": quick,
+        "views": cfg.record.views or VIEWS,
+        "wall_s": time.perf_counter() - t0,
+        "objects": rows,
+    }
 
 
 def main(args) -> int:

@@ -11,6 +11,7 @@
 The issue sets no targets here. Ours: a camera frame's conversion fits in one frame period of a
 30 Hz camera (33 ms), and the loopback session labels as well as the sim one (IoU within 0.05).
 """
+
 from __future__ import annotations
 
 import os
@@ -27,8 +28,12 @@ from gazeteach.storage import atomic_write_json
 
 from .table import metric_lines
 
-TARGETS = {"image_rgb_ms": ("<=", 33.0), "image_depth_ms": ("<=", 33.0), "cloud_rgb_ms": ("<=", 33.0),
-           "label_iou_gap": ("<=", 0.05)}
+TARGETS = {
+    "image_rgb_ms": ("<=", 33.0),
+    "image_depth_ms": ("<=", 33.0),
+    "cloud_rgb_ms": ("<=", 33.0),
+    "label_iou_gap": ("<=", 0.05),
+}
 
 
 def _median_ms(fn, reps):
@@ -58,24 +63,32 @@ def conversions(reps: int) -> dict:
         assert C.image_to_depth(wire(C.depth_to_image(f, depth, 1.0, "cam"))).shape == depth.shape
 
     def cloud():
-        _, d = C.organised_cloud_to_rgbd(wire(C.points_to_cloud(f, pts, 1.0, "cam", rgb=rgb.reshape(-1, 3), height=480)))
+        _, d = C.organised_cloud_to_rgbd(
+            wire(C.points_to_cloud(f, pts, 1.0, "cam", rgb=rgb.reshape(-1, 3), height=480))
+        )
         assert d.shape == (480, 640)
 
     from gazeteach.trajectory import Limits, plan_through
+
     wps = np.cumsum(rng.normal(0, 0.15, (19, 7)), axis=0)
     traj = plan_through(wps, Limits(np.full(7, 0.5), np.full(7, 2.0), np.full(7, 20.0)))
 
     def trajectory():
         C.SampledTrajectory(wire(C.trajectory_to_msg(f, traj, [f"j{i}" for i in range(7)], 0.05)))
-    return {"image_rgb_ms": _median_ms(image, reps), "image_depth_ms": _median_ms(dimage, reps),
-            "cloud_rgb_ms": _median_ms(cloud, max(3, reps // 3)), "trajectory_ms": _median_ms(trajectory, reps),
-            "trajectory_s": round(traj.duration, 1)}
+
+    return {
+        "image_rgb_ms": _median_ms(image, reps),
+        "image_depth_ms": _median_ms(dimage, reps),
+        "cloud_rgb_ms": _median_ms(cloud, max(3, reps // 3)),
+        "trajectory_ms": _median_ms(trajectory, reps),
+        "trajectory_s": round(traj.duration, 1),
+    }
 
 
 def _session(backend: str, root: str, bag: bool = False) -> dict:
     from app.session import run_session
-
     from sim.scenario import load_scenario
+
     sc = load_scenario("quick")
     sc.teach = sc.teach[:1]
     cfg = SessionConfig()
@@ -85,7 +98,12 @@ def _session(backend: str, root: str, bag: bool = False) -> dict:
     rep = run_session(backend, sc, out, cfg, quiet=True, overwrite=True, bag=bag or None)
     wall = time.perf_counter() - t0
     o = rep["objects"][0]
-    r = {"wall_s": wall, "frames": o["frames"], "label_iou": o["label_iou_mean"] or 0.0, "ok": rep["final_status"] == "SUCCESS"}
+    r = {
+        "wall_s": wall,
+        "frames": o["frames"],
+        "label_iou": o["label_iou_mean"] or 0.0,
+        "ok": rep["final_status"] == "SUCCESS",
+    }
     if bag:
         size = sum(os.path.getsize(os.path.join(out, "bag", n)) for n in os.listdir(os.path.join(out, "bag")))
         r.update(bag_mb=size / 2**20, bag_messages=sum(rep["bag"]["messages"].values()))
@@ -100,11 +118,19 @@ def main(args) -> int:
             sim = _session("sim", root)
             loop = _session("loopback", root)
             bag = _session("sim", root, bag=True)
-        m.update(sim_wall_s=sim["wall_s"], loopback_wall_s=loop["wall_s"], sim_frames=sim["frames"],
-                 loopback_frames=loop["frames"], sim_label_iou=sim["label_iou"], loopback_label_iou=loop["label_iou"],
-                 label_iou_gap=abs(sim["label_iou"] - loop["label_iou"]),
-                 sessions_ok=float(sim["ok"] and loop["ok"] and bag["ok"]),
-                 bag_wall_ratio=bag["wall_s"] / sim["wall_s"], bag_mb=bag["bag_mb"], bag_messages=bag["bag_messages"])
+        m.update(
+            sim_wall_s=sim["wall_s"],
+            loopback_wall_s=loop["wall_s"],
+            sim_frames=sim["frames"],
+            loopback_frames=loop["frames"],
+            sim_label_iou=sim["label_iou"],
+            loopback_label_iou=loop["label_iou"],
+            label_iou_gap=abs(sim["label_iou"] - loop["label_iou"]),
+            sessions_ok=float(sim["ok"] and loop["ok"] and bag["ok"]),
+            bag_wall_ratio=bag["wall_s"] / sim["wall_s"],
+            bag_mb=bag["bag_mb"],
+            bag_messages=bag["bag_messages"],
+        )
     print("\n".join(metric_lines(m, TARGETS)))
     if args.json:
         atomic_write_json(args.json, {"bench": "ros", "metrics": {k: round(float(v), 4) for k, v in m.items()}})
@@ -115,6 +141,7 @@ def main(args) -> int:
 
 if __name__ == "__main__":
     import argparse
+
     ap = argparse.ArgumentParser()
     ap.add_argument("--quick", action="store_true")
     ap.add_argument("--json")

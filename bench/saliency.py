@@ -14,6 +14,7 @@ camera's distance, about a random axis). The same wrong pose moves both the proj
 and the projected gaze points, as a wrong hand-eye or body-to-arm calibration would. IoU is
 with the box of the rendered instance mask (a missing label counts 0).
 """
+
 from __future__ import annotations
 
 import os
@@ -33,8 +34,12 @@ from gazeteach.storage import atomic_write_json, complete_frames, load_depth_m, 
 
 ERRORS_CM = (0, 1, 2, 4)
 METHODS = ("projection", "ga-gbvs", "dga-gbvs")
-TARGETS = {"ms_separable_64": ("<=", 15.0), "speedup_separable_64": (">=", 20.0),
-           "cc_separable_dense_64": (">=", 0.99), "cc_sparse_dense_64": (">=", 0.99)}
+TARGETS = {
+    "ms_separable_64": ("<=", 15.0),
+    "speedup_separable_64": (">=", 20.0),
+    "cc_separable_dense_64": (">=", 0.99),
+    "cc_sparse_dense_64": (">=", 0.99),
+}
 
 
 def _timed(fn, repeats: int) -> tuple[float, object]:
@@ -69,15 +74,15 @@ def speed(rgb: np.ndarray, gaze: np.ndarray, quick: bool, label_cfg) -> dict:
         cfg = replace(base, map_width=width)
         for graph in ("separable", "sparse", "dense"):
             if graph == "dense" and width > 64:
-                continue                 # 8192 x 8192 float64 pairs per map: minutes
+                continue  # 8192 x 8192 float64 pairs per map: minutes
             if graph == "sparse":
                 edges = sparse_edges(width, cfg)
                 m[f"edges_sparse_{width}"] = edges
-                if edges > SPARSE_MAX_EDGES:      # the gathers alone take minutes and gigabytes
+                if edges > SPARSE_MAX_EDGES:  # the gathers alone take minutes and gigabytes
                     m[f"ms_sparse_{width}"] = None
                     continue
             reps = 1 if graph == "dense" or graph == "sparse" and width > 32 else (5 if quick else 15)
-            ms, s = _timed(lambda: saliency_maps(rgb, cfg, gaze, "ga-gbvs", graph), reps)
+            ms, s = _timed(lambda cfg=cfg, graph=graph: saliency_maps(rgb, cfg, gaze, "ga-gbvs", graph), reps)
             m[f"ms_{graph}_{width}"] = ms
             maps[(graph, width)] = s
     for width in (32, 64):
@@ -91,6 +96,7 @@ def speed(rgb: np.ndarray, gaze: np.ndarray, quick: bool, label_cfg) -> dict:
 
 def _rotation(axis: np.ndarray, angle: float) -> np.ndarray:
     import cv2
+
     R, _ = cv2.Rodrigues((axis / np.linalg.norm(axis) * angle).reshape(3, 1))
     return R
 
@@ -137,8 +143,11 @@ def label_quality(obj_dirs: list[str], cfg: SessionConfig, seed: int, progress=p
                     if own is not None and "fallback" in own:
                         fallback[(m, e)] += 1
         if progress:
-            progress(f"[{k + 1}/{len(obj_dirs)}] {obj['class']}: " + ", ".join(
-                f"{m} {np.mean(ious[(m, 2)]):.3f}" for m in METHODS) + " at 2 cm (running means)")
+            progress(
+                f"[{k + 1}/{len(obj_dirs)}] {obj['class']}: "
+                + ", ".join(f"{m} {np.mean(ious[(m, 2)]):.3f}" for m in METHODS)
+                + " at 2 cm (running means)"
+            )
     metrics = {}
     for (m, e), v in ious.items():
         metrics[f"iou_{m.replace('-', '_')}_{e}cm"] = float(np.mean(v)) if v else float("nan")
@@ -151,8 +160,10 @@ def label_quality(obj_dirs: list[str], cfg: SessionConfig, seed: int, progress=p
 
 def plot(metrics: dict, path: str):
     import matplotlib
+
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
+
     fig, ax = plt.subplots(figsize=(5, 3.4), dpi=120)
     for m, style in zip(METHODS, ("o-", "s-", "^--")):
         ax.plot(ERRORS_CM, [metrics[f"iou_{m.replace('-', '_')}_{e}cm"] for e in ERRORS_CM], style, label=m)
@@ -169,6 +180,7 @@ def plot(metrics: dict, path: str):
 
 def record_objects(n: int, seed: int, cfg: SessionConfig, root: str, progress=print) -> list[str]:
     from .recording import run_object
+
     dirs = []
     for i in range(n):
         r = run_object(i, seed, cfg, root)
@@ -183,6 +195,7 @@ def record_objects(n: int, seed: int, cfg: SessionConfig, root: str, progress=pr
 
 def table(metrics: dict) -> str:
     from .table import metric_lines
+
     lines = metric_lines(metrics, TARGETS, fmt="10.4f", none_text=f"not run (over {SPARSE_MAX_EDGES:.0e} edges)")
     ga = [e for e in ERRORS_CM if e >= 2]
     beats = all(metrics[f"iou_ga_gbvs_{e}cm"] >= metrics[f"iou_projection_{e}cm"] for e in ga)
@@ -190,15 +203,21 @@ def table(metrics: dict) -> str:
     return "\n".join(lines)
 
 
-def run_bench(quick: bool = False, seed: int = 0, n: int | None = None, cfg: SessionConfig | None = None,
-              keep: str | None = None, progress=print) -> dict:
+def run_bench(
+    quick: bool = False,
+    seed: int = 0,
+    n: int | None = None,
+    cfg: SessionConfig | None = None,
+    keep: str | None = None,
+    progress=print,
+) -> dict:
     cfg = cfg or SessionConfig()
     n = n or (3 if quick else 8)
     root = keep or tempfile.mkdtemp(prefix="gazeteach-bench-saliency-")
     t0 = time.perf_counter()
     try:
         rec_cfg = SessionConfig().update(cfg.to_dict())
-        rec_cfg.label.method = "projection"            # recorded once; every method relabels below
+        rec_cfg.label.method = "projection"  # recorded once; every method relabels below
         dirs = record_objects(n, seed, rec_cfg, root, progress)
         if not dirs:
             raise RuntimeError("no object was recorded; nothing to measure")
@@ -216,10 +235,21 @@ def run_bench(quick: bool = False, seed: int = 0, n: int | None = None, cfg: Ses
         if keep is None:
             shutil.rmtree(root, ignore_errors=True)
     lc = cfg.label
-    return {"bench": "saliency", "metrics": metrics, "seed": seed, "quick": quick, "objects": n,
-            "saliency": {"sigma_frac": lc.saliency_sigma_frac, "k": lc.saliency_k, "bins": lc.saliency_bins,
-                         "map_width_labels": lc.saliency_map_width, "graph_labels": lc.saliency_graph},
-            "wall_s": time.perf_counter() - t0}
+    return {
+        "bench": "saliency",
+        "metrics": metrics,
+        "seed": seed,
+        "quick": quick,
+        "objects": n,
+        "saliency": {
+            "sigma_frac": lc.saliency_sigma_frac,
+            "k": lc.saliency_k,
+            "bins": lc.saliency_bins,
+            "map_width_labels": lc.saliency_map_width,
+            "graph_labels": lc.saliency_graph,
+        },
+        "wall_s": time.perf_counter() - t0,
+    }
 
 
 def main(args) -> int:

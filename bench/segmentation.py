@@ -10,6 +10,7 @@ image to box (cloud, crop, voxel, plane, clusters, split, choice, boxes), wall-c
 warm-up scene. Two ablations run on the same input in the same process: without the
 adjacent-object split, and with per-fixation votes instead of the silhouette likelihood.
 """
+
 from __future__ import annotations
 
 import time
@@ -19,10 +20,10 @@ import numpy as np
 
 from gazeteach.config import SessionConfig
 from gazeteach.geometry import aabb_iou, box_iou, invert, mask_box, project, transform_points
-from gazeteach.storage import atomic_write_json
 from gazeteach.segmentation import SegmentationError, segment_object
-
+from gazeteach.storage import atomic_write_json
 from sim.scenes import build_scene, gaze_fixations
+
 
 @dataclass
 class SceneResult:
@@ -36,13 +37,14 @@ class SceneResult:
     latency_ms: float
     iou3d_vote: float = 0.0
     reason: str = ""
-    gaze_on_target: float = float("nan")   # fraction of fixation hits on the target's body-camera mask
+    gaze_on_target: float = float("nan")  # fraction of fixation hits on the target's body-camera mask
 
 
 def _hits_on(frame, seg, uid, fixes) -> float:
     """Which share of the fixations' scene points lie on the target (its rendered mask, 2 px slack):
     tells a segmentation miss from gaze that landed on a neighbour."""
     import cv2
+
     pts = np.array([f.point for f in fixes if f.point is not None]).reshape(-1, 3)
     if not len(pts):
         return 0.0
@@ -78,8 +80,7 @@ def run_scene(index: int, seed: int, cfg: SessionConfig) -> SceneResult:
         t0 = time.perf_counter()
         try:
             pts, rgb = frame.colored_cloud(stride=scfg.cloud_stride)
-            est = segment_object(pts, fixes, scfg, T_base_cam=frame.T_base_cam,
-                                 intrinsics=frame.intrinsics, colors=rgb)
+            est = segment_object(pts, fixes, scfg, T_base_cam=frame.T_base_cam, intrinsics=frame.intrinsics, colors=rgb)
         except SegmentationError as e:
             if variant == "main":
                 res.reason = e.reason
@@ -125,13 +126,18 @@ def summarise(results: list[SceneResult]) -> dict:
     }
 
 
-TARGETS = {"iou3d_mean": (">=", 0.80), "recall3d_at_0_5": (">=", 0.98), "iou2d_mean": (">=", 0.85),
-           "latency_ms_p50": ("<=", 30.0)}
-SEED_FIGURES = {"iou3d_mean": 0.69, "iou2d_mean": 0.81, "recall3d_at_0_5": 1.0}   # HRI'22 [seed L3004-L3030]
+TARGETS = {
+    "iou3d_mean": (">=", 0.80),
+    "recall3d_at_0_5": (">=", 0.98),
+    "iou2d_mean": (">=", 0.85),
+    "latency_ms_p50": ("<=", 30.0),
+}
+SEED_FIGURES = {"iou3d_mean": 0.69, "iou2d_mean": 0.81, "recall3d_at_0_5": 1.0}  # HRI'22 [seed L3004-L3030]
 
 
 def table(metrics: dict, results: list[SceneResult]) -> str:
     from .table import target_text, verdict
+
     lines = [f"{'metric':28s} {'value':>9s}  {'target':>9s}  {'seed (HRI22)':>12s}"]
     for k, v in metrics.items():
         tgt = TARGETS.get(k)
@@ -141,31 +147,42 @@ def table(metrics: dict, results: list[SceneResult]) -> str:
     by_cls: dict[str, list] = {}
     for r in results:
         by_cls.setdefault(r.target_class, []).append(r.iou3d)
-    lines.append("per target class (3D IoU): " + ", ".join(f"{c} {np.mean(v):.2f} (n={len(v)})"
-                                                       for c, v in sorted(by_cls.items())))
+    lines.append(
+        "per target class (3D IoU): "
+        + ", ".join(f"{c} {np.mean(v):.2f} (n={len(v)})" for c, v in sorted(by_cls.items()))
+    )
     fails = [f"scene {r.scene} {r.target_class}: {r.reason}" for r in results if r.reason]
     if fails:
         lines.append("failed: " + "; ".join(fails))
     return "\n".join(lines)
 
 
-def run_bench(quick: bool = False, seed: int = 0, scenes: int | None = None, cfg: SessionConfig | None = None,
-              progress=print) -> dict:
+def run_bench(
+    quick: bool = False, seed: int = 0, scenes: int | None = None, cfg: SessionConfig | None = None, progress=print
+) -> dict:
     cfg = cfg or SessionConfig()
     n = scenes or (12 if quick else 60)
     results = []
     t0 = time.perf_counter()
-    run_scene(0, seed, cfg)      # warm-up, not counted: open3d's first calls cost ~0.4 s once per process
+    run_scene(0, seed, cfg)  # warm-up, not counted: open3d's first calls cost ~0.4 s once per process
     for i in range(n):
         r = run_scene(i, seed, cfg)
         results.append(r)
         if progress:
-            progress(f"[{i + 1}/{n}] {r.target_class:7s} objects={r.n_objects} adjacent={int(r.adjacent)} "
-                     f"iou3d={r.iou3d:.2f} (no split {r.iou3d_nosplit:.2f}, vote {r.iou3d_vote:.2f}) iou2d={r.iou2d:.2f} "
-                     f"{r.latency_ms:.0f} ms gaze_on_target={r.gaze_on_target:.2f} {r.reason}")
+            progress(
+                f"[{i + 1}/{n}] {r.target_class:7s} objects={r.n_objects} adjacent={int(r.adjacent)} "
+                f"iou3d={r.iou3d:.2f} (no split {r.iou3d_nosplit:.2f}, vote {r.iou3d_vote:.2f}) iou2d={r.iou2d:.2f} "
+                f"{r.latency_ms:.0f} ms gaze_on_target={r.gaze_on_target:.2f} {r.reason}"
+            )
     metrics = summarise(results)
-    out = {"bench": "segmentation", "metrics": metrics, "seed": seed, "quick": quick,
-           "wall_s": time.perf_counter() - t0, "scenes": [r.__dict__ for r in results]}
+    out = {
+        "bench": "segmentation",
+        "metrics": metrics,
+        "seed": seed,
+        "quick": quick,
+        "wall_s": time.perf_counter() - t0,
+        "scenes": [r.__dict__ for r in results],
+    }
     return out
 
 

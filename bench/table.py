@@ -1,4 +1,5 @@
 """The benchmarks' printed tables: a metric per line, its target and whether it is met."""
+
 from __future__ import annotations
 
 
@@ -16,7 +17,9 @@ def target_text(tgt) -> str:
     return f"{tgt[0]}{tgt[1]:g}" if tgt else ""
 
 
-def metric_lines(metrics: dict, targets: dict, width: int = 28, fmt: str = "9.3f", none_text: str = "not run") -> list[str]:
+def metric_lines(
+    metrics: dict, targets: dict, width: int = 28, fmt: str = "9.3f", none_text: str = "not run"
+) -> list[str]:
     n = int(fmt.split(".")[0])
     lines = [f"{'metric':{width}s} {'value':>{n}s}  {'target':>8s}"]
     for k, v in metrics.items():

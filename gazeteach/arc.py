@@ -1,6 +1,7 @@
 """Plan Arc: a circle of wrist-camera poses around the object, the IK-reachable part of it, in
 order, and the jerk-limited trajectories to approach, sweep and retreat (HRI'23 "Multiperspective
 Recording": calcCircularPath, getReachableWaypoints, calcTrajectory)."""
+
 from __future__ import annotations
 
 from dataclasses import dataclass
@@ -26,16 +27,16 @@ class PlanningError(Exception):
 @dataclass
 class ArcPlan:
     radius: float
-    azimuths: np.ndarray           # of the kept waypoints, in execution order (rad)
-    camera_poses: list             # T_base_cam per kept waypoint
-    joints: np.ndarray             # (K, dof)
-    reachable: np.ndarray          # (N,) bool over the full circle
+    azimuths: np.ndarray  # of the kept waypoints, in execution order (rad)
+    camera_poses: list  # T_base_cam per kept waypoint
+    joints: np.ndarray  # (K, dof)
+    reachable: np.ndarray  # (N,) bool over the full circle
     approach: JointTrajectory
     sweep: JointTrajectory
     retreat: JointTrajectory
-    elevations: np.ndarray | None = None     # deg, of the kept waypoints (fallbacks where the ring was out of reach)
+    elevations: np.ndarray | None = None  # deg, of the kept waypoints (fallbacks where the ring was out of reach)
     primary_elevation: float = 45.0
-    stops: list | None = None                # indices of kept waypoints where the sweep comes to rest
+    stops: list | None = None  # indices of kept waypoints where the sweep comes to rest
 
     @property
     def fraction(self) -> float:
@@ -43,11 +44,18 @@ class ArcPlan:
 
     def summary(self) -> dict:
         el = self.elevations if self.elevations is not None else np.full(len(self.joints), self.primary_elevation)
-        return {"radius_m": self.radius, "waypoints": int(len(self.reachable)), "reachable": int(self.reachable.sum()),
-                "reachable_fraction": self.fraction, "kept": int(len(self.joints)),
-                "reachable_fraction_primary": float(np.sum(el == self.primary_elevation) / len(self.reachable)),
-                "elevations_deg": {f"{e:g}": int(np.sum(el == e)) for e in np.unique(el)},
-                "sweep_s": self.sweep.duration, "approach_s": self.approach.duration, "retreat_s": self.retreat.duration}
+        return {
+            "radius_m": self.radius,
+            "waypoints": int(len(self.reachable)),
+            "reachable": int(self.reachable.sum()),
+            "reachable_fraction": self.fraction,
+            "kept": int(len(self.joints)),
+            "reachable_fraction_primary": float(np.sum(el == self.primary_elevation) / len(self.reachable)),
+            "elevations_deg": {f"{e:g}": int(np.sum(el == e)) for e in np.unique(el)},
+            "sweep_s": self.sweep.duration,
+            "approach_s": self.approach.duration,
+            "retreat_s": self.retreat.duration,
+        }
 
 
 def arc_radius(extent, cfg: ArcConfig) -> float:
@@ -60,8 +68,9 @@ def circle_camera_poses(center, radius: float, elevation_deg: float, n: int, sta
     el = np.radians(elevation_deg)
     az = start_az + np.arange(n) * 2 * np.pi / n
     c = np.asarray(center, float)
-    poses = [look_at(c + radius * np.array([np.cos(el) * np.cos(a), np.cos(el) * np.sin(a), np.sin(el)]), c)
-             for a in az]
+    poses = [
+        look_at(c + radius * np.array([np.cos(el) * np.cos(a), np.cos(el) * np.sin(a), np.sin(el)]), c) for a in az
+    ]
     return az, poses
 
 
@@ -93,8 +102,15 @@ def _order_after_largest_gap(reach: np.ndarray) -> list[int]:
     return [(start + k) % n for k in range(n) if reach[(start + k) % n]]
 
 
-def plan_arc(arm, est: ObjectEstimate, cfg: ArcConfig, tcfg: TrajectoryConfig, q_start: np.ndarray,
-             speed_scale: float = 1.0, job=None) -> ArcPlan:
+def plan_arc(
+    arm,
+    est: ObjectEstimate,
+    cfg: ArcConfig,
+    tcfg: TrajectoryConfig,
+    q_start: np.ndarray,
+    speed_scale: float = 1.0,
+    job=None,
+) -> ArcPlan:
     check = job.check if job is not None else (lambda: None)
     center = est.center
     r = arc_radius(est.extent, cfg)
@@ -104,34 +120,42 @@ def plan_arc(arm, est: ObjectEstimate, cfg: ArcConfig, tcfg: TrajectoryConfig, q
     arm.clear_obstacles()
     arm.set_obstacle("object", est.aabb_min - margin, est.aabb_max + margin)
     lower, upper = arm.limits.lower, arm.limits.upper
-    rings = [[float(cfg.elevation_deg), *[float(e) for e in cfg.fallback_elevations_deg]],
-             *[[float(e)] for e in cfg.extra_rings_deg]]
+    rings = [
+        [float(cfg.elevation_deg), *[float(e) for e in cfg.fallback_elevations_deg]],
+        *[[float(e)] for e in cfg.extra_rings_deg],
+    ]
     n = cfg.waypoints
 
     def progress(k):
         """Progress callback for ring k: planning is 70 % of the job, split evenly over the rings."""
+
         def set_fraction(f):
             if job is not None:
                 job.progress = 0.7 * (k + f) / len(rings)
+
         return set_fraction
 
-    az, sols, ee_poses, cam_poses, used_el = _solve_ring(arm, center, r, rings[0], n, start_az, cfg, check,
-                                                        progress(0))
+    az, sols, ee_poses, cam_poses, used_el = _solve_ring(arm, center, r, rings[0], n, start_az, cfg, check, progress(0))
     reach = np.array([q is not None for q in sols])
     frac = float(reach.mean())
     if frac < cfg.min_reachable:
-        raise PlanningError("unreachable", f"the arm can reach only {100 * frac:.0f} % of the circle around the object "
-                            f"(needs {100 * cfg.min_reachable:.0f} %); move the object closer to the robot", frac)
+        raise PlanningError(
+            "unreachable",
+            f"the arm can reach only {100 * frac:.0f} % of the circle around the object "
+            f"(needs {100 * cfg.min_reachable:.0f} %); move the object closer to the robot",
+            frac,
+        )
     kept_az, kept_cam, kept_el, qs, stops = [], [], [], [], []
     for k, elevations in enumerate(rings):
-        if k > 0:          # an extra ring: solved the same way, recorded after the main one
-            az, sols, ee_poses, cam_poses, used_el = _solve_ring(arm, center, r, elevations, n, start_az, cfg, check,
-                                                                progress(k))
+        if k > 0:  # an extra ring: solved the same way, recorded after the main one
+            az, sols, ee_poses, cam_poses, used_el = _solve_ring(
+                arm, center, r, elevations, n, start_az, cfg, check, progress(k)
+            )
             if not any(q is not None for q in sols):
                 continue
         ring_q, ring_stops, kept = _ring_sequence(arm, sols, ee_poses, cfg, margin, check)
         if qs:
-            stops.append(len(qs) - 1)          # come to rest between rings
+            stops.append(len(qs) - 1)  # come to rest between rings
         stops += [len(qs) + s for s in ring_stops]
         qs += ring_q
         kept_az += [az[i] for i in kept]
@@ -149,12 +173,27 @@ def plan_arc(arm, est: ObjectEstimate, cfg: ArcConfig, tcfg: TrajectoryConfig, q
         for t in np.arange(0.0, tr.duration, 0.25):
             check()
             if arm.in_collision(tr.sample(t), 0.0):
-                raise PlanningError("collision", f"the {name} motion would touch the table or the object at "
-                                    f"t = {t:.1f} s; move the object further from the table edge", frac)
+                raise PlanningError(
+                    "collision",
+                    f"the {name} motion would touch the table or the object at "
+                    f"t = {t:.1f} s; move the object further from the table edge",
+                    frac,
+                )
     if job is not None:
         job.progress = 1.0
-    return ArcPlan(r, np.array(kept_az), kept_cam, qs, reach, approach, sweep, retreat,
-                   elevations=np.array(kept_el), primary_elevation=rings[0][0], stops=stops)
+    return ArcPlan(
+        r,
+        np.array(kept_az),
+        kept_cam,
+        qs,
+        reach,
+        approach,
+        sweep,
+        retreat,
+        elevations=np.array(kept_el),
+        primary_elevation=rings[0][0],
+        stops=stops,
+    )
 
 
 def _solve_ring(arm, center, r, elevations, n, start_az, cfg: ArcConfig, check, progress):
@@ -221,11 +260,14 @@ def _ring_sequence(arm, sols, ee_poses, cfg: ArcConfig, margin, check):
         new_run = prev_i is None or (i - prev_i) % n != 1
         if prev is not None and not new_run:
             q2 = arm.ik(ee_poses[i], prev)
-            if q2 is not None and not arm.in_collision(q2, margin) and \
-                    np.max(np.abs(q2 - prev)) < np.max(np.abs(q - prev)):
+            if (
+                q2 is not None
+                and not arm.in_collision(q2, margin)
+                and np.max(np.abs(q2 - prev)) < np.max(np.abs(q - prev))
+            ):
                 q = q2
             if np.max(np.abs(q - prev)) > cfg.max_joint_step_rad:
-                new_run = True        # a branch flip inside a run: stop there and re-orient
+                new_run = True  # a branch flip inside a run: stop there and re-orient
         if new_run and qs:
             stops.append(len(qs) - 1)
         kept.append(i)
@@ -240,17 +282,16 @@ def motion_limits(arm, tcfg: TrajectoryConfig, speed_scale: float):
     return lim, Limits(lim.vmax * speed_scale, lim.amax * speed_scale, lim.jmax * speed_scale)
 
 
-def remaining_sweep(plan: ArcPlan, t_done: float, q_now: np.ndarray, arm, tcfg: TrajectoryConfig,
-                    speed_scale: float):
+def remaining_sweep(plan: ArcPlan, t_done: float, q_now: np.ndarray, arm, tcfg: TrajectoryConfig, speed_scale: float):
     """After a sweep stopped at ``t_done`` (the arm now at ``q_now``): (a short move back onto the
     sweep, the rest of the sweep from there). Both start and end at rest."""
     lim, rec = motion_limits(arm, tcfg, speed_scale)
     lower, upper = arm.limits.lower, arm.limits.upper
     q_resume = plan.sweep.sample(t_done)
     wps, times = plan.sweep.waypoints, plan.sweep.waypoint_times
-    k = int(np.searchsorted(times, t_done, side="right"))          # first waypoint still ahead
+    k = int(np.searchsorted(times, t_done, side="right"))  # first waypoint still ahead
     rest = [q_resume, *wps[k:]] if k < len(wps) else [q_resume, wps[-1]]
-    same = len(wps) == len(plan.joints)                            # stops index plan.joints
+    same = len(wps) == len(plan.joints)  # stops index plan.joints
     stops = [s - k + 1 for s in (plan.stops or []) if s >= k] if same else []
     back = plan_through([q_now, q_resume], rec, lower, upper, tcfg.via_velocity_fraction)
     return back, plan_through(rest, rec, lower, upper, tcfg.via_velocity_fraction, stops=stops)

@@ -10,7 +10,7 @@ tree does not change) and a hook on the tick loop. What lands in the bag:
 | /tf | tf2_msgs/TFMessage | calibration base <- headset, and each captured camera pose |
 | /gazeteach/fixations | visualization_msgs/MarkerArray | when Track Gaze's fixations change |
 | /gazeteach/box, /gazeteach/markers | vision_msgs/Detection3D, MarkerArray | each box shown to the person |
-| /gazeteach/{body,wrist}/image_raw, .../camera_info | sensor_msgs/Image (rgb8), CameraInfo | each captured frame, downsampled |
+| /gazeteach/{body,wrist}/image_raw, .../camera_info | sensor_msgs/Image (rgb8), CameraInfo | each frame, downsampled |
 | /gazeteach/trajectory | trajectory_msgs/JointTrajectory | each commanded arm motion |
 | /joint_states | sensor_msgs/JointState | at most 10 Hz |
 | /gazeteach/message, /gazeteach/progress | std_msgs/String (JSON), diagnostic_msgs/KeyValue | what the person is told |
@@ -21,6 +21,7 @@ error (a full disk) stops the bag, keeps what was written, and is told to the pe
 session itself goes on. Stamps: the backend clock plus ``time_offset`` (a simulated session starts
 at the wall time it began, so players show real dates).
 """
+
 from __future__ import annotations
 
 import os
@@ -59,10 +60,11 @@ class BagError(RuntimeError):
 
 
 class SessionBag:
-    QUEUE = 2000              # messages waiting for the writer; beyond this the newest are dropped (counted)
+    QUEUE = 2000  # messages waiting for the writer; beyond this the newest are dropped (counted)
 
     def __init__(self, path: str, time_offset: float = 0.0, image_scale: float = 0.5):
         from rosbags.rosbag2 import StoragePlugin, Writer
+
         if os.path.exists(path):
             raise BagError(f"the bag {path} exists already; remove it or choose another path")
         self.path, self.offset, self.scale = path, float(time_offset), float(image_scale)
@@ -105,7 +107,7 @@ class SessionBag:
                 self.counts[topic] += 1
             except OSError as e:
                 self.error = f"cannot write the session bag {self.path}: {e}"
-            except Exception as e:       # a message that cannot be built: skip it, keep the bag
+            except Exception as e:  # a message that cannot be built: skip it, keep the bag
                 self.counts["skipped: " + type(e).__name__] += 1
 
     def close(self) -> dict:
@@ -122,6 +124,7 @@ def _downsample(rgb, K: Intrinsics, scale: float):
     if scale >= 1.0:
         return rgb, K
     import cv2
+
     w, h = max(1, int(round(K.width * scale))), max(1, int(round(K.height * scale)))
     small = cv2.resize(rgb, (w, h), interpolation=cv2.INTER_AREA)
     sx, sy = w / K.width, h / K.height
@@ -146,8 +149,9 @@ class GazeTee(_Tee):
         for k in range(len(b)):
             o, d, ok = b.origin[k].copy(), b.direction[k].copy(), bool(b.valid[k])
             if ok and np.all(np.isfinite(d)) and np.linalg.norm(d) > 0:
-                self._bag.put("/gazeteach/gaze", float(b.t[k]),
-                              lambda f, s, o=o, d=d: C.gaze_ray_pose(f, o, d, self._frame, s))
+                self._bag.put(
+                    "/gazeteach/gaze", float(b.t[k]), lambda f, s, o=o, d=d: C.gaze_ray_pose(f, o, d, self._frame, s)
+                )
         return b
 
 
@@ -161,8 +165,11 @@ class CalibrationTee(_Tee):
         if est is not None and est.stamp != self._last:
             self._last = est.stamp
             T = est.T_base_headset.copy()
-            self._bag.put("/tf", est.stamp, lambda f, s: C.tf_message(f, [C.matrix_to_transform_stamped(
-                f, T, self._base, self._headset, s)]))
+            self._bag.put(
+                "/tf",
+                est.stamp,
+                lambda f, s: C.tf_message(f, [C.matrix_to_transform_stamped(f, T, self._base, self._headset, s)]),
+            )
         return est
 
 
@@ -176,11 +183,15 @@ class CameraTee(_Tee):
         if fr is not None:
             rgb, K = _downsample(fr.rgb, fr.intrinsics, self._bag.scale)
             T, fid = fr.T_base_cam.copy(), fr.frame_id
-            self._bag.put("/tf", fr.stamp, lambda f, s: C.tf_message(f, [C.matrix_to_transform_stamped(
-                f, T, self._base, fid, s)]))
+            self._bag.put(
+                "/tf", fr.stamp, lambda f, s: C.tf_message(f, [C.matrix_to_transform_stamped(f, T, self._base, fid, s)])
+            )
             self._bag.put(f"/gazeteach/{self._which}/image_raw", fr.stamp, lambda f, s: C.rgb_to_image(f, rgb, s, fid))
-            self._bag.put(f"/gazeteach/{self._which}/camera_info", fr.stamp,
-                          lambda f, s: C.intrinsics_to_camera_info(f, K, s, fid))
+            self._bag.put(
+                f"/gazeteach/{self._which}/camera_info",
+                fr.stamp,
+                lambda f, s: C.intrinsics_to_camera_info(f, K, s, fid),
+            )
         return fr
 
 
@@ -191,8 +202,11 @@ class ArmTee(_Tee):
 
     def execute(self, trajectory):
         names = list(self._inner.joint_names)
-        self._bag.put("/gazeteach/trajectory", self._clock.now(),
-                      lambda f, s: C.trajectory_to_msg(f, trajectory, names, 0.05, t=s))
+        self._bag.put(
+            "/gazeteach/trajectory",
+            self._clock.now(),
+            lambda f, s: C.trajectory_to_msg(f, trajectory, names, 0.05, t=s),
+        )
         return self._inner.execute(trajectory)
 
 
@@ -219,7 +233,7 @@ class TeacherBagTee(_Tee):
         self._bag.put("/gazeteach/message", self._clock.now(), lambda f, s: C.message_msg(f, prompt, "prompt"))
         return self._inner.request_move(prompt)
 
-    PROGRESS_EVERY_S = 0.2      # s of backend time per phase (and always at 1.0): leaves report every tick
+    PROGRESS_EVERY_S = 0.2  # s of backend time per phase (and always at 1.0): leaves report every tick
 
     def progress(self, phase, fraction):
         t = self._clock.now()
@@ -240,6 +254,7 @@ class BagHook:
 
     def __init__(self, bag: SessionBag, backend, base: str):
         import py_trees
+
         self.bag, self.backend, self.base = bag, backend, base
         self._bb = py_trees.blackboard.Client(name="session-bag")
         self._bb.register_key("/teach/fixations", access=py_trees.common.Access.READ)
@@ -259,7 +274,7 @@ class BagHook:
                 names = list(self.backend.arm.joint_names)
                 self.bag.put("/joint_states", t, lambda f, s: C.joint_state(f, names, q, s))
             except RuntimeError:
-                pass                                     # no joint state yet (ROS): nothing to log
+                pass  # no joint state yet (ROS): nothing to log
         fixes = self._bb.get("/teach/fixations") if self._bb.exists("/teach/fixations") else None
         if fixes is not None and id(fixes) != self._fix_id:
             self._fix_id = id(fixes)
@@ -279,11 +294,13 @@ def attach_bag(backend, path: str, image_scale: float = 0.5) -> tuple[BackendVie
     frames = backend.capability("frames") or {}
     base_frame, headset_frame = frames.get("base", "base_link"), frames.get("headset", "headset")
     bag = SessionBag(path, offset, image_scale)
-    view = BackendView(backend,
-                       gaze=GazeTee(backend.gaze, bag, headset_frame),
-                       calibration=CalibrationTee(backend.calibration, bag, base_frame, headset_frame),
-                       body_camera=CameraTee(backend.body_camera, bag, "body", base_frame),
-                       wrist_camera=CameraTee(backend.wrist_camera, bag, "wrist", base_frame),
-                       arm=ArmTee(backend.arm, bag, backend.clock),
-                       teacher=TeacherBagTee(backend.teacher, bag, backend.clock, base_frame))
+    view = BackendView(
+        backend,
+        gaze=GazeTee(backend.gaze, bag, headset_frame),
+        calibration=CalibrationTee(backend.calibration, bag, base_frame, headset_frame),
+        body_camera=CameraTee(backend.body_camera, bag, "body", base_frame),
+        wrist_camera=CameraTee(backend.wrist_camera, bag, "wrist", base_frame),
+        arm=ArmTee(backend.arm, bag, backend.clock),
+        teacher=TeacherBagTee(backend.teacher, bag, backend.clock, base_frame),
+    )
     return view, bag, BagHook(bag, view, base_frame)

@@ -2,6 +2,7 @@
 
 Used by the Label leaf and by ``gazeteach label DIR`` (relabel a recorded session).
 """
+
 from __future__ import annotations
 
 import io
@@ -52,8 +53,9 @@ def object_key(obj_dir: str) -> str:
     return os.path.relpath(d, os.path.dirname(os.path.dirname(d)))
 
 
-def label_frame(rgb, depth, T_base_cam, K: Intrinsics, taught: list[dict], own_dir: str, cfg: LabelConfig,
-                reuse: dict | None = None) -> list[dict]:
+def label_frame(
+    rgb, depth, T_base_cam, K: Intrinsics, taught: list[dict], own_dir: str, cfg: LabelConfig, reuse: dict | None = None
+) -> list[dict]:
     """Labels of one frame: one per taught object (``taught`` from load_object) in view.
 
     An object is in view when its projection label exists (enough unoccluded cloud points in
@@ -64,22 +66,30 @@ def label_frame(rgb, depth, T_base_cam, K: Intrinsics, taught: list[dict], own_d
     ``rgb``: the image or a callable returning it (loaded only when needed). ``reuse``:
     labels already made for this frame, by (object, method), e.g. online during Record."""
     from .labels import gaze_in_view, saliency_roi
+
     own = os.path.abspath(own_dir)
     labels = []
     for obj in taught:
         diag = float(np.linalg.norm(np.asarray(obj["aabb_max"]) - np.asarray(obj["aabb_min"])))
         pts = obj["cloud"]
-        measured = obj.get("source", "cloud") == "cloud"     # proposals: samples of a lifted box, not a surface
+        measured = obj.get("source", "cloud") == "cloud"  # proposals: samples of a lifted box, not a surface
         if cfg.complete_hidden_side and len(pts) and measured:
             pts = mirrored(pts, cfg.top_band_m)
         box, info = projection_roi(pts, T_base_cam, K, depth, cfg.min_visible_points, cfg.occlusion_margin * diag)
         if box is None:
             continue
         key = object_key(obj["dir"])
-        lab = {"class": obj["class"], "object": key, "own": os.path.abspath(obj["dir"]) == own,
-               "box": list(box), "method": "projection", "visible_points": info["visible"]}
-        if lab["own"] and depth is not None and measured:     # is the object still where it was segmented?
+        lab = {
+            "class": obj["class"],
+            "object": key,
+            "own": os.path.abspath(obj["dir"]) == own,
+            "box": list(box),
+            "method": "projection",
+            "visible_points": info["visible"],
+        }
+        if lab["own"] and depth is not None and measured:  # is the object still where it was segmented?
             from .labels import free_space_fraction
+
             fs = free_space_fraction(obj["cloud"], T_base_cam, K, depth, cfg.moved_gap_m)
             lab["free_space"] = round(fs, 3)
             if fs > cfg.moved_fraction:
@@ -87,9 +97,13 @@ def label_frame(rgb, depth, T_base_cam, K: Intrinsics, taught: list[dict], own_d
         if cfg.method != "projection":
             done = (reuse or {}).get((key, cfg.method))
             if done is not None:
-                lab.update(box=done["box"], method=done["method"], **({"fallback": done["fallback"]} if "fallback" in done else {}))
+                lab.update(
+                    box=done["box"],
+                    method=done["method"],
+                    **({"fallback": done["fallback"]} if "fallback" in done else {}),
+                )
             else:
-                if callable(rgb):          # loaded once, for the first object that needs it
+                if callable(rgb):  # loaded once, for the first object that needs it
                     rgb = rgb()
                 gaze = gaze_in_view(obj.get("gaze_points") or [], T_base_cam, K)
                 sbox, sinfo = saliency_roi(rgb, gaze, cfg.method, cfg)
@@ -118,6 +132,7 @@ def label_object_dir(d: str, taught: list[dict], cfg: LabelConfig, fresh: bool =
     ``fresh``."""
     from .config import LABEL_METHODS
     from .storage import load_rgb
+
     if cfg.method not in LABEL_METHODS:
         raise ValueError(f"unknown label method {cfg.method!r}; use one of {', '.join(LABEL_METHODS)}")
     K = Intrinsics.from_dict(read_json(os.path.join(d, "camera_info.json")))
@@ -130,7 +145,7 @@ def label_object_dir(d: str, taught: list[dict], cfg: LabelConfig, fresh: bool =
         roi_path = os.path.join(d, "roi", f"{i:04d}.json")
         reuse = {} if fresh else _reusable(roi_path, cfg.method)
         rgb_path = os.path.join(d, "rgb", f"{i:04d}.png")
-        labels = label_frame(lambda: load_rgb(rgb_path), depth, T, K, taught, d, cfg, reuse)
+        labels = label_frame(lambda path=rgb_path: load_rgb(path), depth, T, K, taught, d, cfg, reuse)
         atomic_write_json(roi_path, {"method": cfg.method, "labels": labels})
         n_frames += 1
         n_own += any(l["own"] for l in labels)
@@ -150,6 +165,7 @@ class OnlineLabeller:
     def __init__(self, obj: dict, cfg: LabelConfig):
         import queue
         import threading
+
         self.obj, self.cfg = obj, cfg
         self.q = queue.Queue(maxsize=max(1, cfg.online_queue))
         self.done = self.skipped = 0
@@ -160,6 +176,7 @@ class OnlineLabeller:
 
     def submit(self, index: int, frame) -> bool:
         import queue
+
         try:
             self.q.put_nowait((index, frame))
             return True
@@ -169,6 +186,7 @@ class OnlineLabeller:
 
     def _run(self):
         import time
+
         while True:
             item = self.q.get()
             if item is None:
@@ -177,8 +195,10 @@ class OnlineLabeller:
             t0 = time.perf_counter()
             try:
                 labels = label_frame(f.rgb, f.depth, f.T_base_cam, f.intrinsics, [self.obj], self.obj["dir"], self.cfg)
-                atomic_write_json(os.path.join(self.obj["dir"], "roi", f"{index:04d}.json"),
-                                  {"method": self.cfg.method, "online": True, "labels": labels})
+                atomic_write_json(
+                    os.path.join(self.obj["dir"], "roi", f"{index:04d}.json"),
+                    {"method": self.cfg.method, "online": True, "labels": labels},
+                )
                 self.done += 1
             except Exception as e:  # a failed online label is redone by Label; keep the first error
                 self.error = self.error or e
@@ -187,16 +207,19 @@ class OnlineLabeller:
     def close(self, timeout: float = 30.0) -> dict:
         self.q.put(None)
         self._t.join(timeout)
-        return {"online": self.done, "skipped": self.skipped,
-                "ms_per_frame": round(1000 * self.seconds / max(1, self.done), 1),
-                "error": None if self.error is None else str(self.error)}
+        return {
+            "online": self.done,
+            "skipped": self.skipped,
+            "ms_per_frame": round(1000 * self.seconds / max(1, self.done), 1),
+            "error": None if self.error is None else str(self.error),
+        }
 
 
 def build_coco(dataset_root: str, categories: list[str] | None = None) -> dict:
     """COCO dict of every labelled frame under dataset_root; file names relative to it."""
     dirs = object_dirs(dataset_root)
     metas = [read_json(os.path.join(d, "object.json")) for d in dirs]
-    keep = [k for k, m in enumerate(metas) if m.get("status") == "complete"]   # not cut or stopped recordings
+    keep = [k for k, m in enumerate(metas) if m.get("status") == "complete"]  # not cut or stopped recordings
     dirs, metas = [dirs[k] for k in keep], [metas[k] for k in keep]
     names = list(categories or [])
     for m in metas:
@@ -204,7 +227,7 @@ def build_coco(dataset_root: str, categories: list[str] | None = None) -> dict:
             names.append(m["class"])
     cat_id = {n: k + 1 for k, n in enumerate(names)}
     images, anns = [], []
-    for d, m in zip(dirs, metas):
+    for d in dirs:
         K = read_json(os.path.join(d, "camera_info.json"))
         for i in complete_frames(d):
             roi_path = os.path.join(d, "roi", f"{i:04d}.json")
@@ -212,17 +235,35 @@ def build_coco(dataset_root: str, categories: list[str] | None = None) -> dict:
                 continue
             roi = read_json(roi_path)
             if any(lab.get("own") and lab.get("moved") for lab in roi["labels"]):
-                continue                 # the object had moved: its box would teach the wrong place
+                continue  # the object had moved: its box would teach the wrong place
             img_id = len(images) + 1
-            images.append({"id": img_id, "file_name": os.path.relpath(os.path.join(d, "rgb", f"{i:04d}.png"), dataset_root),
-                           "width": K["width"], "height": K["height"], "object_dir": os.path.relpath(d, dataset_root),
-                           "frame": i})
+            images.append(
+                {
+                    "id": img_id,
+                    "file_name": os.path.relpath(os.path.join(d, "rgb", f"{i:04d}.png"), dataset_root),
+                    "width": K["width"],
+                    "height": K["height"],
+                    "object_dir": os.path.relpath(d, dataset_root),
+                    "frame": i,
+                }
+            )
             for lab in roi["labels"]:
                 x0, y0, x1, y1 = lab["box"]
-                anns.append({"id": len(anns) + 1, "image_id": img_id, "category_id": cat_id[lab["class"]],
-                             "bbox": [x0, y0, x1 - x0, y1 - y0], "area": (x1 - x0) * (y1 - y0), "iscrowd": 0})
-    return {"images": images, "annotations": anns,
-            "categories": [{"id": cat_id[n], "name": n, "supercategory": "object"} for n in names]}
+                anns.append(
+                    {
+                        "id": len(anns) + 1,
+                        "image_id": img_id,
+                        "category_id": cat_id[lab["class"]],
+                        "bbox": [x0, y0, x1 - x0, y1 - y0],
+                        "area": (x1 - x0) * (y1 - y0),
+                        "iscrowd": 0,
+                    }
+                )
+    return {
+        "images": images,
+        "annotations": anns,
+        "categories": [{"id": cat_id[n], "name": n, "supercategory": "object"} for n in names],
+    }
 
 
 def write_coco(dataset_root: str) -> dict:

@@ -24,6 +24,7 @@ Training variants (``train.transfer``), the seed's table of S / TL-U / TL-F [see
 Under TL-F the frozen part's output is computed once per image and kept augmentation
 (gazeteach/featcache.py). Evaluation is COCO bbox AP via faster-coco-eval.
 """
+
 from __future__ import annotations
 
 import math
@@ -35,7 +36,6 @@ import numpy as np
 
 from .config import MODELS, TrainConfig  # noqa: F401 (MODELS: one list for the config check and the builder)
 from .storage import atomic_write_bytes, atomic_write_json
-
 
 
 class DatasetError(ValueError):
@@ -53,6 +53,7 @@ class TrainingError(RuntimeError):
 def _torch():
     import torch
     import torchvision
+
     return torch, torchvision
 
 
@@ -71,19 +72,31 @@ def _lite_detector(name: str, num_classes: int, image_size: int, backbone: str, 
     from torchvision.ops import MultiScaleRoIAlign
 
     from .backbone import MEAN, STD, BackboneFPN
+
     bb = BackboneFPN("lite0", FPN_CHANNELS, imagenet=backbone == "imagenet", load=load)
     size = dict(min_size=image_size, max_size=int(image_size * 4 / 3) + 1, image_mean=list(MEAN), image_std=list(STD))
     if name == "fcos_lite0":
-        anchors = AnchorGenerator(sizes=((8,), (16,), (32,), (64,)), aspect_ratios=((1.0,),) * 4)   # FCOS: one point per cell
+        anchors = AnchorGenerator(
+            sizes=((8,), (16,), (32,), (64,)), aspect_ratios=((1.0,),) * 4
+        )  # FCOS: one point per cell
         return D.FCOS(bb, num_classes, anchor_generator=anchors, detections_per_img=20, topk_candidates=300, **size)
     anchors = AnchorGenerator(sizes=((16,), (32,), (64,), (128,)), aspect_ratios=((0.5, 1.0, 2.0),) * 4)
     pool = MultiScaleRoIAlign(featmap_names=["0", "1", "2"], output_size=7, sampling_ratio=ROI_SAMPLING_RATIO)
-    return D.FasterRCNN(bb, num_classes=None, rpn_anchor_generator=anchors, box_roi_pool=pool,
-                        box_head=TwoMLPHead(FPN_CHANNELS * 49, BOX_REPRESENTATION),
-                        box_predictor=FastRCNNPredictor(BOX_REPRESENTATION, num_classes),
-                        rpn_pre_nms_top_n_train=600, rpn_post_nms_top_n_train=300,
-                        rpn_pre_nms_top_n_test=300, rpn_post_nms_top_n_test=100,
-                        box_batch_size_per_image=BOX_BATCH, box_detections_per_img=20, **size)
+    return D.FasterRCNN(
+        bb,
+        num_classes=None,
+        rpn_anchor_generator=anchors,
+        box_roi_pool=pool,
+        box_head=TwoMLPHead(FPN_CHANNELS * 49, BOX_REPRESENTATION),
+        box_predictor=FastRCNNPredictor(BOX_REPRESENTATION, num_classes),
+        rpn_pre_nms_top_n_train=600,
+        rpn_post_nms_top_n_train=300,
+        rpn_pre_nms_top_n_test=300,
+        rpn_post_nms_top_n_test=100,
+        box_batch_size_per_image=BOX_BATCH,
+        box_detections_per_img=20,
+        **size,
+    )
 
 
 def build_model(name: str, num_classes: int, image_size: int, backbone: str = "imagenet", load: bool = True):
@@ -93,6 +106,7 @@ def build_model(name: str, num_classes: int, image_size: int, backbone: str = "i
     The other models have no ImageNet weights here."""
     torch, tv = _torch()
     from torchvision.models import detection as D
+
     if name in ("fasterrcnn_lite0", "fcos_lite0"):
         if backbone not in ("imagenet", "scratch"):
             raise ValueError(f"train.backbone {backbone!r}: use imagenet or scratch")
@@ -105,23 +119,47 @@ def build_model(name: str, num_classes: int, image_size: int, backbone: str = "i
 
         def block(i, o, s):
             return nn.Sequential(nn.Conv2d(i, o, 3, s, 1, bias=False), nn.BatchNorm2d(o), nn.ReLU(inplace=True))
-        backbone = nn.Sequential(block(3, 24, 2), block(24, 32, 1), block(32, 48, 2), block(48, 48, 1),
-                                 block(48, 96, 2), block(96, 96, 1), block(96, 128, 2), block(128, 128, 1))
+
+        backbone = nn.Sequential(
+            block(3, 24, 2),
+            block(24, 32, 1),
+            block(32, 48, 2),
+            block(48, 48, 1),
+            block(48, 96, 2),
+            block(96, 96, 1),
+            block(96, 128, 2),
+            block(128, 128, 1),
+        )
         backbone.out_channels = 128
         anchors = AnchorGenerator(sizes=((16, 32, 64, 128, 192),), aspect_ratios=((0.5, 1.0, 2.0),))
         pool = MultiScaleRoIAlign(featmap_names=["0"], output_size=7, sampling_ratio=2)
-        return D.FasterRCNN(backbone, num_classes=None, rpn_anchor_generator=anchors, box_roi_pool=pool,
-                            box_head=TwoMLPHead(128 * 49, 256), box_predictor=FastRCNNPredictor(256, num_classes),
-                            min_size=image_size, max_size=int(image_size * 4 / 3) + 1,
-                            rpn_pre_nms_top_n_train=300, rpn_post_nms_top_n_train=150,
-                            rpn_pre_nms_top_n_test=150, rpn_post_nms_top_n_test=50,
-                            box_batch_size_per_image=64, box_detections_per_img=20)
+        return D.FasterRCNN(
+            backbone,
+            num_classes=None,
+            rpn_anchor_generator=anchors,
+            box_roi_pool=pool,
+            box_head=TwoMLPHead(128 * 49, 256),
+            box_predictor=FastRCNNPredictor(256, num_classes),
+            min_size=image_size,
+            max_size=int(image_size * 4 / 3) + 1,
+            rpn_pre_nms_top_n_train=300,
+            rpn_post_nms_top_n_train=150,
+            rpn_pre_nms_top_n_test=150,
+            rpn_post_nms_top_n_test=50,
+            box_batch_size_per_image=64,
+            box_detections_per_img=20,
+        )
     if name == "ssdlite320":
         return D.ssdlite320_mobilenet_v3_large(weights=None, weights_backbone=None, num_classes=num_classes)
     if name == "fasterrcnn_mobilenet_320":
-        return D.fasterrcnn_mobilenet_v3_large_320_fpn(weights=None, weights_backbone=None, num_classes=num_classes,
-                                                       rpn_pre_nms_top_n_train=300, rpn_post_nms_top_n_train=150,
-                                                       box_batch_size_per_image=128)
+        return D.fasterrcnn_mobilenet_v3_large_320_fpn(
+            weights=None,
+            weights_backbone=None,
+            num_classes=num_classes,
+            rpn_pre_nms_top_n_train=300,
+            rpn_post_nms_top_n_train=150,
+            box_batch_size_per_image=128,
+        )
     if name == "fasterrcnn_mobilenet":
         return D.fasterrcnn_mobilenet_v3_large_fpn(weights=None, weights_backbone=None, num_classes=num_classes)
     if name == "fasterrcnn_resnet50":
@@ -164,47 +202,74 @@ class DetectionSet:
 
     @staticmethod
     def from_coco(coco: dict, root: str, image_ids=None, max_side: int | None = None) -> "DetectionSet":
-        from .storage import load_rgb
         import cv2
-        if (not isinstance(coco, dict) or not isinstance(coco.get("images"), list)
-                or not isinstance(coco.get("annotations"), list) or not isinstance(coco.get("categories", []), list)
-                or not all(isinstance(x, dict) for x in coco["images"] + coco["annotations"] + coco.get("categories", []))
-                or not all("id" in im and "file_name" in im for im in coco["images"])
-                or not all("image_id" in a for a in coco["annotations"])
-                or not all("id" in c for c in coco.get("categories", []))):
-            raise DatasetError("the COCO file is not a COCO dataset (it needs lists 'images' with id and file_name, "
-                               "'annotations' with image_id, and 'categories' with id); relabel the session "
-                               "('gazeteach label DIR')")
+
+        from .storage import load_rgb
+
+        if (
+            not isinstance(coco, dict)
+            or not isinstance(coco.get("images"), list)
+            or not isinstance(coco.get("annotations"), list)
+            or not isinstance(coco.get("categories", []), list)
+            or not all(isinstance(x, dict) for x in coco["images"] + coco["annotations"] + coco.get("categories", []))
+            or not all("id" in im and "file_name" in im for im in coco["images"])
+            or not all("image_id" in a for a in coco["annotations"])
+            or not all("id" in c for c in coco.get("categories", []))
+        ):
+            raise DatasetError(
+                "the COCO file is not a COCO dataset (it needs lists 'images' with id and file_name, "
+                "'annotations' with image_id, and 'categories' with id); relabel the session "
+                "('gazeteach label DIR')"
+            )
         anns: dict[int, list] = {}
         for a in coco["annotations"]:
             anns.setdefault(a["image_id"], []).append(a)
         imgs, boxes, labels, ids = [], [], [], []
         wanted = None if image_ids is None else set(image_ids)
         from .storage import StorageError
+
         cat_ids = {c["id"] for c in coco.get("categories", [])}
         for a in coco["annotations"]:
             bb = a.get("bbox")
-            if (not isinstance(bb, list) or len(bb) != 4 or not all(isinstance(v, (int, float)) and math.isfinite(v) for v in bb)
-                    or bb[2] <= 0 or bb[3] <= 0):
-                raise DatasetError(f"annotation {a.get('id')} of image {a.get('image_id')} has a bad bbox {bb!r} (want "
-                                   "[x, y, w, h] with w, h > 0); relabel the session ('gazeteach label DIR')")
+            if (
+                not isinstance(bb, list)
+                or len(bb) != 4
+                or not all(isinstance(v, (int, float)) and math.isfinite(v) for v in bb)
+                or bb[2] <= 0
+                or bb[3] <= 0
+            ):
+                raise DatasetError(
+                    f"annotation {a.get('id')} of image {a.get('image_id')} has a bad bbox {bb!r} (want "
+                    "[x, y, w, h] with w, h > 0); relabel the session ('gazeteach label DIR')"
+                )
             if a.get("category_id") not in cat_ids:
-                raise DatasetError(f"annotation {a.get('id')} names category {a.get('category_id')!r}, which the "
-                                   "dataset does not define")
+                raise DatasetError(
+                    f"annotation {a.get('id')} names category {a.get('category_id')!r}, which the "
+                    "dataset does not define"
+                )
         for im in coco["images"]:
             if wanted is not None and im["id"] not in wanted:
                 continue
             try:
                 img = load_rgb(os.path.join(root, im["file_name"]))
             except StorageError:
-                raise DatasetError(f"image {im['file_name']} (id {im['id']}) is missing or corrupt; remove the frame "
-                                   "or record the object again") from None
+                raise DatasetError(
+                    f"image {im['file_name']} (id {im['id']}) is missing or corrupt; remove the frame "
+                    "or record the object again"
+                ) from None
             s = 1.0
             if max_side and max(img.shape[:2]) > max_side:
                 s = max_side / max(img.shape[:2])
                 img = cv2.resize(img, (round(img.shape[1] * s), round(img.shape[0] * s)), interpolation=cv2.INTER_AREA)
-            b = [[a["bbox"][0] * s, a["bbox"][1] * s, (a["bbox"][0] + a["bbox"][2]) * s, (a["bbox"][1] + a["bbox"][3]) * s]
-                 for a in anns.get(im["id"], [])]
+            b = [
+                [
+                    a["bbox"][0] * s,
+                    a["bbox"][1] * s,
+                    (a["bbox"][0] + a["bbox"][2]) * s,
+                    (a["bbox"][1] + a["bbox"][3]) * s,
+                ]
+                for a in anns.get(im["id"], [])
+            ]
             imgs.append(img)
             boxes.append(np.array(b, np.float32).reshape(-1, 4))
             labels.append(np.array([a["category_id"] for a in anns.get(im["id"], [])], np.int64))
@@ -219,10 +284,18 @@ def _augment(hue: float = 0.0, grayscale: float = 0.0):
     _hue_shift) add colour changes beyond it (train.hue_jitter, train.grayscale): instances of a
     class that differ in colour then look alike to the detector."""
     from torchvision.transforms import v2 as T
+
     extra = [T.RandomGrayscale(p=grayscale)] if grayscale > 0 else []
-    aug = T.Compose([T.RandomPhotometricDistort(p=0.5), *extra,
-                     T.RandomZoomOut(fill=(124, 116, 104), side_range=(1.0, 2.0), p=0.3),
-                     T.RandomIoUCrop(), T.RandomHorizontalFlip(0.5), T.SanitizeBoundingBoxes()])
+    aug = T.Compose(
+        [
+            T.RandomPhotometricDistort(p=0.5),
+            *extra,
+            T.RandomZoomOut(fill=(124, 116, 104), side_range=(1.0, 2.0), p=0.3),
+            T.RandomIoUCrop(),
+            T.RandomHorizontalFlip(0.5),
+            T.SanitizeBoundingBoxes(),
+        ]
+    )
     aug.hue = min(0.5, hue)
     return aug
 
@@ -232,8 +305,9 @@ def _hue_shift(img: np.ndarray, hue: float) -> np.ndarray:
     (torch's RNG, so a seeded run repeats). OpenCV's HSV conversion: 5 ms less per 213x160 image
     than torchvision's ColorJitter(hue) on this CPU (measured), a quarter of the augmentation."""
     import cv2
+
     torch, _ = _torch()
-    d = int(round((float(torch.rand(())) * 2 - 1) * hue * 180))     # OpenCV's 8-bit hue runs 0..179
+    d = int(round((float(torch.rand(())) * 2 - 1) * hue * 180))  # OpenCV's 8-bit hue runs 0..179
     if d == 0:
         return img
     hsv = cv2.cvtColor(img, cv2.COLOR_RGB2HSV)
@@ -244,6 +318,7 @@ def _hue_shift(img: np.ndarray, hue: float) -> np.ndarray:
 def _to_targets(ds: DetectionSet, idx, aug):
     torch, _ = _torch()
     from torchvision import tv_tensors
+
     imgs, tgts = [], []
     for i in idx:
         im = ds.images[i]
@@ -254,7 +329,7 @@ def _to_targets(ds: DetectionSet, idx, aug):
         boxes = tv_tensors.BoundingBoxes(torch.from_numpy(ds.boxes[i]), format="XYXY", canvas_size=(h, w))
         t = {"boxes": boxes, "labels": torch.from_numpy(ds.labels[i])}
         if aug is not None:
-            for _ in range(3):   # RandomIoUCrop can leave no box; retry, then fall back to the original
+            for _ in range(3):  # RandomIoUCrop can leave no box; retry, then fall back to the original
                 img2, t2 = aug(img, t)
                 if len(t2["boxes"]):
                     img, t = img2, t2
@@ -270,7 +345,7 @@ def predict(model, images, batch: int = 8, score_threshold: float = 0.05):
     out = []
     with torch.no_grad():
         for k in range(0, len(images), batch):
-            x = [torch.from_numpy(as_rgb(im)).permute(2, 0, 1).float() / 255.0 for im in images[k:k + batch]]
+            x = [torch.from_numpy(as_rgb(im)).permute(2, 0, 1).float() / 255.0 for im in images[k : k + batch]]
             for r in model(x):
                 keep = r["scores"] >= score_threshold
                 out.append({k2: v[keep].numpy() for k2, v in r.items()})
@@ -279,22 +354,37 @@ def predict(model, images, batch: int = 8, score_threshold: float = 0.05):
 
 def coco_evaluate(ds: DetectionSet, preds, categories: list[dict]) -> dict:
     """COCO bbox metrics (faster-coco-eval): AP, AP50, AP75, AR1/10/100 and per-class AP/AP50."""
-    from faster_coco_eval import COCO, COCOeval_faster
     import contextlib
     import io
+
+    from faster_coco_eval import COCO, COCOeval_faster
+
     images = [{"id": int(i), "width": int(im.shape[1]), "height": int(im.shape[0])} for i, im in zip(ds.ids, ds.images)]
     anns, k = [], 1
     for i, b, l in zip(ds.ids, ds.boxes, ds.labels):
         for bb, ll in zip(b, l):
-            anns.append({"id": k, "image_id": int(i), "category_id": int(ll), "iscrowd": 0,
-                         "bbox": [float(bb[0]), float(bb[1]), float(bb[2] - bb[0]), float(bb[3] - bb[1])],
-                         "area": float((bb[2] - bb[0]) * (bb[3] - bb[1]))})
+            anns.append(
+                {
+                    "id": k,
+                    "image_id": int(i),
+                    "category_id": int(ll),
+                    "iscrowd": 0,
+                    "bbox": [float(bb[0]), float(bb[1]), float(bb[2] - bb[0]), float(bb[3] - bb[1])],
+                    "area": float((bb[2] - bb[0]) * (bb[3] - bb[1])),
+                }
+            )
             k += 1
     dets = []
     for i, p in zip(ds.ids, preds):
         for bb, ll, s in zip(p["boxes"], p["labels"], p["scores"]):
-            dets.append({"image_id": int(i), "category_id": int(ll), "score": float(s),
-                         "bbox": [float(bb[0]), float(bb[1]), float(bb[2] - bb[0]), float(bb[3] - bb[1])]})
+            dets.append(
+                {
+                    "image_id": int(i),
+                    "category_id": int(ll),
+                    "score": float(s),
+                    "bbox": [float(bb[0]), float(bb[1]), float(bb[2] - bb[0]), float(bb[3] - bb[1])],
+                }
+            )
     names = ["AP", "AP50", "AP75", "AP_small", "AP_medium", "AP_large", "AR1", "AR10", "AR100"]
     if not anns:
         return {n: float("nan") for n in names} | {"per_class": {}}
@@ -304,32 +394,54 @@ def coco_evaluate(ds: DetectionSet, preds, categories: list[dict]) -> dict:
             return {n: 0.0 for n in names} | {"per_class": {c["name"]: {"AP": 0.0, "AP50": 0.0} for c in categories}}
         dt = gt.loadRes(dets)
         E = COCOeval_faster(gt, dt, "bbox")
-        E.evaluate(); E.accumulate(); E.summarize()
+        E.evaluate()
+        E.accumulate()
+        E.summarize()
     s = E.stats
-    out = {"AP": s[0], "AP50": s[1], "AP75": s[2], "AP_small": s[3], "AP_medium": s[4], "AP_large": s[5],
-           "AR1": s[6], "AR10": s[7], "AR100": s[8]}
+    out = {
+        "AP": s[0],
+        "AP50": s[1],
+        "AP75": s[2],
+        "AP_small": s[3],
+        "AP_medium": s[4],
+        "AP_large": s[5],
+        "AR1": s[6],
+        "AR10": s[7],
+        "AR100": s[8],
+    }
     prec = E.eval["precision"]  # [T, R, K, A, M]: IoU thresholds, 101 recall points, classes, areas, max dets
-    rec = E.eval["recall"]      # [T, K, A, M]
+    rec = E.eval["recall"]  # [T, K, A, M]
 
     def _mean(a):
         a = np.asarray(a)
         return float(np.mean(a[a > -1])) if (a > -1).any() else float("nan")
+
     per = {}
     for ki, c in enumerate(E.params.catIds):
         name = next(x["name"] for x in categories if x["id"] == c)
-        per[name] = {"AP": _mean(prec[:, :, ki, 0, -1]), "AP50": _mean(prec[0, :, ki, 0, -1]),
-                     "AP75": _mean(prec[5, :, ki, 0, -1]), "AR1": _mean(rec[:, ki, 0, 0]),
-                     "AR10": _mean(rec[:, ki, 0, 1]), "AR100": _mean(rec[:, ki, 0, 2])}
+        per[name] = {
+            "AP": _mean(prec[:, :, ki, 0, -1]),
+            "AP50": _mean(prec[0, :, ki, 0, -1]),
+            "AP75": _mean(prec[5, :, ki, 0, -1]),
+            "AR1": _mean(rec[:, ki, 0, 0]),
+            "AR10": _mean(rec[:, ki, 0, 1]),
+            "AR100": _mean(rec[:, ki, 0, 2]),
+        }
     out = {k2: float(v) for k2, v in out.items()}
     out["per_class"] = per
     ious = [round(float(t), 2) for t in E.params.iouThrs]
     names_k = [next(x["name"] for x in categories if x["id"] == c) for c in E.params.catIds]
-    out["curves"] = {"iou": ious, "recall_points": [round(float(r), 2) for r in E.params.recThrs],
-                     "pr50": {n: [float(v) for v in prec[0, :, k, 0, -1]] for k, n in enumerate(names_k)},
-                     "ap_vs_iou": [float(np.nanmean([_mean(prec[t, :, k, 0, -1]) for k in range(len(names_k))]))
-                                   for t in range(len(ious))],
-                     "recall_vs_iou": [float(np.nanmean([_mean(rec[t, k, 0, 2]) for k in range(len(names_k))]))
-                                       for t in range(len(ious))]}
+    out["curves"] = {
+        "iou": ious,
+        "recall_points": [round(float(r), 2) for r in E.params.recThrs],
+        "pr50": {n: [float(v) for v in prec[0, :, k, 0, -1]] for k, n in enumerate(names_k)},
+        "ap_vs_iou": [
+            float(np.nanmean([_mean(prec[t, :, k, 0, -1]) for k in range(len(names_k))])) for t in range(len(ious))
+        ],
+        "recall_vs_iou": [
+            float(np.nanmean([_mean(rec[t, k, 0, 2]) for k in range(len(names_k))])) for t in range(len(ious))
+        ],
+    }
     return out
 
 
@@ -343,8 +455,10 @@ def evaluation_table(m: dict, title: str = "") -> str:
     for n, v in per.items():
         lines.append(f"{n:{w}s} " + " ".join(f"{100 * v.get(c, float('nan')):6.1f}" for c in cols))
     if per:
-        lines.append(f"{'mean':{w}s} " + " ".join(f"{100 * float(np.nanmean([v.get(c, np.nan) for v in per.values()])):6.1f}"
-                                                 for c in cols))
+        lines.append(
+            f"{'mean':{w}s} "
+            + " ".join(f"{100 * float(np.nanmean([v.get(c, np.nan) for v in per.values()])):6.1f}" for c in cols)
+        )
     return "\n".join(lines)
 
 
@@ -352,8 +466,10 @@ def plot_curves(m: dict, path: str, title: str = ""):
     """The seed's three figures in one PNG: precision-recall at IoU 0.5 per class (and mean),
     AP against the IoU threshold, recall against the IoU threshold."""
     import matplotlib
+
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
+
     c = m.get("curves")
     if not c:
         raise ValueError("no curves in these metrics (nothing was evaluated)")
@@ -387,6 +503,7 @@ def class_layer_prefixes(model) -> tuple[str, ...]:
     Faster R-CNN's box predictor (class scores and the per-class box regression), the
     classification convolution of FCOS / RetinaNet, SSD's classification head."""
     from torchvision.models import detection as D
+
     if isinstance(model, D.FasterRCNN):
         return ("roi_heads.box_predictor.",)
     if isinstance(model, (D.FCOS, D.RetinaNet)):
@@ -401,6 +518,7 @@ def imagenet_prefixes(model) -> tuple[str, ...]:
     models have no ImageNet weights here (nor a body built with train.backbone=scratch), so S
     trains all of them."""
     from .backbone import BackboneFPN
+
     bb = getattr(model, "backbone", None)
     return ("backbone.body.",) if isinstance(bb, BackboneFPN) and bb.imagenet else ()
 
@@ -413,12 +531,18 @@ def apply_transfer(model, transfer: str) -> dict:
     body = imagenet_prefixes(model)
     frozen = 0
     for n, p in model.named_parameters():
-        train = (n.startswith(cls) if transfer == "tlf" else
-                 True if transfer == "tlu" else not n.startswith(body) if body else True)
+        train = (
+            n.startswith(cls)
+            if transfer == "tlf"
+            else True
+            if transfer == "tlu"
+            else not n.startswith(body)
+            if body
+            else True
+        )
         p.requires_grad_(train)
         frozen += not train
-    return {"transfer": transfer, "frozen": frozen,
-            "trainable": sum(1 for p in model.parameters() if p.requires_grad)}
+    return {"transfer": transfer, "frozen": frozen, "trainable": sum(1 for p in model.parameters() if p.requires_grad)}
 
 
 def load_detector_weights(model, path: str) -> dict:
@@ -440,13 +564,18 @@ def load_detector_weights(model, path: str) -> dict:
     own = model.state_dict()
     cls = class_layer_prefixes(model)
     wanted = [k for k in own if not k.startswith(cls)]
-    loaded = {k: v for k, v in sd.items() if k in own and not k.startswith(cls) and hasattr(v, "shape")
-              and tuple(v.shape) == tuple(own[k].shape)}
+    loaded = {
+        k: v
+        for k, v in sd.items()
+        if k in own and not k.startswith(cls) and hasattr(v, "shape") and tuple(v.shape) == tuple(own[k].shape)
+    }
     if len(loaded) < 0.9 * len(wanted):
         example = next(iter(sd), "?")
-        raise WeightsError(f"{path} does not fit this model: it matches {len(loaded)} of its {len(wanted)} tensors "
-                           f"outside the class layers (the file has {len(sd)} tensors, e.g. {example!r}); "
-                           "train.model must be the architecture the weights were trained for")
+        raise WeightsError(
+            f"{path} does not fit this model: it matches {len(loaded)} of its {len(wanted)} tensors "
+            f"outside the class layers (the file has {len(sd)} tensors, e.g. {example!r}); "
+            "train.model must be the architecture the weights were trained for"
+        )
     own.update(loaded)
     model.load_state_dict(own)
     return {"loaded": len(loaded), "fresh": len(own) - len(loaded)}
@@ -467,10 +596,14 @@ def warm_start(model, path: str) -> list[str]:
             partial.append(k)
         elif o.shape == v.shape:
             new[k] = o
-        elif k.startswith("roi_heads.box_predictor.") and o.ndim == v.ndim and o.shape[1:] == v.shape[1:] \
-                and o.shape[0] < v.shape[0]:
+        elif (
+            k.startswith("roi_heads.box_predictor.")
+            and o.ndim == v.ndim
+            and o.shape[1:] == v.shape[1:]
+            and o.shape[0] < v.shape[0]
+        ):
             v = v.clone()
-            v[:o.shape[0]] = o
+            v[: o.shape[0]] = o
             new[k] = v
             partial.append(k)
         else:
@@ -486,6 +619,7 @@ class _Batches:
 
     def __init__(self, model, train: DetectionSet, cfg: TrainConfig, cache, job=None):
         from . import featcache
+
         self.model, self.train, self.aug, self.job = model, train, _augment(cfg.hue_jitter, cfg.grayscale), job
         self.batch_size, self.seed = cfg.batch_size, cfg.seed
         self.level = featcache.level(model) if cfg.cache_augmentations > 0 else None
@@ -494,19 +628,21 @@ class _Batches:
             self.fc, self.keep = featcache, cfg.cache_augmentations
             self.cache = cache if cache is not None else featcache.FeatureCache()
             self.tag = featcache.frozen_digest(model)
-            self.digests = [featcache.image_digest(im, b, l) for im, b, l in zip(train.images, train.boxes, train.labels)]
+            self.digests = [
+                featcache.image_digest(im, b, l) for im, b, l in zip(train.images, train.boxes, train.labels)
+            ]
 
     def epoch(self, epoch: int, order) -> list:
         """The batches of one epoch (index lists)."""
         if self.level != "body":
-            return [order[k:k + self.batch_size] for k in range(0, len(order), self.batch_size)]
+            return [order[k : k + self.batch_size] for k in range(0, len(order), self.batch_size)]
         a = epoch % self.keep
-        for n, i in enumerate(order):          # every entry first: batches are grouped by padded size
+        for n, i in enumerate(order):  # every entry first: batches are grouped by padded size
             if self.job is not None and n % 8 == 0:
                 self.job.check()
                 self.job.status = f"epoch {epoch + 1}: frozen features of augmentation {a + 1}, {n}/{len(order)} images"
             self.entry(int(i), a)
-        torch, _ = _torch()         # the steps' RPN and RoI sampling: the same whether the entries were made now or before
+        torch, _ = _torch()  # the steps' RPN and RoI sampling: the same whether the entries were made now or before
         torch.manual_seed(self.fc.entry_seed(self.seed, "epoch", epoch))
         return self.fc.grouped_batches([int(i) for i in order], lambda i: self.entry(i, a)["canvas"], self.batch_size)
 
@@ -524,7 +660,7 @@ class _Batches:
         key = (self.level, self.tag, self.digests[i], a, self.seed)
         e = self.cache.train.get(key)
         if e is None:
-            torch.manual_seed(self.fc.entry_seed(self.seed, self.digests[i], a))   # the augmentation and RoI sampling
+            torch.manual_seed(self.fc.entry_seed(self.seed, self.digests[i], a))  # the augmentation and RoI sampling
             imgs, tgts = _to_targets(self.train, [i], self.aug)
             make = self.fc.roi_entry if self.level == "roi" else self.fc.body_entry
             e = self.cache.train[key] = make(self.model, imgs[0], tgts[0])
@@ -546,12 +682,16 @@ def predict_cached(model, ds: DetectionSet, cache, score_threshold: float = 0.05
     detections as predict()."""
     torch, _ = _torch()
     from . import featcache
+
     level = featcache.level(model)
     if level is None:
         return predict(model, ds.images, score_threshold=score_threshold)
     tag = tag or featcache.frozen_digest(model)
-    make, run = ((featcache.eval_entry, featcache.predict_entry) if level == "roi" else
-                 (featcache.body_entry, featcache.body_predict))
+    make, run = (
+        (featcache.eval_entry, featcache.predict_entry)
+        if level == "roi"
+        else (featcache.body_entry, featcache.body_predict)
+    )
     model.eval()
     out = []
     for im in ds.images:
@@ -566,9 +706,20 @@ def predict_cached(model, ds: DetectionSet, cache, score_threshold: float = 0.05
     return out
 
 
-def train_detector(train: DetectionSet, val: DetectionSet, categories: list[dict], cfg: TrainConfig, out_dir: str,
-                   job=None, log=print, init_from: str | None = None, resume: bool = False, progress=None,
-                   weights_path: str | None = None, cache=None) -> dict:
+def train_detector(
+    train: DetectionSet,
+    val: DetectionSet,
+    categories: list[dict],
+    cfg: TrainConfig,
+    out_dir: str,
+    job=None,
+    log=print,
+    init_from: str | None = None,
+    resume: bool = False,
+    progress=None,
+    weights_path: str | None = None,
+    cache=None,
+) -> dict:
     """SGD with warm-up and step decay; a checkpoint per epoch (epoch_NNN.pt, and last.pt with
     the optimiser for ``resume``); the best epoch by validation AP50 (then AP) as best.pt.
     ``cfg.transfer``: tlf / tlu start from the detector weights in ``weights_path`` (the caller
@@ -584,13 +735,20 @@ def train_detector(train: DetectionSet, val: DetectionSet, categories: list[dict
     if not categories:
         raise DatasetError("the dataset has no categories")
     if cfg.transfer in ("tlf", "tlu") and not init_from and not weights_path:
-        raise WeightsError(f"train.transfer={cfg.transfer} starts from detector weights, and none were given "
-                           "(train.weights: 'pretrain' or a file); train.transfer=s needs none")
+        raise WeightsError(
+            f"train.transfer={cfg.transfer} starts from detector weights, and none were given "
+            "(train.weights: 'pretrain' or a file); train.transfer=s needs none"
+        )
     torch.manual_seed(cfg.seed)
     device = torch.device("cuda" if torch.cuda.is_available() else "cpu")
     # a warm start or detector weights overwrite the backbone: no need to read the ImageNet file first
-    model = build_model(cfg.model, len(categories) + 1, cfg.image_size, backbone=cfg.backbone,
-                        load=cfg.transfer == "s" and not init_from)
+    model = build_model(
+        cfg.model,
+        len(categories) + 1,
+        cfg.image_size,
+        backbone=cfg.backbone,
+        load=cfg.transfer == "s" and not init_from,
+    )
     epochs = cfg.epochs
     transfer = None
     if init_from:
@@ -617,19 +775,30 @@ def train_detector(train: DetectionSet, val: DetectionSet, categories: list[dict
     if resume and os.path.exists(last_path):
         ck = torch.load(last_path, map_location="cpu", weights_only=False)
         if ck["meta"]["model"] != cfg.model or ck["meta"]["categories"] != categories:
-            raise TrainingError(f"{last_path} is a {ck['meta']['model']} run on other classes; train into a new directory")
+            raise TrainingError(
+                f"{last_path} is a {ck['meta']['model']} run on other classes; train into a new directory"
+            )
         model.load_state_dict(ck["state_dict"])
         opt.load_state_dict(ck["optimizer"])
-        history, best, best_key, it, start = ck["history"], ck["best"], tuple(ck["best_key"]), ck["it"], ck["meta"]["epoch"]
+        history, best, best_key, it, start = (
+            ck["history"],
+            ck["best"],
+            tuple(ck["best_key"]),
+            ck["it"],
+            ck["meta"]["epoch"],
+        )
         log(f"  resuming after epoch {start} of {epochs}")
     if job is not None:
-        job.history = history             # read live (the dashboard's loss / AP curve)
+        job.history = history  # read live (the dashboard's loss / AP curve)
     meta = {"model": cfg.model, "categories": categories, "image_size": cfg.image_size, "config": asdict(cfg)}
-    frozen_bn = [m for m in model.modules() if isinstance(m, torch.nn.modules.batchnorm._BatchNorm)
-                 and not any(p.requires_grad for p in m.parameters())]
+    frozen_bn = [
+        m
+        for m in model.modules()
+        if isinstance(m, torch.nn.modules.batchnorm._BatchNorm) and not any(p.requires_grad for p in m.parameters())
+    ]
     for epoch in range(start, epochs):
         model.train()
-        for m in frozen_bn:          # frozen layers keep their batch-norm statistics too
+        for m in frozen_bn:  # frozen layers keep their batch-norm statistics too
             m.eval()
         # each epoch's order and augmentations come from its own seed: a resumed training repeats the epochs it lost
         torch.manual_seed(cfg.seed * 1000 + epoch)
@@ -648,8 +817,10 @@ def train_detector(train: DetectionSet, val: DetectionSet, categories: list[dict
                 loss_dict = batches.losses(idx, epoch, device)
                 loss = sum(loss_dict.values())
                 if not torch.isfinite(loss):
-                    raise TrainingError(f"training diverged at epoch {epoch + 1} (loss {loss.item()}); lower train.lr. "
-                                        f"The checkpoints of the epochs before are kept in {out_dir}")
+                    raise TrainingError(
+                        f"training diverged at epoch {epoch + 1} (loss {loss.item()}); lower train.lr. "
+                        f"The checkpoints of the epochs before are kept in {out_dir}"
+                    )
                 opt.zero_grad()
                 loss.backward()
                 opt.step()
@@ -662,30 +833,60 @@ def train_detector(train: DetectionSet, val: DetectionSet, categories: list[dict
                     progress(it, shown_total, float(np.mean(losses)))
             val_m = coco_evaluate(val, batches.predict(val, cfg.score_threshold), categories) if len(val) else {}
         except (torch.OutOfMemoryError, MemoryError) as e:
-            raise TrainingError(f"out of memory at epoch {epoch + 1} ({type(e).__name__}); lower train.batch_size or "
-                                f"train.image_size. The checkpoints of the epochs before are kept in {out_dir} "
-                                "(continue with resume)") from None
-        rec = {"epoch": epoch + 1, "loss": float(np.mean(losses)), "seconds": time.time() - t0,
-               "val_AP50": val_m.get("AP50"), "val_AP": val_m.get("AP")}
+            raise TrainingError(
+                f"out of memory at epoch {epoch + 1} ({type(e).__name__}); lower train.batch_size or "
+                f"train.image_size. The checkpoints of the epochs before are kept in {out_dir} "
+                "(continue with resume)"
+            ) from None
+        rec = {
+            "epoch": epoch + 1,
+            "loss": float(np.mean(losses)),
+            "seconds": time.time() - t0,
+            "val_AP50": val_m.get("AP50"),
+            "val_AP": val_m.get("AP"),
+        }
         history.append(rec)
-        log(f"  epoch {epoch + 1}/{epochs}  loss {rec['loss']:.3f}  val AP50 {rec['val_AP50'] if rec['val_AP50'] is not None else float('nan'):.3f}  "
-            f"({rec['seconds']:.0f} s)")
+        log(
+            f"  epoch {epoch + 1}/{epochs}  loss {rec['loss']:.3f}  "
+            f"val AP50 {float('nan') if rec['val_AP50'] is None else rec['val_AP50']:.3f}  "
+            f"({rec['seconds']:.0f} s)"
+        )
         ckpt = _state_bytes(model, meta | {"epoch": epoch + 1})
         atomic_write_bytes(os.path.join(out_dir, f"epoch_{epoch + 1:03d}.pt"), ckpt)
         key = (val_m.get("AP50") or 0.0, val_m.get("AP") or 0.0) if val_m else (epoch, 0.0)
         if key >= best_key:
             best_key, best = key, {"epoch": epoch + 1, "val": {k2: v for k2, v in val_m.items() if k2 != "curves"}}
             atomic_write_bytes(os.path.join(out_dir, "best.pt"), ckpt)
-        atomic_write_bytes(last_path, _state_bytes(model, meta | {"epoch": epoch + 1},
-                                                   optimizer=opt.state_dict(), history=history, best=best,
-                                                   best_key=list(best_key), it=it))
-    result = {"best_epoch": best["epoch"], "val": best["val"], "history": history,
-              "model_path": os.path.join(out_dir, "best.pt"), "device": str(device),
-              "train_images": len(train), "val_images": len(val), "warm_start_from": init_from,
-              "transfer": transfer, "weights": weights_path if cfg.transfer != "s" else None}
+        atomic_write_bytes(
+            last_path,
+            _state_bytes(
+                model,
+                meta | {"epoch": epoch + 1},
+                optimizer=opt.state_dict(),
+                history=history,
+                best=best,
+                best_key=list(best_key),
+                it=it,
+            ),
+        )
+    result = {
+        "best_epoch": best["epoch"],
+        "val": best["val"],
+        "history": history,
+        "model_path": os.path.join(out_dir, "best.pt"),
+        "device": str(device),
+        "train_images": len(train),
+        "val_images": len(val),
+        "warm_start_from": init_from,
+        "transfer": transfer,
+        "weights": weights_path if cfg.transfer != "s" else None,
+    }
     if batches.cache is not None:
-        result["feature_cache"] = {"computed": batches.cache.computed, "reused": batches.cache.reused,
-                                   "mb": round(batches.cache.nbytes / 2 ** 20, 1)}
+        result["feature_cache"] = {
+            "computed": batches.cache.computed,
+            "reused": batches.cache.reused,
+            "mb": round(batches.cache.nbytes / 2**20, 1),
+        }
     atomic_write_json(os.path.join(out_dir, "metrics.json"), result)
     return result
 
@@ -698,17 +899,22 @@ def detector_weights(cfg: TrainConfig, provider=None, job=None, log=lambda s: No
         return None
     if cfg.weights == "pretrain":
         if provider is None:
-            raise WeightsError("train.weights=pretrain needs the pretraining that 'gazeteach teach' / 'train' / 'bench' "
-                               "provide; elsewhere pass a weights file (train.weights=FILE) or use train.transfer=s")
+            raise WeightsError(
+                "train.weights=pretrain needs the pretraining that 'gazeteach teach' / 'train' / 'bench' "
+                "provide; elsewhere pass a weights file (train.weights=FILE) or use train.transfer=s"
+            )
         return provider(cfg.model, cfg.image_size, job=job, log=log)
     if not cfg.weights:
-        raise WeightsError(f"train.transfer={cfg.transfer} needs detector weights (train.weights=pretrain or a file); "
-                           "train.transfer=s trains the heads from scratch on the ImageNet backbone")
+        raise WeightsError(
+            f"train.transfer={cfg.transfer} needs detector weights (train.weights=pretrain or a file); "
+            "train.transfer=s trains the heads from scratch on the ImageNet backbone"
+        )
     return cfg.weights
 
 
 def _state_bytes(model, meta: dict, **extra) -> bytes:
     import io
+
     torch, _ = _torch()
     buf = io.BytesIO()
     torch.save({"state_dict": model.state_dict(), "meta": meta, **extra}, buf)
@@ -719,8 +925,13 @@ def load_model(path: str):
     torch, _ = _torch()
     ck = torch.load(path, map_location="cpu", weights_only=False)
     meta = ck["meta"]
-    model = build_model(meta["model"], len(meta["categories"]) + 1, meta["image_size"],
-                        backbone=meta.get("config", {}).get("backbone", "imagenet"), load=False)
+    model = build_model(
+        meta["model"],
+        len(meta["categories"]) + 1,
+        meta["image_size"],
+        backbone=meta.get("config", {}).get("backbone", "imagenet"),
+        load=False,
+    )
     model.load_state_dict(ck["state_dict"])
     model.eval()
     return model, meta

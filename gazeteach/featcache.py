@@ -21,6 +21,7 @@ several trainings (the Train phase after each object) and a resumed training reb
 what it had. Written by hand: torchvision has no cached-feature training; what runs on the
 cached tensors are torchvision's own modules and losses.
 """
+
 from __future__ import annotations
 
 import hashlib
@@ -75,6 +76,7 @@ class FeatureCache:
             if isinstance(x, (list, tuple)):
                 return sum(size(v) for v in x)
             return 0
+
         return sum(size(e) for d in (self.train, self.eval) for e in d.values())
 
     def clear(self):
@@ -82,21 +84,23 @@ class FeatureCache:
         self.eval.clear()
 
 
-
-
 def level(model) -> str | None:
-    """"roi" for a Faster R-CNN whose only trainable layers are the box predictor (TL-F), "body"
+    """ "roi" for a Faster R-CNN whose only trainable layers are the box predictor (TL-F), "body"
     for one whose EfficientNet-Lite body is frozen while the FPN trains (S), else None."""
     from torchvision.models.detection import FasterRCNN
 
     from .backbone import BackboneFPN
+
     if not isinstance(model, FasterRCNN):
         return None
     named = list(model.named_parameters())
     if all((not p.requires_grad) == (not n.startswith("roi_heads.box_predictor.")) for n, p in named):
         return "roi"
-    if isinstance(model.backbone, BackboneFPN) and not any(p.requires_grad for p in model.backbone.body.parameters()) \
-            and any(p.requires_grad for p in model.backbone.fpn.parameters()):
+    if (
+        isinstance(model.backbone, BackboneFPN)
+        and not any(p.requires_grad for p in model.backbone.body.parameters())
+        and any(p.requires_grad for p in model.backbone.fpn.parameters())
+    ):
         return "body"
     return None
 
@@ -158,8 +162,13 @@ def body_entry(model, img: torch.Tensor, target: dict | None = None) -> dict:
     batch axis), the resized image size, the padded canvas, the resized target."""
     images, targets = model.transform([img], [target] if target is not None else None)
     feats = model.backbone.body(images.tensors)
-    return {"feats": [f[0] for f in feats], "size": tuple(images.image_sizes[0]), "canvas": tuple(images.tensors.shape[-2:]),
-            "target": targets[0] if targets is not None else None, "original": tuple(img.shape[-2:])}
+    return {
+        "feats": [f[0] for f in feats],
+        "size": tuple(images.image_sizes[0]),
+        "canvas": tuple(images.tensors.shape[-2:]),
+        "target": targets[0] if targets is not None else None,
+        "original": tuple(img.shape[-2:]),
+    }
 
 
 def _from_body(model, entries):

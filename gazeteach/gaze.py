@@ -5,6 +5,7 @@ a window of valid samples is a fixation while (max-min yaw) + (max-min pitch) st
 threshold for at least the minimum duration. pymovements does this too but pulls polars and a
 data-frame layer for one function; this is the whole algorithm.
 """
+
 from __future__ import annotations
 
 import numpy as np
@@ -26,8 +27,14 @@ def rays_to_base(batch: GazeBatch, T_base_headset: np.ndarray):
     return transform_points(T_base_headset, batch.origin), rotate_vectors(T_base_headset, batch.direction)
 
 
-def detect_fixations(t: np.ndarray, direction: np.ndarray, valid: np.ndarray,
-                     dispersion_deg: float, min_duration_s: float, max_gap_s: float = 0.1):
+def detect_fixations(
+    t: np.ndarray,
+    direction: np.ndarray,
+    valid: np.ndarray,
+    dispersion_deg: float,
+    min_duration_s: float,
+    max_gap_s: float = 0.1,
+):
     """I-DT over unit direction vectors. Returns [(i0, i1)] index ranges (i1 exclusive).
 
     Invalid samples (blinks, NaN) and gaps longer than ``max_gap_s`` end a fixation.
@@ -48,12 +55,14 @@ def detect_fixations(t: np.ndarray, direction: np.ndarray, valid: np.ndarray,
     for i in range(len(t)):
         if not ok[i]:
             if start is not None:
-                runs.append((start, i)); start = None
+                runs.append((start, i))
+                start = None
             continue
         if start is None:
             start = i
         elif i in breaks:
-            runs.append((start, i)); start = i
+            runs.append((start, i))
+            start = i
     if start is not None:
         runs.append((start, len(t)))
 
@@ -134,6 +143,7 @@ class DepthMeshScene:
 
     def __init__(self, frame, stride: int = 2):
         import open3d as o3d
+
         depth = np.asarray(frame.depth, float)[::stride, ::stride]
         K = frame.intrinsics
         h, w = depth.shape
@@ -156,6 +166,7 @@ class DepthMeshScene:
     def cast(self, origins: np.ndarray, directions: np.ndarray) -> np.ndarray:
         """Hit points (N, 3); NaN rows where a ray misses."""
         import open3d as o3d
+
         if self.n_triangles == 0 or len(origins) == 0:
             return np.full((len(origins), 3), np.nan)
         rays = np.concatenate([origins, directions], 1).astype(np.float32)
@@ -165,8 +176,7 @@ class DepthMeshScene:
         return hit
 
 
-def fixations_from_gaze(batch: GazeBatch, T_base_headset: np.ndarray, scene,
-                        cfg: GazeConfig) -> list[Fixation]:
+def fixations_from_gaze(batch: GazeBatch, T_base_headset: np.ndarray, scene, cfg: GazeConfig) -> list[Fixation]:
     """Fixations in base_link with their 3D points where the rays meet ``scene`` (a
     DepthMeshScene, or an (N, 3) cloud for nearest-point-to-ray; None where the ray misses)."""
     if len(batch) == 0:
@@ -176,7 +186,7 @@ def fixations_from_gaze(batch: GazeBatch, T_base_headset: np.ndarray, scene,
     ranges = detect_fixations(batch.t, batch.direction, batch.valid, cfg.idt_dispersion_deg, cfg.idt_min_duration_s)
     ranges = merge_fixations(ranges, batch.t, dirs, cfg.merge_gap_s, cfg.merge_deg)
     for i0, i1 in ranges:
-        ok = np.all(np.isfinite(dirs[i0:i1]), axis=1)        # a merged fixation may span a lost sample
+        ok = np.all(np.isfinite(dirs[i0:i1]), axis=1)  # a merged fixation may span a lost sample
         d = dirs[i0:i1][ok].mean(axis=0)
         d /= np.linalg.norm(d)
         o = origins[i0:i1][ok].mean(axis=0)
@@ -187,8 +197,7 @@ def fixations_from_gaze(batch: GazeBatch, T_base_headset: np.ndarray, scene,
         if isinstance(scene, DepthMeshScene):
             hits = scene.cast(O, D)
         else:
-            hits = np.array([ray_cloud_hit(o, d, scene, cfg.ray_tolerance_m) for o, d in zip(O, D)],
-                            dtype=object)
+            hits = np.array([ray_cloud_hit(o, d, scene, cfg.ray_tolerance_m) for o, d in zip(O, D)], dtype=object)
             hits = np.array([h if h is not None else np.full(3, np.nan) for h in hits], float)
         for f, h in zip(fixes, hits):
             f.point = h if np.all(np.isfinite(h)) else None

@@ -5,9 +5,10 @@ from frame b into frame a (``p_a = T_a_b @ p_b``); camera frames are optical (z 
 y down). Pixel (u, v) = (column, row); the pixel with index i covers [i, i+1), its centre is i+0.5.
 2D boxes are ``(x0, y0, x1, y1)`` in those continuous pixel coordinates.
 """
+
 from __future__ import annotations
 
-from dataclasses import dataclass, asdict
+from dataclasses import asdict, dataclass
 
 import numpy as np
 
@@ -32,8 +33,9 @@ class Intrinsics:
 
     @staticmethod
     def from_dict(d: dict) -> "Intrinsics":
-        return Intrinsics(int(d["width"]), int(d["height"]), float(d["fx"]), float(d["fy"]),
-                          float(d["cx"]), float(d["cy"]))
+        return Intrinsics(
+            int(d["width"]), int(d["height"]), float(d["fx"]), float(d["fy"]), float(d["cx"]), float(d["cy"])
+        )
 
     @staticmethod
     def from_fov(width: int, height: int, vfov_deg: float) -> "Intrinsics":
@@ -165,9 +167,13 @@ def axis_angle(axis, angle: float) -> np.ndarray:
     axis = axis / np.linalg.norm(axis)
     x, y, z = axis
     c, s, C = np.cos(angle), np.sin(angle), 1 - np.cos(angle)
-    return np.array([[c + x * x * C, x * y * C - z * s, x * z * C + y * s],
-                     [y * x * C + z * s, c + y * y * C, y * z * C - x * s],
-                     [z * x * C - y * s, z * y * C + x * s, c + z * z * C]])
+    return np.array(
+        [
+            [c + x * x * C, x * y * C - z * s, x * z * C + y * s],
+            [y * x * C + z * s, c + y * y * C, y * z * C - x * s],
+            [z * x * C - y * s, z * y * C + x * s, c + z * z * C],
+        ]
+    )
 
 
 def box_corners(lo, hi) -> np.ndarray:

@@ -4,6 +4,7 @@ to make per candidate pose: the arc planner tests dozens of poses per box).
 
 pybullet is imported when a ``UrdfKinematics`` is built, not with this module.
 """
+
 from __future__ import annotations
 
 import threading
@@ -26,6 +27,7 @@ class UrdfKinematics:
     def __init__(self, urdf: str, joints=None, ee_link=None, table: tuple | None = None):
         import pybullet as p
         import pybullet_data
+
         self.p = p
         self.cid = p.connect(p.DIRECT)
         p.setAdditionalSearchPath(pybullet_data.getDataPath(), physicsClientId=self.cid)
@@ -69,8 +71,13 @@ class UrdfKinematics:
     def _box(self, lo, hi):
         p = self.p
         half = np.maximum((hi - lo) / 2, 1e-3).tolist()
-        return p.createMultiBody(0, p.createCollisionShape(p.GEOM_BOX, halfExtents=half, physicsClientId=self.cid),
-                                 -1, ((lo + hi) / 2).tolist(), physicsClientId=self.cid)
+        return p.createMultiBody(
+            0,
+            p.createCollisionShape(p.GEOM_BOX, halfExtents=half, physicsClientId=self.cid),
+            -1,
+            ((lo + hi) / 2).tolist(),
+            physicsClientId=self.cid,
+        )
 
     def _set(self, q):
         for j, v in zip(self.joints, q):
@@ -91,27 +98,42 @@ class UrdfKinematics:
     def verify(self, q, T, pos_tol, orn_tol_rad) -> bool:
         """Does q reach T (by FK) within the tolerances and the joint limits?"""
         E = self.fk(q)
-        return bool(np.linalg.norm(E[:3, 3] - T[:3, 3]) <= pos_tol and rotation_angle(E[:3, :3].T @ T[:3, :3]) <= orn_tol_rad
-                    and np.all(q >= self.lower - 1e-6) and np.all(q <= self.upper + 1e-6))
+        return bool(
+            np.linalg.norm(E[:3, 3] - T[:3, 3]) <= pos_tol
+            and rotation_angle(E[:3, :3].T @ T[:3, :3]) <= orn_tol_rad
+            and np.all(q >= self.lower - 1e-6)
+            and np.all(q <= self.upper + 1e-6)
+        )
 
     def ik(self, T, seed, pos_tol, orn_tol_rad, restarts=10):
         """pybullet's damped-least-squares IK, iterated from the seed (library-facts §3.4: 100
         iterations, 1e-5 threshold, re-seeding), then verified by FK and joint limits."""
         from scipy.spatial.transform import Rotation
+
         p = self.p
         pos = T[:3, 3].tolist()
         orn = Rotation.from_matrix(T[:3, :3]).as_quat().tolist()
         with self.lock:
             self._set(seed)
             for _ in range(restarts):
-                sol = p.calculateInverseKinematics(self.robot, self.ee_link, pos, orn, maxNumIterations=100,
-                                                   residualThreshold=1e-5, physicsClientId=self.cid)
+                sol = p.calculateInverseKinematics(
+                    self.robot,
+                    self.ee_link,
+                    pos,
+                    orn,
+                    maxNumIterations=100,
+                    residualThreshold=1e-5,
+                    physicsClientId=self.cid,
+                )
                 q = np.array([sol[k] for k in self._ik_index])
                 self._set(q)
                 E = self._ee()
-                if (np.linalg.norm(E[:3, 3] - T[:3, 3]) <= pos_tol and
-                        rotation_angle(E[:3, :3].T @ T[:3, :3]) <= orn_tol_rad and
-                        np.all(q >= self.lower - 1e-6) and np.all(q <= self.upper + 1e-6)):
+                if (
+                    np.linalg.norm(E[:3, 3] - T[:3, 3]) <= pos_tol
+                    and rotation_angle(E[:3, :3].T @ T[:3, :3]) <= orn_tol_rad
+                    and np.all(q >= self.lower - 1e-6)
+                    and np.all(q <= self.upper + 1e-6)
+                ):
                     return q
         return None
 
@@ -150,7 +172,7 @@ class KinematicArm:
     ``self.kin`` (a UrdfKinematics) with the IK tolerances ``self.ik_pos_tol``, ``self.ik_orn_tol``."""
 
     kin: UrdfKinematics
-    ik_pos_tol: float = 0.005              # m; IK verification (overridden by the planner's config)
+    ik_pos_tol: float = 0.005  # m; IK verification (overridden by the planner's config)
     ik_orn_tol: float = float(np.radians(3.0))
 
     def fk(self, q):

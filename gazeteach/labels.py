@@ -2,6 +2,7 @@
 through the frame's own camera pose (HRI'23; the original used the *latest* TF and did not clip)
 or from the teaching's gaze points seen from the frame, refined by gaze-assisted saliency and
 cut with Otsu (IROS'23 GA-GBVS / DGA-GBVS)."""
+
 from __future__ import annotations
 
 import numpy as np
@@ -9,9 +10,14 @@ import numpy as np
 from .geometry import Intrinsics, clip_box, invert, project, transform_points
 
 
-def projection_roi(points_base: np.ndarray, T_base_cam: np.ndarray, K: Intrinsics,
-                   depth: np.ndarray | None = None, min_visible: int = 20,
-                   occlusion_margin_m: float | None = None):
+def projection_roi(
+    points_base: np.ndarray,
+    T_base_cam: np.ndarray,
+    K: Intrinsics,
+    depth: np.ndarray | None = None,
+    min_visible: int = 20,
+    occlusion_margin_m: float | None = None,
+):
     """Box (x0, y0, x1, y1) of the cloud's projection, clipped to the image; None when fewer than
     ``min_visible`` points land in the image unoccluded.
 
@@ -48,8 +54,9 @@ def projection_roi(points_base: np.ndarray, T_base_cam: np.ndarray, K: Intrinsic
     return clip_box((float(u.min()), float(v.min()), float(u.max()), float(v.max())), K.width, K.height), info
 
 
-def free_space_fraction(points_base: np.ndarray, T_base_cam: np.ndarray, K: Intrinsics, depth: np.ndarray,
-                        gap_m: float) -> float:
+def free_space_fraction(
+    points_base: np.ndarray, T_base_cam: np.ndarray, K: Intrinsics, depth: np.ndarray, gap_m: float
+) -> float:
     """Of the object's cloud points that land in the image on a valid depth, the fraction lying
     more than ``gap_m`` in front of the measured surface: in empty space, where the object cannot
     be. Near 0 while the object stays where it was segmented; large once it has been moved."""
@@ -84,8 +91,14 @@ def gaze_in_view(points_base: np.ndarray, T_base_cam: np.ndarray, K: Intrinsics)
 def gbvs_config(cfg):
     """The GBVS settings of a LabelConfig."""
     from .saliency.gbvs import GBVSConfig
-    return GBVSConfig(map_width=cfg.saliency_map_width, sigma_frac=cfg.saliency_sigma_frac, k=cfg.saliency_k,
-                      graph=cfg.saliency_graph, bins=cfg.saliency_bins)
+
+    return GBVSConfig(
+        map_width=cfg.saliency_map_width,
+        sigma_frac=cfg.saliency_sigma_frac,
+        k=cfg.saliency_k,
+        graph=cfg.saliency_graph,
+        bins=cfg.saliency_bins,
+    )
 
 
 def saliency_roi(rgb: np.ndarray, gaze_px, method: str, cfg):
@@ -93,6 +106,7 @@ def saliency_roi(rgb: np.ndarray, gaze_px, method: str, cfg):
     the gaze, or None with the reason: ``no_gaze_in_view`` (no gaze point projects into the
     image in front of the camera) or ``flat_map`` (nothing stands out). ``cfg``: LabelConfig."""
     from .saliency.gbvs import otsu_roi, saliency_maps
+
     g = np.asarray(gaze_px if gaze_px is not None else [], float)
     g = g.reshape(-1, g.shape[-1]) if g.size else np.zeros((0, 2))
     h, w = np.asarray(rgb).shape[:2]

@@ -1,4 +1,5 @@
 """Class names typed or said by the person: validation, and safe directory names."""
+
 from __future__ import annotations
 
 import hashlib
@@ -24,17 +25,23 @@ def validate_class_name(raw) -> str:
     if not name:
         raise ClassNameError("the class name is empty: please type or say the object's name")
     if len(name) > MAX_CLASS_NAME_LEN:
-        raise ClassNameError(f"the class name is {len(name)} characters long; use at most "
-                             f"{MAX_CLASS_NAME_LEN} (a short noun such as 'mug')")
+        raise ClassNameError(
+            f"the class name is {len(name)} characters long; use at most "
+            f"{MAX_CLASS_NAME_LEN} (a short noun such as 'mug')"
+        )
     if any(c in name for c in "/\\") or name in (".", "..") or "\x00" in name:
-        raise ClassNameError(f"the class name {raw!r} contains a path separator; use letters, "
-                             "digits, spaces, '-' or '_'")
+        raise ClassNameError(
+            f"the class name {raw!r} contains a path separator; use letters, digits, spaces, '-' or '_'"
+        )
     if any(unicodedata.category(c).startswith("C") for c in name):
-        raise ClassNameError(f"the class name {raw!r} contains control characters; use letters, "
-                             "digits, spaces, '-' or '_'")
+        raise ClassNameError(
+            f"the class name {raw!r} contains control characters; use letters, digits, spaces, '-' or '_'"
+        )
     if not _ALLOWED.match(name):
-        raise ClassNameError(f"the class name {raw!r} has characters other than letters, digits, "
-                             "spaces, '-', '_' and \"'\"; please rename it")
+        raise ClassNameError(
+            f"the class name {raw!r} has characters other than letters, digits, "
+            "spaces, '-', '_' and \"'\"; please rename it"
+        )
     if name.replace("_", "").replace("-", "").replace(" ", "").replace("'", "").isdigit():
         raise ClassNameError(f"the class name {raw!r} is only a number; please use a word")
     return name

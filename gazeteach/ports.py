@@ -7,6 +7,7 @@ and the ROS ports over the simulation (``sim/ros_bridge.py``). Wrappers (the ses
 dashboard's console, fault injection) never change a backend: they make a ``BackendView`` with
 some ports replaced, which is the one way to wrap one.
 """
+
 from __future__ import annotations
 
 from typing import Any, Callable, Protocol, runtime_checkable
@@ -47,7 +48,7 @@ class Camera(Protocol):
 class Arm(Protocol):
     joint_names: list[str]
     limits: JointLimits
-    T_ee_camera: np.ndarray      # wrist camera optical frame in the end-effector frame
+    T_ee_camera: np.ndarray  # wrist camera optical frame in the end-effector frame
 
     def joint_positions(self) -> np.ndarray: ...
 
@@ -104,8 +105,15 @@ class Teacher(Protocol):
     def progress(self, phase: str, fraction: float) -> None: ...
 
 
-REQUIRED_PORTS = {"clock": Clock, "calibration": Calibration, "gaze": GazeSource, "body_camera": Camera,
-                  "wrist_camera": Camera, "arm": Arm, "teacher": Teacher}
+REQUIRED_PORTS = {
+    "clock": Clock,
+    "calibration": Calibration,
+    "gaze": GazeSource,
+    "body_camera": Camera,
+    "wrist_camera": Camera,
+    "arm": Arm,
+    "teacher": Teacher,
+}
 
 CAPABILITIES = {
     "headset_camera": "the headset's scene camera, a Camera of HeadsetView frames (segment.method proposals)",
@@ -123,8 +131,8 @@ class BackendError(RuntimeError):
 
 @runtime_checkable
 class Backend(Protocol):
-    name: str                 # the /config/backend flag it answers to: "sim", "ros", "loopback"
-    realtime: bool            # True: the world does not wait for the tree (tick at wall-clock rate)
+    name: str  # the /config/backend flag it answers to: "sim", "ros", "loopback"
+    realtime: bool  # True: the world does not wait for the tree (tick at wall-clock rate)
     clock: Clock
     calibration: Calibration
     gaze: GazeSource
@@ -166,11 +174,12 @@ class BackendView(BackendBase):
     faults wrap a backend. Every other port, capability, ``step`` and ``close`` is the inner one's;
     ``on_close`` runs first when the view is closed. Views stack: the outermost is the session's."""
 
-    def __init__(self, inner, *, capabilities: dict | None = None, on_close: Callable[[], None] | None = None,
-                 **ports):
+    def __init__(self, inner, *, capabilities: dict | None = None, on_close: Callable[[], None] | None = None, **ports):
         unknown = set(ports) - set(REQUIRED_PORTS)
         if unknown:
-            raise TypeError(f"BackendView replaces ports ({', '.join(REQUIRED_PORTS)}), not {', '.join(sorted(unknown))}")
+            raise TypeError(
+                f"BackendView replaces ports ({', '.join(REQUIRED_PORTS)}), not {', '.join(sorted(unknown))}"
+            )
         self.inner, self.name, self.realtime = inner, inner.name, inner.realtime
         for k in REQUIRED_PORTS:
             setattr(self, k, ports.get(k, getattr(inner, k)))
@@ -194,18 +203,25 @@ class BackendView(BackendBase):
 
 def check_backend(backend) -> None:
     """Raise BackendError naming every required port the backend lacks (or offers in a wrong shape)."""
-    missing = [k for k, proto in REQUIRED_PORTS.items()
-               if getattr(backend, k, None) is None or not isinstance(getattr(backend, k), proto)]
+    missing = [
+        k
+        for k, proto in REQUIRED_PORTS.items()
+        if getattr(backend, k, None) is None or not isinstance(getattr(backend, k), proto)
+    ]
     if missing or not callable(getattr(backend, "capability", None)):
         what = ", ".join(missing) if missing else "capability()"
-        raise BackendError(f"the {getattr(backend, 'name', type(backend).__name__)} backend lacks the required "
-                           f"port(s) {what} (gazeteach.ports.REQUIRED_PORTS); a backend offers all seven")
+        raise BackendError(
+            f"the {getattr(backend, 'name', type(backend).__name__)} backend lacks the required "
+            f"port(s) {what} (gazeteach.ports.REQUIRED_PORTS); a backend offers all seven"
+        )
 
 
 def require(backend, name: str, needed_for: str, setting: str):
     """The capability ``name``, or a BackendError that says what needs it and which setting to change."""
     cap = backend.capability(name)
     if cap is None:
-        raise BackendError(f"{needed_for} needs the backend's {name!r} capability ({CAPABILITIES[name]}), which the "
-                           f"{backend.name} backend lacks; {setting}")
+        raise BackendError(
+            f"{needed_for} needs the backend's {name!r} capability ({CAPABILITIES[name]}), which the "
+            f"{backend.name} backend lacks; {setting}"
+        )
     return cap

@@ -1,5 +1,6 @@
 """Progress of long work (training, pretraining, benchmarks): a tqdm bar on a terminal; on a log
 (CI, a file) a plain line every ``log_every`` of the way, so the text stays readable."""
+
 from __future__ import annotations
 
 import sys
@@ -17,6 +18,7 @@ class Progress:
         total = max(int(total), 1)
         if self.tty:
             from tqdm import tqdm
+
             if self._bar is None or self._bar.total != total:
                 self.close()
                 self._bar = tqdm(total=total, desc=self.label, file=self.stream, leave=True, dynamic_ncols=True)
@@ -29,8 +31,11 @@ class Progress:
             return
         frac = min(it / total, 1.0)
         if frac + 1e-9 >= self._next or it >= total:
-            self.stream.write(f"{self.label}: {it}/{total} ({100 * frac:.0f} %)"
-                              + (f" loss {loss:.3f}" if loss is not None else "") + "\n")
+            self.stream.write(
+                f"{self.label}: {it}/{total} ({100 * frac:.0f} %)"
+                + (f" loss {loss:.3f}" if loss is not None else "")
+                + "\n"
+            )
             self.stream.flush()
             self._next = (int(frac / self.log_every) + 1) * self.log_every
 

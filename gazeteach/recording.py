@@ -9,6 +9,7 @@ An arm that stops before the retreat (a protective stop) ends the step with ``ar
 ``pause_state()``: a new SweepRecorder made with ``resume`` from it moves back onto the sweep
 where it stopped and records the rest into the same object directory, numbering on from the last
 complete frame. The tree decides whether to resume (Record's recovery branch)."""
+
 from __future__ import annotations
 
 import os
@@ -31,6 +32,7 @@ class RecordingError(Exception):
 class Step:
     """What one step of the recording came to. ``state``: running | complete | arm_stop |
     cancelled | storage | no_frames; ``message`` for the person where it is not running."""
+
     state: str
     message: str = ""
 
@@ -40,6 +42,7 @@ def new_object_dir(store, cls: str, meta: dict, cloud, body_rgb=None) -> str:
     (``body_rgb``) the body camera's image the person's box was drawn on (body.png)."""
     from .dataset import save_cloud
     from .storage import atomic_write_bytes, encode_png
+
     try:
         d = store.new_object_dir(cls)
         save_cloud(os.path.join(d, "cloud.npy"), cloud)
@@ -55,8 +58,9 @@ class SweepRecorder:
     """One recording along ``plan`` into ``obj_dir`` (its object.json is ``meta``). ``resume``: a
     ``pause_state()`` of an earlier recorder of the same plan and directory."""
 
-    def __init__(self, arm, camera, plan, rec_cfg, traj_cfg, label_cfg, obj_dir: str, meta: dict,
-                 resume: dict | None = None):
+    def __init__(
+        self, arm, camera, plan, rec_cfg, traj_cfg, label_cfg, obj_dir: str, meta: dict, resume: dict | None = None
+    ):
         self.arm, self.camera, self.plan, self.cfg, self.traj_cfg = arm, camera, plan, rec_cfg, traj_cfg
         self.label_cfg = label_cfg
         self.dir, self.meta = obj_dir, meta
@@ -74,10 +78,12 @@ class SweepRecorder:
         if resume is not None:
             from .arc import remaining_sweep
             from .trajectory import TrajectoryError
+
             try:
-                first, self.sweep = remaining_sweep(plan, resume["t_done"], arm.joint_positions(), arm, traj_cfg,
-                                                    rec_cfg.speed_scale)
-            except TrajectoryError as e:        # no smooth way back onto the sweep
+                first, self.sweep = remaining_sweep(
+                    plan, resume["t_done"], arm.joint_positions(), arm, traj_cfg, rec_cfg.speed_scale
+                )
+            except TrajectoryError as e:  # no smooth way back onto the sweep
                 self.writer.close()
                 raise RecordingError("resume", f"cannot get back onto the sweep: {e}") from None
             self.t_offset, self.views_left = resume["t_done"], resume["views_left"]
@@ -95,6 +101,7 @@ class SweepRecorder:
         self.labeller = None
         if lc.method != "projection" and lc.online:
             from .dataset import OnlineLabeller
+
             cloud = np.load(os.path.join(self.dir, "cloud.npy")).astype(float)
             self.labeller = OnlineLabeller({**self.meta, "cloud": cloud, "dir": self.dir}, lc)
 
@@ -102,7 +109,7 @@ class SweepRecorder:
         lab, self.labeller = self.labeller, None
         if lab is not None:
             stats = lab.close()
-            before = self.meta.get("online_labels", {})      # a resumed recording adds to its counts
+            before = self.meta.get("online_labels", {})  # a resumed recording adds to its counts
             for k in ("online", "skipped"):
                 stats[k] += before.get(k, 0)
             self.meta["online_labels"] = stats
@@ -112,6 +119,7 @@ class SweepRecorder:
         """The teaching's 3D gaze points seen from this frame: pixel (u, v) and depth, only those in
         front of the camera and inside the image (saliency labels start from them)."""
         from .labels import gaze_in_view
+
         g = gaze_in_view(self.meta.get("gaze_points") or [], frame.T_base_cam, frame.intrinsics)
         return [[round(float(u), 2), round(float(v), 2), round(float(d), 4)] for u, v, d in g]
 
@@ -120,8 +128,9 @@ class SweepRecorder:
         if frame is None:
             return
         if not self.camera_info_written:
-            atomic_write_json(os.path.join(self.dir, "camera_info.json"),
-                              frame.intrinsics.to_dict() | {"frame_id": frame.frame_id})
+            atomic_write_json(
+                os.path.join(self.dir, "camera_info.json"), frame.intrinsics.to_dict() | {"frame_id": frame.frame_id}
+            )
             self.camera_info_written = True
         self.writer.put(self.index, frame, {"index": self.index, "gaze_px": self._gaze_in(frame)})
         if self.labeller is not None:
@@ -138,8 +147,11 @@ class SweepRecorder:
             self.capture_times, self.next_capture = None, now
 
     def _capture_due(self, now):
-        due = (self.capture_times[0] if self.capture_times else np.inf) if self.capture_times is not None \
+        due = (
+            (self.capture_times[0] if self.capture_times else np.inf)
+            if self.capture_times is not None
             else self.next_capture
+        )
         if now < due - 1e-9:
             return
         self._capture()
@@ -157,8 +169,10 @@ class SweepRecorder:
             self.writer.check()
         except Exception as e:
             return self._storage_failed(e)
-        if m.error and self.stage == "retreat":            # every frame is taken: keep the recording
-            self.finish_note = f"the arm stopped on its way back ({m.error}); the recording is complete, but check the arm"
+        if m.error and self.stage == "retreat":  # every frame is taken: keep the recording
+            self.finish_note = (
+                f"the arm stopped on its way back ({m.error}); the recording is complete, but check the arm"
+            )
             return self.finish()
         if m.error:
             self._pause = self.pause_state()
@@ -195,20 +209,31 @@ class SweepRecorder:
             return self.t_offset
         q = self.arm.joint_positions()
         ts = np.arange(self.t_offset, self.plan.sweep.duration + 1e-9, 0.02)
-        return float(ts[np.argmin([np.abs(self.plan.sweep.sample(t) - q).max() for t in ts])]) \
-            if len(ts) else self.plan.sweep.duration
+        return (
+            float(ts[np.argmin([np.abs(self.plan.sweep.sample(t) - q).max() for t in ts])])
+            if len(ts)
+            else self.plan.sweep.duration
+        )
 
     def pause_state(self) -> dict | None:
         """What a resumed recorder needs; None once the sweep is over (retreat) or stopped."""
         if self.stage not in ("approach", "settle", "sweep") or self.writer is None:
             return None
-        return {"plan": self.plan, "class": self.meta["class"], "dir": self.dir, "meta": self.meta,
-                "t_done": self.sweep_time_done(), "views_left": self.views_left}
+        return {
+            "plan": self.plan,
+            "class": self.meta["class"],
+            "dir": self.dir,
+            "meta": self.meta,
+            "t_done": self.sweep_time_done(),
+            "views_left": self.views_left,
+        }
 
     def _storage_failed(self, e) -> Step:
         kept = self.stop(e)
-        return Step("storage", f"writing frames failed: {e}. Recording stopped; the {kept} complete frames are "
-                    f"kept in {self.dir}")
+        return Step(
+            "storage",
+            f"writing frames failed: {e}. Recording stopped; the {kept} complete frames are kept in {self.dir}",
+        )
 
     def stop(self, why, status: str = "stopped") -> int:
         """Stop the arm, close the writer, keep every complete frame; returns how many."""
@@ -225,7 +250,7 @@ class SweepRecorder:
             self.meta.update(status=status, frames=kept, error=str(why))
             atomic_write_json(os.path.join(self.dir, "object.json"), self.meta)
         except Exception:
-            pass          # the disk is full: object.json still says "recording"; the frames are complete
+            pass  # the disk is full: object.json still says "recording"; the frames are complete
         self.stage = "none"
         return kept
 
@@ -243,8 +268,11 @@ class SweepRecorder:
             why = getattr(self.camera, "last_problem", None)
             self.meta.update(status="stopped", frames=0, error="no frames")
             atomic_write_json(os.path.join(self.dir, "object.json"), self.meta)
-            return Step("no_frames", "the wrist camera gave no usable frame during the sweep"
-                        + (f": {why}" if why else "; check that it is publishing"))
+            return Step(
+                "no_frames",
+                "the wrist camera gave no usable frame during the sweep"
+                + (f": {why}" if why else "; check that it is publishing"),
+            )
         self.meta.update(status="complete", frames=written)
         self.meta.pop("error", None)
         atomic_write_json(os.path.join(self.dir, "object.json"), self.meta)

@@ -12,6 +12,7 @@ fixations, not only where each one lands, so a person looking at an object just 
 is not mistaken for looking at the front one. "vote": each fixation votes for the part nearest
 its ray in angle (HRI'22's nearest-neighbour seed, made robust by voting).
 """
+
 from __future__ import annotations
 
 import numpy as np
@@ -33,13 +34,21 @@ class SegmentationError(Exception):
 
 def _o3d():
     import open3d as o3d  # lazy: 1 s import
+
     return o3d
 
 
-def segment_object(points: np.ndarray, fixations, cfg: SegmentConfig,
-                   up=(0.0, 0.0, 1.0), T_base_cam: np.ndarray | None = None,
-                   intrinsics: Intrinsics | None = None, colors: np.ndarray | None = None,
-                   exclude=(), check=None) -> ObjectEstimate:
+def segment_object(
+    points: np.ndarray,
+    fixations,
+    cfg: SegmentConfig,
+    up=(0.0, 0.0, 1.0),
+    T_base_cam: np.ndarray | None = None,
+    intrinsics: Intrinsics | None = None,
+    colors: np.ndarray | None = None,
+    exclude=(),
+    check=None,
+) -> ObjectEstimate:
     """``points``: scene cloud (base_link); ``fixations``: Fixation objects (base_link rays and,
     where the ray met the scene, their 3D points); ``colors``: the points' RGB (uint8), used to
     split touching objects. The crop is centred on the median of the fixations' 3D points.
@@ -63,8 +72,11 @@ def segment_object(points: np.ndarray, fixations, cfg: SegmentConfig,
         if not all_finite:
             rgb = rgb[finite]
     if len(pts) < 100:
-        raise SegmentationError("empty_cloud", f"the body camera's cloud has only {len(pts)} valid points; "
-                                "check the camera (is it covered, or the scene out of range?)")
+        raise SegmentationError(
+            "empty_cloud",
+            f"the body camera's cloud has only {len(pts)} valid points; "
+            "check the camera (is it covered, or the scene out of range?)",
+        )
     fixations = [f for f in fixations if np.all(np.isfinite(f.direction)) and np.all(np.isfinite(f.origin))]
     g = np.array([f.point for f in fixations if f.point is not None and np.all(np.isfinite(f.point))]).reshape(-1, 3)
     if len(g) == 0:
@@ -72,17 +84,23 @@ def segment_object(points: np.ndarray, fixations, cfg: SegmentConfig,
     lo_ws, hi_ws = np.asarray(cfg.workspace_min, float), np.asarray(cfg.workspace_max, float)
     g = g[np.all((g >= lo_ws) & (g <= hi_ws), axis=1)]
     if len(g) == 0:
-        raise SegmentationError("gaze_off_table", "your gaze is not on the table in front of the robot; "
-                                "look at an object the robot can reach")
+        raise SegmentationError(
+            "gaze_off_table",
+            "your gaze is not on the table in front of the robot; look at an object the robot can reach",
+        )
     up = np.asarray(up, float) / np.linalg.norm(up)
     center = np.median(g, axis=0)
     h = cfg.crop_half_m
-    in_crop = ((np.abs(pts[:, 0] - center[0]) <= h) & (np.abs(pts[:, 1] - center[1]) <= h)
-               & (np.abs(pts[:, 2] - center[2]) <= h))   # per column: 15x faster than np.all(axis=1)
+    in_crop = (
+        (np.abs(pts[:, 0] - center[0]) <= h)
+        & (np.abs(pts[:, 1] - center[1]) <= h)
+        & (np.abs(pts[:, 2] - center[2]) <= h)
+    )  # per column: 15x faster than np.all(axis=1)
     crop = pts[in_crop]
     if len(crop) < 100:
-        raise SegmentationError("empty_cloud", "there is almost nothing in the camera's view where you look; "
-                                "look at an object on the table")
+        raise SegmentationError(
+            "empty_cloud", "there is almost nothing in the camera's view where you look; look at an object on the table"
+        )
     pcd = o3d.geometry.PointCloud(o3d.utility.Vector3dVector(crop))
     if rgb is not None:
         pcd.colors = o3d.utility.Vector3dVector(rgb[in_crop].astype(float) / (255.0 if rgb.dtype == np.uint8 else 1.0))
@@ -93,8 +111,9 @@ def segment_object(points: np.ndarray, fixations, cfg: SegmentConfig,
     vox = np.asarray(down.points)
     height = vox @ plane[:3] + plane[3]
     # objects are clustered near the gaze only; the wider crop is for the table plane
-    near_gaze = ((np.abs(vox[:, 0] - center[0]) <= cfg.cluster_half_m)
-                 & (np.abs(vox[:, 1] - center[1]) <= cfg.cluster_half_m))
+    near_gaze = (np.abs(vox[:, 0] - center[0]) <= cfg.cluster_half_m) & (
+        np.abs(vox[:, 1] - center[1]) <= cfg.cluster_half_m
+    )
     is_above = (height > cfg.plane_distance_m) & near_gaze
     above = vox[is_above]
     above_rgb = np.asarray(down.colors)[is_above] if rgb is not None else None
@@ -141,22 +160,28 @@ def segment_object(points: np.ndarray, fixations, cfg: SegmentConfig,
                 part[m] = -1
                 rejected += 1
     if rejected and not (part >= 0).any():
-        raise SegmentationError("all_rejected", f"you rejected every object I find where you look ({rejected}); "
-                                "look at the object you want to teach")
+        raise SegmentationError(
+            "all_rejected",
+            f"you rejected every object I find where you look ({rejected}); look at the object you want to teach",
+        )
     cand = part >= 0
     if cfg.choose not in ("likelihood", "vote"):
         raise ValueError(f"segment.choose must be 'likelihood' or 'vote', not {cfg.choose!r}")
     voted = vote_clusters(above[cand], part[cand], fixations, cfg.association_deg)
     counts = np.bincount(voted, minlength=n_parts)
     sizes_p = np.bincount(part[cand], minlength=n_parts)
-    by_vote = int(max(range(n_parts), key=lambda j: (counts[j], sizes_p[j])))   # most votes, then largest
+    by_vote = int(max(range(n_parts), key=lambda j: (counts[j], sizes_p[j])))  # most votes, then largest
     if cfg.choose == "likelihood":
         scores: dict = {}
         best, votes = choose_part(above[cand], part[cand], fixations, cfg, above[~cand], scores)
         ranked = sorted(scores, key=lambda j: -scores[j]["log_likelihood"])
-        if len(ranked) > 1 and counts[by_vote] > 0 and by_vote in ranked[:2] and \
-                scores[ranked[0]]["log_likelihood"] - scores[ranked[1]]["log_likelihood"] < cfg.likelihood_margin:
-            best, votes = by_vote, int(counts[by_vote])     # the silhouettes cannot tell: the hit points decide
+        if (
+            len(ranked) > 1
+            and counts[by_vote] > 0
+            and by_vote in ranked[:2]
+            and scores[ranked[0]]["log_likelihood"] - scores[ranked[1]]["log_likelihood"] < cfg.likelihood_margin
+        ):
+            best, votes = by_vote, int(counts[by_vote])  # the silhouettes cannot tell: the hit points decide
     else:
         if voted.size == 0:
             raise SegmentationError("gaze_on_table", "your gaze is on the table, not on an object; look at the object")
@@ -165,8 +190,14 @@ def segment_object(points: np.ndarray, fixations, cfg: SegmentConfig,
     parts = split_into[int(labels[part == best][0])]
     # full-resolution points of the part: cropped points near its voxels, above the plane
     lo_c, hi_c = cluster.min(axis=0) - 2 * cfg.voxel_m, cluster.max(axis=0) + 2 * cfg.voxel_m
-    near_part = ((crop[:, 0] >= lo_c[0]) & (crop[:, 0] <= hi_c[0]) & (crop[:, 1] >= lo_c[1]) & (crop[:, 1] <= hi_c[1])
-                 & (crop[:, 2] >= lo_c[2]) & (crop[:, 2] <= hi_c[2]))
+    near_part = (
+        (crop[:, 0] >= lo_c[0])
+        & (crop[:, 0] <= hi_c[0])
+        & (crop[:, 1] >= lo_c[1])
+        & (crop[:, 1] <= hi_c[1])
+        & (crop[:, 2] >= lo_c[2])
+        & (crop[:, 2] <= hi_c[2])
+    )
     cand_pts = crop[near_part]
     cand_pts = cand_pts[cand_pts @ plane[:3] + plane[3] > cfg.plane_distance_m]
     d, _ = cKDTree(cluster).query(cand_pts, distance_upper_bound=cfg.voxel_m * 1.5)
@@ -188,8 +219,9 @@ def segment_object(points: np.ndarray, fixations, cfg: SegmentConfig,
         uv, z = project(transform_points(invert(T_base_cam), obj), intrinsics)
         uv = uv[z > 0]
         if len(uv):
-            box2d = clip_box((uv[:, 0].min(), uv[:, 1].min(), uv[:, 0].max(), uv[:, 1].max()),
-                             intrinsics.width, intrinsics.height)
+            box2d = clip_box(
+                (uv[:, 0].min(), uv[:, 1].min(), uv[:, 0].max(), uv[:, 1].max()), intrinsics.width, intrinsics.height
+            )
     return ObjectEstimate(obj, lo, hi, obb_c, obb_e, yaw, box2d, votes=int(votes), table_z=table_z, parts=parts)
 
 
@@ -273,9 +305,10 @@ def _footprint_parts(points: np.ndarray, cfg: SegmentConfig) -> np.ndarray:
     candidates. Two stay one object when the footprint still joins them where it is at least
     ``split_saddle_ratio`` times the smaller one's inscribed radius thick, or at most one cell
     thinner than it, so a ring, a bent bar or a mug with its handle is not cut up; cells then go
-    to the nearest inscribed disc. Written here because neither library merges basins by prominence (OpenCV's watershed floods by colour
-    differences, scipy's watershed_ift floods the whole footprint from one marker on a smooth
-    distance map, measured); the merge is a small union-find.
+    to the nearest inscribed disc. Written here because neither library merges basins by
+    prominence (OpenCV's watershed floods by colour differences, scipy's watershed_ift floods the
+    whole footprint from one marker on a smooth distance map, measured); the merge is a small
+    union-find.
     """
     import cv2
     from scipy import ndimage
@@ -299,7 +332,7 @@ def _footprint_parts(points: np.ndarray, cfg: SegmentConfig) -> np.ndarray:
     if n - 1 < 2:
         return one
     # one representative per peak: its centre and inscribed radius
-    centre = np.array(ndimage.center_of_mass(peaks, markers, np.arange(1, n)))      # (row, col)
+    centre = np.array(ndimage.center_of_mass(peaks, markers, np.arange(1, n)))  # (row, col)
     radius = np.array(ndimage.maximum(dist, markers, np.arange(1, n)))
     m = n - 1
     parent = list(range(m))
@@ -351,8 +384,14 @@ def _angles(R, v):
     return np.degrees(np.stack([np.arctan2(c[:, 0], c[:, 2]), np.arctan2(c[:, 1], c[:, 2])], 1))
 
 
-def choose_part(points: np.ndarray, part: np.ndarray, fixations, cfg: SegmentConfig,
-                occluders: np.ndarray | None = None, detail: dict | None = None):
+def choose_part(
+    points: np.ndarray,
+    part: np.ndarray,
+    fixations,
+    cfg: SegmentConfig,
+    occluders: np.ndarray | None = None,
+    detail: dict | None = None,
+):
     """The part that best explains the fixations as seen from the eye. Returns (part, fixations
     that fell on it after the best offset).
 
@@ -384,7 +423,7 @@ def choose_part(points: np.ndarray, part: np.ndarray, fixations, cfg: SegmentCon
         shapes.append((float(np.linalg.norm(p.mean(axis=0) - o)), int(j), pp))
     if occluders is not None and len(occluders):
         shapes.append((float(np.linalg.norm(occluders.mean(axis=0) - o)), -2, None))
-    for dist, j, pp in sorted(shapes, key=lambda t: -t[0]):
+    for _dist, j, pp in sorted(shapes, key=lambda t: -t[0]):
         if pp is None:
             continue
         uv = (_angles(R, pp - o) - a0) / res
@@ -406,10 +445,10 @@ def choose_part(points: np.ndarray, part: np.ndarray, fixations, cfg: SegmentCon
     kmax = int(np.ceil(cfg.gaze_offset_max_deg / res))
     sh = np.arange(-kmax, kmax + 1)
     SX, SY = np.meshgrid(sh, sh)
-    r2 = (SX ** 2 + SY ** 2) * res * res
-    inside = r2 <= cfg.gaze_offset_max_deg ** 2
+    r2 = (SX**2 + SY**2) * res * res
+    inside = r2 <= cfg.gaze_offset_max_deg**2
     SX, SY, r2 = SX[inside], SY[inside], r2[inside]
-    log_prior = -0.5 * r2 / cfg.gaze_offset_sigma_deg ** 2
+    log_prior = -0.5 * r2 / cfg.gaze_offset_sigma_deg**2
     log_prior -= np.log(np.exp(log_prior).sum())
     stray = cfg.gaze_stray_fraction / float(W * H)
     sigma = cfg.gaze_blur_deg / res
@@ -425,17 +464,20 @@ def choose_part(points: np.ndarray, part: np.ndarray, fixations, cfg: SegmentCon
         v = np.round(fcell[:, 1][:, None] - SY[None, :]).astype(int)
         ok = (u >= 0) & (u < W) & (v >= 0) & (v < H)
         d = np.where(ok, dens[np.clip(v, 0, H - 1), np.clip(u, 0, W - 1)], 0.0)
-        ll = np.log((1 - cfg.gaze_stray_fraction) * d + stray)      # (fixations, offsets)
+        ll = np.log((1 - cfg.gaze_stray_fraction) * d + stray)  # (fixations, offsets)
         tot = ll.sum(axis=0) + log_prior
         m = tot.max()
         score = m + np.log(np.exp(tot - m).sum())
         if detail is not None:
             k = int(np.argmax(tot))
-            detail[int(j)] = {"log_likelihood": float(score), "area_deg2": float(area * res * res),
-                              "offset_deg": (float(SX[k] * res), float(SY[k] * res))}
+            detail[int(j)] = {
+                "log_likelihood": float(score),
+                "area_deg2": float(area * res * res),
+                "offset_deg": (float(SX[k] * res), float(SY[k] * res)),
+            }
         if score > best_score:
             k = int(np.argmax(tot))
-            best, best_score, best_on = int(j), score, int((d[:, k] * area > 0.5 / (2 * np.pi * sigma ** 2)).sum())
+            best, best_score, best_on = int(j), score, int((d[:, k] * area > 0.5 / (2 * np.pi * sigma**2)).sum())
     if best is None:
         raise SegmentationError("gaze_on_table", "your gaze is on the table, not on an object; look at the object")
     return best, best_on
@@ -494,5 +536,6 @@ def vote_clusters(points: np.ndarray, labels: np.ndarray, fixations, max_angle_d
 def _yaw_box(points: np.ndarray, z0: float, z1: float):
     """Gravity-aligned oriented box: the minimum-area rectangle of the footprint (OpenCV)."""
     import cv2
+
     (cx, cy), (w, l), ang = cv2.minAreaRect(points[:, :2].astype(np.float32))
     return np.array([cx, cy, (z0 + z1) / 2]), np.array([w, l, z1 - z0]), float(np.radians(ang))

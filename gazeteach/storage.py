@@ -16,6 +16,7 @@ Layout (like the original's ``<class>/<class>NN/{rgb,depth,roi,tf}``, DESIGN.md 
     DIR/model/                             checkpoints, best.pt, metrics.json
     DIR/report.json
 """
+
 from __future__ import annotations
 
 import hashlib
@@ -86,6 +87,7 @@ def read_json(path: str):
 
 def encode_png(img: np.ndarray) -> bytes:
     import cv2
+
     arr = img[:, :, ::-1] if img.ndim == 3 else img
     ok, buf = cv2.imencode(".png", np.ascontiguousarray(arr))
     if not ok:
@@ -100,6 +102,7 @@ def depth_to_mm(depth: np.ndarray) -> np.ndarray:
 
 def load_rgb(path: str) -> np.ndarray:
     import cv2
+
     img = cv2.imread(path, cv2.IMREAD_COLOR)
     if img is None:
         raise StorageError(f"cannot read image {path}")
@@ -108,6 +111,7 @@ def load_rgb(path: str) -> np.ndarray:
 
 def load_depth_m(path: str) -> np.ndarray:
     import cv2
+
     d = cv2.imread(path, cv2.IMREAD_UNCHANGED)
     if d is None:
         raise StorageError(f"cannot read depth {path}")
@@ -123,8 +127,9 @@ class Session:
                 raise StorageError(f"{self.root} is not a gazeteach session (no manifest.json); nothing to resume")
         elif os.path.exists(self.root) and os.listdir(self.root):
             if not overwrite:
-                raise StorageError(f"{self.root} exists and is not empty; pass --overwrite to replace it "
-                                   "or choose another --out")
+                raise StorageError(
+                    f"{self.root} exists and is not empty; pass --overwrite to replace it or choose another --out"
+                )
             if not os.path.exists(os.path.join(self.root, "manifest.json")):
                 raise StorageError(f"{self.root} is not a gazeteach session (no manifest.json); refusing to delete it")
             shutil.rmtree(self.root)
@@ -186,7 +191,7 @@ def verify_frames(obj_dir: str) -> dict:
                 with open(os.path.join(obj_dir, sub, f"{i:04d}.png"), "rb") as fh:
                     if sums is not None and hashlib.sha256(fh.read()).hexdigest() != sums[sub]:
                         ok = False
-        except (OSError, ValueError, TypeError, KeyError, AttributeError):   # unreadable or not what was written
+        except (OSError, ValueError, TypeError, KeyError, AttributeError):  # unreadable or not what was written
             ok = False
         out["complete" if ok else "corrupt"].append(i)
     for sub in ("rgb", "depth"):
@@ -202,6 +207,7 @@ def frame_digests(session_root: str) -> dict:
     """{(object dir relative to the session, "rgb" | "depth", frame): SHA-256 of the file} for every
     complete frame of a session: what a resume must leave as it was."""
     import glob
+
     out = {}
     for d in glob.glob(os.path.join(session_root, "dataset", "*", "*")):
         for i in complete_frames(d):
@@ -222,7 +228,7 @@ class FrameWriter:
         self.dir = obj_dir
         self.q: queue.Queue = queue.Queue(maxsize=max_queue)
         self.error: Exception | None = None
-        self.written = written          # frames already in obj_dir (a resumed recording)
+        self.written = written  # frames already in obj_dir (a resumed recording)
         self._t = threading.Thread(target=self._run, name="frame-writer", daemon=True)
         self._t.start()
 
@@ -251,10 +257,14 @@ class FrameWriter:
         atomic_write_bytes(os.path.join(self.dir, "depth", name + ".png"), depth)
         meta = {**meta, "sha256": {"rgb": hashlib.sha256(rgb).hexdigest(), "depth": hashlib.sha256(depth).hexdigest()}}
         if "gt_boxes" in frame.extras:
-            atomic_write_json(os.path.join(self.dir, "gt", name + ".json"),
-                              {"boxes": frame.extras["gt_boxes"], "pixels": frame.extras.get("gt_pixels", {})})
-        atomic_write_json(os.path.join(self.dir, "pose", name + ".json"),
-                          {"stamp": frame.stamp, "frame_id": frame.frame_id, "T_base_cam": frame.T_base_cam, **meta})
+            atomic_write_json(
+                os.path.join(self.dir, "gt", name + ".json"),
+                {"boxes": frame.extras["gt_boxes"], "pixels": frame.extras.get("gt_pixels", {})},
+            )
+        atomic_write_json(
+            os.path.join(self.dir, "pose", name + ".json"),
+            {"stamp": frame.stamp, "frame_id": frame.frame_id, "T_base_cam": frame.T_base_cam, **meta},
+        )
 
     def check(self):
         if self.error is not None:

@@ -6,6 +6,7 @@ exact end state of one segment seeds the next (library-facts §2.3). ruckig 0.19
 displacements that sit exactly on a profile boundary; shrinking jerk by a relative 1e-9 gets past
 it (§2.4). ruckig ignores position limits in the Community edition, so they are checked here.
 """
+
 from __future__ import annotations
 
 from dataclasses import dataclass
@@ -31,7 +32,8 @@ class Limits:
 
 
 def _segment(q0, v0, a0, q1, v1, lim: Limits):
-    from ruckig import InputParameter, Ruckig, RuckigError, Trajectory, Result
+    from ruckig import InputParameter, Result, Ruckig, RuckigError, Trajectory
+
     dof = len(q0)
     otg, inp = Ruckig(dof), InputParameter(dof)
     inp.current_position, inp.current_velocity, inp.current_acceleration = list(q0), list(v0), list(a0)
@@ -92,8 +94,10 @@ def via_velocities(wps: np.ndarray, lim: Limits, fraction: float) -> np.ndarray:
     V = np.zeros_like(wps)
     if n < 3:
         return V
-    T = [max(_segment(wps[i], np.zeros(dof), np.zeros(dof), wps[i + 1], np.zeros(dof), lim).duration, 1e-3)
-         for i in range(n - 1)]
+    T = [
+        max(_segment(wps[i], np.zeros(dof), np.zeros(dof), wps[i + 1], np.zeros(dof), lim).duration, 1e-3)
+        for i in range(n - 1)
+    ]
     for i in range(1, n - 1):
         d0, d1 = wps[i] - wps[i - 1], wps[i + 1] - wps[i]
         slope = (wps[i + 1] - wps[i - 1]) / (T[i - 1] + T[i])
@@ -102,8 +106,9 @@ def via_velocities(wps: np.ndarray, lim: Limits, fraction: float) -> np.ndarray:
     return V
 
 
-def plan_through(waypoints, lim: Limits, joint_lower=None, joint_upper=None, via_fraction: float = 0.8,
-                 blend: bool = True, stops=()) -> JointTrajectory:
+def plan_through(
+    waypoints, lim: Limits, joint_lower=None, joint_upper=None, via_fraction: float = 0.8, blend: bool = True, stops=()
+) -> JointTrajectory:
     """Start and end at rest; pass the inner waypoints with via velocities, stopping at the
     indices in ``stops`` (and at every waypoint when ``blend`` is False)."""
     wps = np.asarray(waypoints, float)
@@ -134,8 +139,9 @@ def plan_through(waypoints, lim: Limits, joint_lower=None, joint_upper=None, via
     return traj
 
 
-def limit_violations(traj: JointTrajectory, lim: Limits, dt: float = 0.001, t_end: float | None = None,
-                     rel_tol: float = 1e-6) -> dict:
+def limit_violations(
+    traj: JointTrajectory, lim: Limits, dt: float = 0.001, t_end: float | None = None, rel_tol: float = 1e-6
+) -> dict:
     """Samples of ``traj`` (up to ``t_end``) whose finite-difference velocity, acceleration or
     jerk exceeds ``lim``. A k-th divided difference is a weighted mean of the k-th derivative over
     its stencil, so it never exceeds the true maximum: a violation here is a real one (up to float

@@ -1,4 +1,5 @@
 """Small data types passed between the ports, the algorithms and the tree."""
+
 from __future__ import annotations
 
 from dataclasses import dataclass, field
@@ -13,12 +14,12 @@ from .geometry import Intrinsics, backproject, transform_points
 class RGBDFrame:
     """One registered RGB-D frame with its camera model and the camera pose at its own stamp."""
 
-    rgb: np.ndarray               # (H, W, 3) uint8
-    depth: np.ndarray             # (H, W) float32, metres along the optical axis, 0 = no return
+    rgb: np.ndarray  # (H, W, 3) uint8
+    depth: np.ndarray  # (H, W) float32, metres along the optical axis, 0 = no return
     intrinsics: Intrinsics
-    T_base_cam: np.ndarray        # optical frame -> base_link, at `stamp`
-    stamp: float                  # seconds, backend clock
-    frame_id: str                 # e.g. "body_camera_optical"
+    T_base_cam: np.ndarray  # optical frame -> base_link, at `stamp`
+    stamp: float  # seconds, backend clock
+    frame_id: str  # e.g. "body_camera_optical"
     extras: dict[str, Any] = field(default_factory=dict)  # backend-specific (sim: ground truth)
 
     def cloud(self, mask: np.ndarray | None = None) -> np.ndarray:
@@ -45,10 +46,10 @@ class RGBDFrame:
 class GazeBatch:
     """Gaze samples in the headset frame. Invalid samples (blinks, tracking loss) have valid=False."""
 
-    t: np.ndarray          # (N,) seconds
-    origin: np.ndarray     # (N, 3) eye origin, headset frame
+    t: np.ndarray  # (N,) seconds
+    origin: np.ndarray  # (N, 3) eye origin, headset frame
     direction: np.ndarray  # (N, 3) unit gaze direction, headset frame
-    valid: np.ndarray      # (N,) bool
+    valid: np.ndarray  # (N,) bool
 
     @staticmethod
     def empty() -> "GazeBatch":
@@ -62,25 +63,27 @@ class GazeBatch:
         batches = [b for b in batches if len(b)]
         if not batches:
             return GazeBatch.empty()
-        return GazeBatch(np.concatenate([b.t for b in batches]),
-                         np.concatenate([b.origin for b in batches]),
-                         np.concatenate([b.direction for b in batches]),
-                         np.concatenate([b.valid for b in batches]))
+        return GazeBatch(
+            np.concatenate([b.t for b in batches]),
+            np.concatenate([b.origin for b in batches]),
+            np.concatenate([b.direction for b in batches]),
+            np.concatenate([b.valid for b in batches]),
+        )
 
 
 @dataclass
 class CalibrationEstimate:
-    T_base_headset: np.ndarray   # headset -> base_link
-    stamp: float                 # when it was estimated (backend clock)
+    T_base_headset: np.ndarray  # headset -> base_link
+    stamp: float  # when it was estimated (backend clock)
 
 
 @dataclass
 class Fixation:
     t_start: float
     t_end: float
-    origin: np.ndarray      # base_link
-    direction: np.ndarray   # base_link, unit
-    point: np.ndarray | None = None   # where the ray meets the scene (base_link), None when it misses
+    origin: np.ndarray  # base_link
+    direction: np.ndarray  # base_link, unit
+    point: np.ndarray | None = None  # where the ray meets the scene (base_link), None when it misses
     n_samples: int = 0
 
     @property
@@ -92,18 +95,18 @@ class Fixation:
 class ObjectEstimate:
     """The segmented object: its cloud and boxes (base_link, z up = the table normal)."""
 
-    points: np.ndarray          # (N, 3) segmented cloud, base_link
+    points: np.ndarray  # (N, 3) segmented cloud, base_link
     aabb_min: np.ndarray
     aabb_max: np.ndarray
-    obb_center: np.ndarray      # gravity-aligned oriented box: centre, extent, yaw about z
+    obb_center: np.ndarray  # gravity-aligned oriented box: centre, extent, yaw about z
     obb_extent: np.ndarray
     obb_yaw: float
-    box2d: tuple | None         # projection into the body camera, (x0, y0, x1, y1)
+    box2d: tuple | None  # projection into the body camera, (x0, y0, x1, y1)
     votes: int = 0
     table_z: float = 0.0
-    parts: int = 1              # footprint parts the chosen cluster had (> 1: touching objects were split)
-    source: str = "cloud"       # cloud: segmented from depth (HRI'22); proposals: a 2D box lifted onto the table
-                                # (IROS'20 proposals, RGB only): ``points`` then sample the lifted box, not a surface
+    parts: int = 1  # footprint parts the chosen cluster had (> 1: touching objects were split)
+    source: str = "cloud"  # cloud: segmented from depth (HRI'22); proposals: a 2D box lifted onto the table
+    # (IROS'20 proposals, RGB only): ``points`` then sample the lifted box, not a surface
 
     @property
     def center(self) -> np.ndarray:
@@ -114,11 +117,19 @@ class ObjectEstimate:
         return self.aabb_max - self.aabb_min
 
     def to_dict(self) -> dict:
-        return {"aabb_min": self.aabb_min.tolist(), "aabb_max": self.aabb_max.tolist(),
-                "obb_center": self.obb_center.tolist(), "obb_extent": self.obb_extent.tolist(),
-                "obb_yaw": float(self.obb_yaw), "box2d": list(self.box2d) if self.box2d else None,
-                "votes": int(self.votes), "parts": int(self.parts), "n_points": int(len(self.points)), "table_z": float(self.table_z),
-                "source": self.source}
+        return {
+            "aabb_min": self.aabb_min.tolist(),
+            "aabb_max": self.aabb_max.tolist(),
+            "obb_center": self.obb_center.tolist(),
+            "obb_extent": self.obb_extent.tolist(),
+            "obb_yaw": float(self.obb_yaw),
+            "box2d": list(self.box2d) if self.box2d else None,
+            "votes": int(self.votes),
+            "parts": int(self.parts),
+            "n_points": int(len(self.points)),
+            "table_z": float(self.table_z),
+            "source": self.source,
+        }
 
 
 @dataclass
@@ -126,9 +137,9 @@ class HeadsetView:
     """One image of the headset's scene (world) camera: what the person's head sees. Gaze
     directions in the headset frame become its pixels through ``T_headset_cam``."""
 
-    rgb: np.ndarray             # (H, W, 3) uint8
+    rgb: np.ndarray  # (H, W, 3) uint8
     intrinsics: Intrinsics
-    T_headset_cam: np.ndarray   # optical frame of the scene camera in the headset frame
+    T_headset_cam: np.ndarray  # optical frame of the scene camera in the headset frame
     stamp: float
 
 
@@ -144,6 +155,6 @@ class JointLimits:
 @dataclass
 class MotionState:
     running: bool
-    progress: float          # 0..1 of the trajectory's duration
+    progress: float  # 0..1 of the trajectory's duration
     error: str | None = None
     cancelled: bool = False

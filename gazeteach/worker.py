@@ -1,4 +1,5 @@
 """Work slower than a tick, off the tick thread, cancellable (DESIGN.md "Time and concurrency")."""
+
 from __future__ import annotations
 
 import threading

@@ -1,4 +1,5 @@
 """The simulation backend: every port of gazeteach.ports, implemented on SimWorld + SimPerson."""
+
 from __future__ import annotations
 
 import threading
@@ -13,7 +14,7 @@ from gazeteach.types import CalibrationEstimate, GazeBatch, HeadsetView, JointLi
 
 from .person import SimPerson
 from .scenario import Scenario
-from .world import (PANDA_AMAX, PANDA_JMAX, PANDA_VMAX, CameraSpec, SimWorld, WorldConfig)
+from .world import PANDA_AMAX, PANDA_JMAX, PANDA_VMAX, CameraSpec, SimWorld, WorldConfig
 
 
 class SimClock:
@@ -34,7 +35,7 @@ class SimCalibration:
 
 
 class SimGazeSource:
-    MAX_BUFFER_S = 60.0   # a reader that stops reading loses samples older than this, not memory
+    MAX_BUFFER_S = 60.0  # a reader that stops reading loses samples older than this, not memory
 
     def __init__(self):
         self._buf: list[GazeBatch] = []
@@ -67,9 +68,15 @@ class SimCamera:
             n = int(m.sum())
             if n:
                 boxes[name], pixels[name] = list(mask_box(m)), n
-        return RGBDFrame(rgb, depth, self.spec.intrinsics, T, self.world.time, self.frame_id,
-                         extras={"gt_boxes": boxes, "gt_pixels": pixels, "gt_mask": seg,
-                                 "gt_ids": self.world.uid_to_name()})
+        return RGBDFrame(
+            rgb,
+            depth,
+            self.spec.intrinsics,
+            T,
+            self.world.time,
+            self.frame_id,
+            extras={"gt_boxes": boxes, "gt_pixels": pixels, "gt_mask": seg, "gt_ids": self.world.uid_to_name()},
+        )
 
 
 class SimHeadsetCamera:
@@ -90,8 +97,9 @@ def _kinematics(world: SimWorld) -> UrdfKinematics:
     collision checks can run in a worker thread while the world client steps."""
     x0, x1 = world.cfg.table_x
     y0, y1 = world.cfg.table_y
-    return UrdfKinematics(world.cfg.robot_urdf, list(world.arm_joints), world.cfg.ee_link,
-                          table=([x0, y0, -0.04], [x1, y1, 0.0]))
+    return UrdfKinematics(
+        world.cfg.robot_urdf, list(world.arm_joints), world.cfg.ee_link, table=([x0, y0, -0.04], [x1, y1, 0.0])
+    )
 
 
 class SimArm(KinematicArm):
@@ -100,13 +108,15 @@ class SimArm(KinematicArm):
     def __init__(self, world: SimWorld, clock: SimClock):
         self.world, self.clock = world, clock
         self.kin = _kinematics(world)
-        self.limits = JointLimits(self.kin.lower, self.kin.upper, PANDA_VMAX.copy(), PANDA_AMAX.copy(), PANDA_JMAX.copy())
+        self.limits = JointLimits(
+            self.kin.lower, self.kin.upper, PANDA_VMAX.copy(), PANDA_AMAX.copy(), PANDA_JMAX.copy()
+        )
         self.T_ee_camera = world.T_ee_cam.copy()
         self._traj = None
         self._t0 = 0.0
         self._state = MotionState(False, 0.0)
         self._hold = None
-        self.executed: list[dict] = []     # every commanded trajectory: start time, trajectory, cancel time
+        self.executed: list[dict] = []  # every commanded trajectory: start time, trajectory, cancel time
         # IK verification tolerances (overridden by the planner's config)
         self.ik_pos_tol, self.ik_orn_tol = 0.005, np.radians(3.0)
 
@@ -226,16 +236,21 @@ class SimBackend(BackendBase):
         self.clock = SimClock(self.world)
         self.calibration = SimCalibration(self.person, self.clock)
         self.gaze = SimGazeSource()
-        self.body_camera = SimCamera(self.world, "body_camera_optical", self.world.cfg.body_camera,
-                                     lambda: self.world.T_base_body)
-        self.wrist_camera = SimCamera(self.world, "wrist_camera_optical", self.world.cfg.wrist_camera,
-                                      self.world.wrist_camera_pose)
+        self.body_camera = SimCamera(
+            self.world, "body_camera_optical", self.world.cfg.body_camera, lambda: self.world.T_base_body
+        )
+        self.wrist_camera = SimCamera(
+            self.world, "wrist_camera_optical", self.world.cfg.wrist_camera, self.world.wrist_camera_pose
+        )
         self.arm = SimArm(self.world, self.clock)
         self.teacher = SimTeacher(self.person, self.clock)
         self.truth = SimTruth(scenario, self.world, self.person)
         # markers: the table markers' corners (base_link), the robot's map of them (raised mapping plane)
-        self.capabilities = {"headset_camera": SimHeadsetCamera(self.person, self.clock),
-                             "markers": dict(self.world.markers) or None, "ground_truth": self.truth}
+        self.capabilities = {
+            "headset_camera": SimHeadsetCamera(self.person, self.clock),
+            "markers": dict(self.world.markers) or None,
+            "ground_truth": self.truth,
+        }
 
     def step(self, dt: float):
         t0 = self.world.time

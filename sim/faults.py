@@ -19,6 +19,7 @@ Each fault wraps one port of the sim backend (the tree sees only the ports, as e
 Person faults (rejecting, silence, invalid names) are the scenario's ``teach:`` items (``rejects``,
 ``silent``, ``name: [...]``); the process being killed is done from outside (``bench.faults``).
 """
+
 from __future__ import annotations
 
 import errno
@@ -94,7 +95,7 @@ class FaultyGaze(_Wrap):
         b = GazeBatch(batch.t[keep], batch.origin[keep].copy(), batch.direction[keep].copy(), batch.valid[keep].copy())
         nan = self.rng.random(len(b)) < self.cfg.gaze_nan_rate
         b.direction[nan] = np.nan
-        b.valid[nan] = True                # a driver that flags NaN as valid: the tree must not trust the flag
+        b.valid[nan] = True  # a driver that flags NaN as valid: the tree must not trust the flag
         return b
 
 
@@ -150,7 +151,7 @@ class FaultyArm(_Wrap):
         self._motions += 1
         self._stopped = None
         if self._motions == 2 and self.cfg.push_during_record_m > 0 and not self.pushed:
-            self._push_at = self.clock.now() + self.PUSH_AFTER_S      # the second motion of a dialogue: the sweep
+            self._push_at = self.clock.now() + self.PUSH_AFTER_S  # the second motion of a dialogue: the sweep
         return self._inner.execute(trajectory)
 
     def motion(self) -> MotionState:
@@ -166,8 +167,11 @@ class FaultyArm(_Wrap):
             self.stops += 1
             self.cfg.arm_stop_motions = [k for k in self.cfg.arm_stop_motions if k != self._motions]
             self._inner.cancel()
-            self._stopped = MotionState(False, m.progress, error=f"protective stop at {100 * m.progress:.0f} % of the "
-                                        "motion (joint 4 torque limit)")
+            self._stopped = MotionState(
+                False,
+                m.progress,
+                error=f"protective stop at {100 * m.progress:.0f} % of the motion (joint 4 torque limit)",
+            )
             return self._stopped
         return m
 
@@ -181,8 +185,9 @@ def push_object(world, name: str, distance_m: float, rng):
     uid = world.objects[name].uid
     pos, orn = p.getBasePositionAndOrientation(uid, physicsClientId=world.cid)
     a = rng.uniform(0, 2 * np.pi)
-    p.resetBasePositionAndOrientation(uid, [pos[0] + distance_m * np.cos(a), pos[1] + distance_m * np.sin(a), pos[2]],
-                                      orn, physicsClientId=world.cid)
+    p.resetBasePositionAndOrientation(
+        uid, [pos[0] + distance_m * np.cos(a), pos[1] + distance_m * np.sin(a), pos[2]], orn, physicsClientId=world.cid
+    )
 
 
 class DiskQuota:
@@ -213,12 +218,19 @@ def with_faults(backend, cfg: FaultConfig):
         truth = backend.capability("ground_truth")
         if truth is None and cfg.push_during_record_m > 0:
             raise FaultError("faults.push_during_record_m moves a simulated object: the backend has no ground_truth")
-        ports["arm"] = FaultyArm(backend.arm, cfg, rng, truth and truth.world, backend.clock,
-                                 lambda: truth.intended_object(truth.person.index))
+        ports["arm"] = FaultyArm(
+            backend.arm,
+            cfg,
+            rng,
+            truth and truth.world,
+            backend.clock,
+            lambda: truth.intended_object(truth.person.index),
+        )
     on_close = None
     if cfg.disk_quota_mb > 0:
         storage.set_write_check(DiskQuota(int(cfg.disk_quota_mb * 2**20)))
 
         def on_close():
-            storage.set_write_check(None)             # a disk-quota fault ends with its session
+            storage.set_write_check(None)  # a disk-quota fault ends with its session
+
     return BackendView(backend, on_close=on_close, **ports) if ports or on_close else backend

@@ -8,6 +8,7 @@ vergence estimate, with relative noise); it is labelled with the object looked a
 the scene image is the annotation. The IRC'22 recordings were 5 subjects in the wild; these are
 their sim analogue on the segmentation benchmark's scenes.
 """
+
 from __future__ import annotations
 
 import numpy as np
@@ -17,12 +18,22 @@ import numpy as np
 OBJECT_EPISODE_S = (1.0, 3.0)
 OTHER_EPISODE_S = (0.6, 2.0)
 P_OBJECT = 0.5
-DEPTH_NOISE = 0.05      # relative std of the gaze depth (vergence-based 3D gaze; our choice)
+DEPTH_NOISE = 0.05  # relative std of the gaze depth (vergence-based 3D gaze; our choice)
 
 
-def record(view_rgb_seg_depth, K, rng, duration_s: float, rate_hz: float = 50.0, offset_deg: float = 1.5,
-           jitter_deg: float = 0.3, fixation_s=(0.15, 0.6), saccade_s=(0.03, 0.06), blink_rate_hz: float = 0.25,
-           object_ids=None):
+def record(
+    view_rgb_seg_depth,
+    K,
+    rng,
+    duration_s: float,
+    rate_hz: float = 50.0,
+    offset_deg: float = 1.5,
+    jitter_deg: float = 0.3,
+    fixation_s=(0.15, 0.6),
+    saccade_s=(0.03, 0.06),
+    blink_rate_hz: float = 0.25,
+    object_ids=None,
+):
     """(t, px (N, 2), depth (N,), target (N,) object id or -1, boxes {id: (x, y, w, h)}).
 
     ``view_rgb_seg_depth`` = (seg, depth) of the scene camera's rendered view; ``object_ids``: the
@@ -36,8 +47,9 @@ def record(view_rgb_seg_depth, K, rng, duration_s: float, rate_hz: float = 50.0,
         boxes[i] = (float(c.min()), float(r.min()), float(c.max() + 1 - c.min()), float(r.max() + 1 - r.min()))
         pix[i] = (c + 0.5, r + 0.5)
     import cv2
+
     on_obj = np.isin(seg, objs).astype(np.uint8)
-    free = cv2.dilate(on_obj, np.ones((21, 21), np.uint8)) == 0       # at least 10 px from any object
+    free = cv2.dilate(on_obj, np.ones((21, 21), np.uint8)) == 0  # at least 10 px from any object
     fr, fc = np.nonzero(free & (depth > 0))
     px_per_rad = K.fy
     a = rng.uniform(0, 2 * np.pi)

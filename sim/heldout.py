@@ -5,6 +5,7 @@
 - heldout_views: other views of the taught objects themselves (elevations and distances the
   Record sweep does not use: 30-35 deg and 55-65 deg, random azimuths), with every other object
   still on the table; reported apart, as what it is."""
+
 from __future__ import annotations
 
 import numpy as np
@@ -14,8 +15,14 @@ from gazeteach.geometry import look_at
 from .world import SimWorld
 
 
-def heldout_views(world: SimWorld, taught: list[tuple[str, str]], category_ids: dict[str, int],
-                  views_per_object: int, seed: int = 0, min_pixels: int = 150):
+def heldout_views(
+    world: SimWorld,
+    taught: list[tuple[str, str]],
+    category_ids: dict[str, int],
+    views_per_object: int,
+    seed: int = 0,
+    min_pixels: int = 150,
+):
     """``taught``: (scene object name, class name). Returns (images, boxes, labels) lists; every
     taught object visible in a view by >= min_pixels pixels is a ground-truth box."""
     rng = np.random.default_rng(seed + 1000)
@@ -52,6 +59,7 @@ def unseen_instances(scene: list[tuple[str, int]], classes: list[str], per_class
     table in ``scene`` ((class, instance) of every procedural object there, taught or not): the
     seed's test set holds other instances of the taught classes [seed L3798]."""
     from .objects import INSTANCES_PER_CLASS
+
     seen = set(scene)
     out = []
     for cls in classes:
@@ -65,6 +73,7 @@ def instance_views(instances: list[tuple[str, int]], category_of: dict[str, int]
     random elevations (25-70 deg) and distances; ground truth from the instance mask (>= 150
     pixels). Returns (images, boxes, labels) lists; ``category_of``: class -> category id."""
     from .pretrain import views_around
+
     rng = np.random.default_rng(seed + 99)
     imgs, boxes, labels = [], [], []
     for cls, inst in instances:
@@ -73,14 +82,20 @@ def instance_views(instances: list[tuple[str, int]], category_of: dict[str, int]
             b = np.radians(rng.uniform(-30, 30))
             r = rng.uniform(0.42, 0.65)
             w.add_object("target", cls, inst, [r * np.cos(b), r * np.sin(b)], float(rng.uniform(-np.pi, np.pi)))
-            w.add_distractor("other", ["duck", "lego", "jenga", "cube", "teddy"][int(rng.integers(5))],
-                             [r * np.cos(b) + 0.18, r * np.sin(b) + float(rng.choice([-0.15, 0.15]))], 0.0)
+            w.add_distractor(
+                "other",
+                ["duck", "lego", "jenga", "cube", "teddy"][int(rng.integers(5))],
+                [r * np.cos(b) + 0.18, r * np.sin(b) + float(rng.choice([-0.15, 0.15]))],
+                0.0,
+            )
             w.settle(0.5)
             ims, bxs = views_around(w, ["target"], rng, views, el_deg=(25, 70), dist=(1.2, 2.6))
         finally:
             w.close()
         for im, bx in zip(ims, bxs):
             imgs.append(im)
-            boxes.append(np.array([bx["target"]], np.float32).reshape(-1, 4) if "target" in bx else np.zeros((0, 4), np.float32))
+            boxes.append(
+                np.array([bx["target"]], np.float32).reshape(-1, 4) if "target" in bx else np.zeros((0, 4), np.float32)
+            )
             labels.append(np.array([category_of[cls]] if "target" in bx else [], np.int64))
     return imgs, boxes, labels

@@ -4,6 +4,7 @@ pybullet renders OBJ meshes with per-vertex normals in both renderers (its EGL p
 take meshes given as vertex lists), so every generated part is cached as an OBJ file keyed by the
 hash of its geometry.
 """
+
 from __future__ import annotations
 
 import hashlib
@@ -17,7 +18,7 @@ import numpy as np
 @dataclass
 class Mesh:
     vertices: np.ndarray  # (V, 3)
-    faces: np.ndarray     # (F, 3) int, counter-clockwise seen from outside
+    faces: np.ndarray  # (F, 3) int, counter-clockwise seen from outside
 
     def transformed(self, R=None, t=None) -> "Mesh":
         v = self.vertices
@@ -64,8 +65,10 @@ def box(size) -> Mesh:
     verts, faces = [], []
     for axis in range(3):
         for sign in (-1, 1):
-            n = np.zeros(3); n[axis] = sign
-            u = np.zeros(3); u[(axis + 1) % 3] = 1
+            n = np.zeros(3)
+            n[axis] = sign
+            u = np.zeros(3)
+            u[(axis + 1) % 3] = 1
             w = np.cross(n, u)
             half = np.array([sx, sy, sz])
             c = n * half[axis]
@@ -90,7 +93,8 @@ def tube(path, radii, segments: int = 16) -> Mesh:
     ang = np.linspace(0.0, 2 * np.pi, segments, endpoint=False)
     verts, faces = [], []
     for p, t, r in zip(path, tang, radii):
-        n1 = np.cross(t, ref); n1 /= np.linalg.norm(n1)
+        n1 = np.cross(t, ref)
+        n1 /= np.linalg.norm(n1)
         n2 = np.cross(t, n1)
         verts.extend([p + r * (np.cos(a) * n1 + np.sin(a) * n2) for a in ang])
     m = len(path)
@@ -145,7 +149,7 @@ def write_obj(mesh: Mesh) -> str:
     n = vertex_normals(Mesh(v, mesh.faces))
     lines = [f"v {a:.6f} {b:.6f} {c:.6f}" for a, b, c in v]
     lines += [f"vn {a:.5f} {b:.5f} {c:.5f}" for a, b, c in n]
-    lines += [f"f {a+1}//{a+1} {b+1}//{b+1} {c+1}//{c+1}" for a, b, c in mesh.faces]
+    lines += [f"f {a + 1}//{a + 1} {b + 1}//{b + 1} {c + 1}//{c + 1}" for a, b, c in mesh.faces]
     tmp = f"{path}.{os.getpid()}.tmp"
     with open(tmp, "w") as fh:
         fh.write("\n".join(lines) + "\n")

@@ -3,6 +3,7 @@ proportion and colour. Instance ``i`` of a class is deterministic (same geometry
 
 Local frame of every model: origin at the centre of the footprint on the table, z up.
 """
+
 from __future__ import annotations
 
 import zlib
@@ -12,7 +13,7 @@ import numpy as np
 
 from .meshes import Mesh, box, lathe, tube
 
-INSTANCES_PER_CLASS = 6   # >= 4 required (issue 2); SimOMD uses 2 train + 2 test per class
+INSTANCES_PER_CLASS = 6  # >= 4 required (issue 2); SimOMD uses 2 train + 2 test per class
 
 
 @dataclass
@@ -21,7 +22,7 @@ class ObjectModel:
     instance: int
     visual: list[Mesh]
     colors: list[tuple]
-    collision: list[Mesh]            # convex pieces
+    collision: list[Mesh]  # convex pieces
     mass: float = 0.2
     params: dict = field(default_factory=dict)
 
@@ -62,7 +63,9 @@ def _color(palette, instance, rng):
 
 def _mug(i, rng):
     u = _spread(i, rng)
-    r = _lerp(0.032, 0.048, u); h = _lerp(0.075, 0.11, rng.uniform()); w = 0.005
+    r = _lerp(0.032, 0.048, u)
+    h = _lerp(0.075, 0.11, rng.uniform())
+    w = 0.005
     body = lathe([(0, 0), (r, 0), (r, h), (r - w, h), (r - w, 0.008), (0, 0.008)])
     hr = _lerp(0.25, 0.35, rng.uniform()) * h
     th = np.linspace(0, np.pi, 12)
@@ -75,9 +78,19 @@ def _mug(i, rng):
 
 def _bottle(i, rng):
     u = _spread(i, rng)
-    r = _lerp(0.024, 0.04, u); h = _lerp(0.16, 0.25, rng.uniform()); rn = _lerp(0.011, 0.015, rng.uniform())
-    prof = [(0, 0), (r, 0), (r, 0.62 * h), (rn, 0.82 * h), (rn, 0.93 * h), (rn + 0.002, 0.93 * h),
-            (rn + 0.002, h), (0, h)]
+    r = _lerp(0.024, 0.04, u)
+    h = _lerp(0.16, 0.25, rng.uniform())
+    rn = _lerp(0.011, 0.015, rng.uniform())
+    prof = [
+        (0, 0),
+        (r, 0),
+        (r, 0.62 * h),
+        (rn, 0.82 * h),
+        (rn, 0.93 * h),
+        (rn + 0.002, 0.93 * h),
+        (rn + 0.002, h),
+        (0, h),
+    ]
     pal = [(0.2, 0.6, 0.3), (0.55, 0.75, 0.95), (0.45, 0.25, 0.1), (0.9, 0.9, 0.95), (0.1, 0.1, 0.6), (0.8, 0.3, 0.5)]
     m = lathe(prof, 28)
     return [m], [_color(pal, i, rng)], [m], dict(r=r, h=h)
@@ -85,7 +98,9 @@ def _bottle(i, rng):
 
 def _box(i, rng):
     u = _spread(i, rng)
-    sx = _lerp(0.06, 0.15, u); sy = _lerp(0.45, 0.8, rng.uniform()) * sx; sz = _lerp(0.04, 0.12, rng.uniform())
+    sx = _lerp(0.06, 0.15, u)
+    sy = _lerp(0.45, 0.8, rng.uniform()) * sx
+    sz = _lerp(0.04, 0.12, rng.uniform())
     m = box([sx, sy, sz]).transformed(t=[0, 0, sz / 2])
     pal = [(0.9, 0.8, 0.2), (0.7, 0.4, 0.2), (0.2, 0.5, 0.7), (0.85, 0.2, 0.3), (0.3, 0.3, 0.3), (0.6, 0.8, 0.3)]
     return [m], [_color(pal, i, rng)], [m], dict(size=[sx, sy, sz])
@@ -103,7 +118,9 @@ def _ball(i, rng):
 
 def _bowl(i, rng):
     u = _spread(i, rng)
-    R = _lerp(0.06, 0.095, u); d = _lerp(0.4, 0.55, rng.uniform()) * R; w = 0.005
+    R = _lerp(0.06, 0.095, u)
+    d = _lerp(0.4, 0.55, rng.uniform()) * R
+    w = 0.005
     n = 8
     th = np.linspace(0, np.pi / 2, n)
     outer = [(0.45 * R + (R - 0.45 * R) * np.sin(t), d * (1 - np.cos(t))) for t in th]
@@ -117,20 +134,30 @@ def _bowl(i, rng):
 
 def _banana(i, rng):
     u = _spread(i, rng)
-    L = _lerp(0.14, 0.22, u); bend = _lerp(0.6, 1.1, rng.uniform()); rt = _lerp(0.014, 0.02, rng.uniform())
+    L = _lerp(0.14, 0.22, u)
+    bend = _lerp(0.6, 1.1, rng.uniform())
+    rt = _lerp(0.014, 0.02, rng.uniform())
     R = L / bend
     th = np.linspace(-bend / 2, bend / 2, 16)
     path = np.stack([R * np.sin(th), R * (1 - np.cos(th)) - R * (1 - np.cos(bend / 2)) / 2, np.full_like(th, rt)], 1)
     radii = rt * np.sqrt(np.clip(1 - (2 * np.linspace(-1, 1, 16) / 2.2) ** 2, 0.15, 1))
     m = tube(path, radii, 12)
-    pieces = [tube(path[k:k + 5], radii[k:k + 5], 8) for k in (0, 4, 8, 11)]
-    pal = [(0.95, 0.85, 0.2), (0.75, 0.85, 0.2), (0.9, 0.75, 0.3), (0.85, 0.9, 0.35), (0.95, 0.7, 0.15), (0.8, 0.8, 0.4)]
+    pieces = [tube(path[k : k + 5], radii[k : k + 5], 8) for k in (0, 4, 8, 11)]
+    pal = [
+        (0.95, 0.85, 0.2),
+        (0.75, 0.85, 0.2),
+        (0.9, 0.75, 0.3),
+        (0.85, 0.9, 0.35),
+        (0.95, 0.7, 0.15),
+        (0.8, 0.8, 0.4),
+    ]
     return [m], [_color(pal, i, rng)], pieces, dict(L=L, bend=bend)
 
 
 def _can(i, rng):
     u = _spread(i, rng)
-    r = _lerp(0.028, 0.045, u); h = _lerp(1.4, 2.6, rng.uniform()) * r
+    r = _lerp(0.028, 0.045, u)
+    h = _lerp(1.4, 2.6, rng.uniform()) * r
     m = lathe([(0, 0), (r * 0.92, 0), (r, 0.006), (r, h - 0.006), (r * 0.92, h), (0, h)], 28)
     pal = [(0.8, 0.8, 0.85), (0.8, 0.1, 0.1), (0.1, 0.2, 0.7), (0.2, 0.2, 0.2), (0.9, 0.5, 0.0), (0.1, 0.6, 0.6)]
     return [m], [_color(pal, i, rng)], [m], dict(r=r, h=h)
@@ -138,7 +165,9 @@ def _can(i, rng):
 
 def _vase(i, rng):
     u = _spread(i, rng)
-    r = _lerp(0.035, 0.055, u); h = _lerp(0.14, 0.22, rng.uniform()); belly = _lerp(1.1, 1.5, rng.uniform())
+    r = _lerp(0.035, 0.055, u)
+    h = _lerp(0.14, 0.22, rng.uniform())
+    belly = _lerp(1.1, 1.5, rng.uniform())
     z = np.linspace(0, h, 12)
     rad = r * (0.7 + (belly - 0.7) * np.clip(np.sin(np.pi * z / h), 0, None) ** 1.5) * (1 - 0.35 * (z / h) ** 3)
     prof = [(0, 0)] + list(zip(rad, z)) + [(0, h)]
@@ -149,7 +178,8 @@ def _vase(i, rng):
 
 def _donut(i, rng):
     u = _spread(i, rng)
-    R = _lerp(0.035, 0.06, u); rt = _lerp(0.3, 0.45, rng.uniform()) * R
+    R = _lerp(0.035, 0.06, u)
+    rt = _lerp(0.3, 0.45, rng.uniform()) * R
     th = np.linspace(0, 2 * np.pi, 25)[:-1]
     path = np.stack([R * np.cos(th), R * np.sin(th), np.full_like(th, rt)], 1)
     path = np.vstack([path, path[:1] + 1e-4])
@@ -161,7 +191,9 @@ def _donut(i, rng):
 
 def _cone(i, rng):
     u = _spread(i, rng)
-    r = _lerp(0.03, 0.05, u); h = _lerp(1.8, 3.0, rng.uniform()) * r; b = r * 1.25
+    r = _lerp(0.03, 0.05, u)
+    h = _lerp(1.8, 3.0, rng.uniform()) * r
+    b = r * 1.25
     base = box([2 * b, 2 * b, 0.01]).transformed(t=[0, 0, 0.005])
     body = lathe([(0, 0.01), (r, 0.01), (r * 0.18, h), (0, h)], 24)
     pal = [(1.0, 0.45, 0.0), (0.95, 0.85, 0.1), (0.2, 0.7, 0.2), (0.9, 0.2, 0.2), (0.2, 0.4, 0.9), (0.95, 0.95, 0.95)]
@@ -170,8 +202,16 @@ def _cone(i, rng):
 
 
 FAMILIES = {
-    "mug": _mug, "bottle": _bottle, "box": _box, "ball": _ball, "bowl": _bowl, "banana": _banana,
-    "can": _can, "vase": _vase, "donut": _donut, "cone": _cone,
+    "mug": _mug,
+    "bottle": _bottle,
+    "box": _box,
+    "ball": _ball,
+    "bowl": _bowl,
+    "banana": _banana,
+    "can": _can,
+    "vase": _vase,
+    "donut": _donut,
+    "cone": _cone,
 }
 
 # pybullet_data models used as distractors (never taught): file, scale
@@ -189,6 +229,7 @@ def rock(seed: int) -> ObjectModel:
     random colour: an "irrelevant object" for objectness pretraining that is none of the taught
     families' shapes (no lathe profile, box, tube or torus)."""
     from scipy.spatial import ConvexHull
+
     rng = np.random.default_rng(zlib.crc32(f"rock:{seed}".encode()))
     axes = rng.uniform(0.02, 0.06, 3)
     pts = rng.normal(size=(int(rng.integers(10, 24)), 3))

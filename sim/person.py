@@ -5,6 +5,7 @@ saccades between them, a systematic angular offset (default 1.5 deg), per-sample
 0.3 deg) and blinks (invalid samples). Samples are gaze rays in the ``headset`` frame (x forward,
 y left, z up), as an AR headset's eye tracker reports them.
 """
+
 from __future__ import annotations
 
 from dataclasses import dataclass, field
@@ -19,38 +20,38 @@ from .world import CameraSpec, SimWorld
 
 @dataclass
 class PersonConfig:
-    head_position: tuple = (1.35, 0.0, 0.8)      # m, base_link: standing across the table
-    gaze_rate_hz: float = 50.0                   # issue 2: 30-60 Hz (HoloLens 2: 59 Hz [seed L2861])
-    fixation_s: tuple = (0.15, 0.6)              # issue 2: fixations of 150-600 ms
-    saccade_s: tuple = (0.03, 0.06)              # typical saccade durations (our choice)
-    offset_deg: float = 1.5                      # issue 2: systematic eye-tracker offset
-    jitter_deg: float = 0.3                      # issue 2: per-sample noise (std)
-    blink_rate_hz: float = 0.25                  # ~15 blinks/min (our choice)
+    head_position: tuple = (1.35, 0.0, 0.8)  # m, base_link: standing across the table
+    gaze_rate_hz: float = 50.0  # issue 2: 30-60 Hz (HoloLens 2: 59 Hz [seed L2861])
+    fixation_s: tuple = (0.15, 0.6)  # issue 2: fixations of 150-600 ms
+    saccade_s: tuple = (0.03, 0.06)  # typical saccade durations (our choice)
+    offset_deg: float = 1.5  # issue 2: systematic eye-tracker offset
+    jitter_deg: float = 0.3  # issue 2: per-sample noise (std)
+    blink_rate_hz: float = 0.25  # ~15 blinks/min (our choice)
     blink_s: tuple = (0.1, 0.3)
-    off_target_prob: float = 0.1                 # a glance elsewhere between fixations
-    calibration_delay_s: float = 2.0             # HRI'22 took 15-40 s by hand; shortened for the sim
-    calibration_error_m: float = 0.003           # HRI'22 median translation error 2-4.5 mm [seed L2963]
-    calibration_error_deg: float = 1.0           # HRI'22 medians 1.6-1.9 deg were camera->robot; ours: headset
-    calibration_rate_hz: float = 10.0            # republished like the original's TF publishers (10 Hz)
-    confirm_iou: float = 0.5                     # issue 2: confirm when 3D IoU with the truth >= 0.5
-    reaction_s: float = 1.0                      # time to confirm / reject a shown box
-    typing_s: float = 2.0                        # time to type a class name
+    off_target_prob: float = 0.1  # a glance elsewhere between fixations
+    calibration_delay_s: float = 2.0  # HRI'22 took 15-40 s by hand; shortened for the sim
+    calibration_error_m: float = 0.003  # HRI'22 median translation error 2-4.5 mm [seed L2963]
+    calibration_error_deg: float = 1.0  # HRI'22 medians 1.6-1.9 deg were camera->robot; ours: headset
+    calibration_rate_hz: float = 10.0  # republished like the original's TF publishers (10 Hz)
+    confirm_iou: float = 0.5  # issue 2: confirm when 3D IoU with the truth >= 0.5
+    reaction_s: float = 1.0  # time to confirm / reject a shown box
+    typing_s: float = 2.0  # time to type a class name
     # the person's eye view, rendered to find the visible surface of the object looked at (1 Hz);
     # 160x120 is ~4 mm per pixel at 1 m, plenty to pick fixation targets from, and 4x cheaper than 320x240
     view: CameraSpec = field(default_factory=lambda: CameraSpec(160, 120, 60.0, 0.05, 3.0))
     # the headset's scene (world) camera, at the eye, pitched down at the table (IROS'20 mapped gaze
     # from it by markers). 800x600 at 55 deg decodes all 8 table markers (measured); our choice.
     scene_camera: CameraSpec = field(default_factory=lambda: CameraSpec(800, 600, 55.0, 0.05, 4.0))
-    scene_camera_pitch_deg: float = 45.0         # head bent down at the table (our choice)
+    scene_camera_pitch_deg: float = 45.0  # head bent down at the table (our choice)
 
 
 @dataclass
 class TeachItem:
-    object: str                 # scene object name
-    names: list                 # what the person types, in order, when asked for a class name
-    rejects: int = 0            # reject this many correct boxes first (a mis-click: the box is then excluded)
-    silent: bool = False        # never answers
-    glances: dict = field(default_factory=dict)   # other object -> share of fixations on it (eyes that wander)
+    object: str  # scene object name
+    names: list  # what the person types, in order, when asked for a class name
+    rejects: int = 0  # reject this many correct boxes first (a mis-click: the box is then excluded)
+    silent: bool = False  # never answers
+    glances: dict = field(default_factory=dict)  # other object -> share of fixations on it (eyes that wander)
     move_to: tuple | None = None  # where the person puts the object when asked to move it closer (None: never)
 
 
@@ -66,8 +67,10 @@ class SimPerson:
         self._offset = np.radians(cfg.offset_deg) * np.array([np.cos(a), np.sin(a)])
         axis = self.rng.normal(size=3)
         terr = self.rng.normal(size=3)
-        self.T_calibration_error = make_pose(axis_angle(axis, np.radians(cfg.calibration_error_deg)),
-                                             cfg.calibration_error_m * terr / np.linalg.norm(terr))
+        self.T_calibration_error = make_pose(
+            axis_angle(axis, np.radians(cfg.calibration_error_deg)),
+            cfg.calibration_error_m * terr / np.linalg.norm(terr),
+        )
         # scene camera in the headset frame (x fwd, y left, z up): optical z along the pitched-down
         # forward direction, image x to the right (-y), image y down
         a = np.radians(cfg.scene_camera_pitch_deg)
@@ -75,7 +78,7 @@ class SimPerson:
         xc = np.array([0.0, -1.0, 0.0])
         self.T_headset_scene = make_pose(np.stack([xc, np.cross(zc, xc), zc], 1), [0.0, 0.0, 0.0])
         self.index = -1
-        self.messages: list[tuple[float, str, str]] = []     # (time, level, text) the robot told us
+        self.messages: list[tuple[float, str, str]] = []  # (time, level, text) the robot told us
         self.progress: list[tuple[float, str, float]] = []
         self.shown: list[dict] = []
         self._answer = None
@@ -119,13 +122,20 @@ class SimPerson:
         if ok and self._rejects_left > 0:
             self._rejects_left -= 1
             ok = False
-        self.shown.append({"t": now, "iou2d" if getattr(est, "source", "cloud") == "proposals" else "iou3d": iou,
-                           "answer": ok, "aabb": [np.asarray(est.aabb_min).tolist(), np.asarray(est.aabb_max).tolist()],
-                           "box2d": None if est.box2d is None else list(est.box2d)})
+        self.shown.append(
+            {
+                "t": now,
+                "iou2d" if getattr(est, "source", "cloud") == "proposals" else "iou3d": iou,
+                "answer": ok,
+                "aabb": [np.asarray(est.aabb_min).tolist(), np.asarray(est.aabb_max).tolist()],
+                "box2d": None if est.box2d is None else list(est.box2d),
+            }
+        )
         self._answer = None if (it is None or it.silent) else (now + self.cfg.reaction_s, ok)
 
     def _box2d_iou(self, name: str, box) -> float:
         from gazeteach.geometry import box_iou, mask_box
+
         spec = self.world.cfg.body_camera
         _, _, seg = self.world.render(self.world.T_base_body, spec)
         return box_iou(tuple(box) if box is not None else None, mask_box(seg == self.world.objects[name].uid))

@@ -14,6 +14,7 @@ modules that make the scenes, the objects and the detector (this file, objects.p
 world.py, gazeteach/detector.py, gazeteach/backbone.py), the distractor list with the
 pybullet_data files it names, and the ImageNet weights file.
 """
+
 from __future__ import annotations
 
 import hashlib
@@ -28,9 +29,9 @@ from gazeteach.storage import atomic_write_bytes
 
 from .objects import DISTRACTORS, rock
 
-SCENES, VIEWS_PER_SCENE, EPOCHS = 80, 4, 12       # 320 images
-ROCK_SHARE = 0.6                                  # of the objects in a pretraining scene (the rest: distractors)
-HUE, GRAYSCALE = 0.5, 0.3                         # colour augmentation while pretraining (train.hue_jitter / grayscale)
+SCENES, VIEWS_PER_SCENE, EPOCHS = 80, 4, 12  # 320 images
+ROCK_SHARE = 0.6  # of the objects in a pretraining scene (the rest: distractors)
+HUE, GRAYSCALE = 0.5, 0.3  # colour augmentation while pretraining (train.hue_jitter / grayscale)
 # One class-agnostic "object" class. Each kind its own class (duck, jenga, ..., rock; as COCO has its own
 # classes) gave SimOMD 10-class test AP50 0.236 against 0.286 for one class (same frames, measured): not used.
 
@@ -43,6 +44,7 @@ def views_around(world, names, rng, n: int, min_pixels: int = 150, el_deg=(30, 6
     """n wrist-camera views, each looking at one of ``names`` from a random elevation / azimuth /
     distance; returns images and, per image, {name: box} of the objects visible by min_pixels."""
     from gazeteach.geometry import look_at
+
     spec = world.cfg.wrist_camera
     uid = {nm: world.objects[nm].uid for nm in names}
     images, boxes = [], []
@@ -70,10 +72,11 @@ def render_pretrain_set(scenes: int = SCENES, views: int = VIEWS_PER_SCENE, seed
     from gazeteach.detector import DetectionSet
 
     from .world import SimWorld
+
     rng = np.random.default_rng(seed + 77)
     kinds = sorted(DISTRACTORS)
     imgs, boxes, labels = [], [], []
-    for s in range(scenes):
+    for _s in range(scenes):
         w = SimWorld()
         try:
             names = []
@@ -98,8 +101,17 @@ def render_pretrain_set(scenes: int = SCENES, views: int = VIEWS_PER_SCENE, seed
 
 def _pretrain_config(model: str, image_size: int, epochs: int, seed: int):
     from gazeteach.config import TrainConfig
-    return TrainConfig(model=model, image_size=image_size, epochs=epochs, seed=seed, hue_jitter=HUE, grayscale=GRAYSCALE,
-                       transfer="s", weights="")
+
+    return TrainConfig(
+        model=model,
+        image_size=image_size,
+        epochs=epochs,
+        seed=seed,
+        hue_jitter=HUE,
+        grayscale=GRAYSCALE,
+        transfer="s",
+        weights="",
+    )
 
 
 def _file_digest(path: str) -> str:
@@ -120,32 +132,64 @@ def weights_key(model: str, image_size: int, scenes: int, epochs: int, seed: int
     import gazeteach.detector
 
     from . import meshes, objects, world
-    files = [__file__, objects.__file__, meshes.__file__, world.__file__, gazeteach.detector.__file__,
-             gazeteach.backbone.__file__]
+
+    files = [
+        __file__,
+        objects.__file__,
+        meshes.__file__,
+        world.__file__,
+        gazeteach.detector.__file__,
+        gazeteach.backbone.__file__,
+    ]
     files += [os.path.join(pybullet_data.getDataPath(), f) for f, _ in sorted(DISTRACTORS.values())]
     if model.endswith("_lite0"):
         files.append(gazeteach.backbone.weights_file("lite0"))
-    blob = json.dumps({"model": model, "image_size": image_size, "scenes": scenes, "views": VIEWS_PER_SCENE,
-                       "epochs": epochs, "seed": seed, "rocks": ROCK_SHARE, "distractors": DISTRACTORS,
-                       "train": asdict(_pretrain_config(model, image_size, epochs, seed)),
-                       "files": {os.path.basename(f): _file_digest(f) for f in files}}, sort_keys=True, default=str)
+    blob = json.dumps(
+        {
+            "model": model,
+            "image_size": image_size,
+            "scenes": scenes,
+            "views": VIEWS_PER_SCENE,
+            "epochs": epochs,
+            "seed": seed,
+            "rocks": ROCK_SHARE,
+            "distractors": DISTRACTORS,
+            "train": asdict(_pretrain_config(model, image_size, epochs, seed)),
+            "files": {os.path.basename(f): _file_digest(f) for f in files},
+        },
+        sort_keys=True,
+        default=str,
+    )
     return hashlib.sha256(blob.encode()).hexdigest()[:16]
 
 
 def weights_path(model: str, image_size: int, scenes: int = SCENES, epochs: int = EPOCHS, seed: int = 0) -> str:
-    return os.path.join(cache_dir(), "pretrain", f"{model}-{image_size}-{weights_key(model, image_size, scenes, epochs, seed)}.pt")
+    return os.path.join(
+        cache_dir(), "pretrain", f"{model}-{image_size}-{weights_key(model, image_size, scenes, epochs, seed)}.pt"
+    )
 
 
-def pretrained_weights(model: str, image_size: int, scenes: int = SCENES, epochs: int = EPOCHS, seed: int = 0,
-                       log=lambda s: None, progress=None, job=None) -> str:
+def pretrained_weights(
+    model: str,
+    image_size: int,
+    scenes: int = SCENES,
+    epochs: int = EPOCHS,
+    seed: int = 0,
+    log=lambda s: None,
+    progress=None,
+    job=None,
+) -> str:
     """The path of the cached pretrained weights for this model, made first when missing (``job``:
     a worker job whose halt stops the pretraining; nothing is cached then)."""
     from gazeteach.detector import DetectionSet, train_detector
+
     path = weights_path(model, image_size, scenes, epochs, seed)
     if os.path.exists(path):
         return path
-    log(f"pretraining the detector on {scenes} sim scenes of irrelevant objects ({epochs} epochs; once, then cached "
-        f"in {path})")
+    log(
+        f"pretraining the detector on {scenes} sim scenes of irrelevant objects ({epochs} epochs; once, then cached "
+        f"in {path})"
+    )
     ds = render_pretrain_set(scenes, VIEWS_PER_SCENE, seed)
     n_val = max(1, len(ds) // 10)
     val = DetectionSet(ds.images[:n_val], ds.boxes[:n_val], ds.labels[:n_val])
@@ -153,8 +197,16 @@ def pretrained_weights(model: str, image_size: int, scenes: int = SCENES, epochs
     cfg = _pretrain_config(model, image_size, epochs, seed)
     tmp = tempfile.mkdtemp(prefix="gazeteach-pretrain-")
     try:
-        res = train_detector(train, val, [{"id": 1, "name": "object"}], cfg, tmp, log=log, progress=progress,
-                             job=_PretrainJob(job) if job is not None else None)
+        res = train_detector(
+            train,
+            val,
+            [{"id": 1, "name": "object"}],
+            cfg,
+            tmp,
+            log=log,
+            progress=progress,
+            job=_PretrainJob(job) if job is not None else None,
+        )
         with open(res["model_path"], "rb") as fh:
             atomic_write_bytes(path, fh.read())
     finally:

@@ -11,6 +11,7 @@
   with rclpy at wall-clock rate and serves the arm's action, so ``gazeteach teach --backend ros``
   is integration-tested against the simulation (see README, "ROS 2").
 """
+
 from __future__ import annotations
 
 import json
@@ -38,6 +39,7 @@ def sim_params(base: RosParams | None = None) -> RosParams:
     p.body_camera.frame, p.wrist_camera.frame = "body_camera_optical", "wrist_camera_optical"
     p.ik_service = ""
     from .world import PANDA_AMAX, PANDA_JMAX, PANDA_VMAX
+
     p.max_velocity, p.max_acceleration, p.max_jerk = PANDA_VMAX.tolist(), PANDA_AMAX.tolist(), PANDA_JMAX.tolist()
     return p
 
@@ -47,7 +49,7 @@ class _Goal:
 
     def __init__(self, bridge, traj):
         self.bridge, self.traj = bridge, traj
-        self.status, self.code, self.text = 2, 0, ""      # EXECUTING
+        self.status, self.code, self.text = 2, 0, ""  # EXECUTING
         self.cancel_requested = False
 
     def cancel(self):
@@ -57,8 +59,9 @@ class _Goal:
 class SimBridge:
     """The sim world as ROS messages (``outgoing``) and ROS inputs applied to it (``on_*``)."""
 
-    def __init__(self, sim, params: RosParams, flavour, body_hz: float = 5.0, wrist_hz: float = 10.0,
-                 joint_hz: float = 50.0):
+    def __init__(
+        self, sim, params: RosParams, flavour, body_hz: float = 5.0, wrist_hz: float = 10.0, joint_hz: float = 50.0
+    ):
         self.sim, self.p, self.f = sim, params, flavour
         self.periods = {"body": 1.0 / body_hz, "wrist": 1.0 / wrist_hz, "joints": 1.0 / joint_hz}
         self._next = {k: 0.0 for k in self.periods}
@@ -67,19 +70,26 @@ class SimBridge:
         self._lock = threading.Lock()
         self.goal: _Goal | None = None
         self.boxes_shown = 0
-        self.truth: dict = {}           # (frame_id, stamp) -> the renderer's ground truth (reports only)
+        self.truth: dict = {}  # (frame_id, stamp) -> the renderer's ground truth (reports only)
 
     # --- world -> ROS ------------------------------------------------------------------------
     def _static(self, t):
         w = self.sim.world
-        return [C.matrix_to_transform_stamped(self.f, w.T_base_body, self.p.base_frame, "body_camera_optical", t),
-                C.matrix_to_transform_stamped(self.f, w.T_ee_cam, SIM_EE_LINK, "wrist_camera_optical", t)]
+        return [
+            C.matrix_to_transform_stamped(self.f, w.T_base_body, self.p.base_frame, "body_camera_optical", t),
+            C.matrix_to_transform_stamped(self.f, w.T_ee_cam, SIM_EE_LINK, "wrist_camera_optical", t),
+        ]
 
     def _ee_tf(self, t):
         """base_link <- the camera's link, what robot_state_publisher would give from the joints."""
         w = self.sim.world
-        return ("tf", C.tf_message(self.f, [C.matrix_to_transform_stamped(self.f, w.link_pose(w.cfg.ee_link),
-                                                                         self.p.base_frame, SIM_EE_LINK, t)]))
+        return (
+            "tf",
+            C.tf_message(
+                self.f,
+                [C.matrix_to_transform_stamped(self.f, w.link_pose(w.cfg.ee_link), self.p.base_frame, SIM_EE_LINK, t)],
+            ),
+        )
 
     def _camera(self, which: str, t: float):
         cam = self.sim.body_camera if which == "body" else self.sim.wrist_camera
@@ -88,15 +98,23 @@ class SimBridge:
         self.truth[(fr.frame_id, round(t, 6))] = {k: fr.extras[k] for k in ("gt_boxes", "gt_pixels") if k in fr.extras}
         while len(self.truth) > 64:
             self.truth.pop(next(iter(self.truth)))
-        out = [self._ee_tf(t) if which == "wrist" else None,
-               (f"{which}_image", C.rgb_to_image(self.f, fr.rgb, t, fr.frame_id)),
-               (f"{which}_info", C.intrinsics_to_camera_info(self.f, fr.intrinsics, t, fr.frame_id))]
+        out = [
+            self._ee_tf(t) if which == "wrist" else None,
+            (f"{which}_image", C.rgb_to_image(self.f, fr.rgb, t, fr.frame_id)),
+            (f"{which}_info", C.intrinsics_to_camera_info(self.f, fr.intrinsics, t, fr.frame_id)),
+        ]
         if topics.depth:
             out.append((f"{which}_depth", C.depth_to_image(self.f, fr.depth, t, fr.frame_id, "16UC1")))
         else:
             pts = _organised_points(fr)
-            out.append((f"{which}_cloud", C.points_to_cloud(self.f, pts.reshape(-1, 3), t, fr.frame_id,
-                                                           rgb=fr.rgb.reshape(-1, 3), height=fr.depth.shape[0])))
+            out.append(
+                (
+                    f"{which}_cloud",
+                    C.points_to_cloud(
+                        self.f, pts.reshape(-1, 3), t, fr.frame_id, rgb=fr.rgb.reshape(-1, 3), height=fr.depth.shape[0]
+                    ),
+                )
+            )
         return [o for o in out if o is not None]
 
     def outgoing(self, t0: float, t1: float, gaze) -> list:
@@ -110,13 +128,30 @@ class SimBridge:
         cal = self.sim.person.calibration(t)
         if cal is not None and cal[1] != self._cal_stamp:
             self._cal_stamp = cal[1]
-            out.append(("tf", C.tf_message(self.f, [C.matrix_to_transform_stamped(self.f, cal[0], self.p.base_frame,
-                                                                                  self.p.headset_frame, cal[1])])))
+            out.append(
+                (
+                    "tf",
+                    C.tf_message(
+                        self.f,
+                        [
+                            C.matrix_to_transform_stamped(
+                                self.f, cal[0], self.p.base_frame, self.p.headset_frame, cal[1]
+                            )
+                        ],
+                    ),
+                )
+            )
         for k in range(len(gaze)):
             if gaze.valid[k]:
-                msg = C.gaze_ray_pose(self.f, gaze.origin[k], gaze.direction[k], self.p.headset_frame, float(gaze.t[k]),
-                                      self.p.gaze_ray_axis)
-            else:                                # the tracker's "no gaze": a NaN pose
+                msg = C.gaze_ray_pose(
+                    self.f,
+                    gaze.origin[k],
+                    gaze.direction[k],
+                    self.p.headset_frame,
+                    float(gaze.t[k]),
+                    self.p.gaze_ray_axis,
+                )
+            else:  # the tracker's "no gaze": a NaN pose
                 msg = C.gaze_ray_pose(self.f, [0, 0, 0], [1, 0, 0], self.p.headset_frame, float(gaze.t[k]))
                 msg.pose.position.x = float("nan")
             out.append(("gaze_ray", msg))
@@ -176,7 +211,7 @@ class SimBridge:
         except C.MessageError:
             return None
         if self.goal is not None and self.goal.status == 2:
-            self.goal.status = 6              # a new goal preempts the running one (ros2_control does the same)
+            self.goal.status = 6  # a new goal preempts the running one (ros2_control does the same)
             self.goal.text = "preempted by a new goal"
         self.goal = _Goal(self, traj)
         self.sim.arm.execute(traj)
@@ -208,6 +243,7 @@ def _organised_points(fr) -> np.ndarray:
 
 # ------------------------------------------------------------------------ in-process loopback
 
+
 class _LoopbackAction:
     def __init__(self, backend):
         self.backend = backend
@@ -226,21 +262,21 @@ class LoopbackBackend(BackendBase):
     ground_truth (the simulation's), input_problems, frames; no headset camera, as on ROS."""
 
     name = "loopback"
-    RATES = {"body_hz": 5.0, "wrist_hz": 10.0}    # Hz the simulated cameras stream at (tests lower them)
+    RATES = {"body_hz": 5.0, "wrist_hz": 10.0}  # Hz the simulated cameras stream at (tests lower them)
 
     def __init__(self, scenario, params: RosParams | None = None, **bridge_rates):
         from gazeteach.kinematics import UrdfKinematics
         from gazeteach.ros.msgs import RosbagsFlavour
-        from gazeteach.ros.ports import (Problems, RosArm, RosCalibration, RosCamera, RosGazeSource, RosTeacher,
-                                         TfTree)
+        from gazeteach.ros.ports import Problems, RosArm, RosCalibration, RosCamera, RosGazeSource, RosTeacher, TfTree
 
         from .backend import SimBackend
+
         self.sim = SimBackend(scenario)
         self.scenario, self.world, self.clock = self.sim.scenario, self.sim.world, self.sim.clock
-        self.person = self.sim.person          # ground truth and the person's log, for tests and reports
+        self.person = self.sim.person  # ground truth and the person's log, for tests and reports
         self.p = sim_params(params)
         (x0, x1), (y0, y1) = self.world.cfg.table_x, self.world.cfg.table_y
-        self.p.table_min, self.p.table_max = [x0, y0, -0.04], [x1, y1, 0.0]     # the sim's table
+        self.p.table_min, self.p.table_max = [x0, y0, -0.04], [x1, y1, 0.0]  # the sim's table
         self.f = RosbagsFlavour()
         self.bridge = SimBridge(self.sim, self.p, self.f, **{**self.RATES, **bridge_rates})
         self.tf = TfTree()
@@ -248,22 +284,30 @@ class LoopbackBackend(BackendBase):
         self.watch: list = []
         self.calibration = RosCalibration(self.tf, self.clock, self.p)
         self.gaze = RosGazeSource(self.tf, self.clock, self.p, self.problems)
-        self.body_camera = RosCamera("body_camera", self.tf, self.clock, self.p.body_camera, self.p.base_frame, self.problems)
-        self.wrist_camera = _WithTruth(RosCamera("wrist_camera", self.tf, self.clock, self.p.wrist_camera,
-                                                 self.p.base_frame, self.problems), self.bridge)
+        self.body_camera = RosCamera(
+            "body_camera", self.tf, self.clock, self.p.body_camera, self.p.base_frame, self.problems
+        )
+        self.wrist_camera = _WithTruth(
+            RosCamera("wrist_camera", self.tf, self.clock, self.p.wrist_camera, self.p.base_frame, self.problems),
+            self.bridge,
+        )
         self.teacher = RosTeacher(self._from_supervisor, self.clock, self.p, self.f)
         self._arm, self.messages = None, 0
         self._route = self._routes()
         self._deliver(self.bridge.outgoing(0.0, 0.0, _no_gaze()))
-        kin = UrdfKinematics(self.p.urdf, self.p.joint_names, self.p.ee_link,
-                             table=(self.p.table_min, self.p.table_max))
+        kin = UrdfKinematics(
+            self.p.urdf, self.p.joint_names, self.p.ee_link, table=(self.p.table_min, self.p.table_max)
+        )
         r = self.tf.lookup(self.p.ee_link, self.p.wrist_camera_frame, None)
         if r is None:
             raise RuntimeError(f"no TF {self.p.ee_link} <- {self.p.wrist_camera_frame} from the bridge")
         self.arm = self._arm = RosArm(self.p, self.clock, kin, _LoopbackAction(self), self.f, r[0], self.problems)
         self._deliver(self.bridge.outgoing(0.0, 0.0, _no_gaze()))
-        self.capabilities = {"ground_truth": self.sim.truth, "input_problems": self.problems,
-                             "frames": {"base": self.p.base_frame, "headset": self.p.headset_frame}}
+        self.capabilities = {
+            "ground_truth": self.sim.truth,
+            "input_problems": self.problems,
+            "frames": {"base": self.p.base_frame, "headset": self.p.headset_frame},
+        }
 
     def wire(self, msg):
         """Through CDR and back: what a subscriber on another process would get."""
@@ -274,14 +318,25 @@ class LoopbackBackend(BackendBase):
         wrap the backend's attributes (dashboard, bag tees) and the messages must still reach the
         ports themselves, as rclpy's subscriptions do."""
         g, b, w, t = self.gaze, self.body_camera, self.wrist_camera, self.teacher
-        routes = {"tf": self.tf.on_tf, "tf_static": lambda m: self.tf.on_tf(m, static=True),
-                  "gaze_ray": g.on_ray, "gaze_hitpoint": g.on_hitpoint,
-                  "joint_states": lambda m: self._arm.on_joint_state(m) if self._arm is not None else None,
-                  "body_image": b.on_image, "body_depth": b.on_depth, "body_cloud": b.on_cloud, "body_info": b.on_info,
-                  "wrist_image": w.on_image, "wrist_depth": w.on_depth, "wrist_cloud": w.on_cloud,
-                  "wrist_info": w.on_info, "confirm": t.on_confirm, "class_name": t.on_class_name,
-                  "more_objects": t.on_more_objects}
-        return {k: guarded(fn, self.problems) for k, fn in routes.items()}     # as node.py subscribes them
+        routes = {
+            "tf": self.tf.on_tf,
+            "tf_static": lambda m: self.tf.on_tf(m, static=True),
+            "gaze_ray": g.on_ray,
+            "gaze_hitpoint": g.on_hitpoint,
+            "joint_states": lambda m: self._arm.on_joint_state(m) if self._arm is not None else None,
+            "body_image": b.on_image,
+            "body_depth": b.on_depth,
+            "body_cloud": b.on_cloud,
+            "body_info": b.on_info,
+            "wrist_image": w.on_image,
+            "wrist_depth": w.on_depth,
+            "wrist_cloud": w.on_cloud,
+            "wrist_info": w.on_info,
+            "confirm": t.on_confirm,
+            "class_name": t.on_class_name,
+            "more_objects": t.on_more_objects,
+        }
+        return {k: guarded(fn, self.problems) for k, fn in routes.items()}  # as node.py subscribes them
 
     def _deliver(self, msgs):
         for key, msg in msgs:
@@ -332,10 +387,12 @@ class _WithTruth:
 
 def _no_gaze():
     from gazeteach.types import GazeBatch
+
     return GazeBatch.empty()
 
 
 # ------------------------------------------------------------------------- the rclpy node
+
 
 class BridgeNode:
     """``SimBridge`` on a live ROS 2 graph: publishes the world at wall-clock rate on the topics of
@@ -359,6 +416,7 @@ class BridgeNode:
         from gazeteach.ros.params import QoS
 
         from .backend import SimBackend
+
         if not rclpy.ok():
             rclpy.init()
         self.node = node = Node("gazeteach_sim_bridge")
@@ -366,34 +424,50 @@ class BridgeNode:
         self.p = params
         t0 = node.get_clock().now().nanoseconds * 1e-9
         self.bridge = SimBridge(self.sim, params, RclpyFlavour(), **rates)
-        self.offset = t0                        # sim time 0 = now, in ROS time
+        self.offset = t0  # sim time 0 = now, in ROS time
         self.lock = threading.Lock()
         group = ReentrantCallbackGroup()
         fq = qos_profile(params.feedback_qos)
         latched = qos_profile(QoS(depth=1, durability="transient_local"))
-        topics = {"gaze_ray": (PoseStamped, params.gaze_ray_topic, params.gaze_qos),
-                  "gaze_hitpoint": (PointStamped, params.gaze_hitpoint_topic, params.gaze_qos),
-                  "joint_states": (JointState, params.joint_states_topic, QoS(depth=10, reliability="best_effort")),
-                  "confirm": (Bool, params.confirm_topic, params.feedback_qos),
-                  "class_name": (String, params.class_name_topic, params.feedback_qos),
-                  "more_objects": (Bool, params.more_objects_topic, params.feedback_qos)}
+        topics = {
+            "gaze_ray": (PoseStamped, params.gaze_ray_topic, params.gaze_qos),
+            "gaze_hitpoint": (PointStamped, params.gaze_hitpoint_topic, params.gaze_qos),
+            "joint_states": (JointState, params.joint_states_topic, QoS(depth=10, reliability="best_effort")),
+            "confirm": (Bool, params.confirm_topic, params.feedback_qos),
+            "class_name": (String, params.class_name_topic, params.feedback_qos),
+            "more_objects": (Bool, params.more_objects_topic, params.feedback_qos),
+        }
         for which, t in (("body", params.body_camera), ("wrist", params.wrist_camera)):
             topics[f"{which}_image"] = (Image, t.image, t.qos)
             topics[f"{which}_info"] = (CameraInfo, t.info, t.qos)
-            topics[f"{which}_depth" if t.depth else f"{which}_cloud"] = (Image if t.depth else PointCloud2,
-                                                                       t.depth or t.cloud, t.qos)
-        self.pubs = {k: node.create_publisher(typ, name, qos_profile(q)) for k, (typ, name, q) in topics.items() if name}
+            topics[f"{which}_depth" if t.depth else f"{which}_cloud"] = (
+                Image if t.depth else PointCloud2,
+                t.depth or t.cloud,
+                t.qos,
+            )
+        self.pubs = {
+            k: node.create_publisher(typ, name, qos_profile(q)) for k, (typ, name, q) in topics.items() if name
+        }
         self.pubs["tf"] = node.create_publisher(TFMessage, "/tf", 100)
         self.pubs["tf_static"] = node.create_publisher(TFMessage, "/tf_static", latched)
-        node.create_subscription(Detection3D, params.box_topic, self._locked(self.bridge.on_box), fq, callback_group=group)
+        node.create_subscription(
+            Detection3D, params.box_topic, self._locked(self.bridge.on_box), fq, callback_group=group
+        )
         node.create_subscription(String, params.message_topic, self._locked(self._on_message), fq, callback_group=group)
-        node.create_subscription(KeyValue, params.progress_topic, self._locked(self.bridge.on_progress), fq,
-                                 callback_group=group)
+        node.create_subscription(
+            KeyValue, params.progress_topic, self._locked(self.bridge.on_progress), fq, callback_group=group
+        )
         self.FJT = FollowJointTrajectory
         self.GoalResponse, self.CancelResponse = GoalResponse, CancelResponse
-        self.server = ActionServer(node, FollowJointTrajectory, params.trajectory_action, self._execute,
-                                   goal_callback=self._goal, cancel_callback=lambda _: CancelResponse.ACCEPT,
-                                   callback_group=group)
+        self.server = ActionServer(
+            node,
+            FollowJointTrajectory,
+            params.trajectory_action,
+            self._execute,
+            goal_callback=self._goal,
+            cancel_callback=lambda _: CancelResponse.ACCEPT,
+            callback_group=group,
+        )
         self.dt = 1.0 / step_hz
         self.timer = node.create_timer(self.dt, self._step, callback_group=group)
 
@@ -402,8 +476,9 @@ class BridgeNode:
             try:
                 with self.lock:
                     return fn(msg)
-            except Exception as e:          # a bad message must not end the bridge's spin
+            except Exception as e:  # a bad message must not end the bridge's spin
                 self.node.get_logger().warning(f"dropped a {type(msg).__name__}: {type(e).__name__}: {e}")
+
         return run
 
     def _publish(self, msgs):
@@ -415,14 +490,17 @@ class BridgeNode:
     def _restamp(self, msg):
         """Sim time -> ROS time (the sim starts at 0 when the node starts)."""
         from gazeteach.ros import convert as C
-        for h in ([msg.header] if hasattr(msg, "header") else []) + [ts.header for ts in getattr(msg, "transforms", [])]:
+
+        for h in ([msg.header] if hasattr(msg, "header") else []) + [
+            ts.header for ts in getattr(msg, "transforms", [])
+        ]:
             t = C.stamp_to_s(h.stamp)
             h.stamp = C.s_to_stamp(self.bridge.f, t + self.offset)
 
     def _on_message(self, msg):
         self._publish(self.bridge.on_message(msg))
 
-    MAX_STEP_S = 0.5     # s; the most simulated time one timer call catches up
+    MAX_STEP_S = 0.5  # s; the most simulated time one timer call catches up
 
     def _step(self):
         """Advance the world to the ROS clock (not by a fixed dt): when rendering makes a call slow,
@@ -440,6 +518,7 @@ class BridgeNode:
 
     def _goal(self, goal_request):
         from gazeteach.ros import convert as C
+
         try:
             C.SampledTrajectory(goal_request.trajectory, SIM_JOINTS)
         except C.MessageError as e:
@@ -449,6 +528,7 @@ class BridgeNode:
 
     def _execute(self, goal_handle):
         import time
+
         with self.lock:
             g = self.bridge.follow(goal_handle.request.trajectory)
         result = self.FJT.Result()
@@ -472,6 +552,7 @@ class BridgeNode:
     def spin(self):
         import rclpy
         from rclpy.executors import MultiThreadedExecutor
+
         ex = MultiThreadedExecutor()
         ex.add_node(self.node)
         try:
@@ -490,8 +571,11 @@ def main(argv=None) -> int:
     import sys
 
     from .scenario import load_scenario
-    ap = argparse.ArgumentParser(prog="python -m sim.ros_bridge",
-                                 description="Publish the PyBullet world over ROS 2 for gazeteach's ROS backend.")
+
+    ap = argparse.ArgumentParser(
+        prog="python -m sim.ros_bridge",
+        description="Publish the PyBullet world over ROS 2 for gazeteach's ROS backend.",
+    )
     ap.add_argument("--scenario", default="default")
     ap.add_argument("--params", help="the same parameters YAML the supervisor gets (topics, frames)")
     args = ap.parse_args(argv)

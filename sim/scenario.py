@@ -1,18 +1,19 @@
 """Scenario files (YAML under sim/scenarios/): what is on the table, what the person teaches.
 
-    name: quick
-    seed: 3
-    objects:    [{name: mug, class: mug, instance: 0, xy: [0.55, 0.15], yaw: 0.4}, ...]
-    distractors: [{name: duck, kind: duck, xy: [0.7, -0.3]}]
-    teach:      [{object: mug, name: mug}, {object: ball, name: [" ", "ball"], rejects: 1}]
-                # per item also: silent: true (never answers), glances: {ball: 0.4} (a share of the
-                # fixations on another object), move_to: [x, y] (where the person puts the object
-                # when the robot asks to move it closer)
-    person:     {offset_deg: 1.5, ...}       # PersonConfig overrides
-    session:    {record: {rate_hz: 4}, ...}  # gazeteach SessionConfig overrides
-    heldout:    {views_per_object: 8, unseen_per_class: 2}   # views per instance; other instances per class
-    world:      {robot_urdf: franka_panda/panda.urdf, ee_link: 11, park_q: [...], renderer: tiny}
+name: quick
+seed: 3
+objects:    [{name: mug, class: mug, instance: 0, xy: [0.55, 0.15], yaw: 0.4}, ...]
+distractors: [{name: duck, kind: duck, xy: [0.7, -0.3]}]
+teach:      [{object: mug, name: mug}, {object: ball, name: [" ", "ball"], rejects: 1}]
+            # per item also: silent: true (never answers), glances: {ball: 0.4} (a share of the
+            # fixations on another object), move_to: [x, y] (where the person puts the object
+            # when the robot asks to move it closer)
+person:     {offset_deg: 1.5, ...}       # PersonConfig overrides
+session:    {record: {rate_hz: 4}, ...}  # gazeteach SessionConfig overrides
+heldout:    {views_per_object: 8, unseen_per_class: 2}   # views per instance; other instances per class
+world:      {robot_urdf: franka_panda/panda.urdf, ee_link: 11, park_q: [...], renderer: tiny}
 """
+
 from __future__ import annotations
 
 import os
@@ -25,7 +26,7 @@ from .objects import DISTRACTORS, FAMILIES, INSTANCES_PER_CLASS
 from .person import PersonConfig, TeachItem
 
 SCENARIO_DIR = os.path.join(os.path.dirname(__file__), "scenarios")
-MIN_SPACING = 0.05   # m between the footprints' edges (our choice: objects must not overlap)
+MIN_SPACING = 0.05  # m between the footprints' edges (our choice: objects must not overlap)
 
 
 class ScenarioError(ValueError):
@@ -61,7 +62,7 @@ class Scenario:
     heldout: dict = field(default_factory=dict)
     world: dict = field(default_factory=dict)
     source: str = ""
-    faults: object = None          # sim.faults.FaultConfig: what goes wrong on purpose (None: nothing)
+    faults: object = None  # sim.faults.FaultConfig: what goes wrong on purpose (None: nothing)
 
 
 def available() -> list[str]:
@@ -76,8 +77,10 @@ def load_scenario(name_or_path: str) -> Scenario:
     else:
         path = os.path.join(SCENARIO_DIR, f"{name_or_path}.yaml")
         if not os.path.exists(path):
-            raise ScenarioError(f"unknown scenario {name_or_path!r}; available: {', '.join(available())} "
-                                "(or give the path of a .yaml file)")
+            raise ScenarioError(
+                f"unknown scenario {name_or_path!r}; available: {', '.join(available())} "
+                "(or give the path of a .yaml file)"
+            )
     try:
         with open(path) as fh:
             data = yaml.safe_load(fh)
@@ -128,21 +131,28 @@ def parse_scenario(data, source: str = "<dict>") -> Scenario:
         return _parse_scenario(data, source)
     except ScenarioError:
         raise
-    except (TypeError, ValueError, KeyError, AttributeError) as e:     # a value of the wrong kind somewhere
-        raise ScenarioError(f"{source}: a setting has a value of the wrong kind ({type(e).__name__}: {e}); "
-                            "compare with sim/scenarios/quick.yaml") from None
+    except (TypeError, ValueError, KeyError, AttributeError) as e:  # a value of the wrong kind somewhere
+        raise ScenarioError(
+            f"{source}: a setting has a value of the wrong kind ({type(e).__name__}: {e}); "
+            "compare with sim/scenarios/quick.yaml"
+        ) from None
 
 
 def _parse_scenario(data, source: str) -> Scenario:
     if not isinstance(data, dict):
         raise ScenarioError(f"scenario {source!r} must be a YAML mapping, got {type(data).__name__}")
-    _check_keys(data, {"name", "seed", "objects", "distractors", "teach", "person", "session", "heldout", "world",
-                       "faults"}, source)
+    _check_keys(
+        data,
+        {"name", "seed", "objects", "distractors", "teach", "person", "session", "heldout", "world", "faults"},
+        source,
+    )
     world = _mapping(data.get("world"), f"{source}: world")
     allowed_world = {"robot_urdf", "ee_link", "park_q", "renderer", "body_eye", "body_target", "markers"}
     if set(world) - allowed_world:
-        raise ScenarioError(f"{source}: world: unknown setting(s) {sorted(set(world) - allowed_world)}; "
-                            f"allowed: {sorted(allowed_world)}")
+        raise ScenarioError(
+            f"{source}: world: unknown setting(s) {sorted(set(world) - allowed_world)}; "
+            f"allowed: {sorted(allowed_world)}"
+        )
     if world.get("renderer", "tiny") not in ("tiny", "egl"):
         raise ScenarioError(f"{source}: world.renderer must be 'tiny' or 'egl'")
     objects, names = [], set()
@@ -164,8 +174,9 @@ def _parse_scenario(data, source: str) -> Scenario:
         if name in names:
             raise ScenarioError(f"{where}: the name {name!r} is used twice")
         names.add(name)
-        objects.append(ObjectSpec(name, cls, inst, _xy(_need(o, "xy", where), where),
-                                  _number(o.get("yaw", 0.0), f"{where}: yaw")))
+        objects.append(
+            ObjectSpec(name, cls, inst, _xy(_need(o, "xy", where), where), _number(o.get("yaw", 0.0), f"{where}: yaw"))
+        )
     distractors = []
     for i, o in enumerate(data.get("distractors") or []):
         where = f"{source}: distractors[{i}]"
@@ -179,8 +190,9 @@ def _parse_scenario(data, source: str) -> Scenario:
         if name in names:
             raise ScenarioError(f"{where}: the name {name!r} is used twice")
         names.add(name)
-        distractors.append(DistractorSpec(name, kind, _xy(_need(o, "xy", where), where),
-                                          _number(o.get("yaw", 0.0), f"{where}: yaw")))
+        distractors.append(
+            DistractorSpec(name, kind, _xy(_need(o, "xy", where), where), _number(o.get("yaw", 0.0), f"{where}: yaw"))
+        )
     teach = []
     raw_teach = data.get("teach") or []
     if not isinstance(raw_teach, list) or not raw_teach:
@@ -199,18 +211,29 @@ def _parse_scenario(data, source: str) -> Scenario:
         glances = _mapping(t.get("glances"), f"{where}: glances")
         for other, share in glances.items():
             if other not in names or other == obj:
-                raise ScenarioError(f"{where}: glances: {other!r} is not another object on the table; "
-                                    f"objects: {sorted(names - {obj})}")
+                raise ScenarioError(
+                    f"{where}: glances: {other!r} is not another object on the table; objects: {sorted(names - {obj})}"
+                )
             glances[other] = _number(share, f"{where}: glances.{other}")
         if not all(0 <= v for v in glances.values()) or sum(glances.values()) > 1:
             raise ScenarioError(f"{where}: glances are shares of the fixations: each >= 0, together at most 1")
         move_to = _xy(t["move_to"], f"{where}: move_to") if t.get("move_to") is not None else None
-        teach.append(TeachItem(obj, nm, _number(t.get("rejects", 0), f"{where}: rejects", int),
-                               bool(t.get("silent", False)), glances, move_to))
+        teach.append(
+            TeachItem(
+                obj,
+                nm,
+                _number(t.get("rejects", 0), f"{where}: rejects", int),
+                bool(t.get("silent", False)),
+                glances,
+                move_to,
+            )
+        )
     pcfg = PersonConfig()
     for k, v in _mapping(data.get("person"), f"{source}: person").items():
         if k not in {f.name for f in fields(PersonConfig)}:
-            raise ScenarioError(f"{source}: person: unknown setting {k!r}; known: {sorted(f.name for f in fields(PersonConfig))}")
+            raise ScenarioError(
+                f"{source}: person: unknown setting {k!r}; known: {sorted(f.name for f in fields(PersonConfig))}"
+            )
         default, where = getattr(pcfg, k), f"{source}: person.{k}"
         if isinstance(default, (int, float)) and not isinstance(default, bool):
             v = _number(v, where, type(default))
@@ -221,12 +244,21 @@ def _parse_scenario(data, source: str) -> Scenario:
         elif not isinstance(v, type(default)):
             raise ScenarioError(f"{where} must be a {type(default).__name__}, got {v!r}")
         setattr(pcfg, k, v)
-    sc = Scenario(str(data.get("name", os.path.splitext(os.path.basename(source))[0])),
-                  _number(data.get("seed", 0), f"{source}: seed", int), objects, distractors, teach, pcfg,
-                  _mapping(data.get("session"), f"{source}: session"), _mapping(data.get("heldout"), f"{source}: heldout"),
-                  world, source)
+    sc = Scenario(
+        str(data.get("name", os.path.splitext(os.path.basename(source))[0])),
+        _number(data.get("seed", 0), f"{source}: seed", int),
+        objects,
+        distractors,
+        teach,
+        pcfg,
+        _mapping(data.get("session"), f"{source}: session"),
+        _mapping(data.get("heldout"), f"{source}: heldout"),
+        world,
+        source,
+    )
     if data.get("faults"):
         from .faults import FaultConfig, FaultError
+
         try:
             sc.faults = FaultConfig.from_dict(data["faults"], where=f"{source}: faults")
         except (FaultError, TypeError) as e:
@@ -238,6 +270,7 @@ def _parse_scenario(data, source: str) -> Scenario:
 def _check_layout(sc: Scenario):
     from .objects import make_object
     from .world import WorldConfig
+
     wc = WorldConfig()
     foot = []
     for o in sc.objects:
@@ -248,18 +281,24 @@ def _check_layout(sc: Scenario):
         foot.append((d.name, np.array(d.xy), 0.05))
     for name, xy, r in foot:
         if not (wc.table_x[0] + r <= xy[0] <= wc.table_x[1] - r and wc.table_y[0] + r <= xy[1] <= wc.table_y[1] - r):
-            raise ScenarioError(f"{sc.source}: {name!r} at {tuple(xy)} is not on the table "
-                                f"(x in {wc.table_x}, y in {wc.table_y}, minus the object's radius {r:.2f} m)")
+            raise ScenarioError(
+                f"{sc.source}: {name!r} at {tuple(xy)} is not on the table "
+                f"(x in {wc.table_x}, y in {wc.table_y}, minus the object's radius {r:.2f} m)"
+            )
     radius = {name: r for name, _, r in foot}
     for t in sc.teach:
         if t.move_to is not None:
             x, y, r = t.move_to[0], t.move_to[1], radius[t.object]
             if not (wc.table_x[0] + r <= x <= wc.table_x[1] - r and wc.table_y[0] + r <= y <= wc.table_y[1] - r):
-                raise ScenarioError(f"{sc.source}: teach {t.object!r}: move_to {tuple(t.move_to)} is not on the table "
-                                    f"(x in {wc.table_x}, y in {wc.table_y}, minus its radius {r:.2f} m)")
+                raise ScenarioError(
+                    f"{sc.source}: teach {t.object!r}: move_to {tuple(t.move_to)} is not on the table "
+                    f"(x in {wc.table_x}, y in {wc.table_y}, minus its radius {r:.2f} m)"
+                )
     for i in range(len(foot)):
         for j in range(i + 1, len(foot)):
             a, b = foot[i], foot[j]
             if np.linalg.norm(a[1] - b[1]) < a[2] + b[2] + MIN_SPACING:
-                raise ScenarioError(f"{sc.source}: {a[0]!r} and {b[0]!r} overlap or touch; keep "
-                                    f"{a[2] + b[2] + MIN_SPACING:.2f} m between their centres")
+                raise ScenarioError(
+                    f"{sc.source}: {a[0]!r} and {b[0]!r} overlap or touch; keep "
+                    f"{a[2] + b[2] + MIN_SPACING:.2f} m between their centres"
+                )

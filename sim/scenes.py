@@ -2,6 +2,7 @@
 sometimes a pybullet_data distractor) at random places, in about 40 % of them a neighbour pushed
 against the target until they touch, and one gaze window of a simulated person looking at the
 target (``gazeteach bench segmentation`` and ``localisation`` measure on them; tests pick a few)."""
+
 from __future__ import annotations
 
 import numpy as np
@@ -24,8 +25,8 @@ CALIB_ERR_DEG = (0.0, 1.5)
 HEAD_X, HEAD_Y, HEAD_Z = (1.25, 1.45), (-0.3, 0.3), (0.7, 0.9)
 # Placement: the body camera's view of the table that the arm also reaches (m, base_link).
 AREA_X, AREA_Y = (0.35, 0.78), (-0.38, 0.38)
-TOUCHING_FRACTION = 0.4        # of scenes with a neighbour against the target
-TOUCH_GAP_M = (0.0, 0.004)     # closest-point gap of "touching" neighbours (below DBSCAN's 1 cm eps)
+TOUCHING_FRACTION = 0.4  # of scenes with a neighbour against the target
+TOUCH_GAP_M = (0.0, 0.004)  # closest-point gap of "touching" neighbours (below DBSCAN's 1 cm eps)
 DISTRACTOR_FRACTION = 0.3
 
 
@@ -57,7 +58,7 @@ def _push_to_contact(world: SimWorld, mover: str, anchor: str, direction, gap: f
     lo, hi = 0.0, float(gap_at(0.0))
     if hi <= gap:
         return gap_at(0.0)
-    for _ in range(30):                  # bisection on the slide distance
+    for _ in range(30):  # bisection on the slide distance
         mid = (lo + hi) / 2
         if gap_at(mid) > gap:
             lo = mid
@@ -97,8 +98,9 @@ def build_scene(rng, index: int, world_cfg=None):
         uid = world.objects[other].uid
         _, orn = p.getBasePositionAndOrientation(uid, physicsClientId=c)
         p.resetBasePositionAndOrientation(uid, [start[0], start[1], 0.001], orn, physicsClientId=c)
-        g = _push_to_contact(world, other, target, -np.array([np.cos(ang), np.sin(ang)]),
-                             float(rng.uniform(*TOUCH_GAP_M)))
+        g = _push_to_contact(
+            world, other, target, -np.array([np.cos(ang), np.sin(ang)]), float(rng.uniform(*TOUCH_GAP_M))
+        )
         touched = g < 0.01
         # the neighbour may now overlap a third object; move those out of the way
         o_xy = np.array(p.getBasePositionAndOrientation(uid, physicsClientId=c)[0][:2])
@@ -108,9 +110,12 @@ def build_scene(rng, index: int, world_cfg=None):
                 del world.objects[names[k]]
     if rng.uniform() < DISTRACTOR_FRACTION:
         from sim.objects import DISTRACTORS
+
         kind = sorted(DISTRACTORS)[int(rng.integers(len(DISTRACTORS)))]
-        occupied = [(np.array(world.p.getBasePositionAndOrientation(o.uid, physicsClientId=world.cid)[0][:2]), 0.1)
-                    for o in world.objects.values()]
+        occupied = [
+            (np.array(world.p.getBasePositionAndOrientation(o.uid, physicsClientId=world.cid)[0][:2]), 0.1)
+            for o in world.objects.values()
+        ]
         xy = _place(rng, occupied, 0.06)
         if xy is not None:
             world.add_distractor("distractor", kind, xy, float(rng.uniform(-np.pi, np.pi)))
@@ -127,12 +132,14 @@ def gaze_fixations(world, target, rng, cfg: SessionConfig, seed: int, with_perso
     """One gaze window of the simulated person (extended by 1 s steps, as Track Gaze does,
     until min_fixations land on the scene or the timeout). ``with_person`` also returns the
     person and the calibration estimate the fixations were mapped with."""
-    pcfg = PersonConfig(offset_deg=float(rng.uniform(*OFFSET_DEG)), jitter_deg=float(rng.uniform(*JITTER_DEG)),
-                        calibration_error_m=float(rng.uniform(*CALIB_ERR_M)),
-                        calibration_error_deg=float(rng.uniform(*CALIB_ERR_DEG)),
-                        head_position=(float(rng.uniform(*HEAD_X)), float(rng.uniform(*HEAD_Y)),
-                                       float(rng.uniform(*HEAD_Z))),
-                        calibration_delay_s=0.0)
+    pcfg = PersonConfig(
+        offset_deg=float(rng.uniform(*OFFSET_DEG)),
+        jitter_deg=float(rng.uniform(*JITTER_DEG)),
+        calibration_error_m=float(rng.uniform(*CALIB_ERR_M)),
+        calibration_error_deg=float(rng.uniform(*CALIB_ERR_DEG)),
+        head_position=(float(rng.uniform(*HEAD_X)), float(rng.uniform(*HEAD_Y)), float(rng.uniform(*HEAD_Z))),
+        calibration_delay_s=0.0,
+    )
     person = SimPerson(world, pcfg, [TeachItem(target, [target])], seed=seed)
     person.begin_object(0)
     frame, seg = _body_frame(world)

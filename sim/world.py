@@ -4,6 +4,7 @@ Frames: the world frame *is* ``base_link`` (the arm's base), z up, the table top
 front of the robot (+x). Physics runs in DIRECT mode at ``physics_hz`` and is stepped only by
 ``step(dt)``, i.e. on the simulated clock that the tree's ticks advance.
 """
+
 from __future__ import annotations
 
 import os
@@ -18,7 +19,7 @@ from .meshes import write_obj
 from .objects import DISTRACTORS, ObjectModel, make_object
 
 PANDA_ARM_JOINTS = 7
-PANDA_EE_LINK = 11          # panda_grasptarget (fixed to the hand)
+PANDA_EE_LINK = 11  # panda_grasptarget (fixed to the hand)
 # Park pose: arm swung to the robot's right (-y) and folded, out of the body camera's view of
 # the table (our choice; checked by rendering the body camera).
 PANDA_PARK = np.array([-1.9, 0.3, 0.0, -2.8, 0.0, 3.1, 0.785])
@@ -44,8 +45,8 @@ class CameraSpec:
 
 @dataclass
 class WorldConfig:
-    physics_hz: float = 240.0                      # pybullet's default step (library-facts §3)
-    table_x: tuple = (0.25, 1.0)                   # table top extent in base_link (m)
+    physics_hz: float = 240.0  # pybullet's default step (library-facts §3)
+    table_x: tuple = (0.25, 1.0)  # table top extent in base_link (m)
     table_y: tuple = (-0.55, 0.55)
     table_color: tuple = (0.72, 0.6, 0.45, 1.0)
     # Body (head) camera ~1 m above the table, behind the arm, looking at the table centre
@@ -54,15 +55,15 @@ class WorldConfig:
     body_target: tuple = (0.62, 0.0, 0.0)
     body_camera: CameraSpec = field(default_factory=lambda: CameraSpec(640, 480, 50.0, 0.1, 3.0))
     wrist_camera: CameraSpec = field(default_factory=lambda: CameraSpec(320, 240, 45.0, 0.02, 2.0))
-    robot_urdf: str = "franka_panda/panda.urdf"   # any pybullet_data (or absolute) URDF with >= 7 revolute joints
-    ee_link: int = PANDA_EE_LINK                   # link the wrist camera is mounted on (Panda: panda_grasptarget)
+    robot_urdf: str = "franka_panda/panda.urdf"  # any pybullet_data (or absolute) URDF with >= 7 revolute joints
+    ee_link: int = PANDA_EE_LINK  # link the wrist camera is mounted on (Panda: panda_grasptarget)
     park_q: tuple = tuple(PANDA_PARK)
-    renderer: str = "tiny"                         # "tiny" (CPU) or "egl" (Mesa/GPU through EGL)
+    renderer: str = "tiny"  # "tiny" (CPU) or "egl" (Mesa/GPU through EGL)
     # ArUco markers flat on the table (IROS'20 gaze mapping, gazeteach.localisation.markers): off by
     # default; `teach --segment-method proposals` and `bench localisation` put them down.
     markers: bool = False
-    marker_size_m: float = 0.1                     # printed side incl. the white quiet zone (our choice:
-                                                   # both cameras decode all 8 at 640x480 / 800x600, measured)
+    marker_size_m: float = 0.1  # printed side incl. the white quiet zone (our choice:
+    # both cameras decode all 8 at 640x480 / 800x600, measured)
 
 
 @dataclass
@@ -70,7 +71,7 @@ class SimObject:
     name: str
     uid: int
     class_name: str
-    model: ObjectModel | None     # None for pybullet_data distractors
+    model: ObjectModel | None  # None for pybullet_data distractors
     distractor: bool
 
 
@@ -95,10 +96,16 @@ class SimWorld:
         self.objects: dict[str, SimObject] = {}
         self._build_static()
         self.robot = p.loadURDF(self.cfg.robot_urdf, [0, 0, 0], useFixedBase=True, physicsClientId=self.cid)
-        self.arm_joints = [j for j in range(p.getNumJoints(self.robot, physicsClientId=self.cid))
-                           if p.getJointInfo(self.robot, j, physicsClientId=self.cid)[2] == p.JOINT_REVOLUTE][:PANDA_ARM_JOINTS]
-        self.finger_joints = [j for j in range(p.getNumJoints(self.robot, physicsClientId=self.cid))
-                              if p.getJointInfo(self.robot, j, physicsClientId=self.cid)[2] == p.JOINT_PRISMATIC]
+        self.arm_joints = [
+            j
+            for j in range(p.getNumJoints(self.robot, physicsClientId=self.cid))
+            if p.getJointInfo(self.robot, j, physicsClientId=self.cid)[2] == p.JOINT_REVOLUTE
+        ][:PANDA_ARM_JOINTS]
+        self.finger_joints = [
+            j
+            for j in range(p.getNumJoints(self.robot, physicsClientId=self.cid))
+            if p.getJointInfo(self.robot, j, physicsClientId=self.cid)[2] == p.JOINT_PRISMATIC
+        ]
         self.set_arm(np.asarray(self.cfg.park_q, float))
         for j in self.finger_joints:
             p.resetJointState(self.robot, j, 0.02, physicsClientId=self.cid)
@@ -119,13 +126,24 @@ class SimWorld:
         col = p.createCollisionShape(p.GEOM_BOX, halfExtents=half, physicsClientId=c)
         vis = p.createVisualShape(p.GEOM_BOX, halfExtents=half, rgbaColor=self.cfg.table_color, physicsClientId=c)
         self.table = p.createMultiBody(0, col, vis, [(x0 + x1) / 2, (y0 + y1) / 2, -0.02], physicsClientId=c)
-        floor = p.createVisualShape(p.GEOM_BOX, halfExtents=[3, 3, 0.01], rgbaColor=[0.45, 0.45, 0.5, 1], physicsClientId=c)
-        self.floor = p.createMultiBody(0, p.createCollisionShape(p.GEOM_BOX, halfExtents=[3, 3, 0.01], physicsClientId=c),
-                                       floor, [0, 0, -0.76], physicsClientId=c)
+        floor = p.createVisualShape(
+            p.GEOM_BOX, halfExtents=[3, 3, 0.01], rgbaColor=[0.45, 0.45, 0.5, 1], physicsClientId=c
+        )
+        self.floor = p.createMultiBody(
+            0,
+            p.createCollisionShape(p.GEOM_BOX, halfExtents=[3, 3, 0.01], physicsClientId=c),
+            floor,
+            [0, 0, -0.76],
+            physicsClientId=c,
+        )
         ped = [0.1, 0.1, 0.37]
-        self.pedestal = p.createMultiBody(0, p.createCollisionShape(p.GEOM_BOX, halfExtents=ped, physicsClientId=c),
-                                          p.createVisualShape(p.GEOM_BOX, halfExtents=ped, rgbaColor=[0.3, 0.3, 0.32, 1], physicsClientId=c),
-                                          [0, 0, -0.38], physicsClientId=c)
+        self.pedestal = p.createMultiBody(
+            0,
+            p.createCollisionShape(p.GEOM_BOX, halfExtents=ped, physicsClientId=c),
+            p.createVisualShape(p.GEOM_BOX, halfExtents=ped, rgbaColor=[0.3, 0.3, 0.32, 1], physicsClientId=c),
+            [0, 0, -0.38],
+            physicsClientId=c,
+        )
 
     @property
     def table_top_z(self) -> float:
@@ -137,8 +155,16 @@ class SimWorld:
         y0, y1 = self.cfg.table_y
         m = self.cfg.marker_size_m / 2 + 0.01
         xs, ys = (x0 + 0.12, (x0 + x1) / 2, x1 - m), (y0 + m, y1 - m)
-        spots = [(xs[0], ys[0]), (xs[0], ys[1]), (xs[1], ys[0]), (xs[1], ys[1]), (xs[2], ys[0]), (xs[2], ys[1]),
-                 (xs[2], (y0 + y1) / 2 - 0.2), (xs[2], (y0 + y1) / 2 + 0.2)]
+        spots = [
+            (xs[0], ys[0]),
+            (xs[0], ys[1]),
+            (xs[1], ys[0]),
+            (xs[1], ys[1]),
+            (xs[2], ys[0]),
+            (xs[2], ys[1]),
+            (xs[2], (y0 + y1) / 2 - 0.2),
+            (xs[2], (y0 + y1) / 2 + 0.2),
+        ]
         return [(i, x, y) for i, (x, y) in enumerate(spots)]
 
     def add_markers(self):
@@ -147,19 +173,23 @@ class SimWorld:
         import cv2
 
         from gazeteach.localisation.markers import marker_image
+
         from .meshes import mesh_cache_dir
+
         p, c = self.p, self.cid
         s = self.cfg.marker_size_m
         quad = os.path.join(mesh_cache_dir(), f"marker_quad_{s:.4f}.obj")
         if not os.path.exists(quad):
             h = s / 2
-            txt = (f"v {-h} {-h} 0\nv {h} {-h} 0\nv {h} {h} 0\nv {-h} {h} 0\n"
-                   "vt 0 0\nvt 1 0\nvt 1 1\nvt 0 1\nvn 0 0 1\nf 1/1/1 2/2/1 3/3/1\nf 1/1/1 3/3/1 4/4/1\n")
+            txt = (
+                f"v {-h} {-h} 0\nv {h} {-h} 0\nv {h} {h} 0\nv {-h} {h} 0\n"
+                "vt 0 0\nvt 1 0\nvt 1 1\nvt 0 1\nvn 0 0 1\nf 1/1/1 2/2/1 3/3/1\nf 1/1/1 3/3/1 4/4/1\n"
+            )
             tmp = f"{quad}.{os.getpid()}.tmp"
             with open(tmp, "w") as fh:
                 fh.write(txt)
             os.replace(tmp, quad)
-        side, border = 120, 24                 # texture: 6 bits of 20 px + the quiet zone
+        side, border = 120, 24  # texture: 6 bits of 20 px + the quiet zone
         inner = s * side / (side + 2 * border)
         for mid, x, y in self.marker_layout():
             png = os.path.join(mesh_cache_dir(), f"aruco4x4_{mid}.png")
@@ -169,12 +199,18 @@ class SimWorld:
                 os.replace(tmp, png)
             vis = p.createVisualShape(p.GEOM_MESH, fileName=quad, physicsClientId=c)
             uid = p.createMultiBody(0, -1, vis, [x, y, 0.0005], physicsClientId=c)
-            p.changeVisualShape(uid, -1, textureUniqueId=p.loadTexture(png, physicsClientId=c),
-                                rgbaColor=[1, 1, 1, 1], physicsClientId=c)
+            p.changeVisualShape(
+                uid,
+                -1,
+                textureUniqueId=p.loadTexture(png, physicsClientId=c),
+                rgbaColor=[1, 1, 1, 1],
+                physicsClientId=c,
+            )
             h = inner / 2
             # the texture's top row lies at +y (v = 1): OpenCV's top-left corner is (-h, +h)
-            self.markers[mid] = np.array([[x - h, y + h, 0.0005], [x + h, y + h, 0.0005],
-                                          [x + h, y - h, 0.0005], [x - h, y - h, 0.0005]])
+            self.markers[mid] = np.array(
+                [[x - h, y + h, 0.0005], [x + h, y + h, 0.0005], [x + h, y - h, 0.0005], [x - h, y - h, 0.0005]]
+            )
 
     def add_object(self, name: str, class_name: str, instance: int, xy, yaw: float = 0.0, model=None) -> SimObject:
         """A procedural object (``model``: an ObjectModel made elsewhere, e.g. objects.rock)."""
@@ -183,8 +219,12 @@ class SimWorld:
         p, c = self.p, self.cid
         model = model if model is not None else make_object(class_name, instance)
         files = [write_obj(m) for m in model.visual]
-        vis = p.createVisualShapeArray(shapeTypes=[p.GEOM_MESH] * len(files), fileNames=files,
-                                       rgbaColors=[list(col) for col in model.colors], physicsClientId=c)
+        vis = p.createVisualShapeArray(
+            shapeTypes=[p.GEOM_MESH] * len(files),
+            fileNames=files,
+            rgbaColors=[list(col) for col in model.colors],
+            physicsClientId=c,
+        )
         cfiles = [write_obj(m) for m in model.collision]
         col = p.createCollisionShapeArray(shapeTypes=[p.GEOM_MESH] * len(cfiles), fileNames=cfiles, physicsClientId=c)
         orn = p.getQuaternionFromEuler([0, 0, yaw])
@@ -199,7 +239,9 @@ class SimWorld:
             raise KeyError(f"unknown distractor {kind!r}; known: {', '.join(sorted(DISTRACTORS))}")
         p, c = self.p, self.cid
         f, scale = DISTRACTORS[kind]
-        uid = p.loadURDF(f, [xy[0], xy[1], 0.05], p.getQuaternionFromEuler([0, 0, yaw]), globalScaling=scale, physicsClientId=c)
+        uid = p.loadURDF(
+            f, [xy[0], xy[1], 0.05], p.getQuaternionFromEuler([0, 0, yaw]), globalScaling=scale, physicsClientId=c
+        )
         lo, hi = p.getAABB(uid, physicsClientId=c)
         pos, orn = p.getBasePositionAndOrientation(uid, physicsClientId=c)
         p.resetBasePositionAndOrientation(uid, [pos[0], pos[1], pos[2] - lo[2] + 0.001], orn, physicsClientId=c)
@@ -248,14 +290,36 @@ class SimWorld:
         p = self.p
         K = spec.intrinsics
         W, H, n, f = spec.width, spec.height, spec.near, spec.far
-        proj = [2 * K.fx / W, 0, 0, 0, 0, 2 * K.fy / H, 0, 0, 1 - 2 * K.cx / W, 2 * K.cy / H - 1,
-                -(f + n) / (f - n), -1, 0, 0, -2 * f * n / (f - n), 0]
+        proj = [
+            2 * K.fx / W,
+            0,
+            0,
+            0,
+            0,
+            2 * K.fy / H,
+            0,
+            0,
+            1 - 2 * K.cx / W,
+            2 * K.cy / H - 1,
+            -(f + n) / (f - n),
+            -1,
+            0,
+            0,
+            -2 * f * n / (f - n),
+            0,
+        ]
         # OpenGL camera: looks down -z with y up = our optical frame rotated by diag(1,-1,-1).
         T_gl = T_base_cam @ np.diag([1.0, -1.0, -1.0, 1.0])
         view = invert(T_gl).T.reshape(-1).tolist()
-        _, _, rgba, zbuf, seg = p.getCameraImage(W, H, view, proj, renderer=self._renderer,
-                                                 flags=p.ER_SEGMENTATION_MASK_OBJECT_AND_LINKINDEX,
-                                                 physicsClientId=self.cid)
+        _, _, rgba, zbuf, seg = p.getCameraImage(
+            W,
+            H,
+            view,
+            proj,
+            renderer=self._renderer,
+            flags=p.ER_SEGMENTATION_MASK_OBJECT_AND_LINKINDEX,
+            physicsClientId=self.cid,
+        )
         rgba = np.asarray(rgba, np.uint8).reshape(H, W, 4)
         zbuf = np.asarray(zbuf, np.float64).reshape(H, W)
         depth = (f * n / (f - (f - n) * zbuf)).astype(np.float32)

@@ -1,6 +1,7 @@
 """Shared fixtures and hooks: scenarios with changes, a world, and for every test that builds a
 session: it is marked slow, it is closed at the end (no PyBullet world leaks from a failed test),
 and a failure shows its tree with statuses."""
+
 import copy
 import os
 
@@ -40,6 +41,7 @@ def scenario_from(name: str, **changes):
 @pytest.fixture
 def world():
     from sim.world import SimWorld
+
     w = SimWorld()
     yield w
     w.close()
@@ -50,6 +52,7 @@ def sessions(request, monkeypatch):
     """Every session a test builds: closed after the test (unless finish_session did); a test that
     builds one must be marked slow (``pytest -m "not slow"`` is the quick run)."""
     from app import session
+
     built = []
     init = session.SessionHandle.__init__
 
@@ -58,6 +61,7 @@ def sessions(request, monkeypatch):
             pytest.fail(f"{request.node.name} runs a whole session: mark it @pytest.mark.slow", pytrace=False)
         init(self, *a, **k)
         built.append(self)
+
     monkeypatch.setattr(session.SessionHandle, "__init__", tracked)
     request.node.stash[SESSIONS] = built
     yield built

@@ -154,8 +154,12 @@ def leaf_blackboard(backend=None, cfg=None, **keys):
     /teach/failure) and ``keys`` (name with '/' as '__': teach__estimate -> /teach/estimate)."""
     py_trees.blackboard.Blackboard.clear()
     bb = py_trees.blackboard.Client(name="test")
-    values = {"/backend": backend if backend is not None else FakeBackend(), "/config/session": cfg,
-              "/session/store": None, "/teach/failure": None}
+    values = {
+        "/backend": backend if backend is not None else FakeBackend(),
+        "/config/session": cfg,
+        "/session/store": None,
+        "/teach/failure": None,
+    }
     values.update({"/" + k.replace("__", "/"): v for k, v in keys.items()})
     for k, v in values.items():
         bb.register_key(k, access=Access.WRITE)

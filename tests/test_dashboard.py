@@ -1,5 +1,6 @@
 """Dashboard and operator console, in a real browser (Playwright + Debian's Chromium)
 (issue: live tree dashboard and operator console)."""
+
 import json
 import os
 import shutil
@@ -11,16 +12,26 @@ import urllib.request
 import pytest
 from py_trees.common import Status
 
-from gazeteach.config import SessionConfig
 from app.dashboard import Dashboard, load_history
 from app.dashboard.console import ConsoleInputError, ConsoleTeacher
 from app.session import build_session, finish_session, start_dashboard
+from gazeteach.config import SessionConfig
 
 from conftest import scenario_from
 
 CHROMIUM = os.environ.get("GAZETEACH_CHROMIUM", "/usr/bin/chromium")
 ARTIFACTS = os.environ.get("GAZETEACH_ARTIFACTS", os.path.join(os.path.dirname(__file__), "..", "test-artifacts"))
-PHASES = ["Await Calibration", "Track Gaze", "Segment", "Await Confirm", "Get Class", "Plan Arc", "Record", "Label", "Train"]
+PHASES = [
+    "Await Calibration",
+    "Track Gaze",
+    "Segment",
+    "Await Confirm",
+    "Get Class",
+    "Plan Arc",
+    "Record",
+    "Label",
+    "Train",
+]
 
 
 def _session(tmp_path, console=True, **dash):
@@ -49,23 +60,27 @@ def _get(url, headers=None):
 @pytest.mark.slow
 def test_teach_an_object_from_the_page_in_a_real_browser(tmp_path):
     if not os.path.exists(CHROMIUM):
-        pytest.fail(f"no Chromium at {CHROMIUM}: run 'make setup' as root (it installs the Debian package chromium) "
-                    "or point GAZETEACH_CHROMIUM at one")
+        pytest.fail(
+            f"no Chromium at {CHROMIUM}: run 'make setup' as root (it installs the Debian package chromium) "
+            "or point GAZETEACH_CHROMIUM at one"
+        )
     from playwright.sync_api import expect, sync_playwright
+
     h, d, stop, t = _session(tmp_path)
     try:
         with sync_playwright() as p:
             browser = p.chromium.launch(executable_path=CHROMIUM, args=["--no-sandbox"])
             page = browser.new_page(viewport={"width": 1400, "height": 1000})
             page.goto(d.url())
-            for name in PHASES:                                    # the nine phases, by name
+            for name in PHASES:  # the nine phases, by name
                 expect(page.locator(f'[data-phase="{name}"]')).to_have_count(1)
             # a status change: Track Gaze runs (it waits for the console's clicks)
             expect(page.locator('[data-phase="Track Gaze"][data-status="R"]')).to_have_count(1, timeout=30000)
             page.wait_for_function("document.getElementById('body').naturalWidth > 0", timeout=30000)
             from py_trees.blackboard import Blackboard
+
             frame = Blackboard.storage["/teach/gaze_frame"]
-            x0, y0, x1, y1 = frame.extras["gt_boxes"]["mug"]       # where the mug is, to click on it
+            x0, y0, x1, y1 = frame.extras["gt_boxes"]["mug"]  # where the mug is, to click on it
             bb = page.locator("#body").bounding_box()
             sx, sy = bb["width"] / frame.intrinsics.width, bb["height"] / frame.intrinsics.height
             for du, dv in ((0, 0), (4, -3), (-4, 3)):
@@ -96,14 +111,19 @@ def test_the_dashboard_shows_the_move_it_closer_branch_running(tmp_path):
     if not os.path.exists(CHROMIUM):
         pytest.fail(f"no Chromium at {CHROMIUM}: run 'make setup' as root or point GAZETEACH_CHROMIUM at one")
     from playwright.sync_api import expect, sync_playwright
-    sc = scenario_from("quick", teach=[{"object": "mug", "name": "mug", "move_to": [0.45, 0.1]}],
-                       objects=[{"name": "mug", "class": "mug", "instance": 0, "xy": [0.92, 0.0]}], distractors=[])
+
+    sc = scenario_from(
+        "quick",
+        teach=[{"object": "mug", "name": "mug", "move_to": [0.45, 0.1]}],
+        objects=[{"name": "mug", "class": "mug", "instance": 0, "xy": [0.92, 0.0]}],
+        distractors=[],
+    )
     cfg = SessionConfig()
     cfg.tree.train = False
     h = build_session("sim", sc, str(tmp_path / "s"), cfg)
-    h.truth.person.cfg.reaction_s = 3.0            # the person takes 6 s to move it: time to look
+    h.truth.person.cfg.reaction_s = 3.0  # the person takes 6 s to move it: time to look
     d = start_dashboard(h, port=0)
-    h.loop.realtime = True                           # the simulation at the wall clock's pace, as a person sees it
+    h.loop.realtime = True  # the simulation at the wall clock's pace, as a person sees it
     stop = threading.Event()
     t = threading.Thread(target=lambda: h.loop.run(max_sim_s=900, should_stop=lambda loop: stop.is_set()), daemon=True)
     t.start()
@@ -127,6 +147,7 @@ def test_the_dashboard_shows_the_move_it_closer_branch_running(tmp_path):
 
 def test_a_taken_port_is_replaced_by_a_free_one():
     import socket
+
     with socket.socket() as busy:
         busy.bind(("127.0.0.1", 0))
         busy.listen(1)
@@ -143,7 +164,10 @@ def test_a_taken_port_is_replaced_by_a_free_one():
 
 @pytest.mark.slow
 def test_a_request_without_the_token_is_refused(tmp_path):
-    h, d, stop, t = _session(tmp_path, console=False, )
+    h, d, stop, t = _session(
+        tmp_path,
+        console=False,
+    )
     _end(h, d, stop, t)
     dash = Dashboard(h.loop, h.backend, "127.0.0.1", 0, token="s3cret").start()
     try:
@@ -155,7 +179,7 @@ def test_a_request_without_the_token_is_refused(tmp_path):
         assert _get(base + "/api/layout", {"x-gazeteach-token": "s3cret"})[0] == 200
     finally:
         dash.stop()
-    assert Dashboard(host="0.0.0.0", port=0, history={"layout": []}).token      # off the loopback: always a token
+    assert Dashboard(host="0.0.0.0", port=0, history={"layout": []}).token  # off the loopback: always a token
 
 
 @pytest.mark.slow
@@ -165,10 +189,14 @@ def test_console_input_is_validated(tmp_path):
         base = d.url().rstrip("/")
 
         def post(path, body):
-            req = urllib.request.Request(base + path, data=body if isinstance(body, bytes) else json.dumps(body).encode(),
-                                         headers={"Content-Type": "application/json"})
+            req = urllib.request.Request(
+                base + path,
+                data=body if isinstance(body, bytes) else json.dumps(body).encode(),
+                headers={"Content-Type": "application/json"},
+            )
             code, raw = _get_req(req)
             return code, json.loads(raw)
+
         assert post("/api/click", {"u": "x", "v": 3})[0] == 400
         assert post("/api/click", {"u": -1, "v": 3})[1]["error"].startswith("pixel")
         assert post("/api/click", b"not json")[0] == 400
@@ -182,7 +210,7 @@ def test_console_input_is_validated(tmp_path):
     for bad in (3, None, "x" * 201):
         with pytest.raises(ConsoleInputError):
             c.give_name(bad)
-    c.give_name("  Coffee Mug ")                 # cleaned up by Get Class's validation, not here
+    c.give_name("  Coffee Mug ")  # cleaned up by Get Class's validation, not here
     assert c.class_name() == "  Coffee Mug "
     c.show_box(None)
     with pytest.raises(ConsoleInputError):
@@ -204,7 +232,7 @@ def test_replay_serves_the_status_log_of_a_finished_session(tmp_path):
     _end(h, d, stop, t)
     path = os.path.join(h.store.root, "status.jsonl")
     with open(path, "a") as fh:
-        fh.write('{"tick": 99999, "s": "SS')                # a line cut short by a crash
+        fh.write('{"tick": 99999, "s": "SS')  # a line cut short by a crash
     hist = load_history(h.store.root)
     assert hist["layout"] and len(hist["ticks"]) > 5 and all("s" in x for x in hist["ticks"])
     dash = Dashboard(history=hist, port=0).start()

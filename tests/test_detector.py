@@ -4,12 +4,27 @@ from dataclasses import replace
 import numpy as np
 import pytest
 import torch
-from conftest import StopAfter
 
 from gazeteach.config import TrainConfig
-from gazeteach.detector import (DatasetError, DetectionSet, TrainingError, WeightsError, apply_transfer, build_model,
-                                coco_evaluate, detector_weights, evaluation_table, load_detector_weights, load_model,
-                                plot_curves, predict, train_detector, warm_start)
+from gazeteach.detector import (
+    DatasetError,
+    DetectionSet,
+    TrainingError,
+    WeightsError,
+    apply_transfer,
+    build_model,
+    coco_evaluate,
+    detector_weights,
+    evaluation_table,
+    load_detector_weights,
+    load_model,
+    plot_curves,
+    predict,
+    train_detector,
+    warm_start,
+)
+
+from conftest import StopAfter
 
 CATS = [{"id": 1, "name": "red"}, {"id": 2, "name": "blue"}]
 # the synthetic classes differ by colour alone, and these tests train the small model from scratch (S on a model
@@ -25,7 +40,7 @@ def _synthetic(n, seed):
         w, h = rng.integers(24, 48, 2)
         x, y = rng.integers(0, 128 - w), rng.integers(0, 96 - h)
         c = 1 + k % 2
-        img[y:y + h, x:x + w] = (220, 30, 30) if c == 1 else (30, 30, 220)
+        img[y : y + h, x : x + w] = (220, 30, 30) if c == 1 else (30, 30, 220)
         imgs.append(img)
         boxes.append(np.array([[x, y, x + w, y + h]], np.float32))
         labels.append(np.array([c]))
@@ -47,8 +62,9 @@ def test_training_learns_and_checkpoints(tmp_path):
     res = train_detector(_synthetic(32, 1), _synthetic(8, 2), CATS, cfg, str(tmp_path), log=lambda s: None)
     h = res["history"]
     assert h[-1]["loss"] < h[0]["loss"]
-    assert sorted(os.listdir(tmp_path)) == (["best.pt"] + [f"epoch_{k:03d}.pt" for k in range(1, 7)]
-                                            + ["last.pt", "metrics.json"])
+    assert sorted(os.listdir(tmp_path)) == (
+        ["best.pt"] + [f"epoch_{k:03d}.pt" for k in range(1, 7)] + ["last.pt", "metrics.json"]
+    )
     model, meta = load_model(res["model_path"])
     assert meta["categories"] == CATS
     assert len(predict(model, _synthetic(2, 3).images)) == 2
@@ -58,8 +74,16 @@ def test_a_model_overfits_a_tiny_dataset_and_then_detects_it(tmp_path):
     torch.set_num_threads(2)
     tiny = _synthetic(8, 5)
     # the default model, heads from scratch on the ImageNet backbone (S)
-    cfg = TrainConfig(epochs=40, image_size=96, batch_size=4, warmup_iters=10, lr_steps=(0.8, 0.95),
-                      transfer="s", hue_jitter=0.0, grayscale=0.0)      # AP50 .81-.95 over training seeds 1-4 (measured)
+    cfg = TrainConfig(
+        epochs=40,
+        image_size=96,
+        batch_size=4,
+        warmup_iters=10,
+        lr_steps=(0.8, 0.95),
+        transfer="s",
+        hue_jitter=0.0,
+        grayscale=0.0,
+    )  # AP50 .81-.95 over training seeds 1-4 (measured)
     res = train_detector(tiny, tiny, CATS, cfg, str(tmp_path), log=lambda s: None)
     model, _ = load_model(res["model_path"])
     m = coco_evaluate(tiny, predict(model, tiny.images), CATS)
@@ -72,19 +96,27 @@ def test_warm_start_keeps_old_classes(tmp_path):
     torch.save({"state_dict": old.state_dict(), "meta": {}}, tmp_path / "old.pt")
     new = build_model("tiny", 4, 96)
     partial = warm_start(new, str(tmp_path / "old.pt"))
-    assert set(partial) == {"roi_heads.box_predictor.cls_score.weight", "roi_heads.box_predictor.cls_score.bias",
-                            "roi_heads.box_predictor.bbox_pred.weight", "roi_heads.box_predictor.bbox_pred.bias"}
+    assert set(partial) == {
+        "roi_heads.box_predictor.cls_score.weight",
+        "roi_heads.box_predictor.cls_score.bias",
+        "roi_heads.box_predictor.bbox_pred.weight",
+        "roi_heads.box_predictor.bbox_pred.bias",
+    }
     o, n = old.state_dict(), new.state_dict()
     assert torch.equal(n["roi_heads.box_predictor.cls_score.weight"][:3], o["roi_heads.box_predictor.cls_score.weight"])
-    assert torch.equal(n["roi_heads.box_predictor.bbox_pred.weight"][:12], o["roi_heads.box_predictor.bbox_pred.weight"])
+    assert torch.equal(
+        n["roi_heads.box_predictor.bbox_pred.weight"][:12], o["roi_heads.box_predictor.bbox_pred.weight"]
+    )
     assert torch.equal(n["backbone.0.0.weight"], o["backbone.0.0.weight"])
 
 
 def test_known_detections_give_the_exact_ap():
-    ds = _synthetic(2, 0)                       # one box per image, classes red, blue
+    ds = _synthetic(2, 0)  # one box per image, classes red, blue
     b0, b1 = ds.boxes[0][0], ds.boxes[1][0]
-    preds = [{"boxes": np.array([b0]), "labels": np.array([1]), "scores": np.array([0.9])},      # a hit
-             {"boxes": np.array([b1 + 200]), "labels": np.array([2]), "scores": np.array([0.8])}]  # blue: a miss
+    preds = [
+        {"boxes": np.array([b0]), "labels": np.array([1]), "scores": np.array([0.9])},  # a hit
+        {"boxes": np.array([b1 + 200]), "labels": np.array([2]), "scores": np.array([0.8])},
+    ]  # blue: a miss
     m = coco_evaluate(ds, preds, CATS)
     assert m["per_class"]["red"]["AP50"] == 1.0 and m["per_class"]["blue"]["AP50"] == 0.0
     assert m["AP50"] == pytest.approx(0.5)
@@ -120,7 +152,7 @@ def test_resume_continues_from_the_last_epoch(tmp_path):
     res = train_detector(train, val, CATS, cfg, str(tmp_path), resume=True, log=lambda s: None)
     assert [h["epoch"] for h in res["history"]] == [1, 2, 3]
     again = torch.load(tmp_path / "epoch_001.pt", weights_only=False)["state_dict"]
-    assert all(torch.equal(first[k], again[k]) for k in first)      # epoch 1 was not trained again
+    assert all(torch.equal(first[k], again[k]) for k in first)  # epoch 1 was not trained again
 
 
 def test_bad_training_input_is_refused_clearly(tmp_path, monkeypatch):
@@ -133,12 +165,16 @@ def test_bad_training_input_is_refused_clearly(tmp_path, monkeypatch):
     assert train_detector(one, one, CATS[:1], cfg, str(tmp_path / "one"), log=lambda s: None)["best_epoch"] >= 1
     # a corrupt image and a broken annotation name what is wrong
     from gazeteach.storage import atomic_write_bytes, encode_png
+
     root = tmp_path / "ds"
     (root / "a").mkdir(parents=True)
     atomic_write_bytes(str(root / "a" / "0.png"), encode_png(three.images[0]))
     (root / "a" / "1.png").write_bytes(b"not a png")
-    coco = {"images": [{"id": 1, "file_name": "a/0.png"}, {"id": 2, "file_name": "a/1.png"}],
-            "annotations": [{"id": 1, "image_id": 1, "category_id": 1, "bbox": [1, 1, 10, 10]}], "categories": CATS}
+    coco = {
+        "images": [{"id": 1, "file_name": "a/0.png"}, {"id": 2, "file_name": "a/1.png"}],
+        "annotations": [{"id": 1, "image_id": 1, "category_id": 1, "bbox": [1, 1, 10, 10]}],
+        "categories": CATS,
+    }
     with pytest.raises(DatasetError, match="a/1.png"):
         DetectionSet.from_coco(coco, str(root))
     coco["annotations"][0]["bbox"] = [1, 1, float("nan"), 10]
@@ -149,17 +185,21 @@ def test_bad_training_input_is_refused_clearly(tmp_path, monkeypatch):
         DetectionSet.from_coco(coco, str(root))
     # running out of memory: a clear error, and the epochs before stay on disk
     from torchvision.models.detection import FasterRCNN
+
     calls = {"n": 0}
     orig = FasterRCNN.forward
 
     def oom(self, *a, **k):
         calls["n"] += 1
-        if calls["n"] > 3:                     # epoch 2 of 3 steps each
+        if calls["n"] > 3:  # epoch 2 of 3 steps each
             raise torch.OutOfMemoryError("CUDA out of memory (simulated)")
         return orig(self, *a, **k)
+
     monkeypatch.setattr(FasterRCNN, "forward", oom)
     with pytest.raises(TrainingError, match="out of memory at epoch 2") as e:
-        train_detector(_synthetic(12, 1), DetectionSet([], [], []), CATS, cfg, str(tmp_path / "oom"), log=lambda s: None)
+        train_detector(
+            _synthetic(12, 1), DetectionSet([], [], []), CATS, cfg, str(tmp_path / "oom"), log=lambda s: None
+        )
     assert "kept" in str(e.value) and os.path.exists(tmp_path / "oom" / "epoch_001.pt")
 
 
@@ -169,11 +209,11 @@ def test_transfer_learning_loads_all_but_the_class_layers_and_refuses_the_wrong_
     dst = build_model("tiny", 5, 96)
     fresh = dst.roi_heads.box_predictor.cls_score.weight.clone()
     info = load_detector_weights(dst, str(tmp_path / "objectness.pt"))
-    assert info["fresh"] == 4                                  # the 4 class-layer tensors stay fresh
+    assert info["fresh"] == 4  # the 4 class-layer tensors stay fresh
     assert torch.equal(dst.state_dict()["backbone.0.0.weight"], src.state_dict()["backbone.0.0.weight"])
     assert torch.equal(dst.roi_heads.box_head.fc6.weight, src.roi_heads.box_head.fc6.weight)
     assert torch.equal(dst.roi_heads.box_predictor.cls_score.weight, fresh)
-    same = build_model("tiny", 2, 96)                          # same class count: still re-initialised (TL-F)
+    same = build_model("tiny", 2, 96)  # same class count: still re-initialised (TL-F)
     before = same.roi_heads.box_predictor.bbox_pred.weight.clone()
     load_detector_weights(same, str(tmp_path / "objectness.pt"))
     assert torch.equal(same.roi_heads.box_predictor.bbox_pred.weight, before)
@@ -194,16 +234,21 @@ def _trainable(model) -> set[str]:
 
 def test_each_training_variant_freezes_exactly_what_the_seed_says():
     m = build_model("fasterrcnn_lite0", 4, 96, load=False)
-    apply_transfer(m, "tlf")              # TL-F: only the last classification layers train [seed L3279-3280]
+    apply_transfer(m, "tlf")  # TL-F: only the last classification layers train [seed L3279-3280]
     assert _trainable(m) == {"roi_heads.box_predictor.cls_score", "roi_heads.box_predictor.bbox_pred"}
-    apply_transfer(m, "tlu")              # TL-U: everything trains
+    apply_transfer(m, "tlu")  # TL-U: everything trains
     assert all(p.requires_grad for p in m.parameters())
-    apply_transfer(m, "s")                # S: the ImageNet body is kept, everything after it trains
+    apply_transfer(m, "s")  # S: the ImageNet body is kept, everything after it trains
     groups = {}
     for n, p in m.named_parameters():
         groups.setdefault(n.split(".")[0] + "." + n.split(".")[1], set()).add(p.requires_grad)
-    assert groups == {"backbone.body": {False}, "backbone.fpn": {True}, "rpn.head": {True},
-                      "roi_heads.box_head": {True}, "roi_heads.box_predictor": {True}}
+    assert groups == {
+        "backbone.body": {False},
+        "backbone.fpn": {True},
+        "rpn.head": {True},
+        "roi_heads.box_head": {True},
+        "roi_heads.box_predictor": {True},
+    }
     f = build_model("fcos_lite0", 4, 96, load=False)
     apply_transfer(f, "tlf")
     assert _trainable(f) == {"head.classification_head.cls_logits"}
@@ -213,13 +258,16 @@ def test_each_training_variant_freezes_exactly_what_the_seed_says():
 
 def test_tlf_and_tlu_need_detector_weights_and_say_where_they_come_from(tmp_path):
     from gazeteach.config import TrainConfig as TC
+
     with pytest.raises(WeightsError, match="needs the pretraining"):
         detector_weights(TC(transfer="tlf", weights="pretrain"))
     with pytest.raises(WeightsError, match="needs detector weights"):
         detector_weights(TC(transfer="tlu", weights=""))
     assert detector_weights(TC(transfer="s", weights="pretrain")) is None
-    assert detector_weights(TC(transfer="tlf", weights="pretrain"), lambda m, s, job=None, log=None: f"{m}-{s}.pt") \
+    assert (
+        detector_weights(TC(transfer="tlf", weights="pretrain"), lambda m, s, job=None, log=None: f"{m}-{s}.pt")
         == "fasterrcnn_lite0-160.pt"
+    )
     cfg = TrainConfig(epochs=1, image_size=96, **(SCRATCH | {"transfer": "tlf"}))
     with pytest.raises(WeightsError, match="none were given"):
         train_detector(_synthetic(4, 1), _synthetic(2, 2), CATS, cfg, str(tmp_path / "x"), log=lambda s: None)
@@ -232,29 +280,52 @@ def test_frozen_features_keep_their_batch_norm_statistics(tmp_path):
         src.backbone[0][1].running_mean.fill_(0.25)
     torch.save({"state_dict": src.state_dict(), "meta": {}}, tmp_path / "objectness.pt")
     cfg = TrainConfig(epochs=1, image_size=96, batch_size=4, warmup_iters=2, **(SCRATCH | {"transfer": "tlf"}))
-    res = train_detector(_synthetic(8, 1), DetectionSet([], [], []), CATS, cfg, str(tmp_path / "tl"), log=lambda s: None,
-                         weights_path=str(tmp_path / "objectness.pt"))
+    res = train_detector(
+        _synthetic(8, 1),
+        DetectionSet([], [], []),
+        CATS,
+        cfg,
+        str(tmp_path / "tl"),
+        log=lambda s: None,
+        weights_path=str(tmp_path / "objectness.pt"),
+    )
     model, _ = load_model(res["model_path"])
     assert torch.allclose(model.backbone[0][1].running_mean, torch.tensor(0.25))
-    assert torch.equal(model.backbone[0][0].weight, src.backbone[0][0].weight)              # frozen
-    assert torch.equal(model.roi_heads.box_head.fc6.weight, src.roi_heads.box_head.fc6.weight)   # frozen too (TL-F)
-    cats3 = CATS + [{"id": 3, "name": "green"}]           # the next object warm-starts and keeps the features frozen
-    res2 = train_detector(_synthetic(8, 2), DetectionSet([], [], []), cats3, cfg, str(tmp_path / "tl2"),
-                          log=lambda s: None, init_from=res["model_path"])
+    assert torch.equal(model.backbone[0][0].weight, src.backbone[0][0].weight)  # frozen
+    assert torch.equal(model.roi_heads.box_head.fc6.weight, src.roi_heads.box_head.fc6.weight)  # frozen too (TL-F)
+    cats3 = CATS + [{"id": 3, "name": "green"}]  # the next object warm-starts and keeps the features frozen
+    res2 = train_detector(
+        _synthetic(8, 2),
+        DetectionSet([], [], []),
+        cats3,
+        cfg,
+        str(tmp_path / "tl2"),
+        log=lambda s: None,
+        init_from=res["model_path"],
+    )
     model2, _ = load_model(res2["model_path"])
     assert torch.equal(model2.backbone[0][0].weight, src.backbone[0][0].weight)
     assert torch.allclose(model2.backbone[0][1].running_mean, torch.tensor(0.25))
-    assert not torch.equal(model2.roi_heads.box_predictor.cls_score.weight[:3],
-                           model.roi_heads.box_predictor.cls_score.weight)          # the class layers went on training
-    tlu = train_detector(_synthetic(8, 1), DetectionSet([], [], []), CATS, replace(cfg, transfer="tlu"),
-                         str(tmp_path / "tlu"), log=lambda s: None, weights_path=str(tmp_path / "objectness.pt"))
+    assert not torch.equal(
+        model2.roi_heads.box_predictor.cls_score.weight[:3], model.roi_heads.box_predictor.cls_score.weight
+    )  # the class layers went on training
+    tlu = train_detector(
+        _synthetic(8, 1),
+        DetectionSet([], [], []),
+        CATS,
+        replace(cfg, transfer="tlu"),
+        str(tmp_path / "tlu"),
+        log=lambda s: None,
+        weights_path=str(tmp_path / "objectness.pt"),
+    )
     model3, _ = load_model(tlu["model_path"])
-    assert not torch.equal(model3.backbone[0][0].weight, src.backbone[0][0].weight)          # TL-U trains it all
+    assert not torch.equal(model3.backbone[0][0].weight, src.backbone[0][0].weight)  # TL-U trains it all
 
 
 def test_pretraining_is_made_once_and_cached_by_its_settings(tmp_path, monkeypatch):
     torch.set_num_threads(2)
     import sim.pretrain as P
+
     monkeypatch.setenv("GAZETEACH_CACHE", str(tmp_path))
     path = P.pretrained_weights("tiny", 96, scenes=2, epochs=1)
     _, meta = load_model(path)
@@ -262,9 +333,10 @@ def test_pretraining_is_made_once_and_cached_by_its_settings(tmp_path, monkeypat
 
     def no_render(*a, **k):
         raise AssertionError("rendered again although cached")
+
     monkeypatch.setattr(P, "render_pretrain_set", no_render)
     assert P.pretrained_weights("tiny", 96, scenes=2, epochs=1) == path
-    assert P.weights_path("tiny", 96, scenes=3, epochs=1) != path                  # other settings, other file
+    assert P.weights_path("tiny", 96, scenes=3, epochs=1) != path  # other settings, other file
     # the key covers what shapes the weights: the distractor list, the object models, the world
     monkeypatch.setitem(P.DISTRACTORS, "duck", ("duck_vhacd.urdf", 0.5))
     assert P.weights_path("tiny", 96, scenes=2, epochs=1) != path
@@ -272,6 +344,7 @@ def test_pretraining_is_made_once_and_cached_by_its_settings(tmp_path, monkeypat
     assert P.weights_path("tiny", 96, scenes=2, epochs=1) == path
     import sim.objects
     import sim.world
+
     for mod in (sim.objects, sim.world):
         edited = tmp_path / os.path.basename(mod.__file__)
         edited.write_text(open(mod.__file__).read() + "\n# an edit\n")
@@ -284,6 +357,7 @@ def test_pretraining_is_made_once_and_cached_by_its_settings(tmp_path, monkeypat
 def test_halting_the_train_phase_stops_its_pretraining_and_caches_nothing(tmp_path, monkeypatch):
     import sim.pretrain as P
     from gazeteach.worker import Cancelled
+
     monkeypatch.setenv("GAZETEACH_CACHE", str(tmp_path))
 
     class Job:
@@ -293,6 +367,7 @@ def test_halting_the_train_phase_stops_its_pretraining_and_caches_nothing(tmp_pa
             Job.calls += 1
             if Job.calls > 2:
                 raise Cancelled()
+
     job = Job()
     with pytest.raises(Cancelled):
         P.pretrained_weights("tiny", 96, scenes=2, epochs=2, job=job)
@@ -301,7 +376,9 @@ def test_halting_the_train_phase_stops_its_pretraining_and_caches_nothing(tmp_pa
 
 def test_hue_shift_turns_colours_like_torchvision_and_repeats_with_the_seed():
     from torchvision.transforms.v2 import functional as F
+
     from gazeteach.detector import _hue_shift
+
     img = np.zeros((8, 8, 3), np.uint8)
     img[:4] = (200, 40, 30)
     img[4:] = (30, 90, 210)
@@ -310,7 +387,7 @@ def test_hue_shift_turns_colours_like_torchvision_and_repeats_with_the_seed():
     torch.manual_seed(3)
     d = (float(torch.rand(())) * 2 - 1) * 0.5
     b = F.adjust_hue(torch.from_numpy(img).permute(2, 0, 1), d).permute(1, 2, 0).numpy()
-    assert abs(d) > 0.05 and np.abs(a.astype(int) - b.astype(int)).max() <= 8     # 8-bit HSV rounding
+    assert abs(d) > 0.05 and np.abs(a.astype(int) - b.astype(int)).max() <= 8  # 8-bit HSV rounding
     torch.manual_seed(3)
     assert np.array_equal(_hue_shift(img, 0.5), a)
     assert np.array_equal(_hue_shift(img, 0.0), img)

@@ -1,16 +1,17 @@
 """Whole-tree tick tests in the simulation, one per branch of the teaching dialogue. Each asserts
 the path through the tree (the nodes entered, in order, from status.jsonl) and the outcome."""
+
 import os
 
 import numpy as np
 import pytest
 from py_trees.common import Status
 
+from app.session import build_session, finish_session
 from gazeteach.config import SessionConfig
 from gazeteach.geometry import aabb_iou
 from gazeteach.storage import complete_frames, read_json
 from trees.runner import visits
-from app.session import build_session, finish_session
 
 from conftest import scenario_from
 
@@ -53,10 +54,14 @@ def test_reject_twice_then_confirm_shows_three_different_boxes(tmp_path):
     boxes = [(np.array(s["aabb"][0]), np.array(s["aabb"][1])) for s in shown]
     for i in range(3):
         for j in range(i + 1, 3):
-            assert aabb_iou(*boxes[i], *boxes[j]) < 0.5        # never the same box twice
+            assert aabb_iou(*boxes[i], *boxes[j]) < 0.5  # never the same box twice
     assert order(path, {"Box Confirmed?", "Look Again"}) == [
-        ("Box Confirmed?", "F"), ("Look Again", "S"), ("Box Confirmed?", "F"), ("Look Again", "S"),
-        ("Box Confirmed?", "S")]
+        ("Box Confirmed?", "F"),
+        ("Look Again", "S"),
+        ("Box Confirmed?", "F"),
+        ("Look Again", "S"),
+        ("Box Confirmed?", "S"),
+    ]
     o = rep["objects"][0]
     assert o["outcome"] == "SUCCESS" and o["class"] == "mug" and o["attempts"]["Segment"] == 3
     assert said(h).count("Please look at the object again") == 2
@@ -74,6 +79,7 @@ def _drop_calibration(h, lost_s, after_s=1.0):
         if lost["from"] is not None and now < lost["from"] + lost_s:
             return None
         return real()
+
     cal.headset_to_base = flaky
 
 
@@ -83,9 +89,13 @@ def test_calibration_lost_mid_gaze_then_restored_uses_no_attempt(tmp_path):
     o = rep["objects"][0]
     assert o["outcome"] == "SUCCESS" and o["class"] == "mug"
     assert order(path, {"Calibration Fresh?", "Recalibrate", "Look Again", "Track Gaze"})[:5] == [
-        ("Calibration Fresh?", "S"), ("Track Gaze", "R"), ("Calibration Fresh?", "F"), ("Recalibrate", "R"),
-        ("Recalibrate", "S")]
-    assert entered(path, "Look Again") == 0                     # not counted as a rejection
+        ("Calibration Fresh?", "S"),
+        ("Track Gaze", "R"),
+        ("Calibration Fresh?", "F"),
+        ("Recalibrate", "R"),
+        ("Recalibrate", "S"),
+    ]
+    assert entered(path, "Look Again") == 0  # not counted as a rejection
     assert h.leaf("Until Confirmed").recoveries == 0 and h.leaf("Keep Calibrated").recoveries == 1
     assert "calibration was lost: please calibrate the headset again" in said(h)
 
@@ -99,21 +109,37 @@ def test_calibration_never_restored_gives_the_object_up_with_a_message(tmp_path)
     assert rep["final_status"] == "SUCCESS" and o["outcome"] == "FAILURE"
     assert o["failure"]["reason"] == "calibration_timeout" and "within 5 s" in o["failure"]["message"]
     assert order(path, {"Recalibration Timeout", "Give Up Object"}) == [
-        ("Recalibration Timeout", "R"), ("Recalibration Timeout", "F"), ("Give Up Object", "S")]
+        ("Recalibration Timeout", "R"),
+        ("Recalibration Timeout", "F"),
+        ("Give Up Object", "S"),
+    ]
     assert o["phases"]["Get Class"] == "NOT_RUN"
     assert "did not come back within 5 s" in said(h)
 
 
 @pytest.mark.slow
 def test_unreachable_then_moved_is_taught_with_the_same_class_name(tmp_path):
-    h, rep, path = run(tmp_path, teach=[{"object": "mug", "name": "cup", "move_to": [0.45, 0.1]}],
-                       objects=[{"name": "mug", "class": "mug", "instance": 0, "xy": [0.92, 0.0]}], distractors=[])
+    h, rep, path = run(
+        tmp_path,
+        teach=[{"object": "mug", "name": "cup", "move_to": [0.45, 0.1]}],
+        objects=[{"name": "mug", "class": "mug", "instance": 0, "xy": [0.92, 0.0]}],
+        distractors=[],
+    )
     o = rep["objects"][0]
     assert o["outcome"] == "SUCCESS" and o["class"] == "cup" and o["frames"] > 0
     assert order(path, {"Plan Arc", "Move It Closer", "Name Known?", "Get Class"}) == [
-        ("Name Known?", "F"), ("Get Class", "R"), ("Get Class", "S"), ("Plan Arc", "R"), ("Plan Arc", "F"),
-        ("Move It Closer", "R"), ("Move It Closer", "S"), ("Name Known?", "S"), ("Plan Arc", "R"), ("Plan Arc", "S")]
-    assert o["attempts"]["Get Class"] == 1                      # asked once: the name is kept
+        ("Name Known?", "F"),
+        ("Get Class", "R"),
+        ("Get Class", "S"),
+        ("Plan Arc", "R"),
+        ("Plan Arc", "F"),
+        ("Move It Closer", "R"),
+        ("Move It Closer", "S"),
+        ("Name Known?", "S"),
+        ("Plan Arc", "R"),
+        ("Plan Arc", "S"),
+    ]
+    assert o["attempts"]["Get Class"] == 1  # asked once: the name is kept
     assert "Please move it closer to me" in said(h)
     assert read_json(os.path.join(h.store.root, o["object_dir"], "object.json"))["class"] == "cup"
 
@@ -122,8 +148,9 @@ def test_unreachable_then_moved_is_taught_with_the_same_class_name(tmp_path):
 def test_unreachable_and_never_moved_times_out(tmp_path):
     cfg = SessionConfig()
     cfg.tree.move_timeout_s = 5.0
-    h, rep, path = run(tmp_path, cfg=cfg, objects=[{"name": "mug", "class": "mug", "instance": 0, "xy": [0.92, 0.0]}],
-                       distractors=[])
+    h, rep, path = run(
+        tmp_path, cfg=cfg, objects=[{"name": "mug", "class": "mug", "instance": 0, "xy": [0.92, 0.0]}], distractors=[]
+    )
     o = rep["objects"][0]
     assert o["outcome"] == "FAILURE" and o["failure"]["reason"] == "move_timeout"
     assert entered(path, "Move Timeout", "F") == 1 and entered(path, "Give Up Object", "S") == 1
@@ -135,8 +162,12 @@ def test_two_invalid_names_then_a_valid_one(tmp_path):
     o = rep["objects"][0]
     assert o["outcome"] == "SUCCESS" and o["class"] == "mug"
     assert order(path, {"Validate Name", "Explain Name"}) == [
-        ("Validate Name", "F"), ("Explain Name", "S"), ("Validate Name", "F"), ("Explain Name", "S"),
-        ("Validate Name", "S")]
+        ("Validate Name", "F"),
+        ("Explain Name", "S"),
+        ("Validate Name", "F"),
+        ("Explain Name", "S"),
+        ("Validate Name", "S"),
+    ]
     assert "empty" in said(h) and "path separator" in said(h)
     assert not os.path.exists(os.path.join(h.store.dataset, "a"))
 
@@ -149,10 +180,17 @@ def test_silence_at_the_box_asks_again_then_gives_up(tmp_path):
     o = rep["objects"][0]
     assert rep["final_status"] == "SUCCESS" and o["outcome"] == "FAILURE"
     assert o["failure"]["reason"] == "confirm_timeout" and o["phases"]["Get Class"] == "NOT_RUN"
-    assert order(path, {"Await Confirm Timeout", "Show Box Again", "Await Confirm (again) Timeout", "Give Up Object"}) == [
-        ("Await Confirm Timeout", "R"), ("Await Confirm Timeout", "F"), ("Show Box Again", "S"),
-        ("Await Confirm (again) Timeout", "R"), ("Await Confirm (again) Timeout", "F"), ("Give Up Object", "S")]
-    assert len(h.truth.person.shown) == 2                     # the box, then the same box asked again
+    assert order(
+        path, {"Await Confirm Timeout", "Show Box Again", "Await Confirm (again) Timeout", "Give Up Object"}
+    ) == [
+        ("Await Confirm Timeout", "R"),
+        ("Await Confirm Timeout", "F"),
+        ("Show Box Again", "S"),
+        ("Await Confirm (again) Timeout", "R"),
+        ("Await Confirm (again) Timeout", "F"),
+        ("Give Up Object", "S"),
+    ]
+    assert len(h.truth.person.shown) == 2  # the box, then the same box asked again
     assert "I did not get an answer" in said(h) and "asked twice" in said(h)
 
 
@@ -172,18 +210,24 @@ def test_an_arm_stop_during_record_is_resumed_by_the_tree(tmp_path):
     o = rep["objects"][0]
     assert o["outcome"] == "SUCCESS"
     assert order(path, {"Record", "Resume Sweep"}) == [
-        ("Record", "R"), ("Record", "F"), ("Resume Sweep", "S"), ("Record", "R"), ("Record", "S")]
+        ("Record", "R"),
+        ("Record", "F"),
+        ("Resume Sweep", "S"),
+        ("Record", "R"),
+        ("Record", "S"),
+    ]
     d = os.path.join(h.store.root, o["object_dir"])
     meta = read_json(os.path.join(d, "object.json"))
     assert meta["status"] == "complete" and meta["resumed"] == 1
     assert complete_frames(d) == list(range(meta["frames"])) and meta["frames"] == o["frames"]
-    assert len(os.listdir(os.path.dirname(d))) == 1              # one object directory: the sweep went on
+    assert len(os.listdir(os.path.dirname(d))) == 1  # one object directory: the sweep went on
     assert "protective stop" in said(h) and "resuming the recording" in said(h)
 
 
 @pytest.mark.slow
 def test_training_out_of_memory_keeps_the_object_and_the_next_one_trains(tmp_path, monkeypatch):
     import behaviours.train as T
+
     calls = []
     real = T.train_after_object
 
@@ -192,37 +236,62 @@ def test_training_out_of_memory_keeps_the_object_and_the_next_one_trains(tmp_pat
         if index == 0:
             raise MemoryError("CUDA out of memory (simulated)")
         return real(job, store, cfg, index, *a, **k)
+
     monkeypatch.setattr(T, "train_after_object", flaky)
-    h, rep, path = run(tmp_path, teach=[{"object": "mug", "name": "mug"}, {"object": "ball", "name": "ball"}],
-                       session={"tree": {"train": True}, "train": {"epochs": 1, "image_size": 128}})
+    h, rep, path = run(
+        tmp_path,
+        teach=[{"object": "mug", "name": "mug"}, {"object": "ball", "name": "ball"}],
+        session={"tree": {"train": True}, "train": {"epochs": 1, "image_size": 128}},
+    )
     a, b = rep["objects"]
-    assert a["outcome"] == "SUCCESS" and a["failure"] is None        # taught: recorded and labelled
+    assert a["outcome"] == "SUCCESS" and a["failure"] is None  # taught: recorded and labelled
     assert a["train_failure"]["reason"] == "train_out_of_memory" and a["phases"]["Train"] == "FAILURE"
     assert b["outcome"] == "SUCCESS" and b["phases"]["Train"] == "SUCCESS" and calls == [0, 1]
-    assert {u["class"] for u in rep["detector"]["unseen_instances"]} == {"mug", "ball"}   # trained on both
+    assert {u["class"] for u in rep["detector"]["unseen_instances"]} == {"mug", "ball"}  # trained on both
     # the failing job ends within its first tick, so Train is seen failing, not running first
-    assert order(path, {"Train", "Defer Training"}) == [("Train", "F"), ("Defer Training", "S"), ("Train", "R"),
-                                                        ("Train", "S")]
+    assert order(path, {"Train", "Defer Training"}) == [
+        ("Train", "F"),
+        ("Defer Training", "S"),
+        ("Train", "R"),
+        ("Train", "S"),
+    ]
     assert "I will train again after the next object" in said(h)
 
 
 def test_the_tree_has_the_dialogues_branches_as_nodes():
     from trees.teach import create_teach_tree
+
     names = [n.name for n in create_teach_tree(SessionConfig()).iterate()]
-    for branch in ("Calibration Fresh?", "Recalibrate", "Look Again", "Answer or Ask Again", "Until Valid Name",
-                   "Explain Name", "Move It Closer", "Resume Sweep", "Train or Defer", "Give Up Object",
-                   "One More Object?"):
+    for branch in (
+        "Calibration Fresh?",
+        "Recalibrate",
+        "Look Again",
+        "Answer or Ask Again",
+        "Until Valid Name",
+        "Explain Name",
+        "Move It Closer",
+        "Resume Sweep",
+        "Train or Defer",
+        "Give Up Object",
+        "One More Object?",
+    ):
         assert names.count(branch) == 1, branch
     cfg = SessionConfig()
     cfg.tree.train = False
     assert "Train" not in [n.name for n in create_teach_tree(cfg).iterate()]
 
 
-@pytest.mark.parametrize("item, why", [({"object": "mug", "glances": {"nope": 0.3}}, "not another object"),
-                                       ({"object": "mug", "glances": {"ball": 0.8, "box": 0.5}}, "at most 1"),
-                                       ({"object": "mug", "move_to": [0.4]}, "two finite numbers"),
-                                       ({"object": "mug", "move_to": [3.0, 0.0]}, "not on the table")])
+@pytest.mark.parametrize(
+    "item, why",
+    [
+        ({"object": "mug", "glances": {"nope": 0.3}}, "not another object"),
+        ({"object": "mug", "glances": {"ball": 0.8, "box": 0.5}}, "at most 1"),
+        ({"object": "mug", "move_to": [0.4]}, "two finite numbers"),
+        ({"object": "mug", "move_to": [3.0, 0.0]}, "not on the table"),
+    ],
+)
 def test_bad_person_items_are_refused(item, why):
     from sim.scenario import ScenarioError
+
     with pytest.raises(ScenarioError, match=why):
         scenario_from("quick", teach=[item])

@@ -1,16 +1,18 @@
 """One test per injected fault (sim/faults.py): the supervisor keeps running, says what happened,
 and keeps every complete frame. Killing the process is test_resume.py."""
+
 import os
 
 import pytest
 
+from app.session import build_session, finish_session
 from gazeteach.config import SessionConfig
 from gazeteach.dataset import object_dirs
 from gazeteach.storage import complete_frames, read_json, verify_frames
 from sim.scenario import ScenarioError
-from fakes import run_until
+
 from conftest import scenario_from
-from app.session import build_session, finish_session
+from fakes import run_until
 
 ONE_MUG = [{"object": "mug", "name": "mug"}]
 
@@ -25,7 +27,7 @@ def run(tmp_path, faults=None, teach=ONE_MUG, cfg=None, max_sim_s=200, **changes
     told = [m for _, _, m in h.truth.person.messages]
     backend = h.backend
     rep = finish_session(h, h.tree.root.status, 0)
-    assert rep["final_status"] == "SUCCESS"                # the session ran to its end: no crash, no hang
+    assert rep["final_status"] == "SUCCESS"  # the session ran to its end: no crash, no hang
     for d in object_dirs(os.path.join(str(tmp_path / "s"), "dataset")):
         assert verify_frames(d)["corrupt"] == []
     return r, told, rep, backend
@@ -47,7 +49,7 @@ def test_gaze_dropout_is_reported_and_re_gazed(tmp_path):
     cfg.gaze.timeout_s, cfg.tree.gaze_attempts = 4.0, 2
     r, told, rep, _ = run(tmp_path, {"gaze_dropouts": [[0, 1000]]}, cfg=cfg)
     assert r["phases"]["Track Gaze"] == "FAILURE" and r["attempts"]["Track Gaze"] == 2
-    assert sum("Please look at the object again" in m for m in told) == 1       # one re-gaze, then given up
+    assert sum("Please look at the object again" in m for m in told) == 1  # one re-gaze, then given up
     assert any(m.startswith("Track Gaze: no gaze samples arrived") for m in told)
 
 
@@ -82,14 +84,18 @@ def test_dropped_and_repeated_camera_frames(tmp_path):
 @pytest.mark.slow
 def test_an_object_pushed_during_record_is_noticed_and_its_stale_labels_not_trained_on(tmp_path):
     import json
+
     r, told, rep, backend = run(tmp_path, {"push_during_record_m": 0.05, "seed": 3})
     assert backend.arm.pushed and r["phases"]["Label"] in ("SUCCESS", "FAILURE")
     assert any("seems to have moved during the recording" in m for m in told)
     root = os.path.join(str(tmp_path / "s"), "dataset")
     d = object_dirs(root)[0]
-    moved = [i for i in complete_frames(d)
-             if any(l.get("own") and l.get("moved") for l in read_json(os.path.join(d, "roi", f"{i:04d}.json"))["labels"])]
-    assert len(moved) > len(complete_frames(d)) // 2                  # 2 s into the sweep: most frames after the push
+    moved = [
+        i
+        for i in complete_frames(d)
+        if any(l.get("own") and l.get("moved") for l in read_json(os.path.join(d, "roi", f"{i:04d}.json"))["labels"])
+    ]
+    assert len(moved) > len(complete_frames(d)) // 2  # 2 s into the sweep: most frames after the push
     with open(os.path.join(root, "coco.json")) as fh:
         frames_in_coco = {im["frame"] for im in json.load(fh)["images"]}
     assert frames_in_coco and not frames_in_coco & set(moved)
@@ -100,8 +106,11 @@ def test_a_still_object_is_never_called_moved(tmp_path):
     r, told, rep, _ = run(tmp_path)
     d = object_dirs(os.path.join(str(tmp_path / "s"), "dataset"))[0]
     assert not any("moved" in m for m in told)
-    assert all(not l.get("moved") for i in complete_frames(d)
-               for l in read_json(os.path.join(d, "roi", f"{i:04d}.json"))["labels"])
+    assert all(
+        not l.get("moved")
+        for i in complete_frames(d)
+        for l in read_json(os.path.join(d, "roi", f"{i:04d}.json"))["labels"]
+    )
 
 
 @pytest.mark.slow
@@ -117,7 +126,7 @@ def test_ik_that_never_solves_fails_plan_arc_with_a_reason(tmp_path):
 
 @pytest.mark.slow
 def test_a_protective_stop_mid_sweep_is_retried_from_where_it_stopped(tmp_path):
-    r, told, _, backend = run(tmp_path, {"arm_stop_motions": [2], "arm_stop_at": 0.5})     # motion 2 = the sweep
+    r, told, _, backend = run(tmp_path, {"arm_stop_motions": [2], "arm_stop_at": 0.5})  # motion 2 = the sweep
     assert backend.arm.stops == 1 and r["outcome"] == "SUCCESS" and r["frames"] > 20
     assert any("protective stop" in m and "I will go on from where the arm stopped" in m for m in told)
     assert any(m.startswith("resuming the recording from frame") for m in told)
@@ -137,7 +146,7 @@ def test_a_second_stop_or_no_retries_fails_record_and_keeps_the_frames(tmp_path)
 
 @pytest.mark.slow
 def test_a_stop_on_the_way_back_keeps_the_complete_recording(tmp_path):
-    r, told, _, _ = run(tmp_path, {"arm_stop_motions": [3], "arm_stop_at": 0.3})         # motion 3 = the retreat
+    r, told, _, _ = run(tmp_path, {"arm_stop_motions": [3], "arm_stop_at": 0.3})  # motion 3 = the retreat
     assert r["outcome"] == "SUCCESS" and any("on its way back" in m for m in told)
 
 
@@ -147,7 +156,7 @@ def test_full_disk_stops_recording_keeps_frames_and_ends_the_session(tmp_path):
     assert r["phases"]["Record"] == "FAILURE" and r["failure"]["reason"] == "storage"
     assert "report_error" not in rep or "only printed" in rep["report_error"]
     assert "No space left on device" in r["failure"]["message"]
-    assert frames(tmp_path) >= 1                                      # what was written before is complete
+    assert frames(tmp_path) >= 1  # what was written before is complete
 
 
 @pytest.mark.slow
@@ -163,15 +172,19 @@ def test_repeated_rejections_then_giving_up(tmp_path):
 @pytest.mark.slow
 def test_invalid_names_are_asked_again_then_given_up(tmp_path):
     r, told, _, _ = run(tmp_path / "a", teach=[{"object": "mug", "name": ["../../etc", "a" * 200, "mug"]}])
-    assert r["outcome"] == "SUCCESS" and read_json(os.path.join(str(tmp_path / "a" / "s"), "dataset", "mug", "mug00",
-                                                                  "object.json"))["class"] == "mug"
+    assert (
+        r["outcome"] == "SUCCESS"
+        and read_json(os.path.join(str(tmp_path / "a" / "s"), "dataset", "mug", "mug00", "object.json"))["class"]
+        == "mug"
+    )
     from gazeteach.names import ClassNameError, validate_class_name
+
     whys = []
     for bad in ("../../etc", "a" * 200):
         with pytest.raises(ClassNameError) as e:
             validate_class_name(bad)
         whys.append(str(e.value))
-    assert all(any(w in m for m in told) for w in whys)               # each bad name answered with why
+    assert all(any(w in m for m in told) for w in whys)  # each bad name answered with why
     r, told, _, _ = run(tmp_path / "b", teach=[{"object": "mug", "name": ["", "../x", "a" * 200]}])
     assert r["outcome"] == "FAILURE" and r["failure"]["reason"] == "invalid_class_name"
 

@@ -1,13 +1,15 @@
 """TL-F's cached features: the same loss and the same detections as the uncached path, and the
 cache is reused by the epochs and by later trainings."""
+
 import numpy as np
 import pytest
 import torch
-from conftest import StopAfter
 
 from gazeteach import featcache
 from gazeteach.config import TrainConfig
 from gazeteach.detector import DetectionSet, apply_transfer, build_model, predict, predict_cached, train_detector
+
+from conftest import StopAfter
 
 CATS = [{"id": 1, "name": "red"}, {"id": 2, "name": "blue"}]
 
@@ -19,20 +21,22 @@ def _scene(seed):
     for c in (1, 2):
         w, h = rng.integers(20, 40, 2)
         x, y = rng.integers(0, 128 - w), rng.integers(0, 96 - h)
-        img[y:y + h, x:x + w] = (220, 30, 30) if c == 1 else (30, 30, 220)
+        img[y : y + h, x : x + w] = (220, 30, 30) if c == 1 else (30, 30, 220)
         boxes.append([x, y, x + w, y + h])
         labels.append(c)
     return img, np.array(boxes, np.float32), np.array(labels)
 
 
 def _tensors(img, boxes, labels):
-    return (torch.from_numpy(img).permute(2, 0, 1).float() / 255.0,
-            {"boxes": torch.from_numpy(boxes), "labels": torch.from_numpy(labels)})
+    return (
+        torch.from_numpy(img).permute(2, 0, 1).float() / 255.0,
+        {"boxes": torch.from_numpy(boxes), "labels": torch.from_numpy(labels)},
+    )
 
 
 def _tlf_model():
     torch.manual_seed(0)
-    model = build_model("fasterrcnn_lite0", 3, 96, load=False)      # random weights: equality needs none
+    model = build_model("fasterrcnn_lite0", 3, 96, load=False)  # random weights: equality needs none
     apply_transfer(model, "tlf")
     return model.train()
 
@@ -47,7 +51,7 @@ def test_a_cached_entry_gives_the_uncached_loss_and_gradient():
     ref_loss.backward()
     ref_grad = model.roi_heads.box_predictor.cls_score.weight.grad.clone()
     model.zero_grad()
-    torch.manual_seed(5)                               # the same seed: the same RoIs sampled
+    torch.manual_seed(5)  # the same seed: the same RoIs sampled
     cached = featcache.roi_loss(model, [featcache.roi_entry(model, x, t)])
     loss = cached["loss_classifier"] + cached["loss_box_reg"]
     loss.backward()
@@ -58,7 +62,7 @@ def test_a_cached_entry_gives_the_uncached_loss_and_gradient():
 
 def test_a_batch_of_cached_entries_gives_the_batch_loss():
     model = _tlf_model()
-    model.roi_heads.fg_bg_sampler.batch_size_per_image = 10 ** 6     # every proposal trains: no sampling chance
+    model.roi_heads.fg_bg_sampler.batch_size_per_image = 10**6  # every proposal trains: no sampling chance
     batch = [_tensors(*_scene(s)) for s in (2, 3)]
     ref = model([b[0] for b in batch], [b[1] for b in batch])
     cached = featcache.roi_loss(model, [featcache.roi_entry(model, x, t) for x, t in batch])
@@ -83,17 +87,28 @@ def test_training_reuses_its_cache_across_epochs_and_trainings(tmp_path):
     src = _tlf_model()
     torch.save({"state_dict": src.state_dict(), "meta": {}}, tmp_path / "w.pt")
     ds = DetectionSet(*map(list, zip(*[_scene(s) for s in range(10, 16)])))
-    cfg = TrainConfig(model="fasterrcnn_lite0", image_size=96, epochs=3, batch_size=2, warmup_iters=2,
-                      cache_augmentations=2, hue_jitter=0.0, grayscale=0.0, transfer="tlf")
+    cfg = TrainConfig(
+        model="fasterrcnn_lite0",
+        image_size=96,
+        epochs=3,
+        batch_size=2,
+        warmup_iters=2,
+        cache_augmentations=2,
+        hue_jitter=0.0,
+        grayscale=0.0,
+        transfer="tlf",
+    )
     cache = featcache.FeatureCache()
-    r1 = train_detector(ds, ds, CATS, cfg, str(tmp_path / "a"), log=lambda s: None, weights_path=str(tmp_path / "w.pt"),
-                        cache=cache)
-    assert r1["feature_cache"]["computed"] == 6 * 2                    # 6 images x 2 kept augmentations
-    assert r1["feature_cache"]["reused"] == 6                          # epoch 3 reuses augmentation 1
+    r1 = train_detector(
+        ds, ds, CATS, cfg, str(tmp_path / "a"), log=lambda s: None, weights_path=str(tmp_path / "w.pt"), cache=cache
+    )
+    assert r1["feature_cache"]["computed"] == 6 * 2  # 6 images x 2 kept augmentations
+    assert r1["feature_cache"]["reused"] == 6  # epoch 3 reuses augmentation 1
     assert len(cache.eval) == 6
-    r2 = train_detector(ds, ds, CATS, cfg, str(tmp_path / "b"), log=lambda s: None, weights_path=str(tmp_path / "w.pt"),
-                        cache=cache)
-    assert r2["feature_cache"]["computed"] == 12                       # nothing new to compute
+    r2 = train_detector(
+        ds, ds, CATS, cfg, str(tmp_path / "b"), log=lambda s: None, weights_path=str(tmp_path / "w.pt"), cache=cache
+    )
+    assert r2["feature_cache"]["computed"] == 12  # nothing new to compute
     assert [h["loss"] for h in r1["history"]] == [h["loss"] for h in r2["history"]]
 
 
@@ -101,12 +116,19 @@ def test_a_killed_tlf_training_resumes_to_the_uninterrupted_result(tmp_path):
     torch.set_num_threads(2)
     torch.save({"state_dict": _tlf_model().state_dict(), "meta": {}}, tmp_path / "w.pt")
     ds = DetectionSet(*map(list, zip(*[_scene(s) for s in range(20, 26)])))
-    cfg = TrainConfig(model="fasterrcnn_lite0", image_size=96, epochs=3, batch_size=2, warmup_iters=2,
-                      cache_augmentations=2, transfer="tlf")
+    cfg = TrainConfig(
+        model="fasterrcnn_lite0",
+        image_size=96,
+        epochs=3,
+        batch_size=2,
+        warmup_iters=2,
+        cache_augmentations=2,
+        transfer="tlf",
+    )
     w = str(tmp_path / "w.pt")
     train_detector(ds, ds, CATS, cfg, str(tmp_path / "full"), log=lambda s: None, weights_path=w)
 
-    with pytest.raises(KeyboardInterrupt):             # 3 steps an epoch: cut in epoch 3
+    with pytest.raises(KeyboardInterrupt):  # 3 steps an epoch: cut in epoch 3
         train_detector(ds, ds, CATS, cfg, str(tmp_path / "cut"), log=lambda s: None, weights_path=w, job=StopAfter(7))
     res = train_detector(ds, ds, CATS, cfg, str(tmp_path / "cut"), log=lambda s: None, weights_path=w, resume=True)
     assert [h["epoch"] for h in res["history"]] == [1, 2, 3]
@@ -128,12 +150,12 @@ def test_cached_body_features_give_the_uncached_loss():
     x, t = _tensors(*_scene(7))
     torch.manual_seed(3)
     ref = model([x], [t])
-    torch.manual_seed(3)                  # the same draws: the training transform's size choice, RPN and RoI sampling
+    torch.manual_seed(3)  # the same draws: the training transform's size choice, RPN and RoI sampling
     cached = featcache.body_loss(model, [featcache.body_entry(model, x, t)])
     assert set(cached) == set(ref)
     for k in ref:
         assert cached[k].item() == pytest.approx(ref[k].item(), rel=1e-6, abs=1e-7), k
-    sum(cached.values()).backward()                           # the FPN learns through the cached maps
+    sum(cached.values()).backward()  # the FPN learns through the cached maps
     assert model.backbone.fpn.inner_blocks[0][0].weight.grad.abs().sum() > 0
     # a batch: the body ran image by image, not as a batch (float sums differ in the last bits, which
     # can reorder near-tied proposals of this untrained RPN), so the losses agree closely, not exactly
@@ -160,16 +182,25 @@ def test_batches_of_cached_body_features_share_one_padded_size():
 
 def test_running_out_of_memory_while_caching_keeps_the_epochs_before(tmp_path, monkeypatch):
     from gazeteach.detector import TrainingError
+
     ds = DetectionSet(*map(list, zip(*[_scene(s) for s in range(30, 36)])))
-    cfg = TrainConfig(model="fasterrcnn_lite0", image_size=96, epochs=3, batch_size=2, warmup_iters=2,
-                      cache_augmentations=2, transfer="s")
+    cfg = TrainConfig(
+        model="fasterrcnn_lite0",
+        image_size=96,
+        epochs=3,
+        batch_size=2,
+        warmup_iters=2,
+        cache_augmentations=2,
+        transfer="s",
+    )
     real, calls = featcache.body_entry, {"n": 0}
 
     def full(*a, **k):
         calls["n"] += 1
-        if calls["n"] > 12:                  # epoch 1: 6 training and 6 validation entries; epoch 2 needs new ones
+        if calls["n"] > 12:  # epoch 1: 6 training and 6 validation entries; epoch 2 needs new ones
             raise MemoryError()
         return real(*a, **k)
+
     monkeypatch.setattr(featcache, "body_entry", full)
     with pytest.raises(TrainingError, match="out of memory at epoch 2") as e:
         train_detector(ds, ds, CATS, cfg, str(tmp_path), log=lambda s: None)
@@ -179,17 +210,25 @@ def test_running_out_of_memory_while_caching_keeps_the_epochs_before(tmp_path, m
 def test_a_killed_s_training_resumes_to_the_uninterrupted_result(tmp_path):
     torch.set_num_threads(2)
     ds = DetectionSet(*map(list, zip(*[_scene(s) for s in range(40, 46)])))
-    cfg = TrainConfig(model="fasterrcnn_lite0", image_size=96, epochs=3, batch_size=2, warmup_iters=2,
-                      cache_augmentations=1, transfer="s")
+    cfg = TrainConfig(
+        model="fasterrcnn_lite0",
+        image_size=96,
+        epochs=3,
+        batch_size=2,
+        warmup_iters=2,
+        cache_augmentations=1,
+        transfer="s",
+    )
     train_detector(ds, ds, CATS, cfg, str(tmp_path / "full"), log=lambda s: None)
 
-    class HaltInEpoch3:                               # a halted Train leaf, in epoch 3's second step
+    class HaltInEpoch3:  # a halted Train leaf, in epoch 3's second step
         progress, status, n = 0, "", 0
 
         def check(self):
             self.n += self.status.startswith("epoch 3")
             if self.n > 1:
                 raise KeyboardInterrupt("halted")
+
     with pytest.raises(KeyboardInterrupt):
         train_detector(ds, ds, CATS, cfg, str(tmp_path / "cut"), log=lambda s: None, job=HaltInEpoch3())
     assert (tmp_path / "cut" / "epoch_002.pt").exists() and not (tmp_path / "cut" / "epoch_003.pt").exists()
@@ -202,13 +241,24 @@ def test_a_killed_s_training_resumes_to_the_uninterrupted_result(tmp_path):
 def test_progress_counts_the_batches_that_padded_size_groups_make(tmp_path):
     torch.set_num_threads(2)
     scenes = [_scene(s) for s in range(50, 56)]
-    tall = [(np.ascontiguousarray(im.transpose(1, 0, 2)), b[:, [1, 0, 3, 2]], lb) for im, b, lb in scenes[:3]]  # transposed
-    ds = DetectionSet(*map(list, zip(*(tall + scenes[3:]))))          # 3 tall + 3 wide: at least 2 + 2 batches
-    cfg = TrainConfig(model="fasterrcnn_lite0", image_size=96, epochs=2, batch_size=2, warmup_iters=2,
-                      cache_augmentations=1, transfer="s")
+    tall = [
+        (np.ascontiguousarray(im.transpose(1, 0, 2)), b[:, [1, 0, 3, 2]], lb) for im, b, lb in scenes[:3]
+    ]  # transposed
+    ds = DetectionSet(*map(list, zip(*(tall + scenes[3:]))))  # 3 tall + 3 wide: at least 2 + 2 batches
+    cfg = TrainConfig(
+        model="fasterrcnn_lite0",
+        image_size=96,
+        epochs=2,
+        batch_size=2,
+        warmup_iters=2,
+        cache_augmentations=1,
+        transfer="s",
+    )
     calls = []
-    train_detector(ds, ds, CATS, cfg, str(tmp_path), log=lambda s: None, progress=lambda i, n, loss: calls.append((i, n)))
+    train_detector(
+        ds, ds, CATS, cfg, str(tmp_path), log=lambda s: None, progress=lambda i, n, loss: calls.append((i, n))
+    )
     steps = len(calls)
-    assert steps > 2 * 3                                              # more batches than the nominal 3 an epoch
+    assert steps > 2 * 3  # more batches than the nominal 3 an epoch
     assert [i for i, _ in calls] == list(range(1, steps + 1))
     assert all(i <= n for i, n in calls) and calls[-1] == (steps, steps)

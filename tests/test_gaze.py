@@ -31,11 +31,11 @@ def test_idt_finds_two_fixations_around_a_saccade():
 
 
 def test_blink_splits_and_nan_does_not_crash():
-    t, d, v = _stream(np.random.default_rng(1), blink=slice(45, 50))   # 0.90-0.98 s, inside the 2nd fixation
+    t, d, v = _stream(np.random.default_rng(1), blink=slice(45, 50))  # 0.90-0.98 s, inside the 2nd fixation
     fx = detect_fixations(t, d, v, 2.5, 0.1)
     assert all(not (i0 <= k < i1) for i0, i1 in fx for k in range(45, 50))
-    assert any(0.64 <= t[i0] and t[i1 - 1] < 0.9 for i0, i1 in fx)     # before the blink
-    assert any(t[i0] >= 0.98 and t[i1 - 1] > 1.3 for i0, i1 in fx)     # after it
+    assert any(0.64 <= t[i0] and t[i1 - 1] < 0.9 for i0, i1 in fx)  # before the blink
+    assert any(t[i0] >= 0.98 and t[i1 - 1] > 1.3 for i0, i1 in fx)  # after it
 
 
 def test_no_and_invalid_gaze():

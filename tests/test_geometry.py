@@ -1,7 +1,17 @@
 import numpy as np
 
-from gazeteach.geometry import (Intrinsics, aabb_iou, backproject, box_iou, clip_box, invert, look_at, mask_box,
-                                project, transform_points)
+from gazeteach.geometry import (
+    Intrinsics,
+    aabb_iou,
+    backproject,
+    box_iou,
+    clip_box,
+    invert,
+    look_at,
+    mask_box,
+    project,
+    transform_points,
+)
 
 
 def test_look_at_is_an_optical_frame():
@@ -10,7 +20,7 @@ def test_look_at_is_an_optical_frame():
     assert np.allclose(R.T @ R, np.eye(3), atol=1e-9) and np.isclose(np.linalg.det(R), 1.0)
     z = R[:, 2]
     assert np.allclose(z, np.array([1, 0, -1]) / np.sqrt(2))
-    assert R[2, 1] < 0          # image y (down) points down in the world
+    assert R[2, 1] < 0  # image y (down) points down in the world
     assert np.allclose(invert(T) @ T, np.eye(4))
 
 
@@ -31,7 +41,7 @@ def test_round_trip_against_rendered_depth(world):
     spec = world.cfg.body_camera
     rgb, depth, seg = world.render(world.T_base_body, spec)
     K = spec.intrinsics
-    table = (seg == world.table)
+    table = seg == world.table
     pts, rc = backproject(depth, K, table)
     base = transform_points(world.T_base_body, pts)
     assert abs(np.median(base[:, 2])) < 0.002 and np.percentile(np.abs(base[:, 2]), 95) < 0.004

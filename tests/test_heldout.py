@@ -1,4 +1,5 @@
 """The session report's unseen-instance evaluation never sees an instance that was on the table."""
+
 import numpy as np
 
 import sim.heldout as H
@@ -8,7 +9,7 @@ from sim.world import SimWorld
 def test_unseen_instances_are_other_instances_of_the_taught_classes():
     scene = [("mug", 1), ("mug", 0), ("ball", 3), ("box", 2)]
     assert H.unseen_instances(scene, ["mug", "ball"], 2) == [("mug", 2), ("mug", 3), ("ball", 0), ("ball", 1)]
-    assert H.unseen_instances(scene, ["box"], 10) == [("box", i) for i in (0, 1, 3, 4, 5)]   # all the others
+    assert H.unseen_instances(scene, ["box"], 10) == [("box", i) for i in (0, 1, 3, 4, 5)]  # all the others
 
 
 def test_instance_views_render_only_the_named_instance(monkeypatch):
@@ -18,6 +19,7 @@ def test_instance_views_render_only_the_named_instance(monkeypatch):
     def spy(self, name, class_name, instance, *a, **k):
         added.append((class_name, instance))
         return real(self, name, class_name, instance, *a, **k)
+
     monkeypatch.setattr(SimWorld, "add_object", spy)
     imgs, boxes, labels = H.instance_views([("mug", 2), ("ball", 0)], {"mug": 1, "ball": 2}, 3, seed=0)
     assert added == [("mug", 2), ("ball", 0)]

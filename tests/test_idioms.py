@@ -1,10 +1,12 @@
 """Tiny-tree tests of the dialogue's own control nodes and condition leaves, in py_trees' style:
 scripted child statuses, assertions after each tick."""
+
 import pytest
 from py_trees.behaviours import StatusQueue
 from py_trees.common import Status
 
 from behaviours import ClockTimeout, FailureIs, Recovery
+
 from fakes import leaf_blackboard
 
 S, F, R = Status.SUCCESS, Status.FAILURE, Status.RUNNING
@@ -34,9 +36,9 @@ def test_recovery_main_succeeds_at_once():
 def test_recovery_runs_the_recovery_then_main_again():
     main, rec = queue("main", [F, R, S]), queue("rec", [R, S])
     r = Recovery("r", main, rec, retries=2)
-    assert tick(r) == R and main.status == F and rec.status == R     # same tick: the recovery starts
+    assert tick(r) == R and main.status == F and rec.status == R  # same tick: the recovery starts
     assert r.feedback_message == "try 1/3"
-    assert tick(r) == R and rec.status == S and main.status == F        # both ends stay on show
+    assert tick(r) == R and rec.status == S and main.status == F  # both ends stay on show
     assert r.recoveries == 1 and r.feedback_message == "try 2/3"
     assert tick(r) == R and main.status == R
     assert tick(r) == S
@@ -51,8 +53,8 @@ def test_recovery_fails_when_the_recovery_does_not_apply():
 def test_recovery_gives_up_after_its_retries():
     main, rec = queue("main", [F, F, F], eventually=F), queue("rec", [S, S, S], eventually=S)
     r = Recovery("r", main, rec, retries=2)
-    assert tick(r) == R          # main fails, recovery 1 succeeds
-    assert tick(r) == R          # main fails, recovery 2 succeeds
+    assert tick(r) == R  # main fails, recovery 1 succeeds
+    assert tick(r) == R  # main fails, recovery 2 succeeds
     assert tick(r) == F and r.recoveries == 2 and "gave up after 3 tries" in r.feedback_message
 
 
@@ -67,7 +69,7 @@ def test_halting_a_recovery_halts_the_running_child_and_starts_over():
     assert tick(r) == R and rec.status == R
     r.stop(Status.INVALID)
     assert rec.status == Status.INVALID and main.status == Status.INVALID
-    assert tick(r) == R and main.status == R and r.recoveries == 0     # a fresh start: main first
+    assert tick(r) == R and main.status == R and r.recoveries == 0  # a fresh start: main first
 
 
 def test_recovery_rejects_negative_retries():
@@ -81,7 +83,7 @@ def test_clock_timeout_uses_the_backend_clock_and_says_why(bb):
     clock = bb.get("/backend").clock
     assert tick(t) == R
     clock.t = 4.9
-    assert tick(t) == R and bb.get("/teach/failure") is None      # wall time does not count, the clock does
+    assert tick(t) == R and bb.get("/teach/failure") is None  # wall time does not count, the clock does
     clock.t = 5.1
     assert tick(t) == F and child.status == Status.INVALID
     f = bb.get("/teach/failure")
@@ -99,19 +101,22 @@ def test_clock_timeout_restarts_its_time_when_run_again(bb):
     tick(t)
     clock.t = 3.0
     assert tick(t) == F
-    assert tick(t) == R          # entered again at t = 3: 2 s from now
+    assert tick(t) == R  # entered again at t = 3: 2 s from now
     clock.t = 4.5
     assert tick(t) == R
 
 
-@pytest.mark.parametrize("failure, kwargs, expect", [
-    ({"reason": "rejected", "retryable": True}, {"retryable": True, "unless": {"calibration_lost"}}, S),
-    ({"reason": "calibration_lost", "retryable": False}, {"retryable": True, "unless": {"calibration_lost"}}, F),
-    ({"reason": "confirm_timeout", "retryable": False}, {"retryable": True}, F),
-    ({"reason": "unreachable", "retryable": False}, {"reasons": {"unreachable"}}, S),
-    ({"reason": "collision", "retryable": False}, {"reasons": {"unreachable"}}, F),
-    (None, {"reasons": {"unreachable"}}, F),
-])
+@pytest.mark.parametrize(
+    "failure, kwargs, expect",
+    [
+        ({"reason": "rejected", "retryable": True}, {"retryable": True, "unless": {"calibration_lost"}}, S),
+        ({"reason": "calibration_lost", "retryable": False}, {"retryable": True, "unless": {"calibration_lost"}}, F),
+        ({"reason": "confirm_timeout", "retryable": False}, {"retryable": True}, F),
+        ({"reason": "unreachable", "retryable": False}, {"reasons": {"unreachable"}}, S),
+        ({"reason": "collision", "retryable": False}, {"reasons": {"unreachable"}}, F),
+        (None, {"reasons": {"unreachable"}}, F),
+    ],
+)
 def test_failure_is(bb, failure, kwargs, expect):
     bb.set("/teach/failure", failure)
     c = FailureIs("c?", **kwargs)

@@ -22,18 +22,18 @@ def test_projection_label_centred_and_clipped():
     T = look_at([0, 0, 1.0], [0, 0, 0], up=(0, 1, 0))
     box, info = projection_roi(_cube([0, 0, 0]), T, K)
     assert abs((box[0] + box[2]) / 2 - 160) < 1 and abs((box[1] + box[3]) / 2 - 120) < 1
-    box2, _ = projection_roi(_cube([0.6, 0, 0]), T, K)      # partly outside the image
+    box2, _ = projection_roi(_cube([0.6, 0, 0]), T, K)  # partly outside the image
     assert box2[2] == 320 and box2[0] < 320
-    box3, info3 = projection_roi(_cube([0, 0, 2.0]), T, K)   # behind the camera
+    box3, info3 = projection_roi(_cube([0, 0, 2.0]), T, K)  # behind the camera
     assert box3 is None and info3["in_front"] == 0
 
 
 def test_projection_label_respects_occlusion():
     T = look_at([0, 0, 1.0], [0, 0, 0], up=(0, 1, 0))
-    depth = np.full((240, 320), 0.3, np.float32)                       # a wall 0.3 m in front
+    depth = np.full((240, 320), 0.3, np.float32)  # a wall 0.3 m in front
     box, info = projection_roi(_cube([0, 0, 0]), T, K, depth, 20, occlusion_margin_m=0.17)
     assert box is None and info["visible"] == 0
-    depth[:] = 0.97                                                    # the object's own front face
+    depth[:] = 0.97  # the object's own front face
     box, _ = projection_roi(_cube([0, 0, 0]), T, K, depth, 20, occlusion_margin_m=0.17)
     assert box is not None
 
@@ -41,10 +41,11 @@ def test_projection_label_respects_occlusion():
 def test_atomic_write_reports_a_full_disk(tmp_path, monkeypatch):
     def full(*a, **k):
         raise OSError(errno.ENOSPC, "No space left on device")
+
     monkeypatch.setattr(os, "replace", full)
     with pytest.raises(StorageError, match="free disk space"):
         atomic_write_bytes(str(tmp_path / "x.bin"), b"abc")
-    assert os.listdir(tmp_path) == []                                  # no temp file left behind
+    assert os.listdir(tmp_path) == []  # no temp file left behind
 
 
 def test_frame_writer_writes_complete_frames(tmp_path):

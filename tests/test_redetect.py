@@ -1,22 +1,25 @@
 """Redetection: the person looks at an object, the robot names it (issue: learning and redetection)."""
-import pytest
+
 import numpy as np
+import pytest
 import torch
 
+from app.redetect import run_redetect
+from behaviours.detect import pick_looked_at
 from gazeteach.config import SessionConfig, TrainConfig
 from gazeteach.detector import DetectionSet, train_detector
-from behaviours.detect import pick_looked_at
-from app.redetect import run_redetect
 
 from conftest import scenario_from
 
 
 def test_the_detection_holding_the_fixations_is_named():
-    dets = [{"box": [0, 0, 50, 50], "class": "mug", "score": 0.9},
-            {"box": [100, 100, 150, 150], "class": "ball", "score": 0.6},
-            {"box": [95, 95, 160, 160], "class": "box", "score": 0.8}]
+    dets = [
+        {"box": [0, 0, 50, 50], "class": "mug", "score": 0.9},
+        {"box": [100, 100, 150, 150], "class": "ball", "score": 0.6},
+        {"box": [95, 95, 160, 160], "class": "box", "score": 0.8},
+    ]
     g = np.array([[120, 120], [130, 125], [10, 10]])
-    assert pick_looked_at(dets, g)["class"] == "box"             # 2 fixations in each; the higher score
+    assert pick_looked_at(dets, g)["class"] == "box"  # 2 fixations in each; the higher score
     assert pick_looked_at(dets, np.array([[20, 20], [30, 30], [120, 120]]))["class"] == "mug"
     assert pick_looked_at(dets, np.array([[300, 300]])) is None
     assert pick_looked_at([], g) is None
@@ -28,6 +31,7 @@ def test_redetect_names_a_taught_object_in_the_sim(tmp_path):
     looks at the mug (then the ball); the tree names what they look at."""
     from sim.pretrain import views_around
     from sim.world import SimWorld
+
     torch.set_num_threads(2)
     sc = scenario_from("quick")
     w = SimWorld()
@@ -39,11 +43,20 @@ def test_redetect_names_a_taught_object_in_the_sim(tmp_path):
     finally:
         w.close()
     cid = {"mug": 1, "ball": 2}
-    ds = DetectionSet(imgs, [np.array([b[n] for n in b if n in cid], np.float32).reshape(-1, 4) for b in boxes],
-                      [np.array([cid[n] for n in b if n in cid], np.int64) for b in boxes])
+    ds = DetectionSet(
+        imgs,
+        [np.array([b[n] for n in b if n in cid], np.float32).reshape(-1, 4) for b in boxes],
+        [np.array([cid[n] for n in b if n in cid], np.int64) for b in boxes],
+    )
     cats = [{"id": 1, "name": "mug"}, {"id": 2, "name": "ball"}]
-    res = train_detector(ds, DetectionSet(ds.images[:8], ds.boxes[:8], ds.labels[:8]), cats,
-                         TrainConfig(epochs=10, image_size=160, weights="", hue_jitter=0.0, grayscale=0.0), str(tmp_path / "m"), log=lambda s: None)
+    res = train_detector(
+        ds,
+        DetectionSet(ds.images[:8], ds.boxes[:8], ds.labels[:8]),
+        cats,
+        TrainConfig(epochs=10, image_size=160, weights="", hue_jitter=0.0, grayscale=0.0),
+        str(tmp_path / "m"),
+        log=lambda s: None,
+    )
     cfg = SessionConfig()
     r = run_redetect("sim", sc, res["model_path"], cfg, index=0)
     assert r["final_status"] == "SUCCESS" and r["named"]["class"] == "mug" and r["correct"], r

@@ -1,6 +1,6 @@
 """Killed mid-recording, resumed: every frame that was complete on disk is still there, byte for
 byte and matching the checksum written with it; the session goes on from its last finished object."""
-import pytest
+
 import glob
 import hashlib
 import json
@@ -8,6 +8,8 @@ import os
 import subprocess
 import sys
 import time
+
+import pytest
 
 from gazeteach.storage import complete_frames, frame_digests, verify_frames
 
@@ -17,9 +19,24 @@ REPO = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
 @pytest.mark.slow
 def test_kill_during_record_then_resume_loses_no_frame(tmp_path):
     out = str(tmp_path / "s")
-    proc = subprocess.Popen([sys.executable, "-m", "gazeteach", "teach", "--scenario", "quick", "--out", out,
-                             "--set", "tree.train=false", "--quiet"], cwd=REPO,
-                            stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
+    proc = subprocess.Popen(
+        [
+            sys.executable,
+            "-m",
+            "gazeteach",
+            "teach",
+            "--scenario",
+            "quick",
+            "--out",
+            out,
+            "--set",
+            "tree.train=false",
+            "--quiet",
+        ],
+        cwd=REPO,
+        stdout=subprocess.DEVNULL,
+        stderr=subprocess.DEVNULL,
+    )
     deadline = time.time() + 300
     try:
         while time.time() < deadline and proc.poll() is None:
@@ -28,19 +45,20 @@ def test_kill_during_record_then_resume_loses_no_frame(tmp_path):
                 break
             time.sleep(0.1)
     finally:
-        proc.kill()                                   # SIGKILL: no cleanup, as a crash or a pulled plug
+        proc.kill()  # SIGKILL: no cleanup, as a crash or a pulled plug
         proc.wait()
     assert proc.returncode != 0, "the session finished before it could be killed"
     before = frame_digests(out)
     assert any(k[0].startswith("dataset/ball") for k in before) and any(k[0].startswith("dataset/mug") for k in before)
     for d in glob.glob(os.path.join(out, "dataset", "*", "*")):
-        assert verify_frames(d)["corrupt"] == []      # the kill left no half-written frame counted as complete
+        assert verify_frames(d)["corrupt"] == []  # the kill left no half-written frame counted as complete
 
     from app.cli import main
+
     assert main(["teach", "--resume", out, "--quiet"]) == 0
 
     after = frame_digests(out)
-    assert all(after.get(k) == v for k, v in before.items())          # none lost, none changed
+    assert all(after.get(k) == v for k, v in before.items())  # none lost, none changed
     for d in glob.glob(os.path.join(out, "dataset", "*", "*")):
         v = verify_frames(d)
         assert v["corrupt"] == [] and v["complete"] == complete_frames(d)
@@ -48,7 +66,7 @@ def test_kill_during_record_then_resume_loses_no_frame(tmp_path):
         rep = json.load(fh)
     assert rep["final_status"] == "SUCCESS"
     assert [(o["class"], o["outcome"]) for o in rep["objects"]] == [("mug", "SUCCESS"), ("ball", "SUCCESS")]
-    assert rep["objects"][1]["object_dir"] == "dataset/ball/ball01"    # taught again, next to the cut one
+    assert rep["objects"][1]["object_dir"] == "dataset/ball/ball01"  # taught again, next to the cut one
     with open(os.path.join(out, "dataset", "ball", "ball00", "object.json")) as fh:
         cut = json.load(fh)
     assert cut["status"] == "interrupted" and cut["frames"] >= 5
@@ -57,15 +75,17 @@ def test_kill_during_record_then_resume_loses_no_frame(tmp_path):
     assert m["state"] == "finished" and m["resumed"][0]["objects_done"] == 1
     with open(os.path.join(out, "dataset", "coco.json")) as fh:
         files = {im["file_name"] for im in json.load(fh)["images"]}
-    assert not any("ball00" in f for f in files)                       # the cut recording is not trained on
+    assert not any("ball00" in f for f in files)  # the cut recording is not trained on
 
 
 @pytest.mark.slow
 def test_checksums_find_a_changed_frame(tmp_path):
     from app.cli import main
+
     out = str(tmp_path / "s")
-    assert main(["teach", "--scenario", "quick", "--out", out, "--set", "tree.train=false", "--quiet",
-                 "--max-sim-s", "60"]) in (0, 1)
+    assert main(
+        ["teach", "--scenario", "quick", "--out", out, "--set", "tree.train=false", "--quiet", "--max-sim-s", "60"]
+    ) in (0, 1)
     d = glob.glob(os.path.join(out, "dataset", "mug", "mug00"))[0]
     v = verify_frames(d)
     assert v["complete"] and not v["corrupt"]
@@ -76,13 +96,14 @@ def test_checksums_find_a_changed_frame(tmp_path):
         fh.seek(100)
         fh.write(bytes([b[0] ^ 0xFF]))
     assert verify_frames(d)["corrupt"] == [v["complete"][2]]
-    open(os.path.join(d, "rgb", "9999.png"), "wb").close()         # a frame whose pose never came
+    open(os.path.join(d, "rgb", "9999.png"), "wb").close()  # a frame whose pose never came
     assert verify_frames(d)["partial"] == [9999]
 
 
 @pytest.mark.slow
 def test_resume_refuses_what_it_cannot_resume(tmp_path, capsys):
     from app.cli import main
+
     assert main(["teach", "--resume", str(tmp_path)]) == 2
     assert "no manifest.json" in capsys.readouterr().err
     (tmp_path / "manifest.json").write_text(json.dumps({"state": "finished"}))
@@ -97,13 +118,18 @@ def test_kill_during_training_then_resume_continues_from_the_checkpoint(tmp_path
     out = str(tmp_path / "s")
     sc = tmp_path / "one.yaml"
     import yaml
+
     with open(os.path.join(REPO, "sim", "scenarios", "quick.yaml")) as fh:
         data = yaml.safe_load(fh)
     data["teach"] = [{"object": "mug", "name": "mug"}]
     data["session"]["train"] = {"epochs": 4, "image_size": 96, "weights": ""}
     sc.write_text(yaml.safe_dump(data))
-    proc = subprocess.Popen([sys.executable, "-m", "gazeteach", "teach", "--scenario", str(sc), "--out", out, "--quiet"],
-                            cwd=REPO, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
+    proc = subprocess.Popen(
+        [sys.executable, "-m", "app", "teach", "--scenario", str(sc), "--out", out, "--quiet"],
+        cwd=REPO,
+        stdout=subprocess.DEVNULL,
+        stderr=subprocess.DEVNULL,
+    )
     model = os.path.join(out, "model", "after_object_01")
     deadline = time.time() + 400
     try:
@@ -120,15 +146,16 @@ def test_kill_during_training_then_resume_continues_from_the_checkpoint(tmp_path
     frames_before = frame_digests(out)
 
     from app.cli import main
+
     assert main(["teach", "--resume", out, "--quiet"]) == 0
     with open(os.path.join(model, "epoch_001.pt"), "rb") as fh:
-        assert hashlib.sha256(fh.read()).hexdigest() == first             # epoch 1 was not trained again
+        assert hashlib.sha256(fh.read()).hexdigest() == first  # epoch 1 was not trained again
     assert os.path.exists(os.path.join(model, "epoch_004.pt")) and os.path.exists(os.path.join(model, "best.pt"))
     with open(os.path.join(out, "report.json")) as fh:
         rep = json.load(fh)
     o = rep["objects"]
     assert len(o) == 1 and o[0]["outcome"] == "SUCCESS" and o[0]["phases"]["Train"] == "SUCCESS"
-    assert o[0]["object_dir"] == "dataset/mug/mug00"                     # not taught again
+    assert o[0]["object_dir"] == "dataset/mug/mug00"  # not taught again
     assert rep["detector"] is not None
     after = frame_digests(out)
     assert all(after.get(k) == v for k, v in frames_before.items())

@@ -1,5 +1,6 @@
 """Round trips of every ROS message conversion through rosbags' real Jazzy definitions: build the
 message, serialise it to CDR (the bytes a ROS 2 node sends), read it back, convert back."""
+
 import numpy as np
 import pytest
 
@@ -20,7 +21,9 @@ def test_time_and_transform_round_trip():
     for t in (0.0, 1.5, 1765000000.123456789):
         assert C.stamp_to_s(wire(C.header(F, t, "x")).stamp) == pytest.approx(t, abs=1e-9)
     T = look_at(np.array([0.3, -0.2, 1.1]), np.array([0.6, 0.1, 0.0]))
-    back, parent, child, t = C.transform_stamped_to_matrix(wire(C.matrix_to_transform_stamped(F, T, "base_link", "cam", 2.0)))
+    back, parent, child, t = C.transform_stamped_to_matrix(
+        wire(C.matrix_to_transform_stamped(F, T, "base_link", "cam", 2.0))
+    )
     assert np.allclose(back, T, atol=1e-9) and (parent, child, t) == ("base_link", "cam", 2.0)
     assert np.allclose(C.pose_to_matrix(wire(C.matrix_to_pose(F, T))), T, atol=1e-9)
     tf = wire(C.tf_message(F, [C.matrix_to_transform_stamped(F, T, "a", "b", 0.5)]))
@@ -44,7 +47,7 @@ def test_gaze_hitpoint_and_ray():
     o, d, ok = C.gaze_from_hitpoint(np.eye(4), pt)
     assert ok and np.allclose(o, 0) and np.allclose(d, p / np.linalg.norm(p))
     o, d, ok = C.gaze_from_hitpoint(np.eye(4), np.array([np.nan, 0, 0]))
-    assert not ok                                       # the tracker's "no gaze": an invalid sample, not a crash
+    assert not ok  # the tracker's "no gaze": an invalid sample, not a crash
     for axis in ("x", "z"):
         msg = wire(C.gaze_ray_pose(F, [0.1, 0.0, 0.05], [0.0, 0.6, 0.8], "headset", 1.0, axis=axis))
         o, d, ok = C.gaze_from_ray_pose(np.eye(4), msg.pose, axis=axis)
@@ -62,16 +65,34 @@ def test_colour_image_round_trip(encoding):
 
 def test_colour_encodings_with_row_padding_and_alpha():
     rgb = np.arange(2 * 3 * 3, dtype=np.uint8).reshape(2, 3, 3)
-    for enc, arr in [("rgba8", np.concatenate([rgb, np.full((2, 3, 1), 255, np.uint8)], 2)),
-                     ("bgra8", np.concatenate([rgb[:, :, ::-1], np.full((2, 3, 1), 9, np.uint8)], 2))]:
-        step = 3 * 4 + 4                                   # 4 padding bytes per row
+    for enc, arr in [
+        ("rgba8", np.concatenate([rgb, np.full((2, 3, 1), 255, np.uint8)], 2)),
+        ("bgra8", np.concatenate([rgb[:, :, ::-1], np.full((2, 3, 1), 9, np.uint8)], 2)),
+    ]:
+        step = 3 * 4 + 4  # 4 padding bytes per row
         data = np.zeros((2, step), np.uint8)
         data[:, :12] = arr.reshape(2, 12)
-        msg = F.new("sensor_msgs/msg/Image", header=C.header(F, 0.0, "c"), height=2, width=3, encoding=enc,
-                    is_bigendian=0, step=step, data=F.u8(data))
+        msg = F.new(
+            "sensor_msgs/msg/Image",
+            header=C.header(F, 0.0, "c"),
+            height=2,
+            width=3,
+            encoding=enc,
+            is_bigendian=0,
+            step=step,
+            data=F.u8(data),
+        )
         assert np.array_equal(C.image_to_rgb(wire(msg)), rgb)
-    mono = F.new("sensor_msgs/msg/Image", header=C.header(F, 0.0, "c"), height=1, width=2, encoding="mono8",
-                 is_bigendian=0, step=2, data=F.u8(np.array([7, 200], np.uint8)))
+    mono = F.new(
+        "sensor_msgs/msg/Image",
+        header=C.header(F, 0.0, "c"),
+        height=1,
+        width=2,
+        encoding="mono8",
+        is_bigendian=0,
+        step=2,
+        data=F.u8(np.array([7, 200], np.uint8)),
+    )
     assert C.image_to_rgb(mono).tolist() == [[[7, 7, 7], [200, 200, 200]]]
 
 
@@ -84,12 +105,28 @@ def test_depth_image_round_trip(encoding):
 
 def test_big_endian_depth_and_nan():
     d = np.array([[1.5, np.nan]], ">f4")
-    msg = F.new("sensor_msgs/msg/Image", header=C.header(F, 0.0, "c"), height=1, width=2, encoding="32FC1",
-                is_bigendian=1, step=8, data=F.u8(d))
+    msg = F.new(
+        "sensor_msgs/msg/Image",
+        header=C.header(F, 0.0, "c"),
+        height=1,
+        width=2,
+        encoding="32FC1",
+        is_bigendian=1,
+        step=8,
+        data=F.u8(d),
+    )
     assert C.image_to_depth(wire(msg)).tolist() == [[1.5, 0.0]]
     mm = np.array([[1000, 250]], ">u2")
-    msg = F.new("sensor_msgs/msg/Image", header=C.header(F, 0.0, "c"), height=1, width=2, encoding="mono16",
-                is_bigendian=1, step=4, data=F.u8(mm))
+    msg = F.new(
+        "sensor_msgs/msg/Image",
+        header=C.header(F, 0.0, "c"),
+        height=1,
+        width=2,
+        encoding="mono16",
+        is_bigendian=1,
+        step=4,
+        data=F.u8(mm),
+    )
     assert np.allclose(C.image_to_depth(msg), [[1.0, 0.25]])
 
 
@@ -141,14 +178,37 @@ def test_pointcloud2_organised_padded_big_endian_and_nan():
     data = np.zeros((h, row), np.uint8)
     for r in range(h):
         for c in range(w):
-            rec = np.zeros(1, dtype=np.dtype({"names": ["x", "y", "z", "rgb"], "formats": [">f4", ">f4", ">f4", ">u4"],
-                                              "offsets": [0, 4, 8, 16], "itemsize": step}))
+            rec = np.zeros(
+                1,
+                dtype=np.dtype(
+                    {
+                        "names": ["x", "y", "z", "rgb"],
+                        "formats": [">f4", ">f4", ">f4", ">u4"],
+                        "offsets": [0, 4, 8, 16],
+                        "itemsize": step,
+                    }
+                ),
+            )
             rec["x"], rec["y"], rec["z"], rec["rgb"] = c * 0.1, r * 0.1, z[r, c], (10 * c << 16) | (5 << 8) | r
-            data[r, c * step:(c + 1) * step] = np.frombuffer(rec.tobytes(), np.uint8)
-    fields = [F.new("sensor_msgs/msg/PointField", name=n, offset=o, datatype=d, count=1)
-              for n, o, d in [("x", 0, 7), ("y", 4, 7), ("z", 8, 7), ("rgb", 16, 6)]]
-    msg = wire(F.new("sensor_msgs/msg/PointCloud2", header=C.header(F, 0.0, "cam"), height=h, width=w, fields=fields,
-                     is_bigendian=True, point_step=step, row_step=row, data=F.u8(data), is_dense=False))
+            data[r, c * step : (c + 1) * step] = np.frombuffer(rec.tobytes(), np.uint8)
+    fields = [
+        F.new("sensor_msgs/msg/PointField", name=n, offset=o, datatype=d, count=1)
+        for n, o, d in [("x", 0, 7), ("y", 4, 7), ("z", 8, 7), ("rgb", 16, 6)]
+    ]
+    msg = wire(
+        F.new(
+            "sensor_msgs/msg/PointCloud2",
+            header=C.header(F, 0.0, "cam"),
+            height=h,
+            width=w,
+            fields=fields,
+            is_bigendian=True,
+            point_step=step,
+            row_step=row,
+            data=F.u8(data),
+            is_dense=False,
+        )
+    )
     pts, rgb = C.cloud_to_points(msg)
     assert len(pts) == 5 and np.allclose(sorted(pts[:, 2]), sorted(z[np.isfinite(z)]))
     assert rgb[0].tolist() == [0, 5, 0]
@@ -157,16 +217,27 @@ def test_pointcloud2_organised_padded_big_endian_and_nan():
     assert rgb_img[1, 2].tolist() == [20, 5, 1]
     with pytest.raises(C.MessageError, match="unorganised"):
         C.organised_cloud_to_rgbd(C.points_to_cloud(F, np.zeros((3, 3)), 0.0, "c"))
-    no_z = F.new("sensor_msgs/msg/PointCloud2", header=C.header(F, 0.0, "cam"), height=1, width=1, fields=fields[:2],
-                 is_bigendian=False, point_step=8, row_step=8, data=F.u8(np.zeros(8, np.uint8)), is_dense=True)
+    no_z = F.new(
+        "sensor_msgs/msg/PointCloud2",
+        header=C.header(F, 0.0, "cam"),
+        height=1,
+        width=1,
+        fields=fields[:2],
+        is_bigendian=False,
+        point_step=8,
+        row_step=8,
+        data=F.u8(np.zeros(8, np.uint8)),
+        is_dense=True,
+    )
     with pytest.raises(C.MessageError, match="x, y and z"):
         C.cloud_to_points(no_z)
 
 
 def _estimate():
     pts = np.array([[0.5, 0.0, 0.0], [0.6, 0.1, 0.12]])
-    return ObjectEstimate(pts, pts.min(0), pts.max(0), np.array([0.55, 0.05, 0.06]), np.array([0.1, 0.08, 0.12]),
-                          0.3, (10, 20, 30, 40))
+    return ObjectEstimate(
+        pts, pts.min(0), pts.max(0), np.array([0.55, 0.05, 0.06]), np.array([0.1, 0.08, 0.12]), 0.3, (10, 20, 30, 40)
+    )
 
 
 def test_detection3d_and_markers():
@@ -196,6 +267,7 @@ def test_joint_state_reorders_and_checks():
 
 def test_trajectory_round_trip():
     from gazeteach.trajectory import Limits, plan_through
+
     lim = Limits(np.full(3, 1.0), np.full(3, 3.0), np.full(3, 30.0))
     wps = np.array([[0.0, 0.0, 0.0], [0.5, -0.3, 0.2], [0.8, 0.1, -0.4]])
     traj = plan_through(wps, lim)
@@ -205,7 +277,7 @@ def test_trajectory_round_trip():
     back = C.SampledTrajectory(msg, ["a", "b", "c"])
     ts = np.linspace(0, traj.duration, 97)
     err = max(np.abs(back.sample(t) - traj.sample(t)).max() for t in ts)
-    assert err < 1e-4                                   # Hermite with the sampled velocities
+    assert err < 1e-4  # Hermite with the sampled velocities
     assert np.allclose(back.sample(traj.duration), wps[-1], atol=1e-9)
     swapped = C.SampledTrajectory(msg, ["c", "a", "b"])
     assert np.allclose(swapped.sample(traj.duration), wps[-1][[2, 0, 1]])
@@ -218,6 +290,7 @@ def test_result_codes_and_feedback_messages():
     assert "ABORTED (PATH_TOLERANCE_VIOLATED): joint 2" in C.follow_result_error(6, -4, "joint 2")
     assert "CANCELED" in C.follow_result_error(5, 0)
     import json
+
     assert json.loads(wire(C.message_msg(F, "hello", "warning")).data) == {"level": "warning", "text": "hello"}
     kv = wire(C.progress_msg(F, "Record", 0.25))
     assert (kv.key, float(kv.value)) == ("Record", 0.25)

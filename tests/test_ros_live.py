@@ -7,6 +7,7 @@ here otherwise. On a ROS machine (README, "ROS 2"):
     source /opt/ros/jazzy/setup.bash
     .venv-ros/bin/python -m pytest -q tests/test_ros_live.py
 """
+
 import os
 import threading
 
@@ -19,20 +20,21 @@ pytest.importorskip("vision_msgs", reason="vision_msgs is not installed (apt ins
 
 @pytest.mark.slow
 def test_teach_one_object_over_ros(tmp_path):
-    from gazeteach.config import SessionConfig
-    from gazeteach.ros.params import DEFAULT_FILE
-    from sim.ros_bridge import BridgeNode, sim_params
-    from gazeteach.ros.params import load_params
-    from tests.conftest import scenario_from
     from app.session import run_session
+    from gazeteach.config import SessionConfig
+    from gazeteach.ros.params import DEFAULT_FILE, load_params
+    from sim.ros_bridge import BridgeNode, sim_params
+    from tests.conftest import scenario_from
+
     params_file = os.path.join(os.path.dirname(DEFAULT_FILE), "sim.yaml")
     sc = scenario_from("quick", teach=[{"object": "mug", "name": "mug"}])
     rclpy.init()
     bridge = BridgeNode(sc, sim_params(load_params(params_file)))
     t = threading.Thread(target=bridge.spin, daemon=True)
     t.start()
-    rep = run_session("ros", sc, str(tmp_path / "s"), SessionConfig(), quiet=True, max_sim_s=400,
-                      params=params_file, bag=True)
+    rep = run_session(
+        "ros", sc, str(tmp_path / "s"), SessionConfig(), quiet=True, max_sim_s=400, params=params_file, bag=True
+    )
     assert rep["final_status"] == "SUCCESS"
     o = rep["objects"][0]
     assert o["outcome"] == "SUCCESS" and o["frames"] >= 10

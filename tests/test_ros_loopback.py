@@ -3,17 +3,19 @@
 
 The live rclpy wiring (gazeteach/ros/node.py, sim/ros_bridge.py's BridgeNode) is tested by
 test_ros_live.py, which runs only where rclpy imports."""
+
 import json
 import os
 
 import pytest
 from py_trees.common import Status
 
+from app.session import build_session, finish_session, run_session
 from gazeteach.config import SessionConfig
 from sim.ros_bridge import LoopbackBackend, SimBridge
-from fakes import run_until
+
 from conftest import scenario_from
-from app.session import build_session, finish_session, run_session
+from fakes import run_until
 
 ONE_MUG = [{"object": "mug", "name": "mug"}]
 
@@ -39,19 +41,22 @@ def test_the_teach_tree_passes_over_the_ros_ports(tmp_path):
     assert rep["final_status"] == "SUCCESS" and rep["backend"] == "loopback"
     o = rep["objects"][0]
     assert o["outcome"] == "SUCCESS" and o["class"] == "mug" and o["frames"] >= 20
-    assert o["label_iou_mean"] > 0.7                     # the wrist poses came through TF at each image stamp
-    assert rep["input_problems"] == {}                   # nothing the bridge sent was dropped
+    assert o["label_iou_mean"] > 0.7  # the wrist poses came through TF at each image stamp
+    assert rep["input_problems"] == {}  # nothing the bridge sent was dropped
 
 
 @pytest.mark.slow
 def test_answers_reach_the_ports_through_the_dashboard_and_bag_tees(tmp_path):
     from app.dashboard import TeacherTee
+
     h = build_session("loopback", scenario_from("quick", teach=ONE_MUG), str(tmp_path / "s"), SessionConfig(), bag=True)
-    h.wrap(teacher=TeacherTee(h.backend.teacher))            # what --dashboard does
+    h.wrap(teacher=TeacherTee(h.backend.teacher))  # what --dashboard does
     t_end = h.backend.clock.now() + 40
+
     def phase(name):
         res = h.results()
         return res[0]["phases"][name] if res else None
+
     while h.backend.clock.now() < t_end and phase("Get Class") != "SUCCESS":
         h.loop.tick_once()
     r = h.results()[0]
@@ -68,7 +73,7 @@ def test_calibration_that_never_arrives_fails_cleanly(tmp_path):
     run_until(h, max_sim_s=20)
     r = h.results()[0]
     assert r["phases"]["Await Calibration"] == "HALTED" and r["failure"]["reason"] == "calibration_timeout"
-    assert h.tree.root.status == Status.SUCCESS              # the supervisor finished the session, no hang
+    assert h.tree.root.status == Status.SUCCESS  # the supervisor finished the session, no hang
     finish_session(h, Status.SUCCESS, 0)
 
 
@@ -98,10 +103,11 @@ def test_a_controller_abort_fails_record_and_keeps_the_frames(tmp_path, monkeypa
             self.goal.status, self.goal.code, self.goal.text = 6, -4, "joint 3 left its path tolerance"
             return
         orig(self, t)
+
     goals_t0 = {}
     monkeypatch.setattr(SimBridge, "_follow", abort_the_sweep)
     cfg = SessionConfig()
-    cfg.record.motion_retries = 0            # (with a retry the sweep goes on from there: test_faults.py)
+    cfg.record.motion_retries = 0  # (with a retry the sweep goes on from there: test_faults.py)
     h, r = one_mug(tmp_path, cfg)
     assert r["phases"]["Record"] == "FAILURE" and r["failure"]["reason"] == "arm_stop"
     assert "ABORTED (PATH_TOLERANCE_VIOLATED): joint 3 left its path tolerance" in r["failure"]["message"]
@@ -109,9 +115,10 @@ def test_a_controller_abort_fails_record_and_keeps_the_frames(tmp_path, monkeypa
     rep = finish_session(h, Status.SUCCESS, 0)
     from gazeteach.dataset import load_object, object_dirs
     from gazeteach.storage import complete_frames
+
     dirs = object_dirs(os.path.join(str(tmp_path / "s"), "dataset"))
-    assert len(dirs) == 1 and len(complete_frames(dirs[0])) >= 3     # what was recorded before the abort stays
-    assert load_object(dirs[0])["status"] == "paused"          # stopped where it could go on; not trained on
+    assert len(dirs) == 1 and len(complete_frames(dirs[0])) >= 3  # what was recorded before the abort stays
+    assert load_object(dirs[0])["status"] == "paused"  # stopped where it could go on; not trained on
     assert rep["final_status"] == "SUCCESS"
 
 
@@ -123,8 +130,9 @@ def test_malformed_wrist_images_fail_record_with_the_reason(tmp_path, monkeypatc
         out = orig(self, which, t)
         for key, msg in out:
             if key == "wrist_image":
-                msg.encoding = "yuv422"                  # a driver set to an encoding we do not read
+                msg.encoding = "yuv422"  # a driver set to an encoding we do not read
         return out
+
     monkeypatch.setattr(SimBridge, "_camera", yuv)
     h, r = one_mug(tmp_path)
     assert r["phases"]["Record"] == "FAILURE" and r["failure"]["reason"] == "no_frames"
@@ -138,10 +146,11 @@ def _read_bag(path):
     from rosbags.rosbag2 import Reader
 
     from gazeteach.ros.msgs import jazzy_typestore
+
     ts = jazzy_typestore()
     counts, types, first = {}, {}, {}
     with Reader(path) as r:
-        for conn, t, raw in r.messages():
+        for conn, _t, raw in r.messages():
             counts[conn.topic] = counts.get(conn.topic, 0) + 1
             types[conn.topic] = conn.msgtype
             if conn.topic not in first:
@@ -158,13 +167,14 @@ def test_a_sim_session_bag_reads_back(tmp_path):
     assert sorted(os.listdir(path)) == ["bag.mcap", "metadata.yaml"]
     counts, types, first = _read_bag(path)
     from gazeteach.bag import TYPES
-    assert counts == rep["bag"]["messages"]                  # everything queued was written, and read back
-    assert set(counts) == set(TYPES)                         # every stream of a session is there
+
+    assert counts == rep["bag"]["messages"]  # everything queued was written, and read back
+    assert set(counts) == set(TYPES)  # every stream of a session is there
     assert all(types[t] == TYPES[t] for t in counts)
     assert counts["/gazeteach/tree_status"] == rep["ticks"]
     assert counts["/gazeteach/wrist/image_raw"] == rep["objects"][0]["frames"]
     img = first["/gazeteach/wrist/image_raw"]
-    assert (img.width, img.height, img.encoding) == (160, 120, "rgb8")       # downsampled by 2
+    assert (img.width, img.height, img.encoding) == (160, 120, "rgb8")  # downsampled by 2
     assert json.loads(first["/gazeteach/tree_status"].data)["tick"] == 1
     det = first["/gazeteach/box"]
     assert det.header.frame_id == "base_link" and det.bbox.size.z > 0
@@ -176,6 +186,7 @@ def test_a_sim_session_bag_reads_back(tmp_path):
 @pytest.mark.slow
 def test_a_full_disk_stops_the_bag_not_the_session(tmp_path, monkeypatch):
     from rosbags.rosbag2 import Writer
+
     orig, n = Writer.write, [0]
 
     def write(self, conn, t, data):
@@ -183,6 +194,7 @@ def test_a_full_disk_stops_the_bag_not_the_session(tmp_path, monkeypatch):
         if n[0] > 50:
             raise OSError(28, "No space left on device")
         return orig(self, conn, t, data)
+
     monkeypatch.setattr(Writer, "write", write)
     out = str(tmp_path / "s")
     h = build_session("sim", scenario_from("quick", teach=ONE_MUG), out, SessionConfig(), bag=True)
@@ -193,12 +205,13 @@ def test_a_full_disk_stops_the_bag_not_the_session(tmp_path, monkeypatch):
     assert sum(rep["bag"]["messages"].values()) == 50
     assert len(told) == 1 and "goes on without its bag" in told[0]
     with open(os.path.join(out, "status.jsonl")) as f:
-        assert sum(1 for _ in f) == rep["ticks"] + 1         # the tree kept ticking (layout line + one per tick)
+        assert sum(1 for _ in f) == rep["ticks"] + 1  # the tree kept ticking (layout line + one per tick)
 
 
 @pytest.mark.slow
 def test_a_bag_path_that_exists_is_refused(tmp_path):
     from gazeteach.bag import BagError
+
     (tmp_path / "b").mkdir()
     with pytest.raises(BagError, match="exists already"):
         build_session("sim", "quick", str(tmp_path / "s"), SessionConfig(), bag=str(tmp_path / "b"))
@@ -206,5 +219,6 @@ def test_a_bag_path_that_exists_is_refused(tmp_path):
 
 def test_launch_file_and_bridge_compile():
     import py_compile
+
     here = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
     py_compile.compile(os.path.join(here, "gazeteach", "ros", "launch", "teach.launch.py"), doraise=True)

@@ -1,6 +1,7 @@
 """The ROS backend's ports, fed with real Jazzy messages (rosbags) through their callbacks: TF,
 stamps, camera sync, malformed and silent inputs, the arm's action outcomes, the headset's answers;
 and the parameters file."""
+
 import json
 import os
 
@@ -12,7 +13,7 @@ from gazeteach.geometry import Intrinsics
 from gazeteach.ros import convert as C
 from gazeteach.ros.msgs import RosbagsFlavour
 from gazeteach.ros.params import DEFAULT_FILE, ParamsError, RosParams, load_params, params_to_dict
-from gazeteach.ros.ports import (Problems, RosArm, RosCalibration, RosCamera, RosGazeSource, RosTeacher, TfTree)
+from gazeteach.ros.ports import Problems, RosArm, RosCalibration, RosCamera, RosGazeSource, RosTeacher, TfTree
 from gazeteach.types import ObjectEstimate
 
 F = RosbagsFlavour()
@@ -42,9 +43,11 @@ def trans(x, y, z):
 
 # ------------------------------------------------------------------------------------ params
 
+
 def test_shipped_params_files_are_the_defaults(tmp_path):
     assert params_to_dict(load_params(DEFAULT_FILE)) == params_to_dict(RosParams())
     from sim.ros_bridge import sim_params
+
     sim_file = os.path.join(os.path.dirname(DEFAULT_FILE), "sim.yaml")
     assert params_to_dict(load_params(sim_file)) == params_to_dict(sim_params(RosParams()))
 
@@ -54,7 +57,8 @@ def test_params_errors_name_the_key(tmp_path):
         p = tmp_path / "p.yaml"
         p.write_text(yaml.safe_dump(d))
         return str(p)
-    assert load_params(write({"base_frame": "root"})).base_frame == "root"       # a plain mapping works too
+
+    assert load_params(write({"base_frame": "root"})).base_frame == "root"  # a plain mapping works too
     with pytest.raises(ParamsError, match="unknown key.*bogus"):
         load_params(write({"bogus": 1}))
     with pytest.raises(ParamsError, match=r"wrist_camera\.qos\.reliability.*'sometimes'"):
@@ -74,6 +78,7 @@ def test_params_errors_name_the_key(tmp_path):
 
 # ---------------------------------------------------------------------------------------- TF
 
+
 def test_tf_tree_chains_interpolates_and_refuses_gaps():
     tf = TfTree(extrapolate_s=0.1)
     tf.on_tf(tf_msg(trans(1, 0, 0), "base_link", "odom", 0.0), static=True)
@@ -85,24 +90,25 @@ def test_tf_tree_chains_interpolates_and_refuses_gaps():
     assert np.allclose(T[:3, 3], [1, 2, 0]) and stamp == 2.0
     T, _ = tf.lookup("unity_world", "base_link", 2.0)
     assert np.allclose(T[:3, 3], [-1, -2, 0])
-    assert tf.lookup("base_link", "unity_world", 5.0) is None                # too far past the newest
+    assert tf.lookup("base_link", "unity_world", 5.0) is None  # too far past the newest
     assert tf.lookup("base_link", "nowhere", None) is None
     T, stamp = tf.lookup("base_link", "odom", 3.0)
-    assert stamp is None and np.allclose(T[:3, 3], [1, 0, 0])                # static: no stamp
+    assert stamp is None and np.allclose(T[:3, 3], [1, 0, 0])  # static: no stamp
 
 
 def test_calibration_waits_for_the_transform_and_reports_its_stamp():
     p, clock, tf = RosParams(), Clock(10.0), TfTree()
     cal = RosCalibration(tf, clock, p)
-    assert cal.headset_to_base() is None                                     # never arrived: the leaf times out
+    assert cal.headset_to_base() is None  # never arrived: the leaf times out
     tf.on_tf(tf_msg(trans(0.1, 0, 0.5), "base_link", p.headset_frame, 7.0))
     est = cal.headset_to_base()
-    assert est.stamp == 7.0 and np.allclose(est.T_base_headset[:3, 3], [0.1, 0, 0.5])   # 3 s old: the leaf decides
+    assert est.stamp == 7.0 and np.allclose(est.T_base_headset[:3, 3], [0.1, 0, 0.5])  # 3 s old: the leaf decides
     p.calibration_static = True
     assert cal.headset_to_base().stamp == 10.0
 
 
 # -------------------------------------------------------------------------------------- gaze
+
 
 def test_gaze_rays_nan_and_mis_stamped_samples():
     p, clock, tf = RosParams(), Clock(10.0), TfTree()
@@ -112,15 +118,15 @@ def test_gaze_rays_nan_and_mis_stamped_samples():
     nan = C.gaze_ray_pose(F, [0, 0, 0], [1, 0, 0], p.headset_frame, 9.95)
     nan.pose.position.x = float("nan")
     g.on_ray(wire(nan))
-    g.on_ray(wire(C.gaze_ray_pose(F, [0, 0, 0], [1, 0, 0], p.headset_frame, 12.0)))    # future
-    g.on_ray(wire(C.gaze_ray_pose(F, [0, 0, 0], [1, 0, 0], p.headset_frame, 1.0)))     # stale
-    g.on_ray(wire(C.gaze_ray_pose(F, [0, 0, 0], [1, 0, 0], "somewhere", 9.9)))         # no TF
+    g.on_ray(wire(C.gaze_ray_pose(F, [0, 0, 0], [1, 0, 0], p.headset_frame, 12.0)))  # future
+    g.on_ray(wire(C.gaze_ray_pose(F, [0, 0, 0], [1, 0, 0], p.headset_frame, 1.0)))  # stale
+    g.on_ray(wire(C.gaze_ray_pose(F, [0, 0, 0], [1, 0, 0], "somewhere", 9.9)))  # no TF
     b = g.read()
     assert len(b) == 2 and b.valid.tolist() == [True, False]
     assert np.allclose(b.direction[0], np.array([1, 0, -0.5]) / np.linalg.norm([1, 0, -0.5]))
     assert any("future" in r for r in probs.counts) and any("in the past" in r for r in probs.counts)
     assert any("no transform" in r for r in probs.counts)
-    assert len(g.read()) == 0                                                # read empties
+    assert len(g.read()) == 0  # read empties
 
 
 def test_gaze_hit_points_use_the_eye():
@@ -128,7 +134,7 @@ def test_gaze_hit_points_use_the_eye():
     probs = Problems()
     g = RosGazeSource(tf, clock, p, probs)
     hit = wire(C.point_stamped(F, [2.0, 0.0, 1.0], p.headset_frame, 9.9))
-    g.on_hitpoint(hit)                                                       # no eye yet: dropped, with a reason
+    g.on_hitpoint(hit)  # no eye yet: dropped, with a reason
     assert len(g.read()) == 0 and any("eye position" in r for r in probs.counts)
     g.on_ray(wire(C.gaze_ray_pose(F, [0, 0, 1.0], [1, 0, 0], p.headset_frame, 9.9)))
     g.read()
@@ -144,6 +150,7 @@ def test_gaze_hit_points_use_the_eye():
 
 # ----------------------------------------------------------------------------------- cameras
 
+
 def _camera(depth_topic=True):
     p, clock, tf = RosParams(), Clock(10.0), TfTree()
     probs = Problems()
@@ -154,22 +161,26 @@ def _camera(depth_topic=True):
     return cam, tf, clock, probs
 
 
-def _frame_msgs(t, K=Intrinsics(8, 6, 10.0, 10.0, 4.0, 3.0), frame="cam"):
+def _frame_msgs(t, K=None, frame="cam"):
+    K = K or Intrinsics(8, 6, 10.0, 10.0, 4.0, 3.0)
     rgb = np.full((K.height, K.width, 3), 100, np.uint8)
     depth = np.full((K.height, K.width), 0.8, np.float32)
-    return (wire(C.rgb_to_image(F, rgb, t, frame)), wire(C.depth_to_image(F, depth, t, frame)),
-            wire(C.intrinsics_to_camera_info(F, K, t, frame)))
+    return (
+        wire(C.rgb_to_image(F, rgb, t, frame)),
+        wire(C.depth_to_image(F, depth, t, frame)),
+        wire(C.intrinsics_to_camera_info(F, K, t, frame)),
+    )
 
 
 def test_camera_matches_stamps_and_poses_at_the_image_stamp():
     cam, tf, clock, probs = _camera()
-    assert cam.capture() is None                                             # nothing yet
+    assert cam.capture() is None  # nothing yet
     im, dm, info = _frame_msgs(9.9)
     cam.on_info(info)
     cam.on_image(im)
-    assert cam.capture() is None                                             # depth missing
+    assert cam.capture() is None  # depth missing
     cam.on_depth(wire(C.depth_to_image(F, np.ones((6, 8), np.float32), 9.5, "cam")))
-    assert cam.capture() is None                                             # depth 0.4 s apart: not one frame
+    assert cam.capture() is None  # depth 0.4 s apart: not one frame
     cam.on_depth(dm)
     assert cam.capture() is None and any("no transform" in r for r in probs.counts)
     tf.on_tf(tf_msg(trans(0, 0, 0), "base_link", "cam", 9.8))
@@ -177,7 +188,7 @@ def test_camera_matches_stamps_and_poses_at_the_image_stamp():
     fr = cam.capture()
     assert fr.stamp == pytest.approx(9.9) and np.allclose(fr.T_base_cam[:3, 3], [0.1, 0, 0])
     assert fr.depth.shape == (6, 8) and np.allclose(fr.depth, 0.8, atol=1e-3) and fr.frame_id == "cam"
-    clock.t = 12.0                                                           # the camera went silent
+    clock.t = 12.0  # the camera went silent
     assert cam.capture() is None and any("still publishing" in r for r in probs.counts)
 
 
@@ -211,6 +222,7 @@ def test_camera_from_an_organised_cloud():
 
 
 # ---------------------------------------------------------------------------------------- arm
+
 
 class FakeKin:
     lower, upper = -np.ones(2), np.ones(2)
@@ -247,6 +259,7 @@ def _arm(action=None, ik_service=None):
 
 def _traj():
     from gazeteach.trajectory import Limits, plan_through
+
     return plan_through(np.array([[0.0, 0.0], [0.5, -0.5]]), Limits(np.ones(2), np.full(2, 4.0), np.full(2, 40.0)))
 
 
@@ -256,11 +269,11 @@ def test_arm_follows_and_reports_success():
         arm.joint_positions()
     arm.on_joint_state(wire(C.joint_state(F, ["finger", "j2", "j1"], [0.3, 0.2, 0.1], 0.0)))
     assert arm.joint_positions().tolist() == [0.1, 0.2]
-    arm.on_joint_state(wire(C.joint_state(F, ["j1"], [0.1], 0.0)))         # a bad state is dropped, not fatal
+    arm.on_joint_state(wire(C.joint_state(F, ["j1"], [0.1], 0.0)))  # a bad state is dropped, not fatal
     assert arm.joint_positions().tolist() == [0.1, 0.2] and any("lacks" in r for r in arm.problems.counts)
     traj = _traj()
     arm.execute(traj)
-    assert arm.motion().running                                              # running before the server answers
+    assert arm.motion().running  # running before the server answers
     msg, accepted, result, _ = arm.action.sent[0]
     assert list(msg.joint_names) == ["j1", "j2"] and len(msg.points) > 2
     accepted(True)
@@ -271,11 +284,15 @@ def test_arm_follows_and_reports_success():
     assert not m.running and m.error is None and m.progress == 1.0
 
 
-@pytest.mark.parametrize("outcome,expect", [
-    ("reject", "rejected the trajectory"),
-    ("abort", "ABORTED (PATH_TOLERANCE_VIOLATED): joint j2 left its path"),
-    ("silent", "did not accept the trajectory within 2.0 s"),
-    ("no_server", "cannot send the trajectory: server down")])
+@pytest.mark.parametrize(
+    "outcome,expect",
+    [
+        ("reject", "rejected the trajectory"),
+        ("abort", "ABORTED (PATH_TOLERANCE_VIOLATED): joint j2 left its path"),
+        ("silent", "did not accept the trajectory within 2.0 s"),
+        ("no_server", "cannot send the trajectory: server down"),
+    ],
+)
 def test_arm_failures_are_motion_errors(outcome, expect):
     arm, clock = _arm(FakeAction(fail="server down" if outcome == "no_server" else None))
     arm.execute(_traj())
@@ -297,11 +314,11 @@ def test_arm_cancel_and_late_results_of_old_goals():
     accepted(True)
     arm.cancel()
     assert handle.cancelled and arm.motion().cancelled and not arm.motion().running
-    result(5, 0, "")                                                         # the controller's late answer
+    result(5, 0, "")  # the controller's late answer
     assert arm.motion().error is None and arm.motion().cancelled
     arm.execute(_traj())
     arm.action.sent[1][1](True)
-    result(6, -4, "old goal")                                                # a result of the cancelled goal
+    result(6, -4, "old goal")  # a result of the cancelled goal
     assert arm.motion().running
 
 
@@ -310,7 +327,8 @@ def test_arm_ik_prefers_the_service_but_verifies_it():
 
     def service(T, seed):
         calls.append(1)
-        return np.array([0.9, 0.9])                                          # a wrong answer
+        return np.array([0.9, 0.9])  # a wrong answer
+
     arm, _ = _arm(ik_service=service)
     q = arm.ik(trans(0.3, 0.2, 0), np.zeros(2))
     assert calls and np.allclose(q, [0.3, 0.2]) and any("does not confirm" in r for r in arm.problems.counts)
@@ -318,21 +336,23 @@ def test_arm_ik_prefers_the_service_but_verifies_it():
 
 def test_a_callback_that_raises_drops_its_message_and_keeps_the_spin_alive():
     from gazeteach.ros.ports import guarded
+
     probs = Problems()
     cb = guarded(TfTree().on_tf, probs)
     bad = tf_msg(np.eye(4), "base_link", "cam", 1.0)
     bad.transforms[0].transform.rotation.w = float("nan")
-    cb(bad)                                                                  # raises inside: MessageError
+    cb(bad)  # raises inside: MessageError
     assert any("TFMessage dropped: MessageError" in r for r in probs.counts)
 
 
 # ------------------------------------------------------------------------------------ teacher
 
+
 def test_teacher_publishes_and_takes_only_fresh_answers():
     sent = []
     clock = Clock(5.0)
     t = RosTeacher(lambda key, msg: sent.append((key, wire(msg))), clock, RosParams(), F)
-    t.on_confirm(wire(F.new("std_msgs/msg/Bool", data=True)))               # a "yes" from before the question
+    t.on_confirm(wire(F.new("std_msgs/msg/Bool", data=True)))  # a "yes" from before the question
     pts = np.array([[0.5, 0, 0], [0.6, 0.1, 0.1]])
     clock.t = 6.0
     t.show_box(ObjectEstimate(pts, pts.min(0), pts.max(0), pts.mean(0), np.ptp(pts, 0), 0.0, None))
@@ -351,14 +371,14 @@ def test_teacher_publishes_and_takes_only_fresh_answers():
     t.on_more_objects(wire(F.new("std_msgs/msg/Bool", data=True)))
     assert t.more_objects() is True
     t.progress("Record", 0.1)
-    t.progress("Record", 0.2)                                                # throttled
-    t.progress("Record", 1.0)                                                # the end always goes out
+    t.progress("Record", 0.2)  # throttled
+    t.progress("Record", 1.0)  # the end always goes out
     assert [float(m.value) for k, m in sent if k == "progress"] == [0.1, 1.0]
     # asked to move the object closer: only a confirm after the request is "done"
     clock.t = 9.0
     t.request_move("please move it closer")
     assert json.loads(sent[-1][1].data) == {"level": "prompt", "text": "please move it closer", "ask": "move"}
-    assert t.moved() is None                                                 # the "no" of 7 s is older
+    assert t.moved() is None  # the "no" of 7 s is older
     clock.t = 10.0
     t.on_confirm(wire(F.new("std_msgs/msg/Bool", data=True)))
     assert t.moved() is True

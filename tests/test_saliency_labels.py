@@ -1,5 +1,6 @@
 """Saliency labels in the session: online during Record, the Label phase, relabelling, the
 heatmap command, and their bad input (issue: saliency-aware gaze labels)."""
+
 import os
 import time
 
@@ -8,14 +9,14 @@ import numpy as np
 import pytest
 from py_trees.common import Status
 
-from gazeteach import dataset
 from app.cli import main as cli
+from app.report import label_iou_for
+from app.session import build_session, finish_session
+from gazeteach import dataset
 from gazeteach.config import ConfigError, LabelConfig, SessionConfig
 from gazeteach.geometry import Intrinsics
 from gazeteach.labels import gaze_in_view, saliency_roi
 from gazeteach.storage import complete_frames, read_json
-from app.report import label_iou_for
-from app.session import build_session, finish_session
 
 from conftest import scenario_from
 
@@ -39,7 +40,7 @@ def test_saliency_labels_online_in_a_session_then_relabelled(tmp_path, capsys):
     obj_dir = h.results()[0]["object_dir"]
     meta = read_json(os.path.join(obj_dir, "object.json"))
     frames = complete_frames(obj_dir)
-    assert meta["online_labels"]["online"] > 0                     # made while the arm moved
+    assert meta["online_labels"]["online"] > 0  # made while the arm moved
     assert meta["online_labels"]["online"] + meta["online_labels"]["skipped"] == len(frames)
     methods = [l["method"] for i in frames for l in read_json(os.path.join(obj_dir, "roi", f"{i:04d}.json"))["labels"]]
     assert methods and methods.count("ga-gbvs") / len(methods) > 0.9
@@ -71,7 +72,7 @@ def test_saliency_roi_without_usable_gaze_says_why():
 
 def test_gaze_behind_the_camera_or_outside_is_not_projected():
     K = Intrinsics(320, 240, 250.0, 250.0, 160.0, 120.0)
-    T = np.eye(4)                        # camera at the origin looking along +z
+    T = np.eye(4)  # camera at the origin looking along +z
     g = gaze_in_view([[0, 0, 0.5], [0, 0, -0.5], [5, 0, 0.5], [np.nan, 0, 1]], T, K)
     assert g.shape == (1, 3) and np.allclose(g[0], [160, 120, 0.5])
 
@@ -80,8 +81,14 @@ def test_an_object_in_view_without_gaze_keeps_its_projection_label():
     K = Intrinsics(320, 240, 250.0, 250.0, 160.0, 120.0)
     rng = np.random.default_rng(0)
     cloud = rng.uniform([-0.03, -0.03, 0.47], [0.03, 0.03, 0.53], (300, 3))
-    obj = {"class": "cup", "cloud": cloud, "aabb_min": cloud.min(0).tolist(), "aabb_max": cloud.max(0).tolist(),
-           "gaze_points": [], "dir": "/x/dataset/cup/cup00"}
+    obj = {
+        "class": "cup",
+        "cloud": cloud,
+        "aabb_min": cloud.min(0).tolist(),
+        "aabb_max": cloud.max(0).tolist(),
+        "gaze_points": [],
+        "dir": "/x/dataset/cup/cup00",
+    }
     labels = dataset.label_frame(_scene(), None, np.eye(4), K, [obj], obj["dir"], LabelConfig(method="ga-gbvs"))
     assert len(labels) == 1 and labels[0]["method"] == "projection" and labels[0]["fallback"] == "no_gaze_in_view"
     obj["gaze_points"] = [[0.0, 0.0, 0.5]]
@@ -93,10 +100,12 @@ def test_the_online_labeller_skips_frames_it_cannot_keep_up_with(tmp_path, monke
     def slow(*a, **k):
         time.sleep(0.05)
         return []
+
     monkeypatch.setattr(dataset, "label_frame", slow)
     (tmp_path / "roi").mkdir()
     lab = dataset.OnlineLabeller({"dir": str(tmp_path)}, LabelConfig(method="ga-gbvs", online_queue=1))
     from types import SimpleNamespace
+
     frame = SimpleNamespace(rgb=None, depth=None, T_base_cam=np.eye(4), intrinsics=None)
     taken = [lab.submit(i, frame) for i in range(20)]
     stats = lab.close()
@@ -125,7 +134,7 @@ def test_heatmap_command(tmp_path, capsys):
     gaze.write_text("x,y\n100,120\nabc,3\n")
     assert cli(["heatmap", str(img), str(gaze), "-o", str(out)]) == 2
     assert "line 3" in capsys.readouterr().err
-    gaze.write_text("900,900\n")                                 # nothing inside: plain GBVS, said so
+    gaze.write_text("900,900\n")  # nothing inside: plain GBVS, said so
     assert cli(["heatmap", str(img), str(gaze), "-o", str(out)]) == 0
     assert "no gaze point inside the image" in capsys.readouterr().err
     assert cli(["heatmap", str(tmp_path / "none.png"), str(gaze), "-o", str(out)]) == 2

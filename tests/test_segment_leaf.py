@@ -1,4 +1,5 @@
 """The Segment leaf on bad input (ticked alone, py_trees style) and gaze-to-box on known sim scenes."""
+
 import time
 
 import numpy as np
@@ -9,6 +10,7 @@ from behaviours.segment import Segment
 from gazeteach.config import SessionConfig
 from gazeteach.geometry import Intrinsics, look_at
 from gazeteach.types import Fixation, RGBDFrame
+
 from fakes import FakeBackend, leaf_blackboard
 
 
@@ -19,7 +21,7 @@ def _table_frame(depth_fn=None):
     v, u = np.mgrid[0:480, 0:640]
     rays = np.stack([(u + 0.5 - K.cx) / K.fx, (v + 0.5 - K.cy) / K.fy, np.ones_like(u, float)], -1)
     d_base = rays @ T[:3, :3].T
-    t_table = -T[2, 3] / d_base[..., 2]                       # ray meets z = 0
+    t_table = -T[2, 3] / d_base[..., 2]  # ray meets z = 0
     # a 10 cm box standing at x = 0.55 (ray-box slab test)
     lo, hi = np.array([0.5, -0.05, 0.0]), np.array([0.6, 0.05, 0.1])
     with np.errstate(divide="ignore", invalid="ignore"):
@@ -59,18 +61,21 @@ def _tick_segment(frame, fixes):
     return status, failure, backend.teacher
 
 
-@pytest.mark.parametrize("name, depth_fn, points, reason", [
-    ("nan cloud", lambda d: np.full_like(d, np.nan), [[0.55, 0.0, 0.05]] * 4, "empty_cloud"),
-    ("no depth at all", lambda d: np.zeros_like(d), [[0.55, 0.0, 0.05]] * 4, "empty_cloud"),
-    ("no fixation on the scene", None, [None] * 4, "no_gaze_points"),
-    ("gaze on the bare table", None, [[0.85, 0.3, 0.0]] * 4, "gaze_on_table"),
-    ("all fixations off the table", None, [[2.5, 1.5, -0.75]] * 4, "gaze_off_table"),
-])
+@pytest.mark.parametrize(
+    "name, depth_fn, points, reason",
+    [
+        ("nan cloud", lambda d: np.full_like(d, np.nan), [[0.55, 0.0, 0.05]] * 4, "empty_cloud"),
+        ("no depth at all", lambda d: np.zeros_like(d), [[0.55, 0.0, 0.05]] * 4, "empty_cloud"),
+        ("no fixation on the scene", None, [None] * 4, "no_gaze_points"),
+        ("gaze on the bare table", None, [[0.85, 0.3, 0.0]] * 4, "gaze_on_table"),
+        ("all fixations off the table", None, [[2.5, 1.5, -0.75]] * 4, "gaze_off_table"),
+    ],
+)
 def test_segment_leaf_reports_bad_input_to_the_person(name, depth_fn, points, reason):
     status, failure, teacher = _tick_segment(_table_frame(depth_fn), _fixations(points))
     assert status == Status.FAILURE, name
     assert failure["reason"] == reason and failure["retryable"], (name, failure)
-    assert failure["phase"] == "Segment" and failure["message"] and not teacher.shown   # the tree's Look Again says it
+    assert failure["phase"] == "Segment" and failure["message"] and not teacher.shown  # the tree's Look Again says it
 
 
 def test_segment_leaf_shows_the_box_of_a_good_segmentation():
@@ -82,20 +87,24 @@ def test_segment_leaf_shows_the_box_of_a_good_segmentation():
 
 # Scenes of `gazeteach bench segmentation` (seed 0) with what they test; the floors are well below
 # what they measure (0.88-0.95) so that only a real regression fails them.
-@pytest.mark.parametrize("index, what", [
-    (2, "a separate mug among five objects"),
-    (15, "a can touching a box, merged by DBSCAN, split by colour"),
-    (25, "a ball touching another, split"),
-    (0, "a can whose gaze lands on the taller mug in front of it"),
-])
+@pytest.mark.parametrize(
+    "index, what",
+    [
+        (2, "a separate mug among five objects"),
+        (15, "a can touching a box, merged by DBSCAN, split by colour"),
+        (25, "a ball touching another, split"),
+        (0, "a can whose gaze lands on the taller mug in front of it"),
+    ],
+)
 def test_known_sim_scenes(index, what):
     import numpy as np
 
     from gazeteach.geometry import aabb_iou, box_iou, mask_box
     from gazeteach.segmentation import segment_object
     from sim.scenes import build_scene, gaze_fixations
+
     cfg = SessionConfig()
-    rng = np.random.default_rng([0, index])            # the benchmark's seed-0 stream for this scene
+    rng = np.random.default_rng([0, index])  # the benchmark's seed-0 stream for this scene
     world, target, _ = build_scene(rng, index)
     try:
         frame, seg, fixes = gaze_fixations(world, target, rng, cfg, index)

@@ -12,11 +12,14 @@ def _box(lo, hi, step=0.004):
     xs, ys, zs = (np.arange(l, h + 1e-9, step) for l, h in zip(lo, hi))
     faces = []
     for z in (hi[2],):
-        X, Y = np.meshgrid(xs, ys); faces.append(np.stack([X.ravel(), Y.ravel(), np.full(X.size, z)], 1))
+        X, Y = np.meshgrid(xs, ys)
+        faces.append(np.stack([X.ravel(), Y.ravel(), np.full(X.size, z)], 1))
     for x in (lo[0], hi[0]):
-        Y, Z = np.meshgrid(ys, zs); faces.append(np.stack([np.full(Y.size, x), Y.ravel(), Z.ravel()], 1))
+        Y, Z = np.meshgrid(ys, zs)
+        faces.append(np.stack([np.full(Y.size, x), Y.ravel(), Z.ravel()], 1))
     for y in (lo[1], hi[1]):
-        X, Z = np.meshgrid(xs, zs); faces.append(np.stack([X.ravel(), np.full(X.size, y), Z.ravel()], 1))
+        X, Z = np.meshgrid(xs, zs)
+        faces.append(np.stack([X.ravel(), np.full(X.size, y), Z.ravel()], 1))
     return np.concatenate(faces)
 
 
@@ -58,12 +61,13 @@ def test_a_rejected_box_is_excluded_from_the_next_segmentation():
     pts, (lo, hi) = _scene()
     fx = _fix([0.49, 0.09, 0.1], n=4) + _fix([0.63, -0.12, 0.06], n=1, seed=3)
     first = segment_object(pts, fx, SegmentConfig())
-    assert first.center[1] > 0.0                                   # the voted-for box
+    assert first.center[1] > 0.0  # the voted-for box
     second = segment_object(pts, fx, SegmentConfig(), exclude=[(first.aabb_min, first.aabb_max)])
-    assert second.center[0] > 0.58 and second.center[1] < -0.05    # the other one the gaze touched
+    assert second.center[0] > 0.58 and second.center[1] < -0.05  # the other one the gaze touched
     with pytest.raises(SegmentationError, match="rejected every object") as e:
-        segment_object(pts, fx, SegmentConfig(), exclude=[(first.aabb_min, first.aabb_max),
-                                                          (second.aabb_min, second.aabb_max)])
+        segment_object(
+            pts, fx, SegmentConfig(), exclude=[(first.aabb_min, first.aabb_max), (second.aabb_min, second.aabb_max)]
+        )
     assert e.value.reason == "all_rejected"
     # a box that only clips a part's edge does not exclude it
     clip = (first.aabb_min, first.aabb_min + 0.02)
@@ -75,6 +79,7 @@ def test_segmentation_stops_when_its_job_is_cancelled():
 
     def cancelled():
         raise KeyboardInterrupt("cancelled")
+
     with pytest.raises(KeyboardInterrupt):
         segment_object(pts, _fix([0.49, 0.09, 0.1]), SegmentConfig(), check=cancelled)
 
@@ -122,8 +127,13 @@ def _touching_scene():
     box_lo, box_hi = np.array([0.45, 0.05, 0.0]), np.array([0.53, 0.13, 0.10])
     box = _box(box_lo, box_hi)
     cyl = _cylinder(0.49, 0.13 + 0.04 + 0.002, 0.04, 0.07)
-    rgb = np.concatenate([np.tile([180, 150, 110], (len(table), 1)), np.tile([200, 30, 30], (len(box), 1)),
-                          np.tile([30, 60, 200], (len(cyl), 1))]).astype(np.uint8)
+    rgb = np.concatenate(
+        [
+            np.tile([180, 150, 110], (len(table), 1)),
+            np.tile([200, 30, 30], (len(box), 1)),
+            np.tile([30, 60, 200], (len(cyl), 1)),
+        ]
+    ).astype(np.uint8)
     return np.concatenate([table, box, cyl]), rgb, (box_lo, box_hi)
 
 
@@ -131,9 +141,10 @@ def test_touching_objects_of_two_colours_are_split_and_the_looked_at_one_kept():
     pts, rgb, (lo, hi) = _touching_scene()
     for choose in ("likelihood", "vote"):
         cfg = SegmentConfig(choose=choose)
-        merged = segment_object(pts, _fix([0.49, 0.09, 0.1]), SegmentConfig(choose=choose, split_adjacent=False),
-                                colors=rgb)
-        assert merged.aabb_max[1] > 0.2          # without the split, DBSCAN merges the two
+        merged = segment_object(
+            pts, _fix([0.49, 0.09, 0.1]), SegmentConfig(choose=choose, split_adjacent=False), colors=rgb
+        )
+        assert merged.aabb_max[1] > 0.2  # without the split, DBSCAN merges the two
         est = segment_object(pts, _fix([0.49, 0.09, 0.1]), cfg, colors=rgb)
         assert est.parts == 2
         assert np.allclose(est.aabb_min, lo, atol=0.012) and np.allclose(est.aabb_max, hi, atol=0.012)
@@ -145,7 +156,7 @@ def test_touching_objects_of_one_colour_are_split_at_the_neck():
     X, Y = np.meshgrid(np.arange(0.2, 1.0, 0.003), np.arange(-0.4, 0.4, 0.003))
     table = np.stack([X.ravel(), Y.ravel(), np.zeros(X.size)], 1)
     a = _cylinder(0.50, 0.00, 0.04, 0.08)
-    b = _cylinder(0.50, 0.082, 0.035, 0.06)       # 2 mm gap: one DBSCAN cluster
+    b = _cylinder(0.50, 0.082, 0.035, 0.06)  # 2 mm gap: one DBSCAN cluster
     pts = np.concatenate([table, a, b])
     merged = segment_object(pts, _fix([0.50, 0.08, 0.06]), SegmentConfig(split_adjacent=False))
     assert merged.extent[1] > 0.14
@@ -158,7 +169,7 @@ def test_a_ring_or_a_bar_is_not_cut_up():
     table = np.stack([X.ravel(), Y.ravel(), np.zeros(X.size)], 1)
     th = np.linspace(0, 2 * np.pi, 400)
     ring = []
-    for rr in np.arange(0.035, 0.065, 0.004):      # a flat ring 3 cm wide, 3 cm high
+    for rr in np.arange(0.035, 0.065, 0.004):  # a flat ring 3 cm wide, 3 cm high
         for z in np.arange(0.0, 0.03, 0.004):
             ring.append(np.stack([0.6 + rr * np.cos(th), rr * np.sin(th), np.full_like(th, z)], 1))
     ring = np.concatenate(ring)
@@ -170,12 +181,15 @@ def test_a_ring_or_a_bar_is_not_cut_up():
     assert est.parts == 1 and est.extent[0] > 0.19
 
 
-
 def _bar_footprint(w_end: int, w_neck: int, cell: float) -> np.ndarray:
     """Points, one per footprint cell, of a bar 40 cells long: w_end cells wide at both ends and
     w_neck cells wide in its middle 12."""
-    pts = [[x * cell + cell / 2, (y - w / 2) * cell + cell / 2, 0.01]
-           for x in range(40) for w in [w_neck if 14 <= x < 26 else w_end] for y in range(w)]
+    pts = [
+        [x * cell + cell / 2, (y - w / 2) * cell + cell / 2, 0.01]
+        for x in range(40)
+        for w in [w_neck if 14 <= x < 26 else w_end]
+        for y in range(w)
+    ]
     return np.array(pts)
 
 
@@ -184,6 +198,7 @@ def test_a_thin_bar_one_cell_narrower_in_the_middle_is_one_object():
     narrower in its middle. The ratio test alone (neck / part 0.67-0.71 < 0.75) cut it in two;
     a neck two cells narrower than a 4 cm bar is still a neck."""
     from gazeteach.segmentation import split_footprint
+
     cfg = SegmentConfig()
     for w_end, w_neck in ((6, 4), (5, 4), (6, 5)):
         assert split_footprint(_bar_footprint(w_end, w_neck, cfg.split_cell_m), cfg).max() == 0

@@ -1,18 +1,19 @@
 """Whole-tree tick tests against the simulation."""
+
 import os
 
 import numpy as np
 import pytest
 from py_trees.common import Status
 
+from app.backends import BackendUnavailable, make_backend
+from app.session import build_session, finish_session, run_session
 from behaviours import PHASES
 from gazeteach.config import SessionConfig
 from gazeteach.storage import complete_frames, load_depth_m, load_rgb, read_json
-from app.backends import BackendUnavailable, make_backend
-from app.session import build_session, finish_session, run_session
 
-from fakes import run_until
 from conftest import scenario_from
+from fakes import run_until
 
 ONE_MUG = [{"object": "mug", "name": "mug"}]
 # the quick scenario's unseen-instance mAP50 after 2 epochs of S measured 0.399; half of it leaves room for the
@@ -26,6 +27,7 @@ def result(h, k=0):
 
 def test_tree_has_the_nine_phases():
     from trees.teach import create_teach_tree
+
     names = [n.name for n in create_teach_tree(SessionConfig()).iterate()]
     assert all(names.count(p) == 1 for p in PHASES)
 
@@ -44,20 +46,21 @@ def test_quick_scenario_teaches_both_objects(tmp_path):
     assert len(coco["images"]) == sum(o["frames"] for o in rep["objects"])
     assert os.path.exists(os.path.join(out, rep["detector"]["model_path"]))
     det = rep["detector"]
-    scene = {("mug", 0), ("ball", 1), ("box", 2)}                 # every procedural object of the quick scenario
+    scene = {("mug", 0), ("ball", 1), ("box", 2)}  # every procedural object of the quick scenario
     assert {u["class"] for u in det["unseen_instances"]} == {"mug", "ball"}
-    assert not scene & {(u["class"], u["instance"]) for u in det["unseen_instances"]}   # never a taught instance
-    assert det["heldout_images"] == 2 * 2 * 4                      # 2 classes x 2 unseen instances x 4 views
+    assert not scene & {(u["class"], u["instance"]) for u in det["unseen_instances"]}  # never a taught instance
+    assert det["heldout_images"] == 2 * 2 * 4  # 2 classes x 2 unseen instances x 4 views
     assert det["mAP50"] > QUICK_MAP50_FLOOR
     assert det["taught_objects_other_views"]["images"] == 8
     from gazeteach.storage import load_rgb
-    sheet = load_rgb(os.path.join(out, rep["summary_png"]))          # the picture: 2 object rows, unseen views
+
+    sheet = load_rgb(os.path.join(out, rep["summary_png"]))  # the picture: 2 object rows, unseen views
     assert rep["summary_png"] == "summary.png" and sheet.shape[0] > 4 * 180 and sheet.shape[1] == 4 * 240
     t = rep["timing"]
     assert set(t["phases_s"]) >= {"Track Gaze", "Record", "Label", "Train"} and t["report_s"] > 0
-    assert 0.5 < sum(t["share_of_tree"].values()) <= 1.0 + 1e-6      # the phases account for the tree's time
+    assert 0.5 < sum(t["share_of_tree"].values()) <= 1.0 + 1e-6  # the phases account for the tree's time
     lines = open(os.path.join(out, "status.jsonl")).read().splitlines()
-    assert len(lines) == rep["ticks"] + 1          # layout line + one per tick
+    assert len(lines) == rep["ticks"] + 1  # layout line + one per tick
     for d in ("mug/mug00", "ball/ball00"):
         obj = os.path.join(out, "dataset", d)
         frames = complete_frames(obj)
@@ -83,7 +86,7 @@ def test_halting_during_record_stops_the_arm_and_leaves_no_half_frame(tmp_path):
     assert np.allclose(arm.joint_positions(), q0, atol=1e-9)
     assert result(h)["phases"]["Record"] == "HALTED"
     frames = complete_frames(obj_dir)
-    assert frames == list(range(captured))                    # every captured frame, complete
+    assert frames == list(range(captured))  # every captured frame, complete
     for i in frames:
         load_rgb(os.path.join(obj_dir, "rgb", f"{i:04d}.png"))
         load_depth_m(os.path.join(obj_dir, "depth", f"{i:04d}.png"))
@@ -95,8 +98,12 @@ def test_halting_during_record_stops_the_arm_and_leaves_no_half_frame(tmp_path):
 @pytest.mark.slow
 def test_object_out_of_reach_fails_plan_arc_with_a_reason(tmp_path):
     # with no asking to move it (tree.move_attempts 0; the move-closer branch: test_dialogue_tree)
-    sc = scenario_from("quick", objects=[{"name": "mug", "class": "mug", "instance": 0, "xy": [0.92, 0.0]}],
-                       distractors=[], teach=ONE_MUG)
+    sc = scenario_from(
+        "quick",
+        objects=[{"name": "mug", "class": "mug", "instance": 0, "xy": [0.92, 0.0]}],
+        distractors=[],
+        teach=ONE_MUG,
+    )
     cfg = SessionConfig()
     cfg.tree.move_attempts = 0
     h = build_session("sim", sc, str(tmp_path / "s"), cfg)
@@ -132,7 +139,7 @@ def test_gaze_dropouts_are_reported_and_re_gazed(tmp_path):
     assert r["attempts"]["Track Gaze"] == 2 and r["phases"]["Track Gaze"] == "FAILURE"
     assert r["failure"]["reason"] in ("invalid_gaze", "few_fixations")
     said = [m for _, _, m in h.truth.person.messages]
-    assert sum("Please look at the object again" in m for m in said) == 1      # the one re-gaze
+    assert sum("Please look at the object again" in m for m in said) == 1  # the one re-gaze
     assert any(m.startswith("Track Gaze: ") and "I stop teaching this object" in m for m in said)
     finish_session(h, Status.SUCCESS, 0)
 
@@ -141,12 +148,14 @@ def test_gaze_dropouts_are_reported_and_re_gazed(tmp_path):
 def test_a_disk_too_full_is_refused_before_the_first_frame(tmp_path, monkeypatch):
     import shutil
     from collections import namedtuple
+
     from gazeteach.storage import StorageError
+
     usage = namedtuple("usage", "total used free")
     monkeypatch.setattr(shutil, "disk_usage", lambda p: usage(10**9, 10**9 - 50 * 10**6, 50 * 10**6))
     with pytest.raises(StorageError, match=r"50 MB free and teaching 2 object\(s\) writes about 400 MB"):
         build_session("sim", "quick", str(tmp_path / "s"), SessionConfig())
-    assert not os.path.exists(tmp_path / "s")                     # nothing written
+    assert not os.path.exists(tmp_path / "s")  # nothing written
 
 
 def test_ros_backend_without_rclpy_says_so():
@@ -159,6 +168,7 @@ def test_ros_backend_without_rclpy_says_so():
 @pytest.mark.slow
 def test_cli_bad_input_exits_cleanly(tmp_path, capsys):
     from app.cli import main
+
     assert main(["teach", "--scenario", "nope", "--out", str(tmp_path / "a")]) == 2
     assert "unknown scenario 'nope'" in capsys.readouterr().err
     assert main(["teach", "--set", "record.speed=3", "--out", str(tmp_path / "b")]) == 2
@@ -170,7 +180,9 @@ def test_cli_bad_input_exits_cleanly(tmp_path, capsys):
 
 def test_the_blackboard_flag_picks_the_backend(tmp_path):
     import py_trees
+
     from app.backends import backend_from_blackboard
+
     py_trees.blackboard.Blackboard.clear()
     bb = py_trees.blackboard.Client(name="t")
     bb.register_key("/config/backend", access=py_trees.common.Access.WRITE)

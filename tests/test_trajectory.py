@@ -16,7 +16,7 @@ def test_chain_passes_every_waypoint_within_limits():
     ts = np.linspace(0, tr.duration, 400)
     v = np.array([tr.sample_state(t)[1] for t in ts])
     assert np.abs(v).max() <= 1.0 + 1e-6
-    assert np.abs(tr.sample_state(tr.waypoint_times[2])[1]).max() > 0.05   # blended, not stop-and-go
+    assert np.abs(tr.sample_state(tr.waypoint_times[2])[1]).max() > 0.05  # blended, not stop-and-go
     assert np.allclose(tr.sample_state(tr.duration)[1], 0, atol=1e-9)
 
 

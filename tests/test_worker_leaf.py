@@ -1,11 +1,13 @@
 """The worker template (behaviours.common.WorkerLeaf): done, error and cancel each reach their
 hook, and a halt does not wait for the work behind it."""
+
 import threading
 
 import pytest
 from py_trees.common import Status
 
 from behaviours.common import WorkerLeaf
+
 from fakes import leaf_blackboard
 
 
@@ -32,7 +34,7 @@ def bb():
 
 def _until_done(leaf):
     leaf.tick_once()
-    if leaf.job is not None:                # not finished within the first tick
+    if leaf.job is not None:  # not finished within the first tick
         leaf.job.done_event.wait(10)
         leaf.tick_once()
     return leaf.status
@@ -46,6 +48,7 @@ def test_done_reaches_on_success():
 def test_an_error_fails_with_the_reason_and_the_text(bb):
     def boom(job):
         raise RuntimeError("the disk is on fire")
+
     leaf = Work("w", boom)
     leaf.ERROR_REASON = "fire"
     assert _until_done(leaf) == Status.FAILURE
@@ -60,14 +63,15 @@ def test_a_halt_cancels_without_waiting_for_the_work():
         while not release.wait(0.01):
             pass
         try:
-            job.check()                     # the next step's check: cancelled
+            job.check()  # the next step's check: cancelled
         finally:
             stopped.set()
+
     leaf = Work("w", slow)
     leaf.tick_once()
     job = leaf.job
     assert leaf.status == Status.RUNNING
-    leaf.stop(Status.INVALID)               # returns while the work is still in its step
+    leaf.stop(Status.INVALID)  # returns while the work is still in its step
     assert job.cancelled and not job.done and leaf.calls == [("cancelled",)] and leaf.job is None
     release.set()
     assert stopped.wait(10) and job.done_event.wait(10)
@@ -78,6 +82,7 @@ def test_a_missing_input_ends_the_leaf_at_once(bb):
     class Needs(WorkerLeaf):
         def start(self):
             return self.fail("no_input", "nothing to work on")
+
     leaf = Needs("n")
     leaf.tick_once()
     assert leaf.status == Status.FAILURE and bb.get("/teach/failure")["reason"] == "no_input" and leaf.job is None

@@ -66,6 +66,6 @@ if [ ! -f "$stamp" ] || [ pyproject.toml -nt "$stamp" ]; then
 fi
 tstamp="$VENV/.gazeteach-test-installed"
 if [ "$WITH_TEST" = "1" ] && [ ! -f "$tstamp" ]; then
-  step "installing the test tools (pytest, playwright, hypothesis)" "$VENV/bin/python" -m pip install -q -e '.[test]'
+  step "installing the test tools (pytest, playwright, hypothesis, ruff, import-linter)" "$VENV/bin/python" -m pip install -q -e '.[test]'
   touch "$tstamp"
 fi

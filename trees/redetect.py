@@ -10,6 +10,7 @@ detector.
         │   └── Name                          (the detection holding the fixations)
         └── Sequence "Look Again" ─ Unclear?, Ask To Look Again
 """
+
 from __future__ import annotations
 
 import py_trees
@@ -20,11 +21,29 @@ from gazeteach.config import SessionConfig
 
 
 def create_redetect_tree(cfg: SessionConfig) -> py_trees.behaviour.Behaviour:
-    look = py_trees.composites.Sequence("Look", memory=True, children=[TrackGaze("Track Gaze"), Detect("Detect"), Name("Name")])
-    again = py_trees.composites.Sequence("Look Again", memory=True, children=[
-        FailureIs("Unclear?", retryable=True), Tell("Ask To Look Again", "{failure}. Please look at the object again")])
-    return py_trees.composites.Sequence("Redetect", memory=True, children=[
-        ClockTimeout("Calibration Timeout", AwaitCalibration("Await Calibration"), cfg.tree.calibration_timeout_s,
-                     "calibration_timeout", "no fresh headset calibration within {s:.0f} s; run the headset "
-                     "calibration (look at the robot's QR markers)"),
-        Recovery("Until Named", look, again, retries=max(cfg.tree.gaze_attempts - 1, 0))])
+    look = py_trees.composites.Sequence(
+        "Look", memory=True, children=[TrackGaze("Track Gaze"), Detect("Detect"), Name("Name")]
+    )
+    again = py_trees.composites.Sequence(
+        "Look Again",
+        memory=True,
+        children=[
+            FailureIs("Unclear?", retryable=True),
+            Tell("Ask To Look Again", "{failure}. Please look at the object again"),
+        ],
+    )
+    return py_trees.composites.Sequence(
+        "Redetect",
+        memory=True,
+        children=[
+            ClockTimeout(
+                "Calibration Timeout",
+                AwaitCalibration("Await Calibration"),
+                cfg.tree.calibration_timeout_s,
+                "calibration_timeout",
+                "no fresh headset calibration within {s:.0f} s; run the headset "
+                "calibration (look at the robot's QR markers)",
+            ),
+            Recovery("Until Named", look, again, retries=max(cfg.tree.gaze_attempts - 1, 0)),
+        ],
+    )

@@ -5,6 +5,7 @@ In simulation the loop runs as fast as the CPU allows; while a worker (segmentat
 labelling, training) is busy it waits up to one tick period of real time for it, so the
 simulated world does not race ahead burning the CPU the worker needs.
 """
+
 from __future__ import annotations
 
 import json
@@ -19,8 +20,15 @@ from gazeteach.worker import Job
 def tree_layout(root) -> list:
     nodes = list(root.iterate())
     index = {n.id: k for k, n in enumerate(nodes)}
-    return [{"i": index[n.id], "name": n.name, "type": type(n).__name__,
-             "parent": index[n.parent.id] if n.parent is not None and n.parent.id in index else None} for n in nodes]
+    return [
+        {
+            "i": index[n.id],
+            "name": n.name,
+            "type": type(n).__name__,
+            "parent": index[n.parent.id] if n.parent is not None and n.parent.id in index else None,
+        }
+        for n in nodes
+    ]
 
 
 _LETTER = {Status.SUCCESS: "S", Status.FAILURE: "F", Status.RUNNING: "R", Status.INVALID: "-"}
@@ -52,8 +60,16 @@ def visits(status_path: str) -> list[tuple[int, str, str]]:
 
 class TickLoop:
     FLUSH_S = 0.5
-    def __init__(self, tree: py_trees.trees.BehaviourTree, backend, tick_hz: float, status_path: str | None = None,
-                 on_tick=None, realtime: bool = False):
+
+    def __init__(
+        self,
+        tree: py_trees.trees.BehaviourTree,
+        backend,
+        tick_hz: float,
+        status_path: str | None = None,
+        on_tick=None,
+        realtime: bool = False,
+    ):
         self.tree, self.backend = tree, backend
         self.dt = 1.0 / tick_hz
         self.on_tick = on_tick
@@ -70,9 +86,15 @@ class TickLoop:
 
     def snapshot(self) -> dict:
         tip = self.tree.tip()
-        return {"tick": self.ticks, "t": round(self.backend.clock.now(), 3), "tip": tip.name if tip else None,
-                "s": "".join(_LETTER[n.status] for n in self._nodes),
-                "fb": {n.name: n.feedback_message for n in self._nodes if n.status == Status.RUNNING and n.feedback_message}}
+        return {
+            "tick": self.ticks,
+            "t": round(self.backend.clock.now(), 3),
+            "tip": tip.name if tip else None,
+            "s": "".join(_LETTER[n.status] for n in self._nodes),
+            "fb": {
+                n.name: n.feedback_message for n in self._nodes if n.status == Status.RUNNING and n.feedback_message
+            },
+        }
 
     def tick_once(self):
         t_wall = time.monotonic()

@@ -44,15 +44,41 @@ Recovery (behaviours.idioms) is Nav2's RecoveryNode: run the first child; when i
 the second (a condition on why it failed, then what to do); when that succeeds, run the first
 again. Timeout is py_trees' Timeout on the backend clock (ClockTimeout).
 """
+
 from __future__ import annotations
 
 import py_trees
 from py_trees.composites import Selector, Sequence
 
-from behaviours import (AskClassName, AskToMoveCloser, AwaitCalibration, AwaitConfirm, AwaitMoved, BeginObject,
-                        BoxConfirmed, CalibrationFresh, ClockTimeout, DeferTraining, FailureIs, FinishObject,
-                        GetClass, GiveUpObject, Label, NameKnown, OneMoreObject, PlanArc, Record, Recovery, Segment,
-                        SessionFinished, ShowBoxAgain, Tell, TrackGaze, Train, ValidateName)
+from behaviours import (
+    AskClassName,
+    AskToMoveCloser,
+    AwaitCalibration,
+    AwaitConfirm,
+    AwaitMoved,
+    BeginObject,
+    BoxConfirmed,
+    CalibrationFresh,
+    ClockTimeout,
+    DeferTraining,
+    FailureIs,
+    FinishObject,
+    GetClass,
+    GiveUpObject,
+    Label,
+    NameKnown,
+    OneMoreObject,
+    PlanArc,
+    Record,
+    Recovery,
+    Segment,
+    SessionFinished,
+    ShowBoxAgain,
+    Tell,
+    TrackGaze,
+    Train,
+    ValidateName,
+)
 from gazeteach.config import SessionConfig
 
 RECALIBRATE = "{failure}: please calibrate the headset again (look at the robot's QR markers)"
@@ -61,34 +87,70 @@ RECALIBRATE = "{failure}: please calibrate the headset again (look at the robot'
 def answer_or_ask_again(name: str, wait, wait_again, ask_again, timeout_s: float, reason: str, message: str):
     """Wait for an answer; after ``timeout_s`` of silence ask once more and wait again; then fail
     with ``reason`` (the object is given up with ``message``)."""
-    return Selector(name, memory=True, children=[
-        ClockTimeout(f"{wait.name} Timeout", wait, timeout_s, f"{reason}_once", "no answer within {s:.0f} s"),
-        Sequence(f"Ask Again ({wait.name})", memory=True, children=[
-            ask_again, ClockTimeout(f"{wait_again.name} Timeout", wait_again, timeout_s, reason, message)])])
+    return Selector(
+        name,
+        memory=True,
+        children=[
+            ClockTimeout(f"{wait.name} Timeout", wait, timeout_s, f"{reason}_once", "no answer within {s:.0f} s"),
+            Sequence(
+                f"Ask Again ({wait.name})",
+                memory=True,
+                children=[
+                    ask_again,
+                    ClockTimeout(f"{wait_again.name} Timeout", wait_again, timeout_s, reason, message),
+                ],
+            ),
+        ],
+    )
 
 
 def identify(cfg: SessionConfig):
     """Gaze, segment, show the box, get a confirm: retried after a rejection (the box is not shown
     again), with the calibration guarded every tick while gazing and segmenting."""
     t = cfg.tree
-    gaze = Sequence("Gaze While Calibrated", memory=False, children=[       # the eternal guard idiom
-        CalibrationFresh("Calibration Fresh?"),
-        Sequence("Gaze and Segment", memory=True, children=[TrackGaze("Track Gaze"), Segment("Segment")])])
+    gaze = Sequence(
+        "Gaze While Calibrated",
+        memory=False,
+        children=[  # the eternal guard idiom
+            CalibrationFresh("Calibration Fresh?"),
+            Sequence("Gaze and Segment", memory=True, children=[TrackGaze("Track Gaze"), Segment("Segment")]),
+        ],
+    )
     answer = answer_or_ask_again(
-        "Answer or Ask Again", AwaitConfirm("Await Confirm"), AwaitConfirm("Await Confirm (again)"),
-        ShowBoxAgain("Show Box Again"), t.confirm_timeout_s, "confirm_timeout",
-        "no confirmation within {s:.0f} s, asked twice; stopped teaching this object")
+        "Answer or Ask Again",
+        AwaitConfirm("Await Confirm"),
+        AwaitConfirm("Await Confirm (again)"),
+        ShowBoxAgain("Show Box Again"),
+        t.confirm_timeout_s,
+        "confirm_timeout",
+        "no confirmation within {s:.0f} s, asked twice; stopped teaching this object",
+    )
     attempt = Sequence("Identify", memory=True, children=[gaze, answer, BoxConfirmed("Box Confirmed?")])
-    recalibrate = Sequence("Recalibrate", memory=True, children=[
-        FailureIs("Calibration Lost?", reasons={"calibration_lost"}),
-        Tell("Ask To Recalibrate", RECALIBRATE),
-        ClockTimeout("Recalibration Timeout", AwaitCalibration("Await Recalibration"), t.recalibration_timeout_s,
-                     "calibration_timeout", "the headset calibration did not come back within {s:.0f} s; calibrate "
-                     "the headset (look at the robot's QR markers), then teach the object again")])
+    recalibrate = Sequence(
+        "Recalibrate",
+        memory=True,
+        children=[
+            FailureIs("Calibration Lost?", reasons={"calibration_lost"}),
+            Tell("Ask To Recalibrate", RECALIBRATE),
+            ClockTimeout(
+                "Recalibration Timeout",
+                AwaitCalibration("Await Recalibration"),
+                t.recalibration_timeout_s,
+                "calibration_timeout",
+                "the headset calibration did not come back within {s:.0f} s; calibrate "
+                "the headset (look at the robot's QR markers), then teach the object again",
+            ),
+        ],
+    )
     calibrated = Recovery("Keep Calibrated", attempt, recalibrate, retries=t.recalibrations)
-    look_again = Sequence("Look Again", memory=True, children=[
-        FailureIs("Rejected or Unclear?", retryable=True, unless={"calibration_lost"}),
-        Tell("Ask To Look Again", "{failure}. Please look at the object again")])
+    look_again = Sequence(
+        "Look Again",
+        memory=True,
+        children=[
+            FailureIs("Rejected or Unclear?", retryable=True, unless={"calibration_lost"}),
+            Tell("Ask To Look Again", "{failure}. Please look at the object again"),
+        ],
+    )
     return Recovery("Until Confirmed", calibrated, look_again, retries=max(t.gaze_attempts - 1, 0))
 
 
@@ -97,48 +159,100 @@ def name_object(cfg: SessionConfig):
     the dialogue already has one."""
     t = cfg.tree
     answer = answer_or_ask_again(
-        "Name or Ask Again", GetClass("Get Class"), GetClass("Get Class (again)"),
-        AskClassName("Ask Class Name (again)", again=True), t.class_name_timeout_s, "class_name_timeout",
-        "no class name within {s:.0f} s, asked twice; stopped teaching this object")
-    ask = Sequence("Ask Name", memory=True, children=[AskClassName("Ask Class Name"), answer,
-                                                      ValidateName("Validate Name")])
-    explain = Sequence("Explain Name", memory=True, children=[
-        FailureIs("Name Invalid?", reasons={"invalid_class_name"}),
-        Tell("Explain The Name", "{failure}; please give another name")])
-    return Selector("Name Object", memory=True, children=[
-        NameKnown("Name Known?"),
-        Recovery("Until Valid Name", ask, explain, retries=max(t.class_name_attempts - 1, 0))])
+        "Name or Ask Again",
+        GetClass("Get Class"),
+        GetClass("Get Class (again)"),
+        AskClassName("Ask Class Name (again)", again=True),
+        t.class_name_timeout_s,
+        "class_name_timeout",
+        "no class name within {s:.0f} s, asked twice; stopped teaching this object",
+    )
+    ask = Sequence(
+        "Ask Name", memory=True, children=[AskClassName("Ask Class Name"), answer, ValidateName("Validate Name")]
+    )
+    explain = Sequence(
+        "Explain Name",
+        memory=True,
+        children=[
+            FailureIs("Name Invalid?", reasons={"invalid_class_name"}),
+            Tell("Explain The Name", "{failure}; please give another name"),
+        ],
+    )
+    return Selector(
+        "Name Object",
+        memory=True,
+        children=[
+            NameKnown("Name Known?"),
+            Recovery("Until Valid Name", ask, explain, retries=max(t.class_name_attempts - 1, 0)),
+        ],
+    )
 
 
 def move_it_closer(cfg: SessionConfig):
-    return Sequence("Move It Closer", memory=True, children=[
-        FailureIs("Unreachable?", reasons={"unreachable"}),
-        AskToMoveCloser("Ask To Move Closer"),
-        ClockTimeout("Move Timeout", AwaitMoved("Await Moved"), cfg.tree.move_timeout_s, "move_timeout",
-                     "the object was not moved closer within {s:.0f} s; stopped teaching this object")])
+    return Sequence(
+        "Move It Closer",
+        memory=True,
+        children=[
+            FailureIs("Unreachable?", reasons={"unreachable"}),
+            AskToMoveCloser("Ask To Move Closer"),
+            ClockTimeout(
+                "Move Timeout",
+                AwaitMoved("Await Moved"),
+                cfg.tree.move_timeout_s,
+                "move_timeout",
+                "the object was not moved closer within {s:.0f} s; stopped teaching this object",
+            ),
+        ],
+    )
 
 
 def record(cfg: SessionConfig):
-    resume = Sequence("Resume Sweep", memory=True, children=[
-        FailureIs("Arm Stopped?", reasons={"arm_stop"}),
-        Tell("Tell Resuming", "{failure}. I will go on from where the arm stopped")])
+    resume = Sequence(
+        "Resume Sweep",
+        memory=True,
+        children=[
+            FailureIs("Arm Stopped?", reasons={"arm_stop"}),
+            Tell("Tell Resuming", "{failure}. I will go on from where the arm stopped"),
+        ],
+    )
     return Recovery("Until Recorded", Record("Record"), resume, retries=cfg.record.motion_retries)
 
 
 def create_teach_tree(cfg: SessionConfig) -> py_trees.behaviour.Behaviour:
     locate = Sequence("Locate", memory=True, children=[identify(cfg), name_object(cfg), PlanArc("Plan Arc")])
-    steps = [ClockTimeout("Calibration Timeout", AwaitCalibration("Await Calibration"), cfg.tree.calibration_timeout_s,
-                          "calibration_timeout", "no fresh headset calibration within {s:.0f} s; run the headset "
-                          "calibration (look at the robot's QR markers)"),
-             Recovery("Until Reachable", locate, move_it_closer(cfg), retries=cfg.tree.move_attempts),
-             record(cfg), Label("Label")]
+    steps = [
+        ClockTimeout(
+            "Calibration Timeout",
+            AwaitCalibration("Await Calibration"),
+            cfg.tree.calibration_timeout_s,
+            "calibration_timeout",
+            "no fresh headset calibration within {s:.0f} s; run the headset "
+            "calibration (look at the robot's QR markers)",
+        ),
+        Recovery("Until Reachable", locate, move_it_closer(cfg), retries=cfg.tree.move_attempts),
+        record(cfg),
+        Label("Label"),
+    ]
     if cfg.tree.train:
-        steps.append(Selector("Train or Defer", memory=True, children=[Train("Train"), DeferTraining("Defer Training")]))
-    teach = Selector("Teach or Give Up", memory=True, children=[
-        Sequence("Teach Object", memory=True, children=steps), GiveUpObject("Give Up Object")])
-    one_object = Sequence("Object", memory=True, children=[
-        BeginObject("Begin Object"), teach, FinishObject("Finish Object"), OneMoreObject("One More Object?")])
-    return Selector("Teaching Session", memory=False, children=[
-        SessionFinished("Session Finished?"),
-        py_trees.decorators.Repeat("For Each Object", one_object, num_success=-1),
-        py_trees.behaviours.Success("No More Objects")])
+        steps.append(
+            Selector("Train or Defer", memory=True, children=[Train("Train"), DeferTraining("Defer Training")])
+        )
+    teach = Selector(
+        "Teach or Give Up",
+        memory=True,
+        children=[Sequence("Teach Object", memory=True, children=steps), GiveUpObject("Give Up Object")],
+    )
+    one_object = Sequence(
+        "Object",
+        memory=True,
+        children=[BeginObject("Begin Object"), teach, FinishObject("Finish Object"), OneMoreObject("One More Object?")],
+    )
+    return Selector(
+        "Teaching Session",
+        memory=False,
+        children=[
+            SessionFinished("Session Finished?"),
+            py_trees.decorators.Repeat("For Each Object", one_object, num_success=-1),
+            py_trees.behaviours.Success("No More Objects"),
+        ],
+    )

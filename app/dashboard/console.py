@@ -7,6 +7,7 @@ fresh. ``ConsoleTeacher`` (Teacher): the page's confirm / reject buttons and nam
 The tree cannot tell these from a headset: they are the same ports.
 All methods are thread-safe (the web server calls them from its own thread).
 """
+
 from __future__ import annotations
 
 import threading
@@ -29,8 +30,8 @@ class ConsoleCalibration:
 
 
 class ConsoleGaze:
-    DWELL_S = 0.4        # one click = a 0.4 s fixation (fixations last 150-600 ms)
-    RATE_HZ = 60.0       # samples per second within it (the simulated eye tracker's rate)
+    DWELL_S = 0.4  # one click = a 0.4 s fixation (fixations last 150-600 ms)
+    RATE_HZ = 60.0  # samples per second within it (the simulated eye tracker's rate)
 
     def __init__(self, clock, intrinsics):
         self.clock, self.K = clock, intrinsics
@@ -52,10 +53,10 @@ class ConsoleGaze:
         d = np.array([(u - K.cx) / K.fx, (v - K.cy) / K.fy, 1.0])
         d /= np.linalg.norm(d)
         with self._lock:
-            t0 = max(self.clock.now(), self._t_next)         # clicks never overlap in time
+            t0 = max(self.clock.now(), self._t_next)  # clicks never overlap in time
             n = int(self.DWELL_S * self.RATE_HZ)
             t = t0 + np.arange(n) / self.RATE_HZ
-            self._t_next = t[-1] + 0.1                          # a saccade's gap before the next one
+            self._t_next = t[-1] + 0.1  # a saccade's gap before the next one
             self._buf.append(GazeBatch(t, np.zeros((n, 3)), np.repeat(d[None], n, 0), np.ones(n, bool)))
             self.clicks += 1
         return {"u": u, "v": v, "t": float(t0)}
@@ -75,7 +76,7 @@ class ConsoleTeacher:
         self._lock = threading.Lock()
         self._answer = None
         self._name = None
-        self.waiting_for: str | None = None      # "confirm" | "name" | None
+        self.waiting_for: str | None = None  # "confirm" | "name" | None
         self.finish = False
 
     # Teacher port (tree side)
@@ -122,7 +123,7 @@ class ConsoleTeacher:
             return None
 
     def tell(self, message: str, level: str = "info"):
-        pass                      # the dashboard's teacher tee shows every message
+        pass  # the dashboard's teacher tee shows every message
 
     def progress(self, phase: str, fraction: float):
         pass
@@ -144,4 +145,4 @@ class ConsoleTeacher:
         with self._lock:
             if self.waiting_for != "name":
                 raise ConsoleInputError("the robot is not asking for a class name now")
-            self._name = name         # validated by Get Class, like a typed or spoken name
+            self._name = name  # validated by Get Class, like a typed or spoken name

@@ -1,5 +1,6 @@
 """The dashboard's routes (starlette). Page input is validated like any other input: clicks must
 be pixels of the shown image, answers booleans, names go through Get Class's validation."""
+
 from __future__ import annotations
 
 import json
@@ -14,7 +15,7 @@ from starlette.routing import Route
 from .console import ConsoleInputError
 from .server import STATIC, blackboard_listing
 
-MAX_BODY = 4096     # bytes: every console request is a few fields
+MAX_BODY = 4096  # bytes: every console request is a few fields
 
 
 class TokenCheck(BaseHTTPMiddleware):
@@ -26,8 +27,9 @@ class TokenCheck(BaseHTTPMiddleware):
         if self.token:
             given = request.query_params.get("token") or request.headers.get("x-gazeteach-token")
             if given != self.token:
-                return JSONResponse({"error": "missing or wrong token: open the URL the session printed at start-up"},
-                                    status_code=401)
+                return JSONResponse(
+                    {"error": "missing or wrong token: open the URL the session printed at start-up"}, status_code=401
+                )
         return await call_next(request)
 
 
@@ -68,8 +70,9 @@ def make_app(dash) -> Starlette:
         """A finished session's summary.png (the replay shows it)."""
         path = os.path.join(dash.history["dir"], "summary.png") if dash.history and dash.history.get("dir") else None
         if path is None or not os.path.exists(path):
-            return JSONResponse({"error": "no summary.png (a live session, or one that trained no detector)"},
-                                status_code=404)
+            return JSONResponse(
+                {"error": "no summary.png (a live session, or one that trained no detector)"}, status_code=404
+            )
         with open(path, "rb") as fh:
             return Response(fh.read(), media_type="image/png")
 
@@ -99,6 +102,7 @@ def make_app(dash) -> Starlette:
                 return JSONResponse({"ok": True, **(fn(data) or {})})
             except ConsoleInputError as e:
                 return JSONResponse({"error": str(e)}, status_code=400)
+
         return handler
 
     teacher = dash.console[0] if dash.console else None

@@ -7,6 +7,7 @@ tick's snapshot (already made for status.jsonl) and bumps a counter. Everything 
 browser asks, from references the leaves published on the blackboard. A slow browser gets
 fewer events (each event is the newest state), never a slower tick.
 """
+
 from __future__ import annotations
 
 import asyncio
@@ -93,29 +94,34 @@ def console_ports(backend) -> dict:
     """The ports that make the page the person: its clicks the gaze, its buttons the answers, the
     body camera the 'headset' (for a ``BackendView``: ``gaze``, ``calibration``, ``teacher``)."""
     from .console import ConsoleCalibration, ConsoleGaze, ConsoleTeacher
+
     frame = backend.body_camera.capture()
     if frame is None:
         raise RuntimeError("the body camera sends no image; the console needs one to click on")
-    return {"gaze": ConsoleGaze(backend.clock, frame.intrinsics),
-            "calibration": ConsoleCalibration(backend.clock, frame.T_base_cam),
-            "teacher": TeacherTee(ConsoleTeacher())}
+    return {
+        "gaze": ConsoleGaze(backend.clock, frame.intrinsics),
+        "calibration": ConsoleCalibration(backend.clock, frame.T_base_cam),
+        "teacher": TeacherTee(ConsoleTeacher()),
+    }
 
 
 def load_history(session_dir: str) -> dict:
     """The per-tick status log of a session: its layout and every tick's snapshot."""
     path = os.path.join(session_dir, "status.jsonl")
     if not os.path.exists(path):
-        raise FileNotFoundError(f"{session_dir} has no status.jsonl; give a session directory written by 'gazeteach teach'")
+        raise FileNotFoundError(
+            f"{session_dir} has no status.jsonl; give a session directory written by 'gazeteach teach'"
+        )
     layout, ticks, tick_hz = None, [], None
     with open(path) as fh:
-        for n, line in enumerate(fh, 1):
+        for _n, line in enumerate(fh, 1):
             line = line.strip()
             if not line:
                 continue
             try:
                 rec = json.loads(line)
             except json.JSONDecodeError:
-                continue                        # a line cut short by a crash: the rest still replays
+                continue  # a line cut short by a crash: the rest still replays
             if "layout" in rec:
                 layout, tick_hz = rec["layout"], rec.get("tick_hz")
             else:
@@ -128,6 +134,7 @@ def load_history(session_dir: str) -> dict:
 # ------------------------------------------------------------------ what the page is shown
 def _bb(key, default=None):
     from py_trees.blackboard import Blackboard
+
     return Blackboard.storage.get(key, default)
 
 
@@ -154,6 +161,7 @@ def _summary(v, depth=0):
 
 def blackboard_listing() -> list[dict]:
     from py_trees.blackboard import Blackboard
+
     storage = dict(Blackboard.storage)
     meta = dict(Blackboard.metadata)
     clients = dict(Blackboard.clients)
@@ -167,6 +175,7 @@ def blackboard_listing() -> list[dict]:
 
 def _project(points_base, T_base_cam, K):
     from gazeteach.geometry import invert, project, transform_points
+
     p = np.asarray(points_base, float).reshape(-1, 3)
     if not len(p):
         return np.zeros((0, 2)), np.zeros(0)
@@ -186,6 +195,7 @@ def _samples_on_scene(live, frame, max_samples=240):
     if not batches:
         return []
     from gazeteach.types import GazeBatch
+
     b = GazeBatch.concat(batches)
     ok = b.valid & np.all(np.isfinite(b.direction), 1) & np.all(np.isfinite(b.origin), 1)
     o, d = b.origin[ok][-max_samples:], b.direction[ok][-max_samples:]
@@ -215,10 +225,18 @@ class Dashboard:
     """Serves the page for one running session (``loop``, ``backend``) or a finished one
     (``history``)."""
 
-    def __init__(self, loop=None, backend=None, host: str = "127.0.0.1", port: int = 8765,
-                 token: str | None = None, console=None, history: dict | None = None):
+    def __init__(
+        self,
+        loop=None,
+        backend=None,
+        host: str = "127.0.0.1",
+        port: int = 8765,
+        token: str | None = None,
+        console=None,
+        history: dict | None = None,
+    ):
         self.loop, self.backend, self.host, self.port = loop, backend, host, port
-        self.console = console                 # (ConsoleTeacher, ConsoleGaze) or None
+        self.console = console  # (ConsoleTeacher, ConsoleGaze) or None
         self.history = history
         if token is None and host not in LOOPBACK:
             token = secrets.token_urlsafe(16)  # off the loopback every request must carry it
@@ -243,10 +261,15 @@ class Dashboard:
     # ---------------------------------------------------------------- state for the page
     def layout(self) -> dict:
         from trees.runner import tree_layout
+
         if self.history is not None:
             return {"layout": self.history["layout"], "replay": True}
-        return {"layout": tree_layout(self.loop.tree.root), "replay": False, "console": self.console is not None,
-                "tick_hz": 1.0 / self.loop.dt}
+        return {
+            "layout": tree_layout(self.loop.tree.root),
+            "replay": False,
+            "console": self.console is not None,
+            "tick_hz": 1.0 / self.loop.dt,
+        }
 
     def state(self) -> dict:
         snap = dict(self.snap or {})
@@ -254,18 +277,27 @@ class Dashboard:
         rate = (r[-1][1] - r[0][1]) / (r[-1][0] - r[0][0]) if len(r) > 1 and r[-1][0] > r[0][0] else 0.0
         tee = self.backend.teacher if isinstance(self.backend.teacher, TeacherTee) else None
         gf, lv = _bb("/teach/gaze_frame"), _bb("/teach/last_view")
-        snap.update(rate=round(rate, 1), seq=self.seq, final=self.final,
-                    body_v=id(gf) if gf is not None else None, wrist_v=id(lv) if lv is not None else None,
-                    progress=dict(tee.progress_by_phase) if tee else {},
-                    messages=list(tee.messages)[-30:] if tee else [],
-                    prompt=tee.prompt if tee else None,
-                    waiting=self.console[0].waiting_for if self.console else None,
-                    clicks=self.console[1].clicks if self.console else None)
+        snap.update(
+            rate=round(rate, 1),
+            seq=self.seq,
+            final=self.final,
+            body_v=id(gf) if gf is not None else None,
+            wrist_v=id(lv) if lv is not None else None,
+            progress=dict(tee.progress_by_phase) if tee else {},
+            messages=list(tee.messages)[-30:] if tee else [],
+            prompt=tee.prompt if tee else None,
+            waiting=self.console[0].waiting_for if self.console else None,
+            clicks=self.console[1].clicks if self.console else None,
+        )
         tp = _bb("/detector/progress")
         if tp:
-            snap["train"] = {"status": tp.get("status"),
-                             "history": [{"epoch": h["epoch"], "loss": round(h["loss"], 4), "val_AP50": h.get("val_AP50")}
-                                         for h in list(tp.get("history") or [])]}
+            snap["train"] = {
+                "status": tp.get("status"),
+                "history": [
+                    {"epoch": h["epoch"], "loss": round(h["loss"], 4), "val_AP50": h.get("val_AP50")}
+                    for h in list(tp.get("history") or [])
+                ],
+            }
         return snap
 
     def body(self) -> dict:
@@ -292,6 +324,7 @@ class Dashboard:
         if f is None:
             return {"v": None}
         from gazeteach.labels import projection_roi
+
         K = f.intrinsics
         out = {"v": id(f), "w": K.width, "h": K.height, "roi": None}
         est = _bb("/teach/estimate")
@@ -302,6 +335,7 @@ class Dashboard:
 
     def jpeg(self, which: str) -> bytes | None:
         import cv2
+
         f = _bb("/teach/gaze_frame" if which == "body" else "/teach/last_view")
         if f is None:
             return None
@@ -326,6 +360,7 @@ class Dashboard:
         import uvicorn
 
         from .routes import make_app
+
         self.taken_port = None
         if any_port_if_taken and self.port:
             with socket.socket(socket.AF_INET6 if ":" in self.host else socket.AF_INET) as probe:
@@ -333,16 +368,19 @@ class Dashboard:
                     probe.bind((self.host, self.port))
                 except OSError:
                     self.taken_port, self.port = self.port, 0
-        config = uvicorn.Config(make_app(self), host=self.host, port=self.port, log_level="warning",
-                                lifespan="off", access_log=False)
+        config = uvicorn.Config(
+            make_app(self), host=self.host, port=self.port, log_level="warning", lifespan="off", access_log=False
+        )
         self._server = uvicorn.Server(config)
         self._thread = threading.Thread(target=self._server.run, name="dashboard", daemon=True)
         self._thread.start()
         t_end = time.monotonic() + timeout
         while not self._server.started:
             if not self._thread.is_alive():
-                raise RuntimeError(f"the dashboard could not listen on {self.host}:{self.port} (is the port in use? "
-                                   "choose another with --port)")
+                raise RuntimeError(
+                    f"the dashboard could not listen on {self.host}:{self.port} (is the port in use? "
+                    "choose another with --port)"
+                )
             if time.monotonic() > t_end:
                 raise RuntimeError("the dashboard server did not start")
             time.sleep(0.02)

@@ -6,6 +6,7 @@ vector. A classifier says whether the window looks at an object; a regressor giv
 box (x, y, w, h) from the same feature. The seed used MATLAB's default models (KNN, bagged trees,
 Gaussian SVM; Gaussian process regression); here scikit-learn's.
 """
+
 from __future__ import annotations
 
 from dataclasses import dataclass
@@ -14,17 +15,23 @@ import numpy as np
 
 # The seed's values mentioned in the text: windows 100 and 250 ms, grids 15 and 30 (50 at most)
 # [L1560, L1584, L1628]; the sweep itself is in a figure the source lacks (§5.3).
-WINDOWS_MS = (100, 250, 500, 1000)   # 1000 added: the seed found larger windows better for KNN and trees [L1523]
-GRIDS_2D = (5, 10, 15, 30)     # 5 added below the seed's values: scenes held out, coarse cells generalise (measured)
+WINDOWS_MS = (100, 250, 500, 1000)  # 1000 added: the seed found larger windows better for KNN and trees [L1523]
+GRIDS_2D = (5, 10, 15, 30)  # 5 added below the seed's values: scenes held out, coarse cells generalise (measured)
 GRIDS_3D = (5, 10, 15)
-DEPTH_CELLS = 2                # G_z = 2 G: the equation has its own G_z; depth needs finer cells than the image
-                               # to tell an object from the table behind it (our choice; 2 beat 1 and 5, measured)
-MAX_DEPTH_M = 2.5    # R_z: the largest gaze depth the features resolve (the seed's Pistol maximum is not given;
-                     # our table scenes are 0.7-1.6 m from the eye). Deeper gaze falls in the last cell.
+DEPTH_CELLS = 2  # G_z = 2 G: the equation has its own G_z; depth needs finer cells than the image
+# to tell an object from the table behind it (our choice; 2 beat 1 and 5, measured)
+MAX_DEPTH_M = 2.5  # R_z: the largest gaze depth the features resolve (the seed's Pistol maximum is not given;
+# our table scenes are 0.7-1.6 m from the eye). Deeper gaze falls in the last cell.
 
 
-def heatmap_feature(px: np.ndarray, depth: np.ndarray | None, resolution: tuple, grid: int,
-                    max_depth: float = MAX_DEPTH_M, grid_z: int | None = None) -> np.ndarray:
+def heatmap_feature(
+    px: np.ndarray,
+    depth: np.ndarray | None,
+    resolution: tuple,
+    grid: int,
+    max_depth: float = MAX_DEPTH_M,
+    grid_z: int | None = None,
+) -> np.ndarray:
     """Eq. (A.1.1)/(A.1.2): samples (N, 2) pixels [+ (N,) depth m] -> flattened G x G (x G)
     histogram divided by its sum. ``depth=None`` is the 2D heatmap (depth cell fixed).
 
@@ -55,16 +62,25 @@ def heatmap_feature(px: np.ndarray, depth: np.ndarray | None, resolution: tuple,
 @dataclass
 class Windows:
     """Gaze windows of a recording: features are built from these on demand."""
-    px: list            # per window: (n, 2) scene-camera pixels
-    depth: list         # per window: (n,) gaze depth, m
+
+    px: list  # per window: (n, 2) scene-camera pixels
+    depth: list  # per window: (n,) gaze depth, m
     looked: np.ndarray  # (W,) bool: the window looks at an object (the sample at its centre does)
-    box: np.ndarray     # (W, 4) x, y, w, h of that object's box in the scene image (NaN when none)
-    group: np.ndarray   # (W,) recording/scene id (cross-validation keeps a scene on one side)
-    resolution: tuple   # (R_x, R_y) scene-camera pixels
+    box: np.ndarray  # (W, 4) x, y, w, h of that object's box in the scene image (NaN when none)
+    group: np.ndarray  # (W,) recording/scene id (cross-validation keeps a scene on one side)
+    resolution: tuple  # (R_x, R_y) scene-camera pixels
 
 
-def cut_windows(t: np.ndarray, px: np.ndarray, depth: np.ndarray, target: np.ndarray, boxes: dict,
-                window_s: float, resolution: tuple, group: int) -> Windows:
+def cut_windows(
+    t: np.ndarray,
+    px: np.ndarray,
+    depth: np.ndarray,
+    target: np.ndarray,
+    boxes: dict,
+    window_s: float,
+    resolution: tuple,
+    group: int,
+) -> Windows:
     """Non-overlapping windows of ``window_s`` over one recording (the seed's stride is not given,
     §6.17). ``target`` per sample: object id looked at or -1; ``boxes``: id -> (x, y, w, h); the
     label and box are those of the sample nearest the window's centre (the seed: the annotated
@@ -84,19 +100,29 @@ def cut_windows(t: np.ndarray, px: np.ndarray, depth: np.ndarray, target: np.nda
             looked.append(tgt >= 0)
             box.append(boxes[tgt] if tgt >= 0 else (np.nan,) * 4)
     n = len(looked)
-    return Windows(out_px, out_d, np.array(looked, bool), np.array(box, float).reshape(n, 4),
-                   np.full(n, group), resolution)
+    return Windows(
+        out_px, out_d, np.array(looked, bool), np.array(box, float).reshape(n, 4), np.full(n, group), resolution
+    )
 
 
 def concat_windows(ws: list[Windows]) -> Windows:
-    return Windows(sum((w.px for w in ws), []), sum((w.depth for w in ws), []),
-                   np.concatenate([w.looked for w in ws]), np.concatenate([w.box for w in ws]),
-                   np.concatenate([w.group for w in ws]), ws[0].resolution)
+    return Windows(
+        sum((w.px for w in ws), []),
+        sum((w.depth for w in ws), []),
+        np.concatenate([w.looked for w in ws]),
+        np.concatenate([w.box for w in ws]),
+        np.concatenate([w.group for w in ws]),
+        ws[0].resolution,
+    )
 
 
 def features(w: Windows, grid: int, three_d: bool) -> np.ndarray:
-    return np.array([heatmap_feature(p, d if three_d else None, w.resolution, grid, grid_z=DEPTH_CELLS * grid)
-                     for p, d in zip(w.px, w.depth)])
+    return np.array(
+        [
+            heatmap_feature(p, d if three_d else None, w.resolution, grid, grid_z=DEPTH_CELLS * grid)
+            for p, d in zip(w.px, w.depth)
+        ]
+    )
 
 
 def classifier(name: str, seed: int = 0):
@@ -105,6 +131,7 @@ def classifier(name: str, seed: int = 0):
     from sklearn.neighbors import KNeighborsClassifier
     from sklearn.svm import SVC
     from sklearn.tree import DecisionTreeClassifier
+
     if name == "knn":
         # MATLAB's fitcknn uses 1 neighbour; 5 is steadier on noisy simulated gaze (measured: bench localisation)
         return KNeighborsClassifier(n_neighbors=5)
@@ -121,6 +148,7 @@ def regressor(name: str, seed: int = 0):
     from sklearn.gaussian_process import GaussianProcessRegressor
     from sklearn.gaussian_process.kernels import RBF, ConstantKernel, WhiteKernel
     from sklearn.tree import DecisionTreeRegressor
+
     if name == "gp":
         # hyperparameters fitted by marginal likelihood (MATLAB's fitrgp default does the same)
         k = ConstantKernel(1.0) * RBF(length_scale=1.0) + WhiteKernel(0.1)
@@ -130,8 +158,17 @@ def regressor(name: str, seed: int = 0):
     raise ValueError(f"unknown gaze-only regressor {name!r}; use gp or bagged_trees")
 
 
-def cross_validate(w: Windows, grid: int, three_d: bool, clf: str = "knn", reg: str | None = "gp",
-                   folds: int = 5, max_reg_train: int = 1500, max_clf_train: int = 4000, seed: int = 0) -> dict:
+def cross_validate(
+    w: Windows,
+    grid: int,
+    three_d: bool,
+    clf: str = "knn",
+    reg: str | None = "gp",
+    folds: int = 5,
+    max_reg_train: int = 1500,
+    max_clf_train: int = 4000,
+    seed: int = 0,
+) -> dict:
     """Accuracy of the classifier and mean absolute box error (% of the image size) of the
     regressor, k-fold split by scene (GroupKFold: a scene's windows are never on both sides; the
     seed's split is not given, §6.17). The regressor trains on windows that look at an object.
@@ -139,6 +176,7 @@ def cross_validate(w: Windows, grid: int, three_d: bool, clf: str = "knn", reg: 
     quadratic and a GP cubic in them: 9 min for one SVM fold set on 14 400 windows, measured);
     every test window is scored."""
     from sklearn.model_selection import GroupKFold
+
     X = features(w, grid, three_d)
     y = w.looked
     n_groups = len(np.unique(w.group))
@@ -161,11 +199,15 @@ def cross_validate(w: Windows, grid: int, three_d: bool, clf: str = "knn", reg: 
         tr1, te1 = tr[y[tr]], te[y[te]]
         if len(tr1) < 5 or not len(te1):
             continue
-        if len(tr1) > max_reg_train:                 # a GP is cubic in its training set
+        if len(tr1) > max_reg_train:  # a GP is cubic in its training set
             tr1 = rng.choice(tr1, max_reg_train, replace=False)
         r = regressor(reg, seed).fit(X[tr1], w.box[tr1] / scale)
         errs.append(np.abs(r.predict(X[te1]) - w.box[te1] / scale).mean(axis=0) * 100.0)
     e = np.mean(errs, axis=0) if errs else np.full(4, np.nan)
-    return {"accuracy": float(np.mean(acc)) if acc else float("nan"),
-            "box_err_pct": {"x": float(e[0]), "y": float(e[1]), "w": float(e[2]), "h": float(e[3])},
-            "box_err_mean_pct": float(np.mean(e)), "windows": int(len(y)), "looked_fraction": float(np.mean(y))}
+    return {
+        "accuracy": float(np.mean(acc)) if acc else float("nan"),
+        "box_err_pct": {"x": float(e[0]), "y": float(e[1]), "w": float(e[2]), "h": float(e[3])},
+        "box_err_mean_pct": float(np.mean(e)),
+        "windows": int(len(y)),
+        "looked_fraction": float(np.mean(y)),
+    }

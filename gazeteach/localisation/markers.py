@@ -11,6 +11,7 @@ measured by ``gazeteach bench localisation`` (``homography_err_px``), the text d
 
 OpenCV's aruco module does detection and drawing; ``cv2.findHomography`` with RANSAC does the fit.
 """
+
 from __future__ import annotations
 
 from dataclasses import dataclass
@@ -22,8 +23,8 @@ from ..geometry import invert, make_pose, transform_points
 # Not given by the seed (§1.3 "not specified": dictionary, size, placement). 4x4 bits, 50 ids:
 # the smallest dictionary, hence the largest bits for a given marker size (our choice).
 DICTIONARY = "DICT_4X4_50"
-MIN_POINTS = 4              # the seed: "at least four corresponding points" [L2163-L2166]
-RANSAC_REPROJ_PX = 3.0      # px; OpenCV's default reprojection threshold for RANSAC (our choice)
+MIN_POINTS = 4  # the seed: "at least four corresponding points" [L2163-L2166]
+RANSAC_REPROJ_PX = 3.0  # px; OpenCV's default reprojection threshold for RANSAC (our choice)
 
 
 class MappingError(Exception):
@@ -36,15 +37,19 @@ class MappingError(Exception):
 
 def _aruco(dictionary: str):
     import cv2
+
     name = getattr(cv2.aruco, dictionary, None)
     if name is None:
-        raise ValueError(f"unknown ArUco dictionary {dictionary!r}; use one of OpenCV's DICT_* names, e.g. {DICTIONARY}")
+        raise ValueError(
+            f"unknown ArUco dictionary {dictionary!r}; use one of OpenCV's DICT_* names, e.g. {DICTIONARY}"
+        )
     return cv2.aruco.getPredefinedDictionary(name)
 
 
 def marker_image(marker_id: int, side_px: int = 200, border_px: int = 40, dictionary: str = DICTIONARY) -> np.ndarray:
     """The printable marker (uint8 grey), with a white quiet zone of ``border_px`` around it."""
     import cv2
+
     img = cv2.aruco.generateImageMarker(_aruco(dictionary), int(marker_id), int(side_px))
     return cv2.copyMakeBorder(img, border_px, border_px, border_px, border_px, cv2.BORDER_CONSTANT, value=255)
 
@@ -53,6 +58,7 @@ def detect_markers(image: np.ndarray, dictionary: str = DICTIONARY) -> dict[int,
     """Marker id -> its 4 corners (4, 2) in pixels (OpenCV's order: the marker's own top-left first,
     clockwise). An id seen twice keeps its larger instance."""
     import cv2
+
     img = np.asarray(image)
     if img.ndim == 3:
         img = cv2.cvtColor(img, cv2.COLOR_RGB2GRAY)
@@ -73,36 +79,41 @@ def detect_markers(image: np.ndarray, dictionary: str = DICTIONARY) -> dict[int,
 
 @dataclass
 class Homography:
-    H: np.ndarray            # 3x3, maps source (scene camera) pixels to destination (robot camera) pixels
-    marker_ids: list         # the markers both images saw
+    H: np.ndarray  # 3x3, maps source (scene camera) pixels to destination (robot camera) pixels
+    marker_ids: list  # the markers both images saw
     n_points: int
     n_inliers: int
-    rms_px: float            # reprojection error of the inlier corners
+    rms_px: float  # reprojection error of the inlier corners
 
     def map(self, points) -> np.ndarray:
         return map_points(self.H, points)
 
 
-def fit_homography(src: dict, dst: dict, min_points: int = MIN_POINTS,
-                   ransac_px: float = RANSAC_REPROJ_PX) -> Homography:
+def fit_homography(
+    src: dict, dst: dict, min_points: int = MIN_POINTS, ransac_px: float = RANSAC_REPROJ_PX
+) -> Homography:
     """Homography from the corners of the markers both detections share (matched by id)."""
     import cv2
+
     shared = sorted(set(src) & set(dst))
     n = 4 * len(shared)
     if n < min_points:
-        raise MappingError("too_few_markers",
-                           f"the scene camera and the robot camera share {len(shared)} marker(s) ({n} corners), "
-                           f"{min_points} corners are needed (scene camera saw {sorted(src)}, robot camera "
-                           f"{sorted(dst)}); put more markers where both can see them")
+        raise MappingError(
+            "too_few_markers",
+            f"the scene camera and the robot camera share {len(shared)} marker(s) ({n} corners), "
+            f"{min_points} corners are needed (scene camera saw {sorted(src)}, robot camera "
+            f"{sorted(dst)}); put more markers where both can see them",
+        )
     a = np.concatenate([src[i] for i in shared]).astype(np.float64)
     b = np.concatenate([dst[i] for i in shared]).astype(np.float64)
     H, inl = cv2.findHomography(a, b, cv2.RANSAC, ransac_px)
     if H is None or not np.all(np.isfinite(H)) or abs(np.linalg.det(H)) < 1e-12:
-        raise MappingError("degenerate_markers", f"no homography fits the {n} shared marker corners "
-                           "(are the markers all in a line?)")
+        raise MappingError(
+            "degenerate_markers", f"no homography fits the {n} shared marker corners (are the markers all in a line?)"
+        )
     inl = inl.ravel().astype(bool)
     err = np.linalg.norm(map_points(H, a[inl]) - b[inl], axis=1)
-    return Homography(H, shared, n, int(inl.sum()), float(np.sqrt(np.mean(err ** 2))) if inl.any() else float("nan"))
+    return Homography(H, shared, n, int(inl.sum()), float(np.sqrt(np.mean(err**2))) if inl.any() else float("nan"))
 
 
 def camera_pose_from_markers(seen: dict, board: dict, K) -> np.ndarray | None:
@@ -110,33 +121,39 @@ def camera_pose_from_markers(seen: dict, board: dict, K) -> np.ndarray | None:
     (``board``: id -> (4, 3) corners, e.g. base_link coordinates of markers on the table);
     ``cv2.solvePnP`` on every seen corner. None with fewer than 4 known corners."""
     import cv2
+
     ids = sorted(set(seen) & set(board))
     if len(ids) < 1:
         return None
     obj = np.concatenate([board[i] for i in ids]).astype(np.float64)
     img = np.concatenate([seen[i] for i in ids]).astype(np.float64)
-    ok, rvec, tvec = cv2.solvePnP(obj, img, K.K, None, flags=cv2.SOLVEPNP_ITERATIVE if len(ids) > 1
-                                  else cv2.SOLVEPNP_IPPE)
+    ok, rvec, tvec = cv2.solvePnP(
+        obj, img, K.K, None, flags=cv2.SOLVEPNP_ITERATIVE if len(ids) > 1 else cv2.SOLVEPNP_IPPE
+    )
     if not ok:
         return None
     return invert(make_pose(cv2.Rodrigues(rvec)[0], tvec.ravel()))
 
 
-def plane_homography(src: dict, dst: dict, board: dict, K_src, K_dst, height: float,
-                     min_points: int = MIN_POINTS) -> Homography:
+def plane_homography(
+    src: dict, dst: dict, board: dict, K_src, K_dst, height: float, min_points: int = MIN_POINTS
+) -> Homography:
     """The homography induced by the plane ``height`` m above the marker plane (board z = 0 is the
     markers' plane, z up). With ``height`` 0 it is the seed's marker-plane homography; above it,
     each camera's pose is found from the markers (the seed's footnote [L2166-L2168]: the pose of
     each camera relative to the plane gives the pose of one relative to the other), points of
     the raised plane are projected into both images and the homography is fitted to them."""
     import cv2
-    base = fit_homography(src, dst, min_points)          # also checks there is enough to work with
+
+    base = fit_homography(src, dst, min_points)  # also checks there is enough to work with
     if height == 0.0:
         return base
     T_s, T_d = camera_pose_from_markers(src, board, K_src), camera_pose_from_markers(dst, board, K_dst)
     if T_s is None or T_d is None:
-        raise MappingError("markers_unknown", "the markers seen are not on the known board; cannot raise the "
-                           "mapping plane (use height 0)")
+        raise MappingError(
+            "markers_unknown",
+            "the markers seen are not on the known board; cannot raise the mapping plane (use height 0)",
+        )
     pts = np.concatenate([board[i] for i in base.marker_ids]).astype(float)
     lo, hi = pts.min(axis=0), pts.max(axis=0)
     gx, gy = np.meshgrid(np.linspace(lo[0], hi[0], 5), np.linspace(lo[1], hi[1], 5))
@@ -168,26 +185,33 @@ def gaze_ray_segment(src: dict, dst: dict, board: dict, K_src, K_dst, scene_px, 
         raise MappingError("no_gaze_points", "the gaze pixel is not finite; look at the object again")
     T_s, T_d = camera_pose_from_markers(src, board, K_src), camera_pose_from_markers(dst, board, K_dst)
     if T_s is None or T_d is None:
-        raise MappingError("markers_unknown", "the camera poses cannot be found from the markers seen (none of "
-                           "them is on the known board)")
+        raise MappingError(
+            "markers_unknown",
+            "the camera poses cannot be found from the markers seen (none of them is on the known board)",
+        )
     z0 = float(np.mean([np.asarray(c, float)[:, 2].mean() for c in board.values()]))
     o = T_s[:3, 3]
     d = T_s[:3, :3] @ np.array([(px[0] - K_src.cx) / K_src.fx, (px[1] - K_src.cy) / K_src.fy, 1.0])
     if d[2] >= -1e-9 or o[2] <= z0:
-        raise MappingError("gaze_not_on_table", "the gaze does not look down at the table the markers lie on; "
-                           "look at an object on the table")
+        raise MappingError(
+            "gaze_not_on_table",
+            "the gaze does not look down at the table the markers lie on; look at an object on the table",
+        )
     # the ray's parameter at the marker plane and at top_m above it (the near end clipped to the eye)
     t = np.array([(z0 - o[2]) / d[2], max((z0 + max(float(top_m), 0.0) - o[2]) / d[2], 0.0)])
     c = transform_points(invert(T_d), o + t[:, None] * d)
     if np.any(c[:, 2] <= 1e-6):
-        raise MappingError("gaze_behind_robot_camera", "the gaze ray passes behind the robot camera; look at an "
-                           "object the robot can see")
+        raise MappingError(
+            "gaze_behind_robot_camera",
+            "the gaze ray passes behind the robot camera; look at an object the robot can see",
+        )
     return np.stack([K_dst.fx * c[:, 0] / c[:, 2] + K_dst.cx, K_dst.fy * c[:, 1] / c[:, 2] + K_dst.cy], 1)
 
 
 def map_points(H: np.ndarray, points) -> np.ndarray:
     """Pixels (N, 2) through the homography (``cv2.perspectiveTransform``); NaN stays NaN."""
     import cv2
+
     p = np.asarray(points, float).reshape(-1, 2)
     out = np.full_like(p, np.nan)
     ok = np.all(np.isfinite(p), axis=1)
@@ -202,7 +226,7 @@ def gaze_pixels(directions_headset: np.ndarray, T_headset_cam: np.ndarray, K) ->
     the eye (no eye-camera parallax); directions behind it or outside the image give NaN."""
     d = np.asarray(directions_headset, float).reshape(-1, 3)
     R = np.asarray(T_headset_cam, float)[:3, :3]
-    c = d @ R                                   # = (R.T @ d.T).T: into the camera's optical frame
+    c = d @ R  # = (R.T @ d.T).T: into the camera's optical frame
     out = np.full((len(d), 2), np.nan)
     ok = np.all(np.isfinite(c), axis=1) & (c[:, 2] > 1e-6)
     u = K.fx * c[ok, 0] / c[ok, 2] + K.cx
@@ -213,8 +237,13 @@ def gaze_pixels(directions_headset: np.ndarray, T_headset_cam: np.ndarray, K) ->
     return out
 
 
-def map_gaze(scene_image: np.ndarray, robot_image: np.ndarray, scene_pixels, dictionary: str = DICTIONARY,
-             min_points: int = MIN_POINTS):
+def map_gaze(
+    scene_image: np.ndarray,
+    robot_image: np.ndarray,
+    scene_pixels,
+    dictionary: str = DICTIONARY,
+    min_points: int = MIN_POINTS,
+):
     """Markers in both images -> homography -> the gaze pixels in the robot image.
     Returns (robot pixels (N, 2), Homography)."""
     h = fit_homography(detect_markers(scene_image, dictionary), detect_markers(robot_image, dictionary), min_points)

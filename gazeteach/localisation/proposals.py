@@ -5,13 +5,14 @@ the seed [L2366]); distillation keeps, in their original order, only the boxes t
 gaze point, bounds inclusive [L2229, SYN L920]. The metrics are the seed's (§1.7): position
 index, IoU >= 0.7 as "sufficient" [L2384-L2385], precision = share of sufficient boxes.
 """
+
 from __future__ import annotations
 
 import numpy as np
 
 from ..geometry import box_iou
 
-SUFFICIENT_IOU = 0.7          # seed [L2384-L2385]: 0.5 is loose, 0.9 strict
+SUFFICIENT_IOU = 0.7  # seed [L2384-L2385]: 0.5 is loose, 0.9 strict
 
 
 class ProposalError(Exception):
@@ -25,13 +26,18 @@ def selective_search(image_rgb: np.ndarray, mode: str = "quality", threads: int 
     output order (the seed's "position index" is the 1-based row). ``mode``: quality (the seed's,
     ~1600 boxes and ~5 s on a 640x480 sim image on this 2-core CPU) or fast (~500 boxes, ~1.5 s)."""
     import cv2
+
     img = np.asarray(image_rgb)
     if img.ndim != 3 or img.shape[2] != 3 or img.dtype != np.uint8 or min(img.shape[:2]) < 8:
-        raise ProposalError("bad_image", f"selective search needs an 8-bit RGB image, got shape {img.shape} "
-                            f"{img.dtype}")
+        raise ProposalError(
+            "bad_image", f"selective search needs an 8-bit RGB image, got shape {img.shape} {img.dtype}"
+        )
     if not hasattr(cv2, "ximgproc"):
-        raise ProposalError("no_ximgproc", "OpenCV's contrib modules are missing (cv2.ximgproc); install "
-                            "opencv-contrib-python-headless instead of opencv-python-headless")
+        raise ProposalError(
+            "no_ximgproc",
+            "OpenCV's contrib modules are missing (cv2.ximgproc); install "
+            "opencv-contrib-python-headless instead of opencv-python-headless",
+        )
     if threads:
         cv2.setNumThreads(int(threads))
     ss = cv2.ximgproc.segmentation.createSelectiveSearchSegmentation()
@@ -57,6 +63,7 @@ def dedup(boxes: np.ndarray, iou: float) -> np.ndarray:
         return b
     import torch
     from torchvision.ops import nms
+
     keep = nms(torch.as_tensor(b, dtype=torch.float64), -torch.arange(len(b), dtype=torch.float64), float(iou))
     return b[np.sort(keep.numpy())]
 
@@ -113,8 +120,9 @@ def gaze_point(pixels, weights=None) -> np.ndarray:
     return np.array(out)
 
 
-def proposal_metrics(boxes: np.ndarray, kept: np.ndarray, truth, first_k: int = 3,
-                     sufficient: float = SUFFICIENT_IOU) -> dict:
+def proposal_metrics(
+    boxes: np.ndarray, kept: np.ndarray, truth, first_k: int = 3, sufficient: float = SUFFICIENT_IOU
+) -> dict:
     """The seed's per-item figures (§1.7/§1.8) for one gaze point: indices are 1-based."""
     b = np.asarray(boxes, float).reshape(-1, 4)
     iou = np.array([box_iou(tuple(x), truth) for x in b]) if len(b) else np.zeros(0)
@@ -130,7 +138,7 @@ def proposal_metrics(boxes: np.ndarray, kept: np.ndarray, truth, first_k: int = 
     return {
         "proposals_before": int(len(b)),
         "proposals_after": int(len(kept)),
-        "best_index_before": best + 1,                      # of the best box in the full set
+        "best_index_before": best + 1,  # of the best box in the full set
         "best_iou": float(iou[best]) if best >= 0 else 0.0,
         # of the best distilled box in the distilled list: the full set's best when it holds the gaze
         "best_index_after": best_k + 1,
@@ -195,8 +203,9 @@ def lifted_size(box2d, T_base_cam: np.ndarray, K, table_z: float = 0.0) -> float
     return float(max(e[0], e[2]))
 
 
-def plausible(boxes: np.ndarray, kept: np.ndarray, T_base_cam: np.ndarray, K, table_z: float,
-              max_object_m: float) -> np.ndarray:
+def plausible(
+    boxes: np.ndarray, kept: np.ndarray, T_base_cam: np.ndarray, K, table_z: float, max_object_m: float
+) -> np.ndarray:
     """Of the distilled indices ``kept``, those (order preserved) whose box, lifted onto the table,
     is no larger than ``max_object_m``: a box holding the gaze that spans a table top, a row of
     objects or the robot is not one object the arm can circle. Our addition to the seed's
@@ -215,6 +224,7 @@ def estimate_from_box(box2d, T_base_cam: np.ndarray, K, table_z: float = 0.0, sa
     (arc planning, projection labels) work as they do on a segmented cloud. None when the box
     cannot be lifted."""
     from ..types import ObjectEstimate
+
     lifted = lift_box_to_table(box2d, T_base_cam, K, table_z)
     if lifted is None:
         return None
@@ -230,12 +240,22 @@ def estimate_from_box(box2d, T_base_cam: np.ndarray, K, table_z: float = 0.0, sa
             f[:, axis], f[:, u], f[:, v] = side, a, b
             faces.append(f)
     pts = lo + np.concatenate(faces) * (hi - lo)
-    return ObjectEstimate(pts, lo, hi, (lo + hi) / 2, hi - lo, 0.0, tuple(float(x) for x in box2d),
-                          table_z=float(table_z), source="proposals")
+    return ObjectEstimate(
+        pts,
+        lo,
+        hi,
+        (lo + hi) / 2,
+        hi - lo,
+        0.0,
+        tuple(float(x) for x in box2d),
+        table_z=float(table_z),
+        source="proposals",
+    )
 
 
-def gaze_proposals(frame, view, fixations, T_base_headset: np.ndarray, cfg, board: dict | None = None,
-                   exclude=(), check=None) -> dict:
+def gaze_proposals(
+    frame, view, fixations, T_base_headset: np.ndarray, cfg, board: dict | None = None, exclude=(), check=None
+) -> dict:
     """IROS'20 end to end on one body-camera RGB image: the fixations' directions as the headset
     scene camera's pixels, mapped into the body image by the table markers, one gaze point,
     selective search distilled by it (or by the gaze ray's stretch over the table,
@@ -246,6 +266,7 @@ def gaze_proposals(frame, view, fixations, T_base_headset: np.ndarray, cfg, boar
     job raises from it). Raises MappingError / ProposalError with a reason."""
     check = check or (lambda: None)
     from .markers import MappingError, detect_markers, gaze_pixels, gaze_ray_segment, plane_homography
+
     if not fixations:
         raise ProposalError("no_gaze_points", "there are no fixations to map; look at the object")
     R = np.asarray(T_base_headset, float)[:3, :3]
@@ -253,8 +274,10 @@ def gaze_proposals(frame, view, fixations, T_base_headset: np.ndarray, cfg, boar
     w = np.array([max(f.n_samples, 1) for f in fixations], float)
     spx = gaze_pixels(d_head, view.T_headset_cam, view.intrinsics)
     if not np.isfinite(spx).all(axis=1).any():
-        raise MappingError("gaze_outside_scene_camera", "the gaze fell outside the headset camera's image; "
-                           "look at the object on the table")
+        raise MappingError(
+            "gaze_outside_scene_camera",
+            "the gaze fell outside the headset camera's image; look at the object on the table",
+        )
     board = board or {}
     height = cfg.proposal_map_height_m if board else 0.0
     seen_s, seen_b = detect_markers(view.rgb), detect_markers(frame.rgb)
@@ -268,31 +291,54 @@ def gaze_proposals(frame, view, fixations, T_base_headset: np.ndarray, cfg, boar
         seg = gaze_ray_segment(seen_s, seen_b, board, view.intrinsics, K, gaze_point(spx, w), cfg.proposal_gaze_top_m)
     image = np.array([[0.0, 0.0, K.width, K.height]])
     if not len(distil_segment(image, seg[0], seg[1])):
-        raise MappingError("gaze_outside_image", f"the mapped gaze {np.round(seg, 1).tolist()} is outside "
-                           f"the robot camera's {K.width}x{K.height} image; look at an object the robot can see")
+        raise MappingError(
+            "gaze_outside_image",
+            f"the mapped gaze {np.round(seg, 1).tolist()} is outside "
+            f"the robot camera's {K.width}x{K.height} image; look at an object the robot can see",
+        )
     check()
     boxes = dedup(selective_search(frame.rgb, cfg.proposal_mode), cfg.proposal_dedup_iou)
     check()
     distilled = distil_segment(boxes, seg[0], seg[1])
     if not len(distilled):
-        raise ProposalError("no_proposals", f"none of the {len(boxes)} proposals holds the gaze; look at "
-                            "the object again")
+        raise ProposalError(
+            "no_proposals", f"none of the {len(boxes)} proposals holds the gaze; look at the object again"
+        )
     table_z = float(np.mean([c[:, 2].mean() for c in board.values()])) if board else 0.0
     kept = plausible(boxes, distilled, frame.T_base_cam, K, table_z, cfg.proposal_max_object_m)
     if not len(kept):
         size = f" under {cfg.proposal_max_object_m:g} m" if cfg.proposal_max_object_m > 0 else ""
-        raise ProposalError("no_proposals", f"none of the {len(distilled)} boxes holding the gaze is an object standing "
-                            f"on the table{size}; look at the object again")
+        raise ProposalError(
+            "no_proposals",
+            f"none of the {len(distilled)} boxes holding the gaze is an object standing "
+            f"on the table{size}; look at the object again",
+        )
     if len(exclude):
         n = len(kept)
-        kept = np.array([i for i in kept if all(box_iou(tuple(boxes[i]), tuple(r)) < cfg.reject_iou2d
-                                                for r in exclude if r is not None)], int)
+        kept = np.array(
+            [
+                i
+                for i in kept
+                if all(box_iou(tuple(boxes[i]), tuple(r)) < cfg.reject_iou2d for r in exclude if r is not None)
+            ],
+            int,
+        )
         if not len(kept):
-            raise ProposalError("all_rejected", f"you rejected every box ({n}) I find where you look; look at "
-                                "the object you want to teach")
-    cands = [(int(i) + 1, estimate_from_box(boxes[i], frame.T_base_cam, K, table_z))
-             for i in kept[:cfg.proposal_choices]]
-    return {"candidates": [e for _, e in cands], "indices": [i for i, _ in cands], "gaze_px": g.tolist(),
-            "gaze_segment_px": seg.tolist(),
-            "proposals": int(len(boxes)), "distilled": int(len(distilled)), "plausible": int(len(kept)),
-            "markers": h.marker_ids, "homography_rms_px": h.rms_px}
+            raise ProposalError(
+                "all_rejected",
+                f"you rejected every box ({n}) I find where you look; look at the object you want to teach",
+            )
+    cands = [
+        (int(i) + 1, estimate_from_box(boxes[i], frame.T_base_cam, K, table_z)) for i in kept[: cfg.proposal_choices]
+    ]
+    return {
+        "candidates": [e for _, e in cands],
+        "indices": [i for i, _ in cands],
+        "gaze_px": g.tolist(),
+        "gaze_segment_px": seg.tolist(),
+        "proposals": int(len(boxes)),
+        "distilled": int(len(distilled)),
+        "plausible": int(len(kept)),
+        "markers": h.marker_ids,
+        "homography_rms_px": h.rms_px,
+    }

@@ -5,6 +5,7 @@ and readers only use attribute access, so both flavours' messages read the same.
 Every reader checks what it reads and raises ``MessageError`` saying which field is wrong, so a
 malformed message costs one dropped sample with a logged reason, never a crash of the supervisor.
 """
+
 from __future__ import annotations
 
 import json
@@ -23,6 +24,7 @@ class MessageError(ValueError):
 
 
 # ---------------------------------------------------------------------------------------- time
+
 
 def stamp_to_s(stamp) -> float:
     return float(stamp.sec) + float(stamp.nanosec) * 1e-9
@@ -50,8 +52,9 @@ def header(f, t: float, frame_id: str):
 
 # ------------------------------------------------------------------------------------- poses
 
+
 def _quat(R) -> np.ndarray:
-    return Rotation.from_matrix(R).as_quat()          # x, y, z, w
+    return Rotation.from_matrix(R).as_quat()  # x, y, z, w
 
 
 def _rot(q) -> np.ndarray:
@@ -69,9 +72,11 @@ def _vec(v) -> np.ndarray:
 def matrix_to_pose(f, T):
     q = _quat(np.asarray(T)[:3, :3])
     p = np.asarray(T, float)[:3, 3]
-    return f.new("geometry_msgs/msg/Pose",
-                 position=f.new("geometry_msgs/msg/Point", x=float(p[0]), y=float(p[1]), z=float(p[2])),
-                 orientation=f.new("geometry_msgs/msg/Quaternion", x=float(q[0]), y=float(q[1]), z=float(q[2]), w=float(q[3])))
+    return f.new(
+        "geometry_msgs/msg/Pose",
+        position=f.new("geometry_msgs/msg/Point", x=float(p[0]), y=float(p[1]), z=float(p[2])),
+        orientation=f.new("geometry_msgs/msg/Quaternion", x=float(q[0]), y=float(q[1]), z=float(q[2]), w=float(q[3])),
+    )
 
 
 def pose_to_matrix(pose) -> np.ndarray:
@@ -87,11 +92,16 @@ def matrix_to_transform_stamped(f, T, parent: str, child: str, t: float):
     """TF parent <- child: ``T`` maps child coordinates into the parent frame."""
     q = _quat(np.asarray(T)[:3, :3])
     p = np.asarray(T, float)[:3, 3]
-    return f.new("geometry_msgs/msg/TransformStamped", header=header(f, t, parent), child_frame_id=child,
-                 transform=f.new("geometry_msgs/msg/Transform",
-                                 translation=f.new("geometry_msgs/msg/Vector3", x=float(p[0]), y=float(p[1]), z=float(p[2])),
-                                 rotation=f.new("geometry_msgs/msg/Quaternion", x=float(q[0]), y=float(q[1]),
-                                                z=float(q[2]), w=float(q[3]))))
+    return f.new(
+        "geometry_msgs/msg/TransformStamped",
+        header=header(f, t, parent),
+        child_frame_id=child,
+        transform=f.new(
+            "geometry_msgs/msg/Transform",
+            translation=f.new("geometry_msgs/msg/Vector3", x=float(p[0]), y=float(p[1]), z=float(p[2])),
+            rotation=f.new("geometry_msgs/msg/Quaternion", x=float(q[0]), y=float(q[1]), z=float(q[2]), w=float(q[3])),
+        ),
+    )
 
 
 def transform_stamped_to_matrix(msg):
@@ -112,10 +122,14 @@ def tf_message(f, transforms: list):
 
 # -------------------------------------------------------------------------------------- gaze
 
+
 def point_stamped(f, p, frame_id: str, t: float):
     p = np.asarray(p, float)
-    return f.new("geometry_msgs/msg/PointStamped", header=header(f, t, frame_id),
-                 point=f.new("geometry_msgs/msg/Point", x=float(p[0]), y=float(p[1]), z=float(p[2])))
+    return f.new(
+        "geometry_msgs/msg/PointStamped",
+        header=header(f, t, frame_id),
+        point=f.new("geometry_msgs/msg/Point", x=float(p[0]), y=float(p[1]), z=float(p[2])),
+    )
 
 
 def point_from_msg(msg):
@@ -161,8 +175,13 @@ def gaze_from_ray_pose(T_headset_src, pose, axis: str = "x"):
 
 # ------------------------------------------------------------------------------------ images
 
-_COLOR = {"rgb8": (3, [0, 1, 2]), "bgr8": (3, [2, 1, 0]), "rgba8": (4, [0, 1, 2]), "bgra8": (4, [2, 1, 0]),
-          "mono8": (1, [0, 0, 0])}
+_COLOR = {
+    "rgb8": (3, [0, 1, 2]),
+    "bgr8": (3, [2, 1, 0]),
+    "rgba8": (4, [0, 1, 2]),
+    "bgra8": (4, [2, 1, 0]),
+    "mono8": (1, [0, 0, 0]),
+}
 _DEPTH = {"16UC1": np.uint16, "mono16": np.uint16, "32FC1": np.float32}
 
 
@@ -175,14 +194,16 @@ def _image_rows(msg, bytes_per_px: int) -> np.ndarray:
     data = np.frombuffer(as_bytes(msg.data), np.uint8)
     if data.size < step * h:
         raise MessageError(f"image data has {data.size} bytes; {h} rows of step {step} need {step * h}")
-    return data[:step * h].reshape(h, step)[:, :w * bytes_per_px]
+    return data[: step * h].reshape(h, step)[:, : w * bytes_per_px]
 
 
 def image_to_rgb(msg) -> np.ndarray:
     """(H, W, 3) uint8 RGB from rgb8, bgr8, rgba8, bgra8 or mono8."""
     if msg.encoding not in _COLOR:
-        raise MessageError(f"colour image encoding {msg.encoding!r} is not supported; publish one of "
-                           f"{', '.join(_COLOR)} (image_proc's debayer makes rgb8 from a Bayer camera)")
+        raise MessageError(
+            f"colour image encoding {msg.encoding!r} is not supported; publish one of "
+            f"{', '.join(_COLOR)} (image_proc's debayer makes rgb8 from a Bayer camera)"
+        )
     ch, order = _COLOR[msg.encoding]
     rows = _image_rows(msg, ch).reshape(int(msg.height), int(msg.width), ch)
     return np.ascontiguousarray(rows[:, :, order])
@@ -208,8 +229,16 @@ def rgb_to_image(f, rgb, t: float, frame_id: str, encoding: str = "rgb8"):
     elif encoding != "rgb8":
         raise MessageError(f"rgb_to_image writes rgb8 or bgr8, not {encoding!r}")
     h, w = rgb.shape[:2]
-    return f.new("sensor_msgs/msg/Image", header=header(f, t, frame_id), height=h, width=w, encoding=encoding,
-                 is_bigendian=0, step=3 * w, data=f.u8(np.ascontiguousarray(rgb)))
+    return f.new(
+        "sensor_msgs/msg/Image",
+        header=header(f, t, frame_id),
+        height=h,
+        width=w,
+        encoding=encoding,
+        is_bigendian=0,
+        step=3 * w,
+        data=f.u8(np.ascontiguousarray(rgb)),
+    )
 
 
 def depth_to_image(f, depth_m, t: float, frame_id: str, encoding: str = "16UC1"):
@@ -221,8 +250,16 @@ def depth_to_image(f, depth_m, t: float, frame_id: str, encoding: str = "16UC1")
         arr = d.astype("<f4")
     else:
         raise MessageError(f"depth_to_image writes 16UC1 or 32FC1, not {encoding!r}")
-    return f.new("sensor_msgs/msg/Image", header=header(f, t, frame_id), height=h, width=w, encoding=encoding,
-                 is_bigendian=0, step=w * arr.itemsize, data=f.u8(arr))
+    return f.new(
+        "sensor_msgs/msg/Image",
+        header=header(f, t, frame_id),
+        height=h,
+        width=w,
+        encoding=encoding,
+        is_bigendian=0,
+        step=w * arr.itemsize,
+        data=f.u8(arr),
+    )
 
 
 def camera_info_to_intrinsics(msg, require_rectified: bool = True) -> Intrinsics:
@@ -233,8 +270,10 @@ def camera_info_to_intrinsics(msg, require_rectified: bool = True) -> Intrinsics
         raise MessageError(f"CameraInfo is {msg.width}x{msg.height}: set width and height")
     d = np.asarray(msg.d, float).reshape(-1)
     if require_rectified and d.size and np.any(np.abs(d) > 1e-9):
-        raise MessageError(f"CameraInfo has distortion {np.round(d, 4).tolist()} ({msg.distortion_model}): subscribe to the "
-                           "rectified image (image_proc's image_rect_color) or set require_rectified: false")
+        raise MessageError(
+            f"CameraInfo has distortion {np.round(d, 4).tolist()} ({msg.distortion_model}): subscribe to the "
+            "rectified image (image_proc's image_rect_color) or set require_rectified: false"
+        )
     return Intrinsics(int(msg.width), int(msg.height), float(k[0]), float(k[4]), float(k[2]), float(k[5]))
 
 
@@ -242,14 +281,25 @@ def intrinsics_to_camera_info(f, K: Intrinsics, t: float, frame_id: str):
     k = [K.fx, 0.0, K.cx, 0.0, K.fy, K.cy, 0.0, 0.0, 1.0]
     p = [K.fx, 0.0, K.cx, 0.0, 0.0, K.fy, K.cy, 0.0, 0.0, 0.0, 1.0, 0.0]
     roi = f.new("sensor_msgs/msg/RegionOfInterest", x_offset=0, y_offset=0, height=0, width=0, do_rectify=False)
-    return f.new("sensor_msgs/msg/CameraInfo", header=header(f, t, frame_id), height=K.height, width=K.width,
-                 distortion_model="plumb_bob", d=f.f64seq([0.0] * 5), k=f.f64fixed(k),
-                 r=f.f64fixed(np.eye(3).reshape(-1)), p=f.f64fixed(p), binning_x=0, binning_y=0, roi=roi)
+    return f.new(
+        "sensor_msgs/msg/CameraInfo",
+        header=header(f, t, frame_id),
+        height=K.height,
+        width=K.width,
+        distortion_model="plumb_bob",
+        d=f.f64seq([0.0] * 5),
+        k=f.f64fixed(k),
+        r=f.f64fixed(np.eye(3).reshape(-1)),
+        p=f.f64fixed(p),
+        binning_x=0,
+        binning_y=0,
+        roi=roi,
+    )
 
 
 # -------------------------------------------------------------------------------- PointCloud2
 
-_PF = {1: "i1", 2: "u1", 3: "i2", 4: "u2", 5: "i4", 6: "u4", 7: "f4", 8: "f8"}   # sensor_msgs/PointField datatypes
+_PF = {1: "i1", 2: "u1", 3: "i2", 4: "u2", 5: "i4", 6: "u4", 7: "f4", 8: "f8"}  # sensor_msgs/PointField datatypes
 
 
 def _cloud_records(msg) -> np.ndarray:
@@ -278,7 +328,7 @@ def _cloud_records(msg) -> np.ndarray:
     data = np.frombuffer(as_bytes(msg.data), np.uint8)
     if data.size < row * h:
         raise MessageError(f"PointCloud2 data has {data.size} bytes; {h} rows of {row} need {row * h}")
-    rows = data[:row * h].reshape(h, row)[:, :w * int(msg.point_step)]
+    rows = data[: row * h].reshape(h, row)[:, : w * int(msg.point_step)]
     return np.ascontiguousarray(rows).reshape(-1).view(dt).reshape(h, w)
 
 
@@ -330,12 +380,22 @@ def points_to_cloud(f, pts, t: float, frame_id: str, rgb=None, height: int = 1):
         buf.view(np.uint32)[:, 3] = (c[:, 0] << 16) | (c[:, 1] << 8) | c[:, 2]
     width = n // height if height > 1 else n
     fields_ = [f.new("sensor_msgs/msg/PointField", name=nm, offset=o, datatype=7, count=1) for nm, o in pf]
-    return f.new("sensor_msgs/msg/PointCloud2", header=header(f, t, frame_id), height=height, width=width,
-                 fields=fields_, is_bigendian=False, point_step=step, row_step=step * width,
-                 data=f.u8(buf), is_dense=bool(np.all(np.isfinite(pts))))
+    return f.new(
+        "sensor_msgs/msg/PointCloud2",
+        header=header(f, t, frame_id),
+        height=height,
+        width=width,
+        fields=fields_,
+        is_bigendian=False,
+        point_step=step,
+        row_step=step * width,
+        data=f.u8(buf),
+        is_dense=bool(np.all(np.isfinite(pts))),
+    )
 
 
 # --------------------------------------------------------------------------- boxes and markers
+
 
 def _box_pose(f, center, yaw):
     T = np.eye(4)
@@ -350,11 +410,16 @@ def estimate_to_detection3d(f, est, t: float, frame_id: str, class_id: str = "",
     c, e = np.asarray(est.obb_center, float), np.asarray(est.obb_extent, float)
     pose = _box_pose(f, c, est.obb_yaw)
     cov = f.f64fixed(np.zeros(36))
-    hyp = f.new("vision_msgs/msg/ObjectHypothesisWithPose",
-                hypothesis=f.new("vision_msgs/msg/ObjectHypothesis", class_id=class_id, score=float(score)),
-                pose=f.new("geometry_msgs/msg/PoseWithCovariance", pose=pose, covariance=cov))
-    bbox = f.new("vision_msgs/msg/BoundingBox3D", center=_box_pose(f, c, est.obb_yaw),
-                 size=f.new("geometry_msgs/msg/Vector3", x=float(e[0]), y=float(e[1]), z=float(e[2])))
+    hyp = f.new(
+        "vision_msgs/msg/ObjectHypothesisWithPose",
+        hypothesis=f.new("vision_msgs/msg/ObjectHypothesis", class_id=class_id, score=float(score)),
+        pose=f.new("geometry_msgs/msg/PoseWithCovariance", pose=pose, covariance=cov),
+    )
+    bbox = f.new(
+        "vision_msgs/msg/BoundingBox3D",
+        center=_box_pose(f, c, est.obb_yaw),
+        size=f.new("geometry_msgs/msg/Vector3", x=float(e[0]), y=float(e[1]), z=float(e[2])),
+    )
     return f.new("vision_msgs/msg/Detection3D", header=header(f, t, frame_id), results=[hyp], bbox=bbox, id="")
 
 
@@ -372,15 +437,33 @@ def _color(f, r, g, b, a):
 
 
 def _marker(f, ns, mid, mtype, pose, scale, color, t, frame_id, text="", points=()):
-    return f.new("visualization_msgs/msg/Marker", header=header(f, t, frame_id), ns=ns, id=mid, type=mtype,
-                 action=0, pose=pose, scale=f.new("geometry_msgs/msg/Vector3", x=float(scale[0]), y=float(scale[1]),
-                                                  z=float(scale[2])),
-                 color=color, lifetime=s_to_duration(f, 0.0), frame_locked=False, points=list(points), colors=[],
-                 texture_resource="", texture=f.new("sensor_msgs/msg/CompressedImage", header=header(f, t, frame_id),
-                                                    format="", data=f.u8(np.zeros(0, np.uint8))),
-                 uv_coordinates=[], text=text, mesh_resource="",
-                 mesh_file=f.new("visualization_msgs/msg/MeshFile", filename="", data=f.u8(np.zeros(0, np.uint8))),
-                 mesh_use_embedded_materials=False)
+    return f.new(
+        "visualization_msgs/msg/Marker",
+        header=header(f, t, frame_id),
+        ns=ns,
+        id=mid,
+        type=mtype,
+        action=0,
+        pose=pose,
+        scale=f.new("geometry_msgs/msg/Vector3", x=float(scale[0]), y=float(scale[1]), z=float(scale[2])),
+        color=color,
+        lifetime=s_to_duration(f, 0.0),
+        frame_locked=False,
+        points=list(points),
+        colors=[],
+        texture_resource="",
+        texture=f.new(
+            "sensor_msgs/msg/CompressedImage",
+            header=header(f, t, frame_id),
+            format="",
+            data=f.u8(np.zeros(0, np.uint8)),
+        ),
+        uv_coordinates=[],
+        text=text,
+        mesh_resource="",
+        mesh_file=f.new("visualization_msgs/msg/MeshFile", filename="", data=f.u8(np.zeros(0, np.uint8))),
+        mesh_use_embedded_materials=False,
+    )
 
 
 def estimate_to_markers(f, est, t: float, frame_id: str, text: str = ""):
@@ -389,25 +472,52 @@ def estimate_to_markers(f, est, t: float, frame_id: str, text: str = ""):
     cube = _marker(f, "gazeteach", 0, 1, _box_pose(f, c, est.obb_yaw), e, _color(f, 0, 1, 0, 0.7), t, frame_id)
     above = np.eye(4)
     above[:3, 3] = c + [0, 0, e[2] / 2 + 0.05]
-    label = _marker(f, "gazeteach", 1, 9, matrix_to_pose(f, above), (0.0, 0.0, 0.04), _color(f, 1, 1, 1, 1), t,
-                    frame_id, text=text or "is this the object?")
+    label = _marker(
+        f,
+        "gazeteach",
+        1,
+        9,
+        matrix_to_pose(f, above),
+        (0.0, 0.0, 0.04),
+        _color(f, 1, 1, 1, 1),
+        t,
+        frame_id,
+        text=text or "is this the object?",
+    )
     return f.new("visualization_msgs/msg/MarkerArray", markers=[cube, label])
 
 
 def fixations_to_markers(f, points, t: float, frame_id: str):
     """Fixation points as one SPHERE_LIST marker (orange, 1 cm)."""
     pts = [f.new("geometry_msgs/msg/Point", x=float(p[0]), y=float(p[1]), z=float(p[2])) for p in points]
-    m = _marker(f, "fixations", 0, 7, matrix_to_pose(f, np.eye(4)), (0.01, 0.01, 0.01), _color(f, 1, 0.5, 0, 1),
-                t, frame_id, points=pts)
+    m = _marker(
+        f,
+        "fixations",
+        0,
+        7,
+        matrix_to_pose(f, np.eye(4)),
+        (0.01, 0.01, 0.01),
+        _color(f, 1, 0.5, 0, 1),
+        t,
+        frame_id,
+        points=pts,
+    )
     return f.new("visualization_msgs/msg/MarkerArray", markers=[m])
 
 
 # ------------------------------------------------------------------------------------ the arm
 
+
 def joint_state(f, names, q, t: float, frame_id: str = ""):
     q = np.asarray(q, float)
-    return f.new("sensor_msgs/msg/JointState", header=header(f, t, frame_id), name=list(names),
-                 position=f.f64seq(q), velocity=f.f64seq([]), effort=f.f64seq([]))
+    return f.new(
+        "sensor_msgs/msg/JointState",
+        header=header(f, t, frame_id),
+        name=list(names),
+        position=f.f64seq(q),
+        velocity=f.f64seq([]),
+        effort=f.f64seq([]),
+    )
 
 
 def joint_state_to_q(msg, joint_names) -> np.ndarray:
@@ -439,11 +549,26 @@ def trajectory_to_msg(f, traj, joint_names, dt: float, t: float = 0.0, frame_id:
             p, v, a = traj.sample_state(tau)
         else:
             p, v, a = traj.sample(tau), np.zeros(len(joint_names)), np.zeros(len(joint_names))
-        points.append(f.new("trajectory_msgs/msg/JointTrajectoryPoint", positions=f.f64seq(p), velocities=f.f64seq(v),
-                            accelerations=f.f64seq(a), effort=f.f64seq([]), time_from_start=s_to_duration(f, float(tau))))
-    return f.new("trajectory_msgs/msg/JointTrajectory", header=f.new(
-        "std_msgs/msg/Header", stamp=f.new("builtin_interfaces/msg/Time", sec=0, nanosec=0) if t == 0 else s_to_stamp(f, t),
-        frame_id=frame_id), joint_names=list(joint_names), points=points)
+        points.append(
+            f.new(
+                "trajectory_msgs/msg/JointTrajectoryPoint",
+                positions=f.f64seq(p),
+                velocities=f.f64seq(v),
+                accelerations=f.f64seq(a),
+                effort=f.f64seq([]),
+                time_from_start=s_to_duration(f, float(tau)),
+            )
+        )
+    return f.new(
+        "trajectory_msgs/msg/JointTrajectory",
+        header=f.new(
+            "std_msgs/msg/Header",
+            stamp=f.new("builtin_interfaces/msg/Time", sec=0, nanosec=0) if t == 0 else s_to_stamp(f, t),
+            frame_id=frame_id,
+        ),
+        joint_names=list(joint_names),
+        points=points,
+    )
 
 
 class SampledTrajectory:
@@ -454,7 +579,11 @@ class SampledTrajectory:
         names = list(msg.joint_names)
         if not msg.points:
             raise MessageError("JointTrajectory has no points")
-        order = list(range(len(names))) if joint_names is None else [names.index(j) if j in names else -1 for j in joint_names]
+        order = (
+            list(range(len(names)))
+            if joint_names is None
+            else [names.index(j) if j in names else -1 for j in joint_names]
+        )
         if -1 in order:
             raise MessageError(f"JointTrajectory joints {names} do not include {list(joint_names)}")
         self.t = np.array([duration_to_s(p.time_from_start) for p in msg.points])
@@ -481,8 +610,14 @@ class SampledTrajectory:
 
 
 # control_msgs/action/FollowJointTrajectory result codes, and action_msgs/GoalStatus
-FJT_ERRORS = {0: "SUCCESSFUL", -1: "INVALID_GOAL", -2: "INVALID_JOINTS", -3: "OLD_HEADER_TIMESTAMP",
-              -4: "PATH_TOLERANCE_VIOLATED", -5: "GOAL_TOLERANCE_VIOLATED"}
+FJT_ERRORS = {
+    0: "SUCCESSFUL",
+    -1: "INVALID_GOAL",
+    -2: "INVALID_JOINTS",
+    -3: "OLD_HEADER_TIMESTAMP",
+    -4: "PATH_TOLERANCE_VIOLATED",
+    -5: "GOAL_TOLERANCE_VIOLATED",
+}
 GOAL_STATUS = {0: "UNKNOWN", 1: "ACCEPTED", 2: "EXECUTING", 3: "CANCELING", 4: "SUCCEEDED", 5: "CANCELED", 6: "ABORTED"}
 
 
@@ -497,6 +632,7 @@ def follow_result_error(status: int, error_code: int, error_string: str = "") ->
 
 
 # --------------------------------------------------------------------------- the person, status
+
 
 def string_msg(f, text: str):
     return f.new("std_msgs/msg/String", data=text)

@@ -7,6 +7,7 @@ The conversions in ``convert`` build messages through a *flavour*, so one functi
 rosbags' Jazzy store has no vision_msgs; its definitions (vision_msgs 4.x, the version Jazzy ships)
 are registered below so Detection3D can be serialised and written to bags.
 """
+
 from __future__ import annotations
 
 import array
@@ -19,10 +20,10 @@ import numpy as np
 VISION_MSGS = {
     "vision_msgs/msg/ObjectHypothesis": "string class_id\nfloat64 score\n",
     "vision_msgs/msg/ObjectHypothesisWithPose": "vision_msgs/ObjectHypothesis hypothesis\n"
-                                                "geometry_msgs/PoseWithCovariance pose\n",
+    "geometry_msgs/PoseWithCovariance pose\n",
     "vision_msgs/msg/BoundingBox3D": "geometry_msgs/Pose center\ngeometry_msgs/Vector3 size\n",
     "vision_msgs/msg/Detection3D": "std_msgs/Header header\nvision_msgs/ObjectHypothesisWithPose[] results\n"
-                                   "vision_msgs/BoundingBox3D bbox\nstring id\n",
+    "vision_msgs/BoundingBox3D bbox\nstring id\n",
 }
 
 
@@ -30,6 +31,7 @@ VISION_MSGS = {
 def jazzy_typestore():
     """rosbags' ROS 2 Jazzy typestore with vision_msgs registered."""
     from rosbags.typesys import Stores, get_types_from_msg, get_typestore
+
     ts = get_typestore(Stores.ROS2_JAZZY)
     types = {}
     for name, text in VISION_MSGS.items():

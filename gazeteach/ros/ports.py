@@ -7,6 +7,7 @@ Nothing here blocks the tick: a message that cannot be used is dropped with its 
 (``problems``) and logged once per reason; a missing transform or a silent camera make the port
 answer "nothing yet" (None), which the leaves already turn into timeouts with messages.
 """
+
 from __future__ import annotations
 
 import threading
@@ -50,15 +51,18 @@ class Problems:
 def guarded(callback, problems: Problems):
     """A message callback that cannot raise: an exception would end rclpy's spin thread, and with
     it every input; it is counted and logged once instead, and the message dropped."""
+
     def run(msg):
         try:
             callback(msg)
         except Exception as e:
             problems.add(f"{getattr(msg, '__msgtype__', type(msg).__name__)} dropped: {type(e).__name__}: {e}")
+
     return run
 
 
 # ------------------------------------------------------------------------------------- TF
+
 
 class TfTree:
     """A small TF buffer (static and timed transforms, chained through the frame tree, linear /
@@ -81,7 +85,7 @@ class TfTree:
                 return
             q = self._timed.setdefault(child, deque())
             if q and stamp < q[-1][0]:
-                return                                   # out of order: TF keeps time order, so do we
+                return  # out of order: TF keeps time order, so do we
             q.append((float(stamp), np.asarray(T, float).copy()))
             while q and q[0][0] < stamp - self.cache_s:
                 q.popleft()
@@ -129,7 +133,7 @@ class TfTree:
 
             def to_common(chain):
                 T = np.eye(4)
-                for f in chain[:chain.index(common)]:
+                for f in chain[: chain.index(common)]:
                     e = self._edge(f, stamp)
                     if e is None:
                         return None
@@ -137,6 +141,7 @@ class TfTree:
                     if e[1] is not None:
                         stamps.append(e[1])
                 return T
+
             Ts, Tt = to_common(up_s), to_common(up_t)
             if Ts is None or Tt is None:
                 return None
@@ -144,6 +149,7 @@ class TfTree:
 
 
 # ----------------------------------------------------------------------------- calibration
+
 
 class RosCalibration:
     """headset -> base_link from TF. The transform's own stamp goes to the tree, whose Await
@@ -164,22 +170,25 @@ class RosCalibration:
 
 # ------------------------------------------------------------------------------------ gaze
 
+
 class RosGazeSource:
     """Gaze rays (PoseStamped) and hit points (PointStamped) into headset-frame samples."""
 
-    MAX_SAMPLES = 20000      # ~3 min at 120 Hz: a reader that stops reading loses the oldest, not memory
+    MAX_SAMPLES = 20000  # ~3 min at 120 Hz: a reader that stops reading loses the oldest, not memory
 
     def __init__(self, tf: TfLookup, clock, params: RosParams, problems: Problems):
         self.tf, self.clock, self.p, self.problems = tf, clock, params, problems
         self._buf: deque = deque(maxlen=self.MAX_SAMPLES)
         self._lock = threading.Lock()
-        self._last_origin = None        # headset frame: for hit points without an eye frame
+        self._last_origin = None  # headset frame: for hit points without an eye frame
 
     def _stamp_ok(self, t: float, what: str) -> bool:
         now = self.clock.now()
         if t > now + self.p.gaze_max_future_s:
-            self.problems.add(f"{what} stamped {t - now:.2f} s in the future (clocks out of sync? max "
-                              f"{self.p.gaze_max_future_s} s): dropped")
+            self.problems.add(
+                f"{what} stamped {t - now:.2f} s in the future (clocks out of sync? max "
+                f"{self.p.gaze_max_future_s} s): dropped"
+            )
             return False
         if t < now - self.p.gaze_max_age_s:
             self.problems.add(f"{what} stamped {now - t:.2f} s in the past (max {self.p.gaze_max_age_s} s): dropped")
@@ -243,17 +252,22 @@ class RosGazeSource:
         if not items:
             return GazeBatch.empty()
         items.sort(key=lambda s: s[0])
-        return GazeBatch(np.array([s[0] for s in items]), np.array([s[1] for s in items], float),
-                         np.array([s[2] for s in items], float), np.array([s[3] for s in items], bool))
+        return GazeBatch(
+            np.array([s[0] for s in items]),
+            np.array([s[1] for s in items], float),
+            np.array([s[2] for s in items], float),
+            np.array([s[3] for s in items], bool),
+        )
 
 
 # ---------------------------------------------------------------------------------- cameras
+
 
 class RosCamera:
     """Colour + registered depth (or an organised cloud) + CameraInfo, matched by stamp; the pose
     from TF at the image's own stamp. ``capture`` converts the newest matched pair."""
 
-    KEEP = 8    # messages per stream kept for matching
+    KEEP = 8  # messages per stream kept for matching
 
     def __init__(self, name: str, tf: TfLookup, clock, topics: CameraTopics, base_frame: str, problems: Problems):
         self.name, self.tf, self.clock, self.t, self.base = name, tf, clock, topics, base_frame
@@ -263,7 +277,7 @@ class RosCamera:
         self._depth: deque = deque(maxlen=self.KEEP)
         self._info = None
         self._lock = threading.Lock()
-        self.last_problem: str | None = None     # why the last capture gave nothing (the leaves may say it)
+        self.last_problem: str | None = None  # why the last capture gave nothing (the leaves may say it)
 
     def on_image(self, msg):
         with self._lock:
@@ -278,7 +292,7 @@ class RosCamera:
 
     def on_info(self, msg):
         with self._lock:
-            self._info = msg          # intrinsics do not change between frames: the latest is used
+            self._info = msg  # intrinsics do not change between frames: the latest is used
 
     def _pair(self):
         with self._lock:
@@ -303,8 +317,10 @@ class RosCamera:
         t, im, dm, info = pair
         age = self.clock.now() - t
         if age > self.t.stale_s:
-            return self._none(f"{self.name}: the newest frame is {age:.1f} s old (max {self.t.stale_s} s): "
-                              "is the camera still publishing?")
+            return self._none(
+                f"{self.name}: the newest frame is {age:.1f} s old (max {self.t.stale_s} s): "
+                "is the camera still publishing?"
+            )
         try:
             K = C.camera_info_to_intrinsics(info, self.t.require_rectified)
             rgb = C.image_to_rgb(im)
@@ -313,8 +329,10 @@ class RosCamera:
             else:
                 crgb, depth = C.organised_cloud_to_rgbd(dm)
             if rgb.shape[:2] != depth.shape or rgb.shape[:2] != (K.height, K.width):
-                raise C.MessageError(f"colour {rgb.shape[1]}x{rgb.shape[0]}, depth {depth.shape[1]}x{depth.shape[0]} "
-                                     f"and CameraInfo {K.width}x{K.height} differ: publish depth registered to colour")
+                raise C.MessageError(
+                    f"colour {rgb.shape[1]}x{rgb.shape[0]}, depth {depth.shape[1]}x{depth.shape[0]} "
+                    f"and CameraInfo {K.width}x{K.height} differ: publish depth registered to colour"
+                )
         except C.MessageError as e:
             return self._none(f"{self.name}: {e}")
         frame = im.header.frame_id or self.frame_id
@@ -327,17 +345,28 @@ class RosCamera:
 
 # -------------------------------------------------------------------------------------- arm
 
+
 class TrajectoryAction(Protocol):
     """The FollowJointTrajectory action client, reduced to what the arm needs."""
 
-    def send(self, trajectory_msg, on_accepted: Callable[[bool], None],
-             on_result: Callable[[int, int, str], None]):
+    def send(self, trajectory_msg, on_accepted: Callable[[bool], None], on_result: Callable[[int, int, str], None]):
         """Send a goal; returns a handle with ``cancel()``. Callbacks come from any thread."""
 
 
 class RosArm(KinematicArm):
-    def __init__(self, params: RosParams, clock, kin, action: TrajectoryAction, flavour, T_ee_camera,
-                 problems: Problems, ik_service=None, ik_pos_tol: float = 0.005, ik_orn_tol: float = np.radians(3.0)):
+    def __init__(
+        self,
+        params: RosParams,
+        clock,
+        kin,
+        action: TrajectoryAction,
+        flavour,
+        T_ee_camera,
+        problems: Problems,
+        ik_service=None,
+        ik_pos_tol: float = 0.005,
+        ik_orn_tol: float = np.radians(3.0),
+    ):
         self.p, self.clock, self.kin, self.action, self.f = params, clock, kin, action, flavour
         self.problems, self.ik_service = problems, ik_service
         self.joint_names = list(params.joint_names)
@@ -354,7 +383,7 @@ class RosArm(KinematicArm):
         self._q_stamp = None
         self._lock = threading.Lock()
         self._state = MotionState(False, 0.0)
-        self._goal = 0                  # id of the current goal; callbacks of older goals are ignored
+        self._goal = 0  # id of the current goal; callbacks of older goals are ignored
         self._handle = None
         self._duration = 0.0
         self._t_accept = None
@@ -395,7 +424,7 @@ class RosArm(KinematicArm):
             self._goal += 1
             goal = self._goal
             self._duration, self._t_accept = float(trajectory.duration), None
-            self._state = MotionState(True, 0.0)        # running from now on: the leaf checks at once
+            self._state = MotionState(True, 0.0)  # running from now on: the leaf checks at once
             self._t_sent = self.clock.now()
 
         def accepted(ok: bool):
@@ -405,8 +434,12 @@ class RosArm(KinematicArm):
                 if ok:
                     self._t_accept = self.clock.now()
                 else:
-                    self._state = MotionState(False, 0.0, error="the arm controller rejected the trajectory "
-                                              f"({self.p.trajectory_action}); check joint names and limits")
+                    self._state = MotionState(
+                        False,
+                        0.0,
+                        error="the arm controller rejected the trajectory "
+                        f"({self.p.trajectory_action}); check joint names and limits",
+                    )
 
         def result(status: int, code: int, text: str):
             with self._lock:
@@ -414,9 +447,10 @@ class RosArm(KinematicArm):
                     return
                 err = C.follow_result_error(status, code, text)
                 self._state = MotionState(False, 1.0 if err is None else self._progress(), error=err)
+
         try:
             self._handle = self.action.send(msg, accepted, result)
-        except Exception as e:      # no server, or rclpy refused the goal
+        except Exception as e:  # no server, or rclpy refused the goal
             with self._lock:
                 self._state = MotionState(False, 0.0, error=f"cannot send the trajectory: {e}")
 
@@ -430,8 +464,12 @@ class RosArm(KinematicArm):
             s = self._state
             if s.running:
                 if self._t_accept is None and self.clock.now() - self._t_sent > self.p.action_timeout_s:
-                    self._state = MotionState(False, 0.0, error=f"the arm controller did not accept the trajectory "
-                                              f"within {self.p.action_timeout_s} s: is {self.p.trajectory_action} up?")
+                    self._state = MotionState(
+                        False,
+                        0.0,
+                        error=f"the arm controller did not accept the trajectory "
+                        f"within {self.p.action_timeout_s} s: is {self.p.trajectory_action} up?",
+                    )
                     return self._state
                 stale = self._q_stamp is not None and self.clock.now() - self._q_stamp > self.p.joint_state_max_age_s
                 if stale:
@@ -454,17 +492,18 @@ class RosArm(KinematicArm):
 
 # ---------------------------------------------------------------------------------- teacher
 
+
 class RosTeacher:
     """The headset: boxes, messages and progress out; confirm, class name and "more?" in.
     Answers count only when they arrive after the question (a stale "yes" confirms nothing)."""
 
-    PROGRESS_EVERY_S = 0.2       # s; progress is published at most 5 times a second per phase (and at 1.0)
+    PROGRESS_EVERY_S = 0.2  # s; progress is published at most 5 times a second per phase (and at 1.0)
 
     def __init__(self, publish: Callable[[str, object], None], clock, params: RosParams, flavour):
         self.pub, self.clock, self.p, self.f = publish, clock, params, flavour
         self._lock = threading.Lock()
-        self._confirm = None          # (receive time, bool)
-        self._name = None             # (receive time, str)
+        self._confirm = None  # (receive time, bool)
+        self._name = None  # (receive time, str)
         self._more = None
         self._t_show = self._t_ask = None
         self._progress_t: dict[str, float] = {}

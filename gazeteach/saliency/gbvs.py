@@ -17,6 +17,7 @@ Sparse graph (ETRA'20 Eq. A.2.8-A.2.9): edges only where F > l, i.e. within the 
 sigma * sqrt(-2 ln l) (the 2 sigma^2 form); rows are renormalised over the kept edges. The
 neighbour structure depends only on the map size, so it is built once per size (cached).
 """
+
 from __future__ import annotations
 
 from dataclasses import dataclass
@@ -27,24 +28,24 @@ import numpy as np
 
 @dataclass
 class GBVSConfig:
-    map_width: int = 64              # px, internal map width (the toolbox caps it at 32, ETRA'20 L1924)
-    sigma_frac: float = 0.2          # sigma = frac * mean(map width, height); Harel: 1/10 to 1/5 [seed L3690].
-                                     # 1/5: sim label IoU 0.76 vs 0.41 at 1/10 (k = 1; bench saliency --quick)
-    threshold: float = 0.05          # l: edges with F <= l are dropped (ETRA'20 Eq. A.2.8; no value given there)
-    eps: float = 1e-3                # feature maps are scaled into [eps, 1]: log(0) cannot occur
-    floor: float = 1e-4              # added to every dissimilarity: a flat (textureless) map still has a
-                                     # defined, near-uniform equilibrium instead of 0/0 (our choice)
-    gabor_wavelengths: tuple = (8.0,)   # px at map resolution: one orientation scale (the seed defers to Harel's
-                                     # Gabor maps). Sim label IoU 0.895 with 8 px, 0.867 with 4 px, 0.886 with both
-                                     # at 1.6x the time (k = 3, bench saliency --quick objects)
-    orientations: int = 4            # 0, 45, 90, 135 deg (Itti 1998)
-    k: int = 3                       # GA-GBVS / DGA-GBVS steps. IROS'23 uses k = 1 and says to adjust it to the
-                                     # gaze data [seed L3717-3719]; with our few fixation points, sim label IoU
-                                     # k=1 0.76, 2 0.57, 3 0.89, 4 0.65, 5 0.90, 7 0.90: odd k end on the ring of
-                                     # dissimilar pixels around the gazed object, even k back inside it (measured)
-    graph: str = "separable"         # separable (online default) | sparse (the seed's disc, scipy.sparse) | dense
-    bins: int = 16                   # separable graph: log-feature bins for |log M_i / M_j| (cc with the dense
-                                     # graph 0.999+ at 64 px, bench saliency)
+    map_width: int = 64  # px, internal map width (the toolbox caps it at 32, ETRA'20 L1924)
+    sigma_frac: float = 0.2  # sigma = frac * mean(map width, height); Harel: 1/10 to 1/5 [seed L3690].
+    # 1/5: sim label IoU 0.76 vs 0.41 at 1/10 (k = 1; bench saliency --quick)
+    threshold: float = 0.05  # l: edges with F <= l are dropped (ETRA'20 Eq. A.2.8; no value given there)
+    eps: float = 1e-3  # feature maps are scaled into [eps, 1]: log(0) cannot occur
+    floor: float = 1e-4  # added to every dissimilarity: a flat (textureless) map still has a
+    # defined, near-uniform equilibrium instead of 0/0 (our choice)
+    gabor_wavelengths: tuple = (8.0,)  # px at map resolution: one orientation scale (the seed defers to Harel's
+    # Gabor maps). Sim label IoU 0.895 with 8 px, 0.867 with 4 px, 0.886 with both
+    # at 1.6x the time (k = 3, bench saliency --quick objects)
+    orientations: int = 4  # 0, 45, 90, 135 deg (Itti 1998)
+    k: int = 3  # GA-GBVS / DGA-GBVS steps. IROS'23 uses k = 1 and says to adjust it to the
+    # gaze data [seed L3717-3719]; with our few fixation points, sim label IoU
+    # k=1 0.76, 2 0.57, 3 0.89, 4 0.65, 5 0.90, 7 0.90: odd k end on the ring of
+    # dissimilar pixels around the gazed object, even k back inside it (measured)
+    graph: str = "separable"  # separable (online default) | sparse (the seed's disc, scipy.sparse) | dense
+    bins: int = 16  # separable graph: log-feature bins for |log M_i / M_j| (cc with the dense
+    # graph 0.999+ at 64 px, bench saliency)
 
 
 # ------------------------------------------------------------------ feature maps
@@ -53,6 +54,7 @@ def feature_maps(rgb: np.ndarray, cfg: GBVSConfig) -> dict[str, list[np.ndarray]
     intensity; colour opponency R-G and B-Y (Itti 1998); Gabor orientation energy at
     ``orientations`` angles and the ``gabor_wavelengths`` scales."""
     import cv2
+
     img = np.asarray(rgb, np.float32) / 255.0
     h, w = img.shape[:2]
     mw = int(cfg.map_width)
@@ -91,9 +93,10 @@ def _sparse_structure(h: int, w: int, sigma: float, threshold: float):
     """Edges (i, j), i != j, with F(i, j) > threshold, and their F; plus the sparse F itself
     (with the diagonal, for the normalisation step)."""
     from scipy import sparse
+
     r = sigma * np.sqrt(-2.0 * np.log(threshold))
     R = int(np.floor(r))
-    dy, dx = np.mgrid[-R:R + 1, -R:R + 1]
+    dy, dx = np.mgrid[-R : R + 1, -R : R + 1]
     d2 = (dx * dx + dy * dy).ravel()
     keep = np.exp(-d2 / (2 * sigma * sigma)) > threshold
     dx, dy, d2 = dx.ravel()[keep], dy.ravel()[keep], d2[keep]
@@ -131,6 +134,7 @@ class Graph:
 
     def __init__(self, m: np.ndarray, cfg: GBVSConfig, sparse: bool | None = None):
         from scipy import sparse as sp
+
         self.shape = m.shape
         self.sparse = cfg.sparse if sparse is None else sparse
         h, w = m.shape
@@ -153,6 +157,7 @@ class Graph:
         """Row-stochastic T = D^-1 W."""
         if self.sparse:
             from scipy import sparse as sp
+
             return sp.diags(1.0 / self.deg) @ self.W
         return self.W / self.deg[:, None]
 
@@ -162,13 +167,14 @@ class Graph:
 
     def equilibrium(self, tol: float = 1e-12, max_iter: int = 20000) -> np.ndarray:
         if self.sparse:
-            return self.deg / self.deg.sum()          # reversible chain: pi ∝ degree
+            return self.deg / self.deg.sum()  # reversible chain: pi ∝ degree
         return _power(self.transition(), tol, max_iter)
 
     def norm_transition(self, A: np.ndarray):
         """T' with w'(i, j) = A(j) F(i, j), rows normalised (the normalisation step)."""
         if self.sparse:
             from scipy import sparse as sp
+
             Wn = self.F @ sp.diags(A)
             return sp.diags(1.0 / np.asarray(Wn.sum(axis=1)).ravel()) @ Wn
         Wn = self.F * A[None, :]
@@ -176,7 +182,7 @@ class Graph:
 
     def norm_equilibrium(self, A: np.ndarray, tol: float = 1e-12, max_iter: int = 20000) -> np.ndarray:
         if self.sparse:
-            p = A * (self.F @ A)                       # detailed balance: pi_i ∝ A_i (F A)_i
+            p = A * (self.F @ A)  # detailed balance: pi_i ∝ A_i (F A)_i
             return p / p.sum()
         return _power(self.norm_transition(A), tol, max_iter)
 
@@ -201,8 +207,8 @@ def _power(T, tol, max_iter) -> np.ndarray:
 @lru_cache(maxsize=16)
 def _gauss_factors(h: int, w: int, sigma: float):
     """G_y (h x h) and G_x (w x w) with F = G_y (x) G_x, float32 for BLAS."""
-    gy = np.exp(-np.subtract.outer(np.arange(h), np.arange(h)) ** 2 / (2 * sigma * sigma)).astype(np.float32)
-    gx = np.exp(-np.subtract.outer(np.arange(w), np.arange(w)) ** 2 / (2 * sigma * sigma)).astype(np.float32)
+    gy = np.exp(-(np.subtract.outer(np.arange(h), np.arange(h)) ** 2) / (2 * sigma * sigma)).astype(np.float32)
+    gx = np.exp(-(np.subtract.outer(np.arange(w), np.arange(w)) ** 2) / (2 * sigma * sigma)).astype(np.float32)
     return gy, gx
 
 
@@ -224,18 +230,18 @@ class SeparableGraphs:
         L = np.log(maps)
         lo, hi = L.min(axis=(1, 2)), L.max(axis=(1, 2))
         step = np.where(hi - lo > 1e-12, (hi - lo) / (K - 1), 1.0)
-        t = np.clip((L - lo[:, None, None]) / step[:, None, None], 0.0, K - 1 - 1e-6)   # position on the levels
+        t = np.clip((L - lo[:, None, None]) / step[:, None, None], 0.0, K - 1 - 1e-6)  # position on the levels
         self.level = step
         self.t = t.reshape(self.M, -1)
-        ti = t.transpose(1, 0, 2)[:, :, None, :].astype(np.float32)                    # (h, M, 1, w)
+        ti = t.transpose(1, 0, 2)[:, :, None, :].astype(np.float32)  # (h, M, 1, w)
         lv = np.arange(K, dtype=np.float32)[None, None, :, None]
-        dist = np.abs(ti - lv)                                                          # (h, M, K, w)
+        dist = np.abs(ti - lv)  # (h, M, K, w)
         # hat weights b_l(i), and the interpolated row of C: sum_k b_k(i) C_kl = step |t_i - l|
         self.B = np.maximum(0.0, 1.0 - dist)
         self.Dw = dist * step.astype(np.float32)[None, :, None, None]
         fr = ti[:, :, 0, :] - np.floor(ti[:, :, 0, :])
         # b(i)^T C b(i): the interpolated self-dissimilarity, removed with the diagonal
-        self.self_d = (1 - fr) * fr * 2 * step.astype(np.float32)[None, :, None]       # (h, M, w)
+        self.self_d = (1 - fr) * fr * 2 * step.astype(np.float32)[None, :, None]  # (h, M, w)
         self._deg = self._W(np.ones((h, self.M, w), np.float32))
         self.deg = self._out(self._deg)
 
@@ -265,7 +271,7 @@ class SeparableGraphs:
         return dz - self.self_d * y + self.floor * (self._F(y) - y)
 
     def equilibrium(self) -> np.ndarray:
-        return self.deg / self.deg.sum(axis=1, keepdims=True)       # reversible: pi ∝ degree
+        return self.deg / self.deg.sum(axis=1, keepdims=True)  # reversible: pi ∝ degree
 
     def step(self, nu: np.ndarray) -> np.ndarray:
         """nu T = W (nu / deg) per map."""
@@ -283,7 +289,7 @@ class SeparableGraphs:
     def dense_weights(self, m: int = 0) -> np.ndarray:
         """The interpolated W of map m as a dense matrix (small maps; tests)."""
         lv = np.arange(self.K, dtype=np.float64)
-        B = np.maximum(0.0, 1.0 - np.abs(self.t[m][:, None] - lv[None, :]))      # (n, K)
+        B = np.maximum(0.0, 1.0 - np.abs(self.t[m][:, None] - lv[None, :]))  # (n, K)
         C = np.abs(lv[:, None] - lv[None, :]) * float(self.level[m])
         Fd = np.kron(self.gy.astype(np.float64), self.gx.astype(np.float64))
         W = (B @ C @ B.T + self.floor) * Fd
@@ -321,8 +327,9 @@ def _combine(per_channel: dict[str, list[np.ndarray]], shape) -> np.ndarray:
     return out.reshape(shape)
 
 
-def saliency_maps(rgb: np.ndarray, cfg: GBVSConfig, gaze_px=None, method: str = "gbvs",
-                  graph: str | None = None) -> np.ndarray:
+def saliency_maps(
+    rgb: np.ndarray, cfg: GBVSConfig, gaze_px=None, method: str = "gbvs", graph: str | None = None
+) -> np.ndarray:
     """Final map at the internal resolution, in [0, 1]. ``gaze_px``: (N, 2+) gaze points in image
     pixels (x, y[, depth]); points outside the image or NaN are ignored. ``method``: gbvs |
     ga-gbvs | dga-gbvs. Without usable gaze, GA/DGA fall back to plain GBVS (documented).
@@ -378,7 +385,7 @@ def saliency_maps(rgb: np.ndarray, cfg: GBVSConfig, gaze_px=None, method: str = 
             acts.append(An / An.sum())
     out, k = {}, 0
     for ch, cnt in names:
-        out[ch], k = acts[k:k + cnt], k + cnt
+        out[ch], k = acts[k : k + cnt], k + cnt
     return _combine(out, shape)
 
 
@@ -411,12 +418,14 @@ def otsu_roi(saliency: np.ndarray, image_shape, gaze_px=None, max_gap_px: float 
     components that hold a gaze point, or come within ``max_gap_px`` of one, are kept (the seed
     keeps every foreground pixel; a distant salient blob would stretch the box)."""
     import cv2
+
     h, w = image_shape[:2]
     s = np.asarray(saliency, np.float64)
     if not np.all(np.isfinite(s)) or s.max() - s.min() < 1e-12:
         return None
-    big = cv2.resize(((s - s.min()) / (s.max() - s.min()) * 255).astype(np.uint8), (w, h),
-                     interpolation=cv2.INTER_LINEAR)
+    big = cv2.resize(
+        ((s - s.min()) / (s.max() - s.min()) * 255).astype(np.uint8), (w, h), interpolation=cv2.INTER_LINEAR
+    )
     _, fg = cv2.threshold(big, 0, 255, cv2.THRESH_BINARY + cv2.THRESH_OTSU)
     fg = fg > 0
     if not fg.any():

@@ -1,0 +1,158 @@
+"""One set of checks on every backend: the sim, the loopback (the ROS ports over the sim), the ROS
+backend's classes without rclpy, and the tests' fake. Each has the seven ports in the shapes of
+gazeteach.ports, answers every capability name (an object or None), refuses an unknown one, and
+wraps through BackendView alone."""
+
+import numpy as np
+import pytest
+
+from gazeteach.ports import (
+    CAPABILITIES,
+    REQUIRED_PORTS,
+    Backend,
+    BackendBase,
+    BackendError,
+    BackendView,
+    Camera,
+    check_backend,
+    require,
+)
+
+from conftest import scenario_from
+from fakes import FakeArm, FakeBackend, FakeClock, FakeTeacher
+
+SHAPES = {
+    "headset_camera": lambda c: isinstance(c, Camera),
+    "markers": lambda c: isinstance(c, dict),
+    "ground_truth": lambda c: callable(c.intended_object) and hasattr(c, "scenario"),
+    "input_problems": lambda c: hasattr(c, "counts"),
+    "frames": lambda c: {"base", "headset"} <= set(c),
+    "tick_hook": callable,
+}
+
+
+def conforms(b) -> dict:
+    """The shared checks; returns {capability: offered?}."""
+    check_backend(b)
+    assert isinstance(b, Backend) and b.name and isinstance(b.realtime, bool)
+    for port, proto in REQUIRED_PORTS.items():
+        assert isinstance(getattr(b, port), proto), port
+    assert isinstance(b.clock.now(), float)
+    offered = {}
+    for name in CAPABILITIES:
+        cap = b.capability(name)
+        offered[name] = cap is not None
+        assert cap is None or SHAPES[name](cap), name
+    with pytest.raises(KeyError, match="unknown capability"):
+        b.capability("teleport")
+    # the one wrapping mechanism: a replaced port is the view's, all else is the inner backend's
+    teacher = FakeTeacher()
+    v = BackendView(b, teacher=teacher, capabilities={"markers": {}})
+    check_backend(v)
+    assert v.teacher is teacher and v.arm is b.arm and v.name == b.name and v.realtime == b.realtime
+    assert v.capability("markers") == {} and all(
+        v.capability(n) is b.capability(n) for n in CAPABILITIES if n != "markers"
+    )
+    assert b.teacher is not teacher  # the backend itself is untouched
+    with pytest.raises(TypeError, match="replaces ports"):
+        BackendView(b, world=None)
+    return offered
+
+
+def test_the_fake_backend():
+    b = FakeBackend()
+    assert conforms(b) == {n: False for n in CAPABILITIES}
+    BackendView(b).close()
+    assert b.closed  # a view closes what it wraps
+
+
+@pytest.mark.slow
+def test_the_sim_backend():
+    from sim.backend import SimBackend
+
+    b = SimBackend(scenario_from("quick"), markers=True)
+    try:
+        offered = conforms(b)
+        assert offered == {
+            "headset_camera": True,
+            "markers": True,
+            "ground_truth": True,
+            "input_problems": False,
+            "frames": False,
+            "tick_hook": False,
+        }
+        assert b.capability("ground_truth").intended_object(0) == scenario_from("quick").teach[0].object
+    finally:
+        b.close()
+
+
+@pytest.mark.slow
+def test_the_loopback_backend():
+    from gazeteach.ros.params import load_params
+    from sim.ros_bridge import LoopbackBackend
+
+    b = LoopbackBackend(scenario_from("quick"), load_params(None))
+    try:
+        offered = conforms(b)
+        assert offered == {
+            "headset_camera": False,
+            "markers": False,
+            "ground_truth": True,
+            "input_problems": True,
+            "frames": True,
+            "tick_hook": False,
+        }
+    finally:
+        b.close()
+
+
+def test_the_ros_backend_classes_without_rclpy():
+    """RosBackend's ports are these classes; built here on fakes of TF, the trajectory action and
+    the kinematics (rclpy is what __init__ alone needs), with RosBackend's own capability table."""
+    from gazeteach.ros.msgs import RosbagsFlavour
+    from gazeteach.ros.node import RosBackend
+    from gazeteach.ros.params import RosParams
+    from gazeteach.ros.ports import Problems, RosArm, RosCalibration, RosCamera, RosGazeSource, RosTeacher, TfTree
+
+    class Kin:
+        lower, upper, max_velocity = -np.ones(7), np.ones(7), np.ones(7)
+
+    p, clock, tf, problems, f = RosParams(), FakeClock(1.0), TfTree(), Problems(), RosbagsFlavour()
+    b = object.__new__(RosBackend)  # no node: the classes and the table only
+    b.p, b.problems, b.clock = p, problems, clock
+    b.calibration = RosCalibration(tf, clock, p)
+    b.gaze = RosGazeSource(tf, clock, p, problems)
+    b.body_camera = RosCamera("body_camera", tf, clock, p.body_camera, p.base_frame, problems)
+    b.wrist_camera = RosCamera("wrist_camera", tf, clock, p.wrist_camera, p.base_frame, problems)
+    b.arm = RosArm(p, clock, Kin(), None, f, np.eye(4), problems)
+    b.teacher = RosTeacher(lambda key, msg: None, clock, p, f)
+    b._set_capabilities()
+    assert issubclass(RosBackend, BackendBase) and RosBackend.realtime
+    offered = conforms(b)
+    assert offered == {
+        "headset_camera": False,
+        "markers": False,
+        "ground_truth": False,
+        "input_problems": True,
+        "frames": True,
+        "tick_hook": True,
+    }
+
+
+def test_a_backend_missing_a_port_is_named():
+    b = FakeBackend()
+    b.arm = None
+    with pytest.raises(BackendError, match=r"lacks the required port\(s\) arm"):
+        check_backend(b)
+    b.arm, b.teacher = FakeArm(), object()  # there, but not a Teacher
+    with pytest.raises(BackendError, match="teacher"):
+        check_backend(b)
+
+
+def test_a_missing_capability_names_what_needs_it_and_the_setting():
+    with pytest.raises(
+        BackendError,
+        match="Segment needs the backend's 'headset_camera' capability.*which the fake backend "
+        "lacks; set segment.method: cloud",
+    ):
+        require(FakeBackend(), "headset_camera", "Segment", "set segment.method: cloud")
