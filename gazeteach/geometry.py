@@ -1,6 +1,6 @@
 """Frames, poses, pinhole projection and boxes.
 
-Conventions (DESIGN.md): SI units; poses are 4x4 homogeneous matrices ``T_a_b`` that map points
+Conventions: SI units; poses are 4x4 homogeneous matrices ``T_a_b`` that map points
 from frame b into frame a (``p_a = T_a_b @ p_b``); camera frames are optical (z forward, x right,
 y down). Pixel (u, v) = (column, row); the pixel with index i covers [i, i+1), its centre is i+0.5.
 2D boxes are ``(x0, y0, x1, y1)`` in those continuous pixel coordinates.

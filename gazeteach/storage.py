@@ -1,6 +1,6 @@
 """The session directory: atomic writes, the per-object frame layout, a background frame writer.
 
-Layout (like the original's ``<class>/<class>NN/{rgb,depth,roi,tf}``, DESIGN.md "Data"):
+Layout (like the original's ``<class>/<class>NN/{rgb,depth,roi,tf}``, ARCHITECTURE.md "Data"):
 
     DIR/manifest.json                      session: config, backend, objects, state
     DIR/status.jsonl                       one line per tick (tree statuses)

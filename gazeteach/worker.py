@@ -1,4 +1,4 @@
-"""Work slower than a tick, off the tick thread, cancellable (DESIGN.md "Time and concurrency")."""
+"""Work slower than a tick, off the tick thread, cancellable (ARCHITECTURE.md "Time and threads")."""
 
 from __future__ import annotations
 

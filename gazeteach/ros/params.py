@@ -50,7 +50,7 @@ class CameraTopics:
 
 @dataclass
 class RosParams:
-    # frames (ROS style, DESIGN.md "Conventions")
+    # frames (ROS style names)
     base_frame: str = "base_link"
     headset_frame: str = "unity_world"  # the headset's world-anchored frame the gaze is in (original: unity_world);
     # calibration = TF base_frame <- headset_frame (the original published
