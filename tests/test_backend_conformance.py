@@ -19,7 +19,7 @@ from gazeteach.ports import (
 )
 
 from conftest import scenario_from
-from fakes import FakeArm, FakeBackend, FakeClock, FakeTeacher
+from fakes import FakeArm, FakeBackend, FakeClock, FakeTeacher, leaf_blackboard
 
 SHAPES = {
     "headset_camera": lambda c: isinstance(c, Camera),
@@ -156,3 +156,17 @@ def test_a_missing_capability_names_what_needs_it_and_the_setting():
         "lacks; set segment.method: cloud",
     ):
         require(FakeBackend(), "headset_camera", "Segment", "set segment.method: cloud")
+
+
+def test_the_teach_tree_refuses_a_backend_without_an_arm_at_setup():
+    import py_trees
+
+    from gazeteach.config import SessionConfig
+    from trees.teach import create_teach_tree
+
+    b = FakeBackend()
+    b.arm = None
+    leaf_blackboard(b, SessionConfig(), session__results=[], teach__record=None)
+    tree = py_trees.trees.BehaviourTree(create_teach_tree(SessionConfig()))
+    with pytest.raises(BackendError, match=r"fake backend lacks the required port\(s\) arm"):
+        tree.setup(timeout=5)
