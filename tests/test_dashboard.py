@@ -15,23 +15,13 @@ from py_trees.common import Status
 from app.dashboard import Dashboard, load_history
 from app.dashboard.console import ConsoleInputError, ConsoleTeacher
 from app.session import build_session, finish_session, start_dashboard
+from behaviours import PHASES
 from gazeteach.config import SessionConfig
 
 from conftest import scenario_from
 
 CHROMIUM = os.environ.get("GAZETEACH_CHROMIUM", "/usr/bin/chromium")
 ARTIFACTS = os.environ.get("GAZETEACH_ARTIFACTS", os.path.join(os.path.dirname(__file__), "..", "test-artifacts"))
-PHASES = [
-    "Await Calibration",
-    "Track Gaze",
-    "Segment",
-    "Await Confirm",
-    "Get Class",
-    "Plan Arc",
-    "Record",
-    "Label",
-    "Train",
-]
 
 
 def _session(tmp_path, console=True, **dash):

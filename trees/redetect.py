@@ -15,9 +15,11 @@ from __future__ import annotations
 
 import py_trees
 
-from behaviours import AwaitCalibration, ClockTimeout, FailureIs, Recovery, Tell, TrackGaze
+from behaviours import FailureIs, Recovery, Tell, TrackGaze
 from behaviours.detect import Detect, Name
 from gazeteach.config import SessionConfig
+
+from .teach import await_calibration
 
 
 def create_redetect_tree(cfg: SessionConfig) -> py_trees.behaviour.Behaviour:
@@ -36,14 +38,7 @@ def create_redetect_tree(cfg: SessionConfig) -> py_trees.behaviour.Behaviour:
         "Redetect",
         memory=True,
         children=[
-            ClockTimeout(
-                "Calibration Timeout",
-                AwaitCalibration("Await Calibration"),
-                cfg.tree.calibration_timeout_s,
-                "calibration_timeout",
-                "no fresh headset calibration within {s:.0f} s; run the headset "
-                "calibration (look at the robot's QR markers)",
-            ),
+            await_calibration(cfg),
             Recovery("Until Named", look, again, retries=max(cfg.tree.gaze_attempts - 1, 0)),
         ],
     )

@@ -104,6 +104,17 @@ def answer_or_ask_again(name: str, wait, wait_again, ask_again, timeout_s: float
     )
 
 
+def await_calibration(cfg: SessionConfig):
+    """Wait for a fresh headset calibration, at most tree.calibration_timeout_s (teach and redetect)."""
+    return ClockTimeout(
+        "Calibration Timeout",
+        AwaitCalibration("Await Calibration"),
+        cfg.tree.calibration_timeout_s,
+        "calibration_timeout",
+        "no fresh headset calibration within {s:.0f} s; run the headset calibration (look at the robot's QR markers)",
+    )
+
+
 def identify(cfg: SessionConfig):
     """Gaze, segment, show the box, get a confirm: retried after a rejection (the box is not shown
     again), with the calibration guarded every tick while gazing and segmenting."""
@@ -221,14 +232,7 @@ def record(cfg: SessionConfig):
 def create_teach_tree(cfg: SessionConfig) -> py_trees.behaviour.Behaviour:
     locate = Sequence("Locate", memory=True, children=[identify(cfg), name_object(cfg), PlanArc("Plan Arc")])
     steps = [
-        ClockTimeout(
-            "Calibration Timeout",
-            AwaitCalibration("Await Calibration"),
-            cfg.tree.calibration_timeout_s,
-            "calibration_timeout",
-            "no fresh headset calibration within {s:.0f} s; run the headset "
-            "calibration (look at the robot's QR markers)",
-        ),
+        await_calibration(cfg),
         Recovery("Until Reachable", locate, move_it_closer(cfg), retries=cfg.tree.move_attempts),
         record(cfg),
         Label("Label"),
