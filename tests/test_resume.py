@@ -23,7 +23,7 @@ def test_kill_during_record_then_resume_loses_no_frame(tmp_path):
         [
             sys.executable,
             "-m",
-            "gazeteach",
+            "app",
             "teach",
             "--scenario",
             "quick",
