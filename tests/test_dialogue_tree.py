@@ -127,16 +127,19 @@ def test_unreachable_then_moved_is_taught_with_the_same_class_name(tmp_path):
     )
     o = rep["objects"][0]
     assert o["outcome"] == "SUCCESS" and o["class"] == "cup" and o["frames"] > 0
-    assert order(path, {"Plan Arc", "Move It Closer", "Name Known?", "Get Class"}) == [
+    # Plan Arc's worker may end within the tick it starts in (the loop waits up to a tick for it),
+    # so only how it ended is compared
+    steps = [
+        v for v in order(path, {"Plan Arc", "Move It Closer", "Name Known?", "Get Class"}) if v != ("Plan Arc", "R")
+    ]
+    assert steps == [
         ("Name Known?", "F"),
         ("Get Class", "R"),
         ("Get Class", "S"),
-        ("Plan Arc", "R"),
         ("Plan Arc", "F"),
         ("Move It Closer", "R"),
         ("Move It Closer", "S"),
         ("Name Known?", "S"),
-        ("Plan Arc", "R"),
         ("Plan Arc", "S"),
     ]
     assert o["attempts"]["Get Class"] == 1  # asked once: the name is kept
