@@ -31,8 +31,8 @@ SHAPES = {
 }
 
 
-def conforms(b) -> dict:
-    """The shared checks; returns {capability: offered?}."""
+def conforms(b) -> set:
+    """The shared checks; returns the capabilities offered."""
     check_backend(b)
     assert isinstance(b, Backend) and b.name and isinstance(b.realtime, bool)
     for port, proto in REQUIRED_PORTS.items():
@@ -56,12 +56,12 @@ def conforms(b) -> dict:
     assert b.teacher is not teacher  # the backend itself is untouched
     with pytest.raises(TypeError, match="replaces ports"):
         BackendView(b, world=None)
-    return offered
+    return {n for n, yes in offered.items() if yes}
 
 
 def test_the_fake_backend():
     b = FakeBackend()
-    assert conforms(b) == {n: False for n in CAPABILITIES}
+    assert conforms(b) == set()
     BackendView(b).close()
     assert b.closed  # a view closes what it wraps
 
@@ -72,15 +72,7 @@ def test_the_sim_backend():
 
     b = SimBackend(scenario_from("quick"), markers=True)
     try:
-        offered = conforms(b)
-        assert offered == {
-            "headset_camera": True,
-            "markers": True,
-            "ground_truth": True,
-            "input_problems": False,
-            "frames": False,
-            "tick_hook": False,
-        }
+        assert conforms(b) == {"headset_camera", "markers", "ground_truth"}
         assert b.capability("ground_truth").intended_object(0) == scenario_from("quick").teach[0].object
     finally:
         b.close()
@@ -93,15 +85,7 @@ def test_the_loopback_backend():
 
     b = LoopbackBackend(scenario_from("quick"), load_params(None))
     try:
-        offered = conforms(b)
-        assert offered == {
-            "headset_camera": False,
-            "markers": False,
-            "ground_truth": True,
-            "input_problems": True,
-            "frames": True,
-            "tick_hook": False,
-        }
+        assert conforms(b) == {"ground_truth", "input_problems", "frames"}
     finally:
         b.close()
 
@@ -128,15 +112,7 @@ def test_the_ros_backend_classes_without_rclpy():
     b.teacher = RosTeacher(lambda key, msg: None, clock, p, f)
     b._set_capabilities()
     assert issubclass(RosBackend, BackendBase) and RosBackend.realtime
-    offered = conforms(b)
-    assert offered == {
-        "headset_camera": False,
-        "markers": False,
-        "ground_truth": False,
-        "input_problems": True,
-        "frames": True,
-        "tick_hook": True,
-    }
+    assert conforms(b) == {"input_problems", "frames", "tick_hook"}
 
 
 def test_a_backend_missing_a_port_is_named():
