@@ -189,6 +189,29 @@ def finish_interrupted_training(store, cfg: SessionConfig, state: dict, bb):
     state["results"].append(r)
 
 
+def restore_detector(store, results: list, bb) -> str | None:
+    """A resumed session's detector: the model of the last finished object that trained, on
+    /detector/model_path (the next Train warm-starts from it, as it would have without the kill)
+    and /detector/result (the report has it even when nothing is left to teach). Returns its path."""
+    from gazeteach.detector import checkpoint_meta
+
+    for r in reversed(results):
+        if r.get("phases", {}).get("Train") != "SUCCESS":
+            continue
+        d = store.path("model", f"after_object_{r['index'] + 1:02d}")
+        best, metrics = os.path.join(d, "best.pt"), os.path.join(d, "metrics.json")
+        if not (os.path.exists(best) and os.path.exists(metrics)):
+            continue
+        res = read_json(metrics)
+        res["categories"], res["model_path"] = checkpoint_meta(best)["categories"], best
+        for k in ("/detector/result", "/detector/model_path"):
+            bb.register_key(k, access=py_trees.common.Access.WRITE)
+        bb.set("/detector/result", res)
+        bb.set("/detector/model_path", best)
+        return best
+    return None
+
+
 MB_PER_OBJECT = 200  # disk one taught object takes: make demo wrote 645 MB for 4 (frames 8 MB, the detector's
 # checkpoints 153 MB per object; measured), rounded up
 
@@ -248,6 +271,7 @@ def build_session(
     if resume:
         state = resume_state(store.root)
         finish_interrupted_training(store, cfg, state, bb)
+        restore_detector(store, state["results"], bb)
         if state["results"]:
             # is there more to teach after the last finished object? Ask the person (the simulated one
             # first takes up where it was: its teaching list is ground truth, not the tree's)

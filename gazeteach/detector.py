@@ -921,6 +921,12 @@ def _state_bytes(model, meta: dict, **extra) -> bytes:
     return buf.getvalue()
 
 
+def checkpoint_meta(path: str) -> dict:
+    """A checkpoint's meta (model, categories, image size, config, epoch) without building the model."""
+    torch, _ = _torch()
+    return torch.load(path, map_location="cpu", weights_only=False)["meta"]
+
+
 def load_model(path: str):
     torch, _ = _torch()
     ck = torch.load(path, map_location="cpu", weights_only=False)

@@ -159,3 +159,40 @@ def test_kill_during_training_then_resume_continues_from_the_checkpoint(tmp_path
     assert rep["detector"] is not None
     after = frame_digests(out)
     assert all(after.get(k) == v for k, v in frames_before.items())
+
+
+def _kill_when(args, ready, timeout_s=300):
+    """Start ``gazeteach teach ARGS`` in its own process and SIGKILL it once ``ready()`` holds."""
+    proc = subprocess.Popen(
+        [sys.executable, "-m", "app", "teach", *args, "--quiet"],
+        cwd=REPO,
+        stdout=subprocess.DEVNULL,
+        stderr=subprocess.DEVNULL,
+    )
+    deadline = time.time() + timeout_s
+    try:
+        while time.time() < deadline and proc.poll() is None and not ready():
+            time.sleep(0.05)
+    finally:
+        proc.kill()
+        proc.wait()
+    assert proc.returncode != 0, "the session ended before it could be killed"
+
+
+@pytest.mark.slow
+def test_a_resumed_session_warm_starts_from_the_last_trained_object(tmp_path):
+    """Killed while recording the second object: its Train, after the resume, starts from the
+    first object's model with the warm-start epoch budget, as it would have without the kill
+    (before the fix: a fresh training of train.epochs, warm_start_from null)."""
+    from app.cli import main
+    from gazeteach.config import TrainConfig
+
+    out = str(tmp_path / "s")
+    ball = os.path.join(out, "dataset", "ball", "ball00")
+    _kill_when(["--scenario", "quick", "--out", out], lambda: len(glob.glob(os.path.join(ball, "pose", "*"))) >= 5)
+    assert not os.path.exists(os.path.join(out, "model", "after_object_02"))
+    assert main(["teach", "--resume", out, "--quiet"]) == 0
+    with open(os.path.join(out, "model", "after_object_02", "metrics.json")) as fh:
+        m = json.load(fh)
+    assert m["warm_start_from"] == os.path.join(out, "model", "after_object_01", "best.pt")
+    assert len(m["history"]) == TrainConfig().warm_epochs
