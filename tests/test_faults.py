@@ -27,7 +27,8 @@ def run(tmp_path, faults=None, teach=ONE_MUG, cfg=None, max_sim_s=200, **changes
     told = [m for _, _, m in h.truth.person.messages]
     backend = h.backend
     rep = finish_session(h, h.tree.root.status, 0)
-    assert rep["final_status"] == "SUCCESS"  # the session ran to its end: no crash, no hang
+    # the tree ended within max_sim_s (a hang leaves it RUNNING) and the dialogue reached its end
+    assert rep["final_status"] == "SUCCESS" and r.get("outcome") in ("SUCCESS", "FAILURE")
     for d in object_dirs(os.path.join(str(tmp_path / "s"), "dataset")):
         assert verify_frames(d)["corrupt"] == []
     return r, told, rep, backend
@@ -86,7 +87,7 @@ def test_an_object_pushed_during_record_is_noticed_and_its_stale_labels_not_trai
     import json
 
     r, told, rep, backend = run(tmp_path, {"push_during_record_m": 0.05, "seed": 3})
-    assert backend.arm.pushed and r["phases"]["Label"] in ("SUCCESS", "FAILURE")
+    assert backend.arm.pushed and r["phases"]["Label"] == "SUCCESS"  # the frames before the push are labelled
     assert any("seems to have moved during the recording" in m for m in told)
     root = os.path.join(str(tmp_path / "s"), "dataset")
     d = object_dirs(root)[0]

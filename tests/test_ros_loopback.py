@@ -6,6 +6,7 @@ test_ros_live.py, which runs only where rclpy imports."""
 
 import json
 import os
+import sys
 
 import pytest
 from py_trees.common import Status
@@ -217,8 +218,48 @@ def test_a_bag_path_that_exists_is_refused(tmp_path):
         build_session("sim", "quick", str(tmp_path / "s"), SessionConfig(), bag=str(tmp_path / "b"))
 
 
-def test_launch_file_and_bridge_compile():
-    import py_compile
+def test_the_launch_file_runs_commands_that_exist(monkeypatch):
+    """teach.launch.py with stand-ins for the ROS launch API (no ROS here): every process it
+    starts names a module that imports, and the supervisor's arguments parse as the CLI's."""
+    import importlib.util
+    import types
 
+    declared, processes = {}, []
+
+    class Config:
+        def __init__(self, name):
+            self.name = name
+
+    def declare(name, default_value=None, description=""):
+        declared[name] = default_value
+
+    def execute(cmd, **kw):
+        processes.append((cmd, kw.get("name")))
+
+    stubs = {
+        "launch": types.SimpleNamespace(LaunchDescription=list),
+        "launch.actions": types.SimpleNamespace(DeclareLaunchArgument=declare, ExecuteProcess=execute),
+        "launch.conditions": types.SimpleNamespace(IfCondition=Config, UnlessCondition=Config),
+        "launch.substitutions": types.SimpleNamespace(LaunchConfiguration=Config),
+    }
+    for k, v in stubs.items():
+        monkeypatch.setitem(sys.modules, k, v)
     here = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
-    py_compile.compile(os.path.join(here, "gazeteach", "ros", "launch", "teach.launch.py"), doraise=True)
+    spec = importlib.util.spec_from_file_location(
+        "teach_launch", os.path.join(here, "gazeteach", "ros", "launch", "teach.launch.py")
+    )
+    mod = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(mod)
+    mod.generate_launch_description()
+    assert {n for _, n in processes} == {"gazeteach_sim_bridge", "gazeteach_supervisor"}
+    from app.cli import build_parser
+
+    for cmd, name in processes:
+        args = [declared[a.name] if isinstance(a, Config) else a for a in cmd]
+        assert args[0] == sys.executable and args[1] == "-m"
+        module = importlib.import_module(args[2])  # runnable with -m: a package's __main__, or a module's main()
+        runnable = module.__spec__.submodule_search_locations and importlib.util.find_spec(f"{args[2]}.__main__")
+        assert runnable or callable(getattr(module, "main", None)), args[2]
+        if name == "gazeteach_supervisor":
+            ns = build_parser().parse_args(args[3:])
+            assert ns.backend == "ros" and ns.bag and os.path.exists(ns.params)
