@@ -317,6 +317,7 @@ def build_session(
         store.path("status.jsonl"),
         on_tick=_chain(backend.capability("tick_hook"), bag_hook, on_tick),
         realtime=realtime,
+        lockstep=cfg.tree.lockstep and not realtime,
     )
     return SessionHandle(backend_flag, name, backend, cfg, store, tree, loop, session_bag)
 

@@ -155,9 +155,11 @@ class WorkerLeaf(Leaf):
         super().__init__(name)
         self.job: Job | None = None
         self._early: Status | None = None
+        self._job_t = None
 
     def start_job(self, fn, *args, **kwargs) -> Job:
         self.job = Job(self.name, fn, *args, **kwargs).start()
+        self._job_t = self.now()
         return self.job
 
     def on_initialise(self):
@@ -191,7 +193,9 @@ class WorkerLeaf(Leaf):
             return self._early
         if self.job is None:
             return self.before_job()
-        if not self.job.done:
+        # a job is read no earlier than the tick after the one that started it, however fast it is,
+        # so how many ticks a phase takes does not depend on the machine (see TickLoop's lockstep)
+        if not self.job.done or self.now() == self._job_t:
             return self.running(self.job)
         job, self.job = self.job, None
         if isinstance(job.error, Cancelled):

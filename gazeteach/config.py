@@ -45,6 +45,7 @@ class TreeConfig:
     recalibration_timeout_s: float = 30.0  # s for a lost calibration to return (ours: half of calibration_timeout_s)
     move_attempts: int = 2  # times the person is asked to move an unreachable object closer
     move_timeout_s: float = 60.0  # s for the person to move it and say done (our choice)
+    lockstep: bool = False  # sim: the world waits for the robot's workers each tick, so runs repeat (tests)
 
 
 @dataclass

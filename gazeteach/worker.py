@@ -42,6 +42,15 @@ class Job:
         if jobs:
             jobs[0].done_event.wait(timeout)
 
+    @classmethod
+    def wait_all(cls, timeout: float) -> bool:
+        """Block until no job runs, at most ``timeout`` s (the tick loop's lockstep); True if none does."""
+        with cls._active_lock:
+            jobs = list(cls._active)
+        for j in jobs:
+            j.done_event.wait(timeout)
+        return cls.active_count() == 0
+
     def start(self) -> "Job":
         with Job._active_lock:
             Job._active.add(self)

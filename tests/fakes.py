@@ -167,6 +167,14 @@ def leaf_blackboard(backend=None, cfg=None, **keys):
     return bb
 
 
+def tick(leaf, dt: float = 0.1):
+    """Tick one leaf, then move the fake backend's clock on by a tick, as the tick loop does (a
+    worker leaf reads its job's result no earlier than the tick after it started it)."""
+    leaf.tick_once()
+    clock = py_trees.blackboard.Blackboard.get("/backend").clock
+    clock.t += dt
+
+
 def run_until(h, pred=None, max_sim_s: float = 300.0) -> bool:
     """Tick a built session (app.session.SessionHandle) until ``pred(h)`` holds, the tree ends or
     ``max_sim_s`` of its clock pass; returns whether ``pred`` holds at the end (no ``pred``: whether

@@ -3,6 +3,9 @@ backend's classes without rclpy, and the tests' fake. Each has the seven ports i
 gazeteach.ports, answers every capability name (an object or None), refuses an unknown one, and
 wraps through BackendView alone."""
 
+import dataclasses
+import os
+
 import numpy as np
 import pytest
 
@@ -19,7 +22,7 @@ from gazeteach.ports import (
 )
 
 from conftest import scenario_from
-from fakes import FakeArm, FakeBackend, FakeClock, FakeTeacher, leaf_blackboard
+from fakes import FakeArm, FakeBackend, FakeClock, FakeTeacher, leaf_blackboard, run_until
 
 SHAPES = {
     "headset_camera": lambda c: isinstance(c, Camera),
@@ -146,3 +149,49 @@ def test_the_teach_tree_refuses_a_backend_without_an_arm_at_setup():
     tree = py_trees.trees.BehaviourTree(create_teach_tree(SessionConfig()))
     with pytest.raises(BackendError, match=r"fake backend lacks the required port\(s\) arm"):
         tree.setup(timeout=5)
+
+
+class _NoTruth:
+    """A camera port whose frames carry no ground-truth extras."""
+
+    def __init__(self, cam):
+        self.cam, self.frame_id = cam, cam.frame_id
+
+    def capture(self):
+        f = self.cam.capture()
+        if f is not None:
+            f = dataclasses.replace(f, extras={})
+        return f
+
+
+def _lockstep_session(tmp_path, name, strip):
+    from app.session import build_session, finish_session
+    from gazeteach.config import SessionConfig
+    from trees.runner import visits
+
+    cfg = SessionConfig()
+    cfg.tree.train, cfg.tree.lockstep = False, True
+    out = str(tmp_path / name)
+    h = build_session("sim", scenario_from("quick", teach=[{"object": "mug", "name": "mug"}]), out, cfg)
+    if strip:
+        h.wrap(body_camera=_NoTruth(h.backend.body_camera), wrist_camera=_NoTruth(h.backend.wrist_camera))
+    run_until(h, max_sim_s=300)
+    rep = finish_session(h, h.tree.root.status, 0)
+    obj = os.path.join(out, "dataset", "mug", "mug00")
+    rois = {f: open(os.path.join(obj, "roi", f)).read() for f in sorted(os.listdir(os.path.join(obj, "roi")))}
+    gt = os.path.join(obj, "gt")
+    return rep, visits(os.path.join(out, "status.jsonl")), rois, len(os.listdir(gt)) if os.path.isdir(gt) else 0
+
+
+@pytest.mark.slow
+def test_the_tree_does_not_use_the_simulations_ground_truth(tmp_path):
+    """The same lockstep session with and without the sim cameras' ground-truth extras: the same
+    path through the tree, tick for tick, and the same labels, byte for byte; only the report's
+    scores against the truth are missing."""
+    rep, path, rois, gt = _lockstep_session(tmp_path, "with", strip=False)
+    rep_s, path_s, rois_s, gt_s = _lockstep_session(tmp_path, "without", strip=True)
+    assert gt and not gt_s  # the truth really was gone
+    assert rep["objects"][0]["outcome"] == "SUCCESS" and rep["objects"][0]["label_iou_mean"] > 0.6
+    assert rep_s["objects"][0]["label_iou_mean"] is None
+    assert path_s == path and rep_s["ticks"] == rep["ticks"]
+    assert rois_s == rois and len(rois) == rep["objects"][0]["frames"]

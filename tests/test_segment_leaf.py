@@ -11,7 +11,7 @@ from gazeteach.config import SessionConfig
 from gazeteach.geometry import Intrinsics, look_at
 from gazeteach.types import Fixation, RGBDFrame
 
-from fakes import FakeBackend, leaf_blackboard
+from fakes import FakeBackend, leaf_blackboard, tick
 
 
 def _table_frame(depth_fn=None):
@@ -54,7 +54,7 @@ def _tick_segment(frame, fixes):
     status = Status.RUNNING
     t_end = time.monotonic() + 60
     while status == Status.RUNNING and time.monotonic() < t_end:
-        leaf.tick_once()
+        tick(leaf)
         status = leaf.status
         time.sleep(0.01)
     failure = bb.get("/teach/failure") if bb.exists("/teach/failure") else None

@@ -8,7 +8,7 @@ from py_trees.common import Status
 
 from behaviours.common import WorkerLeaf
 
-from fakes import leaf_blackboard
+from fakes import leaf_blackboard, tick
 
 
 class Work(WorkerLeaf):
@@ -33,10 +33,10 @@ def bb():
 
 
 def _until_done(leaf):
-    leaf.tick_once()
-    if leaf.job is not None:  # not finished within the first tick
+    tick(leaf)
+    if leaf.job is not None:  # read from the next tick on
         leaf.job.done_event.wait(10)
-        leaf.tick_once()
+        tick(leaf)
     return leaf.status
 
 

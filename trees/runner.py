@@ -3,7 +3,9 @@ JSON line per tick, and never let an exception escape a tick unrecorded.
 
 In simulation the loop runs as fast as the CPU allows; while a worker (segmentation, planning,
 labelling, training) is busy it waits up to one tick period of real time for it, so the
-simulated world does not race ahead burning the CPU the worker needs.
+simulated world does not race ahead burning the CPU the worker needs. How many ticks a worker
+spans then depends on the machine's speed. With ``lockstep`` the world waits until the workers
+are done, so a simulated run depends only on its seeds (tree.lockstep).
 """
 
 from __future__ import annotations
@@ -60,6 +62,7 @@ def visits(status_path: str) -> list[tuple[int, str, str]]:
 
 class TickLoop:
     FLUSH_S = 0.5
+    LOCKSTEP_MAX_S = 3600.0  # s of wall time a lockstep tick waits for its workers before the world goes on
 
     def __init__(
         self,
@@ -69,8 +72,10 @@ class TickLoop:
         status_path: str | None = None,
         on_tick=None,
         realtime: bool = False,
+        lockstep: bool = False,
     ):
         self.tree, self.backend = tree, backend
+        self.lockstep = lockstep  # the world waits for every running worker: a run is a function of its seeds
         self.dt = 1.0 / tick_hz
         self.on_tick = on_tick
         self.realtime = realtime
@@ -114,7 +119,10 @@ class TickLoop:
             if left > 0:
                 time.sleep(left)
         elif Job.active_count():
-            Job.wait_any(self.dt)
+            if self.lockstep:
+                Job.wait_all(self.LOCKSTEP_MAX_S)
+            else:
+                Job.wait_any(self.dt)
 
     def run(self, max_sim_s: float | None = None, should_stop=None) -> Status:
         t_end = None if max_sim_s is None else self.backend.clock.now() + max_sim_s
