@@ -20,6 +20,7 @@ from gazeteach.ports import (
     check_backend,
     require,
 )
+from gazeteach.storage import read_json
 
 from conftest import scenario_from
 from fakes import FakeArm, FakeBackend, FakeClock, FakeTeacher, leaf_blackboard, run_until
@@ -178,7 +179,7 @@ def _lockstep_session(tmp_path, name, strip):
     run_until(h, max_sim_s=300)
     rep = finish_session(h, h.tree.root.status, 0)
     obj = os.path.join(out, "dataset", "mug", "mug00")
-    rois = {f: open(os.path.join(obj, "roi", f)).read() for f in sorted(os.listdir(os.path.join(obj, "roi")))}
+    rois = {f: read_json(os.path.join(obj, "roi", f)) for f in sorted(os.listdir(os.path.join(obj, "roi")))}
     gt = os.path.join(obj, "gt")
     return rep, visits(os.path.join(out, "status.jsonl")), rois, len(os.listdir(gt)) if os.path.isdir(gt) else 0
 
@@ -186,12 +187,16 @@ def _lockstep_session(tmp_path, name, strip):
 @pytest.mark.slow
 def test_the_tree_does_not_use_the_simulations_ground_truth(tmp_path):
     """The same lockstep session with and without the sim cameras' ground-truth extras: the same
-    path through the tree, tick for tick, and the same labels, byte for byte; only the report's
-    scores against the truth are missing."""
+    path through the tree, tick for tick, and the same labels; only the report's scores against
+    the truth are missing."""
     rep, path, rois, gt = _lockstep_session(tmp_path, "with", strip=False)
     rep_s, path_s, rois_s, gt_s = _lockstep_session(tmp_path, "without", strip=True)
     assert gt and not gt_s  # the truth really was gone
     assert rep["objects"][0]["outcome"] == "SUCCESS" and rep["objects"][0]["label_iou_mean"] > 0.6
     assert rep_s["objects"][0]["label_iou_mean"] is None
     assert path_s == path and rep_s["ticks"] == rep["ticks"]
-    assert rois_s == rois and len(rois) == rep["objects"][0]["frames"]
+    assert len(rois) == rep["objects"][0]["frames"] and sorted(rois_s) == sorted(rois)
+    for f, r in rois.items():  # the same labels, to float noise (open3d's threads sum in any order)
+        a, b = r["labels"], rois_s[f]["labels"]
+        assert [(x["object"], x["own"]) for x in a] == [(x["object"], x["own"]) for x in b], f
+        assert all(np.allclose(x["box"], y["box"], atol=0.01) for x, y in zip(a, b)), f

@@ -251,8 +251,9 @@ def test_training_out_of_memory_keeps_the_object_and_the_next_one_trains(tmp_pat
     assert a["train_failure"]["reason"] == "train_out_of_memory" and a["phases"]["Train"] == "FAILURE"
     assert b["outcome"] == "SUCCESS" and b["phases"]["Train"] == "SUCCESS" and calls == [0, 1]
     assert {u["class"] for u in rep["detector"]["unseen_instances"]} == {"mug", "ball"}  # trained on both
-    # the failing job ends within its first tick, so Train is seen failing, not running first
+    # a job is read from the tick after it started, so even the instant failure is seen running first
     assert order(path, {"Train", "Defer Training"}) == [
+        ("Train", "R"),
         ("Train", "F"),
         ("Defer Training", "S"),
         ("Train", "R"),

@@ -27,8 +27,9 @@ def test_the_detection_holding_the_fixations_is_named():
 
 @pytest.mark.slow
 def test_redetect_names_a_taught_object_in_the_sim(tmp_path):
-    """A detector trained on wrist views of the quick scene's mug and ball; the simulated person
-    looks at the mug (then the ball); the tree names what they look at."""
+    """A detector trained on wrist views of the quick scene's mug and ball, and validated on other
+    ones; the simulated person looks at the mug (then the ball) and the tree names what they look
+    at in the body camera's image, a view from farther away than any training view."""
     from sim.pretrain import views_around
     from sim.world import SimWorld
 
@@ -39,19 +40,29 @@ def test_redetect_names_a_taught_object_in_the_sim(tmp_path):
         for o in sc.objects:
             w.add_object(o.name, o.class_name, o.instance, o.xy, o.yaw)
         w.settle(0.5)
-        imgs, boxes = views_around(w, ["mug", "ball"], np.random.default_rng(0), 48, dist=(2.0, 4.5), el_deg=(35, 70))
+        near = (2.0, 4.5)  # object diagonals (at least 0.125 m) between the training camera and the object
+        imgs, boxes = views_around(w, ["mug", "ball"], np.random.default_rng(0), 48, dist=near, el_deg=(35, 70))
+        val_imgs, val_boxes = views_around(w, ["mug", "ball"], np.random.default_rng(1), 8, dist=near, el_deg=(35, 70))
+        for name in ("mug", "ball"):  # the redetection's view is none of those
+            lo, hi = w.object_aabb(name)
+            r = np.linalg.norm(w.T_base_body[:3, 3] - (lo + hi) / 2) / max(0.125, float(np.linalg.norm(hi - lo)))
+            assert r > near[1], (name, r)
     finally:
         w.close()
     cid = {"mug": 1, "ball": 2}
-    ds = DetectionSet(
-        imgs,
-        [np.array([b[n] for n in b if n in cid], np.float32).reshape(-1, 4) for b in boxes],
-        [np.array([cid[n] for n in b if n in cid], np.int64) for b in boxes],
-    )
+
+    def dataset(images, per_image):
+        return DetectionSet(
+            images,
+            [np.array([b[n] for n in b if n in cid], np.float32).reshape(-1, 4) for b in per_image],
+            [np.array([cid[n] for n in b if n in cid], np.int64) for b in per_image],
+        )
+
+    ds = dataset(imgs, boxes)
     cats = [{"id": 1, "name": "mug"}, {"id": 2, "name": "ball"}]
     res = train_detector(
         ds,
-        DetectionSet(ds.images[:8], ds.boxes[:8], ds.labels[:8]),
+        dataset(val_imgs, val_boxes),
         cats,
         TrainConfig(epochs=10, image_size=160, weights="", hue_jitter=0.0, grayscale=0.0),
         str(tmp_path / "m"),
