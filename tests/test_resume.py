@@ -196,3 +196,61 @@ def test_a_resumed_session_warm_starts_from_the_last_trained_object(tmp_path):
         m = json.load(fh)
     assert m["warm_start_from"] == os.path.join(out, "model", "after_object_01", "best.pt")
     assert len(m["history"]) == TrainConfig().warm_epochs
+
+
+def _second_object_in(out, phase):
+    """True once the second dialogue has ended the phase before ``phase``: it is in ``phase`` now
+    (or just past it, for a phase shorter than the poll)."""
+    from behaviours import PHASES
+
+    try:
+        with open(os.path.join(out, "progress.json")) as fh:
+            rows = json.load(fh)["results"]
+    except (OSError, ValueError):
+        return False
+    if len(rows) < 2:
+        return False
+    k = PHASES.index(phase)
+    done = rows[1]["phases"]
+    return (k == 0 or done.get(PHASES[k - 1]) == "SUCCESS") and done.get(phase) == "NOT_RUN"
+
+
+LOCKSTEP = ["--set", "tree.lockstep=true"]  # the world waits for the workers: less spread between the runs
+
+
+@pytest.fixture(scope="module")
+def uninterrupted(tmp_path_factory):
+    from app.cli import main
+
+    out = str(tmp_path_factory.mktemp("reference") / "s")
+    assert main(["teach", "--scenario", "quick", "--out", out, "--quiet", *LOCKSTEP]) == 0
+    with open(os.path.join(out, "report.json")) as fh:
+        return json.load(fh)
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize(
+    "phase", ["Track Gaze", "Segment", "Await Confirm", "Get Class", "Plan Arc", "Record", "Label", "Train"]
+)
+def test_killed_in_any_phase_the_resumed_session_ends_as_an_uninterrupted_one(tmp_path, phase, uninterrupted):
+    """SIGKILL while the quick scenario's second object is in ``phase``, then --resume: the same
+    objects taught under the same names, every phase done, the last model warm-started with the
+    warm-start budget, and a detector as good as the run-to-run spread allows."""
+    from app.cli import main
+    from gazeteach.config import TrainConfig
+
+    out = str(tmp_path / "s")
+    _kill_when(["--scenario", "quick", "--out", out, *LOCKSTEP], lambda: _second_object_in(out, phase))
+    assert main(["teach", "--resume", out, "--quiet"]) == 0
+    with open(os.path.join(out, "report.json")) as fh:
+        rep = json.load(fh)
+    ref = uninterrupted
+    assert [(o["class"], o["outcome"]) for o in rep["objects"]] == [(o["class"], o["outcome"]) for o in ref["objects"]]
+    assert all(set(o["phases"].values()) == {"SUCCESS"} and o["frames"] > 0 for o in rep["objects"]), rep["objects"]
+    with open(os.path.join(out, "model", "after_object_02", "metrics.json")) as fh:
+        m = json.load(fh)
+    assert m["warm_start_from"] and len(m["history"]) == TrainConfig().warm_epochs
+    # a resumed session re-teaches the cut object, so its frames differ from the reference's; between
+    # runs of the quick scenario mAP50 spread from 0.2 to 0.55 (measured), and one that learned nothing
+    # scores about 0 (what a resume that trained afresh for 2 epochs ended at)
+    assert rep["detector"]["mAP50"] > 0.1, (rep["detector"]["mAP50"], ref["detector"]["mAP50"])
