@@ -16,8 +16,9 @@ from conftest import scenario_from
 from fakes import run_until
 
 ONE_MUG = [{"object": "mug", "name": "mug"}]
-# the quick scenario's unseen-instance mAP50 after 2 epochs of S measured 0.399; half of it leaves room for the
-# run-to-run spread, and a detector that learned nothing scores about 0
+# the quick scenario's unseen-instance mAP50 in lockstep (a run that depends on its seeds only) measured 0.469;
+# without lockstep runs spread from 0.18 to 0.55 (measured). Under half of it leaves room for another machine's
+# floating point, and a detector that learned nothing scores about 0
 QUICK_MAP50_FLOOR = 0.2
 
 
@@ -35,7 +36,9 @@ def test_tree_has_the_nine_phases():
 @pytest.mark.slow
 def test_quick_scenario_teaches_both_objects(tmp_path):
     out = str(tmp_path / "s")
-    rep = run_session("sim", "quick", out, SessionConfig(), quiet=True)
+    cfg = SessionConfig()
+    cfg.tree.lockstep = True
+    rep = run_session("sim", "quick", out, cfg, quiet=True)
     assert rep["final_status"] == "SUCCESS"
     assert [o["class"] for o in rep["objects"]] == ["mug", "ball"]
     for o in rep["objects"]:
@@ -58,7 +61,8 @@ def test_quick_scenario_teaches_both_objects(tmp_path):
     assert rep["summary_png"] == "summary.png" and sheet.shape[0] > 4 * 180 and sheet.shape[1] == 4 * 240
     t = rep["timing"]
     assert set(t["phases_s"]) >= {"Track Gaze", "Record", "Label", "Train"} and t["report_s"] > 0
-    assert 0.5 < sum(t["share_of_tree"].values()) <= 1.0 + 1e-6  # the phases account for the tree's time
+    # the phases account for the tree's time (nine shares rounded to 0.001 each)
+    assert 0.5 < sum(t["share_of_tree"].values()) <= 1.0 + 0.005
     lines = open(os.path.join(out, "status.jsonl")).read().splitlines()
     assert len(lines) == rep["ticks"] + 1  # layout line + one per tick
     for d in ("mug/mug00", "ball/ball00"):
