@@ -244,10 +244,12 @@ def build_session(
     params: str | None = None,
     bag: str | bool | None = None,
     resume: bool = False,
+    on_wait=None,
 ) -> SessionHandle:
     """``params``: the ROS parameters file (ros, loopback); ``bag``: write a session bag (True: the
     session directory's ``bag/``, or a path); ``resume``: continue the session in ``out`` after its
-    last finished object (``resume_state``)."""
+    last finished object (``resume_state``); ``on_wait``: an observer called while a lockstep tick
+    waits for its workers (TickLoop)."""
     py_trees.blackboard.Blackboard.clear()
     bb = setup_blackboard(backend_flag, cfg)
     backend = backend_from_blackboard(scenario, params)  # the flag on the blackboard picks the world
@@ -318,6 +320,7 @@ def build_session(
         on_tick=_chain(backend.capability("tick_hook"), bag_hook, on_tick),
         realtime=realtime,
         lockstep=cfg.tree.lockstep and not realtime,
+        on_wait=on_wait,
     )
     return SessionHandle(backend_flag, name, backend, cfg, store, tree, loop, session_bag)
 
@@ -399,6 +402,14 @@ def start_dashboard(
         dash.on_tick(loop)
 
     h.loop.on_tick = on_tick
+    watched = h.loop.on_wait
+
+    def on_wait(loop):
+        if watched is not None:
+            watched(loop)
+        dash.on_tick(loop)
+
+    h.loop.on_wait = on_wait
     return dash
 
 
@@ -434,7 +445,17 @@ def run_session(
     else:
         on_tick = ProgressLine() if not quiet else None
     h = build_session(
-        backend_flag, scenario, out, cfg, overwrite, on_tick, realtime, params=params, bag=bag, resume=resume
+        backend_flag,
+        scenario,
+        out,
+        cfg,
+        overwrite,
+        on_tick,
+        realtime,
+        params=params,
+        bag=bag,
+        resume=resume,
+        on_wait=on_tick,  # the progress line or tree printer: observers only
     )
     timing = {"setup_s": round(time.time() - t_wall, 2)}
     dash = None

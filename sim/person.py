@@ -305,13 +305,18 @@ class SimPerson:
     def _visible(self, now: float, name: str | None):
         """Surface points of object ``name`` visible from the eye (rendered, refreshed 1 Hz), and their
         probabilities as fixation targets (None: uniform)."""
-        t_cached, pts, w = self._visible_cache.get(name, (-1e9, None, None))
+        t_cached, pts, w, seen = self._visible_cache.get(name, (-1e9, None, None, None))
         if now - t_cached < 1.0:
             return pts, w
+        eye, rev = self.eye(now), getattr(self.world, "revision", None)
+        if seen is not None and rev is not None and seen[0] == rev and np.array_equal(seen[1], eye):
+            self._visible_cache[name] = (now, pts, w, seen)  # the same eye on the same scene sees the same
+            return pts, w
+        seen = (rev, eye)
         pts = w = None
         if name is not None:
             center = np.mean(self.world.object_aabb(name), axis=0)
-            T_base_eye = look_at(self.eye(now), center)
+            T_base_eye = look_at(eye, center)
             rgb, depth, seg = self.world.render(T_base_eye, self.cfg.view)
             mask = seg == self.world.objects[name].uid
             if mask.sum() >= 5:
@@ -319,7 +324,7 @@ class SimPerson:
                 pts = transform_points(T_base_eye, p_cam)
                 if self.cfg.fixation_targets == "centre_edges" and len(pts):
                     w = _centre_edge_weights(mask, pix, self.cfg.fixation_centre_sd, self.cfg.fixation_edge_share)
-        self._visible_cache[name] = (now, pts, w)
+        self._visible_cache[name] = (now, pts, w, seen)
         return pts, w
 
     def _pick(self, pts: np.ndarray, w) -> np.ndarray:

@@ -112,6 +112,8 @@ class SimWorld:
         p.setTimeStep(1.0 / self.cfg.physics_hz, physicsClientId=self.cid)
         self.time = 0.0
         self._step_residual = 0.0
+        self.revision = 0  # counts physics steps: equal revisions, an unchanged scene
+        self._rest_poses, self._still, self._arm_cmd = None, 0, None
         self.objects: dict[str, SimObject] = {}
         self._build_static()
         self.robot = p.loadURDF(self.cfg.robot_urdf, [0, 0, 0], useFixedBase=True, physicsClientId=self.cid)
@@ -274,18 +276,69 @@ class SimWorld:
             self.p.stepSimulation(physicsClientId=self.cid)
 
     # ---------------------------------------------------------------- time
+    # A world at rest is not integrated: once every object has moved less than these speeds for
+    # REST_STEPS physics steps with the arm holding still, step() advances the clock and poses the arm
+    # but steps no physics, as long as the arm stays REST_CLEARANCE_M clear of every object (the arm
+    # is posed kinematically: what it does not touch stays where it lies). This is Bullet's own
+    # sleeping with far stricter thresholds (its default: 0.8 m/s). Integrating such a world changes
+    # nothing and cost 0.23-0.36 ms a step (measured), a core's 9 % at 10 ticks/s, taken from the
+    # training and rendering beside it. The arm coming near an object, an object added, or one moved
+    # from outside (a pose that differs) wakes it.
+    REST_LIN_M_S = 1e-3
+    REST_ANG_RAD_S = 1e-2
+    REST_STEPS = 24  # 0.1 s at 240 Hz
+    REST_CLEARANCE_M = 0.03  # beyond Bullet's contact breaking threshold (0.02 m)
+
     def step(self, dt: float, arm_q_at=None):
         """Advance the world by dt seconds. ``arm_q_at(t)`` gives commanded arm joints at sim time t."""
         h = 1.0 / self.cfg.physics_hz
         self._step_residual += dt
+        if self._rest_poses is not None and self._rest_poses != self._object_poses():
+            self._wake()  # someone moved an object by hand
         while self._step_residual >= h - 1e-12:
             self._step_residual -= h
             self.time += h
-            if arm_q_at is not None:
-                q = arm_q_at(self.time)
-                if q is not None:
-                    self.set_arm(q)
+            q = arm_q_at(self.time) if arm_q_at is not None else None
+            moved = q is not None and (self._arm_cmd is None or not np.array_equal(q, self._arm_cmd))
+            if moved:
+                self._arm_cmd = np.array(q, float)
+                self.set_arm(self._arm_cmd)
+                self.revision += 1
+            if self._rest_poses is not None:
+                if not moved or self._arm_clear():
+                    continue
+                self._wake()
+            elif q is not None and not moved:
+                self.set_arm(self._arm_cmd)  # held where commanded while physics runs
             self.p.stepSimulation(physicsClientId=self.cid)
+            self.revision += 1
+            self._still = self._still + 1 if not moved and self._objects_still() else 0
+            if self._still >= self.REST_STEPS:
+                self._rest_poses = self._object_poses()
+
+    def _arm_clear(self) -> bool:
+        p, c, d = self.p, self.cid, self.REST_CLEARANCE_M
+        return not any(p.getClosestPoints(self.robot, o.uid, d, physicsClientId=c) for o in self.objects.values())
+
+    def _object_poses(self) -> list:
+        p, c = self.p, self.cid
+        return [p.getBasePositionAndOrientation(o.uid, physicsClientId=c) for o in self.objects.values()]
+
+    def _objects_still(self) -> bool:
+        p, c = self.p, self.cid
+        for o in self.objects.values():
+            v, w = p.getBaseVelocity(o.uid, physicsClientId=c)
+            if np.linalg.norm(v) > self.REST_LIN_M_S or np.linalg.norm(w) > self.REST_ANG_RAD_S:
+                return False
+        return True
+
+    def _wake(self):
+        self._rest_poses, self._still = None, 0
+
+    @property
+    def at_rest(self) -> bool:
+        """True while the world is not integrated (nothing moves)."""
+        return self._rest_poses is not None
 
     # ---------------------------------------------------------------- arm
     def set_arm(self, q):

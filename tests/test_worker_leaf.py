@@ -2,6 +2,7 @@
 hook, and a halt does not wait for the work behind it."""
 
 import threading
+import time
 
 import pytest
 from py_trees.common import Status
@@ -86,3 +87,33 @@ def test_a_missing_input_ends_the_leaf_at_once(bb):
     leaf = Needs("n")
     leaf.tick_once()
     assert leaf.status == Status.FAILURE and bb.get("/teach/failure")["reason"] == "no_input" and leaf.job is None
+
+
+def test_a_lockstep_wait_keeps_the_feedback_live_without_ticking_or_stepping(bb, monkeypatch):
+    import py_trees
+
+    from trees.runner import TickLoop
+
+    backend = bb.get("/backend")
+    steps = []
+    backend.step = lambda dt: (steps.append(dt), setattr(backend.clock, "t", backend.clock.t + dt))
+
+    def work(job):
+        for k in range(1, 5):
+            job.progress = k / 4
+            time.sleep(0.25)
+        return "done"
+
+    leaf = Work("w", work)
+    loop = TickLoop(py_trees.trees.BehaviourTree(leaf), backend, tick_hz=10, lockstep=True)
+    monkeypatch.setattr(TickLoop, "LIVE_S", 0.05)
+    seen = []
+    loop.on_wait = lambda lp: seen.append((lp.ticks, lp.last_snapshot["fb"].get("w")))
+    loop.tick_once()  # starts the job and waits for it, watched
+    assert leaf.job is not None and leaf.job.done
+    assert len(seen) >= 5 and {t for t, _ in seen} == {1}  # no tick while it waited
+    assert len(steps) == 1  # nor a step of the world
+    shown = [fb for _, fb in seen if fb]
+    assert shown[0] != shown[-1] and shown[-1] in ("75 %", "100 %")  # the progress as it went
+    loop.tick_once()
+    assert leaf.status == Status.SUCCESS and leaf.calls == [("success", "done")]

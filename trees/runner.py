@@ -5,7 +5,10 @@ In simulation the loop runs as fast as the CPU allows; while a worker (segmentat
 labelling, training) is busy it waits up to one tick period of real time for it, so the
 simulated world does not race ahead burning the CPU the worker needs. How many ticks a worker
 spans then depends on the machine's speed. With ``lockstep`` the world waits until the workers
-are done, so a simulated run depends only on its seeds (tree.lockstep).
+are done, so a simulated run depends only on its seeds (tree.lockstep). While it waits, what a
+person watches stays live: every ``LIVE_S`` the running workers' feedback is refreshed into the
+snapshot and ``on_wait`` (the progress line, the dashboard) is called; nothing is ticked, stepped or
+logged, so the run stays the same however long the wait.
 """
 
 from __future__ import annotations
@@ -16,6 +19,7 @@ import time
 import py_trees
 from py_trees.common import Status
 
+from behaviours.common import WorkerLeaf
 from gazeteach.worker import Job
 
 
@@ -63,6 +67,7 @@ def visits(status_path: str) -> list[tuple[int, str, str]]:
 class TickLoop:
     FLUSH_S = 0.5
     LOCKSTEP_MAX_S = 3600.0  # s of wall time a lockstep tick waits for its workers before the world goes on
+    LIVE_S = 0.5  # s of wall time between the live refreshes while a lockstep tick waits
 
     def __init__(
         self,
@@ -73,11 +78,13 @@ class TickLoop:
         on_tick=None,
         realtime: bool = False,
         lockstep: bool = False,
+        on_wait=None,
     ):
         self.tree, self.backend = tree, backend
         self.lockstep = lockstep  # the world waits for every running worker: a run is a function of its seeds
         self.dt = 1.0 / tick_hz
         self.on_tick = on_tick
+        self.on_wait = on_wait  # an observer called during a lockstep wait (see the module's doc)
         self.realtime = realtime
         # block-buffered, flushed at most every FLUSH_S of wall time: a line-buffered log cost a
         # write syscall per tick (2.6 ms here, measured), more than the tick itself
@@ -120,9 +127,23 @@ class TickLoop:
                 time.sleep(left)
         elif Job.active_count():
             if self.lockstep:
-                Job.wait_all(self.LOCKSTEP_MAX_S)
+                self._wait_lockstep()
             else:
                 Job.wait_any(self.dt)
+
+    def _wait_lockstep(self):
+        t_end = time.monotonic() + self.LOCKSTEP_MAX_S
+        while not Job.wait_all(self.LIVE_S):
+            if time.monotonic() >= t_end:
+                return
+            for n in self._nodes:
+                if isinstance(n, WorkerLeaf) and n.status == Status.RUNNING and n.job is not None and not n.job.done:
+                    n.running(n.job)  # its feedback and progress, as a tick would show them
+            self.last_snapshot = self.snapshot()
+            if self._log:
+                self._log.flush()  # the tick that started the work is on disk while it runs
+            if self.on_wait:
+                self.on_wait(self)
 
     def run(self, max_sim_s: float | None = None, should_stop=None) -> Status:
         t_end = None if max_sim_s is None else self.backend.clock.now() + max_sim_s

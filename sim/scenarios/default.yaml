@@ -19,5 +19,9 @@ teach:
   - {object: box, name: box}
   - {object: banana, name: banana}
 session:
+  # the world waits while the robot computes (tree.lockstep): the session is a function of its seeds, so
+  # its unseen-instance mAP50 repeats (without it 0.42-0.67 from run to run, measured), and the training
+  # has both cores to itself. The dashboard and the progress line stay live meanwhile.
+  tree: {lockstep: true}
   record: {rate_hz: 3.0}    # seed ~5 Hz; 3 Hz gives ~135 frames per object (unseen-instance mAP50 0.70, measured)
 heldout: {views_per_object: 12}
