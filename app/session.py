@@ -394,22 +394,8 @@ def start_dashboard(
     else:
         h.wrap(teacher=TeacherTee(h.backend.teacher))
     dash = Dashboard(h.loop, h.backend, host, port, console=ports).start(any_port_if_taken=any_port_if_taken)
-    prev = h.loop.on_tick
-
-    def on_tick(loop):
-        if prev is not None:
-            prev(loop)
-        dash.on_tick(loop)
-
-    h.loop.on_tick = on_tick
-    watched = h.loop.on_wait
-
-    def on_wait(loop):
-        if watched is not None:
-            watched(loop)
-        dash.on_tick(loop)
-
-    h.loop.on_wait = on_wait
+    h.loop.on_tick = _chain(h.loop.on_tick, dash.on_tick)
+    h.loop.on_wait = _chain(h.loop.on_wait, dash.on_tick)  # live while a lockstep tick waits
     return dash
 
 

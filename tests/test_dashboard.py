@@ -235,3 +235,31 @@ def test_replay_serves_the_status_log_of_a_finished_session(tmp_path):
     with pytest.raises(FileNotFoundError):
         load_history(str(tmp_path / "nothing"))
     shutil.rmtree(tmp_path / "s", ignore_errors=True)
+
+
+@pytest.mark.slow
+def test_a_lockstep_session_keeps_the_page_live_while_the_world_waits_for_training(tmp_path):
+    """tree.lockstep (make demo): no tick while Train works, yet the page's training status moves on."""
+    sc = scenario_from("quick", teach=[{"object": "mug", "name": "mug"}])
+    cfg = SessionConfig()
+    cfg.tree.lockstep = True
+    h = build_session("sim", sc, str(tmp_path / "s"), cfg)
+    d = start_dashboard(h, port=0)
+    t = threading.Thread(target=lambda: h.loop.run(max_sim_s=900), daemon=True)
+    t.start()
+    seen = set()
+    try:
+        while t.is_alive():
+            s = d.state()
+            if s.get("tip") == "Train" and s.get("train"):
+                seen.add((s["tick"], s["train"]["status"]))
+            time.sleep(0.2)
+        ticks = {}
+        for tick, status in seen:
+            ticks.setdefault(tick, set()).add(status)
+        assert max(len(v) for v in ticks.values()) >= 3, ticks  # one tick, the status moving on
+        assert h.results()[0]["phases"]["Train"] == "SUCCESS"
+    finally:
+        t.join(60)
+        d.stop()
+        finish_session(h, Status.INVALID, 0)

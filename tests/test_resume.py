@@ -198,21 +198,47 @@ def test_a_resumed_session_warm_starts_from_the_last_trained_object(tmp_path):
     assert len(m["history"]) == TrainConfig().warm_epochs
 
 
-def _second_object_in(out, phase):
-    """True once the second dialogue has ended the phase before ``phase``: it is in ``phase`` now
-    (or just past it, for a phase shorter than the poll)."""
-    from behaviours import PHASES
+# Run `gazeteach teach ARGS` and SIGKILL the process itself at the tick in which the second object's
+# PHASE leaf starts. A poll from outside misses phases that last a few ticks: a lockstep tick of a
+# world at rest takes under a millisecond (tests/test_world_rest.py), so Await Confirm passes in ~5 ms.
+_KILL_IN_PHASE = """
+import os, signal, sys
+import py_trees
+from py_trees.common import Status
+from trees.runner import TickLoop
 
-    try:
-        with open(os.path.join(out, "progress.json")) as fh:
-            rows = json.load(fh)["results"]
-    except (OSError, ValueError):
-        return False
-    if len(rows) < 2:
-        return False
-    k = PHASES.index(phase)
-    done = rows[1]["phases"]
-    return (k == 0 or done.get(PHASES[k - 1]) == "SUCCESS") and done.get(phase) == "NOT_RUN"
+phase, args = sys.argv[1], sys.argv[2:]
+init = TickLoop.__init__
+
+def __init__(self, *a, **k):
+    init(self, *a, **k)
+    leaf = next(n for n in self.tree.root.iterate() if n.name == phase)
+    inner = self.on_tick
+
+    def on_tick(loop):
+        if inner is not None:
+            inner(loop)
+        results = py_trees.blackboard.Blackboard.storage.get("/session/results") or []
+        if len(results) == 1 and leaf.status == Status.RUNNING:
+            os.kill(os.getpid(), signal.SIGKILL)  # before the world steps: mid-phase, as a crash would
+
+    self.on_tick = on_tick
+
+TickLoop.__init__ = __init__
+from app.cli import main
+sys.exit(main(["teach", *args]))
+"""
+
+
+def _kill_in_phase(args, phase, timeout_s=300):
+    proc = subprocess.run(
+        [sys.executable, "-c", _KILL_IN_PHASE, phase, *args, "--quiet"],
+        cwd=REPO,
+        stdout=subprocess.DEVNULL,
+        stderr=subprocess.DEVNULL,
+        timeout=timeout_s,
+    )
+    assert proc.returncode == -9, f"the session was not killed in {phase} (exit status {proc.returncode})"
 
 
 LOCKSTEP = ["--set", "tree.lockstep=true"]  # the world waits for the workers: less spread between the runs
@@ -240,7 +266,10 @@ def test_killed_in_any_phase_the_resumed_session_ends_as_an_uninterrupted_one(tm
     from gazeteach.config import TrainConfig
 
     out = str(tmp_path / "s")
-    _kill_when(["--scenario", "quick", "--out", out, *LOCKSTEP], lambda: _second_object_in(out, phase))
+    _kill_in_phase(["--scenario", "quick", "--out", out, *LOCKSTEP], phase)
+    with open(os.path.join(out, "progress.json")) as fh:
+        cut = json.load(fh)["results"]
+    assert len(cut) == 2 and cut[1]["phases"][phase] == "NOT_RUN"  # killed in the second object's phase
     assert main(["teach", "--resume", out, "--quiet"]) == 0
     with open(os.path.join(out, "report.json")) as fh:
         rep = json.load(fh)
