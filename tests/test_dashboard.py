@@ -263,3 +263,32 @@ def test_a_lockstep_session_keeps_the_page_live_while_the_world_waits_for_traini
         t.join(60)
         d.stop()
         finish_session(h, Status.INVALID, 0)
+
+
+def test_quick_console_clicks_are_one_fixation_each():
+    """Three clicks faster than a fixation lasts, at whatever sim time: three fixations (their 0.1 s gaps
+    equal the fixation filter's break; whichever way rounding goes, each click stays its own)."""
+    import numpy as np
+
+    from app.dashboard.console import ConsoleGaze
+    from gazeteach.config import GazeConfig
+    from gazeteach.gaze import detect_fixations, merge_fixations
+    from gazeteach.geometry import Intrinsics
+
+    cfg, K = GazeConfig(), Intrinsics.from_fov(640, 480, 50.0)
+
+    class Clock:
+        t = 0.0
+
+        def now(self):
+            return self.t
+
+    for t0 in np.linspace(0.0, 60.0, 301):
+        clock = Clock()
+        clock.t = float(t0)
+        g = ConsoleGaze(clock, K)
+        for du, dv in ((0, 0), (4, -3), (-4, 3)):
+            g.click(320 + du, 240 + dv)
+        b = g.read()
+        ranges = detect_fixations(b.t, b.direction, b.valid, cfg.idt_dispersion_deg, cfg.idt_min_duration_s)
+        assert len(merge_fixations(ranges, b.t, b.direction, cfg.merge_gap_s, cfg.merge_deg)) == 3, t0
