@@ -47,6 +47,30 @@ def _get(url, headers=None):
     return _get_req(urllib.request.Request(url, headers=headers or {}))
 
 
+def _gaze_diagnosis(h) -> str:
+    """What Track Gaze had when no box came (an intermittent failure, seen 3 times in ~12 runs): the
+    clicks' stamps against its window, and the fixations its last samples give."""
+    from gazeteach.gaze import DepthMeshScene, fixations_from_gaze
+
+    leaf, gaze = h.leaf("Track Gaze"), h.backend.gaze
+    batch = getattr(leaf, "_batch", None)
+    lines = [
+        f"now {h.backend.clock.now():.3f}, Track Gaze since {getattr(leaf, 't0', float('nan')):.3f}, "
+        f"status {leaf.status}, feedback {leaf.feedback_message!r}",
+        f"click stamps {getattr(gaze, 'stamps', None)}",
+    ]
+    if batch is not None and len(batch):
+        cal = h.backend.calibration.headset_to_base()
+        fx = fixations_from_gaze(batch, cal.T_base_headset, DepthMeshScene(leaf.frame), h.cfg.gaze)
+        lines += [
+            f"last mapped batch: {len(batch)} samples, t {batch.t.min():.3f}-{batch.t.max():.3f}",
+            f"its fixations: {[(round(f.t_start, 3), round(f.t_end, 3), f.point is not None) for f in fx]}",
+        ]
+    else:
+        lines.append("no batch was mapped")
+    return "\n".join(lines)
+
+
 @pytest.mark.slow
 def test_teach_an_object_from_the_page_in_a_real_browser(tmp_path):
     if not os.path.exists(CHROMIUM):
@@ -77,7 +101,10 @@ def test_teach_an_object_from_the_page_in_a_real_browser(tmp_path):
                 page.mouse.click(bb["x"] + ((x0 + x1) / 2 + du) * sx, bb["y"] + ((y0 + y1) / 2 + dv) * sy)
                 time.sleep(0.3)
             expect(page.locator("#clicks")).to_have_text("3", timeout=10000)
-            expect(page.locator("#confirm")).to_be_enabled(timeout=60000)
+            try:
+                expect(page.locator("#confirm")).to_be_enabled(timeout=60000)
+            except AssertionError as e:
+                raise AssertionError(f"{e}\n{_gaze_diagnosis(h)}") from None
             page.click("#confirm")
             expect(page.locator("#name")).to_be_enabled(timeout=30000)
             page.fill("#name", "mug")

@@ -39,6 +39,7 @@ class ConsoleGaze:
         self._lock = threading.Lock()
         self._t_next = 0.0
         self.clicks = 0
+        self.stamps: list[float] = []  # each click's first sample time (the page shows how many)
 
     def click(self, u, v) -> dict:
         """A fixation at body-image pixel (u, v). Raises ConsoleInputError for a pixel that is not
@@ -59,6 +60,7 @@ class ConsoleGaze:
             self._t_next = t[-1] + 0.1  # a saccade's gap before the next one
             self._buf.append(GazeBatch(t, np.zeros((n, 3)), np.repeat(d[None], n, 0), np.ones(n, bool)))
             self.clicks += 1
+            self.stamps.append(float(t0))
         return {"u": u, "v": v, "t": float(t0)}
 
     def push(self, batch: GazeBatch):
