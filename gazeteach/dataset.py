@@ -257,6 +257,7 @@ def build_coco(dataset_root: str, categories: list[str] | None = None) -> dict:
                         "bbox": [x0, y0, x1 - x0, y1 - y0],
                         "area": (x1 - x0) * (y1 - y0),
                         "iscrowd": 0,
+                        "own": bool(lab.get("own", False)),  # the frame's own object (its crop is chosen on it)
                     }
                 )
     return {

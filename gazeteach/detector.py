@@ -190,12 +190,14 @@ def as_rgb(img) -> np.ndarray:
 
 class DetectionSet:
     """Images (H, W, 3 uint8; grey ones are repeated into 3 channels) with boxes (x0, y0, x1, y1)
-    and 1-based labels, held in memory."""
+    and 1-based labels, held in memory. ``own``: per image, which of its boxes are the object the
+    frame was recorded of (the training crop is chosen on them, _augment); None: every box."""
 
-    def __init__(self, images, boxes, labels, ids=None):
+    def __init__(self, images, boxes, labels, ids=None, own=None):
         images = [as_rgb(im) for im in images]
         self.images, self.boxes, self.labels = images, boxes, labels
         self.ids = ids if ids is not None else list(range(len(images)))
+        self.own = own if own is not None else [np.ones(len(b), bool) for b in boxes]
 
     def __len__(self):
         return len(self.images)
@@ -224,7 +226,7 @@ class DetectionSet:
         anns: dict[int, list] = {}
         for a in coco["annotations"]:
             anns.setdefault(a["image_id"], []).append(a)
-        imgs, boxes, labels, ids = [], [], [], []
+        imgs, boxes, labels, ids, own = [], [], [], [], []
         wanted = None if image_ids is None else set(image_ids)
         from .storage import StorageError
 
@@ -273,8 +275,9 @@ class DetectionSet:
             imgs.append(img)
             boxes.append(np.array(b, np.float32).reshape(-1, 4))
             labels.append(np.array([a["category_id"] for a in anns.get(im["id"], [])], np.int64))
+            own.append(np.array([bool(a.get("own", True)) for a in anns.get(im["id"], [])], bool))
             ids.append(im["id"])
-        return DetectionSet(imgs, boxes, labels, ids)
+        return DetectionSet(imgs, boxes, labels, ids, own)
 
 
 def _augment(hue: float = 0.0, grayscale: float = 0.0):
@@ -282,21 +285,49 @@ def _augment(hue: float = 0.0, grayscale: float = 0.0):
     (HRI'23 [seed L3366]; torchvision references' "ssd" policy), from torchvision.transforms.v2.
     ``grayscale`` (probability) and a hue shift (``hue``, 0-0.5 of the colour circle; done by
     _hue_shift) add colour changes beyond it (train.hue_jitter, train.grayscale): instances of a
-    class that differ in colour then look alike to the detector."""
+    class that differ in colour then look alike to the detector.
+
+    The crop is chosen on the frame's own object's boxes (the sample's "own" mask), the other
+    taught objects in view are cut wherever it falls (our choice). So a frame's augmented image
+    does not change when a later object adds a label to it, and its frozen features are reused
+    (featcache). The pipeline takes a dict sample: image, boxes, labels, own."""
+    import torch
+    from torchvision import tv_tensors
     from torchvision.transforms import v2 as T
+    from torchvision.transforms.v2 import functional as F
+
+    class IoUCropOnOwn(T.RandomIoUCrop):
+        own: "torch.Tensor | None" = None  # set per sample by _to_targets
+
+        def make_params(self, flat_inputs):
+            boxes = next(x for x in flat_inputs if isinstance(x, tv_tensors.BoundingBoxes))
+            own = self.own
+            if own is None or not bool(own.any()) or bool(own.all()):
+                return super().make_params(flat_inputs)
+            mine = tv_tensors.wrap(boxes.as_subclass(torch.Tensor)[own], like=boxes)
+            p = super().make_params([mine if x is boxes else x for x in flat_inputs])
+            if p:  # every box, not only the own ones, is kept or marked by where its centre falls
+                b = F.convert_bounding_box_format(
+                    boxes.as_subclass(torch.Tensor), boxes.format, tv_tensors.BoundingBoxFormat.XYXY
+                )
+                cx, cy = 0.5 * (b[:, 0] + b[:, 2]), 0.5 * (b[:, 1] + b[:, 3])
+                x0, y0 = p["left"], p["top"]
+                p["is_within_crop_area"] = (x0 < cx) & (cx < x0 + p["width"]) & (y0 < cy) & (cy < y0 + p["height"])
+            return p
 
     extra = [T.RandomGrayscale(p=grayscale)] if grayscale > 0 else []
+    crop = IoUCropOnOwn()
     aug = T.Compose(
         [
             T.RandomPhotometricDistort(p=0.5),
             *extra,
             T.RandomZoomOut(fill=(124, 116, 104), side_range=(1.0, 2.0), p=0.3),
-            T.RandomIoUCrop(),
+            crop,
             T.RandomHorizontalFlip(0.5),
-            T.SanitizeBoundingBoxes(),
+            T.SanitizeBoundingBoxes(labels_getter=lambda s: (s["labels"], s["own"])),
         ]
     )
-    aug.hue = min(0.5, hue)
+    aug.hue, aug.crop = min(0.5, hue), crop
     return aug
 
 
@@ -329,11 +360,14 @@ def _to_targets(ds: DetectionSet, idx, aug):
         boxes = tv_tensors.BoundingBoxes(torch.from_numpy(ds.boxes[i]), format="XYXY", canvas_size=(h, w))
         t = {"boxes": boxes, "labels": torch.from_numpy(ds.labels[i])}
         if aug is not None:
-            for _ in range(3):  # RandomIoUCrop can leave no box; retry, then fall back to the original
-                img2, t2 = aug(img, t)
-                if len(t2["boxes"]):
-                    img, t = img2, t2
+            own = torch.from_numpy(np.asarray(ds.own[i], bool))
+            aug.crop.own = own
+            for _ in range(3):  # the crop can leave none of the own boxes; retry, then fall back to the original
+                s = aug({"image": img, **t, "own": own})
+                if s["own"].any() if own.any() else len(s["boxes"]):
+                    img, t = s["image"], s
                     break
+            aug.crop.own = None
         imgs.append(img.float() / 255.0)
         tgts.append({"boxes": t["boxes"].as_subclass(torch.Tensor).float(), "labels": t["labels"]})
     return imgs, tgts
@@ -631,6 +665,11 @@ class _Batches:
             self.digests = [
                 featcache.image_digest(im, b, l) for im, b, l in zip(train.images, train.boxes, train.labels)
             ]
+            # what the augmented image depends on: the image and its own boxes (the crop is chosen on them)
+            self.own_digests = [
+                featcache.image_digest(im, b[o], l[o]) if o.any() else d
+                for im, b, l, o, d in zip(train.images, train.boxes, train.labels, train.own, self.digests)
+            ]
 
     def epoch(self, epoch: int, order) -> list:
         """The batches of one epoch (index lists)."""
@@ -660,11 +699,19 @@ class _Batches:
         key = (self.level, self.tag, self.digests[i], a, self.seed)
         e = self.cache.train.get(key)
         if e is None:
-            torch.manual_seed(self.fc.entry_seed(self.seed, self.digests[i], a))  # the augmentation and RoI sampling
+            own = self.own_digests[i]
+            torch.manual_seed(self.fc.entry_seed(self.seed, own, a))  # the augmentation and RoI sampling
             imgs, tgts = _to_targets(self.train, [i], self.aug)
-            make = self.fc.roi_entry if self.level == "roi" else self.fc.body_entry
-            e = self.cache.train[key] = make(self.model, imgs[0], tgts[0])
-            self.cache.computed += 1
+            frame = (self.level, self.tag, own, a, self.seed)
+            same = self.cache.frames.get(frame) if self.level == "body" else None
+            if same is not None:  # the same augmented image with other labels: its body maps hold
+                e = self.cache.train[key] = self.fc.body_entry_with_target(same, tgts[0])
+                self.cache.retargeted += 1
+            else:
+                make = self.fc.roi_entry if self.level == "roi" else self.fc.body_entry
+                e = self.cache.train[key] = make(self.model, imgs[0], tgts[0])
+                self.cache.frames[frame] = e
+                self.cache.computed += 1
         else:
             self.cache.reused += 1
         return e
@@ -885,6 +932,7 @@ def train_detector(
         result["feature_cache"] = {
             "computed": batches.cache.computed,
             "reused": batches.cache.reused,
+            "retargeted": batches.cache.retargeted,
             "mb": round(batches.cache.nbytes / 2**20, 1),
         }
     atomic_write_json(os.path.join(out_dir, "metrics.json"), result)

@@ -18,7 +18,10 @@ per image and per kept augmentation (``train.cache_augmentations``); validation 
 eval-mode entries. An entry is keyed by the image's bytes, its boxes and labels, the
 augmentation index, the seed and a digest of the frozen tensors, so one cache object can serve
 several trainings (the Train phase after each object) and a resumed training rebuilds exactly
-what it had. Written by hand: torchvision has no cached-feature training; what runs on the
+what it had. The augmented image depends only on the image and the boxes of the frame's own
+object (the crop is chosen on them, detector._augment): a frame that gains a label when a later
+object is taught keeps its body maps, and only its target is made again (``retargeted``).
+Written by hand: torchvision has no cached-feature training; what runs on the
 cached tensors are torchvision's own modules and losses.
 """
 
@@ -64,12 +67,20 @@ class FeatureCache:
     def __init__(self):
         self.train: dict[tuple, tuple] = {}
         self.eval: dict[tuple, tuple] = {}
-        self.computed = self.reused = 0
+        # body entries by what their augmented image depends on (the image and its own boxes): a frame that
+        # gains a label (a later object in view) keeps its maps, only its target is made again
+        self.frames: dict[tuple, dict] = {}
+        self.computed = self.reused = self.retargeted = 0
 
     @property
     def nbytes(self) -> int:
+        seen: set[int] = set()  # retargeted entries share their maps: each tensor counts once
+
         def size(x) -> int:
             if isinstance(x, torch.Tensor):
+                if x.data_ptr() in seen:
+                    return 0
+                seen.add(x.data_ptr())
                 return x.element_size() * x.numel()
             if isinstance(x, dict):
                 return sum(size(v) for v in x.values())
@@ -82,6 +93,7 @@ class FeatureCache:
     def clear(self):
         self.train.clear()
         self.eval.clear()
+        self.frames.clear()
 
 
 def level(model) -> str | None:
@@ -169,6 +181,15 @@ def body_entry(model, img: torch.Tensor, target: dict | None = None) -> dict:
         "target": targets[0] if targets is not None else None,
         "original": tuple(img.shape[-2:]),
     }
+
+
+def body_entry_with_target(entry: dict, target: dict) -> dict:
+    """A body entry of the same augmented image with another target: the maps are shared, the
+    boxes resized as the model's transform resizes them (torchvision's resize_boxes)."""
+    from torchvision.models.detection.transform import resize_boxes
+
+    boxes = resize_boxes(target["boxes"], entry["original"], entry["size"])
+    return {**entry, "target": {**target, "boxes": boxes}}
 
 
 def _from_body(model, entries):

@@ -262,3 +262,65 @@ def test_progress_counts_the_batches_that_padded_size_groups_make(tmp_path):
     assert steps > 2 * 3  # more batches than the nominal 3 an epoch
     assert [i for i, _ in calls] == list(range(1, steps + 1))
     assert all(i <= n for i, n in calls) and calls[-1] == (steps, steps)
+
+
+def _with_cross_label(img, boxes, labels):
+    """The scene's frame once a later object is taught: its second box becomes a cross label (not
+    the frame's own object). Before, the frame had its own box only."""
+    return (img, boxes[:1], labels[:1], np.array([True])), (img, boxes, labels, np.array([True, False]))
+
+
+def test_the_training_crop_is_chosen_on_the_frames_own_box():
+    from gazeteach.detector import _augment, _to_targets
+
+    aug = _augment(hue=0.3, grayscale=0.3)
+    for s in range(60, 72):
+        before, after = _with_cross_label(*_scene(s))
+        outs = []
+        for img, b, lb, own in (before, after):
+            torch.manual_seed(s)
+            outs.append(_to_targets(DetectionSet([img], [b], [lb], own=[own]), [0], aug))
+        (im0, t0), (im1, t1) = [(o[0][0], o[1][0]) for o in outs]
+        assert torch.equal(im0, im1)  # the same augmented image: the cross label did not move the crop
+        assert torch.equal(t0["boxes"], t1["boxes"][t1["labels"] == 1])  # the own box went the same way
+    # without an own mask every box chooses the crop (the dataset of a bench, an old COCO file)
+    img, b, lb = _scene(60)
+    assert DetectionSet([img], [b], [lb]).own[0].tolist() == [True, True]
+
+
+def test_a_retargeted_body_entry_is_the_fresh_entry_of_the_new_labels():
+    model = _s_model()
+    img, boxes, labels = _scene(9)
+    x, t_own = _tensors(img, boxes[:1], labels[:1])
+    _, t_all = _tensors(img, boxes, labels)
+    fresh = featcache.body_entry(model, x, t_all)
+    again = featcache.body_entry_with_target(featcache.body_entry(model, x, t_own), t_all)
+    assert again["size"] == fresh["size"] and again["canvas"] == fresh["canvas"]
+    assert all(torch.equal(a, b) for a, b in zip(again["feats"], fresh["feats"]))
+    assert torch.allclose(again["target"]["boxes"], fresh["target"]["boxes"])
+    assert torch.equal(again["target"]["labels"], fresh["target"]["labels"])
+
+
+def test_a_frame_that_gains_a_label_keeps_its_cached_body_maps(tmp_path):
+    """The Train phase after a later object: frames that now show it are retargeted, not computed."""
+    torch.set_num_threads(2)
+    scenes = [_with_cross_label(*_scene(s)) for s in range(80, 84)]
+    first, later = (
+        DetectionSet(*map(list, zip(*[sc[k][:3] for sc in scenes])), own=[sc[k][3] for sc in scenes]) for k in (0, 1)
+    )
+    cfg = TrainConfig(
+        model="fasterrcnn_lite0", image_size=96, epochs=1, batch_size=2, warmup_iters=2, cache_augmentations=1
+    )
+    cache = featcache.FeatureCache()
+    r1 = train_detector(first, first, CATS, cfg, str(tmp_path / "a"), log=lambda s: None, cache=cache)
+    assert r1["feature_cache"]["computed"] == 4 and r1["feature_cache"]["retargeted"] == 0
+    mb = r1["feature_cache"]["mb"]
+    r2 = train_detector(later, later, CATS, cfg, str(tmp_path / "b"), log=lambda s: None, cache=cache)
+    assert r2["feature_cache"]["computed"] == 4 and r2["feature_cache"]["retargeted"] == 4
+    assert r2["feature_cache"]["mb"] == pytest.approx(mb, abs=0.05)  # the maps are shared, not copied
+    # the retargeted entries train as freshly made ones do: the same losses from an empty cache
+    r3 = train_detector(
+        later, later, CATS, cfg, str(tmp_path / "c"), log=lambda s: None, cache=featcache.FeatureCache()
+    )
+    assert r3["feature_cache"]["computed"] == 4
+    assert [h["loss"] for h in r2["history"]] == pytest.approx([h["loss"] for h in r3["history"]], rel=1e-5)
