@@ -15,7 +15,45 @@ from .types import ObjectEstimate
 
 # A pose with the hand high over the table's near edge: the approach and retreat pass through it
 # so the arm never sweeps low across the table between its park pose and the arc (our choice).
+# The Panda's; another arm names its own (arm.ready_q) or gets one by IK for the same hand pose.
 READY_Q = np.array([0.0, -0.6, 0.0, -2.2, 0.0, 1.7, 0.785])
+READY_HAND = np.array([0.385, 0.0, 0.509])  # m in base_link: the Panda's hand at READY_Q (its FK), looking down
+READY_IK_SEEDS = 64  # random seeds inside the joint limits for an arm without ready_q (our choice)
+
+
+def ready_joints(arm) -> np.ndarray:
+    """The arm's ready pose: ``arm.ready_q`` when it names one (the simulated Panda: READY_Q), else
+    the IK solution (inside the joint limits, clear of the table) that puts the hand at READY_HAND
+    looking down, the one nearest the middle of the joint ranges; kept as ``arm.ready_q``."""
+    q = getattr(arm, "ready_q", None)
+    if q is not None:
+        return np.asarray(q, float)
+    lower, upper = arm.limits.lower, arm.limits.upper
+    T = np.eye(4)
+    T[:3, :3] = np.diag([1.0, -1.0, -1.0])  # the hand's z (the camera's view) straight down
+    T[:3, 3] = READY_HAND
+    rng = np.random.default_rng(0)
+    mid = (lower + upper) / 2
+    best = None
+    for seed in [
+        np.clip(np.zeros(len(lower)), lower, upper),
+        mid,
+        *(rng.uniform(lower, upper) for _ in range(READY_IK_SEEDS)),
+    ]:
+        q = arm.ik(T, seed, restarts=10)
+        if q is not None and not arm.in_collision(q, 0.05):
+            if best is None or np.sum(((q - mid) / (upper - lower)) ** 2) < np.sum(
+                ((best - mid) / (upper - lower)) ** 2
+            ):
+                best = q
+    if best is None:
+        raise PlanningError(
+            "no_ready_pose",
+            f"the arm cannot hold its hand at {READY_HAND.tolist()} m looking down (the ready pose the approach and "
+            "retreat pass through); give its ready pose (world.ready_q in a scenario)",
+        )
+    arm.ready_q = best
+    return best
 
 
 class PlanningError(Exception):
@@ -163,10 +201,11 @@ def plan_arc(
         kept_el += [used_el[i] for i in kept]
     qs = np.array(qs)
     lim, rec = motion_limits(arm, tcfg, speed_scale)
+    ready = ready_joints(arm)
     try:
-        approach = plan_through([q_start, READY_Q, qs[0]], lim, lower, upper, tcfg.via_velocity_fraction)
+        approach = plan_through([q_start, ready, qs[0]], lim, lower, upper, tcfg.via_velocity_fraction)
         sweep = plan_through(qs, rec, lower, upper, tcfg.via_velocity_fraction, stops=stops)
-        retreat = plan_through([qs[-1], READY_Q, q_start], lim, lower, upper, tcfg.via_velocity_fraction)
+        retreat = plan_through([qs[-1], ready, q_start], lim, lower, upper, tcfg.via_velocity_fraction)
     except TrajectoryError as e:
         raise PlanningError("trajectory", f"no smooth trajectory along the arc: {e}", frac) from None
     for name, tr in (("approach", approach), ("sweep", sweep), ("retreat", retreat)):
@@ -212,6 +251,7 @@ def _solve_ring(arm, center, r, elevations, n, start_az, cfg: ArcConfig, check, 
     used_el = np.full(n, np.nan)
     rng = np.random.default_rng(0)
     lower, upper = arm.limits.lower, arm.limits.upper
+    ready = ready_joints(arm)
     rolls = sorted({float(x) for x in cfg.roll_candidates_deg}, key=abs)
     prev_roll = 0.0
 
@@ -226,8 +266,8 @@ def _solve_ring(arm, center, r, elevations, n, start_az, cfg: ArcConfig, check, 
 
     for i in range(n):
         check()
-        seed = READY_Q.copy()
-        seed[0] = np.arctan2(rings[0][i][1, 3], rings[0][i][0, 3])
+        seed = ready.copy()  # turned towards the waypoint about the base joint (an arm's first joint is its base's yaw)
+        seed[0] = np.clip(np.arctan2(rings[0][i][1, 3], rings[0][i][0, 3]), lower[0], upper[0])
         done = False
         for e, ring in zip(elevations, rings):
             for roll in sorted(rolls, key=lambda x: abs(_wrap_deg(x - prev_roll))):

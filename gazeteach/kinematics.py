@@ -18,6 +18,15 @@ class KinematicsError(RuntimeError):
     pass
 
 
+def fallback_limits(vmax) -> tuple[np.ndarray, np.ndarray]:
+    """(acceleration, jerk) limits for an arm whose description gives only velocities (a URDF has
+    no acceleration or jerk limits): 2 x and 20 x the velocity limit per joint (our choice: below
+    every datasheet we know, e.g. the Panda's 3.4-7.7 x and 1700-3800 x; trajectories then use a
+    fraction, trajectory.*_scale)."""
+    vmax = np.asarray(vmax, float)
+    return 2.0 * vmax, 20.0 * vmax
+
+
 class UrdfKinematics:
     """The robot (fixed base at the origin of base_link), a table box and obstacle boxes.
 

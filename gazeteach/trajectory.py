@@ -121,22 +121,35 @@ def plan_through(
     stop_set = set(stops)
     stop_kept = [k for k, i in enumerate(keep) if i in stop_set]
     wps = wps[keep]
-    dof = wps.shape[1]
     V = via_velocities(wps, lim, via_fraction) if blend else np.zeros_like(wps)
     V[stop_kept] = 0.0
+    traj = _chain(wps, V, lim)
+    if not traj.segments or joint_lower is None:
+        return traj
+    lower, upper = np.asarray(joint_lower, float), np.asarray(joint_upper, float)
+    while True:
+        lo, hi = traj.position_bounds()
+        bad = (lo < lower - 1e-6) | (hi > upper + 1e-6)
+        if not bad.any():
+            return traj
+        if not V[:, bad].any():
+            break
+        # a joint that overshoots a waypoint near its limit passes its waypoints at rest instead: a move from
+        # rest to rest stays between its ends, so only waypoints outside the limits can still leave them
+        V[:, bad] = 0.0
+        traj = _chain(wps, V, lim)
+    raise TrajectoryError(f"the trajectory leaves the joint limits of joint(s) {(np.flatnonzero(bad) + 1).tolist()}")
+
+
+def _chain(wps: np.ndarray, V: np.ndarray, lim: Limits) -> JointTrajectory:
+    """Segments from rest through each waypoint at its via velocity, to rest."""
     segs = []
-    q, v, a = wps[0], np.zeros(dof), np.zeros(dof)
+    q, v, a = wps[0], np.zeros(wps.shape[1]), np.zeros(wps.shape[1])
     for i in range(1, len(wps)):
         tr = _segment(q, v, a, wps[i], V[i], lim)
         segs.append(tr)
         q, v, a = (np.asarray(x) for x in tr.at_time(tr.duration))
-    traj = JointTrajectory(segs, wps)
-    if segs and joint_lower is not None:
-        lo, hi = traj.position_bounds()
-        if np.any(lo < np.asarray(joint_lower) - 1e-6) or np.any(hi > np.asarray(joint_upper) + 1e-6):
-            bad = np.flatnonzero((lo < joint_lower - 1e-6) | (hi > joint_upper + 1e-6))
-            raise TrajectoryError(f"the trajectory leaves the joint limits of joint(s) {(bad + 1).tolist()}")
-    return traj
+    return JointTrajectory(segs, wps)
 
 
 def limit_violations(

@@ -7,6 +7,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
+from gazeteach.arc import READY_Q
 from gazeteach.geometry import axis_angle, make_pose, mask_box
 from gazeteach.kinematics import KinematicArm, UrdfKinematics
 from gazeteach.ports import BackendBase
@@ -14,7 +15,7 @@ from gazeteach.types import CalibrationEstimate, GazeBatch, HeadsetView, JointLi
 
 from .person import SimPerson
 from .scenario import Scenario, ScenarioError
-from .world import PANDA_AMAX, PANDA_JMAX, PANDA_VMAX, CameraSpec, SimWorld, WorldConfig
+from .world import CameraSpec, SimWorld, WorldConfig, WorldError
 
 
 class ParkPoseError(ScenarioError):
@@ -112,19 +113,20 @@ def _kinematics(world: SimWorld) -> UrdfKinematics:
     x0, x1 = world.cfg.table_x
     y0, y1 = world.cfg.table_y
     return UrdfKinematics(
-        world.cfg.robot_urdf, list(world.arm_joints), world.cfg.ee_link, table=([x0, y0, -0.04], [x1, y1, 0.0])
+        world.cfg.robot_urdf, list(world.arm_joints), world.ee_link, table=([x0, y0, -0.04], [x1, y1, 0.0])
     )
 
 
 class SimArm(KinematicArm):
-    joint_names = [f"panda_joint{i}" for i in range(1, 8)]
-
     def __init__(self, world: SimWorld, clock: SimClock):
         self.world, self.clock = world, clock
+        self.joint_names = list(world.joint_names)
         self.kin = _kinematics(world)
         self.limits = JointLimits(
-            self.kin.lower, self.kin.upper, PANDA_VMAX.copy(), PANDA_AMAX.copy(), PANDA_JMAX.copy()
+            self.kin.lower, self.kin.upper, world.vmax.copy(), world.amax.copy(), world.jmax.copy()
         )
+        # the approach's and retreat's way point (world.ready_q); another arm than the Panda without one gets it by IK
+        self.ready_q = world.ready_q.copy() if world.ready_q is not None else READY_Q.copy() if world.is_panda else None
         self.T_ee_camera = world.T_ee_cam.copy()
         self._traj = None
         self._t0 = 0.0
@@ -240,7 +242,10 @@ class SimBackend(BackendBase):
             for k, v in scenario.world.items():
                 setattr(world_cfg, k, tuple(v) if isinstance(v, list) else v)
             world_cfg.markers = world_cfg.markers or markers
-        self.world = SimWorld(world_cfg)
+        try:
+            self.world = SimWorld(world_cfg)
+        except WorldError as e:
+            raise ScenarioError(f"{scenario.source}: {e}") from None
         for o in scenario.objects:
             self.world.add_object(o.name, o.class_name, o.instance, o.xy, o.yaw)
         for d in scenario.distractors:
@@ -270,7 +275,7 @@ class SimBackend(BackendBase):
             "wrist_camera_optical",
             wc.wrist_camera,
             self.world.wrist_camera_pose,
-            lambda: self.world.link_pose(wc.ee_link) @ self.T_ee_cam_est,
+            lambda: self.world.link_pose(self.world.ee_link) @ self.T_ee_cam_est,
         )
         self.arm = SimArm(self.world, self.clock)
         self.arm.T_ee_camera = self.T_ee_cam_est.copy()
@@ -306,7 +311,7 @@ class SimBackend(BackendBase):
             self.world.close()
             what = ", ".join(f"{v:.0%} of {n}" for n, v in sorted(hidden.items(), key=lambda kv: -kv[1]))
             raise ParkPoseError(
-                f"the arm's park pose (world.park_q {list(np.round(self.world.cfg.park_q, 3))}) stands between "
+                f"the arm's park pose (world.park_q {list(np.round(self.world.park_q, 3))}) stands between "
                 f"the body camera and the table: it hides {table:.0%} of the table"
                 + (f" and {what}" if what else "")
                 + " from the camera. Give world.park_q a pose out of the camera's view (back and up, away "

@@ -87,7 +87,7 @@ class SimBridge:
             "tf",
             C.tf_message(
                 self.f,
-                [C.matrix_to_transform_stamped(self.f, w.link_pose(w.cfg.ee_link), self.p.base_frame, SIM_EE_LINK, t)],
+                [C.matrix_to_transform_stamped(self.f, w.link_pose(w.ee_link), self.p.base_frame, SIM_EE_LINK, t)],
             ),
         )
 

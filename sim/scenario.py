@@ -11,7 +11,9 @@ teach:      [{object: mug, name: mug}, {object: ball, name: [" ", "ball"], rejec
 person:     {preset: imperfect, offset_deg: 1.5, ...}   # PersonConfig overrides on a preset (ideal)
 session:    {record: {rate_hz: 4}, ...}  # gazeteach SessionConfig overrides
 heldout:    {views_per_object: 8, unseen_per_class: 2}   # views per instance; other instances per class
-world:      {robot_urdf: franka_panda/panda.urdf, ee_link: 11, park_q: [...], renderer: tiny,
+extends:    default   # optional: that scenario's entries, with this file's top-level ones put in their place
+world:      {robot_urdf: franka_panda/panda.urdf, arm_dof: 7, ee_link: 11, park_q: [...], ready_q: [...],
+             joint_vmax: [...], renderer: tiny,
              preset: imperfect, hand_eye_error_m: 0.002, ...}   # camera errors (sim/world.py)
 """
 
@@ -74,6 +76,13 @@ def available() -> list[str]:
 
 
 def load_scenario(name_or_path: str) -> Scenario:
+    data, path = _load_yaml(name_or_path)
+    return parse_scenario(data, source=path)
+
+
+def _load_yaml(name_or_path: str, chain: tuple = ()) -> tuple[dict, str]:
+    """The scenario's mapping; one with ``extends: NAME`` is NAME's with its own top-level entries
+    put in place of NAME's (a world block replaces the whole world block)."""
     if os.path.sep in name_or_path or name_or_path.endswith((".yaml", ".yml")):
         path = name_or_path
         if not os.path.exists(path):
@@ -90,7 +99,13 @@ def load_scenario(name_or_path: str) -> Scenario:
             data = yaml.safe_load(fh)
     except yaml.YAMLError as e:
         raise ScenarioError(f"scenario file {path!r} is not valid YAML: {e}") from None
-    return parse_scenario(data, source=path)
+    if isinstance(data, dict) and "extends" in data:
+        base = data.pop("extends")
+        if not isinstance(base, str) or base in chain:
+            raise ScenarioError(f"{path}: extends {base!r} is not a scenario name, or extends itself")
+        parent, _ = _load_yaml(base, (*chain, base))
+        data = parent | data
+    return data, path
 
 
 def _need(d: dict, key: str, where: str):
@@ -158,7 +173,8 @@ def _parse_scenario(data, source: str) -> Scenario:
         from .world import ROBOT_IMPERFECT
 
         world = ROBOT_IMPERFECT | world
-    allowed_world = {"robot_urdf", "ee_link", "park_q", "renderer", "body_eye", "body_target", "markers"}
+    allowed_world = {"robot_urdf", "arm_dof", "ee_link", "park_q", "ready_q", "renderer", "body_eye", "body_target"}
+    allowed_world |= {"markers", "joint_vmax", "joint_amax", "joint_jmax"}
     allowed_world |= {"body_extrinsic_error_m", "body_extrinsic_error_deg", "hand_eye_error_m", "hand_eye_error_deg"}
     if set(world) - allowed_world:
         raise ScenarioError(

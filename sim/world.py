@@ -19,7 +19,7 @@ from gazeteach.geometry import Intrinsics, invert, look_at, make_pose, project, 
 from .meshes import write_obj
 from .objects import DISTRACTORS, ObjectModel, make_object
 
-PANDA_ARM_JOINTS = 7
+PANDA_URDF = "franka_panda/panda.urdf"
 PANDA_EE_LINK = 11  # panda_grasptarget (fixed to the hand)
 # Park pose: arm swung to the robot's right (-y) and folded, out of the body camera's view of
 # the table (our choice; checked by rendering the body camera).
@@ -29,6 +29,10 @@ PANDA_PARK = np.array([-1.9, 0.3, 0.0, -2.8, 0.0, 3.1, 0.785])
 PANDA_VMAX = np.array([2.175, 2.175, 2.175, 2.175, 2.61, 2.61, 2.61])
 PANDA_AMAX = np.array([15.0, 7.5, 10.0, 12.5, 15.0, 20.0, 20.0])
 PANDA_JMAX = np.array([7500.0, 3750.0, 5000.0, 6250.0, 7500.0, 10000.0, 10000.0])
+
+
+class WorldError(ValueError):
+    """A world (robot, park pose, limits) that cannot be built; the message names the setting."""
 
 
 @dataclass
@@ -56,9 +60,19 @@ class WorldConfig:
     body_target: tuple = (0.62, 0.0, 0.0)
     body_camera: CameraSpec = field(default_factory=lambda: CameraSpec(640, 480, 50.0, 0.1, 3.0))
     wrist_camera: CameraSpec = field(default_factory=lambda: CameraSpec(320, 240, 45.0, 0.02, 2.0))
-    robot_urdf: str = "franka_panda/panda.urdf"  # any pybullet_data (or absolute) URDF with >= 7 revolute joints
-    ee_link: int = PANDA_EE_LINK  # link the wrist camera is mounted on (Panda: panda_grasptarget)
-    park_q: tuple = tuple(PANDA_PARK)
+    robot_urdf: str = PANDA_URDF  # any pybullet_data (or absolute) URDF of a fixed-base arm
+    arm_dof: int = 7  # the arm is the URDF's first arm_dof revolute joints (Panda, LBR iiwa: 7; xArm6: 6)
+    ee_link: int | str | None = (
+        None  # link (index or name) the wrist camera is on; None: panda_grasptarget, else the last
+    )
+    # None: the Panda's (PANDA_PARK; sim/scenarios/*.yaml give other arms'); checked against the body camera's view
+    park_q: tuple | None = None
+    ready_q: tuple | None = None  # hand high over the table (gazeteach.arc.ready_joints); None: the Panda's, or by IK
+    # rad/s, rad/s^2, rad/s^3 per joint; None: the Panda's datasheet, or for another arm the URDF's velocity and
+    # gazeteach.kinematics.fallback_limits (a URDF gives no acceleration or jerk)
+    joint_vmax: tuple | None = None
+    joint_amax: tuple | None = None
+    joint_jmax: tuple | None = None
     renderer: str = "tiny"  # "tiny" (CPU) or "egl" (Mesa/GPU through EGL)
     # ArUco markers flat on the table (IROS'20 gaze mapping, gazeteach.localisation.markers): off by
     # default; `teach --segment-method proposals` and `bench localisation` put them down.
@@ -116,18 +130,8 @@ class SimWorld:
         self._rest_poses, self._still, self._arm_cmd = None, 0, None
         self.objects: dict[str, SimObject] = {}
         self._build_static()
-        self.robot = p.loadURDF(self.cfg.robot_urdf, [0, 0, 0], useFixedBase=True, physicsClientId=self.cid)
-        self.arm_joints = [
-            j
-            for j in range(p.getNumJoints(self.robot, physicsClientId=self.cid))
-            if p.getJointInfo(self.robot, j, physicsClientId=self.cid)[2] == p.JOINT_REVOLUTE
-        ][:PANDA_ARM_JOINTS]
-        self.finger_joints = [
-            j
-            for j in range(p.getNumJoints(self.robot, physicsClientId=self.cid))
-            if p.getJointInfo(self.robot, j, physicsClientId=self.cid)[2] == p.JOINT_PRISMATIC
-        ]
-        self.set_arm(np.asarray(self.cfg.park_q, float))
+        self._load_arm()
+        self.set_arm(self.park_q)
         for j in self.finger_joints:
             p.resetJointState(self.robot, j, 0.02, physicsClientId=self.cid)
         # T_ee_cam: the wrist camera 1 cm in front of the grasp target, looking along the gripper
@@ -341,6 +345,87 @@ class SimWorld:
         return self._rest_poses is not None
 
     # ---------------------------------------------------------------- arm
+    @property
+    def is_panda(self) -> bool:
+        return self.cfg.robot_urdf == PANDA_URDF
+
+    def _load_arm(self):
+        """The robot, its arm joints, wrist link, park pose and joint limits, each checked."""
+        p, c, cfg = self.p, self.cid, self.cfg
+        try:
+            self.robot = p.loadURDF(cfg.robot_urdf, [0, 0, 0], useFixedBase=True, physicsClientId=c)
+        except p.error as e:
+            raise WorldError(f"cannot load world.robot_urdf {cfg.robot_urdf!r} ({e}); give a URDF file") from None
+        info = [
+            p.getJointInfo(self.robot, j, physicsClientId=c)
+            for j in range(p.getNumJoints(self.robot, physicsClientId=c))
+        ]
+        revolute = [i for i in info if i[2] == p.JOINT_REVOLUTE]
+        if len(revolute) < cfg.arm_dof or cfg.arm_dof < 6:
+            raise WorldError(
+                f"{cfg.robot_urdf} has {len(revolute)} revolute joints; world.arm_dof is {cfg.arm_dof} (an arm "
+                "needs 6 or more to point its wrist camera)"
+            )
+        arm = revolute[: cfg.arm_dof]
+        self.arm_joints = [i[0] for i in arm]
+        self.joint_names = [i[1].decode() for i in arm]
+        self.finger_joints = [i[0] for i in info if i[2] == p.JOINT_PRISMATIC]
+        links = {i[12].decode(): i[0] for i in info}
+        ee = cfg.ee_link if cfg.ee_link is not None else (PANDA_EE_LINK if self.is_panda else info[-1][0])
+        if isinstance(ee, str):
+            if ee not in links:
+                raise WorldError(f"world.ee_link {ee!r} is not a link of {cfg.robot_urdf}; it has {sorted(links)}")
+            ee = links[ee]
+        if not 0 <= int(ee) < len(info):
+            raise WorldError(f"world.ee_link {ee} is not a link index of {cfg.robot_urdf} (0..{len(info) - 1})")
+        self.ee_link = int(ee)
+        self.lower = np.array([i[8] for i in arm])
+        self.upper = np.array([i[9] for i in arm])
+
+        def per_joint(v, name):
+            v = np.asarray(v, float)
+            if v.shape != (cfg.arm_dof,) or not np.all(np.isfinite(v)):
+                raise WorldError(
+                    f"world.{name} needs {cfg.arm_dof} finite numbers (one per arm joint), got {v.tolist()}"
+                )
+            return v
+
+        if cfg.park_q is None and not self.is_panda:
+            raise WorldError(
+                f"world.park_q is not set for {cfg.robot_urdf}: give the arm's park pose ({cfg.arm_dof} joint "
+                "angles, rad), back and up, out of the body camera's view of the table"
+            )
+        self.park_q = per_joint(cfg.park_q if cfg.park_q is not None else PANDA_PARK, "park_q")
+        for name, q in (("park_q", self.park_q), ("ready_q", cfg.ready_q)):
+            if q is None:
+                continue
+            q = per_joint(q, name)
+            out = np.flatnonzero((q < self.lower - 1e-6) | (q > self.upper + 1e-6))
+            if len(out):
+                raise WorldError(
+                    f"world.{name} leaves the joint limits of {[self.joint_names[k] for k in out]} "
+                    f"({np.round(self.lower[out], 3).tolist()} .. {np.round(self.upper[out], 3).tolist()})"
+                )
+        self.ready_q = per_joint(cfg.ready_q, "ready_q") if cfg.ready_q is not None else None
+        from gazeteach.kinematics import fallback_limits
+
+        datasheet = self.is_panda and cfg.arm_dof == 7 and cfg.joint_vmax is None
+        vmax = (
+            per_joint(cfg.joint_vmax, "joint_vmax")
+            if cfg.joint_vmax is not None
+            else (PANDA_VMAX if datasheet else np.array([i[11] for i in arm], float))
+        )
+        if np.any(vmax <= 0):
+            raise WorldError(
+                f"{cfg.robot_urdf} gives no velocity limit for some of {self.joint_names}: set world.joint_vmax"
+            )
+        amax, jmax = (PANDA_AMAX, PANDA_JMAX) if datasheet else fallback_limits(vmax)
+        amax = per_joint(cfg.joint_amax, "joint_amax") if cfg.joint_amax is not None else amax
+        jmax = per_joint(cfg.joint_jmax, "joint_jmax") if cfg.joint_jmax is not None else jmax
+        if np.any(amax <= 0) or np.any(jmax <= 0):
+            raise WorldError("world.joint_amax and world.joint_jmax must be positive")
+        self.vmax, self.amax, self.jmax = vmax.copy(), amax.copy(), jmax.copy()
+
     def set_arm(self, q):
         for j, v in zip(self.arm_joints, q):
             self.p.resetJointState(self.robot, j, float(v), physicsClientId=self.cid)
@@ -354,7 +439,7 @@ class SimWorld:
         return make_pose(R, s[4])
 
     def wrist_camera_pose(self) -> np.ndarray:
-        return self.link_pose(self.cfg.ee_link) @ self.T_ee_cam
+        return self.link_pose(self.ee_link) @ self.T_ee_cam
 
     # ---------------------------------------------------------------- rendering
     def render(self, T_base_cam: np.ndarray, spec: CameraSpec):

@@ -47,7 +47,7 @@ def test_imperfect_robot_sees_the_truth_but_carries_estimates(backends):
     m, deg = error_of(bad.arm.T_ee_camera, bad.world.T_ee_cam)
     assert m == pytest.approx(0.002) and deg == pytest.approx(0.3)
     w = bad.wrist_camera.capture()
-    assert np.allclose(w.T_base_cam, bad.world.link_pose(bad.world.cfg.ee_link) @ bad.arm.T_ee_camera)
+    assert np.allclose(w.T_base_cam, bad.world.link_pose(bad.world.ee_link) @ bad.arm.T_ee_camera)
     assert not np.allclose(w.T_base_cam, bad.world.wrist_camera_pose())
     assert bad.truth.robot_errors == {
         "body_extrinsic_error_m": 0.003,

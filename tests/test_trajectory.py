@@ -36,3 +36,19 @@ def test_joint_limits_and_bad_input():
         plan_through([[0.0], [1.0]], _lim(1), np.array([-0.5]), np.array([0.5]))
     with pytest.raises(TrajectoryError, match="NaN"):
         plan_through([[0.0], [np.nan]], _lim(1))
+
+
+def test_a_joint_that_would_overshoot_a_waypoint_at_its_limit_passes_it_at_rest():
+    # joint 2 rises fast to 0.98 and must stop at 0.99, 1 cm below its limit 1.0: with its via velocity it
+    # would overshoot (checked below); joint 1 moves on at speed throughout
+    wps = np.array([[0.0, 0.0], [0.4, 0.98], [0.8, 0.99], [1.2, 0.5]])
+    lower, upper = np.array([-2.0, -2.0]), np.array([2.0, 1.0])
+    free = plan_through(wps, _lim(2))
+    assert free.position_bounds()[1][1] > 1.0 + 1e-3  # without the limit the chain overshoots
+    tr = plan_through(wps, _lim(2), lower, upper)
+    lo, hi = tr.position_bounds()
+    assert np.all(lo >= lower - 1e-6) and np.all(hi <= upper + 1e-6)
+    for t, q in zip(tr.waypoint_times, wps):
+        assert np.allclose(tr.sample(t), q, atol=1e-6)
+    v = tr.sample_state(tr.waypoint_times[1])[1]
+    assert abs(v[1]) < 1e-9 and abs(v[0]) > 0.05  # only the joint at its limit stops; the other still blends

@@ -64,9 +64,7 @@ def test_an_arm_moving_clear_of_the_objects_keeps_it_at_rest_and_one_reaching_in
     assert np.allclose(world.arm_q(), q, atol=1e-6)
     (x, y, _), _ = pose(world, "mug")
     p = world.p
-    reach = np.array(
-        p.calculateInverseKinematics(world.robot, world.cfg.ee_link, [x, y, 0.06], physicsClientId=world.cid)
-    )
+    reach = np.array(p.calculateInverseKinematics(world.robot, world.ee_link, [x, y, 0.06], physicsClientId=world.cid))
     reach = reach[: len(world.arm_joints)]
     path = lambda t: q + min(1.0, (t - world_t0) / 1.0) * (reach - q)  # noqa: E731
     world_t0 = world.time

@@ -102,8 +102,12 @@ class RosParams:
     ik_group: str = "arm"  # MoveIt planning group (original: "arm")
     ik_timeout_s: float = 0.1  # s per IK request
     max_velocity: list = field(default_factory=list)  # rad/s per joint; [] = the URDF's limits
-    max_acceleration: list = field(default_factory=list)  # rad/s^2 per joint; [] = 2 x max_velocity (our choice)
-    max_jerk: list = field(default_factory=list)  # rad/s^3 per joint; [] = 20 x max_velocity (our choice)
+    max_acceleration: list = field(
+        default_factory=list
+    )  # rad/s^2 per joint; [] = 2 x max_velocity (kinematics.fallback_limits)
+    max_jerk: list = field(
+        default_factory=list
+    )  # rad/s^3 per joint; [] = 20 x max_velocity (kinematics.fallback_limits)
     table_min: list = field(default_factory=lambda: [0.0, -1.2, -0.165])  # m, base_frame: the table as a collision box
     table_max: list = field(
         default_factory=lambda: [1.2, 1.2, -0.135]

@@ -18,7 +18,7 @@ from typing import Callable, Protocol
 import numpy as np
 from scipy.spatial.transform import Rotation, Slerp
 
-from gazeteach.kinematics import KinematicArm
+from gazeteach.kinematics import KinematicArm, fallback_limits
 from gazeteach.types import CalibrationEstimate, GazeBatch, JointLimits, MotionState, RGBDFrame
 
 from . import convert as C
@@ -374,8 +374,9 @@ class RosArm(KinematicArm):
         vmax = np.asarray(params.max_velocity, float) if params.max_velocity else np.asarray(kin.max_velocity, float)
         if np.any(vmax <= 0):
             raise ValueError(f"the URDF gives no velocity limit for some of {self.joint_names}: set max_velocity")
-        amax = np.asarray(params.max_acceleration, float) if params.max_acceleration else 2.0 * vmax
-        jmax = np.asarray(params.max_jerk, float) if params.max_jerk else 20.0 * vmax
+        amax, jmax = fallback_limits(vmax)
+        amax = np.asarray(params.max_acceleration, float) if params.max_acceleration else amax
+        jmax = np.asarray(params.max_jerk, float) if params.max_jerk else jmax
         self.limits = JointLimits(kin.lower.copy(), kin.upper.copy(), vmax[:n], amax[:n], jmax[:n])
         self.T_ee_camera = np.asarray(T_ee_camera, float)
         self.ik_pos_tol, self.ik_orn_tol = ik_pos_tol, ik_orn_tol
