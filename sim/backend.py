@@ -262,6 +262,13 @@ class SimBackend(BackendBase):
         E_body = pose_error(rng, wc.body_extrinsic_error_m, wc.body_extrinsic_error_deg)
         E_hand_eye = pose_error(rng, wc.hand_eye_error_m, wc.hand_eye_error_deg)
         self.T_base_body_est = self.world.T_base_body @ E_body
+        if wc.body_calibration == "shared_qr":  # the headset's error in seeing the base's QR code is in both
+            self.T_base_body_est = self.person.W_calibration @ self.T_base_body_est
+        elif wc.body_calibration != "independent":
+            raise ScenarioError(
+                f"{scenario.source}: world.body_calibration {wc.body_calibration!r} is not one of "
+                "['independent', 'shared_qr']"
+            )
         self.T_ee_cam_est = self.world.T_ee_cam @ E_hand_eye
         self.body_camera = SimCamera(
             self.world,
@@ -285,6 +292,7 @@ class SimBackend(BackendBase):
             self.world,
             self.person,
             {
+                "body_calibration": wc.body_calibration,
                 "body_extrinsic_error_m": wc.body_extrinsic_error_m,
                 "body_extrinsic_error_deg": wc.body_extrinsic_error_deg,
                 "hand_eye_error_m": wc.hand_eye_error_m,

@@ -44,6 +44,10 @@ class PersonConfig:
     calibration_error_deg: float = 1.0  # HRI'22 medians 1.6-1.9 deg were camera->robot; ours: headset
     calibration_rate_hz: float = 10.0  # republished like the original's TF publishers (10 Hz)
     confirm_iou: float = 0.5  # issue 2: confirm when 3D IoU with the truth >= 0.5
+    # what that IoU is of: "truth", the box in base_link against the object (the ideal person); "ar", the box
+    # as the headset draws it (placed through the calibration's estimate of base_link, as the seed's AR
+    # interface does [seed L2790-2800]) against the object where it stands (the imperfect person)
+    judge_box: str = "truth"
     reaction_s: float = 1.0  # time to confirm / reject a shown box
     typing_s: float = 2.0  # time to type a class name
     # the person's eye view, rendered to find the visible surface of the object looked at (1 Hz);
@@ -87,10 +91,13 @@ class PersonConfig:
             gaze_interval_jitter=0.2,
             per_person=True,
             fixation_targets="centre_edges",
+            judge_box="ar",
         )
         return cls(**(values | overrides))
 
     def validate(self):
+        if self.judge_box not in ("truth", "ar"):
+            raise ValueError(f"person.judge_box {self.judge_box!r} is not one of ('truth', 'ar')")
         if self.fixation_targets not in FIXATION_TARGETS:
             raise ValueError(f"person.fixation_targets {self.fixation_targets!r} is not one of {FIXATION_TARGETS}")
         for k in ("head_sway_m", "head_sway_deg", "latency_s", "gaze_interval_jitter"):
@@ -245,7 +252,9 @@ class SimPerson:
             iou = self._box2d_iou(it.object, est.box2d) if it else 0.0
         else:
             truth = self.world.object_aabb(it.object) if it else None
-            iou = aabb_iou(est.aabb_min, est.aabb_max, *truth) if truth is not None else 0.0
+            seen = self.box_in_ar(est.aabb_min, est.aabb_max) if self.cfg.judge_box == "ar" else None
+            lo, hi = seen if seen is not None else (est.aabb_min, est.aabb_max)
+            iou = aabb_iou(lo, hi, *truth) if truth is not None else 0.0
         ok = iou >= self.cfg.confirm_iou
         if ok and self._rejects_left > 0:
             self._rejects_left -= 1
@@ -257,9 +266,23 @@ class SimPerson:
                 "answer": ok,
                 "aabb": [np.asarray(est.aabb_min).tolist(), np.asarray(est.aabb_max).tolist()],
                 "box2d": None if est.box2d is None else list(est.box2d),
+                **({"seen_aabb": [np.asarray(v).tolist() for v in seen]} if seen is not None else {}),
             }
         )
         self._answer = None if (it is None or it.silent) else (now + self.cfg.reaction_s, ok)
+
+    @property
+    def W_calibration(self) -> np.ndarray:
+        """The calibration's error as a motion of base_link: its estimate of base_link is
+        W^-1 x the true one (T_base_headset_est = W T_base_headset)."""
+        return self.T_base_headset @ self.T_calibration_error @ np.linalg.inv(self.T_base_headset)
+
+    def box_in_ar(self, lo, hi):
+        """Where the person sees a base_link box the headset draws: the headset places it by its
+        calibration estimate, so the true base_link sees it moved by W^-1 (its corners' AABB)."""
+        corners = np.array([[x, y, z] for x in (lo[0], hi[0]) for y in (lo[1], hi[1]) for z in (lo[2], hi[2])])
+        seen = transform_points(np.linalg.inv(self.W_calibration), corners)
+        return seen.min(0), seen.max(0)
 
     def _box2d_iou(self, name: str, box) -> float:
         from gazeteach.geometry import box_iou, mask_box

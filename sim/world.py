@@ -82,18 +82,24 @@ class WorldConfig:
     # What the robot does not know exactly (issue 23; 0 = it knows its cameras exactly, the default).
     # Each is an error of this size in a direction drawn per session; the cameras render from the
     # true poses, the frames and the arm carry the estimates, and only those reach the algorithms.
-    body_extrinsic_error_m: float = (
-        0.0  # body camera -> base_link (imperfect: 3 mm, HRI'22 medians 2-4.5 mm [seed L2963])
-    )
-    body_extrinsic_error_deg: float = 0.0  # (imperfect: 1.7 deg, HRI'22 camera->robot medians 1.6-1.9 deg [seed L2963])
+    body_extrinsic_error_m: float = 0.0  # body camera -> base_link (imperfect: 2.1 mm, ROBOT_IMPERFECT)
+    body_extrinsic_error_deg: float = 0.0  # (imperfect: 1.2 deg, ROBOT_IMPERFECT)
+    # independent: the body camera's estimate errs by the error above alone; shared_qr: it is also off by the
+    # headset calibration's error, as when both come from the headset seeing the QR code on the robot's base
+    # [seed L2780-2800] (the box the person sees in AR then shows only the camera's own error)
+    body_calibration: str = "independent"
     hand_eye_error_m: float = 0.0  # wrist camera in the end-effector frame (imperfect: 2 mm, our choice: hand-eye
     hand_eye_error_deg: float = 0.0  # calibration residuals of a few mm and tenths of a degree; imperfect: 0.3 deg)
 
 
 # world.preset imperfect: the robot's camera errors above, on
 ROBOT_IMPERFECT = {
-    "body_extrinsic_error_m": 0.003,
-    "body_extrinsic_error_deg": 1.7,
+    # the seed's camera->robot error (3 mm, 1.7 deg [seed L2963-2979]) comes from two QR observations by the
+    # headset, the base's and the camera's [seed L2780-2800]: the base's is the headset calibration's error,
+    # shared (body_calibration shared_qr); the camera's own share here is half the variance (our choice)
+    "body_calibration": "shared_qr",
+    "body_extrinsic_error_m": 0.0021,
+    "body_extrinsic_error_deg": 1.2,
     "hand_eye_error_m": 0.002,
     "hand_eye_error_deg": 0.3,
 }

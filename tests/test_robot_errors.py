@@ -42,16 +42,20 @@ def test_imperfect_robot_sees_the_truth_but_carries_estimates(backends):
     ideal, bad = backends
     fi, fb = ideal.body_camera.capture(), bad.body_camera.capture()
     assert np.array_equal(fi.rgb, fb.rgb)  # the same image: the camera did not move
+    # shared_qr: the camera's own error (2.1 mm, 1.2 deg) behind the headset calibration's
+    m, deg = error_of(fb.T_base_cam, bad.person.W_calibration @ bad.world.T_base_body)
+    assert m == pytest.approx(0.0021) and deg == pytest.approx(1.2)
     m, deg = error_of(fb.T_base_cam, bad.world.T_base_body)
-    assert m == pytest.approx(0.003) and deg == pytest.approx(1.7)
+    assert deg > 1.2  # in all, more than either (1.9 deg with this person's draw)
     m, deg = error_of(bad.arm.T_ee_camera, bad.world.T_ee_cam)
     assert m == pytest.approx(0.002) and deg == pytest.approx(0.3)
     w = bad.wrist_camera.capture()
     assert np.allclose(w.T_base_cam, bad.world.link_pose(bad.world.ee_link) @ bad.arm.T_ee_camera)
     assert not np.allclose(w.T_base_cam, bad.world.wrist_camera_pose())
     assert bad.truth.robot_errors == {
-        "body_extrinsic_error_m": 0.003,
-        "body_extrinsic_error_deg": 1.7,
+        "body_calibration": "shared_qr",
+        "body_extrinsic_error_m": 0.0021,
+        "body_extrinsic_error_deg": 1.2,
         "hand_eye_error_m": 0.002,
         "hand_eye_error_deg": 0.3,
     }
@@ -61,7 +65,7 @@ def test_world_preset_is_checked():
     with pytest.raises(ScenarioError, match="world.preset"):
         parse_scenario(BASE | {"world": {"preset": "shaky"}}, "t")
     sc = parse_scenario(BASE | {"world": {"preset": "imperfect", "hand_eye_error_m": 0.01}}, "t")
-    assert sc.world["hand_eye_error_m"] == 0.01 and sc.world["body_extrinsic_error_deg"] == 1.7
+    assert sc.world["hand_eye_error_m"] == 0.01 and sc.world["body_extrinsic_error_deg"] == 1.2
 
 
 def test_a_park_pose_that_blocks_the_body_camera_is_refused_at_start_up():
@@ -76,3 +80,43 @@ def test_a_park_pose_that_blocks_the_body_camera_is_refused_at_start_up():
         assert table < SimBackend.PARK_MAX_TABLE_HIDDEN and max(per_object.values()) < 0.05
     finally:
         b.close()
+
+
+def _estimated_box(backend, name):
+    """The object's box as the robot estimates it: seen by the body camera (true pose), placed in
+    base_link by the camera's estimated pose."""
+    lo, hi = backend.world.object_aabb(name)
+    corners = np.array([[x, y, z] for x in (lo[0], hi[0]) for y in (lo[1], hi[1]) for z in (lo[2], hi[2])])
+    T = backend.body_camera.capture().T_base_cam @ invert(backend.world.T_base_body)
+    est = corners @ T[:3, :3].T + T[:3, 3]
+    return est.min(0), est.max(0)
+
+
+def test_with_a_shared_qr_calibration_the_person_sees_only_the_cameras_own_error_in_ar():
+    """[seed L2780-2800]: the headset's view of the base's QR code is in both the gaze calibration
+    and the camera->robot transform, so the box the headset draws is off by the camera's share alone;
+    with independent calibrations the person sees both errors."""
+    world = {"preset": "imperfect"}
+    person = {"preset": "imperfect"}
+    shared = SimBackend(parse_scenario(BASE | {"world": world, "person": person}, "s"))
+    indep = SimBackend(
+        parse_scenario(BASE | {"world": world | {"body_calibration": "independent"}, "person": person}, "i")
+    )
+    try:
+        assert shared.person.cfg.judge_box == "ar"
+        lo, hi = (np.asarray(v) for v in shared.world.object_aabb("m"))
+        c = np.append((lo + hi) / 2, 1.0)
+        for b, sees in ((shared, lambda Wb, Wc: Wc), (indep, lambda Wb, Wc: invert(Wb) @ Wc)):
+            Wb = b.person.W_calibration
+            E = (
+                invert(b.world.T_base_body) @ b.body_camera.capture().T_base_cam
+            )  # what the robot believes, camera frame
+            if b is shared:
+                E = invert(b.world.T_base_body) @ invert(Wb) @ b.body_camera.capture().T_base_cam
+            Wc = b.world.T_base_body @ E @ invert(b.world.T_base_body)  # the camera's own error in base_link
+            s_lo, s_hi = b.person.box_in_ar(*_estimated_box(b, "m"))
+            assert np.allclose((s_lo + s_hi) / 2, (sees(Wb, Wc) @ c)[:3], atol=1e-9)
+            assert np.degrees(np.arccos((np.trace(Wb[:3, :3]) - 1) / 2)) > 0.4  # the headset's error is there
+    finally:
+        shared.close()
+        indep.close()
