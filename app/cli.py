@@ -87,7 +87,8 @@ def _teach(args) -> int:
 
 def _label(args) -> int:
     from gazeteach.config import ConfigError, load_config
-    from gazeteach.dataset import label_object_dir, load_object, object_dirs, write_coco
+    from gazeteach.dataset import label_object_dir, load_object, object_dirs, register_object, write_coco
+    from gazeteach.storage import read_json
 
     root = os.path.join(args.dir, "dataset")
     if not os.path.isdir(root):
@@ -102,10 +103,15 @@ def _label(args) -> int:
     except ConfigError as e:
         print(f"error: {e}", file=sys.stderr)
         return 2
-    taught = [t for t in (load_object(d) for d in object_dirs(root)) if t.get("status") == "complete"]
-    if not taught:
+    complete = [d for d in object_dirs(root) if read_json(os.path.join(d, "object.json")).get("status") == "complete"]
+    if not complete:
         print(f"error: {root} holds no completely recorded object; nothing to label", file=sys.stderr)
         return 2
+    for d in complete:  # made again: the label settings may have changed
+        reg = register_object(d, cfg.label, fresh=True)
+        if reg is not None:
+            print(f"{os.path.relpath(d, root)}: wrist registration {reg['shift_m'] * 100:.1f} cm, {reg['why']}")
+    taught = [load_object(d) for d in complete]
     for t in taught:
         r = label_object_dir(t["dir"], taught, cfg.label, fresh=True)
         fb = f", {r['fallback']} by projection (no gaze or no salient blob in view)" if r["fallback"] else ""

@@ -102,8 +102,12 @@ def build_report(backend, results, det, cfg, store) -> dict:
         }
         d = r.get("object_dir")
         if d and os.path.exists(os.path.join(d, "object.json")):
-            o["class"] = read_json(os.path.join(d, "object.json"))["class"]
+            meta = read_json(os.path.join(d, "object.json"))
+            o["class"] = meta["class"]
             o["object_dir"] = os.path.relpath(d, store.root)
+            reg = meta.get("wrist_registration")
+            if reg:  # where the wrist saw the object against the segmented cloud (gazeteach/registration.py)
+                o["wrist_registration"] = {k: reg.get(k) for k in ("shift_m", "applied", "why", "matched")}
             gt_name = truth.intended_object(r["index"]) if truth is not None else None
             if gt_name:
                 ious = label_iou_for(d, gt_name)

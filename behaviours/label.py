@@ -8,13 +8,17 @@ import os
 
 from py_trees.common import Status
 
-from gazeteach.dataset import label_object_dir, load_object, object_dirs, write_coco
+from gazeteach.dataset import label_object_dir, load_object, object_dirs, register_object, write_coco
+from gazeteach.storage import read_json
 
 from .common import WorkerLeaf
 
 
 def _label(job, dataset_root, cfg):
     dirs = [d for d in object_dirs(dataset_root)]
+    for d in dirs:  # where the wrist saw each object (made once per object, then kept in its object.json)
+        if read_json(os.path.join(d, "object.json")).get("status") == "complete":
+            register_object(d, cfg)
     taught = [load_object(d) for d in dirs]
     taught = [t for t in taught if t.get("status") == "complete"]
     out = {}
@@ -44,6 +48,13 @@ class Label(WorkerLeaf):
             return self.fail("no_labels", "the object was not visible in any recorded frame")
         if own and own.get("moved", 0):
             n, total = own["moved"], own["labelled"]
+            if n >= total and own.get("first_moved") == 0:  # from the first frame on: never where the robot put it
+                return self.fail(
+                    "object_moved",
+                    f"all {total} recorded frames show empty space where I placed the object: it moved before "
+                    "the recording, or the body camera's calibration puts it centimetres off. The frames are kept "
+                    "but not trained on; check the body camera's calibration, then teach it again",
+                )
             text = (
                 f"the object seems to have moved during the recording: from frame {own['first_moved']}, {n} of "
                 f"{total} frames show empty space where it was. Those frames are kept but not trained on"

@@ -148,6 +148,14 @@ class LabelConfig:
     moved_gap_m: float = 0.02  # m; a cloud point this far in front of the measured depth is in empty space
     moved_fraction: float = 0.25  # share of the object's points in empty space that marks a label moved (measured)
     complete_hidden_side: bool = True  # project the cloud and its mirror image too (label IoU 0.85 -> 0.93)
+    # wrist registration (gazeteach/registration.py): the cloud moved onto what the first wrist views see
+    register_wrist: bool = True
+    register_views: int = 8  # the first recorded frames it looks at (our choice: before a later move)
+    register_margin_m: float = 0.05  # m around the cloud's box where the wrist's depth points count (our choice)
+    register_above_table_m: float = 0.01  # m; points lower are the table's
+    register_min_shift_m: float = 0.01  # m; smaller ones are left (exact cameras: 0.5-2 mm, measured)
+    register_max_shift_m: float = 0.06  # m; a larger one is not a calibration error but another object (our choice)
+    register_min_matched: float = 0.5  # share of the cloud on the seen surface needed to apply it (our choice)
     top_band_m: float = 0.01  # m, as segment.top_band_m
     online: bool = True  # saliency labels: label each frame during Record while the labeller keeps up (our choice)
     online_queue: int = 4  # frames waiting for the online labeller before it skips one (our choice)

@@ -41,10 +41,46 @@ def save_cloud(path: str, points: np.ndarray):
 
 
 def load_object(d: str) -> dict:
+    """object.json with the segmented cloud (base_link), moved by its wrist registration when that
+    was applied (cloud.npy itself stays as segmented)."""
     meta = read_json(os.path.join(d, "object.json"))
     meta["cloud"] = np.load(os.path.join(d, "cloud.npy")).astype(float)
+    reg = meta.get("wrist_registration") or {}
+    if reg.get("applied"):
+        meta["cloud"] = meta["cloud"] + np.asarray(reg["t"], float)
     meta["dir"] = d
     return meta
+
+
+def register_object(d: str, cfg: LabelConfig, fresh: bool = False) -> dict | None:
+    """The object's wrist registration (gazeteach/registration.py) from its first recorded frames,
+    kept in object.json; once made it is reused unless ``fresh``. None when label.register_wrist
+    is off or the recording has no frame."""
+    from .registration import register_to_wrist
+
+    path = os.path.join(d, "object.json")
+    meta = read_json(path)
+    if not cfg.register_wrist:
+        return None
+    if meta.get("wrist_registration") and not fresh:
+        return meta["wrist_registration"]
+    frames = complete_frames(d)[: cfg.register_views]
+    if not frames:
+        return None
+    K = Intrinsics.from_dict(read_json(os.path.join(d, "camera_info.json")))
+    views = [
+        (
+            load_depth_m(os.path.join(d, "depth", f"{i:04d}.png")),
+            np.asarray(read_json(os.path.join(d, "pose", f"{i:04d}.json"))["T_base_cam"], float),
+            K,
+        )
+        for i in frames
+    ]
+    cloud = np.load(os.path.join(d, "cloud.npy")).astype(float)
+    reg = register_to_wrist(cloud, views, meta["aabb_min"], meta["aabb_max"], cfg)
+    meta["wrist_registration"] = reg
+    atomic_write_json(path, meta)
+    return reg
 
 
 def object_key(obj_dir: str) -> str:

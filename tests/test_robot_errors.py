@@ -120,3 +120,33 @@ def test_with_a_shared_qr_calibration_the_person_sees_only_the_cameras_own_error
     finally:
         shared.close()
         indep.close()
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("register", [False, True])
+def test_an_object_the_robot_places_off_is_registered_by_the_wrist_or_not_called_moved(tmp_path, register):
+    """The imperfect robot on the recording benchmark's seed-0 vase: its body camera error puts the
+    segmented cloud beside the thin vase, so every wrist frame shows empty space there. Without the
+    wrist registration Label says the calibration may be off, not only that the object moved; with
+    it, the cloud is moved onto the vase and the labels fit."""
+    import time
+
+    from app.report import label_iou_for
+    from app.session import build_session, finish_session
+    from bench.recording import bench_scenario
+    from gazeteach.config import SessionConfig
+
+    sc = bench_scenario(np.random.default_rng([0, 2]), 2, 0, "imperfect", "imperfect")
+    cfg = SessionConfig()
+    cfg.tree.train, cfg.record.views, cfg.label.register_wrist = False, 36, register  # as the benchmark records
+    h = build_session("sim", sc, str(tmp_path / "s"), cfg, overwrite=True)
+    report = finish_session(h, h.loop.run(max_sim_s=600.0), time.time())
+    o = report["objects"][0]
+    if not register:
+        assert o["failure"]["reason"] == "object_moved"
+        assert "all 36 recorded frames show empty space" in o["failure"]["message"]
+        assert "calibration" in o["failure"]["message"]
+    else:
+        assert o["outcome"] == "SUCCESS"
+        obj = h.store.root + "/" + o["object_dir"]
+        assert np.mean(label_iou_for(obj, "target")) > 0.9  # 0.95 measured; 0.71 without the registration
