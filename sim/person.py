@@ -247,6 +247,7 @@ class SimPerson:
 
     def show_box(self, est, now: float):
         it = self.item
+        seen = None  # the box as the person sees it in AR (judge_box ar, a 3D box)
         if getattr(est, "source", "cloud") == "proposals":
             # a 2D proposal is judged as the person sees it drawn on the robot's camera image
             iou = self._box2d_iou(it.object, est.box2d) if it else 0.0
