@@ -48,6 +48,13 @@ def add_command(sub) -> None:
         help="recording: the robot knows its cameras exactly (ideal) or with the body camera's extrinsic "
         "and the wrist camera's hand-eye errors drawn per session (imperfect; sim/world.py)",
     )
+    b.add_argument(
+        "--depth",
+        choices=["exact", "d435"],
+        default="exact",
+        help="segmentation, recording: the depth images as rendered (exact) or as a RealSense D435 measures "
+        "them (noise, no return on dark surfaces and at occlusion edges, flying pixels; sim/depth.py)",
+    )
     b.add_argument("--scenes", type=int, help="number of scenes, objects, classes or sessions (bench/README.md)")
     b.add_argument("--keep", help="recording, saliency, learning: keep the recorded sessions in this directory")
     b.add_argument(

@@ -35,7 +35,7 @@ def _polar(r: float, bearing_deg: float) -> list:
     return [r * float(np.cos(b)), r * float(np.sin(b))]
 
 
-def bench_scenario(rng, index: int, seed: int, person: str = "ideal", robot: str = "ideal"):
+def bench_scenario(rng, index: int, seed: int, person: str = "ideal", robot: str = "ideal", depth: str = "exact"):
     cls = sorted(FAMILIES)[int(rng.integers(len(FAMILIES)))]
     data = {
         "name": f"bench-recording-{index}",
@@ -53,7 +53,7 @@ def bench_scenario(rng, index: int, seed: int, person: str = "ideal", robot: str
         "teach": [{"object": "target", "name": cls}],
         "heldout": {"views_per_object": 0},
         "person": {"preset": person},
-        "world": {"preset": robot},
+        "world": {"preset": robot, "depth_model": depth},
     }
     return parse_scenario(data, source=f"bench recording scene {index}")
 
@@ -81,12 +81,13 @@ def run_object(
     scenario=None,
     person: str = "ideal",
     robot: str = "ideal",
+    depth: str = "exact",
 ) -> dict:
     """One single-object teaching session (``scenario``, or a random one from the seed)."""
     from app.session import build_session, finish_session
 
     rng = np.random.default_rng([seed, index])
-    sc = scenario if scenario is not None else bench_scenario(rng, index, seed, person, robot)
+    sc = scenario if scenario is not None else bench_scenario(rng, index, seed, person, robot, depth)
     cfg = SessionConfig().update(cfg_base.to_dict())
     cfg.tree.train = False
     cfg.record.views = cfg.record.views or VIEWS
@@ -178,6 +179,7 @@ def run_bench(
     progress=print,
     person: str = "ideal",
     robot: str = "ideal",
+    depth: str = "exact",
 ) -> dict:
     cfg = cfg or SessionConfig()
     n = n or (3 if quick else 10)
@@ -186,7 +188,7 @@ def run_bench(
     t0 = time.perf_counter()
     try:
         for i in range(n):
-            r = run_object(i, seed, cfg, root, person=person, robot=robot)
+            r = run_object(i, seed, cfg, root, person=person, robot=robot, depth=depth)
             rows.append(r)
             if progress:
                 iou = np.mean(r["label_ious"]) if r["label_ious"] else float("nan")
@@ -206,6 +208,7 @@ def run_bench(
         "seed": seed,
         "person": person,
         "robot": robot,
+        "depth": depth,
         "quick": quick,
         "views": cfg.record.views or VIEWS,
         "wall_s": time.perf_counter() - t0,
@@ -222,8 +225,9 @@ def main(args) -> int:
         keep=getattr(args, "keep", None),
         person=args.person,
         robot=args.robot,
+        depth=getattr(args, "depth", "exact"),
     )
-    print(f"person: {args.person}, robot: {args.robot}")
+    print(f"person: {args.person}, robot: {args.robot}, depth: {getattr(args, 'depth', 'exact')}")
     print(table(out["metrics"], out["objects"]))
     print(f"wall {out['wall_s']:.1f} s")
     if args.json:

@@ -23,6 +23,7 @@ from gazeteach.geometry import aabb_iou, box_iou, invert, mask_box, project, tra
 from gazeteach.segmentation import SegmentationError, segment_object
 from gazeteach.storage import atomic_write_json
 from sim.scenes import build_scene, gaze_fixations
+from sim.world import WorldConfig
 
 
 @dataclass
@@ -55,9 +56,9 @@ def _hits_on(frame, seg, uid, fixes) -> float:
     return float(np.mean(mask[c[:, 1], c[:, 0]] & (z > 0)))
 
 
-def run_scene(index: int, seed: int, cfg: SessionConfig, person: str = "ideal") -> SceneResult:
+def run_scene(index: int, seed: int, cfg: SessionConfig, person: str = "ideal", depth: str = "exact") -> SceneResult:
     rng = np.random.default_rng([seed, index])
-    world, target, adjacent = build_scene(rng, index)
+    world, target, adjacent = build_scene(rng, index, WorldConfig(depth_model=depth))
     try:
         frame, seg, fixes = gaze_fixations(world, target, rng, cfg, seed * 1000 + index, person=person)
         uid = world.objects[target].uid
@@ -164,14 +165,15 @@ def run_bench(
     cfg: SessionConfig | None = None,
     progress=print,
     person: str = "ideal",
+    depth: str = "exact",
 ) -> dict:
     cfg = cfg or SessionConfig()
     n = scenes or (12 if quick else 60)
     results = []
     t0 = time.perf_counter()
-    run_scene(0, seed, cfg, person)  # warm-up, not counted: open3d's first calls cost ~0.4 s once per process
+    run_scene(0, seed, cfg, person, depth)  # warm-up, not counted: open3d's first calls cost ~0.4 s once per process
     for i in range(n):
-        r = run_scene(i, seed, cfg, person)
+        r = run_scene(i, seed, cfg, person, depth)
         results.append(r)
         if progress:
             progress(
@@ -185,6 +187,7 @@ def run_bench(
         "metrics": metrics,
         "seed": seed,
         "person": person,
+        "depth": depth,
         "quick": quick,
         "wall_s": time.perf_counter() - t0,
         "scenes": [r.__dict__ for r in results],
@@ -193,8 +196,9 @@ def run_bench(
 
 
 def main(args) -> int:
-    out = run_bench(args.quick, args.seed, args.scenes, cfg=getattr(args, "cfg", None), person=args.person)
-    print(f"person: {args.person}")
+    depth = getattr(args, "depth", "exact")
+    out = run_bench(args.quick, args.seed, args.scenes, cfg=getattr(args, "cfg", None), person=args.person, depth=depth)
+    print(f"person: {args.person}, depth: {depth}")
     print(table(out["metrics"], [SceneResult(**r) for r in out["scenes"]]))
     print(f"wall {out['wall_s']:.1f} s")
     if args.json:

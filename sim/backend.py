@@ -70,12 +70,18 @@ class SimCamera:
     """Renders from the true pose ``pose_fn()``; the frame carries what the robot believes,
     ``estimate_fn()`` (default: the truth)."""
 
-    def __init__(self, world: SimWorld, frame_id: str, spec: CameraSpec, pose_fn, estimate_fn=None):
+    def __init__(self, world: SimWorld, frame_id: str, spec: CameraSpec, pose_fn, estimate_fn=None, noise_seed=None):
         self.world, self.frame_id, self.spec, self._pose = world, frame_id, spec, pose_fn
         self._estimate = estimate_fn or pose_fn
+        # world.depth_model d435: each frame's noise from this camera's own stream (a seeded session repeats)
+        self._noise = np.random.default_rng(noise_seed) if world.cfg.depth_model == "d435" else None
 
     def capture(self) -> RGBDFrame:
         rgb, depth, seg = self.world.render(self._pose(), self.spec)
+        if self._noise is not None:
+            from .depth import d435
+
+            depth = d435(depth, rgb, self.spec.intrinsics.fx, self._noise)
         T = self._estimate()
         boxes, pixels = {}, {}
         for uid, name in self.world.uid_to_name().items():
@@ -276,6 +282,7 @@ class SimBackend(BackendBase):
             wc.body_camera,
             lambda: self.world.T_base_body,
             lambda: self.T_base_body_est,
+            noise_seed=[scenario.seed, 26, 0],
         )
         self.wrist_camera = SimCamera(
             self.world,
@@ -283,6 +290,7 @@ class SimBackend(BackendBase):
             wc.wrist_camera,
             self.world.wrist_camera_pose,
             lambda: self.world.link_pose(self.world.ee_link) @ self.T_ee_cam_est,
+            noise_seed=[scenario.seed, 26, 1],
         )
         self.arm = SimArm(self.world, self.clock)
         self.arm.T_ee_camera = self.T_ee_cam_est.copy()

@@ -176,7 +176,7 @@ def _parse_scenario(data, source: str) -> Scenario:
     allowed_world = {"robot_urdf", "arm_dof", "ee_link", "park_q", "ready_q", "renderer", "body_eye", "body_target"}
     allowed_world |= {"markers", "joint_vmax", "joint_amax", "joint_jmax"}
     allowed_world |= {"body_extrinsic_error_m", "body_extrinsic_error_deg", "hand_eye_error_m", "hand_eye_error_deg"}
-    allowed_world |= {"body_calibration"}
+    allowed_world |= {"body_calibration", "depth_model"}
     if set(world) - allowed_world:
         raise ScenarioError(
             f"{source}: world: unknown setting(s) {sorted(set(world) - allowed_world)}; "

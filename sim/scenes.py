@@ -122,9 +122,13 @@ def build_scene(rng, index: int, world_cfg=None):
     return world, target, touched
 
 
-def _body_frame(world: SimWorld) -> tuple[RGBDFrame, np.ndarray]:
+def _body_frame(world: SimWorld, seed: int = 0) -> tuple[RGBDFrame, np.ndarray]:
     spec = world.cfg.body_camera
     rgb, depth, seg = world.render(world.T_base_body, spec)
+    if world.cfg.depth_model == "d435":
+        from .depth import d435
+
+        depth = d435(depth, rgb, spec.intrinsics.fx, np.random.default_rng([seed, 26]))
     return RGBDFrame(rgb, depth, spec.intrinsics, world.T_base_body, 0.0, "body_camera_optical"), seg
 
 
@@ -146,7 +150,7 @@ def gaze_fixations(world, target, rng, cfg: SessionConfig, seed: int, with_perso
     )
     p = SimPerson(world, pcfg, [TeachItem(target, [target])], seed=seed)
     p.begin_object(0)
-    frame, seg = _body_frame(world)
+    frame, seg = _body_frame(world, seed)
     scene = DepthMeshScene(frame)
     T_est, _ = p.calibration(0.0)
     batches, t, window, lag = [], 0.0, cfg.gaze.window_s, pcfg.latency_s

@@ -31,6 +31,9 @@ PANDA_AMAX = np.array([15.0, 7.5, 10.0, 12.5, 15.0, 20.0, 20.0])
 PANDA_JMAX = np.array([7500.0, 3750.0, 5000.0, 6250.0, 7500.0, 10000.0, 10000.0])
 
 
+DEPTH_MODELS = ("exact", "d435")
+
+
 class WorldError(ValueError):
     """A world (robot, park pose, limits) that cannot be built; the message names the setting."""
 
@@ -88,6 +91,9 @@ class WorldConfig:
     # headset calibration's error, as when both come from the headset seeing the QR code on the robot's base
     # [seed L2780-2800] (the box the person sees in AR then shows only the camera's own error)
     body_calibration: str = "independent"
+    # the body and wrist depth images: "exact" (the renderer's) or "d435" (RealSense D435 noise, dark-surface and
+    # edge dropouts, flying pixels; sim/depth.py)
+    depth_model: str = "exact"
     hand_eye_error_m: float = 0.0  # wrist camera in the end-effector frame (imperfect: 2 mm, our choice: hand-eye
     hand_eye_error_deg: float = 0.0  # calibration residuals of a few mm and tenths of a degree; imperfect: 0.3 deg)
 
@@ -136,6 +142,8 @@ class SimWorld:
         self._rest_poses, self._still, self._arm_cmd = None, 0, None
         self.objects: dict[str, SimObject] = {}
         self._build_static()
+        if self.cfg.depth_model not in DEPTH_MODELS:
+            raise WorldError(f"world.depth_model {self.cfg.depth_model!r} is not one of {list(DEPTH_MODELS)}")
         self._load_arm()
         self.set_arm(self.park_q)
         for j in self.finger_joints:
