@@ -142,9 +142,13 @@ class SimWorld:
         self._rest_poses, self._still, self._arm_cmd = None, 0, None
         self.objects: dict[str, SimObject] = {}
         self._build_static()
-        if self.cfg.depth_model not in DEPTH_MODELS:
-            raise WorldError(f"world.depth_model {self.cfg.depth_model!r} is not one of {list(DEPTH_MODELS)}")
-        self._load_arm()
+        try:
+            if self.cfg.depth_model not in DEPTH_MODELS:
+                raise WorldError(f"world.depth_model {self.cfg.depth_model!r} is not one of {list(DEPTH_MODELS)}")
+            self._load_arm()
+        except WorldError:
+            self.close()  # no client left behind by a world that could not be built
+            raise
         self.set_arm(self.park_q)
         for j in self.finger_joints:
             p.resetJointState(self.robot, j, 0.02, physicsClientId=self.cid)
