@@ -37,7 +37,7 @@ def add_command(sub) -> None:
         "--person",
         choices=["ideal", "imperfect"],
         default="ideal",
-        help="segmentation, localisation, recording, saliency, learning: the simulated person "
+        help="segmentation, localisation, recording, saliency, learning, faults: the simulated person "
         "(sim/person.py): ideal (head still, the benchmarks' error ranges) or imperfect (head motion, "
         "30 Hz with latency, per-person draws, centre / outline fixations)",
     )
@@ -45,8 +45,8 @@ def add_command(sub) -> None:
         "--robot",
         choices=["ideal", "imperfect"],
         default="ideal",
-        help="recording: the robot knows its cameras exactly (ideal) or with the body camera's extrinsic "
-        "and the wrist camera's hand-eye errors drawn per session (imperfect; sim/world.py)",
+        help="recording, learning, faults: the robot knows its cameras exactly (ideal) or with the body camera's "
+        "extrinsic and the wrist camera's hand-eye errors drawn per session (imperfect; sim/world.py)",
     )
     b.add_argument(
         "--depth",

@@ -107,10 +107,17 @@ def _fault_mix(rng) -> tuple[dict, dict, list]:
     return faults, item, [str(k) for k in chosen]
 
 
-def _scenario_data(faults, item, seed):
+def _world(data: dict, person: str, robot: str) -> dict:
+    """The quick scenario's person and robot presets set to the benchmark's (issue 23's imperfect world)."""
+    data["person"] = {**data.get("person", {}), "preset": person}
+    data["world"] = {**data.get("world", {}), "preset": robot}
+    return data
+
+
+def _scenario_data(faults, item, seed, person: str = "ideal", robot: str = "ideal"):
     with open(os.path.join(SCENARIO_DIR, "quick.yaml")) as fh:
         data = yaml.safe_load(fh)
-    data = copy.deepcopy(data)
+    data = _world(copy.deepcopy(data), person, robot)
     data.update(name=f"faults-{seed}", seed=int(seed), teach=[item], faults=faults)
     data["session"] = {**data.get("session", {}), "tree": {"train": False}}
     return data
@@ -212,17 +219,17 @@ def _killed(data, out, rng, kill_range=(30, 900), timeout_s=300) -> dict:
     }
 
 
-def _trained_scenario(seed: int) -> dict:
+def _trained_scenario(seed: int, person: str = "ideal", robot: str = "ideal") -> dict:
     with open(os.path.join(SCENARIO_DIR, "quick.yaml")) as fh:
-        data = yaml.safe_load(fh)
+        data = _world(yaml.safe_load(fh), person, robot)
     data["name"] = f"faults-trained-{seed}"
     data["session"] = {**data.get("session", {}), "tree": {"lockstep": True}}
     return data
 
 
-def resumed_map(root: str, rng, resumes: int, progress=print) -> dict:
+def resumed_map(root: str, rng, resumes: int, progress=print, person: str = "ideal", robot: str = "ideal") -> dict:
     """The quick scenario with training, uninterrupted and killed-then-resumed: unseen mAP50 of each."""
-    data = _trained_scenario(0)
+    data = _trained_scenario(0, person, robot)
     ref = _in_process(data, os.path.join(root, "trained_ref"))
     if ref["report"] is None:
         raise RuntimeError(f"the uninterrupted trained session crashed: {ref['crash']}")
@@ -256,6 +263,8 @@ def resumed_map(root: str, rng, resumes: int, progress=print) -> dict:
 def main(args) -> int:
     n = args.scenes or (20 if args.quick else 100)
     rng = np.random.default_rng(args.seed)
+    person, robot = getattr(args, "person", "ideal"), getattr(args, "robot", "ideal")
+    print(f"person: {person}, robot: {robot}")
     m = {
         "sessions": 0,
         "sessions_clean": 0,
@@ -272,7 +281,7 @@ def main(args) -> int:
     with tempfile.TemporaryDirectory() as root:
         for k in range(n):
             faults, item, kinds = _fault_mix(rng)
-            data = _scenario_data(faults, item, args.seed * 1000 + k)
+            data = _scenario_data(faults, item, args.seed * 1000 + k, person, robot)
             out = os.path.join(root, f"s{k:03d}")
             kill = rng.random() < KILL_SHARE
             r = _killed(data, out, rng) if kill else _in_process(data, out)
@@ -316,7 +325,7 @@ def main(args) -> int:
             )
         resumes = args.resumes if args.resumes is not None else (1 if args.quick else 3)
         if resumes > 0:
-            m.update(resumed_map(root, rng, resumes))
+            m.update(resumed_map(root, rng, resumes, person=person, robot=robot))
     m["wall_s"] = round(time.time() - t0, 1)
     m["sessions_not_clean"] = m["sessions"] - m["sessions_clean"]
     m["killed_not_resumed"] = m["killed"] - m["resumed_ok"]

@@ -58,7 +58,7 @@ VARIANTS = ("tlf", "tlu", "s")
 NOCACHE = ("tlf-nocache", "s-nocache")  # the same without the frozen-feature cache: what it saves
 
 
-def teach_scenario(cls: str, inst: int, k: int, seed: int, rng, person: str = "ideal"):
+def teach_scenario(cls: str, inst: int, k: int, seed: int, rng, person: str = "ideal", robot: str = "ideal"):
     b = np.radians(rng.uniform(-25, 25))
     r = rng.uniform(0.45, 0.6)
     data = {
@@ -77,17 +77,18 @@ def teach_scenario(cls: str, inst: int, k: int, seed: int, rng, person: str = "i
         "teach": [{"object": "target", "name": cls}],
         "heldout": {"views_per_object": 0},
         "person": {"preset": person},
+        "world": {"preset": robot},
     }
     return parse_scenario(data, source=f"SimOMD {cls} {inst}")
 
 
-def teach_all(classes, seed, cfg, root, progress=print, person: str = "ideal") -> list[dict]:
+def teach_all(classes, seed, cfg, root, progress=print, person: str = "ideal", robot: str = "ideal") -> list[dict]:
     from .recording import run_object
 
     rng = np.random.default_rng(seed + 5)
     taught = []
     for k, (cls, inst) in enumerate((c, i) for c in classes for i in TRAIN_INSTANCES):
-        r = run_object(k, seed, cfg, root, scenario=teach_scenario(cls, inst, k, seed, rng, person))
+        r = run_object(k, seed, cfg, root, scenario=teach_scenario(cls, inst, k, seed, rng, person, robot))
         sess = os.path.join(root, f"object{k:02d}", "dataset")
         dirs = [
             dp
@@ -247,6 +248,7 @@ def run_bench(
     progress=print,
     variants=None,
     person: str = "ideal",
+    robot: str = "ideal",
 ) -> dict:
     """``variants``: the training variants to compare on the robot's labels besides the default
     one (default: TL-U and S and TL-F without its cache in the full run; none with ``quick``)."""
@@ -270,7 +272,7 @@ def run_bench(
     cat_id = {c: k + 1 for k, c in enumerate(classes)}
     log = progress or (lambda s: None)
     try:
-        taught = teach_all(classes, seed, cfg, root, progress, person)
+        taught = teach_all(classes, seed, cfg, root, progress, person, robot)
         t_teach = time.perf_counter() - t0
         tc = cfg.train
         sets = training_sets(taught, cat_id, int(tc.image_size * 4 / 3), tc.val_fraction)
@@ -455,8 +457,9 @@ def main(args) -> int:
         n_classes=args.scenes,
         variants=variants.split(",") if variants else None,
         person=args.person,
+        robot=args.robot,
     )
-    print(f"person: {args.person}")
+    print(f"person: {args.person}, robot: {args.robot}")
     print(evaluation_table(out["auto"]["metrics"], "trained on the robot's labels (auto), SimOMD test set, %"))
     print(evaluation_table(out["gt"]["metrics"], "trained on ground-truth boxes of the same frames (gt), %"))
     if len(out["runs"]) > 2:

@@ -46,7 +46,10 @@ class PersonConfig:
     confirm_iou: float = 0.5  # issue 2: confirm when 3D IoU with the truth >= 0.5
     # what that IoU is of: "truth", the box in base_link against the object (the ideal person); "ar", the box
     # as the headset draws it (placed through the calibration's estimate of base_link, as the seed's AR
-    # interface does [seed L2790-2800]) against the object where it stands (the imperfect person)
+    # interface does [seed L2790-2800]) against the object where it stands, in 3D; "ar_view", that drawn box
+    # against the object's own box as the person sees both from the eye: the 2D IoU of their outlines in
+    # the eye's view (the imperfect person). A person judges a hologram by eye: a shift along the line of
+    # sight barely shows, one across it does (our model; the seed states no criterion [seed L3229])
     judge_box: str = "truth"
     reaction_s: float = 1.0  # time to confirm / reject a shown box
     typing_s: float = 2.0  # time to type a class name
@@ -91,13 +94,13 @@ class PersonConfig:
             gaze_interval_jitter=0.2,
             per_person=True,
             fixation_targets="centre_edges",
-            judge_box="ar",
+            judge_box="ar_view",
         )
         return cls(**(values | overrides))
 
     def validate(self):
-        if self.judge_box not in ("truth", "ar"):
-            raise ValueError(f"person.judge_box {self.judge_box!r} is not one of ('truth', 'ar')")
+        if self.judge_box not in JUDGE_BOX:
+            raise ValueError(f"person.judge_box {self.judge_box!r} is not one of {JUDGE_BOX}")
         if self.fixation_targets not in FIXATION_TARGETS:
             raise ValueError(f"person.fixation_targets {self.fixation_targets!r} is not one of {FIXATION_TARGETS}")
         for k in ("head_sway_m", "head_sway_deg", "latency_s", "gaze_interval_jitter"):
@@ -108,6 +111,7 @@ class PersonConfig:
 
 
 FIXATION_TARGETS = ("uniform", "centre_edges")
+JUDGE_BOX = ("truth", "ar", "ar_view")
 
 
 @dataclass
@@ -247,16 +251,19 @@ class SimPerson:
 
     def show_box(self, est, now: float):
         it = self.item
-        seen = None  # the box as the person sees it in AR (judge_box ar, a 3D box)
+        seen = None  # the box as the person sees it in AR (judge_box ar / ar_view, a 3D box)
+        iou_view = None  # judge_box ar_view: the 2D IoU in the eye's view, which decides
         if getattr(est, "source", "cloud") == "proposals":
             # a 2D proposal is judged as the person sees it drawn on the robot's camera image
             iou = self._box2d_iou(it.object, est.box2d) if it else 0.0
         else:
             truth = self.world.object_aabb(it.object) if it else None
-            seen = self.box_in_ar(est.aabb_min, est.aabb_max) if self.cfg.judge_box == "ar" else None
+            seen = self.box_in_ar(est.aabb_min, est.aabb_max) if self.cfg.judge_box != "truth" else None
             lo, hi = seen if seen is not None else (est.aabb_min, est.aabb_max)
             iou = aabb_iou(lo, hi, *truth) if truth is not None else 0.0
-        ok = iou >= self.cfg.confirm_iou
+            if truth is not None and self.cfg.judge_box == "ar_view":
+                iou_view = self._view_iou((lo, hi), truth, now)
+        ok = (iou if iou_view is None else iou_view) >= self.cfg.confirm_iou
         if ok and self._rejects_left > 0:
             self._rejects_left -= 1
             ok = False
@@ -268,6 +275,7 @@ class SimPerson:
                 "aabb": [np.asarray(est.aabb_min).tolist(), np.asarray(est.aabb_max).tolist()],
                 "box2d": None if est.box2d is None else list(est.box2d),
                 **({"seen_aabb": [np.asarray(v).tolist() for v in seen]} if seen is not None else {}),
+                **({"iou_view": iou_view} if iou_view is not None else {}),
             }
         )
         self._answer = None if (it is None or it.silent) else (now + self.cfg.reaction_s, ok)
@@ -284,6 +292,22 @@ class SimPerson:
         corners = np.array([[x, y, z] for x in (lo[0], hi[0]) for y in (lo[1], hi[1]) for z in (lo[2], hi[2])])
         seen = transform_points(np.linalg.inv(self.W_calibration), corners)
         return seen.min(0), seen.max(0)
+
+    def _view_iou(self, box, truth, now: float) -> float:
+        """2D IoU, in the eye's view of the object, of the outlines of two base_link boxes (lo, hi)."""
+        from gazeteach.geometry import box_iou, project
+
+        T_base_eye = look_at(self.eye(now), np.mean(truth, axis=0))
+        T_eye_base = np.linalg.inv(T_base_eye)
+
+        def outline(lo, hi):
+            corners = np.array([[x, y, z] for x in (lo[0], hi[0]) for y in (lo[1], hi[1]) for z in (lo[2], hi[2])])
+            uv, z = project(transform_points(T_eye_base, corners), self.cfg.view.intrinsics)
+            if (z <= 0).any():
+                return None
+            return (*uv.min(0), *uv.max(0))
+
+        return box_iou(outline(*box), outline(*truth))
 
     def _box2d_iou(self, name: str, box) -> float:
         from gazeteach.geometry import box_iou, mask_box

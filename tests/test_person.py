@@ -135,3 +135,32 @@ def test_scenario_person_preset():
     with pytest.raises(ScenarioError, match="fixation_targets"):
         parse_scenario(base | {"person": {"fixation_targets": "anywhere"}}, "t")
     assert replace(PersonConfig.imperfect(), per_person=False).fixation_targets == "centre_edges"
+
+
+def test_the_imperfect_person_judges_the_ar_box_by_eye(world):
+    """judge_box ar_view: the drawn box against the object's own box, as outlines in the eye's view.
+    A 2.5 cm shift along the line of sight barely shows; the same shift across it does, and a box
+    moved clear of the object is rejected."""
+    from types import SimpleNamespace
+
+    cfg = PersonConfig(judge_box="ar_view", calibration_error_m=0.0, calibration_error_deg=0.0)
+    p = SimPerson(world, cfg, [TeachItem("mug", ["mug"])], seed=3)
+    p.begin_object(0)
+    lo, hi = (np.asarray(v) for v in world.object_aabb("mug"))
+    sight = (lo + hi) / 2 - p.eye(0.0)
+    sight /= np.linalg.norm(sight)
+    across = np.cross(sight, [0.0, 0.0, 1.0])
+    across /= np.linalg.norm(across)
+
+    def show(shift):
+        p.show_box(SimpleNamespace(aabb_min=lo + shift, aabb_max=hi + shift, box2d=None), 0.0)
+        return p.shown[-1]
+
+    exact, along, side, off = show(0.0), show(0.025 * sight), show(0.025 * across), show(0.08 * across)
+    assert exact["iou_view"] == pytest.approx(1.0) and exact["answer"]
+    assert along["iou_view"] > 0.85 and along["answer"]
+    assert along["iou_view"] > side["iou_view"] + 0.1  # across the line of sight it shows
+    assert along["iou3d"] < along["iou_view"]  # the 3D rule would judge it harsher
+    assert off["iou_view"] < 0.2 and not off["answer"]
+    with pytest.raises(ValueError, match="judge_box"):
+        PersonConfig(judge_box="squint").validate()

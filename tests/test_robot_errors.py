@@ -103,7 +103,7 @@ def test_with_a_shared_qr_calibration_the_person_sees_only_the_cameras_own_error
         parse_scenario(BASE | {"world": world | {"body_calibration": "independent"}, "person": person}, "i")
     )
     try:
-        assert shared.person.cfg.judge_box == "ar"
+        assert shared.person.cfg.judge_box == "ar_view"
         lo, hi = (np.asarray(v) for v in shared.world.object_aabb("m"))
         c = np.append((lo + hi) / 2, 1.0)
         for b, sees in ((shared, lambda Wb, Wc: Wc), (indep, lambda Wb, Wc: invert(Wb) @ Wc)):
