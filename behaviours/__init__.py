@@ -14,6 +14,7 @@ from .move import AskToMoveCloser, AwaitMoved
 from .plan_arc import PlanArc
 from .record import Record
 from .segment import Segment
+from .select import AskToSelect, AwaitSelect
 from .track_gaze import TrackGaze
 from .train import DeferTraining, Train
 
@@ -23,6 +24,8 @@ __all__ = [
     "TrackGaze",
     "Segment",
     "AwaitConfirm",
+    "AskToSelect",
+    "AwaitSelect",
     "BoxConfirmed",
     "ShowBoxAgain",
     "AskClassName",

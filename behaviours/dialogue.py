@@ -85,7 +85,7 @@ class BeginObject(Leaf):
     cleared, the person asked to look.
 
     Reads: /session/results. Writes: /teach/record, /teach/class_name, /teach/estimate, /teach/rejected,
-    /teach/answer, /teach/plan, /teach/object_dir, /teach/fixations."""
+    /teach/answer, /teach/plan, /teach/object_dir, /teach/fixations, /teach/gaze_points."""
 
     READS = ("/session/results",)
     WRITES = (
@@ -97,6 +97,7 @@ class BeginObject(Leaf):
         "/teach/plan",
         "/teach/object_dir",
         "/teach/fixations",
+        "/teach/gaze_points",
     )
 
     def update(self):
@@ -114,6 +115,7 @@ class BeginObject(Leaf):
             self.bb.set(k, None)
         self.bb.set("/teach/rejected", [])
         self.bb.set("/teach/fixations", [])
+        self.bb.set("/teach/gaze_points", None)
         save_progress(self.get("/session/store"), self.get("/session/results") or [], rec)
         self.backend.teacher.begin_object(index)
         self.feedback_message = f"object {index + 1}"

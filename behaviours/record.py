@@ -7,13 +7,14 @@ keeps where it stopped: when the tree runs Record again with the same plan (its 
 the arm, writes what was captured and marks the object "halted" (resumable the same way).
 Otherwise a halted or stopped directory stays out of the dataset and a new one is started.
 
-Reads: /teach/plan, /teach/estimate, /teach/class_name, /teach/fixations, /teach/gaze_frame (its image is
-kept as body.png, the picture the person's box was drawn on).
+Reads: /teach/plan, /teach/estimate, /teach/class_name, /teach/fixations, /teach/gaze_points,
+/teach/gaze_frame (its image is kept as body.png, the picture the person's box was drawn on).
 Writes: /teach/object_dir, /teach/frames, /teach/last_view (the newest frame, for the dashboard).
 """
 
 import os
 
+import numpy as np
 from py_trees.common import Status
 
 from gazeteach.recording import RecordingError, SweepRecorder, new_object_dir
@@ -22,7 +23,14 @@ from .common import Leaf
 
 
 class Record(Leaf):
-    READS = ("/teach/plan", "/teach/estimate", "/teach/class_name", "/teach/fixations", "/teach/gaze_frame")
+    READS = (
+        "/teach/plan",
+        "/teach/estimate",
+        "/teach/class_name",
+        "/teach/fixations",
+        "/teach/gaze_points",
+        "/teach/gaze_frame",
+    )
     WRITES = ("/teach/object_dir", "/teach/frames", "/teach/last_view")
     PHASE = "Record"
 
@@ -53,7 +61,9 @@ class Record(Leaf):
                     "status": "recording",
                     **est.to_dict(),
                     "plan": plan.summary(),
-                    "gaze_points": [f.point.tolist() for f in fixes if f.point is not None],
+                    # the labels' gaze: the fixations' points, or with segment.method gaze every hit
+                    # point of the window (IROS'23 labels by all of them)
+                    "gaze_points": self._gaze_points(fixes),
                     "gaze_rays": [
                         {"origin": f.origin.tolist(), "direction": f.direction.tolist(), "t": [f.t_start, f.t_end]}
                         for f in fixes
@@ -81,6 +91,13 @@ class Record(Leaf):
         self.record()["object_dir"] = obj_dir
         if resume:
             b.teacher.tell(f"resuming the recording from frame {self.rec.index}")
+
+    def _gaze_points(self, fixes) -> list:
+        if self.cfg.segment.method == "gaze":
+            pts = self.get("/teach/gaze_points")
+            pts = np.zeros((0, 3)) if pts is None else np.asarray(pts, float)
+            return pts[np.all(np.isfinite(pts), axis=1)].round(5).tolist()
+        return [f.point.tolist() for f in fixes if f.point is not None]
 
     def update(self):
         if self.rec is None:

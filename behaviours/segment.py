@@ -7,11 +7,15 @@ With segment.method = proposals (IROS'20, an RGB camera only): the gaze is mappe
 image through the table markers seen by the headset's scene camera (/teach/headset_view),
 selective search is distilled by it, and the best box not rejected yet is shown.
 
-Reads: /teach/gaze_frame, /teach/fixations, /teach/headset_view, /teach/calibration, /teach/rejected.
-Writes: /teach/estimate."""
+With segment.method = gaze (IROS'23, no depth): the box of the observation window's gaze hit
+points, median and 3 x IQR (gazeteach/localisation/gazebox.py).
+
+Reads: /teach/gaze_frame, /teach/fixations, /teach/gaze_points, /teach/headset_view, /teach/calibration,
+/teach/rejected. Writes: /teach/estimate."""
 
 from py_trees.common import Status
 
+from gazeteach.localisation.gazebox import GazeBoxError, gaze_box
 from gazeteach.localisation.markers import MappingError
 from gazeteach.localisation.proposals import ProposalError, gaze_proposals
 from gazeteach.ports import require
@@ -35,12 +39,23 @@ def _segment(job, frame, fixations, cfg, exclude):
     )
 
 
+def _gaze_box(job, frame, points, cfg):
+    return gaze_box(points, cfg, T_base_cam=frame.T_base_cam, intrinsics=frame.intrinsics)
+
+
 def _propose(job, frame, view, fixations, T_base_headset, cfg, board, exclude):
     return gaze_proposals(frame, view, fixations, T_base_headset, cfg, board, exclude=exclude, check=job.check)
 
 
 class Segment(WorkerLeaf):
-    READS = ("/teach/gaze_frame", "/teach/fixations", "/teach/headset_view", "/teach/calibration", "/teach/rejected")
+    READS = (
+        "/teach/gaze_frame",
+        "/teach/fixations",
+        "/teach/gaze_points",
+        "/teach/headset_view",
+        "/teach/calibration",
+        "/teach/rejected",
+    )
     WRITES = ("/teach/estimate",)
     PHASE = "Segment"
     ERROR_REASON, RETRYABLE_ERRORS = "segmentation_error", True
@@ -57,6 +72,14 @@ class Segment(WorkerLeaf):
     def start(self):
         frame, fixes = self.get("/teach/gaze_frame"), self.get("/teach/fixations")
         rejected = self.get("/teach/rejected") or []
+        if self.cfg.segment.method == "gaze":
+            points = self.get("/teach/gaze_points")
+            if frame is None or points is None:
+                return self.fail(
+                    "no_gaze_points", "there are no gaze points to box; look at the object", retryable=True
+                )
+            self.start_job(_gaze_box, frame, points, self.cfg.segment)
+            return None
         if frame is None or not fixes:
             return self.fail("no_gaze_points", "there are no fixations to segment; look at the object", retryable=True)
         if self.cfg.segment.method == "proposals":
@@ -86,7 +109,7 @@ class Segment(WorkerLeaf):
         return Status.RUNNING
 
     def on_error(self, job):
-        if isinstance(job.error, (SegmentationError, MappingError, ProposalError)):
+        if isinstance(job.error, (SegmentationError, MappingError, ProposalError, GazeBoxError)):
             return self.fail(job.error.reason, str(job.error), retryable=True)
         return super().on_error(job)
 
@@ -100,9 +123,9 @@ class Segment(WorkerLeaf):
             )
         else:
             e = est.extent
-            self.feedback_message = (
-                f"box {e[0] * 100:.0f}x{e[1] * 100:.0f}x{e[2] * 100:.0f} cm, {len(est.points)} points"
-                + (f", {n_rej} rejected box(es) excluded" if n_rej else "")
+            what = f"{est.votes} gaze points" if est.source == "gaze" else f"{len(est.points)} points"
+            self.feedback_message = f"box {e[0] * 100:.0f}x{e[1] * 100:.0f}x{e[2] * 100:.0f} cm, {what}" + (
+                f", {n_rej} rejected box(es) excluded" if n_rej else ""
             )
         self.bb.set("/teach/estimate", est)
         self.backend.teacher.show_box(est)

@@ -3,28 +3,47 @@
 Runs under the calibration guard (Calibration Fresh? is ticked before it every tick). Retryable
 failure when too few fixations land on the scene.
 
+With segment.method gaze (IROS'23) it collects for gaze.observation_s instead, and maps every
+sample's headset hit point into base_link (/teach/gaze_points): the body camera's depth is not
+used; its image is kept for the dashboard and the report.
+
 Reads: /teach/calibration. Writes: /teach/gaze_frame (the body RGB-D frame the fixations are
-mapped onto), /teach/fixations, /teach/calibration, /teach/gaze_live (this attempt's samples so
-far, for the dashboard), /teach/headset_view.
+mapped onto), /teach/fixations, /teach/gaze_points, /teach/calibration, /teach/gaze_live (this
+attempt's samples so far, for the dashboard), /teach/headset_view.
 """
 
+import numpy as np
 from py_trees.common import Status
 
 from gazeteach.gaze import DepthMeshScene, fixations_from_gaze, summarise_gaze
+from gazeteach.geometry import transform_points
 from gazeteach.types import GazeBatch
 
 from .common import WorkerLeaf
 
 
 def _map_fixations(job, batch, T_base_headset, frame, cfg, use_depth=True):
-    scene = DepthMeshScene(frame) if use_depth else None  # proposals: the image only, no depth
+    scene = DepthMeshScene(frame) if use_depth else None  # proposals, gaze: no depth
     job.check()
     return fixations_from_gaze(batch, T_base_headset, scene, cfg)
 
 
+def gaze_points(batch: GazeBatch, T_base_headset) -> np.ndarray:
+    """The valid samples' headset hit points in base_link (NaN rows where the headset found none)."""
+    ok = batch.valid & np.all(np.isfinite(batch.direction), axis=1)
+    return transform_points(T_base_headset, batch.hits()[ok])
+
+
 class TrackGaze(WorkerLeaf):
     READS = ("/teach/calibration",)
-    WRITES = ("/teach/gaze_frame", "/teach/fixations", "/teach/calibration", "/teach/gaze_live", "/teach/headset_view")
+    WRITES = (
+        "/teach/gaze_frame",
+        "/teach/fixations",
+        "/teach/gaze_points",
+        "/teach/calibration",
+        "/teach/gaze_live",
+        "/teach/headset_view",
+    )
     PHASE = "Track Gaze"
     ERROR_REASON, RETRYABLE_ERRORS = "gaze_error", True
 
@@ -32,15 +51,24 @@ class TrackGaze(WorkerLeaf):
     def proposals(self) -> bool:
         return self.cfg.segment.method == "proposals"
 
+    @property
+    def gaze_box(self) -> bool:
+        return self.cfg.segment.method == "gaze"
+
+    @property
+    def window_s(self) -> float:
+        return self.cfg.gaze.observation_s if self.gaze_box else self.cfg.gaze.window_s
+
     def start(self):
         self.backend.gaze.read()  # gaze from before this attempt is not about this object
         self.batches = []
         self.bb.set("/teach/fixations", [])
+        self.bb.set("/teach/gaze_points", None)
         cam = self.backend.capability("headset_camera") if self.proposals else None
         self.bb.set("/teach/headset_view", cam.capture() if cam is not None else None)
         self.frame = self.backend.body_camera.capture()
         self._publish_frame()
-        self.next_eval = self.cfg.gaze.window_s
+        self.next_eval = self.window_s
         return None  # gaze is collected first (before_job), then mapped in a job
 
     def _publish_frame(self):
@@ -63,14 +91,27 @@ class TrackGaze(WorkerLeaf):
                     return self.fail("no_camera", "the body camera sends no images; check the camera")
                 return Status.RUNNING
         if self.elapsed() < self.next_eval:
-            self.feedback_message = f"gazing {self.elapsed():.1f}/{cfg.window_s:.1f} s"
+            if self.gaze_box:  # the observation countdown the person sees (and the headset's progress bar)
+                self.feedback_message = f"keep looking all over the object: {self.next_eval - self.elapsed():.0f} s"
+                self.backend.teacher.progress("Observe", min(self.elapsed() / self.window_s, 1.0))
+            else:
+                self.feedback_message = f"gazing {self.elapsed():.1f}/{self.window_s:.1f} s"
             return Status.RUNNING
         cal = self.backend.calibration.headset_to_base()
         if cal is None:  # the guard above checks every tick; this is its last word
             return self.fail("calibration_lost", "the headset calibration was lost")
         self.bb.set("/teach/calibration", cal)
         self._batch = GazeBatch.concat(self.batches)
-        self.start_job(_map_fixations, self._batch, cal.T_base_headset, self.frame, cfg, not self.proposals)
+        if self.gaze_box:
+            if len(self._batch) and self._batch.hit is None:
+                return self.fail(
+                    "no_gaze_hits",
+                    "segment.method gaze needs the headset's gaze hit points, and the headset sends none "
+                    "(ROS: the gaze hit-point topic); use segment.method cloud",
+                )
+            self._points = gaze_points(self._batch, cal.T_base_headset)
+        use_depth = not (self.proposals or self.gaze_box)
+        self.start_job(_map_fixations, self._batch, cal.T_base_headset, self.frame, cfg, use_depth)
         return Status.RUNNING
 
     def running(self, job):
@@ -78,6 +119,8 @@ class TrackGaze(WorkerLeaf):
 
     def on_success(self, fixes):
         cfg = self.cfg.gaze
+        if self.gaze_box:
+            return self._on_gaze_points(fixes)
         # proposals map the fixations by the headset camera's image: they need no point on the depth
         hits = fixes if self.proposals else [f for f in fixes if f.point is not None]
         if len(hits) >= cfg.min_fixations:
@@ -104,3 +147,22 @@ class TrackGaze(WorkerLeaf):
             )
             reason = "few_fixations"
         return self.fail(reason, msg, retryable=True)
+
+    def _on_gaze_points(self, fixes):
+        """segment.method gaze: the window is over; Segment judges its points (too few: look again)."""
+        pts = self._points
+        s = summarise_gaze(self._batch)
+        if s["samples"] == 0:
+            return self.fail("no_gaze", "no gaze samples arrived; is the eye tracker on and connected?", retryable=True)
+        if s["valid"] == 0:
+            return self.fail(
+                "invalid_gaze",
+                f"all {s['samples']} gaze samples were invalid (eyes closed or tracking lost); look at the object",
+                retryable=True,
+            )
+        self.bb.set("/teach/gaze_frame", self.frame)
+        self.bb.set("/teach/fixations", fixes)
+        self.bb.set("/teach/gaze_points", pts)
+        n = int(np.all(np.isfinite(pts), axis=1).sum()) if pts is not None else 0
+        self.feedback_message = f"{n} gaze points in {self.window_s:.0f} s"
+        return Status.SUCCESS

@@ -229,6 +229,10 @@ class TeacherBagTee(_Tee):
         self._bag.put("/gazeteach/message", self._clock.now(), lambda f, s: C.message_msg(f, prompt, "prompt"))
         return self._inner.request_class_name(prompt)
 
+    def request_select(self, prompt):
+        self._bag.put("/gazeteach/message", self._clock.now(), lambda f, s: C.message_msg(f, prompt, "prompt"))
+        return self._inner.request_select(prompt)
+
     def request_move(self, prompt):
         self._bag.put("/gazeteach/message", self._clock.now(), lambda f, s: C.message_msg(f, prompt, "prompt"))
         return self._inner.request_move(prompt)

@@ -37,6 +37,10 @@ class TreeConfig:
     calibration_timeout_s: float = 60.0  # s; HRI'22 calibration takes 15-40 s by hand [seed L2850]
     calibration_max_age_s: float = 1.0  # s; the transform must be this fresh (TF republished at 10 Hz in the original)
     confirm_timeout_s: float = 30.0  # s to confirm or reject a shown box (our choice)
+    # hri23: gaze, segment, the box confirmed (HRI'23); iros23: "select", a gaze observation window, the
+    # class prompt opening by itself, no confirm (IROS'23 [seed L3620-3660]; needs segment.method gaze)
+    dialogue: Literal["hri23", "iros23"] = "hri23"
+    select_timeout_s: float = 30.0  # s; iros23: to say "select" when asked (our choice, = confirm_timeout_s)
     class_name_timeout_s: float = 60.0  # s to type or say a name (our choice)
     class_name_attempts: int = 3  # invalid names tolerated before Get Class fails
     train: bool = True  # False: record and label only (train later, e.g. on a GPU machine)
@@ -51,6 +55,7 @@ class TreeConfig:
 @dataclass
 class GazeConfig:
     window_s: float = 3.0  # s of gaze per attempt (IROS'23 used 10 s; 3 s holds >= 5 fixations of 150-600 ms)
+    observation_s: float = 10.0  # s; segment.method gaze: the observation window of the box (IROS'23 [seed L3630])
     min_fixations: int = 3  # fixations with a 3D point needed to vote (our choice)
     timeout_s: float = 20.0  # s to collect them before Track Gaze fails
     idt_dispersion_deg: float = 2.5  # deg; I-DT threshold (Salvucci & Goldberg ~1 deg: too tight, measured)
@@ -96,13 +101,21 @@ class SegmentConfig:
     split_upper_m: float = 0.02  # m; second try on what stands above this (a 1 cm base plate joined objects, measured)
     split_saddle_ratio: float = 0.75  # a neck wider than this x the smaller part's inscribed radius joins them
     # segment.method proposals (IROS'20, gazeteach/localisation): gaze by table markers, selective search.
-    method: Literal["cloud", "proposals"] = "cloud"  # cloud (HRI'22 3D segmentation) | proposals (IROS'20, RGB only)
+    # cloud (HRI'22 3D segmentation) | proposals (IROS'20, RGB only) | gaze (IROS'23: the box of the gaze hits)
+    method: Literal["cloud", "proposals", "gaze"] = "cloud"
     proposal_map_height_m: float = 0.05  # m above the markers: the plane the gaze homography maps (0 = the seed's)
     proposal_mode: Literal["quality", "fast"] = "quality"  # selective search mode (the seed's [L2366]) | fast
     proposal_choices: int = 3  # boxes lifted to estimates per search (IROS'20: 2nd or 3rd if better [seed L2266])
     proposal_dedup_iou: float = 0.9  # drop a box this close to an earlier one (1 = keep all; bench localisation)
     proposal_gaze_top_m: float = 0.2  # m; distil by the gaze ray up to this height (our addition; 0 = the seed's point)
     proposal_max_object_m: float = 0.4  # m; drop boxes lifted larger than one object to circle (our addition; 0 = off)
+    # segment.method gaze (IROS'23, gazeteach/localisation/gazebox.py): the box of the headset's gaze hit points
+    gaze_box_iqr_scale: float = 3.0  # box size = this x the hit points' interquartile range, per axis (IROS'23)
+    gaze_box_min_points: int = 60  # hit points on the table a window needs (ours: 2 s of a 30 Hz tracker)
+    gaze_box_min_extent_m: float = 0.01  # m; smallest box side (ours: a knife lying flat is 1-2 cm high)
+    gaze_box_max_m: float = 0.4  # m; a larger box is not one object the arm can circle (= proposal_max_object_m)
+    gaze_table_z_m: float = 0.0  # m; the table top in base_link: nothing under it (the sim's table; ours)
+    gaze_box_below_table_m: float = 0.02  # m; hits this far under the top still count (the mesh's error; ours)
 
 
 @dataclass

@@ -64,6 +64,11 @@ def register_object(d: str, cfg: LabelConfig, fresh: bool = False) -> dict | Non
         return None
     if meta.get("wrist_registration") and not fresh:
         return meta["wrist_registration"]
+    if meta.get("source", "cloud") != "cloud":  # a gaze box or a lifted 2D box: no surface to move onto the views
+        reg = {"applied": False, "why": f"the box came from {meta['source']}, not a segmented surface"}
+        meta["wrist_registration"] = reg
+        atomic_write_json(path, meta)
+        return reg
     frames = complete_frames(d)[: cfg.register_views]
     if not frames:
         return None

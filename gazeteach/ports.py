@@ -94,6 +94,12 @@ class Teacher(Protocol):
     def class_name(self) -> str | None:
         """The name typed or said since the last request, or None while waiting."""
 
+    def request_select(self, prompt: str) -> None:
+        """Ask the person to say "select" (or pinch) when they look at the object (tree.dialogue iros23)."""
+
+    def selected(self) -> bool | None:
+        """True once the person says "select" (since the last request_select), else None."""
+
     def request_move(self, prompt: str) -> None:
         """Ask the person to move the object (closer to the robot) and say when it is done."""
 

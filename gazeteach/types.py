@@ -44,12 +44,15 @@ class RGBDFrame:
 
 @dataclass
 class GazeBatch:
-    """Gaze samples in the headset frame. Invalid samples (blinks, tracking loss) have valid=False."""
+    """Gaze samples in the headset frame. Invalid samples (blinks, tracking loss) have valid=False.
+    ``hit``: where the headset itself found each ray meeting the scene (its spatial mesh, as the
+    HoloLens gives it), headset frame, NaN rows where it found none; None when the source sends no hits."""
 
     t: np.ndarray  # (N,) seconds
     origin: np.ndarray  # (N, 3) eye origin, headset frame
     direction: np.ndarray  # (N, 3) unit gaze direction, headset frame
     valid: np.ndarray  # (N,) bool
+    hit: np.ndarray | None = None  # (N, 3) the headset's own scene hit points, headset frame
 
     @staticmethod
     def empty() -> "GazeBatch":
@@ -57,6 +60,20 @@ class GazeBatch:
 
     def __len__(self) -> int:
         return int(self.t.shape[0])
+
+    def hits(self) -> np.ndarray:
+        """``hit``, or all-NaN rows when the source sent none."""
+        return self.hit if self.hit is not None else np.full((len(self), 3), np.nan)
+
+    def select(self, keep: np.ndarray) -> "GazeBatch":
+        """The samples where ``keep`` (a mask or indices), copied."""
+        return GazeBatch(
+            self.t[keep],
+            self.origin[keep].copy(),
+            self.direction[keep].copy(),
+            self.valid[keep].copy(),
+            None if self.hit is None else self.hit[keep].copy(),
+        )
 
     @staticmethod
     def concat(batches: list["GazeBatch"]) -> "GazeBatch":
@@ -68,6 +85,7 @@ class GazeBatch:
             np.concatenate([b.origin for b in batches]),
             np.concatenate([b.direction for b in batches]),
             np.concatenate([b.valid for b in batches]),
+            np.concatenate([b.hits() for b in batches]) if any(b.hit is not None for b in batches) else None,
         )
 
 

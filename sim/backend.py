@@ -203,6 +203,13 @@ class SimTeacher:
     def class_name(self):
         return self.person.class_name(self.clock.now())
 
+    def request_select(self, prompt: str):
+        self.person.messages.append((self.clock.now(), "prompt", prompt))
+        self.person.request_select(self.clock.now())
+
+    def selected(self):
+        return self.person.selected(self.clock.now())
+
     def request_move(self, prompt: str):
         self.person.messages.append((self.clock.now(), "prompt", prompt))
         self.person.request_move(self.clock.now())

@@ -92,9 +92,11 @@ class FaultyGaze(_Wrap):
         keep = np.ones(len(batch), bool)
         for a, b in self.cfg.gaze_dropouts:
             keep &= ~((batch.t >= a) & (batch.t < b))
-        b = GazeBatch(batch.t[keep], batch.origin[keep].copy(), batch.direction[keep].copy(), batch.valid[keep].copy())
+        b = batch.select(keep)
         nan = self.rng.random(len(b)) < self.cfg.gaze_nan_rate
         b.direction[nan] = np.nan
+        if b.hit is not None:
+            b.hit[nan] = np.nan
         b.valid[nan] = True  # a driver that flags NaN as valid: the tree must not trust the flag
         return b
 

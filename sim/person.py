@@ -60,6 +60,14 @@ class PersonConfig:
     # from it by markers). 800x600 at 55 deg decodes all 8 table markers (measured); our choice.
     scene_camera: CameraSpec = field(default_factory=lambda: CameraSpec(800, 600, 55.0, 0.05, 4.0))
     scene_camera_pitch_deg: float = 45.0  # head bent down at the table (our choice)
+    # the headset's own scene hits (GazeBatch.hit): each ray cast against its spatial mesh, a coarse
+    # surface mesh the HoloLens builds of the room. Its density: 1000 triangles per cubic metre, the
+    # default of Microsoft's holographic spatial mapping sample (m_maxTrianglesPerCubicMeter); a surface
+    # crossing a cubic metre then has square cells of sqrt(2 / 1000) = 4.5 cm. Refreshed every 3.5 s
+    # when the scene changed (HoloToolkit's SpatialMappingObserver.TimeBetweenUpdates). 0: no hits.
+    spatial_mesh_tris_per_m3: float = 1000.0
+    spatial_mesh_update_s: float = 3.5
+    spatial_mesh_fov_deg: float = 90.0  # the view the mesh is built from, from the head's rest pose (our choice)
     # ---- the imperfect person (all off by default; PersonConfig.imperfect() turns them on)
     head_sway_m: float = 0.0  # std of the head's position about its rest (imperfect: 1 cm, our choice: "a few cm")
     head_sway_deg: float = 0.0  # std of its yaw / pitch about the rest (imperfect: 1 deg, our choice)
@@ -106,6 +114,10 @@ class PersonConfig:
         for k in ("head_sway_m", "head_sway_deg", "latency_s", "gaze_interval_jitter"):
             if not getattr(self, k) >= 0:
                 raise ValueError(f"person.{k} must be >= 0, got {getattr(self, k)!r}")
+        if not self.spatial_mesh_tris_per_m3 >= 0:
+            raise ValueError(
+                f"person.spatial_mesh_tris_per_m3 must be >= 0 (0: no hits), got {self.spatial_mesh_tris_per_m3!r}"
+            )
         if not 0 <= self.head_turn_fraction <= 1 or not 0 <= self.fixation_edge_share <= 1:
             raise ValueError("person.head_turn_fraction and person.fixation_edge_share are shares in [0, 1]")
 
@@ -171,6 +183,7 @@ class SimPerson:
         self.shown: list[dict] = []
         self._answer = None
         self._move_due = None
+        self._select_due = None
         self._names_left: list = []
         self._name_due = None
         self._rejects_left = 0
@@ -180,6 +193,7 @@ class SimPerson:
         self._saccade = None
         self._blink_until = -1.0
         self._visible_cache: dict = {}
+        self._mesh = None  # (time built, world revision, the ray-casting scene)
         self.target_log: deque = deque(maxlen=20000)  # (time chosen, point): where the person meant to look
         self.draws = {
             k: getattr(cfg, k)
@@ -243,6 +257,7 @@ class SimPerson:
         self._names_left = list(it.names) if it else []
         self._answer = None
         self._move_due = None
+        self._select_due = None
         self._fix_end = -1.0
         self._turn_toward(it.object if it else None, self._t_next_sample)
 
@@ -335,6 +350,17 @@ class SimPerson:
             return None
         return self._names_left.pop(0) if len(self._names_left) > 1 else self._names_left[0]
 
+    def request_select(self, now: float):
+        """Say "select" a reaction time after the prompt (a silent person never does)."""
+        it = self.item
+        self._select_due = None if (it is None or it.silent) else now + self.cfg.reaction_s
+
+    def selected(self, now: float):
+        if self._select_due is not None and now >= self._select_due:
+            self._select_due = None
+            return True
+        return None
+
     def request_move(self, now: float):
         """Asked to move the object closer: a scenario item with ``move_to`` puts it there after the
         reaction time and says done; without one the person does nothing."""
@@ -403,6 +429,7 @@ class SimPerson:
         if self._t_next_sample < t0:
             self._t_next_sample = t0
         ts, origins, dirs, valid = [], [], [], []
+        base_o, base_d = [], []  # the reported rays in base_link, for the headset's scene hits
         moving = bool(self._sway_amp.any() or cfg.head_turn_fraction)
         eye, T_headset_head = self.T_base_headset[:3, 3], np.eye(4)
         while self._t_next_sample < t1:
@@ -443,10 +470,49 @@ class SimPerson:
             origins.append(T_headset_head[:3, 3])
             dirs.append(d if ok else np.full(3, np.nan))
             valid.append(ok)
+            base_o.append(eye)
+            base_d.append(self.T_base_headset[:3, :3] @ d if ok else np.full(3, np.nan))
         n = len(ts)
         if n == 0:
             return GazeBatch.empty()
-        return GazeBatch(np.array(ts), np.array(origins), np.array(dirs), np.array(valid, bool))
+        return GazeBatch(
+            np.array(ts), np.array(origins), np.array(dirs), np.array(valid, bool), self._scene_hits(base_o, base_d, t1)
+        )
+
+    def _spatial_mesh(self, now: float):
+        """The headset's spatial mesh (a DepthMeshScene in base_link), rebuilt every
+        ``spatial_mesh_update_s`` when the scene changed: a depth image from the head's rest pose at
+        one pixel per mesh cell, triangulated."""
+        from types import SimpleNamespace
+
+        from gazeteach.gaze import DepthMeshScene
+
+        cfg, rev = self.cfg, getattr(self.world, "revision", None)
+        if self._mesh is not None and (now - self._mesh[0] < cfg.spatial_mesh_update_s or self._mesh[1] == rev):
+            return self._mesh[2]
+        cell = np.sqrt(2.0 / cfg.spatial_mesh_tris_per_m3)
+        eye = self.T_base_headset[:3, 3]
+        centre = np.array([np.mean(self.world.cfg.table_x), np.mean(self.world.cfg.table_y), 0.0])
+        dist = float(np.linalg.norm(centre - eye))
+        w = max(8, int(np.ceil(2 * dist * np.tan(np.radians(cfg.spatial_mesh_fov_deg) / 2) / cell)))
+        spec = CameraSpec(w, w, cfg.spatial_mesh_fov_deg, 0.05, 4.0)
+        T = look_at(eye, centre)
+        _, depth, _ = self.world.render(T, spec)
+        mesh = DepthMeshScene(SimpleNamespace(depth=depth, intrinsics=spec.intrinsics, T_base_cam=T), stride=1)
+        self._mesh = (now, rev, mesh)
+        return mesh
+
+    def _scene_hits(self, base_o, base_d, now: float):
+        """Where the headset finds the reported rays meeting its spatial mesh, in the headset frame
+        (NaN: no hit, or an invalid sample); None without a mesh."""
+        if not self.cfg.spatial_mesh_tris_per_m3:
+            return None
+        o, d = np.asarray(base_o, float), np.asarray(base_d, float)
+        hit = np.full(o.shape, np.nan)
+        ok = np.all(np.isfinite(d), axis=1)
+        if ok.any():
+            hit[ok] = self._spatial_mesh(now).cast(o[ok], d[ok])
+        return transform_points(np.linalg.inv(self.T_base_headset), hit)
 
     def true_target(self, t: float) -> np.ndarray | None:
         """The point the person meant to look at, at time ``t`` (base_link; the truth for benchmarks)."""

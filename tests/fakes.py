@@ -120,6 +120,12 @@ class FakeTeacher:
     def moved(self):
         return None
 
+    def request_select(self, prompt):
+        self.prompts.append(prompt)
+
+    def selected(self):
+        return None
+
     def tell(self, message, level="info"):
         self.told.append((level, message))
 

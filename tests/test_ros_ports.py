@@ -141,6 +141,13 @@ def test_gaze_hit_points_use_the_eye():
     g.on_hitpoint(hit)
     b = g.read()
     assert b.valid.all() and np.allclose(b.origin[0], [0, 0, 1]) and np.allclose(b.direction[0], [1, 0, 0])
+    assert np.allclose(b.hit[0], [2.0, 0.0, 1.0])  # the hit itself is kept (segment.method gaze)
+    g.on_ray(wire(C.gaze_ray_pose(F, [0, 0, 1.0], [1, 0, 0], p.headset_frame, 9.95)))
+    g.on_hitpoint(hit)
+    mixed = g.read()  # a ray without a hit beside a hit: its row is NaN
+    assert mixed.hit.shape == (2, 3) and np.allclose(mixed.hit[0], [2, 0, 1]) and np.isnan(mixed.hit[1]).all()
+    g.on_ray(wire(C.gaze_ray_pose(F, [0, 0, 1.0], [1, 0, 0], p.headset_frame, 9.96)))
+    assert g.read().hit is None  # rays only: no hits at all
     p.eye_frame = "head"
     tf.on_tf(tf_msg(trans(0, 1, 1), p.headset_frame, "head", 9.9))
     g.on_hitpoint(hit)

@@ -40,6 +40,18 @@
     │       └── One More Object?
     └── No More Objects
 
+With tree.dialogue iros23 (IROS'23, segment.method gaze) "Identify" is instead
+
+    Sequence "Observe" ─ Ask To Select, Selector "Select or Ask Again"
+    │   (Timeout ─ Await Select | Ask To Select (again), Timeout ─ Await Select (again)),
+    └── Sequence "Gaze While Calibrated" ─ Calibration Fresh?, Sequence "Observe and Box" ─
+        Track Gaze (the observation countdown), Gaze Box
+
+inside Recovery "Until Boxed" (Keep Calibrated and Look Again as above), and the class prompt
+opens as soon as the box is made: there is no Await Confirm. The person aborts an object by
+saying nothing when asked for "select" or for the class name (asked twice each), as the seed's
+headset sent nothing without a class name.
+
 Recovery (behaviours.idioms) is Nav2's RecoveryNode: run the first child; when it fails, run
 the second (a condition on why it failed, then what to do); when that succeeds, run the first
 again. Timeout is py_trees' Timeout on the backend clock (ClockTimeout).
@@ -53,9 +65,11 @@ from py_trees.composites import Selector, Sequence
 from behaviours import (
     AskClassName,
     AskToMoveCloser,
+    AskToSelect,
     AwaitCalibration,
     AwaitConfirm,
     AwaitMoved,
+    AwaitSelect,
     BeginObject,
     BoxConfirmed,
     CalibrationFresh,
@@ -79,7 +93,7 @@ from behaviours import (
     Train,
     ValidateName,
 )
-from gazeteach.config import SessionConfig
+from gazeteach.config import ConfigError, SessionConfig
 
 RECALIBRATE = "{failure}: please calibrate the headset again (look at the robot's QR markers)"
 
@@ -117,26 +131,52 @@ def await_calibration(cfg: SessionConfig):
 
 def identify(cfg: SessionConfig):
     """Gaze, segment, show the box, get a confirm: retried after a rejection (the box is not shown
-    again), with the calibration guarded every tick while gazing and segmenting."""
+    again), with the calibration guarded every tick while gazing and segmenting.
+
+    tree.dialogue iros23 (IROS'23): ask for "select" (asked once more after a silence), then the
+    observation window with its countdown (Track Gaze) and the box of the gaze points (Gaze Box);
+    no confirm. Too few gaze points on the table, or a box too large to circle, is looked at again."""
     t = cfg.tree
+    iros23 = t.dialogue == "iros23"
+    if iros23 and cfg.segment.method != "gaze":
+        raise ConfigError(
+            f"tree.dialogue iros23 boxes the object by the gaze alone, and segment.method is "
+            f"{cfg.segment.method!r}; set segment.method gaze (or tree.dialogue hri23)"
+        )
     gaze = Sequence(
         "Gaze While Calibrated",
         memory=False,
         children=[  # the eternal guard idiom
             CalibrationFresh("Calibration Fresh?"),
-            Sequence("Gaze and Segment", memory=True, children=[TrackGaze("Track Gaze"), Segment("Segment")]),
+            Sequence(
+                "Observe and Box" if iros23 else "Gaze and Segment",
+                memory=True,
+                children=[TrackGaze("Track Gaze"), Segment("Gaze Box" if iros23 else "Segment")],
+            ),
         ],
     )
-    answer = answer_or_ask_again(
-        "Answer or Ask Again",
-        AwaitConfirm("Await Confirm"),
-        AwaitConfirm("Await Confirm (again)"),
-        ShowBoxAgain("Show Box Again"),
-        t.confirm_timeout_s,
-        "confirm_timeout",
-        "no confirmation within {s:.0f} s, asked twice; stopped teaching this object",
-    )
-    attempt = Sequence("Identify", memory=True, children=[gaze, answer, BoxConfirmed("Box Confirmed?")])
+    if iros23:
+        select = answer_or_ask_again(
+            "Select or Ask Again",
+            AwaitSelect("Await Select"),
+            AwaitSelect("Await Select (again)"),
+            AskToSelect("Ask To Select (again)"),
+            t.select_timeout_s,
+            "select_timeout",
+            'no "select" within {s:.0f} s, asked twice; stopped teaching this object',
+        )
+        attempt = Sequence("Observe", memory=True, children=[AskToSelect("Ask To Select"), select, gaze])
+    else:
+        answer = answer_or_ask_again(
+            "Answer or Ask Again",
+            AwaitConfirm("Await Confirm"),
+            AwaitConfirm("Await Confirm (again)"),
+            ShowBoxAgain("Show Box Again"),
+            t.confirm_timeout_s,
+            "confirm_timeout",
+            "no confirmation within {s:.0f} s, asked twice; stopped teaching this object",
+        )
+        attempt = Sequence("Identify", memory=True, children=[gaze, answer, BoxConfirmed("Box Confirmed?")])
     recalibrate = Sequence(
         "Recalibrate",
         memory=True,
@@ -162,7 +202,9 @@ def identify(cfg: SessionConfig):
             Tell("Ask To Look Again", "{failure}. Please look at the object again"),
         ],
     )
-    return Recovery("Until Confirmed", calibrated, look_again, retries=max(t.gaze_attempts - 1, 0))
+    return Recovery(
+        "Until Boxed" if iros23 else "Until Confirmed", calibrated, look_again, retries=max(t.gaze_attempts - 1, 0)
+    )
 
 
 def name_object(cfg: SessionConfig):

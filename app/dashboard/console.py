@@ -78,7 +78,7 @@ class ConsoleTeacher:
         self._lock = threading.Lock()
         self._answer = None
         self._name = None
-        self.waiting_for: str | None = None  # "confirm" | "name" | None
+        self.waiting_for: str | None = None  # "confirm" | "name" | "moved" | "select" | None
         self.finish = False
 
     # Teacher port (tree side)
@@ -112,6 +112,18 @@ class ConsoleTeacher:
                 self.waiting_for = None
             return n
 
+    def request_select(self, prompt: str):
+        with self._lock:
+            self._answer, self.waiting_for = None, "select"
+
+    def selected(self):
+        with self._lock:
+            a = self._answer if self.waiting_for == "select" else None
+            if a:
+                self._answer, self.waiting_for = None, None
+                return True
+            return None
+
     def request_move(self, prompt: str):
         with self._lock:
             self._answer, self.waiting_for = None, "moved"
@@ -135,8 +147,10 @@ class ConsoleTeacher:
         if not isinstance(ok, bool):
             raise ConsoleInputError("confirm needs ok: true or false")
         with self._lock:
-            if self.waiting_for not in ("confirm", "moved"):
-                raise ConsoleInputError("no box is waiting for a confirmation (nor a moved object for a done)")
+            if self.waiting_for not in ("confirm", "moved", "select"):
+                raise ConsoleInputError(
+                    "no box is waiting for a confirmation (nor a moved object for a done, nor a select)"
+                )
             self._answer = ok
 
     def give_name(self, name) -> None:

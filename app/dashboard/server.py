@@ -73,6 +73,14 @@ class TeacherTee:
     def class_name(self):
         return self.inner.class_name()
 
+    def request_select(self, prompt):
+        self.prompt = prompt
+        self._log("prompt", prompt)
+        return self.inner.request_select(prompt)
+
+    def selected(self):
+        return self.inner.selected()
+
     def request_move(self, prompt):
         self.prompt = prompt
         self._log("prompt", prompt)

@@ -218,6 +218,24 @@ def plausible(
     return np.asarray(ok, int)
 
 
+def box_face_points(lo, hi, samples: int = 8) -> np.ndarray:
+    """Points on the six faces of the box (lo, hi), ``samples`` x ``samples`` per face: the
+    ``points`` of an estimate that has a box and no surface, so that arc planning and projection
+    labels work on it as on a segmented cloud."""
+    s = np.linspace(0.0, 1.0, samples)
+    a, b = np.meshgrid(s, s)
+    a, b = a.ravel(), b.ravel()
+    faces = []
+    for axis in range(3):
+        u, v = [k for k in range(3) if k != axis]
+        for side in (0.0, 1.0):
+            f = np.zeros((len(a), 3))
+            f[:, axis], f[:, u], f[:, v] = side, a, b
+            faces.append(f)
+    lo, hi = np.asarray(lo, float), np.asarray(hi, float)
+    return lo + np.concatenate(faces) * (hi - lo)
+
+
 def estimate_from_box(box2d, T_base_cam: np.ndarray, K, table_z: float = 0.0, samples: int = 8):
     """An ObjectEstimate for a 2D box on an RGB-only robot: the box lifted onto the table
     (``lift_box_to_table``); its ``points`` sample the lifted box's faces so the later phases
@@ -229,19 +247,8 @@ def estimate_from_box(box2d, T_base_cam: np.ndarray, K, table_z: float = 0.0, sa
     if lifted is None:
         return None
     lo, hi = lifted
-    s = np.linspace(0.0, 1.0, samples)
-    a, b = np.meshgrid(s, s)
-    a, b = a.ravel(), b.ravel()
-    faces = []
-    for axis in range(3):
-        u, v = [k for k in range(3) if k != axis]
-        for side in (0.0, 1.0):
-            f = np.zeros((len(a), 3))
-            f[:, axis], f[:, u], f[:, v] = side, a, b
-            faces.append(f)
-    pts = lo + np.concatenate(faces) * (hi - lo)
     return ObjectEstimate(
-        pts,
+        box_face_points(lo, hi, samples),
         lo,
         hi,
         (lo + hi) / 2,

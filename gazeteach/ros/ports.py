@@ -204,9 +204,9 @@ class RosGazeSource:
             return None
         return r[0]
 
-    def _push(self, t, origin, direction, valid):
+    def _push(self, t, origin, direction, valid, hit=None):
         with self._lock:
-            self._buf.append((t, origin, direction, valid))
+            self._buf.append((t, origin, direction, valid, hit))
 
     def on_ray(self, msg):
         t = C.stamp_to_s(msg.header.stamp)
@@ -236,7 +236,7 @@ class RosGazeSource:
             self.problems.add("gaze hit point without an eye position: set gaze_ray_topic or eye_frame: dropped")
             return
         if not np.all(np.isfinite(p)):
-            self._push(t, eye, np.array([0.0, 0.0, 1.0]), False)
+            self._push(t, eye, np.array([0.0, 0.0, 1.0]), False, np.full(3, np.nan))
             return
         ph = T[:3, :3] @ p + T[:3, 3]
         d = ph - eye
@@ -244,7 +244,7 @@ class RosGazeSource:
         if n < 1e-6:
             self.problems.add("gaze hit point at the eye: dropped")
             return
-        self._push(t, eye, d / n, True)
+        self._push(t, eye, d / n, True, ph)  # the hit itself is kept too (segment.method gaze)
 
     def read(self) -> GazeBatch:
         with self._lock:
@@ -252,11 +252,13 @@ class RosGazeSource:
         if not items:
             return GazeBatch.empty()
         items.sort(key=lambda s: s[0])
+        hits = any(s[4] is not None for s in items)
         return GazeBatch(
             np.array([s[0] for s in items]),
             np.array([s[1] for s in items], float),
             np.array([s[2] for s in items], float),
             np.array([s[3] for s in items], bool),
+            np.array([s[4] if s[4] is not None else np.full(3, np.nan) for s in items], float) if hits else None,
         )
 
 
@@ -554,6 +556,20 @@ class RosTeacher:
         if n is None or t0 is None or n[0] < t0:
             return None
         return n[1]
+
+    def request_select(self, prompt: str):
+        """The headset shows the prompt; the person's "select" (voice or pinch, as HRI'23 confirms a
+        box [seed L3229]) arrives on the confirm topic (True) after it."""
+        with self._lock:
+            self._t_select = self.clock.now()
+        self.tell(prompt, "prompt", ask="select")
+
+    def selected(self):
+        with self._lock:
+            c, t0 = self._confirm, getattr(self, "_t_select", None)
+        if c is None or t0 is None or c[0] < t0:
+            return None
+        return True if c[1] else None
 
     def request_move(self, prompt: str):
         """The headset shows the prompt with a done button; its confirm (True) after the prompt is

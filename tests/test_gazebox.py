@@ -1,0 +1,107 @@
+"""The IROS'23 gaze-only box (gazeteach/localisation/gazebox.py) and the headset's scene hits it
+is made from (sim/person.py's spatial mesh)."""
+
+import numpy as np
+import pytest
+
+from gazeteach.config import SegmentConfig
+from gazeteach.geometry import transform_points
+from gazeteach.localisation.gazebox import GazeBoxError, gaze_box
+from sim.person import PersonConfig, SimPerson, TeachItem
+from sim.world import SimWorld
+
+
+def test_median_and_three_iqr_on_known_points():
+    rng = np.random.default_rng(0)
+    # quartiles known exactly: each axis takes the values c - 2a, c - a, c + a, c + 2a equally often
+    c, a = np.array([0.5, 0.1, 0.06]), np.array([0.02, 0.01, 0.015])
+    steps = np.array([-2.0, -1.0, 1.0, 2.0])
+    pts = c + np.stack([rng.permutation(np.repeat(steps, 25)) for _ in range(3)], axis=1) * a
+    est = gaze_box(pts, SegmentConfig())
+    iqr = np.percentile(pts, 75, axis=0) - np.percentile(pts, 25, axis=0)
+    assert np.allclose(est.center, np.median(pts, axis=0)) and np.allclose(est.center, c)
+    assert np.allclose(est.extent, 3 * iqr)
+    assert est.source == "gaze" and est.votes == 100 and est.table_z == 0.0
+
+
+def test_glances_off_the_table_are_dropped_and_the_box_stands_on_the_table():
+    rng = np.random.default_rng(1)
+    on = np.array([0.5, 0.0, 0.01]) + rng.normal(0, [0.02, 0.02, 0.005], (200, 3))  # a flat knife's hits
+    off = np.concatenate([rng.uniform([1.3, -1, 0], [2, 1, 1], (40, 3)), rng.uniform(-1, 1, (20, 3)) - [0, 0, 1]])
+    nan = np.full((30, 3), np.nan)  # samples whose ray met nothing
+    est = gaze_box(np.concatenate([on, off, nan]), SegmentConfig())
+    assert est.votes == 200
+    assert est.aabb_min[2] == 0.0  # not under the table top
+    assert est.extent[2] >= SegmentConfig().gaze_box_min_extent_m
+    assert np.allclose(est.center[:2], [0.5, 0.0], atol=0.01)
+
+
+def test_too_few_points_and_too_large_a_box_ask_to_look_again():
+    cfg = SegmentConfig()
+    with pytest.raises(GazeBoxError, match="look at the object again") as e:
+        gaze_box(np.full((100, 3), np.nan), cfg, samples=100)
+    assert e.value.reason == "few_gaze_points" and "only 0 of 100" in str(e.value)
+    with pytest.raises(GazeBoxError) as e:
+        gaze_box(np.zeros((0, 3)), cfg)
+    assert e.value.reason == "few_gaze_points"
+    rng = np.random.default_rng(2)
+    spread = np.column_stack([rng.uniform(0.3, 0.9, 300), rng.uniform(-0.4, 0.4, 300), rng.uniform(0, 0.05, 300)])
+    with pytest.raises(GazeBoxError, match="more than one object the arm can circle") as e:
+        gaze_box(spread, cfg)
+    assert e.value.reason == "box_too_large"
+
+
+def test_the_box_outline_in_the_body_camera():
+    from gazeteach.geometry import look_at
+    from sim.world import CameraSpec
+
+    spec = CameraSpec(640, 480, 50.0, 0.1, 3.0)
+    T = look_at(np.array([-0.12, 0.0, 1.0]), np.array([0.62, 0.0, 0.0]))
+    rng = np.random.default_rng(3)
+    pts = np.array([0.6, 0.0, 0.04]) + rng.normal(0, 0.02, (200, 3))
+    est = gaze_box(pts, SegmentConfig(), T_base_cam=T, intrinsics=spec.intrinsics)
+    x0, y0, x1, y1 = est.box2d
+    assert 0 <= x0 < 320 < x1 <= 640 and 0 <= y0 < y1 <= 480
+
+
+@pytest.fixture(scope="module")
+def world():
+    w = SimWorld()
+    w.add_object("mug", "mug", 0, (0.5, 0.1))
+    w.settle(0.3)
+    yield w
+    w.close()
+
+
+def test_the_headset_hits_its_spatial_mesh_near_the_surface_it_looks_at(world):
+    """Each valid sample carries where its ray met the headset's coarse mesh (headset frame); a
+    blink carries NaN; a person without a mesh sends no hits."""
+    cfg = PersonConfig(off_target_prob=0.0, offset_deg=0.0, jitter_deg=0.0)
+    p = SimPerson(world, cfg, [TeachItem("mug", ["mug"])], seed=4)
+    p.begin_object(0)
+    b = p.gaze(0.0, 6.0)
+    hits = transform_points(p.T_base_headset, b.hits())
+    ok = np.all(np.isfinite(hits), axis=1)
+    assert (ok == b.valid).all() and b.valid.sum() > 200  # a hit for each valid sample, none in a blink
+    lo, hi = (np.asarray(v) for v in world.object_aabb("mug"))
+    cell = np.sqrt(2.0 / cfg.spatial_mesh_tris_per_m3)
+    # within a mesh cell of the mug's box: the coarse mesh blurs the surface, it does not move it
+    out = np.maximum(lo - hits[ok], 0) + np.maximum(hits[ok] - hi, 0)
+    assert np.median(np.linalg.norm(out, axis=1)) < 0.5 * cell and np.mean(np.linalg.norm(out, axis=1) < cell) > 0.9
+    # the finer the mesh, the closer the hits (the resolution is a real parameter)
+    fine = SimPerson(
+        world,
+        PersonConfig(off_target_prob=0.0, offset_deg=0.0, jitter_deg=0.0, spatial_mesh_tris_per_m3=8000.0),
+        [TeachItem("mug", ["mug"])],
+        seed=4,
+    )
+    fine.begin_object(0)
+    fb = fine.gaze(0.0, 6.0)
+    fh = transform_points(fine.T_base_headset, fb.hits())[fb.valid]
+    fout = np.maximum(lo - fh, 0) + np.maximum(fh - hi, 0)
+    assert np.mean(np.linalg.norm(fout, axis=1)) < np.mean(np.linalg.norm(out, axis=1))
+    none = SimPerson(world, PersonConfig(spatial_mesh_tris_per_m3=0.0), [TeachItem("mug", ["mug"])], seed=4)
+    none.begin_object(0)
+    assert none.gaze(0.0, 1.0).hit is None
+    box = gaze_box(hits, SegmentConfig())
+    assert np.linalg.norm(box.center[:2] - (lo + hi)[:2] / 2) < 0.03  # the seed's box finds the mug

@@ -1,0 +1,72 @@
+"""The IROS'23 dialogue (tree.dialogue iros23, segment.method gaze): "select", an observation
+window with its countdown, the box of the gaze points, the class prompt opening by itself, then
+arc, record, label; no Await Confirm."""
+
+import os
+
+import pytest
+
+from app.session import build_session, finish_session
+from gazeteach.config import ConfigError, SessionConfig
+from gazeteach.storage import read_json
+from trees.runner import visits
+
+from conftest import scenario_from
+
+IROS23 = ["segment.method=gaze", "tree.dialogue=iros23", "label.method=ga-gbvs", "tree.train=false"]
+
+
+def test_iros23_needs_the_gaze_box():
+    from trees.teach import create_teach_tree
+
+    with pytest.raises(ConfigError, match="set segment.method gaze"):
+        create_teach_tree(SessionConfig().set_from_strings(["tree.dialogue=iros23"]))
+    names = [n.name for n in create_teach_tree(SessionConfig().set_from_strings(IROS23)).iterate()]
+    assert "Await Select" in names and "Gaze Box" in names
+    assert not any(n.startswith("Await Confirm") for n in names)  # the seed's IROS'23 has no confirm step
+
+
+@pytest.mark.slow
+def test_iros23_tree_teaches_a_mug_by_gaze_alone(tmp_path):
+    out = str(tmp_path / "s")
+    cfg = SessionConfig().set_from_strings(IROS23 + ["tree.lockstep=true"])
+    h = build_session("sim", scenario_from("quick", teach=[{"object": "mug", "name": "mug"}]), out, cfg)
+    status = h.loop.run(max_sim_s=300)
+    rep = finish_session(h, status, 0.0)
+    (o,) = rep["objects"]
+    assert o["outcome"] == "SUCCESS" and o["frames"] >= 10
+    # GA-GBVS from the gaze box's points: 0.64 measured (median 0.87); a box from nowhere scores ~0
+    assert o["label_iou_mean"] > 0.5
+    meta = read_json(os.path.join(out, o["object_dir"], "object.json"))
+    assert meta["source"] == "gaze" and len(meta["gaze_points"]) > 100  # every hit of the window, not fixations
+    assert meta["wrist_registration"]["applied"] is False  # a gaze box has no surface to register
+
+    path = visits(os.path.join(out, "status.jsonl"))
+    order = [n for _, n, c in path if c == "S"]
+    s = [order.index(k) for k in ("Await Select", "Track Gaze", "Gaze Box", "Ask Class Name", "Plan Arc")]
+    assert s == sorted(s)
+    # the class prompt opens by itself: in the tick the box is made or the next, nothing waits between
+    boxed = next(t for t, n, c in path if n == "Gaze Box" and c == "S")
+    asked = next(t for t, n, c in path if n == "Ask Class Name" and c == "S")
+    assert 0 <= asked - boxed <= 1
+    countdown = set()
+    with open(os.path.join(out, "status.jsonl")) as fh:
+        for line in fh:
+            fb = read_line(line).get("fb", {}).get("Track Gaze", "")
+            if fb.startswith("keep looking all over the object"):
+                countdown.add(fb)
+    assert len(countdown) >= 8  # 10 s counted down, second by second, as the person sees it
+    # the person was asked for "select" and saw the observation's progress
+    person = h.backend.capability("ground_truth").person
+    assert any('say "select"' in m for _, level, m in person.messages if level == "prompt")
+    assert any(phase == "Observe" and f >= 0.9 for _, phase, f in person.progress)
+    assert not person.shown or all("answer" in s for s in person.shown)  # shown in AR, never awaited
+
+
+def read_line(line):
+    import json
+
+    try:
+        return json.loads(line)
+    except ValueError:
+        return {}
