@@ -81,7 +81,7 @@ class SimCamera:
         if self._noise is not None:
             from .depth import d435
 
-            depth = d435(depth, rgb, self.spec.intrinsics.fx, self._noise)
+            depth = d435(depth, rgb, self.spec.intrinsics.fx, self._noise, self.world.specular_mask(seg))
         T = self._estimate()
         boxes, pixels = {}, {}
         for uid, name in self.world.uid_to_name().items():

@@ -10,6 +10,9 @@ Intel RealSense D435 (active IR stereo), applied to a rendered depth image:
   high: 515 px);
 - no return on dark surfaces: the IR pattern is not seen back from them (our proxy: the rendered
   colour's mean below DARK, a share of white);
+- no return on specular (glossy) surfaces, a material property of the sim objects
+  (ObjectModel.specular): the projected pattern is mirrored away, and active stereo finds nothing
+  to match there (Intel's tuning paper names shiny surfaces among the hard cases);
 - edge dropouts and flying pixels where the depth jumps by more than EDGE_JUMP_M: stereo matching
   fails across occlusion boundaries; a share of those pixels has no return, a share takes a depth
   between the two sides (our choices, below);
@@ -36,8 +39,9 @@ def axial_sigma(z, fx: float) -> np.ndarray:
     return np.asarray(z, float) ** 2 * SUBPIXEL_RMS / (fx * BASELINE_M)
 
 
-def d435(depth: np.ndarray, rgb: np.ndarray, fx: float, rng: np.random.Generator) -> np.ndarray:
-    """The rendered depth (m, 0 = no return) as a D435 would measure it."""
+def d435(depth: np.ndarray, rgb: np.ndarray, fx: float, rng: np.random.Generator, specular=None) -> np.ndarray:
+    """The rendered depth (m, 0 = no return) as a D435 would measure it; ``specular``: the mask of
+    pixels on glossy surfaces (SimWorld.specular_mask), which return nothing."""
     z = np.asarray(depth, np.float64)
     valid = z > 0
     out = z + rng.normal(size=z.shape) * axial_sigma(z, fx)
@@ -51,6 +55,9 @@ def d435(depth: np.ndarray, rgb: np.ndarray, fx: float, rng: np.random.Generator
     flying = edge & (u >= EDGE_DROP) & (u < EDGE_DROP + EDGE_FLYING)
     out[flying] = z[flying] + rng.uniform(size=int(flying.sum())) * (other[flying] - z[flying])
     dark = np.asarray(rgb, np.float64).mean(axis=2) / 255.0 < DARK
-    out[(edge & (u < EDGE_DROP)) | dark | ~valid] = 0.0
+    gone = (edge & (u < EDGE_DROP)) | dark | ~valid
+    if specular is not None:
+        gone |= np.asarray(specular, bool)
+    out[gone] = 0.0
     out = np.round(np.maximum(out, 0.0) / QUANTUM_M) * QUANTUM_M
     return out.astype(np.float32)

@@ -25,6 +25,7 @@ class ObjectModel:
     collision: list[Mesh]  # convex pieces
     mass: float = 0.2
     params: dict = field(default_factory=dict)
+    specular: bool = False  # a glossy surface: the D435 model gives no depth return on it (sim/depth.py)
 
     @property
     def name(self) -> str:
@@ -247,11 +248,24 @@ def rock(seed: int) -> ObjectModel:
     return ObjectModel("rock", seed, [m], [col], [m], mass=0.1, params={"axes": axes.tolist()})
 
 
+def _omd():
+    from .omd import OMD_FAMILIES
+
+    return OMD_FAMILIES
+
+
+# the class sets: "simomd", the chunky shapes a depth camera always sees (the default); "omd", OMD's ten
+# classes with flat, dark and glossy instances (sim/omd.py)
+CLASS_SETS = {"simomd": tuple(FAMILIES), "omd": tuple(_omd())}
+ALL_FAMILIES = {**FAMILIES, **_omd()}
+
+
 def make_object(class_name: str, instance: int) -> ObjectModel:
-    if class_name not in FAMILIES:
-        raise KeyError(f"unknown object class {class_name!r}; known classes: {', '.join(sorted(FAMILIES))}")
+    if class_name not in ALL_FAMILIES:
+        raise KeyError(f"unknown object class {class_name!r}; known classes: {', '.join(sorted(ALL_FAMILIES))}")
     if not 0 <= instance < INSTANCES_PER_CLASS:
         raise KeyError(f"instance {instance} of {class_name!r} does not exist; use 0..{INSTANCES_PER_CLASS - 1}")
     rng = _rng(class_name, instance)
-    visual, colors, collision, params = FAMILIES[class_name](instance, rng)
-    return ObjectModel(class_name, instance, visual, colors, collision, params=params)
+    visual, colors, collision, params = ALL_FAMILIES[class_name](instance, rng)
+    specular = bool(params.pop("specular", False))
+    return ObjectModel(class_name, instance, visual, colors, collision, params=params, specular=specular)

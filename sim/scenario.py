@@ -25,7 +25,7 @@ from dataclasses import dataclass, field, fields
 import numpy as np
 import yaml
 
-from .objects import DISTRACTORS, FAMILIES, INSTANCES_PER_CLASS
+from .objects import ALL_FAMILIES, DISTRACTORS, INSTANCES_PER_CLASS
 from .person import PersonConfig, TeachItem
 
 # person.preset: ideal (the defaults: a head that never moves, exact errors) or imperfect (sim/person.py)
@@ -194,8 +194,8 @@ def _parse_scenario(data, source: str) -> Scenario:
             raise ScenarioError(f"{where} must be a mapping")
         _check_keys(o, {"name", "class", "instance", "xy", "yaw"}, where)
         cls = _need(o, "class", where)
-        if cls not in FAMILIES:
-            raise ScenarioError(f"{where}: unknown class {cls!r}; known: {', '.join(sorted(FAMILIES))}")
+        if cls not in ALL_FAMILIES:
+            raise ScenarioError(f"{where}: unknown class {cls!r}; known: {', '.join(sorted(ALL_FAMILIES))}")
         inst = _number(o.get("instance", 0), f"{where}: instance", int)
         if not 0 <= inst < INSTANCES_PER_CLASS:
             raise ScenarioError(f"{where}: instance must be 0..{INSTANCES_PER_CLASS - 1}, got {inst}")

@@ -128,7 +128,7 @@ def _body_frame(world: SimWorld, seed: int = 0) -> tuple[RGBDFrame, np.ndarray]:
     if world.cfg.depth_model == "d435":
         from .depth import d435
 
-        depth = d435(depth, rgb, spec.intrinsics.fx, np.random.default_rng([seed, 26]))
+        depth = d435(depth, rgb, spec.intrinsics.fx, np.random.default_rng([seed, 26]), world.specular_mask(seg))
     return RGBDFrame(rgb, depth, spec.intrinsics, world.T_base_body, 0.0, "body_camera_optical"), seg
 
 

@@ -273,6 +273,8 @@ class SimWorld:
         orn = p.getQuaternionFromEuler([0, 0, yaw])
         uid = p.createMultiBody(model.mass, col, vis, [xy[0], xy[1], 0.001], orn, physicsClientId=c)
         p.changeDynamics(uid, -1, lateralFriction=0.9, rollingFriction=0.002, spinningFriction=0.002, physicsClientId=c)
+        if model.specular:  # glossy in the image too (its depth has no return: sim/depth.py)
+            p.changeVisualShape(uid, -1, specularColor=[1.0, 1.0, 1.0], physicsClientId=c)
         obj = SimObject(name, uid, class_name, model, False)
         self.objects[name] = obj
         return obj
@@ -556,6 +558,11 @@ class SimWorld:
 
     def uid_to_name(self) -> dict[int, str]:
         return {o.uid: n for n, o in self.objects.items()}
+
+    def specular_mask(self, seg: np.ndarray) -> np.ndarray:
+        """The pixels of a segmentation image (render's) that show a glossy object (ObjectModel.specular)."""
+        uids = [o.uid for o in self.objects.values() if o.model is not None and o.model.specular]
+        return np.isin(seg, uids) if uids else np.zeros(np.shape(seg), bool)
 
     def close(self):
         try:
