@@ -51,9 +51,22 @@ def add_command(sub) -> None:
     b.add_argument(
         "--depth",
         choices=["exact", "d435"],
-        default="exact",
-        help="segmentation, recording: the depth images as rendered (exact) or as a RealSense D435 measures "
-        "them (noise, no return on dark surfaces and at occlusion edges, flying pixels; sim/depth.py)",
+        default=None,
+        help="segmentation, recording, learning: the depth images as rendered (exact: the default) or as a "
+        "RealSense D435 measures them (noise, no return on dark and glossy surfaces and at occlusion edges, flying "
+        "pixels; sim/depth.py); learning --pipelines defaults to d435",
+    )
+    b.add_argument(
+        "--classes",
+        choices=["simomd", "omd"],
+        default=None,
+        help="learning: the class set, simomd (the default: ten chunky shapes) or omd (OMD's ten classes with "
+        "flat, dark and glossy instances; sim/omd.py; the default with --pipelines)",
+    )
+    b.add_argument(
+        "--pipelines",
+        help="learning: compare teaching pipelines on the same objects, comma-separated from "
+        "hri23,iros23,iros23-dga (bench/pipelines.py)",
     )
     b.add_argument("--scenes", type=int, help="number of scenes, objects, classes or sessions (bench/README.md)")
     b.add_argument("--keep", help="recording, saliency, learning: keep the recorded sessions in this directory")

@@ -41,7 +41,7 @@ from gazeteach.detector import (
 )
 from gazeteach.progress import Progress
 from gazeteach.storage import atomic_write_json, complete_frames, load_rgb, read_json
-from sim.objects import FAMILIES
+from sim.objects import CLASS_SETS
 from sim.scenario import parse_scenario
 
 TRAIN_INSTANCES, TEST_INSTANCES = (0, 1), (2, 3)
@@ -58,9 +58,36 @@ VARIANTS = ("tlf", "tlu", "s")
 NOCACHE = ("tlf-nocache", "s-nocache")  # the same without the frozen-feature cache: what it saves
 
 
-def teach_scenario(cls: str, inst: int, k: int, seed: int, rng, person: str = "ideal", robot: str = "ideal"):
+def _on_table(cls: str, inst: int, r: float, b: float) -> list:
+    """(x, y) at distance ``r`` and bearing ``b`` from the base, moved out along x as far as the
+    object's footprint needs to stay on the table (a 27 cm frisbee)."""
+    from sim.objects import make_object
+    from sim.world import WorldConfig
+
+    lo, hi = make_object(cls, inst).local_aabb
+    rad = float(np.linalg.norm(np.maximum(np.abs(lo[:2]), np.abs(hi[:2]))))
+    return [max(r * float(np.cos(b)), WorldConfig().table_x[0] + rad + 0.005), r * float(np.sin(b))]
+
+
+def teach_scenario(
+    cls: str,
+    inst: int,
+    k: int,
+    seed: int,
+    rng,
+    person: str = "ideal",
+    robot: str = "ideal",
+    depth: str = "exact",
+    move_closer: bool = False,
+):
+    """One object to teach at 0.45-0.6 m, bearing +-25 deg. ``move_closer``: when the robot cannot
+    reach around it and asks, the person moves it to 0.4 m on the same bearing (the dialogue's Move
+    It Closer; bench --pipelines, where OMD's 27 cm frisbee needs it)."""
     b = np.radians(rng.uniform(-25, 25))
     r = rng.uniform(0.45, 0.6)
+    item = {"object": "target", "name": cls}
+    if move_closer:
+        item["move_to"] = _on_table(cls, inst, 0.4, b)
     data = {
         "name": f"simomd-{cls}{inst}",
         "seed": int(seed * 1000 + k),
@@ -69,26 +96,43 @@ def teach_scenario(cls: str, inst: int, k: int, seed: int, rng, person: str = "i
                 "name": "target",
                 "class": cls,
                 "instance": inst,
-                "xy": [r * float(np.cos(b)), r * float(np.sin(b))],
+                "xy": _on_table(cls, inst, r, b),
                 "yaw": float(rng.uniform(-np.pi, np.pi)),
             }
         ],
         "distractors": [],
-        "teach": [{"object": "target", "name": cls}],
+        "teach": [item],
         "heldout": {"views_per_object": 0},
         "person": {"preset": person},
-        "world": {"preset": robot},
+        "world": {"preset": robot, "depth_model": depth},
     }
     return parse_scenario(data, source=f"SimOMD {cls} {inst}")
 
 
-def teach_all(classes, seed, cfg, root, progress=print, person: str = "ideal", robot: str = "ideal") -> list[dict]:
+def teach_all(
+    classes,
+    seed,
+    cfg,
+    root,
+    progress=print,
+    person: str = "ideal",
+    robot: str = "ideal",
+    depth="exact",
+    rows=None,
+    move_closer: bool = False,
+) -> list[dict]:
+    """Teach instances 0 and 1 of every class, one session each; ``rows``: a list that gets each
+    session's run_object figures."""
     from .recording import run_object
 
     rng = np.random.default_rng(seed + 5)
     taught = []
     for k, (cls, inst) in enumerate((c, i) for c in classes for i in TRAIN_INSTANCES):
-        r = run_object(k, seed, cfg, root, scenario=teach_scenario(cls, inst, k, seed, rng, person, robot))
+        r = run_object(
+            k, seed, cfg, root, scenario=teach_scenario(cls, inst, k, seed, rng, person, robot, depth, move_closer)
+        )
+        if rows is not None:
+            rows.append(r | {"instance": inst})
         sess = os.path.join(root, f"object{k:02d}", "dataset")
         dirs = [
             dp
@@ -249,13 +293,15 @@ def run_bench(
     variants=None,
     person: str = "ideal",
     robot: str = "ideal",
+    classes_set: str = "simomd",
+    depth: str = "exact",
 ) -> dict:
     """``variants``: the training variants to compare on the robot's labels besides the default
     one (default: TL-U and S and TL-F without its cache in the full run; none with ``quick``)."""
     from gazeteach.detector import detector_weights, load_model
 
     cfg = SessionConfig().update((cfg or SessionConfig()).to_dict())
-    classes = sorted(FAMILIES)[: (n_classes or (4 if quick else 10))]
+    classes = sorted(CLASS_SETS[classes_set])[: (n_classes or (4 if quick else 10))]
     if quick:
         cfg.record.views = cfg.record.views or 24
     extra = [
@@ -272,7 +318,7 @@ def run_bench(
     cat_id = {c: k + 1 for k, c in enumerate(classes)}
     log = progress or (lambda s: None)
     try:
-        taught = teach_all(classes, seed, cfg, root, progress, person, robot)
+        taught = teach_all(classes, seed, cfg, root, progress, person, robot, depth)
         t_teach = time.perf_counter() - t0
         tc = cfg.train
         sets = training_sets(taught, cat_id, int(tc.image_size * 4 / 3), tc.val_fraction)
@@ -448,7 +494,12 @@ def variant_table(out: dict) -> str:
 
 
 def main(args) -> int:
+    if getattr(args, "pipelines", None):
+        from .pipelines import main as pipelines_main
+
+        return pipelines_main(args)
     variants = getattr(args, "variants", None)
+    depth = getattr(args, "depth", None) or "exact"
     out = run_bench(
         args.quick,
         args.seed,
@@ -458,8 +509,10 @@ def main(args) -> int:
         variants=variants.split(",") if variants else None,
         person=args.person,
         robot=args.robot,
+        classes_set=getattr(args, "classes", None) or "simomd",
+        depth=depth,
     )
-    print(f"person: {args.person}, robot: {args.robot}")
+    print(f"person: {args.person}, robot: {args.robot}, depth: {depth}, classes: {', '.join(out['classes'])}")
     print(evaluation_table(out["auto"]["metrics"], "trained on the robot's labels (auto), SimOMD test set, %"))
     print(evaluation_table(out["gt"]["metrics"], "trained on ground-truth boxes of the same frames (gt), %"))
     if len(out["runs"]) > 2:

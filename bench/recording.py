@@ -19,6 +19,7 @@ import time
 import numpy as np
 
 from gazeteach.config import SessionConfig
+from gazeteach.geometry import aabb_iou
 from gazeteach.storage import atomic_write_json
 from gazeteach.trajectory import Limits, limit_violations
 from sim.objects import FAMILIES, INSTANCES_PER_CLASS
@@ -95,6 +96,17 @@ def run_object(
     t0 = time.perf_counter()
     h = build_session("sim", sc, os.path.join(root, f"object{index:02d}"), cfg, overwrite=True, on_tick=clock)
     final = h.loop.run(max_sim_s=600.0)
+    # every box shown to the person, against the object's true box (localisation success: IoU >= 0.5)
+    truth = h.backend.capability("ground_truth").world.object_aabb(sc.objects[0].name)
+    located = [
+        {
+            "iou3d": round(float(aabb_iou(*(np.asarray(v) for v in s["aabb"]), *truth)), 4),
+            "centre_inside": bool(_centre_inside(s["aabb"], truth)),
+        }
+        for s in h.backend.capability("ground_truth").person.shown
+        if "aabb" in s
+    ]
+    sim_s = float(h.backend.clock.now())
     report = finish_session(h, final, time.time())
     wall = time.perf_counter() - t0
     # every executed trajectory, checked after the timed part (the check samples at 1 ms)
@@ -131,7 +143,15 @@ def run_object(
         "trajectory_samples": viol["samples"],
         "wall_s": wall,
         "wall_s_by_phase": {k: round(v, 2) for k, v in clock.wall.items()},
+        "sim_s": round(sim_s, 2),
+        "located": located,
     }
+
+
+def _centre_inside(box, truth) -> bool:
+    lo, hi = (np.asarray(v, float) for v in box)
+    c = (np.asarray(truth[0]) + np.asarray(truth[1])) / 2
+    return bool(np.all(c >= lo) and np.all(c <= hi))
 
 
 def summarise(rows: list[dict]) -> dict:
@@ -225,7 +245,7 @@ def main(args) -> int:
         keep=getattr(args, "keep", None),
         person=args.person,
         robot=args.robot,
-        depth=getattr(args, "depth", "exact"),
+        depth=(getattr(args, "depth", None) or "exact"),
     )
     print(f"person: {args.person}, robot: {args.robot}, depth: {getattr(args, 'depth', 'exact')}")
     print(table(out["metrics"], out["objects"]))

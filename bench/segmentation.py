@@ -196,7 +196,7 @@ def run_bench(
 
 
 def main(args) -> int:
-    depth = getattr(args, "depth", "exact")
+    depth = getattr(args, "depth", None) or "exact"
     out = run_bench(args.quick, args.seed, args.scenes, cfg=getattr(args, "cfg", None), person=args.person, depth=depth)
     print(f"person: {args.person}, depth: {depth}")
     print(table(out["metrics"], [SceneResult(**r) for r in out["scenes"]]))

@@ -1,0 +1,289 @@
+"""``gazeteach bench learning --pipelines hri23,iros23,iros23-dga``: the seed's comparison of its
+last two systems (IROS'23, Table B.4.1 [seed L3884-3915]), on the same SimOMD teaching.
+
+1. ``hri23``: the HRI'23 dialogue (gaze, depth segmentation, the box confirmed) with projection
+   labels;
+2. ``iros23``: the IROS'23 dialogue ("select", the gaze box of 10 s of gaze hits, no confirm)
+   with GA-GBVS labels from every gaze point of the window;
+3. ``iros23-dga``: the same with DGA-GBVS labels.
+
+Each pipeline teaches instances 0 and 1 of every class (``--classes omd``: OMD's ten, the default
+here) through its tree, trains the default detector on its own labels and is scored on the same
+test set (instances 2 and 3). The per-class AP50 / AP75 / AP table is printed beside the seed's
+own (Base = HRI'23's system, GA, DGA), and localisation success (a shown box with 3D IoU >= 0.5
+with the true box; and one holding the object's centre) on flat, dark and glossy instances
+against the rest.
+"""
+
+from __future__ import annotations
+
+import os
+import shutil
+import tempfile
+import time
+from dataclasses import replace
+
+import numpy as np
+
+from gazeteach.config import SessionConfig
+from gazeteach.detector import coco_evaluate, predict, train_detector
+from gazeteach.progress import Progress
+from sim.objects import CLASS_SETS, make_object
+
+PIPELINES = {
+    "hri23": (
+        "HRI'23: segmentation + projection labels",
+        ["tree.dialogue=hri23", "segment.method=cloud", "label.method=projection"],
+    ),
+    "iros23": (
+        "IROS'23: gaze box + GA-GBVS",
+        ["tree.dialogue=iros23", "segment.method=gaze", "label.method=ga-gbvs"],
+    ),
+    "iros23-dga": (
+        "gaze box + DGA-GBVS",
+        ["tree.dialogue=iros23", "segment.method=gaze", "label.method=dga-gbvs"],
+    ),
+}
+SEED_COLUMN = {"hri23": "Base", "iros23": "GA", "iros23-dga": "DGA"}
+# the seed's Table B.4.1 (Faster R-CNN on OMD's test set), per class: AP50, AP75, AP for Base / GA / DGA
+SEED_OMD = {
+    "fork": ((65.5, 64.8, 68.7), (0.0, 10.4, 2.3), (18.6, 25.1, 21.8)),
+    "frisbee": ((97.8, 98.4, 97.6), (61.7, 95.8, 23.0), (58.8, 72.0, 46.3)),
+    "gamepad": ((98.3, 99.9, 99.5), (84.6, 94.4, 32.3), (62.6, 69.5, 49.0)),
+    "hole_puncher": ((55.4, 57.9, 59.5), (8.0, 17.8, 0.1), (23.0, 28.5, 18.0)),
+    "knife": ((47.9, 79.0, 78.9), (29.8, 35.1, 48.3), (27.6, 41.9, 44.7)),
+    "scissors": ((17.1, 24.3, 50.1), (0.8, 1.6, 24.0), (5.1, 6.3, 27.4)),
+    "shuttlecock": ((82.3, 80.1, 32.8), (62.1, 0.5, 0.0), (51.5, 20.5, 5.2)),
+    "stapler": ((75.9, 63.8, 61.6), (33.3, 53.2, 52.3), (38.9, 44.1, 41.0)),
+    "table_tennis_ball": ((89.0, 97.3, 91.0), (33.2, 20.5, 27.3), (44.0, 43.3, 38.1)),
+    "toothbrush": ((39.9, 70.6, 66.0), (0.1, 51.7, 13.6), (6.2, 43.7, 27.7)),
+}
+SEED_MEAN = {"AP50": (66.9, 73.6, 70.5), "AP75": (31.4, 38.1, 22.3), "AP": (33.6, 39.5, 31.9)}
+DARK = 0.08  # the D435 model's dark threshold (sim/depth.py)
+
+
+def hard_for_depth(cls: str, inst: int) -> list[str]:
+    """What makes the instance hard for a depth camera: flat (it lies flat, <= 2.5 cm high), dark
+    (half its parts or more near-black), glossy (ObjectModel.specular)."""
+    from sim.omd import FLAT
+
+    m = make_object(cls, inst)
+    kinds = []
+    if cls in FLAT or np.ptp(m.points[:, 2]) <= 0.025:
+        kinds.append("flat")
+    if np.mean([np.mean(c[:3]) < DARK for c in m.colors]) >= 0.5:
+        kinds.append("dark")
+    if m.specular:
+        kinds.append("glossy")
+    return kinds
+
+
+def pipeline_config(base: SessionConfig, name: str) -> SessionConfig:
+    if name not in PIPELINES:
+        raise ValueError(f"unknown pipeline {name!r}; choose from {', '.join(PIPELINES)}")
+    return SessionConfig().update(base.to_dict()).set_from_strings(PIPELINES[name][1])
+
+
+def localisation(rows: list[dict]) -> dict:
+    """Localisation success of the first box shown per object, flat / dark / glossy instances and
+    the rest: share with 3D IoU >= 0.5, share holding the centre, share taught."""
+    out = {}
+    groups = {"flat": [], "dark": [], "glossy": [], "hard": [], "rest": []}
+    for r in rows:
+        kinds = r["hard"]
+        for k in kinds:
+            groups[k].append(r)
+        groups["hard" if kinds else "rest"].append(r)
+    for g, rs in groups.items():
+        if not rs:
+            continue
+        first = [r["located"][0] if r["located"] else None for r in rs]
+        out[g] = {
+            "objects": len(rs),
+            "iou3d_at_0_5": float(np.mean([f is not None and f["iou3d"] >= 0.5 for f in first])),
+            "centre_inside": float(np.mean([f is not None and f["centre_inside"] for f in first])),
+            "iou3d_mean": float(np.mean([f["iou3d"] if f else 0.0 for f in first])),
+            "taught": float(np.mean([r["outcome"] == "SUCCESS" for r in rs])),
+        }
+    return out
+
+
+def run_pipelines(
+    pipelines,
+    classes_set: str = "omd",
+    quick: bool = False,
+    seed: int = 0,
+    cfg: SessionConfig | None = None,
+    keep: str | None = None,
+    n_classes: int | None = None,
+    progress=print,
+    person: str = "ideal",
+    robot: str = "ideal",
+    depth: str = "d435",
+) -> dict:
+    from gazeteach.detector import detector_weights, load_model
+    from sim.pretrain import pretrained_weights
+
+    from .learning import teach_all, test_set, training_sets
+
+    bad = [p for p in pipelines if p not in PIPELINES]
+    if bad:
+        raise ValueError(f"unknown pipeline(s) {bad}; choose from {', '.join(PIPELINES)}")
+    cfg = SessionConfig().update((cfg or SessionConfig()).to_dict())
+    classes = sorted(CLASS_SETS[classes_set])[: (n_classes or (4 if quick else 10))]
+    if quick:
+        cfg.record.views = cfg.record.views or 24
+    cats = [{"id": k + 1, "name": c, "supercategory": "object"} for k, c in enumerate(classes)]
+    cat_id = {c: k + 1 for k, c in enumerate(classes)}
+    root = keep or tempfile.mkdtemp(prefix="gazeteach-bench-pipelines-")
+    log = progress or (lambda s: None)
+    t0 = time.perf_counter()
+    out = {"bench": "learning-pipelines", "seed": seed, "quick": quick, "classes": classes, "depth": depth}
+    out.update(person=person, robot=robot, pipelines={})
+    try:
+        test = test_set(classes, cat_id, 6 if quick else 12, seed)
+        tc = cfg.train
+        weights = None if tc.transfer == "s" else detector_weights(replace(tc, transfer="tlf"), pretrained_weights)
+        for name in pipelines:
+            pc = pipeline_config(cfg, name)
+            rows: list[dict] = []
+            t1 = time.perf_counter()
+            taught = teach_all(
+                classes, seed, pc, os.path.join(root, name), progress, person, robot, depth, rows, move_closer=True
+            )
+            teach_s = time.perf_counter() - t1
+            for r in rows:
+                r["hard"] = hard_for_depth(r["class"], r["instance"])
+            sets = training_sets(taught, cat_id, int(tc.image_size * 4 / 3), tc.val_fraction)
+            t1 = time.perf_counter()
+            res = {"taught": len(taught), "teach_s": teach_s, "objects": rows, "localisation": localisation(rows)}
+            if len(sets[("auto", "train")]) == 0:
+                res["metrics"] = None
+                log(f"[{name}] nothing was taught: no detector to train")
+            else:
+                r = train_detector(
+                    sets[("auto", "train")],
+                    sets[("auto", "val")],
+                    cats,
+                    tc,
+                    os.path.join(root, name, "model"),
+                    log=lambda s, n=name: log(f"[{n}] {s.strip()}"),
+                    weights_path=weights,
+                    progress=Progress(f"[{name}] training") if progress else None,
+                )
+                model, _ = load_model(r["model_path"])
+                res["metrics"] = coco_evaluate(
+                    test, predict(model, test.images, score_threshold=tc.score_threshold), cats
+                )
+                res["train_images"] = r["train_images"]
+            res["train_s"] = time.perf_counter() - t1
+            taught_rows = [x for x in rows if x["outcome"] == "SUCCESS"]
+            res["sim_s_per_taught_object"] = (
+                float(np.mean([x["sim_s"] for x in taught_rows])) if taught_rows else float("nan")
+            )
+            res["wall_s_per_taught_object"] = (
+                float(np.mean([x["wall_s"] for x in taught_rows])) if taught_rows else float("nan")
+            )
+            out["pipelines"][name] = res
+    finally:
+        if keep is None:
+            shutil.rmtree(root, ignore_errors=True)
+    out["wall_s"] = time.perf_counter() - t0
+    out["metrics"] = flat_metrics(out)
+    return out
+
+
+def flat_metrics(out: dict) -> dict:
+    """The figures side by side (``--seeds`` tables them): each pipeline's mAP50 / mAP75 / mAP,
+    objects taught and time per taught object, and the gaze box's lead over HRI'23."""
+    m = {}
+    for name, res in out["pipelines"].items():
+        key = name.replace("-", "_")
+        met = res["metrics"] or {"AP50": 0.0, "AP75": 0.0, "AP": 0.0}
+        m[f"map50_{key}"], m[f"map75_{key}"], m[f"map_{key}"] = met["AP50"], met["AP75"], met["AP"]
+        m[f"taught_{key}"] = res["taught"]
+        m[f"sim_s_per_object_{key}"] = res["sim_s_per_taught_object"]
+        m[f"wall_s_per_object_{key}"] = res["wall_s_per_taught_object"]
+        loc = res["localisation"]
+        for g in ("hard", "rest"):
+            if g in loc:
+                m[f"located_{g}_{key}"] = loc[g]["iou3d_at_0_5"]
+    if "map50_iros23" in m and "map50_hri23" in m:
+        m["map50_iros23_minus_hri23"] = m["map50_iros23"] - m["map50_hri23"]
+    return m
+
+
+TARGETS = {"map50_iros23": (">=", 0.74), "map50_iros23_minus_hri23": (">=", 0.0)}
+
+
+def tables(out: dict) -> str:
+    names = list(out["pipelines"])
+    lines = []
+    for k, key in enumerate(("AP50", "AP75", "AP")):
+        head = " ".join(f"{n:>10s}" for n in names)
+        seed_head = " ".join(f"{SEED_COLUMN[n]:>6s}" for n in names)
+        lines += [
+            f"{key} %, SimOMD ({len(out['classes'])} classes), per class",
+            f"{'class':18s} {head}   seed: {seed_head}",
+        ]
+        for c in out["classes"] + ["mean"]:
+            ours = []
+            for n in names:
+                met = out["pipelines"][n]["metrics"]
+                if met is None:
+                    ours.append(f"{0.0:10.1f}")
+                elif c == "mean":
+                    ours.append(f"{100 * met[key]:10.1f}")
+                else:
+                    ours.append(f"{100 * met['per_class'][c][key]:10.1f}")
+            col = ("hri23", "iros23", "iros23-dga")
+            if c == "mean":
+                seed = [SEED_MEAN[key][col.index(n)] for n in names]
+            else:
+                seed = [SEED_OMD[c][k][col.index(n)] for n in names] if c in SEED_OMD else [float("nan")] * len(names)
+            lines.append(f"{c:18s} {' '.join(ours)}   seed: {' '.join(f'{v:6.1f}' for v in seed)}")
+        lines.append("")
+    lines.append("localisation: the first box shown per object (3D IoU >= 0.5 / holds the centre / taught)")
+    for n in names:
+        loc = out["pipelines"][n]["localisation"]
+        cells = [
+            f"{g} ({v['objects']}): {v['iou3d_at_0_5']:.2f} / {v['centre_inside']:.2f} / {v['taught']:.2f}"
+            for g, v in loc.items()
+        ]
+        lines.append(f"  {n:10s} " + "; ".join(cells))
+    lines.append("time per taught object (sim s / wall s):")
+    for n in names:
+        r = out["pipelines"][n]
+        lines.append(
+            f"  {n:10s} {r['sim_s_per_taught_object']:.1f} / {r['wall_s_per_taught_object']:.1f} "
+            f"({r['taught']} of {len(r['objects'])} taught)"
+        )
+    return "\n".join(lines)
+
+
+def main(args) -> int:
+    from gazeteach.storage import atomic_write_json
+
+    from .table import metric_lines
+
+    depth = getattr(args, "depth", None) or "d435"  # the comparison is about a depth camera's failures
+    out = run_pipelines(
+        [p.strip() for p in args.pipelines.split(",") if p.strip()],
+        getattr(args, "classes", None) or "omd",
+        args.quick,
+        args.seed,
+        getattr(args, "cfg", None),
+        keep=getattr(args, "keep", None),
+        n_classes=args.scenes,
+        person=args.person,
+        robot=args.robot,
+        depth=depth,
+    )
+    print(f"person: {args.person}, robot: {args.robot}, depth: {depth}, classes: {', '.join(out['classes'])}")
+    print(tables(out))
+    print("\n".join(metric_lines(out["metrics"], TARGETS, width=30, fmt="10.4f")))
+    print(f"wall {out['wall_s']:.0f} s")
+    if args.json:
+        atomic_write_json(args.json, out)
+        print(f"json: {args.json}")
+    return 0

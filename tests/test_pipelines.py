@@ -1,0 +1,54 @@
+"""bench learning --pipelines (bench/pipelines.py): the seed's three teaching pipelines on the
+same SimOMD objects."""
+
+import pytest
+
+from bench.pipelines import PIPELINES, hard_for_depth, localisation, pipeline_config, tables
+from gazeteach.config import SessionConfig
+
+
+def test_pipelines_are_the_seeds_three():
+    assert list(PIPELINES) == ["hri23", "iros23", "iros23-dga"]
+    hri, iros, dga = (pipeline_config(SessionConfig(), p) for p in PIPELINES)
+    assert (hri.tree.dialogue, hri.segment.method, hri.label.method) == ("hri23", "cloud", "projection")
+    assert (iros.tree.dialogue, iros.segment.method, iros.label.method) == ("iros23", "gaze", "ga-gbvs")
+    assert dga.label.method == "dga-gbvs"
+    with pytest.raises(ValueError, match="unknown pipeline"):
+        pipeline_config(SessionConfig(), "hri22")
+
+
+def test_what_makes_an_instance_hard_for_depth():
+    assert hard_for_depth("knife", 0) == ["flat", "glossy"]
+    assert hard_for_depth("knife", 1) == ["flat"]
+    assert hard_for_depth("gamepad", 0) == ["dark"] and hard_for_depth("gamepad", 1) == []
+    assert hard_for_depth("stapler", 0) == ["dark"] and hard_for_depth("stapler", 2) == ["glossy"]  # chrome
+    assert hard_for_depth("table_tennis_ball", 0) == []
+
+
+def test_localisation_groups_first_boxes():
+    rows = [
+        {"hard": ["flat"], "outcome": "FAILURE", "located": [{"iou3d": 0.2, "centre_inside": True}]},
+        {"hard": ["flat", "glossy"], "outcome": "FAILURE", "located": []},
+        {"hard": [], "outcome": "SUCCESS", "located": [{"iou3d": 0.8, "centre_inside": True}, {"iou3d": 0.1}]},
+    ]
+    loc = localisation(rows)
+    assert loc["flat"] == {"objects": 2, "iou3d_at_0_5": 0.0, "centre_inside": 0.5, "iou3d_mean": 0.1, "taught": 0.0}
+    assert loc["rest"]["iou3d_at_0_5"] == 1.0 and loc["rest"]["taught"] == 1.0 and loc["hard"]["objects"] == 2
+    assert "dark" not in loc
+
+
+@pytest.mark.slow
+def test_forks_are_taught_by_gaze_and_not_by_segmentation(tmp_path):
+    """The seed's reason for IROS'23, on OMD's flattest class with the D435 model: HRI'23's
+    segmentation gives no box the person confirms, the gaze box gives labels."""
+    from bench.pipelines import run_pipelines
+
+    cfg = SessionConfig().set_from_strings(["train.epochs=1", "record.views=12"])
+    out = run_pipelines(["hri23", "iros23"], quick=True, cfg=cfg, n_classes=1, progress=None, keep=str(tmp_path))
+    assert out["classes"] == ["fork"]
+    hri, iros = out["pipelines"]["hri23"], out["pipelines"]["iros23"]
+    assert hri["taught"] == 0 and hri["metrics"] is None  # measured: one fork without depth, one rejected
+    assert iros["taught"] == 2
+    for r in iros["objects"]:
+        assert sum(r["label_ious"]) / len(r["label_ious"]) > 0.7  # GA-GBVS labels: 0.89-0.90 measured
+    assert "fork" in tables(out) and out["metrics"]["taught_iros23"] == 2
