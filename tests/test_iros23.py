@@ -70,3 +70,17 @@ def read_line(line):
         return json.loads(line)
     except ValueError:
         return {}
+
+
+@pytest.mark.slow
+def test_a_person_who_never_says_select_is_asked_twice_and_the_object_given_up(tmp_path):
+    out = str(tmp_path / "s")
+    cfg = SessionConfig().set_from_strings(IROS23 + ["tree.lockstep=true", "tree.select_timeout_s=5"])
+    sc = scenario_from("quick", teach=[{"object": "mug", "name": "mug", "silent": True}])
+    h = build_session("sim", sc, out, cfg)
+    rep = finish_session(h, h.loop.run(max_sim_s=120), 0.0)
+    (o,) = rep["objects"]
+    assert o["outcome"] == "FAILURE" and o["failure"]["reason"] == "select_timeout"
+    assert 'no "select" within 5 s, asked twice' in o["failure"]["message"]
+    ran = {n for _, n, c in visits(os.path.join(out, "status.jsonl")) if c == "S"}
+    assert "Ask To Select (again)" in ran and "Track Gaze" not in ran  # no observation without "select"
