@@ -74,6 +74,16 @@ class SegmentConfig:
     cluster_half_m: float = 0.3  # m; objects are clustered within this of the gaze in x, y (our choice; halves DBSCAN)
     voxel_m: float = 0.005  # m; original 2 mm; 5 mm keeps a body frame under 30 ms at the same IoU (bench segmentation)
     plane_distance_m: float = 0.005  # m; RANSAC inlier distance (original: 0.005)
+    # the table band objects must rise above: fixed (plane_distance_m) or measured (the frame's own depth
+    # noise on the table, sigma = a z^2, x plane_band_sigmas; never under plane_distance_m; gazeteach/segmentation.py)
+    plane_band: Literal["fixed", "measured"] = "measured"
+    plane_band_sigmas: float = 3.0  # robust sigmas of the table's depth noise (our choice: 99.7 % of a normal)
+    plane_band_window_m: float = 0.02  # m; the points this near the plane that measure the noise (ours: 4x a D435's)
+    noise_min_sigma_m: float = 0.0005  # m; measured noise at the object above which the cloud is cleaned (ours)
+    noise_outlier_neighbours: int = 20  # the cleaning: open3d remove_statistical_outlier's nb_neighbors (its example's)
+    noise_outlier_std: float = 2.0  # ... and std_ratio (open3d's example's); 0 = no cleaning
+    top_noise_sigmas: float = 2.5  # the box top is the highest point less this x the measured noise (ours: the max of
+    # ~100 normal samples lies 2.5 sigma up); 0 = the highest point
     plane_iterations: int = 1000  # RANSAC iterations, at most (original: 1000)
     plane_probability: float = 0.9999  # RANSAC stops early once a plane this certain is found (open3d's criterion)
     plane_max_tilt_deg: float = 30.0  # deg between the plane normal and "up" (HRI'22: 30 deg [seed L2826])

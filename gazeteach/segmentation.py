@@ -110,11 +110,12 @@ def segment_object(
     check()
     vox = np.asarray(down.points)
     height = vox @ plane[:3] + plane[3]
+    band_of, sigma_of = _plane_band(vox, height, T_base_cam, cfg)
     # objects are clustered near the gaze only; the wider crop is for the table plane
     near_gaze = (np.abs(vox[:, 0] - center[0]) <= cfg.cluster_half_m) & (
         np.abs(vox[:, 1] - center[1]) <= cfg.cluster_half_m
     )
-    is_above = (height > cfg.plane_distance_m) & near_gaze
+    is_above = (height > band_of(vox)) & near_gaze
     above = vox[is_above]
     above_rgb = np.asarray(down.colors)[is_above] if rgb is not None else None
     if len(above) < cfg.cluster_min_points:
@@ -199,12 +200,25 @@ def segment_object(
         & (crop[:, 2] <= hi_c[2])
     )
     cand_pts = crop[near_part]
-    cand_pts = cand_pts[cand_pts @ plane[:3] + plane[3] > cfg.plane_distance_m]
+    cand_pts = cand_pts[cand_pts @ plane[:3] + plane[3] > band_of(cand_pts)]
     d, _ = cKDTree(cluster).query(cand_pts, distance_upper_bound=cfg.voxel_m * 1.5)
     obj = cand_pts[np.isfinite(d)]
     if len(obj) < len(cluster):
         obj = cluster
+    if cfg.noise_outlier_std > 0 and float(sigma_of(obj.mean(axis=0))[0]) > cfg.noise_min_sigma_m:
+        # a noisy sensor lifts a few table points just past the band, beside the object: sparse
+        # points with a far mean distance to their neighbours go (open3d's statistical outlier removal)
+        pc = o3d.geometry.PointCloud(o3d.utility.Vector3dVector(obj))
+        _, kept = pc.remove_statistical_outlier(cfg.noise_outlier_neighbours, cfg.noise_outlier_std)
+        if len(kept) >= cfg.min_cluster_voxels:
+            obj = obj[np.asarray(kept, int)]
     lo, hi = obj.min(axis=0), obj.max(axis=0)
+    # the highest of many noisy points of a top lies ~2-3 sigma above it: take the measured noise off
+    # (exact depth measures none), never below the 95th percentile of the heights (our choice)
+    h_obj = obj @ plane[:3] + plane[3]
+    top = int(np.argmax(h_obj))
+    hi = hi.copy()
+    hi[2] -= min(cfg.top_noise_sigmas * float(sigma_of(obj[top])[0]), float(h_obj.max() - np.percentile(h_obj, 95)))
     c_xy = (lo + hi) / 2
     # objects rest on the support plane: the box reaches down to it (the bottom rim is hidden
     # in the plane's inlier band)
@@ -223,6 +237,32 @@ def segment_object(
                 (uv[:, 0].min(), uv[:, 1].min(), uv[:, 0].max(), uv[:, 1].max()), intrinsics.width, intrinsics.height
             )
     return ObjectEstimate(obj, lo, hi, obb_c, obb_e, yaw, box2d, votes=int(votes), table_z=table_z, parts=parts)
+
+
+def _plane_band(vox: np.ndarray, height: np.ndarray, T_base_cam, cfg: SegmentConfig):
+    """(band, sigma): functions of points. ``band``: the height above the plane below which a
+    point is the table; ``sigma``: the depth noise measured there (m). ``plane_band`` fixed:
+    ``plane_distance_m`` (HRI'22's 5 mm) and no noise. measured: the depth noise of this frame's
+    table, for a sensor whose error grows with the distance squared (stereo and structured light:
+    sigma = a z^2): the voxels within ``plane_band_window_m`` of the plane give a = 1.4826
+    MAD(h / z^2) (a robust sigma), and the band is ``plane_band_sigmas`` sigma, never under
+    ``plane_distance_m``. Exact depth measures a ~ 0 and keeps 5 mm."""
+    fixed = cfg.plane_distance_m
+    none = (lambda p: fixed), (lambda p: np.zeros(len(np.atleast_2d(p))))
+    if cfg.plane_band == "fixed" or T_base_cam is None:
+        return none
+    cam = np.asarray(T_base_cam, float)[:3, 3]
+    z2 = np.sum((vox - cam) ** 2, axis=1)
+    near = np.abs(height) < cfg.plane_band_window_m
+    if near.sum() < 50:
+        return none
+    r = height[near] / z2[near]
+    a = 1.4826 * float(np.median(np.abs(r - np.median(r))))
+
+    def sigma(p):
+        return a * np.sum((np.atleast_2d(np.asarray(p, float)) - cam) ** 2, axis=1)
+
+    return (lambda p: np.maximum(fixed, cfg.plane_band_sigmas * sigma(p))), sigma
 
 
 def _support_plane(down, up, cfg: SegmentConfig) -> np.ndarray:

@@ -1,3 +1,5 @@
+from dataclasses import replace
+
 import numpy as np
 import pytest
 
@@ -203,3 +205,29 @@ def test_a_thin_bar_one_cell_narrower_in_the_middle_is_one_object():
     for w_end, w_neck in ((6, 4), (5, 4), (6, 5)):
         assert split_footprint(_bar_footprint(w_end, w_neck, cfg.split_cell_m), cfg).max() == 0
     assert split_footprint(_bar_footprint(8, 4, cfg.split_cell_m), cfg).max() == 1
+
+
+def test_the_table_band_is_measured_from_the_frames_own_noise():
+    """segment.plane_band measured: sigma = a z^2 from the table's residuals, band 3 sigma, never
+    under the fixed 5 mm; exact depth keeps 5 mm."""
+    from gazeteach.segmentation import _plane_band
+
+    cfg = SegmentConfig()
+    rng = np.random.default_rng(0)
+    cam = np.array([-0.12, 0.0, 1.0])
+    xy = rng.uniform([0.3, -0.4], [1.0, 0.4], (20000, 2))
+    flat = np.column_stack([xy, np.zeros(len(xy))])
+    z2 = np.sum((flat - cam) ** 2, axis=1)
+    a = 0.0031  # a D435's 3.1 mm at 1 m (sim/depth.py)
+    noisy = flat + np.column_stack([np.zeros((len(xy), 2)), rng.normal(size=len(xy)) * a * z2])
+    T = np.eye(4)
+    T[:3, 3] = cam
+    band, sigma = _plane_band(noisy, noisy[:, 2], T, cfg)
+    far, near = np.array([[1.0, 0.0, 0.0]]), np.array([[0.3, 0.0, 0.0]])
+    assert sigma(far)[0] == pytest.approx(a * np.sum((far - cam) ** 2), rel=0.05)
+    assert band(far)[0] == pytest.approx(3 * sigma(far)[0], rel=1e-9) and band(far)[0] > 0.01
+    assert band(near)[0] >= cfg.plane_distance_m
+    band, sigma = _plane_band(flat, flat[:, 2], T, cfg)  # exact depth
+    assert np.all(band(far) == cfg.plane_distance_m) and sigma(far)[0] == 0.0
+    fixed, _ = _plane_band(noisy, noisy[:, 2], T, replace(cfg, plane_band="fixed"))
+    assert fixed(far) == cfg.plane_distance_m
