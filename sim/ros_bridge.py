@@ -155,6 +155,12 @@ class SimBridge:
                 msg = C.gaze_ray_pose(self.f, [0, 0, 0], [1, 0, 0], self.p.headset_frame, float(gaze.t[k]))
                 msg.pose.position.x = float("nan")
             out.append(("gaze_ray", msg))
+            if self.p.gaze_hitpoint_topic and gaze.hit is not None:  # the headset's own hit, as the original's
+                h = gaze.hit[k]
+                hit = C.point_stamped(
+                    self.f, h if gaze.valid[k] else [np.nan] * 3, self.p.headset_frame, float(gaze.t[k])
+                )
+                out.append(("gaze_hitpoint", hit))
         if t >= self._next["joints"]:
             self._next["joints"] = t + self.periods["joints"]
             out.append(("joint_states", C.joint_state(self.f, SIM_JOINTS, self.sim.arm.joint_positions(), t)))
@@ -173,6 +179,8 @@ class SimBridge:
         ans = person.confirmation(t)
         if ans is not None:
             out.append(("confirm", self.f.new("std_msgs/msg/Bool", data=bool(ans))))
+        if person.selected(t):
+            out.append(("confirm", self.f.new("std_msgs/msg/Bool", data=True)))
         name = person.class_name(t)
         if name is not None:
             out.append(("class_name", C.string_msg(self.f, name)))
@@ -194,6 +202,9 @@ class SimBridge:
         if m.get("ask") == "class_name":
             self.sim.person.messages.append((t, "prompt", m["text"]))
             self.sim.person.request_class_name(t)
+        elif m.get("ask") == "select":  # IROS'23: the person says "select"; it comes back as a confirm
+            self.sim.person.messages.append((t, "prompt", m["text"]))
+            self.sim.person.request_select(t)
         elif m.get("ask") == "object":
             self.sim.person.begin_object(int(m["object"]))
             return [("more_objects", self.f.new("std_msgs/msg/Bool", data=bool(self.sim.person.more_objects())))]

@@ -263,3 +263,28 @@ def test_the_launch_file_runs_commands_that_exist(monkeypatch):
         if name == "gazeteach_supervisor":
             ns = build_parser().parse_args(args[3:])
             assert ns.backend == "ros" and ns.bag and os.path.exists(ns.params)
+
+
+@pytest.mark.slow
+def test_the_iros23_dialogue_over_the_ros_ports_boxes_by_the_hit_point_topic(tmp_path, monkeypatch):
+    """IROS'23 over ROS: "select" comes back on the confirm topic, and the box is made of the
+    headset's hit points (the hit-point topic, joined to the rays of the same stamps)."""
+    import sim.ros_bridge as rb
+
+    orig = rb.sim_params
+
+    def with_hits(base=None):
+        p = orig(base)
+        p.gaze_hitpoint_topic = "/hololens2/gaze/hitpoint"
+        return p
+
+    monkeypatch.setattr(rb, "sim_params", with_hits)
+    cfg = SessionConfig().set_from_strings(
+        ["tree.dialogue=iros23", "segment.method=gaze", "label.method=ga-gbvs", "tree.train=false"]
+    )
+    rep = run_session(
+        "loopback", scenario_from("quick", teach=ONE_MUG), str(tmp_path / "s"), cfg, quiet=True, max_sim_s=300
+    )
+    o = rep["objects"][0]
+    assert o["outcome"] == "SUCCESS" and o["frames"] >= 20 and o["label_iou_mean"] > 0.5
+    assert rep["input_problems"] == {}

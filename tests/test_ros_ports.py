@@ -148,6 +148,15 @@ def test_gaze_hit_points_use_the_eye():
     assert mixed.hit.shape == (2, 3) and np.allclose(mixed.hit[0], [2, 0, 1]) and np.isnan(mixed.hit[1]).all()
     g.on_ray(wire(C.gaze_ray_pose(F, [0, 0, 1.0], [1, 0, 0], p.headset_frame, 9.96)))
     assert g.read().hit is None  # rays only: no hits at all
+    # a ray and a hit with one stamp, in either order: one sample, the ray's direction and the hit
+    for first, second in (("ray", "hit"), ("hit", "ray")):
+        for what in (first, second):
+            if what == "ray":
+                g.on_ray(wire(C.gaze_ray_pose(F, [0, 0, 1.0], [0, 1, 0], p.headset_frame, 9.97)))
+            else:
+                g.on_hitpoint(wire(C.point_stamped(F, [0.0, 3.0, 1.0], p.headset_frame, 9.97)))
+        b = g.read()
+        assert len(b) == 1 and np.allclose(b.direction[0], [0, 1, 0]) and np.allclose(b.hit[0], [0, 3, 1])
     p.eye_frame = "head"
     tf.on_tf(tf_msg(trans(0, 1, 1), p.headset_frame, "head", 9.9))
     g.on_hitpoint(hit)

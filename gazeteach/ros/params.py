@@ -61,8 +61,8 @@ class RosParams:
     tf_timeout_s: float = 0.05  # s a TF lookup may wait (the tree ticks at 10 Hz)
     # gaze (geometry_msgs): hit points and/or rays; "" switches one off
     gaze_hitpoint_topic: str = ""  # PointStamped (original: /hololens2/gaze/hitpoint, frame unity_world). Off by
-    # default: the original publishes it with every ray, so both would double
-    # each sample; the ray carries the eye position, the hit point does not
+    # default; segment.method gaze needs it (the headset's own hits). A hit stamped like a ray joins
+    # that ray's sample (the original publishes both for each sample); the ray carries the eye position
     gaze_ray_topic: str = "/hololens2/gaze"  # PoseStamped: position = eye, direction = the pose's axis below
     gaze_ray_axis: str = "x"  # x | z: REP-103 forward is x; a Unity pose converted without re-axing points z
     gaze_max_age_s: float = 2.0  # s; older samples are dropped as mis-stamped

@@ -205,7 +205,16 @@ class RosGazeSource:
         return r[0]
 
     def _push(self, t, origin, direction, valid, hit=None):
+        """One sample; a hit point and a ray with the same stamp (the original publishes both for
+        each sample) make one sample: the ray's eye and direction with the hit."""
         with self._lock:
+            last = self._buf[-1] if self._buf else None
+            if last is not None and last[0] == t and (last[4] is None) != (hit is None):
+                if hit is not None:
+                    self._buf[-1] = (*last[:4], hit)
+                else:
+                    self._buf[-1] = (t, origin, direction, valid, last[4])
+                return
             self._buf.append((t, origin, direction, valid, hit))
 
     def on_ray(self, msg):
