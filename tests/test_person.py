@@ -164,3 +164,40 @@ def test_the_imperfect_person_judges_the_ar_box_by_eye(world):
     assert off["iou_view"] < 0.2 and not off["answer"]
     with pytest.raises(ValueError, match="judge_box"):
         PersonConfig(judge_box="squint").validate()
+
+
+def test_the_headset_hits_its_spatial_mesh_near_the_surface_it_looks_at(world):
+    """Each valid sample carries where its ray met the headset's coarse mesh (headset frame); a
+    blink carries NaN; a person without a mesh sends no hits."""
+    cfg = PersonConfig(off_target_prob=0.0, offset_deg=0.0, jitter_deg=0.0)
+    p = SimPerson(world, cfg, [TeachItem("mug", ["mug"])], seed=4)
+    p.begin_object(0)
+    b = p.gaze(0.0, 6.0)
+    hits = transform_points(p.T_base_headset, b.hits())
+    ok = np.all(np.isfinite(hits), axis=1)
+    assert (ok == b.valid).all() and b.valid.sum() > 200  # a hit for each valid sample, none in a blink
+    lo, hi = (np.asarray(v) for v in world.object_aabb("mug"))
+    cell = np.sqrt(2.0 / cfg.spatial_mesh_tris_per_m3)
+    # within a mesh cell of the mug's box: the coarse mesh blurs the surface, it does not move it
+    out = np.maximum(lo - hits[ok], 0) + np.maximum(hits[ok] - hi, 0)
+    assert np.median(np.linalg.norm(out, axis=1)) < 0.5 * cell and np.mean(np.linalg.norm(out, axis=1) < cell) > 0.9
+    # the finer the mesh, the closer the hits (the resolution is a real parameter)
+    fine = SimPerson(
+        world,
+        PersonConfig(off_target_prob=0.0, offset_deg=0.0, jitter_deg=0.0, spatial_mesh_tris_per_m3=8000.0),
+        [TeachItem("mug", ["mug"])],
+        seed=4,
+    )
+    fine.begin_object(0)
+    fb = fine.gaze(0.0, 6.0)
+    fh = transform_points(fine.T_base_headset, fb.hits())[fb.valid]
+    fout = np.maximum(lo - fh, 0) + np.maximum(fh - hi, 0)
+    assert np.mean(np.linalg.norm(fout, axis=1)) < np.mean(np.linalg.norm(out, axis=1))
+    none = SimPerson(world, PersonConfig(spatial_mesh_tris_per_m3=0.0), [TeachItem("mug", ["mug"])], seed=4)
+    none.begin_object(0)
+    assert none.gaze(0.0, 1.0).hit is None
+    from gazeteach.config import SegmentConfig
+    from gazeteach.localisation.gazebox import gaze_box
+
+    box = gaze_box(hits, SegmentConfig())
+    assert np.linalg.norm(box.center[:2] - (lo + hi)[:2] / 2) < 0.03  # the seed's box finds the mug
