@@ -5,9 +5,12 @@ Each command imports what it needs inside it, so ``gazeteach --help`` starts in 
 from __future__ import annotations
 
 import argparse
+import json
 import os
 import sys
 from importlib.metadata import entry_points
+
+REPORT_LINE = "report-json: "  # a report that could not be written is printed after this, on one line
 
 
 def _teach(args) -> int:
@@ -80,6 +83,8 @@ def _teach(args) -> int:
     print(summary_table(report))
     if report.get("report_error"):
         print(f"warning: {report['report_error']}", file=sys.stderr)
+        # the whole report, since it could not be saved: one line a script (or a person) can keep
+        print(REPORT_LINE + json.dumps(report, default=str))
     else:
         print(f"report: {os.path.join(os.path.abspath(args.out), 'report.json')}")
     return 0 if report["final_status"] == "SUCCESS" else 1

@@ -27,6 +27,7 @@ from __future__ import annotations
 
 import copy
 import glob
+import json
 import os
 import subprocess
 import sys
@@ -197,7 +198,7 @@ def _killed(data, out, rng, kill_range=(30, 900), timeout_s=300) -> dict:
     before = frame_digests(out)
     r = subprocess.run(
         [sys.executable, "-m", "app", "teach", "--resume", out, "--quiet"],
-        stdout=subprocess.DEVNULL,
+        stdout=subprocess.PIPE,
         stderr=subprocess.PIPE,
         text=True,
         env=env,
@@ -206,6 +207,11 @@ def _killed(data, out, rng, kill_range=(30, 900), timeout_s=300) -> dict:
     after = frame_digests(out)
     lost = sum(1 for k, v in before.items() if after.get(k) != v)
     rep = read_json(os.path.join(out, "report.json")) if os.path.exists(os.path.join(out, "report.json")) else None
+    if rep is None:  # a full disk: the resumed session printed its report instead of writing it
+        from app.cli import REPORT_LINE
+
+        line = next((x for x in r.stdout.splitlines() if x.startswith(REPORT_LINE)), None)
+        rep = json.loads(line[len(REPORT_LINE) :]) if line else None
     crash = None if r.returncode in (0, 1) else f"resume exited {r.returncode}: {r.stderr[-400:]}"
     return {
         "report": rep,
@@ -215,7 +221,7 @@ def _killed(data, out, rng, kill_range=(30, 900), timeout_s=300) -> dict:
         "kill_tick": kill_tick,
         "resumed": r.returncode in (0, 1)
         and rep is not None
-        and read_json(os.path.join(out, "manifest.json")).get("state") == "finished",
+        and (read_json(os.path.join(out, "manifest.json")).get("state") == "finished" or bool(rep.get("report_error"))),
     }
 
 
@@ -275,6 +281,7 @@ def main(args) -> int:
         "killed": 0,
         "resumed_ok": 0,
         "recovered": 0,
+        "reports_printed": 0,  # sessions that ended on a full disk: the report printed, not written
     }
     by_branch: dict = {}
     rows, t0 = [], time.time()
@@ -289,6 +296,7 @@ def main(args) -> int:
             clean = r["crash"] is None and r["report"] is not None and _clean(r["report"])
             m["sessions"] += 1
             m["sessions_clean"] += clean
+            m["reports_printed"] += bool((r["report"] or {}).get("report_error"))
             m["frames_written"] += c["written"]
             m["frames_corrupt"] += c["corrupt"]
             m["supervisor_crashes"] += r["crash"] is not None

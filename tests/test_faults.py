@@ -197,3 +197,30 @@ def test_bad_fault_blocks_are_scenario_errors():
         scenario_from("quick", faults={"camera_drop_rate": 2})
     with pytest.raises(ScenarioError, match="gaze_dropouts"):
         scenario_from("quick", faults={"gaze_dropouts": [[5, 1]]})
+
+
+@pytest.mark.slow
+def test_a_report_the_full_disk_cannot_take_is_printed_whole(tmp_path):
+    """The command line prints the whole report on one line when it cannot write report.json, so
+    nothing of it is lost (and bench faults reads it back)."""
+    import json
+    import subprocess
+    import sys
+
+    import yaml
+
+    from app.cli import REPORT_LINE
+    from bench.faults import _scenario_data
+
+    path = tmp_path / "full.yaml"
+    path.write_text(yaml.safe_dump(_scenario_data({"disk_quota_mb": 0.3, "seed": 1}, {"object": "mug"}, 3)))
+    r = subprocess.run(
+        [sys.executable, "-m", "app", "teach", "--scenario", str(path), "--out", str(tmp_path / "s"), "--quiet"],
+        capture_output=True,
+        text=True,
+        timeout=300,
+    )
+    assert "could not write" in r.stderr and not (tmp_path / "s" / "report.json").exists()
+    line = next(x for x in r.stdout.splitlines() if x.startswith(REPORT_LINE))
+    rep = json.loads(line[len(REPORT_LINE) :])
+    assert "only printed" in rep["report_error"] and rep["objects"][0]["failure"]["reason"] == "storage"
