@@ -293,8 +293,10 @@ def test_a_lockstep_session_keeps_the_page_live_while_the_world_waits_for_traini
 
 
 def test_quick_console_clicks_are_one_fixation_each():
-    """Three clicks faster than a fixation lasts, at whatever sim time: three fixations (their 0.1 s gaps
-    equal the fixation filter's break; whichever way rounding goes, each click stays its own)."""
+    """Three clicks faster than a fixation lasts, at whatever sim time and wherever on the image: three
+    fixations. Their gaps were exactly the fixation filter's 0.1 s break, so float rounding joined
+    off-centre clicks at about one start time in five (the browser test's intermittent failure);
+    they are 0.15 s now."""
     import numpy as np
 
     from app.dashboard.console import ConsoleGaze
@@ -310,12 +312,13 @@ def test_quick_console_clicks_are_one_fixation_each():
         def now(self):
             return self.t
 
-    for t0 in np.linspace(0.0, 60.0, 301):
-        clock = Clock()
-        clock.t = float(t0)
-        g = ConsoleGaze(clock, K)
-        for du, dv in ((0, 0), (4, -3), (-4, 3)):
-            g.click(320 + du, 240 + dv)
-        b = g.read()
-        ranges = detect_fixations(b.t, b.direction, b.valid, cfg.idt_dispersion_deg, cfg.idt_min_duration_s)
-        assert len(merge_fixations(ranges, b.t, b.direction, cfg.merge_gap_s, cfg.merge_deg)) == 3, t0
+    for u0, v0 in ((320, 240), (420, 300), (200, 150)):  # off-centre failed 62 of 301 times with 0.1 s gaps
+        for t0 in np.linspace(0.0, 60.0, 301):
+            clock = Clock()
+            clock.t = float(t0)
+            g = ConsoleGaze(clock, K)
+            for du, dv in ((0, 0), (4, -3), (-4, 3)):
+                g.click(u0 + du, v0 + dv)
+            b = g.read()
+            ranges = detect_fixations(b.t, b.direction, b.valid, cfg.idt_dispersion_deg, cfg.idt_min_duration_s)
+            assert len(merge_fixations(ranges, b.t, b.direction, cfg.merge_gap_s, cfg.merge_deg)) == 3, (u0, v0, t0)

@@ -80,18 +80,24 @@ def test_the_person_does_not_render_an_unchanged_scene_again(world, monkeypatch)
         world.step(0.1, parked)
     person = SimPerson(world, PersonConfig(), [TeachItem("mug", ["mug"])], seed=3)
     person.begin_object(0)
-    renders = []
+    renders = []  # what was rendered: the eye's view (person.view) or the headset's spatial mesh
     real = world.render
-    monkeypatch.setattr(world, "render", lambda *a: renders.append(1) or real(*a))
+    monkeypatch.setattr(world, "render", lambda T, spec: renders.append(spec) or real(T, spec))
+
+    def count():
+        eye = sum(s == person.cfg.view for s in renders)
+        return eye, len(renders) - eye
+
     t = 0.0
-    for _ in range(40):  # 4 s: the cache would refresh every 1 s
+    for _ in range(40):  # 4 s: the eye view's cache would refresh every 1 s, the mesh every 3.5 s
         person.gaze(t, t + 0.1)
         world.step(0.1, parked)
         t += 0.1
-    assert len(renders) == 1
+    assert count() == (1, 1)
     world.move_object("mug", (0.55, 0.05))
     for _ in range(15):
         person.gaze(t, t + 0.1)
         world.step(0.1, parked)
         t += 0.1
-    assert len(renders) >= 2  # a changed scene is looked at anew
+    eye, mesh = count()
+    assert eye >= 2 and mesh >= 2  # a changed scene is looked at anew, and meshed anew

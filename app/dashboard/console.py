@@ -32,6 +32,7 @@ class ConsoleCalibration:
 class ConsoleGaze:
     DWELL_S = 0.4  # one click = a 0.4 s fixation (fixations last 150-600 ms)
     RATE_HZ = 60.0  # samples per second within it (the simulated eye tracker's rate)
+    GAP_S = 0.15  # s between one click's samples and the next's (a saccade, and a clear break)
 
     def __init__(self, clock, intrinsics):
         self.clock, self.K = clock, intrinsics
@@ -57,7 +58,10 @@ class ConsoleGaze:
             t0 = max(self.clock.now(), self._t_next)  # clicks never overlap in time
             n = int(self.DWELL_S * self.RATE_HZ)
             t = t0 + np.arange(n) / self.RATE_HZ
-            self._t_next = t[-1] + 0.1  # a saccade's gap before the next one
+            # a gap before the next one, clearly longer than the 0.1 s gap that ends a fixation
+            # (gaze.detect_fixations' max_gap_s): at exactly 0.1 s, clicks in quick succession met
+            # as one fixation by float rounding, and Track Gaze waited for more (a flaky browser test)
+            self._t_next = t[-1] + self.GAP_S
             self._buf.append(GazeBatch(t, np.zeros((n, 3)), np.repeat(d[None], n, 0), np.ones(n, bool)))
             self.clicks += 1
             self.stamps.append(float(t0))
