@@ -79,7 +79,7 @@ class SegmentConfig:
     plane_band: Literal["fixed", "measured"] = "measured"
     plane_band_sigmas: float = 3.0  # robust sigmas of the table's depth noise (our choice: 99.7 % of a normal)
     plane_band_window_m: float = 0.02  # m; the points this near the plane that measure the noise (ours: 4x a D435's)
-    noise_min_sigma_m: float = 0.0005  # m; measured noise at the object above which the cloud is cleaned (ours)
+    noise_min_sigma_m: float = 0.0005  # m; measured noise at 1 m under which there is none (exact depth; ours)
     noise_outlier_neighbours: int = 20  # the cleaning: open3d remove_statistical_outlier's nb_neighbors (its example's)
     noise_outlier_std: float = 2.0  # ... and std_ratio (open3d's example's); 0 = no cleaning
     top_noise_sigmas: float = 2.5  # the box top is the highest point less this x the measured noise (ours: the max of

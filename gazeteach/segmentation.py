@@ -205,7 +205,7 @@ def segment_object(
     obj = cand_pts[np.isfinite(d)]
     if len(obj) < len(cluster):
         obj = cluster
-    if cfg.noise_outlier_std > 0 and float(sigma_of(obj.mean(axis=0))[0]) > cfg.noise_min_sigma_m:
+    if cfg.noise_outlier_std > 0 and float(sigma_of(obj.mean(axis=0))[0]) > 0:
         # a noisy sensor lifts a few table points just past the band, beside the object: sparse
         # points with a far mean distance to their neighbours go (open3d's statistical outlier removal)
         pc = o3d.geometry.PointCloud(o3d.utility.Vector3dVector(obj))
@@ -246,7 +246,8 @@ def _plane_band(vox: np.ndarray, height: np.ndarray, T_base_cam, cfg: SegmentCon
     table, for a sensor whose error grows with the distance squared (stereo and structured light:
     sigma = a z^2): the voxels within ``plane_band_window_m`` of the plane give a = 1.4826
     MAD(h / z^2) (a robust sigma), and the band is ``plane_band_sigmas`` sigma, never under
-    ``plane_distance_m``. Exact depth measures a ~ 0 and keeps 5 mm."""
+    ``plane_distance_m``. A noise under ``noise_min_sigma_m`` at 1 m is none: exact depth keeps 5 mm
+    and every box exactly as before."""
     fixed = cfg.plane_distance_m
     none = (lambda p: fixed), (lambda p: np.zeros(len(np.atleast_2d(p))))
     if cfg.plane_band == "fixed" or T_base_cam is None:
@@ -258,6 +259,8 @@ def _plane_band(vox: np.ndarray, height: np.ndarray, T_base_cam, cfg: SegmentCon
         return none
     r = height[near] / z2[near]
     a = 1.4826 * float(np.median(np.abs(r - np.median(r))))
+    if a < cfg.noise_min_sigma_m:  # under 0.5 mm at 1 m: no noise to speak of (exact depth), the fixed band
+        return none
 
     def sigma(p):
         return a * np.sum((np.atleast_2d(np.asarray(p, float)) - cam) ** 2, axis=1)
