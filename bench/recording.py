@@ -98,10 +98,11 @@ def run_object(
     final = h.loop.run(max_sim_s=600.0)
     # every box shown to the person, against the object's true box (localisation success: IoU >= 0.5)
     truth = h.backend.capability("ground_truth").world.object_aabb(sc.objects[0].name)
+    # (the truth when it was shown: a person may move the object closer afterwards)
     located = [
         {
-            "iou3d": round(float(aabb_iou(*(np.asarray(v) for v in s["aabb"]), *truth)), 4),
-            "centre_inside": bool(_centre_inside(s["aabb"], truth)),
+            "iou3d": round(float(aabb_iou(*(np.asarray(v) for v in s["aabb"]), *s.get("truth_aabb", truth))), 4),
+            "centre_inside": bool(_centre_inside(s["aabb"], s.get("truth_aabb", truth))),
         }
         for s in h.backend.capability("ground_truth").person.shown
         if "aabb" in s

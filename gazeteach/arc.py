@@ -151,7 +151,7 @@ def plan_arc(
 ) -> ArcPlan:
     check = job.check if job is not None else (lambda: None)
     center = est.center
-    r = arc_radius(est.extent, cfg)
+    r = arc_radius(est.size_for_arc, cfg)
     # start the circle on the robot's side of the object, so a partial arc is centred near it
     start_az = float(np.arctan2(-center[1], -center[0]))
     margin = cfg.collision_margin_m

@@ -125,6 +125,12 @@ class ObjectEstimate:
     parts: int = 1  # footprint parts the chosen cluster had (> 1: touching objects were split)
     source: str = "cloud"  # cloud: segmented from depth (HRI'22); proposals: a 2D box lifted onto the table
     # (IROS'20 proposals, RGB only): ``points`` then sample the lifted box, not a surface
+    object_extent: np.ndarray | None = None  # the object's own size where the box is drawn larger (gaze:
+    # 2 x IQR inside the 3 x IQR box); Plan Arc circles at the distance for this
+
+    @property
+    def size_for_arc(self) -> np.ndarray:
+        return self.extent if self.object_extent is None else np.asarray(self.object_extent, float)
 
     @property
     def center(self) -> np.ndarray:
@@ -147,6 +153,7 @@ class ObjectEstimate:
             "n_points": int(len(self.points)),
             "table_z": float(self.table_z),
             "source": self.source,
+            **({"object_extent": np.asarray(self.object_extent).tolist()} if self.object_extent is not None else {}),
         }
 
 

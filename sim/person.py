@@ -27,6 +27,8 @@ from gazeteach.types import GazeBatch
 
 from .world import CameraSpec, SimWorld
 
+SPATIAL_MESH_SUPERSAMPLE = 4  # renders per mesh cell and axis, averaged (_spatial_mesh)
+
 
 @dataclass
 class PersonConfig:
@@ -268,6 +270,7 @@ class SimPerson:
         it = self.item
         seen = None  # the box as the person sees it in AR (judge_box ar / ar_view, a 3D box)
         iou_view = None  # judge_box ar_view: the 2D IoU in the eye's view, which decides
+        truth = None
         if getattr(est, "source", "cloud") == "proposals":
             # a 2D proposal is judged as the person sees it drawn on the robot's camera image
             iou = self._box2d_iou(it.object, est.box2d) if it else 0.0
@@ -289,6 +292,8 @@ class SimPerson:
                 "answer": ok,
                 "aabb": [np.asarray(est.aabb_min).tolist(), np.asarray(est.aabb_max).tolist()],
                 "box2d": None if est.box2d is None else list(est.box2d),
+                # the object's true box now (bench localisation: it may be moved closer later)
+                **({"truth_aabb": [np.asarray(v).tolist() for v in truth]} if truth is not None else {}),
                 **({"seen_aabb": [np.asarray(v).tolist() for v in seen]} if seen is not None else {}),
                 **({"iou_view": iou_view} if iou_view is not None else {}),
             }
@@ -495,9 +500,17 @@ class SimPerson:
         centre = np.array([np.mean(self.world.cfg.table_x), np.mean(self.world.cfg.table_y), 0.0])
         dist = float(np.linalg.norm(centre - eye))
         w = max(8, int(np.ceil(2 * dist * np.tan(np.radians(cfg.spatial_mesh_fov_deg) / 2) / cell)))
+        # each vertex is the mean depth over its cell, of a render SPATIAL_MESH_SUPERSAMPLE times finer:
+        # the headset fuses many depth frames into its surface, it does not point-sample. One sample per
+        # 4.5 cm cell missed a 7 cm shuttlecock altogether, and every gaze ray went through it (measured)
+        k = SPATIAL_MESH_SUPERSAMPLE
         spec = CameraSpec(w, w, cfg.spatial_mesh_fov_deg, 0.05, 4.0)
         T = look_at(eye, centre)
-        _, depth, _ = self.world.render(T, spec)
+        _, fine, _ = self.world.render(T, CameraSpec(w * k, w * k, cfg.spatial_mesh_fov_deg, 0.05, 4.0))
+        cells = fine.reshape(w, k, w, k)
+        seen = (cells > 0).sum(axis=(1, 3))
+        with np.errstate(invalid="ignore", divide="ignore"):
+            depth = np.where(seen > 0, cells.sum(axis=(1, 3)) / seen, 0.0)
         mesh = DepthMeshScene(SimpleNamespace(depth=depth, intrinsics=spec.intrinsics, T_base_cam=T), stride=1)
         self._mesh = (now, rev, mesh)
         return mesh

@@ -467,6 +467,12 @@ class SimWorld:
         p = self.p
         K = spec.intrinsics
         W, H, n, f = spec.width, spec.height, spec.near, spec.far
+        # pybullet samples pixel (i, j) half a pixel off our Intrinsics, which put pixel (i, j)'s centre at
+        # (i + 0.5, j + 0.5) (backproject, mask_box): this principal point, shifted by (-0.5, +0.5) (image y
+        # runs against OpenGL's), makes them agree. Measured on a rolled 64x48 view of the table
+        # (tests/test_world_render.py): back-projected table pixels now 0 mm off its top, 2.3 mm (max)
+        # unshifted; the headset's 4.5 cm spatial mesh had had the table 1.5 cm high.
+        cx, cy = K.cx - 0.5, K.cy + 0.5
         proj = [
             2 * K.fx / W,
             0,
@@ -476,8 +482,8 @@ class SimWorld:
             2 * K.fy / H,
             0,
             0,
-            1 - 2 * K.cx / W,
-            2 * K.cy / H - 1,
+            1 - 2 * cx / W,
+            2 * cy / H - 1,
             -(f + n) / (f - n),
             -1,
             0,

@@ -16,8 +16,11 @@ def test_median_and_three_iqr_on_known_points():
     pts = c + np.stack([rng.permutation(np.repeat(steps, 25)) for _ in range(3)], axis=1) * a
     est = gaze_box(pts, SegmentConfig())
     iqr = np.percentile(pts, 75, axis=0) - np.percentile(pts, 25, axis=0)
-    assert np.allclose(est.center, np.median(pts, axis=0)) and np.allclose(est.center, c)
-    assert np.allclose(est.extent, 3 * iqr)
+    assert np.allclose(est.center[:2], np.median(pts, axis=0)[:2]) and np.allclose(est.center[:2], c[:2])
+    assert np.allclose(est.extent[:2], 3 * iqr[:2])
+    # it stands on the table top (z = 0) and reaches 1.5 IQR above the median
+    assert est.aabb_min[2] == 0.0 and np.isclose(est.aabb_max[2], c[2] + 1.5 * iqr[2])
+    assert np.allclose(est.size_for_arc[:2], 2 * iqr[:2])  # the object's own size: 2 x IQR
     assert est.source == "gaze" and est.votes == 100 and est.table_z == 0.0
 
 
@@ -31,6 +34,22 @@ def test_glances_off_the_table_are_dropped_and_the_box_stands_on_the_table():
     assert est.aabb_min[2] == 0.0  # not under the table top
     assert est.extent[2] >= SegmentConfig().gaze_box_min_extent_m
     assert np.allclose(est.center[:2], [0.5, 0.0], atol=0.01)
+
+
+def test_a_frisbee_covered_evenly_gets_about_its_own_size_for_the_arc():
+    from gazeteach.arc import arc_radius
+    from gazeteach.config import ArcConfig
+
+    rng = np.random.default_rng(4)
+    r, a = 0.135 * np.sqrt(rng.uniform(0, 1, 2000)), rng.uniform(0, 2 * np.pi, 2000)  # even over a 27 cm disc
+    pts = np.column_stack([0.45 + r * np.cos(a), r * np.sin(a), rng.uniform(0.0, 0.03, 2000)])
+    est = gaze_box(pts, SegmentConfig())
+    # a disc's quartiles along a diameter D lie at +-0.202 D (the semicircle law): 3 x IQR = 1.21 D
+    assert np.allclose(est.extent[:2], 3 * 0.404 * 0.27, rtol=0.06)
+    own = est.size_for_arc  # 2 x IQR = 0.81 D, the object's size up to its shape
+    assert np.allclose(own[:2], 2 * 0.404 * 0.27, rtol=0.06) and 0.02 < own[2] < 0.04
+    assert est.aabb_min[2] == 0.0 and np.all(est.aabb_min[:2] < 0.45 - own[:2] / 2)
+    assert arc_radius(own, ArcConfig()) < 0.7 * arc_radius(est.extent, ArcConfig())
 
 
 def test_too_few_points_and_too_large_a_box_ask_to_look_again():

@@ -10,7 +10,8 @@ them; numpy's percentiles do the work.
 Our additions, each a parameter (``SegmentConfig.gaze_box_*``):
 - points outside the workspace or under the table top are glances off the table, and are dropped
   before the statistics (the issue's "gaze points off the table are discarded");
-- the box does not reach under the table top (``gaze_table_z_m``);
+- the box stands on the table top (``gaze_table_z_m``): its bottom is the top;
+- ``object_extent``, 2 x IQR, estimates the object's own size for the arc and the size limit;
 - an axis whose points barely spread gets a minimum extent;
 - too few points, or a box larger than one object the arm can circle, is an error that asks the
   person to look again.
@@ -63,13 +64,20 @@ def gaze_box(points: np.ndarray, cfg, samples: int | None = None, T_base_cam=Non
         )
     centre = np.median(q, axis=0)
     q25, q75 = np.percentile(q, [25.0, 75.0], axis=0)
-    size = np.maximum(cfg.gaze_box_iqr_scale * (q75 - q25), cfg.gaze_box_min_extent_m)
+    iqr = q75 - q25
+    size = np.maximum(cfg.gaze_box_iqr_scale * iqr, cfg.gaze_box_min_extent_m)
     lo, hi = centre - size / 2, centre + size / 2
     table = cfg.gaze_table_z_m
-    if hi[2] <= table:  # everything on the table plane: a flat object
-        hi[2] = table + cfg.gaze_box_min_extent_m
-    lo[2] = max(lo[2], table)
-    big = float(np.max(hi - lo))
+    # the object stands on the table and the gaze meets only its upper surfaces: the box reaches down
+    # to the top (a 6 mm knife's hits, 1 cm up by the calibration, gave a box clear above the knife)
+    lo[2] = table
+    hi[2] = max(hi[2], table + cfg.gaze_box_min_extent_m)
+    # the object's own size: points spread evenly over a length L have an IQR of L / 2, so 2 x IQR
+    # estimates L where the seed's 3 x IQR box is 1.5 L. The arc's distance and the "can the arm circle
+    # it" test are about the object, so they take this (a 27 cm frisbee: a 40 cm box, an arc 1.5x wide)
+    own_hi = max(centre[2] + iqr[2], table + cfg.gaze_box_min_extent_m)
+    own = np.maximum(np.array([2 * iqr[0], 2 * iqr[1], own_hi - table]), cfg.gaze_box_min_extent_m)
+    big = float(np.max(own))
     if cfg.gaze_box_max_m > 0 and big > cfg.gaze_box_max_m:
         raise GazeBoxError(
             "box_too_large",
@@ -94,4 +102,5 @@ def gaze_box(points: np.ndarray, cfg, samples: int | None = None, T_base_cam=Non
         votes=int(len(q)),
         table_z=float(table),
         source="gaze",
+        object_extent=own,
     )
