@@ -281,6 +281,8 @@ def _heatmap(args) -> int:
 
 
 def build_parser() -> argparse.ArgumentParser:
+    from gazeteach.config import TrainConfig
+
     p = argparse.ArgumentParser(prog="gazeteach", description="Teach a robot unknown objects by gaze.")
     sub = p.add_subparsers(dest="cmd", required=True)
     t = sub.add_parser("teach", help="run a teaching session")
@@ -362,7 +364,7 @@ def build_parser() -> argparse.ArgumentParser:
         "train.transfer tlf / tlu start from)",
     )
     pt.add_argument("--model", default="fasterrcnn_lite0")
-    pt.add_argument("--image-size", type=int, default=160)
+    pt.add_argument("--image-size", type=int, default=TrainConfig().image_size)
     pt.add_argument(
         "--scenes", type=int, default=None, help="sim scenes of irrelevant objects (default: sim.pretrain.SCENES)"
     )

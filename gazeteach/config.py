@@ -210,7 +210,9 @@ class TrainConfig:
     weight_decay: float = 1e-4  # original
     warmup_iters: int = 50  # linear warm-up (original: min(1000, len(loader)-1))
     lr_steps: tuple = (0.67, 0.9)  # fractions of the epochs (original milestones 16/22 of 26)
-    image_size: int = 160  # px, shorter side fed to the detector (the wrist frames are 320x240)
+    image_size: int = 240  # px, shorter side fed to the detector: the wrist frames' own 240 (320x240). At 160,
+    # OMD's 2 cm wide knives and forks shrink to a few pixels: trained on the true boxes of the same 720 frames,
+    # unseen mAP50 0.661 at 160 and 0.835 at 240 (bench learning --pipelines, seed 0's IROS'23 frames)
     val_fraction: float = 0.15  # of each object's sweep: one contiguous stretch for best-epoch selection (our choice)
     seed: int = 42  # original
     score_threshold: float = 0.05  # detections below this score are dropped (torchvision's default)
