@@ -189,7 +189,10 @@ def test_a_resumed_session_warm_starts_from_the_last_trained_object(tmp_path):
 
     out = str(tmp_path / "s")
     ball = os.path.join(out, "dataset", "ball", "ball00")
-    _kill_when(["--scenario", "quick", "--out", out], lambda: len(glob.glob(os.path.join(ball, "pose", "*"))) >= 5)
+    _kill_when(
+        ["--scenario", "quick", "--out", out, "--set", "train.image_size=160"],
+        lambda: len(glob.glob(os.path.join(ball, "pose", "*"))) >= 5,
+    )
     assert not os.path.exists(os.path.join(out, "model", "after_object_02"))
     assert main(["teach", "--resume", out, "--quiet"]) == 0
     with open(os.path.join(out, "model", "after_object_02", "metrics.json")) as fh:
@@ -241,7 +244,9 @@ def _kill_in_phase(args, phase, timeout_s=300):
     assert proc.returncode == -9, f"the session was not killed in {phase} (exit status {proc.returncode})"
 
 
-LOCKSTEP = ["--set", "tree.lockstep=true"]  # the world waits for the workers: less spread between the runs
+# the world waits for the workers: less spread between the runs; the detector at 160 px, as these
+# tests were sized for (the default 240 costs each of their nine sessions about twice the training)
+LOCKSTEP = ["--set", "tree.lockstep=true", "--set", "train.image_size=160"]
 
 
 @pytest.fixture(scope="module")
