@@ -266,7 +266,7 @@ def test_tlf_and_tlu_need_detector_weights_and_say_where_they_come_from(tmp_path
     assert detector_weights(TC(transfer="s", weights="pretrain")) is None
     assert (
         detector_weights(TC(transfer="tlf", weights="pretrain"), lambda m, s, job=None, log=None: f"{m}-{s}.pt")
-        == "fasterrcnn_lite0-160.pt"
+        == f"fasterrcnn_lite0-{TC().image_size}.pt"
     )
     cfg = TrainConfig(epochs=1, image_size=96, **(SCRATCH | {"transfer": "tlf"}))
     with pytest.raises(WeightsError, match="none were given"):
