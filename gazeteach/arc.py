@@ -97,8 +97,10 @@ class ArcPlan:
 
 
 def arc_radius(extent, cfg: ArcConfig) -> float:
-    """Original calc_radius: 2 * max(0.2 m, box diagonal)."""
-    return float(cfg.radius_factor * max(cfg.radius_min_term_m, float(np.linalg.norm(extent))))
+    """Original calc_radius: 2 * max(0.2 m, box diagonal), here ``radius_factor`` x max(``radius_min_term_m``,
+    diagonal), no wider than ``radius_max_m``."""
+    r = float(cfg.radius_factor * max(cfg.radius_min_term_m, float(np.linalg.norm(extent))))
+    return min(r, cfg.radius_max_m) if cfg.radius_max_m > 0 else r
 
 
 def circle_camera_poses(center, radius: float, elevation_deg: float, n: int, start_az: float = 0.0):
@@ -151,7 +153,7 @@ def plan_arc(
 ) -> ArcPlan:
     check = job.check if job is not None else (lambda: None)
     center = est.center
-    r = arc_radius(est.size_for_arc, cfg)
+    r = arc_radius(est.extent, cfg)
     # start the circle on the robot's side of the object, so a partial arc is centred near it
     start_az = float(np.arctan2(-center[1], -center[0]))
     margin = cfg.collision_margin_m
@@ -173,9 +175,21 @@ def plan_arc(
 
         return set_fraction
 
-    az, sols, ee_poses, cam_poses, used_el = _solve_ring(arm, center, r, rings[0], n, start_az, cfg, check, progress(0))
-    reach = np.array([q is not None for q in sols])
-    frac = float(reach.mean())
+    # a gaze box is drawn 1.5x the object (3 x IQR): where its arc is out of reach, the arc tightens to
+    # the object's own size (2 x IQR) before the person is asked to move it (our choice)
+    radii = [r]
+    if est.object_extent is not None:
+        r_own = arc_radius(est.object_extent, cfg)
+        if r_own < r - 1e-3:
+            radii.append(r_own)
+    for r in radii:
+        az, sols, ee_poses, cam_poses, used_el = _solve_ring(
+            arm, center, r, rings[0], n, start_az, cfg, check, progress(0)
+        )
+        reach = np.array([q is not None for q in sols])
+        frac = float(reach.mean())
+        if frac >= cfg.min_reachable:
+            break
     if frac < cfg.min_reachable:
         raise PlanningError(
             "unreachable",

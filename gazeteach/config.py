@@ -132,6 +132,8 @@ class SegmentConfig:
 class ArcConfig:
     radius_factor: float = 1.5  # r = factor * max(min_term, diagonal) (seed 2.0; 1.5 reaches 61-81 % of the ring)
     radius_min_term_m: float = 0.125  # m; seed: r = max(2 diag, 2 d_cam_EE) [seed L3248]; 0.2 m reached < 55 %
+    radius_max_m: float = 0.65  # m, 0 = none; the widest arc (our choice): a 3 x IQR gaze box of a 27 cm frisbee
+    # asks 0.85 m, which the Panda cannot circle; segmented boxes stay under it (HRI'23's frisbee: 0.57 m)
     elevation_deg: float = 45.0  # deg camera elevation above the box centre (HRI'23 [seed L3247])
     fallback_elevations_deg: tuple = (60.0, 70.0)  # deg, tried where elevation_deg is out of reach (() = one ring)
     waypoints: int = 36  # original: 36 x 10 deg

@@ -126,11 +126,7 @@ class ObjectEstimate:
     source: str = "cloud"  # cloud: segmented from depth (HRI'22); proposals: a 2D box lifted onto the table
     # (IROS'20 proposals, RGB only): ``points`` then sample the lifted box, not a surface
     object_extent: np.ndarray | None = None  # the object's own size where the box is drawn larger (gaze:
-    # 2 x IQR inside the 3 x IQR box); Plan Arc circles at the distance for this
-
-    @property
-    def size_for_arc(self) -> np.ndarray:
-        return self.extent if self.object_extent is None else np.asarray(self.object_extent, float)
+    # 2 x IQR inside the 3 x IQR box); the "larger than one object" test takes it
 
     @property
     def center(self) -> np.ndarray:

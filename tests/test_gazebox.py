@@ -20,7 +20,7 @@ def test_median_and_three_iqr_on_known_points():
     assert np.allclose(est.extent[:2], 3 * iqr[:2])
     # it stands on the table top (z = 0) and reaches 1.5 IQR above the median
     assert est.aabb_min[2] == 0.0 and np.isclose(est.aabb_max[2], c[2] + 1.5 * iqr[2])
-    assert np.allclose(est.size_for_arc[:2], 2 * iqr[:2])  # the object's own size: 2 x IQR
+    assert np.allclose(est.object_extent[:2], 2 * iqr[:2])  # the object's own size: 2 x IQR
     assert est.source == "gaze" and est.votes == 100 and est.table_z == 0.0
 
 
@@ -36,7 +36,7 @@ def test_glances_off_the_table_are_dropped_and_the_box_stands_on_the_table():
     assert np.allclose(est.center[:2], [0.5, 0.0], atol=0.01)
 
 
-def test_a_frisbee_covered_evenly_gets_about_its_own_size_for_the_arc():
+def test_a_frisbee_covered_evenly_gets_its_own_size_and_an_arc_the_arm_can_circle():
     from gazeteach.arc import arc_radius
     from gazeteach.config import ArcConfig
 
@@ -46,10 +46,14 @@ def test_a_frisbee_covered_evenly_gets_about_its_own_size_for_the_arc():
     est = gaze_box(pts, SegmentConfig())
     # a disc's quartiles along a diameter D lie at +-0.202 D (the semicircle law): 3 x IQR = 1.21 D
     assert np.allclose(est.extent[:2], 3 * 0.404 * 0.27, rtol=0.06)
-    own = est.size_for_arc  # 2 x IQR = 0.81 D, the object's size up to its shape
+    own = est.object_extent  # 2 x IQR = 0.81 D, the object's size up to its shape
     assert np.allclose(own[:2], 2 * 0.404 * 0.27, rtol=0.06) and 0.02 < own[2] < 0.04
     assert est.aabb_min[2] == 0.0 and np.all(est.aabb_min[:2] < 0.45 - own[:2] / 2)
-    assert arc_radius(own, ArcConfig()) < 0.7 * arc_radius(est.extent, ArcConfig())
+    # the arc circles the shown box, as the seed's, but no wider than the cap: 1.5 x the box's 0.47 m
+    # diagonal would be 0.71 m; the cap holds it at radius_max_m, and leaves a small object's arc alone
+    wide = ArcConfig(radius_max_m=0.0)
+    assert arc_radius(est.extent, wide) > 0.7 and arc_radius(est.extent, ArcConfig()) == ArcConfig().radius_max_m
+    assert arc_radius(np.array([0.1, 0.05, 0.03]), ArcConfig()) == arc_radius(np.array([0.1, 0.05, 0.03]), wide)
 
 
 def test_too_few_points_and_too_large_a_box_ask_to_look_again():

@@ -99,6 +99,34 @@ def test_unreachable_object_fails_with_the_reachable_share(backend):
     assert "%" in str(e.value)
 
 
+def test_a_gaze_box_out_of_reach_tightens_the_arc_to_the_objects_own_size(backend, monkeypatch):
+    """A gaze box is 1.5x the object: where its arc is out of reach, Plan Arc circles at the
+    object's own size (object_extent) before it asks the person to move the object."""
+    from dataclasses import replace
+
+    arm, cfg = backend.arm, SessionConfig()
+    lo, hi = backend.world.object_aabb("mug")
+    c = (lo + hi) / 2
+    big = np.array([1.5, 1.5, 1.0]) * (hi - lo)  # as a 3 x IQR box drawn around the mug
+    box = ObjectEstimate(backend.world.object_points("mug"), c - big / 2, c + big / 2, c, big, 0.0, None)
+    est = replace(box, object_extent=hi - lo)
+    r_box, r_own = arc_radius(est.extent, cfg.arc), arc_radius(est.object_extent, cfg.arc)
+    assert r_own < r_box - 0.03
+    real_ik = arm.ik
+
+    def ik(T, seed, restarts=10):  # the arm reaches no camera pose further than r_own + 1 cm from the mug
+        if np.linalg.norm((T @ arm.T_ee_camera)[:3, 3] - c) > r_own + 0.01:
+            return None
+        return real_ik(T, seed, restarts)
+
+    monkeypatch.setattr(arm, "ik", ik)
+    plan = plan_arc(arm, est, cfg.arc, cfg.trajectory, arm.joint_positions(), cfg.record.speed_scale)
+    assert plan.radius == pytest.approx(r_own) and plan.fraction >= cfg.arc.min_reachable
+    with pytest.raises(PlanningError) as e:  # a box with no size of its own: no tighter arc to try
+        plan_arc(arm, box, cfg.arc, cfg.trajectory, arm.joint_positions())
+    assert e.value.reason == "unreachable"
+
+
 def test_limit_check_catches_a_violation():
     from gazeteach.trajectory import Limits, plan_through
 

@@ -11,7 +11,8 @@ Our additions, each a parameter (``SegmentConfig.gaze_box_*``):
 - points outside the workspace or under the table top are glances off the table, and are dropped
   before the statistics (the issue's "gaze points off the table are discarded");
 - the box stands on the table top (``gaze_table_z_m``): its bottom is the top;
-- ``object_extent``, 2 x IQR, estimates the object's own size for the arc and the size limit;
+- ``object_extent``, 2 x IQR, estimates the object's own size for the size limit (the arc circles
+  the 3 x IQR box, as the seed's does, no wider than ``ArcConfig.radius_max_m``);
 - an axis whose points barely spread gets a minimum extent;
 - too few points, or a box larger than one object the arm can circle, is an error that asks the
   person to look again.
@@ -73,8 +74,9 @@ def gaze_box(points: np.ndarray, cfg, samples: int | None = None, T_base_cam=Non
     lo[2] = table
     hi[2] = max(hi[2], table + cfg.gaze_box_min_extent_m)
     # the object's own size: points spread evenly over a length L have an IQR of L / 2, so 2 x IQR
-    # estimates L where the seed's 3 x IQR box is 1.5 L. The arc's distance and the "can the arm circle
-    # it" test are about the object, so they take this (a 27 cm frisbee: a 40 cm box, an arc 1.5x wide)
+    # estimates L where the seed's 3 x IQR box is 1.5 L. The "can the arm circle it" test is about the
+    # object, so it takes this (a 27 cm frisbee: a 40 cm box). The arc keeps the box's wider distance,
+    # which labelled small objects better (seed 0: stapler 0.80 -> 0.93), up to ArcConfig.radius_max_m
     own_hi = max(centre[2] + iqr[2], table + cfg.gaze_box_min_extent_m)
     own = np.maximum(np.array([2 * iqr[0], 2 * iqr[1], own_hi - table]), cfg.gaze_box_min_extent_m)
     big = float(np.max(own))
