@@ -33,7 +33,10 @@ def test_arc_camera_poses_look_at_the_centre_from_the_ring():
     # the original's radius 2 * max(0.2, diagonal), with our factor and minimum term
     cfg = SessionConfig().arc
     assert arc_radius([0.05, 0.05, 0.05], cfg) == pytest.approx(cfg.radius_factor * cfg.radius_min_term_m)
-    assert arc_radius([0.3, 0.0, 0.4], cfg) == pytest.approx(cfg.radius_factor * 0.5)
+    assert arc_radius([0.2, 0.0, 0.15], cfg) == pytest.approx(cfg.radius_factor * 0.25)
+    # no wider than radius_max_m: 1.5 x a 0.5 m diagonal would be 0.75 m
+    assert cfg.radius_max_m < cfg.radius_factor * 0.5
+    assert arc_radius([0.3, 0.0, 0.4], cfg) == pytest.approx(cfg.radius_max_m)
 
 
 def _estimate(world, name):
