@@ -23,5 +23,8 @@ session:
   # its unseen-instance mAP50 repeats (without it 0.42-0.67 from run to run, measured), and the training
   # has both cores to itself. The dashboard and the progress line stay live meanwhile.
   tree: {lockstep: true}
+  # the demo keeps the former 160 px detector input (the default is 240 px, for OMD's 2 cm cutlery): its
+  # chunky objects need no more, and at 240 px its first object's training alone took 7 minutes here
+  train: {image_size: 160}
   record: {rate_hz: 3.0}    # seed ~5 Hz; 3 Hz gives ~135 frames per object (unseen-instance mAP50 0.70, measured)
 heldout: {views_per_object: 12}
