@@ -126,7 +126,8 @@ class ObjectEstimate:
     source: str = "cloud"  # cloud: segmented from depth (HRI'22); proposals: a 2D box lifted onto the table
     # (IROS'20 proposals, RGB only): ``points`` then sample the lifted box, not a surface
     object_extent: np.ndarray | None = None  # the object's own size where the box is drawn larger (gaze:
-    # 2 x IQR inside the 3 x IQR box); the "larger than one object" test takes it
+    # 2 x IQR inside the 3 x IQR box): the "larger than one object" test, and the tighter arc Plan Arc
+    # tries where the box's arc is out of reach
 
     @property
     def center(self) -> np.ndarray:
