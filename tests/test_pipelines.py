@@ -43,7 +43,10 @@ def test_forks_are_taught_by_gaze_and_not_by_segmentation(tmp_path):
     segmentation gives no box the person confirms, the gaze box gives labels."""
     from bench.pipelines import run_pipelines
 
-    cfg = SessionConfig().set_from_strings(["train.epochs=1", "record.views=12"])
+    # lockstep: the sessions depend on their seeds only, not on how busy the machine is. Without it, CI's
+    # load gave the first fork a 33 cm gaze box whose projection took in the robot's dark base, which
+    # GA-GBVS boxed (label IoU 0.33); in lockstep, under the same load, 0.86 and 0.90 (measured)
+    cfg = SessionConfig().set_from_strings(["train.epochs=1", "record.views=12", "tree.lockstep=true"])
     out = run_pipelines(["hri23", "iros23"], quick=True, cfg=cfg, n_classes=1, progress=None, keep=str(tmp_path))
     assert out["classes"] == ["fork"]
     hri, iros = out["pipelines"]["hri23"], out["pipelines"]["iros23"]
