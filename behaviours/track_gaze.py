@@ -8,13 +8,16 @@ sample's headset hit point into base_link (/teach/gaze_points): the body camera'
 used; its image is kept for the dashboard and the report.
 
 Reads: /teach/calibration. Writes: /teach/gaze_frame (the body RGB-D frame the fixations are
-mapped onto), /teach/fixations, /teach/gaze_points, /teach/calibration, /teach/gaze_live (this
+mapped onto: for segment.method cloud the fusion of up to segment.depth_frames new frames of the
+window, one a tick, gazeteach/depth.py; a depth that does not change between two frames stops the
+collecting), /teach/fixations, /teach/gaze_points, /teach/calibration, /teach/gaze_live (this
 attempt's samples so far, for the dashboard), /teach/headset_view.
 """
 
 import numpy as np
 from py_trees.common import Status
 
+from gazeteach.depth import fuse_frames
 from gazeteach.gaze import DepthMeshScene, fixations_from_gaze, summarise_gaze
 from gazeteach.geometry import transform_points
 from gazeteach.types import GazeBatch
@@ -22,10 +25,12 @@ from gazeteach.types import GazeBatch
 from .common import WorkerLeaf
 
 
-def _map_fixations(job, batch, T_base_headset, frame, cfg, use_depth=True):
+def _map_fixations(job, batch, T_base_headset, frames, cfg, use_depth=True, min_share=0.25):
+    """(fixations, the body frame they were mapped onto: ``frames`` fused, gazeteach/depth.py)."""
+    frame = fuse_frames(frames, min_share) if use_depth else frames[0]
     scene = DepthMeshScene(frame) if use_depth else None  # proposals, gaze: no depth
     job.check()
-    return fixations_from_gaze(batch, T_base_headset, scene, cfg)
+    return fixations_from_gaze(batch, T_base_headset, scene, cfg), frame
 
 
 def gaze_points(batch: GazeBatch, T_base_headset) -> np.ndarray:
@@ -56,6 +61,11 @@ class TrackGaze(WorkerLeaf):
         return self.cfg.segment.method == "gaze"
 
     @property
+    def use_depth(self) -> bool:
+        """Fixations are put on the body camera's depth (segment.method cloud)."""
+        return not (self.proposals or self.gaze_box)
+
+    @property
     def window_s(self) -> float:
         return self.cfg.gaze.observation_s if self.gaze_box else self.cfg.gaze.window_s
 
@@ -67,6 +77,8 @@ class TrackGaze(WorkerLeaf):
         cam = self.backend.capability("headset_camera") if self.proposals else None
         self.bb.set("/teach/headset_view", cam.capture() if cam is not None else None)
         self.frame = self.backend.body_camera.capture()
+        self.frames = [self.frame] if self.frame is not None else []
+        self.collecting = True
         self._publish_frame()
         self.next_eval = self.window_s
         return None  # gaze is collected first (before_job), then mapped in a job
@@ -90,6 +102,14 @@ class TrackGaze(WorkerLeaf):
                 if self.elapsed() > cfg.timeout_s:
                     return self.fail("no_camera", "the body camera sends no images; check the camera")
                 return Status.RUNNING
+            self.frames = [self.frame]
+        elif self.use_depth and self.collecting and len(self.frames) < self.cfg.segment.depth_frames:
+            fr = self.backend.body_camera.capture()  # one more frame of the window to fuse (a new one only)
+            if fr is not None and fr.stamp != self.frames[-1].stamp:
+                if np.array_equal(fr.depth, self.frames[-1].depth):
+                    self.collecting = False  # a depth with no temporal noise (the sim's exact one): more add nothing
+                else:
+                    self.frames.append(fr)
         if self.elapsed() < self.next_eval:
             if self.gaze_box:  # the observation countdown the person sees (and the headset's progress bar)
                 self.feedback_message = f"keep looking all over the object: {self.next_eval - self.elapsed():.0f} s"
@@ -110,14 +130,22 @@ class TrackGaze(WorkerLeaf):
                     "(ROS: the gaze hit-point topic); use segment.method cloud",
                 )
             self._points = gaze_points(self._batch, cal.T_base_headset)
-        use_depth = not (self.proposals or self.gaze_box)
-        self.start_job(_map_fixations, self._batch, cal.T_base_headset, self.frame, cfg, use_depth)
+        self.start_job(
+            _map_fixations,
+            self._batch,
+            cal.T_base_headset,
+            list(self.frames),
+            cfg,
+            self.use_depth,
+            self.cfg.segment.depth_min_share,
+        )
         return Status.RUNNING
 
     def running(self, job):
         return Status.RUNNING
 
-    def on_success(self, fixes):
+    def on_success(self, result):
+        fixes, self.frame = result
         cfg = self.cfg.gaze
         if self.gaze_box:
             return self._on_gaze_points(fixes)

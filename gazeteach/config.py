@@ -70,6 +70,11 @@ class SegmentConfig:
     workspace_min: tuple = (0.0, -0.9, -0.1)  # m, base_link: where objects to teach can be (our choice, generous)
     workspace_max: tuple = (1.2, 0.9, 0.8)  # m, base_link; fixations beyond are off the table (a Panda reaches 0.855 m)
     cloud_stride: int = 2  # px; every 2nd body-camera pixel: at 1 m a pixel spans 1.9 mm, half the voxel
+    # temporal depth fusion (gazeteach/depth.py): Track Gaze keeps up to this many body frames of the gaze
+    # window (one a tick: 1.6 s at 10 Hz of a 3 s window) and segments their per-pixel median; 1 = the first
+    # frame alone. D435, seed 0: iou3d 0.776 with 1, 0.842 with 8, 0.861 with 16 (bench segmentation; ours)
+    depth_frames: int = 16
+    depth_min_share: float = 0.25  # a pixel needs returns in this share of them (ours: iou2d 0.836 at 0.5)
     crop_half_m: float = 0.5  # m; pass-through box around the gaze (original: +-0.5 m, anchors §1.6)
     cluster_half_m: float = 0.3  # m; objects are clustered within this of the gaze in x, y (our choice; halves DBSCAN)
     voxel_m: float = 0.005  # m; original 2 mm; 5 mm keeps a body frame under 30 ms at the same IoU (bench segmentation)
@@ -81,7 +86,8 @@ class SegmentConfig:
     plane_band_window_m: float = 0.02  # m; the points this near the plane that measure the noise (ours: 4x a D435's)
     noise_min_sigma_m: float = 0.0005  # m; measured noise at 1 m under which there is none (exact depth; ours)
     noise_outlier_neighbours: int = 20  # the cleaning: open3d remove_statistical_outlier's nb_neighbors (its example's)
-    noise_outlier_std: float = 2.0  # ... and std_ratio (open3d's example's); 0 = no cleaning
+    noise_outlier_std: float = 3.0  # ... and std_ratio; 0 = no cleaning (fused D435, seed 0: iou3d / iou2d 0.861 /
+    # 0.851 at open3d's example's 2, 0.863 / 0.871 at 3, 0.851 / 0.888 without; bench segmentation)
     top_noise_sigmas: float = 2.5  # the box top is the highest point less this x the measured noise (ours: the max of
     # ~100 normal samples lies 2.5 sigma up); 0 = the highest point
     plane_iterations: int = 1000  # RANSAC iterations, at most (original: 1000)

@@ -75,9 +75,14 @@ class SimCamera:
         self._estimate = estimate_fn or pose_fn
         # world.depth_model d435: each frame's noise from this camera's own stream (a seeded session repeats)
         self._noise = np.random.default_rng(noise_seed) if world.cfg.depth_model == "d435" else None
+        self._last = None  # (scene key, render) of the last capture
 
     def capture(self) -> RGBDFrame:
-        rgb, depth, seg = self.world.render(self._pose(), self.spec)
+        T_true = np.asarray(self._pose(), float)
+        key = np.round(T_true, 6).tobytes() + self.world.scene_key()
+        if self._last is None or self._last[0] != key:  # a still scene renders alike: Track Gaze's fused frames
+            self._last = (key, self.world.render(T_true, self.spec))
+        rgb, depth, seg = (a.copy() for a in self._last[1])  # each frame its own arrays
         if self._noise is not None:
             from .depth import d435
 

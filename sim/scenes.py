@@ -8,6 +8,7 @@ from __future__ import annotations
 import numpy as np
 
 from gazeteach.config import SessionConfig
+from gazeteach.depth import fuse_depth
 from gazeteach.gaze import DepthMeshScene, fixations_from_gaze
 from gazeteach.types import GazeBatch, RGBDFrame
 
@@ -122,13 +123,18 @@ def build_scene(rng, index: int, world_cfg=None):
     return world, target, touched
 
 
-def _body_frame(world: SimWorld, seed: int = 0) -> tuple[RGBDFrame, np.ndarray]:
+def _body_frame(world: SimWorld, seed: int = 0, frames: int = 1, min_share: float = 0.25):
+    """(frame, instance mask) of the body camera; with the D435 model and ``frames`` > 1, the
+    fusion of that many frames of the still scene, each with its own noise, as Track Gaze fuses
+    them (segment.depth_frames). Exact depth is the same every frame: one is enough."""
     spec = world.cfg.body_camera
     rgb, depth, seg = world.render(world.T_base_body, spec)
     if world.cfg.depth_model == "d435":
         from .depth import d435
 
-        depth = d435(depth, rgb, spec.intrinsics.fx, np.random.default_rng([seed, 26]), world.specular_mask(seg))
+        rng, specular = np.random.default_rng([seed, 26]), world.specular_mask(seg)
+        depths = [d435(depth, rgb, spec.intrinsics.fx, rng, specular) for _ in range(max(1, frames))]
+        depth = depths[0] if len(depths) == 1 else fuse_depth(depths, min_share)
     return RGBDFrame(rgb, depth, spec.intrinsics, world.T_base_body, 0.0, "body_camera_optical"), seg
 
 
@@ -150,7 +156,7 @@ def gaze_fixations(world, target, rng, cfg: SessionConfig, seed: int, with_perso
     )
     p = SimPerson(world, pcfg, [TeachItem(target, [target])], seed=seed)
     p.begin_object(0)
-    frame, seg = _body_frame(world, seed)
+    frame, seg = _body_frame(world, seed, cfg.segment.depth_frames, cfg.segment.depth_min_share)
     scene = DepthMeshScene(frame)
     T_est, _ = p.calibration(0.0)
     batches, t, window, lag = [], 0.0, cfg.gaze.window_s, pcfg.latency_s

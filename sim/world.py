@@ -462,6 +462,19 @@ class SimWorld:
         return self.link_pose(self.ee_link) @ self.T_ee_cam
 
     # ---------------------------------------------------------------- rendering
+    def scene_key(self) -> bytes:
+        """What a render depends on besides the camera: every body's pose and joint angles, to a
+        micrometre and a microradian (a pixel at 1 m spans 1.9 mm). Equal keys render alike."""
+        p, c = self.p, self.cid
+        parts = []
+        for i in range(p.getNumBodies(physicsClientId=c)):
+            uid = p.getBodyUniqueId(i, physicsClientId=c)
+            pos, orn = p.getBasePositionAndOrientation(uid, physicsClientId=c)
+            n = p.getNumJoints(uid, physicsClientId=c)
+            q = [st[0] for st in p.getJointStates(uid, range(n), physicsClientId=c)] if n else []
+            parts.append(np.round(np.array([uid, *pos, *orn, *q], float), 6).tobytes())
+        return b"".join(parts)
+
     def render(self, T_base_cam: np.ndarray, spec: CameraSpec):
         """RGB (H,W,3 uint8), metric z-depth (H,W float32; 0 = beyond far), segmentation (uids)."""
         p = self.p
