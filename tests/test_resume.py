@@ -161,46 +161,6 @@ def test_kill_during_training_then_resume_continues_from_the_checkpoint(tmp_path
     assert all(after.get(k) == v for k, v in frames_before.items())
 
 
-def _kill_when(args, ready, timeout_s=300):
-    """Start ``gazeteach teach ARGS`` in its own process and SIGKILL it once ``ready()`` holds."""
-    proc = subprocess.Popen(
-        [sys.executable, "-m", "app", "teach", *args, "--quiet"],
-        cwd=REPO,
-        stdout=subprocess.DEVNULL,
-        stderr=subprocess.DEVNULL,
-    )
-    deadline = time.time() + timeout_s
-    try:
-        while time.time() < deadline and proc.poll() is None and not ready():
-            time.sleep(0.05)
-    finally:
-        proc.kill()
-        proc.wait()
-    assert proc.returncode != 0, "the session ended before it could be killed"
-
-
-@pytest.mark.slow
-def test_a_resumed_session_warm_starts_from_the_last_trained_object(tmp_path):
-    """Killed while recording the second object: its Train, after the resume, starts from the
-    first object's model with the warm-start epoch budget, as it would have without the kill
-    (before the fix: a fresh training of train.epochs, warm_start_from null)."""
-    from app.cli import main
-    from gazeteach.config import TrainConfig
-
-    out = str(tmp_path / "s")
-    ball = os.path.join(out, "dataset", "ball", "ball00")
-    _kill_when(
-        ["--scenario", "quick", "--out", out, "--set", "train.image_size=160"],
-        lambda: len(glob.glob(os.path.join(ball, "pose", "*"))) >= 5,
-    )
-    assert not os.path.exists(os.path.join(out, "model", "after_object_02"))
-    assert main(["teach", "--resume", out, "--quiet"]) == 0
-    with open(os.path.join(out, "model", "after_object_02", "metrics.json")) as fh:
-        m = json.load(fh)
-    assert m["warm_start_from"] == os.path.join(out, "model", "after_object_01", "best.pt")
-    assert len(m["history"]) == TrainConfig().warm_epochs
-
-
 # Run `gazeteach teach ARGS` and SIGKILL the process itself at the tick in which the second object's
 # PHASE leaf starts. A poll from outside misses phases that last a few ticks: a lockstep tick of a
 # world at rest takes under a millisecond (tests/test_world_rest.py), so Await Confirm passes in ~5 ms.
@@ -245,46 +205,54 @@ def _kill_in_phase(args, phase, timeout_s=300):
 
 
 # the world waits for the workers: less spread between the runs; the detector at 160 px, as these
-# tests were sized for (the default 240 costs each of their nine sessions about twice the training)
+# tests were sized for (the default 240 costs each of their sessions about twice the training)
 LOCKSTEP = ["--set", "tree.lockstep=true", "--set", "train.image_size=160"]
-
-
-@pytest.fixture(scope="module")
-def uninterrupted(tmp_path_factory):
-    from app.cli import main
-
-    out = str(tmp_path_factory.mktemp("reference") / "s")
-    assert main(["teach", "--scenario", "quick", "--out", out, "--quiet", *LOCKSTEP]) == 0
-    with open(os.path.join(out, "report.json")) as fh:
-        return json.load(fh)
+# Killed before the cut object has a recording, a resumed session teaches that object again from
+# Track Gaze whichever of these phases it was in: what they test is where the dialogue restarts, not
+# training, so their sessions do not train (a trained session costs about three times as much). From
+# Record on, the cut object has files on disk and a trained first object to warm-start from.
+LOCATE = ["Track Gaze", "Segment", "Await Confirm", "Get Class", "Plan Arc"]
 
 
 @pytest.mark.slow
-@pytest.mark.parametrize(
-    "phase", ["Track Gaze", "Segment", "Await Confirm", "Get Class", "Plan Arc", "Record", "Label", "Train"]
-)
-def test_killed_in_any_phase_the_resumed_session_ends_as_an_uninterrupted_one(tmp_path, phase, uninterrupted):
+@pytest.mark.parametrize("phase", [*LOCATE, "Record", "Label", "Train"])
+def test_killed_in_any_phase_the_resumed_session_ends_as_an_uninterrupted_one(tmp_path, phase):
     """SIGKILL while the quick scenario's second object is in ``phase``, then --resume: the same
-    objects taught under the same names, every phase done, the last model warm-started with the
-    warm-start budget, and a detector as good as the run-to-run spread allows."""
+    objects taught under the same names as the scenario asks, every phase done, and (in the trained
+    sessions) the last model warm-started from the first object's with the warm-start budget and a
+    detector that learned (before the warm-start fix: a fresh training of train.epochs,
+    warm_start_from null)."""
+    import yaml
+
     from app.cli import main
     from gazeteach.config import TrainConfig
 
+    train = phase not in LOCATE
     out = str(tmp_path / "s")
-    _kill_in_phase(["--scenario", "quick", "--out", out, *LOCKSTEP], phase)
+    args = ["--scenario", "quick", "--out", out, *LOCKSTEP, *([] if train else ["--set", "tree.train=false"])]
+    _kill_in_phase(args, phase)
     with open(os.path.join(out, "progress.json")) as fh:
         cut = json.load(fh)["results"]
     assert len(cut) == 2 and cut[1]["phases"][phase] == "NOT_RUN"  # killed in the second object's phase
     assert main(["teach", "--resume", out, "--quiet"]) == 0
     with open(os.path.join(out, "report.json")) as fh:
         rep = json.load(fh)
-    ref = uninterrupted
-    assert [(o["class"], o["outcome"]) for o in rep["objects"]] == [(o["class"], o["outcome"]) for o in ref["objects"]]
-    assert all(set(o["phases"].values()) == {"SUCCESS"} and o["frames"] > 0 for o in rep["objects"]), rep["objects"]
+    with open(os.path.join(REPO, "sim", "scenarios", "quick.yaml")) as fh:
+        asked = [t["name"] for t in yaml.safe_load(fh)["teach"]]
+    assert [(o["class"], o["outcome"]) for o in rep["objects"]] == [(n, "SUCCESS") for n in asked]
+    done = {"SUCCESS"} if train else {"SUCCESS", "NOT_RUN"}
+    for o in rep["objects"]:
+        assert set(o["phases"].values()) == done and o["frames"] > 0, o
+        assert (o["phases"]["Train"] == "SUCCESS") == train, o
+    if not train:
+        assert rep["detector"] is None
+        return
     with open(os.path.join(out, "model", "after_object_02", "metrics.json")) as fh:
         m = json.load(fh)
-    assert m["warm_start_from"] and len(m["history"]) == TrainConfig().warm_epochs
-    # a resumed session re-teaches the cut object, so its frames differ from the reference's; between
-    # runs of the quick scenario mAP50 spread from 0.2 to 0.55 (measured), and one that learned nothing
-    # scores about 0 (what a resume that trained afresh for 2 epochs ended at)
-    assert rep["detector"]["mAP50"] > 0.1, (rep["detector"]["mAP50"], ref["detector"]["mAP50"])
+    assert m["warm_start_from"] == os.path.join(out, "model", "after_object_01", "best.pt")
+    assert len(m["history"]) == TrainConfig().warm_epochs
+    # a resumed session re-teaches the cut object, so its frames differ from an uninterrupted run's;
+    # between runs of the quick scenario mAP50 spread from 0.2 to 0.55 (measured), and one that
+    # learned nothing scores about 0 (what a resume that trained afresh for 2 epochs ended at);
+    # bench faults compares resumed and uninterrupted sessions' mAP50
+    assert rep["detector"]["mAP50"] > 0.1, rep["detector"]["mAP50"]
