@@ -45,16 +45,24 @@ def d435(depth: np.ndarray, rgb: np.ndarray, fx: float, rng: np.random.Generator
     z = np.asarray(depth, np.float64)
     valid = z > 0
     out = z + rng.normal(size=z.shape) * axial_sigma(z, fx)
-    # occlusion edges: a neighbour (4-connected) more than EDGE_JUMP_M away
-    zp = np.pad(z, 1, mode="edge")
-    neigh = np.stack([zp[:-2, 1:-1], zp[2:, 1:-1], zp[1:-1, :-2], zp[1:-1, 2:]])
-    jump = np.abs(neigh - z)
-    other = np.take_along_axis(neigh, np.argmax(jump, axis=0)[None], axis=0)[0]  # the far side of the edge
-    edge = valid & (np.max(jump, axis=0) > EDGE_JUMP_M)
+    # occlusion edges: a neighbour (4-connected, the border replicated) more than EDGE_JUMP_M away.
+    # The neighbour farthest in depth is the largest or the smallest of the four, so a 3x3 cross
+    # dilation and erosion find it (OpenCV: a tenth of the time of stacking the four shifts)
+    import cv2
+
+    cross = cv2.getStructuringElement(cv2.MORPH_CROSS, (3, 3))
+    far = cv2.dilate(z, cross, borderType=cv2.BORDER_REPLICATE)
+    near = cv2.erode(z, cross, borderType=cv2.BORDER_REPLICATE)
+    other = np.where(far - z >= z - near, far, near)  # the far side of the edge
+    edge = valid & (np.abs(other - z) > EDGE_JUMP_M)
     u = rng.uniform(size=z.shape)
     flying = edge & (u >= EDGE_DROP) & (u < EDGE_DROP + EDGE_FLYING)
     out[flying] = z[flying] + rng.uniform(size=int(flying.sum())) * (other[flying] - z[flying])
-    dark = np.asarray(rgb, np.float64).mean(axis=2) / 255.0 < DARK
+    rgb = np.asarray(rgb)
+    if rgb.dtype == np.uint8:  # mean / 255 < DARK, in integers
+        dark = rgb.sum(axis=2, dtype=np.uint16) < DARK * 255.0 * 3
+    else:
+        dark = rgb.astype(np.float64).mean(axis=2) / 255.0 < DARK
     gone = (edge & (u < EDGE_DROP)) | dark | ~valid
     if specular is not None:
         gone |= np.asarray(specular, bool)
