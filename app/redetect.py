@@ -27,7 +27,7 @@ def run_redetect(
     backend = backend_from_blackboard(scenario)
     truth = backend.capability("ground_truth")
     if truth is not None:
-        cfg.update(truth.scenario.session, where=f"scenario {truth.scenario.name}: session")
+        cfg.defaults(truth.scenario.session, where=f"scenario {truth.scenario.name}: session")
     bb.set("/session/results", [])
     bb.set("/teach/record", {"index": index, "phases": {}, "attempts": {}})
     bb.set("/detector/model_path", model_path)

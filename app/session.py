@@ -80,10 +80,11 @@ class SessionHandle:
         """The backend's ground truth (the simulated world and person), or None (ROS)."""
         return self.backend.capability("ground_truth")
 
-    def wrap(self, **ports):
-        """See the session's backend through a ``BackendView`` with ``ports`` replaced (the dashboard's
-        tee, the console): the loop, the blackboard's /backend and this handle all get the view."""
-        self.backend = BackendView(self.backend, **ports)
+    def wrap(self, capabilities: dict | None = None, **ports):
+        """See the session's backend through a ``BackendView`` with ``ports`` (and ``capabilities``)
+        replaced (the dashboard's tee, the console): the loop, the blackboard's /backend and this
+        handle all get the view."""
+        self.backend = BackendView(self.backend, capabilities=capabilities, **ports)
         self.loop.backend = self.backend
         bb = py_trees.blackboard.Client(name="session-wrap")
         bb.register_key("/backend", access=py_trees.common.Access.WRITE)
@@ -216,20 +217,23 @@ MB_PER_OBJECT = 200  # disk one taught object takes: make demo wrote 645 MB for 
 # checkpoints 153 MB per object; measured), rounded up
 
 
-def check_free_space(out: str, objects: int, free_bytes=None):
-    """Refuse to start, before the first frame, a session whose disk cannot hold it."""
+def check_free_space(out: str, free_bytes=None):
+    """Refuse to start, before the first frame, a session whose disk cannot hold one taught object.
+    How many objects the person will teach is theirs to say as the session goes ("one more?"), so
+    the check is for the first one; a disk that fills up later ends that object's Record with a
+    storage failure, its complete frames kept (tests/test_faults.py)."""
     import shutil
 
     where = os.path.abspath(out)
     while not os.path.exists(where):
         where = os.path.dirname(where)
     free = shutil.disk_usage(where).free if free_bytes is None else free_bytes
-    need = objects * MB_PER_OBJECT * 1e6
+    need = MB_PER_OBJECT * 1e6
     if free < need:
         raise StorageError(
-            f"{out}: the disk has {free / 1e6:.0f} MB free and teaching {objects} object(s) writes about "
-            f"{need / 1e6:.0f} MB (frames and the detector's checkpoints, ~{MB_PER_OBJECT} MB each); free "
-            "some space or give --out on another disk"
+            f"{out}: the disk has {free / 1e6:.0f} MB free and teaching one object writes about "
+            f"{need / 1e6:.0f} MB (its frames and the detector's checkpoints); free some space or give "
+            "--out on another disk"
         )
 
 
@@ -255,9 +259,9 @@ def build_session(
     backend = backend_from_blackboard(scenario, params)  # the flag on the blackboard picks the world
     truth = backend.capability("ground_truth")
     if truth is not None:
-        cfg.update(truth.scenario.session, where=f"scenario {truth.scenario.name}: session")
+        cfg.defaults(truth.scenario.session, where=f"scenario {truth.scenario.name}: session")
     try:
-        check_free_space(out, len(truth.scenario.teach) if truth is not None else 1)
+        check_free_space(out)
         store = Session(out, overwrite=overwrite, resume=resume)
     except Exception:
         backend.close()
@@ -274,14 +278,12 @@ def build_session(
         state = resume_state(store.root)
         finish_interrupted_training(store, cfg, state, bb)
         restore_detector(store, state["results"], bb)
-        if state["results"]:
-            # is there more to teach after the last finished object? Ask the person (the simulated one
-            # first takes up where it was: its teaching list is ground truth, not the tree's)
-            person = truth.person if truth is not None else None
-            if person is not None:
-                person.begin_object(len(state["results"]) - 1)
-            more = person.more_objects() if person is not None else backend.teacher.more_objects()
-            state["finished"] = not more
+        if state["results"] and truth is not None:
+            # the simulated person takes up where it was in its teaching list (the simulation's own
+            # state). Whether anything is left to teach is the tree's question to the teacher port
+            # at its first tick (Session Finished?), so the console's operator answers it when a
+            # console is attached after this: ground truth decides nothing
+            truth.person.begin_object(len(state["results"]) - 1)
         bb.register_key("/session/resume", access=py_trees.common.Access.WRITE)
         bb.set("/session/resume", state)
         bb.set("/session/results", list(state["results"]))

@@ -152,7 +152,9 @@ class OneMoreObject(Leaf):
 
 
 class SessionFinished(Leaf):
-    """Condition: a resumed session whose person wanted no more objects is already done.
+    """Condition: a resumed session with nothing left to teach. It asks the person, through the
+    teacher port of this tick (the console's when the operator teaches from the page), whether
+    there is one more object after the ones already finished; a fresh session is never finished.
 
     Reads: /session/resume, /session/results."""
 
@@ -160,7 +162,11 @@ class SessionFinished(Leaf):
 
     def update(self):
         resume = self.get("/session/resume")
-        if resume and resume.get("finished"):
-            self.feedback_message = f"{len(self.get('/session/results') or [])} object(s) done"
-            return Status.SUCCESS
-        return Status.FAILURE
+        done = len(self.get("/session/results") or [])
+        if not resume or not done:
+            return Status.FAILURE
+        if self.backend.teacher.more_objects():
+            self.feedback_message = f"{done} object(s) done, one more to teach"
+            return Status.FAILURE
+        self.feedback_message = f"{done} object(s) done, no more to teach"
+        return Status.SUCCESS

@@ -23,7 +23,18 @@ from py_trees.common import Access, Status
 class Recovery(py_trees.composites.Composite):
     """Two children, ``main`` and ``recovery``. SUCCESS when ``main`` succeeds; FAILURE when
     ``recovery`` fails or after ``retries`` recoveries; a recovery that succeeds restarts ``main``.
-    The feedback says which try runs ("try 2/4")."""
+    The feedback says which try runs ("try 2/4").
+
+    A recovery that succeeds ends its tick there, and ``main`` starts again on the next tick (Nav2's
+    RecoveryNode starts it in the same tick). This is deliberate: the failure and the recovery that
+    answered it both stay on show for one tick, so the dashboard and the status log see them even
+    when both took a single tick, and a recovery that only says something ("please look again")
+    is heard before the robot acts again.
+
+    A child that returns INVALID (an ``update()`` that returned nothing) is a bug in that child, not
+    a result: it raises, as Nav2's RecoveryNode does for a child that returns IDLE. The two children
+    are fixed at construction: adding, inserting or removing a child afterwards raises.
+    """
 
     def __init__(
         self, name: str, main: py_trees.behaviour.Behaviour, recovery: py_trees.behaviour.Behaviour, retries: int
@@ -33,6 +44,33 @@ class Recovery(py_trees.composites.Composite):
         super().__init__(name=name, children=[main, recovery])
         self.retries = int(retries)
         self.recoveries = 0
+        self._sealed = True  # from here on the two children are fixed
+
+    def _refuse(self, what: str):
+        raise TypeError(f"Recovery {self.name!r}: its two children (main, recovery) are fixed; cannot {what}")
+
+    def add_child(self, child):
+        if getattr(self, "_sealed", False):
+            self._refuse(f"add {child.name!r}")
+        return super().add_child(child)
+
+    def insert_child(self, child, index):
+        self._refuse(f"insert {child.name!r}")
+
+    def remove_child(self, child):
+        self._refuse(f"remove {child.name!r}")
+
+    def remove_all_children(self):
+        self._refuse("remove its children")
+
+    def remove_child_by_id(self, child_id):
+        self._refuse("remove a child")
+
+    def replace_child(self, child, replacement):
+        self._refuse(f"replace {child.name!r}")
+
+    def prepend_child(self, child):
+        self._refuse(f"prepend {child.name!r}")
 
     @property
     def main(self):
@@ -63,6 +101,12 @@ class Recovery(py_trees.composites.Composite):
             for node in child.tick():
                 yield node
             s = child.status
+            if s == Status.INVALID:
+                role = "main" if child is self.main else "recovery"
+                raise RuntimeError(
+                    f"Recovery {self.name!r}: its {role} child {child.name!r} returned INVALID; a child must "
+                    "return SUCCESS, FAILURE or RUNNING (does its update() return a Status?)"
+                )
             if s == Status.RUNNING:
                 self.status = Status.RUNNING
                 break

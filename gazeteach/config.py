@@ -243,6 +243,22 @@ class SessionConfig:
         return asdict(self)
 
     def update(self, overrides: dict, where: str = "config") -> "SessionConfig":
+        """Set what ``overrides`` names ({section: {key: value}}), each value checked; the settings
+        it names count as given explicitly (``defaults`` leaves them alone)."""
+        return self._apply(overrides, where, keep_explicit=False)
+
+    def defaults(self, overrides: dict, where: str = "config") -> "SessionConfig":
+        """A lower layer under what was given explicitly: a scenario's ``session:`` block applies to
+        every setting that no config file, manifest or ``--set`` named (the command line wins over a
+        scenario's file, which wins over the defaults: DESIGN.md, docs/config.md)."""
+        return self._apply(overrides, where, keep_explicit=True)
+
+    @property
+    def explicit(self) -> set:
+        """(section, key) of every setting given by ``update`` (a file, the manifest, --set)."""
+        return self.__dict__.setdefault("_explicit", set())
+
+    def _apply(self, overrides: dict, where: str, keep_explicit: bool) -> "SessionConfig":
         for section, values in (overrides or {}).items():
             if section not in {f.name for f in fields(self)}:
                 raise ConfigError(f"{where}: unknown section {section!r}; sections: {[f.name for f in fields(self)]}")
@@ -257,6 +273,11 @@ class SessionConfig:
                 allowed = CHOICES.get(f"{section}.{k}")
                 if allowed and v not in allowed:
                     raise ConfigError(f"{where}: {section}.{k} = {v!r} is not one of {list(allowed)}")
+                if keep_explicit:
+                    if (section, k) in self.explicit:
+                        continue
+                else:
+                    self.explicit.add((section, k))
                 setattr(sub, k, v)
         return self
 

@@ -174,8 +174,14 @@ def _lockstep_session(tmp_path, name, strip):
     cfg.tree.train, cfg.tree.lockstep = False, True
     out = str(tmp_path / name)
     h = build_session("sim", scenario_from("quick", teach=[{"object": "mug", "name": "mug"}]), out, cfg)
-    if strip:
-        h.wrap(body_camera=_NoTruth(h.backend.body_camera), wrist_camera=_NoTruth(h.backend.wrist_camera))
+    if strip:  # no truth in the frames, and no ground_truth capability for any leaf to ask for
+        truth = h.truth
+        h.wrap(
+            capabilities={"ground_truth": None},
+            body_camera=_NoTruth(h.backend.body_camera),
+            wrist_camera=_NoTruth(h.backend.wrist_camera),
+        )
+        assert h.backend.capability("ground_truth") is None and truth is not None
     run_until(h, max_sim_s=300)
     rep = finish_session(h, h.tree.root.status, 0)
     obj = os.path.join(out, "dataset", "mug", "mug00")

@@ -1,6 +1,7 @@
 """Tiny-tree tests of the dialogue's own control nodes and condition leaves, in py_trees' style:
 scripted child statuses, assertions after each tick."""
 
+import py_trees
 import pytest
 from py_trees.behaviours import StatusQueue
 from py_trees.common import Status
@@ -75,6 +76,43 @@ def test_halting_a_recovery_halts_the_running_child_and_starts_over():
 def test_recovery_rejects_negative_retries():
     with pytest.raises(ValueError, match="retries"):
         Recovery("r", queue("a", [S]), queue("b", [S]), retries=-1)
+
+
+class ReturnsNothing(py_trees.behaviour.Behaviour):
+    """A leaf with a bug: its update() returns None, so its status is INVALID."""
+
+    def update(self):
+        return None
+
+
+@pytest.mark.parametrize("broken", ["main", "recovery"])
+def test_a_child_that_returns_invalid_is_a_bug_not_a_recovery(broken):
+    # before the fix a recovery that returned INVALID counted as a successful recovery and main ran again
+    main = ReturnsNothing("bad") if broken == "main" else queue("main", [F, S])
+    rec = ReturnsNothing("bad") if broken == "recovery" else queue("rec", [S])
+    r = Recovery("r", main, rec, retries=3)
+    with pytest.raises(RuntimeError, match=rf"its {broken} child 'bad' returned INVALID"):
+        tick(r)
+    assert r.recoveries == 0
+
+
+def test_the_two_children_are_fixed_after_construction():
+    main, rec = queue("main", [F, S]), queue("rec", [S])
+    r = Recovery("r", main, rec, retries=1)
+    extra = queue("extra", [S])
+    for change in (
+        lambda: r.add_child(extra),
+        lambda: r.add_children([extra]),
+        lambda: r.insert_child(extra, 0),
+        lambda: r.prepend_child(extra),
+        lambda: r.remove_child(rec),
+        lambda: r.remove_child_by_id(rec.id),
+        lambda: r.replace_child(main, extra),
+        lambda: r.remove_all_children(),
+    ):
+        with pytest.raises(TypeError, match="are fixed"):
+            change()
+    assert r.children == [main, rec] and r.main is main and r.recovery is rec and extra.parent is None
 
 
 def test_clock_timeout_uses_the_backend_clock_and_says_why(bb):

@@ -155,18 +155,90 @@ def test_gaze_dropouts_are_reported_and_re_gazed(tmp_path):
     finish_session(h, Status.SUCCESS, 0)
 
 
-@pytest.mark.slow
-def test_a_disk_too_full_is_refused_before_the_first_frame(tmp_path, monkeypatch):
+def _disk_with(monkeypatch, free_mb):
     import shutil
     from collections import namedtuple
 
+    usage = namedtuple("usage", "total used free")
+    monkeypatch.setattr(shutil, "disk_usage", lambda p: usage(10**9, 10**9 - free_mb * 10**6, free_mb * 10**6))
+
+
+@pytest.mark.slow
+def test_a_disk_too_full_is_refused_before_the_first_frame(tmp_path, monkeypatch):
     from gazeteach.storage import StorageError
 
-    usage = namedtuple("usage", "total used free")
-    monkeypatch.setattr(shutil, "disk_usage", lambda p: usage(10**9, 10**9 - 50 * 10**6, 50 * 10**6))
-    with pytest.raises(StorageError, match=r"50 MB free and teaching 2 object\(s\) writes about 400 MB"):
+    _disk_with(monkeypatch, 50)
+    with pytest.raises(StorageError, match=r"50 MB free and teaching one object writes about 200 MB"):
         build_session("sim", "quick", str(tmp_path / "s"), SessionConfig())
     assert not os.path.exists(tmp_path / "s")  # nothing written
+
+
+@pytest.mark.slow
+def test_the_disk_check_does_not_read_the_scenarios_teaching_list(tmp_path, monkeypatch):
+    """The free-space check knows what a robot knows: not how many objects the person will teach
+    (the quick scenario's two objects are ground truth). Room for one object is enough to start;
+    before the fix this session was refused for the scenario's 2 x 200 MB."""
+    _disk_with(monkeypatch, 250)
+    h = build_session("sim", "quick", str(tmp_path / "s"), SessionConfig())
+    assert h.truth is not None and len(h.truth.scenario.teach) == 2
+    finish_session(h, Status.INVALID, 0)
+
+
+@pytest.mark.slow
+def test_the_command_line_wins_over_the_scenarios_session_block(tmp_path):
+    """docs/config.md: --set (and a config file) beat a scenario's session: block, which beats the
+    defaults. The quick scenario sets train.epochs 2 and image_size 160; before the fix its block was
+    applied after --set, so --set train.epochs=7 gave 2."""
+    cfg = SessionConfig().set_from_strings(["train.epochs=7", "record.rate_hz=3"])
+    h = build_session("sim", "quick", str(tmp_path / "s"), cfg)
+    assert (h.cfg.train.epochs, h.cfg.record.rate_hz) == (7, 3.0)  # given on the command line
+    assert (h.cfg.train.image_size, h.cfg.arc.waypoints) == (160, 18)  # the scenario's, under the defaults
+    saved = read_json(os.path.join(str(tmp_path / "s"), "manifest.json"))["config"]
+    assert saved["train"]["epochs"] == 7 and saved["train"]["image_size"] == 160
+    finish_session(h, Status.INVALID, 0)
+
+
+class _MoreTeacher:
+    """The operator's console as a resumed session sees it: it has one more object to teach."""
+
+    def __init__(self, inner):
+        self.inner, self.asked = inner, 0
+
+    def more_objects(self):
+        self.asked += 1
+        return True
+
+    def __getattr__(self, name):
+        return getattr(self.inner, name)
+
+
+@pytest.mark.slow
+def test_on_resume_the_teacher_of_the_session_decides_whether_to_go_on(tmp_path):
+    """A resumed session asks whoever teaches now (here a console attached after build_session)
+    whether there is one more object; the simulated person, whose teaching list is done, must not
+    decide. Before the fix the answer was taken from the simulated person at build time, so the
+    session ended at its first tick."""
+    import json
+
+    out = tmp_path / "s"
+    out.mkdir()
+    (out / "manifest.json").write_text(json.dumps({"state": "stopped (INVALID)", "config": {}}))
+    done = [
+        {"index": k, "phases": {p: "SUCCESS" for p in PHASES}, "outcome": "SUCCESS", "class": c}
+        for k, c in enumerate(["mug", "ball"])  # both objects of the quick scenario's list
+    ]
+    (out / "progress.json").write_text(json.dumps({"index": 1, "results": done}))
+    cfg = SessionConfig()
+    cfg.tree.train = False
+    h = build_session("sim", "quick", str(out), cfg, resume=True)
+    assert not h.truth.person.more_objects()  # the simulated person has nothing left
+    console = _MoreTeacher(h.backend.teacher)
+    h.wrap(teacher=console)
+    h.loop.tick_once()
+    assert console.asked == 1 and h.tree.root.status == Status.RUNNING
+    assert h.leaf("Session Finished?").status == Status.FAILURE
+    assert h.leaf("Begin Object").status == Status.SUCCESS and h.get("/teach/record")["index"] == 2
+    finish_session(h, Status.INVALID, 0)
 
 
 def test_ros_backend_without_rclpy_says_so():
