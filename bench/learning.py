@@ -300,7 +300,7 @@ def run_bench(
     one (default: TL-U and S and TL-F without its cache in the full run; none with ``quick``)."""
     from gazeteach.detector import detector_weights, load_model
 
-    cfg = SessionConfig().update((cfg or SessionConfig()).to_dict())
+    cfg = (cfg or SessionConfig()).copy()
     classes = sorted(CLASS_SETS[classes_set])[: (n_classes or (4 if quick else 10))]
     if quick:
         cfg.record.views = cfg.record.views or 24

@@ -81,7 +81,7 @@ def hard_for_depth(cls: str, inst: int) -> list[str]:
 def pipeline_config(base: SessionConfig, name: str) -> SessionConfig:
     if name not in PIPELINES:
         raise ValueError(f"unknown pipeline {name!r}; choose from {', '.join(PIPELINES)}")
-    return SessionConfig().update(base.to_dict()).set_from_strings(PIPELINES[name][1])
+    return base.copy().set_from_strings(PIPELINES[name][1])
 
 
 def localisation(rows: list[dict]) -> dict:
@@ -129,7 +129,7 @@ def run_pipelines(
     bad = [p for p in pipelines if p not in PIPELINES]
     if bad:
         raise ValueError(f"unknown pipeline(s) {bad}; choose from {', '.join(PIPELINES)}")
-    cfg = SessionConfig().update((cfg or SessionConfig()).to_dict())
+    cfg = (cfg or SessionConfig()).copy()
     classes = sorted(CLASS_SETS[classes_set])[: (n_classes or (4 if quick else 10))]
     if quick:
         cfg.record.views = cfg.record.views or 24

@@ -89,7 +89,7 @@ def run_object(
 
     rng = np.random.default_rng([seed, index])
     sc = scenario if scenario is not None else bench_scenario(rng, index, seed, person, robot, depth)
-    cfg = SessionConfig().update(cfg_base.to_dict())
+    cfg = cfg_base.copy()
     cfg.tree.train = False
     cfg.record.views = cfg.record.views or VIEWS
     clock = _PhaseClock()

@@ -219,7 +219,7 @@ def run_bench(
     root = keep or tempfile.mkdtemp(prefix="gazeteach-bench-saliency-")
     t0 = time.perf_counter()
     try:
-        rec_cfg = SessionConfig().update(cfg.to_dict())
+        rec_cfg = cfg.copy()
         rec_cfg.label.method = "projection"  # recorded once; every method relabels below
         dirs = record_objects(n, seed, rec_cfg, root, progress, person)
         if not dirs:

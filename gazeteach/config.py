@@ -49,7 +49,10 @@ class TreeConfig:
     recalibration_timeout_s: float = 30.0  # s for a lost calibration to return (ours: half of calibration_timeout_s)
     move_attempts: int = 2  # times the person is asked to move an unreachable object closer
     move_timeout_s: float = 60.0  # s for the person to move it and say done (our choice)
-    lockstep: bool = False  # sim: the world waits for the robot's workers each tick, so runs repeat (tests)
+    # sim pacing. lockstep (the default): after each tick the world waits for the robot's workers, so a run
+    # is a function of its seeds and settings on any machine. False: the free-running pace, for timing
+    # figures only (the world goes on while the robot computes; how far depends on the machine's speed)
+    lockstep: bool = True
 
 
 @dataclass
@@ -241,6 +244,12 @@ class SessionConfig:
 
     def to_dict(self) -> dict:
         return asdict(self)
+
+    def copy(self) -> "SessionConfig":
+        """An independent copy that remembers which settings were given explicitly."""
+        import copy
+
+        return copy.deepcopy(self)
 
     def update(self, overrides: dict, where: str = "config") -> "SessionConfig":
         """Set what ``overrides`` names ({section: {key: value}}), each value checked; the settings

@@ -51,7 +51,7 @@ if [ ! -x "$VENV/bin/python" ]; then
   step "creating $VENV" "$PYTHON" -m venv "$VENV"
 fi
 stamp="$VENV/.gazeteach-installed"
-if [ ! -f "$stamp" ] || [ pyproject.toml -nt "$stamp" ]; then
+if [ ! -f "$stamp" ] || [ pyproject.toml -nt "$stamp" ] || [ constraints.txt -nt "$stamp" ]; then
   echo "[setup] first run: pip installs torch (its CUDA build), open3d and the rest: about 7.4 GB in $VENV, 2 minutes on a 2-core machine with a local package mirror (measured), longer over the internet"
   step "upgrading pip" "$VENV/bin/python" -m pip install -q --upgrade pip
   # the contrib build of OpenCV replaces the plain one (both install the same cv2 package; an old
@@ -60,12 +60,13 @@ if [ ! -f "$stamp" ] || [ pyproject.toml -nt "$stamp" ]; then
     step "removing the plain OpenCV build" sh -c "'$VENV/bin/python' -m pip uninstall -y -q opencv-python-headless; \
       '$VENV/bin/python' -m pip uninstall -y -q opencv-contrib-python-headless || true"
   fi
-  step "installing gazeteach and its dependencies into $VENV" "$VENV/bin/python" -m pip install -q -e .
+  # constraints.txt pins every package to one version: the same floats, so the same figures, in every clone
+  step "installing gazeteach and its dependencies into $VENV" "$VENV/bin/python" -m pip install -q -c constraints.txt -e .
   touch "$stamp"
   rm -f "$VENV/.gazeteach-test-installed"
 fi
 tstamp="$VENV/.gazeteach-test-installed"
 if [ "$WITH_TEST" = "1" ] && [ ! -f "$tstamp" ]; then
-  step "installing the test tools (pytest, playwright, hypothesis, ruff, import-linter)" "$VENV/bin/python" -m pip install -q -e '.[test]'
+  step "installing the test tools (pytest, playwright, hypothesis, ruff, import-linter)" "$VENV/bin/python" -m pip install -q -c constraints.txt -e '.[test]'
   touch "$tstamp"
 fi

@@ -19,10 +19,6 @@ teach:
   - {object: box, name: box}
   - {object: banana, name: banana}
 session:
-  # the world waits while the robot computes (tree.lockstep): the session is a function of its seeds, so
-  # its unseen-instance mAP50 repeats (without it 0.42-0.67 from run to run, measured), and the training
-  # has both cores to itself. The dashboard and the progress line stay live meanwhile.
-  tree: {lockstep: true}
   # the demo keeps the former 160 px detector input (the default is 240 px, for OMD's 2 cm cutlery): its
   # chunky objects need no more, and at 240 px its first object's training alone took 7 minutes here
   train: {image_size: 160}
