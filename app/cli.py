@@ -140,7 +140,6 @@ def _train(args) -> int:
         train_detector,
     )
     from gazeteach.progress import Progress
-    from gazeteach.storage import read_json
     from sim.pretrain import pretrained_weights
 
     try:
@@ -156,9 +155,9 @@ def _train(args) -> int:
         )
         return 2
     tc = cfg.train
-    coco = read_json(coco_path)
     out = args.out or os.path.join(args.dir, "model", "train")
     try:
+        coco = DetectionSet.read_coco(coco_path)
         tr, va = split_by_object(coco, tc.val_fraction)
         side = int(tc.image_size * 4 / 3)
         root = os.path.dirname(coco_path)

@@ -23,7 +23,7 @@ def train_after_object(job, store, cfg, index, init_from, pretraining=None, cach
     """The detector on every labelled frame so far, into model/after_object_NN (from its last.pt
     when a training of this object was interrupted). ``pretraining``: makes the weights of
     train.weights=pretrain (the application provides it; see detector.detector_weights)."""
-    coco = read_json(os.path.join(store.dataset, "coco.json"))
+    coco = DetectionSet.read_coco(os.path.join(store.dataset, "coco.json"))
     if not coco["annotations"]:
         raise ValueError("there are no labelled frames to train on")
     tr_ids, va_ids = split_by_object(coco, cfg.val_fraction)

@@ -188,6 +188,25 @@ def as_rgb(img) -> np.ndarray:
     return np.ascontiguousarray(a[:, :, :3])
 
 
+def _check_coco(coco) -> None:
+    """Raise DatasetError unless ``coco`` has COCO's shape (what from_coco reads)."""
+    if (
+        not isinstance(coco, dict)
+        or not isinstance(coco.get("images"), list)
+        or not isinstance(coco.get("annotations"), list)
+        or not isinstance(coco.get("categories", []), list)
+        or not all(isinstance(x, dict) for x in coco["images"] + coco["annotations"] + coco.get("categories", []))
+        or not all("id" in im and "file_name" in im for im in coco["images"])
+        or not all("image_id" in a for a in coco["annotations"])
+        or not all("id" in c for c in coco.get("categories", []))
+    ):
+        raise DatasetError(
+            "the COCO file is not a COCO dataset (it needs lists 'images' with id and file_name, "
+            "'annotations' with image_id, and 'categories' with id); relabel the session "
+            "('gazeteach label DIR')"
+        )
+
+
 class DetectionSet:
     """Images (H, W, 3 uint8; grey ones are repeated into 3 channels) with boxes (x0, y0, x1, y1)
     and 1-based labels, held in memory. ``own``: per image, which of its boxes are the object the
@@ -203,26 +222,28 @@ class DetectionSet:
         return len(self.images)
 
     @staticmethod
+    def read_coco(path: str) -> dict:
+        """A COCO file from disk, checked: one that is not JSON (cut short, overwritten) or not COCO's
+        shape is a DatasetError that names the file and what to do."""
+        import json
+
+        try:
+            with open(path, "rb") as fh:
+                coco = json.loads(fh.read().decode("utf-8"))
+        except (ValueError, UnicodeDecodeError) as e:
+            raise DatasetError(
+                f"{path} is not a readable JSON file ({e}); relabel the session ('gazeteach label DIR')"
+            ) from None
+        _check_coco(coco)
+        return coco
+
+    @staticmethod
     def from_coco(coco: dict, root: str, image_ids=None, max_side: int | None = None) -> "DetectionSet":
         import cv2
 
         from .storage import load_rgb
 
-        if (
-            not isinstance(coco, dict)
-            or not isinstance(coco.get("images"), list)
-            or not isinstance(coco.get("annotations"), list)
-            or not isinstance(coco.get("categories", []), list)
-            or not all(isinstance(x, dict) for x in coco["images"] + coco["annotations"] + coco.get("categories", []))
-            or not all("id" in im and "file_name" in im for im in coco["images"])
-            or not all("image_id" in a for a in coco["annotations"])
-            or not all("id" in c for c in coco.get("categories", []))
-        ):
-            raise DatasetError(
-                "the COCO file is not a COCO dataset (it needs lists 'images' with id and file_name, "
-                "'annotations' with image_id, and 'categories' with id); relabel the session "
-                "('gazeteach label DIR')"
-            )
+        _check_coco(coco)
         anns: dict[int, list] = {}
         for a in coco["annotations"]:
             anns.setdefault(a["image_id"], []).append(a)

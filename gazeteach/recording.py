@@ -65,6 +65,7 @@ class SweepRecorder:
         self.label_cfg = label_cfg
         self.dir, self.meta = obj_dir, meta
         self.last_frame = None
+        self.repeated = 0  # captures that repeated the previous frame (same stamp), not stored
         self.progress = 0.0
         self.stage = "none"
         self.labeller = None
@@ -126,6 +127,10 @@ class SweepRecorder:
     def _capture(self):
         frame = self.camera.capture()
         if frame is None:
+            return
+        if self.last_frame is not None and frame.stamp <= self.last_frame.stamp:
+            # the camera gave its previous frame again (a stalled driver): one view is stored once
+            self.repeated += 1
             return
         if not self.camera_info_written:
             atomic_write_json(

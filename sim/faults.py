@@ -86,6 +86,7 @@ class FaultyGaze(_Wrap):
     def __init__(self, inner, cfg: FaultConfig, rng):
         super().__init__(inner)
         self.cfg, self.rng = cfg, rng
+        self.samples = self.nan_samples = 0  # what was delivered, and how much of it was NaN flagged valid
 
     def read(self) -> GazeBatch:
         batch = self._inner.read()
@@ -98,6 +99,8 @@ class FaultyGaze(_Wrap):
         if b.hit is not None:
             b.hit[nan] = np.nan
         b.valid[nan] = True  # a driver that flags NaN as valid: the tree must not trust the flag
+        self.samples += len(b)
+        self.nan_samples += int(nan.sum())
         return b
 
 
@@ -121,12 +124,15 @@ class FaultyCamera(_Wrap):
     def __init__(self, inner, cfg: FaultConfig, rng):
         super().__init__(inner)
         self.cfg, self.rng, self._last = cfg, rng, None
+        self.drops = self.repeats = 0  # captures that returned nothing, and the previous frame again
 
     def capture(self):
         r = self.rng.random()
         if r < self.cfg.camera_drop_rate:
+            self.drops += 1
             return None
         if r < self.cfg.camera_drop_rate + self.cfg.camera_delay_rate and self._last is not None:
+            self.repeats += 1
             return self._last
         self._last = self._inner.capture()
         return self._last

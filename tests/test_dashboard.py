@@ -244,14 +244,16 @@ def _get_req(req):
 
 @pytest.mark.slow
 def test_replay_serves_the_status_log_of_a_finished_session(tmp_path):
-    h, d, stop, t = _session(tmp_path, console=False)
-    time.sleep(2)
-    _end(h, d, stop, t)
+    sc = scenario_from("quick", teach=[{"object": "mug", "name": "mug"}])
+    h = build_session("sim", sc, str(tmp_path / "s"), SessionConfig().set_from_strings(["tree.train=false"]))
+    for _ in range(20):
+        h.loop.tick_once()
+    finish_session(h, Status.INVALID, 0)
     path = os.path.join(h.store.root, "status.jsonl")
     with open(path, "a") as fh:
         fh.write('{"tick": 99999, "s": "SS')  # a line cut short by a crash
     hist = load_history(h.store.root)
-    assert hist["layout"] and len(hist["ticks"]) > 5 and all("s" in x for x in hist["ticks"])
+    assert hist["layout"] and len(hist["ticks"]) == 20 and all("s" in x for x in hist["ticks"])
     dash = Dashboard(history=hist, port=0).start()
     try:
         code, raw = _get(f"http://127.0.0.1:{dash.port}/api/history")
@@ -265,29 +267,43 @@ def test_replay_serves_the_status_log_of_a_finished_session(tmp_path):
 
 
 @pytest.mark.slow
-def test_a_lockstep_session_keeps_the_page_live_while_the_world_waits_for_training(tmp_path):
-    """tree.lockstep (make demo): no tick while Train works, yet the page's training status moves on."""
+def test_a_lockstep_session_keeps_the_page_live_while_the_world_waits_for_training(tmp_path, monkeypatch):
+    """tree.lockstep (the default): no tick while Train works, yet the page's training status moves
+    on. The training is scripted: each of its statuses waits until the page has been refreshed with
+    it, so what the page shows does not depend on how fast the machine is."""
+    import behaviours.train
+
+    refreshed, seen = threading.Event(), []
+
+    def scripted_training(job, *args, **kwargs):
+        for k in range(1, 4):
+            job.status = f"epoch {k}/3"
+            refreshed.clear()
+            assert refreshed.wait(60), "the lockstep wait never refreshed the page"
+        raise RuntimeError("scripted training: no model")  # Defer Training, the session goes on
+
+    monkeypatch.setattr(behaviours.train, "train_after_object", scripted_training)
     sc = scenario_from("quick", teach=[{"object": "mug", "name": "mug"}])
-    cfg = SessionConfig()
-    cfg.tree.lockstep = True
-    h = build_session("sim", sc, str(tmp_path / "s"), cfg)
+    h = build_session("sim", sc, str(tmp_path / "s"), SessionConfig())
+    assert h.loop.lockstep
     d = start_dashboard(h, port=0)
-    t = threading.Thread(target=lambda: h.loop.run(max_sim_s=900), daemon=True)
-    t.start()
-    seen = set()
+    inner = h.loop.on_wait
+
+    def on_wait(loop):
+        inner(loop)  # the dashboard's own refresh first
+        s = d.state()
+        if s.get("tip") == "Train" and s.get("train"):
+            seen.append((s["tick"], s["train"]["status"]))
+            refreshed.set()
+
+    h.loop.on_wait = on_wait
     try:
-        while t.is_alive():
-            s = d.state()
-            if s.get("tip") == "Train" and s.get("train"):
-                seen.add((s["tick"], s["train"]["status"]))
-            time.sleep(0.2)
-        ticks = {}
-        for tick, status in seen:
-            ticks.setdefault(tick, set()).add(status)
-        assert max(len(v) for v in ticks.values()) >= 3, ticks  # one tick, the status moving on
-        assert h.results()[0]["phases"]["Train"] == "SUCCESS"
+        h.loop.run(max_sim_s=900)
+        assert len({t for t, _ in seen}) == 1, seen  # one tick: the world waited
+        assert {st for _, st in seen} == {"epoch 1/3", "epoch 2/3", "epoch 3/3"}, seen  # the page moved on
+        r = h.results()[0]
+        assert r["phases"]["Train"] == "FAILURE" and "scripted training" in r["train_failure"]["message"]
     finally:
-        t.join(60)
         d.stop()
         finish_session(h, Status.INVALID, 0)
 

@@ -66,8 +66,12 @@ def test_training_learns_and_checkpoints(tmp_path):
         ["best.pt"] + [f"epoch_{k:03d}.pt" for k in range(1, 7)] + ["last.pt", "metrics.json"]
     )
     model, meta = load_model(res["model_path"])
-    assert meta["categories"] == CATS
-    assert len(predict(model, _synthetic(2, 3).images)) == 2
+    assert meta["categories"] == CATS and meta["epoch"] == res["best_epoch"]
+    # best.pt is the best epoch's model: on the validation images it scores what that epoch recorded
+    val = _synthetic(8, 2)
+    m = coco_evaluate(val, predict(model, val.images, score_threshold=cfg.score_threshold), CATS)
+    assert abs(m["AP50"] - res["val"]["AP50"]) < 0.02 and abs(m["AP"] - res["val"]["AP"]) < 0.02
+    assert res["val"]["AP50"] == max(e["val_AP50"] for e in h)
 
 
 def test_a_model_overfits_a_tiny_dataset_and_then_detects_it(tmp_path):

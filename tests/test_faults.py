@@ -40,8 +40,13 @@ def frames(tmp_path):
 
 @pytest.mark.slow
 def test_nan_gaze_flagged_valid_is_not_trusted(tmp_path):
-    r, told, rep, _ = run(tmp_path, {"gaze_nan_rate": 0.3})
-    assert r["outcome"] == "SUCCESS" and r["frames"] > 20
+    r, told, rep, backend = run(tmp_path, {"gaze_nan_rate": 0.3})
+    gaze = backend.gaze  # the faulty port: NaN directions flagged valid, as a bad driver sends them
+    assert gaze.samples > 100 and 0.2 < gaze.nan_samples / gaze.samples < 0.4
+    # the NaN samples are dropped, not averaged into fixations: the first gaze finds the object, and
+    # its box is as good as a clean run's (quick scenario, mug: label IoU 0.8-0.9)
+    assert r["outcome"] == "SUCCESS" and r["attempts"]["Track Gaze"] == 1 and r["attempts"]["Segment"] == 1
+    assert rep["objects"][0]["label_iou_mean"] > 0.7
 
 
 @pytest.mark.slow
@@ -75,11 +80,21 @@ def test_lagging_calibration_within_its_age_works_and_beyond_it_times_out(tmp_pa
     assert r["failure"]["reason"] == "calibration_timeout" and "no fresh headset calibration" in r["failure"]["message"]
 
 
+def stamps(tmp_path):
+    d = object_dirs(os.path.join(str(tmp_path / "s"), "dataset"))[0]
+    return [read_json(os.path.join(d, "pose", f"{i:04d}.json"))["stamp"] for i in complete_frames(d)]
+
+
 @pytest.mark.slow
 def test_dropped_and_repeated_camera_frames(tmp_path):
     r0, _, _, _ = run(tmp_path / "clean")
-    r, _, _, _ = run(tmp_path / "faulty", {"camera_drop_rate": 0.3, "camera_delay_rate": 0.2})
+    r, _, _, backend = run(tmp_path / "faulty", {"camera_drop_rate": 0.3, "camera_delay_rate": 0.2})
+    cam = backend.wrist_camera
+    assert cam.drops > 5 and cam.repeats > 5  # both faults fired during the sweep
     assert r["outcome"] == "SUCCESS" and 0 < r["frames"] < r0["frames"]
+    s = stamps(tmp_path / "faulty")
+    assert len(s) == r["frames"] and len(set(s)) == len(s)  # a repeated frame is stored once, not twice
+    assert s == sorted(s) and len(set(stamps(tmp_path / "clean"))) == r0["frames"]
 
 
 @pytest.mark.slow
@@ -147,8 +162,15 @@ def test_a_second_stop_or_no_retries_fails_record_and_keeps_the_frames(tmp_path)
 
 @pytest.mark.slow
 def test_a_stop_on_the_way_back_keeps_the_complete_recording(tmp_path):
-    r, told, _, _ = run(tmp_path, {"arm_stop_motions": [3], "arm_stop_at": 0.3})  # motion 3 = the retreat
-    assert r["outcome"] == "SUCCESS" and any("on its way back" in m for m in told)
+    r, told, _, backend = run(tmp_path, {"arm_stop_motions": [3], "arm_stop_at": 0.3})  # motion 3 = the retreat
+    assert backend.arm.stops == 1 and any("on its way back" in m for m in told)
+    assert r["outcome"] == "SUCCESS" and r["phases"]["Record"] == "SUCCESS" and r["attempts"]["Record"] == 1
+    d = object_dirs(os.path.join(str(tmp_path / "s"), "dataset"))[0]
+    meta = read_json(os.path.join(d, "object.json"))
+    # every view of the sweep was taken before the stop: all of them kept, complete, and labelled
+    assert meta["status"] == "complete" and r["frames"] >= 10
+    assert complete_frames(d) == list(range(r["frames"])) == list(range(meta["frames"]))
+    assert len(os.listdir(os.path.join(d, "roi"))) == r["frames"]
 
 
 @pytest.mark.slow

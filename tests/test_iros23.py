@@ -4,6 +4,7 @@ arc, record, label; no Await Confirm."""
 
 import os
 
+import numpy as np
 import pytest
 
 from app.session import build_session, finish_session
@@ -60,7 +61,12 @@ def test_iros23_tree_teaches_a_mug_by_gaze_alone(tmp_path):
     person = h.backend.capability("ground_truth").person
     assert any('say "select"' in m for _, level, m in person.messages if level == "prompt")
     assert any(phase == "Observe" and f >= 0.9 for _, phase, f in person.progress)
-    assert not person.shown or all("answer" in s for s in person.shown)  # shown in AR, never awaited
+    # the gaze box was shown in AR once, around the mug, and never awaited (no confirm step ran)
+    assert len(person.shown) == 1 and person.shown[0]["iou3d"] > 0.2
+    lo, hi = (np.array(v) for v in person.shown[0]["aabb"])
+    t_lo, t_hi = (np.array(v) for v in person.shown[0]["truth_aabb"])
+    assert np.all(lo <= (t_lo + t_hi) / 2) and np.all((t_lo + t_hi) / 2 <= hi)
+    assert not any(n.startswith("Await Confirm") for _, n, _ in path)
 
 
 def read_line(line):

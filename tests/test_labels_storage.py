@@ -61,6 +61,32 @@ def test_frame_writer_writes_complete_frames(tmp_path):
     assert not [f for _, _, fs in os.walk(d) for f in fs if f.endswith(".tmp")]
 
 
+def test_checksums_find_a_changed_frame(tmp_path):
+    """Each frame's pose file carries the SHA-256 of its images: one flipped byte in a complete frame
+    makes it corrupt, and an image whose pose never came is partial (a kill between the files)."""
+    from gazeteach.storage import verify_frames
+
+    d = Session(str(tmp_path / "s")).new_object_dir("mug")
+    w = FrameWriter(d)
+    rng = np.random.default_rng(0)
+    for i in range(4):
+        rgb = rng.integers(0, 255, (24, 32, 3), dtype=np.uint8)
+        w.put(i, RGBDFrame(rgb, np.full((24, 32), 0.5, np.float32), K, np.eye(4), i * 0.1, "cam"), {"index": i})
+    w.close()
+    v = verify_frames(d)
+    assert v == {"complete": [0, 1, 2, 3], "corrupt": [], "partial": []}
+    for sub in ("rgb", "depth"):
+        path = os.path.join(d, sub, f"{2 if sub == 'rgb' else 3:04d}.png")
+        with open(path, "r+b") as fh:
+            fh.seek(100)
+            b = fh.read(1)
+            fh.seek(100)
+            fh.write(bytes([b[0] ^ 0xFF]))
+    open(os.path.join(d, "rgb", "9999.png"), "wb").close()  # a frame whose pose never came
+    v = verify_frames(d)
+    assert v["corrupt"] == [2, 3] and v["complete"] == [0, 1] and v["partial"] == [9999]
+
+
 def test_session_dir_is_not_clobbered(tmp_path):
     (tmp_path / "mine.txt").write_text("precious")
     with pytest.raises(StorageError, match="--overwrite"):

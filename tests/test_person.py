@@ -72,6 +72,20 @@ def test_imperfect_person_moves_its_head_and_samples_at_30_hz_with_jitter(world)
             errs.append(angle_deg(R @ d, target - origin))
     errs = np.array(errs)
     assert abs(np.median(errs) - p.cfg.offset_deg) < 3 * p.cfg.jitter_deg + 0.3  # saccades add a tail
+    # and the systematic part is the person's own offset, in its own direction: the median (yaw,
+    # pitch) error in the head's frame, where the tracker's error is made. The jitter averages out of
+    # it; a person without an offset gives (0, 0) here, 1.4 deg from this one's
+    yp = []
+    for t, o, d, ok, target in s:
+        if ok:
+            R_head = p.T_base_headset[:3, :3] @ p.head_pose(t)[:3, :3]
+            g = R_head.T @ (p.T_base_headset[:3, :3] @ d)
+            a = R_head.T @ (target - transform_points(p.T_base_headset, o[None])[0])
+            a = a / np.linalg.norm(a)
+            yp.append([np.arctan2(g[1], g[0]) - np.arctan2(a[1], a[0]), np.arcsin(g[2]) - np.arcsin(a[2])])
+    a = np.radians(p.draws["offset_direction_deg"])
+    want = p.cfg.offset_deg * np.array([np.cos(a), np.sin(a)])
+    assert np.abs(np.degrees(np.median(yp, axis=0)) - want).max() < 0.25, (np.degrees(np.median(yp, axis=0)), want)
     # the truth the benchmarks measure against: where the person meant to look at each sample's time
     # (the helper gives a whole 50 ms window the target at its end, so a window that spans a new
     # fixation disagrees on its first samples)

@@ -216,10 +216,21 @@ def test_a_pose_file_with_the_wrong_checksum_type_is_corrupt(tmp_path):
     assert verify_frames(str(tmp_path))["corrupt"] == [0]
 
 
-@pytest.mark.parametrize("text", ["{", "[]", "null", '{"images": 3}', '{"images": [], "annotations": [{}]}'])
+@pytest.mark.parametrize(
+    "text", ["{", "", "\xff\xfe", "[]", "null", '{"images": 3}', '{"images": [], "annotations": [{}]}']
+)
 def test_coco_files_of_any_shape_are_dataset_errors(tmp_path, text):
+    """A coco.json cut short, not UTF-8, or of another shape: a DatasetError that says to relabel,
+    from the file (what Train and `gazeteach train` read) and, where it is JSON, from the dict."""
     from gazeteach.detector import DatasetError, DetectionSet
 
-    with pytest.raises((DatasetError, json.JSONDecodeError)):
+    path = tmp_path / "coco.json"
+    path.write_bytes(text.encode("latin-1"))
+    with pytest.raises(DatasetError, match="relabel the session"):
+        DetectionSet.read_coco(str(path))
+    try:
         coco = json.loads(text)
+    except ValueError:
+        return  # not JSON: read_coco above is where it is caught
+    with pytest.raises(DatasetError, match="relabel the session"):
         DetectionSet.from_coco(coco, str(tmp_path))

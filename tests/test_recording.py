@@ -214,12 +214,14 @@ def test_a_full_disk_stops_the_recording_and_keeps_the_complete_frames(tmp_path,
     r = h.results()[0]
     assert r["phases"]["Record"] == "FAILURE" and r["failure"]["reason"] == "storage"
     assert "free disk space" in r["failure"]["message"] and "complete frames are kept" in r["failure"]["message"]
-    assert h.backend.arm.motion().cancelled or not h.backend.arm.motion().running
+    m = h.backend.arm.motion()
+    assert m.cancelled and not m.running  # the sweep was stopped, not left to run out
     frames = complete_frames(obj_dir)
     assert len(frames) >= 3 and frames == list(range(len(frames)))
     assert not [f for _, _, fs in os.walk(obj_dir) for f in fs if f.endswith(".tmp")]
     monkeypatch.setattr(storage, "atomic_write_bytes", real)
-    assert read_json(os.path.join(obj_dir, "object.json"))["status"] in ("stopped", "recording")
+    meta = read_json(os.path.join(obj_dir, "object.json"))  # object.json itself could still be written
+    assert meta["status"] == "stopped" and meta["frames"] == len(frames) and "No space left" in meta["error"]
     finish_session(h, Status.FAILURE, 0)
 
 

@@ -7,7 +7,6 @@ import json
 import os
 import subprocess
 import sys
-import time
 
 import pytest
 
@@ -19,35 +18,9 @@ REPO = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
 @pytest.mark.slow
 def test_kill_during_record_then_resume_loses_no_frame(tmp_path):
     out = str(tmp_path / "s")
-    proc = subprocess.Popen(
-        [
-            sys.executable,
-            "-m",
-            "app",
-            "teach",
-            "--scenario",
-            "quick",
-            "--out",
-            out,
-            "--set",
-            "tree.train=false",
-            "--quiet",
-        ],
-        cwd=REPO,
-        stdout=subprocess.DEVNULL,
-        stderr=subprocess.DEVNULL,
-    )
-    deadline = time.time() + 300
-    try:
-        while time.time() < deadline and proc.poll() is None:
-            ball = glob.glob(os.path.join(out, "dataset", "ball", "ball00"))
-            if ball and len(complete_frames(ball[0])) >= 5:
-                break
-            time.sleep(0.1)
-    finally:
-        proc.kill()  # SIGKILL: no cleanup, as a crash or a pulled plug
-        proc.wait()
-    assert proc.returncode != 0, "the session finished before it could be killed"
+    # SIGKILL (no cleanup, as a crash or a pulled plug) at the tick at which the second object's
+    # recording has 5 complete frames on disk
+    _kill_in_phase(["--scenario", "quick", "--out", out, "--set", "tree.train=false"], "Record", frames=5)
     before = frame_digests(out)
     assert any(k[0].startswith("dataset/ball") for k in before) and any(k[0].startswith("dataset/mug") for k in before)
     for d in glob.glob(os.path.join(out, "dataset", "*", "*")):
@@ -79,28 +52,6 @@ def test_kill_during_record_then_resume_loses_no_frame(tmp_path):
 
 
 @pytest.mark.slow
-def test_checksums_find_a_changed_frame(tmp_path):
-    from app.cli import main
-
-    out = str(tmp_path / "s")
-    assert main(
-        ["teach", "--scenario", "quick", "--out", out, "--set", "tree.train=false", "--quiet", "--max-sim-s", "60"]
-    ) in (0, 1)
-    d = glob.glob(os.path.join(out, "dataset", "mug", "mug00"))[0]
-    v = verify_frames(d)
-    assert v["complete"] and not v["corrupt"]
-    path = os.path.join(d, "rgb", f"{v['complete'][2]:04d}.png")
-    with open(path, "r+b") as fh:
-        fh.seek(100)
-        b = fh.read(1)
-        fh.seek(100)
-        fh.write(bytes([b[0] ^ 0xFF]))
-    assert verify_frames(d)["corrupt"] == [v["complete"][2]]
-    open(os.path.join(d, "rgb", "9999.png"), "wb").close()  # a frame whose pose never came
-    assert verify_frames(d)["partial"] == [9999]
-
-
-@pytest.mark.slow
 def test_resume_refuses_what_it_cannot_resume(tmp_path, capsys):
     from app.cli import main
 
@@ -124,23 +75,17 @@ def test_kill_during_training_then_resume_continues_from_the_checkpoint(tmp_path
     data["teach"] = [{"object": "mug", "name": "mug"}]
     data["session"]["train"] = {"epochs": 4, "image_size": 96, "weights": ""}
     sc.write_text(yaml.safe_dump(data))
-    proc = subprocess.Popen(
-        [sys.executable, "-m", "app", "teach", "--scenario", str(sc), "--out", out, "--quiet"],
+    model = os.path.join(out, "model", "after_object_01")
+    # SIGKILL right after epoch 2's checkpoint is on disk: mid-training, at the same point every run
+    proc = subprocess.run(
+        [sys.executable, "-c", _KILL_AFTER_WRITE, "epoch_002.pt", "--scenario", str(sc), "--out", out, "--quiet"],
         cwd=REPO,
         stdout=subprocess.DEVNULL,
         stderr=subprocess.DEVNULL,
+        timeout=400,
     )
-    model = os.path.join(out, "model", "after_object_01")
-    deadline = time.time() + 400
-    try:
-        while time.time() < deadline and proc.poll() is None:
-            if os.path.exists(os.path.join(model, "epoch_002.pt")):
-                break
-            time.sleep(0.05)
-    finally:
-        proc.kill()
-        proc.wait()
-    assert proc.returncode != 0 and not os.path.exists(os.path.join(model, "epoch_004.pt")), "training ended first"
+    assert proc.returncode == -9 and os.path.exists(os.path.join(model, "epoch_002.pt")), proc.returncode
+    assert not os.path.exists(os.path.join(model, "epoch_003.pt"))
     with open(os.path.join(model, "epoch_001.pt"), "rb") as fh:
         first = hashlib.sha256(fh.read()).hexdigest()
     frames_before = frame_digests(out)
@@ -161,6 +106,26 @@ def test_kill_during_training_then_resume_continues_from_the_checkpoint(tmp_path
     assert all(after.get(k) == v for k, v in frames_before.items())
 
 
+# Run `gazeteach teach ARGS` and SIGKILL the process itself right after it wrote a file named NAME
+# (the detector's checkpoints are written through gazeteach.storage.atomic_write_bytes)
+_KILL_AFTER_WRITE = """
+import os, signal, sys
+import gazeteach.detector as detector
+
+name, args = sys.argv[1], sys.argv[2:]
+write = detector.atomic_write_bytes
+
+def atomic_write_bytes(path, data):
+    write(path, data)
+    if os.path.basename(path) == name:
+        os.kill(os.getpid(), signal.SIGKILL)
+
+detector.atomic_write_bytes = atomic_write_bytes
+from app.cli import main
+sys.exit(main(["teach", *args]))
+"""
+
+
 # Run `gazeteach teach ARGS` and SIGKILL the process itself at the tick in which the second object's
 # PHASE leaf starts. A poll from outside misses phases that last a few ticks: a lockstep tick of a
 # world at rest takes under a millisecond (tests/test_world_rest.py), so Await Confirm passes in ~5 ms.
@@ -168,9 +133,10 @@ _KILL_IN_PHASE = """
 import os, signal, sys
 import py_trees
 from py_trees.common import Status
+from gazeteach.storage import complete_frames
 from trees.runner import TickLoop
 
-phase, args = sys.argv[1], sys.argv[2:]
+phase, frames, args = sys.argv[1], int(sys.argv[2]), sys.argv[3:]
 init = TickLoop.__init__
 
 def __init__(self, *a, **k):
@@ -183,7 +149,9 @@ def __init__(self, *a, **k):
             inner(loop)
         results = py_trees.blackboard.Blackboard.storage.get("/session/results") or []
         if len(results) == 1 and leaf.status == Status.RUNNING:
-            os.kill(os.getpid(), signal.SIGKILL)  # before the world steps: mid-phase, as a crash would
+            rec = getattr(leaf, "rec", None)  # Record: kill once its recording has `frames` complete frames
+            if frames == 0 or (rec is not None and rec.dir and len(complete_frames(rec.dir)) >= frames):
+                os.kill(os.getpid(), signal.SIGKILL)  # before the world steps: mid-phase, as a crash would
 
     self.on_tick = on_tick
 
@@ -193,9 +161,9 @@ sys.exit(main(["teach", *args]))
 """
 
 
-def _kill_in_phase(args, phase, timeout_s=300):
+def _kill_in_phase(args, phase, frames=0, timeout_s=300):
     proc = subprocess.run(
-        [sys.executable, "-c", _KILL_IN_PHASE, phase, *args, "--quiet"],
+        [sys.executable, "-c", _KILL_IN_PHASE, phase, str(frames), *args, "--quiet"],
         cwd=REPO,
         stdout=subprocess.DEVNULL,
         stderr=subprocess.DEVNULL,

@@ -38,8 +38,10 @@ def one_mug(tmp_path, cfg=None, max_sim_s=200):
 @pytest.mark.slow
 def test_the_teach_tree_passes_over_the_ros_ports(tmp_path):
     sc = scenario_from("quick", teach=ONE_MUG)
-    rep = run_session("loopback", sc, str(tmp_path / "s"), SessionConfig(), quiet=True, max_sim_s=300)
-    assert rep["final_status"] == "SUCCESS" and rep["backend"] == "loopback"
+    # no training: what runs over the ROS ports ends with Label (Train reads the disk, not a port)
+    cfg = SessionConfig().set_from_strings(["tree.train=false"])
+    rep = run_session("loopback", sc, str(tmp_path / "s"), cfg, quiet=True, max_sim_s=300)
+    assert rep["final_status"] == "SUCCESS" and rep["backend"] == "loopback" and rep["detector"] is None
     o = rep["objects"][0]
     assert o["outcome"] == "SUCCESS" and o["class"] == "mug" and o["frames"] >= 20
     assert o["label_iou_mean"] > 0.7  # the wrist poses came through TF at each image stamp
@@ -162,7 +164,8 @@ def _read_bag(path):
 @pytest.mark.slow
 def test_a_sim_session_bag_reads_back(tmp_path):
     out = str(tmp_path / "s")
-    rep = run_session("sim", scenario_from("quick", teach=ONE_MUG), out, SessionConfig(), quiet=True, bag=True)
+    cfg = SessionConfig().set_from_strings(["tree.train=false"])  # the bag records the dialogue, not training
+    rep = run_session("sim", scenario_from("quick", teach=ONE_MUG), out, cfg, quiet=True, bag=True)
     assert rep["final_status"] == "SUCCESS" and rep["bag"]["error"] is None
     path = os.path.join(out, "bag")
     assert sorted(os.listdir(path)) == ["bag.mcap", "metadata.yaml"]
