@@ -19,7 +19,7 @@ demo: setup
 	$(PY) -m app teach --backend sim --scenario default --out $(OUT) --overwrite --dashboard $(DEMO_ARGS)
 
 test: setup-test lint
-	$(PY) -m pytest -q
+	$(PY) -m pytest -q -n 2 --dist loadgroup --durations=25
 
 # the layering contract, the linter and the formatter (configured in pyproject.toml)
 lint: setup-test

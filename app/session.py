@@ -123,6 +123,8 @@ def resume_state(root: str) -> dict:
     prog = read_json(path) if os.path.exists(path) else {"results": []}
     done, train_pending = [], None
     for r in prog["results"]:
+        if r.get("object_dir"):  # a session directory moved or copied since: its objects are in it
+            r["object_dir"] = _in_session(r["object_dir"], root)
         if "outcome" not in r:  # the dialogue that was running when the session stopped:
             d = r.get("object_dir")  # recorded and labelled, only its training was cut?
             if (
@@ -146,6 +148,16 @@ def resume_state(root: str) -> dict:
             atomic_write_json(meta_path, meta)
             interrupted.append(d)
     return {"results": done, "interrupted": interrupted, "train_pending": train_pending}
+
+
+def _in_session(obj_dir: str, root: str) -> str:
+    """``obj_dir`` (an absolute path written by the session) under the session's root now: the
+    part from ``dataset/`` on, joined to ``root``."""
+    parts = os.path.normpath(obj_dir).split(os.sep)
+    if "dataset" not in parts:
+        return obj_dir
+    k = len(parts) - 1 - parts[::-1].index("dataset")
+    return os.path.join(os.path.abspath(root), *parts[k:])
 
 
 def finish_interrupted_training(store, cfg: SessionConfig, state: dict, bb):

@@ -5,6 +5,13 @@ and a failure shows its tree with statuses."""
 import copy
 import os
 
+# Under pytest-xdist (make test: two workers on two cores) each worker computes on one core: torch's
+# and OpenMP's pools of two threads each in two processes at once would fight for the cores. Set
+# before torch or open3d is imported (their pools read it once); the `threads` fixture below sets
+# torch's own count too. A figure a test asserts must not hang on this: thresholds leave room for it.
+if os.environ.get("PYTEST_XDIST_WORKER"):
+    os.environ.setdefault("OMP_NUM_THREADS", "1")
+
 import py_trees
 import pytest
 import yaml
@@ -36,6 +43,15 @@ def scenario_from(name: str, **changes):
         else:
             data[k] = v
     return parse_scenario(data, source=f"{name}+changes")
+
+
+@pytest.fixture(autouse=True, scope="session")
+def threads():
+    """One fixture for torch's thread count: one per xdist worker, the machine's two otherwise."""
+    import torch
+
+    torch.set_num_threads(1 if os.environ.get("PYTEST_XDIST_WORKER") else 2)
+    yield
 
 
 @pytest.fixture

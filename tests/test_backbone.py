@@ -22,7 +22,6 @@ def _imagenet_input(name: str) -> torch.Tensor:
 def test_the_mapped_weights_give_the_reference_models_logits_and_imagenet_ranking():
     from efficientnet_lite_pytorch import EfficientNet  # the wheel's own reference architecture
 
-    torch.set_num_threads(2)
     ref = EfficientNet.from_pretrained("efficientnet-lite0", weights_path=B.weights_file("lite0")).eval()
     ours = B.classifier("lite0")
     x = _imagenet_input("china.jpg")

@@ -57,7 +57,6 @@ def test_coco_evaluation_of_perfect_and_empty_predictions():
 
 
 def test_training_learns_and_checkpoints(tmp_path):
-    torch.set_num_threads(2)
     cfg = TrainConfig(epochs=6, image_size=96, batch_size=4, warmup_iters=10, **SCRATCH)
     res = train_detector(_synthetic(32, 1), _synthetic(8, 2), CATS, cfg, str(tmp_path), log=lambda s: None)
     h = res["history"]
@@ -75,7 +74,6 @@ def test_training_learns_and_checkpoints(tmp_path):
 
 
 def test_a_model_overfits_a_tiny_dataset_and_then_detects_it(tmp_path):
-    torch.set_num_threads(2)
     tiny = _synthetic(8, 5)
     # the default model, heads from scratch on the ImageNet backbone (S)
     cfg = TrainConfig(
@@ -145,7 +143,6 @@ def test_curves_plot(tmp_path):
 
 
 def test_resume_continues_from_the_last_epoch(tmp_path):
-    torch.set_num_threads(2)
     cfg = TrainConfig(epochs=3, image_size=96, batch_size=4, warmup_iters=5, **SCRATCH)
     train, val = _synthetic(12, 1), _synthetic(4, 2)
 
@@ -278,7 +275,6 @@ def test_tlf_and_tlu_need_detector_weights_and_say_where_they_come_from(tmp_path
 
 
 def test_frozen_features_keep_their_batch_norm_statistics(tmp_path):
-    torch.set_num_threads(2)
     src = build_model("tiny", 2, 96)
     with torch.no_grad():
         src.backbone[0][1].running_mean.fill_(0.25)
@@ -327,7 +323,6 @@ def test_frozen_features_keep_their_batch_norm_statistics(tmp_path):
 
 
 def test_pretraining_is_made_once_and_cached_by_its_settings(tmp_path, monkeypatch):
-    torch.set_num_threads(2)
     import sim.pretrain as P
 
     monkeypatch.setenv("GAZETEACH_CACHE", str(tmp_path))

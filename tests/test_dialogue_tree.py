@@ -224,7 +224,8 @@ def test_an_arm_stop_during_record_is_resumed_by_the_tree(tmp_path):
     assert meta["status"] == "complete" and meta["resumed"] == 1
     assert complete_frames(d) == list(range(meta["frames"])) and meta["frames"] == o["frames"]
     assert len(os.listdir(os.path.dirname(d))) == 1  # one object directory: the sweep went on
-    assert "protective stop" in said(h) and "resuming the recording" in said(h)
+    assert h.backend.arm.stops == 1 and "I will go on from where the arm stopped" in said(h)
+    assert "resuming the recording from frame" in said(h)
 
 
 @pytest.mark.slow

@@ -34,6 +34,14 @@ def run(tmp_path, faults=None, teach=ONE_MUG, cfg=None, max_sim_s=200, **changes
     return r, told, rep, backend
 
 
+@pytest.fixture(scope="module")
+def clean(tmp_path_factory):
+    """The one-mug session with no fault, once for the tests that compare against it."""
+    tmp = tmp_path_factory.mktemp("clean")
+    r, told, rep, backend = run(tmp)
+    return tmp, r, told, rep
+
+
 def frames(tmp_path):
     return sum(len(complete_frames(d)) for d in object_dirs(os.path.join(str(tmp_path / "s"), "dataset")))
 
@@ -86,15 +94,15 @@ def stamps(tmp_path):
 
 
 @pytest.mark.slow
-def test_dropped_and_repeated_camera_frames(tmp_path):
-    r0, _, _, _ = run(tmp_path / "clean")
+def test_dropped_and_repeated_camera_frames(tmp_path, clean):
+    clean_dir, r0, _, _ = clean
     r, _, _, backend = run(tmp_path / "faulty", {"camera_drop_rate": 0.3, "camera_delay_rate": 0.2})
     cam = backend.wrist_camera
     assert cam.drops > 5 and cam.repeats > 5  # both faults fired during the sweep
     assert r["outcome"] == "SUCCESS" and 0 < r["frames"] < r0["frames"]
     s = stamps(tmp_path / "faulty")
     assert len(s) == r["frames"] and len(set(s)) == len(s)  # a repeated frame is stored once, not twice
-    assert s == sorted(s) and len(set(stamps(tmp_path / "clean"))) == r0["frames"]
+    assert s == sorted(s) and len(set(stamps(clean_dir))) == r0["frames"]
 
 
 @pytest.mark.slow
@@ -118,9 +126,9 @@ def test_an_object_pushed_during_record_is_noticed_and_its_stale_labels_not_trai
 
 
 @pytest.mark.slow
-def test_a_still_object_is_never_called_moved(tmp_path):
-    r, told, rep, _ = run(tmp_path)
-    d = object_dirs(os.path.join(str(tmp_path / "s"), "dataset"))[0]
+def test_a_still_object_is_never_called_moved(clean):
+    tmp, r, told, rep = clean
+    d = object_dirs(os.path.join(str(tmp / "s"), "dataset"))[0]
     assert not any("moved" in m for m in told)
     assert all(
         not l.get("moved")
@@ -141,14 +149,6 @@ def test_ik_that_never_solves_fails_plan_arc_with_a_reason(tmp_path):
 
 
 @pytest.mark.slow
-def test_a_protective_stop_mid_sweep_is_retried_from_where_it_stopped(tmp_path):
-    r, told, _, backend = run(tmp_path, {"arm_stop_motions": [2], "arm_stop_at": 0.5})  # motion 2 = the sweep
-    assert backend.arm.stops == 1 and r["outcome"] == "SUCCESS" and r["frames"] > 20
-    assert any("protective stop" in m and "I will go on from where the arm stopped" in m for m in told)
-    assert any(m.startswith("resuming the recording from frame") for m in told)
-
-
-@pytest.mark.slow
 def test_a_second_stop_or_no_retries_fails_record_and_keeps_the_frames(tmp_path):
     # motion 3 is the way back onto the sweep, 4 the rest of the sweep: it stops too
     r, told, _, _ = run(tmp_path / "twice", {"arm_stop_motions": [2, 4], "arm_stop_at": 0.5})
@@ -161,14 +161,15 @@ def test_a_second_stop_or_no_retries_fails_record_and_keeps_the_frames(tmp_path)
 
 
 @pytest.mark.slow
-def test_a_stop_on_the_way_back_keeps_the_complete_recording(tmp_path):
+def test_a_stop_on_the_way_back_keeps_the_complete_recording(tmp_path, clean):
     r, told, _, backend = run(tmp_path, {"arm_stop_motions": [3], "arm_stop_at": 0.3})  # motion 3 = the retreat
     assert backend.arm.stops == 1 and any("on its way back" in m for m in told)
     assert r["outcome"] == "SUCCESS" and r["phases"]["Record"] == "SUCCESS" and r["attempts"]["Record"] == 1
     d = object_dirs(os.path.join(str(tmp_path / "s"), "dataset"))[0]
     meta = read_json(os.path.join(d, "object.json"))
-    # every view of the sweep was taken before the stop: all of them kept, complete, and labelled
-    assert meta["status"] == "complete" and r["frames"] >= 10
+    # every view of the sweep was taken before the stop: all of them kept, complete, and labelled,
+    # as many as the clean run took (the same seeds: the same sweep)
+    assert meta["status"] == "complete" and r["frames"] == clean[1]["frames"]
     assert complete_frames(d) == list(range(r["frames"])) == list(range(meta["frames"]))
     assert len(os.listdir(os.path.join(d, "roi"))) == r["frames"]
 

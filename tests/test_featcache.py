@@ -42,7 +42,6 @@ def _tlf_model():
 
 
 def test_a_cached_entry_gives_the_uncached_loss_and_gradient():
-    torch.set_num_threads(2)
     model = _tlf_model()
     x, t = _tensors(*_scene(1))
     torch.manual_seed(5)
@@ -83,7 +82,6 @@ def test_cached_predictions_equal_the_full_forward():
 
 
 def test_training_reuses_its_cache_across_epochs_and_trainings(tmp_path):
-    torch.set_num_threads(2)
     src = _tlf_model()
     torch.save({"state_dict": src.state_dict(), "meta": {}}, tmp_path / "w.pt")
     ds = DetectionSet(*map(list, zip(*[_scene(s) for s in range(10, 16)])))
@@ -113,7 +111,6 @@ def test_training_reuses_its_cache_across_epochs_and_trainings(tmp_path):
 
 
 def test_a_killed_tlf_training_resumes_to_the_uninterrupted_result(tmp_path):
-    torch.set_num_threads(2)
     torch.save({"state_dict": _tlf_model().state_dict(), "meta": {}}, tmp_path / "w.pt")
     ds = DetectionSet(*map(list, zip(*[_scene(s) for s in range(20, 26)])))
     cfg = TrainConfig(
@@ -208,7 +205,6 @@ def test_running_out_of_memory_while_caching_keeps_the_epochs_before(tmp_path, m
 
 
 def test_a_killed_s_training_resumes_to_the_uninterrupted_result(tmp_path):
-    torch.set_num_threads(2)
     ds = DetectionSet(*map(list, zip(*[_scene(s) for s in range(40, 46)])))
     cfg = TrainConfig(
         model="fasterrcnn_lite0",
@@ -239,7 +235,6 @@ def test_a_killed_s_training_resumes_to_the_uninterrupted_result(tmp_path):
 
 
 def test_progress_counts_the_batches_that_padded_size_groups_make(tmp_path):
-    torch.set_num_threads(2)
     scenes = [_scene(s) for s in range(50, 56)]
     tall = [
         (np.ascontiguousarray(im.transpose(1, 0, 2)), b[:, [1, 0, 3, 2]], lb) for im, b, lb in scenes[:3]
@@ -303,7 +298,6 @@ def test_a_retargeted_body_entry_is_the_fresh_entry_of_the_new_labels():
 
 def test_a_frame_that_gains_a_label_keeps_its_cached_body_maps(tmp_path):
     """The Train phase after a later object: frames that now show it are retargeted, not computed."""
-    torch.set_num_threads(2)
     scenes = [_with_cross_label(*_scene(s)) for s in range(80, 84)]
     first, later = (
         DetectionSet(*map(list, zip(*[sc[k][:3] for sc in scenes])), own=[sc[k][3] for sc in scenes]) for k in (0, 1)

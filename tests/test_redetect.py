@@ -2,7 +2,6 @@
 
 import numpy as np
 import pytest
-import torch
 
 from app.redetect import run_redetect
 from behaviours.detect import pick_looked_at
@@ -33,7 +32,6 @@ def test_redetect_names_a_taught_object_in_the_sim(tmp_path):
     from sim.pretrain import views_around
     from sim.world import SimWorld
 
-    torch.set_num_threads(2)
     sc = scenario_from("quick")
     w = SimWorld()
     try:

@@ -182,14 +182,35 @@ LOCKSTEP = ["--set", "tree.lockstep=true", "--set", "train.image_size=160"]
 LOCATE = ["Track Gaze", "Segment", "Await Confirm", "Get Class", "Plan Arc"]
 
 
+@pytest.fixture(scope="module")
+def first_taught(tmp_path_factory):
+    """The quick scenario killed as its second object's Track Gaze starts: the first object taught
+    (trained or not), nothing of the second on disk yet. Made once per train setting; every case
+    copies it (a session directory resumes wherever it is) and goes on from there."""
+    made = {}
+
+    def get(train: bool) -> str:
+        if train not in made:
+            out = str(tmp_path_factory.mktemp("trained" if train else "untrained") / "s")
+            flags = [] if train else ["--set", "tree.train=false"]
+            _kill_in_phase(["--scenario", "quick", "--out", out, *LOCKSTEP, *flags], "Track Gaze")
+            made[train] = out
+        return made[train]
+
+    return get
+
+
 @pytest.mark.slow
+@pytest.mark.xdist_group("resume")  # one worker builds first_taught once for every case
 @pytest.mark.parametrize("phase", [*LOCATE, "Record", "Label", "Train"])
-def test_killed_in_any_phase_the_resumed_session_ends_as_an_uninterrupted_one(tmp_path, phase):
+def test_killed_in_any_phase_the_resumed_session_ends_as_an_uninterrupted_one(tmp_path, first_taught, phase):
     """SIGKILL while the quick scenario's second object is in ``phase``, then --resume: the same
     objects taught under the same names as the scenario asks, every phase done, and (in the trained
     sessions) the last model warm-started from the first object's with the warm-start budget and a
     detector that learned (before the warm-start fix: a fresh training of train.epochs,
     warm_start_from null)."""
+    import shutil
+
     import yaml
 
     from app.cli import main
@@ -197,8 +218,9 @@ def test_killed_in_any_phase_the_resumed_session_ends_as_an_uninterrupted_one(tm
 
     train = phase not in LOCATE
     out = str(tmp_path / "s")
-    args = ["--scenario", "quick", "--out", out, *LOCKSTEP, *([] if train else ["--set", "tree.train=false"])]
-    _kill_in_phase(args, phase)
+    shutil.copytree(first_taught(train), out)  # killed at the second object's Track Gaze already
+    if phase != "Track Gaze":
+        _kill_in_phase(["--resume", out], phase)
     with open(os.path.join(out, "progress.json")) as fh:
         cut = json.load(fh)["results"]
     assert len(cut) == 2 and cut[1]["phases"][phase] == "NOT_RUN"  # killed in the second object's phase

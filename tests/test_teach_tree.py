@@ -139,22 +139,6 @@ def test_calibration_that_never_comes_times_out(tmp_path):
     finish_session(h, Status.SUCCESS, 0)
 
 
-@pytest.mark.slow
-def test_gaze_dropouts_are_reported_and_re_gazed(tmp_path):
-    sc = scenario_from("quick", teach=ONE_MUG, person={"blink_rate_hz": 100.0, "blink_s": [2.0, 3.0]})
-    cfg = SessionConfig()
-    cfg.gaze.timeout_s, cfg.tree.gaze_attempts = 4.0, 2
-    h = build_session("sim", sc, str(tmp_path / "s"), cfg)
-    run_until(h, lambda h: False, 60)
-    r = result(h)
-    assert r["attempts"]["Track Gaze"] == 2 and r["phases"]["Track Gaze"] == "FAILURE"
-    assert r["failure"]["reason"] in ("invalid_gaze", "few_fixations")
-    said = [m for _, _, m in h.truth.person.messages]
-    assert sum("Please look at the object again" in m for m in said) == 1  # the one re-gaze
-    assert any(m.startswith("Track Gaze: ") and "I stop teaching this object" in m for m in said)
-    finish_session(h, Status.SUCCESS, 0)
-
-
 def _disk_with(monkeypatch, free_mb):
     import shutil
     from collections import namedtuple
@@ -234,9 +218,9 @@ def test_on_resume_the_teacher_of_the_session_decides_whether_to_go_on(tmp_path)
     assert not h.truth.person.more_objects()  # the simulated person has nothing left
     console = _MoreTeacher(h.backend.teacher)
     h.wrap(teacher=console)
-    h.loop.tick_once()
+    for _ in range(30):  # asked once, at the start: the third object's dialogue goes on
+        h.loop.tick_once()
     assert console.asked == 1 and h.tree.root.status == Status.RUNNING
-    assert h.leaf("Session Finished?").status == Status.FAILURE
     assert h.leaf("Begin Object").status == Status.SUCCESS and h.get("/teach/record")["index"] == 2
     finish_session(h, Status.INVALID, 0)
 

@@ -293,9 +293,12 @@ def create_teach_tree(cfg: SessionConfig) -> py_trees.behaviour.Behaviour:
         memory=True,
         children=[BeginObject("Begin Object"), teach, FinishObject("Finish Object"), OneMoreObject("One More Object?")],
     )
+    # memory: Session Finished? asks the person once, at the start; a selector without memory would
+    # ask again every tick and end a resumed session as soon as Begin Object told the person which
+    # object comes next
     return Selector(
         "Teaching Session",
-        memory=False,
+        memory=True,
         children=[
             SessionFinished("Session Finished?"),
             py_trees.decorators.Repeat("For Each Object", one_object, num_success=-1),
