@@ -34,7 +34,7 @@ def test_tree_has_the_nine_phases():
 
 
 @pytest.mark.slow
-def test_quick_scenario_teaches_both_objects(tmp_path):
+def test_quick_scenario_teaches_both_objects(tmp_path, world):
     out = str(tmp_path / "s")
     cfg = SessionConfig()
     cfg.tree.lockstep = True
@@ -56,7 +56,11 @@ def test_quick_scenario_teaches_both_objects(tmp_path):
     assert det["mAP50"] > QUICK_MAP50_FLOOR
     # the person's errors are in the report: the quick scenario's ideal person, its one offset direction
     assert rep["person"]["offset_deg"] == 1.5 and rep["person"]["fixation_targets"] == "uniform"
-    assert 0 <= rep["person"]["offset_direction_deg"] < 360
+    from sim.person import SimPerson
+    from sim.scenario import load_scenario
+
+    sc = load_scenario("quick")  # the direction is the person's own draw from the scenario's seed
+    assert rep["person"] == SimPerson(world, sc.person, sc.teach, seed=sc.seed).draws
     # the second training warm-started from the first: it knows which objects that one had learned
     m2 = read_json(os.path.join(out, "model", "after_object_02", "metrics.json"))
     assert m2["objects"] == ["ball/ball00", "mug/mug00"] and m2["rehearsed"]["objects"] == ["mug/mug00"]
@@ -67,9 +71,12 @@ def test_quick_scenario_teaches_both_objects(tmp_path):
     sheet = load_rgb(os.path.join(out, rep["summary_png"]))  # the picture: 2 object rows, unseen views
     assert rep["summary_png"] == "summary.png" and sheet.shape[0] > 4 * 180 and sheet.shape[1] == 4 * 240
     t = rep["timing"]
-    assert set(t["phases_s"]) >= {"Track Gaze", "Record", "Label", "Train"} and t["report_s"] > 0
-    # the phases account for the tree's time (nine shares rounded to 0.001 each)
-    assert 0.5 < sum(t["share_of_tree"].values()) <= 1.0 + 0.005
+    assert set(t) == {"setup_s", "tree_s", "phases_s", "share_of_tree", "report_s"}
+    assert set(t["phases_s"]) == set(PHASES) == set(t["share_of_tree"])
+    assert all(t["share_of_tree"][k] == round(v / t["tree_s"], 3) for k, v in t["phases_s"].items())
+    # the phases account for the tree's time: only Begin and Finish Object, One More Object? and the
+    # ticks between run outside them (0.999 measured); nine shares rounded to 0.001 each
+    assert 0.9 < sum(t["share_of_tree"].values()) <= 1.0 + 0.005
     lines = open(os.path.join(out, "status.jsonl")).read().splitlines()
     assert len(lines) == rep["ticks"] + 1  # layout line + one per tick
     for d in ("mug/mug00", "ball/ball00"):

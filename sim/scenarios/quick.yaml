@@ -1,5 +1,6 @@
 # Two objects, few frames, a short training from scratch (no pretraining to wait for): for tests and
-# a first look (about a minute).
+# a first look. About 3 minutes of wall time on this 2-core machine (194 s measured, 2026-12-21), most of
+# it the two trainings.
 name: quick
 seed: 3
 objects:
