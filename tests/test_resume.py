@@ -172,9 +172,9 @@ def _kill_in_phase(args, phase, frames=0, timeout_s=300):
     assert proc.returncode == -9, f"the session was not killed in {phase} (exit status {proc.returncode})"
 
 
-# the world waits for the workers: less spread between the runs; the detector at 160 px, as these
-# tests were sized for (the default 240 costs each of their sessions about twice the training)
-LOCKSTEP = ["--set", "tree.lockstep=true", "--set", "train.image_size=160"]
+# the detector at 128 px (the quick scenario's 160 px costs these sessions 1.6 times the training, the
+# default 240 px four times): what they assert of the model is where it started and that it learned
+SMALL = ["--set", "train.image_size=128"]
 # Killed before the cut object has a recording, a resumed session teaches that object again from
 # Track Gaze whichever of these phases it was in: what they test is where the dialogue restarts, not
 # training, so their sessions do not train (a trained session costs about three times as much). From
@@ -193,7 +193,7 @@ def first_taught(tmp_path_factory):
         if train not in made:
             out = str(tmp_path_factory.mktemp("trained" if train else "untrained") / "s")
             flags = [] if train else ["--set", "tree.train=false"]
-            _kill_in_phase(["--scenario", "quick", "--out", out, *LOCKSTEP, *flags], "Track Gaze")
+            _kill_in_phase(["--scenario", "quick", "--out", out, *SMALL, *flags], "Track Gaze")
             made[train] = out
         return made[train]
 
