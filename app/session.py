@@ -48,7 +48,10 @@ class ProgressLine:
 
     def __call__(self, loop: TickLoop):
         now = time.monotonic()
-        tip = loop.tree.tip()
+        root, beside = loop.tree.root, None
+        if isinstance(root, py_trees.composites.Parallel):  # the dialogue, and the learner beside it
+            root, beside = root.children[0], root.children[1]
+        tip = root.tip()
         leaf = tip.name if tip else None
         if now - self._last < self.every and (self.tty or leaf == self._leaf):
             return
@@ -56,8 +59,10 @@ class ProgressLine:
         line = (
             f"[sim {loop.backend.clock.now():7.1f} s] {tip.name if tip else '-'}: {tip.feedback_message if tip else ''}"
         )
-        line = line[:110]
-        self.stream.write(("\r" + line.ljust(110)) if self.tty else line + "\n")
+        if beside is not None and beside.status == Status.RUNNING and not beside.feedback_message.startswith("idle"):
+            line = f"{line[:70]} | {beside.name}: {beside.feedback_message}"
+        line = line[:140]
+        self.stream.write(("\r" + line.ljust(140)) if self.tty else line + "\n")
         self.stream.flush()
 
 
@@ -69,7 +74,7 @@ class SessionHandle:
         self.store, self.tree, self.loop, self.bag = store, tree, loop, bag
         self.closed = False  # finish_session closed it
         self.bb = py_trees.blackboard.Client(name="session-handle")
-        for k in ("/session/results", "/detector/result", "/teach/failure", "/teach/record"):
+        for k in ("/session/results", "/detector/result", "/teach/failure", "/teach/record", "/learner/state"):
             self.bb.register_key(k, access=py_trees.common.Access.READ)
 
     def get(self, key, default=None):
@@ -209,11 +214,11 @@ def restore_detector(store, results: list, bb) -> str | None:
     from gazeteach.detector import checkpoint_meta
 
     for r in reversed(results):
-        if r.get("phases", {}).get("Train") != "SUCCESS":
-            continue
         d = store.path("model", f"after_object_{r['index'] + 1:02d}")
         best, metrics = os.path.join(d, "best.pt"), os.path.join(d, "metrics.json")
-        if not (os.path.exists(best) and os.path.exists(metrics)):
+        # trained in the dialogue (learn.mode sequential), or landed from the learner (result.json comes last)
+        trained = r.get("phases", {}).get("Train") == "SUCCESS" or os.path.exists(os.path.join(d, "result.json"))
+        if not (trained and os.path.exists(best) and os.path.exists(metrics)):
             continue
         res = read_json(metrics)
         res["categories"], res["model_path"] = checkpoint_meta(best)["categories"], best
@@ -323,9 +328,10 @@ def build_session(
             raise
         bb.register_key("/backend", access=py_trees.common.Access.WRITE)
         bb.set("/backend", backend)  # the leaves' ports are the tees
+    realtime = realtime or backend.realtime  # a real robot does not wait for the tree
+    cfg.tree.lockstep = cfg.tree.lockstep and not realtime  # the leaves (the learner's landing) see the loop's pace
     tree = py_trees.trees.BehaviourTree(create_teach_tree(cfg))
     tree.setup(timeout=15)
-    realtime = realtime or backend.realtime  # a real robot does not wait for the tree
     loop = TickLoop(
         tree,
         backend,
@@ -367,6 +373,9 @@ def finish_session(h: SessionHandle, final: Status, t_wall: float, timing: dict 
             backend=h.backend_flag,
             timing=timing,
         )
+        learner = h.get("/learner/state")
+        if learner is not None:  # learn.mode background: every training, how it ended, and why
+            report["learner"] = {"trainings": learner["trainings"], "last_model": learner["last_model"]}
         if h.bag is not None:
             report["bag"] = h.bag.close()
         problems = h.backend.capability("input_problems")
@@ -402,6 +411,7 @@ def start_dashboard(
         view = h.wrap(**console_ports(h.backend))
         ports = (view.teacher.inner, view.gaze)
         h.loop.realtime = True
+        h.cfg.tree.lockstep = False  # the console's person sets the pace: models land when trained
         h.cfg.tree.confirm_timeout_s = max(h.cfg.tree.confirm_timeout_s, CONSOLE_WAIT_S)
         h.cfg.tree.class_name_timeout_s = max(h.cfg.tree.class_name_timeout_s, CONSOLE_WAIT_S)
         h.cfg.gaze.timeout_s = max(h.cfg.gaze.timeout_s, CONSOLE_WAIT_S)

@@ -10,6 +10,7 @@ from .dialogue import BeginObject, FailureIs, FinishObject, GiveUpObject, OneMor
 from .get_class import AskClassName, GetClass, NameKnown, ValidateName
 from .idioms import ClockTimeout, Recovery
 from .label import Label
+from .learn import AwaitTraining, HandToLearner, LearnInBackground
 from .move import AskToMoveCloser, AwaitMoved
 from .plan_arc import PlanArc
 from .record import Record
@@ -39,6 +40,9 @@ __all__ = [
     "Label",
     "Train",
     "DeferTraining",
+    "HandToLearner",
+    "LearnInBackground",
+    "AwaitTraining",
     "BeginObject",
     "FailureIs",
     "FinishObject",

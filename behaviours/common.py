@@ -146,7 +146,8 @@ class WorkerLeaf(Leaf):
     input). Then the leaf is RUNNING (``running(job)`` may set feedback) until the job ends:
     ``on_success(result)`` or ``on_error(job)`` decides the status. Halting the leaf cancels the
     job without waiting for it (the tick is never held up; the job stops at its next check) and
-    calls ``on_cancelled()``."""
+    calls ``on_cancelled()``; the leaf's next start waits (RUNNING) until that job has stopped, so
+    two jobs of one leaf never run at once (two Trainings in one model directory)."""
 
     ERROR_REASON = "worker_error"
     RETRYABLE_ERRORS = False
@@ -156,6 +157,8 @@ class WorkerLeaf(Leaf):
         self.job: Job | None = None
         self._early: Status | None = None
         self._job_t = None
+        self._stopping: Job | None = None  # a cancelled job that has not stopped yet
+        self._deferred = False  # start() waits for it: two jobs of one leaf never run at once
 
     def start_job(self, fn, *args, **kwargs) -> Job:
         self.job = Job(self.name, fn, *args, **kwargs).start()
@@ -164,7 +167,21 @@ class WorkerLeaf(Leaf):
 
     def on_initialise(self):
         self.job = None
-        self._early = self.start()
+        self._early = None
+        self._deferred = self._stopping is not None and not self._stopping.done
+        if not self._deferred:
+            self._stopping = None
+            self._early = self.start()
+
+    def live(self):
+        """While the world waits for the job: its feedback and progress, as a tick shows them."""
+        if self.job is not None and not self.job.done:
+            self.running(self.job)
+
+    def lockstep_jobs(self, now: float) -> list:
+        """The jobs the world waits for after a lockstep tick (TickLoop): this leaf's running one,
+        and a cancelled one still stopping."""
+        return [j for j in (self.job, self._stopping) if j is not None and not j.done]
 
     def start(self) -> Status | None:
         raise NotImplementedError
@@ -189,6 +206,12 @@ class WorkerLeaf(Leaf):
         pass
 
     def update(self):
+        if self._deferred:
+            if not self._stopping.done:
+                self.feedback_message = "waiting for the cancelled work to stop"
+                return Status.RUNNING
+            self._deferred, self._stopping = False, None
+            self._early = self.start()
         if self._early is not None:
             return self._early
         if self.job is None:
@@ -207,9 +230,11 @@ class WorkerLeaf(Leaf):
     def on_terminate(self, new_status: Status):
         if self.job is not None and not self.job.done:
             self.job.cancel(wait=None)  # never blocks the tick: the job stops at its next check
+            self._stopping = self.job  # and the next start waits for it (Train's model directory)
             self.feedback_message = "cancelled"
             self.on_cancelled()
         self.job = None
+        self._deferred = False
 
 
 def save_progress(store, results, record=None):

@@ -12,53 +12,24 @@ import os
 
 from py_trees.common import Status
 
-from gazeteach.dataset import split_by_object, thin_learned
-from gazeteach.detector import DetectionSet, detector_weights, train_detector
-from gazeteach.storage import atomic_write_json, read_json
+from gazeteach.detector import DetectionSet, detector_weights
+from gazeteach.learner import train_on
 
 from .common import Leaf, WorkerLeaf
 
 
 def train_after_object(job, store, cfg, index, init_from, pretraining=None, cache=None):
     """The detector on every labelled frame so far, into model/after_object_NN (from its last.pt
-    when a training of this object was interrupted). ``pretraining``: makes the weights of
-    train.weights=pretrain (the application provides it; see detector.detector_weights)."""
+    when a training of this object was interrupted), on this process (learn.mode sequential).
+    ``pretraining``: makes the weights of train.weights=pretrain (the application provides it;
+    see detector.detector_weights)."""
     coco = DetectionSet.read_coco(os.path.join(store.dataset, "coco.json"))
     if not coco["annotations"]:
         raise ValueError("there are no labelled frames to train on")
-    tr_ids, va_ids = split_by_object(coco, cfg.val_fraction)
-    if init_from and not os.path.exists(init_from):
-        init_from = None
-    learned = set()  # the objects the warm start already learned: rehearsed at every rehearsal_stride-th frame
-    prev_metrics = os.path.join(os.path.dirname(init_from), "metrics.json") if init_from else None
-    if prev_metrics and os.path.exists(prev_metrics):
-        learned = set(read_json(prev_metrics).get("objects", []))
-    tr_ids = thin_learned(coco, tr_ids, learned, cfg.rehearsal_stride)
-    side = int(cfg.image_size * 4 / 3)
-    train = DetectionSet.from_coco(coco, store.dataset, tr_ids, max_side=side)
-    val = DetectionSet.from_coco(coco, store.dataset, va_ids, max_side=side)
-    job.check()
-    out = store.path("model", f"after_object_{index + 1:02d}")
-    resume = os.path.exists(os.path.join(out, "last.pt"))  # an interrupted training of this object goes on
+    init_from = init_from if init_from and os.path.exists(init_from) else None
     weights = None if init_from else detector_weights(cfg, pretraining, job=job)
-    res = train_detector(
-        train,
-        val,
-        coco["categories"],
-        cfg,
-        out,
-        job=job,
-        log=lambda s: None,
-        init_from=init_from,
-        resume=resume,
-        weights_path=weights,
-        cache=cache,
-    )
-    res["categories"] = coco["categories"]
-    res["objects"] = sorted({im["object_dir"] for im in coco["images"]})  # what this model has learned
-    res["rehearsed"] = {"objects": sorted(learned), "stride": cfg.rehearsal_stride, "train_images": len(tr_ids)}
-    atomic_write_json(os.path.join(out, "metrics.json"), res)
-    return res
+    out = store.path("model", f"after_object_{index + 1:02d}")
+    return train_on(job, store.dataset, coco, cfg, out, init_from, weights, cache)
 
 
 class Train(WorkerLeaf):

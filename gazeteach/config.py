@@ -232,6 +232,23 @@ class TrainConfig:
 
 
 @dataclass
+class LearnConfig:
+    # background: after Label the object goes to the learner, a process beside the dialogue (gazeteach/learner.py),
+    # and the dialogue goes on to the next object; sequential: Train in the dialogue, the person waits (HRI'23's
+    # order; the seed trains offline after the session)
+    mode: Literal["background", "sequential"] = "background"
+    # a request while a training runs: finish it, then one more on all the data; or restart: stop it at its next
+    # step and train on all the data at once (bench teaching measures both)
+    coalesce: Literal["finish", "restart"] = "finish"
+    threads: int = 1  # torch threads of the learner process; the supervisor keeps the other core (2-core machine)
+    # lockstep: a training lands on the simulated clock after overhead_s + s_per_image_epoch * images * epochs (the
+    # world waits for it then if it is not done), so when a model lands depends on the seeds alone; measured
+    # here with one learner thread beside the dialogue (bench teaching)
+    overhead_s: float = 8.0
+    s_per_image_epoch: float = 0.06
+
+
+@dataclass
 class SessionConfig:
     tree: TreeConfig = field(default_factory=TreeConfig)
     gaze: GazeConfig = field(default_factory=GazeConfig)
@@ -241,6 +258,7 @@ class SessionConfig:
     record: RecordConfig = field(default_factory=RecordConfig)
     label: LabelConfig = field(default_factory=LabelConfig)
     train: TrainConfig = field(default_factory=TrainConfig)
+    learn: LearnConfig = field(default_factory=LearnConfig)
 
     def to_dict(self) -> dict:
         return asdict(self)

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import threading
+import time
 import traceback
 from typing import Any, Callable
 
@@ -13,16 +14,19 @@ class Cancelled(Exception):
 
 class Job:
     """Runs ``fn(job, *args)`` on a daemon thread. ``fn`` calls ``job.check()`` between steps so a
-    halted leaf stops it, and may report ``job.progress`` (0..1) and ``job.status`` (text)."""
+    halted leaf stops it, and may report ``job.progress`` (0..1) and ``job.status`` (text).
 
-    _active: set = set()
-    _active_lock = threading.Lock()
+    There is no registry of jobs: whoever waits names the jobs it waits for (``wait_any``,
+    ``wait_all``; the tick loop asks its own tree's leaves), so two sessions in one process, or a
+    job left over from an earlier one, never hold each other up."""
 
     def __init__(self, name: str, fn: Callable[..., Any], *args, **kwargs):
         self.name = name
         self._fn, self._args, self._kwargs = fn, args, kwargs
         self.cancel_event = threading.Event()
         self.done_event = threading.Event()
+        self._watchers: list[threading.Event] = []  # set when the job ends (wait_any)
+        self._lock = threading.Lock()
         self.result: Any = None
         self.error: BaseException | None = None
         self.error_text: str | None = None
@@ -30,30 +34,7 @@ class Job:
         self.status = ""
         self._thread = threading.Thread(target=self._run, name=f"job:{name}", daemon=True)
 
-    @classmethod
-    def active_count(cls) -> int:
-        return len(cls._active)
-
-    @classmethod
-    def wait_any(cls, timeout: float) -> None:
-        """Block up to ``timeout`` s or until one running job finishes (the tick loop's idle wait)."""
-        with cls._active_lock:
-            jobs = list(cls._active)
-        if jobs:
-            jobs[0].done_event.wait(timeout)
-
-    @classmethod
-    def wait_all(cls, timeout: float) -> bool:
-        """Block until no job runs, at most ``timeout`` s (the tick loop's lockstep); True if none does."""
-        with cls._active_lock:
-            jobs = list(cls._active)
-        for j in jobs:
-            j.done_event.wait(timeout)
-        return cls.active_count() == 0
-
     def start(self) -> "Job":
-        with Job._active_lock:
-            Job._active.add(self)
         self._thread.start()
         return self
 
@@ -66,9 +47,23 @@ class Job:
             self.error = e
             self.error_text = "".join(traceback.format_exception_only(type(e), e)).strip()
         finally:
-            with Job._active_lock:
-                Job._active.discard(self)
-            self.done_event.set()
+            with self._lock:
+                self.done_event.set()
+                for w in self._watchers:
+                    w.set()
+
+    def _watch(self, ev: threading.Event) -> bool:
+        """Set ``ev`` when the job ends; False (and nothing kept) when it already has."""
+        with self._lock:
+            if self.done_event.is_set():
+                return False
+            self._watchers.append(ev)
+            return True
+
+    def _unwatch(self, ev: threading.Event):
+        with self._lock:
+            if ev in self._watchers:
+                self._watchers.remove(ev)
 
     def check(self):
         if self.cancel_event.is_set():
@@ -88,3 +83,26 @@ class Job:
         if wait:
             self.done_event.wait(wait)
         return self.done
+
+
+def wait_any(jobs, timeout: float) -> bool:
+    """Block up to ``timeout`` s or until one of ``jobs`` ends (at once when one has, or there are
+    none); True when one has ended."""
+    jobs = list(jobs)
+    ev = threading.Event()
+    try:
+        if not all(j._watch(ev) for j in jobs) or not jobs:
+            return bool(jobs)
+        return ev.wait(timeout)
+    finally:
+        for j in jobs:
+            j._unwatch(ev)
+
+
+def wait_all(jobs, timeout: float) -> bool:
+    """Block until every one of ``jobs`` has ended, at most ``timeout`` s in all; True if they have."""
+    t_end = time.monotonic() + timeout
+    for j in jobs:
+        if not j.done_event.wait(max(0.0, t_end - time.monotonic())):
+            return False
+    return True

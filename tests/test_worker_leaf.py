@@ -117,3 +117,44 @@ def test_a_lockstep_wait_keeps_the_feedback_live_without_ticking_or_stepping(bb,
     assert shown[0] != shown[-1] and shown[-1] in ("75 %", "100 %")  # the progress as it went
     loop.tick_once()
     assert leaf.status == Status.SUCCESS and leaf.calls == [("success", "done")]
+
+
+def test_a_restarted_leaf_waits_for_its_cancelled_job():
+    """Halted and started again at once (a Train restarted by its branch), a worker leaf never
+    runs two jobs: the new one starts only when the cancelled one has stopped (before the fix a
+    restarted Train ran beside the old one in the same model directory)."""
+    running, gate = [], threading.Event()
+
+    def work(job):
+        k = len(leaf.starts)
+        running.append(k)
+        try:
+            while not job.cancelled:
+                time.sleep(0.01)
+            gate.wait(30)  # a cancelled training that takes its time to reach a check
+        finally:
+            running.remove(k)
+
+    class Restartable(Work):
+        starts: list = []
+
+        def start(self):
+            self.starts.append(1)
+            self.start_job(self.fn)
+
+    leaf = Restartable("Train", work)
+    tick(leaf)
+    assert leaf.status == Status.RUNNING and running == [1]
+    leaf.stop(Status.INVALID)  # halted: its job is cancelled, not waited for
+    tick(leaf)  # started again at once
+    assert leaf.status == Status.RUNNING and "waiting for the cancelled" in leaf.feedback_message
+    assert running == [1] and len(leaf.starts) == 1 and leaf.lockstep_jobs(0.0)
+    gate.set()
+    t_end = time.monotonic() + 10
+    while len(leaf.starts) == 1 and time.monotonic() < t_end:
+        time.sleep(0.02)
+        tick(leaf)
+    assert len(leaf.starts) == 2
+    time.sleep(0.05)
+    assert running == [2]
+    leaf.stop(Status.INVALID)

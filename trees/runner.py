@@ -19,8 +19,7 @@ import time
 import py_trees
 from py_trees.common import Status
 
-from behaviours.common import WorkerLeaf
-from gazeteach.worker import Job
+from gazeteach.worker import wait_all, wait_any
 
 
 def tree_layout(root) -> list:
@@ -91,6 +90,7 @@ class TickLoop:
         self._log = open(status_path, "a") if status_path else None
         self._flushed = time.monotonic()
         self._nodes = list(tree.root.iterate())
+        self._waiters = [n for n in self._nodes if hasattr(n, "lockstep_jobs")]
         if self._log:
             self._log.write(json.dumps({"layout": tree_layout(tree.root), "tick_hz": tick_hz}) + "\n")
         self.ticks = 0
@@ -125,20 +125,27 @@ class TickLoop:
             left = self.dt - (time.monotonic() - t_wall)
             if left > 0:
                 time.sleep(left)
-        elif Job.active_count():
-            if self.lockstep:
-                self._wait_lockstep()
-            else:
-                Job.wait_any(self.dt)
+        else:
+            jobs = self.jobs()
+            if jobs and self.lockstep:
+                self._wait_lockstep(jobs)
+            elif jobs:
+                wait_any(jobs, self.dt)
 
-    def _wait_lockstep(self):
+    def jobs(self) -> list:
+        """The work this tree's leaves wait for now: each running worker's job, and a background
+        training that is due on the simulated clock (behaviours.learn.LearnInBackground)."""
+        now = self.backend.clock.now()
+        return [j for n in self._waiters for j in n.lockstep_jobs(now)]
+
+    def _wait_lockstep(self, jobs):
         t_end = time.monotonic() + self.LOCKSTEP_MAX_S
-        while not Job.wait_all(self.LIVE_S):
+        while not wait_all(jobs, self.LIVE_S):
             if time.monotonic() >= t_end:
                 return
-            for n in self._nodes:
-                if isinstance(n, WorkerLeaf) and n.status == Status.RUNNING and n.job is not None and not n.job.done:
-                    n.running(n.job)  # its feedback and progress, as a tick would show them
+            for n in self._waiters:
+                if n.status == Status.RUNNING:
+                    n.live()  # its feedback and progress, as a tick would show them
             self.last_snapshot = self.snapshot()
             if self._log:
                 self._log.flush()  # the tick that started the work is on disk while it runs

@@ -40,6 +40,13 @@
     │       └── One More Object?
     └── No More Objects
 
+With learn.mode background (the default) "Train or Defer" is instead Selector "Hand Over or
+Defer" ─ Hand To Learner | Defer Training, and the learner runs beside the whole dialogue:
+
+    Parallel "Teach and Learn"                      ends when the dialogue ends
+    ├── Sequence "Dialogue" ─ Selector "Teaching Session" (above), Await Training
+    └── Learn In Background                         trains the newest request, lands each model
+
 With tree.dialogue iros23 (IROS'23, segment.method gaze) "Identify" is instead
 
     Sequence "Observe" ─ Ask To Select, Selector "Select or Ask Again"
@@ -70,6 +77,7 @@ from behaviours import (
     AwaitConfirm,
     AwaitMoved,
     AwaitSelect,
+    AwaitTraining,
     BeginObject,
     BoxConfirmed,
     CalibrationFresh,
@@ -79,7 +87,9 @@ from behaviours import (
     FinishObject,
     GetClass,
     GiveUpObject,
+    HandToLearner,
     Label,
+    LearnInBackground,
     NameKnown,
     OneMoreObject,
     PlanArc,
@@ -279,7 +289,16 @@ def create_teach_tree(cfg: SessionConfig) -> py_trees.behaviour.Behaviour:
         record(cfg),
         Label("Label"),
     ]
-    if cfg.tree.train:
+    background = cfg.tree.train and cfg.learn.mode == "background"
+    if background:
+        steps.append(
+            Selector(
+                "Hand Over or Defer",
+                memory=True,
+                children=[HandToLearner("Hand To Learner"), DeferTraining("Defer Training")],
+            )
+        )
+    elif cfg.tree.train:
         steps.append(
             Selector("Train or Defer", memory=True, children=[Train("Train"), DeferTraining("Defer Training")])
         )
@@ -296,7 +315,7 @@ def create_teach_tree(cfg: SessionConfig) -> py_trees.behaviour.Behaviour:
     # memory: Session Finished? asks the person once, at the start; a selector without memory would
     # ask again every tick and end a resumed session as soon as Begin Object told the person which
     # object comes next
-    return Selector(
+    session = Selector(
         "Teaching Session",
         memory=True,
         children=[
@@ -304,4 +323,16 @@ def create_teach_tree(cfg: SessionConfig) -> py_trees.behaviour.Behaviour:
             py_trees.decorators.Repeat("For Each Object", one_object, num_success=-1),
             py_trees.behaviours.Success("No More Objects"),
         ],
+    )
+    if not background:
+        return session
+    # the learner beside the dialogue: a Parallel, so the dashboard shows both branches RUNNING side by side
+    # and the one tick loop drives both; it ends when the dialogue ends (SuccessOnSelected), by which time
+    # Await Training has waited for the last training (and a resumed session with nothing left to teach
+    # still waits for the training its kill cut)
+    dialogue = Sequence("Dialogue", memory=True, children=[session, AwaitTraining("Await Training")])
+    return py_trees.composites.Parallel(
+        "Teach and Learn",
+        policy=py_trees.common.ParallelPolicy.SuccessOnSelected(children=[dialogue], synchronise=False),
+        children=[dialogue, LearnInBackground("Learn In Background")],
     )
