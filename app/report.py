@@ -70,13 +70,16 @@ def write_summary(store, results, unseen: list, report: dict, views_per_object: 
     return write_sheet(store.path("summary.png"), contact_sheet(objects, unseen, names))
 
 
-def phase_timing(results, tree_s: float | None) -> dict:
-    """Wall-clock seconds per phase over all objects (from each record's ``wall_s``) and, with the
-    tree's own wall time, each phase's share of it."""
+def phase_timing(results, tree_s: float | None, awaited: dict | None = None) -> dict:
+    """Wall-clock seconds per phase over all objects (from each record's ``wall_s``), the wait for
+    the last background training at the end (``awaited``: Await Training) and, with the tree's own
+    wall time, each one's share of it."""
     phases: dict = {}
     for r in results:
         for k, v in (r.get("wall_s") or {}).items():
             phases[k] = round(phases.get(k, 0.0) + v, 2)
+    if awaited:
+        phases["Await Training"] = round(awaited["wall_s"], 2)
     out = {"phases_s": phases}
     if tree_s:
         out["tree_s"] = round(tree_s, 2)

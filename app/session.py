@@ -74,7 +74,14 @@ class SessionHandle:
         self.store, self.tree, self.loop, self.bag = store, tree, loop, bag
         self.closed = False  # finish_session closed it
         self.bb = py_trees.blackboard.Client(name="session-handle")
-        for k in ("/session/results", "/detector/result", "/teach/failure", "/teach/record", "/learner/state"):
+        for k in (
+            "/session/results",
+            "/detector/result",
+            "/teach/failure",
+            "/teach/record",
+            "/learner/state",
+            "/learner/awaited",
+        ):
             self.bb.register_key(k, access=py_trees.common.Access.READ)
 
     def get(self, key, default=None):
@@ -362,7 +369,7 @@ def finish_session(h: SessionHandle, final: Status, t_wall: float, timing: dict 
             report["summary_png"] = os.path.relpath(write_summary(h.store, results, sheet, report), h.store.root)
         except Exception as e:  # the picture is a view of the data; its failure loses nothing
             report["summary_error"] = f"{type(e).__name__}: {e}"
-        timing = {**(timing or {}), **phase_timing(results, (timing or {}).get("tree_s"))}
+        timing = {**(timing or {}), **phase_timing(results, (timing or {}).get("tree_s"), h.get("/learner/awaited"))}
         timing["report_s"] = round(time.time() - t_report, 2)  # the held-out evaluation, mostly
         report.update(
             final_status=final.name,

@@ -18,6 +18,7 @@ when its training ends.
 from __future__ import annotations
 
 import os
+import time
 
 from py_trees.common import Status
 
@@ -143,7 +144,11 @@ class LearnInBackground(Leaf):
             d = os.path.join(root, x)
             if os.path.exists(os.path.join(d, RESULT)):
                 break
-            if os.path.exists(os.path.join(d, REQUEST)) and not os.path.exists(os.path.join(d, ERROR)):
+            err = os.path.join(d, ERROR)
+            # stopped by the kill, or by the end of the session: it goes on; one that failed is not retried
+            if os.path.exists(os.path.join(d, REQUEST)) and (
+                not os.path.exists(err) or read_json(err).get("reason") == "cancelled"
+            ):
                 self.pending = {"dir": d, "index": int(x.rsplit("_", 1)[1]) - 1, "resumed": True}
                 break
 
@@ -161,8 +166,12 @@ class LearnInBackground(Leaf):
         init_from = self.get("/detector/model_path") if self.cfg.train.warm_start else None
         try:
             r, coco, cfg = read_request(d)
+            if req.get("resumed") and os.path.exists(os.path.join(d, "last.pt")):
+                init_from = r.get("init_from")  # a cut training goes on from where it was, as it started
             r["init_from"] = init_from
             atomic_write_json(os.path.join(d, REQUEST), r)
+            if os.path.exists(os.path.join(d, ERROR)):
+                os.remove(os.path.join(d, ERROR))
             p = plan(coco, cfg, init_from)
         except (LearnerError, ValueError, StorageError, OSError) as e:
             self._failed(req, "train_request", f"the training request in {d} cannot be read: {e}")
@@ -265,6 +274,7 @@ class LearnInBackground(Leaf):
         self.bb.set("/learner/state", state)
         if job is not None:
             self.bb.set("/detector/progress", {"status": job.status, "history": getattr(job, "history", [])})
+            self.backend.teacher.progress("Train", job.progress)
             if job.done and cur.get("due") is not None and not cur.get("stopping"):
                 self.feedback_message = f"{state['training']}: trained, lands at sim {cur['due']:.1f} s"
             else:
@@ -289,12 +299,21 @@ class AwaitTraining(Leaf):
     """The dialogue is over: wait for the learner to finish what it was given, with a progress
     line; then say which model is the last complete one. SUCCESS.
 
-    Reads: /learner/state, /learner/requests."""
+    Reads: /learner/state, /learner/requests. Writes: /learner/awaited (the wall and simulated
+    seconds the person waited here: report.json's timing)."""
 
     READS = ("/learner/state", "/learner/requests")
+    WRITES = ("/learner/awaited",)
 
     def on_initialise(self):
         self._told = False
+        self._sim0 = self.now()
+
+    def on_terminate(self, new_status: Status):
+        self.bb.set(
+            "/learner/awaited",
+            {"wall_s": round(time.monotonic() - self._wall0, 3), "sim_s": round(self.now() - self._sim0, 3)},
+        )
 
     def update(self):
         st = self.get("/learner/state") or {}

@@ -138,13 +138,17 @@ class _ChildJob:
     """What train_detector reports to, inside the learner: progress into progress.json, the
     supervisor's stop event checked between steps."""
 
-    def __init__(self, model_dir: str, stop):
-        self.dir, self.stop = model_dir, stop
+    def __init__(self, model_dir: str, stop, parent: int | None = None):
+        self.dir, self.stop, self.parent = model_dir, stop, parent
         self.progress, self.status, self.history = 0.0, "", []
         self._written = 0.0
 
     def check(self):
         if self.stop is not None and self.stop.is_set():
+            raise Cancelled()
+        if self.parent is not None and os.getppid() != self.parent:
+            # the supervisor is gone (killed: no one closed us): stop at this step, so that a resumed
+            # session's learner is the only one training this directory
             raise Cancelled()
         now = time.monotonic()
         if now - self._written >= PROGRESS_EVERY_S:
@@ -161,10 +165,11 @@ class _ChildJob:
             pass  # progress is a view; the result or the error still says how it ended
 
 
-def run_request(model_dir: str, stop=None, cache=None, pretraining=None) -> dict:
+def run_request(model_dir: str, stop=None, cache=None, pretraining=None, parent: int | None = None) -> dict:
     """Train the request in ``model_dir``; result.json or error.json says how it ended (and the
-    result is returned, an error raised). ``pretraining``: what makes train.weights=pretrain."""
-    job = _ChildJob(model_dir, stop)
+    result is returned, an error raised). ``pretraining``: what makes train.weights=pretrain;
+    ``parent``: the supervisor's pid (the training stops when it has gone)."""
+    job = _ChildJob(model_dir, stop, parent)
     try:
         req, coco, cfg = read_request(model_dir)
         weights = req.get("weights")
@@ -203,6 +208,7 @@ def _serve(conn, stop, threads: int, pretraining):
     from .featcache import FeatureCache
 
     cache = FeatureCache()
+    parent = os.getppid()
     while True:
         try:
             model_dir = conn.recv()
@@ -211,9 +217,11 @@ def _serve(conn, stop, threads: int, pretraining):
         if model_dir is None:
             return
         try:
-            run_request(model_dir, stop, cache, pretraining)
+            run_request(model_dir, stop, cache, pretraining, parent)
             conn.send(("done", ""))
         except Cancelled:
+            if os.getppid() != parent:
+                return
             conn.send(("cancelled", ""))
         except BaseException as e:
             conn.send(("error", "".join(traceback.format_exception_only(type(e), e)).strip()))

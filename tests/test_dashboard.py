@@ -284,7 +284,9 @@ def test_a_lockstep_session_keeps_the_page_live_while_the_world_waits_for_traini
 
     monkeypatch.setattr(behaviours.train, "train_after_object", scripted_training)
     sc = scenario_from("quick", teach=[{"object": "mug", "name": "mug"}])
-    h = build_session("sim", sc, str(tmp_path / "s"), SessionConfig())
+    cfg = SessionConfig()
+    cfg.learn.mode = "sequential"  # Train in the dialogue (the learner beside it: tests/test_learn_tree.py)
+    h = build_session("sim", sc, str(tmp_path / "s"), cfg)
     assert h.loop.lockstep
     d = start_dashboard(h, port=0)
     inner = h.loop.on_wait

@@ -245,7 +245,7 @@ def test_training_out_of_memory_keeps_the_object_and_the_next_one_trains(tmp_pat
     h, rep, path = run(
         tmp_path,
         teach=[{"object": "mug", "name": "mug"}, {"object": "ball", "name": "ball"}],
-        session={"tree": {"train": True}, "train": {"epochs": 1, "image_size": 128}},
+        session={"tree": {"train": True}, "train": {"epochs": 1, "image_size": 128}, "learn": {"mode": "sequential"}},
     )
     a, b = rep["objects"]
     assert a["outcome"] == "SUCCESS" and a["failure"] is None  # taught: recorded and labelled
@@ -276,14 +276,24 @@ def test_the_tree_has_the_dialogues_branches_as_nodes():
         "Explain Name",
         "Move It Closer",
         "Resume Sweep",
-        "Train or Defer",
+        "Hand Over or Defer",
+        "Learn In Background",
+        "Await Training",
         "Give Up Object",
         "One More Object?",
     ):
         assert names.count(branch) == 1, branch
+    root = create_teach_tree(SessionConfig())
+    assert type(root).__name__ == "Parallel" and [c.name for c in root.children] == ["Dialogue", "Learn In Background"]
     cfg = SessionConfig()
-    cfg.tree.train = False
-    assert "Train" not in [n.name for n in create_teach_tree(cfg).iterate()]
+    cfg.learn.mode = "sequential"  # the person waits for Train in the dialogue (HRI'23's order)
+    names = [n.name for n in create_teach_tree(cfg).iterate()]
+    assert names.count("Train or Defer") == 1 and "Learn In Background" not in names
+    for mode in ("background", "sequential"):
+        cfg = SessionConfig()
+        cfg.tree.train, cfg.learn.mode = False, mode
+        names = [n.name for n in create_teach_tree(cfg).iterate()]
+        assert not {"Train", "Learn In Background", "Hand To Learner", "Await Training"} & set(names)
 
 
 @pytest.mark.parametrize(

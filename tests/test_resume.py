@@ -74,6 +74,7 @@ def test_kill_during_training_then_resume_continues_from_the_checkpoint(tmp_path
         data = yaml.safe_load(fh)
     data["teach"] = [{"object": "mug", "name": "mug"}]
     data["session"]["train"] = {"epochs": 4, "image_size": 96, "weights": ""}
+    data["session"]["learn"] = {"mode": "sequential"}  # Train in the dialogue; the learner's: the test below
     sc.write_text(yaml.safe_dump(data))
     model = os.path.join(out, "model", "after_object_01")
     # SIGKILL right after epoch 2's checkpoint is on disk: mid-training, at the same point every run
@@ -104,6 +105,78 @@ def test_kill_during_training_then_resume_continues_from_the_checkpoint(tmp_path
     assert rep["detector"] is not None
     after = frame_digests(out)
     assert all(after.get(k) == v for k, v in frames_before.items())
+
+
+@pytest.mark.slow
+def test_kill_during_background_training_then_resume_goes_on_from_its_last_epoch(tmp_path):
+    """learn.mode background: the session is killed while the learner process trains (once epoch 2's
+    checkpoint is on disk); the orphaned learner stops at its next step, and the resumed session's
+    learner goes on from epoch 2: epoch 1 is not trained again, the model is the one of 4 epochs."""
+    out = str(tmp_path / "s")
+    sc = tmp_path / "one.yaml"
+    import yaml
+
+    with open(os.path.join(REPO, "sim", "scenarios", "quick.yaml")) as fh:
+        data = yaml.safe_load(fh)
+    data["teach"] = [{"object": "mug", "name": "mug"}]
+    data["session"]["train"] = {"epochs": 4, "image_size": 96, "weights": ""}
+    sc.write_text(yaml.safe_dump(data))
+    model = os.path.join(out, "model", "after_object_01")
+    proc = subprocess.run(
+        [sys.executable, "-c", _KILL_WHEN_FILE, os.path.join(model, "epoch_002.pt"), "--scenario", str(sc)]
+        + ["--out", out, "--quiet"],
+        cwd=REPO,
+        stdout=subprocess.DEVNULL,
+        stderr=subprocess.DEVNULL,
+        timeout=400,
+    )
+    assert proc.returncode == -9 and os.path.exists(os.path.join(model, "epoch_002.pt")), proc.returncode
+    assert not os.path.exists(os.path.join(model, "result.json"))
+    with open(os.path.join(model, "epoch_001.pt"), "rb") as fh:
+        first = hashlib.sha256(fh.read()).hexdigest()
+
+    from app.cli import main
+
+    assert main(["teach", "--resume", out, "--quiet"]) == 0
+    with open(os.path.join(model, "epoch_001.pt"), "rb") as fh:
+        assert hashlib.sha256(fh.read()).hexdigest() == first  # epoch 1 was not trained again
+    with open(os.path.join(model, "metrics.json")) as fh:
+        assert [h["epoch"] for h in json.load(fh)["history"]] == [1, 2, 3, 4]
+    with open(os.path.join(out, "report.json")) as fh:
+        rep = json.load(fh)
+    assert [(o["class"], o["outcome"]) for o in rep["objects"]] == [("mug", "SUCCESS")]
+    assert rep["detector"]["model_path"] == "model/after_object_01/best.pt"
+    assert [(t["model_dir"], t["outcome"]) for t in rep["learner"]["trainings"]] == [
+        ("model/after_object_01", "landed")
+    ]
+
+
+# Run `gazeteach teach ARGS` and SIGKILL the process itself (the supervisor, not its learner) at the
+# first tick or lockstep wait at which the file PATH exists
+_KILL_WHEN_FILE = """
+import os, signal, sys
+from trees.runner import TickLoop
+
+path, args = sys.argv[1], sys.argv[2:]
+init = TickLoop.__init__
+
+def __init__(self, *a, **k):
+    init(self, *a, **k)
+    hooks = (self.on_tick, self.on_wait)
+
+    def check(loop, inner):
+        if inner is not None:
+            inner(loop)
+        if os.path.exists(path):
+            os.kill(os.getpid(), signal.SIGKILL)
+
+    self.on_tick = lambda loop: check(loop, hooks[0])
+    self.on_wait = lambda loop: check(loop, hooks[1])
+
+TickLoop.__init__ = __init__
+from app.cli import main
+sys.exit(main(["teach", *args]))
+"""
 
 
 # Run `gazeteach teach ARGS` and SIGKILL the process itself right after it wrote a file named NAME
@@ -192,7 +265,9 @@ def first_taught(tmp_path_factory):
     def get(train: bool) -> str:
         if train not in made:
             out = str(tmp_path_factory.mktemp("trained" if train else "untrained") / "s")
-            flags = [] if train else ["--set", "tree.train=false"]
+            # Train in the dialogue (learn.mode sequential), so that a kill can land in it; a kill while the
+            # learner trains beside the dialogue: test_kill_during_background_training_...
+            flags = ["--set", "learn.mode=sequential"] if train else ["--set", "tree.train=false"]
             _kill_in_phase(["--scenario", "quick", "--out", out, *SMALL, *flags], "Track Gaze")
             made[train] = out
         return made[train]

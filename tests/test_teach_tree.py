@@ -1,5 +1,6 @@
 """Whole-tree tick tests against the simulation."""
 
+import json
 import os
 
 import numpy as np
@@ -27,22 +28,35 @@ def result(h, k=0):
 
 
 def test_tree_has_the_nine_phases():
+    """Sequential: nine phases in the dialogue. Background (the default): the dialogue's eight, and
+    the ninth is the learner's beside it."""
     from trees.teach import create_teach_tree
 
-    names = [n.name for n in create_teach_tree(SessionConfig()).iterate()]
+    cfg = SessionConfig()
+    cfg.learn.mode = "sequential"
+    names = [n.name for n in create_teach_tree(cfg).iterate()]
     assert all(names.count(p) == 1 for p in PHASES)
+    names = [n.name for n in create_teach_tree(SessionConfig()).iterate()]
+    assert all(names.count(p) == 1 for p in PHASES if p != "Train") and "Train" not in names
+    assert names.count("Learn In Background") == 1 and names.count("Hand To Learner") == 1
 
 
 @pytest.mark.slow
 def test_quick_scenario_teaches_both_objects(tmp_path, world):
+    """The default: the learner beside the dialogue. Its trainings land later than their modelled
+    time here (learn.overhead_s 60 s), so the first one still runs while the second object is
+    recorded; the models are the same as with any landing time (each training waits for the one
+    before: learn.coalesce finish)."""
     out = str(tmp_path / "s")
     cfg = SessionConfig()
     cfg.tree.lockstep = True
+    cfg.update({"learn": {"overhead_s": 60.0}})
     rep = run_session("sim", "quick", out, cfg, quiet=True)
     assert rep["final_status"] == "SUCCESS"
     assert [o["class"] for o in rep["objects"]] == ["mug", "ball"]
+    dialogue = [p for p in PHASES if p != "Train"]
     for o in rep["objects"]:
-        assert o["phases"] == {p: "SUCCESS" for p in PHASES}
+        assert o["phases"] == {p: "SUCCESS" for p in dialogue}
         assert o["frames"] >= 10 and o["label_iou_mean"] > 0.6
     coco = read_json(os.path.join(out, "dataset", "coco.json"))
     assert {c["name"] for c in coco["categories"]} == {"mug", "ball"}
@@ -72,13 +86,30 @@ def test_quick_scenario_teaches_both_objects(tmp_path, world):
     assert rep["summary_png"] == "summary.png" and sheet.shape[0] > 4 * 180 and sheet.shape[1] == 4 * 240
     t = rep["timing"]
     assert set(t) == {"setup_s", "tree_s", "phases_s", "share_of_tree", "report_s"}
-    assert set(t["phases_s"]) == set(PHASES) == set(t["share_of_tree"])
+    assert set(t["phases_s"]) == set(dialogue) | {"Await Training"} == set(t["share_of_tree"])
     assert all(t["share_of_tree"][k] == round(v / t["tree_s"], 3) for k, v in t["phases_s"].items())
     # the phases account for the tree's time: only Begin and Finish Object, One More Object? and the
     # ticks between run outside them (0.999 measured); nine shares rounded to 0.001 each
     assert 0.9 < sum(t["share_of_tree"].values()) <= 1.0 + 0.005
     lines = open(os.path.join(out, "status.jsonl")).read().splitlines()
     assert len(lines) == rep["ticks"] + 1  # layout line + one per tick
+    # object 2 was recorded while object 1 trained: the learner RUNNING on after_object_01 during its Record
+    ticks = [json.loads(x) for x in lines[1:]]
+    beside = [
+        d["tick"]
+        for d in ticks
+        if "Record" in d["fb"]
+        and "1 success" in d["fb"].get("For Each Object", "")
+        and d["fb"].get("Learn In Background", "").startswith("after_object_01")
+    ]
+    assert len(beside) > 10, "the first object's training did not run beside the second one's Record"
+    log = rep["learner"]["trainings"]
+    assert [(x["model_dir"], x["outcome"]) for x in log] == [
+        ("model/after_object_01", "landed"),
+        ("model/after_object_02", "landed"),
+    ]
+    assert log[1]["started_t"] >= log[0]["landed_t"]  # one training at a time
+    assert rep["detector"]["model_path"] == "model/after_object_02/best.pt"
     for d in ("mug/mug00", "ball/ball00"):
         obj = os.path.join(out, "dataset", d)
         frames = complete_frames(obj)
