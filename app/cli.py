@@ -202,13 +202,21 @@ def _pretrain(args) -> int:
 def _detect(args) -> int:
     from app.redetect import run_redetect
     from gazeteach.config import load_config
+    from gazeteach.prototypes import best_model
 
     if not os.path.exists(args.model):
         print(f"error: model {args.model} does not exist (a best.pt written by Train)", file=sys.stderr)
         return 2
+    model = args.model
+    if os.path.isdir(model):
+        model = best_model(model)
+        if model is None:
+            print(f"error: {args.model} has no model yet (nothing trained, no prototype bank)", file=sys.stderr)
+            return 2
+        print(f"model: {model}")
     try:
         cfg = load_config(args.config).set_from_strings(args.set)
-        r = run_redetect(args.backend, args.scenario, args.model, cfg, index=args.index)
+        r = run_redetect(args.backend, args.scenario, model, cfg, index=args.index)
     except Exception as e:  # the backend or scenario could not be made
         print(f"error: {e}", file=sys.stderr)
         return 2
@@ -370,7 +378,12 @@ def build_parser() -> argparse.ArgumentParser:
     pt.add_argument("--epochs", type=int, default=None, help="default: sim.pretrain.EPOCHS")
     pt.set_defaults(fn=_pretrain)
     de = sub.add_parser("detect", help="redetection: the person looks at an object, the robot names it")
-    de.add_argument("--model", required=True, help="a trained detector (best.pt)")
+    de.add_argument(
+        "--model",
+        required=True,
+        help="a trained detector (best.pt), a prototype bank (model/prototypes/*.npz), or a session directory "
+        "(its best model now: the newest trained detector, else the newest prototype bank)",
+    )
     de.add_argument("--backend", default="sim")
     de.add_argument("--scenario", default="default", help="sim scenario; the person looks at its teach item --index")
     de.add_argument("--index", type=int, default=0)

@@ -383,6 +383,12 @@ def finish_session(h: SessionHandle, final: Status, t_wall: float, timing: dict 
         learner = h.get("/learner/state")
         if learner is not None:  # learn.mode background: every training, how it ended, and why
             report["learner"] = {"trainings": learner["trainings"], "last_model": learner["last_model"]}
+            protos = [n for n in h.tree.root.iterate() if n.name == "Learn Prototypes"]
+            if protos:  # the prototype banks as they landed (relative paths)
+                report["learner"]["prototypes"] = [
+                    {**b, "path": os.path.relpath(b["path"], h.store.root)} if "path" in b else b
+                    for b in protos[0].built
+                ]
         if h.bag is not None:
             report["bag"] = h.bag.close()
         problems = h.backend.capability("input_problems")

@@ -10,7 +10,7 @@ from .dialogue import BeginObject, FailureIs, FinishObject, GiveUpObject, OneMor
 from .get_class import AskClassName, GetClass, NameKnown, ValidateName
 from .idioms import ClockTimeout, Recovery
 from .label import Label
-from .learn import AwaitTraining, HandToLearner, LearnInBackground
+from .learn import AwaitTraining, HandToLearner, LearnInBackground, LearnPrototypes
 from .move import AskToMoveCloser, AwaitMoved
 from .plan_arc import PlanArc
 from .record import Record
@@ -42,6 +42,7 @@ __all__ = [
     "DeferTraining",
     "HandToLearner",
     "LearnInBackground",
+    "LearnPrototypes",
     "AwaitTraining",
     "BeginObject",
     "FailureIs",

@@ -26,15 +26,15 @@ def crop_window(shape, centre, size=CROP):
 
 
 def _detect(job, model_path, rgb, window, score_threshold):
-    from gazeteach.detector import load_model, predict
+    from gazeteach.prototypes import load_recogniser
 
-    if model_path not in _MODELS:
-        _MODELS[model_path] = load_model(model_path)
-    model, meta = _MODELS[model_path]
+    if model_path not in _MODELS:  # a trained detector (.pt) or the prototype recogniser (.npz)
+        _MODELS[model_path] = load_recogniser(model_path)
+    predict, categories = _MODELS[model_path]
     job.check()
     x0, y0, x1, y1 = window
-    p = predict(model, [np.ascontiguousarray(rgb[y0:y1, x0:x1])], score_threshold=score_threshold)[0]
-    names = {c["id"]: c["name"] for c in meta["categories"]}
+    p = predict([np.ascontiguousarray(rgb[y0:y1, x0:x1])], score_threshold=score_threshold)[0]
+    names = {c["id"]: c["name"] for c in categories}
     return [
         {
             "box": [float(b[0] + x0), float(b[1] + y0), float(b[2] + x0), float(b[3] + y0)],

@@ -332,3 +332,107 @@ class AwaitTraining(Leaf):
                 f"training done; the last complete model is {last}" if last else "no training has finished"
             )
         return Status.SUCCESS
+
+
+def _build_prototypes(job, d: str, dataset: str, out: str, cache: dict):
+    from gazeteach.detector import DetectionSet
+    from gazeteach.prototypes import ProtoConfig, build_bank, save_bank
+
+    coco = DetectionSet.read_coco(os.path.join(d, "coco.json"))  # the request's snapshot
+    cfg = ProtoConfig()
+    bank = build_bank(coco, dataset, cfg, job=job, cache=cache)
+    save_bank(out, bank, cfg)
+    return {"path": out, "objects": bank["objects"], "too_few": bank["too_few"], "crops": len(bank["labels"])}
+
+
+class LearnPrototypes(Leaf):
+    """Beside the dialogue: as soon as an object is handed to the learner, the prototype
+    recogniser of every object so far (gazeteach/prototypes.py: ImageNet features of the labelled
+    crops), in seconds, on this process; it lands on /detector/prototypes (a complete file) and the
+    person is told what it can and cannot recognise yet. Lockstep: it lands at
+    ``learn.proto_overhead_s + learn.proto_s_per_crop * new crops`` on the simulated clock.
+    RUNNING.
+
+    Reads: /learner/requests. Writes: /detector/prototypes."""
+
+    READS = ("/learner/requests",)
+    WRITES = ("/detector/prototypes",)
+
+    def __init__(self, name: str):
+        super().__init__(name)
+        self.job: Job | None = None
+        self.current = None
+        self.handled = 0
+        self.pending = None
+        self._cache: dict = {}
+        self.built: list[dict] = []
+
+    def lockstep_jobs(self, now: float) -> list:
+        if self.job is None or self.job.done or self.current is None:
+            return []
+        due = self.current.get("due")
+        return [self.job] if due is not None and now >= due else []
+
+    def live(self):
+        pass
+
+    def update(self):
+        reqs = list(self.get("/learner/requests") or [])
+        if len(reqs) > self.handled:
+            self.pending, self.handled = reqs[-1], len(reqs)
+        store = self.get("/session/store")
+        if self.job is not None and self.job.done:
+            due = self.current.get("due")
+            if due is None or self.now() >= due:
+                job, self.job = self.job, None
+                if job.error is not None:
+                    self.backend.teacher.tell(
+                        f"I could not build the quick recogniser: {job.error_text}", level="warning"
+                    )
+                    self.built.append({"after_object": self.current["index"] + 1, "error": job.error_text})
+                else:
+                    r = job.result
+                    self.bb.set("/detector/prototypes", r["path"])
+                    self.built.append(
+                        {"after_object": self.current["index"] + 1, "landed_t": round(self.now(), 3), **r}
+                    )
+                    from gazeteach.prototypes import PrototypeError, PrototypeRecogniser
+
+                    try:
+                        self.backend.teacher.tell(PrototypeRecogniser(r["path"]).describe())
+                    except PrototypeError as e:
+                        self.backend.teacher.tell(str(e), level="warning")
+                self.current = None
+        if self.job is None and self.pending is not None:
+            index, self.pending = self.pending, None
+            d = model_dir(store, index)
+            out = store.path("model", "prototypes", f"after_object_{index + 1:02d}.npz")
+            lc = self.cfg.learn
+            new = 0
+            try:
+                coco = read_json(os.path.join(d, "coco.json"))
+                new = len(coco["images"]) // 3 - len(self._cache)  # about the crops not pooled yet (stride 3)
+            except (OSError, ValueError):
+                pass
+            due = self.now() + lc.proto_overhead_s + lc.proto_s_per_crop * max(new, 0) if self.lockstep else None
+            self.current = {"index": index, "t": self.now(), "due": due}
+            self.job = Job("prototypes", _build_prototypes, d, store.dataset, out, self._cache).start()
+        last = self.get("/detector/prototypes")
+        self.feedback_message = (
+            f"pooling the crops of after_object_{self.current['index'] + 1:02d}"
+            if self.current
+            else f"ready: {os.path.basename(last)}"
+            if last
+            else "nothing taught yet"
+        )
+        return Status.RUNNING
+
+    @property
+    def lockstep(self) -> bool:
+        return bool(self.cfg.tree.lockstep)
+
+    def on_terminate(self, new_status: Status):
+        if self.job is not None and not self.job.done:
+            self.job.cancel(wait=None)
+            self.job.done_event.wait(10.0)
+        self.job = self.current = None

@@ -18,6 +18,10 @@ BENCHMARKS = {
     "dashboard": ("bench.dashboard", "what the live page costs the tick loop"),
     "ros": ("bench.ros", "what the ROS path costs, and whether the tree does the same over it"),
     "faults": ("bench.faults", "seeded sessions with random fault mixes and kills: what survived"),
+    "teaching": (
+        "bench.teaching",
+        "real-time sessions, training in sequence or beside the dialogue: the person's wait",
+    ),
 }
 
 

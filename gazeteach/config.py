@@ -246,6 +246,11 @@ class LearnConfig:
     # here with one learner thread beside the dialogue (bench teaching)
     overhead_s: float = 8.0
     s_per_image_epoch: float = 0.06
+    # the prototype recogniser (gazeteach/prototypes.py), built on the supervisor beside the dialogue; lockstep:
+    # it lands proto_overhead_s + proto_s_per_crop * new crops after the request (measured: bench teaching)
+    prototypes: bool = True
+    proto_overhead_s: float = 1.0
+    proto_s_per_crop: float = 0.03
 
 
 @dataclass

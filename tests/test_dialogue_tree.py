@@ -284,7 +284,11 @@ def test_the_tree_has_the_dialogues_branches_as_nodes():
     ):
         assert names.count(branch) == 1, branch
     root = create_teach_tree(SessionConfig())
-    assert type(root).__name__ == "Parallel" and [c.name for c in root.children] == ["Dialogue", "Learn In Background"]
+    assert type(root).__name__ == "Parallel" and [c.name for c in root.children] == [
+        "Dialogue",
+        "Learn In Background",
+        "Learn Prototypes",
+    ]
     cfg = SessionConfig()
     cfg.learn.mode = "sequential"  # the person waits for Train in the dialogue (HRI'23's order)
     names = [n.name for n in create_teach_tree(cfg).iterate()]

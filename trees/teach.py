@@ -45,7 +45,8 @@ Defer" ─ Hand To Learner | Defer Training, and the learner runs beside the who
 
     Parallel "Teach and Learn"                      ends when the dialogue ends
     ├── Sequence "Dialogue" ─ Selector "Teaching Session" (above), Await Training
-    └── Learn In Background                         trains the newest request, lands each model
+    ├── Learn In Background                         trains the newest request, lands each model
+    └── Learn Prototypes                            the instant recogniser of what was labelled
 
 With tree.dialogue iros23 (IROS'23, segment.method gaze) "Identify" is instead
 
@@ -90,6 +91,7 @@ from behaviours import (
     HandToLearner,
     Label,
     LearnInBackground,
+    LearnPrototypes,
     NameKnown,
     OneMoreObject,
     PlanArc,
@@ -334,5 +336,6 @@ def create_teach_tree(cfg: SessionConfig) -> py_trees.behaviour.Behaviour:
     return py_trees.composites.Parallel(
         "Teach and Learn",
         policy=py_trees.common.ParallelPolicy.SuccessOnSelected(children=[dialogue], synchronise=False),
-        children=[dialogue, LearnInBackground("Learn In Background")],
+        children=[dialogue, LearnInBackground("Learn In Background")]
+        + ([LearnPrototypes("Learn Prototypes")] if cfg.learn.prototypes else []),
     )

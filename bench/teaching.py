@@ -1,0 +1,228 @@
+"""``gazeteach bench teaching``: how long the person waits, and how soon the robot recognises what
+it was shown, with training in sequence (learn.mode sequential: Train in the dialogue, HRI'23's
+order) and beside the dialogue (learn.mode background: the learner process).
+
+Each run is a whole session of the default scenario (``--quick``: the quick scenario's two
+objects) at the **real-time pace**: the simulated clock is the wall clock, the robot's motions
+take their real time and so does training, as at a real robot. A real-time run is not lockstep, so
+two runs of one seed differ by the machine's load: the figures come with their spread over seeds.
+``--seed`` / ``--seeds`` set the scenario's seed (its objects stay; the person's draws, the
+renders' noise and the held-out views follow it).
+
+Per object and in total:
+- ``person_wait_s``: wall seconds from the end of object k's Label to Begin Object of object k+1
+  (the robot asking the person to look at the next object);
+- ``first_recognition_s``: wall seconds from the end of object k's Label to the landing of the first
+  model that detects object k's class on its unseen instances at AP50 >= 0.5 (each model that
+  landed in the session is scored afterwards on those views; None: no model did);
+- ``session_wall_s`` (the tree's), the final unseen-instance ``map50`` / ``map`` (the report's).
+"""
+
+from __future__ import annotations
+
+import os
+import shutil
+import tempfile
+import time
+
+import numpy as np
+import yaml
+
+from gazeteach.config import SessionConfig
+from gazeteach.storage import atomic_write_json
+from sim.scenario import SCENARIO_DIR, parse_scenario
+
+MODES = ("sequential", "background")
+RECOGNISED_AP50 = 0.5  # per-class AP50 on the class's unseen instances that counts as "recognised" (the issue's)
+TARGETS = {
+    "person_wait_s_median": ("<=", 5.0),  # after objects 2-4 (the issue's; today about the training time)
+    "first_recognition_s_median": ("<=", 10.0),
+    "map50_minus_sequential": (">=", -0.02),  # mean of the seeds
+}
+
+
+def teaching_scenario(name: str, seed: int):
+    with open(os.path.join(SCENARIO_DIR, f"{name}.yaml")) as fh:
+        data = yaml.safe_load(fh)
+    data["seed"] = int(seed)
+    return parse_scenario(data, source=f"bench teaching: {name} with seed {seed}")
+
+
+class Watch:
+    """on_tick: the wall and simulated times at which each Label ends, each Begin Object ends, and
+    each model lands on /detector/model_path."""
+
+    def __init__(self):
+        self.label_end, self.begin, self.landed = [], [], []
+        self._prev, self._model = {}, None
+
+    def __call__(self, loop):
+        import py_trees
+        from py_trees.common import Status
+
+        now, sim = time.monotonic(), loop.backend.clock.now()
+        for n in loop.tree.root.iterate():
+            if n.name not in ("Label", "Begin Object"):
+                continue
+            if n.status == Status.SUCCESS and self._prev.get(n.id) != Status.SUCCESS:
+                (self.label_end if n.name == "Label" else self.begin).append((now, sim))
+            self._prev[n.id] = n.status
+        path = py_trees.blackboard.Blackboard.storage.get("/detector/model_path")
+        if path and path != self._model:
+            self._model = path
+            self.landed.append((now, sim, path))
+
+
+def unseen_views(sc, classes: list[str], views: int):
+    """The report's unseen-instance test set for ``classes`` (the families the person named)."""
+    from sim.heldout import instance_views, unseen_instances
+
+    scene = [(o.class_name, o.instance) for o in sc.objects]
+    unseen = unseen_instances(scene, sorted(classes), int(sc.heldout.get("unseen_per_class", 2)))
+    return unseen, instance_views(unseen, {c: k for k, c in enumerate(sorted(classes))}, views, seed=sc.seed)
+
+
+def per_class_ap50(model_path: str, sc, classes_by_family: dict, views: int) -> dict:
+    """Per class name: AP50 of the model on the unseen instances of the classes it knows."""
+    from gazeteach.detector import DetectionSet, checkpoint_meta, coco_evaluate, load_model, predict
+
+    cats = checkpoint_meta(model_path)["categories"]
+    cid = {c["name"]: c["id"] for c in cats}
+    fams = {f: n for f, n in classes_by_family.items() if n in cid}
+    unseen, (imgs, boxes, labels) = unseen_views(sc, list(fams), views)
+    fam_sorted = sorted(fams)
+    labels = [np.array([cid[fams[fam_sorted[int(x)]]] for x in lab], np.int64) for lab in labels]
+    model, _ = load_model(model_path)
+    m = coco_evaluate(DetectionSet(imgs, boxes, labels), predict(model, imgs), cats)
+    return {n: v["AP50"] for n, v in m["per_class"].items()}
+
+
+def run_one(name: str, seed: int, mode: str, root: str, log=print) -> dict:
+
+    from app.session import build_session, finish_session
+
+    sc = teaching_scenario(name, seed)
+    cfg = SessionConfig()
+    cfg.update({"learn": {"mode": mode}}, where="bench teaching")
+    out = os.path.join(root, f"{name}-{seed}-{mode}")
+    watch = Watch()
+    t0 = time.monotonic()
+    h = build_session("sim", sc, out, cfg, overwrite=True, on_tick=watch, realtime=True)
+    t_tree = time.monotonic()
+    final = h.loop.run(max_sim_s=3600)
+    tree_s = time.monotonic() - t_tree
+    rep = finish_session(h, final, time.time() - (time.monotonic() - t0), {"tree_s": tree_s})
+    objs = [o for o in rep["objects"] if o["outcome"] == "SUCCESS"]
+    n = len(watch.label_end)
+    waits = [round(watch.begin[k + 1][0] - watch.label_end[k][0], 2) for k in range(n) if k + 1 < len(watch.begin)]
+    # which family each taught object is (the scenario's truth, read after the session): its unseen instances
+    family = {t.names[-1]: next(o.class_name for o in sc.objects if o.name == t.object) for t in sc.teach}
+    by_family = {family[o["class"]]: o["class"] for o in objs if o["class"] in family}
+    views = int(sc.heldout.get("views_per_object", 12))
+    scored = []
+    for wall, sim, path in watch.landed:
+        ap = per_class_ap50(path, sc, by_family, views)
+        scored.append({"wall": wall, "sim_s": round(sim, 2), "model": os.path.relpath(path, out), "ap50": ap})
+    first = []
+    for k in range(min(n, len(objs))):
+        t_label, cls = watch.label_end[k][0], objs[k]["class"]
+        hits = [
+            s["wall"] - t_label for s in scored if s["wall"] >= t_label and (s["ap50"].get(cls) or 0) >= RECOGNISED_AP50
+        ]
+        first.append(round(min(hits), 2) if hits else None)
+    det = rep.get("detector") or {}
+    row = {
+        "scenario": name,
+        "seed": seed,
+        "mode": mode,
+        "final_status": rep["final_status"],
+        "objects": [o["class"] for o in objs],
+        "person_wait_s": waits,
+        "first_recognition_s": first,
+        "session_wall_s": round(tree_s, 1),
+        "sim_s": rep["sim_s"],
+        "map50": det.get("mAP50"),
+        "map": det.get("mAP"),
+        "models": [{k: v for k, v in s.items() if k != "wall"} for s in scored],
+        "learner": rep.get("learner"),
+    }
+    m50 = row["map50"] if row["map50"] is None else round(row["map50"], 3)
+    log(
+        f"  {name} seed {seed} {mode:10s}: person_wait_s {waits}, first_recognition_s {first}, "
+        f"session {row['session_wall_s']:.0f} s, map50 {m50}"
+    )
+    return row
+
+
+def _median(xs):
+    xs = [x for x in xs if x is not None]
+    return float(np.median(xs)) if xs else None
+
+
+def summarise(rows: list[dict]) -> dict:
+    out = {}
+    for mode in MODES:
+        rs = [r for r in rows if r["mode"] == mode]
+        if not rs:
+            continue
+        waits = [w for r in rs for w in r["person_wait_s"]]  # after objects 1..n-1: the waits before objects 2..n
+        firsts = [f for r in rs for f in r["first_recognition_s"]]
+        maps = [r["map50"] for r in rs if r["map50"] is not None]
+        out[mode] = {
+            "person_wait_s_median": _median(waits),
+            "person_wait_s_range": [min(waits), max(waits)] if waits else None,
+            "first_recognition_s_median": _median(firsts),
+            "first_recognition_s_never": sum(f is None for f in firsts),
+            "session_wall_s": [r["session_wall_s"] for r in rs],
+            "map50_mean": float(np.mean(maps)) if maps else None,
+            "map50": maps,
+            "map_mean": float(np.mean([r["map"] for r in rs if r["map"] is not None])) if maps else None,
+        }
+    if "sequential" in out and "background" in out and out["sequential"]["map50_mean"] is not None:
+        out["map50_minus_sequential"] = out["background"]["map50_mean"] - out["sequential"]["map50_mean"]
+    return out
+
+
+def targets(summary: dict) -> dict:
+    bg = summary.get("background", {})
+    got = {
+        "person_wait_s_median": bg.get("person_wait_s_median"),
+        "first_recognition_s_median": bg.get("first_recognition_s_median"),
+        "map50_minus_sequential": summary.get("map50_minus_sequential"),
+    }
+    res = {}
+    for k, (op, v) in TARGETS.items():
+        x = got[k]
+        res[k] = {"value": x, "target": f"{op} {v}", "met": x is not None and (x <= v if op == "<=" else x >= v)}
+    return res
+
+
+def main(args) -> int:
+    seeds = [int(s) for s in args.seeds.split(",")] if getattr(args, "seeds", None) else [args.seed]
+    name = "quick" if args.quick else "default"
+    modes = MODES
+    root = args.keep or tempfile.mkdtemp(prefix="gazeteach-bench-teaching-")
+    print(f"bench teaching: the {name} scenario at the real-time pace, seeds {seeds}, {' and '.join(modes)}")
+    rows = []
+    try:
+        for seed in seeds:
+            for mode in modes:
+                rows.append(run_one(name, seed, mode, root))
+    finally:
+        if not args.keep:
+            shutil.rmtree(root, ignore_errors=True)
+    summary = summarise(rows)
+    tg = targets(summary)
+    for mode, s in summary.items():
+        if isinstance(s, dict):
+            print(
+                f"{mode:10s}: person_wait_s median {s['person_wait_s_median']} (range {s['person_wait_s_range']}), "
+                f"first_recognition_s median {s['first_recognition_s_median']} "
+                f"(never {s['first_recognition_s_never']}), "
+                f"session wall {s['session_wall_s']} s, map50 {s['map50']} (mean {s['map50_mean']})"
+            )
+    for k, t in tg.items():
+        print(f"  {k}: {t['value']} (target {t['target']}): {'met' if t['met'] else 'MISSED'}")
+    if args.json:
+        atomic_write_json(args.json, {"runs": rows, "summary": summary, "targets": tg, "pace": "real-time"})
+    return 0
