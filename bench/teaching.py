@@ -15,7 +15,11 @@ Per object and in total:
 - ``first_recognition_s``: wall seconds from the end of object k's Label to the landing of the first
   model that detects object k's class on its unseen instances at AP50 >= 0.5 (each model that
   landed in the session is scored afterwards on those views; None: no model did);
-- ``session_wall_s`` (the tree's), the final unseen-instance ``map50`` / ``map`` (the report's).
+- ``session_wall_s`` (the tree's), the final unseen-instance ``map50`` / ``map`` (the report's);
+- ``proto_map50`` after each object: the prototype recogniser (gazeteach/prototypes.py) of the
+  objects so far on the unseen instances of their classes (background only: sequential has none).
+
+A prototype bank counts for ``first_recognition_s`` as a trained model does.
 """
 
 from __future__ import annotations
@@ -38,6 +42,7 @@ TARGETS = {
     "person_wait_s_median": ("<=", 5.0),  # after objects 2-4 (the issue's; today about the training time)
     "first_recognition_s_median": ("<=", 10.0),
     "map50_minus_sequential": (">=", -0.02),  # mean of the seeds
+    "proto_map50_last": (">=", 0.5),  # the prototype recogniser after the last object, mean of the seeds
 }
 
 
@@ -54,7 +59,7 @@ class Watch:
 
     def __init__(self):
         self.label_end, self.begin, self.landed = [], [], []
-        self._prev, self._model = {}, None
+        self._prev, self._seen = {}, set()
 
     def __call__(self, loop):
         import py_trees
@@ -67,10 +72,11 @@ class Watch:
             if n.status == Status.SUCCESS and self._prev.get(n.id) != Status.SUCCESS:
                 (self.label_end if n.name == "Label" else self.begin).append((now, sim))
             self._prev[n.id] = n.status
-        path = py_trees.blackboard.Blackboard.storage.get("/detector/model_path")
-        if path and path != self._model:
-            self._model = path
-            self.landed.append((now, sim, path))
+        for key in ("/detector/model_path", "/detector/prototypes"):
+            path = py_trees.blackboard.Blackboard.storage.get(key)
+            if path and path not in self._seen:
+                self._seen.add(path)
+                self.landed.append((now, sim, path))
 
 
 def unseen_views(sc, classes: list[str], views: int):
@@ -82,19 +88,20 @@ def unseen_views(sc, classes: list[str], views: int):
     return unseen, instance_views(unseen, {c: k for k, c in enumerate(sorted(classes))}, views, seed=sc.seed)
 
 
-def per_class_ap50(model_path: str, sc, classes_by_family: dict, views: int) -> dict:
-    """Per class name: AP50 of the model on the unseen instances of the classes it knows."""
-    from gazeteach.detector import DetectionSet, checkpoint_meta, coco_evaluate, load_model, predict
+def scored(model_path: str, sc, classes_by_family: dict, views: int) -> dict:
+    """A trained detector or a prototype bank on the unseen instances of the classes it knows:
+    mAP50, mAP, and AP50 per class name."""
+    from gazeteach.detector import DetectionSet, coco_evaluate
+    from gazeteach.prototypes import load_recogniser
 
-    cats = checkpoint_meta(model_path)["categories"]
+    predict, cats = load_recogniser(model_path)
     cid = {c["name"]: c["id"] for c in cats}
     fams = {f: n for f, n in classes_by_family.items() if n in cid}
     unseen, (imgs, boxes, labels) = unseen_views(sc, list(fams), views)
     fam_sorted = sorted(fams)
     labels = [np.array([cid[fams[fam_sorted[int(x)]]] for x in lab], np.int64) for lab in labels]
-    model, _ = load_model(model_path)
-    m = coco_evaluate(DetectionSet(imgs, boxes, labels), predict(model, imgs), cats)
-    return {n: v["AP50"] for n, v in m["per_class"].items()}
+    m = coco_evaluate(DetectionSet(imgs, boxes, labels), predict(imgs), cats)
+    return {"map50": m["AP50"], "map": m["AP"], "ap50": {n: v["AP50"] for n, v in m["per_class"].items()}}
 
 
 def run_one(name: str, seed: int, mode: str, root: str, log=print) -> dict:
@@ -119,17 +126,19 @@ def run_one(name: str, seed: int, mode: str, root: str, log=print) -> dict:
     family = {t.names[-1]: next(o.class_name for o in sc.objects if o.name == t.object) for t in sc.teach}
     by_family = {family[o["class"]]: o["class"] for o in objs if o["class"] in family}
     views = int(sc.heldout.get("views_per_object", 12))
-    scored = []
+    models = []
     for wall, sim, path in watch.landed:
-        ap = per_class_ap50(path, sc, by_family, views)
-        scored.append({"wall": wall, "sim_s": round(sim, 2), "model": os.path.relpath(path, out), "ap50": ap})
+        m = scored(path, sc, by_family, views)
+        kind = "prototypes" if path.endswith(".npz") else "detector"
+        models.append({"wall": wall, "sim_s": round(sim, 2), "model": os.path.relpath(path, out), "kind": kind, **m})
     first = []
     for k in range(min(n, len(objs))):
         t_label, cls = watch.label_end[k][0], objs[k]["class"]
         hits = [
-            s["wall"] - t_label for s in scored if s["wall"] >= t_label and (s["ap50"].get(cls) or 0) >= RECOGNISED_AP50
+            x["wall"] - t_label for x in models if x["wall"] >= t_label and (x["ap50"].get(cls) or 0) >= RECOGNISED_AP50
         ]
         first.append(round(min(hits), 2) if hits else None)
+    protos = [x for x in models if x["kind"] == "prototypes"]
     det = rep.get("detector") or {}
     row = {
         "scenario": name,
@@ -143,13 +152,14 @@ def run_one(name: str, seed: int, mode: str, root: str, log=print) -> dict:
         "sim_s": rep["sim_s"],
         "map50": det.get("mAP50"),
         "map": det.get("mAP"),
-        "models": [{k: v for k, v in s.items() if k != "wall"} for s in scored],
+        "proto_map50": [round(x["map50"], 4) for x in protos],  # after each object (the bank of objects 1..k)
+        "models": [{k: v for k, v in x.items() if k != "wall"} for x in models],
         "learner": rep.get("learner"),
     }
     m50 = row["map50"] if row["map50"] is None else round(row["map50"], 3)
     log(
         f"  {name} seed {seed} {mode:10s}: person_wait_s {waits}, first_recognition_s {first}, "
-        f"session {row['session_wall_s']:.0f} s, map50 {m50}"
+        f"session {row['session_wall_s']:.0f} s, map50 {m50}, proto_map50 {row['proto_map50']}"
     )
     return row
 
@@ -177,6 +187,7 @@ def summarise(rows: list[dict]) -> dict:
             "map50_mean": float(np.mean(maps)) if maps else None,
             "map50": maps,
             "map_mean": float(np.mean([r["map"] for r in rs if r["map"] is not None])) if maps else None,
+            "proto_map50_last": [r["proto_map50"][-1] for r in rs if r["proto_map50"]],
         }
     if "sequential" in out and "background" in out and out["sequential"]["map50_mean"] is not None:
         out["map50_minus_sequential"] = out["background"]["map50_mean"] - out["sequential"]["map50_mean"]
@@ -189,6 +200,7 @@ def targets(summary: dict) -> dict:
         "person_wait_s_median": bg.get("person_wait_s_median"),
         "first_recognition_s_median": bg.get("first_recognition_s_median"),
         "map50_minus_sequential": summary.get("map50_minus_sequential"),
+        "proto_map50_last": float(np.mean(bg["proto_map50_last"])) if bg.get("proto_map50_last") else None,
     }
     res = {}
     for k, (op, v) in TARGETS.items():
