@@ -77,7 +77,8 @@ def add_command(sub) -> None:
     b.add_argument(
         "--variants",
         help="learning: training variants to compare besides train.transfer, comma-separated "
-        "from tlf,tlu,s,tlf-nocache (default: all in the full run, none with --quick)",
+        "from tlf,tlu,s,tlf-nocache (default: all in the full run, none with --quick); teaching: the runs per seed, "
+        "from sequential,background,restart (default: sequential,background)",
     )
     b.add_argument(
         "--resumes",

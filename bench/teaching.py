@@ -36,7 +36,12 @@ from gazeteach.config import SessionConfig
 from gazeteach.storage import atomic_write_json
 from sim.scenario import SCENARIO_DIR, parse_scenario
 
-MODES = ("sequential", "background")
+MODES = ("sequential", "background")  # the default runs; "restart": background with learn.coalesce restart
+SETTINGS = {
+    "sequential": {"mode": "sequential"},
+    "background": {"mode": "background", "coalesce": "finish"},
+    "restart": {"mode": "background", "coalesce": "restart"},
+}
 RECOGNISED_AP50 = 0.5  # per-class AP50 on the class's unseen instances that counts as "recognised" (the issue's)
 TARGETS = {
     "person_wait_s_median": ("<=", 5.0),  # after objects 2-4 (the issue's; today about the training time)
@@ -110,7 +115,7 @@ def run_one(name: str, seed: int, mode: str, root: str, log=print) -> dict:
 
     sc = teaching_scenario(name, seed)
     cfg = SessionConfig()
-    cfg.update({"learn": {"mode": mode}}, where="bench teaching")
+    cfg.update({"learn": SETTINGS[mode]}, where="bench teaching")
     out = os.path.join(root, f"{name}-{seed}-{mode}")
     watch = Watch()
     t0 = time.monotonic()
@@ -171,7 +176,7 @@ def _median(xs):
 
 def summarise(rows: list[dict]) -> dict:
     out = {}
-    for mode in MODES:
+    for mode in SETTINGS:
         rs = [r for r in rows if r["mode"] == mode]
         if not rs:
             continue
@@ -180,6 +185,7 @@ def summarise(rows: list[dict]) -> dict:
         maps = [r["map50"] for r in rs if r["map50"] is not None]
         out[mode] = {
             "person_wait_s_median": _median(waits),
+            "session_wall_s_mean": float(np.mean([r["session_wall_s"] for r in rs])),
             "person_wait_s_range": [min(waits), max(waits)] if waits else None,
             "first_recognition_s_median": _median(firsts),
             "first_recognition_s_never": sum(f is None for f in firsts),
@@ -189,8 +195,10 @@ def summarise(rows: list[dict]) -> dict:
             "map_mean": float(np.mean([r["map"] for r in rs if r["map"] is not None])) if maps else None,
             "proto_map50_last": [r["proto_map50"][-1] for r in rs if r["proto_map50"]],
         }
-    if "sequential" in out and "background" in out and out["sequential"]["map50_mean"] is not None:
-        out["map50_minus_sequential"] = out["background"]["map50_mean"] - out["sequential"]["map50_mean"]
+    for m in ("background", "restart"):
+        if "sequential" in out and m in out and out["sequential"]["map50_mean"] is not None:
+            out[f"{m}_map50_minus_sequential"] = out[m]["map50_mean"] - out["sequential"]["map50_mean"]
+    out["map50_minus_sequential"] = out.get("background_map50_minus_sequential")
     return out
 
 
@@ -212,7 +220,11 @@ def targets(summary: dict) -> dict:
 def main(args) -> int:
     seeds = [int(s) for s in args.seeds.split(",")] if getattr(args, "seeds", None) else [args.seed]
     name = "quick" if args.quick else "default"
-    modes = MODES
+    modes = args.variants.split(",") if getattr(args, "variants", None) else list(MODES)
+    bad = [m for m in modes if m not in SETTINGS]
+    if bad:
+        print(f"error: bench teaching --variants {','.join(bad)}: choose from {','.join(SETTINGS)}")
+        return 2
     root = args.keep or tempfile.mkdtemp(prefix="gazeteach-bench-teaching-")
     print(f"bench teaching: the {name} scenario at the real-time pace, seeds {seeds}, {' and '.join(modes)}")
     rows = []
