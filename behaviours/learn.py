@@ -316,7 +316,10 @@ class AwaitTraining(Leaf):
         )
 
     def update(self):
-        st = self.get("/learner/state") or {}
+        st = self.get("/learner/state")
+        if st is None:  # the learner beside has not ticked yet (a resumed session's first tick): ask again
+            self.feedback_message = "waiting for the learner to report"
+            return Status.RUNNING
         waiting = st.get("busy") or st.get("pending") or st.get("handled", 0) < len(self.get("/learner/requests") or [])
         if waiting:
             if not self._told:
