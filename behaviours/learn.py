@@ -55,6 +55,7 @@ class HandToLearner(Leaf):
             return self.fail("train_request", f"could not hand the object to the learner: {e}")
         self.bb.set("/learner/requests", list(self.get("/learner/requests") or []) + [rec["index"]])
         rec["learn"] = {"requested": d, "t": round(self.now(), 3), "images": req["images"]}
+        rec["phases"]["Train"] = "BACKGROUND"  # handed over: how its training went is the learner's log (report)
         self.feedback_message = f"{req['images']} labelled frames of {len(req['objects'])} objects to the learner"
         return Status.SUCCESS
 

@@ -57,8 +57,10 @@ def tiny_dataset(root, n=8, classes=("mug", "ball")):
     return root
 
 
-@pytest.fixture
+@pytest.fixture(scope="module")
 def learner():
+    """One learner process for the module's cases (starting one costs a torch import and a model
+    build): they run in order on one worker, the kill last."""
     lr = Learner(threads=1)
     yield lr
     lr.close()
@@ -82,6 +84,7 @@ def test_a_request_without_labels_is_refused_with_a_reason(tmp_path):
 
 
 @pytest.mark.slow
+@pytest.mark.xdist_group("learner")
 def test_the_learner_trains_a_request_in_its_own_process_and_reuses_it(tmp_path, learner):
     ds = tiny_dataset(str(tmp_path / "dataset"))
     d1 = str(tmp_path / "model" / "after_object_01")
@@ -115,6 +118,28 @@ def test_the_learner_trains_a_request_in_its_own_process_and_reuses_it(tmp_path,
 
 
 @pytest.mark.slow
+@pytest.mark.xdist_group("learner")
+def test_a_stopped_training_and_an_unwritable_model_directory_are_errors_that_say_why(tmp_path, learner):
+    ds = tiny_dataset(str(tmp_path / "dataset"))
+    d1 = str(tmp_path / "model" / "after_object_01")
+    write_request(d1, ds, TINY, None, None)
+    learner.train(d1)
+    learner.stop()
+    assert wait_answer(learner) == ("cancelled", "")
+    assert read_json(os.path.join(d1, ERROR))["reason"] == "cancelled"
+    # the model directory cannot take the epoch's checkpoint (a directory in its place; root ignores modes)
+    d2 = str(tmp_path / "model" / "after_object_02")
+    write_request(d2, ds, TINY, None, None)
+    os.makedirs(os.path.join(d2, "epoch_001.pt", "x"))
+    learner.train(d2)
+    kind, why = wait_answer(learner)
+    assert kind == "error" and "epoch_001.pt" in why
+    assert read_json(os.path.join(d2, ERROR))["reason"] == "train_error"
+    assert not os.path.exists(os.path.join(d2, RESULT))
+
+
+@pytest.mark.slow
+@pytest.mark.xdist_group("learner")
 def test_a_killed_learner_says_so_and_the_next_request_starts_a_new_one(tmp_path, learner):
     ds = tiny_dataset(str(tmp_path / "dataset"))
     d1 = str(tmp_path / "model" / "after_object_01")
@@ -133,26 +158,6 @@ def test_a_killed_learner_says_so_and_the_next_request_starts_a_new_one(tmp_path
     learner.train(d2)
     assert learner.pid != first
     assert wait_answer(learner) == ("done", "")
-
-
-@pytest.mark.slow
-def test_a_stopped_training_and_an_unwritable_model_directory_are_errors_that_say_why(tmp_path, learner):
-    ds = tiny_dataset(str(tmp_path / "dataset"))
-    d1 = str(tmp_path / "model" / "after_object_01")
-    write_request(d1, ds, TINY, None, None)
-    learner.train(d1)
-    learner.stop()
-    assert wait_answer(learner) == ("cancelled", "")
-    assert read_json(os.path.join(d1, ERROR))["reason"] == "cancelled"
-    # the model directory cannot take the epoch's checkpoint (a directory in its place; root ignores modes)
-    d2 = str(tmp_path / "model" / "after_object_02")
-    write_request(d2, ds, TINY, None, None)
-    os.makedirs(os.path.join(d2, "epoch_001.pt", "x"))
-    learner.train(d2)
-    kind, why = wait_answer(learner)
-    assert kind == "error" and "epoch_001.pt" in why
-    assert read_json(os.path.join(d2, ERROR))["reason"] == "train_error"
-    assert not os.path.exists(os.path.join(d2, RESULT))
 
 
 def test_wait_any_wakes_on_whichever_job_ends_first():

@@ -56,7 +56,7 @@ def test_quick_scenario_teaches_both_objects(tmp_path, world):
     assert [o["class"] for o in rep["objects"]] == ["mug", "ball"]
     dialogue = [p for p in PHASES if p != "Train"]
     for o in rep["objects"]:
-        assert o["phases"] == {p: "SUCCESS" for p in dialogue}
+        assert o["phases"] == {p: "SUCCESS" for p in dialogue} | {"Train": "BACKGROUND"}
         assert o["frames"] >= 10 and o["label_iou_mean"] > 0.6
     coco = read_json(os.path.join(out, "dataset", "coco.json"))
     assert {c["name"] for c in coco["categories"]} == {"mug", "ball"}
