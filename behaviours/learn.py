@@ -371,6 +371,12 @@ class LearnPrototypes(Leaf):
         self._cache: dict = {}
         self.built: list[dict] = []
 
+    def setup(self, **kwargs):
+        super().setup(**kwargs)
+        from gazeteach.prototypes import warm_up
+
+        warm_up()  # the ImageNet network loads while the person gazes at the first object
+
     def lockstep_jobs(self, now: float) -> list:
         if self.job is None or self.job.done or self.current is None:
             return []

@@ -23,6 +23,7 @@ from __future__ import annotations
 
 import io
 import os
+import threading
 from dataclasses import dataclass
 
 import numpy as np
@@ -52,14 +53,24 @@ class ProtoConfig:
 
 
 _NET = {}
+_NET_LOCK = threading.Lock()
 
 
 def _net():
-    if "m" not in _NET:
-        from .backbone import classifier
+    """The ImageNet classifier whose pooled features the bank holds, built once per process
+    (``warm_up`` builds it on a thread at the start of a session, so the first bank does not wait)."""
+    with _NET_LOCK:
+        if "m" not in _NET:
+            from .backbone import classifier
 
-        _NET["m"] = classifier("lite0")
-    return _NET["m"]
+            _NET["m"] = classifier("lite0")
+        return _NET["m"]
+
+
+def warm_up() -> threading.Thread:
+    t = threading.Thread(target=_net, name="prototypes-warm-up", daemon=True)
+    t.start()
+    return t
 
 
 def _crop(img: np.ndarray, box, margin: float) -> np.ndarray:
@@ -70,18 +81,27 @@ def _crop(img: np.ndarray, box, margin: float) -> np.ndarray:
     return img[y0 : max(y1, y0 + 1), x0 : max(x1, x0 + 1)]
 
 
+def _xyxy(key) -> list:
+    x, y, w, h = key[1:5]
+    return [x, y, x + w, y + h]
+
+
 def features(img: np.ndarray, boxes, cfg: ProtoConfig, batch: int = 64) -> np.ndarray:
     """(N, 1280) L2-normalised pooled features of the ``boxes`` of ``img`` (RGB uint8)."""
+    boxes = np.asarray(boxes, float).reshape(-1, 4)
+    return features_of_crops([_crop(img, b, cfg.margin) for b in boxes], cfg, batch)
+
+
+def features_of_crops(crops: list, cfg: ProtoConfig, batch: int = 64) -> np.ndarray:
     import cv2
     import torch
 
     from .backbone import MEAN, STD
 
-    boxes = np.asarray(boxes, float).reshape(-1, 4)
-    if not len(boxes):
+    if not len(crops):
         return np.zeros((0, 1280), np.float32)
     s = cfg.crop_px
-    crops = [cv2.resize(_crop(img, b, cfg.margin), (s, s), interpolation=cv2.INTER_AREA) for b in boxes]
+    crops = [cv2.resize(c, (s, s), interpolation=cv2.INTER_AREA) for c in crops]
     out = []
     m = _net()
     with torch.no_grad():
@@ -115,16 +135,22 @@ def build_bank(coco: dict, dataset: str, cfg: ProtoConfig, job=None, cache: dict
         if len(ims) < MIN_FRAMES:
             too_few.append({"object": obj, "frames": len(ims)})
             continue
-        for im in ims[:: cfg.stride]:
+        picked = ims[:: cfg.stride]
+        keys = []
+        for im in picked:
+            x, y, w, h = own[im["id"]]["bbox"]
+            keys.append((im["file_name"], x, y, w, h, cfg.crop_px, cfg.margin))
+        todo = [(im, k) for im, k in zip(picked, keys) if k not in cache]
+        for i in range(0, len(todo), 16):  # pooled in batches; the job can stop between them
             if job is not None:
                 job.check()
-            a = own[im["id"]]
-            x, y, w, h = a["bbox"]
-            key = (im["file_name"], x, y, w, h, cfg.crop_px, cfg.margin)
-            if key not in cache:
-                cache[key] = features(load_rgb(os.path.join(dataset, im["file_name"])), [[x, y, x + w, y + h]], cfg)[0]
-            feats.append(cache[key])
-            labels.append(a["category_id"])
+            chunk = todo[i : i + 16]
+            crops = [_crop(load_rgb(os.path.join(dataset, im["file_name"])), _xyxy(k), cfg.margin) for im, k in chunk]
+            f = features_of_crops(crops, cfg)
+            for (_, k), v in zip(chunk, f):
+                cache[k] = v
+        feats += [cache[k] for k in keys]
+        labels += [own[im["id"]]["category_id"] for im in picked]
         objects.append(obj)
     return {
         "features": np.array(feats, np.float32).reshape(-1, 1280),

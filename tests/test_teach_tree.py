@@ -110,6 +110,13 @@ def test_quick_scenario_teaches_both_objects(tmp_path, world):
     ]
     assert log[1]["started_t"] >= log[0]["landed_t"]  # one training at a time
     assert rep["detector"]["model_path"] == "model/after_object_02/best.pt"
+    # the prototype recogniser after each object, long before its training (the same objects)
+    protos = rep["learner"]["prototypes"]
+    assert [(p["after_object"], p["objects"]) for p in protos] == [
+        (1, ["mug/mug00"]),
+        (2, ["mug/mug00", "ball/ball00"]),
+    ]
+    assert protos[0]["landed_t"] < log[0]["landed_t"] and os.path.exists(os.path.join(out, protos[1]["path"]))
     for d in ("mug/mug00", "ball/ball00"):
         obj = os.path.join(out, "dataset", d)
         frames = complete_frames(obj)
