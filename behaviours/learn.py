@@ -62,6 +62,7 @@ class HandToLearner(Leaf):
 
 def _supervise(job, learner: Learner, d: str):
     """The learner's answer for model directory ``d`` (a Job: the tick thread never waits on it)."""
+    t0 = time.monotonic()
     learner.train(d)
     stopped = False
     while True:
@@ -75,6 +76,7 @@ def _supervise(job, learner: Learner, d: str):
         job.status, job.progress = p.get("status", job.status), p.get("progress", job.progress)
         job.history = p.get("history", [])
     kind, why = answer
+    job.wall_s = round(time.monotonic() - t0, 2)  # the training's wall time (the report; lockstep's model is learn.*)
     if kind == "done":
         return read_json(os.path.join(d, RESULT))
     if kind == "cancelled":
@@ -237,7 +239,12 @@ class LearnInBackground(Leaf):
         self.bb.set("/detector/result", res)
         self.bb.set("/detector/model_path", res["model_path"])  # best.pt is complete before result.json
         ap50 = res["val"].get("AP50", float("nan"))
-        extra = {"landed_t": round(self.now(), 3), "val_AP50": ap50, "best_epoch": res["best_epoch"]}
+        extra = {
+            "landed_t": round(self.now(), 3),
+            "val_AP50": ap50,
+            "best_epoch": res["best_epoch"],
+            "train_wall_s": getattr(job, "wall_s", None),
+        }
         self._log(cur, "landed", "", extra)
         names = ", ".join(c["name"] for c in res["categories"])
         self.backend.teacher.tell(f"I can now detect: {names} (validation AP50 {ap50:.2f})")
