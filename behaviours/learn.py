@@ -382,7 +382,10 @@ class LearnPrototypes(Leaf):
         super().setup(**kwargs)
         from gazeteach.prototypes import warm_up
 
-        warm_up()  # the ImageNet network loads while the person gazes at the first object
+        # the ImageNet network is built at tree setup, not by the first bank. Built on a thread beside the
+        # first ticks it crashed a session ("dictionary changed size during iteration": timm's model
+        # registry and the tick's imports at once); at setup it adds its 2-5 s to setup_s instead
+        warm_up()
 
     def lockstep_jobs(self, now: float) -> list:
         if self.job is None or self.job.done or self.current is None:

@@ -58,7 +58,8 @@ _NET_LOCK = threading.Lock()
 
 def _net():
     """The ImageNet classifier whose pooled features the bank holds, built once per process
-    (``warm_up`` builds it on a thread at the start of a session, so the first bank does not wait)."""
+    (``warm_up`` builds it at the start of a session, so the first bank does not wait). The lock:
+    the bank's job thread and a detect call may both ask first."""
     with _NET_LOCK:
         if "m" not in _NET:
             from .backbone import classifier
@@ -67,10 +68,9 @@ def _net():
         return _NET["m"]
 
 
-def warm_up() -> threading.Thread:
-    t = threading.Thread(target=_net, name="prototypes-warm-up", daemon=True)
-    t.start()
-    return t
+def warm_up():
+    """Build the network now (at a session's setup), so the first bank does not wait for it."""
+    _net()
 
 
 def _crop(img: np.ndarray, box, margin: float) -> np.ndarray:
