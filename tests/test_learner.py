@@ -66,6 +66,16 @@ def learner():
     lr.close()
 
 
+def request(tmp_path, k: int) -> str:
+    """Object k's training request on the tiny dataset (made once per test), as Hand To Learner writes it."""
+    ds = str(tmp_path / "dataset")
+    if not os.path.exists(ds):
+        tiny_dataset(ds)
+    d = str(tmp_path / "model" / f"after_object_{k:02d}")
+    write_request(d, ds, TINY, None, None)
+    return d
+
+
 def wait_answer(lr, timeout=300.0):
     t_end = time.monotonic() + timeout
     while time.monotonic() < t_end:
@@ -120,16 +130,13 @@ def test_the_learner_trains_a_request_in_its_own_process_and_reuses_it(tmp_path,
 @pytest.mark.slow
 @pytest.mark.xdist_group("learner")
 def test_a_stopped_training_and_an_unwritable_model_directory_are_errors_that_say_why(tmp_path, learner):
-    ds = tiny_dataset(str(tmp_path / "dataset"))
-    d1 = str(tmp_path / "model" / "after_object_01")
-    write_request(d1, ds, TINY, None, None)
+    d1 = request(tmp_path, 1)
     learner.train(d1)
     learner.stop()
     assert wait_answer(learner) == ("cancelled", "")
     assert read_json(os.path.join(d1, ERROR))["reason"] == "cancelled"
     # the model directory cannot take the epoch's checkpoint (a directory in its place; root ignores modes)
-    d2 = str(tmp_path / "model" / "after_object_02")
-    write_request(d2, ds, TINY, None, None)
+    d2 = request(tmp_path, 2)
     os.makedirs(os.path.join(d2, "epoch_001.pt", "x"))
     learner.train(d2)
     kind, why = wait_answer(learner)
@@ -141,9 +148,7 @@ def test_a_stopped_training_and_an_unwritable_model_directory_are_errors_that_sa
 @pytest.mark.slow
 @pytest.mark.xdist_group("learner")
 def test_a_killed_learner_says_so_and_the_next_request_starts_a_new_one(tmp_path, learner):
-    ds = tiny_dataset(str(tmp_path / "dataset"))
-    d1 = str(tmp_path / "model" / "after_object_01")
-    write_request(d1, ds, TINY, None, None)
+    d1 = request(tmp_path, 1)
     learner.train(d1)
     t_end = time.monotonic() + 300
     while not os.path.exists(os.path.join(d1, PROGRESS)) and time.monotonic() < t_end:
@@ -153,8 +158,7 @@ def test_a_killed_learner_says_so_and_the_next_request_starts_a_new_one(tmp_path
     kind, why = wait_answer(learner)
     assert kind == "died" and "signal 9" in why
     assert not os.path.exists(os.path.join(d1, RESULT))
-    d2 = str(tmp_path / "model" / "after_object_02")
-    write_request(d2, ds, TINY, None, None)
+    d2 = request(tmp_path, 2)
     learner.train(d2)
     assert learner.pid != first
     assert wait_answer(learner) == ("done", "")

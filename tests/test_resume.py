@@ -64,18 +64,24 @@ def test_resume_refuses_what_it_cannot_resume(tmp_path, capsys):
     assert "--out DIR is required" in capsys.readouterr().err
 
 
-@pytest.mark.slow
-def test_kill_during_training_then_resume_continues_from_the_checkpoint(tmp_path):
-    out = str(tmp_path / "s")
-    sc = tmp_path / "one.yaml"
+def _one_mug(tmp_path, **session):
+    """The quick scenario with its mug alone and a 4-epoch, 96 px training (a scenario file)."""
     import yaml
 
     with open(os.path.join(REPO, "sim", "scenarios", "quick.yaml")) as fh:
         data = yaml.safe_load(fh)
     data["teach"] = [{"object": "mug", "name": "mug"}]
     data["session"]["train"] = {"epochs": 4, "image_size": 96, "weights": ""}
-    data["session"]["learn"] = {"mode": "sequential"}  # Train in the dialogue; the learner's: the test below
+    data["session"].update(session)
+    sc = tmp_path / "one.yaml"
     sc.write_text(yaml.safe_dump(data))
+    return sc
+
+
+@pytest.mark.slow
+def test_kill_during_training_then_resume_continues_from_the_checkpoint(tmp_path):
+    out = str(tmp_path / "s")
+    sc = _one_mug(tmp_path, learn={"mode": "sequential"})  # Train in the dialogue; the learner's: the test below
     model = os.path.join(out, "model", "after_object_01")
     # SIGKILL right after epoch 2's checkpoint is on disk: mid-training, at the same point every run
     proc = subprocess.run(
@@ -113,14 +119,7 @@ def test_kill_during_background_training_then_resume_goes_on_from_its_last_epoch
     checkpoint is on disk); the orphaned learner stops at its next step, and the resumed session's
     learner goes on from epoch 2: epoch 1 is not trained again, the model is the one of 4 epochs."""
     out = str(tmp_path / "s")
-    sc = tmp_path / "one.yaml"
-    import yaml
-
-    with open(os.path.join(REPO, "sim", "scenarios", "quick.yaml")) as fh:
-        data = yaml.safe_load(fh)
-    data["teach"] = [{"object": "mug", "name": "mug"}]
-    data["session"]["train"] = {"epochs": 4, "image_size": 96, "weights": ""}
-    sc.write_text(yaml.safe_dump(data))
+    sc = _one_mug(tmp_path)
     model = os.path.join(out, "model", "after_object_01")
     proc = subprocess.run(
         [sys.executable, "-c", _KILL_WHEN_FILE, os.path.join(model, "epoch_002.pt"), "--scenario", str(sc)]
