@@ -59,12 +59,14 @@ def teaching_scenario(name: str, seed: int):
 
 
 class Watch:
-    """on_tick: the wall and simulated times at which each Label ends, each Begin Object ends, and
-    each model lands on /detector/model_path."""
+    """on_tick: the wall and simulated times at which each Label ends, each object's dialogue
+    begins (a new record on /teach/record: Begin Object ran), and each model or prototype bank
+    lands. Begin Object is read from the record, not its status: it ends in the tick it starts, and
+    a memory sequence keeps it SUCCESS from one object to the next."""
 
     def __init__(self):
         self.label_end, self.begin, self.landed = [], [], []
-        self._prev, self._seen = {}, set()
+        self._prev, self._seen, self._index = {}, set(), None
 
     def __call__(self, loop):
         import py_trees
@@ -72,11 +74,15 @@ class Watch:
 
         now, sim = time.monotonic(), loop.backend.clock.now()
         for n in loop.tree.root.iterate():
-            if n.name not in ("Label", "Begin Object"):
+            if n.name != "Label":
                 continue
             if n.status == Status.SUCCESS and self._prev.get(n.id) != Status.SUCCESS:
-                (self.label_end if n.name == "Label" else self.begin).append((now, sim))
+                self.label_end.append((now, sim))
             self._prev[n.id] = n.status
+        rec = py_trees.blackboard.Blackboard.storage.get("/teach/record")
+        if rec is not None and rec.get("index") != self._index:
+            self._index = rec.get("index")
+            self.begin.append((now, sim))
         for key in ("/detector/model_path", "/detector/prototypes"):
             path = py_trees.blackboard.Blackboard.storage.get(key)
             if path and path not in self._seen:
