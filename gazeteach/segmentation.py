@@ -15,6 +15,8 @@ its ray in angle (HRI'22's nearest-neighbour seed, made robust by voting).
 
 from __future__ import annotations
 
+import threading
+
 import numpy as np
 
 from .config import SegmentConfig
@@ -36,6 +38,29 @@ def _o3d():
     import open3d as o3d  # lazy: 1 s import
 
     return o3d
+
+
+# open3d's RANSAC draws its samples from one process-wide generator, seeded from the clock unless
+# told, and its OpenMP threads take turns at it: the same cloud gave 30 different planes in 30 calls
+# unseeded, and 3 in 30 seeded on 2 threads (open3d 0.20; tests/test_segmentation.py). A plane that
+# moves by a micrometre moves every label after it, so a seeded session did not repeat (bench
+# learning --quick, 2026-12-22: one of eight objects). Seeded, on one thread, it repeats; the fit
+# itself is unchanged. The lock keeps two segmentations in two threads from reseeding each other.
+RANSAC_SEED = 0  # our choice: any fixed number
+_RANSAC_LOCK = threading.Lock()
+
+
+def ransac_plane(cloud, distance_m: float, iterations: int, probability: float):
+    """open3d's segment_plane (3-point RANSAC), repeatable: seeded, on one thread."""
+    o3d = _o3d()
+    with _RANSAC_LOCK:
+        threads = o3d.utility.get_max_threads()
+        o3d.utility.set_max_threads(1)
+        o3d.utility.random.seed(RANSAC_SEED)
+        try:
+            return cloud.segment_plane(distance_m, 3, iterations, probability)
+        finally:
+            o3d.utility.set_max_threads(threads)
 
 
 def segment_object(
@@ -276,7 +301,7 @@ def _support_plane(down, up, cfg: SegmentConfig) -> np.ndarray:
     for _ in range(3):
         if len(rest.points) < 50:
             break
-        model, inl = rest.segment_plane(cfg.plane_distance_m, 3, cfg.plane_iterations, cfg.plane_probability)
+        model, inl = ransac_plane(rest, cfg.plane_distance_m, cfg.plane_iterations, cfg.plane_probability)
         n = np.asarray(model[:3]) / np.linalg.norm(model[:3])
         if np.degrees(np.arccos(min(1.0, abs(float(n @ up))))) <= cfg.plane_max_tilt_deg:
             plane = np.asarray(model, float) / np.linalg.norm(model[:3])

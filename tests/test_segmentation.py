@@ -231,3 +231,27 @@ def test_the_table_band_is_measured_from_the_frames_own_noise():
     assert np.all(band(far) == cfg.plane_distance_m) and sigma(far)[0] == 0.0
     fixed, _ = _plane_band(noisy, noisy[:, 2], T, replace(cfg, plane_band="fixed"))
     assert fixed(far) == cfg.plane_distance_m
+
+
+def test_the_table_plane_repeats_on_two_threads():
+    """open3d's RANSAC is unseeded and its threads share one generator: a noisy table with clutter
+    gave 30 planes in 30 calls unseeded, 3 seeded on two threads. Every call must give the same plane."""
+    import open3d as o3d
+
+    from gazeteach.segmentation import ransac_plane
+
+    rng = np.random.default_rng(0)
+    pts = np.r_[
+        np.c_[rng.uniform(-0.5, 0.5, (6000, 2)), rng.normal(0, 0.004, 6000)], rng.uniform(-0.5, 0.5, (1500, 3))
+    ]
+    cloud = o3d.geometry.PointCloud(o3d.utility.Vector3dVector(pts))
+    threads = o3d.utility.get_max_threads()
+    o3d.utility.set_max_threads(2)
+    try:
+        fits = {(tuple(m), tuple(inl)) for m, inl in (ransac_plane(cloud, 0.006, 200, 0.9999) for _ in range(12))}
+        assert o3d.utility.get_max_threads() == 2  # the caller's setting is given back
+    finally:
+        o3d.utility.set_max_threads(threads)
+    assert len(fits) == 1
+    (model, inliers), = fits
+    assert abs(model[2]) > 0.99 and len(inliers) > 5000  # it is still the table
