@@ -202,7 +202,5 @@ def test_the_tree_does_not_use_the_simulations_ground_truth(tmp_path):
     assert rep_s["objects"][0]["label_iou_mean"] is None
     assert path_s == path and rep_s["ticks"] == rep["ticks"]
     assert len(rois) == rep["objects"][0]["frames"] and sorted(rois_s) == sorted(rois)
-    for f, r in rois.items():  # the same labels, to float noise (open3d's threads sum in any order)
-        a, b = r["labels"], rois_s[f]["labels"]
-        assert [(x["object"], x["own"]) for x in a] == [(x["object"], x["own"]) for x in b], f
-        assert all(np.allclose(x["box"], y["box"], atol=0.01) for x, y in zip(a, b)), f
+    for f, r in rois.items():  # the same labels to the last bit (open3d's RANSAC is seeded, on one thread)
+        assert r == rois_s[f], f
