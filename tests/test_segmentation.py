@@ -241,9 +241,7 @@ def test_the_table_plane_repeats_on_two_threads():
     from gazeteach.segmentation import ransac_plane
 
     rng = np.random.default_rng(0)
-    pts = np.r_[
-        np.c_[rng.uniform(-0.5, 0.5, (6000, 2)), rng.normal(0, 0.004, 6000)], rng.uniform(-0.5, 0.5, (1500, 3))
-    ]
+    pts = np.r_[np.c_[rng.uniform(-0.5, 0.5, (6000, 2)), rng.normal(0, 0.004, 6000)], rng.uniform(-0.5, 0.5, (1500, 3))]
     cloud = o3d.geometry.PointCloud(o3d.utility.Vector3dVector(pts))
     threads = o3d.utility.get_max_threads()
     o3d.utility.set_max_threads(2)
@@ -253,5 +251,5 @@ def test_the_table_plane_repeats_on_two_threads():
     finally:
         o3d.utility.set_max_threads(threads)
     assert len(fits) == 1
-    (model, inliers), = fits
+    ((model, inliers),) = fits
     assert abs(model[2]) > 0.99 and len(inliers) > 5000  # it is still the table
