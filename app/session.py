@@ -491,7 +491,13 @@ def run_session(
         print(
             f"dashboard: {dash.url()}  (open it to watch the tree and the cameras live)"
             + (f"  (port {dash.taken_port} was taken; this one was free)" if dash.taken_port else "")
-            + ("  (the token is needed on every request; it is printed only here)" if dash.token else ""),
+            + (
+                "  (the token is needed once: the page keeps it in a cookie; it is printed only here. Plain HTTP "
+                f"off the loopback: safer to serve on 127.0.0.1 and tunnel, "
+                f"ssh -L {dash.port}:127.0.0.1:{dash.port} ROBOT)"
+                if dash.token
+                else ""
+            ),
             flush=True,
         )
     final = Status.INVALID

@@ -142,6 +142,10 @@ class TrackGaze(WorkerLeaf):
         return Status.RUNNING
 
     def running(self, job):
+        # the samples are taken every tick while the fixations are mapped too: what the person looks at
+        # reaches the leaf the tick it arrives (a console click in at most two; bench dashboard --load),
+        # and the next evaluation maps the same samples it would have read then
+        self.batches.append(self.backend.gaze.read())
         return Status.RUNNING
 
     def on_success(self, result):

@@ -85,6 +85,12 @@ def add_command(sub) -> None:
         type=int,
         help="faults: trained quick sessions killed and resumed, for the mAP a kill costs (default 3, --quick 1)",
     )
+    b.add_argument(
+        "--load",
+        action="store_true",
+        help="dashboard: the load mode, a console session watched by 0, 1 and 20 event-stream clients and a "
+        "stalled one (5 minutes; --quick: 50 s): tick overhead, click to leaf, memory",
+    )
     b.add_argument("--config", help="YAML or TOML file overriding the defaults")
     b.add_argument("--set", action="append", default=[], metavar="SECTION.KEY=VALUE", help="override one setting")
     b.set_defaults(fn=run)

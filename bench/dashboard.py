@@ -7,6 +7,16 @@ the hook's own time per tick (the only work the dashboard adds to a tick; the ti
 snapshot it hands over is made for status.jsonl anyway, and is timed separately), the whole tick's
 median with and without, the time to serialise one state on the server thread, and the events
 the client received per second.
+
+``--load``: one console session (the page is the person, the real-time pace) while the tree waits in
+Track Gaze, watched in three stretches by 0, 1 and 20 event-stream clients, the last with one more
+that connects and never reads. The clients are threads of another process, as browsers are. Every
+4 s a click (with the page's proofs, on a pixel with no depth, so the tree keeps waiting for a
+fixation on the scene) goes to the console. Per stretch: the dashboard hook's time per tick (the
+only work the page adds to a tick) and the whole tick's work (p50 / p99: the server thread competes
+for the interpreter), the click's answer time and the ticks from its answer to Track Gaze reading
+its samples, and events per client per second; over the 20-client stretch, the process's resident
+memory from its 10th second to its end, and when the stalled client was dropped.
 """
 
 from __future__ import annotations
@@ -24,6 +34,11 @@ from gazeteach.storage import atomic_write_json
 from sim.scenario import load_scenario
 
 TARGETS = {"tick_overhead_ms_p50": ("<=", 0.5)}
+LOAD_TARGETS = {
+    "tick_overhead_ms_p99_20": ("<=", 0.5),
+    "click_to_leaf_ticks_max": ("<=", 2.0),
+    "rss_growth_20": ("<=", 0.10),
+}
 
 
 def _scenario():
@@ -120,9 +135,219 @@ def run_bench(quick: bool = False) -> dict:
     return {"bench": "dashboard", "metrics": m, "quick": quick, "off": off, "on": on}
 
 
+def _rss_mb() -> float:
+    with open("/proc/self/status") as fh:
+        for line in fh:
+            if line.startswith("VmRSS:"):
+                return int(line.split()[1]) / 1024
+    return float("nan")
+
+
+def _watchers(port: int, n: int, stalled: bool, stop, counts):
+    """Another process's ``n`` event-stream readers (and one that never reads): each counts its events."""
+    import http.client
+    import socket
+
+    def read(k):
+        c = http.client.HTTPConnection("127.0.0.1", port, timeout=30)
+        c.request("GET", "/events")
+        r = c.getresponse()
+        while not stop.is_set():
+            line = r.fp.readline()
+            if not line:
+                return
+            if line.startswith(b"data:"):
+                json.loads(line[5:])
+                counts[k] += 1
+
+    threads = [threading.Thread(target=read, args=(k,), daemon=True) for k in range(n)]
+    for t in threads:
+        t.start()
+    sock = None
+    if stalled:  # a browser tab frozen in the background: it connects, then takes nothing
+        sock = socket.socket()
+        sock.setsockopt(socket.SOL_SOCKET, socket.SO_RCVBUF, 4096)
+        sock.connect(("127.0.0.1", port))
+        sock.sendall(f"GET /events HTTP/1.1\r\nHost: 127.0.0.1:{port}\r\n\r\n".encode())
+    stop.wait()
+    if sock is not None:
+        sock.close()
+
+
+def run_load(quick: bool = False) -> dict:
+    import http.client
+    import multiprocessing
+
+    from app.session import build_session, finish_session, start_dashboard
+
+    stretches = [(0, False, 10.0 if quick else 30.0), (1, False, 10.0 if quick else 30.0)]
+    stretches.append((20, True, 30.0 if quick else 240.0))
+    root = tempfile.mkdtemp(prefix="gazeteach-bench-dashboard-load-")
+    cfg = SessionConfig()
+    cfg.tree.train = False
+    h = build_session("sim", _scenario(), f"{root}/load", cfg, overwrite=True)
+    dash = start_dashboard(h, port=0, console=True)
+    gaze, loop = dash.console[1], h.loop
+    frame = h.backend.body_camera.capture()
+    rows, cols = np.nonzero(frame.depth <= 0)
+    if not len(rows):
+        raise RuntimeError("the body camera sees depth everywhere: no pixel to click that keeps Track Gaze waiting")
+    u, v = float(cols[0]) + 0.5, float(rows[0]) + 0.5  # no depth there: a fixation with no point on the scene
+
+    rec = {"hook": [], "work": [], "tick": []}
+    inner_hook, inner_step = loop.on_tick, loop.backend.step
+    t_tick = [0.0]
+
+    def hook(lp):
+        t0 = time.perf_counter()
+        inner_hook(lp)
+        rec["hook"].append((lp.ticks, time.perf_counter() - t0))
+
+    def step(dt):
+        inner_step(dt)
+        rec["work"].append((loop.ticks, time.perf_counter() - t_tick[0]))
+
+    tree_tick = loop.tree.tick
+
+    def timed_tree_tick(*a, **k):
+        t_tick[0] = time.perf_counter()
+        return tree_tick(*a, **k)
+
+    loop.on_tick, loop.backend.step, loop.tree.tick = hook, step, timed_tree_tick
+    reads = []  # (tick, first and last sample time) of every batch Track Gaze read
+    inner_read = gaze.read
+
+    def read():
+        b = inner_read()
+        if len(b):
+            reads.append((loop.ticks, float(b.t.min()), float(b.t.max())))
+        return b
+
+    gaze.read = read
+    stop_session = threading.Event()
+    runner = threading.Thread(target=lambda: loop.run(should_stop=lambda lp: stop_session.is_set()), daemon=True)
+    runner.start()
+    t_warm = time.monotonic() + 60.0
+    while loop.ticks < 30 and time.monotonic() < t_warm:  # the first ticks (the first frame, imports) are not load
+        time.sleep(0.1)
+    own = f"http://127.0.0.1:{dash.port}"
+    c = http.client.HTTPConnection("127.0.0.1", dash.port, timeout=10)
+    c.request("GET", "/")
+    resp = c.getresponse()
+    resp.read()
+    c.close()
+    secret = resp.getheader("set-cookie").split(";")[0].split("=", 1)[1]
+    proofs = {
+        "Content-Type": "application/json",
+        "Origin": own,
+        "Cookie": f"gazeteach_csrf={secret}",
+        "X-Gazeteach-CSRF": secret,
+    }
+    ctx = multiprocessing.get_context("spawn")
+    out, clicks, rss = [], [], []
+    try:
+        for n, stalled, seconds in stretches:
+            stop, counts = ctx.Event(), ctx.Array("l", max(n, 1))
+            proc = ctx.Process(target=_watchers, args=(dash.port, n, stalled, stop, counts), daemon=True)
+            proc.start()
+            time.sleep(2.0)  # the clients connect
+            tick0, t0, dropped, next_click = loop.ticks, time.monotonic(), None, time.monotonic()
+            mine, ev0 = [], list(counts)
+            while time.monotonic() - t0 < seconds:
+                now = time.monotonic()
+                if stalled and dropped is None and dash.streams <= n:
+                    dropped = now - t0
+                if now >= next_click:
+                    tc = time.perf_counter()
+                    c = http.client.HTTPConnection("127.0.0.1", dash.port, timeout=10)  # a click, a connection
+                    c.request("POST", "/api/click", body=json.dumps({"u": u, "v": v}), headers=proofs)
+                    r = c.getresponse()
+                    answer = json.loads(r.read())
+                    c.close()
+                    if r.status != 200:
+                        raise RuntimeError(f"the console refused the bench's click: {answer}")
+                    mine.append(
+                        {"answered_tick": loop.ticks, "t": answer["t"], "ms": 1000 * (time.perf_counter() - tc)}
+                    )
+                    next_click = now + 4.0
+                rss.append((n, now - t0, _rss_mb()))
+                time.sleep(0.25)
+            tick1, events = loop.ticks, [a - b for a, b in zip(counts, ev0)]
+            stop.set()
+            proc.join(10)
+            time.sleep(1.0)  # the last click read
+            for m in mine:
+                seen = next((k for k, lo, hi in reads if lo <= m["t"] <= hi), None)
+                m["to_leaf_ticks"] = None if seen is None else seen - m["answered_tick"]
+            clicks += mine
+            hk = [x for k, x in rec["hook"] if tick0 <= k < tick1]
+            wk = [x for k, x in rec["work"] if tick0 <= k < tick1]
+            lat = [m["to_leaf_ticks"] for m in mine]
+            mem = [r for k, t, r in rss if k == n and t >= 10.0]
+            out.append(
+                {
+                    "clients": n,
+                    "stalled": stalled,
+                    "seconds": seconds,
+                    "ticks": tick1 - tick0,
+                    "hook_ms_p50": 1000 * float(np.median(hk)),
+                    "hook_ms_p99": 1000 * float(np.percentile(hk, 99)),
+                    "tick_work_ms_p50": 1000 * float(np.median(wk)),
+                    "tick_work_ms_p99": 1000 * float(np.percentile(wk, 99)),
+                    "click_ms_max": max(m["ms"] for m in mine),
+                    "click_to_leaf_ticks": lat,
+                    "events_per_client_s": (float(np.mean(events[:n])) / seconds) if n else 0.0,
+                    "stalled_dropped_after_s": dropped,
+                    "rss_mb_first": mem[0] if mem else None,
+                    "rss_mb_last": mem[-1] if mem else None,
+                    "rss_mb_max": max(mem) if mem else None,
+                    "tip_at_end": (loop.last_snapshot or {}).get("tip"),
+                }
+            )
+    finally:
+        stop_session.set()
+        runner.join(30)
+        dash.stop()
+        finish_session(h, h.tree.root.status, 0)
+    last = out[-1]
+    lat = [x for s in out for x in s["click_to_leaf_ticks"]]
+    m = {
+        "tick_overhead_ms_p99_0": out[0]["hook_ms_p99"],
+        "tick_overhead_ms_p99_1": out[1]["hook_ms_p99"],
+        "tick_overhead_ms_p99_20": last["hook_ms_p99"],
+        "tick_work_ms_p99_0": out[0]["tick_work_ms_p99"],
+        "tick_work_ms_p99_20": last["tick_work_ms_p99"],
+        "tick_work_ratio_p50_20_0": last["tick_work_ms_p50"] / out[0]["tick_work_ms_p50"],
+        "click_ms_max": max(s["click_ms_max"] for s in out),
+        "click_to_leaf_ticks_max": float("inf") if any(x is None for x in lat) else float(max(lat)),
+        "events_per_client_s_20": last["events_per_client_s"],
+        "stalled_dropped_after_s": last["stalled_dropped_after_s"]
+        if last["stalled_dropped_after_s"] is not None
+        else float("nan"),
+        "rss_growth_20": last["rss_mb_last"] / last["rss_mb_first"] - 1.0,
+        "rss_mb_max_20": last["rss_mb_max"],
+    }
+    return {"bench": "dashboard", "load": True, "metrics": m, "quick": quick, "stretches": out, "clicks": clicks}
+
+
 def main(args) -> int:
-    out = run_bench(args.quick)
     from .table import metric_lines
+
+    if getattr(args, "load", False):
+        out = run_load(args.quick)
+        for s in out["stretches"]:
+            print(
+                f"{s['clients']:3d} clients{' + 1 stalled' if s['stalled'] else '':12s} {s['ticks']:5d} ticks  "
+                f"hook p50/p99 {s['hook_ms_p50']:.3f}/{s['hook_ms_p99']:.3f} ms  tick work p50/p99 "
+                f"{s['tick_work_ms_p50']:.2f}/{s['tick_work_ms_p99']:.2f} ms  click->leaf {s['click_to_leaf_ticks']} "
+                f"ticks  {s['events_per_client_s']:.1f} events/client/s  tip {s['tip_at_end']}"
+            )
+        print("\n".join(metric_lines(out["metrics"], LOAD_TARGETS, width=26, fmt="10.4f")))
+        if args.json:
+            atomic_write_json(args.json, out)
+            print(f"json: {args.json}")
+        return 0
+    out = run_bench(args.quick)
 
     print("\n".join(metric_lines(out["metrics"], TARGETS, width=24, fmt="10.4f")))
     if args.json:

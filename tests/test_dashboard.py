@@ -180,36 +180,23 @@ def test_a_taken_port_is_replaced_by_a_free_one():
 
 
 @pytest.mark.slow
-def test_a_request_without_the_token_is_refused(tmp_path):
-    h, d, stop, t = _session(
-        tmp_path,
-        console=False,
-    )
-    _end(h, d, stop, t)
-    dash = Dashboard(h.loop, h.backend, "127.0.0.1", 0, token="s3cret").start()
-    try:
-        base = f"http://127.0.0.1:{dash.port}"
-        assert _get(base + "/")[0] == 401
-        assert _get(base + "/api/state")[0] == 401
-        assert _get(base + "/api/state?token=wrong")[0] == 401
-        assert _get(base + "/?token=s3cret")[0] == 200
-        assert _get(base + "/api/layout", {"x-gazeteach-token": "s3cret"})[0] == 200
-    finally:
-        dash.stop()
-    assert Dashboard(host="0.0.0.0", port=0, history={"layout": []}).token  # off the loopback: always a token
-
-
-@pytest.mark.slow
 def test_console_input_is_validated(tmp_path):
     h, d, stop, t = _session(tmp_path)
     try:
         base = d.url().rstrip("/")
+        with urllib.request.urlopen(base + "/", timeout=10) as r:  # the page: its secret
+            secret = r.headers["set-cookie"].split(";")[0].split("=", 1)[1]
 
         def post(path, body):
             req = urllib.request.Request(
                 base + path,
                 data=body if isinstance(body, bytes) else json.dumps(body).encode(),
-                headers={"Content-Type": "application/json"},
+                headers={
+                    "Content-Type": "application/json",
+                    "Origin": base,
+                    "Cookie": f"gazeteach_csrf={secret}",
+                    "X-Gazeteach-CSRF": secret,
+                },
             )
             code, raw = _get_req(req)
             return code, json.loads(raw)

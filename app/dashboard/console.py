@@ -45,10 +45,12 @@ class ConsoleGaze:
     def click(self, u, v) -> dict:
         """A fixation at body-image pixel (u, v). Raises ConsoleInputError for a pixel that is not
         a finite number inside the image."""
+        if not all(isinstance(x, (int, float)) and not isinstance(x, bool) for x in (u, v)):
+            raise ConsoleInputError("a click needs numeric pixel coordinates u, v (JSON numbers)")
         try:
             u, v = float(u), float(v)
-        except (TypeError, ValueError):
-            raise ConsoleInputError("a click needs numeric pixel coordinates u, v") from None
+        except OverflowError:  # an integer of 400 digits
+            raise ConsoleInputError("a click's pixel coordinates are far outside the image") from None
         K = self.K
         if not (np.isfinite(u) and np.isfinite(v) and 0 <= u < K.width and 0 <= v < K.height):
             raise ConsoleInputError(f"pixel ({u}, {v}) is outside the {K.width}x{K.height} body image")
@@ -162,6 +164,10 @@ class ConsoleTeacher:
             raise ConsoleInputError("the class name must be text")
         if len(name) > 200:
             raise ConsoleInputError("the class name is too long (at most 200 characters)")
+        try:
+            name.encode("utf-8")
+        except UnicodeEncodeError:  # a lone surrogate ("\ud800" in the JSON): no file could hold it
+            raise ConsoleInputError("the class name is not valid text (a broken character); type it again") from None
         with self._lock:
             if self.waiting_for != "name":
                 raise ConsoleInputError("the robot is not asking for a class name now")

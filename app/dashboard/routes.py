@@ -1,49 +1,139 @@
-"""The dashboard's routes (starlette). Page input is validated like any other input: clicks must
-be pixels of the shown image, answers booleans, names go through Get Class's validation."""
+"""The dashboard's routes (starlette), and the guard in front of them.
+
+The console drives a robot arm, so every request is hostile until checked (``Guard``, in this
+order; the scheme is Jupyter Server's: token, XSRF, allowed hosts):
+- **Host**: only the names the session serves on (the loopback's three names for a loopback bind;
+  starlette's TrustedHostMiddleware). A DNS-rebinding page asks with its own name and is refused.
+- **Token** (off the loopback, or when one is given): a cookie, or the ``X-Gazeteach-Token``
+  header for scripts. The printed URL carries it once in its query; that first load is answered
+  with the cookie and a redirect to the bare address, so the token leaves the address bar.
+  Compared in constant time.
+- **Actions** (every POST, on the loopback too): a JSON body (``Content-Type: application/json``,
+  which a cross-site page can only send after a preflight, and preflights are refused), an
+  ``Origin`` (or, without one, a ``Referer``) that is this dashboard's own address, and the
+  session's secret twice: in the ``SameSite=Strict`` cookie the page was served with and in the
+  ``X-Gazeteach-CSRF`` header the page's script adds (it reads it from the page, which no other
+  origin can). Page input is then validated like any other input: clicks must be pixels of the
+  shown image, answers booleans, names go through Get Class's validation.
+"""
 
 from __future__ import annotations
 
 import json
 import os
+import secrets
 
 from starlette.applications import Starlette
 from starlette.middleware import Middleware
-from starlette.middleware.base import BaseHTTPMiddleware
-from starlette.responses import FileResponse, JSONResponse, Response
+from starlette.middleware.trustedhost import TrustedHostMiddleware
+from starlette.requests import Request
+from starlette.responses import JSONResponse, RedirectResponse, Response
 from starlette.routing import Route
 
 from .console import ConsoleInputError
-from .server import STATIC, blackboard_listing
+from .server import LOOPBACK, STATIC, blackboard_listing
 
 MAX_BODY = 4096  # bytes: every console request is a few fields
+MAX_STREAMS = 32  # event-stream clients at once (our choice: a lab's screens, not a broadcast)
+SEND_TIMEOUT_S = 5.0  # an event-stream client that takes no data for this long is dropped
+TOKEN_COOKIE, CSRF_COOKIE = "gazeteach_token", "gazeteach_csrf"
+TOKEN_HEADER, CSRF_HEADER = "x-gazeteach-token", "x-gazeteach-csrf"
 
 
-class TokenCheck(BaseHTTPMiddleware):
-    def __init__(self, app, token):
-        super().__init__(app)
-        self.token = token
+def allowed_hosts(host: str) -> list[str]:
+    """The Host names a request may carry: the loopback's for a loopback bind, else the bound
+    address, this machine's names, and (for a wildcard bind) its addresses."""
+    import socket
 
-    async def dispatch(self, request, call_next):
-        if self.token:
-            given = request.query_params.get("token") or request.headers.get("x-gazeteach-token")
-            if given != self.token:
-                return JSONResponse(
-                    {"error": "missing or wrong token: open the URL the session printed at start-up"}, status_code=401
-                )
-        return await call_next(request)
+    loop = ["127.0.0.1", "[::1]", "localhost"]
+    if host in LOOPBACK:
+        return loop
+    names = {host if ":" not in host else f"[{host}]"} - {"0.0.0.0", "[::]"}
+    if host in ("0.0.0.0", "::", ""):
+        names |= {socket.gethostname(), socket.getfqdn()}
+        try:
+            for *_, addr in socket.getaddrinfo(socket.gethostname(), None):
+                a = addr[0]
+                names.add(f"[{a}]" if ":" in a else a)
+        except OSError:
+            pass
+        names |= set(loop)  # a wildcard bind serves the loopback too
+    return sorted(n.lower() for n in names if n)
+
+
+def _same(a, b) -> bool:
+    return isinstance(a, str) and isinstance(b, str) and secrets.compare_digest(a.encode(), b.encode())
+
+
+def _refuse(status: int, message: str) -> JSONResponse:
+    return JSONResponse({"error": message}, status_code=status)
+
+
+class Guard:
+    """The token and the action checks (module docstring), as plain ASGI (no buffering of the
+    event stream)."""
+
+    def __init__(self, app, dash):
+        self.app, self.dash = app, dash
+
+    async def __call__(self, scope, receive, send):
+        if scope["type"] != "http":
+            return await self.app(scope, receive, send)
+        answer = self.check(Request(scope))
+        if answer is not None:
+            return await answer(scope, receive, send)
+        await self.app(scope, receive, send)
+
+    def check(self, req: Request) -> Response | None:
+        token = self.dash.token
+        if token and not (_same(req.cookies.get(TOKEN_COOKIE), token) or _same(req.headers.get(TOKEN_HEADER), token)):
+            if req.method == "GET" and req.url.path == "/" and _same(req.query_params.get("token"), token):
+                r = RedirectResponse("/", status_code=303)  # the token leaves the address bar for a cookie
+                r.set_cookie(TOKEN_COOKIE, token, httponly=True, samesite="strict")
+                return r
+            return _refuse(401, "missing or wrong token: open the URL the session printed at start-up")
+        if req.method in ("GET", "HEAD"):
+            return None
+        if req.method == "OPTIONS":
+            return _refuse(403, "cross-origin requests are refused: use the session's own page")
+        own = f"http://{req.headers.get('host', '')}".lower()
+        origin = req.headers.get("origin")
+        if origin is not None:
+            if origin.lower() != own:
+                return _refuse(403, f"origin {origin[:80]!r} is not this dashboard ({own}); use the session's page")
+        else:
+            ref = req.headers.get("referer", "").lower()
+            if not (ref == own or ref.startswith(own + "/")):
+                return _refuse(403, "an action must come from the session's page (no Origin or Referer of it)")
+        ctype = req.headers.get("content-type", "").split(";")[0].strip().lower()
+        if ctype != "application/json":
+            return _refuse(415, "an action's body must be JSON, sent as Content-Type: application/json")
+        secret = self.dash.csrf
+        if not (_same(req.cookies.get(CSRF_COOKIE), secret) and _same(req.headers.get(CSRF_HEADER), secret)):
+            return _refuse(403, "missing or wrong session secret: reload the session's page and act from it")
+        return None
 
 
 def make_app(dash) -> Starlette:
     from sse_starlette.sse import EventSourceResponse
 
+    with open(os.path.join(STATIC, "index.html"), encoding="utf-8") as fh:
+        html = fh.read().replace(
+            '<meta charset="utf-8">', f'<meta charset="utf-8">\n<meta name="gazeteach-csrf" content="{dash.csrf}">', 1
+        )
+
     async def page(request):
-        return FileResponse(os.path.join(STATIC, "index.html"), headers={"Cache-Control": "no-store"})
+        r = Response(html, media_type="text/html", headers={"Cache-Control": "no-store"})
+        r.set_cookie(CSRF_COOKIE, dash.csrf, httponly=True, samesite="strict")
+        return r
 
     async def layout(request):
         return JSONResponse(dash.layout())
 
     async def events(request):
-        return EventSourceResponse(dash.events(request), ping=15)
+        if dash.streams >= MAX_STREAMS:
+            return _refuse(503, f"{MAX_STREAMS} pages are watching already; close one")
+        return EventSourceResponse(dash.events(request), ping=15, send_timeout=SEND_TIMEOUT_S)
 
     async def state(request):
         return JSONResponse(json.loads(json.dumps(dash.state(), default=str)))
@@ -82,12 +172,14 @@ def make_app(dash) -> Starlette:
         return JSONResponse(dash.history)
 
     async def _json(request) -> dict:
-        raw = await request.body()
-        if len(raw) > MAX_BODY:
-            raise ConsoleInputError(f"request too large ({len(raw)} bytes)")
+        raw = b""
+        async for chunk in request.stream():  # read no more than MAX_BODY, whatever Content-Length says
+            raw += chunk
+            if len(raw) > MAX_BODY:
+                raise ConsoleInputError(f"request too large (over {MAX_BODY} bytes)")
         try:
             data = json.loads(raw or b"{}")
-        except json.JSONDecodeError:
+        except (ValueError, RecursionError):  # not JSON, not UTF-8, nested too deep
             raise ConsoleInputError("the request body is not JSON") from None
         if not isinstance(data, dict):
             raise ConsoleInputError("the request body must be a JSON object")
@@ -123,4 +215,10 @@ def make_app(dash) -> Starlette:
         Route("/api/name", _console_action(lambda d: teacher.give_name(d.get("name"))), methods=["POST"]),
         Route("/api/finish", _console_action(lambda d: setattr(teacher, "finish", True)), methods=["POST"]),
     ]
-    return Starlette(routes=routes, middleware=[Middleware(TokenCheck, token=dash.token)])
+    return Starlette(
+        routes=routes,
+        middleware=[
+            Middleware(TrustedHostMiddleware, allowed_hosts=dash.allowed_hosts, www_redirect=False),
+            Middleware(Guard, dash=dash),
+        ],
+    )

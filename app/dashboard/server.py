@@ -249,6 +249,13 @@ class Dashboard:
         if token is None and host not in LOOPBACK:
             token = secrets.token_urlsafe(16)  # off the loopback every request must carry it
         self.token = token
+        self.csrf = secrets.token_urlsafe(32)  # the page's secret: every action carries it (routes.Guard)
+        from .routes import allowed_hosts
+
+        self.allowed_hosts = allowed_hosts(host)
+        self.streams = 0  # event-stream clients now
+        self._state_json: tuple = (None, None)  # (seq, JSON): one serialisation per tick for every client
+        self._state_lock = threading.Lock()
         self.seq = 0
         self.snap = None
         self.events_sent = 0
@@ -402,17 +409,33 @@ class Dashboard:
             self._thread.join(5)
             self._server = None
 
-    async def events(self, request, max_hz: float = 10.0):
-        """The newest state whenever it changed, at most ``max_hz`` a second per browser."""
-        last = -1
-        while True:
-            if await request.is_disconnected():
-                return
-            if self.seq != last or self.history is not None and last < 0:
-                last = self.seq
+    def state_json(self) -> str:
+        """The newest state as JSON, made once per tick however many pages watch."""
+        with self._state_lock:
+            seq = self.seq if self.history is None else -1
+            if self._state_json[0] != seq or self._state_json[1] is None:
                 t0 = time.perf_counter()
                 data = json.dumps(self.state() if self.history is None else {"replay": True}, default=str)
                 self.serialise_s.append(time.perf_counter() - t0)
-                self.events_sent += 1
-                yield {"event": "state", "data": data}
-            await asyncio.sleep(1.0 / max_hz)
+                self._state_json = (seq, data)
+            return self._state_json[1]
+
+    async def events(self, request, max_hz: float = 10.0):
+        """The newest state whenever it changed, at most ``max_hz`` a second per browser. Nothing is
+        queued: a page that reads slowly gets the state of the moment it can take one (it skips
+        ahead), and one that takes nothing for routes.SEND_TIMEOUT_S is dropped."""
+        last = None
+        self.streams += 1  # the server's one event loop: no lock needed
+        try:
+            while True:
+                if await request.is_disconnected():
+                    return
+                seq = self.seq if self.history is None else -1
+                if seq != last:
+                    last = seq
+                    data = self.state_json()
+                    self.events_sent += 1
+                    yield {"event": "state", "data": data}
+                await asyncio.sleep(1.0 / max_hz)
+        finally:
+            self.streams -= 1
