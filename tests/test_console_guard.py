@@ -13,7 +13,8 @@ from hypothesis import strategies as st
 
 from app.dashboard import Dashboard
 from app.dashboard.console import ConsoleGaze, ConsoleTeacher
-from app.dashboard.routes import CSRF_COOKIE, MAX_BODY, TOKEN_COOKIE, allowed_hosts, make_app
+from app.dashboard.routes import CSRF_COOKIE, MAX_BODY, TOKEN_COOKIE, make_app
+from app.dashboard.server import allowed_hosts
 from gazeteach.geometry import Intrinsics
 
 CHROMIUM = os.environ.get("GAZETEACH_CHROMIUM", "/usr/bin/chromium")

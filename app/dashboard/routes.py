@@ -31,34 +31,13 @@ from starlette.responses import JSONResponse, RedirectResponse, Response
 from starlette.routing import Route
 
 from .console import ConsoleInputError
-from .server import LOOPBACK, STATIC, blackboard_listing
+from .server import STATIC, blackboard_listing
 
 MAX_BODY = 4096  # bytes: every console request is a few fields
 MAX_STREAMS = 32  # event-stream clients at once (our choice: a lab's screens, not a broadcast)
 SEND_TIMEOUT_S = 5.0  # an event-stream client that takes no data for this long is dropped
 TOKEN_COOKIE, CSRF_COOKIE = "gazeteach_token", "gazeteach_csrf"
 TOKEN_HEADER, CSRF_HEADER = "x-gazeteach-token", "x-gazeteach-csrf"
-
-
-def allowed_hosts(host: str) -> list[str]:
-    """The Host names a request may carry: the loopback's for a loopback bind, else the bound
-    address, this machine's names, and (for a wildcard bind) its addresses."""
-    import socket
-
-    loop = ["127.0.0.1", "[::1]", "localhost"]
-    if host in LOOPBACK:
-        return loop
-    names = {host if ":" not in host else f"[{host}]"} - {"0.0.0.0", "[::]"}
-    if host in ("0.0.0.0", "::", ""):
-        names |= {socket.gethostname(), socket.getfqdn()}
-        try:
-            for *_, addr in socket.getaddrinfo(socket.gethostname(), None):
-                a = addr[0]
-                names.add(f"[{a}]" if ":" in a else a)
-        except OSError:
-            pass
-        names |= set(loop)  # a wildcard bind serves the loopback too
-    return sorted(n.lower() for n in names if n)
 
 
 def _same(a, b) -> bool:

@@ -24,6 +24,27 @@ STATIC = os.path.join(os.path.dirname(__file__), "static")
 LOOPBACK = ("127.0.0.1", "localhost", "::1")
 
 
+def allowed_hosts(host: str) -> list[str]:
+    """The Host names a request may carry: the loopback's for a loopback bind, else the bound
+    address, this machine's names, and (for a wildcard bind) its addresses."""
+    import socket
+
+    loop = ["127.0.0.1", "[::1]", "localhost"]
+    if host in LOOPBACK:
+        return loop
+    names = {host if ":" not in host else f"[{host}]"} - {"0.0.0.0", "[::]"}
+    if host in ("0.0.0.0", "::", ""):
+        names |= {socket.gethostname(), socket.getfqdn()}
+        try:
+            for *_, addr in socket.getaddrinfo(socket.gethostname(), None):
+                a = addr[0]
+                names.add(f"[{a}]" if ":" in a else a)
+        except OSError:
+            pass
+        names |= set(loop)  # a wildcard bind serves the loopback too
+    return sorted(n.lower() for n in names if n)
+
+
 class TeacherTee:
     """The Teacher port, forwarded to the real one (simulated person, console or headset), with
     every message, progress report and shown box kept for the page."""
@@ -250,9 +271,7 @@ class Dashboard:
             token = secrets.token_urlsafe(16)  # off the loopback every request must carry it
         self.token = token
         self.csrf = secrets.token_urlsafe(32)  # the page's secret: every action carries it (routes.Guard)
-        from .routes import allowed_hosts
-
-        self.allowed_hosts = allowed_hosts(host)
+        self.allowed_hosts = allowed_hosts(host)  # the Host names a request may carry (routes.py)
         self.streams = 0  # event-stream clients now
         self._state_json: tuple = (None, None)  # (seq, JSON): one serialisation per tick for every client
         self._state_lock = threading.Lock()
