@@ -378,14 +378,18 @@ class LearnPrototypes(Leaf):
         self._cache: dict = {}
         self.built: list[dict] = []
 
-    def setup(self, **kwargs):
-        super().setup(**kwargs)
+    def preload(self):
+        """Build the ImageNet network before the tree's setup (app/session.py), not by the first bank.
+        Built on a thread beside the first ticks it crashed a session ("dictionary changed size during
+        iteration": timm's model registry and the tick's imports at once); before setup it adds its
+        2-5 s to setup_s instead, outside setup's timeout."""
         from gazeteach.prototypes import warm_up
 
-        # the ImageNet network is built at tree setup, not by the first bank. Built on a thread beside the
-        # first ticks it crashed a session ("dictionary changed size during iteration": timm's model
-        # registry and the tick's imports at once); at setup it adds its 2-5 s to setup_s instead
         warm_up()
+
+    def setup(self, **kwargs):
+        super().setup(**kwargs)
+        self.preload()  # a tree set up by hand (tests): the same network; a no-op once built
 
     def lockstep_jobs(self, now: float) -> list:
         if self.job is None or self.job.done or self.current is None:

@@ -224,3 +224,27 @@ def test_a_learner_killed_mid_training_never_stops_the_dialogue(tmp_path):
     m2 = read_json(os.path.join(h.store.root, "model", "after_object_02", "metrics.json"))
     assert m2["warm_start_from"] is None and m2["objects"] == ["ball/ball00", "mug/mug00"]
     assert not os.path.exists(os.path.join(h.store.root, "model", "after_object_01", RESULT))
+
+
+@pytest.mark.slow
+def test_the_prototype_network_is_loaded_before_the_trees_setup_timer(tmp_path, monkeypatch):
+    """py_trees' setup timeout is a signal raised wherever the main thread is; under load the network's
+    import outlasted it and was cut in the middle (torch half-imported). It is loaded before setup."""
+    import py_trees
+
+    import gazeteach.prototypes
+
+    order = []
+    monkeypatch.setattr(gazeteach.prototypes, "warm_up", lambda: order.append("network"))
+    setup = py_trees.trees.BehaviourTree.setup
+
+    def timed_setup(self, *a, **kw):
+        order.append("setup timer")
+        return setup(self, *a, **kw)
+
+    monkeypatch.setattr(py_trees.trees.BehaviourTree, "setup", timed_setup)
+    h = build_session("sim", scenario_from("quick"), str(tmp_path / "s"), SessionConfig())
+    try:
+        assert order[:2] == ["network", "setup timer"], order
+    finally:
+        finish_session(h, Status.INVALID, 0)
