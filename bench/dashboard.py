@@ -14,7 +14,7 @@ that connects and never reads. The clients are threads of another process, as br
 4 s a click (with the page's proofs, on a pixel with no depth, so the tree keeps waiting for a
 fixation on the scene) goes to the console. Per stretch: the dashboard hook's time per tick (the
 only work the page adds to a tick) and the whole tick's work (p50 / p99: the server thread competes
-for the interpreter), the click's answer time and the ticks from its answer to Track Gaze reading
+for the interpreter), the click's answer time and the ticks from its sending to Track Gaze reading
 its samples, and events per client per second; over the 20-client stretch, the process's resident
 memory from its 10th second to its end, and when the stalled client was dropped.
 """
@@ -258,7 +258,7 @@ def run_load(quick: bool = False) -> dict:
                 if stalled and dropped is None and dash.streams <= n:
                     dropped = now - t0
                 if now >= next_click:
-                    tc = time.perf_counter()
+                    tc, sent_tick = time.perf_counter(), loop.ticks
                     c = http.client.HTTPConnection("127.0.0.1", dash.port, timeout=10)  # a click, a connection
                     c.request("POST", "/api/click", body=json.dumps({"u": u, "v": v}), headers=proofs)
                     r = c.getresponse()
@@ -267,7 +267,7 @@ def run_load(quick: bool = False) -> dict:
                     if r.status != 200:
                         raise RuntimeError(f"the console refused the bench's click: {answer}")
                     mine.append(
-                        {"answered_tick": loop.ticks, "t": answer["t"], "ms": 1000 * (time.perf_counter() - tc)}
+                        {"sent_tick": sent_tick, "t": answer["t"], "ms": 1000 * (time.perf_counter() - tc)}
                     )
                     next_click = now + 4.0
                 rss.append((n, now - t0, _rss_mb()))
@@ -278,7 +278,7 @@ def run_load(quick: bool = False) -> dict:
             time.sleep(1.0)  # the last click read
             for m in mine:
                 seen = next((k for k, lo, hi in reads if lo <= m["t"] <= hi), None)
-                m["to_leaf_ticks"] = None if seen is None else seen - m["answered_tick"]
+                m["to_leaf_ticks"] = None if seen is None else seen - m["sent_tick"]
             clicks += mine
             hk = [x for k, x in rec["hook"] if tick0 <= k < tick1]
             wk = [x for k, x in rec["work"] if tick0 <= k < tick1]
