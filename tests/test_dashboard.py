@@ -114,8 +114,13 @@ def test_teach_an_object_from_the_page_in_a_real_browser(tmp_path):
             os.makedirs(ARTIFACTS, exist_ok=True)
             page.wait_for_timeout(1500)
             page.screenshot(path=os.path.join(ARTIFACTS, "dashboard.png"), full_page=True)
+            page.click("#finish")  # no more objects after this one: the session ends
+            expect(page.locator("#consoleerr")).to_have_text("")
+            t.join(600)  # Record and Label at the real pace, then "No More Objects"
             browser.close()
+        assert not t.is_alive() and h.tree.root.status == Status.SUCCESS
         res = h.results()[0]
+        assert res["outcome"] == "SUCCESS" and res["frames"] > 0, res
         assert res["phases"]["Get Class"] == "SUCCESS" and res["phases"]["Await Confirm"] == "SUCCESS"
     finally:
         _end(h, d, stop, t)
