@@ -266,9 +266,7 @@ def run_load(quick: bool = False) -> dict:
                     c.close()
                     if r.status != 200:
                         raise RuntimeError(f"the console refused the bench's click: {answer}")
-                    mine.append(
-                        {"sent_tick": sent_tick, "t": answer["t"], "ms": 1000 * (time.perf_counter() - tc)}
-                    )
+                    mine.append({"sent_tick": sent_tick, "t": answer["t"], "ms": 1000 * (time.perf_counter() - tc)})
                     next_click = now + 4.0
                 rss.append((n, now - t0, _rss_mb()))
                 time.sleep(0.25)

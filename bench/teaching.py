@@ -99,20 +99,33 @@ def unseen_views(sc, classes: list[str], views: int):
     return unseen, instance_views(unseen, {c: k for k, c in enumerate(sorted(classes))}, views, seed=sc.seed)
 
 
-def scored(model_path: str, sc, classes_by_family: dict, views: int) -> dict:
-    """A trained detector or a prototype bank on the unseen instances of the classes it knows:
-    mAP50, mAP, and AP50 per class name."""
-    from gazeteach.detector import DetectionSet, coco_evaluate
-    from gazeteach.prototypes import load_recogniser
+def _test_set(cats, sc, classes_by_family: dict, views: int):
+    from gazeteach.detector import DetectionSet
 
-    predict, cats = load_recogniser(model_path)
     cid = {c["name"]: c["id"] for c in cats}
     fams = {f: n for f, n in classes_by_family.items() if n in cid}
     unseen, (imgs, boxes, labels) = unseen_views(sc, list(fams), views)
     fam_sorted = sorted(fams)
     labels = [np.array([cid[fams[fam_sorted[int(x)]]] for x in lab], np.int64) for lab in labels]
-    m = coco_evaluate(DetectionSet(imgs, boxes, labels), predict(imgs), cats)
-    return {"map50": m["AP50"], "map": m["AP"], "ap50": {n: v["AP50"] for n, v in m["per_class"].items()}}
+    return DetectionSet(imgs, boxes, labels)
+
+
+def scored(model_path: str, sc, classes_by_family: dict, views: int, rescore_with: str | None = None) -> dict:
+    """A trained detector or a prototype bank on the unseen instances of the classes it knows:
+    mAP50, mAP, and AP50 per class name. ``rescore_with`` (a bank, for a detector): also the
+    detector's detections re-scored by it (``rescored_map50``, ``rescored_map``)."""
+    from gazeteach.detector import coco_evaluate
+    from gazeteach.prototypes import PrototypeRecogniser, load_recogniser, rescore
+
+    predict, cats = load_recogniser(model_path)
+    test = _test_set(cats, sc, classes_by_family, views)
+    det = predict(test.images)
+    m = coco_evaluate(test, det, cats)
+    out = {"map50": m["AP50"], "map": m["AP"], "ap50": {n: v["AP50"] for n, v in m["per_class"].items()}}
+    if rescore_with is not None:
+        r = coco_evaluate(test, rescore(PrototypeRecogniser(rescore_with), test.images, det), cats)
+        out.update(rescored_map50=r["AP50"], rescored_map=r["AP"])
+    return out
 
 
 def run_one(name: str, seed: int, mode: str, root: str, log=print) -> dict:
@@ -151,6 +164,10 @@ def run_one(name: str, seed: int, mode: str, root: str, log=print) -> dict:
         first.append(round(min(hits), 2) if hits else None)
     protos = [x for x in models if x["kind"] == "prototypes"]
     det = rep.get("detector") or {}
+    # the prototype scores as a second stage of the last detector (the last bank's): does it help?
+    last_det = next((p for _, _, p in reversed(watch.landed) if p.endswith(".pt")), None)
+    last_bank = next((p for _, _, p in reversed(watch.landed) if p.endswith(".npz")), None)
+    resc = scored(last_det, sc, by_family, views, rescore_with=last_bank) if last_det and last_bank else {}
     row = {
         "scenario": name,
         "seed": seed,
@@ -164,6 +181,9 @@ def run_one(name: str, seed: int, mode: str, root: str, log=print) -> dict:
         "map50": det.get("mAP50"),
         "map": det.get("mAP"),
         "proto_map50": [round(x["map50"], 4) for x in protos],  # after each object (the bank of objects 1..k)
+        "last_detector_map50": resc.get("map50"),
+        "rescored_map50": resc.get("rescored_map50"),
+        "rescored_map": resc.get("rescored_map"),
         "models": [{k: v for k, v in x.items() if k != "wall"} for x in models],
         "learner": rep.get("learner"),
     }
@@ -200,6 +220,9 @@ def summarise(rows: list[dict]) -> dict:
             "map50": maps,
             "map_mean": float(np.mean([r["map"] for r in rs if r["map"] is not None])) if maps else None,
             "proto_map50_last": [r["proto_map50"][-1] for r in rs if r["proto_map50"]],
+            # the last detector alone and re-scored by the last bank (prototypes.rescore): kept only if it helps
+            "last_detector_map50": [r.get("last_detector_map50") for r in rs],
+            "rescored_map50": [r.get("rescored_map50") for r in rs],
         }
     for m in ("background", "restart"):
         if "sequential" in out and m in out and out["sequential"]["map50_mean"] is not None:

@@ -242,6 +242,29 @@ class PrototypeRecogniser:
         return out
 
 
+def rescore(recogniser: PrototypeRecogniser, images, detections: list[dict]) -> list[dict]:
+    """A trained detector's detections re-scored by the bank (a second stage): each box's score
+    becomes the geometric mean of the detector's score and the bank's score for the box's class
+    (mean cosine to its k nearest crops, 0 below zero). bench teaching measures whether it helps
+    (``rescored_map50``); the session does not use it."""
+    out = []
+    for img, d in zip(images, detections):
+        bx = np.asarray(d["boxes"], np.float32).reshape(-1, 4)
+        if not len(bx):
+            out.append(d)
+            continue
+        sim = features(img, bx, recogniser.cfg) @ recogniser.features.T
+        per = {
+            int(c): np.sort(sim[:, recogniser.labels == c], axis=1)[:, -recogniser.cfg.k :].mean(1)
+            for c in recogniser.classes
+        }
+        lab = np.asarray(d["labels"], np.int64)
+        p = np.array([per[int(c)][i] if int(c) in per else 0.0 for i, c in enumerate(lab)], np.float32)
+        sc = np.sqrt(np.asarray(d["scores"], np.float32) * np.clip(p, 0.0, 1.0))
+        out.append({"boxes": bx, "labels": lab, "scores": sc.astype(np.float32)})
+    return out
+
+
 def load_recogniser(path: str):
     """What ``path`` holds, as (predict(images, score_threshold) -> detections, categories): a
     trained detector (.pt) or a prototype bank (.npz)."""

@@ -66,3 +66,20 @@ def test_a_bank_without_an_object_says_what_it_lacks(tmp_path):
     )
     with pytest.raises(PrototypeError, match=f"needs {MIN_FRAMES} labelled frames.*mug/mug00"):
         PrototypeRecogniser(path)
+
+
+def test_the_rescorer_keeps_a_box_on_the_taught_object_and_lowers_one_beside_it(mug_bank):
+    """A detector's two mug detections on an unseen view, one on the mug and one on the background
+    beside it, equally scored: the bank's second stage ranks the one on the mug first."""
+    from gazeteach.prototypes import rescore
+
+    path, imgs, boxes = mug_bank
+    r = PrototypeRecogniser(path)
+    mug = np.asarray(boxes[0][0], np.float32)
+    w = mug[2] - mug[0]
+    beside = mug + np.array([1.5 * w, 0, 1.5 * w, 0], np.float32)
+    beside[[0, 2]] = np.clip(beside[[0, 2]], 0, imgs[0].shape[1] - 1)
+    det = [{"boxes": np.stack([beside, mug]), "labels": np.array([1, 1]), "scores": np.array([0.8, 0.8], np.float32)}]
+    (out,) = rescore(r, imgs[:1], det)
+    assert out["scores"][1] > 0.7 and out["scores"][1] > out["scores"][0] + 0.1, out["scores"]
+    assert rescore(r, imgs[:1], [{"boxes": np.zeros((0, 4)), "labels": [], "scores": []}])[0]["boxes"].shape == (0, 4)
