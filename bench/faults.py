@@ -168,6 +168,14 @@ def _in_process(data, out) -> dict:
         return {"report": None, "crash": traceback.format_exc(limit=3)}
 
 
+def _printed_report(stdout: str):
+    """The report a session printed on one line because it could not write it (a full disk)."""
+    from app.cli import REPORT_LINE
+
+    line = next((x for x in stdout.splitlines() if x.startswith(REPORT_LINE)), None)
+    return json.loads(line[len(REPORT_LINE) :]) if line else None
+
+
 def _killed(data, out, rng, kill_range=(30, 900), timeout_s=300) -> dict:
     """Run in a process, SIGKILL it after a random number of ticks (``kill_range``), then resume it."""
     path = out + ".yaml"
@@ -176,7 +184,9 @@ def _killed(data, out, rng, kill_range=(30, 900), timeout_s=300) -> dict:
     env = {**os.environ, "PYTHONUNBUFFERED": "1"}
     cmd = [sys.executable, "-m", "app", "teach", "--scenario", path, "--out", out, "--quiet"]
     kill_tick = int(rng.integers(*kill_range))
-    p = subprocess.Popen(cmd, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL, env=env)
+    log_path = out + ".log"  # what the first run said: its report line (a full disk) or why it stopped
+    with open(log_path, "w") as log:
+        p = subprocess.Popen(cmd, stdout=log, stderr=subprocess.STDOUT, env=env)
     status = os.path.join(out, "status.jsonl")
     t_end = time.time() + timeout_s
     while p.poll() is None and time.time() < t_end:
@@ -192,8 +202,12 @@ def _killed(data, out, rng, kill_range=(30, 900), timeout_s=300) -> dict:
     p.wait()
     if not killed:  # it ended before the kill tick: nothing to resume
         rep_path = os.path.join(out, "report.json")
-        rep = read_json(rep_path) if os.path.exists(rep_path) else None
-        crash = None if p.returncode in (0, 1) and rep is not None else f"the session exited {p.returncode}"
+        with open(log_path, errors="replace") as fh:
+            said = fh.read()
+        rep = read_json(rep_path) if os.path.exists(rep_path) else _printed_report(said)
+        crash = None
+        if p.returncode not in (0, 1) or rep is None:
+            crash = f"the session exited {p.returncode}: {said[-400:]}"
         return {"report": rep, "crash": crash, "killed": False, "lost": 0, "resumed": False, "kill_tick": None}
     before = frame_digests(out)
     r = subprocess.run(
@@ -208,10 +222,7 @@ def _killed(data, out, rng, kill_range=(30, 900), timeout_s=300) -> dict:
     lost = sum(1 for k, v in before.items() if after.get(k) != v)
     rep = read_json(os.path.join(out, "report.json")) if os.path.exists(os.path.join(out, "report.json")) else None
     if rep is None:  # a full disk: the resumed session printed its report instead of writing it
-        from app.cli import REPORT_LINE
-
-        line = next((x for x in r.stdout.splitlines() if x.startswith(REPORT_LINE)), None)
-        rep = json.loads(line[len(REPORT_LINE) :]) if line else None
+        rep = _printed_report(r.stdout)
     crash = None if r.returncode in (0, 1) else f"resume exited {r.returncode}: {r.stderr[-400:]}"
     return {
         "report": rep,
