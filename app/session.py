@@ -338,14 +338,7 @@ def build_session(
     realtime = realtime or backend.realtime  # a real robot does not wait for the tree
     cfg.tree.lockstep = cfg.tree.lockstep and not realtime  # the leaves (the learner's landing) see the loop's pace
     tree = py_trees.trees.BehaviourTree(create_teach_tree(cfg))
-    # what a leaf loads that is slow but cannot hang (Learn Prototypes' ImageNet network: importing torch
-    # and timm takes 3-10 s, over 15 s on a loaded machine) is loaded before setup's timer starts. py_trees'
-    # setup timeout is a signal that raises wherever the main thread is: inside torch's import it left torch
-    # half-imported ("aten._foreach_lerp has no overload", make demo beside four other runs, 2026-12-22)
-    for node in tree.root.iterate():
-        if callable(getattr(node, "preload", None)):
-            node.preload()
-    tree.setup(timeout=15)  # the ports' checks: a robot's missing interface fails here, not a slow import
+    setup_tree(tree)
     loop = TickLoop(
         tree,
         backend,
@@ -417,6 +410,19 @@ def finish_session(h: SessionHandle, final: Status, t_wall: float, timing: dict 
 CONSOLE_WAIT_S = (
     600.0  # s a person at the console page has to click, confirm or type (the headset defaults are 20-60 s)
 )
+
+
+def setup_tree(tree, timeout: float = 15.0):
+    """py_trees' setup, after every leaf's ``preload()``: what a leaf loads that is slow but cannot hang
+    (Learn Prototypes' ImageNet network: importing torch and timm takes 3-10 s, over 15 s on a loaded
+    machine) is loaded before setup's timer starts. That timer is a signal that raises wherever the main
+    thread is: inside torch's import it left torch half-imported ("aten._foreach_lerp has no overload",
+    make demo beside four other runs, 2026-12-22). The timeout then covers the ports' checks: a robot's
+    missing interface fails here, not a slow import."""
+    for node in tree.root.iterate():
+        if callable(getattr(node, "preload", None)):
+            node.preload()
+    tree.setup(timeout=timeout)
 
 
 def start_dashboard(

@@ -103,3 +103,17 @@ def pytest_runtest_makereport(item, call):
             txt = py_trees.display.unicode_tree(h.tree.root, show_status=True)
             report.sections.append((f"tree of session {k + 1} at tick {h.loop.ticks}", txt))
     return report
+
+
+def pytest_collection_modifyitems(config, items):
+    """Whole sessions first, the resume cases (one xdist group on one worker) first of all: the two
+    workers then take the short tests last and end together, instead of one waiting for the other's
+    late sessions (make test: 649 s of pytest in a fresh clone with collection order, 2026-12-22)."""
+
+    def key(item):
+        group = item.get_closest_marker("xdist_group")
+        if group is not None and group.args and group.args[0] == "resume":
+            return 0
+        return 1 if item.get_closest_marker("slow") is not None else 2
+
+    items.sort(key=key)

@@ -226,13 +226,15 @@ def test_a_learner_killed_mid_training_never_stops_the_dialogue(tmp_path):
     assert not os.path.exists(os.path.join(h.store.root, "model", "after_object_01", RESULT))
 
 
-@pytest.mark.slow
-def test_the_prototype_network_is_loaded_before_the_trees_setup_timer(tmp_path, monkeypatch):
-    """py_trees' setup timeout is a signal raised wherever the main thread is; under load the network's
-    import outlasted it and was cut in the middle (torch half-imported). It is loaded before setup."""
+def test_a_leafs_slow_load_happens_before_the_trees_setup_timer(monkeypatch):
+    """py_trees' setup timeout is a signal raised wherever the main thread is; under load the prototype
+    network's import outlasted it and was cut in the middle (torch half-imported). Every leaf's preload
+    runs before setup's timer, and Learn Prototypes' preload is the network."""
     import py_trees
 
     import gazeteach.prototypes
+    from app.session import setup_tree
+    from behaviours.learn import LearnPrototypes
 
     order = []
     monkeypatch.setattr(gazeteach.prototypes, "warm_up", lambda: order.append("network"))
@@ -243,8 +245,7 @@ def test_the_prototype_network_is_loaded_before_the_trees_setup_timer(tmp_path, 
         return setup(self, *a, **kw)
 
     monkeypatch.setattr(py_trees.trees.BehaviourTree, "setup", timed_setup)
-    h = build_session("sim", scenario_from("quick"), str(tmp_path / "s"), SessionConfig())
-    try:
-        assert order[:2] == ["network", "setup timer"], order
-    finally:
-        finish_session(h, Status.INVALID, 0)
+    leaf = LearnPrototypes("Learn Prototypes")
+    monkeypatch.setattr(leaf, "setup", lambda **kw: order.append("leaf setup"))
+    setup_tree(py_trees.trees.BehaviourTree(py_trees.composites.Sequence("root", memory=True, children=[leaf])))
+    assert order == ["network", "setup timer", "leaf setup"], order
