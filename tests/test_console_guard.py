@@ -180,7 +180,7 @@ bodies = st.one_of(
     st.integers(0, 3).map(lambda k: b"[" * (10 ** (k + 1)) + b"]" * (10 ** (k + 1))),  # nested deep
     st.integers(MAX_BODY - 8, MAX_BODY + 8).map(lambda n: b'{"name": "' + b"a" * n + b'"}'),
 )
-CASES: dict[str, int] = {}
+CASES: dict[tuple, int] = {}
 
 
 ACTIONS = [("/api/click", None), ("/api/finish", None), ("/api/name", None), ("/api/name", "name")] + [
@@ -211,7 +211,7 @@ def test_no_body_makes_a_server_error_or_a_change_it_refuses(path, waiting):
             teacher.waiting_for = waiting
             before = _changed(teacher, gaze)
             r = client.post(path, content=body, headers=headers)
-            CASES[path] = CASES.get(path, 0) + 1
+            CASES[(path, waiting)] = CASES.get((path, waiting), 0) + 1
             assert r.status_code in (200, 400, 409), (r.status_code, body[:200])
             answer = r.json()
             if r.status_code != 200:
@@ -219,7 +219,7 @@ def test_no_body_makes_a_server_error_or_a_change_it_refuses(path, waiting):
                 assert _changed(teacher, gaze) == before, body[:200]
 
     one()
-    assert CASES[path] >= 60  # hypothesis ran them all (no early stop)
+    assert CASES[(path, waiting)] >= 60  # hypothesis ran them all (no early stop)
 
 
 @pytest.mark.slow
