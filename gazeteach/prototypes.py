@@ -211,14 +211,14 @@ class PrototypeRecogniser:
         keep = (wh.min(1) >= self.cfg.min_box_px) & (wh[:, 0] < 0.9 * img.shape[1]) & (wh[:, 1] < 0.9 * img.shape[0])
         return bx[keep]
 
-    def score(self, f: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-        """Per feature row: (best class id, its score: mean cosine to its k nearest bank crops)."""
+    def class_scores(self, f: np.ndarray) -> np.ndarray:
+        """(rows, classes): each feature row's mean cosine to each class's k nearest bank crops."""
         sim = f @ self.features.T
-        per = []
-        for c in self.classes:
-            s = np.sort(sim[:, self.labels == c], axis=1)[:, -self.cfg.k :]
-            per.append(s.mean(1))
-        per = np.stack(per, 1)
+        return np.stack([np.sort(sim[:, self.labels == c], axis=1)[:, -self.cfg.k :].mean(1) for c in self.classes], 1)
+
+    def score(self, f: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """Per feature row: (best class id, its score)."""
+        per = self.class_scores(f)
         return self.classes[per.argmax(1)], per.max(1)
 
     def predict(self, images, score_threshold: float | None = None) -> list[dict]:
@@ -253,13 +253,10 @@ def rescore(recogniser: PrototypeRecogniser, images, detections: list[dict]) -> 
         if not len(bx):
             out.append(d)
             continue
-        sim = features(img, bx, recogniser.cfg) @ recogniser.features.T
-        per = {
-            int(c): np.sort(sim[:, recogniser.labels == c], axis=1)[:, -recogniser.cfg.k :].mean(1)
-            for c in recogniser.classes
-        }
+        per = recogniser.class_scores(features(img, bx, recogniser.cfg))
+        col = {int(c): k for k, c in enumerate(recogniser.classes)}
         lab = np.asarray(d["labels"], np.int64)
-        p = np.array([per[int(c)][i] if int(c) in per else 0.0 for i, c in enumerate(lab)], np.float32)
+        p = np.array([per[i, col[int(c)]] if int(c) in col else 0.0 for i, c in enumerate(lab)], np.float32)
         sc = np.sqrt(np.asarray(d["scores"], np.float32) * np.clip(p, 0.0, 1.0))
         out.append({"boxes": bx, "labels": lab, "scores": sc.astype(np.float32)})
     return out
