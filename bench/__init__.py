@@ -105,7 +105,7 @@ def run(args) -> int:
         print(f"error: {e}", file=sys.stderr)
         return 2
     module = importlib.import_module(BENCHMARKS[args.what][0])
-    if args.seeds:
+    if args.seeds and not getattr(module, "OWN_SEEDS", False):
         from .seeds import parse_seeds, run_seeds
 
         try:

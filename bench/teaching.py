@@ -36,6 +36,9 @@ from gazeteach.config import SessionConfig
 from gazeteach.storage import atomic_write_json
 from sim.scenario import SCENARIO_DIR, parse_scenario
 
+# main takes --seeds itself: its targets are over the seeds together (the mean final mAP50 against
+# the sequential runs'), so the generic per-seed runner (bench/seeds.py) is not used.
+OWN_SEEDS = True
 MODES = ("sequential", "background")  # the default runs; "restart": background with learn.coalesce restart
 SETTINGS = {
     "sequential": {"mode": "sequential"},
@@ -247,7 +250,13 @@ def targets(summary: dict) -> dict:
 
 
 def main(args) -> int:
-    seeds = [int(s) for s in args.seeds.split(",")] if getattr(args, "seeds", None) else [args.seed]
+    from .seeds import parse_seeds
+
+    try:
+        seeds = parse_seeds(args.seeds) if getattr(args, "seeds", None) else [args.seed]
+    except ValueError as e:
+        print(f"error: bench teaching {e}")
+        return 2
     name = "quick" if args.quick else "default"
     modes = args.variants.split(",") if getattr(args, "variants", None) else list(MODES)
     bad = [m for m in modes if m not in SETTINGS]

@@ -69,3 +69,25 @@ def test_the_summary_holds_the_targets_to_the_background_runs():
     }
     rows[1]["map50"] = 0.5
     assert not targets(summarise(rows))["map50_minus_sequential"]["met"]
+
+
+def test_seeds_reach_bench_teaching_whole(monkeypatch):
+    """bench teaching holds its targets over the seeds together, so ``--seeds 1,2`` is one call of
+    its main with both seeds, not the generic runner's one call per seed (each of which would
+    run every seed again)."""
+    import argparse
+
+    import bench
+    import bench.teaching
+
+    calls = []
+    monkeypatch.setattr(bench.teaching, "run_one", lambda name, seed, mode, root: calls.append((seed, mode)) or None)
+    monkeypatch.setattr(bench.teaching, "summarise", lambda rows: {})
+    monkeypatch.setattr(bench.teaching, "targets", lambda s: {})
+    parser = argparse.ArgumentParser()
+    bench.add_command(parser.add_subparsers(dest="cmd"))
+    args = parser.parse_args(["bench", "teaching", "--seeds", "1,2", "--variants", "background"])
+    assert bench.run(args) == 0
+    assert calls == [(1, "background"), (2, "background")]
+    bad = parser.parse_args(["bench", "teaching", "--seeds", "1,x"])
+    assert bench.run(bad) == 2
