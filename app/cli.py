@@ -201,22 +201,27 @@ def _pretrain(args) -> int:
 
 def _detect(args) -> int:
     from app.redetect import run_redetect
-    from gazeteach.config import load_config
-    from gazeteach.prototypes import best_model
+    from gazeteach.config import ConfigError, load_config
+    from gazeteach.prototypes import best_model, newest_bank
 
     if not os.path.exists(args.model):
         print(f"error: model {args.model} does not exist (a best.pt written by Train)", file=sys.stderr)
         return 2
-    model = args.model
+    model, bank = args.model, None
+    try:
+        cfg = load_config(args.config).set_from_strings(args.set)
+    except ConfigError as e:
+        print(f"error: {e}", file=sys.stderr)
+        return 2
     if os.path.isdir(model):
         model = best_model(model)
         if model is None:
             print(f"error: {args.model} has no model yet (nothing trained, no prototype bank)", file=sys.stderr)
             return 2
-        print(f"model: {model}")
+        bank = newest_bank(args.model) if cfg.learn.rescore and model.endswith(".pt") else None
+        print(f"model: {model}" + (f", re-scored by {bank}" if bank else ""))
     try:
-        cfg = load_config(args.config).set_from_strings(args.set)
-        r = run_redetect(args.backend, args.scenario, model, cfg, index=args.index)
+        r = run_redetect(args.backend, args.scenario, model, cfg, index=args.index, bank=bank)
     except Exception as e:  # the backend or scenario could not be made
         print(f"error: {e}", file=sys.stderr)
         return 2

@@ -16,13 +16,21 @@ from .session import setup_blackboard
 
 
 def run_redetect(
-    backend_flag: str, scenario, model_path: str, cfg: SessionConfig, index: int = 0, max_sim_s: float = 120.0
+    backend_flag: str,
+    scenario,
+    model_path: str,
+    cfg: SessionConfig,
+    index: int = 0,
+    max_sim_s: float = 120.0,
+    bank: str | None = None,
 ) -> dict:
-    """Run the tree once: the (simulated) person looks at teach item ``index`` of the scenario."""
+    """Run the tree once: the (simulated) person looks at teach item ``index`` of the scenario.
+    ``bank``: a prototype bank that re-scores a trained detector's boxes (learn.rescore)."""
     py_trees.blackboard.Blackboard.clear()
     setup_blackboard(backend_flag, cfg)
     bb = py_trees.blackboard.Client(name="redetect")
-    for k in ("/session/results", "/teach/record", "/detector/model_path", "/detect/named", "/teach/failure"):
+    keys = ("/session/results", "/teach/record", "/detector/model_path", "/detector/prototypes", "/detect/named")
+    for k in keys + ("/teach/failure",):
         bb.register_key(k, access=Access.WRITE)
     backend = backend_from_blackboard(scenario)
     truth = backend.capability("ground_truth")
@@ -31,6 +39,7 @@ def run_redetect(
     bb.set("/session/results", [])
     bb.set("/teach/record", {"index": index, "phases": {}, "attempts": {}})
     bb.set("/detector/model_path", model_path)
+    bb.set("/detector/prototypes", bank)
     bb.set("/teach/failure", None)
     tree = py_trees.trees.BehaviourTree(create_redetect_tree(cfg))
     tree.setup(timeout=15)

@@ -145,6 +145,7 @@ def heldout_evaluation(truth, results, det, store) -> dict:
     their SimOMD families, none of which was on the table: the seed's test set), and apart, on
     other views of the taught objects themselves."""
     from gazeteach.detector import DetectionSet, coco_evaluate, load_model, predict
+    from gazeteach.prototypes import PrototypeRecogniser, newest_bank, rescore
     from sim.heldout import heldout_views, instance_views, unseen_instances
 
     cats = det["categories"]
@@ -165,6 +166,11 @@ def heldout_evaluation(truth, results, det, store) -> dict:
     ds = DetectionSet(imgs, boxes, labels)
     preds = predict(model, imgs)
     m = coco_evaluate(ds, preds, cats)
+    rescored = None
+    bank = newest_bank(store.root)
+    if bank is not None:  # what redetection uses where learn.rescore is on: the boxes re-scored by the newest bank
+        r = coco_evaluate(ds, rescore(PrototypeRecogniser(bank), imgs, preds), cats)
+        rescored = {"mAP50": r["AP50"], "mAP": r["AP"], "mAP75": r["AP75"], "bank": os.path.relpath(bank, store.root)}
     out = {
         "mAP50": m["AP50"],
         "mAP": m["AP"],
@@ -176,6 +182,7 @@ def heldout_evaluation(truth, results, det, store) -> dict:
         "heldout_images": len(imgs),
         "heldout_boxes": int(sum(len(b) for b in boxes)),
         "unseen_instances": [{"class": c, "instance": i} for c, i in unseen],
+        "rescored": rescored,
     }
     # for the summary picture: a dozen of those views, spread over the instances
     per = len(imgs) // max(len(unseen), 1)
@@ -215,6 +222,12 @@ def summary_table(report: dict) -> str:
             f"{len(d.get('unseen_instances', []))} instances never taught; val AP50 {d['val_AP50']:.3f} "
             f"(best epoch {d['best_epoch']})"
         )
+        rs = d.get("rescored")
+        if rs:
+            rows.append(
+                f"         re-scored by the prototype bank {rs['bank']} (redetection, learn.rescore): "
+                f"mAP50 {rs['mAP50']:.3f}, mAP {rs['mAP']:.3f}"
+            )
         tv = d.get("taught_objects_other_views")
         if tv:
             rows.append(

@@ -25,12 +25,13 @@ def crop_window(shape, centre, size=CROP):
     return x0, y0, x0 + cw, y0 + ch
 
 
-def _detect(job, model_path, rgb, window, score_threshold):
+def _detect(job, model_path, bank, rgb, window, score_threshold):
     from gazeteach.prototypes import load_recogniser
 
-    if model_path not in _MODELS:  # a trained detector (.pt) or the prototype recogniser (.npz)
-        _MODELS[model_path] = load_recogniser(model_path)
-    predict, categories = _MODELS[model_path]
+    key = (model_path, bank)
+    if key not in _MODELS:  # a trained detector (.pt), re-scored by a bank or not, or the prototype recogniser (.npz)
+        _MODELS[key] = load_recogniser(model_path, rescore_with=bank)
+    predict, categories = _MODELS[key]
     job.check()
     x0, y0, x1, y1 = window
     p = predict([np.ascontiguousarray(rgb[y0:y1, x0:x1])], score_threshold=score_threshold)[0]
@@ -75,11 +76,13 @@ def pick_looked_at(detections: list[dict], gaze_px: np.ndarray, margin_px: float
 
 
 class Detect(WorkerLeaf):
-    """The trained detector on a window of the body frame around the fixations.
+    """The trained detector on a window of the body frame around the fixations; its boxes
+    re-scored by the newest prototype bank where there is one and learn.rescore is on.
 
-    Reads: /teach/gaze_frame, /detector/model_path, /teach/fixations. Writes: /detect/detections."""
+    Reads: /teach/gaze_frame, /detector/model_path, /detector/prototypes, /teach/fixations.
+    Writes: /detect/detections."""
 
-    READS = ("/teach/gaze_frame", "/detector/model_path", "/teach/fixations")
+    READS = ("/teach/gaze_frame", "/detector/model_path", "/detector/prototypes", "/teach/fixations")
     WRITES = ("/detect/detections",)
     ERROR_REASON = "detector_error"
 
@@ -92,7 +95,8 @@ class Detect(WorkerLeaf):
         g = fixation_pixels(frame, self.get("/teach/fixations"))
         centre = np.median(g, axis=0) if len(g) else (frame.intrinsics.width / 2, frame.intrinsics.height / 2)
         self.window = crop_window(frame.rgb.shape, centre)
-        self.start_job(_detect, path, frame.rgb, self.window, self.cfg.train.score_threshold)
+        bank = self.get("/detector/prototypes") if self.cfg.learn.rescore and path.endswith(".pt") else None
+        self.start_job(_detect, path, bank, frame.rgb, self.window, self.cfg.train.score_threshold)
 
     def on_success(self, dets):
         self.bb.set("/detect/detections", dets)

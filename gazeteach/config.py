@@ -249,6 +249,9 @@ class LearnConfig:
     # the prototype recogniser (gazeteach/prototypes.py), built on the supervisor beside the dialogue; lockstep:
     # it lands proto_overhead_s + proto_s_per_crop * new crops after the request (measured: bench teaching)
     prototypes: bool = True
+    # redetection re-scores a trained detector's boxes by the newest prototype bank (prototypes.rescore: the geometric
+    # mean of the two scores), where the session has one (bench teaching's rescored_map50, bench/README.md)
+    rescore: bool = True
     proto_overhead_s: float = 1.0
     proto_s_per_crop: float = 0.03
 

@@ -246,7 +246,7 @@ def rescore(recogniser: PrototypeRecogniser, images, detections: list[dict]) -> 
     """A trained detector's detections re-scored by the bank (a second stage): each box's score
     becomes the geometric mean of the detector's score and the bank's score for the box's class
     (mean cosine to its k nearest crops, 0 below zero). bench teaching measures whether it helps
-    (``rescored_map50``); the session does not use it."""
+    (``rescored_map50``); redetection uses it where learn.rescore says so (``load_recogniser``)."""
     out = []
     for img, d in zip(images, detections):
         bx = np.asarray(d["boxes"], np.float32).reshape(-1, 4)
@@ -262,18 +262,31 @@ def rescore(recogniser: PrototypeRecogniser, images, detections: list[dict]) -> 
     return out
 
 
-def load_recogniser(path: str):
+def load_recogniser(path: str, rescore_with: str | None = None):
     """What ``path`` holds, as (predict(images, score_threshold) -> detections, categories): a
-    trained detector (.pt) or a prototype bank (.npz)."""
+    trained detector (.pt) or a prototype bank (.npz). ``rescore_with`` (a bank, for a detector):
+    the detector's boxes re-scored by it (``rescore``); the score threshold then applies to the
+    detector's own scores, before the second stage."""
     if path.endswith(".npz"):
         r = PrototypeRecogniser(path)
         return r.predict, r.categories
     from .detector import load_model, predict
 
     model, meta = load_model(path)
-    return (lambda images, score_threshold=0.05: predict(model, images, score_threshold=score_threshold)), meta[
-        "categories"
-    ]
+    bank = PrototypeRecogniser(rescore_with) if rescore_with else None
+
+    def run(images, score_threshold=0.05):
+        det = predict(model, images, score_threshold=score_threshold)
+        return rescore(bank, images, det) if bank is not None else det
+
+    return run, meta["categories"]
+
+
+def newest_bank(session_dir: str) -> str | None:
+    """The session's newest prototype bank (model/prototypes/after_object_NN.npz), or None."""
+    root = os.path.join(session_dir, "model", "prototypes")
+    banks = sorted(x for x in os.listdir(root) if x.endswith(".npz")) if os.path.isdir(root) else []
+    return os.path.join(root, banks[-1]) if banks else None
 
 
 def best_model(session_dir: str) -> str | None:
@@ -287,7 +300,4 @@ def best_model(session_dir: str) -> str | None:
         done = os.path.exists(os.path.join(p, "result.json")) or os.path.exists(os.path.join(p, "metrics.json"))
         if done and os.path.exists(os.path.join(p, "best.pt")):
             return os.path.join(p, "best.pt")
-    banks = (
-        sorted(os.listdir(os.path.join(root, "prototypes"))) if os.path.isdir(os.path.join(root, "prototypes")) else []
-    )
-    return os.path.join(root, "prototypes", banks[-1]) if banks else None
+    return newest_bank(session_dir)

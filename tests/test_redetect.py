@@ -71,6 +71,27 @@ def test_redetect_names_a_taught_object_in_the_sim(tmp_path):
     assert r["final_status"] == "SUCCESS" and r["named"]["class"] == "mug" and r["correct"], r
     r = run_redetect("sim", sc, res["model_path"], SessionConfig(), index=1)
     assert r["named"] is not None and r["correct"], r
+    # re-scored by a prototype bank of the same training views (learn.rescore): still the ball, and its
+    # score is now the geometric mean of the detector's and the bank's, so it moves
+    from gazeteach.prototypes import ProtoConfig, features, save_bank
+
+    pc = ProtoConfig()
+    feats, labs = [], []
+    for img, per_image in list(zip(imgs, boxes))[:: pc.stride]:
+        for n, b in per_image.items():
+            if n in cid:
+                feats.append(features(img, [b], pc))
+                labs.append(cid[n])
+    bank = save_bank(
+        str(tmp_path / "bank.npz"),
+        {"features": np.concatenate(feats), "labels": np.array(labs), "categories": cats, "objects": [], "too_few": []},
+        pc,
+    )
+    rb = run_redetect("sim", sc, res["model_path"], SessionConfig(), index=1, bank=bank)
+    assert rb["named"] is not None and rb["correct"] and rb["named"]["score"] != r["named"]["score"], (rb, r)
+    off = SessionConfig().set_from_strings(["learn.rescore=false"])
+    ro = run_redetect("sim", sc, res["model_path"], off, index=1, bank=bank)
+    assert ro["named"]["score"] == r["named"]["score"]  # learn.rescore off: the detector's own score
 
 
 @pytest.mark.slow
