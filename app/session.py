@@ -374,6 +374,8 @@ def finish_session(h: SessionHandle, final: Status, t_wall: float, timing: dict 
         report.update(
             final_status=final.name,
             ticks=h.loop.ticks,
+            # lockstep: the simulated seconds the world went through in one step, the tree quiet until a landing
+            fast_forward_s=round(sum(b - a for _, a, b in h.loop.skipped), 2),
             sim_s=round(h.backend.clock.now(), 2),
             wall_s=round(time.time() - t_wall, 1),
             scenario=h.scenario,

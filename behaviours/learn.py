@@ -17,6 +17,7 @@ when its training ends.
 
 from __future__ import annotations
 
+import math
 import os
 import time
 
@@ -121,6 +122,16 @@ class LearnInBackground(Leaf):
     def live(self):
         """While the world waits for the training: its progress on the blackboard and the dashboard."""
         self._publish()
+
+    def idle_until(self) -> float | None:
+        """For the tick loop's fast-forward (lockstep): the simulated time at which this leaf acts next
+        (its training's landing; inf when idle), None when it acts at the next tick."""
+        if self.pending is not None or self.handled < len(self.get("/learner/requests") or []):
+            return None
+        if self.current is None:
+            return math.inf
+        due = self.current.get("due")
+        return None if due is None or self.current.get("stopping") else due
 
     @property
     def lockstep(self) -> bool:
@@ -317,6 +328,11 @@ class AwaitTraining(Leaf):
         self._told = False
         self._sim0 = self.now()
 
+    def idle_until(self) -> float | None:
+        """For the tick loop's fast-forward: once it has told the person it waits, nothing changes here
+        until the learner's state does (inf: the learner's leaves give the time)."""
+        return math.inf if self._told else None
+
     def on_terminate(self, new_status: Status):
         self.bb.set(
             "/learner/awaited",
@@ -399,6 +415,14 @@ class LearnPrototypes(Leaf):
 
     def live(self):
         pass
+
+    def idle_until(self) -> float | None:
+        """As LearnInBackground's: its bank's landing time, inf when idle, None when it acts next tick."""
+        if self.pending is not None or self.handled < len(self.get("/learner/requests") or []):
+            return None
+        if self.current is None:
+            return math.inf
+        return self.current.get("due")
 
     def update(self):
         reqs = list(self.get("/learner/requests") or [])

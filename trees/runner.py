@@ -14,6 +14,7 @@ logged, so the run stays the same however long the wait.
 from __future__ import annotations
 
 import json
+import math
 import time
 
 import py_trees
@@ -91,6 +92,8 @@ class TickLoop:
         self._flushed = time.monotonic()
         self._nodes = list(tree.root.iterate())
         self._waiters = [n for n in self._nodes if hasattr(n, "lockstep_jobs")]
+        self._leaves = [n for n in self._nodes if not n.children]
+        self.skipped = []  # lockstep fast-forwards: (after tick, from sim t, to sim t)
         if self._log:
             self._log.write(json.dumps({"layout": tree_layout(tree.root), "tick_hz": tick_hz}) + "\n")
         self.ticks = 0
@@ -126,11 +129,41 @@ class TickLoop:
             if left > 0:
                 time.sleep(left)
         else:
+            if self.lockstep:
+                self._fast_forward()
             jobs = self.jobs()
             if jobs and self.lockstep:
                 self._wait_lockstep(jobs)
             elif jobs:
                 wait_any(jobs, self.dt)
+
+    def quiet_until(self) -> float | None:
+        """The simulated time before which no tick can change anything: every running leaf only
+        waits for background work that lands at a known time (``idle_until``: Await Training, Learn
+        In Background, Learn Prototypes); None when some running leaf acts on its own."""
+        until = math.inf
+        for n in self._leaves:
+            if n.status != Status.RUNNING:
+                continue
+            f = getattr(n, "idle_until", None)
+            t = f() if f is not None else None
+            if t is None:
+                return None
+            until = min(until, t)
+        return until if until < math.inf else None
+
+    def _fast_forward(self):
+        """Lockstep: when the tree is quiet until a model's landing time, the world goes there in one
+        step instead of tick by tick (a tick cost 0.14 s of wall beside the learner, so the world
+        reached a landing later than the training that it waited for). It stays on the tick grid, so
+        the tick that lands the model comes at the simulated time it would have come at. Decided on
+        the simulated clock and the tree's state alone: a function of the seeds, like the rest."""
+        until, now = self.quiet_until(), self.backend.clock.now()
+        if until is None or until - now <= self.dt:
+            return
+        n = math.ceil((until - now) / self.dt - 1e-9)
+        self.backend.step(n * self.dt)
+        self.skipped.append((self.ticks, round(now, 3), round(self.backend.clock.now(), 3)))
 
     def jobs(self) -> list:
         """The work this tree's leaves wait for now: each running worker's job, and a background
