@@ -39,17 +39,19 @@ from sim.scenario import SCENARIO_DIR, parse_scenario
 # main takes --seeds itself: its targets are over the seeds together (the mean final mAP50 against
 # the sequential runs'), so the generic per-seed runner (bench/seeds.py) is not used.
 OWN_SEEDS = True
-MODES = ("sequential", "background")  # the default runs; "restart": background with learn.coalesce restart
+MODES = ("sequential", "background")  # the default runs; "restart": learn.coalesce restart; "threads2": learn.threads 2
 SETTINGS = {
     "sequential": {"mode": "sequential"},
     "background": {"mode": "background", "coalesce": "finish"},
     "restart": {"mode": "background", "coalesce": "restart"},
+    "threads2": {"mode": "background", "coalesce": "finish", "threads": 2},  # the split: the learner on both cores
 }
 RECOGNISED_AP50 = 0.5  # per-class AP50 on the class's unseen instances that counts as "recognised" (the issue's)
 TARGETS = {
     "person_wait_s_median": ("<=", 5.0),  # after objects 2-4 (the issue's; today about the training time)
     "first_recognition_s_median": ("<=", 10.0),
-    "map50_minus_sequential": (">=", -0.02),  # mean of the seeds
+    "map50_minus_sequential": (">=", -0.02),  # mean of the seeds: the last detector alone
+    "as_used_minus_sequential": (">=", -0.02),  # the same, the model redetection uses (re-scored by the bank)
     "proto_map50_last": (">=", 0.5),  # the prototype recogniser after the last object, mean of the seeds
 }
 
@@ -187,6 +189,8 @@ def run_one(name: str, seed: int, mode: str, root: str, log=print) -> dict:
         "last_detector_map50": resc.get("map50"),
         "rescored_map50": resc.get("rescored_map50"),
         "rescored_map": resc.get("rescored_map"),
+        # what redetection uses (learn.rescore): the last detector re-scored by the last bank where both exist
+        "map50_as_used": resc.get("rescored_map50") if resc else det.get("mAP50"),
         "models": [{k: v for k, v in x.items() if k != "wall"} for x in models],
         "learner": rep.get("learner"),
     }
@@ -212,6 +216,7 @@ def summarise(rows: list[dict]) -> dict:
         waits = [w for r in rs for w in r["person_wait_s"]]  # after objects 1..n-1: the waits before objects 2..n
         firsts = [f for r in rs for f in r["first_recognition_s"]]
         maps = [r["map50"] for r in rs if r["map50"] is not None]
+        used = [r.get("map50_as_used") for r in rs if r.get("map50_as_used") is not None]
         out[mode] = {
             "person_wait_s_median": _median(waits),
             "session_wall_s_mean": float(np.mean([r["session_wall_s"] for r in rs])),
@@ -226,11 +231,15 @@ def summarise(rows: list[dict]) -> dict:
             # the last detector alone and re-scored by the last bank (prototypes.rescore): kept only if it helps
             "last_detector_map50": [r.get("last_detector_map50") for r in rs],
             "rescored_map50": [r.get("rescored_map50") for r in rs],
+            "map50_as_used_mean": float(np.mean(used)) if used else None,
         }
-    for m in ("background", "restart"):
+    for m in ("background", "restart", "threads2"):
         if "sequential" in out and m in out and out["sequential"]["map50_mean"] is not None:
             out[f"{m}_map50_minus_sequential"] = out[m]["map50_mean"] - out["sequential"]["map50_mean"]
+            if out[m]["map50_as_used_mean"] is not None:  # the model redetection uses against sequential's detector
+                out[f"{m}_as_used_minus_sequential"] = out[m]["map50_as_used_mean"] - out["sequential"]["map50_mean"]
     out["map50_minus_sequential"] = out.get("background_map50_minus_sequential")
+    out["as_used_minus_sequential"] = out.get("background_as_used_minus_sequential")
     return out
 
 
@@ -240,6 +249,7 @@ def targets(summary: dict) -> dict:
         "person_wait_s_median": bg.get("person_wait_s_median"),
         "first_recognition_s_median": bg.get("first_recognition_s_median"),
         "map50_minus_sequential": summary.get("map50_minus_sequential"),
+        "as_used_minus_sequential": summary.get("as_used_minus_sequential"),
         "proto_map50_last": float(np.mean(bg["proto_map50_last"])) if bg.get("proto_map50_last") else None,
     }
     res = {}

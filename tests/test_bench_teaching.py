@@ -67,8 +67,13 @@ def test_the_summary_holds_the_targets_to_the_background_runs():
         "target": ">= 0.5",
         "met": True,
     }
+    assert t["as_used_minus_sequential"]["value"] is None  # no bank re-scored the detector here
     rows[1]["map50"] = 0.5
     assert not targets(summarise(rows))["map50_minus_sequential"]["met"]
+    rows[1]["map50_as_used"] = 0.62  # the detector re-scored by the bank: what redetection uses
+    t = targets(summarise(rows))
+    assert not t["map50_minus_sequential"]["met"] and t["as_used_minus_sequential"]["met"]
+    assert round(t["as_used_minus_sequential"]["value"], 6) == 0.02
 
 
 def test_seeds_reach_bench_teaching_whole(monkeypatch):
