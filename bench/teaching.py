@@ -39,12 +39,12 @@ from sim.scenario import SCENARIO_DIR, parse_scenario
 # main takes --seeds itself: its targets are over the seeds together (the mean final mAP50 against
 # the sequential runs'), so the generic per-seed runner (bench/seeds.py) is not used.
 OWN_SEEDS = True
-MODES = ("sequential", "background")  # the default runs; "restart": learn.coalesce restart; "threads2": learn.threads 2
+MODES = ("sequential", "background")  # the default runs; "restart": learn.coalesce restart; "threads1": learn.threads 1
 SETTINGS = {
     "sequential": {"mode": "sequential"},
-    "background": {"mode": "background", "coalesce": "finish"},
+    "background": {"mode": "background", "coalesce": "finish"},  # learn.threads as configured (2)
     "restart": {"mode": "background", "coalesce": "restart"},
-    "threads2": {"mode": "background", "coalesce": "finish", "threads": 2},  # the split: the learner on both cores
+    "threads1": {"mode": "background", "coalesce": "finish", "threads": 1},  # the split: the supervisor keeps a core
 }
 RECOGNISED_AP50 = 0.5  # per-class AP50 on the class's unseen instances that counts as "recognised" (the issue's)
 TARGETS = {
@@ -233,7 +233,7 @@ def summarise(rows: list[dict]) -> dict:
             "rescored_map50": [r.get("rescored_map50") for r in rs],
             "map50_as_used_mean": float(np.mean(used)) if used else None,
         }
-    for m in ("background", "restart", "threads2"):
+    for m in ("background", "restart", "threads1"):
         if "sequential" in out and m in out and out["sequential"]["map50_mean"] is not None:
             out[f"{m}_map50_minus_sequential"] = out[m]["map50_mean"] - out["sequential"]["map50_mean"]
             if out[m]["map50_as_used_mean"] is not None:  # the model redetection uses against sequential's detector
@@ -255,7 +255,8 @@ def targets(summary: dict) -> dict:
     res = {}
     for k, (op, v) in TARGETS.items():
         x = got[k]
-        res[k] = {"value": x, "target": f"{op} {v}", "met": x is not None and (x <= v if op == "<=" else x >= v)}
+        # None: not measured (the runs it needs, background and for the differences sequential, were not asked for)
+        res[k] = {"value": x, "target": f"{op} {v}", "met": None if x is None else (x <= v if op == "<=" else x >= v)}
     return res
 
 
@@ -294,7 +295,10 @@ def main(args) -> int:
                 f"session wall {s['session_wall_s']} s, map50 {s['map50']} (mean {s['map50_mean']})"
             )
     for k, t in tg.items():
-        print(f"  {k}: {t['value']} (target {t['target']}): {'met' if t['met'] else 'MISSED'}")
+        verdict = "not measured (needs the background and sequential runs)" if t["met"] is None else (
+            "met" if t["met"] else "MISSED"
+        )
+        print(f"  {k}: {t['value']} (target {t['target']}): {verdict}")
     if args.json:
         atomic_write_json(args.json, {"runs": rows, "summary": summary, "targets": tg, "pace": "real-time"})
     return 0

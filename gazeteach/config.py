@@ -238,9 +238,15 @@ class LearnConfig:
     # order; the seed trains offline after the session)
     mode: Literal["background", "sequential"] = "background"
     # a request while a training runs: finish it, then one more on all the data; or restart: stop it at its next
-    # step and train on all the data at once (bench teaching measures both)
+    # step and train on all the data at once. bench teaching seed 0: restart landed no detector before the last
+    # object's (every training was superseded), then trained 10 epochs on all 476 images from the start: session
+    # 474 s, mAP50 0.602, against finish's 370 s, 0.617 and a model after every object (bench/README.md, teaching)
     coalesce: Literal["finish", "restart"] = "finish"
-    threads: int = 1  # torch threads of the learner process; the supervisor keeps the other core (2-core machine)
+    # torch threads of the learner process. Chosen on bench teaching seed 0 (real-time, 2 cores): 2 threads gave
+    # unseen mAP50 0.617 (0.707 re-scored) against 0.483 (0.574) with 1, the same session wall (370 / 366 s) and
+    # person wait; lockstep make demo 339 / 328 s. Sequential Train runs torch's default (2) too, so both modes
+    # train with the same numerics (bench/README.md, teaching)
+    threads: int = 2
     # lockstep: a training lands on the simulated clock after overhead_s + s_per_image_epoch * images * epochs (the
     # world waits for it then if it is not done), so when a model lands depends on the seeds alone; measured
     # here with one learner thread beside the dialogue (bench teaching)

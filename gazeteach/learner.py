@@ -17,7 +17,8 @@ runs one request here.
 ``Learner`` is the supervisor's side: one long-lived spawned process (so its frozen-feature cache
 serves every training of the session, as the Train phase's did), given one model directory at a
 time over a pipe, stopped between steps through a shared event. Its torch threads are bounded
-(learn.threads) so the tick loop, the recording and the renderer keep a core.
+(learn.threads, 2 by default: on this 2-core machine 1 left the supervisor a core but bought no
+shorter session or wait, bench/README.md, teaching).
 """
 
 from __future__ import annotations

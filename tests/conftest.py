@@ -47,11 +47,23 @@ def scenario_from(name: str, **changes):
 
 @pytest.fixture(autouse=True, scope="session")
 def threads():
-    """One fixture for torch's thread count: one per xdist worker, the machine's two otherwise."""
+    """One fixture for torch's thread count, the learner process's included: one per xdist worker, the
+    machine's two otherwise."""
     import torch
 
-    torch.set_num_threads(1 if os.environ.get("PYTEST_XDIST_WORKER") else 2)
+    from gazeteach import learner
+
+    one = bool(os.environ.get("PYTEST_XDIST_WORKER"))
+    torch.set_num_threads(1 if one else 2)
+    init = learner.Learner.__init__
+    if one:  # the learner's process too (learn.threads is 2 by default): a worker has one core
+
+        def one_thread(self, threads=1, **k):
+            init(self, threads=1, **k)
+
+        learner.Learner.__init__ = one_thread
     yield
+    learner.Learner.__init__ = init
 
 
 @pytest.fixture

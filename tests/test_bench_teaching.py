@@ -74,6 +74,8 @@ def test_the_summary_holds_the_targets_to_the_background_runs():
     t = targets(summarise(rows))
     assert not t["map50_minus_sequential"]["met"] and t["as_used_minus_sequential"]["met"]
     assert round(t["as_used_minus_sequential"]["value"], 6) == 0.02
+    alone = targets(summarise([r for r in rows if r["mode"] == "background"]))  # no sequential run asked for
+    assert alone["map50_minus_sequential"]["met"] is None and alone["person_wait_s_median"]["met"]
 
 
 def test_seeds_reach_bench_teaching_whole(monkeypatch):
