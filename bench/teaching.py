@@ -295,8 +295,10 @@ def main(args) -> int:
                 f"session wall {s['session_wall_s']} s, map50 {s['map50']} (mean {s['map50_mean']})"
             )
     for k, t in tg.items():
-        verdict = "not measured (needs the background and sequential runs)" if t["met"] is None else (
-            "met" if t["met"] else "MISSED"
+        verdict = (
+            "not measured (needs the background and sequential runs)"
+            if t["met"] is None
+            else ("met" if t["met"] else "MISSED")
         )
         print(f"  {k}: {t['value']} (target {t['target']}): {verdict}")
     if args.json:
