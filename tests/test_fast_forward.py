@@ -83,3 +83,18 @@ def test_a_quiet_tree_goes_to_the_landing_in_one_step_on_the_tick_grid():
 def test_no_fast_forward_off_lockstep():
     loop, _, _ = run(quiet=True, lockstep=False)
     assert loop.skipped == [] and loop.ticks == 125
+
+
+def test_a_repeat_between_two_runs_of_its_child_is_not_quiet():
+    """For Each Object is RUNNING with no running leaf on the tick its object's dialogue succeeds;
+    it starts the next one at the next tick, so the world may not jump to a landing then (it did:
+    make demo's person waited 2.4 s for each prototype bank, and the next objects' frames changed)."""
+    b = backend()
+    lander = Lander(b.clock, due=12.34)
+    each = py_trees.decorators.Repeat("For Each Object", py_trees.behaviours.Success("Object"), num_success=-1)
+    root = py_trees.composites.Parallel(
+        "Root", policy=py_trees.common.ParallelPolicy.SuccessOnOne(), children=[lander, each]
+    )
+    loop = TickLoop(py_trees.trees.BehaviourTree(root), b, tick_hz=10, lockstep=True)
+    assert loop.run(max_sim_s=60) == Status.SUCCESS
+    assert loop.skipped == [] and loop.ticks == 125

@@ -92,7 +92,6 @@ class TickLoop:
         self._flushed = time.monotonic()
         self._nodes = list(tree.root.iterate())
         self._waiters = [n for n in self._nodes if hasattr(n, "lockstep_jobs")]
-        self._leaves = [n for n in self._nodes if not n.children]
         self.skipped = []  # lockstep fast-forwards: (after tick, from sim t, to sim t)
         if self._log:
             self._log.write(json.dumps({"layout": tree_layout(tree.root), "tick_hz": tick_hz}) + "\n")
@@ -140,10 +139,16 @@ class TickLoop:
     def quiet_until(self) -> float | None:
         """The simulated time before which no tick can change anything: every running leaf only
         waits for background work that lands at a known time (``idle_until``: Await Training, Learn
-        In Background, Learn Prototypes); None when some running leaf acts on its own."""
+        In Background, Learn Prototypes); None when some running leaf acts on its own, or when a
+        running composite or decorator has no running child: it acts at the next tick (a Repeat
+        whose child just succeeded starts the next object's dialogue then)."""
         until = math.inf
-        for n in self._leaves:
+        for n in self._nodes:
             if n.status != Status.RUNNING:
+                continue
+            if n.children:
+                if not any(c.status == Status.RUNNING for c in n.children):
+                    return None
                 continue
             f = getattr(n, "idle_until", None)
             t = f() if f is not None else None
