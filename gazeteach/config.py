@@ -244,8 +244,8 @@ class LearnConfig:
     coalesce: Literal["finish", "restart"] = "finish"
     # torch threads of the learner process. Chosen on bench teaching seed 0 (real-time, 2 cores): 2 threads gave
     # unseen mAP50 0.617 (0.707 re-scored) against 0.483 (0.574) with 1, the same session wall (370 / 366 s) and
-    # person wait; lockstep make demo 339 / 328 s (d4514ad). Sequential Train runs torch's default (2) too, so both modes
-    # train with the same numerics (bench/README.md, teaching)
+    # person wait; lockstep make demo 339 / 328 s (d4514ad). Sequential Train runs torch's default (2) too, so both
+    # modes train with the same numerics (bench/README.md, teaching)
     threads: int = 2
     # lockstep: a training lands on the simulated clock after overhead_s + s_per_image_epoch * images * epochs (the
     # world waits for it then if it is not done), so when a model lands depends on the seeds alone; measured
