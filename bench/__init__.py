@@ -104,7 +104,12 @@ def run(args) -> int:
     except ConfigError as e:
         print(f"error: {e}", file=sys.stderr)
         return 2
-    module = importlib.import_module(BENCHMARKS[args.what][0])
+    # ``learning --pipelines`` is its own module (bench/pipelines.py), built on bench/learning.py's
+    # teaching and test set: the choice is made here so that learning.py never imports pipelines.py
+    name = (
+        "bench.pipelines" if args.what == "learning" and getattr(args, "pipelines", None) else BENCHMARKS[args.what][0]
+    )
+    module = importlib.import_module(name)
     if args.seeds and not getattr(module, "OWN_SEEDS", False):
         from .seeds import parse_seeds, run_seeds
 

@@ -495,9 +495,7 @@ def variant_table(out: dict) -> str:
 
 def main(args) -> int:
     if getattr(args, "pipelines", None):
-        from .pipelines import main as pipelines_main
-
-        return pipelines_main(args)
+        raise ValueError("--pipelines is bench/pipelines.py's: run it through `gazeteach bench learning --pipelines`")
     variants = getattr(args, "variants", None)
     depth = getattr(args, "depth", None) or "exact"
     out = run_bench(

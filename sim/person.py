@@ -22,7 +22,7 @@ from dataclasses import dataclass, field, replace
 
 import numpy as np
 
-from gazeteach.geometry import aabb_iou, axis_angle, backproject, look_at, make_pose, transform_points
+from gazeteach.geometry import aabb_iou, axis_angle, backproject, box_corners, look_at, make_pose, transform_points
 from gazeteach.types import GazeBatch
 
 from .world import CameraSpec, SimWorld
@@ -309,7 +309,7 @@ class SimPerson:
     def box_in_ar(self, lo, hi):
         """Where the person sees a base_link box the headset draws: the headset places it by its
         calibration estimate, so the true base_link sees it moved by W^-1 (its corners' AABB)."""
-        corners = np.array([[x, y, z] for x in (lo[0], hi[0]) for y in (lo[1], hi[1]) for z in (lo[2], hi[2])])
+        corners = box_corners(lo, hi)
         seen = transform_points(np.linalg.inv(self.W_calibration), corners)
         return seen.min(0), seen.max(0)
 
@@ -321,7 +321,7 @@ class SimPerson:
         T_eye_base = np.linalg.inv(T_base_eye)
 
         def outline(lo, hi):
-            corners = np.array([[x, y, z] for x in (lo[0], hi[0]) for y in (lo[1], hi[1]) for z in (lo[2], hi[2])])
+            corners = box_corners(lo, hi)
             uv, z = project(transform_points(T_eye_base, corners), self.cfg.view.intrinsics)
             if (z <= 0).any():
                 return None

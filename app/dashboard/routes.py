@@ -31,7 +31,7 @@ from starlette.responses import JSONResponse, RedirectResponse, Response
 from starlette.routing import Route
 
 from .console import ConsoleInputError
-from .server import STATIC, blackboard_listing
+from .listing import STATIC, blackboard_listing
 
 MAX_BODY = 4096  # bytes: every console request is a few fields
 MAX_STREAMS = 32  # event-stream clients at once (our choice: a lab's screens, not a broadcast)

@@ -20,7 +20,6 @@ import time
 
 import numpy as np
 
-STATIC = os.path.join(os.path.dirname(__file__), "static")
 LOOPBACK = ("127.0.0.1", "localhost", "::1")
 
 
@@ -167,41 +166,6 @@ def _bb(key, default=None):
     return Blackboard.storage.get(key, default)
 
 
-def _summary(v, depth=0):
-    if v is None or isinstance(v, (bool, int, str)):
-        return v if not isinstance(v, str) or len(v) < 120 else v[:117] + "..."
-    if isinstance(v, float):
-        return round(v, 4)
-    if isinstance(v, np.ndarray):
-        return f"array {v.dtype} {list(v.shape)}" if v.size > 6 else [round(float(x), 4) for x in v.ravel()]
-    if isinstance(v, (list, tuple)):
-        if depth or len(v) > 6:
-            return f"{type(v).__name__} of {len(v)}"
-        return [_summary(x, depth + 1) for x in v]
-    if isinstance(v, dict):
-        if depth:
-            return f"dict of {len(v)}"
-        return {str(k): _summary(x, depth + 1) for k, x in list(v.items())[:12]}
-    name = type(v).__name__
-    if hasattr(v, "__dataclass_fields__") and not depth:
-        return {"type": name, **{k: _summary(getattr(v, k), 1) for k in list(v.__dataclass_fields__)[:8]}}
-    return name
-
-
-def blackboard_listing() -> list[dict]:
-    from py_trees.blackboard import Blackboard
-
-    storage = dict(Blackboard.storage)
-    meta = dict(Blackboard.metadata)
-    clients = dict(Blackboard.clients)
-    out = []
-    for k in sorted(storage):
-        m = meta.get(k)
-        writers = sorted({clients.get(u, "?") for u in (m.write if m else ())})
-        out.append({"key": k, "value": _summary(storage[k]), "writers": writers})
-    return out
-
-
 def _project(points_base, T_base_cam, K):
     from gazeteach.geometry import invert, project, transform_points
 
@@ -209,11 +173,6 @@ def _project(points_base, T_base_cam, K):
     if not len(p):
         return np.zeros((0, 2)), np.zeros(0)
     return project(transform_points(invert(np.asarray(T_base_cam)), p), K)
-
-
-def _box_corners(est) -> np.ndarray:
-    lo, hi = np.asarray(est.aabb_min, float), np.asarray(est.aabb_max, float)
-    return np.array([[x, y, z] for x in (lo[0], hi[0]) for y in (lo[1], hi[1]) for z in (lo[2], hi[2])])
 
 
 def _samples_on_scene(live, frame, max_samples=240):
@@ -335,6 +294,8 @@ class Dashboard:
         return snap
 
     def body(self) -> dict:
+        from gazeteach.geometry import box_corners
+
         f = _bb("/teach/gaze_frame")
         if f is None:
             return {"v": None}
@@ -348,7 +309,7 @@ class Dashboard:
         out["samples"] = _samples_on_scene(_bb("/teach/gaze_live"), f)
         est = _bb("/teach/estimate")
         if est is not None:
-            uv, z = _project(_box_corners(est), f.T_base_cam, K)
+            uv, z = _project(box_corners(est.aabb_min, est.aabb_max), f.T_base_cam, K)
             if np.all(z > 0):
                 out["box"] = [[round(float(u), 1), round(float(v), 1)] for u, v in uv]
         return out
