@@ -11,6 +11,7 @@ import py_trees
 from py_trees.common import Status
 
 from gazeteach.config import SessionConfig
+from gazeteach.failures import Reason
 from gazeteach.ports import BackendView
 from gazeteach.storage import Session, StorageError, atomic_write_json, complete_frames, read_json
 from trees.runner import TickLoop
@@ -197,7 +198,7 @@ def finish_interrupted_training(store, cfg: SessionConfig, state: dict, bb):
                 outcome="SUCCESS",
                 train_failure={
                     "phase": "Train",
-                    "reason": "train_error",
+                    "reason": Reason.TRAIN_ERROR,
                     "message": f"training failed: {job.error_text}",
                     "retryable": False,
                 },

@@ -4,6 +4,8 @@ gazes (Calibration Fresh?)."""
 
 from py_trees.common import Status
 
+from gazeteach.failures import Reason
+
 from .common import Leaf
 
 
@@ -52,4 +54,4 @@ class CalibrationFresh(Leaf):
             if est is None
             else f"the headset calibration stopped updating ({age:.1f} s old, max {max_age} s)"
         )
-        return self.fail("calibration_lost", why)
+        return self.fail(Reason.CALIBRATION_LOST, why)

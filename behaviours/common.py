@@ -8,7 +8,7 @@ Blackboard keys (absolute):
   /session/results  the finished dialogues (one writer: Finish Object)
   /session/resume   what a resumed session starts from (app.session.resume_state)
   /teach/record     the running dialogue's record: index, phases, attempts, class, frames, ...
-  /teach/failure    why the last thing failed: phase, reason, message, retryable
+  /teach/failure    why the last thing failed: phase, reason (gazeteach.failures.Reason), message, retryable
   /teach/*          the current dialogue: calibration, gaze_frame, fixations, estimate, answer,
                     rejected, raw_name, class_name, plan, object_dir, frames, labels
   /detector/*       result (metrics), model_path, progress
@@ -25,6 +25,7 @@ import time
 import py_trees
 from py_trees.common import Access, Status
 
+from gazeteach.failures import Reason, TeachingError
 from gazeteach.ports import check_backend
 from gazeteach.worker import Cancelled, Job
 
@@ -92,12 +93,14 @@ class Leaf(py_trees.behaviour.Behaviour):
     def get(self, key, default=None):
         return self.bb.get(key) if self.bb.exists(key) else default
 
-    def fail(self, reason: str, message: str, retryable: bool = False) -> Status:
+    def fail(self, reason: Reason, message: str) -> Status:
         """Record why and return FAILURE (never raise out of a tick). The person is told by the
-        branch that handles the failure (look again, recalibrate, give up), not here."""
+        branch that handles the failure (look again, recalibrate, give up), not here. Whether
+        looking again can help is the reason's (gazeteach.failures.RETRYABLE)."""
+        reason = Reason(reason)
         self.bb.set(
             "/teach/failure",
-            {"phase": self.name, "reason": reason, "message": message, "retryable": retryable, "t": self.now()},
+            {"phase": self.name, "reason": reason, "message": message, "retryable": reason.retryable, "t": self.now()},
         )
         self.feedback_message = f"{reason}: {message}"
         self.logger.info(self.feedback_message)
@@ -149,8 +152,7 @@ class WorkerLeaf(Leaf):
     calls ``on_cancelled()``; the leaf's next start waits (RUNNING) until that job has stopped, so
     two jobs of one leaf never run at once (two Trainings in one model directory)."""
 
-    ERROR_REASON = "worker_error"
-    RETRYABLE_ERRORS = False
+    ERROR_REASON = Reason.WORKER_ERROR
 
     def __init__(self, name: str):
         super().__init__(name)
@@ -189,7 +191,7 @@ class WorkerLeaf(Leaf):
     def before_job(self) -> Status:
         """Ticks before the job is started (a leaf that first collects, like Track Gaze, starts
         its job from here)."""
-        return self.fail("not_started", f"{self.name} started no work")
+        return self.fail(Reason.NOT_STARTED, f"{self.name} started no work")
 
     def running(self, job: Job) -> Status:
         if job.progress:
@@ -200,7 +202,9 @@ class WorkerLeaf(Leaf):
         return Status.SUCCESS
 
     def on_error(self, job: Job) -> Status:
-        return self.fail(self.ERROR_REASON, f"{self.name} failed: {job.error_text}", retryable=self.RETRYABLE_ERRORS)
+        if isinstance(job.error, TeachingError):  # the library says why; the reason, whether looking again helps
+            return self.fail(job.error.reason, str(job.error))
+        return self.fail(self.ERROR_REASON, f"{self.name} failed: {job.error_text}")
 
     def on_cancelled(self):
         pass
@@ -222,7 +226,7 @@ class WorkerLeaf(Leaf):
             return self.running(self.job)
         job, self.job = self.job, None
         if isinstance(job.error, Cancelled):
-            return self.fail("cancelled", f"{self.name} was cancelled")
+            return self.fail(Reason.CANCELLED, f"{self.name} was cancelled")
         if job.error is not None:
             return self.on_error(job)
         return self.on_success(job.result)
@@ -247,5 +251,6 @@ def save_progress(store, results, record=None):
     rows = list(results) + ([record] if record is not None else [])
     try:
         atomic_write_json(store.path("progress.json"), {"index": len(rows) - 1, "results": rows})
-    except (StorageError, TypeError):
+    except StorageError:
         pass  # a full disk: the session goes on; a resume starts from the last progress saved
+    # (a record that is not JSON is a bug in the leaf that wrote it: its TypeError is not hidden)

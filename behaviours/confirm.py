@@ -4,6 +4,8 @@ the failure the re-gaze branch handles."""
 
 from py_trees.common import Status
 
+from gazeteach.failures import Reason
+
 from .common import Leaf
 
 
@@ -58,4 +60,4 @@ class BoxConfirmed(Leaf):
             self.feedback_message = "confirmed"
             return Status.SUCCESS
         n = len(self.get("/teach/rejected") or [])
-        return self.fail("rejected", f"you rejected the box ({n} so far); I will not show it again", retryable=True)
+        return self.fail(Reason.REJECTED, f"you rejected the box ({n} so far); I will not show it again")

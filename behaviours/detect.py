@@ -5,6 +5,8 @@ class."""
 import numpy as np
 from py_trees.common import Status
 
+from gazeteach.failures import Reason
+
 from .common import Leaf, WorkerLeaf
 
 _MODELS: dict = {}  # model path -> (model, meta), loaded once per process
@@ -84,14 +86,14 @@ class Detect(WorkerLeaf):
 
     READS = ("/teach/gaze_frame", "/detector/model_path", "/detector/prototypes", "/teach/fixations")
     WRITES = ("/detect/detections",)
-    ERROR_REASON = "detector_error"
+    ERROR_REASON = Reason.DETECTOR_ERROR
 
     def start(self):
         frame, path = self.get("/teach/gaze_frame"), self.get("/detector/model_path")
         if not path:
-            return self.fail("no_model", "no trained detector; teach an object first (or pass --model)")
+            return self.fail(Reason.NO_MODEL, "no trained detector; teach an object first (or pass --model)")
         if frame is None:
-            return self.fail("no_frame", "no body camera frame to detect in; look at the object", retryable=True)
+            return self.fail(Reason.NO_FRAME, "no body camera frame to detect in; look at the object")
         g = fixation_pixels(frame, self.get("/teach/fixations"))
         centre = np.median(g, axis=0) if len(g) else (frame.intrinsics.width / 2, frame.intrinsics.height / 2)
         self.window = crop_window(frame.rgb.shape, centre)
@@ -119,10 +121,9 @@ class Name(Leaf):
         best = pick_looked_at(dets, g)
         if best is None:
             return self.fail(
-                "not_recognised",
+                Reason.NOT_RECOGNISED,
                 f"I do not recognise what you are looking at ({len(dets)} detections, "
                 "none where you look); look at it again",
-                retryable=True,
             )
         self.bb.set("/detect/named", best)
         self.backend.teacher.tell(f"that is a {best['class']} ({best['score']:.2f})")

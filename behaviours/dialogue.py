@@ -5,6 +5,8 @@ from __future__ import annotations
 
 from py_trees.common import Status
 
+from gazeteach.failures import Reason
+
 from .common import PHASES, Leaf, save_progress
 
 
@@ -18,7 +20,9 @@ class FailureIs(Leaf):
 
     def __init__(self, name: str, reasons=(), retryable: bool = False, unless=()):
         super().__init__(name)
-        self.reasons, self.retryable, self.unless = set(reasons), retryable, set(unless)
+        # Reason(...) refuses a string that is no reason: a typo fails when the tree is built
+        self.reasons, self.unless = {Reason(r) for r in reasons}, {Reason(r) for r in unless}
+        self.retryable = retryable
 
     def update(self):
         f = self.get("/teach/failure") or {}
@@ -59,7 +63,7 @@ class GiveUpObject(Leaf):
     def update(self):
         f = dict(
             self.get("/teach/failure")
-            or {"phase": "?", "reason": "unknown", "message": "it failed", "retryable": False}
+            or {"phase": "?", "reason": Reason.UNKNOWN, "message": "it failed", "retryable": False}
         )
         rec = self.record()
         if rec is not None:

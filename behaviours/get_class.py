@@ -4,6 +4,7 @@ asks again."""
 
 from py_trees.common import Status
 
+from gazeteach.failures import Reason
 from gazeteach.names import ClassNameError, validate_class_name
 
 from .common import Leaf
@@ -55,7 +56,7 @@ class ValidateName(Leaf):
         try:
             name = validate_class_name(raw)
         except ClassNameError as e:
-            return self.fail("invalid_class_name", str(e), retryable=True)
+            return self.fail(Reason.INVALID_CLASS_NAME, str(e))
         self.bb.set("/teach/class_name", name)
         self.feedback_message = f"class {name!r}"
         return Status.SUCCESS

@@ -19,6 +19,8 @@ import typing
 import py_trees
 from py_trees.common import Access, Status
 
+from gazeteach.failures import Reason
+
 
 class Recovery(py_trees.composites.Composite):
     """Two children, ``main`` and ``recovery``. SUCCESS when ``main`` succeeds; FAILURE when
@@ -140,9 +142,9 @@ class ClockTimeout(py_trees.decorators.Timeout):
 
     Reads: /backend. Writes: /teach/failure."""
 
-    def __init__(self, name: str, child, duration: float, reason: str, message: str):
+    def __init__(self, name: str, child, duration: float, reason: Reason, message: str):
         super().__init__(name=name, child=child, duration=duration)
-        self.reason, self.message = reason, message
+        self.reason, self.message = Reason(reason), message
         self.bb = self.attach_blackboard_client(name=name)
         self.bb.register_key("/backend", access=Access.READ)
         self.bb.register_key("/teach/failure", access=Access.WRITE)
@@ -164,7 +166,7 @@ class ClockTimeout(py_trees.decorators.Timeout):
                 {
                     "phase": self.name,
                     "reason": self.reason,
-                    "retryable": False,
+                    "retryable": self.reason.retryable,
                     "t": now,
                     "message": self.message.format(s=self.duration),
                 },

@@ -9,6 +9,7 @@ import os
 from py_trees.common import Status
 
 from gazeteach.dataset import label_object_dir, load_object, object_dirs, register_object, write_coco
+from gazeteach.failures import Reason
 from gazeteach.storage import read_json
 
 from .common import WorkerLeaf
@@ -34,7 +35,7 @@ class Label(WorkerLeaf):
     READS = ("/teach/object_dir",)
     WRITES = ("/teach/labels",)
     PHASE = "Label"
-    ERROR_REASON = "label_error"
+    ERROR_REASON = Reason.LABEL_ERROR
 
     def start(self):
         self.start_job(_label, self.get("/session/store").dataset, self.cfg.label)
@@ -45,12 +46,12 @@ class Label(WorkerLeaf):
             os.path.relpath(self.get("/teach/object_dir") or "", self.get("/session/store").dataset), {}
         )
         if own and own.get("labelled", 0) == 0:
-            return self.fail("no_labels", "the object was not visible in any recorded frame")
+            return self.fail(Reason.NO_LABELS, "the object was not visible in any recorded frame")
         if own and own.get("moved", 0):
             n, total = own["moved"], own["labelled"]
             if n >= total and own.get("first_moved") == 0:  # from the first frame on: never where the robot put it
                 return self.fail(
-                    "object_moved",
+                    Reason.OBJECT_MOVED,
                     f"all {total} recorded frames show empty space where I placed the object: it moved before "
                     "the recording, or the body camera's calibration puts it centimetres off. The frames are kept "
                     "but not trained on; check the body camera's calibration, then teach it again",
@@ -60,7 +61,7 @@ class Label(WorkerLeaf):
                 f"{total} frames show empty space where it was. Those frames are kept but not trained on"
             )
             if n >= total:
-                return self.fail("object_moved", text + "; teach it again without touching it")
+                return self.fail(Reason.OBJECT_MOVED, text + "; teach it again without touching it")
             self.backend.teacher.tell(text, level="warning")
         fb = own.get("fallback", 0) if own else 0
         self.feedback_message = f"{self.cfg.label.method}: {result['images']} images, {result['annotations']} boxes" + (

@@ -23,6 +23,7 @@ import time
 
 from py_trees.common import Status
 
+from gazeteach.failures import Reason
 from gazeteach.learner import ERROR, REQUEST, RESULT, Learner, LearnerError, plan, read_request, write_request
 from gazeteach.storage import StorageError, atomic_write_json, read_json
 from gazeteach.worker import Cancelled, Job
@@ -53,7 +54,7 @@ class HandToLearner(Leaf):
         try:
             req = write_request(d, store.dataset, self.cfg.train, None, None)
         except (ValueError, StorageError, OSError) as e:
-            return self.fail("train_request", f"could not hand the object to the learner: {e}")
+            return self.fail(Reason.TRAIN_REQUEST, f"could not hand the object to the learner: {e}")
         self.bb.set("/learner/requests", list(self.get("/learner/requests") or []) + [rec["index"]])
         rec["learn"] = {"requested": d, "t": round(self.now(), 3), "images": req["images"]}
         rec["phases"]["Train"] = "BACKGROUND"  # handed over: how its training went is the learner's log (report)
@@ -161,7 +162,7 @@ class LearnInBackground(Leaf):
             err = os.path.join(d, ERROR)
             # stopped by the kill, or by the end of the session: it goes on; one that failed is not retried
             if os.path.exists(os.path.join(d, REQUEST)) and (
-                not os.path.exists(err) or read_json(err).get("reason") == "cancelled"
+                not os.path.exists(err) or read_json(err).get("reason") == Reason.CANCELLED
             ):
                 self.pending = {"dir": d, "index": int(x.rsplit("_", 1)[1]) - 1, "resumed": True}
                 break
@@ -188,7 +189,7 @@ class LearnInBackground(Leaf):
                 os.remove(os.path.join(d, ERROR))
             p = plan(coco, cfg, init_from)
         except (LearnerError, ValueError, StorageError, OSError) as e:
-            self._failed(req, "train_request", f"the training request in {d} cannot be read: {e}")
+            self._failed(req, Reason.TRAIN_REQUEST, f"the training request in {d} cannot be read: {e}")
             return
         done = 0
         prog = os.path.join(d, "progress.json")
@@ -243,7 +244,7 @@ class LearnInBackground(Leaf):
             self._log(cur, "stopped", "a newer request came (learn.coalesce restart)")
             return
         if job.error is not None:
-            reason = "learner_died" if "died" in (job.error_text or "") else "train_error"
+            reason = Reason.LEARNER_DIED if "died" in (job.error_text or "") else Reason.TRAIN_ERROR
             self._failed(cur, reason, str(job.error))
             return
         res = job.result

@@ -7,6 +7,7 @@ Reads: /teach/estimate. Writes: /teach/plan, /teach/record (reachable_fraction).
 from py_trees.common import Status
 
 from gazeteach.arc import PlanningError, plan_arc
+from gazeteach.failures import Reason
 
 from .common import WorkerLeaf
 
@@ -15,12 +16,12 @@ class PlanArc(WorkerLeaf):
     READS = ("/teach/estimate",)
     WRITES = ("/teach/plan",)
     PHASE = "Plan Arc"
-    ERROR_REASON = "planning_error"
+    ERROR_REASON = Reason.PLANNING_ERROR
 
     def start(self):
         est = self.get("/teach/estimate")
         if est is None:
-            return self.fail("no_estimate", "there is no segmented object to plan around")
+            return self.fail(Reason.NO_ESTIMATE, "there is no segmented object to plan around")
         cfg, arm = self.cfg, self.backend.arm
         self.start_job(
             lambda job: plan_arc(

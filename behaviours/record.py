@@ -1,7 +1,7 @@
 """Record: step the recording (gazeteach.recording.SweepRecorder: approach, settle, sweep with
 captures, retreat) once per tick.
 
-An arm that stops part way (a protective stop) fails with reason ``arm_stop`` (retryable) and
+An arm that stops part way (a protective stop) fails with ``Reason.ARM_STOP`` and
 keeps where it stopped: when the tree runs Record again with the same plan (its recovery branch
 "Resume Sweep"), the recording resumes into the same object directory. Halting the leaf stops
 the arm, writes what was captured and marks the object "halted" (resumable the same way).
@@ -17,6 +17,7 @@ import os
 import numpy as np
 from py_trees.common import Status
 
+from gazeteach.failures import Reason
 from gazeteach.recording import RecordingError, SweepRecorder, new_object_dir
 
 from .common import Leaf
@@ -116,10 +117,9 @@ class Record(Leaf):
             self.bb.set("/teach/frames", rec.frames)
             self.record()["frames"] = rec.frames
             return Status.SUCCESS
-        if step.state == "arm_stop":
+        if step.reason == Reason.ARM_STOP:
             self._paused = rec._pause
-            return self.fail("arm_stop", step.message, retryable=self._paused is not None)
-        return self.fail("arm" if step.state == "cancelled" else step.state, step.message)
+        return self.fail(step.reason, step.message)
 
     def on_terminate(self, new_status):
         rec, self.rec = self.rec, None

@@ -15,11 +15,11 @@ Reads: /teach/gaze_frame, /teach/fixations, /teach/gaze_points, /teach/headset_v
 
 from py_trees.common import Status
 
-from gazeteach.localisation.gazebox import GazeBoxError, gaze_box
-from gazeteach.localisation.markers import MappingError
-from gazeteach.localisation.proposals import ProposalError, gaze_proposals
+from gazeteach.failures import Reason
+from gazeteach.localisation.gazebox import gaze_box
+from gazeteach.localisation.proposals import gaze_proposals
 from gazeteach.ports import require
-from gazeteach.segmentation import SegmentationError, segment_object
+from gazeteach.segmentation import segment_object
 
 from .common import WorkerLeaf
 
@@ -58,7 +58,7 @@ class Segment(WorkerLeaf):
     )
     WRITES = ("/teach/estimate",)
     PHASE = "Segment"
-    ERROR_REASON, RETRYABLE_ERRORS = "segmentation_error", True
+    ERROR_REASON = Reason.SEGMENTATION_ERROR
 
     def needs(self, backend):
         if self.cfg.segment.method == "proposals":
@@ -75,18 +75,16 @@ class Segment(WorkerLeaf):
         if self.cfg.segment.method == "gaze":
             points = self.get("/teach/gaze_points")
             if frame is None or points is None:
-                return self.fail(
-                    "no_gaze_points", "there are no gaze points to box; look at the object", retryable=True
-                )
+                return self.fail(Reason.NO_GAZE_POINTS, "there are no gaze points to box; look at the object")
             self.start_job(_gaze_box, frame, points, self.cfg.segment)
             return None
         if frame is None or not fixes:
-            return self.fail("no_gaze_points", "there are no fixations to segment; look at the object", retryable=True)
+            return self.fail(Reason.NO_GAZE_POINTS, "there are no fixations to segment; look at the object")
         if self.cfg.segment.method == "proposals":
             view, cal = self.get("/teach/headset_view"), self.get("/teach/calibration")
             if view is None or cal is None:
                 return self.fail(
-                    "no_headset_camera",
+                    Reason.NO_HEADSET_CAMERA,
                     "segment.method proposals maps gaze through the headset's "
                     "scene camera, and this backend sends no headset images; use segment.method cloud",
                 )
@@ -107,11 +105,6 @@ class Segment(WorkerLeaf):
     def running(self, job):
         self.feedback_message = "segmenting"
         return Status.RUNNING
-
-    def on_error(self, job):
-        if isinstance(job.error, (SegmentationError, MappingError, ProposalError, GazeBoxError)):
-            return self.fail(job.error.reason, str(job.error), retryable=True)
-        return super().on_error(job)
 
     def on_success(self, est):
         n_rej = len(self.get("/teach/rejected") or [])

@@ -18,6 +18,7 @@ import numpy as np
 from py_trees.common import Status
 
 from gazeteach.depth import fuse_frames
+from gazeteach.failures import Reason
 from gazeteach.gaze import DepthMeshScene, fixations_from_gaze, summarise_gaze
 from gazeteach.geometry import transform_points
 from gazeteach.types import GazeBatch
@@ -50,7 +51,7 @@ class TrackGaze(WorkerLeaf):
         "/teach/headset_view",
     )
     PHASE = "Track Gaze"
-    ERROR_REASON, RETRYABLE_ERRORS = "gaze_error", True
+    ERROR_REASON = Reason.GAZE_ERROR
 
     @property
     def proposals(self) -> bool:
@@ -100,7 +101,7 @@ class TrackGaze(WorkerLeaf):
             self._publish_frame()
             if self.frame is None:
                 if self.elapsed() > cfg.timeout_s:
-                    return self.fail("no_camera", "the body camera sends no images; check the camera")
+                    return self.fail(Reason.NO_CAMERA, "the body camera sends no images; check the camera")
                 return Status.RUNNING
             self.frames = [self.frame]
         elif self.use_depth and self.collecting and len(self.frames) < self.cfg.segment.depth_frames:
@@ -119,13 +120,13 @@ class TrackGaze(WorkerLeaf):
             return Status.RUNNING
         cal = self.backend.calibration.headset_to_base()
         if cal is None:  # the guard above checks every tick; this is its last word
-            return self.fail("calibration_lost", "the headset calibration was lost")
+            return self.fail(Reason.CALIBRATION_LOST, "the headset calibration was lost")
         self.bb.set("/teach/calibration", cal)
         self._batch = GazeBatch.concat(self.batches)
         if self.gaze_box:
             if len(self._batch) and self._batch.hit is None:
                 return self.fail(
-                    "no_gaze_hits",
+                    Reason.NO_GAZE_HITS,
                     "segment.method gaze needs the headset's gaze hit points, and the headset sends none "
                     "(ROS: the gaze hit-point topic); use segment.method cloud",
                 )
@@ -167,30 +168,29 @@ class TrackGaze(WorkerLeaf):
         s = summarise_gaze(self._batch)
         if s["samples"] == 0:
             msg = "no gaze samples arrived; is the eye tracker on and connected?"
-            reason = "no_gaze"
+            reason = Reason.NO_GAZE
         elif s["valid"] == 0:
             msg = f"all {s['samples']} gaze samples were invalid (eyes closed or tracking lost); look at the object"
-            reason = "invalid_gaze"
+            reason = Reason.INVALID_GAZE
         else:
             msg = (
                 f"only {len(hits)} of {cfg.min_fixations} needed fixations landed on the scene in "
                 f"{cfg.timeout_s:.0f} s ({len(fixes)} fixations, {s['valid']}/{s['samples']} valid samples); "
                 "look steadily at the object"
             )
-            reason = "few_fixations"
-        return self.fail(reason, msg, retryable=True)
+            reason = Reason.FEW_FIXATIONS
+        return self.fail(reason, msg)
 
     def _on_gaze_points(self, fixes):
         """segment.method gaze: the window is over; Segment judges its points (too few: look again)."""
         pts = self._points
         s = summarise_gaze(self._batch)
         if s["samples"] == 0:
-            return self.fail("no_gaze", "no gaze samples arrived; is the eye tracker on and connected?", retryable=True)
+            return self.fail(Reason.NO_GAZE, "no gaze samples arrived; is the eye tracker on and connected?")
         if s["valid"] == 0:
             return self.fail(
-                "invalid_gaze",
+                Reason.INVALID_GAZE,
                 f"all {s['samples']} gaze samples were invalid (eyes closed or tracking lost); look at the object",
-                retryable=True,
             )
         self.bb.set("/teach/gaze_frame", self.frame)
         self.bb.set("/teach/fixations", fixes)

@@ -13,6 +13,7 @@ import os
 from py_trees.common import Status
 
 from gazeteach.detector import DetectionSet, detector_weights
+from gazeteach.failures import Reason
 from gazeteach.learner import train_on
 
 from .common import Leaf, WorkerLeaf
@@ -36,7 +37,7 @@ class Train(WorkerLeaf):
     READS = ("/detector/model_path", "/config/pretraining")
     WRITES = ("/detector/result", "/detector/model_path", "/detector/progress")
     PHASE = "Train"
-    ERROR_REASON = "train_error"
+    ERROR_REASON = Reason.TRAIN_ERROR
 
     def __init__(self, name: str):
         super().__init__(name)
@@ -65,9 +66,9 @@ class Train(WorkerLeaf):
         return Status.RUNNING
 
     def on_error(self, job):
-        if isinstance(job.error, MemoryError) or "out of memory" in (job.error_text or "").lower():
+        if isinstance(job.error, MemoryError):  # outside the training loop, which says TRAIN_OUT_OF_MEMORY itself
             return self.fail(
-                "train_out_of_memory",
+                Reason.TRAIN_OUT_OF_MEMORY,
                 f"training ran out of memory ({job.error_text}); try a smaller train.image_size or train.batch_size",
             )
         return super().on_error(job)

@@ -9,6 +9,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from .config import ArcConfig, TrajectoryConfig
+from .failures import Reason, TeachingError
 from .geometry import invert, look_at
 from .trajectory import JointTrajectory, Limits, TrajectoryError, plan_through
 from .types import ObjectEstimate
@@ -48,7 +49,7 @@ def ready_joints(arm) -> np.ndarray:
                 best = q
     if best is None:
         raise PlanningError(
-            "no_ready_pose",
+            Reason.NO_READY_POSE,
             f"the arm cannot hold its hand at {READY_HAND.tolist()} m looking down (the ready pose the approach and "
             "retreat pass through); give its ready pose (world.ready_q in a scenario)",
         )
@@ -56,10 +57,12 @@ def ready_joints(arm) -> np.ndarray:
     return best
 
 
-class PlanningError(Exception):
-    def __init__(self, reason: str, message: str, fraction: float = 0.0):
-        super().__init__(message)
-        self.reason, self.fraction = reason, fraction
+class PlanningError(TeachingError):
+    """No arc to record along; ``fraction``: the share of the ring's poses that were reachable."""
+
+    def __init__(self, reason: Reason, message: str, fraction: float = 0.0):
+        super().__init__(reason, message)
+        self.fraction = fraction
 
 
 @dataclass
@@ -192,7 +195,7 @@ def plan_arc(
             break
     if frac < cfg.min_reachable:
         raise PlanningError(
-            "unreachable",
+            Reason.UNREACHABLE,
             f"the arm can reach only {100 * frac:.0f} % of the circle around the object "
             f"(needs {100 * cfg.min_reachable:.0f} %); move the object closer to the robot",
             frac,
@@ -221,13 +224,13 @@ def plan_arc(
         sweep = plan_through(qs, rec, lower, upper, tcfg.via_velocity_fraction, stops=stops)
         retreat = plan_through([qs[-1], ready, q_start], lim, lower, upper, tcfg.via_velocity_fraction)
     except TrajectoryError as e:
-        raise PlanningError("trajectory", f"no smooth trajectory along the arc: {e}", frac) from None
+        raise PlanningError(Reason.TRAJECTORY, f"no smooth trajectory along the arc: {e}", frac) from None
     for name, tr in (("approach", approach), ("sweep", sweep), ("retreat", retreat)):
         for t in np.arange(0.0, tr.duration, 0.25):
             check()
             if arm.in_collision(tr.sample(t), 0.0):
                 raise PlanningError(
-                    "collision",
+                    Reason.COLLISION,
                     f"the {name} motion would touch the table or the object at "
                     f"t = {t:.1f} s; move the object further from the table edge",
                     frac,

@@ -35,6 +35,7 @@ from dataclasses import asdict
 import numpy as np
 
 from .config import MODELS, TrainConfig  # noqa: F401 (MODELS: one list for the config check and the builder)
+from .failures import Reason, TeachingError
 from .storage import atomic_write_bytes, atomic_write_json
 
 
@@ -46,8 +47,9 @@ class WeightsError(ValueError):
     """A weights file that does not fit the model."""
 
 
-class TrainingError(RuntimeError):
-    """Training stopped (out of memory, diverged); the checkpoints written so far are kept."""
+class TrainingError(TeachingError):
+    """Training stopped (``Reason.TRAIN_OUT_OF_MEMORY``; ``Reason.TRAIN_ERROR``: diverged, or a
+    checkpoint of another run); the checkpoints written so far are kept."""
 
 
 def _torch():
@@ -844,7 +846,8 @@ def train_detector(
         ck = torch.load(last_path, map_location="cpu", weights_only=False)
         if ck["meta"]["model"] != cfg.model or ck["meta"]["categories"] != categories:
             raise TrainingError(
-                f"{last_path} is a {ck['meta']['model']} run on other classes; train into a new directory"
+                Reason.TRAIN_ERROR,
+                f"{last_path} is a {ck['meta']['model']} run on other classes; train into a new directory",
             )
         model.load_state_dict(ck["state_dict"])
         opt.load_state_dict(ck["optimizer"])
@@ -886,8 +889,9 @@ def train_detector(
                 loss = sum(loss_dict.values())
                 if not torch.isfinite(loss):
                     raise TrainingError(
+                        Reason.TRAIN_ERROR,
                         f"training diverged at epoch {epoch + 1} (loss {loss.item()}); lower train.lr. "
-                        f"The checkpoints of the epochs before are kept in {out_dir}"
+                        f"The checkpoints of the epochs before are kept in {out_dir}",
                     )
                 opt.zero_grad()
                 loss.backward()
@@ -902,9 +906,10 @@ def train_detector(
             val_m = coco_evaluate(val, batches.predict(val, cfg.score_threshold), categories) if len(val) else {}
         except (torch.OutOfMemoryError, MemoryError) as e:
             raise TrainingError(
+                Reason.TRAIN_OUT_OF_MEMORY,
                 f"out of memory at epoch {epoch + 1} ({type(e).__name__}); lower train.batch_size or "
                 f"train.image_size. The checkpoints of the epochs before are kept in {out_dir} "
-                "(continue with resume)"
+                "(continue with resume)",
             ) from None
         rec = {
             "epoch": epoch + 1,

@@ -15,14 +15,6 @@ from .geometry import rotate_vectors, transform_points
 from .types import Fixation, GazeBatch
 
 
-class GazeError(Exception):
-    """No usable gaze; ``reason`` is a short machine-readable code, the message is for the person."""
-
-    def __init__(self, reason: str, message: str):
-        super().__init__(message)
-        self.reason = reason
-
-
 def rays_to_base(batch: GazeBatch, T_base_headset: np.ndarray):
     return transform_points(T_base_headset, batch.origin), rotate_vectors(T_base_headset, batch.direction)
 

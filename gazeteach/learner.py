@@ -30,6 +30,7 @@ import traceback
 from dataclasses import asdict
 
 from .config import TrainConfig
+from .failures import Reason, TeachingError
 from .storage import StorageError, atomic_write_json, read_json
 
 REQUEST, PROGRESS, RESULT, ERROR, SNAPSHOT = "request.json", "progress.json", "result.json", "error.json", "coco.json"
@@ -184,10 +185,10 @@ def run_request(model_dir: str, stop=None, cache=None, pretraining=None, parent:
         atomic_write_json(os.path.join(model_dir, RESULT), res)
         return res
     except Cancelled:
-        _error(model_dir, "cancelled", "the training was stopped (a newer request, or the session ended)")
+        _error(model_dir, Reason.CANCELLED, "the training was stopped (a newer request, or the session ended)")
         raise
     except BaseException as e:
-        reason = "out_of_memory" if isinstance(e, MemoryError) or "out of memory" in str(e).lower() else "train_error"
+        reason = e.reason if isinstance(e, TeachingError) else Reason.TRAIN_ERROR
         _error(model_dir, reason, "".join(traceback.format_exception_only(type(e), e)).strip())
         raise
 

@@ -17,24 +17,23 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from .failures import Reason, TeachingError
 from .storage import FrameWriter, StorageError, atomic_write_json, complete_frames
 
 
-class RecordingError(Exception):
-    """The recording cannot start or go on; ``reason`` names why (``storage``, ``resume``)."""
-
-    def __init__(self, reason: str, message: str):
-        super().__init__(message)
-        self.reason = reason
+class RecordingError(TeachingError):
+    """The recording cannot start or go on; ``reason`` names why (``Reason.STORAGE``, ``Reason.RESUME``)."""
 
 
 @dataclass
 class Step:
-    """What one step of the recording came to. ``state``: running | complete | arm_stop |
-    cancelled | storage | no_frames; ``message`` for the person where it is not running."""
+    """What one step of the recording came to. ``state``: running | complete | failed (why:
+    ``reason``, ``Reason.ARM_STOP`` when the arm stopped and the sweep can be resumed);
+    ``message`` for the person where it is not running."""
 
     state: str
     message: str = ""
+    reason: Reason | None = None
 
 
 def new_object_dir(store, cls: str, meta: dict, cloud, body_rgb=None) -> str:
@@ -50,7 +49,7 @@ def new_object_dir(store, cls: str, meta: dict, cloud, body_rgb=None) -> str:
             atomic_write_bytes(os.path.join(d, "body.png"), encode_png(body_rgb))
         atomic_write_json(os.path.join(d, "object.json"), meta)
     except (StorageError, OSError) as e:
-        raise RecordingError("storage", f"cannot store the recording: {e}") from None
+        raise RecordingError(Reason.STORAGE, f"cannot store the recording: {e}") from None
     return d
 
 
@@ -86,7 +85,7 @@ class SweepRecorder:
                 )
             except TrajectoryError as e:  # no smooth way back onto the sweep
                 self.writer.close()
-                raise RecordingError("resume", f"cannot get back onto the sweep: {e}") from None
+                raise RecordingError(Reason.RESUME, f"cannot get back onto the sweep: {e}") from None
             self.t_offset, self.views_left = resume["t_done"], resume["views_left"]
             self.meta.update(resumed=self.meta.get("resumed", 0) + 1)
         self.meta["status"] = "recording"
@@ -182,7 +181,9 @@ class SweepRecorder:
         if m.error:
             self._pause = self.pause_state()
             kept = self.stop(f"the arm stopped: {m.error}", status="paused")
-            return Step("arm_stop", f"the arm stopped: {m.error}; {kept} complete frames are kept in {self.dir}")
+            return Step(
+                "failed", f"the arm stopped: {m.error}; {kept} complete frames are kept in {self.dir}", Reason.ARM_STOP
+            )
         if self.stage == "approach" and not m.running:
             self.stage, self.t_stage = "settle", now
         if self.stage == "settle" and now - self.t_stage >= self.cfg.settle_s:
@@ -199,7 +200,11 @@ class SweepRecorder:
             if not m.running:
                 if m.cancelled:
                     kept = self.stop("the arm motion was cancelled")
-                    return Step("cancelled", f"the arm motion was cancelled; the {kept} complete frames are kept")
+                    return Step(
+                        "failed",
+                        f"the arm motion was cancelled; the {kept} complete frames are kept",
+                        Reason.ARM_CANCELLED,
+                    )
                 self.stage = "retreat"
                 self.arm.execute(self.plan.retreat)
                 return Step("running")
@@ -236,8 +241,9 @@ class SweepRecorder:
     def _storage_failed(self, e) -> Step:
         kept = self.stop(e)
         return Step(
-            "storage",
+            "failed",
             f"writing frames failed: {e}. Recording stopped; the {kept} complete frames are kept in {self.dir}",
+            Reason.STORAGE,
         )
 
     def stop(self, why, status: str = "stopped") -> int:
@@ -265,7 +271,7 @@ class SweepRecorder:
         except Exception as e:
             self._stop_labeller()
             self.writer = None
-            return Step("storage", f"writing frames failed: {e}")
+            return Step("failed", f"writing frames failed: {e}", Reason.STORAGE)
         self._stop_labeller()
         written, self.writer = self.writer.written, None
         self.stage = "none"
@@ -274,9 +280,10 @@ class SweepRecorder:
             self.meta.update(status="stopped", frames=0, error="no frames")
             atomic_write_json(os.path.join(self.dir, "object.json"), self.meta)
             return Step(
-                "no_frames",
+                "failed",
                 "the wrist camera gave no usable frame during the sweep"
                 + (f": {why}" if why else "; check that it is publishing"),
+                Reason.NO_FRAMES,
             )
         self.meta.update(status="complete", frames=written)
         self.meta.pop("error", None)

@@ -20,18 +20,14 @@ import threading
 import numpy as np
 
 from .config import SegmentConfig
+from .failures import Reason, TeachingError
 from .geometry import Intrinsics, clip_box, invert, project, transform_points
 from .types import ObjectEstimate
 
 
-class SegmentationError(Exception):
-    """``reason``: short code (empty_cloud, no_gaze_points, gaze_off_table, no_plane, gaze_on_table,
-    no_objects);
-    the message tells the person what happened and what to do."""
-
-    def __init__(self, reason: str, message: str):
-        super().__init__(message)
-        self.reason = reason
+class SegmentationError(TeachingError):
+    """No object under the gaze (``reason``: a ``Reason`` member); the message tells the person
+    what happened and what to do."""
 
 
 def _o3d():
@@ -98,19 +94,19 @@ def segment_object(
             rgb = rgb[finite]
     if len(pts) < 100:
         raise SegmentationError(
-            "empty_cloud",
+            Reason.EMPTY_CLOUD,
             f"the body camera's cloud has only {len(pts)} valid points; "
             "check the camera (is it covered, or the scene out of range?)",
         )
     fixations = [f for f in fixations if np.all(np.isfinite(f.direction)) and np.all(np.isfinite(f.origin))]
     g = np.array([f.point for f in fixations if f.point is not None and np.all(np.isfinite(f.point))]).reshape(-1, 3)
     if len(g) == 0:
-        raise SegmentationError("no_gaze_points", "none of your fixations landed on the scene; look at the object")
+        raise SegmentationError(Reason.NO_GAZE_POINTS, "none of your fixations landed on the scene; look at the object")
     lo_ws, hi_ws = np.asarray(cfg.workspace_min, float), np.asarray(cfg.workspace_max, float)
     g = g[np.all((g >= lo_ws) & (g <= hi_ws), axis=1)]
     if len(g) == 0:
         raise SegmentationError(
-            "gaze_off_table",
+            Reason.GAZE_OFF_TABLE,
             "your gaze is not on the table in front of the robot; look at an object the robot can reach",
         )
     up = np.asarray(up, float) / np.linalg.norm(up)
@@ -124,7 +120,8 @@ def segment_object(
     crop = pts[in_crop]
     if len(crop) < 100:
         raise SegmentationError(
-            "empty_cloud", "there is almost nothing in the camera's view where you look; look at an object on the table"
+            Reason.EMPTY_CLOUD,
+            "there is almost nothing in the camera's view where you look; look at an object on the table",
         )
     pcd = o3d.geometry.PointCloud(o3d.utility.Vector3dVector(crop))
     if rgb is not None:
@@ -144,20 +141,20 @@ def segment_object(
     above = vox[is_above]
     above_rgb = np.asarray(down.colors)[is_above] if rgb is not None else None
     if len(above) < cfg.cluster_min_points:
-        raise SegmentationError("gaze_on_table", "there is only the table where you look; look at the object")
+        raise SegmentationError(Reason.GAZE_ON_TABLE, "there is only the table where you look; look at the object")
     objs = o3d.geometry.PointCloud(o3d.utility.Vector3dVector(above))
     labels = np.asarray(objs.cluster_dbscan(eps=cfg.cluster_eps_m, min_points=cfg.cluster_min_points))
     sizes = np.bincount(labels[labels >= 0]) if (labels >= 0).any() else np.zeros(0, int)
     keep = labels >= 0
     keep[keep] = sizes[labels[keep]] >= cfg.min_cluster_voxels
     if not keep.any():
-        raise SegmentationError("no_objects", "no object stands out from the table where you look")
+        raise SegmentationError(Reason.NO_OBJECTS, "no object stands out from the table where you look")
     above, labels = above[keep], labels[keep]
     above_rgb = above_rgb[keep] if above_rgb is not None else None
     # candidates: clusters some fixation ray passes within candidate_deg of
     near = clusters_near_rays(above, labels, fixations, cfg.candidate_deg)
     if near.size == 0:
-        raise SegmentationError("gaze_on_table", "your gaze is on the table, not on an object; look at the object")
+        raise SegmentationError(Reason.GAZE_ON_TABLE, "your gaze is on the table, not on an object; look at the object")
     # split merged clusters into parts; part ids are global
     part = np.full(len(above), -1)
     n_parts, split_into = 0, {}
@@ -187,7 +184,7 @@ def segment_object(
                 rejected += 1
     if rejected and not (part >= 0).any():
         raise SegmentationError(
-            "all_rejected",
+            Reason.ALL_REJECTED,
             f"you rejected every object I find where you look ({rejected}); look at the object you want to teach",
         )
     cand = part >= 0
@@ -210,7 +207,9 @@ def segment_object(
             best, votes = by_vote, int(counts[by_vote])  # the silhouettes cannot tell: the hit points decide
     else:
         if voted.size == 0:
-            raise SegmentationError("gaze_on_table", "your gaze is on the table, not on an object; look at the object")
+            raise SegmentationError(
+                Reason.GAZE_ON_TABLE, "your gaze is on the table, not on an object; look at the object"
+            )
         best, votes = by_vote, int(counts[by_vote])
     cluster = above[part == best]
     parts = split_into[int(labels[part == best][0])]
@@ -307,7 +306,7 @@ def _support_plane(down, up, cfg: SegmentConfig) -> np.ndarray:
             plane = np.asarray(model, float) / np.linalg.norm(model[:3])
             return -plane if plane[:3] @ up < 0 else plane
         rest = rest.select_by_index(inl, invert=True)
-    raise SegmentationError("no_plane", "no table surface was found around where you look")
+    raise SegmentationError(Reason.NO_PLANE, "no table surface was found around where you look")
 
 
 def split_by_colour(points: np.ndarray, rgb: np.ndarray, cfg: SegmentConfig) -> np.ndarray:
@@ -547,7 +546,7 @@ def choose_part(
             k = int(np.argmax(tot))
             best, best_score, best_on = int(j), score, int((d[:, k] * area > 0.5 / (2 * np.pi * sigma**2)).sum())
     if best is None:
-        raise SegmentationError("gaze_on_table", "your gaze is on the table, not on an object; look at the object")
+        raise SegmentationError(Reason.GAZE_ON_TABLE, "your gaze is on the table, not on an object; look at the object")
     return best, best_on
 
 

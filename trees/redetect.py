@@ -1,14 +1,16 @@
 """The redetection tree: the person looks at an object, the robot names it with its trained
 detector.
 
-    Sequence "Redetect" (memory)
-    ├── Timeout "Calibration Timeout" ─ Await Calibration
-    └── Recovery "Until Named"                (look again after a retryable failure)
-        ├── Sequence "Look" (memory)
-        │   ├── Track Gaze
-        │   ├── Detect                        (the detector on the body frame)
-        │   └── Name                          (the detection holding the fixations)
-        └── Sequence "Look Again" ─ Unclear?, Ask To Look Again
+    [tree: redetect]
+    Sequence "Redetect"
+    ├─ Timeout "Calibration Timeout" ─ Await Calibration
+    └─ Recovery "Until Named"
+       ├─ Sequence "Look" ─ Track Gaze, Detect, Name
+       └─ Sequence "Look Again" ─ Unclear?, Ask To Look Again
+    [/tree]
+
+Recovery "Until Named" looks again after a retryable failure; Detect runs the detector on the body
+frame, Name picks the detection that holds the fixations (drawn by trees/drawing.py).
 """
 
 from __future__ import annotations

@@ -1,64 +1,80 @@
 """The teaching tree: the whole dialogue, every branch of it a node the dashboard shows.
 
-    Selector "Teaching Session"
-    ├── Session Finished?                           a resumed session with nothing left to teach
-    ├── Repeat "For Each Object"                    until the person wants no more
-    │   └── Sequence "Object"
-    │       ├── Begin Object
-    │       ├── Selector "Teach or Give Up"
-    │       │   ├── Sequence "Teach Object"
-    │       │   │   ├── Timeout "Calibration Timeout" ─ Await Calibration
-    │       │   │   ├── Recovery "Until Reachable"
-    │       │   │   │   ├── Sequence "Locate"
-    │       │   │   │   │   ├── Recovery "Until Confirmed"              a rejected box: look again
-    │       │   │   │   │   │   ├── Recovery "Keep Calibrated"          a lost calibration: recalibrate
-    │       │   │   │   │   │   │   ├── Sequence "Identify"
-    │       │   │   │   │   │   │   │   ├── Sequence "Gaze While Calibrated"   (eternal guard)
-    │       │   │   │   │   │   │   │   │   ├── Calibration Fresh?
-    │       │   │   │   │   │   │   │   │   └── Sequence "Gaze and Segment" ─ Track Gaze, Segment
-    │       │   │   │   │   │   │   │   ├── Selector "Answer or Ask Again"
-    │       │   │   │   │   │   │   │   │   ├── Timeout "Confirm Timeout" ─ Await Confirm
-    │       │   │   │   │   │   │   │   │   └── Sequence "Ask Again" ─ Show Box Again, Timeout ─ Await Confirm (again)
-    │       │   │   │   │   │   │   │   └── Box Confirmed?
-    │       │   │   │   │   │   │   └── Sequence "Recalibrate" ─ Calibration Lost?, Ask To Recalibrate,
-    │       │   │   │   │   │   │                                Timeout ─ Await Recalibration
-    │       │   │   │   │   │   └── Sequence "Look Again" ─ Rejected or Unclear?, Ask To Look Again
-    │       │   │   │   │   ├── Selector "Name Object"
-    │       │   │   │   │   │   ├── Name Known?                      kept when the object was moved
-    │       │   │   │   │   │   └── Recovery "Until Valid Name"
-    │       │   │   │   │   │       ├── Sequence "Ask Name" ─ Ask Class Name, Selector "Name or Ask Again"
-    │       │   │   │   │   │       │   (Timeout ─ Get Class | Ask Class Name (again), Timeout ─ Get Class (again)),
-    │       │   │   │   │   │       │   Validate Name
-    │       │   │   │   │   │       └── Sequence "Explain Name" ─ Name Invalid?, Explain The Name
-    │       │   │   │   │   └── Plan Arc
-    │       │   │   │   └── Sequence "Move It Closer" ─ Unreachable?, Ask To Move Closer, Timeout ─ Await Moved
-    │       │   │   ├── Recovery "Until Recorded" ─ Record | Sequence "Resume Sweep" ─ Arm Stopped?, Tell Resuming
-    │       │   │   ├── Label
-    │       │   │   └── Selector "Train or Defer" ─ Train | Defer Training    (left out with tree.train = false)
-    │       │   └── Give Up Object                  tell why, keep the record, go on
-    │       ├── Finish Object
-    │       └── One More Object?
-    └── No More Objects
+The tree as built with the defaults (HRI'23's dialogue, learn.mode background: the learner runs
+beside the whole dialogue). It is drawn by trees/drawing.py from the tree itself, and a test fails
+when this drawing differs from it (``python -m trees.drawing --update`` redraws it):
 
-With learn.mode background (the default) "Train or Defer" is instead Selector "Hand Over or
-Defer" ─ Hand To Learner | Defer Training, and the learner runs beside the whole dialogue:
+    [tree: teach]
+    Parallel "Teach and Learn"
+    ├─ Sequence "Dialogue"
+    │  ├─ Selector "Teaching Session"
+    │  │  ├─ Session Finished?
+    │  │  ├─ Repeat "For Each Object"
+    │  │  │  └─ Sequence "Object"
+    │  │  │     ├─ Begin Object
+    │  │  │     ├─ Selector "Teach or Give Up"
+    │  │  │     │  ├─ Sequence "Teach Object"
+    │  │  │     │  │  ├─ Timeout "Calibration Timeout" ─ Await Calibration
+    │  │  │     │  │  ├─ Recovery "Until Reachable"
+    │  │  │     │  │  │  ├─ Sequence "Locate"
+    │  │  │     │  │  │  │  ├─ Recovery "Until Confirmed"
+    │  │  │     │  │  │  │  │  ├─ Recovery "Keep Calibrated"
+    │  │  │     │  │  │  │  │  │  ├─ Sequence "Identify"
+    │  │  │     │  │  │  │  │  │  │  ├─ Sequence "Gaze While Calibrated"
+    │  │  │     │  │  │  │  │  │  │  │  ├─ Calibration Fresh?
+    │  │  │     │  │  │  │  │  │  │  │  └─ Sequence "Gaze and Segment" ─ Track Gaze, Segment
+    │  │  │     │  │  │  │  │  │  │  ├─ Selector "Answer or Ask Again"
+    │  │  │     │  │  │  │  │  │  │  │  ├─ Timeout "Await Confirm Timeout" ─ Await Confirm
+    │  │  │     │  │  │  │  │  │  │  │  └─ Sequence "Ask Again (Await Confirm)"
+    │  │  │     │  │  │  │  │  │  │  │     ├─ Show Box Again
+    │  │  │     │  │  │  │  │  │  │  │     └─ Timeout "Await Confirm (again) Timeout" ─ Await Confirm (again)
+    │  │  │     │  │  │  │  │  │  │  └─ Box Confirmed?
+    │  │  │     │  │  │  │  │  │  └─ Sequence "Recalibrate"
+    │  │  │     │  │  │  │  │  │     ├─ Calibration Lost?
+    │  │  │     │  │  │  │  │  │     ├─ Ask To Recalibrate
+    │  │  │     │  │  │  │  │  │     └─ Timeout "Recalibration Timeout" ─ Await Recalibration
+    │  │  │     │  │  │  │  │  └─ Sequence "Look Again" ─ Rejected or Unclear?, Ask To Look Again
+    │  │  │     │  │  │  │  ├─ Selector "Name Object"
+    │  │  │     │  │  │  │  │  ├─ Name Known?
+    │  │  │     │  │  │  │  │  └─ Recovery "Until Valid Name"
+    │  │  │     │  │  │  │  │     ├─ Sequence "Ask Name"
+    │  │  │     │  │  │  │  │     │  ├─ Ask Class Name
+    │  │  │     │  │  │  │  │     │  ├─ Selector "Name or Ask Again"
+    │  │  │     │  │  │  │  │     │  │  ├─ Timeout "Get Class Timeout" ─ Get Class
+    │  │  │     │  │  │  │  │     │  │  └─ Sequence "Ask Again (Get Class)"
+    │  │  │     │  │  │  │  │     │  │     ├─ Ask Class Name (again)
+    │  │  │     │  │  │  │  │     │  │     └─ Timeout "Get Class (again) Timeout" ─ Get Class (again)
+    │  │  │     │  │  │  │  │     │  └─ Validate Name
+    │  │  │     │  │  │  │  │     └─ Sequence "Explain Name" ─ Name Invalid?, Explain The Name
+    │  │  │     │  │  │  │  └─ Plan Arc
+    │  │  │     │  │  │  └─ Sequence "Move It Closer"
+    │  │  │     │  │  │     ├─ Unreachable?
+    │  │  │     │  │  │     ├─ Ask To Move Closer
+    │  │  │     │  │  │     └─ Timeout "Move Timeout" ─ Await Moved
+    │  │  │     │  │  ├─ Recovery "Until Recorded"
+    │  │  │     │  │  │  ├─ Record
+    │  │  │     │  │  │  └─ Sequence "Resume Sweep" ─ Arm Stopped?, Tell Resuming
+    │  │  │     │  │  ├─ Label
+    │  │  │     │  │  └─ Selector "Hand Over or Defer" ─ Hand To Learner, Defer Training
+    │  │  │     │  └─ Give Up Object
+    │  │  │     ├─ Finish Object
+    │  │  │     └─ One More Object?
+    │  │  └─ No More Objects
+    │  └─ Await Training
+    ├─ Learn In Background
+    └─ Learn Prototypes
+    [/tree]
 
-    Parallel "Teach and Learn"                      ends when the dialogue ends
-    ├── Sequence "Dialogue" ─ Selector "Teaching Session" (above), Await Training
-    ├── Learn In Background                         trains the newest request, lands each model
-    └── Learn Prototypes                            the instant recogniser of what was labelled
+Begin Object clears what the last object left; Give Up Object tells the person why (the last
+failure) and keeps the record. With learn.mode dialogue the root is the Selector "Teaching
+Session" and "Hand Over or Defer" is Selector "Train or Defer" ─ Train, Defer Training; with
+tree.train false that step is left out.
 
-With tree.dialogue iros23 (IROS'23, segment.method gaze) "Identify" is instead
-
-    Sequence "Observe" ─ Ask To Select, Selector "Select or Ask Again"
-    │   (Timeout ─ Await Select | Ask To Select (again), Timeout ─ Await Select (again)),
-    └── Sequence "Gaze While Calibrated" ─ Calibration Fresh?, Sequence "Observe and Box" ─
-        Track Gaze (the observation countdown), Gaze Box
-
-inside Recovery "Until Boxed" (Keep Calibrated and Look Again as above), and the class prompt
-opens as soon as the box is made: there is no Await Confirm. The person aborts an object by
-saying nothing when asked for "select" or for the class name (asked twice each), as the seed's
-headset sent nothing without a class name.
+With tree.dialogue iros23 (IROS'23, segment.method gaze) "Identify" is "Observe": ask for
+"select", the observation window with its countdown (Track Gaze) and the box of the gaze points
+(Gaze Box). The class prompt opens as soon as the box is made: there is no Await Confirm. The
+person aborts an object by saying nothing when asked for "select" or for the class name (asked
+twice each), as the seed's headset sent nothing without a class name (ARCHITECTURE.md draws it).
 
 Recovery (behaviours.idioms) is Nav2's RecoveryNode: run the first child; when it fails, run
 the second (a condition on why it failed, then what to do); when that succeeds, run the first
@@ -106,24 +122,27 @@ from behaviours import (
     ValidateName,
 )
 from gazeteach.config import ConfigError, SessionConfig
+from gazeteach.failures import Reason
 
 RECALIBRATE = "{failure}: please calibrate the headset again (look at the robot's QR markers)"
 
 
-def answer_or_ask_again(name: str, wait, wait_again, ask_again, timeout_s: float, reason: str, message: str):
-    """Wait for an answer; after ``timeout_s`` of silence ask once more and wait again; then fail
-    with ``reason`` (the object is given up with ``message``)."""
+def answer_or_ask_again(
+    name: str, wait, wait_again, ask_again, timeout_s: float, reasons: tuple[Reason, Reason], message: str
+):
+    """Wait for an answer; after ``timeout_s`` of silence (``reasons[0]``) ask once more and wait
+    again; then fail with ``reasons[1]`` (the object is given up with ``message``)."""
     return Selector(
         name,
         memory=True,
         children=[
-            ClockTimeout(f"{wait.name} Timeout", wait, timeout_s, f"{reason}_once", "no answer within {s:.0f} s"),
+            ClockTimeout(f"{wait.name} Timeout", wait, timeout_s, reasons[0], "no answer within {s:.0f} s"),
             Sequence(
                 f"Ask Again ({wait.name})",
                 memory=True,
                 children=[
                     ask_again,
-                    ClockTimeout(f"{wait_again.name} Timeout", wait_again, timeout_s, reason, message),
+                    ClockTimeout(f"{wait_again.name} Timeout", wait_again, timeout_s, reasons[1], message),
                 ],
             ),
         ],
@@ -136,7 +155,7 @@ def await_calibration(cfg: SessionConfig):
         "Calibration Timeout",
         AwaitCalibration("Await Calibration"),
         cfg.tree.calibration_timeout_s,
-        "calibration_timeout",
+        Reason.CALIBRATION_TIMEOUT,
         "no fresh headset calibration within {s:.0f} s; run the headset calibration (look at the robot's QR markers)",
     )
 
@@ -174,7 +193,7 @@ def identify(cfg: SessionConfig):
             AwaitSelect("Await Select (again)"),
             AskToSelect("Ask To Select (again)"),
             t.select_timeout_s,
-            "select_timeout",
+            (Reason.SELECT_TIMEOUT_ONCE, Reason.SELECT_TIMEOUT),
             'no "select" within {s:.0f} s, asked twice; stopped teaching this object',
         )
         attempt = Sequence("Observe", memory=True, children=[AskToSelect("Ask To Select"), select, gaze])
@@ -185,7 +204,7 @@ def identify(cfg: SessionConfig):
             AwaitConfirm("Await Confirm (again)"),
             ShowBoxAgain("Show Box Again"),
             t.confirm_timeout_s,
-            "confirm_timeout",
+            (Reason.CONFIRM_TIMEOUT_ONCE, Reason.CONFIRM_TIMEOUT),
             "no confirmation within {s:.0f} s, asked twice; stopped teaching this object",
         )
         attempt = Sequence("Identify", memory=True, children=[gaze, answer, BoxConfirmed("Box Confirmed?")])
@@ -193,13 +212,13 @@ def identify(cfg: SessionConfig):
         "Recalibrate",
         memory=True,
         children=[
-            FailureIs("Calibration Lost?", reasons={"calibration_lost"}),
+            FailureIs("Calibration Lost?", reasons={Reason.CALIBRATION_LOST}),
             Tell("Ask To Recalibrate", RECALIBRATE),
             ClockTimeout(
                 "Recalibration Timeout",
                 AwaitCalibration("Await Recalibration"),
                 t.recalibration_timeout_s,
-                "calibration_timeout",
+                Reason.CALIBRATION_TIMEOUT,
                 "the headset calibration did not come back within {s:.0f} s; calibrate "
                 "the headset (look at the robot's QR markers), then teach the object again",
             ),
@@ -210,7 +229,7 @@ def identify(cfg: SessionConfig):
         "Look Again",
         memory=True,
         children=[
-            FailureIs("Rejected or Unclear?", retryable=True, unless={"calibration_lost"}),
+            FailureIs("Rejected or Unclear?", retryable=True, unless={Reason.CALIBRATION_LOST}),
             Tell("Ask To Look Again", "{failure}. Please look at the object again"),
         ],
     )
@@ -229,7 +248,7 @@ def name_object(cfg: SessionConfig):
         GetClass("Get Class (again)"),
         AskClassName("Ask Class Name (again)", again=True),
         t.class_name_timeout_s,
-        "class_name_timeout",
+        (Reason.CLASS_NAME_TIMEOUT_ONCE, Reason.CLASS_NAME_TIMEOUT),
         "no class name within {s:.0f} s, asked twice; stopped teaching this object",
     )
     ask = Sequence(
@@ -239,7 +258,7 @@ def name_object(cfg: SessionConfig):
         "Explain Name",
         memory=True,
         children=[
-            FailureIs("Name Invalid?", reasons={"invalid_class_name"}),
+            FailureIs("Name Invalid?", reasons={Reason.INVALID_CLASS_NAME}),
             Tell("Explain The Name", "{failure}; please give another name"),
         ],
     )
@@ -258,13 +277,13 @@ def move_it_closer(cfg: SessionConfig):
         "Move It Closer",
         memory=True,
         children=[
-            FailureIs("Unreachable?", reasons={"unreachable"}),
+            FailureIs("Unreachable?", reasons={Reason.UNREACHABLE}),
             AskToMoveCloser("Ask To Move Closer"),
             ClockTimeout(
                 "Move Timeout",
                 AwaitMoved("Await Moved"),
                 cfg.tree.move_timeout_s,
-                "move_timeout",
+                Reason.MOVE_TIMEOUT,
                 "the object was not moved closer within {s:.0f} s; stopped teaching this object",
             ),
         ],
@@ -276,7 +295,7 @@ def record(cfg: SessionConfig):
         "Resume Sweep",
         memory=True,
         children=[
-            FailureIs("Arm Stopped?", reasons={"arm_stop"}),
+            FailureIs("Arm Stopped?", reasons={Reason.ARM_STOP}),
             Tell("Tell Resuming", "{failure}. I will go on from where the arm stopped"),
         ],
     )

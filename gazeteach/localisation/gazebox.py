@@ -22,17 +22,14 @@ from __future__ import annotations
 
 import numpy as np
 
+from ..failures import Reason, TeachingError
 from ..geometry import clip_box, invert, project, transform_points
 from ..types import ObjectEstimate
 from .proposals import box_face_points
 
 
-class GazeBoxError(Exception):
-    """No gaze box; ``reason`` is a short machine-readable code, the message is for the person."""
-
-    def __init__(self, reason: str, message: str):
-        super().__init__(message)
-        self.reason = reason
+class GazeBoxError(TeachingError):
+    """No gaze box (``reason``: a ``Reason`` member); the message is for the person."""
 
 
 def on_table(points: np.ndarray, cfg) -> np.ndarray:
@@ -59,7 +56,7 @@ def gaze_box(points: np.ndarray, cfg, samples: int | None = None, T_base_cam=Non
     if len(q) < cfg.gaze_box_min_points:
         hits = int(np.all(np.isfinite(p), axis=1).sum())
         raise GazeBoxError(
-            "few_gaze_points",
+            Reason.FEW_GAZE_POINTS,
             f"only {len(q)} of {n_all} gaze samples met the table or an object on it ({hits} met anything; "
             f"{cfg.gaze_box_min_points} are needed); look at the object again, all over its surface",
         )
@@ -82,7 +79,7 @@ def gaze_box(points: np.ndarray, cfg, samples: int | None = None, T_base_cam=Non
     big = float(np.max(own))
     if cfg.gaze_box_max_m > 0 and big > cfg.gaze_box_max_m:
         raise GazeBoxError(
-            "box_too_large",
+            Reason.BOX_TOO_LARGE,
             f"your gaze spread over {100 * big:.0f} cm, more than one object the arm can circle "
             f"({100 * cfg.gaze_box_max_m:.0f} cm); look only at the object you want to teach",
         )

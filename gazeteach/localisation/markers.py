@@ -18,6 +18,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from ..failures import Reason, TeachingError
 from ..geometry import invert, make_pose, transform_points
 
 # Not given by the seed (§1.3 "not specified": dictionary, size, placement). 4x4 bits, 50 ids:
@@ -27,12 +28,8 @@ MIN_POINTS = 4  # the seed: "at least four corresponding points" [L2163-L2166]
 RANSAC_REPROJ_PX = 3.0  # px; OpenCV's default reprojection threshold for RANSAC (our choice)
 
 
-class MappingError(Exception):
-    """Gaze could not be mapped into the robot's image; ``reason`` is a short code."""
-
-    def __init__(self, reason: str, message: str):
-        super().__init__(message)
-        self.reason = reason
+class MappingError(TeachingError):
+    """Gaze could not be mapped into the robot's image (``reason``: a ``Reason`` member)."""
 
 
 def _aruco(dictionary: str):
@@ -99,7 +96,7 @@ def fit_homography(
     n = 4 * len(shared)
     if n < min_points:
         raise MappingError(
-            "too_few_markers",
+            Reason.TOO_FEW_MARKERS,
             f"the scene camera and the robot camera share {len(shared)} marker(s) ({n} corners), "
             f"{min_points} corners are needed (scene camera saw {sorted(src)}, robot camera "
             f"{sorted(dst)}); put more markers where both can see them",
@@ -109,7 +106,8 @@ def fit_homography(
     H, inl = cv2.findHomography(a, b, cv2.RANSAC, ransac_px)
     if H is None or not np.all(np.isfinite(H)) or abs(np.linalg.det(H)) < 1e-12:
         raise MappingError(
-            "degenerate_markers", f"no homography fits the {n} shared marker corners (are the markers all in a line?)"
+            Reason.DEGENERATE_MARKERS,
+            f"no homography fits the {n} shared marker corners (are the markers all in a line?)",
         )
     inl = inl.ravel().astype(bool)
     err = np.linalg.norm(map_points(H, a[inl]) - b[inl], axis=1)
@@ -151,7 +149,7 @@ def plane_homography(
     T_s, T_d = camera_pose_from_markers(src, board, K_src), camera_pose_from_markers(dst, board, K_dst)
     if T_s is None or T_d is None:
         raise MappingError(
-            "markers_unknown",
+            Reason.MARKERS_UNKNOWN,
             "the markers seen are not on the known board; cannot raise the mapping plane (use height 0)",
         )
     pts = np.concatenate([board[i] for i in base.marker_ids]).astype(float)
@@ -168,7 +166,7 @@ def plane_homography(
     ok = (za > 0) & (zb > 0)
     H, _ = cv2.findHomography(a[ok], b[ok], 0)
     if H is None:
-        raise MappingError("degenerate_markers", "no homography for the raised plane")
+        raise MappingError(Reason.DEGENERATE_MARKERS, "no homography for the raised plane")
     return Homography(H, base.marker_ids, base.n_points, base.n_inliers, base.rms_px)
 
 
@@ -182,11 +180,11 @@ def gaze_ray_segment(src: dict, dst: dict, board: dict, K_src, K_dst, scene_px, 
     does not discuss (the gaze on an object's top maps behind it). Raises MappingError."""
     px = np.asarray(scene_px, float).reshape(2)
     if not np.all(np.isfinite(px)):
-        raise MappingError("no_gaze_points", "the gaze pixel is not finite; look at the object again")
+        raise MappingError(Reason.NO_GAZE_POINTS, "the gaze pixel is not finite; look at the object again")
     T_s, T_d = camera_pose_from_markers(src, board, K_src), camera_pose_from_markers(dst, board, K_dst)
     if T_s is None or T_d is None:
         raise MappingError(
-            "markers_unknown",
+            Reason.MARKERS_UNKNOWN,
             "the camera poses cannot be found from the markers seen (none of them is on the known board)",
         )
     z0 = float(np.mean([np.asarray(c, float)[:, 2].mean() for c in board.values()]))
@@ -194,7 +192,7 @@ def gaze_ray_segment(src: dict, dst: dict, board: dict, K_src, K_dst, scene_px, 
     d = T_s[:3, :3] @ np.array([(px[0] - K_src.cx) / K_src.fx, (px[1] - K_src.cy) / K_src.fy, 1.0])
     if d[2] >= -1e-9 or o[2] <= z0:
         raise MappingError(
-            "gaze_not_on_table",
+            Reason.GAZE_NOT_ON_TABLE,
             "the gaze does not look down at the table the markers lie on; look at an object on the table",
         )
     # the ray's parameter at the marker plane and at top_m above it (the near end clipped to the eye)
@@ -202,7 +200,7 @@ def gaze_ray_segment(src: dict, dst: dict, board: dict, K_src, K_dst, scene_px, 
     c = transform_points(invert(T_d), o + t[:, None] * d)
     if np.any(c[:, 2] <= 1e-6):
         raise MappingError(
-            "gaze_behind_robot_camera",
+            Reason.GAZE_BEHIND_ROBOT_CAMERA,
             "the gaze ray passes behind the robot camera; look at an object the robot can see",
         )
     return np.stack([K_dst.fx * c[:, 0] / c[:, 2] + K_dst.cx, K_dst.fy * c[:, 1] / c[:, 2] + K_dst.cy], 1)

@@ -10,15 +10,14 @@ from __future__ import annotations
 
 import numpy as np
 
+from ..failures import Reason, TeachingError
 from ..geometry import box_iou
 
 SUFFICIENT_IOU = 0.7  # seed [L2384-L2385]: 0.5 is loose, 0.9 strict
 
 
-class ProposalError(Exception):
-    def __init__(self, reason: str, message: str):
-        super().__init__(message)
-        self.reason = reason
+class ProposalError(TeachingError):
+    """No proposal to show (``reason``: a ``Reason`` member)."""
 
 
 def selective_search(image_rgb: np.ndarray, mode: str = "quality", threads: int = 0) -> np.ndarray:
@@ -30,11 +29,11 @@ def selective_search(image_rgb: np.ndarray, mode: str = "quality", threads: int 
     img = np.asarray(image_rgb)
     if img.ndim != 3 or img.shape[2] != 3 or img.dtype != np.uint8 or min(img.shape[:2]) < 8:
         raise ProposalError(
-            "bad_image", f"selective search needs an 8-bit RGB image, got shape {img.shape} {img.dtype}"
+            Reason.BAD_IMAGE, f"selective search needs an 8-bit RGB image, got shape {img.shape} {img.dtype}"
         )
     if not hasattr(cv2, "ximgproc"):
         raise ProposalError(
-            "no_ximgproc",
+            Reason.NO_XIMGPROC,
             "OpenCV's contrib modules are missing (cv2.ximgproc); install "
             "opencv-contrib-python-headless instead of opencv-python-headless",
         )
@@ -275,14 +274,14 @@ def gaze_proposals(
     from .markers import MappingError, detect_markers, gaze_pixels, gaze_ray_segment, plane_homography
 
     if not fixations:
-        raise ProposalError("no_gaze_points", "there are no fixations to map; look at the object")
+        raise ProposalError(Reason.NO_GAZE_POINTS, "there are no fixations to map; look at the object")
     R = np.asarray(T_base_headset, float)[:3, :3]
     d_head = np.array([R.T @ f.direction for f in fixations]).reshape(-1, 3)
     w = np.array([max(f.n_samples, 1) for f in fixations], float)
     spx = gaze_pixels(d_head, view.T_headset_cam, view.intrinsics)
     if not np.isfinite(spx).all(axis=1).any():
         raise MappingError(
-            "gaze_outside_scene_camera",
+            Reason.GAZE_OUTSIDE_SCENE_CAMERA,
             "the gaze fell outside the headset camera's image; look at the object on the table",
         )
     board = board or {}
@@ -299,7 +298,7 @@ def gaze_proposals(
     image = np.array([[0.0, 0.0, K.width, K.height]])
     if not len(distil_segment(image, seg[0], seg[1])):
         raise MappingError(
-            "gaze_outside_image",
+            Reason.GAZE_OUTSIDE_IMAGE,
             f"the mapped gaze {np.round(seg, 1).tolist()} is outside "
             f"the robot camera's {K.width}x{K.height} image; look at an object the robot can see",
         )
@@ -309,14 +308,14 @@ def gaze_proposals(
     distilled = distil_segment(boxes, seg[0], seg[1])
     if not len(distilled):
         raise ProposalError(
-            "no_proposals", f"none of the {len(boxes)} proposals holds the gaze; look at the object again"
+            Reason.NO_PROPOSALS, f"none of the {len(boxes)} proposals holds the gaze; look at the object again"
         )
     table_z = float(np.mean([c[:, 2].mean() for c in board.values()])) if board else 0.0
     kept = plausible(boxes, distilled, frame.T_base_cam, K, table_z, cfg.proposal_max_object_m)
     if not len(kept):
         size = f" under {cfg.proposal_max_object_m:g} m" if cfg.proposal_max_object_m > 0 else ""
         raise ProposalError(
-            "no_proposals",
+            Reason.NO_PROPOSALS,
             f"none of the {len(distilled)} boxes holding the gaze is an object standing "
             f"on the table{size}; look at the object again",
         )
@@ -332,7 +331,7 @@ def gaze_proposals(
         )
         if not len(kept):
             raise ProposalError(
-                "all_rejected",
+                Reason.ALL_REJECTED,
                 f"you rejected every box ({n}) I find where you look; look at the object you want to teach",
             )
     cands = [
