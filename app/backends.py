@@ -3,6 +3,8 @@ block wraps the backend it makes (sim.faults.with_faults)."""
 
 from __future__ import annotations
 
+from gazeteach.keys import BACKEND, CONFIG_BACKEND, CONFIG_SESSION
+
 BACKENDS = ("sim", "ros", "loopback")
 
 
@@ -15,15 +17,15 @@ def backend_from_blackboard(scenario=None, params: str | None = None):
     import py_trees
 
     bb = py_trees.blackboard.Client(name="backend-factory")
-    bb.register_key("/config/backend", access=py_trees.common.Access.READ)
-    bb.register_key("/backend", access=py_trees.common.Access.WRITE)
-    if not bb.exists("/config/backend"):
+    bb.register_key(CONFIG_BACKEND, access=py_trees.common.Access.READ)
+    bb.register_key(BACKEND, access=py_trees.common.Access.WRITE)
+    if not bb.exists(CONFIG_BACKEND):
         raise BackendUnavailable("the blackboard has no /config/backend; set it to 'sim' or 'ros'")
-    bb.register_key("/config/session", access=py_trees.common.Access.READ)
-    cfg = bb.get("/config/session") if bb.exists("/config/session") else None
+    bb.register_key(CONFIG_SESSION, access=py_trees.common.Access.READ)
+    cfg = bb.get(CONFIG_SESSION) if bb.exists(CONFIG_SESSION) else None
     markers = cfg is not None and cfg.segment.method == "proposals"
-    backend = make_backend(bb.get("/config/backend"), scenario, params, markers=markers)
-    bb.set("/backend", backend)
+    backend = make_backend(bb.get(CONFIG_BACKEND), scenario, params, markers=markers)
+    bb.set(BACKEND, backend)
     return backend
 
 

@@ -8,6 +8,14 @@ import py_trees
 from py_trees.common import Access
 
 from gazeteach.config import SessionConfig
+from gazeteach.keys import (
+    DETECT_NAMED,
+    DETECTOR_MODEL_PATH,
+    DETECTOR_PROTOTYPES,
+    SESSION_RESULTS,
+    TEACH_FAILURE,
+    TEACH_RECORD,
+)
 from trees.redetect import create_redetect_tree
 from trees.runner import TickLoop
 
@@ -29,18 +37,18 @@ def run_redetect(
     py_trees.blackboard.Blackboard.clear()
     setup_blackboard(backend_flag, cfg)
     bb = py_trees.blackboard.Client(name="redetect")
-    keys = ("/session/results", "/teach/record", "/detector/model_path", "/detector/prototypes", "/detect/named")
-    for k in keys + ("/teach/failure",):
+    keys = (SESSION_RESULTS, TEACH_RECORD, DETECTOR_MODEL_PATH, DETECTOR_PROTOTYPES, DETECT_NAMED)
+    for k in keys + (TEACH_FAILURE,):
         bb.register_key(k, access=Access.WRITE)
     backend = backend_from_blackboard(scenario)
     truth = backend.capability("ground_truth")
     if truth is not None:
         cfg.defaults(truth.scenario.session, where=f"scenario {truth.scenario.name}: session")
-    bb.set("/session/results", [])
-    bb.set("/teach/record", {"index": index, "phases": {}, "attempts": {}})
-    bb.set("/detector/model_path", model_path)
-    bb.set("/detector/prototypes", bank)
-    bb.set("/teach/failure", None)
+    bb.set(SESSION_RESULTS, [])
+    bb.set(TEACH_RECORD, {"index": index, "phases": {}, "attempts": {}})
+    bb.set(DETECTOR_MODEL_PATH, model_path)
+    bb.set(DETECTOR_PROTOTYPES, bank)
+    bb.set(TEACH_FAILURE, None)
     tree = py_trees.trees.BehaviourTree(create_redetect_tree(cfg))
     tree.setup(timeout=15)
     backend.teacher.begin_object(index)
@@ -48,8 +56,8 @@ def run_redetect(
     t0 = time.time()
     try:
         final = loop.run(max_sim_s=max_sim_s)
-        named = bb.get("/detect/named") if bb.exists("/detect/named") else None
-        failure = bb.get("/teach/failure")
+        named = bb.get(DETECT_NAMED) if bb.exists(DETECT_NAMED) else None
+        failure = bb.get(TEACH_FAILURE)
         looked_at = truth.intended_object(index) if truth is not None else None
         true_class = truth.true_class(looked_at) if looked_at else None
         return {

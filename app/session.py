@@ -12,6 +12,21 @@ from py_trees.common import Status
 
 from gazeteach.config import SessionConfig
 from gazeteach.failures import Reason
+from gazeteach.keys import (
+    BACKEND,
+    CONFIG_BACKEND,
+    CONFIG_PRETRAINING,
+    CONFIG_SESSION,
+    DETECTOR_MODEL_PATH,
+    DETECTOR_RESULT,
+    LEARNER_AWAITED,
+    LEARNER_STATE,
+    SESSION_RESULTS,
+    SESSION_RESUME,
+    SESSION_STORE,
+    TEACH_FAILURE,
+    TEACH_RECORD,
+)
 from gazeteach.ports import BackendView
 from gazeteach.storage import Session, StorageError, atomic_write_json, complete_frames, read_json
 from trees.runner import TickLoop
@@ -28,12 +43,12 @@ def setup_blackboard(backend_flag: str, cfg: SessionConfig):
     from sim.pretrain import pretrained_weights
 
     bb = py_trees.blackboard.Client(name="session")
-    for k in ("/config/backend", "/config/session", "/session/store", "/config/pretraining", "/session/results"):
+    for k in (CONFIG_BACKEND, CONFIG_SESSION, SESSION_STORE, CONFIG_PRETRAINING, SESSION_RESULTS):
         bb.register_key(k, access=py_trees.common.Access.WRITE)
-    bb.set("/config/backend", backend_flag)
-    bb.set("/config/session", cfg)
-    bb.set("/config/pretraining", pretrained_weights)
-    bb.set("/session/results", [])  # the tree's Finish Object appends to it (its one writer)
+    bb.set(CONFIG_BACKEND, backend_flag)
+    bb.set(CONFIG_SESSION, cfg)
+    bb.set(CONFIG_PRETRAINING, pretrained_weights)
+    bb.set(SESSION_RESULTS, [])  # the tree's Finish Object appends to it (its one writer)
     return bb
 
 
@@ -76,12 +91,12 @@ class SessionHandle:
         self.closed = False  # finish_session closed it
         self.bb = py_trees.blackboard.Client(name="session-handle")
         for k in (
-            "/session/results",
-            "/detector/result",
-            "/teach/failure",
-            "/teach/record",
-            "/learner/state",
-            "/learner/awaited",
+            SESSION_RESULTS,
+            DETECTOR_RESULT,
+            TEACH_FAILURE,
+            TEACH_RECORD,
+            LEARNER_STATE,
+            LEARNER_AWAITED,
         ):
             self.bb.register_key(k, access=py_trees.common.Access.READ)
 
@@ -100,8 +115,8 @@ class SessionHandle:
         self.backend = BackendView(self.backend, capabilities=capabilities, **ports)
         self.loop.backend = self.backend
         bb = py_trees.blackboard.Client(name="session-wrap")
-        bb.register_key("/backend", access=py_trees.common.Access.WRITE)
-        bb.set("/backend", self.backend)
+        bb.register_key(BACKEND, access=py_trees.common.Access.WRITE)
+        bb.set(BACKEND, self.backend)
         return self.backend
 
     def leaf(self, name):
@@ -109,8 +124,8 @@ class SessionHandle:
 
     def results(self) -> list:
         """The finished dialogues and the running one (its record so far)."""
-        done = list(self.get("/session/results", []))
-        rec = self.get("/teach/record")
+        done = list(self.get(SESSION_RESULTS, []))
+        rec = self.get(TEACH_RECORD)
         return done + ([rec] if rec is not None and (not done or done[-1] is not rec) else [])
 
 
@@ -206,10 +221,10 @@ def finish_interrupted_training(store, cfg: SessionConfig, state: dict, bb):
             r["phases"]["Train"] = "FAILURE"
         else:
             r["phases"]["Train"], r["outcome"] = "SUCCESS", "SUCCESS"
-            for k in ("/detector/result", "/detector/model_path"):
+            for k in (DETECTOR_RESULT, DETECTOR_MODEL_PATH):
                 bb.register_key(k, access=py_trees.common.Access.WRITE)
-            bb.set("/detector/result", job.result)
-            bb.set("/detector/model_path", job.result["model_path"])
+            bb.set(DETECTOR_RESULT, job.result)
+            bb.set(DETECTOR_MODEL_PATH, job.result["model_path"])
     else:
         r["phases"]["Train"], r["outcome"] = "NOT_RUN", "SUCCESS"
     state["results"].append(r)
@@ -230,10 +245,10 @@ def restore_detector(store, results: list, bb) -> str | None:
             continue
         res = read_json(metrics)
         res["categories"], res["model_path"] = checkpoint_meta(best)["categories"], best
-        for k in ("/detector/result", "/detector/model_path"):
+        for k in (DETECTOR_RESULT, DETECTOR_MODEL_PATH):
             bb.register_key(k, access=py_trees.common.Access.WRITE)
-        bb.set("/detector/result", res)
-        bb.set("/detector/model_path", best)
+        bb.set(DETECTOR_RESULT, res)
+        bb.set(DETECTOR_MODEL_PATH, best)
         return best
     return None
 
@@ -309,9 +324,9 @@ def build_session(
             # at its first tick (Session Finished?), so the console's operator answers it when a
             # console is attached after this: ground truth decides nothing
             truth.person.begin_object(len(state["results"]) - 1)
-        bb.register_key("/session/resume", access=py_trees.common.Access.WRITE)
-        bb.set("/session/resume", state)
-        bb.set("/session/results", list(state["results"]))
+        bb.register_key(SESSION_RESUME, access=py_trees.common.Access.WRITE)
+        bb.set(SESSION_RESUME, state)
+        bb.set(SESSION_RESULTS, list(state["results"]))
         old = read_json(store.path("manifest.json"))
         manifest = {
             **old,
@@ -320,7 +335,7 @@ def build_session(
             + [{"at": time.time(), "objects_done": len(state["results"]), "interrupted": state["interrupted"]}],
         }
     atomic_write_json(store.path("manifest.json"), manifest)
-    bb.set("/session/store", store)
+    bb.set(SESSION_STORE, store)
     session_bag = bag_hook = None
     if bag:
         from gazeteach.bag import attach_bag
@@ -334,8 +349,8 @@ def build_session(
         except Exception:
             backend.close()
             raise
-        bb.register_key("/backend", access=py_trees.common.Access.WRITE)
-        bb.set("/backend", backend)  # the leaves' ports are the tees
+        bb.register_key(BACKEND, access=py_trees.common.Access.WRITE)
+        bb.set(BACKEND, backend)  # the leaves' ports are the tees
     realtime = realtime or backend.realtime  # a real robot does not wait for the tree
     cfg.tree.lockstep = cfg.tree.lockstep and not realtime  # the leaves (the learner's landing) see the loop's pace
     tree = py_trees.trees.BehaviourTree(create_teach_tree(cfg))
@@ -364,13 +379,13 @@ def finish_session(h: SessionHandle, final: Status, t_wall: float, timing: dict 
         h.loop.close()
         results = h.results()
         t_report = time.time()
-        report = build_report(h.backend, results, h.get("/detector/result"), h.cfg, h.store)
+        report = build_report(h.backend, results, h.get(DETECTOR_RESULT), h.cfg, h.store)
         sheet = (report.get("detector") or {}).pop("_sheet", [])
         try:
             report["summary_png"] = os.path.relpath(write_summary(h.store, results, sheet, report), h.store.root)
         except Exception as e:  # the picture is a view of the data; its failure loses nothing
             report["summary_error"] = f"{type(e).__name__}: {e}"
-        timing = {**(timing or {}), **phase_timing(results, (timing or {}).get("tree_s"), h.get("/learner/awaited"))}
+        timing = {**(timing or {}), **phase_timing(results, (timing or {}).get("tree_s"), h.get(LEARNER_AWAITED))}
         timing["report_s"] = round(time.time() - t_report, 2)  # the held-out evaluation, mostly
         report.update(
             final_status=final.name,
@@ -383,7 +398,7 @@ def finish_session(h: SessionHandle, final: Status, t_wall: float, timing: dict 
             backend=h.backend_flag,
             timing=timing,
         )
-        learner = h.get("/learner/state")
+        learner = h.get(LEARNER_STATE)
         if learner is not None:  # learn.mode background: every training, how it ended, and why
             report["learner"] = {"trainings": learner["trainings"], "last_model": learner["last_model"]}
             protos = [n for n in h.tree.root.iterate() if n.name == "Learn Prototypes"]

@@ -5,6 +5,7 @@ gazes (Calibration Fresh?)."""
 from py_trees.common import Status
 
 from gazeteach.failures import Reason
+from gazeteach.keys import TEACH_CALIBRATION
 
 from .common import Leaf
 
@@ -21,14 +22,14 @@ class AwaitCalibration(Leaf):
 
     Writes: /teach/calibration."""
 
-    WRITES = ("/teach/calibration",)
+    WRITES = (TEACH_CALIBRATION,)
     PHASE = "Await Calibration"
 
     def update(self):
         est, age = _state(self)
         max_age = self.cfg.tree.calibration_max_age_s
         if est is not None and age <= max_age:
-            self.bb.set("/teach/calibration", est)
+            self.bb.set(TEACH_CALIBRATION, est)
             self.feedback_message = f"calibrated (age {age:.2f} s)"
             return Status.SUCCESS
         self.feedback_message = (

@@ -26,6 +26,7 @@ import py_trees
 from py_trees.common import Access, Status
 
 from gazeteach.failures import Reason, TeachingError
+from gazeteach.keys import BACKEND, CONFIG_SESSION, SESSION_RESULTS, SESSION_STORE, TEACH_FAILURE, TEACH_RECORD
 from gazeteach.ports import check_backend
 from gazeteach.worker import Cancelled, Job
 
@@ -40,9 +41,10 @@ PHASES = [
     "Label",
     "Train",
 ]
-COMMON_READS = ("/backend", "/config/session", "/session/store")
-COMMON_WRITES = ("/teach/failure",)
-PHASE_KEYS = ("/teach/record", "/session/results")  # what a leaf with a PHASE also uses (write, read)
+COMMON_READS = (BACKEND, CONFIG_SESSION, SESSION_STORE)
+COMMON_WRITES = (TEACH_FAILURE,)
+MERGED = ("phases", "attempts", "wall_s")  # the record's per-phase tables (Leaf.update_record)
+PHASE_KEYS = (TEACH_RECORD, SESSION_RESULTS)  # what a leaf with a PHASE also uses (write, read)
 
 
 class Leaf(py_trees.behaviour.Behaviour):
@@ -56,8 +58,8 @@ class Leaf(py_trees.behaviour.Behaviour):
     def __init__(self, name: str):
         super().__init__(name=name)
         self.bb = self.attach_blackboard_client(name=name)
-        reads = set(COMMON_READS) | set(self.READS) | ({"/session/results"} if self.PHASE else set())
-        writes = set(COMMON_WRITES) | set(self.WRITES) | ({"/teach/record"} if self.PHASE else set())
+        reads = set(COMMON_READS) | set(self.READS) | ({SESSION_RESULTS} if self.PHASE else set())
+        writes = set(COMMON_WRITES) | set(self.WRITES) | ({TEACH_RECORD} if self.PHASE else set())
         for k in sorted(reads - writes):
             self.bb.register_key(k, access=Access.READ)
         for k in sorted(writes):
@@ -68,7 +70,7 @@ class Leaf(py_trees.behaviour.Behaviour):
     def setup(self, **kwargs):
         """At tree setup: the backend has every required port, and what this leaf needs of it
         (``check_backend``, then ``needs``), so a missing port fails here and not at a tick."""
-        if self.bb.exists("/backend"):
+        if self.bb.exists(BACKEND):
             check_backend(self.backend)
             self.needs(self.backend)
 
@@ -78,11 +80,11 @@ class Leaf(py_trees.behaviour.Behaviour):
     # ports and config
     @property
     def backend(self):
-        return self.bb.get("/backend")
+        return self.bb.get(BACKEND)
 
     @property
     def cfg(self):
-        return self.bb.get("/config/session")
+        return self.bb.get(CONFIG_SESSION)
 
     def now(self) -> float:
         return self.backend.clock.now()
@@ -99,7 +101,7 @@ class Leaf(py_trees.behaviour.Behaviour):
         looking again can help is the reason's (gazeteach.failures.RETRYABLE)."""
         reason = Reason(reason)
         self.bb.set(
-            "/teach/failure",
+            TEACH_FAILURE,
             {"phase": self.name, "reason": reason, "message": message, "retryable": reason.retryable, "t": self.now()},
         )
         self.feedback_message = f"{reason}: {message}"
@@ -107,18 +109,34 @@ class Leaf(py_trees.behaviour.Behaviour):
         return Status.FAILURE
 
     def record(self) -> dict | None:
-        """The running dialogue's record (leaves with a PHASE write into it)."""
-        return self.get("/teach/record")
+        """The running dialogue's record, to read (a leaf changes it with ``update_record``)."""
+        return self.get(TEACH_RECORD)
+
+    def update_record(self, **fields) -> dict | None:
+        """Write a new /teach/record with ``fields`` changed; the per-phase tables (``MERGED``)
+        are merged into copies of the old ones, every other field replaced. Never changed in place:
+        the new value goes through the blackboard, so py_trees' activity stream and the dashboard
+        see which leaf changed it."""
+        old = self.record()
+        if old is None:
+            return None
+        rec = dict(old)
+        for k, v in fields.items():
+            rec[k] = {**(old.get(k) or {}), **v} if k in MERGED else v
+        self.bb.set(TEACH_RECORD, rec)
+        return rec
 
     def _record_phase(self, status: Status):
         rec = self.record()
         if rec is None:
             return
-        rec["phases"][self.PHASE] = "HALTED" if status == Status.INVALID else status.name
-        rec["attempts"][self.PHASE] = rec["attempts"].get(self.PHASE, 0) + (status != Status.INVALID)
-        wall = rec.setdefault("wall_s", {})  # wall-clock seconds the phase ran (report.json's phase shares)
-        wall[self.PHASE] = round(wall.get(self.PHASE, 0.0) + time.monotonic() - self._wall0, 3)
-        save_progress(self.get("/session/store"), self.get("/session/results") or [], rec)
+        wall = rec.get("wall_s") or {}  # wall-clock seconds the phase ran (report.json's phase shares)
+        rec = self.update_record(
+            phases={self.PHASE: "HALTED" if status == Status.INVALID else status.name},
+            attempts={self.PHASE: rec["attempts"].get(self.PHASE, 0) + (status != Status.INVALID)},
+            wall_s={self.PHASE: round(wall.get(self.PHASE, 0.0) + time.monotonic() - self._wall0, 3)},
+        )
+        save_progress(self.get(SESSION_STORE), self.get(SESSION_RESULTS) or [], rec)
 
     def terminate(self, new_status: Status):
         if self.PHASE and (

@@ -5,6 +5,7 @@ the failure the re-gaze branch handles."""
 from py_trees.common import Status
 
 from gazeteach.failures import Reason
+from gazeteach.keys import TEACH_ANSWER, TEACH_ESTIMATE, TEACH_REJECTED
 
 from .common import Leaf
 
@@ -15,21 +16,21 @@ class AwaitConfirm(Leaf):
 
     Reads: /teach/estimate, /teach/rejected. Writes: /teach/answer, /teach/rejected."""
 
-    READS = ("/teach/estimate", "/teach/rejected")
-    WRITES = ("/teach/answer", "/teach/rejected")
+    READS = (TEACH_ESTIMATE, TEACH_REJECTED)
+    WRITES = (TEACH_ANSWER, TEACH_REJECTED)
     PHASE = "Await Confirm"
 
     def on_initialise(self):
-        self.bb.set("/teach/answer", None)
+        self.bb.set(TEACH_ANSWER, None)
 
     def update(self):
         ans = self.backend.teacher.confirmation()
         if ans is None:
             self.feedback_message = f"waiting for confirm ({self.elapsed():.0f} s)"
             return Status.RUNNING
-        self.bb.set("/teach/answer", bool(ans))
+        self.bb.set(TEACH_ANSWER, bool(ans))
         if not ans:
-            self.bb.set("/teach/rejected", list(self.get("/teach/rejected") or []) + [self.get("/teach/estimate")])
+            self.bb.set(TEACH_REJECTED, list(self.get(TEACH_REJECTED) or []) + [self.get(TEACH_ESTIMATE)])
         self.feedback_message = "confirmed" if ans else "rejected"
         return Status.SUCCESS
 
@@ -39,11 +40,11 @@ class ShowBoxAgain(Leaf):
 
     Reads: /teach/estimate."""
 
-    READS = ("/teach/estimate",)
+    READS = (TEACH_ESTIMATE,)
 
     def update(self):
         self.backend.teacher.tell("I did not get an answer: is this the object? Confirm or reject the box", "prompt")
-        self.backend.teacher.show_box(self.get("/teach/estimate"))
+        self.backend.teacher.show_box(self.get(TEACH_ESTIMATE))
         return Status.SUCCESS
 
 
@@ -53,11 +54,11 @@ class BoxConfirmed(Leaf):
 
     Reads: /teach/answer, /teach/rejected."""
 
-    READS = ("/teach/answer", "/teach/rejected")
+    READS = (TEACH_ANSWER, TEACH_REJECTED)
 
     def update(self):
-        if self.get("/teach/answer") is True:
+        if self.get(TEACH_ANSWER) is True:
             self.feedback_message = "confirmed"
             return Status.SUCCESS
-        n = len(self.get("/teach/rejected") or [])
+        n = len(self.get(TEACH_REJECTED) or [])
         return self.fail(Reason.REJECTED, f"you rejected the box ({n} so far); I will not show it again")

@@ -6,6 +6,14 @@ import numpy as np
 from py_trees.common import Status
 
 from gazeteach.failures import Reason
+from gazeteach.keys import (
+    DETECT_DETECTIONS,
+    DETECT_NAMED,
+    DETECTOR_MODEL_PATH,
+    DETECTOR_PROTOTYPES,
+    TEACH_FIXATIONS,
+    TEACH_GAZE_FRAME,
+)
 
 from .common import Leaf, WorkerLeaf
 
@@ -84,24 +92,24 @@ class Detect(WorkerLeaf):
     Reads: /teach/gaze_frame, /detector/model_path, /detector/prototypes, /teach/fixations.
     Writes: /detect/detections."""
 
-    READS = ("/teach/gaze_frame", "/detector/model_path", "/detector/prototypes", "/teach/fixations")
-    WRITES = ("/detect/detections",)
+    READS = (TEACH_GAZE_FRAME, DETECTOR_MODEL_PATH, DETECTOR_PROTOTYPES, TEACH_FIXATIONS)
+    WRITES = (DETECT_DETECTIONS,)
     ERROR_REASON = Reason.DETECTOR_ERROR
 
     def start(self):
-        frame, path = self.get("/teach/gaze_frame"), self.get("/detector/model_path")
+        frame, path = self.get(TEACH_GAZE_FRAME), self.get(DETECTOR_MODEL_PATH)
         if not path:
             return self.fail(Reason.NO_MODEL, "no trained detector; teach an object first (or pass --model)")
         if frame is None:
             return self.fail(Reason.NO_FRAME, "no body camera frame to detect in; look at the object")
-        g = fixation_pixels(frame, self.get("/teach/fixations"))
+        g = fixation_pixels(frame, self.get(TEACH_FIXATIONS))
         centre = np.median(g, axis=0) if len(g) else (frame.intrinsics.width / 2, frame.intrinsics.height / 2)
         self.window = crop_window(frame.rgb.shape, centre)
-        bank = self.get("/detector/prototypes") if self.cfg.learn.rescore and path.endswith(".pt") else None
+        bank = self.get(DETECTOR_PROTOTYPES) if self.cfg.learn.rescore and path.endswith(".pt") else None
         self.start_job(_detect, path, bank, frame.rgb, self.window, self.cfg.train.score_threshold)
 
     def on_success(self, dets):
-        self.bb.set("/detect/detections", dets)
+        self.bb.set(DETECT_DETECTIONS, dets)
         self.feedback_message = f"{len(dets)} detections"
         return Status.SUCCESS
 
@@ -111,13 +119,13 @@ class Name(Leaf):
 
     Reads: /detect/detections, /teach/fixations, /teach/gaze_frame. Writes: /detect/named."""
 
-    READS = ("/detect/detections", "/teach/fixations", "/teach/gaze_frame")
-    WRITES = ("/detect/named",)
+    READS = (DETECT_DETECTIONS, TEACH_FIXATIONS, TEACH_GAZE_FRAME)
+    WRITES = (DETECT_NAMED,)
     MIN_SCORE = 0.3  # detections below this are not named (our choice; COCO evaluation keeps >= 0.05)
 
     def update(self):
-        dets = [d for d in (self.get("/detect/detections") or []) if d["score"] >= self.MIN_SCORE]
-        g = fixation_pixels(self.get("/teach/gaze_frame"), self.get("/teach/fixations"))
+        dets = [d for d in (self.get(DETECT_DETECTIONS) or []) if d["score"] >= self.MIN_SCORE]
+        g = fixation_pixels(self.get(TEACH_GAZE_FRAME), self.get(TEACH_FIXATIONS))
         best = pick_looked_at(dets, g)
         if best is None:
             return self.fail(
@@ -125,7 +133,7 @@ class Name(Leaf):
                 f"I do not recognise what you are looking at ({len(dets)} detections, "
                 "none where you look); look at it again",
             )
-        self.bb.set("/detect/named", best)
+        self.bb.set(DETECT_NAMED, best)
         self.backend.teacher.tell(f"that is a {best['class']} ({best['score']:.2f})")
         self.feedback_message = f"{best['class']} ({best['score']:.2f})"
         return Status.SUCCESS

@@ -6,6 +6,16 @@ from __future__ import annotations
 from py_trees.common import Status
 
 from gazeteach.failures import Reason
+from gazeteach.keys import (
+    DIALOGUE,
+    DIALOGUE_START,
+    SESSION_RESULTS,
+    SESSION_RESUME,
+    SESSION_STORE,
+    TEACH_CLASS_NAME,
+    TEACH_FAILURE,
+    TEACH_RECORD,
+)
 
 from .common import PHASES, Leaf, save_progress
 
@@ -16,7 +26,7 @@ class FailureIs(Leaf):
 
     Reads: /teach/failure."""
 
-    READS = ("/teach/failure",)
+    READS = (TEACH_FAILURE,)
 
     def __init__(self, name: str, reasons=(), retryable: bool = False, unless=()):
         super().__init__(name)
@@ -25,7 +35,7 @@ class FailureIs(Leaf):
         self.retryable = retryable
 
     def update(self):
-        f = self.get("/teach/failure") or {}
+        f = self.get(TEACH_FAILURE) or {}
         r = f.get("reason")
         ok = r in self.reasons or (self.retryable and f.get("retryable") and r not in self.unless)
         self.feedback_message = f"last failure: {r}"
@@ -37,14 +47,14 @@ class Tell(Leaf):
 
     Reads: /teach/failure."""
 
-    READS = ("/teach/failure",)
+    READS = (TEACH_FAILURE,)
 
     def __init__(self, name: str, message: str, level: str = "warning"):
         super().__init__(name)
         self.message, self.level = message, level
 
     def update(self):
-        f = self.get("/teach/failure") or {}
+        f = self.get(TEACH_FAILURE) or {}
         text = self.message.format(failure=f.get("message", "").rstrip("."))
         self.backend.teacher.tell(text, level=self.level)
         self.feedback_message = text[:80]
@@ -57,17 +67,15 @@ class GiveUpObject(Leaf):
 
     Reads: /teach/failure. Writes: /teach/record."""
 
-    READS = ("/teach/failure",)
-    WRITES = ("/teach/record",)
+    READS = (TEACH_FAILURE,)
+    WRITES = (TEACH_RECORD,)
 
     def update(self):
         f = dict(
-            self.get("/teach/failure")
+            self.get(TEACH_FAILURE)
             or {"phase": "?", "reason": Reason.UNKNOWN, "message": "it failed", "retryable": False}
         )
-        rec = self.record()
-        if rec is not None:
-            rec["failure"] = f
+        self.update_record(failure=f)
         self.backend.teacher.tell(f"{f.get('phase')}: {f.get('message')}. I stop teaching this object.", level="error")
         self.feedback_message = f"{f.get('phase')}: {f.get('reason')}"
         return Status.SUCCESS
@@ -85,42 +93,25 @@ def new_record(index: int) -> dict:
 
 
 class BeginObject(Leaf):
-    """A new dialogue: a fresh record for object len(/session/results), the dialogue's keys
-    cleared, the person asked to look.
+    """A new dialogue: a fresh record for object len(/session/results), every other key of the
+    dialogue (gazeteach.keys.DIALOGUE) cleared, the person asked to look.
 
-    Reads: /session/results. Writes: /teach/record, /teach/class_name, /teach/estimate, /teach/rejected,
-    /teach/answer, /teach/plan, /teach/object_dir, /teach/fixations, /teach/gaze_points."""
+    Reads: /session/results. Writes: /teach/record, /teach/failure, /teach/calibration,
+    /teach/gaze_frame, /teach/gaze_live, /teach/headset_view, /teach/fixations, /teach/gaze_points,
+    /teach/estimate, /teach/rejected, /teach/answer, /teach/raw_name, /teach/class_name, /teach/plan,
+    /teach/object_dir, /teach/frames, /teach/last_view, /teach/labels."""
 
-    READS = ("/session/results",)
-    WRITES = (
-        "/teach/record",
-        "/teach/class_name",
-        "/teach/estimate",
-        "/teach/rejected",
-        "/teach/answer",
-        "/teach/plan",
-        "/teach/object_dir",
-        "/teach/fixations",
-        "/teach/gaze_points",
-    )
+    READS = (SESSION_RESULTS,)
+    WRITES = (TEACH_RECORD,) + DIALOGUE
 
     def update(self):
-        index = len(self.get("/session/results") or [])
+        index = len(self.get(SESSION_RESULTS) or [])
         rec = new_record(index)
-        self.bb.set("/teach/record", rec)
-        for k in (
-            "/teach/class_name",
-            "/teach/estimate",
-            "/teach/answer",
-            "/teach/plan",
-            "/teach/object_dir",
-            "/teach/failure",
-        ):
-            self.bb.set(k, None)
-        self.bb.set("/teach/rejected", [])
-        self.bb.set("/teach/fixations", [])
-        self.bb.set("/teach/gaze_points", None)
-        save_progress(self.get("/session/store"), self.get("/session/results") or [], rec)
+        self.bb.set(TEACH_RECORD, rec)
+        for k in DIALOGUE:
+            start = DIALOGUE_START.get(k)
+            self.bb.set(k, list(start) if start is not None else None)
+        save_progress(self.get(SESSION_STORE), self.get(SESSION_RESULTS) or [], rec)
         self.backend.teacher.begin_object(index)
         self.feedback_message = f"object {index + 1}"
         return Status.SUCCESS
@@ -132,16 +123,16 @@ class FinishObject(Leaf):
 
     Reads: /teach/record, /teach/class_name. Writes: /session/results."""
 
-    READS = ("/teach/record", "/teach/class_name")
-    WRITES = ("/session/results",)
+    READS = (TEACH_RECORD, TEACH_CLASS_NAME)
+    WRITES = (SESSION_RESULTS,)
 
     def update(self):
-        rec = self.get("/teach/record")
+        rec = dict(self.get(TEACH_RECORD))  # the finished record goes to the results, a new value
         rec["outcome"] = "FAILURE" if rec.get("failure") else "SUCCESS"
-        rec["class"] = self.get("/teach/class_name")
-        results = list(self.get("/session/results") or []) + [rec]
-        self.bb.set("/session/results", results)
-        save_progress(self.get("/session/store"), results)
+        rec["class"] = self.get(TEACH_CLASS_NAME)
+        results = list(self.get(SESSION_RESULTS) or []) + [rec]
+        self.bb.set(SESSION_RESULTS, results)
+        save_progress(self.get(SESSION_STORE), results)
         self.feedback_message = f"object {rec['index'] + 1}: {rec['outcome']}"
         return Status.SUCCESS
 
@@ -162,11 +153,11 @@ class SessionFinished(Leaf):
 
     Reads: /session/resume, /session/results."""
 
-    READS = ("/session/resume", "/session/results")
+    READS = (SESSION_RESUME, SESSION_RESULTS)
 
     def update(self):
-        resume = self.get("/session/resume")
-        done = len(self.get("/session/results") or [])
+        resume = self.get(SESSION_RESUME)
+        done = len(self.get(SESSION_RESULTS) or [])
         if not resume or not done:
             return Status.FAILURE
         if self.backend.teacher.more_objects():

@@ -5,6 +5,7 @@ asks again."""
 from py_trees.common import Status
 
 from gazeteach.failures import Reason
+from gazeteach.keys import TEACH_CLASS_NAME, TEACH_RAW_NAME
 from gazeteach.names import ClassNameError, validate_class_name
 
 from .common import Leaf
@@ -29,7 +30,7 @@ class GetClass(Leaf):
 
     Writes: /teach/raw_name."""
 
-    WRITES = ("/teach/raw_name",)
+    WRITES = (TEACH_RAW_NAME,)
     PHASE = "Get Class"
 
     def update(self):
@@ -37,7 +38,7 @@ class GetClass(Leaf):
         if raw is None:
             self.feedback_message = f"waiting for a class name ({self.elapsed():.0f} s)"
             return Status.RUNNING
-        self.bb.set("/teach/raw_name", raw)
+        self.bb.set(TEACH_RAW_NAME, raw)
         self.feedback_message = f"heard {raw!r}"
         return Status.SUCCESS
 
@@ -48,16 +49,16 @@ class ValidateName(Leaf):
 
     Reads: /teach/raw_name. Writes: /teach/class_name."""
 
-    READS = ("/teach/raw_name",)
-    WRITES = ("/teach/class_name",)
+    READS = (TEACH_RAW_NAME,)
+    WRITES = (TEACH_CLASS_NAME,)
 
     def update(self):
-        raw = self.get("/teach/raw_name")
+        raw = self.get(TEACH_RAW_NAME)
         try:
             name = validate_class_name(raw)
         except ClassNameError as e:
             return self.fail(Reason.INVALID_CLASS_NAME, str(e))
-        self.bb.set("/teach/class_name", name)
+        self.bb.set(TEACH_CLASS_NAME, name)
         self.feedback_message = f"class {name!r}"
         return Status.SUCCESS
 
@@ -68,9 +69,9 @@ class NameKnown(Leaf):
 
     Reads: /teach/class_name."""
 
-    READS = ("/teach/class_name",)
+    READS = (TEACH_CLASS_NAME,)
 
     def update(self):
-        name = self.get("/teach/class_name")
+        name = self.get(TEACH_CLASS_NAME)
         self.feedback_message = f"{name!r}" if name else "not yet"
         return Status.SUCCESS if name else Status.FAILURE

@@ -20,6 +20,7 @@ import py_trees
 from py_trees.common import Access, Status
 
 from gazeteach.failures import Reason
+from gazeteach.keys import BACKEND, TEACH_FAILURE
 
 
 class Recovery(py_trees.composites.Composite):
@@ -146,11 +147,11 @@ class ClockTimeout(py_trees.decorators.Timeout):
         super().__init__(name=name, child=child, duration=duration)
         self.reason, self.message = Reason(reason), message
         self.bb = self.attach_blackboard_client(name=name)
-        self.bb.register_key("/backend", access=Access.READ)
-        self.bb.register_key("/teach/failure", access=Access.WRITE)
+        self.bb.register_key(BACKEND, access=Access.READ)
+        self.bb.register_key(TEACH_FAILURE, access=Access.WRITE)
 
     def _now(self) -> float:
-        return self.bb.get("/backend").clock.now()
+        return self.bb.get(BACKEND).clock.now()
 
     def initialise(self):
         self.finish_time = self._now() + self.duration
@@ -162,7 +163,7 @@ class ClockTimeout(py_trees.decorators.Timeout):
             self.decorated.stop(Status.INVALID)
             self.feedback_message = f"timed out after {self.duration:.0f} s"
             self.bb.set(
-                "/teach/failure",
+                TEACH_FAILURE,
                 {
                     "phase": self.name,
                     "reason": self.reason,

@@ -10,6 +10,7 @@ from py_trees.common import Status
 
 from gazeteach.dataset import label_object_dir, load_object, object_dirs, register_object, write_coco
 from gazeteach.failures import Reason
+from gazeteach.keys import SESSION_STORE, TEACH_LABELS, TEACH_OBJECT_DIR
 from gazeteach.storage import read_json
 
 from .common import WorkerLeaf
@@ -32,18 +33,18 @@ def _label(job, dataset_root, cfg):
 
 
 class Label(WorkerLeaf):
-    READS = ("/teach/object_dir",)
-    WRITES = ("/teach/labels",)
+    READS = (TEACH_OBJECT_DIR,)
+    WRITES = (TEACH_LABELS,)
     PHASE = "Label"
     ERROR_REASON = Reason.LABEL_ERROR
 
     def start(self):
-        self.start_job(_label, self.get("/session/store").dataset, self.cfg.label)
+        self.start_job(_label, self.get(SESSION_STORE).dataset, self.cfg.label)
 
     def on_success(self, result):
-        self.bb.set("/teach/labels", result)
+        self.bb.set(TEACH_LABELS, result)
         own = result["objects"].get(
-            os.path.relpath(self.get("/teach/object_dir") or "", self.get("/session/store").dataset), {}
+            os.path.relpath(self.get(TEACH_OBJECT_DIR) or "", self.get(SESSION_STORE).dataset), {}
         )
         if own and own.get("labelled", 0) == 0:
             return self.fail(Reason.NO_LABELS, "the object was not visible in any recorded frame")

@@ -24,6 +24,19 @@ import time
 from py_trees.common import Status
 
 from gazeteach.failures import Reason
+from gazeteach.keys import (
+    CONFIG_PRETRAINING,
+    DETECTOR_MODEL_PATH,
+    DETECTOR_PROGRESS,
+    DETECTOR_PROTOTYPES,
+    DETECTOR_RESULT,
+    LEARNER_AWAITED,
+    LEARNER_REQUESTS,
+    LEARNER_STATE,
+    SESSION_RESUME,
+    SESSION_STORE,
+    TEACH_RECORD,
+)
 from gazeteach.learner import ERROR, REQUEST, RESULT, Learner, LearnerError, plan, read_request, write_request
 from gazeteach.storage import StorageError, atomic_write_json, read_json
 from gazeteach.worker import Cancelled, Job
@@ -45,19 +58,20 @@ class HandToLearner(Leaf):
 
     Reads: /learner/requests. Writes: /learner/requests, /teach/record."""
 
-    READS = ("/learner/requests",)
-    WRITES = ("/learner/requests", "/teach/record")
+    READS = (LEARNER_REQUESTS,)
+    WRITES = (LEARNER_REQUESTS, TEACH_RECORD)
 
     def update(self):
-        store, rec = self.get("/session/store"), self.record()
+        store, rec = self.get(SESSION_STORE), self.record()
         d = model_dir(store, rec["index"])
         try:
             req = write_request(d, store.dataset, self.cfg.train, None, None)
         except (ValueError, StorageError, OSError) as e:
             return self.fail(Reason.TRAIN_REQUEST, f"could not hand the object to the learner: {e}")
-        self.bb.set("/learner/requests", list(self.get("/learner/requests") or []) + [rec["index"]])
-        rec["learn"] = {"requested": d, "t": round(self.now(), 3), "images": req["images"]}
-        rec["phases"]["Train"] = "BACKGROUND"  # handed over: how its training went is the learner's log (report)
+        self.bb.set(LEARNER_REQUESTS, list(self.get(LEARNER_REQUESTS) or []) + [rec["index"]])
+        # handed over: how its training went is the learner's log (report)
+        learn = {"requested": d, "t": round(self.now(), 3), "images": req["images"]}
+        self.update_record(learn=learn, phases={"Train": "BACKGROUND"})
         self.feedback_message = f"{req['images']} labelled frames of {len(req['objects'])} objects to the learner"
         return Status.SUCCESS
 
@@ -99,8 +113,8 @@ class LearnInBackground(Leaf):
     Reads: /learner/requests, /config/pretraining, /session/resume. Writes: /learner/state,
     /detector/result, /detector/model_path, /detector/progress."""
 
-    READS = ("/learner/requests", "/config/pretraining", "/session/resume")
-    WRITES = ("/learner/state", "/detector/result", "/detector/model_path", "/detector/progress")
+    READS = (LEARNER_REQUESTS, CONFIG_PRETRAINING, SESSION_RESUME)
+    WRITES = (LEARNER_STATE, DETECTOR_RESULT, DETECTOR_MODEL_PATH, DETECTOR_PROGRESS)
 
     def __init__(self, name: str):
         super().__init__(name)
@@ -127,7 +141,7 @@ class LearnInBackground(Leaf):
     def idle_until(self) -> float | None:
         """For the tick loop's fast-forward (lockstep): the simulated time at which this leaf acts next
         (its training's landing; inf when idle), None when it acts at the next tick."""
-        if self.pending is not None or self.handled < len(self.get("/learner/requests") or []):
+        if self.pending is not None or self.handled < len(self.get(LEARNER_REQUESTS) or []):
             return None
         if self.current is None:
             return math.inf
@@ -146,13 +160,13 @@ class LearnInBackground(Leaf):
     def _resume(self):
         """A resumed session: the trainings so far from model/learner.json, and a training the kill
         cut (a request without result or error) goes on from its last epoch."""
-        if self.get("/session/resume") is None:
+        if self.get(SESSION_RESUME) is None:
             return
-        store = self.get("/session/store")
+        store = self.get(SESSION_STORE)
         path = store.path("model", LEARNER_LOG)
         if os.path.exists(path):
             self.trainings = read_json(path).get("trainings", [])
-        self.handled = len(self.get("/learner/requests") or [])
+        self.handled = len(self.get(LEARNER_REQUESTS) or [])
         root = store.path("model")
         dirs = sorted(x for x in os.listdir(root) if x.startswith("after_object_")) if os.path.isdir(root) else []
         for x in reversed(dirs):
@@ -168,8 +182,8 @@ class LearnInBackground(Leaf):
                 break
 
     def _take_requests(self):
-        reqs = list(self.get("/learner/requests") or [])
-        store = self.get("/session/store")
+        reqs = list(self.get(LEARNER_REQUESTS) or [])
+        store = self.get(SESSION_STORE)
         for index in reqs[self.handled :]:
             if self.pending is not None:  # a newer request trains on everything the older one had
                 self._log(self.pending, "coalesced", f"superseded by the request after object {index + 1}")
@@ -178,7 +192,7 @@ class LearnInBackground(Leaf):
 
     def _start(self, req: dict):
         d = req["dir"]
-        init_from = self.get("/detector/model_path") if self.cfg.train.warm_start else None
+        init_from = self.get(DETECTOR_MODEL_PATH) if self.cfg.train.warm_start else None
         try:
             r, coco, cfg = read_request(d)
             if req.get("resumed") and os.path.exists(os.path.join(d, "last.pt")):
@@ -199,7 +213,7 @@ class LearnInBackground(Leaf):
         lc = self.cfg.learn
         model_s = lc.overhead_s + lc.s_per_image_epoch * len(p["train_ids"]) * left
         if self.learner is None:
-            self.learner = Learner(threads=lc.threads, pretraining=self.get("/config/pretraining"))
+            self.learner = Learner(threads=lc.threads, pretraining=self.get(CONFIG_PRETRAINING))
         self.current = {
             **req,
             "t": self.now(),
@@ -211,7 +225,7 @@ class LearnInBackground(Leaf):
 
     def _log(self, req: dict, outcome: str, why: str = "", extra: dict | None = None):
         row = {
-            "model_dir": os.path.relpath(req["dir"], self.get("/session/store").root),
+            "model_dir": os.path.relpath(req["dir"], self.get(SESSION_STORE).root),
             "after_object": req["index"] + 1,
             "outcome": outcome,
         }
@@ -223,7 +237,7 @@ class LearnInBackground(Leaf):
         row.update(extra or {})
         self.trainings.append(row)
         try:
-            atomic_write_json(self.get("/session/store").path("model", LEARNER_LOG), {"trainings": self.trainings})
+            atomic_write_json(self.get(SESSION_STORE).path("model", LEARNER_LOG), {"trainings": self.trainings})
         except (StorageError, OSError):
             pass  # the log is also on the blackboard and in the report
 
@@ -248,8 +262,8 @@ class LearnInBackground(Leaf):
             self._failed(cur, reason, str(job.error))
             return
         res = job.result
-        self.bb.set("/detector/result", res)
-        self.bb.set("/detector/model_path", res["model_path"])  # best.pt is complete before result.json
+        self.bb.set(DETECTOR_RESULT, res)
+        self.bb.set(DETECTOR_MODEL_PATH, res["model_path"])  # best.pt is complete before result.json
         ap50 = res["val"].get("AP50", float("nan"))
         extra = {
             "landed_t": round(self.now(), 3),
@@ -291,9 +305,9 @@ class LearnInBackground(Leaf):
             "trainings": self.trainings,
             "pid": self.learner.pid if self.learner is not None else None,
         }
-        self.bb.set("/learner/state", state)
+        self.bb.set(LEARNER_STATE, state)
         if job is not None:
-            self.bb.set("/detector/progress", {"status": job.status, "history": getattr(job, "history", [])})
+            self.bb.set(DETECTOR_PROGRESS, {"status": job.status, "history": getattr(job, "history", [])})
             self.backend.teacher.progress("Train", job.progress)
             if job.done and cur.get("due") is not None and not cur.get("stopping"):
                 self.feedback_message = f"{state['training']}: trained, lands at sim {cur['due']:.1f} s"
@@ -322,8 +336,8 @@ class AwaitTraining(Leaf):
     Reads: /learner/state, /learner/requests. Writes: /learner/awaited (the wall and simulated
     seconds the person waited here: report.json's timing)."""
 
-    READS = ("/learner/state", "/learner/requests")
-    WRITES = ("/learner/awaited",)
+    READS = (LEARNER_STATE, LEARNER_REQUESTS)
+    WRITES = (LEARNER_AWAITED,)
 
     def on_initialise(self):
         self._told = False
@@ -336,16 +350,16 @@ class AwaitTraining(Leaf):
 
     def on_terminate(self, new_status: Status):
         self.bb.set(
-            "/learner/awaited",
+            LEARNER_AWAITED,
             {"wall_s": round(time.monotonic() - self._wall0, 3), "sim_s": round(self.now() - self._sim0, 3)},
         )
 
     def update(self):
-        st = self.get("/learner/state")
+        st = self.get(LEARNER_STATE)
         if st is None:  # the learner beside has not ticked yet (a resumed session's first tick): ask again
             self.feedback_message = "waiting for the learner to report"
             return Status.RUNNING
-        waiting = st.get("busy") or st.get("pending") or st.get("handled", 0) < len(self.get("/learner/requests") or [])
+        waiting = st.get("busy") or st.get("pending") or st.get("handled", 0) < len(self.get(LEARNER_REQUESTS) or [])
         if waiting:
             if not self._told:
                 self._told = True
@@ -383,8 +397,8 @@ class LearnPrototypes(Leaf):
 
     Reads: /learner/requests. Writes: /detector/prototypes."""
 
-    READS = ("/learner/requests",)
-    WRITES = ("/detector/prototypes",)
+    READS = (LEARNER_REQUESTS,)
+    WRITES = (DETECTOR_PROTOTYPES,)
 
     def __init__(self, name: str):
         super().__init__(name)
@@ -419,17 +433,17 @@ class LearnPrototypes(Leaf):
 
     def idle_until(self) -> float | None:
         """As LearnInBackground's: its bank's landing time, inf when idle, None when it acts next tick."""
-        if self.pending is not None or self.handled < len(self.get("/learner/requests") or []):
+        if self.pending is not None or self.handled < len(self.get(LEARNER_REQUESTS) or []):
             return None
         if self.current is None:
             return math.inf
         return self.current.get("due")
 
     def update(self):
-        reqs = list(self.get("/learner/requests") or [])
+        reqs = list(self.get(LEARNER_REQUESTS) or [])
         if len(reqs) > self.handled:
             self.pending, self.handled = reqs[-1], len(reqs)
-        store = self.get("/session/store")
+        store = self.get(SESSION_STORE)
         if self.job is not None and self.job.done:
             due = self.current.get("due")
             if due is None or self.now() >= due:
@@ -441,7 +455,7 @@ class LearnPrototypes(Leaf):
                     self.built.append({"after_object": self.current["index"] + 1, "error": job.error_text})
                 else:
                     r = job.result
-                    self.bb.set("/detector/prototypes", r["path"])
+                    self.bb.set(DETECTOR_PROTOTYPES, r["path"])
                     self.built.append(
                         {"after_object": self.current["index"] + 1, "landed_t": round(self.now(), 3), **r}
                     )
@@ -466,7 +480,7 @@ class LearnPrototypes(Leaf):
             due = self.now() + lc.proto_overhead_s + lc.proto_s_per_crop * max(new, 0) if self.lockstep else None
             self.current = {"index": index, "t": self.now(), "due": due}
             self.job = Job("prototypes", _build_prototypes, d, store.dataset, out, self._cache).start()
-        last = self.get("/detector/prototypes")
+        last = self.get(DETECTOR_PROTOTYPES)
         self.feedback_message = (
             f"pooling the crops of after_object_{self.current['index'] + 1:02d}"
             if self.current

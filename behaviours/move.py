@@ -3,6 +3,8 @@ they say it is done (the tree's timeout decides how long)."""
 
 from py_trees.common import Status
 
+from gazeteach.keys import TEACH_CLASS_NAME, TEACH_FAILURE
+
 from .common import Leaf
 
 
@@ -12,11 +14,11 @@ class AskToMoveCloser(Leaf):
 
     Reads: /teach/failure, /teach/class_name."""
 
-    READS = ("/teach/failure", "/teach/class_name")
+    READS = (TEACH_FAILURE, TEACH_CLASS_NAME)
 
     def update(self):
-        f = self.get("/teach/failure") or {}
-        name = self.get("/teach/class_name") or "object"
+        f = self.get(TEACH_FAILURE) or {}
+        name = self.get(TEACH_CLASS_NAME) or "object"
         self.backend.teacher.request_move(
             f"I cannot reach around the {name} ({f.get('message', 'out of reach')}). "
             "Please move it closer to me, then say done"

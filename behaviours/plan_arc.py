@@ -8,18 +8,19 @@ from py_trees.common import Status
 
 from gazeteach.arc import PlanningError, plan_arc
 from gazeteach.failures import Reason
+from gazeteach.keys import TEACH_ESTIMATE, TEACH_PLAN
 
 from .common import WorkerLeaf
 
 
 class PlanArc(WorkerLeaf):
-    READS = ("/teach/estimate",)
-    WRITES = ("/teach/plan",)
+    READS = (TEACH_ESTIMATE,)
+    WRITES = (TEACH_PLAN,)
     PHASE = "Plan Arc"
     ERROR_REASON = Reason.PLANNING_ERROR
 
     def start(self):
-        est = self.get("/teach/estimate")
+        est = self.get(TEACH_ESTIMATE)
         if est is None:
             return self.fail(Reason.NO_ESTIMATE, "there is no segmented object to plan around")
         cfg, arm = self.cfg, self.backend.arm
@@ -36,13 +37,13 @@ class PlanArc(WorkerLeaf):
 
     def on_error(self, job):
         if isinstance(job.error, PlanningError):
-            self.record()["reachable_fraction"] = job.error.fraction
+            self.update_record(reachable_fraction=job.error.fraction)
             return self.fail(job.error.reason, str(job.error))
         return super().on_error(job)
 
     def on_success(self, plan):
-        self.bb.set("/teach/plan", plan)
-        self.record()["reachable_fraction"] = plan.fraction
+        self.bb.set(TEACH_PLAN, plan)
+        self.update_record(reachable_fraction=plan.fraction)
         s = plan.summary()
         self.feedback_message = f"{s['kept']}/{s['waypoints']} poses, sweep {s['sweep_s']:.0f} s"
         self.backend.teacher.tell(

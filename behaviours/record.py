@@ -18,6 +18,18 @@ import numpy as np
 from py_trees.common import Status
 
 from gazeteach.failures import Reason
+from gazeteach.keys import (
+    SESSION_STORE,
+    TEACH_CLASS_NAME,
+    TEACH_ESTIMATE,
+    TEACH_FIXATIONS,
+    TEACH_FRAMES,
+    TEACH_GAZE_FRAME,
+    TEACH_GAZE_POINTS,
+    TEACH_LAST_VIEW,
+    TEACH_OBJECT_DIR,
+    TEACH_PLAN,
+)
 from gazeteach.recording import RecordingError, SweepRecorder, new_object_dir
 
 from .common import Leaf
@@ -25,14 +37,14 @@ from .common import Leaf
 
 class Record(Leaf):
     READS = (
-        "/teach/plan",
-        "/teach/estimate",
-        "/teach/class_name",
-        "/teach/fixations",
-        "/teach/gaze_points",
-        "/teach/gaze_frame",
+        TEACH_PLAN,
+        TEACH_ESTIMATE,
+        TEACH_CLASS_NAME,
+        TEACH_FIXATIONS,
+        TEACH_GAZE_POINTS,
+        TEACH_GAZE_FRAME,
     )
-    WRITES = ("/teach/object_dir", "/teach/frames", "/teach/last_view")
+    WRITES = (TEACH_OBJECT_DIR, TEACH_FRAMES, TEACH_LAST_VIEW)
     PHASE = "Record"
 
     def __init__(self, name: str):
@@ -42,7 +54,7 @@ class Record(Leaf):
 
     def on_initialise(self):
         self.rec, self._error = None, None
-        plan, est, cls = self.get("/teach/plan"), self.get("/teach/estimate"), self.get("/teach/class_name")
+        plan, est, cls = self.get(TEACH_PLAN), self.get(TEACH_ESTIMATE), self.get(TEACH_CLASS_NAME)
         if plan is None or est is None or not cls:
             self._error = ("not_ready", "nothing to record: no plan, box or class name")
             return
@@ -55,7 +67,7 @@ class Record(Leaf):
             if resume:
                 obj_dir, meta = paused["dir"], paused["meta"]
             else:
-                fixes = self.get("/teach/fixations") or []
+                fixes = self.get(TEACH_FIXATIONS) or []
                 meta = {
                     "class": cls,
                     "order": self.record()["index"],
@@ -70,9 +82,9 @@ class Record(Leaf):
                         for f in fixes
                     ],
                 }
-                frame = self.get("/teach/gaze_frame")
+                frame = self.get(TEACH_GAZE_FRAME)
                 obj_dir = new_object_dir(
-                    self.get("/session/store"), cls, meta, est.points, None if frame is None else frame.rgb
+                    self.get(SESSION_STORE), cls, meta, est.points, None if frame is None else frame.rgb
                 )
             self.rec = SweepRecorder(
                 b.arm,
@@ -88,14 +100,14 @@ class Record(Leaf):
         except (RecordingError, OSError) as e:
             self._error = (getattr(e, "reason", "storage"), str(e))
             return
-        self.bb.set("/teach/object_dir", obj_dir)
-        self.record()["object_dir"] = obj_dir
+        self.bb.set(TEACH_OBJECT_DIR, obj_dir)
+        self.update_record(object_dir=obj_dir)
         if resume:
             b.teacher.tell(f"resuming the recording from frame {self.rec.index}")
 
     def _gaze_points(self, fixes) -> list:
         if self.cfg.segment.method == "gaze":
-            pts = self.get("/teach/gaze_points")
+            pts = self.get(TEACH_GAZE_POINTS)
             pts = np.zeros((0, 3)) if pts is None else np.asarray(pts, float)
             return pts[np.all(np.isfinite(pts), axis=1)].round(5).tolist()
         return [f.point.tolist() for f in fixes if f.point is not None]
@@ -105,7 +117,7 @@ class Record(Leaf):
             return self.fail(*self._error)
         step = self.rec.step(self.now())
         if self.rec.last_frame is not None:
-            self.bb.set("/teach/last_view", self.rec.last_frame)
+            self.bb.set(TEACH_LAST_VIEW, self.rec.last_frame)
         self.backend.teacher.progress("Record", self.rec.progress if step.state == "running" else 1.0)
         if step.state == "running":
             self.feedback_message = f"{self.rec.stage} {100 * self.rec.progress:.0f} %, {self.rec.index} frames"
@@ -114,8 +126,8 @@ class Record(Leaf):
         if step.state == "complete":
             if step.message:
                 self.backend.teacher.tell(step.message, level="warning")
-            self.bb.set("/teach/frames", rec.frames)
-            self.record()["frames"] = rec.frames
+            self.bb.set(TEACH_FRAMES, rec.frames)
+            self.update_record(frames=rec.frames)
             return Status.SUCCESS
         if step.reason == Reason.ARM_STOP:
             self._paused = rec._pause

@@ -16,6 +16,15 @@ Reads: /teach/gaze_frame, /teach/fixations, /teach/gaze_points, /teach/headset_v
 from py_trees.common import Status
 
 from gazeteach.failures import Reason
+from gazeteach.keys import (
+    TEACH_CALIBRATION,
+    TEACH_ESTIMATE,
+    TEACH_FIXATIONS,
+    TEACH_GAZE_FRAME,
+    TEACH_GAZE_POINTS,
+    TEACH_HEADSET_VIEW,
+    TEACH_REJECTED,
+)
 from gazeteach.localisation.gazebox import gaze_box
 from gazeteach.localisation.proposals import gaze_proposals
 from gazeteach.ports import require
@@ -49,14 +58,14 @@ def _propose(job, frame, view, fixations, T_base_headset, cfg, board, exclude):
 
 class Segment(WorkerLeaf):
     READS = (
-        "/teach/gaze_frame",
-        "/teach/fixations",
-        "/teach/gaze_points",
-        "/teach/headset_view",
-        "/teach/calibration",
-        "/teach/rejected",
+        TEACH_GAZE_FRAME,
+        TEACH_FIXATIONS,
+        TEACH_GAZE_POINTS,
+        TEACH_HEADSET_VIEW,
+        TEACH_CALIBRATION,
+        TEACH_REJECTED,
     )
-    WRITES = ("/teach/estimate",)
+    WRITES = (TEACH_ESTIMATE,)
     PHASE = "Segment"
     ERROR_REASON = Reason.SEGMENTATION_ERROR
 
@@ -70,10 +79,10 @@ class Segment(WorkerLeaf):
             )
 
     def start(self):
-        frame, fixes = self.get("/teach/gaze_frame"), self.get("/teach/fixations")
-        rejected = self.get("/teach/rejected") or []
+        frame, fixes = self.get(TEACH_GAZE_FRAME), self.get(TEACH_FIXATIONS)
+        rejected = self.get(TEACH_REJECTED) or []
         if self.cfg.segment.method == "gaze":
-            points = self.get("/teach/gaze_points")
+            points = self.get(TEACH_GAZE_POINTS)
             if frame is None or points is None:
                 return self.fail(Reason.NO_GAZE_POINTS, "there are no gaze points to box; look at the object")
             self.start_job(_gaze_box, frame, points, self.cfg.segment)
@@ -81,7 +90,7 @@ class Segment(WorkerLeaf):
         if frame is None or not fixes:
             return self.fail(Reason.NO_GAZE_POINTS, "there are no fixations to segment; look at the object")
         if self.cfg.segment.method == "proposals":
-            view, cal = self.get("/teach/headset_view"), self.get("/teach/calibration")
+            view, cal = self.get(TEACH_HEADSET_VIEW), self.get(TEACH_CALIBRATION)
             if view is None or cal is None:
                 return self.fail(
                     Reason.NO_HEADSET_CAMERA,
@@ -107,7 +116,7 @@ class Segment(WorkerLeaf):
         return Status.RUNNING
 
     def on_success(self, est):
-        n_rej = len(self.get("/teach/rejected") or [])
+        n_rej = len(self.get(TEACH_REJECTED) or [])
         if isinstance(est, dict):  # proposals: the best box not rejected yet
             res, est = est, est["candidates"][0]
             self.feedback_message = (
@@ -120,6 +129,6 @@ class Segment(WorkerLeaf):
             self.feedback_message = f"box {e[0] * 100:.0f}x{e[1] * 100:.0f}x{e[2] * 100:.0f} cm, {what}" + (
                 f", {n_rej} rejected box(es) excluded" if n_rej else ""
             )
-        self.bb.set("/teach/estimate", est)
+        self.bb.set(TEACH_ESTIMATE, est)
         self.backend.teacher.show_box(est)
         return Status.SUCCESS

@@ -21,6 +21,14 @@ from gazeteach.depth import fuse_frames
 from gazeteach.failures import Reason
 from gazeteach.gaze import DepthMeshScene, fixations_from_gaze, summarise_gaze
 from gazeteach.geometry import transform_points
+from gazeteach.keys import (
+    TEACH_CALIBRATION,
+    TEACH_FIXATIONS,
+    TEACH_GAZE_FRAME,
+    TEACH_GAZE_LIVE,
+    TEACH_GAZE_POINTS,
+    TEACH_HEADSET_VIEW,
+)
 from gazeteach.types import GazeBatch
 
 from .common import WorkerLeaf
@@ -41,14 +49,14 @@ def gaze_points(batch: GazeBatch, T_base_headset) -> np.ndarray:
 
 
 class TrackGaze(WorkerLeaf):
-    READS = ("/teach/calibration",)
+    READS = (TEACH_CALIBRATION,)
     WRITES = (
-        "/teach/gaze_frame",
-        "/teach/fixations",
-        "/teach/gaze_points",
-        "/teach/calibration",
-        "/teach/gaze_live",
-        "/teach/headset_view",
+        TEACH_GAZE_FRAME,
+        TEACH_FIXATIONS,
+        TEACH_GAZE_POINTS,
+        TEACH_CALIBRATION,
+        TEACH_GAZE_LIVE,
+        TEACH_HEADSET_VIEW,
     )
     PHASE = "Track Gaze"
     ERROR_REASON = Reason.GAZE_ERROR
@@ -73,10 +81,10 @@ class TrackGaze(WorkerLeaf):
     def start(self):
         self.backend.gaze.read()  # gaze from before this attempt is not about this object
         self.batches = []
-        self.bb.set("/teach/fixations", [])
-        self.bb.set("/teach/gaze_points", None)
+        self.bb.set(TEACH_FIXATIONS, [])
+        self.bb.set(TEACH_GAZE_POINTS, None)
         cam = self.backend.capability("headset_camera") if self.proposals else None
-        self.bb.set("/teach/headset_view", cam.capture() if cam is not None else None)
+        self.bb.set(TEACH_HEADSET_VIEW, cam.capture() if cam is not None else None)
         self.frame = self.backend.body_camera.capture()
         self.frames = [self.frame] if self.frame is not None else []
         self.collecting = True
@@ -87,9 +95,9 @@ class TrackGaze(WorkerLeaf):
     def _publish_frame(self):
         if self.frame is not None:
             cal = self.backend.calibration.headset_to_base()
-            self.bb.set("/teach/gaze_frame", self.frame)
+            self.bb.set(TEACH_GAZE_FRAME, self.frame)
             self.bb.set(
-                "/teach/gaze_live",
+                TEACH_GAZE_LIVE,
                 {"batches": self.batches, "T_base_headset": None if cal is None else cal.T_base_headset},
             )
 
@@ -121,7 +129,7 @@ class TrackGaze(WorkerLeaf):
         cal = self.backend.calibration.headset_to_base()
         if cal is None:  # the guard above checks every tick; this is its last word
             return self.fail(Reason.CALIBRATION_LOST, "the headset calibration was lost")
-        self.bb.set("/teach/calibration", cal)
+        self.bb.set(TEACH_CALIBRATION, cal)
         self._batch = GazeBatch.concat(self.batches)
         if self.gaze_box:
             if len(self._batch) and self._batch.hit is None:
@@ -157,8 +165,8 @@ class TrackGaze(WorkerLeaf):
         # proposals map the fixations by the headset camera's image: they need no point on the depth
         hits = fixes if self.proposals else [f for f in fixes if f.point is not None]
         if len(hits) >= cfg.min_fixations:
-            self.bb.set("/teach/gaze_frame", self.frame)
-            self.bb.set("/teach/fixations", fixes)
+            self.bb.set(TEACH_GAZE_FRAME, self.frame)
+            self.bb.set(TEACH_FIXATIONS, fixes)
             self.feedback_message = f"{len(hits)} fixations on the scene"
             return Status.SUCCESS
         if self.elapsed() + 1.0 <= cfg.timeout_s:
@@ -192,9 +200,9 @@ class TrackGaze(WorkerLeaf):
                 Reason.INVALID_GAZE,
                 f"all {s['samples']} gaze samples were invalid (eyes closed or tracking lost); look at the object",
             )
-        self.bb.set("/teach/gaze_frame", self.frame)
-        self.bb.set("/teach/fixations", fixes)
-        self.bb.set("/teach/gaze_points", pts)
+        self.bb.set(TEACH_GAZE_FRAME, self.frame)
+        self.bb.set(TEACH_FIXATIONS, fixes)
+        self.bb.set(TEACH_GAZE_POINTS, pts)
         n = int(np.all(np.isfinite(pts), axis=1).sum()) if pts is not None else 0
         self.feedback_message = f"{n} gaze points in {self.window_s:.0f} s"
         return Status.SUCCESS

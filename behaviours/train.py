@@ -14,6 +14,15 @@ from py_trees.common import Status
 
 from gazeteach.detector import DetectionSet, detector_weights
 from gazeteach.failures import Reason
+from gazeteach.keys import (
+    CONFIG_PRETRAINING,
+    DETECTOR_MODEL_PATH,
+    DETECTOR_PROGRESS,
+    DETECTOR_RESULT,
+    SESSION_STORE,
+    TEACH_FAILURE,
+    TEACH_RECORD,
+)
 from gazeteach.learner import train_on
 
 from .common import Leaf, WorkerLeaf
@@ -34,8 +43,8 @@ def train_after_object(job, store, cfg, index, init_from, pretraining=None, cach
 
 
 class Train(WorkerLeaf):
-    READS = ("/detector/model_path", "/config/pretraining")
-    WRITES = ("/detector/result", "/detector/model_path", "/detector/progress")
+    READS = (DETECTOR_MODEL_PATH, CONFIG_PRETRAINING)
+    WRITES = (DETECTOR_RESULT, DETECTOR_MODEL_PATH, DETECTOR_PROGRESS)
     PHASE = "Train"
     ERROR_REASON = Reason.TRAIN_ERROR
 
@@ -44,24 +53,24 @@ class Train(WorkerLeaf):
         self._cache = None
 
     def start(self):
-        prev = self.get("/detector/model_path") if self.cfg.train.warm_start else None
+        prev = self.get(DETECTOR_MODEL_PATH) if self.cfg.train.warm_start else None
         if self._cache is None:
             from gazeteach.featcache import FeatureCache
 
             self._cache = FeatureCache()
         self.start_job(
             train_after_object,
-            self.get("/session/store"),
+            self.get(SESSION_STORE),
             self.cfg.train,
             self.record()["index"],
             prev,
-            self.get("/config/pretraining"),
+            self.get(CONFIG_PRETRAINING),
             self._cache,
         )
 
     def running(self, job):
         self.feedback_message = job.status or "preparing data"
-        self.bb.set("/detector/progress", {"status": job.status, "history": getattr(job, "history", [])})
+        self.bb.set(DETECTOR_PROGRESS, {"status": job.status, "history": getattr(job, "history", [])})
         self.backend.teacher.progress("Train", job.progress)
         return Status.RUNNING
 
@@ -74,8 +83,8 @@ class Train(WorkerLeaf):
         return super().on_error(job)
 
     def on_success(self, res):
-        self.bb.set("/detector/result", res)
-        self.bb.set("/detector/model_path", res["model_path"])
+        self.bb.set(DETECTOR_RESULT, res)
+        self.bb.set(DETECTOR_MODEL_PATH, res["model_path"])
         ap50 = res["val"].get("AP50", float("nan"))
         names = ", ".join(c["name"] for c in res["categories"])
         self.backend.teacher.tell(f"I can now detect: {names} (validation AP50 {ap50:.2f})")
@@ -90,12 +99,12 @@ class DeferTraining(Leaf):
 
     Reads: /teach/failure. Writes: /teach/record."""
 
-    READS = ("/teach/failure",)
-    WRITES = ("/teach/record",)
+    READS = (TEACH_FAILURE,)
+    WRITES = (TEACH_RECORD,)
 
     def update(self):
-        f = self.get("/teach/failure") or {}
-        self.record()["train_failure"] = f
+        f = self.get(TEACH_FAILURE) or {}
+        self.update_record(train_failure=f)
         self.backend.teacher.tell(
             f"{f.get('message', 'training failed')}. The object is recorded and labelled; I will "
             "train again after the next object",

@@ -35,7 +35,6 @@ from gazeteach.detector import (
     TrainingError,
     coco_evaluate,
     evaluation_table,
-    plot_curves,
     predict,
     train_detector,
 )
@@ -520,6 +519,7 @@ def main(args) -> int:
         print("epoch   val AP50  test AP50   (the best validation epoch is the model)")
         for k, (v, t) in enumerate(zip(m["val_ap50_by_epoch"], m["test_ap50_by_epoch"])):
             print(f"{k + 1:5d}   {v:8.3f}  {t:9.3f}" + ("   <- chosen" if k + 1 == m["best_epoch_auto"] else ""))
+    from .plots import plot_curves
     from .table import metric_lines
 
     shown = {k: v for k, v in m.items() if not isinstance(v, list)}

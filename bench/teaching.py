@@ -33,6 +33,7 @@ import numpy as np
 import yaml
 
 from gazeteach.config import SessionConfig
+from gazeteach.keys import DETECTOR_MODEL_PATH, DETECTOR_PROTOTYPES, TEACH_RECORD
 from gazeteach.storage import atomic_write_json
 from sim.scenario import SCENARIO_DIR, parse_scenario
 
@@ -84,11 +85,11 @@ class Watch:
             if n.status == Status.SUCCESS and self._prev.get(n.id) != Status.SUCCESS:
                 self.label_end.append((now, sim))
             self._prev[n.id] = n.status
-        rec = py_trees.blackboard.Blackboard.storage.get("/teach/record")
+        rec = py_trees.blackboard.Blackboard.storage.get(TEACH_RECORD)
         if rec is not None and rec.get("index") != self._index:
             self._index = rec.get("index")
             self.begin.append((now, sim))
-        for key in ("/detector/model_path", "/detector/prototypes"):
+        for key in (DETECTOR_MODEL_PATH, DETECTOR_PROTOTYPES):
             path = py_trees.blackboard.Blackboard.storage.get(key)
             if path and path not in self._seen:
                 self._seen.add(path)

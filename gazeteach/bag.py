@@ -33,6 +33,7 @@ from collections import Counter
 import numpy as np
 
 from .geometry import Intrinsics
+from .keys import TEACH_FIXATIONS
 from .ports import BackendView
 from .ros import convert as C
 from .ros.msgs import RosbagsFlavour
@@ -261,7 +262,7 @@ class BagHook:
 
         self.bag, self.backend, self.base = bag, backend, base
         self._bb = py_trees.blackboard.Client(name="session-bag")
-        self._bb.register_key("/teach/fixations", access=py_trees.common.Access.READ)
+        self._bb.register_key(TEACH_FIXATIONS, access=py_trees.common.Access.READ)
         self._fix_id = None
         self._t_joints = -1e9
         self._told = False
@@ -279,7 +280,7 @@ class BagHook:
                 self.bag.put("/joint_states", t, lambda f, s: C.joint_state(f, names, q, s))
             except RuntimeError:
                 pass  # no joint state yet (ROS): nothing to log
-        fixes = self._bb.get("/teach/fixations") if self._bb.exists("/teach/fixations") else None
+        fixes = self._bb.get(TEACH_FIXATIONS) if self._bb.exists(TEACH_FIXATIONS) else None
         if fixes is not None and id(fixes) != self._fix_id:
             self._fix_id = id(fixes)
             pts = [f.point.copy() for f in fixes if f.point is not None]

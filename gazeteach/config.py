@@ -203,7 +203,7 @@ class LabelConfig:
 
 @dataclass
 class TrainConfig:
-    model: Model = "fasterrcnn_lite0"  # ImageNet EfficientNet-Lite0 + FPN + Faster R-CNN (detector.py)
+    model: Model = "fasterrcnn_lite0"  # ImageNet EfficientNet-Lite0 + FPN + Faster R-CNN (gazeteach/detector/model.py)
     transfer: Literal["s", "tlf", "tlu"] = "s"  # the seed's variants [seed L3279-3280, L3428-3450]
     weights: str = "pretrain"  # tlf/tlu start: pretrain (the seed's COCO step [seed L3362-3364]) or a file
     backbone: Literal["imagenet", "scratch"] = "imagenet"  # imagenet: the wheel's weights (the seed's); scratch: random

@@ -82,7 +82,7 @@ class Reason(StrEnum):
     NO_LABELS = "no_labels"
     OBJECT_MOVED = "object_moved"
     LABEL_ERROR = "label_error"
-    # training, in the dialogue or beside it (gazeteach/detector.py, gazeteach/learner.py, behaviours/learn.py)
+    # training, in the dialogue or beside it (gazeteach/detector/, gazeteach/learner.py, behaviours/learn.py)
     TRAIN_ERROR = "train_error"
     TRAIN_OUT_OF_MEMORY = "train_out_of_memory"
     TRAIN_REQUEST = "train_request"

@@ -11,7 +11,7 @@ these scenes. TL-F and TL-U then start from it (train.weights=pretrain).
 The weights are cached under ``$GAZETEACH_CACHE`` (default ~/.cache/gazeteach) by a hash of
 everything that shapes them: the settings below, the training settings, the source of the
 modules that make the scenes, the objects and the detector (this file, objects.py, meshes.py,
-world.py, gazeteach/detector.py, gazeteach/backbone.py), the distractor list with the
+world.py, every module of gazeteach/detector/, gazeteach/backbone.py), the distractor list with the
 pybullet_data files it names, and the ImageNet weights file.
 """
 
@@ -133,12 +133,13 @@ def weights_key(model: str, image_size: int, scenes: int, epochs: int, seed: int
 
     from . import meshes, objects, world
 
+    detector_dir = os.path.dirname(gazeteach.detector.__file__)  # the package: every module of it
     files = [
         __file__,
         objects.__file__,
         meshes.__file__,
         world.__file__,
-        gazeteach.detector.__file__,
+        *sorted(os.path.join(detector_dir, f) for f in os.listdir(detector_dir) if f.endswith(".py")),
         gazeteach.backbone.__file__,
     ]
     files += [os.path.join(pybullet_data.getDataPath(), f) for f, _ in sorted(DISTRACTORS.values())]

@@ -18,7 +18,6 @@ from gazeteach.detector import (
     evaluation_table,
     load_detector_weights,
     load_model,
-    plot_curves,
     predict,
     train_detector,
     warm_start,
@@ -138,6 +137,8 @@ def test_curves_plot(tmp_path):
     perfect = [{"boxes": b, "labels": l, "scores": np.ones(len(l))} for b, l in zip(ds.boxes, ds.labels)]
     m = coco_evaluate(ds, perfect, CATS)
     assert len(m["curves"]["iou"]) == 10 and m["curves"]["ap_vs_iou"][0] == pytest.approx(1.0)
+    from bench.plots import plot_curves
+
     plot_curves(m, str(tmp_path / "c.png"))
     assert os.path.getsize(tmp_path / "c.png") > 5000
 
@@ -376,7 +377,7 @@ def test_halting_the_train_phase_stops_its_pretraining_and_caches_nothing(tmp_pa
 def test_hue_shift_turns_colours_like_torchvision_and_repeats_with_the_seed():
     from torchvision.transforms.v2 import functional as F
 
-    from gazeteach.detector import _hue_shift
+    from gazeteach.detector.data import _hue_shift
 
     img = np.zeros((8, 8, 3), np.uint8)
     img[:4] = (200, 40, 30)

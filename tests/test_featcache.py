@@ -266,7 +266,7 @@ def _with_cross_label(img, boxes, labels):
 
 
 def test_the_training_crop_is_chosen_on_the_frames_own_box():
-    from gazeteach.detector import _augment, _to_targets
+    from gazeteach.detector.data import _augment, _to_targets
 
     aug = _augment(hue=0.3, grayscale=0.3)
     for s in range(60, 72):

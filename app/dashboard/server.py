@@ -20,6 +20,15 @@ import time
 
 import numpy as np
 
+from gazeteach.keys import (
+    DETECTOR_PROGRESS,
+    TEACH_ESTIMATE,
+    TEACH_FIXATIONS,
+    TEACH_GAZE_FRAME,
+    TEACH_GAZE_LIVE,
+    TEACH_LAST_VIEW,
+)
+
 LOOPBACK = ("127.0.0.1", "localhost", "::1")
 
 
@@ -269,7 +278,7 @@ class Dashboard:
         r = list(self._rate)
         rate = (r[-1][1] - r[0][1]) / (r[-1][0] - r[0][0]) if len(r) > 1 and r[-1][0] > r[0][0] else 0.0
         tee = self.backend.teacher if isinstance(self.backend.teacher, TeacherTee) else None
-        gf, lv = _bb("/teach/gaze_frame"), _bb("/teach/last_view")
+        gf, lv = _bb(TEACH_GAZE_FRAME), _bb(TEACH_LAST_VIEW)
         snap.update(
             rate=round(rate, 1),
             seq=self.seq,
@@ -282,7 +291,7 @@ class Dashboard:
             waiting=self.console[0].waiting_for if self.console else None,
             clicks=self.console[1].clicks if self.console else None,
         )
-        tp = _bb("/detector/progress")
+        tp = _bb(DETECTOR_PROGRESS)
         if tp:
             snap["train"] = {
                 "status": tp.get("status"),
@@ -296,18 +305,18 @@ class Dashboard:
     def body(self) -> dict:
         from gazeteach.geometry import box_corners
 
-        f = _bb("/teach/gaze_frame")
+        f = _bb(TEACH_GAZE_FRAME)
         if f is None:
             return {"v": None}
         K = f.intrinsics
         out = {"v": id(f), "w": K.width, "h": K.height, "fixations": [], "samples": [], "box": None}
-        fixes = _bb("/teach/fixations") or []
+        fixes = _bb(TEACH_FIXATIONS) or []
         pts = [x.point for x in fixes if getattr(x, "point", None) is not None]
         if pts:
             uv, z = _project(np.array(pts), f.T_base_cam, K)
             out["fixations"] = [[round(float(u), 1), round(float(v), 1)] for (u, v), zz in zip(uv, z) if zz > 0]
-        out["samples"] = _samples_on_scene(_bb("/teach/gaze_live"), f)
-        est = _bb("/teach/estimate")
+        out["samples"] = _samples_on_scene(_bb(TEACH_GAZE_LIVE), f)
+        est = _bb(TEACH_ESTIMATE)
         if est is not None:
             uv, z = _project(box_corners(est.aabb_min, est.aabb_max), f.T_base_cam, K)
             if np.all(z > 0):
@@ -315,14 +324,14 @@ class Dashboard:
         return out
 
     def wrist(self) -> dict:
-        f = _bb("/teach/last_view")
+        f = _bb(TEACH_LAST_VIEW)
         if f is None:
             return {"v": None}
         from gazeteach.labels import projection_roi
 
         K = f.intrinsics
         out = {"v": id(f), "w": K.width, "h": K.height, "roi": None}
-        est = _bb("/teach/estimate")
+        est = _bb(TEACH_ESTIMATE)
         if est is not None and len(est.points):
             box, _ = projection_roi(est.points, f.T_base_cam, K, None, 20)
             out["roi"] = None if box is None else [round(float(x), 1) for x in box]
@@ -331,7 +340,7 @@ class Dashboard:
     def jpeg(self, which: str) -> bytes | None:
         import cv2
 
-        f = _bb("/teach/gaze_frame" if which == "body" else "/teach/last_view")
+        f = _bb(TEACH_GAZE_FRAME if which == "body" else TEACH_LAST_VIEW)
         if f is None:
             return None
         cached = self._jpeg_cache.get(which)
