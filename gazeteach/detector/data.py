@@ -64,7 +64,7 @@ class DetectionSet:
     def from_coco(coco: dict, root: str, image_ids=None, max_side: int | None = None) -> "DetectionSet":
         import cv2
 
-        from .storage import load_rgb
+        from ..storage import load_rgb
 
         _check_coco(coco)
         anns: dict[int, list] = {}
@@ -72,7 +72,7 @@ class DetectionSet:
             anns.setdefault(a["image_id"], []).append(a)
         imgs, boxes, labels, ids, own = [], [], [], [], []
         wanted = None if image_ids is None else set(image_ids)
-        from .storage import StorageError
+        from ..storage import StorageError
 
         cat_ids = {c["id"] for c in coco.get("categories", [])}
         for a in coco["annotations"]:

@@ -32,7 +32,7 @@ def _lite_detector(name: str, num_classes: int, image_size: int, backbone: str, 
     from torchvision.models.detection.faster_rcnn import FastRCNNPredictor, TwoMLPHead
     from torchvision.ops import MultiScaleRoIAlign
 
-    from .backbone import MEAN, STD, BackboneFPN
+    from ..backbone import MEAN, STD, BackboneFPN
 
     bb = BackboneFPN("lite0", FPN_CHANNELS, imagenet=backbone == "imagenet", load=load)
     size = dict(min_size=image_size, max_size=int(image_size * 4 / 3) + 1, image_mean=list(MEAN), image_std=list(STD))

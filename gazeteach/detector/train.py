@@ -27,7 +27,7 @@ class _Batches:
     RoIs under TL-F, body feature maps when the ImageNet body is frozen (S)."""
 
     def __init__(self, model, train: DetectionSet, cfg: TrainConfig, cache, job=None):
-        from . import featcache
+        from .. import featcache
 
         self.model, self.train, self.aug, self.job = model, train, _augment(cfg.hue_jitter, cfg.grayscale), job
         self.batch_size, self.seed = cfg.batch_size, cfg.seed
@@ -103,7 +103,7 @@ def predict_cached(model, ds: DetectionSet, cache, score_threshold: float = 0.05
     computed once (kept in ``cache``), then only the layers that train run. Gives the same
     detections as predict()."""
     torch, _ = _torch()
-    from . import featcache
+    from .. import featcache
 
     level = featcache.level(model)
     if level is None:

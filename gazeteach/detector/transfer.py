@@ -27,7 +27,7 @@ def imagenet_prefixes(model) -> tuple[str, ...]:
     """The layers that come from ImageNet: the EfficientNet-Lite body (frozen in S). The other
     models have no ImageNet weights here (nor a body built with train.backbone=scratch), so S
     trains all of them."""
-    from .backbone import BackboneFPN
+    from ..backbone import BackboneFPN
 
     bb = getattr(model, "backbone", None)
     return ("backbone.body.",) if isinstance(bb, BackboneFPN) and bb.imagenet else ()
