@@ -129,13 +129,13 @@ def test_clock_timeout_uses_the_backend_clock_and_says_why(bb):
 
 
 def test_clock_timeout_passes_the_childs_end_through(bb):
-    t = ClockTimeout("t", queue("wait", [R, S]), duration=5.0, reason="x", message="y")
+    t = ClockTimeout("t", queue("wait", [R, S]), duration=5.0, reason="move_timeout", message="y")
     assert tick(t) == R and tick(t) == S
 
 
 def test_clock_timeout_restarts_its_time_when_run_again(bb):
     clock = bb.get("/backend").clock
-    t = ClockTimeout("t", queue("wait", [], eventually=R), duration=2.0, reason="x", message="y")
+    t = ClockTimeout("t", queue("wait", [], eventually=R), duration=2.0, reason="move_timeout", message="y")
     tick(t)
     clock.t = 3.0
     assert tick(t) == F

@@ -8,6 +8,7 @@ import pytest
 from py_trees.common import Status
 
 from behaviours.common import WorkerLeaf
+from gazeteach.failures import Reason
 
 from fakes import leaf_blackboard, tick
 
@@ -51,10 +52,22 @@ def test_an_error_fails_with_the_reason_and_the_text(bb):
         raise RuntimeError("the disk is on fire")
 
     leaf = Work("w", boom)
-    leaf.ERROR_REASON = "fire"
+    leaf.ERROR_REASON = Reason.LABEL_ERROR
     assert _until_done(leaf) == Status.FAILURE
     f = bb.get("/teach/failure")
-    assert f["reason"] == "fire" and "the disk is on fire" in f["message"] and not f["retryable"]
+    assert f["reason"] == "label_error" and "the disk is on fire" in f["message"] and not f["retryable"]
+
+
+def test_a_library_failure_passes_on_with_its_reason_and_retryability(bb):
+    from gazeteach.segmentation import SegmentationError
+
+    def no_plane(job):
+        raise SegmentationError(Reason.NO_PLANE, "no table surface")
+
+    leaf = Work("w", no_plane)
+    assert _until_done(leaf) == Status.FAILURE
+    f = bb.get("/teach/failure")
+    assert f["reason"] is Reason.NO_PLANE and f["message"] == "no table surface" and f["retryable"]
 
 
 def test_a_halt_cancels_without_waiting_for_the_work():
@@ -82,11 +95,11 @@ def test_a_halt_cancels_without_waiting_for_the_work():
 def test_a_missing_input_ends_the_leaf_at_once(bb):
     class Needs(WorkerLeaf):
         def start(self):
-            return self.fail("no_input", "nothing to work on")
+            return self.fail(Reason.NO_ESTIMATE, "nothing to work on")
 
     leaf = Needs("n")
     leaf.tick_once()
-    assert leaf.status == Status.FAILURE and bb.get("/teach/failure")["reason"] == "no_input" and leaf.job is None
+    assert leaf.status == Status.FAILURE and bb.get("/teach/failure")["reason"] == "no_estimate" and leaf.job is None
 
 
 def test_a_lockstep_wait_keeps_the_feedback_live_without_ticking_or_stepping(bb, monkeypatch):
