@@ -123,10 +123,12 @@ class SessionHandle:
         return next(n for n in self.tree.root.iterate() if n.name == name)
 
     def results(self) -> list:
-        """The finished dialogues and the running one (its record so far)."""
+        """The finished dialogues and the running one (its record so far; once Finish Object has
+        put it in the results, /teach/record is the same object's, by index, until the next begins)."""
         done = list(self.get(SESSION_RESULTS, []))
         rec = self.get(TEACH_RECORD)
-        return done + ([rec] if rec is not None and (not done or done[-1] is not rec) else [])
+        running = rec is not None and (not done or done[-1].get("index") != rec.get("index"))
+        return done + ([rec] if running else [])
 
 
 def _chain(*hooks):
@@ -298,9 +300,10 @@ def build_session(
     bb = setup_blackboard(backend_flag, cfg)
     backend = backend_from_blackboard(scenario, params)  # the flag on the blackboard picks the world
     truth = backend.capability("ground_truth")
-    if truth is not None:
-        cfg.defaults(truth.scenario.session, where=f"scenario {truth.scenario.name}: session")
     try:
+        if truth is not None:
+            cfg.defaults(truth.scenario.session, where=f"scenario {truth.scenario.name}: session")
+        cfg.check("the session's settings")  # every layer is in: the checks across settings
         check_free_space(out)
         store = Session(out, overwrite=overwrite, resume=resume)
     except Exception:

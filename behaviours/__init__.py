@@ -14,7 +14,8 @@ from .learn import AwaitTraining, HandToLearner, LearnInBackground, LearnPrototy
 from .move import AskToMoveCloser, AwaitMoved
 from .plan_arc import PlanArc
 from .record import Record
-from .segment import Segment
+from .segment import BY_METHOD as SEGMENT_BY_METHOD
+from .segment import GazeBox, ProposeBox, Segment
 from .select import AskToSelect, AwaitSelect
 from .track_gaze import TrackGaze
 from .train import DeferTraining, Train
@@ -24,6 +25,9 @@ __all__ = [
     "CalibrationFresh",
     "TrackGaze",
     "Segment",
+    "GazeBox",
+    "ProposeBox",
+    "SEGMENT_BY_METHOD",
     "AwaitConfirm",
     "AskToSelect",
     "AwaitSelect",

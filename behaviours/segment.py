@@ -1,17 +1,15 @@
-"""Segment: the body camera's cloud -> the object the fixations point at -> 3D box, shown to the
-person (Teacher.show_box). Boxes the person rejected in this dialogue (/teach/rejected) are
-excluded, so the same box is never shown twice. Segmentation failures are retryable (the tree
-re-gazes).
+"""The leaves that find the object under the gaze and show its box to the person
+(Teacher.show_box), one per method; the tree builder picks the one that ``segment.method`` names.
+Boxes the person rejected in this dialogue (/teach/rejected) are excluded, so the same box is
+never shown twice. Their failures are retryable (the tree re-gazes).
 
-With segment.method = proposals (IROS'20, an RGB camera only): the gaze is mapped into the body
-image through the table markers seen by the headset's scene camera (/teach/headset_view),
-selective search is distilled by it, and the best box not rejected yet is shown.
-
-With segment.method = gaze (IROS'23, no depth): the box of the observation window's gaze hit
-points, median and 3 x IQR (gazeteach/localisation/gazebox.py).
-
-Reads: /teach/gaze_frame, /teach/fixations, /teach/gaze_points, /teach/headset_view, /teach/calibration,
-/teach/rejected. Writes: /teach/estimate."""
+- Segment (``cloud``, HRI'22): the body camera's cloud -> the object the fixations point at -> 3D box.
+- Propose Box (``proposals``, IROS'20, an RGB camera only): the gaze is mapped into the body image
+  through the table markers seen by the headset's scene camera (/teach/headset_view), selective
+  search is distilled by it, and the best box not rejected yet is shown.
+- Gaze Box (``gaze``, IROS'23, no depth): the box of the observation window's gaze hit points,
+  median and 3 x IQR (gazeteach/localisation/gazebox.py).
+"""
 
 from py_trees.common import Status
 
@@ -56,79 +54,111 @@ def _propose(job, frame, view, fixations, T_base_headset, cfg, board, exclude):
     return gaze_proposals(frame, view, fixations, T_base_headset, cfg, board, exclude=exclude, check=job.check)
 
 
-class Segment(WorkerLeaf):
-    READS = (
-        TEACH_GAZE_FRAME,
-        TEACH_FIXATIONS,
-        TEACH_GAZE_POINTS,
-        TEACH_HEADSET_VIEW,
-        TEACH_CALIBRATION,
-        TEACH_REJECTED,
-    )
+class _ShowsBox(WorkerLeaf):
+    """What the three have in common: the box found is the estimate, and the person sees it."""
+
     WRITES = (TEACH_ESTIMATE,)
     PHASE = "Segment"
     ERROR_REASON = Reason.SEGMENTATION_ERROR
-
-    def needs(self, backend):
-        if self.cfg.segment.method == "proposals":
-            require(
-                backend,
-                "headset_camera",
-                f"{self.name} with segment.method proposals",
-                "set segment.method: cloud (--segment-method cloud), or give the backend a headset camera",
-            )
-
-    def start(self):
-        frame, fixes = self.get(TEACH_GAZE_FRAME), self.get(TEACH_FIXATIONS)
-        rejected = self.get(TEACH_REJECTED) or []
-        if self.cfg.segment.method == "gaze":
-            points = self.get(TEACH_GAZE_POINTS)
-            if frame is None or points is None:
-                return self.fail(Reason.NO_GAZE_POINTS, "there are no gaze points to box; look at the object")
-            self.start_job(_gaze_box, frame, points, self.cfg.segment)
-            return None
-        if frame is None or not fixes:
-            return self.fail(Reason.NO_GAZE_POINTS, "there are no fixations to segment; look at the object")
-        if self.cfg.segment.method == "proposals":
-            view, cal = self.get(TEACH_HEADSET_VIEW), self.get(TEACH_CALIBRATION)
-            if view is None or cal is None:
-                return self.fail(
-                    Reason.NO_HEADSET_CAMERA,
-                    "segment.method proposals maps gaze through the headset's "
-                    "scene camera, and this backend sends no headset images; use segment.method cloud",
-                )
-            self.start_job(
-                _propose,
-                frame,
-                view,
-                fixes,
-                cal.T_base_headset,
-                self.cfg.segment,
-                self.backend.capability("markers"),
-                [r.box2d for r in rejected],
-            )
-            return None
-        self.start_job(_segment, frame, fixes, self.cfg.segment, [(r.aabb_min, r.aabb_max) for r in rejected])
-        return None
 
     def running(self, job):
         self.feedback_message = "segmenting"
         return Status.RUNNING
 
+    def describe(self, est, n_rejected: int) -> str:
+        e = est.extent
+        what = f"{est.votes} gaze points" if est.source == "gaze" else f"{len(est.points)} points"
+        return f"box {e[0] * 100:.0f}x{e[1] * 100:.0f}x{e[2] * 100:.0f} cm, {what}" + (
+            f", {n_rejected} rejected box(es) excluded" if n_rejected else ""
+        )
+
     def on_success(self, est):
-        n_rej = len(self.get(TEACH_REJECTED) or [])
+        self.feedback_message = self.describe(est, len(self.get(TEACH_REJECTED) or []))
         if isinstance(est, dict):  # proposals: the best box not rejected yet
-            res, est = est, est["candidates"][0]
-            self.feedback_message = (
-                f"proposal {res['indices'][0]} of {res['distilled']} holding the gaze "
-                f"({res['proposals']} in all, {n_rej} rejected)"
-            )
-        else:
-            e = est.extent
-            what = f"{est.votes} gaze points" if est.source == "gaze" else f"{len(est.points)} points"
-            self.feedback_message = f"box {e[0] * 100:.0f}x{e[1] * 100:.0f}x{e[2] * 100:.0f} cm, {what}" + (
-                f", {n_rej} rejected box(es) excluded" if n_rej else ""
-            )
+            est = est["candidates"][0]
         self.bb.set(TEACH_ESTIMATE, est)
         self.backend.teacher.show_box(est)
         return Status.SUCCESS
+
+
+class Segment(_ShowsBox):
+    """segment.method cloud: the object the fixations point at in the body camera's cloud.
+
+    Reads: /teach/gaze_frame, /teach/fixations, /teach/rejected. Writes: /teach/estimate."""
+
+    READS = (TEACH_GAZE_FRAME, TEACH_FIXATIONS, TEACH_REJECTED)
+
+    def start(self):
+        frame, fixes = self.get(TEACH_GAZE_FRAME), self.get(TEACH_FIXATIONS)
+        if frame is None or not fixes:
+            return self.fail(Reason.NO_GAZE_POINTS, "there are no fixations to segment; look at the object")
+        rejected = self.get(TEACH_REJECTED) or []
+        self.start_job(_segment, frame, fixes, self.cfg.segment, [(r.aabb_min, r.aabb_max) for r in rejected])
+        return None
+
+
+class ProposeBox(_ShowsBox):
+    """segment.method proposals: the best selective-search box holding the gaze, mapped through
+    the table markers the headset's scene camera sees.
+
+    Reads: /teach/gaze_frame, /teach/fixations, /teach/headset_view, /teach/calibration,
+    /teach/rejected. Writes: /teach/estimate."""
+
+    READS = (TEACH_GAZE_FRAME, TEACH_FIXATIONS, TEACH_HEADSET_VIEW, TEACH_CALIBRATION, TEACH_REJECTED)
+
+    def needs(self, backend):
+        require(
+            backend,
+            "headset_camera",
+            f"{self.name} with segment.method proposals",
+            "set segment.method: cloud (--segment-method cloud), or give the backend a headset camera",
+        )
+
+    def start(self):
+        frame, fixes = self.get(TEACH_GAZE_FRAME), self.get(TEACH_FIXATIONS)
+        if frame is None or not fixes:
+            return self.fail(Reason.NO_GAZE_POINTS, "there are no fixations to segment; look at the object")
+        view, cal = self.get(TEACH_HEADSET_VIEW), self.get(TEACH_CALIBRATION)
+        if view is None or cal is None:
+            return self.fail(
+                Reason.NO_HEADSET_CAMERA,
+                "segment.method proposals maps gaze through the headset's "
+                "scene camera, and this backend sends no headset images; use segment.method cloud",
+            )
+        rejected = self.get(TEACH_REJECTED) or []
+        self.start_job(
+            _propose,
+            frame,
+            view,
+            fixes,
+            cal.T_base_headset,
+            self.cfg.segment,
+            self.backend.capability("markers"),
+            [r.box2d for r in rejected],
+        )
+        return None
+
+    def describe(self, res, n_rejected: int) -> str:
+        return (
+            f"proposal {res['indices'][0]} of {res['distilled']} holding the gaze "
+            f"({res['proposals']} in all, {n_rejected} rejected)"
+        )
+
+
+class GazeBox(_ShowsBox):
+    """segment.method gaze: the box of the observation window's gaze hit points.
+
+    Reads: /teach/gaze_frame, /teach/gaze_points, /teach/rejected. Writes: /teach/estimate."""
+
+    READS = (TEACH_GAZE_FRAME, TEACH_GAZE_POINTS, TEACH_REJECTED)
+
+    def start(self):
+        frame, points = self.get(TEACH_GAZE_FRAME), self.get(TEACH_GAZE_POINTS)
+        if frame is None or points is None:
+            return self.fail(Reason.NO_GAZE_POINTS, "there are no gaze points to box; look at the object")
+        self.start_job(_gaze_box, frame, points, self.cfg.segment)
+        return None
+
+
+#: the leaf of each segment.method (the tree builder picks by it)
+BY_METHOD = {"cloud": Segment, "proposals": ProposeBox, "gaze": GazeBox}

@@ -26,6 +26,15 @@ def test_every_setting_is_documented_and_nothing_else():
     assert listed - fields == set(), "docs/config.md lists settings that do not exist"
 
 
+def test_the_settings_tables_are_the_model():
+    from gazeteach.config import docs
+
+    for s in docs.sections():
+        assert docs.held(s) == docs.table(s), (
+            f"docs/config.md's {s} table is stale: run python -m gazeteach.config.docs --update"
+        )
+
+
 def test_every_benchmark_has_a_row_and_a_section():
     doc = _read("bench", "README.md")
     for name in BENCHMARKS:

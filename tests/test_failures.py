@@ -24,7 +24,7 @@ def _trees():
     base = SessionConfig()
     cfgs = [
         base,
-        replace(base, learn=replace(base.learn, mode="dialogue")),
+        replace(base, learn=replace(base.learn, mode="sequential")),
         replace(base, tree=replace(base.tree, train=False)),
         replace(base, tree=replace(base.tree, dialogue="iros23"), segment=replace(base.segment, method="gaze")),
     ]

@@ -340,22 +340,21 @@ def test_a_rejected_proposal_is_not_shown_again(tmp_path):
 
 def test_proposals_on_a_backend_without_a_headset_camera_fail_at_setup():
     """ROS has no headset scene camera: the tree refuses at setup, naming the capability and the setting."""
-    from behaviours.segment import Segment
+    from behaviours.segment import ProposeBox, Segment
     from gazeteach.ports import BackendError
 
     cfg = SessionConfig()
     cfg.update({"segment": {"method": "proposals"}})
     leaf_blackboard(FakeBackend(), cfg)
     with pytest.raises(BackendError, match="'headset_camera' capability.*segment.method: cloud"):
-        Segment("Segment").setup()
-    cfg.update({"segment": {"method": "cloud"}})
-    Segment("Segment").setup()  # the cloud method needs no headset camera
+        ProposeBox("Segment").setup()
+    Segment("Segment").setup()  # the cloud method's leaf needs no headset camera
 
 
 def test_proposals_without_a_headset_view_say_so():
     from py_trees.common import Status
 
-    from behaviours.segment import Segment
+    from behaviours.segment import ProposeBox
     from gazeteach.types import Fixation, RGBDFrame
 
     cfg = SessionConfig()
@@ -372,7 +371,7 @@ def test_proposals_without_a_headset_view_say_so():
         teach__record=None,
         session__results=None,
     )
-    leaf = Segment("Segment")
+    leaf = ProposeBox("Segment")
     leaf.setup()
     leaf.tick_once()
     assert leaf.status == Status.FAILURE

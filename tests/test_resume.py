@@ -182,7 +182,7 @@ sys.exit(main(["teach", *args]))
 # (the detector's checkpoints are written through gazeteach.storage.atomic_write_bytes)
 _KILL_AFTER_WRITE = """
 import os, signal, sys
-import gazeteach.detector as detector
+import gazeteach.detector.train as detector  # where the training loop writes its checkpoints
 
 name, args = sys.argv[1], sys.argv[2:]
 write = detector.atomic_write_bytes

@@ -155,7 +155,7 @@ def test_halting_during_record_stops_the_arm_and_leaves_no_half_frame(tmp_path):
 
 @pytest.mark.slow
 def test_object_out_of_reach_fails_plan_arc_with_a_reason(tmp_path):
-    # with no asking to move it (tree.move_attempts 0; the move-closer branch: test_dialogue_tree)
+    # with no asking to move it (tree.move_retries 0; the move-closer branch: test_dialogue_tree)
     sc = scenario_from(
         "quick",
         objects=[{"name": "mug", "class": "mug", "instance": 0, "xy": [0.92, 0.0]}],
@@ -163,7 +163,7 @@ def test_object_out_of_reach_fails_plan_arc_with_a_reason(tmp_path):
         teach=ONE_MUG,
     )
     cfg = SessionConfig()
-    cfg.tree.move_attempts = 0
+    cfg.tree.move_retries = 0
     h = build_session("sim", sc, str(tmp_path / "s"), cfg)
     run_until(h, lambda h: False, 120)
     r = result(h)

@@ -101,7 +101,7 @@ def variants() -> dict[str, py_trees.behaviour.Behaviour]:
     base = SessionConfig()
     return {
         "teach": create_teach_tree(base),
-        "teach-in-dialogue": create_teach_tree(replace(base, learn=replace(base.learn, mode="dialogue"))),
+        "teach-sequential": create_teach_tree(replace(base, learn=replace(base.learn, mode="sequential"))),
         "teach-iros23": create_teach_tree(
             replace(base, tree=replace(base.tree, dialogue="iros23"), segment=replace(base.segment, method="gaze"))
         ),

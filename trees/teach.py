@@ -66,7 +66,7 @@ when this drawing differs from it (``python -m trees.drawing --update`` redraws 
     [/tree]
 
 Begin Object clears what the last object left; Give Up Object tells the person why (the last
-failure) and keeps the record. With learn.mode dialogue the root is the Selector "Teaching
+failure) and keeps the record. With learn.mode sequential the root is the Selector "Teaching
 Session" and "Hand Over or Defer" is Selector "Train or Defer" ─ Train, Defer Training; with
 tree.train false that step is left out.
 
@@ -87,6 +87,7 @@ import py_trees
 from py_trees.composites import Selector, Sequence
 
 from behaviours import (
+    SEGMENT_BY_METHOD,
     AskClassName,
     AskToMoveCloser,
     AskToSelect,
@@ -113,7 +114,6 @@ from behaviours import (
     PlanArc,
     Record,
     Recovery,
-    Segment,
     SessionFinished,
     ShowBoxAgain,
     Tell,
@@ -121,7 +121,7 @@ from behaviours import (
     Train,
     ValidateName,
 )
-from gazeteach.config import ConfigError, SessionConfig
+from gazeteach.config import SessionConfig
 from gazeteach.failures import Reason
 
 RECALIBRATE = "{failure}: please calibrate the headset again (look at the robot's QR markers)"
@@ -160,6 +160,12 @@ def await_calibration(cfg: SessionConfig):
     )
 
 
+def find_object(cfg: SessionConfig):
+    """The leaf that finds the object under the gaze: one per segment.method (behaviours/segment.py)."""
+    leaf = SEGMENT_BY_METHOD[cfg.segment.method]
+    return leaf("Gaze Box" if cfg.segment.method == "gaze" else "Segment")
+
+
 def identify(cfg: SessionConfig):
     """Gaze, segment, show the box, get a confirm: retried after a rejection (the box is not shown
     again), with the calibration guarded every tick while gazing and segmenting.
@@ -169,11 +175,8 @@ def identify(cfg: SessionConfig):
     no confirm. Too few gaze points on the table, or a box too large to circle, is looked at again."""
     t = cfg.tree
     iros23 = t.dialogue == "iros23"
-    if iros23 and cfg.segment.method != "gaze":
-        raise ConfigError(
-            f"tree.dialogue iros23 boxes the object by the gaze alone, and segment.method is "
-            f"{cfg.segment.method!r}; set segment.method gaze (or tree.dialogue hri23)"
-        )
+    cfg.check("the teaching tree")  # the checks across settings are the model's (tree.dialogue iros23 and
+    # segment.method gaze among them)
     gaze = Sequence(
         "Gaze While Calibrated",
         memory=False,
@@ -182,7 +185,7 @@ def identify(cfg: SessionConfig):
             Sequence(
                 "Observe and Box" if iros23 else "Gaze and Segment",
                 memory=True,
-                children=[TrackGaze("Track Gaze"), Segment("Gaze Box" if iros23 else "Segment")],
+                children=[TrackGaze("Track Gaze"), find_object(cfg)],
             ),
         ],
     )
@@ -306,7 +309,7 @@ def create_teach_tree(cfg: SessionConfig) -> py_trees.behaviour.Behaviour:
     locate = Sequence("Locate", memory=True, children=[identify(cfg), name_object(cfg), PlanArc("Plan Arc")])
     steps = [
         await_calibration(cfg),
-        Recovery("Until Reachable", locate, move_it_closer(cfg), retries=cfg.tree.move_attempts),
+        Recovery("Until Reachable", locate, move_it_closer(cfg), retries=cfg.tree.move_retries),
         record(cfg),
         Label("Label"),
     ]

@@ -1,0 +1,54 @@
+"""What every section of the configuration is made of: a validated dataclass (pydantic) whose
+fields each carry a default, a range from the physics and a description with the source.
+
+- ``extra="forbid"``: an unknown setting is an error, not silently ignored;
+- strict types: a boolean is ``true`` or ``false`` (not "yes", not 1), an integer is not a float
+  and not a string; a float takes an integer;
+- ``validate_assignment``: a value set later (a config file, ``--set``) is checked as one at
+  construction is, and ``dataclasses.replace`` checks the new copy;
+- the range (``gt``, ``ge``, ``lt``, ``le``) and the description of each field are what
+  docs/config.md shows (generated: gazeteach/config/docs.py).
+
+Not frozen: a session's layers (defaults, scenario, file, command line) are applied in place,
+each setting checked as it is set.
+"""
+
+from __future__ import annotations
+
+from typing import Any, Literal, get_args
+
+from pydantic import ConfigDict, Field
+from pydantic.dataclasses import dataclass
+
+# the allowed values of the settings that name a method
+LabelMethod = Literal["projection", "ga-gbvs", "dga-gbvs"]
+Model = Literal[
+    "fasterrcnn_lite0",
+    "fcos_lite0",
+    "tiny",
+    "ssdlite320",
+    "fasterrcnn_mobilenet_320",
+    "fasterrcnn_mobilenet",
+    "fasterrcnn_resnet50",
+    "fcos_resnet50",
+    "retinanet_resnet50",
+    "ssd300_vgg16",
+]
+LABEL_METHODS, MODELS = get_args(LabelMethod), get_args(Model)
+
+SECTION = ConfigDict(extra="forbid", strict=True, validate_assignment=True)
+
+
+class ConfigError(ValueError):
+    """A setting that cannot be used; the message names where it came from, the setting and why."""
+
+
+def section(cls):
+    """A configuration section: a pydantic dataclass with the checks above."""
+    return dataclass(config=SECTION)(cls)
+
+
+def setting(default, doc: str, **bounds) -> Any:
+    """One setting: its ``default``, what it means with its unit and source (``doc``), and its
+    range (``gt``, ``ge``, ``lt``, ``le``: the physics, e.g. a timeout above 0 s)."""
+    return Field(default=default, description=doc, **bounds)

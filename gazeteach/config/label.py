@@ -1,0 +1,144 @@
+"""Labelling every recorded frame: projection or gaze-assisted saliency, the wrist registration."""
+
+from __future__ import annotations
+
+from typing import Literal
+
+from .base import LabelMethod, section, setting
+
+
+@section
+class LabelConfig:
+    method: LabelMethod = setting(
+        "projection",
+        doc=(
+            "projection of the segmented cloud (HRI'23) / ga-gbvs / dga-gbvs (IROS'23: the gaze points of "
+            "each view refined by gaze-assisted saliency, Otsu box)"
+        ),
+    )
+    min_visible_points: int = setting(20, ge=1, doc="projected points needed for a label (our choice)")
+    occlusion_margin: float = setting(
+        1.0,
+        ge=0,
+        doc=("x object diagonal: a point this far behind the depth is self-occluded, not hidden"),
+    )
+    moved_gap_m: float = setting(
+        0.02,
+        gt=0,
+        doc=("m; a cloud point this far in front of the measured depth is in empty space"),
+    )
+    moved_fraction: float = setting(
+        0.25,
+        gt=0,
+        le=1,
+        doc=(
+            'the object\'s own label is "moved" (not trained on) when more of its points than this are in '
+            "empty space: the object was pushed after it was segmented. Measured (quick scenario, mug, 56 "
+            "frames): still 0.026 median, 0.07 max; pushed 2 cm 0.47 median, 5 cm 0.68 (label IoU 0.86 -> "
+            "0.62 / 0.37)"
+        ),
+    )
+    complete_hidden_side: bool = setting(
+        True,
+        doc=(
+            "project the segmented cloud and its mirror image about the top's centre (the body camera saw one "
+            "side only): label IoU 0.85 -> 0.93, p10 0.71 -> 0.90 (105 frames, bench recording seed 1, "
+            "measured)"
+        ),
+    )
+    register_wrist: bool = setting(
+        True,
+        doc=(
+            "before labelling, move each object's segmented cloud onto the surface its first wrist views see "
+            "(translation-only point-to-plane ICP, `gazeteach/registration.py`): a body camera calibrated "
+            "centimetres off otherwise puts every label beside the object. bench recording, person and robot "
+            "imperfect, seeds 0/1/2: label IoU 0.62 / 0.72 / 0.66 -> 0.89 / 0.86 / 0.87, objects recorded 5 / "
+            "3 / 4 -> 7 / 5 / 5 of 10 (measured)"
+        ),
+    )
+    register_views: int = setting(
+        8,
+        ge=1,
+        doc=(
+            "the first recorded frames the registration looks at, so a move later in the recording is still "
+            "found by `moved_fraction` (our choice)"
+        ),
+    )
+    register_margin_m: float = setting(
+        0.05,
+        ge=0,
+        doc=("m; the wrist's depth points within this of the cloud's box are the object's surface (our choice)"),
+    )
+    register_above_table_m: float = setting(
+        0.01,
+        ge=0,
+        doc=("m; points lower than this over the table as the wrist sees it are the table's"),
+    )
+    register_min_shift_m: float = setting(
+        0.01,
+        ge=0,
+        doc=(
+            "m; a smaller offset is left as it is: with exact cameras the offsets are 0.5-2 mm (bench "
+            "recording --quick and the default scenario, measured), so an exactly calibrated robot labels as "
+            "without the registration"
+        ),
+    )
+    register_max_shift_m: float = setting(
+        0.06,
+        gt=0,
+        doc=(
+            "m; a larger offset is not applied: it is more than a calibration error, another object more "
+            "likely (our choice)"
+        ),
+    )
+    register_min_matched: float = setting(
+        0.5,
+        ge=0,
+        le=1,
+        doc=("share of the cloud that must lie on the seen surface after the shift for it to be applied (our choice)"),
+    )
+    top_band_m: float = setting(0.01, gt=0, doc="m, as segment.top_band_m")
+    online: bool = setting(
+        True,
+        doc=(
+            "saliency labels: compute each frame's own label during Record when the labeller keeps up; frames "
+            "it could not take are labelled by Label"
+        ),
+    )
+    online_queue: int = setting(4, ge=1, doc="frames waiting for the online labeller before it skips one (our choice)")
+    saliency_map_width: int = setting(
+        64,
+        ge=8,
+        doc=(
+            "px, internal GBVS map width (the toolbox's cap is 32 [seed L1924]; 64 runs ~12 ms a view with "
+            "the separable graph, bench saliency)"
+        ),
+    )
+    saliency_sigma_frac: float = setting(
+        0.2,
+        gt=0,
+        le=1,
+        doc=("sigma = frac * mean(map width, height); Harel: 1/10 to 1/5 [seed L3690]"),
+    )
+    saliency_k: int = setting(
+        3,
+        ge=1,
+        doc=(
+            'steps from the gaze start vector (IROS\'23: k = 1, "adjusted to the gaze data" [seed L3717-3719]; '
+            "3 measured best, see saliency/gbvs.py)"
+        ),
+    )
+    saliency_graph: Literal["separable", "sparse", "dense"] = setting(
+        "separable",
+        doc=("separable / sparse / dense (gazeteach/saliency/gbvs.py)"),
+    )
+    saliency_bins: int = setting(16, ge=2, doc="log-feature levels of the separable graph (cc 0.999 with 64 levels)")
+    stray_gap: float = setting(
+        0.05,
+        ge=0,
+        le=1,
+        doc=(
+            "x image size: Otsu foreground farther than this from every gaze point of the view is stray and "
+            "left out of the box (the seed keeps all; our choice)"
+        ),
+    )

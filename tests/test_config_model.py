@@ -1,0 +1,84 @@
+"""The configuration model (gazeteach/config/): strict types, ranges from the physics named in the
+error, the checks across settings, and old names refused with the new one."""
+
+import dataclasses
+
+import pytest
+
+from gazeteach.config import ConfigError, SessionConfig, load_config
+
+
+def _set(*items):
+    return SessionConfig().set_from_strings(list(items))
+
+
+@pytest.mark.parametrize(
+    "item,named",
+    [
+        ("tree.confirm_timeout_s=-1", "tree.confirm_timeout_s"),  # a negative timeout
+        ("arc.radius_min_term_m=0", "arc.radius_min_term_m"),  # a radius of 0
+        ("record.rate_hz=0", "record.rate_hz"),  # a rate of 0 Hz
+        ("train.hue_jitter=0.7", "train.hue_jitter"),  # beyond torchvision's 0.5
+        ("segment.plane_probability=1.5", "segment.plane_probability"),
+        ("train.rehearsal_stride=0", "train.rehearsal_stride"),  # every 0th frame: a division by zero
+        ("tree.train=yes", "tree.train"),  # a strict boolean
+        ("tree.train=1", "tree.train"),
+        ("train.epochs=2.5", "train.epochs"),  # no silent truncation
+        ('train.epochs="3"', "train.epochs"),
+        ("label.method=saliency", "label.method"),
+    ],
+)
+def test_a_bad_value_is_refused_with_the_settings_name(item, named):
+    with pytest.raises(ConfigError, match=named.replace(".", r"\.")):
+        _set(item)
+
+
+def test_good_values_pass_and_a_float_takes_an_integer():
+    c = _set("tree.confirm_timeout_s=5", "tree.train=false", "train.epochs=3", "arc.extra_rings_deg=[20, 65]")
+    assert c.tree.confirm_timeout_s == 5.0 and isinstance(c.tree.confirm_timeout_s, float)
+    assert c.tree.train is False and c.train.epochs == 3 and c.arc.extra_rings_deg == (20.0, 65.0)
+
+
+def test_every_default_is_in_its_range_and_every_number_has_one():
+    c = SessionConfig()  # constructing validates every default
+    unranged = []
+    for sec in dataclasses.fields(c):
+        cls = type(getattr(c, sec.name))
+        for name, info in cls.__pydantic_fields__.items():
+            kind = info.annotation
+            if kind in (int, float) and not info.metadata:
+                unranged.append(f"{sec.name}.{name}")
+            assert info.description, f"{sec.name}.{name} has no description"
+    # numbers that may be negative, or anything (a height in base_link)
+    assert unranged == ["segment.gaze_table_z_m"], unranged
+
+
+def test_the_checks_across_settings_are_the_models():
+    c = SessionConfig()
+    with pytest.raises(ConfigError, match="workspace_min"):
+        dataclasses.replace(c, segment=dataclasses.replace(c.segment, workspace_min=(2.0, -0.9, -0.1)))
+    with pytest.raises(ConfigError, match="segment.method gaze"):
+        dataclasses.replace(c, tree=dataclasses.replace(c.tree, dialogue="iros23"))
+    with pytest.raises(ConfigError, match="lr_steps"):
+        _set("train.lr_steps=[0.9, 0.5]").check()
+    ok = dataclasses.replace(
+        c, tree=dataclasses.replace(c.tree, dialogue="iros23"), segment=dataclasses.replace(c.segment, method="gaze")
+    )
+    assert ok.tree.dialogue == "iros23"
+
+
+def test_an_old_name_fails_with_the_new_one(tmp_path):
+    f = tmp_path / "old.yaml"
+    f.write_text("tree: {move_attempts: 2}\n")
+    with pytest.raises(ConfigError, match="tree.move_attempts is now tree.move_retries"):
+        load_config(str(f))
+    f.write_text("tree: {move_retries: 0, confirm_timeout_s: 12}\nrecord: {views: 36}\n")
+    c = load_config(str(f))
+    assert c.tree.move_retries == 0 and c.record.views == 36 and ("tree", "move_retries") in c.explicit
+
+
+def test_an_unknown_setting_or_section_is_refused():
+    with pytest.raises(ConfigError, match="unknown setting tree.tick"):
+        _set("tree.tick=5")
+    with pytest.raises(ConfigError, match="unknown section"):
+        SessionConfig().update({"trees": {"tick_hz": 5}})
