@@ -3,7 +3,7 @@
 A backend has the seven required ports of ``REQUIRED_PORTS`` and offers optional capabilities by
 name (``CAPABILITIES``); a leaf asks ``backend.capability(name)`` instead of probing attributes.
 Implementations: the simulation (``sim/backend.py``), the ROS 2 node (``gazeteach/ros/node.py``)
-and the ROS ports over the simulation (``sim/ros_bridge.py``). Wrappers (the session bag, the
+and the ROS ports over the simulation (``sim/ros_bridge/``). Wrappers (the session bag, the
 dashboard's console, fault injection) never change a backend: they make a ``BackendView`` with
 some ports replaced, which is the one way to wrap one.
 """

@@ -1,4 +1,4 @@
-"""Integration over a live ROS 2 graph: the simulation bridge node (sim/ros_bridge.py) and the
+"""Integration over a live ROS 2 graph: the simulation bridge node (sim/ros_bridge/) and the
 ROS backend (gazeteach/ros/node.py) in one process, talking through DDS with rclpy.
 
 Runs only where rclpy (ROS 2 Jazzy) imports, with control_msgs and vision_msgs installed; skipped

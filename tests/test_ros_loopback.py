@@ -1,7 +1,7 @@
 """The same teach tree over the ROS backend's ports, fed by the simulation bridge in process
 (every message through CDR with rosbags' Jazzy types), and session bags read back with rosbags.
 
-The live rclpy wiring (gazeteach/ros/node.py, sim/ros_bridge.py's BridgeNode) is tested by
+The live rclpy wiring (gazeteach/ros/node.py, sim/ros_bridge/node.py's BridgeNode) is tested by
 test_ros_live.py, which runs only where rclpy imports."""
 
 import json
@@ -272,7 +272,7 @@ def test_the_launch_file_runs_commands_that_exist(monkeypatch):
 def test_the_iros23_dialogue_over_the_ros_ports_boxes_by_the_hit_point_topic(tmp_path, monkeypatch):
     """IROS'23 over ROS: "select" comes back on the confirm topic, and the box is made of the
     headset's hit points (the hit-point topic, joined to the rays of the same stamps)."""
-    import sim.ros_bridge as rb
+    import sim.ros_bridge.loopback as rb  # LoopbackBackend takes its parameters from there
 
     orig = rb.sim_params
 

@@ -37,7 +37,9 @@ def generate_launch_description():
                 description="the robot's parameters YAML (topics, frames, QoS)",
             ),
             DeclareLaunchArgument("out", default_value="runs/ros", description="session directory"),
-            DeclareLaunchArgument("sim", default_value="false", description="true: run sim/ros_bridge.py as the robot"),
+            DeclareLaunchArgument(
+                "sim", default_value="false", description="true: run the sim bridge node as the robot"
+            ),
             DeclareLaunchArgument("scenario", default_value="default", description="sim scenario for the bridge"),
             DeclareLaunchArgument(
                 "sim_params",
