@@ -8,6 +8,7 @@ from gazeteach.failures import Reason
 from gazeteach.keys import TEACH_ANSWER, TEACH_ESTIMATE, TEACH_REJECTED
 
 from .common import Leaf
+from .prompts import say
 
 
 class AwaitConfirm(Leaf):
@@ -43,7 +44,7 @@ class ShowBoxAgain(Leaf):
     READS = (TEACH_ESTIMATE,)
 
     def update(self):
-        self.backend.teacher.tell("I did not get an answer: is this the object? Confirm or reject the box", "prompt")
+        self.backend.teacher.tell(say("confirm_again"), "prompt")
         self.backend.teacher.show_box(self.get(TEACH_ESTIMATE))
         return Status.SUCCESS
 

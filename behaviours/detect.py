@@ -16,6 +16,7 @@ from gazeteach.keys import (
 )
 
 from .common import Leaf, WorkerLeaf
+from .prompts import say
 
 _MODELS: dict = {}  # model path -> (model, meta), loaded once per process
 
@@ -134,6 +135,6 @@ class Name(Leaf):
                 "none where you look); look at it again",
             )
         self.bb.set(DETECT_NAMED, best)
-        self.backend.teacher.tell(f"that is a {best['class']} ({best['score']:.2f})")
+        self.backend.teacher.tell(say("that_is", name=best["class"], score=best["score"]))
         self.feedback_message = f"{best['class']} ({best['score']:.2f})"
         return Status.SUCCESS

@@ -18,6 +18,7 @@ from gazeteach.keys import (
 )
 
 from .common import PHASES, Leaf, save_progress
+from .prompts import prompt, say
 
 
 class FailureIs(Leaf):
@@ -43,19 +44,20 @@ class FailureIs(Leaf):
 
 
 class Tell(Leaf):
-    """Say one thing to the person: ``message``, where ``{failure}`` is the last failure's message.
+    """Say one thing to the person: the prompt ``key`` (behaviours/prompts.py), where ``{failure}``
+    is the last failure's message. An unknown key fails when the tree is built.
 
     Reads: /teach/failure."""
 
     READS = (TEACH_FAILURE,)
 
-    def __init__(self, name: str, message: str, level: str = "warning"):
+    def __init__(self, name: str, key: str, level: str = "warning"):
         super().__init__(name)
-        self.message, self.level = message, level
+        self.key, self.message, self.level = key, prompt(key), level
 
     def update(self):
         f = self.get(TEACH_FAILURE) or {}
-        text = self.message.format(failure=f.get("message", "").rstrip("."))
+        text = say(self.key, failure=f.get("message", "").rstrip("."))
         self.backend.teacher.tell(text, level=self.level)
         self.feedback_message = text[:80]
         return Status.SUCCESS
@@ -76,7 +78,7 @@ class GiveUpObject(Leaf):
             or {"phase": "?", "reason": Reason.UNKNOWN, "message": "it failed", "retryable": False}
         )
         self.update_record(failure=f)
-        self.backend.teacher.tell(f"{f.get('phase')}: {f.get('message')}. I stop teaching this object.", level="error")
+        self.backend.teacher.tell(say("give_up", phase=f.get("phase"), message=f.get("message")), level="error")
         self.feedback_message = f"{f.get('phase')}: {f.get('reason')}"
         return Status.SUCCESS
 

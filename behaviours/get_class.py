@@ -9,8 +9,7 @@ from gazeteach.keys import TEACH_CLASS_NAME, TEACH_RAW_NAME
 from gazeteach.names import ClassNameError, validate_class_name
 
 from .common import Leaf
-
-PROMPT = "What is this object called?"
+from .prompts import say
 
 
 class AskClassName(Leaf):
@@ -21,7 +20,7 @@ class AskClassName(Leaf):
         self.again = again
 
     def update(self):
-        self.backend.teacher.request_class_name(("I did not hear a name. " if self.again else "") + PROMPT)
+        self.backend.teacher.request_class_name(say("class_name_again" if self.again else "class_name"))
         return Status.SUCCESS
 
 

@@ -42,6 +42,7 @@ from gazeteach.storage import StorageError, atomic_write_json, read_json
 from gazeteach.worker import Cancelled, Job
 
 from .common import Leaf
+from .prompts import say
 
 LEARNER_LOG = "learner.json"  # model/learner.json: every training of the session, how it ended
 
@@ -245,11 +246,7 @@ class LearnInBackground(Leaf):
         self._log(req, "failed", message, {"reason": reason})
         if not self._told_failure:
             self._told_failure = True
-            self.backend.teacher.tell(
-                f"training failed ({message}). Everything you showed me is recorded and labelled; "
-                "I will train again after the next object",
-                level="warning",
-            )
+            self.backend.teacher.tell(say("learner_failed", why=message), level="warning")
 
     def _land(self):
         job, cur = self.job, self.current
@@ -273,7 +270,7 @@ class LearnInBackground(Leaf):
         }
         self._log(cur, "landed", "", extra)
         names = ", ".join(c["name"] for c in res["categories"])
-        self.backend.teacher.tell(f"I can now detect: {names} (validation AP50 {ap50:.2f})")
+        self.backend.teacher.tell(say("can_detect", names=names, ap50=ap50))
 
     def update(self):
         self._take_requests()
@@ -363,16 +360,14 @@ class AwaitTraining(Leaf):
         if waiting:
             if not self._told:
                 self._told = True
-                self.backend.teacher.tell("I am finishing the training on everything you showed me")
+                self.backend.teacher.tell(say("finishing_training"))
             self.feedback_message = f"waiting for {st.get('training') or 'the learner'}: {st.get('status', '')}"
             self.backend.teacher.progress("Train", st.get("progress", 0.0))
             return Status.RUNNING
         last = st.get("last_model")
         self.feedback_message = f"last complete model: {last or 'none'}"
         if self._told or last:
-            self.backend.teacher.tell(
-                f"training done; the last complete model is {last}" if last else "no training has finished"
-            )
+            self.backend.teacher.tell(say("training_done", model=last) if last else say("no_training_done"))
         return Status.SUCCESS
 
 
@@ -449,9 +444,7 @@ class LearnPrototypes(Leaf):
             if due is None or self.now() >= due:
                 job, self.job = self.job, None
                 if job.error is not None:
-                    self.backend.teacher.tell(
-                        f"I could not build the quick recogniser: {job.error_text}", level="warning"
-                    )
+                    self.backend.teacher.tell(say("no_quick_recogniser", why=job.error_text), level="warning")
                     self.built.append({"after_object": self.current["index"] + 1, "error": job.error_text})
                 else:
                     r = job.result

@@ -6,6 +6,7 @@ from py_trees.common import Status
 from gazeteach.keys import TEACH_CLASS_NAME, TEACH_FAILURE
 
 from .common import Leaf
+from .prompts import say
 
 
 class AskToMoveCloser(Leaf):
@@ -19,10 +20,7 @@ class AskToMoveCloser(Leaf):
     def update(self):
         f = self.get(TEACH_FAILURE) or {}
         name = self.get(TEACH_CLASS_NAME) or "object"
-        self.backend.teacher.request_move(
-            f"I cannot reach around the {name} ({f.get('message', 'out of reach')}). "
-            "Please move it closer to me, then say done"
-        )
+        self.backend.teacher.request_move(say("move_closer", name=name, why=f.get("message", "out of reach")))
         return Status.SUCCESS
 
 

@@ -11,6 +11,7 @@ from gazeteach.failures import Reason
 from gazeteach.keys import TEACH_ESTIMATE, TEACH_PLAN
 
 from .common import WorkerLeaf
+from .prompts import say
 
 
 class PlanArc(WorkerLeaf):
@@ -46,7 +47,5 @@ class PlanArc(WorkerLeaf):
         self.update_record(reachable_fraction=plan.fraction)
         s = plan.summary()
         self.feedback_message = f"{s['kept']}/{s['waypoints']} poses, sweep {s['sweep_s']:.0f} s"
-        self.backend.teacher.tell(
-            f"I will record the object from {100 * s['reachable_fraction']:.0f} % of the way around it"
-        )
+        self.backend.teacher.tell(say("arc_coverage", percent=100 * s["reachable_fraction"]))
         return Status.SUCCESS

@@ -33,6 +33,7 @@ from gazeteach.keys import (
 from gazeteach.recording import RecordingError, SweepRecorder, new_object_dir
 
 from .common import Leaf
+from .prompts import say
 
 
 class Record(Leaf):
@@ -103,7 +104,7 @@ class Record(Leaf):
         self.bb.set(TEACH_OBJECT_DIR, obj_dir)
         self.update_record(object_dir=obj_dir)
         if resume:
-            b.teacher.tell(f"resuming the recording from frame {self.rec.index}")
+            b.teacher.tell(say("resuming_recording", frame=self.rec.index))
 
     def _gaze_points(self, fixes) -> list:
         if self.cfg.segment.method == "gaze":

@@ -5,15 +5,14 @@ observation window that follows is Track Gaze's, with its countdown."""
 from py_trees.common import Status
 
 from .common import Leaf
-
-SELECT_PROMPT = 'look at the object you want to teach me and say "select"; then keep looking all over it for {s:.0f} s'
+from .prompts import say
 
 
 class AskToSelect(Leaf):
     """Ask for "select" (Teacher.request_select), saying how long the observation will be."""
 
     def update(self):
-        self.backend.teacher.request_select(SELECT_PROMPT.format(s=self.cfg.gaze.observation_s))
+        self.backend.teacher.request_select(say("select", s=self.cfg.gaze.observation_s))
         return Status.SUCCESS
 
 

@@ -26,6 +26,7 @@ from gazeteach.keys import (
 from gazeteach.learner import train_on
 
 from .common import Leaf, WorkerLeaf
+from .prompts import say
 
 
 def train_after_object(job, store, cfg, index, init_from, pretraining=None, cache=None):
@@ -87,7 +88,7 @@ class Train(WorkerLeaf):
         self.bb.set(DETECTOR_MODEL_PATH, res["model_path"])
         ap50 = res["val"].get("AP50", float("nan"))
         names = ", ".join(c["name"] for c in res["categories"])
-        self.backend.teacher.tell(f"I can now detect: {names} (validation AP50 {ap50:.2f})")
+        self.backend.teacher.tell(say("can_detect", names=names, ap50=ap50))
         self.feedback_message = f"best epoch {res['best_epoch']}, val AP50 {ap50:.2f}"
         return Status.SUCCESS
 
@@ -105,10 +106,6 @@ class DeferTraining(Leaf):
     def update(self):
         f = self.get(TEACH_FAILURE) or {}
         self.update_record(train_failure=f)
-        self.backend.teacher.tell(
-            f"{f.get('message', 'training failed')}. The object is recorded and labelled; I will "
-            "train again after the next object",
-            level="warning",
-        )
+        self.backend.teacher.tell(say("train_deferred", why=f.get("message", "training failed")), level="warning")
         self.feedback_message = f"deferred: {f.get('reason')}"
         return Status.SUCCESS

@@ -18,7 +18,7 @@ LEAVES = sorted(
     | {behaviours.detect.Detect, behaviours.detect.Name},
     key=lambda c: c.__name__,
 )
-ARGS = {"Tell": ("hello",)}
+ARGS = {"Tell": ("look_again",)}
 
 
 def documented(cls) -> tuple[set, set]:

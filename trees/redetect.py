@@ -33,7 +33,7 @@ def create_redetect_tree(cfg: SessionConfig) -> py_trees.behaviour.Behaviour:
         memory=True,
         children=[
             FailureIs("Unclear?", retryable=True),
-            Tell("Ask To Look Again", "{failure}. Please look at the object again"),
+            Tell("Ask To Look Again", "look_again"),
         ],
     )
     return py_trees.composites.Sequence(

@@ -121,10 +121,9 @@ from behaviours import (
     Train,
     ValidateName,
 )
+from behaviours.prompts import prompt
 from gazeteach.config import SessionConfig
 from gazeteach.failures import Reason
-
-RECALIBRATE = "{failure}: please calibrate the headset again (look at the robot's QR markers)"
 
 
 def answer_or_ask_again(
@@ -136,7 +135,7 @@ def answer_or_ask_again(
         name,
         memory=True,
         children=[
-            ClockTimeout(f"{wait.name} Timeout", wait, timeout_s, reasons[0], "no answer within {s:.0f} s"),
+            ClockTimeout(f"{wait.name} Timeout", wait, timeout_s, reasons[0], prompt("no_answer")),
             Sequence(
                 f"Ask Again ({wait.name})",
                 memory=True,
@@ -156,7 +155,7 @@ def await_calibration(cfg: SessionConfig):
         AwaitCalibration("Await Calibration"),
         cfg.tree.calibration_timeout_s,
         Reason.CALIBRATION_TIMEOUT,
-        "no fresh headset calibration within {s:.0f} s; run the headset calibration (look at the robot's QR markers)",
+        prompt("calibration_timeout"),
     )
 
 
@@ -197,7 +196,7 @@ def identify(cfg: SessionConfig):
             AskToSelect("Ask To Select (again)"),
             t.select_timeout_s,
             (Reason.SELECT_TIMEOUT_ONCE, Reason.SELECT_TIMEOUT),
-            'no "select" within {s:.0f} s, asked twice; stopped teaching this object',
+            prompt("select_timeout"),
         )
         attempt = Sequence("Observe", memory=True, children=[AskToSelect("Ask To Select"), select, gaze])
     else:
@@ -208,7 +207,7 @@ def identify(cfg: SessionConfig):
             ShowBoxAgain("Show Box Again"),
             t.confirm_timeout_s,
             (Reason.CONFIRM_TIMEOUT_ONCE, Reason.CONFIRM_TIMEOUT),
-            "no confirmation within {s:.0f} s, asked twice; stopped teaching this object",
+            prompt("confirm_timeout"),
         )
         attempt = Sequence("Identify", memory=True, children=[gaze, answer, BoxConfirmed("Box Confirmed?")])
     recalibrate = Sequence(
@@ -216,14 +215,13 @@ def identify(cfg: SessionConfig):
         memory=True,
         children=[
             FailureIs("Calibration Lost?", reasons={Reason.CALIBRATION_LOST}),
-            Tell("Ask To Recalibrate", RECALIBRATE),
+            Tell("Ask To Recalibrate", "recalibrate"),
             ClockTimeout(
                 "Recalibration Timeout",
                 AwaitCalibration("Await Recalibration"),
                 t.recalibration_timeout_s,
                 Reason.CALIBRATION_TIMEOUT,
-                "the headset calibration did not come back within {s:.0f} s; calibrate "
-                "the headset (look at the robot's QR markers), then teach the object again",
+                prompt("recalibration_timeout"),
             ),
         ],
     )
@@ -233,7 +231,7 @@ def identify(cfg: SessionConfig):
         memory=True,
         children=[
             FailureIs("Rejected or Unclear?", retryable=True, unless={Reason.CALIBRATION_LOST}),
-            Tell("Ask To Look Again", "{failure}. Please look at the object again"),
+            Tell("Ask To Look Again", "look_again"),
         ],
     )
     return Recovery(
@@ -252,7 +250,7 @@ def name_object(cfg: SessionConfig):
         AskClassName("Ask Class Name (again)", again=True),
         t.class_name_timeout_s,
         (Reason.CLASS_NAME_TIMEOUT_ONCE, Reason.CLASS_NAME_TIMEOUT),
-        "no class name within {s:.0f} s, asked twice; stopped teaching this object",
+        prompt("class_name_timeout"),
     )
     ask = Sequence(
         "Ask Name", memory=True, children=[AskClassName("Ask Class Name"), answer, ValidateName("Validate Name")]
@@ -262,7 +260,7 @@ def name_object(cfg: SessionConfig):
         memory=True,
         children=[
             FailureIs("Name Invalid?", reasons={Reason.INVALID_CLASS_NAME}),
-            Tell("Explain The Name", "{failure}; please give another name"),
+            Tell("Explain The Name", "explain_name"),
         ],
     )
     return Selector(
@@ -287,7 +285,7 @@ def move_it_closer(cfg: SessionConfig):
                 AwaitMoved("Await Moved"),
                 cfg.tree.move_timeout_s,
                 Reason.MOVE_TIMEOUT,
-                "the object was not moved closer within {s:.0f} s; stopped teaching this object",
+                prompt("move_timeout"),
             ),
         ],
     )
@@ -299,7 +297,7 @@ def record(cfg: SessionConfig):
         memory=True,
         children=[
             FailureIs("Arm Stopped?", reasons={Reason.ARM_STOP}),
-            Tell("Tell Resuming", "{failure}. I will go on from where the arm stopped"),
+            Tell("Tell Resuming", "resume_sweep"),
         ],
     )
     return Recovery("Until Recorded", Record("Record"), resume, retries=cfg.record.motion_retries)
