@@ -11,6 +11,7 @@ import threading
 
 import numpy as np
 
+from . import urdf as urdf_file
 from .geometry import rotation_angle
 
 
@@ -41,16 +42,16 @@ class UrdfKinematics:
         self.cid = p.connect(p.DIRECT)
         p.setAdditionalSearchPath(pybullet_data.getDataPath(), physicsClientId=self.cid)
         try:
-            self.robot = p.loadURDF(urdf, [0, 0, 0], useFixedBase=True, physicsClientId=self.cid)
+            self.robot = urdf_file.load(p, self.cid, urdf)
         except p.error as e:
             p.disconnect(physicsClientId=self.cid)
             raise KinematicsError(f"cannot load the robot URDF {urdf!r} ({e}); give a readable URDF file") from None
-        n = p.getNumJoints(self.robot, physicsClientId=self.cid)
-        info = [p.getJointInfo(self.robot, j, physicsClientId=self.cid) for j in range(n)]
-        by_name = {i[1].decode(): i[0] for i in info}
-        links = {i[12].decode(): i[0] for i in info}
+        info = urdf_file.joints(p, self.cid, self.robot)
+        n = len(info)
+        by_name = {j.name: j.index for j in info}
+        links = urdf_file.links(info)
         if joints is None:
-            self.joints = [i[0] for i in info if i[2] in (p.JOINT_REVOLUTE, p.JOINT_PRISMATIC)]
+            self.joints = [j.index for j in info if j.kind in ("revolute", "prismatic")]
         else:
             missing = [j for j in joints if not isinstance(j, (int, np.integer)) and j not in by_name]
             if missing:
@@ -65,11 +66,11 @@ class UrdfKinematics:
         else:
             raise KinematicsError(f"the URDF {urdf} has no link {ee_link!r}; it has {sorted(links)}")
         # IK solves for every movable joint; remember where ours sit in that vector
-        movable = [i[0] for i in info if i[2] != p.JOINT_FIXED]
+        movable = [j.index for j in info if j.movable]
         self._ik_index = [movable.index(j) for j in self.joints]
-        self.lower = np.array([info[j][8] for j in self.joints])
-        self.upper = np.array([info[j][9] for j in self.joints])
-        self.max_velocity = np.array([info[j][11] for j in self.joints])
+        self.lower = np.array([info[j].lower for j in self.joints])
+        self.upper = np.array([info[j].upper for j in self.joints])
+        self.max_velocity = np.array([info[j].max_velocity for j in self.joints])
         self.table = None
         if table is not None:
             lo, hi = (np.asarray(v, float) for v in table)

@@ -14,6 +14,7 @@ from dataclasses import dataclass, field
 import cv2
 import numpy as np
 
+from gazeteach import urdf as urdf_file
 from gazeteach.geometry import Intrinsics, invert, look_at, make_pose, project, transform_points
 
 from .meshes import write_obj
@@ -373,25 +374,22 @@ class SimWorld:
         """The robot, its arm joints, wrist link, park pose and joint limits, each checked."""
         p, c, cfg = self.p, self.cid, self.cfg
         try:
-            self.robot = p.loadURDF(cfg.robot_urdf, [0, 0, 0], useFixedBase=True, physicsClientId=c)
+            self.robot = urdf_file.load(p, c, cfg.robot_urdf)
         except p.error as e:
             raise WorldError(f"cannot load world.robot_urdf {cfg.robot_urdf!r} ({e}); give a URDF file") from None
-        info = [
-            p.getJointInfo(self.robot, j, physicsClientId=c)
-            for j in range(p.getNumJoints(self.robot, physicsClientId=c))
-        ]
-        revolute = [i for i in info if i[2] == p.JOINT_REVOLUTE]
+        info = urdf_file.joints(p, c, self.robot)
+        revolute = [j for j in info if j.kind == "revolute"]
         if len(revolute) < cfg.arm_dof or cfg.arm_dof < 6:
             raise WorldError(
                 f"{cfg.robot_urdf} has {len(revolute)} revolute joints; world.arm_dof is {cfg.arm_dof} (an arm "
                 "needs 6 or more to point its wrist camera)"
             )
         arm = revolute[: cfg.arm_dof]
-        self.arm_joints = [i[0] for i in arm]
-        self.joint_names = [i[1].decode() for i in arm]
-        self.finger_joints = [i[0] for i in info if i[2] == p.JOINT_PRISMATIC]
-        links = {i[12].decode(): i[0] for i in info}
-        ee = cfg.ee_link if cfg.ee_link is not None else (PANDA_EE_LINK if self.is_panda else info[-1][0])
+        self.arm_joints = [j.index for j in arm]
+        self.joint_names = [j.name for j in arm]
+        self.finger_joints = [j.index for j in info if j.kind == "prismatic"]
+        links = urdf_file.links(info)
+        ee = cfg.ee_link if cfg.ee_link is not None else (PANDA_EE_LINK if self.is_panda else info[-1].index)
         if isinstance(ee, str):
             if ee not in links:
                 raise WorldError(f"world.ee_link {ee!r} is not a link of {cfg.robot_urdf}; it has {sorted(links)}")
@@ -399,8 +397,8 @@ class SimWorld:
         if not 0 <= int(ee) < len(info):
             raise WorldError(f"world.ee_link {ee} is not a link index of {cfg.robot_urdf} (0..{len(info) - 1})")
         self.ee_link = int(ee)
-        self.lower = np.array([i[8] for i in arm])
-        self.upper = np.array([i[9] for i in arm])
+        self.lower = np.array([j.lower for j in arm])
+        self.upper = np.array([j.upper for j in arm])
 
         def per_joint(v, name):
             v = np.asarray(v, float)
@@ -433,7 +431,7 @@ class SimWorld:
         vmax = (
             per_joint(cfg.joint_vmax, "joint_vmax")
             if cfg.joint_vmax is not None
-            else (PANDA_VMAX if datasheet else np.array([i[11] for i in arm], float))
+            else (PANDA_VMAX if datasheet else np.array([j.max_velocity for j in arm], float))
         )
         if np.any(vmax <= 0):
             raise WorldError(
