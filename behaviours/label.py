@@ -8,7 +8,7 @@ import os
 
 from py_trees.common import Status
 
-from gazeteach.dataset import label_object_dir, load_object, object_dirs, register_object, write_coco
+from gazeteach.dataset import label_object_dir, labels_verdict, load_object, object_dirs, register_object, write_coco
 from gazeteach.failures import Reason
 from gazeteach.keys import SESSION_STORE, TEACH_LABELS, TEACH_OBJECT_DIR
 from gazeteach.storage import read_json
@@ -46,23 +46,10 @@ class Label(WorkerLeaf):
         own = result["objects"].get(
             os.path.relpath(self.get(TEACH_OBJECT_DIR) or "", self.get(SESSION_STORE).dataset), {}
         )
-        if own and own.get("labelled", 0) == 0:
-            return self.fail(Reason.NO_LABELS, "the object was not visible in any recorded frame")
-        if own and own.get("moved", 0):
-            n, total = own["moved"], own["labelled"]
-            if n >= total and own.get("first_moved") == 0:  # from the first frame on: never where the robot put it
-                return self.fail(
-                    Reason.OBJECT_MOVED,
-                    f"all {total} recorded frames show empty space where I placed the object: it moved before "
-                    "the recording, or the body camera's calibration puts it centimetres off. The frames are kept "
-                    "but not trained on; check the body camera's calibration, then teach it again",
-                )
-            text = (
-                f"the object seems to have moved during the recording: from frame {own['first_moved']}, {n} of "
-                f"{total} frames show empty space where it was. Those frames are kept but not trained on"
-            )
-            if n >= total:
-                return self.fail(Reason.OBJECT_MOVED, text + "; teach it again without touching it")
+        verdict, reason, text = labels_verdict(own)
+        if verdict == "fail":
+            return self.fail(reason, text)
+        if verdict == "warn":
             self.backend.teacher.tell(text, level="warning")
         fb = own.get("fallback", 0) if own else 0
         self.feedback_message = f"{self.cfg.label.method}: {result['images']} images, {result['annotations']} boxes" + (

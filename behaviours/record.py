@@ -30,7 +30,7 @@ from gazeteach.keys import (
     TEACH_OBJECT_DIR,
     TEACH_PLAN,
 )
-from gazeteach.recording import RecordingError, SweepRecorder, new_object_dir
+from gazeteach.recording import RecordingError, SweepRecorder, new_object_dir, object_meta
 
 from .common import Leaf
 from .prompts import say
@@ -57,7 +57,7 @@ class Record(Leaf):
         self.rec, self._error = None, None
         plan, est, cls = self.get(TEACH_PLAN), self.get(TEACH_ESTIMATE), self.get(TEACH_CLASS_NAME)
         if plan is None or est is None or not cls:
-            self._error = ("not_ready", "nothing to record: no plan, box or class name")
+            self._error = RecordingError(Reason.NOT_READY, "nothing to record: no plan, box or class name")
             return
         paused, self._paused = self._paused, None
         resume = (
@@ -68,21 +68,12 @@ class Record(Leaf):
             if resume:
                 obj_dir, meta = paused["dir"], paused["meta"]
             else:
+                hits = None  # segment.method gaze: the labels' gaze is every hit point of the window
+                if self.cfg.segment.method == "gaze":
+                    hits = self.get(TEACH_GAZE_POINTS)
+                    hits = np.zeros((0, 3)) if hits is None else hits
                 fixes = self.get(TEACH_FIXATIONS) or []
-                meta = {
-                    "class": cls,
-                    "order": self.record()["index"],
-                    "status": "recording",
-                    **est.to_dict(),
-                    "plan": plan.summary(),
-                    # the labels' gaze: the fixations' points, or with segment.method gaze every hit
-                    # point of the window (IROS'23 labels by all of them)
-                    "gaze_points": self._gaze_points(fixes),
-                    "gaze_rays": [
-                        {"origin": f.origin.tolist(), "direction": f.direction.tolist(), "t": [f.t_start, f.t_end]}
-                        for f in fixes
-                    ],
-                }
+                meta = object_meta(cls, self.record()["index"], est, plan, fixes, hits)
                 frame = self.get(TEACH_GAZE_FRAME)
                 obj_dir = new_object_dir(
                     self.get(SESSION_STORE), cls, meta, est.points, None if frame is None else frame.rgb
@@ -98,24 +89,20 @@ class Record(Leaf):
                 meta,
                 resume=paused if resume else None,
             )
-        except (RecordingError, OSError) as e:
-            self._error = (getattr(e, "reason", "storage"), str(e))
+        except RecordingError as e:
+            self._error = e
+            return
+        except OSError as e:
+            self._error = RecordingError(Reason.STORAGE, str(e))
             return
         self.bb.set(TEACH_OBJECT_DIR, obj_dir)
         self.update_record(object_dir=obj_dir)
         if resume:
             b.teacher.tell(say("resuming_recording", frame=self.rec.index))
 
-    def _gaze_points(self, fixes) -> list:
-        if self.cfg.segment.method == "gaze":
-            pts = self.get(TEACH_GAZE_POINTS)
-            pts = np.zeros((0, 3)) if pts is None else np.asarray(pts, float)
-            return pts[np.all(np.isfinite(pts), axis=1)].round(5).tolist()
-        return [f.point.tolist() for f in fixes if f.point is not None]
-
     def update(self):
         if self.rec is None:
-            return self.fail(*self._error)
+            return self.fail(self._error.reason, str(self._error))
         step = self.rec.step(self.now())
         if self.rec.last_frame is not None:
             self.bb.set(TEACH_LAST_VIEW, self.rec.last_frame)

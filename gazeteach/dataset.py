@@ -11,6 +11,7 @@ import os
 import numpy as np
 
 from .config import LabelConfig
+from .failures import Reason
 from .geometry import Intrinsics
 from .labels import projection_roi
 from .segmentation import mirrored
@@ -195,6 +196,35 @@ def label_object_dir(d: str, taught: list[dict], cfg: LabelConfig, fresh: bool =
             n_moved += 1
             first_moved = i if first_moved is None else first_moved
     return {"frames": n_frames, "labelled": n_own, "fallback": n_fallback, "moved": n_moved, "first_moved": first_moved}
+
+
+def labels_verdict(own: dict) -> tuple[str, Reason | None, str]:
+    """What one object's labels (``label_object_dir``'s summary) come to: ("ok", None, ""), ("warn",
+    None, text) when it moved part way through the recording (the later frames are kept but not
+    trained on), or ("fail", reason, text) when no frame shows it, or every frame shows empty space
+    where it was (it moved before the recording, during all of it, or the body camera is off)."""
+    if not own:
+        return "ok", None, ""
+    total, n = own.get("labelled", 0), own.get("moved", 0)
+    if total == 0:
+        return "fail", Reason.NO_LABELS, "the object was not visible in any recorded frame"
+    if not n:
+        return "ok", None, ""
+    if n >= total and own.get("first_moved") == 0:  # from the first frame on: never where the robot put it
+        return (
+            "fail",
+            Reason.OBJECT_MOVED,
+            f"all {total} recorded frames show empty space where I placed the object: it moved before "
+            "the recording, or the body camera's calibration puts it centimetres off. The frames are kept "
+            "but not trained on; check the body camera's calibration, then teach it again",
+        )
+    text = (
+        f"the object seems to have moved during the recording: from frame {own['first_moved']}, {n} of "
+        f"{total} frames show empty space where it was. Those frames are kept but not trained on"
+    )
+    if n >= total:
+        return "fail", Reason.OBJECT_MOVED, text + "; teach it again without touching it"
+    return "warn", None, text
 
 
 class OnlineLabeller:

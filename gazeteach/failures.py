@@ -73,6 +73,7 @@ class Reason(StrEnum):
     COLLISION = "collision"
     PLANNING_ERROR = "planning_error"
     # recording (gazeteach/recording.py, behaviours/record.py)
+    NOT_READY = "not_ready"
     ARM_STOP = "arm_stop"
     ARM_CANCELLED = "arm"
     STORAGE = "storage"
@@ -173,6 +174,7 @@ ENDS_OBJECT = frozenset(
         Reason.TRAJECTORY,
         Reason.COLLISION,
         Reason.PLANNING_ERROR,
+        Reason.NOT_READY,
         Reason.ARM_CANCELLED,
         Reason.STORAGE,
         Reason.RESUME,

@@ -36,6 +36,29 @@ class Step:
     reason: Reason | None = None
 
 
+def object_meta(cls: str, order: int, estimate, plan, fixations, gaze_points=None) -> dict:
+    """What object.json starts as: the class, the dialogue's order, the box, the plan's summary and
+    the labels' gaze: the fixations' points, or (``gaze_points``: segment.method gaze) every finite
+    hit point of the observation window, as IROS'23 labels by all of them."""
+    if gaze_points is not None:
+        pts = np.asarray(gaze_points, float).reshape(-1, 3)
+        points = pts[np.all(np.isfinite(pts), axis=1)].round(5).tolist()
+    else:
+        points = [f.point.tolist() for f in fixations if f.point is not None]
+    return {
+        "class": cls,
+        "order": order,
+        "status": "recording",
+        **estimate.to_dict(),
+        "plan": plan.summary(),
+        "gaze_points": points,
+        "gaze_rays": [
+            {"origin": f.origin.tolist(), "direction": f.direction.tolist(), "t": [f.t_start, f.t_end]}
+            for f in fixations
+        ],
+    }
+
+
 def new_object_dir(store, cls: str, meta: dict, cloud, body_rgb=None) -> str:
     """The object's directory with its object.json (status ``recording``), segmented cloud and
     (``body_rgb``) the body camera's image the person's box was drawn on (body.png)."""

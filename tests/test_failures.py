@@ -125,3 +125,29 @@ def test_a_failing_leaf_writes_the_reason_and_its_retryability():
     f = bb.get("/teach/failure")
     assert leaf.status == py_trees.common.Status.FAILURE
     assert f["reason"] is Reason.REJECTED and f["retryable"] is True and "1 so far" in f["message"]
+
+
+def test_the_labels_verdict_names_its_reason():
+    from gazeteach.dataset import labels_verdict
+
+    assert labels_verdict({}) == ("ok", None, "")
+    assert labels_verdict({"labelled": 0})[:2] == ("fail", Reason.NO_LABELS)
+    assert labels_verdict({"labelled": 10, "moved": 10, "first_moved": 0})[:2] == ("fail", Reason.OBJECT_MOVED)
+    assert labels_verdict({"labelled": 10, "moved": 10, "first_moved": 3})[:2] == ("fail", Reason.OBJECT_MOVED)
+    verdict, reason, text = labels_verdict({"labelled": 10, "moved": 4, "first_moved": 6})
+    assert verdict == "warn" and reason is None and "from frame 6, 4 of 10" in text
+
+
+def test_record_without_a_plan_fails_with_a_reason_that_ends_the_object():
+    from behaviours import Record
+    from gazeteach.failures import ENDS_OBJECT
+
+    from fakes import leaf_blackboard, tick
+
+    bb = leaf_blackboard(None, SessionConfig(), teach__plan=None, teach__estimate=None, teach__class_name=None)
+    leaf = Record("Record")
+    leaf.setup()
+    tick(leaf)
+    f = bb.get("/teach/failure")
+    assert leaf.status == py_trees.common.Status.FAILURE and f["reason"] is Reason.NOT_READY
+    assert Reason.NOT_READY in ENDS_OBJECT and "nothing to record" in f["message"]
