@@ -17,13 +17,17 @@ from .record import Record
 from .segment import BY_METHOD as SEGMENT_BY_METHOD
 from .segment import GazeBox, ProposeBox, Segment
 from .select import AskToSelect, AwaitSelect
-from .track_gaze import TrackGaze
+from .track_gaze import BY_METHOD as GAZE_BY_METHOD
+from .track_gaze import ObserveGaze, TrackGaze, TrackGazeOnImage
 from .train import DeferTraining, Train
 
 __all__ = [
     "AwaitCalibration",
     "CalibrationFresh",
     "TrackGaze",
+    "TrackGazeOnImage",
+    "ObserveGaze",
+    "GAZE_BY_METHOD",
     "Segment",
     "GazeBox",
     "ProposeBox",

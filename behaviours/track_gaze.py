@@ -1,11 +1,15 @@
 """Track Gaze: collect gaze for a window, find fixations, put them on the body camera's scene.
+One leaf per segment.method, picked by the tree builder (``BY_METHOD``), each named "Track Gaze":
+
+- ``TrackGaze`` (cloud): the fixations on the body camera's depth, fused over the window;
+- ``TrackGazeOnImage`` (proposals): the fixations without depth (the proposals map them through
+  the headset's scene camera, whose image it keeps: /teach/headset_view);
+- ``ObserveGaze`` (gaze, IROS'23): the observation window (gaze.observation_s) counted down to the
+  person, every sample's headset hit point into base_link (/teach/gaze_points); the body camera's
+  depth is not used, its image is kept for the dashboard and the report.
 
 Runs under the calibration guard (Calibration Fresh? is ticked before it every tick). Retryable
 failure when too few fixations land on the scene.
-
-With segment.method gaze (IROS'23) it collects for gaze.observation_s instead, and maps every
-sample's headset hit point into base_link (/teach/gaze_points): the body camera's depth is not
-used; its image is kept for the dashboard and the report.
 
 Reads: /teach/calibration. Writes: /teach/gaze_frame (the body RGB-D frame the fixations are
 mapped onto: for segment.method cloud the fusion of up to segment.depth_frames new frames of the
@@ -49,6 +53,8 @@ def gaze_points(batch: GazeBatch, T_base_headset) -> np.ndarray:
 
 
 class TrackGaze(WorkerLeaf):
+    """segment.method cloud (module docstring)."""
+
     READS = (TEACH_CALIBRATION,)
     WRITES = (
         TEACH_GAZE_FRAME,
@@ -60,31 +66,22 @@ class TrackGaze(WorkerLeaf):
     )
     PHASE = "Track Gaze"
     ERROR_REASON = Reason.GAZE_ERROR
-
-    @property
-    def proposals(self) -> bool:
-        return self.cfg.segment.method == "proposals"
-
-    @property
-    def gaze_box(self) -> bool:
-        return self.cfg.segment.method == "gaze"
-
-    @property
-    def use_depth(self) -> bool:
-        """Fixations are put on the body camera's depth (segment.method cloud)."""
-        return not (self.proposals or self.gaze_box)
+    USE_DEPTH = True  # the fixations are put on the body camera's depth, fused over the window
 
     @property
     def window_s(self) -> float:
-        return self.cfg.gaze.observation_s if self.gaze_box else self.cfg.gaze.window_s
+        return self.cfg.gaze.window_s
+
+    def headset_view(self):
+        """The headset scene camera's image for this attempt (only the proposals need one)."""
+        return None
 
     def start(self):
         self.backend.gaze.read()  # gaze from before this attempt is not about this object
         self.batches = []
         self.bb.set(TEACH_FIXATIONS, [])
         self.bb.set(TEACH_GAZE_POINTS, None)
-        cam = self.backend.capability("headset_camera") if self.proposals else None
-        self.bb.set(TEACH_HEADSET_VIEW, cam.capture() if cam is not None else None)
+        self.bb.set(TEACH_HEADSET_VIEW, self.headset_view())
         self.frame = self.backend.body_camera.capture()
         self.frames = [self.frame] if self.frame is not None else []
         self.collecting = True
@@ -112,7 +109,7 @@ class TrackGaze(WorkerLeaf):
                     return self.fail(Reason.NO_CAMERA, "the body camera sends no images; check the camera")
                 return Status.RUNNING
             self.frames = [self.frame]
-        elif self.use_depth and self.collecting and len(self.frames) < self.cfg.segment.depth_frames:
+        elif self.USE_DEPTH and self.collecting and len(self.frames) < self.cfg.segment.depth_frames:
             fr = self.backend.body_camera.capture()  # one more frame of the window to fuse (a new one only)
             if fr is not None and fr.stamp != self.frames[-1].stamp:
                 if np.array_equal(fr.depth, self.frames[-1].depth):
@@ -120,35 +117,38 @@ class TrackGaze(WorkerLeaf):
                 else:
                     self.frames.append(fr)
         if self.elapsed() < self.next_eval:
-            if self.gaze_box:  # the observation countdown the person sees (and the headset's progress bar)
-                self.feedback_message = f"keep looking all over the object: {self.next_eval - self.elapsed():.0f} s"
-                self.backend.teacher.progress("Observe", min(self.elapsed() / self.window_s, 1.0))
-            else:
-                self.feedback_message = f"gazing {self.elapsed():.1f}/{self.window_s:.1f} s"
+            self.gazing()
             return Status.RUNNING
         cal = self.backend.calibration.headset_to_base()
         if cal is None:  # the guard above checks every tick; this is its last word
             return self.fail(Reason.CALIBRATION_LOST, "the headset calibration was lost")
         self.bb.set(TEACH_CALIBRATION, cal)
         self._batch = GazeBatch.concat(self.batches)
-        if self.gaze_box:
-            if len(self._batch) and self._batch.hit is None:
-                return self.fail(
-                    Reason.NO_GAZE_HITS,
-                    "segment.method gaze needs the headset's gaze hit points, and the headset sends none "
-                    "(ROS: the gaze hit-point topic); use segment.method cloud",
-                )
-            self._points = gaze_points(self._batch, cal.T_base_headset)
+        early = self.before_mapping(cal)
+        if early is not None:
+            return early
         self.start_job(
             _map_fixations,
             self._batch,
             cal.T_base_headset,
             list(self.frames),
             cfg,
-            self.use_depth,
+            self.USE_DEPTH,
             self.cfg.segment.depth_min_share,
         )
         return Status.RUNNING
+
+    def gazing(self):
+        """Each tick of the window: what the dashboard says."""
+        self.feedback_message = f"gazing {self.elapsed():.1f}/{self.window_s:.1f} s"
+
+    def before_mapping(self, cal):
+        """The window is over and the calibration known: a Status to end with instead of mapping."""
+        return None
+
+    def landed(self, fixes) -> list:
+        """The fixations that count: those with a point on the body camera's scene."""
+        return [f for f in fixes if f.point is not None]
 
     def running(self, job):
         # the samples are taken every tick while the fixations are mapped too: what the person looks at
@@ -160,10 +160,7 @@ class TrackGaze(WorkerLeaf):
     def on_success(self, result):
         fixes, self.frame = result
         cfg = self.cfg.gaze
-        if self.gaze_box:
-            return self._on_gaze_points(fixes)
-        # proposals map the fixations by the headset camera's image: they need no point on the depth
-        hits = fixes if self.proposals else [f for f in fixes if f.point is not None]
+        hits = self.landed(fixes)
         if len(hits) >= cfg.min_fixations:
             self.bb.set(TEACH_GAZE_FRAME, self.frame)
             self.bb.set(TEACH_FIXATIONS, fixes)
@@ -189,8 +186,47 @@ class TrackGaze(WorkerLeaf):
             reason = Reason.FEW_FIXATIONS
         return self.fail(reason, msg)
 
-    def _on_gaze_points(self, fixes):
-        """segment.method gaze: the window is over; Segment judges its points (too few: look again)."""
+
+class TrackGazeOnImage(TrackGaze):
+    """segment.method proposals: the fixations without depth (module docstring)."""
+
+    USE_DEPTH = False
+
+    def headset_view(self):
+        cam = self.backend.capability("headset_camera")
+        return cam.capture() if cam is not None else None
+
+    def landed(self, fixes) -> list:
+        return list(fixes)  # mapped by the headset camera's image: they need no point on the depth
+
+
+class ObserveGaze(TrackGaze):
+    """segment.method gaze (IROS'23): the observation window and its hit points (module docstring)."""
+
+    USE_DEPTH = False
+
+    @property
+    def window_s(self) -> float:
+        return self.cfg.gaze.observation_s
+
+    def gazing(self):
+        # the observation countdown the person sees (and the headset's progress bar)
+        self.feedback_message = f"keep looking all over the object: {self.next_eval - self.elapsed():.0f} s"
+        self.backend.teacher.progress("Observe", min(self.elapsed() / self.window_s, 1.0))
+
+    def before_mapping(self, cal):
+        if len(self._batch) and self._batch.hit is None:
+            return self.fail(
+                Reason.NO_GAZE_HITS,
+                "segment.method gaze needs the headset's gaze hit points, and the headset sends none "
+                "(ROS: the gaze hit-point topic); use segment.method cloud",
+            )
+        self._points = gaze_points(self._batch, cal.T_base_headset)
+        return None
+
+    def on_success(self, result):
+        """The window is over; Gaze Box judges its points (too few: look again)."""
+        fixes, self.frame = result
         pts = self._points
         s = summarise_gaze(self._batch)
         if s["samples"] == 0:
@@ -206,3 +242,7 @@ class TrackGaze(WorkerLeaf):
         n = int(np.all(np.isfinite(pts), axis=1).sum()) if pts is not None else 0
         self.feedback_message = f"{n} gaze points in {self.window_s:.0f} s"
         return Status.SUCCESS
+
+
+#: the leaf of each segment.method (the tree builder picks by it)
+BY_METHOD = {"cloud": TrackGaze, "proposals": TrackGazeOnImage, "gaze": ObserveGaze}

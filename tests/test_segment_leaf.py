@@ -116,3 +116,31 @@ def test_known_sim_scenes(index, what):
     est = segment_object(pts, fixes, cfg.segment, T_base_cam=frame.T_base_cam, intrinsics=frame.intrinsics, colors=rgb)
     iou3d, iou2d = aabb_iou(est.aabb_min, est.aabb_max, gt_lo, gt_hi), box_iou(est.box2d, gt_2d)
     assert iou3d >= 0.7 and iou2d >= 0.6, (what, iou3d, iou2d)
+
+
+@pytest.mark.parametrize(
+    "method,gaze,box",
+    [
+        ("cloud", "TrackGaze", "Segment"),
+        ("proposals", "TrackGazeOnImage", "ProposeBox"),
+        ("gaze", "ObserveGaze", "GazeBox"),
+    ],
+)
+def test_each_segment_method_builds_its_own_leaves(method, gaze, box):
+    """One leaf per method, picked by the builder: no leaf branches on segment.method."""
+    import dataclasses
+
+    from trees.redetect import create_redetect_tree
+    from trees.teach import create_teach_tree
+
+    base = SessionConfig()
+    cfg = dataclasses.replace(
+        base,
+        segment=dataclasses.replace(base.segment, method=method),
+        tree=dataclasses.replace(base.tree, dialogue="iros23" if method == "gaze" else "hri23"),
+    )
+    kinds = {type(n).__name__ for n in create_teach_tree(cfg).iterate()}
+    assert gaze in kinds and box in kinds
+    others = {"TrackGaze", "TrackGazeOnImage", "ObserveGaze", "Segment", "ProposeBox", "GazeBox"} - {gaze, box}
+    assert not (kinds & others), kinds & others
+    assert gaze in {type(n).__name__ for n in create_redetect_tree(cfg).iterate()}

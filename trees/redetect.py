@@ -17,17 +17,15 @@ from __future__ import annotations
 
 import py_trees
 
-from behaviours import FailureIs, Recovery, Tell, TrackGaze
+from behaviours import FailureIs, Recovery, Tell
 from behaviours.detect import Detect, Name
 from gazeteach.config import SessionConfig
 
-from .teach import await_calibration
+from .teach import await_calibration, track_gaze
 
 
 def create_redetect_tree(cfg: SessionConfig) -> py_trees.behaviour.Behaviour:
-    look = py_trees.composites.Sequence(
-        "Look", memory=True, children=[TrackGaze("Track Gaze"), Detect("Detect"), Name("Name")]
-    )
+    look = py_trees.composites.Sequence("Look", memory=True, children=[track_gaze(cfg), Detect("Detect"), Name("Name")])
     again = py_trees.composites.Sequence(
         "Look Again",
         memory=True,

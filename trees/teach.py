@@ -87,6 +87,7 @@ import py_trees
 from py_trees.composites import Selector, Sequence
 
 from behaviours import (
+    GAZE_BY_METHOD,
     SEGMENT_BY_METHOD,
     AskClassName,
     AskToMoveCloser,
@@ -117,7 +118,6 @@ from behaviours import (
     SessionFinished,
     ShowBoxAgain,
     Tell,
-    TrackGaze,
     Train,
     ValidateName,
 )
@@ -159,6 +159,11 @@ def await_calibration(cfg: SessionConfig):
     )
 
 
+def track_gaze(cfg: SessionConfig):
+    """The leaf that collects the gaze: one per segment.method (behaviours/track_gaze.py)."""
+    return GAZE_BY_METHOD[cfg.segment.method]("Track Gaze")
+
+
 def find_object(cfg: SessionConfig):
     """The leaf that finds the object under the gaze: one per segment.method (behaviours/segment.py)."""
     leaf = SEGMENT_BY_METHOD[cfg.segment.method]
@@ -184,7 +189,7 @@ def identify(cfg: SessionConfig):
             Sequence(
                 "Observe and Box" if iros23 else "Gaze and Segment",
                 memory=True,
-                children=[TrackGaze("Track Gaze"), find_object(cfg)],
+                children=[track_gaze(cfg), find_object(cfg)],
             ),
         ],
     )
