@@ -8,7 +8,7 @@ Per scene, with ArUco markers on the table's rim:
   scene (the depth mesh), projected into the body camera.
 - **IROS'20 distillation**: selective search ("quality") on the body RGB image; boxes holding the
   mapped gaze point, order kept; of those, the boxes that one table-top object can fill once lifted
-  onto the marker plane (``segment.proposal_max_object_m``, our addition), as Segment shows them;
+  onto the marker plane (``segment.proposal.max_object_m``, our addition), as Segment shows them;
   the seed's figures against the target's rendered box, and (``*_seed_rule``) without that filter.
 - **HRI'22 3D segmentation** on the same fixations: its 2D box's IoU (``seg3d_iou2d``).
 - **IRC'22 gaze-only**: a 30 s recording of the person looking around the scene (objects and
@@ -132,17 +132,17 @@ def run_scene(index: int, seed: int, cfg: SessionConfig, mode: str = "quality", 
         for name, r in (("homography_err_px", ref_true), ("homography_err_px_vs_own_rays", ref)):
             err = np.linalg.norm(mapped[hgt] - r, axis=1)
             out[f"{name}@{hgt:g}"] = float(np.nanmedian(err)) if np.isfinite(err).any() else float("nan")
-    bpx = mapped[cfg.segment.proposal_map_height_m]
+    bpx = mapped[cfg.segment.proposal.map_height_m]
     for name in ("homography_err_px", "homography_err_px_vs_own_rays"):
-        out[name] = out[f"{name}@{cfg.segment.proposal_map_height_m:g}"]
+        out[name] = out[f"{name}@{cfg.segment.proposal.map_height_m:g}"]
     g_marker = gaze_point(bpx, w)
     g_depth = gaze_point(ref, w)
-    # the stretch of the gaze ray over the table (segment.proposal_gaze_top_m; 0 = the one point g_marker)
+    # the stretch of the gaze ray over the table (segment.proposal.gaze_top_m; 0 = the one point g_marker)
     seg = np.stack([g_marker, g_marker])
-    if cfg.segment.proposal_gaze_top_m > 0:
+    if cfg.segment.proposal.gaze_top_m > 0:
         try:
             seg = gaze_ray_segment(
-                ds, db, board, sK, frame.intrinsics, gaze_point(spx, w), cfg.segment.proposal_gaze_top_m
+                ds, db, board, sK, frame.intrinsics, gaze_point(spx, w), cfg.segment.proposal.gaze_top_m
             )
         except MappingError as e:
             seg = np.full((2, 2), np.nan)
@@ -153,10 +153,10 @@ def run_scene(index: int, seed: int, cfg: SessionConfig, mode: str = "quality", 
     # --- IROS'20 proposals, distilled by the marker-mapped gaze (and, for comparison, the depth-mapped gaze)
     t0 = time.perf_counter()
     raw = selective_search(frame.rgb, mode)
-    boxes = dedup(raw, cfg.segment.proposal_dedup_iou)
+    boxes = dedup(raw, cfg.segment.proposal.dedup_iou)
     out["proposal_s"] = time.perf_counter() - t0
     table_z = float(np.mean([c[:, 2].mean() for c in board.values()]))
-    max_m = cfg.segment.proposal_max_object_m
+    max_m = cfg.segment.proposal.max_object_m
 
     def shown(bx, kept):  # what Segment offers the person: distilled, then only boxes one object can fill
         return plausible(bx, kept, frame.T_base_cam, frame.intrinsics, table_z, max_m)
@@ -286,7 +286,7 @@ def summarise(scenes: list[dict], clf_rows: list[dict], reg_rows: list[dict], cl
         "best_iou_full_set": _mean([p["best_iou"] for p in P]),
         "first_sufficient_after": _mean([p["first_sufficient_after"] for p in P if p["first_sufficient_after"] > 0]),
         "no_sufficient_box_kept": int(sum(p["first_sufficient_after"] == 0 for p in P)),
-        # distilled by the one mapped gaze point (segment.proposal_gaze_top_m = 0), then the size check
+        # distilled by the one mapped gaze point (segment.proposal.gaze_top_m = 0), then the size check
         "proposals_after_point_rule": _mean([s["proposals_point_rule"]["proposals_after"] for s in scenes]),
         "precision_gain_point_rule": (
             _mean([s["proposals_point_rule"]["precision_after"] for s in scenes]) / max(pb, 1e-12)
@@ -295,7 +295,7 @@ def summarise(scenes: list[dict], clf_rows: list[dict], reg_rows: list[dict], cl
         "no_sufficient_box_kept_point_rule": int(
             sum(s["proposals_point_rule"]["first_sufficient_after"] == 0 for s in scenes)
         ),
-        # the seed's distillation alone (one gaze point, proposal_max_object_m = 0: every box holding it)
+        # the seed's distillation alone (one gaze point, proposal.max_object_m = 0: every box holding it)
         "proposals_after_seed_rule": _mean([s["proposals_seed_rule"]["proposals_after"] for s in scenes]),
         "best_index_after_seed_rule": _mean(
             [
@@ -311,7 +311,7 @@ def summarise(scenes: list[dict], clf_rows: list[dict], reg_rows: list[dict], cl
         "best_of_3_iou_ge_0_7_seed_rule": float(
             np.mean([s["proposals_seed_rule"]["best_of_k_iou"] >= 0.7 for s in scenes])
         ),
-        # selective search's own list, without de-duplication (segment.proposal_dedup_iou = 1), seed rule
+        # selective search's own list, without de-duplication (segment.proposal.dedup_iou = 1), seed rule
         "proposals_before_raw": _mean([s["proposals_raw"]["proposals_before"] for s in scenes]),
         "proposals_after_raw": _mean([s["proposals_raw"]["proposals_after"] for s in scenes]),
         "best_index_before_raw": _mean([s["proposals_raw"]["best_index_before"] for s in scenes]),

@@ -75,7 +75,7 @@ def run_scene(index: int, seed: int, cfg: SessionConfig, person: str = "ideal", 
     for variant in ("main", "nosplit", "vote"):
         scfg = cfg.segment
         if variant == "nosplit":
-            scfg = replace(scfg, split_adjacent=False)
+            scfg = replace(scfg, split=replace(scfg.split, adjacent=False))
         elif variant == "vote":
             scfg = replace(scfg, choose="vote")
         t0 = time.perf_counter()

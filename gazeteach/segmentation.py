@@ -161,7 +161,7 @@ def segment_object(
     for k in near:
         idx = np.flatnonzero(labels == k)
         sub = np.zeros(len(idx), int)
-        if cfg.split_adjacent:
+        if cfg.split.adjacent:
             if above_rgb is not None:
                 sub = split_by_colour(above[idx], above_rgb[idx], cfg)
             sub2 = np.zeros_like(sub)
@@ -328,7 +328,7 @@ def split_by_colour(points: np.ndarray, rgb: np.ndarray, cfg: SegmentConfig) -> 
     cv2.setRNGSeed(0)
     crit = (cv2.TERM_CRITERIA_EPS + cv2.TERM_CRITERIA_MAX_ITER, 30, 1e-4)
     _, lbl, centres = cv2.kmeans(chroma, 2, None, crit, 3, cv2.KMEANS_PP_CENTERS)
-    if np.linalg.norm(centres[0] - centres[1]) < cfg.split_chroma_delta:
+    if np.linalg.norm(centres[0] - centres[1]) < cfg.split.chroma_delta:
         return one
     lbl = lbl.ravel()
     pairs = cKDTree(points).query_pairs(cfg.cluster_eps_m, output_type="ndarray")
@@ -348,13 +348,13 @@ def split_by_colour(points: np.ndarray, rgb: np.ndarray, cfg: SegmentConfig) -> 
 def split_footprint(points: np.ndarray, cfg: SegmentConfig) -> np.ndarray:
     """Touching objects that DBSCAN merged: split the cluster's footprint on the table where it
     narrows (see _footprint_parts). Tried first on the cluster's part higher than
-    ``split_upper_m`` above the table, so a thin base plate joining two objects does not hide
+    ``split.upper_m`` above the table, so a thin base plate joining two objects does not hide
     the neck between them (the lower points then join the nearest upper part), then on the
     whole cluster (for objects lower than that).
     Returns a part label per point (all 0: one object)."""
     from scipy.spatial import cKDTree
 
-    upper = points[:, 2] - points[:, 2].min() >= cfg.split_upper_m
+    upper = points[:, 2] - points[:, 2].min() >= cfg.split.upper_m
     if upper.sum() >= 2 * cfg.min_cluster_voxels and not upper.all():
         lab_up = _footprint_parts(points[upper], cfg)
         if lab_up.max() > 0:
@@ -367,10 +367,10 @@ def _footprint_parts(points: np.ndarray, cfg: SegmentConfig) -> np.ndarray:
     """Touching objects that DBSCAN merged: split the cluster's footprint on the table where it
     narrows. Returns a part label per point (all 0: one object).
 
-    The footprint (points dropped onto the table, ``split_cell_m`` grid) gets its distance
-    transform (OpenCV); its local maxima at least ``split_min_peak_m`` thick are object
+    The footprint (points dropped onto the table, ``split.cell_m`` grid) gets its distance
+    transform (OpenCV); its local maxima at least ``split.min_peak_m`` thick are object
     candidates. Two stay one object when the footprint still joins them where it is at least
-    ``split_saddle_ratio`` times the smaller one's inscribed radius thick, or at most one cell
+    ``split.saddle_ratio`` times the smaller one's inscribed radius thick, or at most one cell
     thinner than it, so a ring, a bent bar or a mug with its handle is not cut up; cells then go
     to the nearest inscribed disc. Written here because neither library merges basins by
     prominence (OpenCV's watershed floods by colour differences, scipy's watershed_ift floods the
@@ -383,7 +383,7 @@ def _footprint_parts(points: np.ndarray, cfg: SegmentConfig) -> np.ndarray:
     one = np.zeros(len(points), int)
     if len(points) < 2 * cfg.min_cluster_voxels:
         return one
-    g = cfg.split_cell_m
+    g = cfg.split.cell_m
     lo = points[:, :2].min(axis=0) - 3 * g
     ij = np.floor((points[:, :2] - lo) / g).astype(int)
     nx, ny = ij.max(axis=0) + 4
@@ -393,8 +393,8 @@ def _footprint_parts(points: np.ndarray, cfg: SegmentConfig) -> np.ndarray:
     # a hollow object (a mug's rim, a bowl) stands on a solid footprint
     occ = ndimage.binary_fill_holes(occ).astype(np.uint8)
     dist = cv2.distanceTransform(occ, cv2.DIST_L2, 5) * g
-    k = 2 * max(1, int(round(cfg.split_min_peak_m / g))) + 1
-    peaks = (dist >= cv2.dilate(dist, np.ones((k, k), np.uint8)) - 1e-9) & (dist >= cfg.split_min_peak_m)
+    k = 2 * max(1, int(round(cfg.split.min_peak_m / g))) + 1
+    peaks = (dist >= cv2.dilate(dist, np.ones((k, k), np.uint8)) - 1e-9) & (dist >= cfg.split.min_peak_m)
     n, markers = cv2.connectedComponents(peaks.astype(np.uint8), connectivity=8)
     if n - 1 < 2:
         return one
@@ -417,7 +417,7 @@ def _footprint_parts(points: np.ndarray, cfg: SegmentConfig) -> np.ndarray:
     for i in range(m):
         for j in range(i + 1, m):
             r_min = min(radius[i], radius[j])
-            level = min(cfg.split_saddle_ratio * r_min, r_min - g)
+            level = min(cfg.split.saddle_ratio * r_min, r_min - g)
             _, comp = cv2.connectedComponents((dist >= level).astype(np.uint8), connectivity=8)
             (ri, ci), (rj, cj) = np.round(centre[i]).astype(int), np.round(centre[j]).astype(int)
             if comp[ri, ci] == comp[rj, cj]:

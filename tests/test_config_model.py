@@ -40,17 +40,19 @@ def test_good_values_pass_and_a_float_takes_an_integer():
 
 
 def test_every_default_is_in_its_range_and_every_number_has_one():
+    from gazeteach.config import docs
+
     c = SessionConfig()  # constructing validates every default
-    unranged = []
+    unranged, n = [], 0
     for sec in dataclasses.fields(c):
-        cls = type(getattr(c, sec.name))
-        for name, info in cls.__pydantic_fields__.items():
-            kind = info.annotation
-            if kind in (int, float) and not info.metadata:
-                unranged.append(f"{sec.name}.{name}")
-            assert info.description, f"{sec.name}.{name} has no description"
+        for path, _cls, _name, info in docs.settings(sec.name):
+            n += 1
+            if info.annotation in (int, float) and not info.metadata:
+                unranged.append(path)
+            assert info.description, f"{path} has no description"
     # numbers that may be negative, or anything (a height in base_link)
-    assert unranged == ["segment.gaze_table_z_m"], unranged
+    assert unranged == ["segment.gaze_box.table_z_m"], unranged
+    assert n == 154
 
 
 def test_the_checks_across_settings_are_the_models():
@@ -75,6 +77,18 @@ def test_an_old_name_fails_with_the_new_one(tmp_path):
     f.write_text("tree: {move_retries: 0, confirm_timeout_s: 12}\nrecord: {views: 36}\n")
     c = load_config(str(f))
     assert c.tree.move_retries == 0 and c.record.views == 36 and ("tree", "move_retries") in c.explicit
+
+
+def test_a_sub_section_is_set_by_its_path_and_an_old_prefix_names_it():
+    c = _set("segment.proposal.mode=fast", "segment.gaze_box.max_m=0.3")
+    assert c.segment.proposal.mode == "fast" and c.segment.gaze_box.max_m == 0.3
+    assert ("segment", "proposal.mode") in c.explicit
+    c2 = SessionConfig().update({"segment": {"split": {"adjacent": False}}})
+    assert c2.segment.split.adjacent is False
+    with pytest.raises(ConfigError, match="segment.gaze_box_max_m is now segment.gaze_box.max_m"):
+        SessionConfig().update({"segment": {"gaze_box_max_m": 0.3}})
+    with pytest.raises(ConfigError, match="segment.proposal.mode"):
+        _set("segment.proposal.mode=slow")
 
 
 def test_an_unknown_setting_or_section_is_refused():

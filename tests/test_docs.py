@@ -18,10 +18,10 @@ def _read(*path):
 
 def test_every_setting_is_documented_and_nothing_else():
     doc = _read("docs", "config.md")
-    listed = set(re.findall(r"^\| `(\w+\.\w+)` \|", doc, re.M))
-    fields = {
-        f"{s.name}.{f.name}" for s in dataclasses.fields(SessionConfig) for f in dataclasses.fields(s.default_factory)
-    }
+    from gazeteach.config import docs
+
+    listed = set(re.findall(r"^\| `(\w+(?:\.\w+)+)` \|", doc, re.M))
+    fields = {path for sec in dataclasses.fields(SessionConfig) for path, *_ in docs.settings(sec.name)}
     assert fields - listed == set(), "settings missing from docs/config.md"
     assert listed - fields == set(), "docs/config.md lists settings that do not exist"
 

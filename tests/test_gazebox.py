@@ -32,7 +32,7 @@ def test_glances_off_the_table_are_dropped_and_the_box_stands_on_the_table():
     est = gaze_box(np.concatenate([on, off, nan]), SegmentConfig())
     assert est.votes == 200
     assert est.aabb_min[2] == 0.0  # not under the table top
-    assert est.extent[2] >= SegmentConfig().gaze_box_min_extent_m
+    assert est.extent[2] >= SegmentConfig().gaze_box.min_extent_m
     assert np.allclose(est.center[:2], [0.5, 0.0], atol=0.01)
 
 

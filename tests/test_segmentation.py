@@ -4,6 +4,7 @@ import numpy as np
 import pytest
 
 from gazeteach.config import SegmentConfig
+from gazeteach.config.segment import SplitConfig
 from gazeteach.segmentation import SegmentationError, segment_object
 from gazeteach.types import Fixation
 
@@ -144,7 +145,7 @@ def test_touching_objects_of_two_colours_are_split_and_the_looked_at_one_kept():
     for choose in ("likelihood", "vote"):
         cfg = SegmentConfig(choose=choose)
         merged = segment_object(
-            pts, _fix([0.49, 0.09, 0.1]), SegmentConfig(choose=choose, split_adjacent=False), colors=rgb
+            pts, _fix([0.49, 0.09, 0.1]), SegmentConfig(choose=choose, split=SplitConfig(adjacent=False)), colors=rgb
         )
         assert merged.aabb_max[1] > 0.2  # without the split, DBSCAN merges the two
         est = segment_object(pts, _fix([0.49, 0.09, 0.1]), cfg, colors=rgb)
@@ -160,7 +161,7 @@ def test_touching_objects_of_one_colour_are_split_at_the_neck():
     a = _cylinder(0.50, 0.00, 0.04, 0.08)
     b = _cylinder(0.50, 0.082, 0.035, 0.06)  # 2 mm gap: one DBSCAN cluster
     pts = np.concatenate([table, a, b])
-    merged = segment_object(pts, _fix([0.50, 0.08, 0.06]), SegmentConfig(split_adjacent=False))
+    merged = segment_object(pts, _fix([0.50, 0.08, 0.06]), SegmentConfig(split=SplitConfig(adjacent=False)))
     assert merged.extent[1] > 0.14
     est = segment_object(pts, _fix([0.50, 0.08, 0.06]), SegmentConfig())
     assert est.parts == 2 and est.aabb_min[1] > 0.035 and est.extent[2] < 0.07
@@ -203,8 +204,8 @@ def test_a_thin_bar_one_cell_narrower_in_the_middle_is_one_object():
 
     cfg = SegmentConfig()
     for w_end, w_neck in ((6, 4), (5, 4), (6, 5)):
-        assert split_footprint(_bar_footprint(w_end, w_neck, cfg.split_cell_m), cfg).max() == 0
-    assert split_footprint(_bar_footprint(8, 4, cfg.split_cell_m), cfg).max() == 1
+        assert split_footprint(_bar_footprint(w_end, w_neck, cfg.split.cell_m), cfg).max() == 0
+    assert split_footprint(_bar_footprint(8, 4, cfg.split.cell_m), cfg).max() == 1
 
 
 def test_the_table_band_is_measured_from_the_frames_own_noise():

@@ -14,7 +14,7 @@ import os
 import re
 import sys
 import typing
-from dataclasses import fields
+from dataclasses import fields, is_dataclass
 
 from pydantic_core import PydanticUndefined
 
@@ -44,15 +44,33 @@ def _allowed(cls, name) -> str:
 def table(section: str) -> str:
     """The settings of ``section`` as a Markdown table: key, default, range or allowed values, and
     what it means (unit, source, what was measured)."""
-    cls = type(getattr(SessionConfig(), section))
     rows = ["| key | default | range | unit, source, why (and what was measured) |", "|---|---|---|---|"]
-    for f in fields(cls):
-        info = cls.__pydantic_fields__[f.name]
+    for path, cls, name, info in settings(section):
         default = info.default if info.default is not PydanticUndefined else None
-        limits = _range(info) or _allowed(cls, f.name)
+        limits = _range(info) or _allowed(cls, name)
         text = (info.description or "").replace("|", "\\|")
-        rows.append(f"| `{section}.{f.name}` | `{default!r}` | {limits} | {text} |")
+        rows.append(f"| `{path}` | `{default!r}` | {limits} | {text} |")
     return "\n".join(rows)
+
+
+def settings(section: str):
+    """(dotted path, its section's class, name, pydantic FieldInfo) of every setting under
+    ``section``, a sub-section's after the section's own."""
+    out, subs = [], []
+
+    def walk(obj, path):
+        cls = type(obj)
+        for f in fields(cls):
+            value = getattr(obj, f.name)
+            if is_dataclass(value):
+                subs.append((value, f"{path}.{f.name}"))
+            else:
+                out.append((f"{path}.{f.name}", cls, f.name, cls.__pydantic_fields__[f.name]))
+
+    walk(getattr(SessionConfig(), section), section)
+    while subs:
+        walk(*subs.pop(0))
+    return out
 
 
 def sections() -> list[str]:

@@ -2,9 +2,163 @@
 
 from __future__ import annotations
 
+from dataclasses import field
 from typing import Literal
 
 from .base import section, setting
+
+
+@section
+class SplitConfig:
+    """Adjacent objects (HRI'22's main failure [seed L3042]): split by colour, then by the
+    footprint's neck (gazeteach/segmentation.py)."""
+
+    adjacent: bool = setting(True, doc="on by default (measured: gazeteach bench segmentation)")
+    chroma_delta: float = setting(
+        0.06,
+        gt=0,
+        doc=(
+            "rg-chromaticity distance between two colour classes that makes them two objects (our choice; "
+            "grey vs a saturated colour differ by 0.1-0.3)"
+        ),
+    )
+    cell_m: float = setting(0.005, gt=0, doc="m; footprint grid cell (= voxel size)")
+    min_peak_m: float = setting(
+        0.012,
+        gt=0,
+        doc=(
+            'm; a part must be at least this "thick" (inscribed radius) to stand alone; the thinnest sim '
+            "objects (banana-like bars) are 2.8 cm wide"
+        ),
+    )
+    upper_m: float = setting(
+        0.02,
+        ge=0,
+        doc=(
+            "m; second try on the footprint of what stands higher than this (a cone's base plate, 1 cm, "
+            "joined it to a touching mug; measured)"
+        ),
+    )
+    saddle_ratio: float = setting(
+        0.75,
+        gt=0,
+        doc=(
+            "parts whose neck is wider than this x the smaller part's inscribed radius are one object. Two "
+            "tangent discs give ~0.55 on the 4 mm grid (the cusp closes up), a ring or a bent bar ~0.9 "
+            "(measured in tests/test_segmentation)"
+        ),
+    )
+
+
+@section
+class ProposalConfig:
+    """segment.method proposals (IROS'20, gazeteach/localisation/): the gaze mapped by the table
+    markers, selective search."""
+
+    map_height_m: float = setting(
+        0.05,
+        ge=0,
+        doc=(
+            "m above the markers: the plane the gaze homography maps (0 = the seed's marker plane; measured: "
+            "bench localisation, homography_err_px@h)"
+        ),
+    )
+    mode: Literal["quality", "fast"] = setting(
+        "quality",
+        doc=("selective search mode (the seed's [L2366]) / fast"),
+    )
+    choices: int = setting(
+        3,
+        ge=1,
+        doc=(
+            "boxes lifted to estimates per search (IROS'20: 2nd or 3rd if better [L2266]); the first is "
+            "shown, a rejected one is excluded next time"
+        ),
+    )
+    dedup_iou: float = setting(
+        0.9,
+        ge=0,
+        le=1,
+        doc=(
+            "drop a box this close to an earlier one (1 = keep all). Measured on 12 bench scenes: 2242 -> 812 "
+            "boxes, 361 -> 51 holding the gaze, the best box's index there 61 -> 9, best of the first 3 "
+            "unchanged (0.63); 0.8: best IoU 0.85 -> 0.79"
+        ),
+    )
+    gaze_top_m: float = setting(
+        0.2,
+        ge=0,
+        doc=(
+            "m; distil by the stretch of the gaze ray from the table up to this height (a box holding any "
+            "point of it is kept), not by its one point on the mapping plane: the gaze on a tall object's top "
+            "maps behind it. 0.2 m, the tallest object the arm can circle (the cube table below: 0.3 m, 28 "
+            "%). Our addition; 0 = the seed's one point. 120 bench scenes, best of 3 IoU (seed 0 / seed 1): "
+            "point .760/.598, 0.1 m .845/.794, 0.2 m .810/.772, 0.3 m .807/.749; bench localisation reports "
+            "the point rule beside it"
+        ),
+    )
+    max_object_m: float = setting(
+        0.4,
+        ge=0,
+        doc=(
+            "m; a box holding the gaze whose lifted size (footprint width or height) is larger is dropped: it "
+            "is not one object the arm can circle (a 0.2 m cube: 42-58 % of the ring reachable, 0.4 m: 0 %, "
+            "measured with plan_arc at two table places; the sim's objects lift to <= 0.18 m). Our addition; "
+            "0 = the seed's rule alone. bench localisation reports both"
+        ),
+    )
+
+
+@section
+class GazeBoxConfig:
+    """segment.method gaze (IROS'23, gazeteach/localisation/gazebox.py): the box of the headset's gaze hit points."""
+
+    iqr_scale: float = setting(
+        3.0,
+        gt=0,
+        doc=(
+            "the gaze box's size is this x the hit points' interquartile range per axis, its centre their "
+            "median (IROS'23 [seed L3620-3660])"
+        ),
+    )
+    min_points: int = setting(
+        60,
+        ge=1,
+        doc=(
+            "hit points on the table an observation window needs, else the person is asked to look again "
+            "(ours: 2 s of a 30 Hz tracker)"
+        ),
+    )
+    min_extent_m: float = setting(
+        0.01,
+        gt=0,
+        doc=("m; smallest side of a gaze box (ours: a knife lying flat is 1-2 cm high)"),
+    )
+    max_m: float = setting(
+        0.4,
+        gt=0,
+        doc=(
+            "m; an object larger than this (its own size, 2 x the hits' IQR: an even spread over L has an IQR "
+            "of L / 2) is not one the arm can circle: the person is asked to look only at the object (= "
+            "proposal.max_object_m). The arc's radius comes from the 3 x IQR box, as the seed's does, up to "
+            "`arc.radius_max_m`"
+        ),
+    )
+    table_z_m: float = setting(
+        0.0,
+        doc=(
+            "m; the table top in base_link: the gaze box stands on it, its bottom at the top, since gaze "
+            "meets only an object's upper surfaces (the sim's table; a robot that stands elsewhere sets it)"
+        ),
+    )
+    below_table_m: float = setting(
+        0.02,
+        ge=0,
+        doc=(
+            "m; gaze hits this far under the table top still count (the spatial mesh's own error); lower "
+            "ones, and those outside the workspace, are glances off the table and dropped"
+        ),
+    )
 
 
 @section
@@ -225,41 +379,6 @@ class SegmentConfig:
         ),
     )
     top_band_m: float = setting(0.01, gt=0, doc='m; the "top" of an object for that centre (our choice)')
-    split_adjacent: bool = setting(True, doc="on by default (measured: gazeteach bench segmentation)")
-    split_chroma_delta: float = setting(
-        0.06,
-        gt=0,
-        doc=(
-            "rg-chromaticity distance between two colour classes that makes them two objects (our choice; "
-            "grey vs a saturated colour differ by 0.1-0.3)"
-        ),
-    )
-    split_cell_m: float = setting(0.005, gt=0, doc="m; footprint grid cell (= voxel size)")
-    split_min_peak_m: float = setting(
-        0.012,
-        gt=0,
-        doc=(
-            'm; a part must be at least this "thick" (inscribed radius) to stand alone; the thinnest sim '
-            "objects (banana-like bars) are 2.8 cm wide"
-        ),
-    )
-    split_upper_m: float = setting(
-        0.02,
-        ge=0,
-        doc=(
-            "m; second try on the footprint of what stands higher than this (a cone's base plate, 1 cm, "
-            "joined it to a touching mug; measured)"
-        ),
-    )
-    split_saddle_ratio: float = setting(
-        0.75,
-        gt=0,
-        doc=(
-            "parts whose neck is wider than this x the smaller part's inscribed radius are one object. Two "
-            "tangent discs give ~0.55 on the 4 mm grid (the cusp closes up), a ring or a bent bar ~0.9 "
-            "(measured in tests/test_segmentation)"
-        ),
-    )
     method: Literal["cloud", "proposals", "gaze"] = setting(
         "cloud",
         doc=(
@@ -267,101 +386,7 @@ class SegmentConfig:
             "the headset's gaze hit points, no depth; gazeteach/localisation/gazebox.py)"
         ),
     )
-    proposal_map_height_m: float = setting(
-        0.05,
-        ge=0,
-        doc=(
-            "m above the markers: the plane the gaze homography maps (0 = the seed's marker plane; measured: "
-            "bench localisation, homography_err_px@h)"
-        ),
-    )
-    proposal_mode: Literal["quality", "fast"] = setting(
-        "quality",
-        doc=("selective search mode (the seed's [L2366]) / fast"),
-    )
-    proposal_choices: int = setting(
-        3,
-        ge=1,
-        doc=(
-            "boxes lifted to estimates per search (IROS'20: 2nd or 3rd if better [L2266]); the first is "
-            "shown, a rejected one is excluded next time"
-        ),
-    )
-    proposal_dedup_iou: float = setting(
-        0.9,
-        ge=0,
-        le=1,
-        doc=(
-            "drop a box this close to an earlier one (1 = keep all). Measured on 12 bench scenes: 2242 -> 812 "
-            "boxes, 361 -> 51 holding the gaze, the best box's index there 61 -> 9, best of the first 3 "
-            "unchanged (0.63); 0.8: best IoU 0.85 -> 0.79"
-        ),
-    )
-    proposal_gaze_top_m: float = setting(
-        0.2,
-        ge=0,
-        doc=(
-            "m; distil by the stretch of the gaze ray from the table up to this height (a box holding any "
-            "point of it is kept), not by its one point on the mapping plane: the gaze on a tall object's top "
-            "maps behind it. 0.2 m, the tallest object the arm can circle (the cube table below: 0.3 m, 28 "
-            "%). Our addition; 0 = the seed's one point. 120 bench scenes, best of 3 IoU (seed 0 / seed 1): "
-            "point .760/.598, 0.1 m .845/.794, 0.2 m .810/.772, 0.3 m .807/.749; bench localisation reports "
-            "the point rule beside it"
-        ),
-    )
-    proposal_max_object_m: float = setting(
-        0.4,
-        ge=0,
-        doc=(
-            "m; a box holding the gaze whose lifted size (footprint width or height) is larger is dropped: it "
-            "is not one object the arm can circle (a 0.2 m cube: 42-58 % of the ring reachable, 0.4 m: 0 %, "
-            "measured with plan_arc at two table places; the sim's objects lift to <= 0.18 m). Our addition; "
-            "0 = the seed's rule alone. bench localisation reports both"
-        ),
-    )
-    gaze_box_iqr_scale: float = setting(
-        3.0,
-        gt=0,
-        doc=(
-            "the gaze box's size is this x the hit points' interquartile range per axis, its centre their "
-            "median (IROS'23 [seed L3620-3660])"
-        ),
-    )
-    gaze_box_min_points: int = setting(
-        60,
-        ge=1,
-        doc=(
-            "hit points on the table an observation window needs, else the person is asked to look again "
-            "(ours: 2 s of a 30 Hz tracker)"
-        ),
-    )
-    gaze_box_min_extent_m: float = setting(
-        0.01,
-        gt=0,
-        doc=("m; smallest side of a gaze box (ours: a knife lying flat is 1-2 cm high)"),
-    )
-    gaze_box_max_m: float = setting(
-        0.4,
-        gt=0,
-        doc=(
-            "m; an object larger than this (its own size, 2 x the hits' IQR: an even spread over L has an IQR "
-            "of L / 2) is not one the arm can circle: the person is asked to look only at the object (= "
-            "proposal_max_object_m). The arc's radius comes from the 3 x IQR box, as the seed's does, up to "
-            "`arc.radius_max_m`"
-        ),
-    )
-    gaze_table_z_m: float = setting(
-        0.0,
-        doc=(
-            "m; the table top in base_link: the gaze box stands on it, its bottom at the top, since gaze "
-            "meets only an object's upper surfaces (the sim's table; a robot that stands elsewhere sets it)"
-        ),
-    )
-    gaze_box_below_table_m: float = setting(
-        0.02,
-        ge=0,
-        doc=(
-            "m; gaze hits this far under the table top still count (the spatial mesh's own error); lower "
-            "ones, and those outside the workspace, are glances off the table and dropped"
-        ),
-    )
+
+    split: SplitConfig = field(default_factory=SplitConfig)  # adjacent objects: split_* before
+    proposal: ProposalConfig = field(default_factory=ProposalConfig)  # segment.method proposals: proposal_* before
+    gaze_box: GazeBoxConfig = field(default_factory=GazeBoxConfig)  # segment.method gaze: gaze_box_* before

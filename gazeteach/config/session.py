@@ -5,7 +5,7 @@ from __future__ import annotations
 
 import json
 import os
-from dataclasses import asdict, dataclass, field, fields
+from dataclasses import asdict, dataclass, field, fields, is_dataclass
 from typing import Literal, get_args, get_type_hints
 
 from pydantic import ValidationError
@@ -20,6 +20,20 @@ from .segment import SegmentConfig
 # settings that were renamed: an old file fails with the new name
 RENAMED = {
     "tree.move_attempts": "tree.move_retries",  # it counts retries of Locate, as record.motion_retries
+    # the segment section's name prefixes became its sub-sections
+    **{
+        f"segment.split_{k}": f"segment.split.{k}"
+        for k in ("adjacent", "chroma_delta", "cell_m", "min_peak_m", "upper_m", "saddle_ratio")
+    },
+    **{
+        f"segment.proposal_{k}": f"segment.proposal.{k}"
+        for k in ("map_height_m", "mode", "choices", "dedup_iou", "gaze_top_m", "max_object_m")
+    },
+    **{
+        f"segment.gaze_box_{k}": f"segment.gaze_box.{k}"
+        for k in ("iqr_scale", "min_points", "min_extent_m", "max_m", "below_table_m")
+    },
+    "segment.gaze_table_z_m": "segment.gaze_box.table_z_m",
 }
 
 
@@ -95,50 +109,69 @@ class SessionConfig:
         for section, values in (overrides or {}).items():
             if section not in {f.name for f in fields(self)}:
                 raise ConfigError(f"{where}: unknown section {section!r}; sections: {[f.name for f in fields(self)]}")
-            sub = getattr(self, section)
-            if not isinstance(values, dict):
-                raise ConfigError(f"{where}: section {section!r} must be a mapping")
-            for k, v in values.items():
-                if f"{section}.{k}" in RENAMED:
-                    raise ConfigError(f"{where}: {section}.{k} is now {RENAMED[f'{section}.{k}']}; rename it there")
-                names = {f.name for f in fields(sub)}
-                if k not in names:
-                    raise ConfigError(f"{where}: unknown setting {section}.{k}; known: {sorted(names)}")
-                if isinstance(v, list) and isinstance(getattr(sub, k), tuple):
-                    v = tuple(v)  # YAML and JSON have lists where the setting is a tuple
-                if keep_explicit:
-                    if (section, k) in self.explicit:
-                        continue
-                else:
-                    self.explicit.add((section, k))
-                try:
-                    setattr(sub, k, v)
-                except ValidationError as e:
-                    why = "; ".join(err["msg"] for err in e.errors())
-                    raise ConfigError(f"{where}: {section}.{k} = {v!r}: {why}") from None
+            self._apply_section(getattr(self, section), section, values, where, keep_explicit)
         return self
+
+    def _apply_section(self, sub, path: str, values, where: str, keep_explicit: bool):
+        """Set ``values`` in section ``sub`` (at ``path``: ``segment``, ``segment.proposal``), into its
+        sub-sections too. A setting given explicitly is remembered as (section, the rest of its path)."""
+        if not isinstance(values, dict):
+            raise ConfigError(f"{where}: section {path!r} must be a mapping")
+        for k, v in values.items():
+            key = f"{path}.{k}"
+            if key in RENAMED:
+                raise ConfigError(f"{where}: {key} is now {RENAMED[key]}; rename it there")
+            names = {f.name for f in fields(sub)}
+            if k not in names:
+                raise ConfigError(f"{where}: unknown setting {key}; known: {sorted(names)}")
+            current = getattr(sub, k)
+            if is_dataclass(current):
+                self._apply_section(current, key, v, where, keep_explicit)
+                continue
+            if isinstance(v, list) and isinstance(current, tuple):
+                v = tuple(v)  # YAML and JSON have lists where the setting is a tuple
+            given = tuple(key.split(".", 1))
+            if keep_explicit:
+                if given in self.explicit:
+                    continue
+            else:
+                self.explicit.add(given)
+            try:
+                setattr(sub, k, v)
+            except ValidationError as e:
+                why = "; ".join(err["msg"] for err in e.errors())
+                raise ConfigError(f"{where}: {key} = {v!r}: {why}") from None
 
     def set_from_strings(self, items: list[str]) -> "SessionConfig":
         for item in items or []:
             if "=" not in item or "." not in item.split("=", 1)[0]:
                 raise ConfigError(f"--set {item!r}: use section.key=value, e.g. record.rate_hz=4")
             key, val = item.split("=", 1)
-            section, k = key.split(".", 1)
             try:
                 v = json.loads(val)
             except json.JSONDecodeError:
                 v = val
-            self.update({section: {k: v}}, where="--set")
+            *path, k = key.split(".")  # segment.proposal.mode=fast: {segment: {proposal: {mode: "fast"}}}
+            nested = {k: v}
+            for part in reversed(path):
+                nested = {part: nested}
+            self.update(nested, where="--set")
         return self
 
 
 def _choices() -> dict:
-    """section.key -> the allowed values, from the fields' Literal types."""
+    """section.key (section.sub.key) -> the allowed values, from the fields' Literal types."""
     out = {}
-    for f in fields(SessionConfig):
-        for name, hint in get_type_hints(f.default_factory).items():
+
+    def walk(cls, path):
+        for name, hint in get_type_hints(cls).items():
             if getattr(hint, "__origin__", None) is Literal:
-                out[f"{f.name}.{name}"] = get_args(hint)
+                out[f"{path}.{name}"] = get_args(hint)
+            elif is_dataclass(hint):
+                walk(hint, f"{path}.{name}")
+
+    for f in fields(SessionConfig):
+        walk(f.default_factory, f.name)
     return out
 
 

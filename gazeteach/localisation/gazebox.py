@@ -34,13 +34,13 @@ class GazeBoxError(TeachingError):
 
 def on_table(points: np.ndarray, cfg) -> np.ndarray:
     """Mask of the finite points inside the workspace and no lower than the table top (less
-    ``gaze_box_below_table_m``, the mesh's own error)."""
+    ``gaze_box.below_table_m``, the mesh's own error)."""
     p = np.asarray(points, float).reshape(-1, 3)
     ok = np.all(np.isfinite(p), axis=1)
     lo, hi = np.asarray(cfg.workspace_min, float), np.asarray(cfg.workspace_max, float)
     with np.errstate(invalid="ignore"):
         ok &= np.all((p >= lo) & (p <= hi), axis=1)
-        ok &= p[:, 2] >= cfg.gaze_table_z_m - cfg.gaze_box_below_table_m
+        ok &= p[:, 2] >= cfg.gaze_box.table_z_m - cfg.gaze_box.below_table_m
     return ok
 
 
@@ -53,35 +53,35 @@ def gaze_box(points: np.ndarray, cfg, samples: int | None = None, T_base_cam=Non
     n_all = len(p) if samples is None else int(samples)
     keep = on_table(p, cfg)
     q = p[keep]
-    if len(q) < cfg.gaze_box_min_points:
+    if len(q) < cfg.gaze_box.min_points:
         hits = int(np.all(np.isfinite(p), axis=1).sum())
         raise GazeBoxError(
             Reason.FEW_GAZE_POINTS,
             f"only {len(q)} of {n_all} gaze samples met the table or an object on it ({hits} met anything; "
-            f"{cfg.gaze_box_min_points} are needed); look at the object again, all over its surface",
+            f"{cfg.gaze_box.min_points} are needed); look at the object again, all over its surface",
         )
     centre = np.median(q, axis=0)
     q25, q75 = np.percentile(q, [25.0, 75.0], axis=0)
     iqr = q75 - q25
-    size = np.maximum(cfg.gaze_box_iqr_scale * iqr, cfg.gaze_box_min_extent_m)
+    size = np.maximum(cfg.gaze_box.iqr_scale * iqr, cfg.gaze_box.min_extent_m)
     lo, hi = centre - size / 2, centre + size / 2
-    table = cfg.gaze_table_z_m
+    table = cfg.gaze_box.table_z_m
     # the object stands on the table and the gaze meets only its upper surfaces: the box reaches down
     # to the top (a 6 mm knife's hits, 1 cm up by the calibration, gave a box clear above the knife)
     lo[2] = table
-    hi[2] = max(hi[2], table + cfg.gaze_box_min_extent_m)
+    hi[2] = max(hi[2], table + cfg.gaze_box.min_extent_m)
     # the object's own size: points spread evenly over a length L have an IQR of L / 2, so 2 x IQR
     # estimates L where the seed's 3 x IQR box is 1.5 L. The "can the arm circle it" test is about the
     # object, so it takes this (a 27 cm frisbee: a 40 cm box). The arc keeps the box's wider distance,
     # which labelled small objects better (seed 0: stapler 0.80 -> 0.93), up to ArcConfig.radius_max_m
-    own_hi = max(centre[2] + iqr[2], table + cfg.gaze_box_min_extent_m)
-    own = np.maximum(np.array([2 * iqr[0], 2 * iqr[1], own_hi - table]), cfg.gaze_box_min_extent_m)
+    own_hi = max(centre[2] + iqr[2], table + cfg.gaze_box.min_extent_m)
+    own = np.maximum(np.array([2 * iqr[0], 2 * iqr[1], own_hi - table]), cfg.gaze_box.min_extent_m)
     big = float(np.max(own))
-    if cfg.gaze_box_max_m > 0 and big > cfg.gaze_box_max_m:
+    if cfg.gaze_box.max_m > 0 and big > cfg.gaze_box.max_m:
         raise GazeBoxError(
             Reason.BOX_TOO_LARGE,
             f"your gaze spread over {100 * big:.0f} cm, more than one object the arm can circle "
-            f"({100 * cfg.gaze_box_max_m:.0f} cm); look only at the object you want to teach",
+            f"({100 * cfg.gaze_box.max_m:.0f} cm); look only at the object you want to teach",
         )
     pts = box_face_points(lo, hi)
     box2d = None

@@ -265,8 +265,8 @@ def gaze_proposals(
     """IROS'20 end to end on one body-camera RGB image: the fixations' directions as the headset
     scene camera's pixels, mapped into the body image by the table markers, one gaze point,
     selective search distilled by it (or by the gaze ray's stretch over the table,
-    ``cfg.proposal_gaze_top_m``: ``distil_segment``), the boxes too large for one table-top object dropped
-    (``plausible``), the first ``cfg.proposal_choices`` lifted to estimates. ``cfg``:
+    ``cfg.proposal.gaze_top_m``: ``distil_segment``), the boxes too large for one table-top object dropped
+    (``plausible``), the first ``cfg.proposal.choices`` lifted to estimates. ``cfg``:
     SegmentConfig. ``exclude``: 2D boxes the person rejected; a proposal overlapping one by
     ``cfg.reject_iou2d`` (IoU) is not offered again. ``check``: called between stages (a cancelled
     job raises from it). Raises MappingError / ProposalError with a reason."""
@@ -285,16 +285,16 @@ def gaze_proposals(
             "the gaze fell outside the headset camera's image; look at the object on the table",
         )
     board = board or {}
-    height = cfg.proposal_map_height_m if board else 0.0
+    height = cfg.proposal.map_height_m if board else 0.0
     seen_s, seen_b = detect_markers(view.rgb), detect_markers(frame.rgb)
     h = plane_homography(seen_s, seen_b, board, view.intrinsics, frame.intrinsics, height)
     bpx = h.map(spx)
     g = gaze_point(bpx, w)
     K = frame.intrinsics
-    # the seed's one gaze point, or the stretch of the gaze ray over the table (proposal_gaze_top_m)
+    # the seed's one gaze point, or the stretch of the gaze ray over the table (proposal.gaze_top_m)
     seg = np.stack([g, g])
-    if board and cfg.proposal_gaze_top_m > 0:
-        seg = gaze_ray_segment(seen_s, seen_b, board, view.intrinsics, K, gaze_point(spx, w), cfg.proposal_gaze_top_m)
+    if board and cfg.proposal.gaze_top_m > 0:
+        seg = gaze_ray_segment(seen_s, seen_b, board, view.intrinsics, K, gaze_point(spx, w), cfg.proposal.gaze_top_m)
     image = np.array([[0.0, 0.0, K.width, K.height]])
     if not len(distil_segment(image, seg[0], seg[1])):
         raise MappingError(
@@ -303,7 +303,7 @@ def gaze_proposals(
             f"the robot camera's {K.width}x{K.height} image; look at an object the robot can see",
         )
     check()
-    boxes = dedup(selective_search(frame.rgb, cfg.proposal_mode), cfg.proposal_dedup_iou)
+    boxes = dedup(selective_search(frame.rgb, cfg.proposal.mode), cfg.proposal.dedup_iou)
     check()
     distilled = distil_segment(boxes, seg[0], seg[1])
     if not len(distilled):
@@ -311,9 +311,9 @@ def gaze_proposals(
             Reason.NO_PROPOSALS, f"none of the {len(boxes)} proposals holds the gaze; look at the object again"
         )
     table_z = float(np.mean([c[:, 2].mean() for c in board.values()])) if board else 0.0
-    kept = plausible(boxes, distilled, frame.T_base_cam, K, table_z, cfg.proposal_max_object_m)
+    kept = plausible(boxes, distilled, frame.T_base_cam, K, table_z, cfg.proposal.max_object_m)
     if not len(kept):
-        size = f" under {cfg.proposal_max_object_m:g} m" if cfg.proposal_max_object_m > 0 else ""
+        size = f" under {cfg.proposal.max_object_m:g} m" if cfg.proposal.max_object_m > 0 else ""
         raise ProposalError(
             Reason.NO_PROPOSALS,
             f"none of the {len(distilled)} boxes holding the gaze is an object standing "
@@ -335,7 +335,7 @@ def gaze_proposals(
                 f"you rejected every box ({n}) I find where you look; look at the object you want to teach",
             )
     cands = [
-        (int(i) + 1, estimate_from_box(boxes[i], frame.T_base_cam, K, table_z)) for i in kept[: cfg.proposal_choices]
+        (int(i) + 1, estimate_from_box(boxes[i], frame.T_base_cam, K, table_z)) for i in kept[: cfg.proposal.choices]
     ]
     return {
         "candidates": [e for _, e in cands],
