@@ -246,11 +246,11 @@ def run_bench(
         "quick": quick,
         "objects": n,
         "saliency": {
-            "sigma_frac": lc.saliency_sigma_frac,
-            "k": lc.saliency_k,
-            "bins": lc.saliency_bins,
-            "map_width_labels": lc.saliency_map_width,
-            "graph_labels": lc.saliency_graph,
+            "sigma_frac": lc.saliency.sigma_frac,
+            "k": lc.saliency.k,
+            "bins": lc.saliency.bins,
+            "map_width_labels": lc.saliency.map_width,
+            "graph_labels": lc.saliency.graph,
         },
         "wall_s": time.perf_counter() - t0,
     }

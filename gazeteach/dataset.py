@@ -55,13 +55,13 @@ def load_object(d: str) -> dict:
 
 def register_object(d: str, cfg: LabelConfig, fresh: bool = False) -> dict | None:
     """The object's wrist registration (gazeteach/registration.py) from its first recorded frames,
-    kept in object.json; once made it is reused unless ``fresh``. None when label.register_wrist
+    kept in object.json; once made it is reused unless ``fresh``. None when label.register.wrist
     is off or the recording has no frame."""
     from .registration import register_to_wrist
 
     path = os.path.join(d, "object.json")
     meta = read_json(path)
-    if not cfg.register_wrist:
+    if not cfg.register.wrist:
         return None
     if meta.get("wrist_registration") and not fresh:
         return meta["wrist_registration"]
@@ -70,7 +70,7 @@ def register_object(d: str, cfg: LabelConfig, fresh: bool = False) -> dict | Non
         meta["wrist_registration"] = reg
         atomic_write_json(path, meta)
         return reg
-    frames = complete_frames(d)[: cfg.register_views]
+    frames = complete_frames(d)[: cfg.register.views]
     if not frames:
         return None
     K = Intrinsics.from_dict(read_json(os.path.join(d, "camera_info.json")))

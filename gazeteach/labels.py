@@ -93,11 +93,11 @@ def gbvs_config(cfg):
     from .saliency.gbvs import GBVSConfig
 
     return GBVSConfig(
-        map_width=cfg.saliency_map_width,
-        sigma_frac=cfg.saliency_sigma_frac,
-        k=cfg.saliency_k,
-        graph=cfg.saliency_graph,
-        bins=cfg.saliency_bins,
+        map_width=cfg.saliency.map_width,
+        sigma_frac=cfg.saliency.sigma_frac,
+        k=cfg.saliency.k,
+        graph=cfg.saliency.graph,
+        bins=cfg.saliency.bins,
     )
 
 

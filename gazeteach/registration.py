@@ -83,18 +83,18 @@ def register_translation(cloud: np.ndarray, target: np.ndarray, radii=(0.05, 0.0
 def register_to_wrist(cloud, views, lo, hi, cfg) -> dict:
     """The offset of the segmented cloud from what the wrist views see, and whether to apply it
     (``cfg``: the label.register_* settings). Applied only when it is larger than
-    ``register_min_shift_m`` (smaller ones are within the segmentation's own error, and an exact
-    calibration then changes nothing), at most ``register_max_shift_m``, and with at least
-    ``register_min_matched`` of the cloud on the seen surface."""
-    target, table = wrist_points(views, lo, hi, cfg.register_margin_m, cfg.register_above_table_m)
+    ``register.min_shift_m`` (smaller ones are within the segmentation's own error, and an exact
+    calibration then changes nothing), at most ``register.max_shift_m``, and with at least
+    ``register.min_matched`` of the cloud on the seen surface."""
+    target, table = wrist_points(views, lo, hi, cfg.register.margin_m, cfg.register.above_table_m)
     r = register_translation(cloud, target)
     shift = float(np.linalg.norm(r["t"]))
     r |= {"shift_m": round(shift, 4), "target_points": int(len(target)), "table_z_seen": table, "views": len(views)}
-    if r["matched"] < cfg.register_min_matched:
+    if r["matched"] < cfg.register.min_matched:
         r["applied"], r["why"] = False, f"only {r['matched']:.0%} of the cloud lies on the surface the wrist sees"
-    elif shift > cfg.register_max_shift_m:
-        r["applied"], r["why"] = False, f"the shift {shift * 100:.1f} cm is larger than register_max_shift_m"
-    elif shift < cfg.register_min_shift_m:
+    elif shift > cfg.register.max_shift_m:
+        r["applied"], r["why"] = False, f"the shift {shift * 100:.1f} cm is larger than label.register.max_shift_m"
+    elif shift < cfg.register.min_shift_m:
         r["applied"], r["why"] = False, "the cloud already lies where the wrist sees the object"
     else:
         r["applied"], r["why"] = True, "the cloud moved onto the surface the wrist sees"

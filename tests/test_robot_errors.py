@@ -138,7 +138,7 @@ def test_an_object_the_robot_places_off_is_registered_by_the_wrist_or_not_called
 
     sc = bench_scenario(np.random.default_rng([0, 2]), 2, 0, "imperfect", "imperfect")
     cfg = SessionConfig()
-    cfg.tree.train, cfg.record.views, cfg.label.register_wrist = False, 36, register  # as the benchmark records
+    cfg.tree.train, cfg.record.views, cfg.label.register.wrist = False, 36, register  # as the benchmark records
     h = build_session("sim", sc, str(tmp_path / "s"), cfg, overwrite=True)
     report = finish_session(h, h.loop.run(max_sim_s=600.0), time.time())
     o = report["objects"][0]

@@ -117,8 +117,8 @@ def test_the_online_labeller_skips_frames_it_cannot_keep_up_with(tmp_path, monke
 def test_label_method_must_be_known():
     with pytest.raises(ConfigError, match="label.method"):
         SessionConfig().set_from_strings(["label.method=magic"])
-    with pytest.raises(ConfigError, match="saliency_graph"):
-        SessionConfig().set_from_strings(["label.saliency_graph=fast"])
+    with pytest.raises(ConfigError, match=r"label\.saliency\.graph"):
+        SessionConfig().set_from_strings(["label.saliency.graph=fast"])
 
 
 def test_heatmap_command(tmp_path, capsys):

@@ -2,9 +2,101 @@
 
 from __future__ import annotations
 
+from dataclasses import field
 from typing import Literal
 
 from .base import LabelMethod, section, setting
+
+
+@section
+class RegisterConfig:
+    """The wrist registration (gazeteach/registration.py): the segmented cloud moved onto what the
+    first wrist views see, before the labels are projected."""
+
+    wrist: bool = setting(
+        True,
+        doc=(
+            "before labelling, move each object's segmented cloud onto the surface its first wrist views see "
+            "(translation-only point-to-plane ICP, `gazeteach/registration.py`): a body camera calibrated "
+            "centimetres off otherwise puts every label beside the object. bench recording, person and robot "
+            "imperfect, seeds 0/1/2: label IoU 0.62 / 0.72 / 0.66 -> 0.89 / 0.86 / 0.87, objects recorded 5 / "
+            "3 / 4 -> 7 / 5 / 5 of 10 (measured)"
+        ),
+    )
+    views: int = setting(
+        8,
+        ge=1,
+        doc=(
+            "the first recorded frames the registration looks at, so a move later in the recording is still "
+            "found by `moved_fraction` (our choice)"
+        ),
+    )
+    margin_m: float = setting(
+        0.05,
+        ge=0,
+        doc=("m; the wrist's depth points within this of the cloud's box are the object's surface (our choice)"),
+    )
+    above_table_m: float = setting(
+        0.01,
+        ge=0,
+        doc=("m; points lower than this over the table as the wrist sees it are the table's"),
+    )
+    min_shift_m: float = setting(
+        0.01,
+        ge=0,
+        doc=(
+            "m; a smaller offset is left as it is: with exact cameras the offsets are 0.5-2 mm (bench "
+            "recording --quick and the default scenario, measured), so an exactly calibrated robot labels as "
+            "without the registration"
+        ),
+    )
+    max_shift_m: float = setting(
+        0.06,
+        gt=0,
+        doc=(
+            "m; a larger offset is not applied: it is more than a calibration error, another object more "
+            "likely (our choice)"
+        ),
+    )
+    min_matched: float = setting(
+        0.5,
+        ge=0,
+        le=1,
+        doc=("share of the cloud that must lie on the seen surface after the shift for it to be applied (our choice)"),
+    )
+
+
+@section
+class SaliencyConfig:
+    """Gaze-assisted saliency (GA-/DGA-GBVS, gazeteach/saliency/gbvs.py): the labels of IROS'23."""
+
+    map_width: int = setting(
+        64,
+        ge=8,
+        doc=(
+            "px, internal GBVS map width (the toolbox's cap is 32 [seed L1924]; 64 runs ~12 ms a view with "
+            "the separable graph, bench saliency)"
+        ),
+    )
+    sigma_frac: float = setting(
+        0.2,
+        gt=0,
+        le=1,
+        doc=("sigma = frac * mean(map width, height); Harel: 1/10 to 1/5 [seed L3690]"),
+    )
+    k: int = setting(
+        3,
+        ge=1,
+        doc=(
+            'steps from the gaze start vector (IROS\'23: k = 1, "adjusted to the gaze data" [seed L3717-3719]; '
+            "3 measured best, see saliency/gbvs.py)"
+        ),
+    )
+    graph: Literal["separable", "sparse", "dense"] = setting(
+        "separable",
+        doc=("separable / sparse / dense (gazeteach/saliency/gbvs.py)"),
+    )
+    bins: int = setting(16, ge=2, doc="log-feature levels of the separable graph (cc 0.999 with 64 levels)")
 
 
 @section
@@ -46,57 +138,6 @@ class LabelConfig:
             "measured)"
         ),
     )
-    register_wrist: bool = setting(
-        True,
-        doc=(
-            "before labelling, move each object's segmented cloud onto the surface its first wrist views see "
-            "(translation-only point-to-plane ICP, `gazeteach/registration.py`): a body camera calibrated "
-            "centimetres off otherwise puts every label beside the object. bench recording, person and robot "
-            "imperfect, seeds 0/1/2: label IoU 0.62 / 0.72 / 0.66 -> 0.89 / 0.86 / 0.87, objects recorded 5 / "
-            "3 / 4 -> 7 / 5 / 5 of 10 (measured)"
-        ),
-    )
-    register_views: int = setting(
-        8,
-        ge=1,
-        doc=(
-            "the first recorded frames the registration looks at, so a move later in the recording is still "
-            "found by `moved_fraction` (our choice)"
-        ),
-    )
-    register_margin_m: float = setting(
-        0.05,
-        ge=0,
-        doc=("m; the wrist's depth points within this of the cloud's box are the object's surface (our choice)"),
-    )
-    register_above_table_m: float = setting(
-        0.01,
-        ge=0,
-        doc=("m; points lower than this over the table as the wrist sees it are the table's"),
-    )
-    register_min_shift_m: float = setting(
-        0.01,
-        ge=0,
-        doc=(
-            "m; a smaller offset is left as it is: with exact cameras the offsets are 0.5-2 mm (bench "
-            "recording --quick and the default scenario, measured), so an exactly calibrated robot labels as "
-            "without the registration"
-        ),
-    )
-    register_max_shift_m: float = setting(
-        0.06,
-        gt=0,
-        doc=(
-            "m; a larger offset is not applied: it is more than a calibration error, another object more "
-            "likely (our choice)"
-        ),
-    )
-    register_min_matched: float = setting(
-        0.5,
-        ge=0,
-        le=1,
-        doc=("share of the cloud that must lie on the seen surface after the shift for it to be applied (our choice)"),
-    )
     top_band_m: float = setting(0.01, gt=0, doc="m, as segment.top_band_m")
     online: bool = setting(
         True,
@@ -106,33 +147,6 @@ class LabelConfig:
         ),
     )
     online_queue: int = setting(4, ge=1, doc="frames waiting for the online labeller before it skips one (our choice)")
-    saliency_map_width: int = setting(
-        64,
-        ge=8,
-        doc=(
-            "px, internal GBVS map width (the toolbox's cap is 32 [seed L1924]; 64 runs ~12 ms a view with "
-            "the separable graph, bench saliency)"
-        ),
-    )
-    saliency_sigma_frac: float = setting(
-        0.2,
-        gt=0,
-        le=1,
-        doc=("sigma = frac * mean(map width, height); Harel: 1/10 to 1/5 [seed L3690]"),
-    )
-    saliency_k: int = setting(
-        3,
-        ge=1,
-        doc=(
-            'steps from the gaze start vector (IROS\'23: k = 1, "adjusted to the gaze data" [seed L3717-3719]; '
-            "3 measured best, see saliency/gbvs.py)"
-        ),
-    )
-    saliency_graph: Literal["separable", "sparse", "dense"] = setting(
-        "separable",
-        doc=("separable / sparse / dense (gazeteach/saliency/gbvs.py)"),
-    )
-    saliency_bins: int = setting(16, ge=2, doc="log-feature levels of the separable graph (cc 0.999 with 64 levels)")
     stray_gap: float = setting(
         0.05,
         ge=0,
@@ -142,3 +156,6 @@ class LabelConfig:
             "left out of the box (the seed keeps all; our choice)"
         ),
     )
+
+    register: RegisterConfig = field(default_factory=RegisterConfig)  # the wrist registration: register_* before
+    saliency: SaliencyConfig = field(default_factory=SaliencyConfig)  # GA-/DGA-GBVS: saliency_* before

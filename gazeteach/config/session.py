@@ -34,6 +34,12 @@ RENAMED = {
         for k in ("iqr_scale", "min_points", "min_extent_m", "max_m", "below_table_m")
     },
     "segment.gaze_table_z_m": "segment.gaze_box.table_z_m",
+    # ... and the label section's
+    **{
+        f"label.register_{k}": f"label.register.{k}"
+        for k in ("wrist", "views", "margin_m", "above_table_m", "min_shift_m", "max_shift_m", "min_matched")
+    },
+    **{f"label.saliency_{k}": f"label.saliency.{k}" for k in ("map_width", "sigma_frac", "k", "graph", "bins")},
 }
 
 
@@ -61,10 +67,10 @@ class SessionConfig:
             raise ConfigError(
                 f"{where}: segment.workspace_min {lo} must be below segment.workspace_max {hi} on x, y and z"
             )
-        if self.label.register_min_shift_m >= self.label.register_max_shift_m:
+        if self.label.register.min_shift_m >= self.label.register.max_shift_m:
             raise ConfigError(
-                f"{where}: label.register_min_shift_m ({self.label.register_min_shift_m}) must be below "
-                f"label.register_max_shift_m ({self.label.register_max_shift_m})"
+                f"{where}: label.register.min_shift_m ({self.label.register.min_shift_m}) must be below "
+                f"label.register.max_shift_m ({self.label.register.max_shift_m})"
             )
         if not all(0 < x < 1 for x in t.lr_steps) or list(t.lr_steps) != sorted(t.lr_steps):
             raise ConfigError(f"{where}: train.lr_steps {t.lr_steps} must be rising fractions of the epochs in (0, 1)")
