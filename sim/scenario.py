@@ -24,6 +24,7 @@ from dataclasses import dataclass, field, fields
 
 import numpy as np
 import yaml
+from pydantic import ValidationError
 
 from .objects import ALL_FAMILIES, DISTRACTORS, INSTANCES_PER_CLASS
 from .person import PersonConfig, TeachItem
@@ -268,15 +269,14 @@ def _parse_scenario(data, source: str) -> Scenario:
                 f"{source}: person: unknown setting {k!r}; known: {sorted(f.name for f in fields(PersonConfig))}"
             )
         default, where = getattr(pcfg, k), f"{source}: person.{k}"
-        if isinstance(default, (int, float)) and not isinstance(default, bool):
-            v = _number(v, where, type(default))
-        elif isinstance(default, tuple):
+        if isinstance(default, tuple):
             if not isinstance(v, (list, tuple)) or len(v) != len(default):
                 raise ScenarioError(f"{where} must be a list of {len(default)} numbers, got {v!r}")
-            v = tuple(_number(x, where) for x in v)
-        elif not isinstance(v, type(default)):
-            raise ScenarioError(f"{where} must be a {type(default).__name__}, got {v!r}")
-        setattr(pcfg, k, v)
+            v = tuple(v)  # YAML has lists where the setting is a tuple
+        try:
+            setattr(pcfg, k, v)  # the person's model checks the type and the range (sim/person.py)
+        except ValidationError as e:
+            raise ScenarioError(f"{where} = {v!r}: {'; '.join(err['msg'] for err in e.errors())}") from None
     try:
         pcfg.validate()
     except ValueError as e:

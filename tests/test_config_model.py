@@ -96,3 +96,28 @@ def test_an_unknown_setting_or_section_is_refused():
         _set("tree.tick=5")
     with pytest.raises(ConfigError, match="unknown section"):
         SessionConfig().update({"trees": {"tick_hz": 5}})
+
+
+def test_nan_and_infinity_are_refused():
+    with pytest.raises(ConfigError, match="tree.confirm_timeout_s"):
+        _set("tree.confirm_timeout_s=NaN")
+    with pytest.raises(ConfigError, match="arc.radius_max_m"):
+        _set("arc.radius_max_m=Infinity")
+
+
+def test_the_scenarios_person_is_the_same_kind_of_model():
+    from sim.person import PersonConfig
+    from sim.scenario import ScenarioError, parse_scenario
+
+    base = {"objects": [{"name": "m", "class": "mug", "xy": [0.5, 0.1]}], "teach": [{"object": "m"}]}
+    for bad, named in [
+        ({"gaze_rate_hz": 0}, "person.gaze_rate_hz"),  # a rate of 0 Hz
+        ({"latency_s": -0.1}, "person.latency_s"),
+        ({"per_person": "yes"}, "person.per_person"),  # a strict boolean
+        ({"head_sway_period_s": [8, 3]}, "head_sway_period_s"),  # a range the wrong way round
+    ]:
+        with pytest.raises(ScenarioError, match=named):
+            parse_scenario(base | {"person": bad}, "t")
+    p = parse_scenario(base | {"person": {"gaze_rate_hz": 30, "fixation_s": [0.2, 0.5]}}, "t").person
+    assert p.gaze_rate_hz == 30.0 and p.fixation_s == (0.2, 0.5) and isinstance(p, PersonConfig)
+    assert PersonConfig.__pydantic_fields__["judge_box"].description  # described, as the session's settings

@@ -36,7 +36,8 @@ Model = Literal[
 ]
 LABEL_METHODS, MODELS = get_args(LabelMethod), get_args(Model)
 
-SECTION = ConfigDict(extra="forbid", strict=True, validate_assignment=True)
+# allow_inf_nan=False: NaN and infinity are refused (a NaN timeout never ends, an infinite radius is no arc)
+SECTION = ConfigDict(extra="forbid", strict=True, validate_assignment=True, allow_inf_nan=False)
 
 
 class ConfigError(ValueError):
@@ -52,3 +53,8 @@ def setting(default, doc: str, **bounds) -> Any:
     """One setting: its ``default``, what it means with its unit and source (``doc``), and its
     range (``gt``, ``ge``, ``lt``, ``le``: the physics, e.g. a timeout above 0 s)."""
     return Field(default=default, description=doc, **bounds)
+
+
+def setting_factory(factory, doc: str) -> Any:
+    """A setting whose default is made fresh for each instance (a camera's spec)."""
+    return Field(default_factory=factory, description=doc)
