@@ -59,14 +59,32 @@ def test_params_errors_name_the_key(tmp_path):
         return str(p)
 
     assert load_params(write({"base_frame": "root"})).base_frame == "root"  # a plain mapping works too
-    with pytest.raises(ParamsError, match="unknown key.*bogus"):
+    with pytest.raises(ParamsError, match="unknown setting bogus"):
         load_params(write({"bogus": 1}))
-    with pytest.raises(ParamsError, match=r"wrist_camera\.qos\.reliability.*'sometimes'"):
+    with pytest.raises(ParamsError, match=r"wrist_camera\.qos\.reliability = 'sometimes'"):
         load_params(write({"wrist_camera": {"qos": {"reliability": "sometimes"}}}))
-    with pytest.raises(ParamsError, match="tf_timeout_s: expected a number"):
+    with pytest.raises(ParamsError, match="tf_timeout_s = 'fast'.*valid number"):
         load_params(write({"tf_timeout_s": "fast"}))
-    with pytest.raises(ParamsError, match="max_velocity"):
+    with pytest.raises(ParamsError, match="max_velocity: 6 positive numbers"):
         load_params(write({"max_velocity": [1.0, 2.0]}))
+    # ranges from the physics, strict types, NaN refused; each names the key
+    with pytest.raises(ParamsError, match="tf_timeout_s = -0.1.*greater than 0"):
+        load_params(write({"tf_timeout_s": -0.1}))
+    with pytest.raises(ParamsError, match=r"gaze_qos\.depth = 0"):
+        load_params(write({"gaze_qos": {"depth": 0}}))
+    with pytest.raises(ParamsError, match="calibration_static = 'yes'"):
+        load_params(write({"calibration_static": "yes"}))
+    with pytest.raises(ParamsError, match=r"gaze_qos\.depth = 2.5"):
+        load_params(write({"gaze_qos": {"depth": 2.5}}))
+    with pytest.raises(ParamsError, match="max_jerk"):
+        load_params(write({"max_jerk": [1, 1, 1, 1, 1, -1]}))
+    with pytest.raises(ParamsError, match="action_timeout_s = nan"):
+        load_params(write({"action_timeout_s": float("nan")}))
+    with pytest.raises(ParamsError, match="table_min.*below the maximum"):
+        load_params(write({"table_min": [0, 0, 0], "table_max": [1, 1, 0]}))
+    # one key of a camera changes that key only: its topics keep their defaults
+    p = load_params(write({"wrist_camera": {"stale_s": 0.3}}))
+    assert p.wrist_camera.stale_s == 0.3 and p.wrist_camera.image == RosParams().wrist_camera.image
     with pytest.raises(ParamsError, match="both empty"):
         load_params(write({"gaze_ray_topic": "", "gaze_hitpoint_topic": ""}))
     with pytest.raises(ParamsError, match="does not exist"):

@@ -15,9 +15,10 @@ each setting checked as it is set.
 
 from __future__ import annotations
 
+from dataclasses import fields, is_dataclass
 from typing import Any, Literal, get_args
 
-from pydantic import ConfigDict, Field
+from pydantic import ConfigDict, Field, ValidationError
 from pydantic.dataclasses import dataclass
 
 # the allowed values of the settings that name a method
@@ -58,3 +59,35 @@ def setting(default, doc: str, **bounds) -> Any:
 def setting_factory(factory, doc: str) -> Any:
     """A setting whose default is made fresh for each instance (a camera's spec)."""
     return Field(default_factory=factory, description=doc)
+
+
+def fill(section_obj, values, where: str, path: str = "", *, renamed=None, choose=None, error=ConfigError):
+    """Set ``values`` (a mapping; a sub-section's values nested under its name) in ``section_obj``,
+    each checked as it is set, and return it. ``where`` names the source (a file, ``--set``) and
+    ``path`` the section (``segment``; "" for a top-level model); ``renamed`` maps old dotted names
+    to new ones, so an old file fails with the new name; ``choose(key)`` may say False to leave a
+    setting alone (a lower layer under one given explicitly). Every error is ``error`` and names
+    the setting."""
+    if not isinstance(values, dict):
+        raise error(f"{where}: {path or 'the settings'} must be a mapping, got {type(values).__name__}")
+    names = [f.name for f in fields(section_obj)]
+    for k, v in values.items():
+        key = f"{path}.{k}" if path else str(k)
+        if renamed and key in renamed:
+            raise error(f"{where}: {key} is now {renamed[key]}; rename it there")
+        if k not in names:
+            raise error(f"{where}: unknown setting {key}; known: {', '.join(names)}")
+        current = getattr(section_obj, k)
+        if is_dataclass(current):
+            fill(current, v, where, key, renamed=renamed, choose=choose, error=error)
+            continue
+        if isinstance(v, list) and isinstance(current, tuple):
+            v = tuple(v)  # YAML and JSON have lists where the setting is a tuple
+        if choose is not None and not choose(key):
+            continue
+        try:
+            setattr(section_obj, k, v)
+        except ValidationError as e:
+            why = "; ".join(err["msg"] for err in e.errors())
+            raise error(f"{where}: {key} = {v!r}: {why}") from None
+    return section_obj

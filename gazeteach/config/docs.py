@@ -1,10 +1,11 @@
-"""docs/config.md's tables, generated from the model: one table per section, between the lines
-``<!-- settings: SECTION -->`` and ``<!-- /settings -->``; the prose around them is written by hand.
+"""The settings tables of docs/config.md (one per section of the session) and docs/ros.md (the ROS
+parameters, ``ros``), generated from the model: each between the lines ``<!-- settings: SECTION -->``
+and ``<!-- /settings -->``; the prose around them is written by hand.
 
     python -m gazeteach.config.docs            print the tables
-    python -m gazeteach.config.docs --update   rewrite them in docs/config.md
+    python -m gazeteach.config.docs --update   rewrite them in the docs
 
-tests/test_docs.py fails when docs/config.md differs from what this makes.
+tests/test_docs.py fails when a doc differs from what this makes.
 """
 
 from __future__ import annotations
@@ -16,11 +17,12 @@ import sys
 import typing
 from dataclasses import fields, is_dataclass
 
-from pydantic_core import PydanticUndefined
-
+from .ros import RosParams
 from .session import SessionConfig
 
-DOC = os.path.join(os.path.dirname(os.path.dirname(os.path.dirname(os.path.abspath(__file__)))), "docs", "config.md")
+DOCS = os.path.join(os.path.dirname(os.path.dirname(os.path.dirname(os.path.abspath(__file__)))), "docs")
+DOC = os.path.join(DOCS, "config.md")
+ROS = "ros"  # the ROS parameters' table: docs/ros.md, keys at the top level of the parameters file
 BOUNDS = (("gt", ">"), ("ge", ">="), ("lt", "<"), ("le", "<="))
 
 
@@ -42,20 +44,20 @@ def _allowed(cls, name) -> str:
 
 
 def table(section: str) -> str:
-    """The settings of ``section`` as a Markdown table: key, default, range or allowed values, and
-    what it means (unit, source, what was measured)."""
+    """The settings of ``section`` as a Markdown table: key, default (the value a fresh config
+    holds: a camera's topics are its own), range or allowed values, and what it means (unit,
+    source, what was measured)."""
     rows = ["| key | default | range | unit, source, why (and what was measured) |", "|---|---|---|---|"]
-    for path, cls, name, info in settings(section):
-        default = info.default if info.default is not PydanticUndefined else None
+    for path, cls, name, info, default in settings(section, values=True):
         limits = _range(info) or _allowed(cls, name)
         text = (info.description or "").replace("|", "\\|")
         rows.append(f"| `{path}` | `{default!r}` | {limits} | {text} |")
     return "\n".join(rows)
 
 
-def settings(section: str):
+def settings(section: str, values: bool = False):
     """(dotted path, its section's class, name, pydantic FieldInfo) of every setting under
-    ``section``, a sub-section's after the section's own."""
+    ``section``, a sub-section's after the section's own; ``values``: and its default value."""
     out, subs = [], []
 
     def walk(obj, path):
@@ -65,16 +67,24 @@ def settings(section: str):
             if is_dataclass(value):
                 subs.append((value, f"{path}.{f.name}"))
             else:
-                out.append((f"{path}.{f.name}", cls, f.name, cls.__pydantic_fields__[f.name]))
+                row = (f"{path}.{f.name}".lstrip("."), cls, f.name, cls.__pydantic_fields__[f.name])
+                out.append(row + (value,) if values else row)
 
-    walk(getattr(SessionConfig(), section), section)
+    if section == ROS:
+        walk(RosParams(), "")
+    else:
+        walk(getattr(SessionConfig(), section), section)
     while subs:
         walk(*subs.pop(0))
     return out
 
 
 def sections() -> list[str]:
-    return [f.name for f in fields(SessionConfig)]
+    return [f.name for f in fields(SessionConfig)] + [ROS]
+
+
+def doc_of(section: str) -> str:
+    return os.path.join(DOCS, "ros.md") if section == ROS else DOC
 
 
 def _block(section: str) -> re.Pattern:
@@ -82,34 +92,37 @@ def _block(section: str) -> re.Pattern:
 
 
 def held(section: str) -> str | None:
-    with open(DOC, encoding="utf-8") as fh:
+    with open(doc_of(section), encoding="utf-8") as fh:
         m = _block(section).search(fh.read())
     return m.group(2).removesuffix("\n") if m else None
 
 
 def update() -> bool:
-    with open(DOC, encoding="utf-8") as fh:
-        src = fh.read()
-    new = src
-    for s in sections():
-        if not _block(s).search(new):
-            raise SystemExit(
-                f"docs/config.md has no table for {s!r}: put '<!-- settings: {s} -->' and "
-                "'<!-- /settings -->' where it goes"
-            )
-        made = table(s)
-        new = _block(s).sub(lambda m, t=made: m.group(1) + t + "\n" + m.group(3), new, count=1)
-    if new != src:
-        with open(DOC, "w", encoding="utf-8") as fh:
-            fh.write(new)
-    return new != src
+    changed = False
+    for doc in sorted({doc_of(s) for s in sections()}):
+        with open(doc, encoding="utf-8") as fh:
+            src = fh.read()
+        new = src
+        for s in (s for s in sections() if doc_of(s) == doc):
+            if not _block(s).search(new):
+                raise SystemExit(
+                    f"{os.path.relpath(doc, os.path.dirname(DOCS))} has no table for {s!r}: put "
+                    f"'<!-- settings: {s} -->' and '<!-- /settings -->' where it goes"
+                )
+            made = table(s)
+            new = _block(s).sub(lambda m, t=made: m.group(1) + t + "\n" + m.group(3), new, count=1)
+        if new != src:
+            with open(doc, "w", encoding="utf-8") as fh:
+                fh.write(new)
+            changed = True
+    return changed
 
 
 def main(argv=None) -> int:
     ap = argparse.ArgumentParser(prog="python -m gazeteach.config.docs", description=__doc__.splitlines()[0])
     ap.add_argument("--update", action="store_true", help="rewrite the tables in docs/config.md")
     if ap.parse_args(argv).update:
-        print("updated docs/config.md" if update() else "docs/config.md is up to date")
+        print("updated the settings tables" if update() else "the settings tables are up to date")
         return 0
     for s in sections():
         print(f"## {s}\n\n{table(s)}\n")

@@ -8,9 +8,7 @@ import os
 from dataclasses import asdict, dataclass, field, fields, is_dataclass
 from typing import Literal, get_args, get_type_hints
 
-from pydantic import ValidationError
-
-from .base import ConfigError
+from .base import ConfigError, fill
 from .dialogue import GazeConfig, TreeConfig
 from .label import LabelConfig
 from .learning import LearnConfig, TrainConfig
@@ -119,34 +117,17 @@ class SessionConfig:
         return self
 
     def _apply_section(self, sub, path: str, values, where: str, keep_explicit: bool):
-        """Set ``values`` in section ``sub`` (at ``path``: ``segment``, ``segment.proposal``), into its
-        sub-sections too. A setting given explicitly is remembered as (section, the rest of its path)."""
-        if not isinstance(values, dict):
-            raise ConfigError(f"{where}: section {path!r} must be a mapping")
-        for k, v in values.items():
-            key = f"{path}.{k}"
-            if key in RENAMED:
-                raise ConfigError(f"{where}: {key} is now {RENAMED[key]}; rename it there")
-            names = {f.name for f in fields(sub)}
-            if k not in names:
-                raise ConfigError(f"{where}: unknown setting {key}; known: {sorted(names)}")
-            current = getattr(sub, k)
-            if is_dataclass(current):
-                self._apply_section(current, key, v, where, keep_explicit)
-                continue
-            if isinstance(v, list) and isinstance(current, tuple):
-                v = tuple(v)  # YAML and JSON have lists where the setting is a tuple
+        """Set ``values`` in section ``sub`` (at ``path``: ``segment``), into its sub-sections too. A
+        setting given explicitly is remembered as (section, the rest of its path)."""
+
+        def choose(key: str) -> bool:
             given = tuple(key.split(".", 1))
             if keep_explicit:
-                if given in self.explicit:
-                    continue
-            else:
-                self.explicit.add(given)
-            try:
-                setattr(sub, k, v)
-            except ValidationError as e:
-                why = "; ".join(err["msg"] for err in e.errors())
-                raise ConfigError(f"{where}: {key} = {v!r}: {why}") from None
+                return given not in self.explicit
+            self.explicit.add(given)
+            return True
+
+        fill(sub, values, where, path, renamed=RENAMED, choose=choose)
 
     def set_from_strings(self, items: list[str]) -> "SessionConfig":
         for item in items or []:
