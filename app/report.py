@@ -156,12 +156,12 @@ def heldout_evaluation(truth, results, det, store) -> dict:
         if r.get("outcome") == "SUCCESS" and d:
             taught.append((truth.intended_object(r["index"]), read_json(os.path.join(d, "object.json"))["class"]))
     taught = [t for t in taught if t[1] in cid]
-    n = int(truth.scenario.heldout.get("views_per_object", 12))
+    n = truth.scenario.heldout.views_per_object
     model, meta = load_model(det["model_path"])
     objs = truth.world.objects
     scene = [(o.class_name, o.model.instance) for o in objs.values() if o.model is not None and not o.distractor]
     family_cat = {objs[name].class_name: cid[cls] for name, cls in taught}  # the family seen -> the name given
-    unseen = unseen_instances(scene, sorted(family_cat), int(truth.scenario.heldout.get("unseen_per_class", 2)))
+    unseen = unseen_instances(scene, sorted(family_cat), truth.scenario.heldout.unseen_per_class)
     imgs, boxes, labels = instance_views(unseen, family_cat, n, seed=truth.scenario.seed)
     ds = DetectionSet(imgs, boxes, labels)
     preds = predict(model, imgs)

@@ -101,7 +101,7 @@ def unseen_views(sc, classes: list[str], views: int):
     from sim.heldout import instance_views, unseen_instances
 
     scene = [(o.class_name, o.instance) for o in sc.objects]
-    unseen = unseen_instances(scene, sorted(classes), int(sc.heldout.get("unseen_per_class", 2)))
+    unseen = unseen_instances(scene, sorted(classes), sc.heldout.unseen_per_class)
     return unseen, instance_views(unseen, {c: k for k, c in enumerate(sorted(classes))}, views, seed=sc.seed)
 
 
@@ -155,7 +155,7 @@ def run_one(name: str, seed: int, mode: str, root: str, log=print) -> dict:
     # which family each taught object is (the scenario's truth, read after the session): its unseen instances
     family = {t.names[-1]: next(o.class_name for o in sc.objects if o.name == t.object) for t in sc.teach}
     by_family = {family[o["class"]]: o["class"] for o in objs if o["class"] in family}
-    views = int(sc.heldout.get("views_per_object", 12))
+    views = sc.heldout.views_per_object
     models = []
     for wall, sim, path in watch.landed:
         m = scored(path, sc, by_family, views)

@@ -3,7 +3,7 @@
 from __future__ import annotations
 
 import threading
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 
 import numpy as np
 
@@ -256,10 +256,7 @@ class SimBackend(BackendBase):
     def __init__(self, scenario: Scenario, world_cfg: WorldConfig | None = None, markers: bool = False):
         self.scenario = scenario
         if world_cfg is None:
-            world_cfg = WorldConfig()
-            for k, v in scenario.world.items():
-                setattr(world_cfg, k, tuple(v) if isinstance(v, list) else v)
-            world_cfg.markers = world_cfg.markers or markers
+            world_cfg = replace(scenario.world, markers=scenario.world.markers or markers)
         try:
             self.world = SimWorld(world_cfg)
         except WorldError as e:
@@ -282,11 +279,6 @@ class SimBackend(BackendBase):
         self.T_base_body_est = self.world.T_base_body @ E_body
         if wc.body_calibration == "shared_qr":  # the headset's error in seeing the base's QR code is in both
             self.T_base_body_est = self.person.W_calibration @ self.T_base_body_est
-        elif wc.body_calibration != "independent":
-            raise ScenarioError(
-                f"{scenario.source}: world.body_calibration {wc.body_calibration!r} is not one of "
-                "['independent', 'shared_qr']"
-            )
         self.T_ee_cam_est = self.world.T_ee_cam @ E_hand_eye
         self.body_camera = SimCamera(
             self.world,

@@ -23,51 +23,49 @@ Person faults (rejecting, silence, invalid names) are the scenario's ``teach:`` 
 from __future__ import annotations
 
 import errno
-from dataclasses import dataclass, field, fields
+from typing import Annotated
 
 import numpy as np
+from pydantic import Field
 
 from gazeteach import storage
+from gazeteach.config import ConfigError, make, section, setting, setting_factory
 from gazeteach.ports import BackendView
 from gazeteach.types import GazeBatch, MotionState
 
 
-class FaultError(ValueError):
-    pass
+class FaultError(ConfigError):
+    """A faults block that cannot be used; the message names the fault and why."""
 
 
-@dataclass
+Rate = Annotated[float, Field(ge=0, le=1)]
+
+
+@section
 class FaultConfig:
-    gaze_nan_rate: float = 0.0
-    gaze_dropouts: list = field(default_factory=list)
-    calibration_stuck_after_s: float = float("inf")
-    calibration_lag_s: float = 0.0
-    camera_drop_rate: float = 0.0
-    camera_delay_rate: float = 0.0
-    push_during_record_m: float = 0.0
-    ik_fail_rate: float = 0.0
-    arm_stop_motions: list = field(default_factory=list)
-    arm_stop_at: float = 0.5
-    disk_quota_mb: float = 0.0
-    seed: int = 0
+    gaze_nan_rate: Rate = setting(0.0, "fraction of gaze samples that come as NaN (flagged valid)")
+    gaze_dropouts: list[tuple[float, float]] = setting_factory(list, "sim-time windows [start, end] s with no gaze")
+    calibration_stuck_after_s: Annotated[float, Field(allow_inf_nan=True)] = setting(
+        float("inf"), "s; the calibration stops updating then (inf: never)", ge=0
+    )
+    calibration_lag_s: float = setting(0.0, "s; every calibration arrives this late", ge=0)
+    camera_drop_rate: Rate = setting(0.0, "captures (body and wrist) that return nothing")
+    camera_delay_rate: Rate = setting(0.0, "captures that return the previous frame again")
+    push_during_record_m: float = setting(0.0, "m the object is pushed, 2 s into the first recording sweep", ge=0)
+    ik_fail_rate: Rate = setting(0.0, "IK calls that find no solution")
+    arm_stop_motions: list[Annotated[int, Field(ge=1)]] = setting_factory(
+        list, "these motions (counted from 1 per session) stop with a protective stop"
+    )
+    arm_stop_at: float = setting(0.5, "the fraction of the motion where it stops", gt=0, le=1)
+    disk_quota_mb: float = setting(0.0, "MB; writes beyond this fail with 'No space left on device' (0: none)", ge=0)
+    seed: int = setting(0, "the faults' own random stream", ge=0)
 
     @staticmethod
     def from_dict(d: dict, where: str = "faults") -> "FaultConfig":
-        if not isinstance(d, dict):
-            raise FaultError(f"{where}: expected a mapping of fault settings")
-        known = {f.name for f in fields(FaultConfig)}
-        unknown = sorted(set(d) - known)
-        if unknown:
-            raise FaultError(f"{where}: unknown fault(s) {unknown}; known: {sorted(known)}")
-        c = FaultConfig(**d)
-        for k in ("gaze_nan_rate", "camera_drop_rate", "camera_delay_rate", "ik_fail_rate"):
-            if not 0.0 <= float(getattr(c, k)) <= 1.0:
-                raise FaultError(f"{where}.{k}: a rate in [0, 1], got {getattr(c, k)}")
-        if not 0.0 < c.arm_stop_at <= 1.0:
-            raise FaultError(f"{where}.arm_stop_at: a fraction in (0, 1], got {c.arm_stop_at}")
+        c = make(FaultConfig, d, where, error=FaultError)
         for w in c.gaze_dropouts:
-            if not (isinstance(w, (list, tuple)) and len(w) == 2 and w[0] < w[1]):
-                raise FaultError(f"{where}.gaze_dropouts: windows [start, end] in seconds, got {w!r}")
+            if not w[0] < w[1]:
+                raise FaultError(f"{where}: gaze_dropouts: windows [start, end] in seconds, start first; got {list(w)}")
         return c
 
     def any(self) -> bool:

@@ -18,10 +18,11 @@ and its edges. Each person's draws are in ``SimPerson.draws`` (the session repor
 from __future__ import annotations
 
 from collections import deque
-from dataclasses import dataclass, field, replace
-from typing import Literal
+from dataclasses import replace
+from typing import Annotated, Literal
 
 import numpy as np
+from pydantic import Field
 
 from gazeteach.config import section, setting, setting_factory
 from gazeteach.geometry import aabb_iou, axis_angle, backproject, box_corners, look_at, make_pose, transform_points
@@ -299,14 +300,20 @@ FIXATION_TARGETS = ("uniform", "centre_edges")
 JUDGE_BOX = ("truth", "ar", "ar_view")
 
 
-@dataclass
+@section
 class TeachItem:
-    object: str  # scene object name
-    names: list  # what the person types, in order, when asked for a class name
-    rejects: int = 0  # reject this many correct boxes first (a mis-click: the box is then excluded)
-    silent: bool = False  # never answers
-    glances: dict = field(default_factory=dict)  # other object -> share of fixations on it (eyes that wander)
-    move_to: tuple | None = None  # where the person puts the object when asked to move it closer (None: never)
+    """One object the person teaches, and how they answer (a scenario's ``teach:`` item)."""
+
+    object: str = setting(..., "the scene object's name")
+    names: list[str] = setting(..., "what the person types, in order, when asked for a class name")
+    rejects: int = setting(0, "reject this many correct boxes first (a mis-click: the box is then excluded)", ge=0)
+    silent: bool = setting(False, "never answers")
+    glances: dict[str, Annotated[float, Field(ge=0, le=1)]] = setting_factory(
+        dict, "another object -> the share of the fixations on it (eyes that wander); together at most 1"
+    )
+    move_to: tuple[float, float] | None = setting(
+        None, "m, base_link: where the person puts the object when asked to move it closer (None: never)"
+    )
 
 
 class SimPerson:

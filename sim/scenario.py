@@ -20,41 +20,63 @@ world:      {robot_urdf: franka_panda/panda.urdf, arm_dof: 7, ee_link: 11, park_
 from __future__ import annotations
 
 import os
-from dataclasses import dataclass, field, fields
+from dataclasses import dataclass, field
 
 import numpy as np
 import yaml
-from pydantic import ValidationError
 
+from gazeteach.config import ConfigError, fill, make, section, setting
+
+from .faults import FaultConfig, FaultError
 from .objects import ALL_FAMILIES, DISTRACTORS, INSTANCES_PER_CLASS
 from .person import PersonConfig, TeachItem
+from .world import ROBOT_IMPERFECT, WorldConfig
 
 # person.preset: ideal (the defaults: a head that never moves, exact errors) or imperfect (sim/person.py)
 PERSON_PRESETS = {"ideal": PersonConfig, "imperfect": PersonConfig.imperfect}
+# world.preset: ideal (the robot knows its cameras exactly) or imperfect (sim/world.py ROBOT_IMPERFECT)
+WORLD_PRESETS = {"ideal": {}, "imperfect": ROBOT_IMPERFECT}
+# the world settings a scenario may give: the arm and what the robot does not know; the table and the
+# cameras stay fixed, as the layouts, the held-out views and every benchmark assume them
+WORLD_KEYS = (
+    *("robot_urdf", "arm_dof", "ee_link", "park_q", "ready_q", "joint_vmax", "joint_amax", "joint_jmax"),
+    *("renderer", "body_eye", "body_target", "markers", "body_calibration", "depth_model"),
+    *("body_extrinsic_error_m", "body_extrinsic_error_deg", "hand_eye_error_m", "hand_eye_error_deg"),
+)
+KEYS = ("name", "seed", "objects", "distractors", "teach", "person", "session", "heldout", "world", "faults")
 
 SCENARIO_DIR = os.path.join(os.path.dirname(__file__), "scenarios")
 MIN_SPACING = 0.05  # m between the footprints' edges (our choice: objects must not overlap)
 
 
-class ScenarioError(ValueError):
+class ScenarioError(ConfigError):
     """A scenario that cannot be run; the message says which entry is wrong and how to fix it."""
 
 
-@dataclass
+Metres2 = tuple[float, float]
+
+
+@section
 class ObjectSpec:
-    name: str
-    class_name: str
-    instance: int
-    xy: tuple
-    yaw: float = 0.0
+    class_name: str = setting(..., "its class (a family of sim/objects.py); the file's key is `class`")
+    name: str = setting("", "its name in the scene; '' = class_instance")
+    instance: int = setting(0, "which instance of the class", ge=0, lt=INSTANCES_PER_CLASS)
+    xy: Metres2 = setting(..., "m, base_link: where it stands on the table")
+    yaw: float = setting(0.0, "rad about z")
 
 
-@dataclass
+@section
 class DistractorSpec:
-    name: str
-    kind: str
-    xy: tuple
-    yaw: float = 0.0
+    kind: str = setting(..., "a pybullet_data object (sim/objects.py DISTRACTORS)")
+    name: str = setting("", "its name in the scene; '' = its kind")
+    xy: Metres2 = setting(..., "m, base_link")
+    yaw: float = setting(0.0, "rad about z")
+
+
+@section
+class Heldout:
+    views_per_object: int = setting(12, "rendered views per taught instance (seen) and per unseen instance", ge=1)
+    unseen_per_class: int = setting(2, "other instances of each taught class in the unseen test", ge=0)
 
 
 @dataclass
@@ -65,11 +87,11 @@ class Scenario:
     distractors: list[DistractorSpec]
     teach: list[TeachItem]
     person: PersonConfig
-    session: dict = field(default_factory=dict)
-    heldout: dict = field(default_factory=dict)
-    world: dict = field(default_factory=dict)
+    session: dict = field(default_factory=dict)  # checked by the session's config (gazeteach.config)
+    heldout: Heldout = field(default_factory=Heldout)
+    world: WorldConfig = field(default_factory=WorldConfig)
     source: str = ""
-    faults: object = None  # sim.faults.FaultConfig: what goes wrong on purpose (None: nothing)
+    faults: FaultConfig | None = None  # what goes wrong on purpose (None: nothing)
 
 
 def available() -> list[str]:
@@ -109,19 +131,6 @@ def _load_yaml(name_or_path: str, chain: tuple = ()) -> tuple[dict, str]:
     return data, path
 
 
-def _need(d: dict, key: str, where: str):
-    if key not in d:
-        raise ScenarioError(f"{where}: missing '{key}'")
-    return d[key]
-
-
-def _number(v, where: str, kind=float):
-    """A finite number (``kind`` int or float) or a ScenarioError naming the field."""
-    if isinstance(v, bool) or not isinstance(v, (int, float)) or not np.isfinite(v) or (kind is int and v != int(v)):
-        raise ScenarioError(f"{where} must be {'an integer' if kind is int else 'a finite number'}, got {v!r}")
-    return kind(v)
-
-
 def _mapping(v, where: str) -> dict:
     if v is None:
         return {}
@@ -130,178 +139,118 @@ def _mapping(v, where: str) -> dict:
     return dict(v)
 
 
-def _xy(v, where: str):
-    try:
-        xy = tuple(float(a) for a in v)
-    except (TypeError, ValueError):
-        raise ScenarioError(f"{where}: 'xy' must be two numbers (metres), got {v!r}") from None
-    if len(xy) != 2 or not all(np.isfinite(xy)):
-        raise ScenarioError(f"{where}: 'xy' must be two finite numbers (metres), got {v!r}")
-    return xy
+def _entries(data: dict, key: str, source: str, required: str = "") -> list[dict]:
+    raw = data.get(key) or []
+    if not isinstance(raw, list) or (required and not raw):
+        raise ScenarioError(f"{source}: '{key}' must be a {'non-empty ' if required else ''}list{required}")
+    return raw
 
 
-def _check_keys(d: dict, allowed: set, where: str):
-    extra = set(d) - allowed
-    if extra:
-        raise ScenarioError(f"{where}: unknown key(s) {sorted(extra)}; allowed: {sorted(allowed)}")
+def _preset(block: dict, presets: dict, where: str):
+    name = block.pop("preset", "ideal")
+    if name not in presets:
+        raise ScenarioError(f"{where}.preset {name!r} is not one of {list(presets)}")
+    return presets[name]
 
 
 def parse_scenario(data, source: str = "<dict>") -> Scenario:
-    try:
-        return _parse_scenario(data, source)
-    except ScenarioError:
-        raise
-    except (TypeError, ValueError, KeyError, AttributeError) as e:  # a value of the wrong kind somewhere
-        raise ScenarioError(
-            f"{source}: a setting has a value of the wrong kind ({type(e).__name__}: {e}); "
-            "compare with sim/scenarios/quick.yaml"
-        ) from None
-
-
-def _parse_scenario(data, source: str) -> Scenario:
+    """The scenario in ``data`` (a scenario file's mapping), every entry checked by its section of
+    the config model; a ScenarioError names the entry and the setting."""
     if not isinstance(data, dict):
         raise ScenarioError(f"scenario {source!r} must be a YAML mapping, got {type(data).__name__}")
-    _check_keys(
-        data,
-        {"name", "seed", "objects", "distractors", "teach", "person", "session", "heldout", "world", "faults"},
-        source,
-    )
-    world = dict(_mapping(data.get("world"), f"{source}: world"))
-    preset = world.pop("preset", "ideal")
-    if preset not in ("ideal", "imperfect"):
-        raise ScenarioError(f"{source}: world.preset {preset!r} is not one of ['ideal', 'imperfect']")
-    if preset == "imperfect":
-        from .world import ROBOT_IMPERFECT
+    unknown = sorted(set(data) - set(KEYS))
+    if unknown:
+        raise ScenarioError(f"{source}: unknown key(s) {unknown}; allowed: {sorted(KEYS)}")
+    world = _mapping(data.get("world"), f"{source}: world")
+    world = _preset(world, WORLD_PRESETS, f"{source}: world") | world
+    refused = sorted(set(world) - set(WORLD_KEYS))
+    if refused:
+        raise ScenarioError(f"{source}: world: unknown setting(s) {refused}; allowed: {sorted(WORLD_KEYS)}")
 
-        world = ROBOT_IMPERFECT | world
-    allowed_world = {"robot_urdf", "arm_dof", "ee_link", "park_q", "ready_q", "renderer", "body_eye", "body_target"}
-    allowed_world |= {"markers", "joint_vmax", "joint_amax", "joint_jmax"}
-    allowed_world |= {"body_extrinsic_error_m", "body_extrinsic_error_deg", "hand_eye_error_m", "hand_eye_error_deg"}
-    allowed_world |= {"body_calibration", "depth_model"}
-    if set(world) - allowed_world:
-        raise ScenarioError(
-            f"{source}: world: unknown setting(s) {sorted(set(world) - allowed_world)}; "
-            f"allowed: {sorted(allowed_world)}"
-        )
-    if world.get("renderer", "tiny") not in ("tiny", "egl"):
-        raise ScenarioError(f"{source}: world.renderer must be 'tiny' or 'egl'")
-    objects, names = [], set()
-    raw_objects = data.get("objects") or []
-    if not isinstance(raw_objects, list) or not raw_objects:
-        raise ScenarioError(f"{source}: 'objects' must be a non-empty list of objects on the table")
-    for i, o in enumerate(raw_objects):
-        where = f"{source}: objects[{i}]"
-        if not isinstance(o, dict):
-            raise ScenarioError(f"{where} must be a mapping")
-        _check_keys(o, {"name", "class", "instance", "xy", "yaw"}, where)
-        cls = _need(o, "class", where)
-        if cls not in ALL_FAMILIES:
-            raise ScenarioError(f"{where}: unknown class {cls!r}; known: {', '.join(sorted(ALL_FAMILIES))}")
-        inst = _number(o.get("instance", 0), f"{where}: instance", int)
-        if not 0 <= inst < INSTANCES_PER_CLASS:
-            raise ScenarioError(f"{where}: instance must be 0..{INSTANCES_PER_CLASS - 1}, got {inst}")
-        name = str(o.get("name", f"{cls}_{inst}"))
-        if name in names:
-            raise ScenarioError(f"{where}: the name {name!r} is used twice")
-        names.add(name)
-        objects.append(
-            ObjectSpec(name, cls, inst, _xy(_need(o, "xy", where), where), _number(o.get("yaw", 0.0), f"{where}: yaw"))
-        )
-    distractors = []
-    for i, o in enumerate(data.get("distractors") or []):
-        where = f"{source}: distractors[{i}]"
-        if not isinstance(o, dict):
-            raise ScenarioError(f"{where} must be a mapping")
-        _check_keys(o, {"name", "kind", "xy", "yaw"}, where)
-        kind = _need(o, "kind", where)
-        if kind not in DISTRACTORS:
-            raise ScenarioError(f"{where}: unknown distractor {kind!r}; known: {', '.join(sorted(DISTRACTORS))}")
-        name = str(o.get("name", kind))
-        if name in names:
-            raise ScenarioError(f"{where}: the name {name!r} is used twice")
-        names.add(name)
-        distractors.append(
-            DistractorSpec(name, kind, _xy(_need(o, "xy", where), where), _number(o.get("yaw", 0.0), f"{where}: yaw"))
-        )
-    teach = []
-    raw_teach = data.get("teach") or []
-    if not isinstance(raw_teach, list) or not raw_teach:
-        raise ScenarioError(f"{source}: 'teach' must list at least one object the person teaches")
-    obj_names = {o.name for o in objects}
-    for i, t in enumerate(raw_teach):
-        where = f"{source}: teach[{i}]"
-        if not isinstance(t, dict):
-            raise ScenarioError(f"{where} must be a mapping")
-        _check_keys(t, {"object", "name", "rejects", "silent", "glances", "move_to"}, where)
-        obj = _need(t, "object", where)
-        if obj not in obj_names:
-            raise ScenarioError(f"{where}: object {obj!r} is not on the table; objects: {sorted(obj_names)}")
-        nm = t.get("name", next(o.class_name for o in objects if o.name == obj))
-        nm = [str(x) for x in nm] if isinstance(nm, list) else [str(nm)]
-        glances = _mapping(t.get("glances"), f"{where}: glances")
-        for other, share in glances.items():
-            if other not in names or other == obj:
-                raise ScenarioError(
-                    f"{where}: glances: {other!r} is not another object on the table; objects: {sorted(names - {obj})}"
-                )
-            glances[other] = _number(share, f"{where}: glances.{other}")
-        if not all(0 <= v for v in glances.values()) or sum(glances.values()) > 1:
-            raise ScenarioError(f"{where}: glances are shares of the fixations: each >= 0, together at most 1")
-        move_to = _xy(t["move_to"], f"{where}: move_to") if t.get("move_to") is not None else None
-        teach.append(
-            TeachItem(
-                obj,
-                nm,
-                _number(t.get("rejects", 0), f"{where}: rejects", int),
-                bool(t.get("silent", False)),
-                glances,
-                move_to,
-            )
-        )
-    person = dict(_mapping(data.get("person"), f"{source}: person"))
-    preset = person.pop("preset", "ideal")
-    if preset not in PERSON_PRESETS:
-        raise ScenarioError(f"{source}: person.preset {preset!r} is not one of {list(PERSON_PRESETS)}")
-    pcfg = PERSON_PRESETS[preset]()
-    for k, v in person.items():
-        if k not in {f.name for f in fields(PersonConfig)}:
+    names: set[str] = set()
+
+    def entry(cls, raw, where: str, default_name):
+        if isinstance(raw, dict) and "class" in raw:
+            raw = {("class_name" if k == "class" else k): v for k, v in raw.items()}
+        spec = make(cls, raw, where, error=ScenarioError)
+        spec.name = str(spec.name or default_name(spec))
+        if spec.name in names:
+            raise ScenarioError(f"{where}: the name {spec.name!r} is used twice")
+        names.add(spec.name)
+        return spec
+
+    objects = []
+    for i, o in enumerate(_entries(data, "objects", source, " of objects on the table")):
+        spec = entry(ObjectSpec, o, f"{source}: objects[{i}]", lambda s: f"{s.class_name}_{s.instance}")
+        if spec.class_name not in ALL_FAMILIES:
             raise ScenarioError(
-                f"{source}: person: unknown setting {k!r}; known: {sorted(f.name for f in fields(PersonConfig))}"
+                f"{source}: objects[{i}]: unknown class {spec.class_name!r}; known: {', '.join(sorted(ALL_FAMILIES))}"
             )
-        default, where = getattr(pcfg, k), f"{source}: person.{k}"
-        if isinstance(default, tuple):
-            if not isinstance(v, (list, tuple)) or len(v) != len(default):
-                raise ScenarioError(f"{where} must be a list of {len(default)} numbers, got {v!r}")
-            v = tuple(v)  # YAML has lists where the setting is a tuple
-        try:
-            setattr(pcfg, k, v)  # the person's model checks the type and the range (sim/person.py)
-        except ValidationError as e:
-            raise ScenarioError(f"{where} = {v!r}: {'; '.join(err['msg'] for err in e.errors())}") from None
+        objects.append(spec)
+    distractors = []
+    for i, o in enumerate(_entries(data, "distractors", source)):
+        spec = entry(DistractorSpec, o, f"{source}: distractors[{i}]", lambda s: s.kind)
+        if spec.kind not in DISTRACTORS:
+            raise ScenarioError(
+                f"{source}: distractors[{i}]: unknown distractor {spec.kind!r}; known: {', '.join(sorted(DISTRACTORS))}"
+            )
+        distractors.append(spec)
+    teach = [
+        _teach_item(t, f"{source}: teach[{i}]", objects, names)
+        for i, t in enumerate(_entries(data, "teach", source, " of the objects the person teaches (at least one)"))
+    ]
+    person = _mapping(data.get("person"), f"{source}: person")
+    pcfg = fill(_preset(person, PERSON_PRESETS, f"{source}: person")(), person, source, "person", error=ScenarioError)
     try:
         pcfg.validate()
     except ValueError as e:
         raise ScenarioError(f"{source}: {e}") from None
+    seed = data.get("seed", 0)
+    if isinstance(seed, bool) or not isinstance(seed, int):
+        raise ScenarioError(f"{source}: seed must be an integer, got {seed!r}")
     sc = Scenario(
         str(data.get("name", os.path.splitext(os.path.basename(source))[0])),
-        _number(data.get("seed", 0), f"{source}: seed", int),
+        seed,
         objects,
         distractors,
         teach,
         pcfg,
         _mapping(data.get("session"), f"{source}: session"),
-        _mapping(data.get("heldout"), f"{source}: heldout"),
-        world,
+        make(Heldout, _mapping(data.get("heldout"), f"{source}: heldout"), source, "heldout", error=ScenarioError),
+        make(WorldConfig, world, source, "world", error=ScenarioError),
         source,
     )
     if data.get("faults"):
-        from .faults import FaultConfig, FaultError
-
         try:
             sc.faults = FaultConfig.from_dict(data["faults"], where=f"{source}: faults")
-        except (FaultError, TypeError) as e:
+        except FaultError as e:
             raise ScenarioError(str(e)) from None
     _check_layout(sc)
     return sc
+
+
+def _teach_item(t, where: str, objects: list[ObjectSpec], names: set[str]) -> TeachItem:
+    """A ``teach:`` item: ``name`` one answer or a list of them (default: the object's class)."""
+    if not isinstance(t, dict):
+        raise ScenarioError(f"{where} must be a mapping, got {type(t).__name__}")
+    if "names" in t:
+        raise ScenarioError(f"{where}: unknown setting names; the answers are 'name' (one, or a list in order)")
+    t = dict(t)
+    obj = t.get("object")
+    on_table = {o.name: o for o in objects}
+    if obj not in on_table:
+        raise ScenarioError(f"{where}: object {obj!r} is not on the table; objects: {sorted(on_table)}")
+    nm = t.pop("name", on_table[obj].class_name)
+    t["names"] = [str(x) for x in nm] if isinstance(nm, list) else [str(nm)]
+    item = make(TeachItem, t, where, error=ScenarioError)
+    for other in item.glances:
+        if other not in names or other == obj:
+            raise ScenarioError(
+                f"{where}: glances: {other!r} is not another object on the table; objects: {sorted(names - {obj})}"
+            )
+    if sum(item.glances.values()) > 1:
+        raise ScenarioError(f"{where}: glances are shares of the fixations: each >= 0, together at most 1")
+    return item
 
 
 def _check_layout(sc: Scenario):

@@ -9,12 +9,15 @@ from __future__ import annotations
 
 import os
 import pkgutil
-from dataclasses import dataclass, field
+from dataclasses import dataclass
+from typing import Annotated, Literal
 
 import cv2
 import numpy as np
+from pydantic import Field
 
 from gazeteach import urdf as urdf_file
+from gazeteach.config import section, setting, setting_factory
 from gazeteach.geometry import Intrinsics, invert, look_at, make_pose, project, transform_points
 
 from .meshes import write_obj
@@ -32,71 +35,106 @@ PANDA_AMAX = np.array([15.0, 7.5, 10.0, 12.5, 15.0, 20.0, 20.0])
 PANDA_JMAX = np.array([7500.0, 3750.0, 5000.0, 6250.0, 7500.0, 10000.0, 10000.0])
 
 
-DEPTH_MODELS = ("exact", "d435")
-
-
 class WorldError(ValueError):
     """A world (robot, park pose, limits) that cannot be built; the message names the setting."""
 
 
-@dataclass
+@section
 class CameraSpec:
-    width: int
-    height: int
-    vfov_deg: float
-    near: float
-    far: float
+    width: int = setting(640, "px", gt=0)
+    height: int = setting(480, "px", gt=0)
+    vfov_deg: float = setting(50.0, "deg, vertical field of view", gt=0, lt=180)
+    near: float = setting(0.1, "m, the renderer's near plane (the closest depth)", gt=0)
+    far: float = setting(3.0, "m, its far plane", gt=0)
 
     @property
     def intrinsics(self) -> Intrinsics:
         return Intrinsics.from_fov(self.width, self.height, self.vfov_deg)
 
 
-@dataclass
+Joints = tuple[float, ...] | None
+Limits = tuple[Annotated[float, Field(gt=0)], ...] | None
+
+
+@section
 class WorldConfig:
-    physics_hz: float = 240.0  # pybullet's default step (library-facts §3)
-    table_x: tuple = (0.25, 1.0)  # table top extent in base_link (m)
-    table_y: tuple = (-0.55, 0.55)
-    table_color: tuple = (0.72, 0.6, 0.45, 1.0)
+    """The simulated world: table, cameras, the arm and what the robot does not know exactly. A
+    validated section (gazeteach/config/base.py); a scenario's ``world:`` block sets the keys in
+    ``sim.scenario.WORLD_KEYS``. Whether the arm's settings fit its URDF is ``SimWorld``'s check."""
+
+    physics_hz: float = setting(240.0, "Hz, the physics step (pybullet's default, library-facts §3)", gt=0)
+    table_x: tuple[float, float] = setting((0.25, 1.0), "m, the table top's extent in base_link")
+    table_y: tuple[float, float] = setting((-0.55, 0.55), "m")
+    table_color: tuple[float, float, float, float] = setting((0.72, 0.6, 0.45, 1.0), "RGBA in [0, 1]")
     # Body (head) camera ~1 m above the table, behind the arm, looking at the table centre
-    # (original system: Azure Kinect about 1 m up, 8 cm behind base_link; anchors §4).
-    body_eye: tuple = (-0.12, 0.0, 1.0)
-    body_target: tuple = (0.62, 0.0, 0.0)
-    body_camera: CameraSpec = field(default_factory=lambda: CameraSpec(640, 480, 50.0, 0.1, 3.0))
-    wrist_camera: CameraSpec = field(default_factory=lambda: CameraSpec(320, 240, 45.0, 0.02, 2.0))
-    robot_urdf: str = PANDA_URDF  # any pybullet_data (or absolute) URDF of a fixed-base arm
-    arm_dof: int = 7  # the arm is the URDF's first arm_dof revolute joints (Panda, LBR iiwa: 7; xArm6: 6)
-    ee_link: int | str | None = (
-        None  # link (index or name) the wrist camera is on; None: panda_grasptarget, else the last
+    body_eye: tuple[float, float, float] = setting(
+        (-0.12, 0.0, 1.0),
+        "m, base_link: the body camera, about 1 m up and 8 cm behind base_link (original system: Azure Kinect; "
+        "anchors §4)",
     )
-    # None: the Panda's (PANDA_PARK; sim/scenarios/*.yaml give other arms'); checked against the body camera's view
-    park_q: tuple | None = None
-    ready_q: tuple | None = None  # hand high over the table (gazeteach.arc.ready_joints); None: the Panda's, or by IK
-    # rad/s, rad/s^2, rad/s^3 per joint; None: the Panda's datasheet, or for another arm the URDF's velocity and
-    # gazeteach.kinematics.fallback_limits (a URDF gives no acceleration or jerk)
-    joint_vmax: tuple | None = None
-    joint_amax: tuple | None = None
-    joint_jmax: tuple | None = None
-    renderer: str = "tiny"  # "tiny" (CPU) or "egl" (Mesa/GPU through EGL)
-    # ArUco markers flat on the table (IROS'20 gaze mapping, gazeteach.localisation.markers): off by
-    # default; `teach --segment-method proposals` and `bench localisation` put them down.
-    markers: bool = False
-    marker_size_m: float = 0.1  # printed side incl. the white quiet zone (our choice:
-    # both cameras decode all 8 at 640x480 / 800x600, measured)
+    body_target: tuple[float, float, float] = setting((0.62, 0.0, 0.0), "m, base_link: where it looks")
+    body_camera: CameraSpec = setting_factory(lambda: CameraSpec(640, 480, 50.0, 0.1, 3.0), "the body camera")
+    wrist_camera: CameraSpec = setting_factory(lambda: CameraSpec(320, 240, 45.0, 0.02, 2.0), "the wrist camera")
+    robot_urdf: str = setting(PANDA_URDF, "any pybullet_data (or absolute) URDF of a fixed-base arm")
+    arm_dof: int = setting(
+        7, "the arm is the URDF's first arm_dof revolute joints (Panda, LBR iiwa: 7; xArm6: 6)", ge=1
+    )
+    ee_link: int | str | None = setting(
+        None, "link (index or name) the wrist camera is on; None: panda_grasptarget, else the last"
+    )
+    park_q: Joints = setting(
+        None,
+        "rad; None: the Panda's (PANDA_PARK; sim/scenarios/*.yaml give other arms'); checked against the body "
+        "camera's view",
+    )
+    ready_q: Joints = setting(
+        None, "rad; hand high over the table (gazeteach.arc.ready_joints); None: the Panda's, or by IK"
+    )
+    joint_vmax: Limits = setting(
+        None,
+        "rad/s per joint; None: the Panda's datasheet, or for another arm the URDF's velocity",
+    )
+    joint_amax: Limits = setting(
+        None, "rad/s^2 per joint; None: the Panda's, or gazeteach.kinematics.fallback_limits (a URDF has none)"
+    )
+    joint_jmax: Limits = setting(None, "rad/s^3 per joint; None: as joint_amax")
+    renderer: Literal["tiny", "egl"] = setting("tiny", "tiny (CPU) or egl (Mesa/GPU through EGL)")
+    markers: bool = setting(
+        False,
+        "ArUco markers flat on the table (IROS'20 gaze mapping, gazeteach.localisation.markers): off by default; "
+        "`teach --segment-method proposals` and `bench localisation` put them down",
+    )
+    marker_size_m: float = setting(
+        0.1,
+        "m, the printed side incl. the white quiet zone (our choice: both cameras decode all 8 at 640x480 / "
+        "800x600, measured)",
+        gt=0,
+    )
     # What the robot does not know exactly (issue 23; 0 = it knows its cameras exactly, the default).
     # Each is an error of this size in a direction drawn per session; the cameras render from the
     # true poses, the frames and the arm carry the estimates, and only those reach the algorithms.
-    body_extrinsic_error_m: float = 0.0  # body camera -> base_link (imperfect: 2.1 mm, ROBOT_IMPERFECT)
-    body_extrinsic_error_deg: float = 0.0  # (imperfect: 1.2 deg, ROBOT_IMPERFECT)
-    # independent: the body camera's estimate errs by the error above alone; shared_qr: it is also off by the
-    # headset calibration's error, as when both come from the headset seeing the QR code on the robot's base
-    # [seed L2780-2800] (the box the person sees in AR then shows only the camera's own error)
-    body_calibration: str = "independent"
-    # the body and wrist depth images: "exact" (the renderer's) or "d435" (RealSense D435 noise, dark-surface and
-    # edge dropouts, flying pixels; sim/depth.py)
-    depth_model: str = "exact"
-    hand_eye_error_m: float = 0.0  # wrist camera in the end-effector frame (imperfect: 2 mm, our choice: hand-eye
-    hand_eye_error_deg: float = 0.0  # calibration residuals of a few mm and tenths of a degree; imperfect: 0.3 deg)
+    body_extrinsic_error_m: float = setting(
+        0.0, "m, body camera -> base_link (imperfect: 2.1 mm, ROBOT_IMPERFECT)", ge=0
+    )
+    body_extrinsic_error_deg: float = setting(0.0, "deg (imperfect: 1.2 deg, ROBOT_IMPERFECT)", ge=0)
+    body_calibration: Literal["independent", "shared_qr"] = setting(
+        "independent",
+        "independent: the body camera's estimate errs by the error above alone; shared_qr: it is also off by the "
+        "headset calibration's error, as when both come from the headset seeing the QR code on the robot's base "
+        "[seed L2780-2800] (the box the person sees in AR then shows only the camera's own error)",
+    )
+    depth_model: Literal["exact", "d435"] = setting(
+        "exact",
+        "the body and wrist depth images: exact (the renderer's) or d435 (RealSense D435 noise, dark-surface and "
+        "edge dropouts, flying pixels; sim/depth.py)",
+    )
+    hand_eye_error_m: float = setting(
+        0.0,
+        "m, the wrist camera in the end-effector frame (imperfect: 2 mm, our choice: hand-eye calibration "
+        "residuals of a few mm and tenths of a degree)",
+        ge=0,
+    )
+    hand_eye_error_deg: float = setting(0.0, "deg (imperfect: 0.3 deg)", ge=0)
 
 
 # world.preset imperfect: the robot's camera errors above, on
@@ -144,8 +182,6 @@ class SimWorld:
         self.objects: dict[str, SimObject] = {}
         self._build_static()
         try:
-            if self.cfg.depth_model not in DEPTH_MODELS:
-                raise WorldError(f"world.depth_model {self.cfg.depth_model!r} is not one of {list(DEPTH_MODELS)}")
             self._load_arm()
         except WorldError:
             self.close()  # no client left behind by a world that could not be built

@@ -29,7 +29,7 @@ def test_malformed_yaml(tmp_path):
     [
         ({"objects": [{"name": "m", "class": "unicorn", "xy": [0.45, 0.1]}]}, "unknown class 'unicorn'"),
         ({"objects": [{"name": "m", "class": "mug", "xy": [3.0, 0.1]}]}, "not on the table"),
-        ({"objects": [{"name": "m", "class": "mug", "xy": "here"}]}, "'xy' must be two"),
+        ({"objects": [{"name": "m", "class": "mug", "xy": "here"}]}, "xy = 'here': Input should be a valid tuple"),
         (
             {
                 "objects": [
@@ -43,11 +43,56 @@ def test_malformed_yaml(tmp_path):
         ({"teach": []}, "at least one"),
         ({"colour": "red"}, "unknown key"),
         ({"person": {"gaze_hz": 3}}, "unknown setting"),
+        # each entry is its section of the config model: strict types, ranges, NaN refused, the setting named
+        ({"objects": [{"class": "mug", "xy": [0.45, 0.1], "instance": 9}]}, r"objects\[0\]: instance = 9"),
+        ({"objects": [{"class": "mug", "xy": [0.45, 0.1], "yaw": float("nan")}]}, "yaw = nan"),
+        ({"objects": [{"class": "mug"}]}, r"objects\[0\]: xy is missing"),
+        ({"objects": [{"class": "mug", "xy": [0.45, 0.1], "size": 2}]}, "unknown setting.*size"),
+        ({"distractors": [{"kind": "duck", "xy": [0.45, 0.1, 0.0]}]}, r"distractors\[0\]: xy"),
+        ({"teach": [{"object": "m", "rejects": -1}]}, r"teach\[0\]: rejects = -1.*greater than or equal to 0"),
+        ({"teach": [{"object": "m", "silent": "yes"}]}, "silent = 'yes'"),
+        ({"teach": [{"object": "m", "names": ["mug"]}]}, "the answers are 'name'"),
+        ({"teach": [{"object": "m", "glances": {"ghost": 0.2}}]}, "'ghost' is not another object"),
+        ({"teach": [{"object": "m", "move_to": [0.5]}]}, "move_to"),
+        ({"seed": 1.5}, "seed must be an integer"),
+        ({"world": {"arm_dof": "7"}}, "world.arm_dof = '7'"),
+        ({"world": {"renderer": "vulkan"}}, "world.renderer = 'vulkan'"),
+        ({"world": {"table_x": [0, 2]}}, r"world: unknown setting\(s\) \['table_x'\]"),
+        ({"world": {"preset": "perfect"}}, "world.preset 'perfect'"),
+        ({"world": {"hand_eye_error_m": -0.001}}, "world.hand_eye_error_m = -0.001"),
+        ({"heldout": {"views_per_object": 0}}, "heldout.views_per_object = 0"),
+        ({"faults": {"gaze_nan_rate": 2}}, "gaze_nan_rate = 2"),
+        ({"faults": {"gaze_dropouts": [[5, 3]]}}, "start first"),
+        ({"faults": {"ik_fail": 0.3}}, "unknown setting.*ik_fail"),
     ],
 )
 def test_bad_scenarios_say_what_is_wrong(change, fragment):
     with pytest.raises(ScenarioError, match=fragment):
         parse_scenario({**BASE, **change})
+
+
+def test_a_scenario_s_lists_and_presets_become_its_sections():
+    sc = parse_scenario(
+        {
+            **BASE,
+            "world": {"preset": "imperfect", "park_q": [0, 0.3, 0, -2.8, 0, 3.1, 0.785]},
+            "heldout": {"views_per_object": 4},
+            "faults": {"gaze_dropouts": [[1, 2]], "arm_stop_motions": [2]},
+            "teach": [{"object": "m", "name": ["", "mug"], "move_to": [0.5, 0.0]}],
+        }
+    )
+    assert sc.world.park_q == (0, 0.3, 0, -2.8, 0, 3.1, 0.785) and sc.world.hand_eye_error_m == 0.002
+    assert sc.world.table_x == (0.25, 1.0)  # not a scenario's to set
+    assert (sc.heldout.views_per_object, sc.heldout.unseen_per_class) == (4, 2)
+    assert sc.faults.gaze_dropouts == [(1.0, 2.0)] and sc.faults.calibration_stuck_after_s == float("inf")
+    assert sc.teach[0].names == ["", "mug"] and sc.teach[0].move_to == (0.5, 0.0)
+    assert (
+        sc.objects[0].name == "m"
+        and parse_scenario({**BASE, "objects": [{"class": "mug", "xy": [0.45, 0.1]}], "teach": [{"object": "mug_0"}]})
+        .objects[0]
+        .name
+        == "mug_0"
+    )
 
 
 def test_not_a_mapping():

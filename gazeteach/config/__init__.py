@@ -7,7 +7,7 @@ are errors that name the setting, not silently ignored. docs/config.md shows eve
 tables are generated from the model (``python -m gazeteach.config.docs --update``).
 """
 
-from .base import LABEL_METHODS, MODELS, ConfigError, LabelMethod, Model, fill, section, setting, setting_factory
+from .base import LABEL_METHODS, MODELS, ConfigError, LabelMethod, Model, fill, make, section, setting, setting_factory
 from .dialogue import GazeConfig, TreeConfig
 from .label import LabelConfig
 from .learning import LearnConfig, TrainConfig
@@ -35,6 +35,7 @@ __all__ = [
     "TreeConfig",
     "fill",
     "load_config",
+    "make",
     "section",
     "setting",
     "setting_factory",

@@ -16,7 +16,8 @@ each setting checked as it is set.
 from __future__ import annotations
 
 from dataclasses import fields, is_dataclass
-from typing import Any, Literal, get_args
+from types import UnionType
+from typing import Any, Literal, Union, get_args, get_origin
 
 from pydantic import ConfigDict, Field, ValidationError
 from pydantic.dataclasses import dataclass
@@ -81,8 +82,7 @@ def fill(section_obj, values, where: str, path: str = "", *, renamed=None, choos
         if is_dataclass(current):
             fill(current, v, where, key, renamed=renamed, choose=choose, error=error)
             continue
-        if isinstance(v, list) and isinstance(current, tuple):
-            v = tuple(v)  # YAML and JSON have lists where the setting is a tuple
+        v = _as_hint(v, type(section_obj).__pydantic_fields__[k].annotation)  # YAML's lists for tuples
         if choose is not None and not choose(key):
             continue
         try:
@@ -91,3 +91,46 @@ def fill(section_obj, values, where: str, path: str = "", *, renamed=None, choos
             why = "; ".join(err["msg"] for err in e.errors())
             raise error(f"{where}: {key} = {v!r}: {why}") from None
     return section_obj
+
+
+def make(cls, values, where: str, path: str = "", *, error=ConfigError):
+    """A new ``cls`` (a section, or any pydantic dataclass) from ``values``: the fields it names,
+    the defaults for the rest, a field without a default required; each checked, every error an
+    ``error`` that names the field (``path.field``)."""
+    if not isinstance(values, dict):
+        raise error(f"{where}: {path or 'the entry'} must be a mapping, got {type(values).__name__}")
+    known = cls.__pydantic_fields__
+    unknown = [str(k) for k in values if k not in known]
+    if unknown:
+        raise error(
+            f"{where}: {path or 'the entry'}: unknown setting(s) {', '.join(unknown)}; known: {', '.join(known)}"
+        )
+    kw = {}
+    for k, v in values.items():
+        hint = known[k].annotation
+        if is_dataclass(hint) and isinstance(v, dict):
+            kw[k] = make(hint, v, where, f"{path}.{k}" if path else k, error=error)
+            continue
+        kw[k] = _as_hint(v, hint)
+    try:
+        return cls(**kw)
+    except ValidationError as e:
+        err = e.errors()[0]
+        key = ".".join(str(p) for p in (path, *err["loc"]) if p != "")
+        if err["type"] == "missing":
+            raise error(f"{where}: {key} is missing") from None
+        doc = known[err["loc"][0]].description if err["loc"] and err["loc"][0] in known else None
+        raise error(f"{where}: {key} = {err['input']!r}: {err['msg']}" + (f" ({doc})" if doc else "")) from None
+
+
+def _as_hint(v, hint):
+    """``v`` with YAML's and JSON's lists made tuples where ``hint`` holds tuples, at any depth (a
+    list of windows [start, end])."""
+    if get_origin(hint) in (Union, UnionType):
+        seq = [a for a in get_args(hint) if a in (tuple, list) or get_origin(a) in (tuple, list)]
+        return _as_hint(v, seq[0]) if seq and isinstance(v, list) else v
+    if not isinstance(v, list):
+        return v
+    args = [a for a in get_args(hint) if a is not Ellipsis] or [Any]
+    items = [_as_hint(x, args[min(i, len(args) - 1)]) for i, x in enumerate(v)]
+    return tuple(items) if (get_origin(hint) or hint) is tuple else items
