@@ -75,7 +75,9 @@ class DistractorSpec:
 
 @section
 class Heldout:
-    views_per_object: int = setting(12, "rendered views per taught instance (seen) and per unseen instance", ge=1)
+    views_per_object: int = setting(
+        12, "rendered views per taught instance (seen) and per unseen instance (0: no held-out test)", ge=0
+    )
     unseen_per_class: int = setting(2, "other instances of each taught class in the unseen test", ge=0)
 
 

@@ -9,7 +9,7 @@ from gazeteach.config import SessionConfig
 from gazeteach.trajectory import Limits, limit_violations
 from gazeteach.types import ObjectEstimate
 from sim.backend import SimBackend
-from sim.scenario import ScenarioError, load_scenario, parse_scenario
+from sim.scenario import WORLD_KEYS, ScenarioError, load_scenario, parse_scenario
 
 BASE = {
     "seed": 5,
@@ -26,8 +26,9 @@ def _estimate(world, name):
 @pytest.mark.parametrize("scenario, dof", [("iiwa", 7), ("xarm6", 6)])
 def test_another_arm_plans_its_arc_inside_its_limits(scenario, dof):
     sc = load_scenario(scenario)
-    assert sc.world["robot_urdf"] != "franka_panda/panda.urdf" and sc.objects  # the default's objects (extends)
-    b = SimBackend(parse_scenario(BASE | {"world": sc.world}, scenario))
+    assert sc.world.robot_urdf != "franka_panda/panda.urdf" and sc.objects  # the default's objects (extends)
+    world = {k: getattr(sc.world, k) for k in WORLD_KEYS}  # the scenario file's world block, as it reads it
+    b = SimBackend(parse_scenario(BASE | {"world": world}, scenario))
     try:
         arm = b.arm
         assert len(arm.joint_names) == dof and len(arm.limits.max_velocity) == dof

@@ -55,5 +55,5 @@ def test_a_d435_world_repeats_with_its_seed_and_a_wrong_model_is_refused():
     finally:
         for x in (a, b, exact):
             x.close()
-    with pytest.raises(ScenarioError, match="world.depth_model 'kinect'"):
+    with pytest.raises(ScenarioError, match="world.depth_model = 'kinect'"):
         SimBackend(parse_scenario(base | {"world": {"depth_model": "kinect"}}, "bad"))

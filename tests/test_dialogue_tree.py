@@ -305,7 +305,7 @@ def test_the_tree_has_the_dialogues_branches_as_nodes():
     [
         ({"object": "mug", "glances": {"nope": 0.3}}, "not another object"),
         ({"object": "mug", "glances": {"ball": 0.8, "box": 0.5}}, "at most 1"),
-        ({"object": "mug", "move_to": [0.4]}, "two finite numbers"),
+        ({"object": "mug", "move_to": [0.4]}, r"move_to\.1 is missing \(m, base_link"),
         ({"object": "mug", "move_to": [3.0, 0.0]}, "not on the table"),
     ],
 )

@@ -214,9 +214,9 @@ def test_invalid_names_are_asked_again_then_given_up(tmp_path):
 
 
 def test_bad_fault_blocks_are_scenario_errors():
-    with pytest.raises(ScenarioError, match="unknown fault"):
+    with pytest.raises(ScenarioError, match="faults: unknown setting.*gremlins"):
         scenario_from("quick", faults={"gremlins": 1})
-    with pytest.raises(ScenarioError, match="rate in"):
+    with pytest.raises(ScenarioError, match=r"camera_drop_rate = 2: Input should be less than or equal to 1"):
         scenario_from("quick", faults={"camera_drop_rate": 2})
     with pytest.raises(ScenarioError, match="gaze_dropouts"):
         scenario_from("quick", faults={"gaze_dropouts": [[5, 1]]})

@@ -65,7 +65,7 @@ def test_world_preset_is_checked():
     with pytest.raises(ScenarioError, match="world.preset"):
         parse_scenario(BASE | {"world": {"preset": "shaky"}}, "t")
     sc = parse_scenario(BASE | {"world": {"preset": "imperfect", "hand_eye_error_m": 0.01}}, "t")
-    assert sc.world["hand_eye_error_m"] == 0.01 and sc.world["body_extrinsic_error_deg"] == 1.2
+    assert sc.world.hand_eye_error_m == 0.01 and sc.world.body_extrinsic_error_deg == 1.2
 
 
 def test_a_park_pose_that_blocks_the_body_camera_is_refused_at_start_up():

@@ -60,7 +60,7 @@ def test_malformed_yaml(tmp_path):
         ({"world": {"table_x": [0, 2]}}, r"world: unknown setting\(s\) \['table_x'\]"),
         ({"world": {"preset": "perfect"}}, "world.preset 'perfect'"),
         ({"world": {"hand_eye_error_m": -0.001}}, "world.hand_eye_error_m = -0.001"),
-        ({"heldout": {"views_per_object": 0}}, "heldout.views_per_object = 0"),
+        ({"heldout": {"views_per_object": -1}}, "heldout.views_per_object = -1"),
         ({"faults": {"gaze_nan_rate": 2}}, "gaze_nan_rate = 2"),
         ({"faults": {"gaze_dropouts": [[5, 3]]}}, "start first"),
         ({"faults": {"ik_fail": 0.3}}, "unknown setting.*ik_fail"),

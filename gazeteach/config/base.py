@@ -102,9 +102,8 @@ def make(cls, values, where: str, path: str = "", *, error=ConfigError):
     known = cls.__pydantic_fields__
     unknown = [str(k) for k in values if k not in known]
     if unknown:
-        raise error(
-            f"{where}: {path or 'the entry'}: unknown setting(s) {', '.join(unknown)}; known: {', '.join(known)}"
-        )
+        at = f"{where}: {path}" if path else where
+        raise error(f"{at}: unknown setting(s) {', '.join(unknown)}; known: {', '.join(known)}")
     kw = {}
     for k, v in values.items():
         hint = known[k].annotation
@@ -117,10 +116,11 @@ def make(cls, values, where: str, path: str = "", *, error=ConfigError):
     except ValidationError as e:
         err = e.errors()[0]
         key = ".".join(str(p) for p in (path, *err["loc"]) if p != "")
-        if err["type"] == "missing":
-            raise error(f"{where}: {key} is missing") from None
         doc = known[err["loc"][0]].description if err["loc"] and err["loc"][0] in known else None
-        raise error(f"{where}: {key} = {err['input']!r}: {err['msg']}" + (f" ({doc})" if doc else "")) from None
+        why = f" ({doc})" if doc else ""
+        if err["type"] == "missing":
+            raise error(f"{where}: {key} is missing{why}") from None
+        raise error(f"{where}: {key} = {err['input']!r}: {err['msg']}{why}") from None
 
 
 def _as_hint(v, hint):
