@@ -134,7 +134,7 @@ def build_report(backend, results, det, cfg, store) -> dict:
         if truth is not None:
             detector.update(heldout_evaluation(truth, results, det, store))
     out = {"objects": objects, "detector": detector}
-    if truth is not None:  # the simulated person's errors this session (sim/person.py; drawn per person or set)
+    if truth is not None:  # the simulated person's errors this session (sim/person/; drawn per person or set)
         out["person"] = truth.person.draws
         out["robot_errors"] = truth.robot_errors
     return out

@@ -42,7 +42,7 @@ def add_command(sub) -> None:
         choices=["ideal", "imperfect"],
         default="ideal",
         help="segmentation, localisation, recording, saliency, learning, faults: the simulated person "
-        "(sim/person.py): ideal (head still, the benchmarks' error ranges) or imperfect (head motion, "
+        "(sim/person/config.py): ideal (head still, the benchmarks' error ranges) or imperfect (head motion, "
         "30 Hz with latency, per-person draws, centre / outline fixations)",
     )
     b.add_argument(

@@ -32,7 +32,7 @@ from .objects import ALL_FAMILIES, DISTRACTORS, INSTANCES_PER_CLASS
 from .person import PersonConfig, TeachItem
 from .world import ROBOT_IMPERFECT, WorldConfig
 
-# person.preset: ideal (the defaults: a head that never moves, exact errors) or imperfect (sim/person.py)
+# person.preset: ideal (the defaults: a head that never moves, exact errors) or imperfect (sim/person/config.py)
 PERSON_PRESETS = {"ideal": PersonConfig, "imperfect": PersonConfig.imperfect}
 # world.preset: ideal (the robot knows its cameras exactly) or imperfect (sim/world.py ROBOT_IMPERFECT)
 WORLD_PRESETS = {"ideal": {}, "imperfect": ROBOT_IMPERFECT}

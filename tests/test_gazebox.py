@@ -1,5 +1,5 @@
 """The IROS'23 gaze-only box (gazeteach/localisation/gazebox.py) and the headset's scene hits it
-is made from (sim/person.py's spatial mesh)."""
+is made from (sim/person/headset.py's spatial mesh)."""
 
 import numpy as np
 import pytest

@@ -1,4 +1,4 @@
-"""The simulated person, ideal and imperfect (sim/person.py): head motion, tracker latency and
+"""The simulated person, ideal and imperfect (sim/person/): head motion, tracker latency and
 sample-interval jitter, per-person draws, and fixation targets biased to the centre and outline."""
 
 from dataclasses import replace
@@ -7,7 +7,8 @@ import numpy as np
 import pytest
 
 from gazeteach.geometry import transform_points
-from sim.person import PersonConfig, SimPerson, TeachItem, _centre_edge_weights
+from sim.person import PersonConfig, SimPerson, TeachItem
+from sim.person.gaze_model import centre_edge_weights
 from sim.scenario import ScenarioError, load_scenario, parse_scenario
 from sim.world import SimWorld
 
@@ -27,7 +28,7 @@ def samples(person, t1, step=0.05):
     while t < t1:
         b = person.gaze(t, t + step)
         for k in range(len(b)):
-            out.append((b.t[k], b.origin[k], b.direction[k], b.valid[k], person._fix_target.copy()))
+            out.append((b.t[k], b.origin[k], b.direction[k], b.valid[k], person.gaze_model.fix_target.copy()))
         t += step
     return out
 
@@ -127,7 +128,7 @@ def test_centre_edge_weights_favour_centre_and_outline():
     mask[10:50, 20:60] = True
     rows, cols = np.nonzero(mask)
     pix = np.stack([rows, cols], 1)
-    w = _centre_edge_weights(mask, pix, centre_sd=0.25, edge_share=0.3)
+    w = centre_edge_weights(mask, pix, centre_sd=0.25, edge_share=0.3)
     assert w.sum() == pytest.approx(1.0)
     edge = (rows == 10) | (rows == 49) | (cols == 20) | (cols == 59)
     assert w[edge].sum() >= 0.3
