@@ -115,8 +115,8 @@ def label_frame(
         diag = float(np.linalg.norm(np.asarray(obj["aabb_max"]) - np.asarray(obj["aabb_min"])))
         pts = obj["cloud"]
         measured = obj.get("source", "cloud") == "cloud"  # proposals: samples of a lifted box, not a surface
-        if cfg.complete_hidden_side and len(pts) and measured:
-            pts = mirrored(pts, cfg.top_band_m)
+        if cfg.mirror_cloud and len(pts) and measured:
+            pts = mirrored(pts)
         box, info = projection_roi(pts, T_base_cam, K, depth, cfg.min_visible_points, cfg.occlusion_margin * diag)
         if box is None:
             continue

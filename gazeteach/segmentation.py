@@ -249,8 +249,8 @@ def segment_object(
     table_z = float(-(plane[0] * c_xy[0] + plane[1] * c_xy[1] + plane[3]) / plane[2])
     lo = lo.copy()
     lo[2] = min(lo[2], table_z)
-    if cfg.complete_hidden_side:
-        lo, hi = complete_footprint(obj, lo, hi, cfg.top_band_m)
+    if cfg.complete_footprint:
+        lo, hi = complete_footprint(obj, lo, hi)
     obb_c, obb_e, yaw = _yaw_box(obj, lo[2], hi[2])
     box2d = None
     if T_base_cam is not None and intrinsics is not None:
@@ -550,14 +550,19 @@ def choose_part(
     return best, best_on
 
 
-def top_centre(points: np.ndarray, top_band_m: float) -> np.ndarray:
+# m: the "top" of an object, whose centre is the axis its hidden side is mirrored about (our choice: one
+# band for the segmented box and for the label's cloud; it was a setting of each, never tuned)
+TOP_BAND_M = 0.01
+
+
+def top_centre(points: np.ndarray, top_band_m: float = TOP_BAND_M) -> np.ndarray:
     """Centre (x, y) of the points within ``top_band_m`` of the highest one: for the household
     objects we teach (mostly symmetric about a vertical axis, seen from above) their axis."""
     top = points[points[:, 2] >= points[:, 2].max() - top_band_m]
     return (top[:, :2].min(axis=0) + top[:, :2].max(axis=0)) / 2
 
 
-def mirrored(points: np.ndarray, top_band_m: float) -> np.ndarray:
+def mirrored(points: np.ndarray, top_band_m: float = TOP_BAND_M) -> np.ndarray:
     """The points and their mirror images through the vertical axis at the top's centre: one
     camera sees only the near side of an object; this stands in for the far side."""
     c = top_centre(points, top_band_m)
@@ -566,7 +571,7 @@ def mirrored(points: np.ndarray, top_band_m: float) -> np.ndarray:
     return np.concatenate([points, m])
 
 
-def complete_footprint(points: np.ndarray, lo: np.ndarray, hi: np.ndarray, top_band_m: float):
+def complete_footprint(points: np.ndarray, lo: np.ndarray, hi: np.ndarray, top_band_m: float = TOP_BAND_M):
     """The AABB of the points is short on the side the camera did not see: mirror the footprint
     about the top's centre (see ``mirrored``), growing the box, never shrinking it."""
     c = top_centre(points, top_band_m)

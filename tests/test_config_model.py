@@ -44,15 +44,15 @@ def test_every_default_is_in_its_range_and_every_number_has_one():
 
     c = SessionConfig()  # constructing validates every default
     unranged, n = [], 0
-    for sec in dataclasses.fields(c):
-        for path, _cls, _name, info in docs.settings(sec.name):
+    for sec in [f.name for f in dataclasses.fields(c)] + [docs.ROS]:
+        for path, _cls, _name, info in docs.settings(sec):
             n += 1
             if info.annotation in (int, float) and not info.metadata:
                 unranged.append(path)
             assert info.description, f"{path} has no description"
     # numbers that may be negative, or anything (a height in base_link)
     assert unranged == ["segment.gaze_box.table_z_m"], unranged
-    assert n == 154
+    assert n == 152 + 64  # the session's settings and the ROS parameters
 
 
 def test_the_checks_across_settings_are_the_models():
@@ -74,6 +74,11 @@ def test_an_old_name_fails_with_the_new_one(tmp_path):
     f.write_text("tree: {move_attempts: 2}\n")
     with pytest.raises(ConfigError, match="tree.move_attempts is now tree.move_retries"):
         load_config(str(f))
+    f.write_text("label: {complete_hidden_side: false}\n")
+    with pytest.raises(ConfigError, match="label.complete_hidden_side is now label.mirror_cloud"):
+        load_config(str(f))
+    with pytest.raises(ConfigError, match=r"segment.top_band_m is no longer a setting \(.*TOP_BAND_M"):
+        SessionConfig().update({"segment": {"top_band_m": 0.02}})
     f.write_text("tree: {move_retries: 0, confirm_timeout_s: 12}\nrecord: {views: 36}\n")
     c = load_config(str(f))
     assert c.tree.move_retries == 0 and c.record.views == 36 and ("tree", "move_retries") in c.explicit

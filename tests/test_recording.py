@@ -157,7 +157,7 @@ def test_projection_label_matches_the_rendered_object(backend):
         gt = mask_box(seg == w.objects["mug"].uid)
         box, _ = projection_roi(pts, T, K, depth, 20, 0.2)
         ious.append(box_iou(box, gt))
-        box2, _ = projection_roi(mirrored(near_side, 0.01), T, K, depth, 20, 0.2)
+        box2, _ = projection_roi(mirrored(near_side), T, K, depth, 20, 0.2)
         ious_mirror.append(box_iou(box2, gt))
     assert min(ious) > 0.85 and np.mean(ious) > 0.9
     assert np.mean(ious_mirror) > 0.85

@@ -62,11 +62,14 @@ def setting_factory(factory, doc: str) -> Any:
     return Field(default_factory=factory, description=doc)
 
 
-def fill(section_obj, values, where: str, path: str = "", *, renamed=None, choose=None, error=ConfigError):
+def fill(
+    section_obj, values, where: str, path: str = "", *, renamed=None, removed=None, choose=None, error=ConfigError
+):
     """Set ``values`` (a mapping; a sub-section's values nested under its name) in ``section_obj``,
     each checked as it is set, and return it. ``where`` names the source (a file, ``--set``) and
     ``path`` the section (``segment``; "" for a top-level model); ``renamed`` maps old dotted names
-    to new ones, so an old file fails with the new name; ``choose(key)`` may say False to leave a
+    to new ones, so an old file fails with the new name, and ``removed`` the settings that are no more
+    to why; ``choose(key)`` may say False to leave a
     setting alone (a lower layer under one given explicitly). Every error is ``error`` and names
     the setting."""
     if not isinstance(values, dict):
@@ -76,11 +79,13 @@ def fill(section_obj, values, where: str, path: str = "", *, renamed=None, choos
         key = f"{path}.{k}" if path else str(k)
         if renamed and key in renamed:
             raise error(f"{where}: {key} is now {renamed[key]}; rename it there")
+        if removed and key in removed:
+            raise error(f"{where}: {key} is no longer a setting ({removed[key]}); remove it")
         if k not in names:
             raise error(f"{where}: unknown setting {key}; known: {', '.join(names)}")
         current = getattr(section_obj, k)
         if is_dataclass(current):
-            fill(current, v, where, key, renamed=renamed, choose=choose, error=error)
+            fill(current, v, where, key, renamed=renamed, removed=removed, choose=choose, error=error)
             continue
         v = _as_hint(v, type(section_obj).__pydantic_fields__[k].annotation)  # YAML's lists for tuples
         if choose is not None and not choose(key):

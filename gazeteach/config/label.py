@@ -130,15 +130,14 @@ class LabelConfig:
             "0.62 / 0.37)"
         ),
     )
-    complete_hidden_side: bool = setting(
+    mirror_cloud: bool = setting(
         True,
         doc=(
             "project the segmented cloud and its mirror image about the top's centre (the body camera saw one "
             "side only): label IoU 0.85 -> 0.93, p10 0.71 -> 0.90 (105 frames, bench recording seed 1, "
-            "measured)"
+            "measured); the top is gazeteach.segmentation.TOP_BAND_M"
         ),
     )
-    top_band_m: float = setting(0.01, gt=0, doc="m, as segment.top_band_m")
     online: bool = setting(
         True,
         doc=(

@@ -371,14 +371,13 @@ class SegmentConfig:
             "original code 14 cm"
         ),
     )
-    complete_hidden_side: bool = setting(
+    complete_footprint: bool = setting(
         True,
         doc=(
             "mirror the footprint about the top's centre (one view sees the near side only; the truth here is "
-            "the whole object's box, measured: bench segmentation)"
+            "the whole object's box, measured: bench segmentation); the top: gazeteach.segmentation.TOP_BAND_M, 1 cm"
         ),
     )
-    top_band_m: float = setting(0.01, gt=0, doc='m; the "top" of an object for that centre (our choice)')
     method: Literal["cloud", "proposals", "gaze"] = setting(
         "cloud",
         doc=(

@@ -38,6 +38,14 @@ RENAMED = {
         for k in ("wrist", "views", "margin_m", "above_table_m", "min_shift_m", "max_shift_m", "min_matched")
     },
     **{f"label.saliency_{k}": f"label.saliency.{k}" for k in ("map_width", "sigma_frac", "k", "graph", "bins")},
+    # one name had two meanings: the segmented box's footprint, the label's cloud
+    "segment.complete_hidden_side": "segment.complete_footprint",
+    "label.complete_hidden_side": "label.mirror_cloud",
+}
+# settings that are no more: an old file fails with why
+REMOVED = {
+    f"{s}.top_band_m": "the top band is one constant of both phases, gazeteach.segmentation.TOP_BAND_M (1 cm)"
+    for s in ("segment", "label")
 }
 
 
@@ -127,7 +135,7 @@ class SessionConfig:
             self.explicit.add(given)
             return True
 
-        fill(sub, values, where, path, renamed=RENAMED, choose=choose)
+        fill(sub, values, where, path, renamed=RENAMED, removed=REMOVED, choose=choose)
 
     def set_from_strings(self, items: list[str]) -> "SessionConfig":
         for item in items or []:
