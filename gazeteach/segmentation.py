@@ -75,11 +75,58 @@ def segment_object(
     split touching objects. The crop is centred on the median of the fixations' 3D points.
     ``exclude``: boxes (aabb_min, aabb_max) the person rejected; a part with at least
     ``cfg.reject_overlap`` of its voxels inside one is no candidate, so a rejected box is never
-    shown again. ``check``: called between stages (a cancelled job raises from it)."""
+    shown again. ``check``: called between stages (a cancelled job raises from it).
+
+    The stages (HRI'22's 3D segmentation, shared/reference): the valid points; the gaze's centre;
+    the crop about it; the support plane; the clusters above it near the gaze; the clusters a
+    fixation ray passes, split into parts (colour, footprint); the rejected parts out; the part
+    the gaze chooses; its full-resolution points; their box on the plane."""
     o3d = _o3d()
     check = check or (lambda: None)
-    from scipy.spatial import cKDTree
+    pts, rgb = _valid_points(points, colors)
+    fixations, center = _gaze_centre(fixations, cfg)
+    up = np.asarray(up, float) / np.linalg.norm(up)
+    crop, down = _crop(o3d, pts, rgb, center, cfg)
+    check()
+    plane = _support_plane(down, up, cfg)
+    check()
+    vox = np.asarray(down.points)
+    height = vox @ plane[:3] + plane[3]
+    band_of, sigma_of = _plane_band(vox, height, T_base_cam, cfg)
+    # objects are clustered near the gaze only; the wider crop is for the table plane
+    near_gaze = (np.abs(vox[:, 0] - center[0]) <= cfg.cluster_half_m) & (
+        np.abs(vox[:, 1] - center[1]) <= cfg.cluster_half_m
+    )
+    is_above = (height > band_of(vox)) & near_gaze
+    above, labels, above_rgb = _clusters(
+        o3d, vox[is_above], np.asarray(down.colors)[is_above] if rgb is not None else None, cfg
+    )
+    # candidates: clusters some fixation ray passes within candidate_deg of
+    near = clusters_near_rays(above, labels, fixations, cfg.candidate_deg)
+    if near.size == 0:
+        raise SegmentationError(Reason.GAZE_ON_TABLE, "your gaze is on the table, not on an object; look at the object")
+    part, n_parts, split_into = _split_parts(above, above_rgb, labels, near, cfg)
+    check()
+    _drop_rejected(above, part, exclude, cfg)
+    best, votes = _choose(above, part, n_parts, fixations, cfg)
+    cluster = above[part == best]
+    obj = _object_points(o3d, crop, cluster, plane, band_of, sigma_of, cfg)
+    lo, hi, table_z = _box_on_plane(obj, plane, sigma_of, cfg)
+    obb_c, obb_e, yaw = _yaw_box(obj, lo[2], hi[2])
+    box2d = None
+    if T_base_cam is not None and intrinsics is not None:
+        uv, z = project(transform_points(invert(T_base_cam), obj), intrinsics)
+        uv = uv[z > 0]
+        if len(uv):
+            box2d = clip_box(
+                (uv[:, 0].min(), uv[:, 1].min(), uv[:, 0].max(), uv[:, 1].max()), intrinsics.width, intrinsics.height
+            )
+    parts = split_into[int(labels[part == best][0])]
+    return ObjectEstimate(obj, lo, hi, obb_c, obb_e, yaw, box2d, votes=int(votes), table_z=table_z, parts=parts)
 
+
+def _valid_points(points, colors):
+    """The finite points (and their colours), at least 100 of them."""
     pts = np.asarray(points, float).reshape(-1, 3)
     finite = np.isfinite(pts[:, 0]) & np.isfinite(pts[:, 1]) & np.isfinite(pts[:, 2])
     all_finite = bool(finite.all())
@@ -98,6 +145,11 @@ def segment_object(
             f"the body camera's cloud has only {len(pts)} valid points; "
             "check the camera (is it covered, or the scene out of range?)",
         )
+    return pts, rgb
+
+
+def _gaze_centre(fixations, cfg: SegmentConfig):
+    """(the fixations with finite rays, the median of their 3D points in the workspace)."""
     fixations = [f for f in fixations if np.all(np.isfinite(f.direction)) and np.all(np.isfinite(f.origin))]
     g = np.array([f.point for f in fixations if f.point is not None and np.all(np.isfinite(f.point))]).reshape(-1, 3)
     if len(g) == 0:
@@ -109,8 +161,11 @@ def segment_object(
             Reason.GAZE_OFF_TABLE,
             "your gaze is not on the table in front of the robot; look at an object the robot can reach",
         )
-    up = np.asarray(up, float) / np.linalg.norm(up)
-    center = np.median(g, axis=0)
+    return fixations, np.median(g, axis=0)
+
+
+def _crop(o3d, pts: np.ndarray, rgb, center: np.ndarray, cfg: SegmentConfig):
+    """(the points within crop_half_m of the centre, them voxel-downsampled as an open3d cloud)."""
     h = cfg.crop_half_m
     in_crop = (
         (np.abs(pts[:, 0] - center[0]) <= h)
@@ -126,20 +181,11 @@ def segment_object(
     pcd = o3d.geometry.PointCloud(o3d.utility.Vector3dVector(crop))
     if rgb is not None:
         pcd.colors = o3d.utility.Vector3dVector(rgb[in_crop].astype(float) / (255.0 if rgb.dtype == np.uint8 else 1.0))
-    down = pcd.voxel_down_sample(cfg.voxel_m)
-    check()
-    plane = _support_plane(down, up, cfg)
-    check()
-    vox = np.asarray(down.points)
-    height = vox @ plane[:3] + plane[3]
-    band_of, sigma_of = _plane_band(vox, height, T_base_cam, cfg)
-    # objects are clustered near the gaze only; the wider crop is for the table plane
-    near_gaze = (np.abs(vox[:, 0] - center[0]) <= cfg.cluster_half_m) & (
-        np.abs(vox[:, 1] - center[1]) <= cfg.cluster_half_m
-    )
-    is_above = (height > band_of(vox)) & near_gaze
-    above = vox[is_above]
-    above_rgb = np.asarray(down.colors)[is_above] if rgb is not None else None
+    return crop, pcd.voxel_down_sample(cfg.voxel_m)
+
+
+def _clusters(o3d, above: np.ndarray, above_rgb, cfg: SegmentConfig):
+    """DBSCAN clusters of the voxels above the plane, the small ones dropped: (voxels, labels, colours)."""
     if len(above) < cfg.cluster_min_points:
         raise SegmentationError(Reason.GAZE_ON_TABLE, "there is only the table where you look; look at the object")
     objs = o3d.geometry.PointCloud(o3d.utility.Vector3dVector(above))
@@ -149,13 +195,12 @@ def segment_object(
     keep[keep] = sizes[labels[keep]] >= cfg.min_cluster_voxels
     if not keep.any():
         raise SegmentationError(Reason.NO_OBJECTS, "no object stands out from the table where you look")
-    above, labels = above[keep], labels[keep]
-    above_rgb = above_rgb[keep] if above_rgb is not None else None
-    # candidates: clusters some fixation ray passes within candidate_deg of
-    near = clusters_near_rays(above, labels, fixations, cfg.candidate_deg)
-    if near.size == 0:
-        raise SegmentationError(Reason.GAZE_ON_TABLE, "your gaze is on the table, not on an object; look at the object")
-    # split merged clusters into parts; part ids are global
+    return above[keep], labels[keep], above_rgb[keep] if above_rgb is not None else None
+
+
+def _split_parts(above: np.ndarray, above_rgb, labels: np.ndarray, near, cfg: SegmentConfig):
+    """Each candidate cluster split into parts (by colour, then by footprint; ``split.adjacent``):
+    (part id per voxel, -1 for no candidate; the number of parts; parts per cluster)."""
     part = np.full(len(above), -1)
     n_parts, split_into = 0, {}
     for k in near:
@@ -172,7 +217,11 @@ def segment_object(
         part[idx] = sub + n_parts
         split_into[int(k)] = int(sub.max() + 1)
         n_parts += int(sub.max() + 1)
-    check()
+    return part, n_parts, split_into
+
+
+def _drop_rejected(above: np.ndarray, part: np.ndarray, exclude, cfg: SegmentConfig):
+    """No part mostly inside a box the person rejected is a candidate (``part`` set to -1 in place)."""
     rejected = 0
     for lo_r, hi_r in exclude:
         lo_r, hi_r = np.asarray(lo_r, float), np.asarray(hi_r, float)
@@ -187,6 +236,11 @@ def segment_object(
             Reason.ALL_REJECTED,
             f"you rejected every object I find where you look ({rejected}); look at the object you want to teach",
         )
+
+
+def _choose(above: np.ndarray, part: np.ndarray, n_parts: int, fixations, cfg: SegmentConfig):
+    """(the part the gaze means, its votes): by the fixations' likelihood (the hit points decide
+    where it cannot tell two apart) or by their votes (``cfg.choose``)."""
     cand = part >= 0
     if cfg.choose not in ("likelihood", "vote"):
         raise ValueError(f"segment.choose must be 'likelihood' or 'vote', not {cfg.choose!r}")
@@ -205,15 +259,17 @@ def segment_object(
             and scores[ranked[0]]["log_likelihood"] - scores[ranked[1]]["log_likelihood"] < cfg.likelihood_margin
         ):
             best, votes = by_vote, int(counts[by_vote])  # the silhouettes cannot tell: the hit points decide
-    else:
-        if voted.size == 0:
-            raise SegmentationError(
-                Reason.GAZE_ON_TABLE, "your gaze is on the table, not on an object; look at the object"
-            )
-        best, votes = by_vote, int(counts[by_vote])
-    cluster = above[part == best]
-    parts = split_into[int(labels[part == best][0])]
-    # full-resolution points of the part: cropped points near its voxels, above the plane
+        return best, votes
+    if voted.size == 0:
+        raise SegmentationError(Reason.GAZE_ON_TABLE, "your gaze is on the table, not on an object; look at the object")
+    return by_vote, int(counts[by_vote])
+
+
+def _object_points(o3d, crop: np.ndarray, cluster: np.ndarray, plane, band_of, sigma_of, cfg: SegmentConfig):
+    """The full-resolution points of the chosen part: cropped points near its voxels, above the
+    plane's band, the sparse outliers of a noisy sensor out."""
+    from scipy.spatial import cKDTree
+
     lo_c, hi_c = cluster.min(axis=0) - 2 * cfg.voxel_m, cluster.max(axis=0) + 2 * cfg.voxel_m
     near_part = (
         (crop[:, 0] >= lo_c[0])
@@ -236,6 +292,12 @@ def segment_object(
         _, kept = pc.remove_statistical_outlier(cfg.noise_outlier_neighbours, cfg.noise_outlier_std)
         if len(kept) >= cfg.min_cluster_voxels:
             obj = obj[np.asarray(kept, int)]
+    return obj
+
+
+def _box_on_plane(obj: np.ndarray, plane, sigma_of, cfg: SegmentConfig):
+    """(lo, hi, the table's height under it): the points' AABB, its top lowered by the measured
+    noise, reaching down to the support plane, its hidden side completed (``complete_footprint``)."""
     lo, hi = obj.min(axis=0), obj.max(axis=0)
     # the highest of many noisy points of a top lies ~2-3 sigma above it: take the measured noise off
     # (exact depth measures none), never below the 95th percentile of the heights (our choice)
@@ -251,16 +313,7 @@ def segment_object(
     lo[2] = min(lo[2], table_z)
     if cfg.complete_footprint:
         lo, hi = complete_footprint(obj, lo, hi)
-    obb_c, obb_e, yaw = _yaw_box(obj, lo[2], hi[2])
-    box2d = None
-    if T_base_cam is not None and intrinsics is not None:
-        uv, z = project(transform_points(invert(T_base_cam), obj), intrinsics)
-        uv = uv[z > 0]
-        if len(uv):
-            box2d = clip_box(
-                (uv[:, 0].min(), uv[:, 1].min(), uv[:, 0].max(), uv[:, 1].max()), intrinsics.width, intrinsics.height
-            )
-    return ObjectEstimate(obj, lo, hi, obb_c, obb_e, yaw, box2d, votes=int(votes), table_z=table_z, parts=parts)
+    return lo, hi, table_z
 
 
 def _plane_band(vox: np.ndarray, height: np.ndarray, T_base_cam, cfg: SegmentConfig):

@@ -6,7 +6,7 @@ from __future__ import annotations
 import math
 import os
 import time
-from dataclasses import asdict
+from dataclasses import asdict, dataclass, field
 
 import numpy as np
 
@@ -128,6 +128,17 @@ def predict_cached(model, ds: DetectionSet, cache, score_threshold: float = 0.05
     return out
 
 
+@dataclass
+class _Progress:
+    """Where a training stands: what last.pt holds for ``resume``."""
+
+    history: list = field(default_factory=list)  # one record per epoch done
+    best: dict | None = None  # {"epoch", "val"} of the best epoch so far
+    best_key: tuple = (-1.0, -1.0)  # (val AP50, val AP) of that epoch, or (epoch, 0) without validation
+    it: int = 0  # steps done
+    start: int = 0  # epochs done
+
+
 def train_detector(
     train: DetectionSet,
     val: DetectionSet,
@@ -152,109 +163,42 @@ def train_detector(
     called every step (a progress bar).
     Returns {"best_epoch", "history", "val": metrics of the best epoch, "model_path", ...}."""
     torch, _ = _torch()
-    if len(train) == 0:
-        raise DatasetError("there are no training images (no labelled frames); record and label an object first")
-    if not categories:
-        raise DatasetError("the dataset has no categories")
-    if cfg.transfer in ("tlf", "tlu") and not init_from and not weights_path:
-        raise WeightsError(
-            f"train.transfer={cfg.transfer} starts from detector weights, and none were given "
-            "(train.weights: 'pretrain' or a file); train.transfer=s needs none"
-        )
+    _check_inputs(train, categories, cfg, init_from, weights_path)
     torch.manual_seed(cfg.seed)
     device = torch.device("cuda" if torch.cuda.is_available() else "cpu")
-    # a warm start or detector weights overwrite the backbone: no need to read the ImageNet file first
-    model = build_model(
-        cfg.model,
-        len(categories) + 1,
-        cfg.image_size,
-        backbone=cfg.backbone,
-        load=cfg.transfer == "s" and not init_from,
-    )
-    epochs = cfg.epochs
-    transfer = None
-    if init_from:
-        warm_start(model, init_from)
-        epochs = cfg.warm_epochs
-    elif cfg.transfer in ("tlf", "tlu"):
-        transfer = load_detector_weights(model, weights_path)
-    transfer = (transfer or {}) | apply_transfer(model, cfg.transfer)
+    model, epochs, transfer = _start_model(cfg, categories, init_from, weights_path)
     model.to(device)
-    params = [p for p in model.parameters() if p.requires_grad]
-    opt = torch.optim.SGD(params, lr=cfg.lr, momentum=cfg.momentum, weight_decay=cfg.weight_decay)
-    steps_per_epoch = max(1, math.ceil(len(train) / cfg.batch_size))
-    total = steps_per_epoch * epochs
-    milestones = [int(f * total) for f in cfg.lr_steps]
-
-    def lr_at(it):
-        w = min(1.0, (it + 1) / max(1, cfg.warmup_iters))
-        return cfg.lr * (0.001 + 0.999 * w) * (0.1 ** sum(it >= m for m in milestones))
-
+    opt = torch.optim.SGD(
+        [p for p in model.parameters() if p.requires_grad],
+        lr=cfg.lr,
+        momentum=cfg.momentum,
+        weight_decay=cfg.weight_decay,
+    )
+    lr_at = _lr_schedule(cfg, max(1, math.ceil(len(train) / cfg.batch_size)) * epochs)
     batches = _Batches(model, train, cfg, cache, job)
     os.makedirs(out_dir, exist_ok=True)
-    history, best, best_key, it, start = [], None, (-1.0, -1.0), 0, 0
     last_path = os.path.join(out_dir, "last.pt")
+    state = _Progress()
     if resume and os.path.exists(last_path):
-        ck = torch.load(last_path, map_location="cpu", weights_only=False)
-        if ck["meta"]["model"] != cfg.model or ck["meta"]["categories"] != categories:
-            raise TrainingError(
-                Reason.TRAIN_ERROR,
-                f"{last_path} is a {ck['meta']['model']} run on other classes; train into a new directory",
-            )
-        model.load_state_dict(ck["state_dict"])
-        opt.load_state_dict(ck["optimizer"])
-        history, best, best_key, it, start = (
-            ck["history"],
-            ck["best"],
-            tuple(ck["best_key"]),
-            ck["it"],
-            ck["meta"]["epoch"],
-        )
-        log(f"  resuming after epoch {start} of {epochs}")
+        state = _resume(last_path, model, opt, cfg, categories)
+        log(f"  resuming after epoch {state.start} of {epochs}")
     if job is not None:
-        job.history = history  # read live (the dashboard's loss / AP curve)
+        job.history = state.history  # read live (the dashboard's loss / AP curve)
     meta = {"model": cfg.model, "categories": categories, "image_size": cfg.image_size, "config": asdict(cfg)}
     frozen_bn = [
         m
         for m in model.modules()
         if isinstance(m, torch.nn.modules.batchnorm._BatchNorm) and not any(p.requires_grad for p in m.parameters())
     ]
-    for epoch in range(start, epochs):
+    for epoch in range(state.start, epochs):
         model.train()
         for m in frozen_bn:  # frozen layers keep their batch-norm statistics too
             m.eval()
-        # each epoch's order and augmentations come from its own seed: a resumed training repeats the epochs it lost
-        torch.manual_seed(cfg.seed * 1000 + epoch)
-        order = np.random.default_rng(cfg.seed * 1000 + epoch).permutation(len(train))
-        t0, losses = time.time(), []
+        t0 = time.time()
         try:
-            epoch_batches = batches.epoch(epoch, order)
-            # batches grouped by padded size (cached S) can outnumber the nominal steps the lr milestones use:
-            # progress counts the batches there are
-            shown_total = it + len(epoch_batches) * (epochs - epoch)
-            for idx in epoch_batches:
-                if job is not None:
-                    job.check()
-                for g in opt.param_groups:
-                    g["lr"] = lr_at(it)
-                loss_dict = batches.losses(idx, epoch, device)
-                loss = sum(loss_dict.values())
-                if not torch.isfinite(loss):
-                    raise TrainingError(
-                        Reason.TRAIN_ERROR,
-                        f"training diverged at epoch {epoch + 1} (loss {loss.item()}); lower train.lr. "
-                        f"The checkpoints of the epochs before are kept in {out_dir}",
-                    )
-                opt.zero_grad()
-                loss.backward()
-                opt.step()
-                losses.append(loss.item())
-                it += 1
-                if job is not None:
-                    job.progress = min(1.0, it / shown_total)
-                    job.status = f"epoch {epoch + 1}/{epochs} loss {np.mean(losses):.3f}"
-                if progress is not None:
-                    progress(it, shown_total, float(np.mean(losses)))
+            losses = _train_epoch(
+                batches, opt, lr_at, state, epoch, epochs, len(train), cfg.seed, device, out_dir, job, progress
+            )
             val_m = coco_evaluate(val, batches.predict(val, cfg.score_threshold), categories) if len(val) else {}
         except (torch.OutOfMemoryError, MemoryError) as e:
             raise TrainingError(
@@ -270,34 +214,17 @@ def train_detector(
             "val_AP50": val_m.get("AP50"),
             "val_AP": val_m.get("AP"),
         }
-        history.append(rec)
+        state.history.append(rec)
         log(
             f"  epoch {epoch + 1}/{epochs}  loss {rec['loss']:.3f}  "
             f"val AP50 {float('nan') if rec['val_AP50'] is None else rec['val_AP50']:.3f}  "
             f"({rec['seconds']:.0f} s)"
         )
-        ckpt = _state_bytes(model, meta | {"epoch": epoch + 1})
-        atomic_write_bytes(os.path.join(out_dir, f"epoch_{epoch + 1:03d}.pt"), ckpt)
-        key = (val_m.get("AP50") or 0.0, val_m.get("AP") or 0.0) if val_m else (epoch, 0.0)
-        if key >= best_key:
-            best_key, best = key, {"epoch": epoch + 1, "val": {k2: v for k2, v in val_m.items() if k2 != "curves"}}
-            atomic_write_bytes(os.path.join(out_dir, "best.pt"), ckpt)
-        atomic_write_bytes(
-            last_path,
-            _state_bytes(
-                model,
-                meta | {"epoch": epoch + 1},
-                optimizer=opt.state_dict(),
-                history=history,
-                best=best,
-                best_key=list(best_key),
-                it=it,
-            ),
-        )
+        _save_epoch(out_dir, model, opt, meta, state, epoch, val_m)
     result = {
-        "best_epoch": best["epoch"],
-        "val": best["val"],
-        "history": history,
+        "best_epoch": state.best["epoch"],
+        "val": state.best["val"],
+        "history": state.history,
         "model_path": os.path.join(out_dir, "best.pt"),
         "device": str(device),
         "train_images": len(train),
@@ -315,3 +242,113 @@ def train_detector(
         }
     atomic_write_json(os.path.join(out_dir, "metrics.json"), result)
     return result
+
+
+def _check_inputs(train: DetectionSet, categories: list[dict], cfg: TrainConfig, init_from, weights_path):
+    if len(train) == 0:
+        raise DatasetError("there are no training images (no labelled frames); record and label an object first")
+    if not categories:
+        raise DatasetError("the dataset has no categories")
+    if cfg.transfer in ("tlf", "tlu") and not init_from and not weights_path:
+        raise WeightsError(
+            f"train.transfer={cfg.transfer} starts from detector weights, and none were given "
+            "(train.weights: 'pretrain' or a file); train.transfer=s needs none"
+        )
+
+
+def _start_model(cfg: TrainConfig, categories: list[dict], init_from, weights_path):
+    """(the model to train, its epochs, what was transferred into it): a warm start from a previous
+    checkpoint, the detector weights (tlf, tlu), or the ImageNet backbone alone (s)."""
+    # a warm start or detector weights overwrite the backbone: no need to read the ImageNet file first
+    model = build_model(
+        cfg.model,
+        len(categories) + 1,
+        cfg.image_size,
+        backbone=cfg.backbone,
+        load=cfg.transfer == "s" and not init_from,
+    )
+    epochs, transfer = cfg.epochs, None
+    if init_from:
+        warm_start(model, init_from)
+        epochs = cfg.warm_epochs
+    elif cfg.transfer in ("tlf", "tlu"):
+        transfer = load_detector_weights(model, weights_path)
+    return model, epochs, (transfer or {}) | apply_transfer(model, cfg.transfer)
+
+
+def _lr_schedule(cfg: TrainConfig, total: int):
+    """The learning rate at step ``it``: a linear warm-up over ``warmup_iters``, then x0.1 at each
+    of ``lr_steps`` (fractions of the ``total`` nominal steps)."""
+    milestones = [int(f * total) for f in cfg.lr_steps]
+
+    def lr_at(it):
+        w = min(1.0, (it + 1) / max(1, cfg.warmup_iters))
+        return cfg.lr * (0.001 + 0.999 * w) * (0.1 ** sum(it >= m for m in milestones))
+
+    return lr_at
+
+
+def _resume(last_path: str, model, opt, cfg: TrainConfig, categories: list[dict]) -> _Progress:
+    """The model, optimiser and progress of ``last.pt``, when it is this training's."""
+    torch, _ = _torch()
+    ck = torch.load(last_path, map_location="cpu", weights_only=False)
+    if ck["meta"]["model"] != cfg.model or ck["meta"]["categories"] != categories:
+        raise TrainingError(
+            Reason.TRAIN_ERROR,
+            f"{last_path} is a {ck['meta']['model']} run on other classes; train into a new directory",
+        )
+    model.load_state_dict(ck["state_dict"])
+    opt.load_state_dict(ck["optimizer"])
+    return _Progress(ck["history"], ck["best"], tuple(ck["best_key"]), ck["it"], ck["meta"]["epoch"])
+
+
+def _train_epoch(batches, opt, lr_at, state: _Progress, epoch, epochs, n_train, seed, device, out_dir, job, progress):
+    """One epoch's steps; returns their losses (``state.it`` counts them)."""
+    torch, _ = _torch()
+    # each epoch's order and augmentations come from its own seed: a resumed training repeats the epochs it lost
+    torch.manual_seed(seed * 1000 + epoch)
+    order = np.random.default_rng(seed * 1000 + epoch).permutation(n_train)
+    losses = []
+    epoch_batches = batches.epoch(epoch, order)
+    # batches grouped by padded size (cached S) can outnumber the nominal steps the lr milestones use:
+    # progress counts the batches there are
+    shown_total = state.it + len(epoch_batches) * (epochs - epoch)
+    for idx in epoch_batches:
+        if job is not None:
+            job.check()
+        for g in opt.param_groups:
+            g["lr"] = lr_at(state.it)
+        loss = sum(batches.losses(idx, epoch, device).values())
+        if not torch.isfinite(loss):
+            raise TrainingError(
+                Reason.TRAIN_ERROR,
+                f"training diverged at epoch {epoch + 1} (loss {loss.item()}); lower train.lr. "
+                f"The checkpoints of the epochs before are kept in {out_dir}",
+            )
+        opt.zero_grad()
+        loss.backward()
+        opt.step()
+        losses.append(loss.item())
+        state.it += 1
+        if job is not None:
+            job.progress = min(1.0, state.it / shown_total)
+            job.status = f"epoch {epoch + 1}/{epochs} loss {np.mean(losses):.3f}"
+        if progress is not None:
+            progress(state.it, shown_total, float(np.mean(losses)))
+    return losses
+
+
+def _save_epoch(out_dir: str, model, opt, meta: dict, state: _Progress, epoch: int, val_m: dict):
+    """epoch_NNN.pt; best.pt when this epoch is the best so far (val AP50, then AP; the last without
+    validation); last.pt with the optimiser and the progress, for resume."""
+    ckpt = _state_bytes(model, meta | {"epoch": epoch + 1})
+    atomic_write_bytes(os.path.join(out_dir, f"epoch_{epoch + 1:03d}.pt"), ckpt)
+    key = (val_m.get("AP50") or 0.0, val_m.get("AP") or 0.0) if val_m else (epoch, 0.0)
+    if key >= state.best_key:
+        state.best_key, state.best = key, {"epoch": epoch + 1, "val": {k: v for k, v in val_m.items() if k != "curves"}}
+        atomic_write_bytes(os.path.join(out_dir, "best.pt"), ckpt)
+    extra = dict(history=state.history, best=state.best, best_key=list(state.best_key), it=state.it)
+    atomic_write_bytes(
+        os.path.join(out_dir, "last.pt"),
+        _state_bytes(model, meta | {"epoch": epoch + 1}, optimizer=opt.state_dict(), **extra),
+    )
