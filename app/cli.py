@@ -92,7 +92,7 @@ def _teach(args) -> int:
 
 def _label(args) -> int:
     from gazeteach.config import ConfigError, load_config
-    from gazeteach.dataset import label_object_dir, load_object, object_dirs, register_object, write_coco
+    from gazeteach.dataset import hull_object, label_object_dir, load_object, object_dirs, register_object, write_coco
     from gazeteach.storage import read_json
 
     root = os.path.join(args.dir, "dataset")
@@ -116,6 +116,14 @@ def _label(args) -> int:
         reg = register_object(d, cfg.label, fresh=True)
         if reg is not None:
             print(f"{os.path.relpath(d, root)}: wrist registration {reg['shift_m'] * 100:.1f} cm, {reg['why']}")
+        hull = hull_object(d, cfg.label, fresh=True)
+        if hull is not None:
+            told = (
+                "extent " + " x ".join(f"{x * 100:.1f}" for x in hull["extent_m"]) + " cm"
+                if hull["ok"]
+                else hull["why"]
+            )
+            print(f"{os.path.relpath(d, root)}: multi-view shape from {hull.get('views_used', 0)} views: {told}")
     taught = [load_object(d) for d in complete]
     for t in taught:
         r = label_object_dir(t["dir"], taught, cfg.label, fresh=True)

@@ -1,6 +1,7 @@
 """Label: a label for every recorded frame of every taught object in view, by the configured
 method (label.method: projection | ga-gbvs | dga-gbvs; saliency labels made online during Record
-are reused), then the session's COCO file.
+are reused; label.refine multiview: the projection of the object carved from all its views where
+it could be made), then the session's COCO file.
 
 Reads: /teach/object_dir. Writes: /teach/labels."""
 
@@ -8,7 +9,15 @@ import os
 
 from py_trees.common import Status
 
-from gazeteach.dataset import label_object_dir, labels_verdict, load_object, object_dirs, register_object, write_coco
+from gazeteach.dataset import (
+    hull_object,
+    label_object_dir,
+    labels_verdict,
+    load_object,
+    object_dirs,
+    register_object,
+    write_coco,
+)
 from gazeteach.failures import Reason
 from gazeteach.keys import SESSION_STORE, TEACH_LABELS, TEACH_OBJECT_DIR
 from gazeteach.storage import read_json
@@ -18,9 +27,11 @@ from .common import WorkerLeaf
 
 def _label(job, dataset_root, cfg):
     dirs = [d for d in object_dirs(dataset_root)]
-    for d in dirs:  # where the wrist saw each object (made once per object, then kept in its object.json)
-        if read_json(os.path.join(d, "object.json")).get("status") == "complete":
+    for d in dirs:  # where the wrist saw each object, its shape from every view (label.refine multiview): made
+        if read_json(os.path.join(d, "object.json")).get("status") == "complete":  # once, kept in object.json
             register_object(d, cfg)
+            job.check()
+            hull_object(d, cfg)
     taught = [load_object(d) for d in dirs]
     taught = [t for t in taught if t.get("status") == "complete"]
     out = {}

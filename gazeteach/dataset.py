@@ -49,8 +49,64 @@ def load_object(d: str) -> dict:
     reg = meta.get("wrist_registration") or {}
     if reg.get("applied"):
         meta["cloud"] = meta["cloud"] + np.asarray(reg["t"], float)
+    hull = os.path.join(d, "hull.npy")
+    if (meta.get("hull") or {}).get("ok") and os.path.exists(hull):
+        meta["hull_points"] = np.load(hull).astype(float)
     meta["dir"] = d
     return meta
+
+
+def wrist_views(d: str, frames) -> list[tuple]:
+    """(depth m, T_base_cam, intrinsics) of the recorded ``frames`` of object directory ``d``."""
+    K = Intrinsics.from_dict(read_json(os.path.join(d, "camera_info.json")))
+    return [
+        (
+            load_depth_m(os.path.join(d, "depth", f"{i:04d}.png")),
+            np.asarray(read_json(os.path.join(d, "pose", f"{i:04d}.json"))["T_base_cam"], float),
+            K,
+        )
+        for i in frames
+    ]
+
+
+def hull_object(d: str, cfg: LabelConfig, fresh: bool = False) -> dict | None:
+    """The object carved from all its recorded wrist views (gazeteach/multiview.py), once per object:
+    its label points in hull.npy, and in object.json's ``hull`` its box, the views used and the
+    seconds, or why it fell back to the per-frame labels (``ok`` false, ``why``). Reused unless
+    ``fresh``; None when label.refine is not multiview or there is no frame. The prior is the
+    object's box (moved by its wrist registration when that was applied); the table is the one the
+    wrist sees around it."""
+    from .multiview import carve
+    from .registration import wrist_points
+
+    if cfg.refine != "multiview":
+        return None
+    path = os.path.join(d, "object.json")
+    meta = read_json(path)
+    if meta.get("hull") and not fresh:
+        return meta["hull"]
+    frames = complete_frames(d)
+    if not frames:
+        return None
+    mv = cfg.multiview
+    pick = [frames[int(k)] for k in np.unique(np.linspace(0, len(frames) - 1, min(mv.max_views, len(frames))).round())]
+    views = wrist_views(d, pick)
+    reg = meta.get("wrist_registration") or {}
+    t = np.asarray(reg["t"], float) if reg.get("applied") else np.zeros(3)
+    lo, hi = np.asarray(meta["aabb_min"], float) + t, np.asarray(meta["aabb_max"], float) + t
+    _, table_z = wrist_points(views, lo, hi, mv.margin_m, mv.above_table_m)
+    hull = carve(views, lo, hi, table_z, mv)
+    out = {"ok": hull.fallback is None, **hull.info, "table_z": round(float(table_z), 4)}
+    if hull.fallback is None:
+        out.update(aabb_min=[float(x) for x in hull.lo], aabb_max=[float(x) for x in hull.hi])
+        buf = io.BytesIO()
+        np.save(buf, hull.label_points().astype(np.float32))
+        atomic_write_bytes(os.path.join(d, "hull.npy"), buf.getvalue())
+    else:
+        out["why"] = hull.fallback
+    meta["hull"] = out
+    atomic_write_json(path, meta)
+    return out
 
 
 def register_object(d: str, cfg: LabelConfig, fresh: bool = False) -> dict | None:
@@ -73,15 +129,7 @@ def register_object(d: str, cfg: LabelConfig, fresh: bool = False) -> dict | Non
     frames = complete_frames(d)[: cfg.register.views]
     if not frames:
         return None
-    K = Intrinsics.from_dict(read_json(os.path.join(d, "camera_info.json")))
-    views = [
-        (
-            load_depth_m(os.path.join(d, "depth", f"{i:04d}.png")),
-            np.asarray(read_json(os.path.join(d, "pose", f"{i:04d}.json"))["T_base_cam"], float),
-            K,
-        )
-        for i in frames
-    ]
+    views = wrist_views(d, frames)
     cloud = np.load(os.path.join(d, "cloud.npy")).astype(float)
     reg = register_to_wrist(cloud, views, meta["aabb_min"], meta["aabb_max"], cfg)
     meta["wrist_registration"] = reg
@@ -115,7 +163,10 @@ def label_frame(
         diag = float(np.linalg.norm(np.asarray(obj["aabb_max"]) - np.asarray(obj["aabb_min"])))
         pts = obj["cloud"]
         measured = obj.get("source", "cloud") == "cloud"  # proposals: samples of a lifted box, not a surface
-        if cfg.mirror_cloud and len(pts) and measured:
+        hull = obj.get("hull_points") if cfg.refine == "multiview" else None
+        if hull is not None:  # one shape from every view: its projection is the label (gazeteach/multiview.py)
+            pts = hull
+        elif cfg.mirror_cloud and len(pts) and measured:
             pts = mirrored(pts)
         box, info = projection_roi(pts, T_base_cam, K, depth, cfg.min_visible_points, cfg.occlusion_margin * diag)
         if box is None:
@@ -126,7 +177,7 @@ def label_frame(
             "object": key,
             "own": os.path.abspath(obj["dir"]) == own,
             "box": list(box),
-            "method": "projection",
+            "method": "projection" if hull is None else "multiview",
             "visible_points": info["visible"],
         }
         if lab["own"] and depth is not None and measured:  # is the object still where it was segmented?
@@ -136,7 +187,7 @@ def label_frame(
             lab["free_space"] = round(fs, 3)
             if fs > cfg.moved_fraction:
                 lab["moved"] = True
-        if cfg.method != "projection":
+        if cfg.method != "projection" and hull is None:
             done = (reuse or {}).get((key, cfg.method))
             if done is not None:
                 lab.update(

@@ -100,6 +100,55 @@ class SaliencyConfig:
 
 
 @section
+class MultiviewConfig:
+    """One object, one shape, every view (gazeteach/multiview.py): the object carved from all its
+    wrist views' depth inside its prior box, projected into every frame as its label."""
+
+    voxel_m: float = setting(
+        0.0025, gt=0, doc="m; the carving grid (2.5 mm: a 2 cm-high knife has 6 layers above the table band)"
+    )
+    max_voxels: int = setting(
+        400_000, ge=1000, doc="the grid grows its voxel until the prior box holds at most this many (time, memory)"
+    )
+    max_views: int = setting(36, ge=1, doc="wrist frames carved, evenly spaced over the recording (time; our choice)")
+    margin_m: float = setting(
+        0.02, ge=0, doc="m; the prior box (gaze or segmented box) is grown by this on every side before carving"
+    )
+    above_table_m: float = setting(
+        0.004,
+        ge=0,
+        doc=(
+            "m; the grid starts this far over the table the wrist sees (its depth noise; a voxel lower is never "
+            "seen in front of the table), the box then reaches down to the table"
+        ),
+    )
+    depth_margin_m: float = setting(
+        0.003, ge=0, doc="m; a voxel is free when a view's depth lies more than this behind it (sensor noise)"
+    )
+    edge_px: int = setting(
+        1,
+        ge=0,
+        doc="px; a ray is free only when every pixel this close has a return beyond the voxel (edges carve nothing)",
+    )
+    min_in_view: float = setting(
+        0.2, ge=0, le=1, doc="a view carves when at least this share of the grid projects into its image"
+    )
+    min_views: int = setting(5, ge=1, doc="views that must carve, else the per-frame labels stand (the issue's 5)")
+    min_voxels: int = setting(8, ge=1, doc="voxels that must be left, else the views carved the object away")
+    min_points: int = setting(50, ge=1, doc="depth points over the table a view needs to take part in the agreement")
+    min_agreement: float = setting(
+        0.8,
+        ge=0,
+        le=1,
+        doc=(
+            "median share of each view's depth points near the carved box (within margin_m) that lie in it, "
+            "else the views disagree (the object moved) and the per-frame labels stand. Synthetic views "
+            "(tests/test_multiview.py): 0.9-1.0 for a box that stays, 0.6 for one moved 4 cm halfway"
+        ),
+    )
+
+
+@section
 class LabelConfig:
     method: LabelMethod = setting(
         "projection",
@@ -156,5 +205,14 @@ class LabelConfig:
         ),
     )
 
+    refine: Literal["none", "multiview"] = setting(
+        "none",
+        doc=(
+            "none: every frame labelled on its own (the seed); multiview: the object carved from all its wrist "
+            "views, its projection every frame's label (gazeteach/multiview.py; where it cannot be made the "
+            "per-frame labels stand, and the report counts it)"
+        ),
+    )
+    multiview: MultiviewConfig = field(default_factory=MultiviewConfig)
     register: RegisterConfig = field(default_factory=RegisterConfig)  # the wrist registration: register_* before
     saliency: SaliencyConfig = field(default_factory=SaliencyConfig)  # GA-/DGA-GBVS: saliency_* before

@@ -1,0 +1,164 @@
+"""The object carved from all its wrist views (gazeteach/multiview.py), on synthetic views with
+known cameras: a box on a table at z = 0, its depth rendered exactly by ray casting."""
+
+import numpy as np
+import pytest
+
+from gazeteach.config import SessionConfig
+from gazeteach.geometry import Intrinsics, aabb_iou, look_at
+from gazeteach.multiview import carve
+
+K = Intrinsics.from_fov(160, 120, 45.0)
+CFG = SessionConfig().label.multiview
+
+
+def render_depth(T_base_cam, lo, hi, dark=False):
+    """Depth (m along the optical axis) of the table z = 0 and the box [lo, hi]; ``dark``: the box
+    returns no depth (0), as a black object does to a D435."""
+    rows, cols = np.mgrid[0 : K.height, 0 : K.width]
+    d_cam = np.stack([(cols + 0.5 - K.cx) / K.fx, (rows + 0.5 - K.cy) / K.fy, np.ones(cols.shape)], -1)
+    d = d_cam @ T_base_cam[:3, :3].T  # base-frame ray per unit of optical depth
+    o = T_base_cam[:3, 3]
+    with np.errstate(divide="ignore", invalid="ignore"):
+        t_table = np.where(d[..., 2] < 0, -o[2] / d[..., 2], np.inf)
+        t1, t2 = (np.asarray(lo) - o) / d, (np.asarray(hi) - o) / d
+    t_near = np.nanmax(np.minimum(t1, t2), axis=-1)
+    t_far = np.nanmin(np.maximum(t1, t2), axis=-1)
+    hit = (t_near <= t_far) & (t_far > 0)
+    depth = np.where(hit & (t_near < t_table), 0.0 if dark else t_near, t_table)
+    return np.where(np.isfinite(depth), depth, 0.0)
+
+
+def ring(lo, hi, n=16, elevations=(45.0, 70.0), distance=0.35, moved_after=None, shift=(0.0, 0.0), dark=False):
+    """Views of the box from a ring around it; after ``moved_after`` views the box is shifted."""
+    lo, hi = np.asarray(lo, float), np.asarray(hi, float)
+    c = (lo + hi) / 2
+    views = []
+    for e in elevations:
+        for k in range(n):
+            a = 2 * np.pi * k / n
+            eye = c + distance * np.array([np.cos(a) * np.cos(np.radians(e)), np.sin(a) * np.cos(np.radians(e)), 0])
+            eye[2] = distance * np.sin(np.radians(e))
+            T = look_at(eye, c)
+            off = np.r_[shift, 0.0] if moved_after is not None and len(views) >= moved_after else 0.0
+            views.append((render_depth(T, lo + off, hi + off, dark), T, K))
+    return views
+
+
+KNIFE = (np.array([0.50, -0.10, 0.0]), np.array([0.52, 0.10, 0.02]))  # 2 x 20 x 2 cm: flat and thin
+
+
+def loose(lo, hi, k=1.5):
+    """A gaze-like prior: the box grown about its centre (the gaze box is about 1.5 x the object)."""
+    c, h = (lo + hi) / 2, (hi - lo) / 2 * k
+    return c - h, np.r_[c[:2] + h[:2], hi[2] + 0.02]
+
+
+def test_a_thin_flat_box_is_carved_within_5_mm_on_every_side():
+    lo, hi = KNIFE
+    hull = carve(ring(lo, hi), *loose(lo, hi), 0.0, CFG)
+    assert hull.fallback is None, hull.fallback
+    assert np.abs(hull.lo - lo).max() <= 0.005 and np.abs(hull.hi - hi).max() <= 0.005, (hull.lo, hull.hi)
+    assert hull.lo[2] == 0.0  # down to the table, never into it
+    assert hull.info["views_used"] == 32 and hull.info["agreement"] > 0.9, hull.info
+
+
+def test_a_black_object_without_depth_is_boxed_by_its_silhouettes():
+    lo, hi = np.array([0.45, 0.0, 0.0]), np.array([0.53, 0.06, 0.05])
+    hull = carve(ring(lo, hi, dark=True), *loose(lo, hi), 0.0, CFG)
+    assert hull.fallback is None, hull.fallback
+    assert hull.info["agreement"] is None  # no depth on the object: nothing to agree on
+    assert aabb_iou(hull.lo, hull.hi, lo, hi) >= 0.6
+
+
+def test_an_object_that_moves_between_views_falls_back():
+    lo, hi = np.array([0.45, 0.0, 0.0]), np.array([0.53, 0.06, 0.05])
+    prior = (lo - [0.06, 0.06, 0.0], hi + [0.06, 0.06, 0.02])
+    hull = carve(ring(lo, hi, moved_after=16, shift=(0.04, 0.0)), *prior, 0.0, CFG)
+    assert hull.fallback is not None and "moved" in hull.fallback
+    assert len(hull.points) == 0 and len(hull.label_points()) == 0
+
+
+@pytest.mark.parametrize(
+    "views, why",
+    [
+        (lambda lo, hi: ring(lo, hi)[:4], "4 wrist views see the object's box; at least 5"),
+        # the wrist too close: nothing returns depth, no view carves
+        (lambda lo, hi: [(np.zeros((K.height, K.width)), T, K) for _, T, _ in ring(lo, hi)], "0 wrist views"),
+        # the box out of every view
+        (lambda lo, hi: [(d, look_at(T[:3, 3], T[:3, 3] + [0, 0, 1.0]), K) for d, T, _ in ring(lo, hi)], "0 wrist"),
+    ],
+)
+def test_too_few_views_fall_back_and_say_why(views, why):
+    lo, hi = KNIFE
+    hull = carve(views(lo, hi), *loose(lo, hi), 0.0, CFG)
+    assert hull.fallback is not None and why in hull.fallback
+
+
+def test_the_label_points_project_to_the_object_in_every_view():
+    from gazeteach.geometry import box_corners, box_iou, invert, project, transform_points
+    from gazeteach.labels import projection_roi
+
+    lo, hi = KNIFE
+    views = ring(lo, hi)
+    hull = carve(views, *loose(lo, hi), 0.0, CFG)
+    ious = []
+    for depth, T, _ in views:
+        box, _ = projection_roi(hull.label_points(), T, K, depth, 20, 0.2)
+        uv, _ = project(transform_points(invert(T), box_corners(lo, hi)), K)
+        truth = (*np.clip(uv.min(0), 0, [K.width, K.height]), *np.clip(uv.max(0), 0, [K.width, K.height]))
+        ious.append(box_iou(box, truth))
+    assert min(ious) >= 0.75 and np.median(ious) >= 0.85, (min(ious), np.median(ious))
+
+
+def _object_dir(tmp_path, views, lo, hi, prior):
+    """An object directory as Record writes it (frames, poses, camera_info.json, object.json)."""
+    import os
+
+    from gazeteach.storage import atomic_write_bytes, atomic_write_json, depth_to_mm, encode_png
+
+    d = tmp_path / "mug" / "mug00"
+    for sub in ("rgb", "depth", "pose", "roi"):
+        os.makedirs(d / sub, exist_ok=True)
+    atomic_write_json(str(d / "camera_info.json"), K.to_dict())
+    for i, (depth, T, _) in enumerate(views):
+        atomic_write_bytes(str(d / "rgb" / f"{i:04d}.png"), encode_png(np.full((K.height, K.width, 3), 128, np.uint8)))
+        atomic_write_bytes(str(d / "depth" / f"{i:04d}.png"), encode_png(depth_to_mm(depth)))
+        atomic_write_json(str(d / "pose" / f"{i:04d}.json"), {"T_base_cam": T.tolist()})
+    cloud = np.random.default_rng(0).uniform(lo, hi, size=(200, 3))  # the segmented cloud (source cloud)
+    np.save(d / "cloud.npy", cloud.astype(np.float32))
+    meta = {"class": "mug", "status": "complete", "source": "cloud"}
+    meta |= {"aabb_min": [float(x) for x in prior[0]], "aabb_max": [float(x) for x in prior[1]]}
+    atomic_write_json(str(d / "object.json"), meta)
+    return str(d)
+
+
+def test_label_refine_multiview_labels_every_frame_by_the_one_shape_and_falls_back_when_it_cannot(tmp_path):
+    from gazeteach.dataset import hull_object, label_object_dir, load_object
+    from gazeteach.geometry import box_corners, box_iou, invert, project, transform_points
+    from gazeteach.storage import read_json
+
+    lo, hi = np.array([0.45, 0.0, 0.0]), np.array([0.53, 0.06, 0.05])
+    views = ring(lo, hi, n=8)
+    d = _object_dir(tmp_path, views, lo, hi, loose(lo, hi))
+    cfg = SessionConfig().label
+    assert hull_object(d, cfg) is None  # label.refine none: the seed's per-frame labels
+    cfg.refine = "multiview"
+    hull = hull_object(d, cfg)
+    assert hull["ok"] and hull["views_used"] == 16 and read_json(f"{d}/object.json")["hull"] == hull
+    obj = load_object(d)
+    assert len(obj["hull_points"]) > 0
+    r = label_object_dir(d, [obj], cfg)
+    assert r["labelled"] == r["frames"] == 16
+    for i, (_, T, _) in enumerate(views):
+        (lab,) = read_json(f"{d}/roi/{i:04d}.json")["labels"]
+        uv, _ = project(transform_points(invert(T), box_corners(lo, hi)), K)
+        assert lab["method"] == "multiview" and box_iou(lab["box"], (*uv.min(0), *uv.max(0))) > 0.8
+    # four views only: the per-frame labels stand, and object.json says why
+    d2 = _object_dir(tmp_path / "few", views[:4], lo, hi, loose(lo, hi))
+    hull = hull_object(d2, cfg)
+    assert not hull["ok"] and "at least 5" in hull["why"]
+    obj2 = load_object(d2)
+    assert "hull_points" not in obj2
+    label_object_dir(d2, [obj2], cfg)
+    assert read_json(f"{d2}/roi/0000.json")["labels"][0]["method"] == "projection"
