@@ -130,14 +130,15 @@ def teach_all(
         r = run_object(
             k, seed, cfg, root, scenario=teach_scenario(cls, inst, k, seed, rng, person, robot, depth, move_closer)
         )
-        if rows is not None:
-            rows.append(r | {"instance": inst})
         sess = os.path.join(root, f"object{k:02d}", "dataset")
         dirs = [
             dp
             for dp, _, fs in os.walk(sess)
             if "object.json" in fs and read_json(os.path.join(dp, "object.json")).get("status") == "complete"
         ]
+        if rows is not None:  # label.refine multiview: whether the one shape was made, or why not
+            hull = read_json(os.path.join(dirs[0], "object.json")).get("hull") if dirs else None
+            rows.append(r | {"instance": inst, "multiview": hull})
         taught += [{"class": cls, "instance": inst, "dir": d} for d in dirs]
         if progress:
             iou = np.mean(r["label_ious"]) if r["label_ious"] else float("nan")

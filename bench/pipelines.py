@@ -5,7 +5,10 @@ last two systems (IROS'23, Table B.4.1 [seed L3884-3915]), on the same SimOMD te
    labels;
 2. ``iros23``: the IROS'23 dialogue ("select", the gaze box of 10 s of gaze hits, no confirm)
    with GA-GBVS labels from every gaze point of the window;
-3. ``iros23-dga``: the same with DGA-GBVS labels.
+3. ``iros23-dga``: the same with DGA-GBVS labels;
+4. ``multiview`` (beyond the seed): the IROS'23 dialogue, every frame labelled by the object carved
+   from all its wrist views (``label.refine multiview``, gazeteach/multiview.py), GA-GBVS where the
+   carving falls back.
 
 Each pipeline teaches instances 0 and 1 of every class (``--classes omd``: OMD's ten, the default
 here) through its tree, trains the default detector on its own labels and is scored on the same
@@ -43,8 +46,12 @@ PIPELINES = {
         "gaze box + DGA-GBVS",
         ["tree.dialogue=iros23", "segment.method=gaze", "label.method=dga-gbvs"],
     ),
+    "multiview": (
+        "gaze box, the object carved from every wrist view (GA-GBVS where it cannot be)",
+        ["tree.dialogue=iros23", "segment.method=gaze", "label.method=ga-gbvs", "label.refine=multiview"],
+    ),
 }
-SEED_COLUMN = {"hri23": "Base", "iros23": "GA", "iros23-dga": "DGA"}
+SEED_COLUMN = {"hri23": "Base", "iros23": "GA", "iros23-dga": "DGA", "multiview": "-"}  # multiview: not the seed's
 # the seed's Table B.4.1 (Faster R-CNN on OMD's test set), per class: AP50, AP75, AP for Base / GA / DGA
 SEED_OMD = {
     "fork": ((65.5, 64.8, 68.7), (0.0, 10.4, 2.3), (18.6, 25.1, 21.8)),
@@ -108,6 +115,38 @@ def localisation(rows: list[dict]) -> dict:
     return out
 
 
+def label_ious(rows: list[dict]) -> dict:
+    """The taught objects' label IoU (each object's mean over its frames): per class, over the flat
+    instances, over all."""
+    per = {}
+    for r in rows:
+        if r["outcome"] == "SUCCESS" and r["label_ious"]:
+            per.setdefault(r["class"], []).append((float(np.mean(r["label_ious"])), "flat" in r.get("hard", [])))
+    every = [v for vs in per.values() for v in vs]
+    flat = [x for x, f in every if f]
+    return {
+        "per_class": {c: float(np.mean([x for x, _ in vs])) for c, vs in per.items()},
+        "flat": float(np.mean(flat)) if flat else float("nan"),
+        "all": float(np.mean([x for x, _ in every])) if every else float("nan"),
+    }
+
+
+def refined(rows: list[dict]) -> dict | None:
+    """label.refine multiview: how many taught objects got the one shape, how many fell back (and
+    why), the seconds it took per object (None: the pipeline does not refine)."""
+    hulls = [r["multiview"] for r in rows if r.get("multiview")]
+    if not hulls:
+        return None
+    ok = [h for h in hulls if h["ok"]]
+    return {
+        "refined": len(ok),
+        "fell_back": len(hulls) - len(ok),
+        "why": sorted({h["why"].split(":")[0] for h in hulls if not h["ok"]}),
+        "seconds_median": float(np.median([h["seconds"] for h in hulls])),
+        "seconds_max": float(np.max([h["seconds"] for h in hulls])),
+    }
+
+
 def run_pipelines(
     pipelines,
     classes_set: str = "omd",
@@ -157,6 +196,7 @@ def run_pipelines(
             sets = training_sets(taught, cat_id, int(tc.image_size * 4 / 3), tc.val_fraction)
             t1 = time.perf_counter()
             res = {"taught": len(taught), "teach_s": teach_s, "objects": rows, "localisation": localisation(rows)}
+            res["multiview"] = refined(rows)
             if len(sets[("auto", "train")]) == 0:
                 res["metrics"] = None
                 log(f"[{name}] nothing was taught: no detector to train")
@@ -204,6 +244,12 @@ def flat_metrics(out: dict) -> dict:
         m[f"taught_{key}"] = res["taught"]
         m[f"sim_s_per_object_{key}"] = res["sim_s_per_taught_object"]
         m[f"wall_s_per_object_{key}"] = res["wall_s_per_taught_object"]
+        ious = label_ious(res["objects"])
+        m[f"label_iou_{key}"], m[f"label_iou_flat_{key}"] = ious["all"], ious["flat"]
+        if res.get("multiview"):
+            m[f"refined_{key}"] = res["multiview"]["refined"] / max(
+                1, res["multiview"]["refined"] + res["multiview"]["fell_back"]
+            )
         loc = res["localisation"]
         for g in ("hard", "rest"):
             if g in loc:
@@ -237,10 +283,11 @@ def tables(out: dict) -> str:
                 else:
                     ours.append(f"{100 * met['per_class'][c][key]:10.1f}")
             col = ("hri23", "iros23", "iros23-dga")
+            mean_or = {n: SEED_MEAN[key][col.index(n)] if n in col else float("nan") for n in names}
             if c == "mean":
-                seed = [SEED_MEAN[key][col.index(n)] for n in names]
+                seed = [mean_or[n] for n in names]
             else:
-                seed = [SEED_OMD[c][k][col.index(n)] for n in names] if c in SEED_OMD else [float("nan")] * len(names)
+                seed = [SEED_OMD[c][k][col.index(n)] if c in SEED_OMD and n in col else float("nan") for n in names]
             lines.append(f"{c:18s} {' '.join(ours)}   seed: {' '.join(f'{v:6.1f}' for v in seed)}")
         lines.append("")
     lines.append("localisation: the first box shown per object (3D IoU >= 0.5 / holds the centre / taught)")
@@ -251,6 +298,19 @@ def tables(out: dict) -> str:
             for g, v in loc.items()
         ]
         lines.append(f"  {n:10s} " + "; ".join(cells))
+    lines.append("label IoU (the mean over each taught object's frames), per class / flat instances / all:")
+    for n in names:
+        ious = label_ious(out["pipelines"][n]["objects"])
+        cells = [f"{c} {ious['per_class'].get(c, float('nan')):.2f}" for c in out["classes"]]
+        lines.append(f"  {n:10s} " + ", ".join(cells) + f"; flat {ious['flat']:.3f}; all {ious['all']:.3f}")
+    for n in names:
+        mv = out["pipelines"][n].get("multiview")
+        if mv:
+            why = f" ({'; '.join(mv['why'])})" if mv["why"] else ""
+            lines.append(
+                f"  {n}: the one shape made for {mv['refined']} objects, fell back for {mv['fell_back']}{why}; "
+                f"{mv['seconds_median']:.2f} s median, {mv['seconds_max']:.2f} s max per object"
+            )
     lines.append("time per taught object (sim s / wall s):")
     for n in names:
         r = out["pipelines"][n]

@@ -3,13 +3,20 @@ same SimOMD objects."""
 
 import pytest
 
-from bench.pipelines import PIPELINES, hard_for_depth, localisation, pipeline_config, tables
+from bench.pipelines import PIPELINES, hard_for_depth, label_ious, localisation, pipeline_config, refined, tables
 from gazeteach.config import SessionConfig
 
 
-def test_pipelines_are_the_seeds_three():
-    assert list(PIPELINES) == ["hri23", "iros23", "iros23-dga"]
-    hri, iros, dga = (pipeline_config(SessionConfig(), p) for p in PIPELINES)
+def test_pipelines_are_the_seeds_three_and_one_beyond():
+    assert list(PIPELINES) == ["hri23", "iros23", "iros23-dga", "multiview"]
+    hri, iros, dga, mv = (pipeline_config(SessionConfig(), p) for p in PIPELINES)
+    assert (mv.tree.dialogue, mv.segment.method, mv.label.method, mv.label.refine) == (
+        "iros23",
+        "gaze",
+        "ga-gbvs",
+        "multiview",
+    )
+    assert iros.label.refine == hri.label.refine == "none"
     assert (hri.tree.dialogue, hri.segment.method, hri.label.method) == ("hri23", "cloud", "projection")
     assert (iros.tree.dialogue, iros.segment.method, iros.label.method) == ("iros23", "gaze", "ga-gbvs")
     assert dga.label.method == "dga-gbvs"
@@ -35,6 +42,35 @@ def test_localisation_groups_first_boxes():
     assert loc["flat"] == {"objects": 2, "iou3d_at_0_5": 0.0, "centre_inside": 0.5, "iou3d_mean": 0.1, "taught": 0.0}
     assert loc["rest"]["iou3d_at_0_5"] == 1.0 and loc["rest"]["taught"] == 1.0 and loc["hard"]["objects"] == 2
     assert "dark" not in loc
+
+
+def test_label_ious_and_the_refined_share_count_taught_objects():
+    rows = [
+        {"class": "knife", "hard": ["flat"], "outcome": "SUCCESS", "label_ious": [0.8, 0.6], "multiview": None},
+        {
+            "class": "knife",
+            "hard": [],
+            "outcome": "SUCCESS",
+            "label_ious": [0.9],
+            "multiview": {"ok": True, "seconds": 1.0},
+        },
+        {"class": "fork", "hard": [], "outcome": "FAILURE", "label_ious": [], "multiview": None},
+        {
+            "class": "fork",
+            "hard": ["flat"],
+            "outcome": "SUCCESS",
+            "label_ious": [0.5],
+            "multiview": {"ok": False, "why": "4 wrist views see the object's box; at least 5", "seconds": 0.5},
+        },
+    ]
+    ious = label_ious(rows)
+    assert ious["per_class"] == pytest.approx({"knife": 0.8, "fork": 0.5})
+    assert ious["flat"] == pytest.approx(0.6) and ious["all"] == pytest.approx(0.7)
+    mv = refined(rows)
+    assert (mv["refined"], mv["fell_back"], mv["seconds_max"]) == (1, 1, 1.0) and mv["why"] == [
+        rows[3]["multiview"]["why"]
+    ]
+    assert refined(rows[:1]) is None
 
 
 @pytest.mark.slow
