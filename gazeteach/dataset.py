@@ -215,7 +215,9 @@ def _reusable(roi_path: str, method: str) -> dict:
         roi = read_json(roi_path)
     except (OSError, ValueError):
         return {}
-    return {(l["object"], method): l for l in roi.get("labels", []) if roi.get("method") == method}
+    # a label of that method, or its projection fallback; never a multi-view one (label.refine)
+    labels = [l for l in roi.get("labels", []) if l.get("method") == method or "fallback" in l]
+    return {(l["object"], method): l for l in labels if roi.get("method") == method}
 
 
 def label_object_dir(d: str, taught: list[dict], cfg: LabelConfig, fresh: bool = False) -> dict:

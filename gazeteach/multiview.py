@@ -135,7 +135,7 @@ def carve(views, prior_lo, prior_hi, table_z: float, cfg) -> Hull:
         return refuse("the prior box does not reach above the table", info)
     centres, v, shape = _grid(lo, hi, cfg.voxel_m, cfg.max_voxels)
     info.update(voxel_m=round(v, 4), voxels=len(centres))
-    alive = np.ones(len(centres), bool)
+    free = np.zeros(len(centres), np.int32)  # views that see each voxel in free space
     seen = np.zeros(len(centres), np.int32)
     used = 0
     for depth, T_base_cam, K in views:
@@ -153,8 +153,9 @@ def carve(views, prior_lo, prior_hi, table_z: float, cfg) -> Hull:
             continue
         used += 1
         seen[idx[known]] += 1
-        alive[idx[known & (z[inside] < d - cfg.depth_margin_m)]] = False
+        free[idx[known & (z[inside] < d - cfg.depth_margin_m)]] += 1
     info["views_used"] = used
+    alive = free < cfg.min_free_views
     if used < cfg.min_views:
         return refuse(f"{used} wrist views see the object's box; at least {cfg.min_views} are needed", info)
     alive = _largest_component(alive, shape)

@@ -162,3 +162,19 @@ def test_label_refine_multiview_labels_every_frame_by_the_one_shape_and_falls_ba
     assert "hull_points" not in obj2
     label_object_dir(d2, [obj2], cfg)
     assert read_json(f"{d2}/roi/0000.json")["labels"][0]["method"] == "projection"
+
+
+def test_a_multiview_label_is_never_reused_as_a_saliency_one(tmp_path):
+    """A frame's file written with label.refine multiview holds the hull's labels: relabelled without
+    the one shape, they must be made again, not taken for GA-GBVS's (dataset._reusable)."""
+    from gazeteach.dataset import _reusable
+    from gazeteach.storage import atomic_write_json
+
+    p = str(tmp_path / "0000.json")
+    labels = [
+        {"object": "mug/mug00", "box": [1, 2, 3, 4], "method": "multiview"},
+        {"object": "cup/cup00", "box": [5, 6, 7, 8], "method": "ga-gbvs"},
+        {"object": "box/box00", "box": [0, 0, 9, 9], "method": "projection", "fallback": "no gaze point in view"},
+    ]
+    atomic_write_json(p, {"method": "ga-gbvs", "labels": labels})
+    assert set(_reusable(p, "ga-gbvs")) == {("cup/cup00", "ga-gbvs"), ("box/box00", "ga-gbvs")}
