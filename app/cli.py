@@ -76,6 +76,9 @@ def _teach(args) -> int:
             params=args.params,
             bag=args.bag if args.bag else None,
             resume=bool(args.resume),
+            scene3d=None
+            if not args.view3d
+            else {"live": dash is not None, "host": args.host, "grpc_port": args.port3d, "web_port": args.web_port3d},
         )
     except (BackendUnavailable, ScenarioError, StorageError, ConfigError, ParamsError, BagError, RuntimeError) as e:
         print(f"error: {e}", file=sys.stderr)
@@ -243,6 +246,24 @@ def _detect(args) -> int:
     return 0 if r["named"] else 1
 
 
+def _replay_3d(args, dash):
+    """The session's 3D recording in Rerun's viewer, linked from the replay's page; None without one."""
+    path = os.path.join(args.dir, "scene.rrd")
+    if not os.path.exists(path):
+        print(f"3D view: none ({path} is missing: the session ran with --no-3d, or before 3D recordings)", flush=True)
+        return None
+    from app.scene3d import Scene3DUnavailable, replay
+
+    try:
+        served = replay(path, host=args.host, grpc_port=args.port3d, web_port=args.web_port3d)
+    except (Scene3DUnavailable, OSError, RuntimeError) as e:
+        print(f"3D view: off ({e})", file=sys.stderr, flush=True)
+        return None
+    dash.view3d = served["url"]
+    print(f"3D view: {served['url']}  (the session's recording {path}, in Rerun's viewer)", flush=True)
+    return served
+
+
 def _replay(args) -> int:
     import time as _time
 
@@ -255,11 +276,14 @@ def _replay(args) -> int:
         print(f"error: {e}", file=sys.stderr)
         return 2
     print(f"replay of {len(hist['ticks'])} ticks: {dash.url()}  (Ctrl-C to stop)", flush=True)
+    served = _replay_3d(args, dash) if args.view3d else None  # kept: its recording stream holds the server
     try:
         while True:
             _time.sleep(3600)
     except KeyboardInterrupt:
         dash.stop()
+        if served is not None:
+            served["recording"].disconnect()
     return 0
 
 
@@ -370,6 +394,16 @@ def build_parser() -> argparse.ArgumentParser:
     )
     t.add_argument("--host", default="127.0.0.1", help="dashboard address (off the loopback a token is required)")
     t.add_argument("--port", type=int, default=8765, help="dashboard port (0: any free port)")
+    t.add_argument(
+        "--no-3d",
+        dest="view3d",
+        action="store_false",
+        help="no 3D recording (scene.rrd) and no live 3D view (by default: both, live with the dashboard)",
+    )
+    t.add_argument("--3d-port", dest="port3d", type=int, default=9876, help="the 3D view's data port (Rerun gRPC)")
+    t.add_argument(
+        "--3d-web-port", dest="web_port3d", type=int, default=9090, help="the 3D view's page (Rerun's web viewer)"
+    )
     t.set_defaults(fn=_teach)
     tr = sub.add_parser("train", help="train the detector on a labelled session (progress bar, resume)")
     tr.add_argument("dir", help="session directory")
@@ -407,6 +441,9 @@ def build_parser() -> argparse.ArgumentParser:
     r.add_argument("dir", help="session directory")
     r.add_argument("--host", default="127.0.0.1")
     r.add_argument("--port", type=int, default=8765)
+    r.add_argument("--no-3d", dest="view3d", action="store_false", help="do not serve the session's 3D recording")
+    r.add_argument("--3d-port", dest="port3d", type=int, default=9876, help="the 3D view's data port (Rerun gRPC)")
+    r.add_argument("--3d-web-port", dest="web_port3d", type=int, default=9090, help="the 3D view's page")
     r.set_defaults(fn=_replay)
     lab = sub.add_parser("label", help="(re)label a recorded session")
     lab.add_argument("dir", help="session directory")

@@ -89,6 +89,7 @@ class SessionHandle:
         self.backend_flag, self.scenario, self.backend, self.cfg = backend_flag, scenario, backend, cfg
         self.store, self.tree, self.loop, self.bag = store, tree, loop, bag
         self.closed = False  # finish_session closed it
+        self.scene3d = None  # the 3D recording (start_scene3d), closed by finish_session
         self.bb = py_trees.blackboard.Client(name="session-handle")
         for k in (
             SESSION_RESULTS,
@@ -412,6 +413,9 @@ def finish_session(h: SessionHandle, final: Status, t_wall: float, timing: dict 
                 ]
         if h.bag is not None:
             report["bag"] = h.bag.close()
+        if h.scene3d is not None:
+            report["scene3d"] = h.scene3d.close()
+            report["scene3d"]["path"] = os.path.relpath(report["scene3d"]["path"], h.store.root)
         problems = h.backend.capability("input_problems")
         if problems is not None:  # ROS inputs dropped, by reason (ros, loopback)
             report["input_problems"] = dict(problems.counts)
@@ -470,6 +474,25 @@ def start_dashboard(
     return dash
 
 
+def start_scene3d(h: SessionHandle, live: bool = False, host: str = "127.0.0.1", grpc_port=9876, web_port=9090):
+    """Record the session in 3D (app/scene3d.py) to ``scene.rrd`` (a resumed session's to
+    ``scene.1.rrd`` ...), served live when ``live``. None, with the reason printed, when the viewer
+    cannot run: the session goes on without it."""
+    from app.scene3d import RECORDING, Scene3D, Scene3DUnavailable
+
+    path, k = h.store.path(RECORDING), 1
+    while os.path.exists(path):
+        path, k = h.store.path(RECORDING.replace(".rrd", f".{k}.rrd")), k + 1
+    try:
+        scene = Scene3D(h.loop, h.backend, path, live=live, host=host, grpc_port=grpc_port, web_port=web_port).start()
+    except (Scene3DUnavailable, OSError, RuntimeError) as e:
+        print(f"3D view: off ({e})", file=sys.stderr, flush=True)
+        return None
+    h.scene3d = scene
+    h.loop.on_tick = _chain(h.loop.on_tick, scene.on_tick)
+    return scene
+
+
 def run_session(
     backend_flag: str,
     scenario,
@@ -484,7 +507,9 @@ def run_session(
     params: str | None = None,
     bag: str | bool | None = None,
     resume: bool = False,
+    scene3d: dict | None = None,
 ) -> dict:
+    """``scene3d``: record the session in 3D (start_scene3d's arguments; None: no recording)."""
     t_wall = time.time()
     if show_tree:
         last = [None]  # the status string printed last
@@ -515,6 +540,7 @@ def run_session(
         on_wait=on_tick,  # the progress line or tree printer: observers only
     )
     timing = {"setup_s": round(time.time() - t_wall, 2)}
+    scene = start_scene3d(h, **scene3d) if scene3d is not None else None
     dash = None
     if dashboard is not None:
         try:
@@ -532,6 +558,14 @@ def run_session(
                 if dash.token
                 else ""
             ),
+            flush=True,
+        )
+    if scene is not None and scene.url:
+        if dash is not None:
+            dash.view3d = scene.url
+        print(
+            f"3D view: {scene.url}  (Rerun's viewer, live; the recording: {scene.path})"
+            + (f"  (ports {', '.join(map(str, scene.taken))} were taken; free ones were used)" if scene.taken else ""),
             flush=True,
         )
     final = Status.INVALID

@@ -91,6 +91,13 @@ def add_command(sub) -> None:
         help="dashboard: the load mode, a console session watched by 0, 1 and 20 event-stream clients and a "
         "stalled one (5 minutes; --quick: 50 s): tick overhead, click to leaf, memory",
     )
+    b.add_argument(
+        "--3d",
+        dest="view3d",
+        action="store_true",
+        help="dashboard: the 3D recording's cost, whole sessions off and on in turn (--quick: one pair, else two): "
+        "its hook's time per tick, the sessions' wall times, the file's size",
+    )
     b.add_argument("--config", help="YAML or TOML file overriding the defaults")
     b.add_argument("--set", action="append", default=[], metavar="SECTION.KEY=VALUE", help="override one setting")
     b.set_defaults(fn=run)

@@ -34,6 +34,7 @@ from gazeteach.storage import atomic_write_json
 from sim.scenario import load_scenario
 
 TARGETS = {"tick_overhead_ms_p50": ("<=", 0.5)}
+SCENE3D_TARGETS = {"tick_overhead_ms_p99": ("<=", 0.5), "wall_ratio_on_off": ("<=", 1.03)}
 LOAD_TARGETS = {
     "tick_overhead_ms_p99_20": ("<=", 0.5),
     "click_to_leaf_ticks_max": ("<=", 2.0),
@@ -328,8 +329,79 @@ def run_load(quick: bool = False) -> dict:
     return {"bench": "dashboard", "load": True, "metrics": m, "quick": quick, "stretches": out, "clicks": clicks}
 
 
+def _session_3d(on: bool, root: str, k: int) -> dict:
+    """One whole session (the quick scenario's first object, no training) with or without the 3D
+    recording (app/scene3d.py, served live: a gRPC sink, no viewer attached)."""
+    from app.session import build_session, finish_session, start_scene3d
+
+    cfg = SessionConfig()
+    cfg.tree.train = False
+    t0 = time.perf_counter()
+    h = build_session("sim", _scenario(), f"{root}/{'on' if on else 'off'}{k}", cfg, overwrite=True)
+    hook_s = []
+    if on:
+        scene = start_scene3d(h, live=True, grpc_port=0, web_port=0)
+        inner = scene.on_tick
+
+        def timed(loop):
+            t = time.perf_counter()
+            inner(loop)
+            hook_s.append(time.perf_counter() - t)
+
+        h.loop.on_tick = timed  # the session has no other hook here
+    final = h.loop.run(max_sim_s=900)
+    t_tree = time.perf_counter() - t0
+    report = finish_session(h, final, 0)  # with the 3D view: its queue drained, the file closed
+    out = {"final": final.name, "ticks": h.loop.ticks, "tree_s": t_tree, "wall_s": time.perf_counter() - t0}
+    if on:
+        out.update(
+            hook_ms_p50=1000 * float(np.median(hook_s)),
+            hook_ms_p99=1000 * float(np.percentile(hook_s, 99)),
+            bytes=report["scene3d"]["bytes"],
+            objects=len(report.get("objects") or []) or 1,
+            errors=report["scene3d"]["errors"],
+        )
+    return out
+
+
+def run_scene3d(quick: bool = False) -> dict:
+    """The 3D recording's cost: sessions off and on in turn (off, on, off, on: the machine's drift
+    falls on both), the hook's time per tick, the session wall times and their ratio, the file's size."""
+    root = tempfile.mkdtemp(prefix="gazeteach-bench-scene3d-")
+    runs = {"off": [], "on": []}
+    for k in range(1 if quick else 2):
+        runs["off"].append(_session_3d(False, root, k))
+        runs["on"].append(_session_3d(True, root, k))
+    off_w = float(np.median([r["wall_s"] for r in runs["off"]]))
+    on_w = float(np.median([r["wall_s"] for r in runs["on"]]))
+    last = runs["on"][-1]
+    m = {
+        "tick_overhead_ms_p50": float(np.median([r["hook_ms_p50"] for r in runs["on"]])),
+        "tick_overhead_ms_p99": float(max(r["hook_ms_p99"] for r in runs["on"])),
+        "wall_s_off": off_w,
+        "wall_s_on": on_w,
+        "wall_ratio_on_off": on_w / off_w,
+        "ticks_off": float(runs["off"][-1]["ticks"]),
+        "ticks_on": float(last["ticks"]),
+        "recording_mb": last["bytes"] / 1e6,
+        "recording_mb_per_object": last["bytes"] / 1e6 / last["objects"],
+    }
+    return {"bench": "dashboard-3d", "metrics": m, "quick": quick, "runs": runs}
+
+
 def main(args) -> int:
     from .table import metric_lines
+
+    if getattr(args, "view3d", False):
+        out = run_scene3d(args.quick)
+        for name, rs in out["runs"].items():
+            for r in rs:
+                print(f"3D {name:3s}: {r['final']} {r['ticks']} ticks, wall {r['wall_s']:.1f} s")
+        print("\n".join(metric_lines(out["metrics"], SCENE3D_TARGETS, width=26, fmt="10.4f")))
+        if args.json:
+            atomic_write_json(args.json, out)
+            print(f"json: {args.json}")
+        return 0
 
     if getattr(args, "load", False):
         out = run_load(args.quick)

@@ -252,6 +252,7 @@ class Dashboard:
         self._server = None
         self._thread = None
         self.final = None
+        self.view3d = None  # the 3D view's address (app/scene3d.py), linked from the page
 
     # ---------------------------------------------------------------- tick side
     def on_tick(self, loop):
@@ -265,8 +266,9 @@ class Dashboard:
         from trees.runner import tree_layout
 
         if self.history is not None:
-            return {"layout": self.history["layout"], "replay": True}
+            return {"layout": self.history["layout"], "replay": True, "view3d": self.view3d}
         return {
+            "view3d": self.view3d,
             "layout": tree_layout(self.loop.tree.root),
             "replay": False,
             "console": self.console is not None,

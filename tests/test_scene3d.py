@@ -1,0 +1,220 @@
+"""The teaching in 3D (app/scene3d.py): a session's Rerun recording read back entity by entity at
+the times things happened, the live view and a replay in a real browser, a killed session's
+recording, and a session without the viewer (issue: see the teaching in 3D)."""
+
+import glob
+import json
+import os
+import signal
+import socket
+import subprocess
+import sys
+import textwrap
+import time
+
+import numpy as np
+import pytest
+from py_trees.common import Status
+
+from app.session import build_session, finish_session, start_scene3d
+from gazeteach.config import SessionConfig
+from trees.runner import visits
+
+from conftest import scenario_from
+
+CHROMIUM = os.environ.get("GAZETEACH_CHROMIUM", "/usr/bin/chromium")
+ARTIFACTS = os.environ.get("GAZETEACH_ARTIFACTS", os.path.join(os.path.dirname(__file__), "..", "test-artifacts"))
+# WebGL in headless Chromium without a GPU: the software rasteriser (Rerun says so in its header)
+GL_ARGS = ["--no-sandbox", "--enable-unsafe-swiftshader", "--use-angle=swiftshader", "--ignore-gpu-blocklist"]
+
+
+def read_entities(path: str) -> dict:
+    """entity path -> sorted (sim s, tick) rows it was logged at; static entities at (None, None)."""
+    from rerun.chunk import RrdReader
+
+    out: dict = {}
+    for c in RrdReader(path).stream().to_chunks():
+        rb = c.to_record_batch()
+        names = rb.schema.names
+        sims = rb.column("sim").to_pylist() if "sim" in names else [None] * rb.num_rows
+        ticks = rb.column("tick").to_pylist() if "tick" in names else [None] * rb.num_rows
+        rows = out.setdefault(c.entity_path, [])
+        for s, k in zip(sims, ticks):
+            rows.append((None if s is None else round(s.total_seconds(), 6), k))
+    return {e: sorted(r, key=lambda x: (x[0] is not None, x[0] or 0, x[1] or 0)) for e, r in out.items()}
+
+
+def _shot(url: str, path: str, wait_ms: int):
+    from playwright.sync_api import sync_playwright
+
+    with sync_playwright() as p:
+        browser = p.chromium.launch(executable_path=CHROMIUM, args=GL_ARGS)
+        page = browser.new_page(viewport={"width": 1100, "height": 700})
+        page.goto(url)
+        page.wait_for_selector("canvas", timeout=60000)
+        # the wasm viewer loads, connects and takes in the data as fast as the software rasteriser draws
+        # (here about a simulated second per second): what it shows by then is the screenshot
+        page.wait_for_timeout(wait_ms)
+        page.screenshot(path=path)
+        browser.close()
+
+
+@pytest.mark.slow
+def test_a_session_recording_has_each_entity_at_the_time_it_happened_live_and_replayed(tmp_path):
+    if not os.path.exists(CHROMIUM):
+        pytest.fail(f"no Chromium at {CHROMIUM}: run 'make setup' as root or point GAZETEACH_CHROMIUM at one")
+    sc = scenario_from("quick", teach=[{"object": "mug", "name": "mug"}])
+    cfg = SessionConfig()
+    cfg.tree.train = False
+    h = build_session("sim", sc, str(tmp_path / "s"), cfg)
+    scene = start_scene3d(h, live=True, grpc_port=0, web_port=0)
+    assert scene is not None and scene.url.startswith("http://127.0.0.1:")
+    rec = lambda: getattr(h.leaf("Record"), "rec", None)
+    os.makedirs(ARTIFACTS, exist_ok=True)
+    try:
+        # to the middle of Record, where the 3D view has the robot, the ring and the wrist's frames
+        h.loop.run(max_sim_s=900, should_stop=lambda loop: rec() is not None and rec().index >= 25)
+        assert h.leaf("Record").status == Status.RUNNING
+        while scene.logged < h.loop.ticks:  # the logging thread has every tick so far
+            time.sleep(0.05)
+        _shot(scene.url, os.path.join(ARTIFACTS, "scene3d-record.png"), 35000)
+        final = h.loop.run(max_sim_s=900)
+    finally:
+        report = finish_session(h, Status.SUCCESS, 0)
+    assert final == Status.SUCCESS
+    assert report["scene3d"]["path"] == "scene.rrd" and report["scene3d"]["errors"] == []
+    root = h.store.root
+    ents = read_entities(os.path.join(root, "scene.rrd"))
+    ticks_of = {}
+    for tick, node, status in visits(os.path.join(root, "status.jsonl")):
+        if status == "S":
+            ticks_of.setdefault(node, tick)
+
+    def first_tick(entity):
+        return min(k for _, k in ents[entity] if k is not None)
+
+    # the estimate, the class and the ring: on the tick their leaf succeeded
+    assert first_tick("/world/object/box") == ticks_of["Segment"]
+    assert first_tick("/world/object/cloud") == ticks_of["Segment"]
+    assert first_tick("/world/arc/kept") == ticks_of["Plan Arc"]
+    assert first_tick("/world/gaze/fixations") <= ticks_of["Track Gaze"]
+    assert first_tick("/world/headset/calibrated") <= ticks_of["Await Calibration"]
+    for e in ("/world/headset/true", "/world/body_camera/rgb", "/world/body_camera/depth", "/world/gaze/rays"):
+        assert e in ents, e
+    # the robot: its URDF static, its joints every tick the arm moved, through Record
+    assert any(e.startswith("/panda/collision_geometries/") for e in ents)
+    j1 = [k for _, k in ents["/tf/panda_joint1"]]
+    assert len(j1) > 100 and max(j1) > ticks_of["Record"] - 10
+    # every wrist frame at its own stamp, with Label's box on it at the same stamp
+    obj = glob.glob(os.path.join(root, "dataset", "*", "*", "pose"))[0]
+    stamps = sorted(round(json.load(open(p))["stamp"], 6) for p in glob.glob(os.path.join(obj, "*.json")))
+    rgb = sorted({s for s, _ in ents["/world/wrist_camera/rgb"]})
+    assert len(stamps) > 20 and all(s in rgb for s in stamps), (stamps[:5], rgb[:5])
+    labelled = sorted({s for s, _ in ents["/world/wrist_camera/label"]})
+    assert labelled == stamps
+    assert first_tick("/world/wrist_camera/label") >= ticks_of["Label"]  # logged when Label made them
+    # the replay: the same file in the web viewer
+    from app.scene3d import replay
+
+    served = replay(os.path.join(root, "scene.rrd"), grpc_port=0, web_port=0)
+    _shot(served["url"], os.path.join(ARTIFACTS, "scene3d-replay.png"), 25000)
+    for name in ("scene3d-record.png", "scene3d-replay.png"):
+        assert os.path.getsize(os.path.join(ARTIFACTS, name)) > 20000
+
+
+class _Clock:
+    def __init__(self):
+        self.t = 0.0
+
+    def now(self):
+        return self.t
+
+
+class _Backend:
+    """What Scene3D asks of a backend, nothing more (no URDF, no ground truth)."""
+
+    def __init__(self):
+        self.clock = _Clock()
+        self.arm = type("Arm", (), {"joint_positions": staticmethod(lambda: np.zeros(7))})()
+
+    def capability(self, name):
+        return None
+
+
+KILLED = textwrap.dedent(
+    """
+    import os, signal, sys, time
+    import numpy as np
+    from py_trees.blackboard import Blackboard
+    sys.path.insert(0, {tests!r})
+    from test_scene3d import _Backend
+    from app.scene3d import Scene3D
+    from gazeteach.keys import TEACH_FIXATIONS
+    from gazeteach.types import Fixation
+    b = _Backend()
+    loop = type("Loop", (), {{"ticks": 0}})()
+    s = Scene3D(loop, b, {path!r}).start()
+    for k in range(40):
+        loop.ticks, b.clock.t = k, 0.1 * k
+        p = np.array([0.5, 0.0, 0.02 * k])
+        Blackboard.storage[TEACH_FIXATIONS] = (Fixation(0.0, 0.1, p, p, p, 3),)
+        s.on_tick(loop)
+    while s.logged < 40:
+        time.sleep(0.01)
+    s.rec.flush()
+    print("flushed", flush=True)
+    os.kill(os.getpid(), signal.SIGKILL)
+    """
+)
+
+
+def test_a_killed_sessions_recording_opens_up_to_its_last_event(tmp_path):
+    path = str(tmp_path / "scene.rrd")
+    here = os.path.dirname(os.path.abspath(__file__))
+    r = subprocess.run(
+        [sys.executable, "-c", KILLED.format(tests=here, path=path)], capture_output=True, text=True, timeout=120
+    )
+    assert r.returncode == -signal.SIGKILL and "flushed" in r.stdout, r.stderr[-2000:]
+    ents = read_entities(path)
+    fix = ents["/world/gaze/fixations"]
+    assert [k for _, k in fix] == list(range(40))  # each tick's new fixations, to the last one before the kill
+    assert fix[-1][0] == pytest.approx(3.9)
+    from app.scene3d import replay
+
+    served = replay(path, grpc_port=0, web_port=0)  # and it is served
+    import urllib.request
+
+    with urllib.request.urlopen(served["url"].split("?")[0], timeout=10) as resp:
+        assert resp.status == 200 and b"rerun" in resp.read().lower()
+
+
+@pytest.mark.slow
+def test_without_the_viewer_or_with_its_ports_taken_the_session_goes_on(tmp_path, monkeypatch, capsys):
+    import app.scene3d as scene3d
+
+    sc = scenario_from("quick", teach=[{"object": "mug", "name": "mug"}])
+    cfg = SessionConfig()
+    cfg.tree.train = False
+    h = build_session("sim", sc, str(tmp_path / "s"), cfg)
+    try:
+        real = scene3d._rerun
+
+        def missing():
+            raise scene3d.Scene3DUnavailable("rerun-sdk is not installed (test); the session goes on without it")
+
+        monkeypatch.setattr(scene3d, "_rerun", missing)
+        assert start_scene3d(h, live=True) is None
+        assert "3D view: off (rerun-sdk is not installed" in capsys.readouterr().err
+        monkeypatch.setattr(scene3d, "_rerun", real)
+        with socket.socket() as taken:
+            taken.bind(("127.0.0.1", 0))
+            taken.listen()
+            port = taken.getsockname()[1]
+            scene = start_scene3d(h, live=True, grpc_port=port, web_port=0)
+            assert scene is not None and port in scene.taken and f":{port}/" not in scene.url
+        for _ in range(30):
+            h.loop.tick_once()
+        assert h.loop.ticks == 30
+    finally:
+        report = finish_session(h, Status.INVALID, 0)
+    assert report["scene3d"]["ticks_logged"] == 30 and report["scene3d"]["bytes"] > 0
