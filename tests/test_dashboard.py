@@ -160,6 +160,23 @@ def test_the_dashboard_shows_the_move_it_closer_branch_running(tmp_path):
             expect(page.locator('#tree [data-node="Until Reachable"][data-status="R"]')).to_have_count(1)
             os.makedirs(ARTIFACTS, exist_ok=True)
             page.screenshot(path=os.path.join(ARTIFACTS, "dashboard-move-closer.png"), full_page=True)
+            # like py_trees' viewers: each node's kind by its symbol, the running branch open, the
+            # finished ones folded (Locate failed in Plan Arc: its children are not drawn until clicked)
+            kinds = {"Until Reachable": "(R)", "Move It Closer": "{-}", "Unreachable?": "(?)", "Move Timeout": "(T)"}
+            for name, kind in kinds.items():
+                expect(page.locator(f'#tree [data-node="{name}"][data-kind="{kind}"]')).to_have_count(1)
+            expect(page.locator('#tree [data-node="Locate"][data-open="false"]')).to_have_count(1)
+            expect(page.locator('#tree [data-node="Plan Arc"]')).to_have_count(0)
+            page.click('#tree [data-node="Locate"]')
+            expect(page.locator('#tree [data-node="Locate"][data-open="true"]')).to_have_count(1)
+            expect(page.locator('#tree [data-node="Plan Arc"][data-status="F"]')).to_have_count(1)
+            # the scrub bar: back to the first tick the page saw, before Move It Closer ran
+            page.locator("#scrub").fill("0")
+            page.locator("#scrub").dispatch_event("input")
+            expect(page.locator('#tree [data-node="Move It Closer"][data-status="R"]')).to_have_count(0)
+            expect(page.locator("#scrubinfo")).to_contain_text("ticks ago")
+            page.click("#live")
+            expect(page.locator("#scrubinfo")).to_have_text("live")
             expect(page.locator('#tree [data-node="Record"][data-status="R"]')).to_have_count(1, timeout=120000)
             browser.close()
         assert h.results()[0]["phases"]["Plan Arc"] == "SUCCESS" and h.results()[0]["attempts"]["Get Class"] == 1
