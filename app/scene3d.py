@@ -34,6 +34,7 @@ import json
 import os
 import socket
 import threading
+import time
 
 import numpy as np
 from py_trees.blackboard import Blackboard
@@ -76,6 +77,12 @@ RAYS_SHOWN = 30  # the newest gaze rays drawn (a ray every 1/60 s: half a second
 RAY_M = 1.5  # m, how far a gaze ray is drawn from the headset
 JPEG_QUALITY = 75  # the cameras' images in the recording (measured: a 320 x 240 wrist frame is ~9 kB)
 IMAGE_PLANE_M = 0.08  # m, the drawn frustum's depth
+# s of wall time between two sends of the joints' columns: the live arm lags by at most this; sent
+# every tick, 14 calls into Rerun a tick cost the session ~1 ms of wall a tick on 2 cores (measured)
+JOINTS_EVERY_S = 0.5
+# s of wall time between two looks at the queue: woken every tick, the thread took the interpreter
+# from the tick loop ~10 times a second more than it needs to (the live view lags by at most this)
+DRAIN_S = 0.1
 
 
 class Scene3DUnavailable(RuntimeError):
@@ -179,6 +186,7 @@ class Scene3D:
         self._seen: dict = {}  # key -> the version last logged
         self._last_q = None
         self._joint_rows: list = []  # (tick, sim s, q) not yet sent
+        self._joints_sent = 0.0  # monotonic s of the last send
         self._true_headset = None
         self._path_pts: list = []
         self._epochs = 0
@@ -254,31 +262,32 @@ class Scene3D:
         head = None
         if self.truth is not None:
             head = np.array(self.truth.person.T_base_headset, float)
-        item = (loop.ticks, self.backend.clock.now(), self.backend.arm.joint_positions(), vals, gaze_n, epochs, head)
-        with self._cv:
-            self._q.append(item)
-            self._cv.notify()
+        # deque.append is atomic: no lock, and no wake-up per tick (the thread looks every DRAIN_S)
+        self._q.append(
+            (loop.ticks, self.backend.clock.now(), self.backend.arm.joint_positions(), vals, gaze_n, epochs, head)
+        )
 
     # ---------------------------------------------------------------- the logging thread
     def _run(self):
         while True:
             with self._cv:
-                while not self._q and not self._stop:
-                    self._cv.wait()
+                if not self._stop:
+                    self._cv.wait(DRAIN_S)
                 if not self._q and self._stop:
+                    self._send_joints()
                     return
-                items = list(self._q)
-                self._q.clear()
+            items = [self._q.popleft() for _ in range(len(self._q))]
             for it in items:
                 try:
                     self._log_item(*it)
                 except Exception as e:  # a bad value costs its entity, never the session
                     self._error(f"tick {it[0]}: {type(e).__name__}: {e}")
                 self.logged += 1
-            try:
-                self._send_joints()
-            except Exception as e:
-                self._error(f"joints: {type(e).__name__}: {e}")
+            if self._stop or time.monotonic() - self._joints_sent >= JOINTS_EVERY_S:
+                try:
+                    self._send_joints()
+                except Exception as e:
+                    self._error(f"joints: {type(e).__name__}: {e}")
 
     def _error(self, text):
         if len(self.errors) < 20:
@@ -288,6 +297,7 @@ class Scene3D:
         """The joints of every tick the arm moved since the last call, one column per joint: a
         Transform3D logged per joint per tick cost 16 ms of this thread's time a tick (measured)."""
         rows, self._joint_rows = self._joint_rows, []
+        self._joints_sent = time.monotonic()
         if not rows:
             return
         rr = self.rr
@@ -307,23 +317,27 @@ class Scene3D:
         return True
 
     def _log_item(self, tick, t, q, vals, gaze_n, epochs, head):
-        rec = self.rec
-        rec.set_time("tick", sequence=tick)
-        rec.set_time("sim", duration=t)
         if q is not None and self.joints and (self._last_q is None or not np.array_equal(q, self._last_q)):
             self._joint_rows.append((tick, t, np.array(q, float)))  # sent in columns (_send_joints)
             self._last_q = self._joint_rows[-1][2]
-        if head is not None and (self._true_headset is None or not np.allclose(head, self._true_headset, atol=1e-6)):
+        changed = [
+            k
+            for k in WATCHED
+            if self._changed(k, vals[k], gaze_n if k == TEACH_GAZE_LIVE else epochs if k == DETECTOR_PROGRESS else 0)
+        ]
+        new_head = head is not None and (self._true_headset is None or not np.array_equal(head, self._true_headset))
+        if not changed and not new_head:
+            return  # most ticks: only the joints moved
+        self.rec.set_time("tick", sequence=tick)
+        self.rec.set_time("sim", duration=t)
+        if new_head:
             self._pose("/world/headset/true", head, axes=0.12)
             self._true_headset = head
             self._calibration_error(vals[TEACH_CALIBRATION])
-        for key in WATCHED:
-            v = vals[key]
-            version = gaze_n if key == TEACH_GAZE_LIVE else epochs if key == DETECTOR_PROGRESS else 0
-            if self._changed(key, v, version):
-                handler = _HANDLERS.get(key)
-                if handler is not None:
-                    handler(self, v, vals, gaze_n, t)
+        for key in changed:
+            handler = _HANDLERS.get(key)
+            if handler is not None:
+                handler(self, vals[key], vals, gaze_n, t)
 
     # ---------------------------------------------------------------- entities
     def _pose(self, path, T, axes=None):

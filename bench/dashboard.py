@@ -340,7 +340,9 @@ def _session_3d(on: bool, root: str, k: int) -> dict:
     h = build_session("sim", _scenario(), f"{root}/{'on' if on else 'off'}{k}", cfg, overwrite=True)
     hook_s = []
     if on:
+        t = time.perf_counter()
         scene = start_scene3d(h, live=True, grpc_port=0, web_port=0)
+        start_s = time.perf_counter() - t
         inner = scene.on_tick
 
         def timed(loop):
@@ -351,10 +353,19 @@ def _session_3d(on: bool, root: str, k: int) -> dict:
         h.loop.on_tick = timed  # the session has no other hook here
     final = h.loop.run(max_sim_s=900)
     t_tree = time.perf_counter() - t0
+    t = time.perf_counter()
     report = finish_session(h, final, 0)  # with the 3D view: its queue drained, the file closed
-    out = {"final": final.name, "ticks": h.loop.ticks, "tree_s": t_tree, "wall_s": time.perf_counter() - t0}
+    finish_s = time.perf_counter() - t
+    out = {
+        "final": final.name,
+        "ticks": h.loop.ticks,
+        "tree_s": t_tree,
+        "finish_s": finish_s,
+        "wall_s": time.perf_counter() - t0,
+    }
     if on:
         out.update(
+            start_s=start_s,
             hook_ms_p50=1000 * float(np.median(hook_s)),
             hook_ms_p99=1000 * float(np.percentile(hook_s, 99)),
             bytes=report["scene3d"]["bytes"],
@@ -365,13 +376,18 @@ def _session_3d(on: bool, root: str, k: int) -> dict:
 
 
 def run_scene3d(quick: bool = False) -> dict:
-    """The 3D recording's cost: sessions off and on in turn (off, on, off, on: the machine's drift
-    falls on both), the hook's time per tick, the session wall times and their ratio, the file's size."""
+    """The 3D recording's cost: whole sessions off and on in the order off-on-on-off (repeated:
+    the machine's drift falls on both), the hook's time per tick, the sessions' median wall times and
+    their ratio, the file's size. Rerun's import is timed once, before them (a process pays it once)."""
+    t = time.perf_counter()
+    import rerun  # noqa: F401
+
+    import_s = time.perf_counter() - t
     root = tempfile.mkdtemp(prefix="gazeteach-bench-scene3d-")
     runs = {"off": [], "on": []}
-    for k in range(1 if quick else 2):
-        runs["off"].append(_session_3d(False, root, k))
-        runs["on"].append(_session_3d(True, root, k))
+    for _ in range(1 if quick else 3):
+        for on in (False, True, True, False):
+            runs["on" if on else "off"].append(_session_3d(on, root, len(runs["on" if on else "off"])))
     off_w = float(np.median([r["wall_s"] for r in runs["off"]]))
     on_w = float(np.median([r["wall_s"] for r in runs["on"]]))
     last = runs["on"][-1]
@@ -381,6 +397,7 @@ def run_scene3d(quick: bool = False) -> dict:
         "wall_s_off": off_w,
         "wall_s_on": on_w,
         "wall_ratio_on_off": on_w / off_w,
+        "rerun_import_s": import_s,
         "ticks_off": float(runs["off"][-1]["ticks"]),
         "ticks_on": float(last["ticks"]),
         "recording_mb": last["bytes"] / 1e6,
@@ -396,7 +413,8 @@ def main(args) -> int:
         out = run_scene3d(args.quick)
         for name, rs in out["runs"].items():
             for r in rs:
-                print(f"3D {name:3s}: {r['final']} {r['ticks']} ticks, wall {r['wall_s']:.1f} s")
+                extra = f", 3D start {r['start_s']:.2f} s" if "start_s" in r else ""
+                print(f"3D {name:3s}: {r['final']} {r['ticks']} ticks, wall {r['wall_s']:.2f} s{extra}")
         print("\n".join(metric_lines(out["metrics"], SCENE3D_TARGETS, width=26, fmt="10.4f")))
         if args.json:
             atomic_write_json(args.json, out)
