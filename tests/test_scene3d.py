@@ -161,7 +161,7 @@ KILLED = textwrap.dedent(
         s.on_tick(loop)
     while s.logged < 40:
         time.sleep(0.01)
-    s.rec.flush()
+    time.sleep(1.0)  # no flush asked for: what Rerun's batcher wrote by itself is what a kill leaves
     print("flushed", flush=True)
     os.kill(os.getpid(), signal.SIGKILL)
     """
