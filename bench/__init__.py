@@ -73,6 +73,11 @@ def add_command(sub) -> None:
         "hri23,iros23,iros23-dga (bench/pipelines.py)",
     )
     b.add_argument("--scenes", type=int, help="number of scenes, objects, classes or sessions (bench/README.md)")
+    b.add_argument(
+        "--gt",
+        action="store_true",
+        help="learning --pipelines: also train each pipeline's detector on the rendered boxes of its own frames",
+    )
     b.add_argument("--keep", help="recording, saliency, learning: keep the recorded sessions in this directory")
     b.add_argument(
         "--variants",

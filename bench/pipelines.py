@@ -159,7 +159,10 @@ def run_pipelines(
     person: str = "ideal",
     robot: str = "ideal",
     depth: str = "d435",
+    gt: bool = False,
 ) -> dict:
+    """``gt``: for each pipeline also the detector trained on the rendered boxes of its own frames
+    (the labels' ceiling: what the same frames would teach with perfect labels)."""
     from gazeteach.detector import detector_weights, load_model
     from sim.pretrain import pretrained_weights
 
@@ -217,6 +220,21 @@ def run_pipelines(
                 )
                 res["train_images"] = r["train_images"]
             res["train_s"] = time.perf_counter() - t1
+            if gt and len(sets[("gt", "train")]):
+                g = train_detector(
+                    sets[("gt", "train")],
+                    sets[("gt", "val")],
+                    cats,
+                    tc,
+                    os.path.join(root, name, "model-gt"),
+                    log=lambda s, n=name: log(f"[{n} gt] {s.strip()}"),
+                    weights_path=weights,
+                    progress=Progress(f"[{name}] training on the rendered boxes") if progress else None,
+                )
+                model, _ = load_model(g["model_path"])
+                res["metrics_gt"] = coco_evaluate(
+                    test, predict(model, test.images, score_threshold=tc.score_threshold), cats
+                )
             taught_rows = [x for x in rows if x["outcome"] == "SUCCESS"]
             res["sim_s_per_taught_object"] = (
                 float(np.mean([x["sim_s"] for x in taught_rows])) if taught_rows else float("nan")
@@ -241,6 +259,9 @@ def flat_metrics(out: dict) -> dict:
         key = name.replace("-", "_")
         met = res["metrics"] or {"AP50": 0.0, "AP75": 0.0, "AP": 0.0}
         m[f"map50_{key}"], m[f"map75_{key}"], m[f"map_{key}"] = met["AP50"], met["AP75"], met["AP"]
+        if res.get("metrics_gt"):  # --gt: the same frames with the rendered boxes
+            g = res["metrics_gt"]
+            m[f"map50_{key}_gt"], m[f"map75_{key}_gt"], m[f"map_{key}_gt"] = g["AP50"], g["AP75"], g["AP"]
         m[f"taught_{key}"] = res["taught"]
         m[f"sim_s_per_object_{key}"] = res["sim_s_per_taught_object"]
         m[f"wall_s_per_object_{key}"] = res["wall_s_per_taught_object"]
@@ -290,6 +311,13 @@ def tables(out: dict) -> str:
                 seed = [SEED_OMD[c][k][col.index(n)] if c in SEED_OMD and n in col else float("nan") for n in names]
             lines.append(f"{c:18s} {' '.join(ours)}   seed: {' '.join(f'{v:6.1f}' for v in seed)}")
         lines.append("")
+    for n in names:
+        g = out["pipelines"][n].get("metrics_gt")
+        if g:
+            lines.append(
+                f"{n} trained on the rendered boxes of its own frames (--gt): AP50 {100 * g['AP50']:.1f}, "
+                f"AP75 {100 * g['AP75']:.1f}, AP {100 * g['AP']:.1f}"
+            )
     lines.append("localisation: the first box shown per object (3D IoU >= 0.5 / holds the centre / taught)")
     for n in names:
         loc = out["pipelines"][n]["localisation"]
@@ -338,6 +366,7 @@ def main(args) -> int:
         person=args.person,
         robot=args.robot,
         depth=depth,
+        gt=getattr(args, "gt", False),
     )
     print(f"person: {args.person}, robot: {args.robot}, depth: {depth}, classes: {', '.join(out['classes'])}")
     print(tables(out))

@@ -44,19 +44,11 @@ def read_entities(path: str) -> dict:
     return {e: sorted(r, key=lambda x: (x[0] is not None, x[0] or 0, x[1] or 0)) for e, r in out.items()}
 
 
-def _shot(url: str, path: str, wait_ms: int):
-    from playwright.sync_api import sync_playwright
-
-    with sync_playwright() as p:
-        browser = p.chromium.launch(executable_path=CHROMIUM, args=GL_ARGS)
-        page = browser.new_page(viewport={"width": 1100, "height": 700})
-        page.goto(url)
-        page.wait_for_selector("canvas", timeout=60000)
-        # the wasm viewer loads, connects and takes in the data as fast as the software rasteriser draws
-        # (here about a simulated second per second): what it shows by then is the screenshot
-        page.wait_for_timeout(wait_ms)
-        page.screenshot(path=path)
-        browser.close()
+def _open(browser, url: str):
+    page = browser.new_page(viewport={"width": 960, "height": 600})
+    page.goto(url)
+    page.wait_for_selector("canvas", timeout=60000)
+    return page
 
 
 @pytest.mark.slow
@@ -71,17 +63,36 @@ def test_a_session_recording_has_each_entity_at_the_time_it_happened_live_and_re
     assert scene is not None and scene.url.startswith("http://127.0.0.1:")
     rec = lambda: getattr(h.leaf("Record"), "rec", None)
     os.makedirs(ARTIFACTS, exist_ok=True)
-    try:
-        # to the middle of Record, where the 3D view has the robot, the ring and the wrist's frames
-        h.loop.run(max_sim_s=900, should_stop=lambda loop: rec() is not None and rec().index >= 25)
-        assert h.leaf("Record").status == Status.RUNNING
-        while scene.logged < h.loop.ticks:  # the logging thread has every tick so far
-            time.sleep(0.05)
-        _shot(scene.url, os.path.join(ARTIFACTS, "scene3d-record.png"), 35000)
-        final = h.loop.run(max_sim_s=900)
-    finally:
-        report = finish_session(h, Status.SUCCESS, 0)
-    assert final == Status.SUCCESS
+    from playwright.sync_api import sync_playwright
+
+    with sync_playwright() as p:
+        browser = p.chromium.launch(executable_path=CHROMIUM, args=GL_ARGS)
+        try:
+            # the page watches from the start, taking the data in while the session runs (with
+            # the software rasteriser here it draws about a simulated second per second)
+            page = _open(browser, scene.url)
+            # to the middle of Record: the robot, the ring and the wrist's frames in the 3D view
+            h.loop.run(max_sim_s=900, should_stop=lambda loop: rec() is not None and rec().index >= 25)
+            assert h.leaf("Record").status == Status.RUNNING
+            while scene.logged < h.loop.ticks:  # the logging thread has every tick so far
+                time.sleep(0.05)
+            page.wait_for_timeout(15000)
+            page.screenshot(path=os.path.join(ARTIFACTS, "scene3d-record.png"))
+            page.close()
+            final = h.loop.run(max_sim_s=900)
+        finally:
+            report = finish_session(h, Status.SUCCESS, 0)
+        assert final == Status.SUCCESS
+        # the replay: the same file in the web viewer
+        from app.scene3d import replay
+
+        served = replay(os.path.join(h.store.root, "scene.rrd"), grpc_port=0, web_port=0)
+        page = _open(browser, served["url"])
+        page.wait_for_timeout(15000)
+        page.screenshot(path=os.path.join(ARTIFACTS, "scene3d-replay.png"))
+        browser.close()
+    for name in ("scene3d-record.png", "scene3d-replay.png"):
+        assert os.path.getsize(os.path.join(ARTIFACTS, name)) > 20000
     assert report["scene3d"]["path"] == "scene.rrd" and report["scene3d"]["errors"] == []
     root = h.store.root
     ents = read_entities(os.path.join(root, "scene.rrd"))
@@ -113,13 +124,6 @@ def test_a_session_recording_has_each_entity_at_the_time_it_happened_live_and_re
     labelled = sorted({s for s, _ in ents["/world/wrist_camera/label"]})
     assert labelled == stamps
     assert first_tick("/world/wrist_camera/label") >= ticks_of["Label"]  # logged when Label made them
-    # the replay: the same file in the web viewer
-    from app.scene3d import replay
-
-    served = replay(os.path.join(root, "scene.rrd"), grpc_port=0, web_port=0)
-    _shot(served["url"], os.path.join(ARTIFACTS, "scene3d-replay.png"), 25000)
-    for name in ("scene3d-record.png", "scene3d-replay.png"):
-        assert os.path.getsize(os.path.join(ARTIFACTS, name)) > 20000
 
 
 class _Clock:
