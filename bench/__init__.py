@@ -75,8 +75,9 @@ def add_command(sub) -> None:
     b.add_argument("--scenes", type=int, help="number of scenes, objects, classes or sessions (bench/README.md)")
     b.add_argument(
         "--gt",
-        action="store_true",
-        help="learning --pipelines: also train each pipeline's detector on the rendered boxes of its own frames",
+        metavar="PIPELINES",
+        help="learning --pipelines: these pipelines' detectors also trained on the rendered boxes of their own "
+        "frames (comma-separated)",
     )
     b.add_argument("--keep", help="recording, saliency, learning: keep the recorded sessions in this directory")
     b.add_argument(

@@ -159,9 +159,9 @@ def run_pipelines(
     person: str = "ideal",
     robot: str = "ideal",
     depth: str = "d435",
-    gt: bool = False,
+    gt=(),
 ) -> dict:
-    """``gt``: for each pipeline also the detector trained on the rendered boxes of its own frames
+    """``gt``: the pipelines whose detector is also trained on the rendered boxes of their own frames
     (the labels' ceiling: what the same frames would teach with perfect labels)."""
     from gazeteach.detector import detector_weights, load_model
     from sim.pretrain import pretrained_weights
@@ -220,7 +220,7 @@ def run_pipelines(
                 )
                 res["train_images"] = r["train_images"]
             res["train_s"] = time.perf_counter() - t1
-            if gt and len(sets[("gt", "train")]):
+            if name in gt and len(sets[("gt", "train")]):
                 g = train_detector(
                     sets[("gt", "train")],
                     sets[("gt", "val")],
@@ -366,7 +366,7 @@ def main(args) -> int:
         person=args.person,
         robot=args.robot,
         depth=depth,
-        gt=getattr(args, "gt", False),
+        gt=[p.strip() for p in (getattr(args, "gt", None) or "").split(",") if p.strip()],
     )
     print(f"person: {args.person}, robot: {args.robot}, depth: {depth}, classes: {', '.join(out['classes'])}")
     print(tables(out))

@@ -160,8 +160,9 @@ KILLED = textwrap.dedent(
     s = Scene3D(loop, b, {path!r}).start()
     for k in range(40):
         loop.ticks, b.clock.t = k, 0.1 * k
-        p = np.array([0.5, 0.0, 0.02 * k])
-        Blackboard.storage[TEACH_FIXATIONS] = (Fixation(0.0, 0.1, p, p, p, 3),)
+        if k % 2 == 0:  # new fixations every other tick: a value that stays is logged once
+            p = np.array([0.5, 0.0, 0.02 * k])
+            Blackboard.storage[TEACH_FIXATIONS] = (Fixation(0.0, 0.1, p, p, p, 3),)
         s.on_tick(loop)
     while s.logged < 40:
         time.sleep(0.01)
@@ -181,8 +182,8 @@ def test_a_killed_sessions_recording_opens_up_to_its_last_event(tmp_path):
     assert r.returncode == -signal.SIGKILL and "flushed" in r.stdout, r.stderr[-2000:]
     ents = read_entities(path)
     fix = ents["/world/gaze/fixations"]
-    assert [k for _, k in fix] == list(range(40))  # each tick's new fixations, to the last one before the kill
-    assert fix[-1][0] == pytest.approx(3.9)
+    assert [k for _, k in fix] == list(range(0, 40, 2))  # each change, to the last one before the kill
+    assert fix[-1][0] == pytest.approx(3.8)
     from app.scene3d import replay
 
     served = replay(path, grpc_port=0, web_port=0)  # and it is served
@@ -190,6 +191,45 @@ def test_a_killed_sessions_recording_opens_up_to_its_last_event(tmp_path):
 
     with urllib.request.urlopen(served["url"].split("?")[0], timeout=10) as resp:
         assert resp.status == 200 and b"rerun" in resp.read().lower()
+
+
+def test_a_wrist_frame_is_logged_at_its_own_stamp_with_its_label(tmp_path):
+    """A real robot's frame arrives after its stamp: the image, and Label's box logged later on,
+    land at the stamp, not at the tick that saw them."""
+    from py_trees.blackboard import Blackboard
+
+    from app.scene3d import Scene3D
+    from gazeteach.geometry import Intrinsics
+    from gazeteach.keys import TEACH_LABELS, TEACH_LAST_VIEW, TEACH_OBJECT_DIR
+    from gazeteach.types import RGBDFrame
+
+    obj = tmp_path / "obj"
+    for sub in ("roi", "pose"):
+        (obj / sub).mkdir(parents=True)
+    K = Intrinsics(64, 48, 50.0, 50.0, 32.0, 24.0)
+    frame = RGBDFrame(np.zeros((48, 64, 3), np.uint8), np.ones((48, 64), np.float32), K, np.eye(4), 1.234, "wrist")
+    json.dump({"stamp": 1.234, "T_base_cam": np.eye(4).tolist()}, open(obj / "pose" / "0000.json", "w"))
+    json.dump({"method": "projection", "labels": [{"box": [4, 5, 30, 40]}]}, open(obj / "roi" / "0000.json", "w"))
+    b = _Backend()
+    loop = type("Loop", (), {"ticks": 0})()
+    s = Scene3D(loop, b, str(tmp_path / "scene.rrd")).start()
+    st = Blackboard.storage
+    try:
+        st[TEACH_OBJECT_DIR] = str(obj)
+        loop.ticks, b.clock.t = 5, 2.0
+        st[TEACH_LAST_VIEW] = frame
+        s.on_tick(loop)
+        loop.ticks, b.clock.t = 9, 3.5
+        st[TEACH_LABELS] = {"objects": {}}
+        s.on_tick(loop)
+    finally:
+        for k in (TEACH_OBJECT_DIR, TEACH_LAST_VIEW, TEACH_LABELS):
+            st.pop(k, None)
+        report = s.close()
+    assert report["errors"] == []
+    ents = read_entities(str(tmp_path / "scene.rrd"))
+    assert ents["/world/wrist_camera/rgb"] == [(1.234, 5)]
+    assert ents["/world/wrist_camera/label"] == [(1.234, 9)]  # made at tick 9, on the frame of 1.234 s
 
 
 @pytest.mark.slow
