@@ -186,6 +186,23 @@ def run_pipelines(
         test = test_set(classes, cat_id, 6 if quick else 12, seed)
         tc = cfg.train
         weights = None if tc.transfer == "s" else detector_weights(replace(tc, transfer="tlf"), pretrained_weights)
+
+        def score(name, kind, out_dir, what):
+            """The detector trained on one pipeline's frames with the ``kind`` boxes (auto: the
+            robot's labels, gt: the rendered ones), and its scores on the test set."""
+            r = train_detector(
+                sets[(kind, "train")],
+                sets[(kind, "val")],
+                cats,
+                tc,
+                os.path.join(root, name, out_dir),
+                log=lambda s: log(f"[{name}{'' if kind == 'auto' else ' ' + kind}] {s.strip()}"),
+                weights_path=weights,
+                progress=Progress(f"[{name}] {what}") if progress else None,
+            )
+            model, _ = load_model(r["model_path"])
+            return r, coco_evaluate(test, predict(model, test.images, score_threshold=tc.score_threshold), cats)
+
         for name in pipelines:
             pc = pipeline_config(cfg, name)
             rows: list[dict] = []
@@ -204,37 +221,11 @@ def run_pipelines(
                 res["metrics"] = None
                 log(f"[{name}] nothing was taught: no detector to train")
             else:
-                r = train_detector(
-                    sets[("auto", "train")],
-                    sets[("auto", "val")],
-                    cats,
-                    tc,
-                    os.path.join(root, name, "model"),
-                    log=lambda s, n=name: log(f"[{n}] {s.strip()}"),
-                    weights_path=weights,
-                    progress=Progress(f"[{name}] training") if progress else None,
-                )
-                model, _ = load_model(r["model_path"])
-                res["metrics"] = coco_evaluate(
-                    test, predict(model, test.images, score_threshold=tc.score_threshold), cats
-                )
+                r, res["metrics"] = score(name, "auto", "model", "training")
                 res["train_images"] = r["train_images"]
             res["train_s"] = time.perf_counter() - t1
             if name in gt and len(sets[("gt", "train")]):
-                g = train_detector(
-                    sets[("gt", "train")],
-                    sets[("gt", "val")],
-                    cats,
-                    tc,
-                    os.path.join(root, name, "model-gt"),
-                    log=lambda s, n=name: log(f"[{n} gt] {s.strip()}"),
-                    weights_path=weights,
-                    progress=Progress(f"[{name}] training on the rendered boxes") if progress else None,
-                )
-                model, _ = load_model(g["model_path"])
-                res["metrics_gt"] = coco_evaluate(
-                    test, predict(model, test.images, score_threshold=tc.score_threshold), cats
-                )
+                res["metrics_gt"] = score(name, "gt", "model-gt", "training on the rendered boxes")[1]
             taught_rows = [x for x in rows if x["outcome"] == "SUCCESS"]
             res["sim_s_per_taught_object"] = (
                 float(np.mean([x["sim_s"] for x in taught_rows])) if taught_rows else float("nan")

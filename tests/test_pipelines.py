@@ -83,7 +83,9 @@ def test_forks_are_taught_by_gaze_and_not_by_segmentation(tmp_path):
     # load gave the first fork a 33 cm gaze box whose projection took in the robot's dark base, which
     # GA-GBVS boxed (label IoU 0.33); in lockstep, under the same load, 0.86 and 0.90 (measured)
     cfg = SessionConfig().set_from_strings(["train.epochs=1", "record.views=12", "tree.lockstep=true"])
-    out = run_pipelines(["hri23", "iros23"], quick=True, cfg=cfg, n_classes=1, progress=None, keep=str(tmp_path))
+    out = run_pipelines(
+        ["hri23", "iros23"], quick=True, cfg=cfg, n_classes=1, progress=None, keep=str(tmp_path), gt=["iros23"]
+    )
     assert out["classes"] == ["fork"]
     hri, iros = out["pipelines"]["hri23"], out["pipelines"]["iros23"]
     assert hri["taught"] == 0 and hri["metrics"] is None  # measured: one fork without depth, one rejected
@@ -91,3 +93,6 @@ def test_forks_are_taught_by_gaze_and_not_by_segmentation(tmp_path):
     for r in iros["objects"]:
         assert sum(r["label_ious"]) / len(r["label_ious"]) > 0.7  # GA-GBVS labels: 0.89-0.90 measured
     assert "fork" in tables(out) and out["metrics"]["taught_iros23"] == 2
+    # --gt: the same frames' rendered boxes train a detector of their own, scored on the same test set
+    assert "metrics_gt" in iros and "metrics_gt" not in hri
+    assert out["metrics"]["map50_iros23_gt"] == iros["metrics_gt"]["AP50"] and "rendered boxes" in tables(out)
