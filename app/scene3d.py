@@ -320,11 +320,9 @@ class Scene3D:
         if q is not None and self.joints and (self._last_q is None or not np.array_equal(q, self._last_q)):
             self._joint_rows.append((tick, t, np.array(q, float)))  # sent in columns (_send_joints)
             self._last_q = self._joint_rows[-1][2]
-        changed = [
-            k
-            for k in WATCHED
-            if self._changed(k, vals[k], gaze_n if k == TEACH_GAZE_LIVE else epochs if k == DETECTOR_PROGRESS else 0)
-        ]
+        # a value's version: the list lengths the tick saw (the gaze batches and the epochs grow in place)
+        version = {TEACH_GAZE_LIVE: gaze_n, DETECTOR_PROGRESS: epochs}
+        changed = [k for k in WATCHED if self._changed(k, vals[k], version.get(k, 0))]
         new_head = head is not None and (self._true_headset is None or not np.array_equal(head, self._true_headset))
         if not changed and not new_head:
             return  # most ticks: only the joints moved
@@ -337,7 +335,7 @@ class Scene3D:
         for key in changed:
             handler = _HANDLERS.get(key)
             if handler is not None:
-                handler(self, vals[key], vals, gaze_n, t)
+                handler(self, vals[key], vals, version.get(key, 0), t)
 
     # ---------------------------------------------------------------- entities
     def _pose(self, path, T, axes=None):
@@ -398,19 +396,19 @@ class Scene3D:
 
 
 # ------------------------------------------------------------------ one handler per watched key
-def _on_gaze_frame(s: Scene3D, f, vals, gaze_n, t):
+def _on_gaze_frame(s: Scene3D, f, vals, n, t):
     if f is not None:
         s._camera("/world/body_camera", f, depth=True)
 
 
-def _on_gaze_live(s: Scene3D, live, vals, gaze_n, t):
+def _on_gaze_live(s: Scene3D, live, vals, n, t):
     rr = s.rr
-    if not live or live.get("T_base_headset") is None or not gaze_n:
+    if not live or live.get("T_base_headset") is None or not n:
         s.rec.log("/world/gaze/rays", rr.Clear(recursive=False))
         return
     from gazeteach.types import GazeBatch
 
-    b = GazeBatch.concat(list(live["batches"])[max(0, gaze_n - 4) : gaze_n])
+    b = GazeBatch.concat(list(live["batches"])[max(0, n - 4) : n])  # the tick's newest batches
     ok = b.valid & np.all(np.isfinite(b.direction), 1) & np.all(np.isfinite(b.origin), 1)
     o, d = b.origin[ok][-RAYS_SHOWN:], b.direction[ok][-RAYS_SHOWN:]
     T = np.asarray(live["T_base_headset"], float)
@@ -418,14 +416,14 @@ def _on_gaze_live(s: Scene3D, live, vals, gaze_n, t):
     s.rec.log("/world/gaze/rays", rr.Arrows3D(origins=o, vectors=RAY_M * d, colors=[[255, 200, 0, 120]], radii=0.002))
 
 
-def _on_gaze_points(s: Scene3D, pts, vals, gaze_n, t):
+def _on_gaze_points(s: Scene3D, pts, vals, n, t):
     rr = s.rr
     p = np.asarray(pts if pts is not None else np.zeros((0, 3)), float).reshape(-1, 3)
     p = p[np.all(np.isfinite(p), 1)]
     s.rec.log("/world/gaze/hits", rr.Points3D(p, colors=[[255, 140, 0]], radii=0.003))
 
 
-def _on_fixations(s: Scene3D, fixes, vals, gaze_n, t):
+def _on_fixations(s: Scene3D, fixes, vals, n, t):
     rr = s.rr
     p = [x.point for x in (fixes or ()) if getattr(x, "point", None) is not None]
     s.rec.log(
@@ -434,7 +432,7 @@ def _on_fixations(s: Scene3D, fixes, vals, gaze_n, t):
     )
 
 
-def _on_calibration(s: Scene3D, cal, vals, gaze_n, t):
+def _on_calibration(s: Scene3D, cal, vals, n, t):
     if cal is None:
         s.rec.log("/world/headset/calibrated", s.rr.Clear(recursive=True))
         return
@@ -442,7 +440,7 @@ def _on_calibration(s: Scene3D, cal, vals, gaze_n, t):
     s._calibration_error(cal)
 
 
-def _on_estimate(s: Scene3D, est, vals, gaze_n, t):
+def _on_estimate(s: Scene3D, est, vals, n, t):
     rr = s.rr
     if est is None:
         for p in ("/world/object/cloud", "/world/object/box"):
@@ -453,13 +451,13 @@ def _on_estimate(s: Scene3D, est, vals, gaze_n, t):
     s.rec.log("/world/object/box", s._box(est, [0, 200, 255], f"estimate ({est.source})"))
 
 
-def _on_class_name(s: Scene3D, name, vals, gaze_n, t):
+def _on_class_name(s: Scene3D, name, vals, n, t):
     est = vals[TEACH_ESTIMATE]
     if name and est is not None:
         s.rec.log("/world/object/box", s._box(est, [0, 220, 0], f"confirmed: {name}"))
 
 
-def _on_rejected(s: Scene3D, rejected, vals, gaze_n, t):
+def _on_rejected(s: Scene3D, rejected, vals, n, t):
     rr = s.rr
     rej = list(rejected or ())
     if not rej:
@@ -477,7 +475,7 @@ def _on_rejected(s: Scene3D, rejected, vals, gaze_n, t):
     )
 
 
-def _on_plan(s: Scene3D, plan, vals, gaze_n, t):
+def _on_plan(s: Scene3D, plan, vals, n, t):
     rr = s.rr
     s._path_pts = []
     if plan is None:
@@ -498,7 +496,7 @@ def _on_plan(s: Scene3D, plan, vals, gaze_n, t):
         s.rec.log("/world/arc/unreachable", rr.Points3D(out, colors=[[230, 40, 40]], radii=0.008))
 
 
-def _on_last_view(s: Scene3D, f, vals, gaze_n, t):
+def _on_last_view(s: Scene3D, f, vals, n, t):
     if f is None:
         return
     rr, rec = s.rr, s.rec
@@ -519,7 +517,7 @@ def _on_last_view(s: Scene3D, f, vals, gaze_n, t):
     rec.set_time("sim", duration=t)
 
 
-def _on_labels(s: Scene3D, labels, vals, gaze_n, t):
+def _on_labels(s: Scene3D, labels, vals, n, t):
     """Label's boxes, each logged on the wrist frame it labels (at that frame's stamp)."""
     d = vals[TEACH_OBJECT_DIR]
     if labels is None or not d or not os.path.isdir(os.path.join(d, "roi")):
@@ -546,8 +544,8 @@ def _on_labels(s: Scene3D, labels, vals, gaze_n, t):
     rec.set_time("sim", duration=t)
 
 
-def _on_progress(s: Scene3D, prog, vals, gaze_n, t):
-    hist = list((prog or {}).get("history") or [])
+def _on_progress(s: Scene3D, prog, vals, n, t):
+    hist = list((prog or {}).get("history") or [])[:n]  # the epochs the tick saw, not those added since
     rr = s.rr
     if len(hist) < s._epochs:
         s._epochs = 0  # a new training: its curve starts again
@@ -558,7 +556,7 @@ def _on_progress(s: Scene3D, prog, vals, gaze_n, t):
     s._epochs = len(hist)
 
 
-def _on_detections(s: Scene3D, dets, vals, gaze_n, t):
+def _on_detections(s: Scene3D, dets, vals, n, t):
     rr = s.rr
     dets = list(dets or [])
     s.rec.log(

@@ -193,14 +193,14 @@ def test_a_killed_sessions_recording_opens_up_to_its_last_event(tmp_path):
         assert resp.status == 200 and b"rerun" in resp.read().lower()
 
 
-def test_a_wrist_frame_is_logged_at_its_own_stamp_with_its_label(tmp_path):
+def test_a_wrist_frame_at_its_own_stamp_with_its_label_the_training_curve_and_detections(tmp_path):
     """A real robot's frame arrives after its stamp: the image, and Label's box logged later on,
     land at the stamp, not at the tick that saw them."""
     from py_trees.blackboard import Blackboard
 
     from app.scene3d import Scene3D
     from gazeteach.geometry import Intrinsics
-    from gazeteach.keys import TEACH_LABELS, TEACH_LAST_VIEW, TEACH_OBJECT_DIR
+    from gazeteach.keys import DETECT_DETECTIONS, DETECTOR_PROGRESS, TEACH_LABELS, TEACH_LAST_VIEW, TEACH_OBJECT_DIR
     from gazeteach.types import RGBDFrame
 
     obj = tmp_path / "obj"
@@ -222,14 +222,26 @@ def test_a_wrist_frame_is_logged_at_its_own_stamp_with_its_label(tmp_path):
         loop.ticks, b.clock.t = 9, 3.5
         st[TEACH_LABELS] = {"objects": {}}
         s.on_tick(loop)
+        # the training's curve, an epoch at the tick it is seen; the recogniser's boxes on the body view
+        hist = [{"epoch": 1, "loss": 2.0, "val_AP50": 0.1}, {"epoch": 2, "loss": 1.5, "val_AP50": None}]
+        st[DETECTOR_PROGRESS] = {"status": "training", "history": hist}
+        loop.ticks, b.clock.t = 12, 5.0
+        s.on_tick(loop)
+        hist.append({"epoch": 3, "loss": 1.0, "val_AP50": 0.4})  # the learner appends to the same list
+        loop.ticks, b.clock.t = 15, 6.0
+        st[DETECT_DETECTIONS] = [{"box": [1, 2, 20, 30], "label": "mug", "score": 0.9}]
+        s.on_tick(loop)
     finally:
-        for k in (TEACH_OBJECT_DIR, TEACH_LAST_VIEW, TEACH_LABELS):
+        for k in (TEACH_OBJECT_DIR, TEACH_LAST_VIEW, TEACH_LABELS, DETECTOR_PROGRESS, DETECT_DETECTIONS):
             st.pop(k, None)
         report = s.close()
     assert report["errors"] == []
     ents = read_entities(str(tmp_path / "scene.rrd"))
     assert ents["/world/wrist_camera/rgb"] == [(1.234, 5)]
     assert ents["/world/wrist_camera/label"] == [(1.234, 9)]  # made at tick 9, on the frame of 1.234 s
+    assert ents["/training/loss"] == [(5.0, 12), (5.0, 12), (6.0, 15)]
+    assert ents["/training/val_AP50"] == [(5.0, 12), (6.0, 15)]  # an epoch without validation has no point
+    assert ents["/world/body_camera/detections"] == [(6.0, 15)]
 
 
 @pytest.mark.slow
