@@ -359,7 +359,12 @@ class Scene3D:
                 image_plane_distance=IMAGE_PLANE_M,
             ),
         )
-        rec.log(f"{path}/rgb", rr.Image(np.ascontiguousarray(frame.rgb)).compress(jpeg_quality=JPEG_QUALITY))
+        import cv2  # its encoder lets go of the interpreter; Rerun's compress() goes through PIL
+
+        bgr = np.ascontiguousarray(frame.rgb[:, :, ::-1])
+        ok, jpg = cv2.imencode(".jpg", bgr, [cv2.IMWRITE_JPEG_QUALITY, JPEG_QUALITY])
+        if ok:
+            rec.log(f"{path}/rgb", rr.EncodedImage(contents=jpg.tobytes(), media_type="image/jpeg"))
         if depth:
             mm = np.round(np.nan_to_num(frame.depth, nan=0.0, posinf=0.0) * 1000.0).clip(0, 65535).astype(np.uint16)
             rec.log(f"{path}/depth", rr.DepthImage(mm, meter=1000.0))  # 16-bit mm, as the session stores it
