@@ -232,7 +232,7 @@ def _detect(args) -> int:
         bank = newest_bank(args.model) if cfg.learn.rescore and model.endswith(".pt") else None
         print(f"model: {model}" + (f", re-scored by {bank}" if bank else ""))
     try:
-        r = run_redetect(args.backend, args.scenario, model, cfg, index=args.index, bank=bank)
+        r = run_redetect(args.backend, args.scenario, model, cfg, index=args.index, bank=bank, scene3d=args.record_3d)
     except Exception as e:  # the backend or scenario could not be made
         print(f"error: {e}", file=sys.stderr)
         return 2
@@ -434,6 +434,7 @@ def build_parser() -> argparse.ArgumentParser:
     de.add_argument("--backend", default="sim")
     de.add_argument("--scenario", default="default", help="sim scenario; the person looks at its teach item --index")
     de.add_argument("--index", type=int, default=0)
+    de.add_argument("--record-3d", metavar="FILE.rrd", help="write the run's 3D recording (Rerun) there")
     de.add_argument("--config")
     de.add_argument("--set", action="append", default=[], metavar="SECTION.KEY=VALUE")
     de.set_defaults(fn=_detect)

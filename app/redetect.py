@@ -31,9 +31,11 @@ def run_redetect(
     index: int = 0,
     max_sim_s: float = 120.0,
     bank: str | None = None,
+    scene3d: str | None = None,
 ) -> dict:
     """Run the tree once: the (simulated) person looks at teach item ``index`` of the scenario.
-    ``bank``: a prototype bank that re-scores a trained detector's boxes (learn.rescore)."""
+    ``bank``: a prototype bank that re-scores a trained detector's boxes (learn.rescore);
+    ``scene3d``: write the run's 3D recording there (app/scene3d.py: the body view's detections)."""
     py_trees.blackboard.Blackboard.clear()
     setup_blackboard(backend_flag, cfg)
     bb = py_trees.blackboard.Client(name="redetect")
@@ -53,6 +55,15 @@ def run_redetect(
     tree.setup(timeout=15)
     backend.teacher.begin_object(index)
     loop = TickLoop(tree, backend, cfg.tree.tick_hz)
+    scene = None
+    if scene3d:
+        from .scene3d import Scene3D, Scene3DUnavailable
+
+        try:
+            scene = Scene3D(loop, backend, scene3d).start()
+            loop.on_tick = scene.on_tick
+        except (Scene3DUnavailable, OSError, RuntimeError) as e:
+            print(f"3D view: off ({e})", flush=True)
     t0 = time.time()
     try:
         final = loop.run(max_sim_s=max_sim_s)
@@ -72,4 +83,6 @@ def run_redetect(
         }
     finally:
         loop.close()
+        if scene is not None:
+            scene.close()
         backend.close()

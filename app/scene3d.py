@@ -594,6 +594,23 @@ _HANDLERS = {
 }
 
 
+def read_entities(path: str) -> dict:
+    """What a recording holds: entity path -> its rows' (sim s, tick), in time order; a static
+    entity's at (None, None). A killed session's file reads up to what Rerun had written."""
+    from rerun.chunk import RrdReader
+
+    out: dict = {}
+    for c in RrdReader(path).stream().to_chunks():
+        rb = c.to_record_batch()
+        names = rb.schema.names
+        sims = rb.column("sim").to_pylist() if "sim" in names else [None] * rb.num_rows
+        ticks = rb.column("tick").to_pylist() if "tick" in names else [None] * rb.num_rows
+        rows = out.setdefault(c.entity_path, [])
+        for s, k in zip(sims, ticks):
+            rows.append((None if s is None else round(s.total_seconds(), 6), k))
+    return {e: sorted(r, key=lambda x: (x[0] is not None, x[0] or 0, x[1] or 0)) for e, r in out.items()}
+
+
 def replay(path: str, host: str = "127.0.0.1", grpc_port: int = 9876, web_port: int = 9090) -> dict:
     """Serve a session's recording in Rerun's web viewer (a killed session's up to its last chunk):
     the address, and the recording stream that holds the server (keep it)."""

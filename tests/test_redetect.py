@@ -67,8 +67,12 @@ def test_redetect_names_a_taught_object_in_the_sim(tmp_path):
         log=lambda s: None,
     )
     cfg = SessionConfig()
-    r = run_redetect("sim", sc, res["model_path"], cfg, index=0)
+    r = run_redetect("sim", sc, res["model_path"], cfg, index=0, scene3d=str(tmp_path / "detect.rrd"))
     assert r["final_status"] == "SUCCESS" and r["named"]["class"] == "mug" and r["correct"], r
+    from app.scene3d import read_entities  # the detector's boxes on the body view, in the 3D recording
+
+    ents = read_entities(str(tmp_path / "detect.rrd"))
+    assert ents["/world/body_camera/detections"] and "/world/body_camera/rgb" in ents
     r = run_redetect("sim", sc, res["model_path"], SessionConfig(), index=1)
     assert r["named"] is not None and r["correct"], r
     # re-scored by a prototype bank of the same training views (learn.rescore): still the ball, and its

@@ -16,6 +16,7 @@ import numpy as np
 import pytest
 from py_trees.common import Status
 
+from app.scene3d import read_entities
 from app.session import build_session, finish_session, start_scene3d
 from gazeteach.config import SessionConfig
 from trees.runner import visits
@@ -26,22 +27,6 @@ CHROMIUM = os.environ.get("GAZETEACH_CHROMIUM", "/usr/bin/chromium")
 ARTIFACTS = os.environ.get("GAZETEACH_ARTIFACTS", os.path.join(os.path.dirname(__file__), "..", "test-artifacts"))
 # WebGL in headless Chromium without a GPU: the software rasteriser (Rerun says so in its header)
 GL_ARGS = ["--no-sandbox", "--enable-unsafe-swiftshader", "--use-angle=swiftshader", "--ignore-gpu-blocklist"]
-
-
-def read_entities(path: str) -> dict:
-    """entity path -> sorted (sim s, tick) rows it was logged at; static entities at (None, None)."""
-    from rerun.chunk import RrdReader
-
-    out: dict = {}
-    for c in RrdReader(path).stream().to_chunks():
-        rb = c.to_record_batch()
-        names = rb.schema.names
-        sims = rb.column("sim").to_pylist() if "sim" in names else [None] * rb.num_rows
-        ticks = rb.column("tick").to_pylist() if "tick" in names else [None] * rb.num_rows
-        rows = out.setdefault(c.entity_path, [])
-        for s, k in zip(sims, ticks):
-            rows.append((None if s is None else round(s.total_seconds(), 6), k))
-    return {e: sorted(r, key=lambda x: (x[0] is not None, x[0] or 0, x[1] or 0)) for e, r in out.items()}
 
 
 def _open(browser, url: str):
