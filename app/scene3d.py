@@ -75,7 +75,7 @@ WATCHED = (
 )
 RAYS_SHOWN = 30  # the newest gaze rays drawn (a ray every 1/60 s: half a second of gaze)
 RAY_M = 1.5  # m, how far a gaze ray is drawn from the headset
-JPEG_QUALITY = 75  # the cameras' images in the recording (measured: a 320 x 240 wrist frame is ~9 kB)
+JPEG_QUALITY = 75  # the cameras' images (measured: a 320 x 240 wrist frame 3.4 kB; the body depth, raw 16-bit, 615 kB)
 IMAGE_PLANE_M = 0.08  # m, the drawn frustum's depth
 # s of wall time between two sends of the joints' columns: the live arm lags by at most this; sent
 # every tick, 14 calls into Rerun a tick cost the session ~1 ms of wall a tick on 2 cores (measured)
