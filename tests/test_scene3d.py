@@ -43,6 +43,7 @@ def test_a_session_recording_has_each_entity_at_the_time_it_happened_live_and_re
     sc = scenario_from("quick", teach=[{"object": "mug", "name": "mug"}])
     cfg = SessionConfig()
     cfg.tree.train = False
+    cfg.record.views = 24  # (54 by the sweep's rate) a shorter Record and Label: the test's time
     h = build_session("sim", sc, str(tmp_path / "s"), cfg)
     scene = start_scene3d(h, live=True, grpc_port=0, web_port=0)
     assert scene is not None and scene.url.startswith("http://127.0.0.1:")
@@ -57,11 +58,11 @@ def test_a_session_recording_has_each_entity_at_the_time_it_happened_live_and_re
             # the software rasteriser here it draws about a simulated second per second)
             page = _open(browser, scene.url)
             # to the middle of Record: the robot, the ring and the wrist's frames in the 3D view
-            h.loop.run(max_sim_s=900, should_stop=lambda loop: rec() is not None and rec().index >= 25)
+            h.loop.run(max_sim_s=900, should_stop=lambda loop: rec() is not None and rec().index >= 12)
             assert h.leaf("Record").status == Status.RUNNING
             while scene.logged < h.loop.ticks:  # the logging thread has every tick so far
                 time.sleep(0.05)
-            page.wait_for_timeout(15000)
+            page.wait_for_timeout(12000)
             page.screenshot(path=os.path.join(ARTIFACTS, "scene3d-record.png"))
             page.close()
             final = h.loop.run(max_sim_s=900)
@@ -73,7 +74,7 @@ def test_a_session_recording_has_each_entity_at_the_time_it_happened_live_and_re
 
         served = replay(os.path.join(h.store.root, "scene.rrd"), grpc_port=0, web_port=0)
         page = _open(browser, served["url"])
-        page.wait_for_timeout(15000)
+        page.wait_for_timeout(10000)
         page.screenshot(path=os.path.join(ARTIFACTS, "scene3d-replay.png"))
         browser.close()
     for name in ("scene3d-record.png", "scene3d-replay.png"):
@@ -197,6 +198,7 @@ def test_a_wrist_frame_at_its_own_stamp_with_its_label_the_training_curve_and_de
     json.dump({"method": "projection", "labels": [{"box": [4, 5, 30, 40]}]}, open(obj / "roi" / "0000.json", "w"))
     b = _Backend()
     loop = type("Loop", (), {"ticks": 0})()
+    Blackboard.clear()  # nothing of another test's session on it
     s = Scene3D(loop, b, str(tmp_path / "scene.rrd")).start()
     st = Blackboard.storage
     try:
@@ -217,9 +219,8 @@ def test_a_wrist_frame_at_its_own_stamp_with_its_label_the_training_curve_and_de
         st[DETECT_DETECTIONS] = [{"box": [1, 2, 20, 30], "label": "mug", "score": 0.9}]
         s.on_tick(loop)
     finally:
-        for k in (TEACH_OBJECT_DIR, TEACH_LAST_VIEW, TEACH_LABELS, DETECTOR_PROGRESS, DETECT_DETECTIONS):
-            st.pop(k, None)
         report = s.close()
+        Blackboard.clear()
     assert report["errors"] == []
     ents = read_entities(str(tmp_path / "scene.rrd"))
     assert ents["/world/wrist_camera/rgb"] == [(1.234, 5)]
