@@ -52,7 +52,7 @@ if [ ! -x "$VENV/bin/python" ]; then
 fi
 stamp="$VENV/.gazeteach-installed"
 if [ ! -f "$stamp" ] || [ pyproject.toml -nt "$stamp" ] || [ constraints.txt -nt "$stamp" ]; then
-  echo "[setup] first run: pip installs torch (its CUDA build), open3d, Rerun and the rest: about 8.3 GB in $VENV, 2-3 minutes on a 2-core machine with a local package mirror (measured), longer over the internet"
+  echo "[setup] first run: pip installs torch (its CUDA build), open3d, Rerun and the rest: about 8.3 GB in $VENV, 2 minutes on a 2-core machine with a local package mirror (measured), longer over the internet"
   step "upgrading pip" "$VENV/bin/python" -m pip install -q --upgrade pip
   # the contrib build of OpenCV replaces the plain one (both install the same cv2 package; an old
   # venv may hold the plain one, which would shadow the contrib modules)
