@@ -78,7 +78,7 @@ def _teach(args) -> int:
             resume=bool(args.resume),
             scene3d=None
             if not args.view3d
-            else {"live": dash is not None, "host": args.host, "grpc_port": args.port3d, "web_port": args.web_port3d},
+            else {"live": dash is not None, "host": LOOPBACK_3D, "grpc_port": args.port3d, "web_port": args.web_port3d},
         )
     except (BackendUnavailable, ScenarioError, StorageError, ConfigError, ParamsError, BagError, RuntimeError) as e:
         print(f"error: {e}", file=sys.stderr)
@@ -246,6 +246,11 @@ def _detect(args) -> int:
     return 0 if r["named"] else 1
 
 
+# the 3D view's data (camera images of the person's room) has no token like the dashboard's: it is
+# served on the loopback only, whatever --host says; from another machine, tunnel to it (docs/usage.md)
+LOOPBACK_3D = "127.0.0.1"
+
+
 def _replay_3d(args, dash):
     """The session's 3D recording in Rerun's viewer, linked from the replay's page; None without one."""
     path = os.path.join(args.dir, "scene.rrd")
@@ -255,7 +260,7 @@ def _replay_3d(args, dash):
     from app.scene3d import Scene3DUnavailable, replay
 
     try:
-        served = replay(path, host=args.host, grpc_port=args.port3d, web_port=args.web_port3d)
+        served = replay(path, host=LOOPBACK_3D, grpc_port=args.port3d, web_port=args.web_port3d)
     except (Scene3DUnavailable, OSError, RuntimeError) as e:
         print(f"3D view: off ({e})", file=sys.stderr, flush=True)
         return None

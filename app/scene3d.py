@@ -115,7 +115,7 @@ def free_port(host: str, port: int) -> tuple[int, int | None]:
         return probe.getsockname()[1], (port or None)
 
 
-def _serve(rr, rec, host: str, grpc_port: int, web_port: int) -> dict:
+def _serve(rr, host: str, grpc_port: int, web_port: int) -> dict:
     """A gRPC sink on ``host`` (the data; loopback by default) and Rerun's web viewer (its page's
     assets only: it binds every address, and holds no data) pointed at it."""
     gport, gtaken = free_port(host, grpc_port)
@@ -199,7 +199,7 @@ class Scene3D:
         rec = rr.RecordingStream("gazeteach", recording_id=os.path.basename(os.path.dirname(self.path)) or None)
         sinks = [rr.FileSink(self.path)]
         if self.live:
-            served = _serve(rr, rec, self.host, self.grpc_port, self.web_port)
+            served = _serve(rr, self.host, self.grpc_port, self.web_port)
             sinks.append(served["sink"])
             self.url, self.taken = served["url"], served["taken"]
         rec.set_sinks(*sinks, default_blueprint=_blueprint(rr))
@@ -620,7 +620,7 @@ def replay(path: str, host: str = "127.0.0.1", grpc_port: int = 9876, web_port: 
     from rerun.chunk import RrdReader
 
     rec = rr.RecordingStream("gazeteach", recording_id=os.path.basename(os.path.dirname(os.path.abspath(path))))
-    served = _serve(rr, rec, host, grpc_port, web_port)
+    served = _serve(rr, host, grpc_port, web_port)
     rec.set_sinks(served["sink"], default_blueprint=_blueprint(rr))
     rr.send_chunks(RrdReader(path).stream(), recording=rec)
     return {"url": served["url"], "taken": served["taken"], "recording": rec}

@@ -177,6 +177,15 @@ def test_a_killed_sessions_recording_opens_up_to_its_last_event(tmp_path):
 
     with urllib.request.urlopen(served["url"].split("?")[0], timeout=10) as resp:
         assert resp.status == 200 and b"rerun" in resp.read().lower()
+    # `gazeteach replay DIR --host 0.0.0.0`: the dashboard goes off the loopback, the 3D data does not
+    import argparse
+
+    from app.cli import _replay_3d
+
+    dash = type("Dash", (), {"view3d": None})()
+    args = argparse.Namespace(dir=str(tmp_path), host="0.0.0.0", port3d=0, web_port3d=0)
+    served = _replay_3d(args, dash)
+    assert dash.view3d == served["url"] and "127.0.0.1%3A" in served["url"]
 
 
 def test_a_wrist_frame_at_its_own_stamp_with_its_label_the_training_curve_and_detections(tmp_path):
