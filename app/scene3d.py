@@ -17,7 +17,8 @@ were seen at; a wrist frame at its own stamp, so each label lands on the frame i
     /world/table                   the table top (sim)
     /world/body_camera             pose, pinhole, rgb, depth of the frame the gaze was mapped onto
     /world/wrist_camera            pose, pinhole, rgb of each wrist frame; roi (the box projected
-                                   as Record saw it) and label (Label's box, logged when it is made)
+                                   as Record saw it), label (Label's box, logged when it is made)
+                                   and saliency (the map a saliency label was made from)
     /world/gaze/rays, /hits, /fixations
     /world/headset/calibrated, /world/headset/true   the headset as the robot has it and as it is
     /world/object/cloud, /box, /rejected             the estimate shown, the boxes turned down
@@ -77,6 +78,8 @@ RAYS_SHOWN = 30  # the newest gaze rays drawn (a ray every 1/60 s: half a second
 RAY_M = 1.5  # m, how far a gaze ray is drawn from the headset
 JPEG_QUALITY = 75  # the cameras' images (measured: a 320 x 240 wrist frame 3.4 kB; the body depth, raw 16-bit, 615 kB)
 IMAGE_PLANE_M = 0.08  # m, the drawn frustum's depth
+SALIENCY_METHODS = ("ga-gbvs", "dga-gbvs")  # the labels made from a saliency map (gazeteach/labels.py)
+SALIENCY_OPACITY = 0.45  # the map over the wrist frame (drawn above the image, under the boxes): both seen
 # s of wall time between two sends of the joints' columns: the live arm lags by at most this; sent
 # every tick, 14 calls into Rerun a tick cost the session ~1 ms of wall a tick on 2 cores (measured)
 JOINTS_EVERY_S = 0.5
@@ -190,6 +193,7 @@ class Scene3D:
         self._true_headset = None
         self._path_pts: list = []
         self._epochs = 0
+        self._wrist_size = None  # (w, h) of the wrist camera, read with the first saliency map
         self.truth = backend.capability("ground_truth")
 
     # ---------------------------------------------------------------- opening
@@ -540,6 +544,7 @@ def _on_labels(s: Scene3D, labels, vals, n, t):
         boxes = [lab["box"] for lab in roi.get("labels", []) if lab.get("box") is not None]
         names = [f"{lab.get('class', '')} {lab.get('method', roi.get('method', ''))}".strip() for lab in roi["labels"]]
         rec.set_time("sim", duration=stamp)
+        _saliency(s, d, name, roi)
         rec.log(
             "/world/wrist_camera/label",
             rr.Boxes2D(array=boxes, array_format=rr.Box2DFormat.XYXY, colors=[[0, 230, 0]], labels=names[: len(boxes)])
@@ -547,6 +552,33 @@ def _on_labels(s: Scene3D, labels, vals, n, t):
             else rr.Clear(recursive=False),
         )
     rec.set_time("sim", duration=t)
+
+
+def _saliency(s: Scene3D, d: str, name: str, roi: dict):
+    """The saliency map the frame's own label was made from (saliency/NNNN.png), over the wrist
+    frame at the camera's resolution; cleared on a frame whose label is not a saliency one."""
+    import cv2
+
+    rr, rec = s.rr, s.rec
+    own = [lab for lab in roi.get("labels", []) if lab.get("own")]
+    png = os.path.join(d, "saliency", name[:-5] + ".png")
+    m = None
+    if own and own[0].get("method") in SALIENCY_METHODS and os.path.exists(png):
+        m = cv2.imread(png, cv2.IMREAD_GRAYSCALE)
+    if m is None:
+        rec.log("/world/wrist_camera/saliency", rr.Clear(recursive=False))
+        return
+    if s._wrist_size is None:
+        with open(os.path.join(d, "camera_info.json")) as fh:
+            info = json.load(fh)
+        s._wrist_size = (int(info["width"]), int(info["height"]))
+    heat = cv2.applyColorMap(cv2.resize(m, s._wrist_size, interpolation=cv2.INTER_LINEAR), cv2.COLORMAP_JET)
+    ok, jpg = cv2.imencode(".jpg", heat, [cv2.IMWRITE_JPEG_QUALITY, JPEG_QUALITY])  # BGR in, as cv2 wants
+    if ok:
+        rec.log(
+            "/world/wrist_camera/saliency",
+            rr.EncodedImage(contents=jpg.tobytes(), media_type="image/jpeg", opacity=SALIENCY_OPACITY, draw_order=-5.0),
+        )
 
 
 def _on_progress(s: Scene3D, prog, vals, n, t):

@@ -15,7 +15,7 @@ from .failures import Reason
 from .geometry import Intrinsics
 from .labels import projection_roi
 from .segmentation import mirrored
-from .storage import atomic_write_bytes, atomic_write_json, complete_frames, load_depth_m, read_json
+from .storage import atomic_write_bytes, atomic_write_json, complete_frames, encode_png, load_depth_m, read_json
 
 
 def object_dirs(dataset_root: str) -> list[str]:
@@ -144,7 +144,15 @@ def object_key(obj_dir: str) -> str:
 
 
 def label_frame(
-    rgb, depth, T_base_cam, K: Intrinsics, taught: list[dict], own_dir: str, cfg: LabelConfig, reuse: dict | None = None
+    rgb,
+    depth,
+    T_base_cam,
+    K: Intrinsics,
+    taught: list[dict],
+    own_dir: str,
+    cfg: LabelConfig,
+    reuse: dict | None = None,
+    maps: dict | None = None,
 ) -> list[dict]:
     """Labels of one frame: one per taught object (``taught`` from load_object) in view.
 
@@ -154,7 +162,8 @@ def label_frame(
     seen from this frame. Where that has no box (no gaze point in view, a flat map) the label
     falls back to the projection box and says so (``fallback``), so no frame loses its label.
     ``rgb``: the image or a callable returning it (loaded only when needed). ``reuse``:
-    labels already made for this frame, by (object, method), e.g. online during Record."""
+    labels already made for this frame, by (object, method), e.g. online during Record. ``maps``:
+    filled with the saliency map made for each object's label, by object key."""
     from .labels import gaze_in_view, saliency_roi
 
     own = os.path.abspath(own_dir)
@@ -200,12 +209,24 @@ def label_frame(
                     rgb = rgb()
                 gaze = gaze_in_view(obj.get("gaze_points") or [], T_base_cam, K)
                 sbox, sinfo = saliency_roi(rgb, gaze, cfg.method, cfg)
+                if maps is not None and "map" in sinfo:
+                    maps[key] = sinfo["map"]
                 if sbox is None:
                     lab["fallback"] = sinfo["reason"]
                 else:
                     lab.update(box=[float(x) for x in sbox], method=cfg.method)
         labels.append(lab)
     return labels
+
+
+def write_saliency(obj_dir: str, index: int, m) -> str | None:
+    """The saliency map an object's own label was made from, as ``saliency/NNNN.png`` (8 bits, the
+    map's lattice, about 1 kB: what the 3D view shows on the wrist frame); nothing without a map."""
+    if m is None:
+        return None
+    path = os.path.join(obj_dir, "saliency", f"{index:04d}.png")
+    atomic_write_bytes(path, encode_png(np.round(255.0 * np.clip(np.asarray(m, float), 0.0, 1.0)).astype(np.uint8)))
+    return path
 
 
 def _reusable(roi_path: str, method: str) -> dict:
@@ -233,6 +254,7 @@ def label_object_dir(d: str, taught: list[dict], cfg: LabelConfig, fresh: bool =
     K = Intrinsics.from_dict(read_json(os.path.join(d, "camera_info.json")))
     n_frames = n_own = n_fallback = n_moved = 0
     first_moved = None
+    own_key = object_key(d)
     for i in complete_frames(d):
         pose = read_json(os.path.join(d, "pose", f"{i:04d}.json"))
         T = np.asarray(pose["T_base_cam"], float)
@@ -240,7 +262,9 @@ def label_object_dir(d: str, taught: list[dict], cfg: LabelConfig, fresh: bool =
         roi_path = os.path.join(d, "roi", f"{i:04d}.json")
         reuse = {} if fresh else _reusable(roi_path, cfg.method)
         rgb_path = os.path.join(d, "rgb", f"{i:04d}.png")
-        labels = label_frame(lambda path=rgb_path: load_rgb(path), depth, T, K, taught, d, cfg, reuse)
+        maps = {}
+        labels = label_frame(lambda path=rgb_path: load_rgb(path), depth, T, K, taught, d, cfg, reuse, maps)
+        write_saliency(d, i, maps.get(own_key))
         atomic_write_json(roi_path, {"method": cfg.method, "labels": labels})
         n_frames += 1
         n_own += any(l["own"] for l in labels)
@@ -318,7 +342,11 @@ class OnlineLabeller:
             index, f = item
             t0 = time.perf_counter()
             try:
-                labels = label_frame(f.rgb, f.depth, f.T_base_cam, f.intrinsics, [self.obj], self.obj["dir"], self.cfg)
+                maps = {}
+                labels = label_frame(
+                    f.rgb, f.depth, f.T_base_cam, f.intrinsics, [self.obj], self.obj["dir"], self.cfg, None, maps
+                )
+                write_saliency(self.obj["dir"], index, maps.get(object_key(self.obj["dir"])))
                 atomic_write_json(
                     os.path.join(self.obj["dir"], "roi", f"{index:04d}.json"),
                     {"method": self.cfg.method, "online": True, "labels": labels},

@@ -104,7 +104,8 @@ def gbvs_config(cfg):
 def saliency_roi(rgb: np.ndarray, gaze_px, method: str, cfg):
     """Box (x0, y0, x1, y1) from the GA-/DGA-GBVS map of the view and the Otsu foreground near
     the gaze, or None with the reason: ``no_gaze_in_view`` (no gaze point projects into the
-    image in front of the camera) or ``flat_map`` (nothing stands out). ``cfg``: LabelConfig."""
+    image in front of the camera) or ``flat_map`` (nothing stands out). ``cfg``: LabelConfig.
+    Where a map was made, the info holds it too (``map``: the lattice's values in [0, 1])."""
     from .saliency.gbvs import otsu_roi, saliency_maps
 
     g = np.asarray(gaze_px if gaze_px is not None else [], float)
@@ -119,5 +120,5 @@ def saliency_roi(rgb: np.ndarray, gaze_px, method: str, cfg):
     s = saliency_maps(rgb, gbvs_config(cfg), g, method)
     box = otsu_roi(s, (h, w), g[:, :2], cfg.stray_gap * max(h, w))
     if box is None:
-        return None, {"reason": "flat_map", "gaze": int(len(g))}
-    return box, {"gaze": int(len(g))}
+        return None, {"reason": "flat_map", "gaze": int(len(g)), "map": s}
+    return box, {"gaze": int(len(g)), "map": s}

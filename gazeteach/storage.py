@@ -11,6 +11,7 @@ Layout (like the original's ``<class>/<class>NN/{rgb,depth,roi,tf}``, ARCHITECTU
         rgb/NNNN.png  depth/NNNN.png       colour; depth as 16-bit PNG in millimetres (0 = none)
         pose/NNNN.json                     T_base_cam at the frame's stamp; written last = frame complete
         roi/NNNN.json                      label (x0, y0, x1, y1) and how it was made
+        saliency/NNNN.png                  the saliency map of a saliency label (8 bits, the map's lattice)
         gt/NNNN.json                       simulator ground truth (sim only; used for reports)
     DIR/dataset/coco.json                  every labelled frame, COCO format
     DIR/model/                             checkpoints, best.pt, metrics.json

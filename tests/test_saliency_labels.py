@@ -44,6 +44,16 @@ def test_saliency_labels_online_in_a_session_then_relabelled(tmp_path, capsys):
     assert meta["online_labels"]["online"] + meta["online_labels"]["skipped"] == len(frames)
     methods = [l["method"] for i in frames for l in read_json(os.path.join(obj_dir, "roi", f"{i:04d}.json"))["labels"]]
     assert methods and methods.count("ga-gbvs") / len(methods) > 0.9
+    # each saliency label's map is kept beside it (the 3D view shows it on the frame)
+    own = {
+        i: [l for l in read_json(os.path.join(obj_dir, "roi", f"{i:04d}.json"))["labels"] if l["own"]] for i in frames
+    }
+    by_map = {i for i, ls in own.items() if ls and ls[0]["method"] == "ga-gbvs"}
+    maps = {
+        int(f[:4]): cv2.imread(os.path.join(obj_dir, "saliency", f), cv2.IMREAD_GRAYSCALE)
+        for f in os.listdir(os.path.join(obj_dir, "saliency"))
+    }
+    assert by_map and by_map <= set(maps) and all(maps[i].max() == 255 for i in by_map)  # the map in [0, 1], scaled
     assert np.mean(label_iou_for(obj_dir, "mug")) > 0.7
     finish_session(h, Status.SUCCESS, 0)
     # relabel the recorded session with the other methods

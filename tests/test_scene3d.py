@@ -194,6 +194,7 @@ def test_a_wrist_frame_at_its_own_stamp_with_its_label_the_training_curve_and_de
     from py_trees.blackboard import Blackboard
 
     from app.scene3d import Scene3D
+    from gazeteach.dataset import write_saliency
     from gazeteach.geometry import Intrinsics
     from gazeteach.keys import DETECT_DETECTIONS, DETECTOR_PROGRESS, TEACH_LABELS, TEACH_LAST_VIEW, TEACH_OBJECT_DIR
     from gazeteach.types import RGBDFrame
@@ -205,6 +206,12 @@ def test_a_wrist_frame_at_its_own_stamp_with_its_label_the_training_curve_and_de
     frame = RGBDFrame(np.zeros((48, 64, 3), np.uint8), np.ones((48, 64), np.float32), K, np.eye(4), 1.234, "wrist")
     json.dump({"stamp": 1.234, "T_base_cam": np.eye(4).tolist()}, open(obj / "pose" / "0000.json", "w"))
     json.dump({"method": "projection", "labels": [{"box": [4, 5, 30, 40]}]}, open(obj / "roi" / "0000.json", "w"))
+    # a second frame labelled from a saliency map: the map goes over that frame, not over the first
+    json.dump({"stamp": 1.5, "T_base_cam": np.eye(4).tolist()}, open(obj / "pose" / "0001.json", "w"))
+    own = {"box": [8, 8, 40, 40], "own": True, "method": "ga-gbvs"}
+    json.dump({"method": "ga-gbvs", "labels": [own]}, open(obj / "roi" / "0001.json", "w"))
+    json.dump(K.to_dict(), open(obj / "camera_info.json", "w"))
+    write_saliency(str(obj), 1, np.outer(np.hanning(12), np.hanning(16)))
     b = _Backend()
     loop = type("Loop", (), {"ticks": 0})()
     Blackboard.clear()  # nothing of another test's session on it
@@ -233,10 +240,28 @@ def test_a_wrist_frame_at_its_own_stamp_with_its_label_the_training_curve_and_de
     assert report["errors"] == []
     ents = read_entities(str(tmp_path / "scene.rrd"))
     assert ents["/world/wrist_camera/rgb"] == [(1.234, 5)]
-    assert ents["/world/wrist_camera/label"] == [(1.234, 9)]  # made at tick 9, on the frame of 1.234 s
+    assert ents["/world/wrist_camera/label"] == [(1.234, 9), (1.5, 9)]  # made at tick 9, on the frames' stamps
+    sal = _rows_with(str(tmp_path / "scene.rrd"), "/world/wrist_camera/saliency")
+    assert [(t, "blob" in kinds) for t, kinds in sal] == [(1.234, False), (1.5, True)]  # cleared, then the map
     assert ents["/training/loss"] == [(5.0, 12), (5.0, 12), (6.0, 15)]
     assert ents["/training/val_AP50"] == [(5.0, 12), (6.0, 15)]  # an epoch without validation has no point
     assert ents["/world/body_camera/detections"] == [(6.0, 15)]
+
+
+def _rows_with(path: str, entity: str) -> list:
+    """(sim s, the components' column names) of each row of an entity, in time order."""
+    from rerun.chunk import RrdReader
+
+    rows = []
+    for c in RrdReader(path).stream().to_chunks():
+        if c.entity_path != entity:
+            continue
+        rb = c.to_record_batch()
+        kinds = " ".join(n for n in rb.schema.names if ":" in n)
+        for k, sim in enumerate(rb.column("sim").to_pylist()):
+            present = " ".join(n for n in kinds.split() if rb.column(n)[k].is_valid)
+            rows.append((round(sim.total_seconds(), 6), present))
+    return sorted(rows)
 
 
 @pytest.mark.slow
