@@ -108,6 +108,9 @@ def build_report(backend, results, det, cfg, store) -> dict:
             meta = read_json(os.path.join(d, "object.json"))
             o["class"] = meta["class"]
             o["object_dir"] = os.path.relpath(d, store.root)
+            o["source"] = meta.get("source")  # what boxed it: cloud (segmented), gaze, proposal
+            if "depth_returns" in r:  # segment.method auto: the share Depth Returns? saw
+                o["depth_returns"] = r["depth_returns"]
             reg = meta.get("wrist_registration")
             if reg:  # where the wrist saw the object against the segmented cloud (gazeteach/registration.py)
                 o["wrist_registration"] = {k: reg.get(k) for k in ("shift_m", "applied", "why", "matched")}

@@ -15,7 +15,7 @@ from .move import AskToMoveCloser, AwaitMoved
 from .plan_arc import PlanArc
 from .record import Record
 from .segment import BY_METHOD as SEGMENT_BY_METHOD
-from .segment import GazeBox, ProposeBox, Segment
+from .segment import DepthReturns, GazeBox, ProposeBox, Segment
 from .select import AskToSelect, AwaitSelect
 from .track_gaze import BY_METHOD as GAZE_BY_METHOD
 from .track_gaze import ObserveGaze, TrackGaze, TrackGazeOnImage
@@ -29,6 +29,7 @@ __all__ = [
     "ObserveGaze",
     "GAZE_BY_METHOD",
     "Segment",
+    "DepthReturns",
     "GazeBox",
     "ProposeBox",
     "SEGMENT_BY_METHOD",

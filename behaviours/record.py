@@ -68,8 +68,8 @@ class Record(Leaf):
             if resume:
                 obj_dir, meta = paused["dir"], paused["meta"]
             else:
-                hits = None  # segment.method gaze: the labels' gaze is every hit point of the window
-                if self.cfg.segment.method == "gaze":
+                hits = None  # segment.method gaze, auto: the labels' gaze is every hit point of the window
+                if self.cfg.segment.method in ("gaze", "auto"):
                     hits = self.get(TEACH_GAZE_POINTS)
                     hits = np.zeros((0, 3)) if hits is None else hits
                 fixes = self.get(TEACH_FIXATIONS) or []

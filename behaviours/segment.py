@@ -9,10 +9,13 @@ never shown twice. Their failures are retryable (the tree re-gazes).
   search is distilled by it, and the best box not rejected yet is shown.
 - Gaze Box (``gaze``, IROS'23, no depth): the box of the observation window's gaze hit points,
   median and 3 x IQR (gazeteach/localisation/gazebox.py).
+- Depth Returns? (``auto``): the condition that picks Segment over Gaze Box, per object
+  (trees/teach.py ``find_object``).
 """
 
 from py_trees.common import Status
 
+from gazeteach.depth import depth_returns
 from gazeteach.failures import Reason
 from gazeteach.keys import (
     TEACH_CALIBRATION,
@@ -21,6 +24,7 @@ from gazeteach.keys import (
     TEACH_GAZE_FRAME,
     TEACH_GAZE_POINTS,
     TEACH_HEADSET_VIEW,
+    TEACH_RECORD,
     TEACH_REJECTED,
 )
 from gazeteach.localisation.gazebox import gaze_box
@@ -28,7 +32,7 @@ from gazeteach.localisation.proposals import gaze_proposals
 from gazeteach.ports import require
 from gazeteach.segmentation import segment_object
 
-from .common import WorkerLeaf
+from .common import Leaf, WorkerLeaf
 
 
 def _segment(job, frame, fixations, cfg, exclude):
@@ -158,6 +162,30 @@ class GazeBox(_ShowsBox):
             return self.fail(Reason.NO_GAZE_POINTS, "there are no gaze points to box; look at the object")
         self.start_job(_gaze_box, frame, points, self.cfg.segment)
         return None
+
+
+class DepthReturns(Leaf):
+    """Condition (segment.method auto): SUCCESS when the body camera's depth returns on at least
+    segment.auto_depth_share of the gaze hit points it sees (the cloud has the object: Segment),
+    FAILURE otherwise (a black, chrome or flat thing: the Gaze Box). Not a failure of the dialogue:
+    it records no reason. The share goes into the dialogue's record (``depth_returns``).
+
+    Reads: /teach/gaze_frame, /teach/gaze_points. Writes: /teach/record."""
+
+    READS = (TEACH_GAZE_FRAME, TEACH_GAZE_POINTS)
+    WRITES = (TEACH_RECORD,)
+
+    def update(self):
+        frame, points = self.get(TEACH_GAZE_FRAME), self.get(TEACH_GAZE_POINTS)
+        c = self.cfg.segment
+        r = depth_returns(points, frame, c.auto_depth_tol_m) if frame is not None else {"share": None, "in_view": 0}
+        self.update_record(depth_returns=None if r["share"] is None else round(r["share"], 3))
+        if r["share"] is not None and r["share"] >= c.auto_depth_share:
+            self.feedback_message = f"depth on {100 * r['share']:.0f} % of {r['in_view']} gaze points: segment"
+            return Status.SUCCESS
+        seen = "no gaze point in view" if r["share"] is None else f"depth on {100 * r['share']:.0f} %"
+        self.feedback_message = f"{seen} (< {100 * c.auto_depth_share:.0f} %): the gaze box"
+        return Status.FAILURE
 
 
 #: the leaf of each segment.method (the tree builder picks by it)

@@ -6,7 +6,8 @@ One leaf per segment.method, picked by the tree builder (``BY_METHOD``), each na
   the headset's scene camera, whose image it keeps: /teach/headset_view);
 - ``ObserveGaze`` (gaze, IROS'23): the observation window (gaze.observation_s) counted down to the
   person, every sample's headset hit point into base_link (/teach/gaze_points); the body camera's
-  depth is not used, its image is kept for the dashboard and the report.
+  depth is not used, its image is kept for the dashboard and the report;
+- ``ObserveGazeOnDepth`` (auto): the same window, and the fixations on the fused depth too.
 
 Runs under the calibration guard (Calibration Fresh? is ticked before it every tick). Retryable
 failure when too few fixations land on the scene.
@@ -244,5 +245,12 @@ class ObserveGaze(TrackGaze):
         return Status.SUCCESS
 
 
+class ObserveGazeOnDepth(ObserveGaze):
+    """segment.method auto: the observation window and its hit points, and the fixations on the body
+    camera's fused depth as well (the segmentation's input where that depth returns)."""
+
+    USE_DEPTH = True
+
+
 #: the leaf of each segment.method (the tree builder picks by it)
-BY_METHOD = {"cloud": TrackGaze, "proposals": TrackGazeOnImage, "gaze": ObserveGaze}
+BY_METHOD = {"cloud": TrackGaze, "proposals": TrackGazeOnImage, "gaze": ObserveGaze, "auto": ObserveGazeOnDepth}

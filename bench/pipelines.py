@@ -8,7 +8,9 @@ last two systems (IROS'23, Table B.4.1 [seed L3884-3915]), on the same SimOMD te
 3. ``iros23-dga``: the same with DGA-GBVS labels;
 4. ``multiview`` (beyond the seed): the IROS'23 dialogue, every frame labelled by the object carved
    from all its wrist views (``label.refine multiview``, gazeteach/multiview.py), GA-GBVS where the
-   carving falls back.
+   carving falls back;
+5. ``multiview-auto``: the same with the localiser that picks per object (``segment.method auto``:
+   the segmentation where the body camera's depth returns on the gaze hit points, else the gaze box).
 
 Each pipeline teaches instances 0 and 1 of every class (``--classes omd``: OMD's ten, the default
 here) through its tree, trains the default detector on its own labels and is scored on the same
@@ -50,8 +52,12 @@ PIPELINES = {
         "gaze box, the object carved from every wrist view (GA-GBVS where it cannot be)",
         ["tree.dialogue=iros23", "segment.method=gaze", "label.method=ga-gbvs", "label.refine=multiview"],
     ),
+    "multiview-auto": (
+        "segmentation where the depth returns on the gaze, else the gaze box; then carved as multiview",
+        ["tree.dialogue=iros23", "segment.method=auto", "label.method=ga-gbvs", "label.refine=multiview"],
+    ),
 }
-SEED_COLUMN = {"hri23": "Base", "iros23": "GA", "iros23-dga": "DGA", "multiview": "-"}  # multiview: not the seed's
+SEED_COLUMN = {"hri23": "Base", "iros23": "GA", "iros23-dga": "DGA", "multiview": "-", "multiview-auto": "-"}
 # the seed's Table B.4.1 (Faster R-CNN on OMD's test set), per class: AP50, AP75, AP for Base / GA / DGA
 SEED_OMD = {
     "fork": ((65.5, 64.8, 68.7), (0.0, 10.4, 2.3), (18.6, 25.1, 21.8)),
@@ -330,6 +336,16 @@ def tables(out: dict) -> str:
                 f"  {n}: the one shape made for {mv['refined']} objects, fell back for {mv['fell_back']}{why}; "
                 f"{mv['seconds_median']:.2f} s median, {mv['seconds_max']:.2f} s max per object"
             )
+    for n in names:
+        objs = [o for o in out["pipelines"][n]["objects"] if "depth_returns" in o]
+        if objs:  # segment.method auto: what boxed each object, and the depth share that chose it
+            cells = [
+                f"{o['class']}{o['instance']} {o['source'] or '-'} "
+                + ("-" if o["depth_returns"] is None else f"{o['depth_returns']:.2f}")
+                for o in objs
+            ]
+            seg = sum(o["source"] == "cloud" for o in objs)
+            lines.append(f"  {n}: segmented {seg} of {len(objs)} (source, depth share): " + ", ".join(cells))
     lines.append("time per taught object (sim s / wall s):")
     for n in names:
         r = out["pipelines"][n]

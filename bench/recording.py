@@ -146,6 +146,8 @@ def run_object(
         "wall_s_by_phase": {k: round(v, 2) for k, v in clock.wall.items()},
         "sim_s": round(sim_s, 2),
         "located": located,
+        "source": o.get("source"),
+        **({"depth_returns": o["depth_returns"]} if "depth_returns" in o else {}),  # segment.method auto
     }
 
 

@@ -62,3 +62,26 @@ def fuse_frames(frames, min_share: float = 0.25) -> RGBDFrame:
         return first
     fused = fuse_depth([f.depth for f in same], min_share)
     return replace(first, depth=fused, extras={**first.extras, "fused": len(same)})
+
+
+def depth_returns(points, frame: RGBDFrame, tol_m: float) -> dict:
+    """How much of what the person looked at a depth camera sees: of the gaze hit points (base_link,
+    NaN rows ignored) in front of the camera and inside its image, how many have a depth return
+    at their pixel within ``tol_m`` of their own depth. A black, chrome or thin surface returns
+    nothing there, or the table behind it. ``share`` is None when no point is in view."""
+    from .geometry import invert, project, transform_points
+
+    p = np.asarray(points if points is not None else np.zeros((0, 3)), float).reshape(-1, 3)
+    p = p[np.all(np.isfinite(p), axis=1)]
+    K = frame.intrinsics
+    uv, z = project(transform_points(invert(np.asarray(frame.T_base_cam, float)), p), K)
+    ok = np.all(np.isfinite(uv), axis=1)
+    col, row = (
+        np.floor(np.nan_to_num(uv[:, 0], nan=-1)).astype(int),
+        np.floor(np.nan_to_num(uv[:, 1], nan=-1)).astype(int),
+    )
+    ok &= (z > 0) & (col >= 0) & (col < K.width) & (row >= 0) & (row < K.height)
+    d = np.asarray(frame.depth, float)[row[ok], col[ok]]
+    returned = int(np.sum(np.isfinite(d) & (d > 0) & (np.abs(d - z[ok]) <= tol_m)))
+    n = int(ok.sum())
+    return {"in_view": n, "returned": returned, "share": returned / n if n else None}

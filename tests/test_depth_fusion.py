@@ -7,7 +7,7 @@ from dataclasses import replace
 import numpy as np
 import pytest
 
-from gazeteach.depth import fuse_depth, fuse_frames
+from gazeteach.depth import depth_returns, fuse_depth, fuse_frames
 from gazeteach.geometry import Intrinsics
 from gazeteach.types import RGBDFrame
 from sim.depth import axial_sigma, d435
@@ -89,3 +89,20 @@ def test_track_gaze_fuses_the_body_frames_of_its_window_and_stops_where_the_dept
     est = seg.bb.get("/teach/estimate")
     truth = h.backend.capability("ground_truth").world.object_aabb("mug")
     assert aabb_iou(est.aabb_min, est.aabb_max, *(np.asarray(v) for v in truth)) > 0.6
+
+
+def test_depth_returns_counts_the_gaze_points_the_camera_sees_at_their_depth():
+    """segment.method auto's measure: of the hit points in view, those with a return at their own
+    depth; no return, the table behind, NaN and out-of-view points are not counted as seen."""
+    K = Intrinsics(64, 48, 50.0, 50.0, 32.0, 24.0)
+    depth = np.full((48, 64), 1.0, np.float32)  # a wall 1 m ahead of a camera at the origin, looking along +z
+    depth[:, :32] = 0.0  # the left half returns nothing (a black surface)
+    f = RGBDFrame(np.zeros((48, 64, 3), np.uint8), depth, K, np.eye(4), 0.0, "body")
+    right = [[0.1, 0.0, 1.0], [0.2, 0.1, 1.01]]  # seen, within the tolerance
+    left = [[-0.1, 0.0, 1.0]]  # no return at its pixel
+    nearer = [[0.1, 0.0, 0.8]]  # the depth there is the wall behind it
+    ignored = [[np.nan, 0.0, 1.0], [0.1, 0.0, -1.0], [5.0, 0.0, 1.0]]  # NaN, behind the camera, outside
+    r = depth_returns(np.array(right + left + nearer + ignored), f, 0.03)
+    assert r == {"in_view": 4, "returned": 2, "share": 0.5}
+    assert depth_returns(np.zeros((0, 3)), f, 0.03)["share"] is None
+    assert depth_returns(None, f, 0.03) == {"in_view": 0, "returned": 0, "share": None}

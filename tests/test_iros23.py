@@ -90,3 +90,35 @@ def test_a_person_who_never_says_select_is_asked_twice_and_the_object_given_up(t
     assert 'no "select" within 5 s, asked twice' in o["failure"]["message"]
     ran = {n for _, n, c in visits(os.path.join(out, "status.jsonl")) if c == "S"}
     assert "Ask To Select (again)" in ran and "Track Gaze" not in ran  # no observation without "select"
+
+
+@pytest.mark.slow
+def test_auto_segments_where_the_depth_returns_and_boxes_by_gaze_where_it_does_not(tmp_path):
+    """segment.method auto picks per object: the mug, on which the D435 model returns depth, is
+    segmented; the black gamepad, on which it returns none, gets the gaze box. The branch taken is
+    a node of the tree (Depth Returns?), and the share it saw is in the object's record."""
+    out = str(tmp_path / "s")
+    objects = [
+        {"name": "mug", "class": "mug", "instance": 0, "xy": [0.42, 0.16], "yaw": 0.4},
+        {"name": "pad", "class": "gamepad", "instance": 0, "xy": [0.48, -0.12]},
+    ]
+    sc = scenario_from(
+        "quick",
+        objects=objects,
+        world={"depth_model": "d435"},
+        teach=[{"object": "mug", "name": "mug"}, {"object": "pad", "name": "gamepad"}],
+    )
+    auto = [s.replace("segment.method=gaze", "segment.method=auto") for s in IROS23]
+    cfg = SessionConfig().set_from_strings(auto + ["tree.lockstep=true", "record.views=8"])
+    h = build_session("sim", sc, out, cfg)
+    status = h.loop.run(max_sim_s=600)
+    rep = finish_session(h, status, 0.0)
+    mug, pad = rep["objects"]
+    assert mug["outcome"] == pad["outcome"] == "SUCCESS"
+    sources = [read_json(os.path.join(out, o["object_dir"], "object.json"))["source"] for o in (mug, pad)]
+    assert sources == ["cloud", "gaze"]
+    assert [o["source"] for o in (mug, pad)] == sources  # the report says what boxed each
+    assert mug["depth_returns"] >= 0.5 > pad["depth_returns"]
+    watched = ("Depth Returns?", "Segment", "Gaze Box")
+    ends = [(n, c) for _, n, c in visits(os.path.join(out, "status.jsonl")) if n in watched and c in ("S", "F")]
+    assert ends == [("Depth Returns?", "S"), ("Segment", "S"), ("Depth Returns?", "F"), ("Gaze Box", "S")]

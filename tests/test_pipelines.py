@@ -7,9 +7,10 @@ from bench.pipelines import PIPELINES, hard_for_depth, label_ious, localisation,
 from gazeteach.config import SessionConfig
 
 
-def test_pipelines_are_the_seeds_three_and_one_beyond():
-    assert list(PIPELINES) == ["hri23", "iros23", "iros23-dga", "multiview"]
-    hri, iros, dga, mv = (pipeline_config(SessionConfig(), p) for p in PIPELINES)
+def test_pipelines_are_the_seeds_three_and_two_beyond():
+    assert list(PIPELINES) == ["hri23", "iros23", "iros23-dga", "multiview", "multiview-auto"]
+    hri, iros, dga, mv, auto = (pipeline_config(SessionConfig(), p) for p in PIPELINES)
+    assert (auto.segment.method, auto.label.refine) == ("auto", "multiview")  # the localiser that picks
     assert (mv.tree.dialogue, mv.segment.method, mv.label.method, mv.label.refine) == (
         "iros23",
         "gaze",

@@ -72,9 +72,11 @@ tree.train false that step is left out.
 
 With tree.dialogue iros23 (IROS'23, segment.method gaze) "Identify" is "Observe": ask for
 "select", the observation window with its countdown (Track Gaze) and the box of the gaze points
-(Gaze Box). The class prompt opens as soon as the box is made: there is no Await Confirm. The
-person aborts an object by saying nothing when asked for "select" or for the class name (asked
-twice each), as the seed's headset sent nothing without a class name (ARCHITECTURE.md draws it).
+(Gaze Box); with segment.method auto, the Selector "Segment or Gaze Box" in its place (the
+segmentation where the depth returns on the gaze, ``find_object``). The class prompt opens as
+soon as the box is made: there is no Await Confirm. The person aborts an object by saying nothing
+when asked for "select" or for the class name (asked twice each), as the seed's headset sent
+nothing without a class name (ARCHITECTURE.md draws it).
 
 Recovery (behaviours.idioms) is Nav2's RecoveryNode: run the first child; when it fails, run
 the second (a condition on why it failed, then what to do); when that succeeds, run the first
@@ -102,8 +104,10 @@ from behaviours import (
     CalibrationFresh,
     ClockTimeout,
     DeferTraining,
+    DepthReturns,
     FailureIs,
     FinishObject,
+    GazeBox,
     GetClass,
     GiveUpObject,
     HandToLearner,
@@ -115,6 +119,7 @@ from behaviours import (
     PlanArc,
     Record,
     Recovery,
+    Segment,
     SessionFinished,
     ShowBoxAgain,
     Tell,
@@ -165,9 +170,16 @@ def track_gaze(cfg: SessionConfig):
 
 
 def find_object(cfg: SessionConfig):
-    """The leaf that finds the object under the gaze: one per segment.method (behaviours/segment.py)."""
-    leaf = SEGMENT_BY_METHOD[cfg.segment.method]
-    return leaf("Gaze Box" if cfg.segment.method == "gaze" else "Segment")
+    """What finds the object under the gaze: one leaf per segment.method (behaviours/segment.py);
+    segment.method auto picks per object, Segment where the body camera's depth returns on the gaze
+    hit points (Depth Returns?) and the Gaze Box where it does not or the segmentation finds nothing."""
+    m = cfg.segment.method
+    if m == "auto":
+        cloud = Sequence(
+            "Where Depth Returns", memory=True, children=[DepthReturns("Depth Returns?"), Segment("Segment")]
+        )
+        return Selector("Segment or Gaze Box", memory=True, children=[cloud, GazeBox("Gaze Box")])
+    return SEGMENT_BY_METHOD[m]("Gaze Box" if m == "gaze" else "Segment")
 
 
 def identify(cfg: SessionConfig):

@@ -378,11 +378,31 @@ class SegmentConfig:
             "the whole object's box, measured: bench segmentation); the top: gazeteach.segmentation.TOP_BAND_M, 1 cm"
         ),
     )
-    method: Literal["cloud", "proposals", "gaze"] = setting(
+    method: Literal["cloud", "proposals", "gaze", "auto"] = setting(
         "cloud",
         doc=(
             "cloud (HRI'22 3D segmentation) / proposals (IROS'20 2D proposals) / gaze (IROS'23: the box of "
-            "the headset's gaze hit points, no depth; gazeteach/localisation/gazebox.py)"
+            "the headset's gaze hit points, no depth; gazeteach/localisation/gazebox.py) / auto (ours, per "
+            "object: cloud where the body camera's depth returns on the gaze hit points, the gaze box where "
+            "it does not or the segmentation finds nothing; trees/teach.py)"
+        ),
+    )
+    auto_depth_share: float = setting(
+        0.5,
+        gt=0,
+        le=1,
+        doc=(
+            "segment.method auto: segment the cloud when at least this share of the gaze hit points in the "
+            "body camera's view has a depth return at their pixel (gazeteach.depth.depth_returns; our choice: "
+            "most of what was looked at is seen; bench learning --pipelines multiview prints each object's)"
+        ),
+    )
+    auto_depth_tol_m: float = setting(
+        0.03,
+        gt=0,
+        doc=(
+            "m; segment.method auto: a depth return counts within this of the hit point's own depth (ours: "
+            "a D435's noise at 1 m is about 1 cm, the gaze's hit on an edge a little more)"
         ),
     )
 

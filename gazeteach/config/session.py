@@ -83,10 +83,10 @@ class SessionConfig:
         for name in ("fallback_elevations_deg", "extra_rings_deg"):
             if not all(0 < x <= 90 for x in getattr(self.arc, name)):
                 raise ConfigError(f"{where}: arc.{name} {getattr(self.arc, name)}: elevations in (0, 90] deg")
-        if self.tree.dialogue == "iros23" and s.method != "gaze":
+        if self.tree.dialogue == "iros23" and s.method not in ("gaze", "auto"):
             raise ConfigError(
-                f"{where}: tree.dialogue iros23 boxes the object by the gaze alone, and segment.method is "
-                f"{s.method!r}; set segment.method gaze (or tree.dialogue hri23)"
+                f"{where}: tree.dialogue iros23 boxes the object from the gaze's hit points, and segment.method is "
+                f"{s.method!r}; set segment.method gaze or auto (or tree.dialogue hri23)"
             )
         return self
 
