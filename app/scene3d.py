@@ -192,9 +192,13 @@ class Scene3D:
         self._joints_sent = 0.0  # monotonic s of the last send
         self._true_headset = None
         self._path_pts: list = []
+        self._path_at = None  # (sim s, tick) of the newest wrist frame whose path is not logged yet
+        self._tick = 0  # the tick being logged
         self._epochs = 0
         self._wrist_size = None  # (w, h) of the wrist camera, read with the first saliency map
         self.truth = backend.capability("ground_truth")
+        self.joints: list = []  # the URDF's moving joints (read by the logging thread first)
+        self._pinholes: dict = {}  # camera entity -> the intrinsics last logged
 
     # ---------------------------------------------------------------- opening
     def start(self) -> Scene3D:
@@ -208,7 +212,6 @@ class Scene3D:
             self.url, self.taken = served["url"], served["taken"]
         rec.set_sinks(*sinks, default_blueprint=_blueprint(rr))
         self.rec = rec
-        self._static()
         self._thread = threading.Thread(target=self._run, name="scene3d", daemon=True)
         self._thread.start()
         return self
@@ -217,7 +220,6 @@ class Scene3D:
         rr, rec = self.rr, self.rec
         rec.log("/", rr.ViewCoordinates.RIGHT_HAND_Z_UP, static=True)
         urdf = _urdf_of(self.backend)
-        self.joints = []
         if urdf is not None:
             from rerun.urdf import UrdfTree
 
@@ -273,6 +275,10 @@ class Scene3D:
 
     # ---------------------------------------------------------------- the logging thread
     def _run(self):
+        try:  # the URDF read and sent here, not on the loop's thread
+            self._static()
+        except Exception as e:  # no robot in the view; the rest is still logged
+            self._error(f"static: {type(e).__name__}: {e}")
         while True:
             with self._cv:
                 if not self._stop:
@@ -287,11 +293,28 @@ class Scene3D:
                 except Exception as e:  # a bad value costs its entity, never the session
                     self._error(f"tick {it[0]}: {type(e).__name__}: {e}")
                 self.logged += 1
+            self._log_path()
             if self._stop or time.monotonic() - self._joints_sent >= JOINTS_EVERY_S:
                 try:
                     self._send_joints()
                 except Exception as e:
                     self._error(f"joints: {type(e).__name__}: {e}")
+
+    def _log_path(self):
+        """The wrist camera's path so far, at the tick of its newest frame: the whole strip is
+        re-sent each time, so once per look at the queue (DRAIN_S) and not once per frame."""
+        if self._path_at is None:
+            return
+        (t, tick), self._path_at = self._path_at, None
+        if not self._path_pts:
+            return
+        try:
+            self.rec.set_time("tick", sequence=tick)
+            self.rec.set_time("sim", duration=t)
+            strip = self.rr.LineStrips3D([np.array(self._path_pts)], colors=[[255, 255, 255]], radii=0.002)
+            self.rec.log("/world/arc/wrist_path", strip)
+        except Exception as e:
+            self._error(f"wrist path: {type(e).__name__}: {e}")
 
     def _error(self, text):
         if len(self.errors) < 20:
@@ -330,6 +353,7 @@ class Scene3D:
         new_head = head is not None and (self._true_headset is None or not np.array_equal(head, self._true_headset))
         if not changed and not new_head:
             return  # most ticks: only the joints moved
+        self._tick = tick
         self.rec.set_time("tick", sequence=tick)
         self.rec.set_time("sim", duration=t)
         if new_head:
@@ -353,16 +377,18 @@ class Scene3D:
         rr, rec = self.rr, self.rec
         K = frame.intrinsics
         self._pose(path, frame.T_base_cam)
-        rec.log(
-            path,
-            rr.Pinhole(
-                focal_length=[K.fx, K.fy],
-                principal_point=[K.cx, K.cy],
-                resolution=[K.width, K.height],
-                camera_xyz=rr.ViewCoordinates.RDF,
-                image_plane_distance=IMAGE_PLANE_M,
-            ),
-        )
+        if self._pinholes.get(path) != K:  # a camera's intrinsics hold until they change (Rerun's latest-at)
+            self._pinholes[path] = K
+            rec.log(
+                path,
+                rr.Pinhole(
+                    focal_length=[K.fx, K.fy],
+                    principal_point=[K.cx, K.cy],
+                    resolution=[K.width, K.height],
+                    camera_xyz=rr.ViewCoordinates.RDF,
+                    image_plane_distance=IMAGE_PLANE_M,
+                ),
+            )
         import cv2  # its encoder lets go of the interpreter; Rerun's compress() goes through PIL
 
         bgr = np.ascontiguousarray(frame.rgb[:, :, ::-1])
@@ -522,7 +548,7 @@ def _on_last_view(s: Scene3D, f, vals, n, t):
                 rr.Boxes2D(array=[box], array_format=rr.Box2DFormat.XYXY, colors=[[0, 200, 255]], labels=["projected"]),
             )
     s._path_pts.append(np.asarray(f.T_base_cam)[:3, 3])
-    rec.log("/world/arc/wrist_path", rr.LineStrips3D([np.array(s._path_pts)], colors=[[255, 255, 255]], radii=0.002))
+    s._path_at = (t, s._tick)  # the path is logged once per look at the queue (_log_path), not per frame
     rec.set_time("sim", duration=t)
 
 
