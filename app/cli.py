@@ -377,11 +377,12 @@ def build_parser() -> argparse.ArgumentParser:
     )
     t.add_argument(
         "--segment-method",
-        choices=["cloud", "proposals", "gaze"],
+        choices=["cloud", "proposals", "gaze", "auto"],
         help="how Segment finds the object: cloud (3D segmentation of the depth, default), proposals "
         "(IROS'20, RGB only: gaze mapped by table markers, selective search distilled by it, the best box "
-        "not rejected yet shown) or gaze (IROS'23: the box of 10 s of the headset's gaze hits; with "
-        "--set tree.dialogue=iros23)",
+        "not rejected yet shown), gaze (IROS'23: the box of 10 s of the headset's gaze hits; with "
+        "--set tree.dialogue=iros23) or auto (per object: cloud where the depth returns on the gaze hits, "
+        "else gaze)",
     )
     t.add_argument("--max-sim-s", type=float, default=7200.0, help="stop after this much simulated time")
     t.add_argument(

@@ -101,8 +101,15 @@ def add_command(sub) -> None:
         "--3d",
         dest="view3d",
         action="store_true",
-        help="dashboard: the 3D recording's cost, whole sessions off and on in turn (--quick: one pair, else two): "
-        "its hook's time per tick, the sessions' wall times, the file's size",
+        help="dashboard: the 3D recording's cost, whole sessions off, on, on, off in rounds (--rounds, default 8; "
+        "--quick: one): its hook's time per tick, the sessions' wall times and their ratio, the file's size",
+    )
+    b.add_argument("--rounds", type=int, help="dashboard --3d: rounds of off, on, on, off sessions (default 8)")
+    b.add_argument(
+        "--whole",
+        action="store_true",
+        help="dashboard --3d: whole quick sessions (both objects, trained beside the dialogue: about 3 minutes "
+        "each) instead of its first object without training",
     )
     b.add_argument("--config", help="YAML or TOML file overriding the defaults")
     b.add_argument("--set", action="append", default=[], metavar="SECTION.KEY=VALUE", help="override one setting")

@@ -34,6 +34,7 @@ from gazeteach.storage import atomic_write_json
 from sim.scenario import load_scenario
 
 TARGETS = {"tick_overhead_ms_p50": ("<=", 0.5)}
+ROUNDS_3D = 8  # rounds of off, on, on, off (32 sessions, about 4 minutes): 3 gave 1.03-1.13 on one code (measured)
 SCENE3D_TARGETS = {"tick_overhead_ms_p99": ("<=", 0.5), "wall_ratio_on_off": ("<=", 1.03)}
 LOAD_TARGETS = {
     "tick_overhead_ms_p99_20": ("<=", 0.5),
@@ -329,29 +330,34 @@ def run_load(quick: bool = False) -> dict:
     return {"bench": "dashboard", "load": True, "metrics": m, "quick": quick, "stretches": out, "clicks": clicks}
 
 
-def _session_3d(on: bool, root: str, k: int) -> dict:
-    """One whole session (the quick scenario's first object, no training) with or without the 3D
-    recording (app/scene3d.py, served live: a gRPC sink, no viewer attached)."""
+def _session_3d(on: bool, root: str, k: int, whole: bool = False) -> dict:
+    """One session with or without the 3D recording (app/scene3d.py, served live: a gRPC sink, no
+    viewer attached): the quick scenario's first object without training, or (``whole``) the
+    quick scenario as ``gazeteach teach --scenario quick`` runs it, both objects and their
+    trainings beside the dialogue. Rerun is imported by then (run_scene3d): its import is timed
+    apart."""
     from app.session import build_session, finish_session, start_scene3d
 
     cfg = SessionConfig()
-    cfg.tree.train = False
+    cfg.tree.train = whole
     t0 = time.perf_counter()
-    h = build_session("sim", _scenario(), f"{root}/{'on' if on else 'off'}{k}", cfg, overwrite=True)
+    sc = load_scenario("quick") if whole else _scenario()
+    h = build_session("sim", sc, f"{root}/{'on' if on else 'off'}{k}", cfg, overwrite=True)
     hook_s = []
     if on:
+        before = h.loop.on_tick
         t = time.perf_counter()
         scene = start_scene3d(h, live=True, grpc_port=0, web_port=0)
         start_s = time.perf_counter() - t
-        inner = scene.on_tick
 
         def timed(loop):
             t = time.perf_counter()
-            inner(loop)
+            scene.on_tick(loop)
             hook_s.append(time.perf_counter() - t)
 
-        h.loop.on_tick = timed  # the session has no other hook here
-    final = h.loop.run(max_sim_s=900)
+        h.loop.on_tick = timed if before is None else (lambda loop: (before(loop), timed(loop)))
+    max_sim_s = 3600 if whole else 900
+    final = h.loop.run(max_sim_s=max_sim_s)
     t_tree = time.perf_counter() - t0
     t = time.perf_counter()
     report = finish_session(h, final, 0)  # with the 3D view: its queue drained, the file closed
@@ -375,19 +381,27 @@ def _session_3d(on: bool, root: str, k: int) -> dict:
     return out
 
 
-def run_scene3d(quick: bool = False) -> dict:
+def run_scene3d(quick: bool = False, rounds: int | None = None, whole: bool = False) -> dict:
     """The 3D recording's cost: whole sessions off and on in the order off-on-on-off (repeated:
     the machine's drift falls on both), the hook's time per tick, the sessions' median wall times and
-    their ratio, the file's size. Rerun's import is timed once, before them (a process pays it once)."""
+    their ratio, the file's size. ``wall_ratio_on_off`` is the median over the rounds of each round's
+    two on sessions against its two off ones: a 7 s session's wall spreads 10 % here between
+    minutes, and a round's four sessions share their minute. Rerun's import is timed once, before
+    them (a process pays it once)."""
     t = time.perf_counter()
     import rerun  # noqa: F401
 
     import_s = time.perf_counter() - t
     root = tempfile.mkdtemp(prefix="gazeteach-bench-scene3d-")
     runs = {"off": [], "on": []}
-    for _ in range(1 if quick else 3):
+    per_round = []
+    for _ in range(1 if quick else (rounds or ROUNDS_3D)):
+        walls = {False: 0.0, True: 0.0}
         for on in (False, True, True, False):
-            runs["on" if on else "off"].append(_session_3d(on, root, len(runs["on" if on else "off"])))
+            r = _session_3d(on, root, len(runs["on" if on else "off"]), whole)
+            runs["on" if on else "off"].append(r)
+            walls[on] += r["wall_s"]
+        per_round.append(walls[True] / walls[False])
     off_w = float(np.median([r["wall_s"] for r in runs["off"]]))
     on_w = float(np.median([r["wall_s"] for r in runs["on"]]))
     last = runs["on"][-1]
@@ -396,21 +410,31 @@ def run_scene3d(quick: bool = False) -> dict:
         "tick_overhead_ms_p99": float(max(r["hook_ms_p99"] for r in runs["on"])),
         "wall_s_off": off_w,
         "wall_s_on": on_w,
-        "wall_ratio_on_off": on_w / off_w,
+        "wall_ratio_on_off": float(np.median(per_round)),
+        "wall_ratio_rounds_min": float(min(per_round)),
+        "wall_ratio_rounds_max": float(max(per_round)),
+        "wall_ratio_of_medians": on_w / off_w,
         "rerun_import_s": import_s,
         "ticks_off": float(runs["off"][-1]["ticks"]),
         "ticks_on": float(last["ticks"]),
         "recording_mb": last["bytes"] / 1e6,
         "recording_mb_per_object": last["bytes"] / 1e6 / last["objects"],
     }
-    return {"bench": "dashboard-3d", "metrics": m, "quick": quick, "runs": runs}
+    return {
+        "bench": "dashboard-3d",
+        "metrics": m,
+        "quick": quick,
+        "whole": whole,
+        "runs": runs,
+        "round_ratios": per_round,
+    }
 
 
 def main(args) -> int:
     from .table import metric_lines
 
     if getattr(args, "view3d", False):
-        out = run_scene3d(args.quick)
+        out = run_scene3d(args.quick, getattr(args, "rounds", None), getattr(args, "whole", False))
         for name, rs in out["runs"].items():
             for r in rs:
                 extra = f", 3D start {r['start_s']:.2f} s" if "start_s" in r else ""

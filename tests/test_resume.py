@@ -72,6 +72,8 @@ def _one_mug(tmp_path, **session):
         data = yaml.safe_load(fh)
     data["teach"] = [{"object": "mug", "name": "mug"}]
     data["session"]["train"] = {"epochs": 4, "image_size": 96, "weights": ""}
+    # 24 frames (54 by the sweep's rate): what these sessions assert is where training resumes, not what it learns
+    data["session"]["record"] = {**data["session"].get("record", {}), "views": 24}
     data["session"].update(session)
     sc = tmp_path / "one.yaml"
     sc.write_text(yaml.safe_dump(data))
@@ -245,8 +247,9 @@ def _kill_in_phase(args, phase, frames=0, timeout_s=300):
 
 
 # the detector at 128 px (the quick scenario's 160 px costs these sessions 1.6 times the training, the
-# default 240 px four times): what they assert of the model is where it started and that it learned
-SMALL = ["--set", "train.image_size=128"]
+# default 240 px four times) on 30 frames an object: what they assert of the model is where it started
+# and that it learned
+SMALL = ["--set", "train.image_size=128", "--set", "record.views=30"]  # 30 frames an object (54 by the sweep's rate)
 # Killed before the cut object has a recording, a resumed session teaches that object again from
 # Track Gaze whichever of these phases it was in: what they test is where the dialogue restarts, not
 # training, so their sessions do not train (a trained session costs about three times as much). From
