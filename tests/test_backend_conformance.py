@@ -172,6 +172,7 @@ def _lockstep_session(tmp_path, name, strip):
 
     cfg = SessionConfig()
     cfg.tree.train, cfg.tree.lockstep = False, True
+    cfg.record.views = 24  # (54 by the sweep's rate) the same path and labels either way; half the frames to compare
     out = str(tmp_path / name)
     h = build_session("sim", scenario_from("quick", teach=[{"object": "mug", "name": "mug"}]), out, cfg)
     if strip:  # no truth in the frames, and no ground_truth capability for any leaf to ask for

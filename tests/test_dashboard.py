@@ -28,6 +28,9 @@ def _session(tmp_path, console=True, **dash):
     sc = scenario_from("quick", teach=[{"object": "mug", "name": "mug"}])
     cfg = SessionConfig()
     cfg.tree.train = False
+    # the sweep at the planned limits (record.speed_scale 0.4 by default): the page's session runs at
+    # the real pace, and what these tests look at ends before Record does or does not depend on it
+    cfg.record.speed_scale = 1.0
     h = build_session("sim", sc, str(tmp_path / "s"), cfg)
     d = start_dashboard(h, port=0, console=console, **dash)
     stop = threading.Event()

@@ -245,7 +245,12 @@ def test_training_out_of_memory_keeps_the_object_and_the_next_one_trains(tmp_pat
     h, rep, path = run(
         tmp_path,
         teach=[{"object": "mug", "name": "mug"}, {"object": "ball", "name": "ball"}],
-        session={"tree": {"train": True}, "train": {"epochs": 1, "image_size": 128}, "learn": {"mode": "sequential"}},
+        session={
+            "tree": {"train": True},
+            "train": {"epochs": 1, "image_size": 128},
+            "learn": {"mode": "sequential"},
+            "record": {"views": 24},  # (54 by the sweep's rate) the training's failure is what is tested
+        },
     )
     a, b = rep["objects"]
     assert a["outcome"] == "SUCCESS" and a["failure"] is None  # taught: recorded and labelled

@@ -193,7 +193,9 @@ def test_a_learner_killed_mid_training_never_stops_the_dialogue(tmp_path):
     recorded: the session ends SUCCESS with both objects taught, the person is told once, the
     report says which training failed and why, and the second object's request trains again (a
     new learner, from scratch: no model had landed)."""
-    sc = scenario_from("quick", session={"train": {"epochs": 2, "image_size": 128, "transfer": "s"}})
+    # 24 frames an object (54 by the sweep's rate): what it asserts is the dialogue's, not the model's
+    train = {"epochs": 2, "image_size": 128, "transfer": "s"}
+    sc = scenario_from("quick", session={"train": train, "record": {"views": 24}})
     cfg = SessionConfig()
     cfg.update({"learn": {"overhead_s": 60.0}})
     h = build_session("sim", sc, str(tmp_path / "s"), cfg)

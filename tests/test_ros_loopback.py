@@ -38,8 +38,9 @@ def one_mug(tmp_path, cfg=None, max_sim_s=200):
 @pytest.mark.slow
 def test_the_teach_tree_passes_over_the_ros_ports(tmp_path):
     sc = scenario_from("quick", teach=ONE_MUG)
-    # no training: what runs over the ROS ports ends with Label (Train reads the disk, not a port)
-    cfg = SessionConfig().set_from_strings(["tree.train=false"])
+    # no training: what runs over the ROS ports ends with Label (Train reads the disk, not a port);
+    # 24 frames (54 by the sweep's rate), each through CDR
+    cfg = SessionConfig().set_from_strings(["tree.train=false", "record.views=24"])
     rep = run_session("loopback", sc, str(tmp_path / "s"), cfg, quiet=True, max_sim_s=300)
     assert rep["final_status"] == "SUCCESS" and rep["backend"] == "loopback" and rep["detector"] is None
     o = rep["objects"][0]
@@ -283,7 +284,7 @@ def test_the_iros23_dialogue_over_the_ros_ports_boxes_by_the_hit_point_topic(tmp
 
     monkeypatch.setattr(rb, "sim_params", with_hits)
     cfg = SessionConfig().set_from_strings(
-        ["tree.dialogue=iros23", "segment.method=gaze", "label.method=ga-gbvs", "tree.train=false"]
+        ["tree.dialogue=iros23", "segment.method=gaze", "label.method=ga-gbvs", "tree.train=false", "record.views=24"]
     )
     rep = run_session(
         "loopback", scenario_from("quick", teach=ONE_MUG), str(tmp_path / "s"), cfg, quiet=True, max_sim_s=300
