@@ -13,7 +13,7 @@ reference to each watched blackboard value go on a queue. A thread of its own tu
 into Rerun entities, logged at the simulated time (timeline ``sim``) and tick (``tick``) they
 were seen at; a wrist frame at its own stamp, so each label lands on the frame it labels:
 
-    /panda/...                     the URDF (static) and its joints' transforms (/tf/<joint>)
+    /panda/...                     the URDF (static) and its joints' transforms (/tf)
     /world/table                   the table top (sim)
     /world/body_camera             pose, pinhole, rgb, depth of the frame the gaze was mapped onto
     /world/wrist_camera            pose, pinhole, rgb of each wrist frame; roi (the box projected
@@ -58,6 +58,7 @@ from gazeteach.keys import (
 )
 
 RECORDING = "scene.rrd"  # in the session directory, next to report.json
+WRIST = "/world/wrist_camera"
 WATCHED = (
     TEACH_GAZE_FRAME,
     TEACH_GAZE_LIVE,
@@ -80,9 +81,11 @@ JPEG_QUALITY = 75  # the cameras' images (measured: a 320 x 240 wrist frame 3.4 
 IMAGE_PLANE_M = 0.08  # m, the drawn frustum's depth
 SALIENCY_METHODS = ("ga-gbvs", "dga-gbvs")  # the labels made from a saliency map (gazeteach/labels.py)
 SALIENCY_OPACITY = 0.45  # the map over the wrist frame (drawn above the image, under the boxes): both seen
-# s of wall time between two sends of the joints' columns: the live arm lags by at most this; sent
-# every tick, 14 calls into Rerun a tick cost the session ~1 ms of wall a tick on 2 cores (measured)
-JOINTS_EVERY_S = 0.5
+# s of wall time between two sends of the columns (the joints, the wrist frames): the live arm and
+# wrist camera lag by at most this. Sent every tick, 14 calls into Rerun a tick cost the session ~1 ms
+# of wall a tick on 2 cores (measured); every 1.0 s instead saved 0.015 s of the thread's 0.23 s a
+# mug session (the sends' cost is mostly per row), not worth the lag
+COLUMNS_EVERY_S = 0.5
 # s of wall time between two looks at the queue: woken every tick, the thread took the interpreter
 # from the tick loop ~10 times a second more than it needs to (the live view lags by at most this)
 DRAIN_S = 0.1
@@ -171,6 +174,45 @@ def _urdf_of(backend) -> str | None:
     return path if os.path.exists(path) else None
 
 
+def joint_transforms(joints, q: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Each URDF joint's transform, parent link to child link, at each row of ``q`` (ticks x
+    joints): translations (joints x ticks x 3) and quaternions (x, y, z, w). The URDF's rule
+    (origin xyz and fixed-axis rpy, then the motion along or about the joint's axis) vectorised
+    with scipy, as Rerun's UrdfJoint.compute_transform does it one value at a time in Rust but
+    behind a Python conversion of 0.05 ms a row (measured; the two agree, tests/test_scene3d.py).
+    Values outside a joint's limits are clamped to them, as there."""
+    from scipy.spatial.transform import Rotation
+
+    q = np.asarray(q, float).reshape(len(q), -1)
+    tr, quat = [], []
+    for k, j in enumerate(joints):
+        v = q[:, k]
+        if j.joint_type in ("revolute", "prismatic") and j.limit_lower < j.limit_upper:
+            v = np.clip(v, j.limit_lower, j.limit_upper)
+        origin = Rotation.from_euler("xyz", j.origin_rpy)  # lower case: fixed axes, as URDF's rpy
+        axis = np.asarray(j.axis, float)
+        xyz = np.tile(np.asarray(j.origin_xyz, float), (len(v), 1))
+        if j.joint_type == "prismatic":
+            tr.append(xyz + origin.apply(np.outer(v, axis)))
+            quat.append(np.tile(origin.as_quat(), (len(v), 1)))
+        else:  # revolute, continuous
+            tr.append(xyz)
+            quat.append((origin * Rotation.from_rotvec(np.outer(v, axis))).as_quat())
+    return np.array(tr).reshape(len(joints), len(q), 3), np.array(quat).reshape(len(joints), len(q), 4)
+
+
+def _jpeg(rgb) -> bytes | None:
+    """An RGB image as JPEG bytes. OpenCV's encoder lets go of the interpreter (Rerun's compress()
+    goes through PIL); cvtColor turns the channels in 0.01 ms where numpy's reversed copy took 0.4 ms
+    holding it (a 320 x 240 frame, measured)."""
+    import cv2
+
+    ok, jpg = cv2.imencode(
+        ".jpg", cv2.cvtColor(np.ascontiguousarray(rgb), cv2.COLOR_RGB2BGR), [cv2.IMWRITE_JPEG_QUALITY, JPEG_QUALITY]
+    )
+    return jpg.tobytes() if ok else None
+
+
 class Scene3D:
     """The 3D recording of one session (module docstring). ``start`` opens it, ``on_tick`` is the
     loop's hook, ``stop`` drains the queue and closes the file."""
@@ -189,12 +231,15 @@ class Scene3D:
         self._seen: dict = {}  # key -> the version last logged
         self._last_q = None
         self._joint_rows: list = []  # (tick, sim s, q) not yet sent
-        self._joints_sent = 0.0  # monotonic s of the last send
+        self._columns_sent = 0.0  # monotonic s of the last send
+        self._joint_sent: dict = {}  # joint name -> the value last sent
         self._true_headset = None
         self._path_pts: list = []
+        self._wrist_rows: list = []  # (tick, stamp, T_base_cam, jpeg, projected box) not yet sent
         self._path_at = None  # (sim s, tick) of the newest wrist frame whose path is not logged yet
         self._tick = 0  # the tick being logged
         self._epochs = 0
+        self._saliency_shown = False  # a saliency map is up on the wrist view
         self._wrist_size = None  # (w, h) of the wrist camera, read with the first saliency map
         self.truth = backend.capability("ground_truth")
         self.joints: list = []  # the URDF's moving joints (read by the logging thread first)
@@ -284,7 +329,7 @@ class Scene3D:
                 if not self._stop:
                     self._cv.wait(DRAIN_S)
                 if not self._q and self._stop:
-                    self._send_joints()
+                    self._send_columns()
                     return
             items = [self._q.popleft() for _ in range(len(self._q))]
             for it in items:
@@ -293,16 +338,25 @@ class Scene3D:
                 except Exception as e:  # a bad value costs its entity, never the session
                     self._error(f"tick {it[0]}: {type(e).__name__}: {e}")
                 self.logged += 1
-            self._log_path()
-            if self._stop or time.monotonic() - self._joints_sent >= JOINTS_EVERY_S:
-                try:
-                    self._send_joints()
-                except Exception as e:
-                    self._error(f"joints: {type(e).__name__}: {e}")
+            if self._stop or time.monotonic() - self._columns_sent >= COLUMNS_EVERY_S:
+                self._send_columns()
+
+    def _send_columns(self):
+        """What is sent in columns (the joints, the wrist frames), every COLUMNS_EVERY_S and at the end."""
+        self._columns_sent = time.monotonic()
+        for what, send in (
+            ("joints", self._send_joints),
+            ("wrist frames", self._send_wrist),
+            ("wrist path", self._log_path),
+        ):
+            try:
+                send()
+            except Exception as e:
+                self._error(f"{what}: {type(e).__name__}: {e}")
 
     def _log_path(self):
         """The wrist camera's path so far, at the tick of its newest frame: the whole strip is
-        re-sent each time, so once per look at the queue (DRAIN_S) and not once per frame."""
+        re-sent each time, so with the columns (COLUMNS_EVERY_S) and not once per frame."""
         if self._path_at is None:
             return
         (t, tick), self._path_at = self._path_at, None
@@ -321,20 +375,39 @@ class Scene3D:
             self.errors.append(text)
 
     def _send_joints(self):
-        """The joints of every tick the arm moved since the last call, one column per joint: a
-        Transform3D logged per joint per tick cost 16 ms of this thread's time a tick (measured)."""
+        """The joints of every tick the arm moved since the last call, in one send to ``/tf`` (a
+        row per joint and tick, named by its parent and child frames as ROS's /tf is). A Transform3D
+        logged per joint per tick cost 16 ms of this thread's time a tick; a send per joint through
+        Rerun's compute_transform_columns 7.7 ms a send (measured, bench/README)."""
         rows, self._joint_rows = self._joint_rows, []
-        self._joints_sent = time.monotonic()
         if not rows:
             return
-        rr = self.rr
-        idx = [
-            rr.TimeColumn("tick", sequence=[r[0] for r in rows]),
-            rr.TimeColumn("sim", duration=[r[1] for r in rows]),
-        ]
         q = np.array([r[2] for r in rows])
-        for k, j in enumerate(self.joints[: q.shape[1]]):
-            self.rec.send_columns(f"/tf/{j.name}", indexes=idx, columns=j.compute_transform_columns(q[:, k].tolist()))
+        moved = [
+            k for k, j in enumerate(self.joints[: q.shape[1]]) if not np.all(q[:, k] == self._joint_sent.get(j.name))
+        ]
+        if not moved:
+            return  # only joints that held still (the fingers, mostly): their last transforms hold
+        js = [self.joints[k] for k in moved]
+        tr, quat = joint_transforms(js, q[:, moved])
+        for k, j in zip(moved, js):
+            self._joint_sent[j.name] = q[-1, k]
+        rr, n = self.rr, len(rows)
+        idx = [
+            # lists, not numpy's floats: Rerun truncates those to the nanosecond (0.1 s -> 99999999 ns)
+            rr.TimeColumn("tick", sequence=[r[0] for r in rows] * len(js)),
+            rr.TimeColumn("sim", duration=[r[1] for r in rows] * len(js)),
+        ]
+        self.rec.send_columns(
+            "/tf",
+            indexes=idx,
+            columns=rr.Transform3D.columns(
+                translation=tr.reshape(-1, 3),
+                quaternion=quat.reshape(-1, 4),
+                parent_frame=np.repeat([j.parent_link for j in js], n),
+                child_frame=np.repeat([j.child_link for j in js], n),
+            ),
+        )
 
     def _changed(self, key, value, version) -> bool:
         old = self._seen.get(key, (None, 0))  # a key still unset logs nothing
@@ -373,31 +446,71 @@ class Scene3D:
         if axes:
             self.rec.log(path, rr.TransformAxes3D(axis_length=axes))
 
+    def _pinhole(self, path, K):
+        """The camera's intrinsics, logged when they change (they hold by Rerun's latest-at)."""
+        if self._pinholes.get(path) == K:
+            return
+        self._pinholes[path] = K
+        self.rec.log(
+            path,
+            self.rr.Pinhole(
+                focal_length=[K.fx, K.fy],
+                principal_point=[K.cx, K.cy],
+                resolution=[K.width, K.height],
+                camera_xyz=self.rr.ViewCoordinates.RDF,
+                image_plane_distance=IMAGE_PLANE_M,
+            ),
+        )
+
     def _camera(self, path, frame, depth=False):
         rr, rec = self.rr, self.rec
-        K = frame.intrinsics
         self._pose(path, frame.T_base_cam)
-        if self._pinholes.get(path) != K:  # a camera's intrinsics hold until they change (Rerun's latest-at)
-            self._pinholes[path] = K
-            rec.log(
-                path,
-                rr.Pinhole(
-                    focal_length=[K.fx, K.fy],
-                    principal_point=[K.cx, K.cy],
-                    resolution=[K.width, K.height],
-                    camera_xyz=rr.ViewCoordinates.RDF,
-                    image_plane_distance=IMAGE_PLANE_M,
-                ),
-            )
-        import cv2  # its encoder lets go of the interpreter; Rerun's compress() goes through PIL
-
-        bgr = np.ascontiguousarray(frame.rgb[:, :, ::-1])
-        ok, jpg = cv2.imencode(".jpg", bgr, [cv2.IMWRITE_JPEG_QUALITY, JPEG_QUALITY])
-        if ok:
-            rec.log(f"{path}/rgb", rr.EncodedImage(contents=jpg.tobytes(), media_type="image/jpeg"))
+        self._pinhole(path, frame.intrinsics)
+        jpg = _jpeg(frame.rgb)
+        if jpg is not None:
+            rec.log(f"{path}/rgb", rr.EncodedImage(contents=jpg, media_type="image/jpeg"))
         if depth:
             mm = np.round(np.nan_to_num(frame.depth, nan=0.0, posinf=0.0) * 1000.0).clip(0, 65535).astype(np.uint16)
             rec.log(f"{path}/depth", rr.DepthImage(mm, meter=1000.0))  # 16-bit mm, as the session stores it
+
+    def _send_wrist(self):
+        """The wrist frames seen since the last call, in columns: their poses, images and projected
+        boxes, each row at its frame's stamp and the tick it was seen at. Logged frame by frame, a
+        frame's three ``log`` calls held the interpreter about 1 ms (measured, bench/README)."""
+        rows, self._wrist_rows = self._wrist_rows, []
+        if not rows:
+            return
+        rr, rec = self.rr, self.rec
+
+        def index(sel):
+            return [
+                rr.TimeColumn("tick", sequence=[r[0] for r in sel]),
+                rr.TimeColumn("sim", duration=[r[1] for r in sel]),
+            ]
+
+        T = np.stack([r[2] for r in rows])
+        rec.send_columns(
+            WRIST, indexes=index(rows), columns=rr.Transform3D.columns(translation=T[:, :3, 3], mat3x3=T[:, :3, :3])
+        )
+        img = [r for r in rows if r[3] is not None]
+        if img:
+            rec.send_columns(
+                f"{WRIST}/rgb",
+                indexes=index(img),
+                columns=rr.EncodedImage.columns(blob=[r[3] for r in img], media_type=["image/jpeg"] * len(img)),
+            )
+        boxed = [np.asarray(r[4], float) for r in rows if r[4] is not None]  # a frame without one: no box shown
+        b = np.array(boxed).reshape(-1, 4)
+        rec.send_columns(
+            f"{WRIST}/roi",
+            indexes=index(rows),
+            columns=rr.Boxes2D.columns(
+                centers=(b[:, :2] + b[:, 2:]) / 2,
+                half_sizes=(b[:, 2:] - b[:, :2]) / 2,
+                colors=[[0, 200, 255]] * len(b),
+                labels=["projected"] * len(b),
+            ).partition([int(r[4] is not None) for r in rows]),
+        )
 
     def _calibration_error(self, cal):
         if cal is None or self._true_headset is None:
@@ -532,32 +645,34 @@ def _on_plan(s: Scene3D, plan, vals, n, t):
 
 
 def _on_last_view(s: Scene3D, f, vals, n, t):
+    """A wrist frame: its pinhole now (when it changes), its pose, image and projected box queued
+    for the next columns (Scene3D._send_wrist), every COLUMNS_EVERY_S like the joints'."""
     if f is None:
         return
-    rr, rec = s.rr, s.rec
-    rec.set_time("sim", duration=f.stamp)  # the frame at its own stamp: its label lands on it
-    s._camera("/world/wrist_camera", f)
+    s.rec.set_time("sim", duration=f.stamp)  # the frame at its own stamp: its label lands on it
+    s._pinhole(WRIST, f.intrinsics)
+    s.rec.set_time("sim", duration=t)
+    box = None
     est = vals[TEACH_ESTIMATE]
     if est is not None and len(est.points):
         from gazeteach.labels import projection_roi
 
         box, _ = projection_roi(est.points, f.T_base_cam, f.intrinsics, None, 20)
-        if box is not None:
-            rec.log(
-                "/world/wrist_camera/roi",
-                rr.Boxes2D(array=[box], array_format=rr.Box2DFormat.XYXY, colors=[[0, 200, 255]], labels=["projected"]),
-            )
-    s._path_pts.append(np.asarray(f.T_base_cam)[:3, 3])
-    s._path_at = (t, s._tick)  # the path is logged once per look at the queue (_log_path), not per frame
-    rec.set_time("sim", duration=t)
+    T = np.asarray(f.T_base_cam, float)
+    s._wrist_rows.append((s._tick, float(f.stamp), T, _jpeg(f.rgb), box))
+    s._path_pts.append(T[:3, 3])
+    s._path_at = (t, s._tick)  # the path is logged with the columns (_log_path), not per frame
 
 
 def _on_labels(s: Scene3D, labels, vals, n, t):
-    """Label's boxes, each logged on the wrist frame it labels (at that frame's stamp)."""
+    """Label's boxes, each on the wrist frame it labels (at that frame's stamp, the tick Label made
+    them), and the saliency map a frame's label was made from, in columns: one ``log`` per frame
+    held the interpreter 0.45 ms a frame (measured)."""
     d = vals[TEACH_OBJECT_DIR]
     if labels is None or not d or not os.path.isdir(os.path.join(d, "roi")):
         return
     rr, rec = s.rr, s.rec
+    rows = []  # (stamp, boxes, names, the saliency map's JPEG or None)
     for roi_path in sorted(glob.glob(os.path.join(d, "roi", "*.json"))):
         name = os.path.basename(roi_path)
         try:
@@ -567,44 +682,57 @@ def _on_labels(s: Scene3D, labels, vals, n, t):
                 stamp = float(json.load(fh)["stamp"])
         except (OSError, ValueError, KeyError):
             continue  # a frame cut short: its label is not shown
-        boxes = [lab["box"] for lab in roi.get("labels", []) if lab.get("box") is not None]
-        names = [f"{lab.get('class', '')} {lab.get('method', roi.get('method', ''))}".strip() for lab in roi["labels"]]
-        rec.set_time("sim", duration=stamp)
-        _saliency(s, d, name, roi)
-        rec.log(
-            "/world/wrist_camera/label",
-            rr.Boxes2D(array=boxes, array_format=rr.Box2DFormat.XYXY, colors=[[0, 230, 0]], labels=names[: len(boxes)])
-            if boxes
-            else rr.Clear(recursive=False),
+        labs = [lab for lab in roi.get("labels", []) if lab.get("box") is not None]
+        names = [f"{lab.get('class', '')} {lab.get('method', roi.get('method', ''))}".strip() for lab in labs]
+        rows.append((stamp, [lab["box"] for lab in labs], names, _saliency(s, d, name, roi)))
+    if not rows:
+        return
+    idx = [rr.TimeColumn("tick", sequence=[s._tick] * len(rows)), rr.TimeColumn("sim", duration=[r[0] for r in rows])]
+    b = np.array([box for r in rows for box in r[1]], float).reshape(-1, 4)
+    rec.send_columns(
+        f"{WRIST}/label",
+        indexes=idx,
+        columns=rr.Boxes2D.columns(
+            centers=(b[:, :2] + b[:, 2:]) / 2,
+            half_sizes=(b[:, 2:] - b[:, :2]) / 2,
+            colors=[[0, 230, 0]] * len(b),
+            labels=[nm for r in rows for nm in r[2]],
+        ).partition([len(r[1]) for r in rows]),  # a frame without a label: an empty row, no box shown
+    )
+    maps = [r[3] for r in rows if r[3] is not None]
+    if maps or s._saliency_shown:  # nothing to take down and nothing to show: no rows
+        rec.send_columns(
+            f"{WRIST}/saliency",
+            indexes=idx,
+            columns=rr.EncodedImage.columns(
+                blob=maps,
+                media_type=["image/jpeg"] * len(maps),
+                opacity=[SALIENCY_OPACITY] * len(maps),
+                draw_order=[-5.0] * len(maps),
+            ).partition([int(r[3] is not None) for r in rows]),  # an empty row: the map taken down
         )
-    rec.set_time("sim", duration=t)
+        s._saliency_shown = rows[-1][3] is not None
 
 
-def _saliency(s: Scene3D, d: str, name: str, roi: dict):
-    """The saliency map the frame's own label was made from (saliency/NNNN.png), over the wrist
-    frame at the camera's resolution; cleared on a frame whose label is not a saliency one."""
+def _saliency(s: Scene3D, d: str, name: str, roi: dict) -> bytes | None:
+    """The saliency map the frame's own label was made from (saliency/NNNN.png) as a JPEG heat map
+    at the wrist camera's resolution; None for a frame whose label is not a saliency one."""
     import cv2
 
-    rr, rec = s.rr, s.rec
     own = [lab for lab in roi.get("labels", []) if lab.get("own")]
     png = os.path.join(d, "saliency", name[:-5] + ".png")
     m = None
     if own and own[0].get("method") in SALIENCY_METHODS and os.path.exists(png):
         m = cv2.imread(png, cv2.IMREAD_GRAYSCALE)
     if m is None:
-        rec.log("/world/wrist_camera/saliency", rr.Clear(recursive=False))
-        return
+        return None
     if s._wrist_size is None:
         with open(os.path.join(d, "camera_info.json")) as fh:
             info = json.load(fh)
         s._wrist_size = (int(info["width"]), int(info["height"]))
     heat = cv2.applyColorMap(cv2.resize(m, s._wrist_size, interpolation=cv2.INTER_LINEAR), cv2.COLORMAP_JET)
     ok, jpg = cv2.imencode(".jpg", heat, [cv2.IMWRITE_JPEG_QUALITY, JPEG_QUALITY])  # BGR in, as cv2 wants
-    if ok:
-        rec.log(
-            "/world/wrist_camera/saliency",
-            rr.EncodedImage(contents=jpg.tobytes(), media_type="image/jpeg", opacity=SALIENCY_OPACITY, draw_order=-5.0),
-        )
+    return jpg.tobytes() if ok else None
 
 
 def _on_progress(s: Scene3D, prog, vals, n, t):
@@ -661,11 +789,12 @@ def read_entities(path: str) -> dict:
     for c in RrdReader(path).stream().to_chunks():
         rb = c.to_record_batch()
         names = rb.schema.names
-        sims = rb.column("sim").to_pylist() if "sim" in names else [None] * rb.num_rows
+        # the simulated time as integer nanoseconds (a timedelta holds microseconds only)
+        sims = rb.column("sim").cast("int64").to_pylist() if "sim" in names else [None] * rb.num_rows
         ticks = rb.column("tick").to_pylist() if "tick" in names else [None] * rb.num_rows
         rows = out.setdefault(c.entity_path, [])
         for s, k in zip(sims, ticks):
-            rows.append((None if s is None else round(s.total_seconds(), 6), k))
+            rows.append((None if s is None else round(s / 1e9, 6), k))
     return {e: sorted(r, key=lambda x: (x[0] is not None, x[0] or 0, x[1] or 0)) for e, r in out.items()}
 
 

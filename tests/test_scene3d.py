@@ -100,7 +100,7 @@ def test_a_session_recording_has_each_entity_at_the_time_it_happened_live_and_re
         assert e in ents, e
     # the robot: its URDF static, its joints every tick the arm moved, through Record
     assert any(e.startswith("/panda/collision_geometries/") for e in ents)
-    j1 = [k for _, k in ents["/tf/panda_joint1"]]
+    j1 = _tf_ticks(os.path.join(root, "scene.rrd"), "panda_link1")
     assert len(j1) > 100 and max(j1) > ticks_of["Record"] - 10
     # every wrist frame at its own stamp, with Label's box on it at the same stamp
     obj = glob.glob(os.path.join(root, "dataset", "*", "*", "pose"))[0]
@@ -248,6 +248,58 @@ def test_a_wrist_frame_at_its_own_stamp_with_its_label_the_training_curve_and_de
     assert ents["/world/body_camera/detections"] == [(6.0, 15)]
 
 
+def _tf_ticks(path: str, child: str) -> list:
+    """The ticks of /tf's rows that move the URDF link ``child``."""
+    from rerun.chunk import RrdReader
+
+    out = []
+    for c in RrdReader(path).stream().to_chunks():
+        if c.entity_path == "/tf":
+            rb = c.to_record_batch()
+            frames = rb.column("Transform3D:child_frame").to_pylist()
+            out += [k for k, f in zip(rb.column("tick").to_pylist(), frames) if f == [child]]
+    return sorted(out)
+
+
+URDF = """<robot name="r">
+  <link name="a"/><link name="b"/><link name="c"/><link name="d"/>
+  <joint name="ab" type="revolute"><parent link="a"/><child link="b"/>
+    <origin xyz="0.1 -0.2 0.3" rpy="0.3 -0.4 0.5"/><axis xyz="0.6 0 0.8"/>
+    <limit lower="-1.0" upper="1.5" effort="1" velocity="1"/></joint>
+  <joint name="bc" type="prismatic"><parent link="b"/><child link="c"/>
+    <origin xyz="0 0.05 0" rpy="-0.7 0.2 1.1"/><axis xyz="0 1 0"/>
+    <limit lower="0" upper="0.04" effort="1" velocity="1"/></joint>
+  <joint name="cd" type="continuous"><parent link="c"/><child link="d"/>
+    <origin xyz="0 0 0.1" rpy="0 1.2 0"/><axis xyz="1 0 0"/></joint>
+</robot>
+"""
+
+
+def test_the_joints_transforms_are_rerun_s_own(tmp_path):
+    """joint_transforms (vectorised) against Rerun's UrdfJoint.compute_transform_columns, on
+    joints whose origins turn about all three axes, a prismatic one, and values past the limits."""
+    import warnings
+
+    from rerun.urdf import UrdfTree
+
+    from app.scene3d import joint_transforms
+
+    (tmp_path / "r.urdf").write_text(URDF)
+    joints = UrdfTree.from_file_path(str(tmp_path / "r.urdf")).joints()
+    q = np.random.default_rng(0).uniform(-2.0, 2.0, (25, 3))
+    tr, quat = joint_transforms(joints, q)
+    for k, j in enumerate(joints):
+        with warnings.catch_warnings():
+            warnings.simplefilter("ignore")  # Rerun warns of each value it clamps
+            cols = j.compute_transform_columns(q[:, k].tolist())
+        rb = {c.component_descriptor().component: c.as_arrow_array() for c in cols}
+        want_t = np.array(rb["Transform3D:translation"].flatten().to_pylist(), float).reshape(-1, 3)
+        want_q = np.array(rb["Transform3D:quaternion"].flatten().to_pylist(), float).reshape(-1, 4)
+        np.testing.assert_allclose(tr[k], want_t, atol=1e-6)
+        sign = np.sign(np.sum(want_q * quat[k], 1))[:, None]  # q and -q are one rotation
+        np.testing.assert_allclose(sign * quat[k], want_q, atol=1e-6)
+
+
 def _rows_with(path: str, entity: str) -> list:
     """(sim s, the components' column names) of each row of an entity, in time order."""
     from rerun.chunk import RrdReader
@@ -258,9 +310,10 @@ def _rows_with(path: str, entity: str) -> list:
             continue
         rb = c.to_record_batch()
         kinds = " ".join(n for n in rb.schema.names if ":" in n)
-        for k, sim in enumerate(rb.column("sim").to_pylist()):
-            present = " ".join(n for n in kinds.split() if rb.column(n)[k].is_valid)
-            rows.append((round(sim.total_seconds(), 6), present))
+        for k, sim in enumerate(rb.column("sim").cast("int64").to_pylist()):
+            # a component cleared (null) or an empty row of a partitioned column (nothing drawn): absent
+            present = " ".join(n for n in kinds.split() if rb.column(n)[k].is_valid and len(rb.column(n)[k].as_py()))
+            rows.append((round(sim / 1e9, 6), present))
     return sorted(rows)
 
 
