@@ -81,10 +81,10 @@ JPEG_QUALITY = 75  # the cameras' images (measured: a 320 x 240 wrist frame 3.4 
 IMAGE_PLANE_M = 0.08  # m, the drawn frustum's depth
 SALIENCY_METHODS = ("ga-gbvs", "dga-gbvs")  # the labels made from a saliency map (gazeteach/labels.py)
 SALIENCY_OPACITY = 0.45  # the map over the wrist frame (drawn above the image, under the boxes): both seen
-# s of wall time between two sends of the columns (the joints, the wrist frames): the live arm and
-# wrist camera lag by at most this. Sent every tick, 14 calls into Rerun a tick cost the session ~1 ms
-# of wall a tick on 2 cores (measured); every 1.0 s instead saved 0.015 s of the thread's 0.23 s a
-# mug session (the sends' cost is mostly per row), not worth the lag
+# s of wall time between two sends of the columns (the joints, the wrist frames and path): the live
+# arm and wrist camera lag by at most this. Sent every tick, 14 calls into Rerun a tick cost the
+# session ~1 ms of wall a tick on 2 cores (measured); every 1 s instead of 0.5 s saved about 0.015 s
+# of the logging thread's 0.2 s a mug session, not seen in the wall ratio (bench/README): not worth the lag
 COLUMNS_EVERY_S = 0.5
 # s of wall time between two looks at the queue: woken every tick, the thread took the interpreter
 # from the tick loop ~10 times a second more than it needs to (the live view lags by at most this)
@@ -224,6 +224,7 @@ class Scene3D:
         self.taken: list[int] = []  # ports asked for that were in use
         self.logged = 0  # queue items turned into entities
         self.errors: list[str] = []  # the first values that could not be logged (the session went on)
+        self.thread_cpu_s = None  # the logging thread's CPU seconds, when it has ended
         self._q: collections.deque = collections.deque()
         self._cv = threading.Condition()
         self._stop = False
@@ -330,6 +331,7 @@ class Scene3D:
                     self._cv.wait(DRAIN_S)
                 if not self._q and self._stop:
                     self._send_columns()
+                    self.thread_cpu_s = time.thread_time()
                     return
             items = [self._q.popleft() for _ in range(len(self._q))]
             for it in items:
@@ -540,7 +542,14 @@ class Scene3D:
             self.rec.flush()
             self.rec.disconnect()
         size = os.path.getsize(self.path) if os.path.exists(self.path) else 0
-        return {"path": self.path, "bytes": size, "ticks_logged": self.logged, "errors": list(self.errors)}
+        cpu = None if self.thread_cpu_s is None else round(self.thread_cpu_s, 4)
+        return {
+            "path": self.path,
+            "bytes": size,
+            "ticks_logged": self.logged,
+            "thread_cpu_s": cpu,
+            "errors": list(self.errors),
+        }
 
 
 # ------------------------------------------------------------------ one handler per watched key

@@ -375,6 +375,7 @@ def _session_3d(on: bool, root: str, k: int, whole: bool = False) -> dict:
             hook_ms_p50=1000 * float(np.median(hook_s)),
             hook_ms_p99=1000 * float(np.percentile(hook_s, 99)),
             bytes=report["scene3d"]["bytes"],
+            thread_cpu_s=report["scene3d"]["thread_cpu_s"],
             objects=len(report.get("objects") or []) or 1,
             errors=report["scene3d"]["errors"],
         )
@@ -393,6 +394,9 @@ def run_scene3d(quick: bool = False, rounds: int | None = None, whole: bool = Fa
 
     import_s = time.perf_counter() - t
     root = tempfile.mkdtemp(prefix="gazeteach-bench-scene3d-")
+    # a process's first session is its slowest (imports, caches, allocator): run one untimed, so the
+    # first round's off sessions are not the slower for it
+    warm_s = _session_3d(False, root, -1, whole)["wall_s"]
     runs = {"off": [], "on": []}
     per_round = []
     for _ in range(1 if quick else (rounds or ROUNDS_3D)):
@@ -414,6 +418,11 @@ def run_scene3d(quick: bool = False, rounds: int | None = None, whole: bool = Fa
         "wall_ratio_rounds_min": float(min(per_round)),
         "wall_ratio_rounds_max": float(max(per_round)),
         "wall_ratio_of_medians": on_w / off_w,
+        # the logging thread's CPU against the off sessions' wall: what it adds on this machine's two
+        # cores, where its Rerun calls hold the interpreter the tick loop runs in (bench/README)
+        "thread_cpu_s": float(np.median([r["thread_cpu_s"] for r in runs["on"]])),
+        "thread_cpu_share": float(np.median([r["thread_cpu_s"] for r in runs["on"]])) / off_w,
+        "warmup_s": warm_s,
         "rerun_import_s": import_s,
         "ticks_off": float(runs["off"][-1]["ticks"]),
         "ticks_on": float(last["ticks"]),
