@@ -102,7 +102,8 @@ def add_command(sub) -> None:
         dest="view3d",
         action="store_true",
         help="dashboard: the 3D recording's cost, whole sessions off, on, on, off in rounds (--rounds, default 8; "
-        "--quick: one): its hook's time per tick, the sessions' wall times and their ratio, the file's size",
+        "--quick: one; an untimed warm-up first): its hook's time per tick, the sessions' wall times and their ratio, "
+        "the logging thread's CPU, the file's size",
     )
     b.add_argument("--rounds", type=int, help="dashboard --3d: rounds of off, on, on, off sessions (default 8)")
     b.add_argument(
