@@ -32,6 +32,7 @@ from __future__ import annotations
 import collections
 import glob
 import json
+import operator
 import os
 import socket
 import threading
@@ -75,6 +76,7 @@ WATCHED = (
     DETECT_DETECTIONS,
     TEACH_OBJECT_DIR,  # read by the labels' handler
 )
+_LIVE, _PROGRESS = WATCHED.index(TEACH_GAZE_LIVE), WATCHED.index(DETECTOR_PROGRESS)  # the values that grow in place
 RAYS_SHOWN = 30  # the newest gaze rays drawn (a ray every 1/60 s: half a second of gaze)
 RAY_M = 1.5  # m, how far a gaze ray is drawn from the headset
 JPEG_QUALITY = 75  # the cameras' images (measured: a 320 x 240 wrist frame 3.4 kB; the body depth, raw 16-bit, 615 kB)
@@ -178,27 +180,34 @@ def joint_transforms(joints, q: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     """Each URDF joint's transform, parent link to child link, at each row of ``q`` (ticks x
     joints): translations (joints x ticks x 3) and quaternions (x, y, z, w). The URDF's rule
     (origin xyz and fixed-axis rpy, then the motion along or about the joint's axis) vectorised
-    with scipy, as Rerun's UrdfJoint.compute_transform does it one value at a time in Rust but
-    behind a Python conversion of 0.05 ms a row (measured; the two agree, tests/test_scene3d.py).
-    Values outside a joint's limits are clamped to them, as there."""
+    with scipy over all joints and rows at once, as Rerun's UrdfJoint.compute_transform does it one
+    value at a time in Rust but behind a Python conversion of 0.05 ms a row (measured; the two
+    agree, tests/test_scene3d.py). Values outside a joint's limits are clamped to them, as there."""
     from scipy.spatial.transform import Rotation
 
-    q = np.asarray(q, float).reshape(len(q), -1)
-    tr, quat = [], []
-    for k, j in enumerate(joints):
-        v = q[:, k]
-        if j.joint_type in ("revolute", "prismatic") and j.limit_lower < j.limit_upper:
-            v = np.clip(v, j.limit_lower, j.limit_upper)
-        origin = Rotation.from_euler("xyz", j.origin_rpy)  # lower case: fixed axes, as URDF's rpy
-        axis = np.asarray(j.axis, float)
-        xyz = np.tile(np.asarray(j.origin_xyz, float), (len(v), 1))
-        if j.joint_type == "prismatic":
-            tr.append(xyz + origin.apply(np.outer(v, axis)))
-            quat.append(np.tile(origin.as_quat(), (len(v), 1)))
-        else:  # revolute, continuous
-            tr.append(xyz)
-            quat.append((origin * Rotation.from_rotvec(np.outer(v, axis))).as_quat())
-    return np.array(tr).reshape(len(joints), len(q), 3), np.array(quat).reshape(len(joints), len(q), 4)
+    nj = len(joints)
+    q = np.asarray(q, float).reshape(len(q), -1)[:, :nj]
+    n = len(q)
+    limited = [j.joint_type in ("revolute", "prismatic") and j.limit_lower < j.limit_upper for j in joints]
+    lo = np.array([j.limit_lower if ok else -np.inf for j, ok in zip(joints, limited)])
+    hi = np.array([j.limit_upper if ok else np.inf for j, ok in zip(joints, limited)])
+    v = np.clip(q, lo, hi).T.reshape(-1, 1)  # joint-major: joint 0's rows, then joint 1's
+    prismatic = np.repeat([j.joint_type == "prismatic" for j in joints], n)[:, None]
+    motion = np.repeat(np.array([j.axis for j in joints], float).reshape(nj, 3), n, axis=0) * v
+    # lower case: fixed axes, as URDF's rpy
+    origin = Rotation.from_euler("xyz", np.array([j.origin_rpy for j in joints], float).reshape(nj, 3))
+    origin = Rotation.from_quat(np.repeat(origin.as_quat(), n, axis=0))
+    xyz = np.repeat(np.array([j.origin_xyz for j in joints], float).reshape(nj, 3), n, axis=0)
+    tr = xyz + np.where(prismatic, origin.apply(motion), 0.0)
+    quat = (origin * Rotation.from_rotvec(np.where(prismatic, 0.0, motion))).as_quat()
+    return tr.reshape(nj, n, 3), quat.reshape(nj, n, 4)
+
+
+def _durations(seconds) -> np.ndarray:
+    """Simulated seconds as the nanoseconds of Rerun's duration timeline, rounded (a numpy float
+    column is truncated there: 0.1 s -> 99 999 999 ns) and as one array: a list is turned one value
+    at a time in Python, 0.017 ms a value (measured)."""
+    return np.round(np.asarray(seconds, float) * 1e9).astype(np.int64).astype("timedelta64[ns]")
 
 
 def _jpeg(rgb) -> bytes | None:
@@ -229,7 +238,8 @@ class Scene3D:
         self._cv = threading.Condition()
         self._stop = False
         self._thread = None
-        self._seen: dict = {}  # key -> the version last logged
+        self._vals = (None,) * len(WATCHED)  # the references last logged, in WATCHED's order
+        self._versions = (0, 0)  # the gaze batches' and the epochs' counts last logged
         self._last_q = None
         self._joint_rows: list = []  # (tick, sim s, q) not yet sent
         self._columns_sent = 0.0  # monotonic s of the last send
@@ -306,10 +316,10 @@ class Scene3D:
     def on_tick(self, loop):
         """The loop's hook: the time, the joints and references, queued (module docstring)."""
         st = Blackboard.storage
-        vals = {k: st.get(k) for k in WATCHED}
-        live = vals[TEACH_GAZE_LIVE]
+        vals = tuple(map(st.get, WATCHED))  # references, in WATCHED's order
+        live = vals[_LIVE]
         gaze_n = len(live["batches"]) if live else 0
-        prog = vals[DETECTOR_PROGRESS]
+        prog = vals[_PROGRESS]
         epochs = len(prog.get("history") or []) if prog else 0
         head = None
         if self.truth is not None:
@@ -396,9 +406,8 @@ class Scene3D:
             self._joint_sent[j.name] = q[-1, k]
         rr, n = self.rr, len(rows)
         idx = [
-            # lists, not numpy's floats: Rerun truncates those to the nanosecond (0.1 s -> 99999999 ns)
-            rr.TimeColumn("tick", sequence=[r[0] for r in rows] * len(js)),
-            rr.TimeColumn("sim", duration=[r[1] for r in rows] * len(js)),
+            rr.TimeColumn("tick", sequence=np.tile([r[0] for r in rows], len(js))),
+            rr.TimeColumn("sim", duration=_durations(np.tile([r[1] for r in rows], len(js)))),
         ]
         self.rec.send_columns(
             "/tf",
@@ -411,34 +420,35 @@ class Scene3D:
             ),
         )
 
-    def _changed(self, key, value, version) -> bool:
-        old = self._seen.get(key, (None, 0))  # a key still unset logs nothing
-        if old[0] is value and old[1] == version:
-            return False
-        self._seen[key] = (value, version)  # the reference keeps the object, so an id is never reused
-        return True
-
     def _log_item(self, tick, t, q, vals, gaze_n, epochs, head):
-        if q is not None and self.joints and (self._last_q is None or not np.array_equal(q, self._last_q)):
-            self._joint_rows.append((tick, t, np.array(q, float)))  # sent in columns (_send_joints)
-            self._last_q = self._joint_rows[-1][2]
+        if q is not None and self.joints:
+            qa = np.asarray(q, float)
+            if self._last_q is None or qa.tobytes() != self._last_q.tobytes():
+                self._joint_rows.append((tick, t, qa.copy()))  # sent in columns (_send_joints)
+                self._last_q = self._joint_rows[-1][2]
         # a value's version: the list lengths the tick saw (the gaze batches and the epochs grow in place)
-        version = {TEACH_GAZE_LIVE: gaze_n, DETECTOR_PROGRESS: epochs}
-        changed = [k for k in WATCHED if self._changed(k, vals[k], version.get(k, 0))]
-        new_head = head is not None and (self._true_headset is None or not np.array_equal(head, self._true_headset))
-        if not changed and not new_head:
-            return  # most ticks: only the joints moved
+        ver = (gaze_n, epochs)
+        new_head = head is not None and (self._true_headset is None or head.tobytes() != self._true_headset.tobytes())
+        if ver == self._versions and all(map(operator.is_, vals, self._vals)) and not new_head:
+            return  # most ticks: only the joints moved (the references compared, 14 of them, in C)
+        changed = [i for i, (a, b) in enumerate(zip(vals, self._vals)) if a is not b]
+        changed += [
+            i for i, a, b in ((_LIVE, gaze_n, self._versions[0]), (_PROGRESS, epochs, self._versions[1])) if a != b
+        ]
+        # the tuple held keeps each object alive, so an id is never reused; a key still unset logs nothing
+        self._vals, self._versions = vals, ver
+        d = dict(zip(WATCHED, vals))
         self._tick = tick
         self.rec.set_time("tick", sequence=tick)
         self.rec.set_time("sim", duration=t)
         if new_head:
             self._pose("/world/headset/true", head, axes=0.12)
             self._true_headset = head
-            self._calibration_error(vals[TEACH_CALIBRATION])
-        for key in changed:
-            handler = _HANDLERS.get(key)
+            self._calibration_error(d[TEACH_CALIBRATION])
+        for i in sorted(set(changed)):  # in WATCHED's order
+            handler = _HANDLERS.get(WATCHED[i])
             if handler is not None:
-                handler(self, vals[key], vals, version.get(key, 0), t)
+                handler(self, vals[i], d, ver[0] if i == _LIVE else ver[1] if i == _PROGRESS else 0, t)
 
     # ---------------------------------------------------------------- entities
     def _pose(self, path, T, axes=None):
@@ -487,7 +497,7 @@ class Scene3D:
         def index(sel):
             return [
                 rr.TimeColumn("tick", sequence=[r[0] for r in sel]),
-                rr.TimeColumn("sim", duration=[r[1] for r in sel]),
+                rr.TimeColumn("sim", duration=_durations([r[1] for r in sel])),
             ]
 
         T = np.stack([r[2] for r in rows])
@@ -696,7 +706,10 @@ def _on_labels(s: Scene3D, labels, vals, n, t):
         rows.append((stamp, [lab["box"] for lab in labs], names, _saliency(s, d, name, roi)))
     if not rows:
         return
-    idx = [rr.TimeColumn("tick", sequence=[s._tick] * len(rows)), rr.TimeColumn("sim", duration=[r[0] for r in rows])]
+    idx = [
+        rr.TimeColumn("tick", sequence=[s._tick] * len(rows)),
+        rr.TimeColumn("sim", duration=_durations([r[0] for r in rows])),
+    ]
     b = np.array([box for r in rows for box in r[1]], float).reshape(-1, 4)
     rec.send_columns(
         f"{WRIST}/label",
