@@ -77,6 +77,7 @@ WATCHED = (
     TEACH_OBJECT_DIR,  # read by the labels' handler
 )
 _LIVE, _PROGRESS = WATCHED.index(TEACH_GAZE_LIVE), WATCHED.index(DETECTOR_PROGRESS)  # the values that grow in place
+_LAST_VIEW = WATCHED.index(TEACH_LAST_VIEW)
 RAYS_SHOWN = 30  # the newest gaze rays drawn (a ray every 1/60 s: half a second of gaze)
 RAY_M = 1.5  # m, how far a gaze ray is drawn from the headset
 JPEG_QUALITY = 75  # the cameras' images (measured: a 320 x 240 wrist frame 3.4 kB; the body depth, raw 16-bit, 615 kB)
@@ -439,13 +440,15 @@ class Scene3D:
         self._vals, self._versions = vals, ver
         d = dict(zip(WATCHED, vals))
         self._tick = tick
-        self.rec.set_time("tick", sequence=tick)
-        self.rec.set_time("sim", duration=t)
+        changed = sorted(set(changed))  # in WATCHED's order
+        if new_head or changed != [_LAST_VIEW]:  # a wrist frame alone goes to the columns, with its own times
+            self.rec.set_time("tick", sequence=tick)  # each set_time hands the interpreter to this
+            self.rec.set_time("sim", duration=t)  # thread and back: one a session's tick, not one a frame
         if new_head:
             self._pose("/world/headset/true", head, axes=0.12)
             self._true_headset = head
             self._calibration_error(d[TEACH_CALIBRATION])
-        for i in sorted(set(changed)):  # in WATCHED's order
+        for i in changed:
             handler = _HANDLERS.get(WATCHED[i])
             if handler is not None:
                 handler(self, vals[i], d, ver[0] if i == _LIVE else ver[1] if i == _PROGRESS else 0, t)
@@ -668,9 +671,11 @@ def _on_last_view(s: Scene3D, f, vals, n, t):
     for the next columns (Scene3D._send_wrist), every COLUMNS_EVERY_S like the joints'."""
     if f is None:
         return
-    s.rec.set_time("sim", duration=f.stamp)  # the frame at its own stamp: its label lands on it
-    s._pinhole(WRIST, f.intrinsics)
-    s.rec.set_time("sim", duration=t)
+    if s._pinholes.get(WRIST) != f.intrinsics:  # the times set here only: Scene3D._log_item sets none for a frame
+        s.rec.set_time("tick", sequence=s._tick)
+        s.rec.set_time("sim", duration=f.stamp)  # the frame at its own stamp: its label lands on it
+        s._pinhole(WRIST, f.intrinsics)
+        s.rec.set_time("sim", duration=t)  # the tick's time again, for the handlers after this one
     box = None
     est = vals[TEACH_ESTIMATE]
     if est is not None and len(est.points):
