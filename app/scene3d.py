@@ -41,6 +41,7 @@ import time
 import numpy as np
 from py_trees.blackboard import Blackboard
 
+from gazeteach.config import SALIENCY_METHODS  # the labels made from a saliency map
 from gazeteach.keys import (
     DETECT_DETECTIONS,
     DETECTOR_PROGRESS,
@@ -82,7 +83,6 @@ RAYS_SHOWN = 30  # the newest gaze rays drawn (a ray every 1/60 s: half a second
 RAY_M = 1.5  # m, how far a gaze ray is drawn from the headset
 JPEG_QUALITY = 75  # the cameras' images (measured: a 320 x 240 wrist frame 3.4 kB; the body depth, raw 16-bit, 615 kB)
 IMAGE_PLANE_M = 0.08  # m, the drawn frustum's depth
-SALIENCY_METHODS = ("ga-gbvs", "dga-gbvs")  # the labels made from a saliency map (gazeteach/labels.py)
 SALIENCY_OPACITY = 0.45  # the map over the wrist frame (drawn above the image, under the boxes): both seen
 # s of wall time between two sends of the columns (the joints, the wrist frames and path): the live
 # arm and wrist camera lag by at most this. Sent every tick, 14 calls into Rerun a tick cost the

@@ -1,7 +1,8 @@
 """Label: a label for every recorded frame of every taught object in view, by the configured
 method (label.method: projection | ga-gbvs | dga-gbvs; saliency labels made online during Record
 are reused; label.refine multiview: the projection of the object carved from all its views where
-it could be made), then the session's COCO file.
+it could be made, else the saliency labels' outliers replaced by one box fitted to them all), then the
+session's COCO file.
 
 Reads: /teach/object_dir. Writes: /teach/labels."""
 
@@ -10,6 +11,7 @@ import os
 from py_trees.common import Status
 
 from gazeteach.dataset import (
+    consistent_boxes,
     hull_object,
     label_object_dir,
     labels_verdict,
@@ -39,6 +41,9 @@ def _label(job, dataset_root, cfg):
         job.check()
         out[os.path.relpath(t["dir"], dataset_root)] = label_object_dir(t["dir"], taught, cfg)
         job.progress = (k + 1) / len(taught)
+    for t in taught:  # where the carving was refused: the saliency boxes made consistent by one fitted box
+        job.check()
+        consistent_boxes(t["dir"], cfg)
     coco = write_coco(dataset_root)
     return {"objects": out, "images": len(coco["images"]), "annotations": len(coco["annotations"])}
 

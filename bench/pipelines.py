@@ -139,17 +139,23 @@ def label_ious(rows: list[dict]) -> dict:
 
 def refined(rows: list[dict]) -> dict | None:
     """label.refine multiview: how many taught objects got the one shape, how many fell back (and
-    why), the seconds it took per object (None: the pipeline does not refine)."""
+    why), the seconds it took per object, the box fits (None: the pipeline does not refine)."""
     hulls = [r["multiview"] for r in rows if r.get("multiview")]
     if not hulls:
         return None
     ok = [h for h in hulls if h["ok"]]
+    fits = [h["boxes"] for h in hulls if not h["ok"] and (h.get("boxes") or {}).get("ok")]
+    secs = [h["seconds"] + (h.get("boxes") or {}).get("seconds", 0.0) for h in hulls]  # the carving and the box fit
     return {
         "refined": len(ok),
         "fell_back": len(hulls) - len(ok),
         "why": sorted({h["why"].split(":")[0] for h in hulls if not h["ok"]}),
-        "seconds_median": float(np.median([h["seconds"] for h in hulls])),
-        "seconds_max": float(np.max([h["seconds"] for h in hulls])),
+        # of those, the saliency labels made consistent by one fitted box (label.multiview.boxes)
+        "box_fits": len(fits),
+        "box_fit_replaced": sum(f["replaced"] for f in fits),
+        "box_fit_frames": sum(f["frames"] for f in fits),
+        "seconds_median": float(np.median(secs)),
+        "seconds_max": float(np.max(secs)),
     }
 
 
@@ -334,7 +340,9 @@ def tables(out: dict) -> str:
             why = f" ({'; '.join(mv['why'])})" if mv["why"] else ""
             lines.append(
                 f"  {n}: the one shape made for {mv['refined']} objects, fell back for {mv['fell_back']}{why}; "
-                f"{mv['seconds_median']:.2f} s median, {mv['seconds_max']:.2f} s max per object"
+                f"{mv['seconds_median']:.2f} s median, {mv['seconds_max']:.2f} s max per object; of those fallen "
+                f"back, {mv['box_fits']} made consistent by a fitted box ({mv['box_fit_replaced']} of "
+                f"{mv['box_fit_frames']} frames replaced)"
             )
     for n in names:
         objs = [o for o in out["pipelines"][n]["objects"] if "depth_returns" in o]

@@ -10,9 +10,9 @@ import os
 
 import numpy as np
 
-from .config import LabelConfig
+from .config import SALIENCY_METHODS, LabelConfig
 from .failures import Reason
-from .geometry import Intrinsics
+from .geometry import Intrinsics, box_iou
 from .labels import projection_roi
 from .segmentation import mirrored
 from .storage import atomic_write_bytes, atomic_write_json, complete_frames, encode_png, load_depth_m, read_json
@@ -105,6 +105,59 @@ def hull_object(d: str, cfg: LabelConfig, fresh: bool = False) -> dict | None:
     else:
         out["why"] = hull.fallback
     meta["hull"] = out
+    atomic_write_json(path, meta)
+    return out
+
+
+def consistent_boxes(d: str, cfg: LabelConfig, fresh: bool = False) -> dict | None:
+    """Where the carving of object directory ``d`` was refused and its frames have saliency labels
+    of their own (label.multiview.boxes): one box fitted to those labels (multiview.carve_boxes),
+    and every frame whose own box overlaps the fitted box's projection by less than
+    ``box_outlier_iou`` gets that projection instead (its saliency box kept as ``saliency_box``).
+    The frames that agree keep their own label. Done once, after the per-frame labels are written;
+    the outcome in object.json's ``hull["boxes"]`` (``ok``, the frames replaced, or ``why`` not).
+    Returns it, or None when there is nothing to do."""
+    from .multiview import carve_boxes
+
+    mv = cfg.multiview
+    if cfg.refine != "multiview" or not mv.boxes or cfg.method not in SALIENCY_METHODS:
+        return None
+    path = os.path.join(d, "object.json")
+    meta = read_json(path)
+    hull = meta.get("hull")
+    if not hull or hull.get("ok") or ("boxes" in hull and not fresh):
+        return None  # carved from depth, not tried yet, or done
+    K = Intrinsics.from_dict(read_json(os.path.join(d, "camera_info.json")))
+    frames = []  # (roi path, its contents, the own saliency label, T_base_cam)
+    for i in complete_frames(d):
+        try:
+            roi_path = os.path.join(d, "roi", f"{i:04d}.json")
+            roi = read_json(roi_path)
+            T = np.asarray(read_json(os.path.join(d, "pose", f"{i:04d}.json"))["T_base_cam"], float)
+        except (OSError, ValueError, KeyError):
+            continue  # a frame without labels: no box to fit or replace
+        own = [lab for lab in roi.get("labels", []) if lab.get("own") and lab.get("method") in SALIENCY_METHODS]
+        if own and "fallback" not in own[0]:  # a box of its own, not the projection it fell back to
+            frames.append((roi_path, roi, own[0], T))
+    pick = np.unique(np.linspace(0, len(frames) - 1, min(mv.max_views, len(frames))).round().astype(int))
+    views = [(frames[k][2]["box"], frames[k][3], K) for k in pick] if frames else []
+    reg = meta.get("wrist_registration") or {}
+    t = np.asarray(reg["t"], float) if reg.get("applied") else np.zeros(3)
+    lo, hi = np.asarray(meta["aabb_min"], float) + t, np.asarray(meta["aabb_max"], float) + t
+    fit = carve_boxes(views, lo, hi, float(hull["table_z"]), mv)
+    out = {"ok": fit.fallback is None, **fit.info}
+    if fit.fallback is not None:
+        out["why"] = fit.fallback
+    else:
+        pts, replaced = fit.label_points(), 0
+        for roi_path, roi, lab, T in frames:
+            proj, _ = projection_roi(pts, T, K, None, 1)
+            if proj is not None and box_iou(lab["box"], proj) < mv.box_outlier_iou:
+                lab["saliency_box"], lab["box"], lab["replaced_by_fit"] = lab["box"], list(proj), True
+                atomic_write_json(roi_path, roi)
+                replaced += 1
+        out.update(frames=len(frames), replaced=replaced)
+    meta["hull"] = hull | {"boxes": out}
     atomic_write_json(path, meta)
     return out
 

@@ -27,7 +27,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from .geometry import backproject, invert, project, transform_points
+from .geometry import backproject, box_iou, invert, project, transform_points
 
 
 @dataclass
@@ -199,3 +199,100 @@ def _agreement(views, box_lo, box_hi, table_z, cfg) -> float | None:
         if len(p) >= cfg.min_points:
             shares.append(float(np.mean(np.all((p >= box_lo - g) & (p <= box_hi + g), axis=1))))
     return float(np.median(shares)) if shares else None
+
+
+def _box_corners(p: np.ndarray, table_z: float) -> np.ndarray:
+    """The 8 corners (base_link) of the box p = (cx, cy, width, depth, height, yaw) on the table."""
+    cx, cy, w, dp, h, yaw = p
+    x, y = np.array([-w, w, w, -w]) / 2, np.array([-dp, -dp, dp, dp]) / 2
+    c, s = np.cos(yaw), np.sin(yaw)
+    ring = np.stack([cx + c * x - s * y, cy + s * x + c * y], axis=1)
+    return np.concatenate([np.c_[ring, np.full(4, table_z)], np.c_[ring, np.full(4, table_z + h)]])
+
+
+def _boxes_of(corners: np.ndarray, cams) -> np.ndarray:
+    """Each view's 2D box (x0, y0, x1, y1) of the corners, clipped to its image, as a label is."""
+    out = []
+    for R_t, t, K in cams:
+        uv, _ = project(corners @ R_t.T + t, K)
+        lo, hi = uv.min(0), uv.max(0)
+        out.append([*np.clip(lo, 0, [K.width, K.height]), *np.clip(hi, 0, [K.width, K.height])])
+    return np.array(out)
+
+
+def carve_boxes(views, prior_lo, prior_hi, table_z: float, cfg) -> Hull:
+    """One box fitted to the object's per-frame 2D labels, for an object whose depth cannot be
+    carved (``carve`` refused: a shuttlecock's feathers return the table behind them): ``views``
+    ((box x0 y0 x1 y1, T_base_cam, Intrinsics) per frame, the boxes GA-GBVS made each frame on its
+    own). The box stands on the table, turned about the vertical (centre, width, depth, height,
+    yaw), and its projection's 2D box is fitted to every view's box at once by robust least squares
+    (scipy's ``least_squares``, soft-L1 loss with a scale of ``cfg.box_loss_scale`` of each box's
+    diagonal), so the views whose salient blob took half the object, or some table, weigh little:
+    the issue's "per-frame GA-GBVS labels made consistent by a robust 3D box fitted to all of them".
+    Refused when fewer than ``cfg.min_views`` boxes are given, or when under ``cfg.box_agreement``
+    of them overlap the fitted box's projection by IoU 0.5 (an object that moved)."""
+    from scipy.optimize import least_squares
+
+    t0 = time.perf_counter()
+    lo = np.asarray(prior_lo, float) - cfg.margin_m
+    hi = np.asarray(prior_hi, float) + cfg.margin_m
+    empty = np.zeros((0, 3))
+    info: dict = {"views": len(views), "from": "boxes"}
+
+    def refuse(why: str) -> Hull:
+        info["seconds"] = round(time.perf_counter() - t0, 3)
+        return Hull(empty, empty[:0, 0], empty[:0, 0], cfg.voxel_m, table_z, info, fallback=why)
+
+    if len(views) < cfg.min_views:
+        return refuse(f"{len(views)} frames have a box of their own; at least {cfg.min_views} are needed")
+    if hi[2] <= table_z + cfg.above_table_m:
+        return refuse("the prior box does not reach above the table")
+    cams = []
+    for _, T, K in views:
+        T_cam = invert(np.asarray(T, float))
+        cams.append((T_cam[:3, :3], T_cam[:3, 3], K))
+    obs = np.array([np.asarray(b, float) for b, _, _ in views])
+    scale = np.hypot(obs[:, 2] - obs[:, 0], obs[:, 3] - obs[:, 1]).clip(1.0)[:, None]
+
+    def residuals(p):
+        return ((_boxes_of(_box_corners(p, table_z), cams) - obs) / scale).ravel()
+
+    size = hi - lo
+    lower = [lo[0], lo[1], cfg.voxel_m, cfg.voxel_m, cfg.voxel_m, -np.pi / 2]
+    upper = [hi[0], hi[1], size[0] + size[1], size[0] + size[1], hi[2] - table_z, np.pi / 2]
+    best = None
+    for yaw in (0.0, np.pi / 4):  # two starts: a box turned 45 degrees is a local minimum from 0
+        p0 = [(lo[0] + hi[0]) / 2, (lo[1] + hi[1]) / 2, size[0] / 2, size[1] / 2, (hi[2] - table_z) / 2, yaw]
+        r = least_squares(
+            residuals, np.clip(p0, lower, upper), bounds=(lower, upper), loss="soft_l1", f_scale=cfg.box_loss_scale
+        )
+        best = r if best is None or r.cost < best.cost else best
+    p = best.x
+    ious = [box_iou(a, b) for a, b in zip(_boxes_of(_box_corners(p, table_z), cams), obs)]
+    agree = float(np.mean(np.array(ious) >= 0.5))
+    info.update(
+        box_agreement=round(agree, 3),
+        box_iou_median=round(float(np.median(ious)), 3),
+        extent_m=[round(float(x), 4) for x in p[2:5]],
+        yaw_deg=round(float(np.degrees(p[5])), 1),
+    )
+    if agree < cfg.box_agreement:
+        return refuse(
+            f"the frames' boxes disagree with one box: {agree:.2f} of them overlap its projection by IoU 0.5 "
+            f"(at least {cfg.box_agreement} expected): the object moved?"
+        )
+    # the box tiled into cells of about voxel_m, its surface ones kept: Hull.label_points gives their
+    # corners, which span the box
+    n = np.maximum(1, np.ceil(p[2:5] / cfg.voxel_m).astype(int))
+    g = np.stack(np.meshgrid(*[(np.arange(k) + 0.5) / k - 0.5 for k in n], indexing="ij"), -1).reshape(-1, 3)
+    surface = np.any((np.abs(g) + 0.5 / n) >= 0.5 - 1e-9, axis=1)
+    local = g[surface] * p[2:5]
+    c, s_ = np.cos(p[5]), np.sin(p[5])
+    pts = np.c_[
+        p[0] + c * local[:, 0] - s_ * local[:, 1],
+        p[1] + s_ * local[:, 0] + c * local[:, 1],
+        table_z + p[4] / 2 + local[:, 2],
+    ]
+    corners = _box_corners(p, table_z)
+    info["seconds"] = round(time.perf_counter() - t0, 3)
+    return Hull(pts, corners.min(0), corners.max(0), float(np.min(p[2:5] / n)), table_z, info)

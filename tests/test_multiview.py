@@ -178,3 +178,98 @@ def test_a_multiview_label_is_never_reused_as_a_saliency_one(tmp_path):
     ]
     atomic_write_json(p, {"method": "ga-gbvs", "labels": labels})
     assert set(_reusable(p, "ga-gbvs")) == {("cup/cup00", "ga-gbvs"), ("box/box00", "ga-gbvs")}
+
+
+def _true_box(lo, hi, T):
+    from gazeteach.geometry import box_corners, invert, project, transform_points
+
+    uv, _ = project(transform_points(invert(T), box_corners(lo, hi)), K)
+    return [*np.clip(uv.min(0), 0, [K.width, K.height]), *np.clip(uv.max(0), 0, [K.width, K.height])]
+
+
+SHUTTLECOCK = (np.array([0.47, 0.02, 0.0]), np.array([0.53, 0.08, 0.08]))  # 6 x 6 x 8 cm, its depth unusable
+
+
+def _saliency_like(lo, hi, views, bad_every=5):
+    """Each view's 2D box as GA-GBVS gives it: the object's own box, but every ``bad_every``-th view's
+    blob is only the object's top half (the cork, not the skirt) or spreads a third wider."""
+    out = []
+    for k, (_, T, _) in enumerate(views):
+        x0, y0, x1, y1 = _true_box(lo, hi, T)
+        if k % bad_every == 1:
+            y1 = (y0 + y1) / 2
+        elif k % bad_every == 3:
+            w = (x1 - x0) / 6
+            x0, x1 = x0 - w, x1 + w
+        out.append(([x0, y0, x1, y1], T, K))
+    return out
+
+
+def test_one_shape_from_the_frames_boxes_outvotes_the_bad_ones_and_labels_every_view():
+    from gazeteach.geometry import box_iou
+    from gazeteach.labels import projection_roi
+    from gazeteach.multiview import carve_boxes
+
+    lo, hi = SHUTTLECOCK
+    views = ring(lo, hi)
+    boxes = _saliency_like(lo, hi, views)
+    hull = carve_boxes(boxes, *loose(lo, hi), 0.0, CFG)
+    assert hull.fallback is None, hull.fallback
+    assert hull.lo[2] == 0.0 and aabb_iou(hull.lo, hull.hi, lo, hi) >= 0.9, (hull.lo, hull.hi)
+    assert hull.info["from"] == "boxes" and hull.info["box_agreement"] >= 0.7, hull.info  # 1 in 5 only half
+    ious = [box_iou(projection_roi(hull.label_points(), T, K, None, 1)[0], _true_box(lo, hi, T)) for _, T, _ in views]
+    bad = [box_iou(b, _true_box(lo, hi, T)) for b, T, _ in boxes]
+    assert np.median(ious) >= 0.95 and min(ious) > 0.9 > np.mean(bad), (np.median(ious), min(ious), np.mean(bad))
+
+
+def test_the_boxes_of_an_object_that_moved_disagree_and_the_per_frame_labels_stand():
+    from gazeteach.multiview import carve_boxes
+
+    lo, hi = SHUTTLECOCK
+    views = ring(lo, hi)
+    moved = np.array([0.05, 0.0, 0.0])  # after half the views, 5 cm along x
+    boxes = [
+        (_true_box(lo + (moved if k >= 16 else 0), hi + (moved if k >= 16 else 0), T), T, K)
+        for k, (_, T, _) in enumerate(views)
+    ]
+    prior = (lo - [0.03, 0.03, 0.0], hi + [0.08, 0.03, 0.02])
+    hull = carve_boxes(boxes, *prior, 0.0, CFG)
+    assert hull.fallback is not None and "moved" in hull.fallback, hull.info
+    assert len(hull.label_points()) == 0
+    few = carve_boxes(boxes[:4], *prior, 0.0, CFG)
+    assert few.fallback is not None and "at least 5" in few.fallback
+
+
+def test_where_the_carving_was_refused_the_saliency_boxes_far_from_the_fitted_box_get_its_projection(tmp_path):
+    from gazeteach.dataset import consistent_boxes
+    from gazeteach.geometry import box_iou
+    from gazeteach.storage import atomic_write_json, read_json
+
+    lo, hi = SHUTTLECOCK
+    views = ring(lo, hi, n=8)
+    d = _object_dir(tmp_path, views, lo, hi, loose(lo, hi))
+    meta = read_json(f"{d}/object.json")
+    meta["hull"] = {"ok": False, "why": "the views disagree: a median 0.70 ...", "table_z": 0.0}  # carve's refusal
+    atomic_write_json(f"{d}/object.json", meta)
+    boxes = []
+    for i, (_, T, _) in enumerate(views):  # Label's per-frame GA-GBVS boxes: every fifth one a blob off the object
+        x0, y0, x1, y1 = _true_box(lo, hi, T)
+        w = x1 - x0
+        boxes.append([x1, y0, x1 + w, y1] if i % 5 == 2 else [x0 - 1, y0, x1 + 1, y1])
+        lab = {"object": "mug/mug00", "own": True, "box": boxes[-1], "method": "ga-gbvs"}
+        atomic_write_json(f"{d}/roi/{i:04d}.json", {"method": "ga-gbvs", "labels": [lab]})
+    cfg = SessionConfig().label
+    cfg.refine, cfg.method = "multiview", "ga-gbvs"
+    cfg.multiview.boxes = False
+    assert consistent_boxes(d, cfg) is None  # off: the per-frame labels stand
+    cfg.multiview.boxes = True
+    out = consistent_boxes(d, cfg)
+    assert out["ok"] and out["frames"] == 16 and out["replaced"] == 3, out  # frames 2, 7 and 12
+    assert read_json(f"{d}/object.json")["hull"]["boxes"] == out and consistent_boxes(d, cfg) is None  # once
+    for i, (_, T, _) in enumerate(views):
+        (lab,) = read_json(f"{d}/roi/{i:04d}.json")["labels"]
+        truth = _true_box(lo, hi, T)
+        if i % 5 == 2:  # the blob beside the object: replaced by the fitted box's projection
+            assert lab["replaced_by_fit"] and lab["saliency_box"] == boxes[i] and box_iou(lab["box"], truth) > 0.85
+        else:  # the frames that agree keep their own label
+            assert "replaced_by_fit" not in lab and lab["box"] == boxes[i]

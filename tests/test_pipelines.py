@@ -63,14 +63,27 @@ def test_label_ious_and_the_refined_share_count_taught_objects():
             "label_ious": [0.5],
             "multiview": {"ok": False, "why": "4 wrist views see the object's box; at least 5", "seconds": 0.5},
         },
+        {  # the carving refused, the saliency labels made consistent by a fitted box (label.multiview.boxes)
+            "class": "knife",
+            "hard": [],
+            "outcome": "SUCCESS",
+            "label_ious": [0.8],
+            "multiview": {
+                "ok": False,
+                "why": "the views disagree: a median 0.70",
+                "seconds": 0.25,
+                "boxes": {"ok": True, "replaced": 2, "frames": 30, "seconds": 1.25},
+            },
+        },
     ]
     ious = label_ious(rows)
     assert ious["per_class"] == pytest.approx({"knife": 0.8, "fork": 0.5})
-    assert ious["flat"] == pytest.approx(0.6) and ious["all"] == pytest.approx(0.7)
+    assert ious["flat"] == pytest.approx(0.6) and ious["all"] == pytest.approx(0.725)
     mv = refined(rows)
-    assert (mv["refined"], mv["fell_back"], mv["seconds_max"]) == (1, 1, 1.0) and mv["why"] == [
-        rows[3]["multiview"]["why"]
-    ]
+    assert (mv["refined"], mv["fell_back"], mv["seconds_max"]) == (1, 2, 1.5) and mv["why"] == sorted(
+        [rows[3]["multiview"]["why"], "the views disagree"]
+    )
+    assert (mv["box_fits"], mv["box_fit_replaced"], mv["box_fit_frames"]) == (1, 2, 30)
     assert refined(rows[:1]) is None
 
 

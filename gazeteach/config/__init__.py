@@ -7,7 +7,19 @@ are errors that name the setting, not silently ignored. docs/config.md shows eve
 tables are generated from the model (``python -m gazeteach.config.docs --update``).
 """
 
-from .base import LABEL_METHODS, MODELS, ConfigError, LabelMethod, Model, fill, make, section, setting, setting_factory
+from .base import (
+    LABEL_METHODS,
+    MODELS,
+    SALIENCY_METHODS,
+    ConfigError,
+    LabelMethod,
+    Model,
+    fill,
+    make,
+    section,
+    setting,
+    setting_factory,
+)
 from .dialogue import GazeConfig, TreeConfig
 from .label import LabelConfig
 from .learning import LearnConfig, TrainConfig
@@ -18,6 +30,7 @@ from .session import CHOICES, RENAMED, SessionConfig, load_config
 __all__ = [
     "CHOICES",
     "LABEL_METHODS",
+    "SALIENCY_METHODS",
     "MODELS",
     "RENAMED",
     "ArcConfig",

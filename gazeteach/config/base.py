@@ -37,6 +37,7 @@ Model = Literal[
     "ssd300_vgg16",
 ]
 LABEL_METHODS, MODELS = get_args(LabelMethod), get_args(Model)
+SALIENCY_METHODS = tuple(m for m in LABEL_METHODS if m != "projection")  # the labels made from a saliency map
 
 # allow_inf_nan=False: NaN and infinity are refused (a NaN timeout never ends, an infinite radius is no arc)
 SECTION = ConfigDict(extra="forbid", strict=True, validate_assignment=True, allow_inf_nan=False)

@@ -163,6 +163,42 @@ class MultiviewConfig:
             "(tests/test_multiview.py): 0.9-1.0 for a box that stays, 0.6 for one moved 4 cm halfway"
         ),
     )
+    boxes: bool = setting(
+        True,
+        doc=(
+            "where the carving is refused and the labels are saliency ones: one box fitted to the frames' own "
+            "boxes (multiview.carve_boxes), and the frames far from it get its projection (the issue's third way). "
+            "Seed 0's 20 kept OMD sessions: label IoU 0.889 -> 0.895, the shuttlecock #0 0.674 -> 0.803 (measured "
+            "offline, bench/README); the projection of the fitted box for every frame instead: 0.865"
+        ),
+    )
+    box_outlier_iou: float = setting(
+        0.3,
+        ge=0,
+        le=1,
+        doc=(
+            "a frame whose saliency box overlaps the fitted box's projection by less than this IoU gets the "
+            "projection. Seed 0's kept sessions, label IoU: 0.3 0.895, 0.4 0.895, 0.5 0.894, 0.6 0.891"
+        ),
+    )
+    box_loss_scale: float = setting(
+        0.05,
+        gt=0,
+        doc=(
+            "the soft-L1 loss's scale in the box fit, as a share of each frame's box diagonal: an edge off by more "
+            "weighs as an outlier (our choice)"
+        ),
+    )
+    box_agreement: float = setting(
+        0.6,
+        ge=0,
+        le=1,
+        doc=(
+            "share of the frames' boxes that must overlap the fitted box's projection by IoU 0.5, else they "
+            "disagree (the object moved) and the per-frame labels stand. Synthetic views (tests/test_multiview.py): "
+            "0.56 for a box moved 5 cm halfway; seed 0's shuttlecock #0 0.64, refused at 0.7"
+        ),
+    )
 
 
 @section
