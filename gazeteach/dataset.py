@@ -140,7 +140,8 @@ def consistent_boxes(d: str, cfg: LabelConfig, fresh: bool = False) -> dict | No
         if own and "fallback" not in own[0]:  # a box of its own, not the projection it fell back to
             frames.append((roi_path, roi, own[0], T))
     pick = np.unique(np.linspace(0, len(frames) - 1, min(mv.max_views, len(frames))).round().astype(int))
-    views = [(frames[k][2]["box"], frames[k][3], K) for k in pick] if frames else []
+    # a frame replaced by a run this one resumes still votes with its own saliency box: the same fit
+    views = [(frames[k][2].get("saliency_box", frames[k][2]["box"]), frames[k][3], K) for k in pick] if frames else []
     reg = meta.get("wrist_registration") or {}
     t = np.asarray(reg["t"], float) if reg.get("applied") else np.zeros(3)
     lo, hi = np.asarray(meta["aabb_min"], float) + t, np.asarray(meta["aabb_max"], float) + t
@@ -152,8 +153,9 @@ def consistent_boxes(d: str, cfg: LabelConfig, fresh: bool = False) -> dict | No
         pts, replaced = fit.label_points(), 0
         for roi_path, roi, lab, T in frames:
             proj, _ = projection_roi(pts, T, K, None, 1)
-            if proj is not None and box_iou(lab["box"], proj) < mv.box_outlier_iou:
-                lab["saliency_box"], lab["box"], lab["replaced_by_fit"] = lab["box"], list(proj), True
+            own_box = lab.get("saliency_box", lab["box"])
+            if proj is not None and box_iou(own_box, proj) < mv.box_outlier_iou:
+                lab["saliency_box"], lab["box"], lab["replaced_by_fit"] = own_box, list(proj), True
                 atomic_write_json(roi_path, roi)
                 replaced += 1
         out.update(frames=len(frames), replaced=replaced)

@@ -266,6 +266,13 @@ def test_where_the_carving_was_refused_the_saliency_boxes_far_from_the_fitted_bo
     out = consistent_boxes(d, cfg)
     assert out["ok"] and out["frames"] == 16 and out["replaced"] == 3, out  # frames 2, 7 and 12
     assert read_json(f"{d}/object.json")["hull"]["boxes"] == out and consistent_boxes(d, cfg) is None  # once
+    # killed before object.json said so: a resumed Label fits again from the saliency boxes, to the same frames
+    rois = [read_json(f"{d}/roi/{i:04d}.json") for i in range(len(views))]
+    meta = read_json(f"{d}/object.json")
+    del meta["hull"]["boxes"]
+    atomic_write_json(f"{d}/object.json", meta)
+    again = consistent_boxes(d, cfg)
+    assert again["replaced"] == 3 and [read_json(f"{d}/roi/{i:04d}.json") for i in range(len(views))] == rois
     for i, (_, T, _) in enumerate(views):
         (lab,) = read_json(f"{d}/roi/{i:04d}.json")["labels"]
         truth = _true_box(lo, hi, T)

@@ -263,7 +263,8 @@ class LabelConfig:
         doc=(
             "none: every frame labelled on its own (the seed); multiview: the object carved from all its wrist "
             "views, its projection every frame's label (gazeteach/multiview.py; where it cannot be made the "
-            "per-frame labels stand, and the report counts it)"
+            "per-frame labels stand, their outliers replaced by one fitted box's projection where label.multiview."
+            "boxes, and the report counts it)"
         ),
     )
     multiview: MultiviewConfig = field(default_factory=MultiviewConfig)
