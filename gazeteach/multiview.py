@@ -281,8 +281,8 @@ def carve_boxes(views, prior_lo, prior_hi, table_z: float, cfg) -> Hull:
             f"the frames' boxes disagree with one box: {agree:.2f} of them overlap its projection by IoU 0.5 "
             f"(at least {cfg.box_agreement} expected): the object moved?"
         )
-    # the box tiled into cells of about voxel_m, its surface ones kept: Hull.label_points gives their
-    # corners, which span the box
+    # the box tiled into cells of at most voxel_m, its surface ones kept: Hull.label_points gives their
+    # corners at the smallest cell's half-size, which span the box to within a cell (2.5 mm)
     n = np.maximum(1, np.ceil(p[2:5] / cfg.voxel_m).astype(int))
     g = np.stack(np.meshgrid(*[(np.arange(k) + 0.5) / k - 0.5 for k in n], indexing="ij"), -1).reshape(-1, 3)
     surface = np.any((np.abs(g) + 0.5 / n) >= 0.5 - 1e-9, axis=1)
