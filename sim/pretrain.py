@@ -143,7 +143,7 @@ def weights_key(model: str, image_size: int, scenes: int, epochs: int, seed: int
         gazeteach.backbone.__file__,
     ]
     files += [os.path.join(pybullet_data.getDataPath(), f) for f, _ in sorted(DISTRACTORS.values())]
-    if model.endswith("_lite0"):
+    if "_lite0" in model:
         files.append(gazeteach.backbone.weights_file("lite0"))
     blob = json.dumps(
         {

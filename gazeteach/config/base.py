@@ -26,6 +26,7 @@ from pydantic.dataclasses import dataclass
 LabelMethod = Literal["projection", "ga-gbvs", "dga-gbvs"]
 Model = Literal[
     "fasterrcnn_lite0",
+    "fasterrcnn_lite0_x2",
     "fcos_lite0",
     "tiny",
     "ssdlite320",

@@ -2,7 +2,10 @@
 
 Models:
   fasterrcnn_lite0          ImageNet EfficientNet-Lite0 (gazeteach/backbone.py, weights from the PyPI wheel)
-                            -> FPN (strides 8/16/32 and a pooled level) -> Faster R-CNN (default)
+                            -> FPN (strides 8/16/32 and a pooled level) -> Faster R-CNN (default), sized
+                            for 2 CPU cores (model.LITE_SIZES)
+  fasterrcnn_lite0_x2       the same with twice the FPN channels, RoIAlign samples and box-head RoIs:
+                            tighter boxes (OMD mAP75 0.565 -> 0.675), 2.5x the training time
   fcos_lite0                the same backbone and FPN -> FCOS
   tiny                      a 5-stage conv backbone (stride 16, 128 ch) under torchvision's
                             FasterRCNN, no ImageNet weights (fast tests)

@@ -16,14 +16,16 @@ def _torch():
     return torch, torchvision
 
 
-# The EfficientNet-Lite detectors' sizes, our choice for 2 CPU cores (SimOMD seed 0, S, 10 epochs, uncached, lr 0.01,
-# measured): 64 FPN channels, RoIAlign with 1 sample per bin and 64 RoIs per image train 2x faster than 128 / 2 / 128
-# (384 vs 760 s) at test mAP50 0.916 vs 0.962. RoIAlign's backward is single-threaded on the CPU and took half of a
-# step. A 512-wide box head; anchors a factor 2 apart from 16 px at stride 8.
-FPN_CHANNELS, BOX_REPRESENTATION = 64, 512
-
-
-ROI_SAMPLING_RATIO, BOX_BATCH = 1, 64
+# The EfficientNet-Lite Faster R-CNNs' sizes: (FPN channels, RoIAlign samples per bin and axis, RoIs per image
+# sampled for the box head's loss). fasterrcnn_lite0, our choice for 2 CPU cores (SimOMD seed 0, S, 10 epochs,
+# uncached, lr 0.01, measured): 64 / 1 / 64 train 2x faster than 128 / 2 / 128 (384 vs 760 s) at test mAP50 0.916
+# vs 0.962; RoIAlign's backward is single-threaded on the CPU and took half of a step. fasterrcnn_lite0_x2 is that
+# 128 / 2 / 128: on OMD's classes (bench learning --pipelines, seed 0's multiview frames, their rendered boxes) test
+# mAP50 0.850 -> 0.900 and mAP75 0.565 -> 0.675, training 419 -> 1058 s (measured, bench/README). Both: a 512-wide
+# box head; anchors a factor 2 apart from 16 px at stride 8; FCOS takes the lean one's FPN.
+LITE_SIZES = {"fasterrcnn_lite0": (64, 1, 64), "fasterrcnn_lite0_x2": (128, 2, 128)}
+LITE_MODELS = (*LITE_SIZES, "fcos_lite0")
+BOX_REPRESENTATION = 512
 
 
 def _lite_detector(name: str, num_classes: int, image_size: int, backbone: str, load: bool):
@@ -34,7 +36,8 @@ def _lite_detector(name: str, num_classes: int, image_size: int, backbone: str, 
 
     from ..backbone import MEAN, STD, BackboneFPN
 
-    bb = BackboneFPN("lite0", FPN_CHANNELS, imagenet=backbone == "imagenet", load=load)
+    channels, sampling, rois = LITE_SIZES.get(name, LITE_SIZES["fasterrcnn_lite0"])
+    bb = BackboneFPN("lite0", channels, imagenet=backbone == "imagenet", load=load)
     size = dict(min_size=image_size, max_size=int(image_size * 4 / 3) + 1, image_mean=list(MEAN), image_std=list(STD))
     if name == "fcos_lite0":
         anchors = AnchorGenerator(
@@ -42,19 +45,19 @@ def _lite_detector(name: str, num_classes: int, image_size: int, backbone: str, 
         )  # FCOS: one point per cell
         return D.FCOS(bb, num_classes, anchor_generator=anchors, detections_per_img=20, topk_candidates=300, **size)
     anchors = AnchorGenerator(sizes=((16,), (32,), (64,), (128,)), aspect_ratios=((0.5, 1.0, 2.0),) * 4)
-    pool = MultiScaleRoIAlign(featmap_names=["0", "1", "2"], output_size=7, sampling_ratio=ROI_SAMPLING_RATIO)
+    pool = MultiScaleRoIAlign(featmap_names=["0", "1", "2"], output_size=7, sampling_ratio=sampling)
     return D.FasterRCNN(
         bb,
         num_classes=None,
         rpn_anchor_generator=anchors,
         box_roi_pool=pool,
-        box_head=TwoMLPHead(FPN_CHANNELS * 49, BOX_REPRESENTATION),
+        box_head=TwoMLPHead(channels * 49, BOX_REPRESENTATION),
         box_predictor=FastRCNNPredictor(BOX_REPRESENTATION, num_classes),
         rpn_pre_nms_top_n_train=600,
         rpn_post_nms_top_n_train=300,
         rpn_pre_nms_top_n_test=300,
         rpn_post_nms_top_n_test=100,
-        box_batch_size_per_image=BOX_BATCH,
+        box_batch_size_per_image=rois,
         box_detections_per_img=20,
         **size,
     )
@@ -68,7 +71,7 @@ def build_model(name: str, num_classes: int, image_size: int, backbone: str = "i
     torch, tv = _torch()
     from torchvision.models import detection as D
 
-    if name in ("fasterrcnn_lite0", "fcos_lite0"):
+    if name in LITE_MODELS:
         if backbone not in ("imagenet", "scratch"):
             raise ValueError(f"train.backbone {backbone!r}: use imagenet or scratch")
         return _lite_detector(name, num_classes, image_size, backbone, load)
