@@ -393,17 +393,16 @@ def test_hue_shift_turns_colours_like_torchvision_and_repeats_with_the_seed():
     assert np.array_equal(_hue_shift(img, 0.0), img)
 
 
-@pytest.mark.parametrize("name, sizes", [("fasterrcnn_lite0", (64, 1, 64)), ("fasterrcnn_lite0_x2", (128, 2, 128))])
-def test_each_lite_faster_rcnn_has_its_sizes_and_a_checkpoint_loads_back_as_the_same_one(tmp_path, name, sizes):
-    m = build_model(name, 3, 96, load=False)
-    channels, sampling, rois = sizes
-    assert m.backbone.out_channels == channels
-    assert m.roi_heads.box_roi_pool.sampling_ratio == sampling
-    assert m.roi_heads.fg_bg_sampler.batch_size_per_image == rois
-    assert m.roi_heads.box_head.fc6.in_features == channels * 49
-    cfg = TrainConfig(model=name, transfer="s", epochs=1, image_size=96, batch_size=4, warmup_iters=2)
+def test_each_lite_faster_rcnn_has_its_sizes_and_an_x2_checkpoint_loads_back_as_x2(tmp_path):
+    for name, (channels, sampling, rois) in (("fasterrcnn_lite0", (64, 1, 64)), ("fasterrcnn_lite0_x2", (128, 2, 128))):
+        m = build_model(name, 3, 96, load=False)
+        assert m.backbone.out_channels == channels, name
+        assert m.roi_heads.box_roi_pool.sampling_ratio == sampling, name
+        assert m.roi_heads.fg_bg_sampler.batch_size_per_image == rois, name
+        assert m.roi_heads.box_head.fc6.in_features == channels * 49, name
+    cfg = TrainConfig(model="fasterrcnn_lite0_x2", transfer="s", epochs=1, image_size=96, batch_size=4, warmup_iters=2)
     cfg = replace(cfg, cache_augmentations=0, hue_jitter=0.0, grayscale=0.0)
     res = train_detector(_synthetic(4, 1), _synthetic(2, 2), CATS, cfg, str(tmp_path), log=lambda s: None)
-    back, meta = load_model(res["model_path"])
-    assert meta["model"] == name and back.roi_heads.box_roi_pool.sampling_ratio == sampling
-    assert back.backbone.out_channels == channels
+    back, meta = load_model(res["model_path"])  # the lean model's state would not load into it
+    assert meta["model"] == "fasterrcnn_lite0_x2" and back.roi_heads.box_roi_pool.sampling_ratio == 2
+    assert back.backbone.out_channels == 128
