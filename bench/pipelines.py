@@ -193,6 +193,7 @@ def run_pipelines(
     log = progress or (lambda s: None)
     t0 = time.perf_counter()
     out = {"bench": "learning-pipelines", "seed": seed, "quick": quick, "classes": classes, "depth": depth}
+    out["class_set"] = classes_set
     out.update(person=person, robot=robot, pipelines={})
     try:
         test = test_set(classes, cat_id, 6 if quick else 12, seed)
@@ -286,6 +287,9 @@ def flat_metrics(out: dict) -> dict:
 TARGETS = {"map50_iros23": (">=", 0.74), "map50_iros23_minus_hri23": (">=", 0.0)}
 
 
+CLASS_SET_NAMES = {"omd": "OMD", "simomd": "SimOMD"}  # as the tables name them
+
+
 def tables(out: dict) -> str:
     names = list(out["pipelines"])
     lines = []
@@ -293,7 +297,8 @@ def tables(out: dict) -> str:
         head = " ".join(f"{n:>10s}" for n in names)
         seed_head = " ".join(f"{SEED_COLUMN[n]:>6s}" for n in names)
         lines += [
-            f"{key} %, SimOMD ({len(out['classes'])} classes), per class",
+            f"{key} %, {CLASS_SET_NAMES.get(out.get('class_set'), out.get('class_set'))} "
+            f"({len(out['classes'])} classes), per class",
             f"{'class':18s} {head}   seed: {seed_head}",
         ]
         for c in out["classes"] + ["mean"]:

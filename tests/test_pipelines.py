@@ -107,6 +107,7 @@ def test_forks_are_taught_by_gaze_and_not_by_segmentation(tmp_path):
     for r in iros["objects"]:
         assert sum(r["label_ious"]) / len(r["label_ious"]) > 0.7  # GA-GBVS labels: 0.89-0.90 measured
     assert "fork" in tables(out) and out["metrics"]["taught_iros23"] == 2
+    assert "AP50 %, OMD (" in tables(out)  # the class set the run taught, not another's name
     # --gt: the same frames' rendered boxes train a detector of their own, scored on the same test set
     assert "metrics_gt" in iros and "metrics_gt" not in hri
     assert out["metrics"]["map50_iros23_gt"] == iros["metrics_gt"]["AP50"] and "rendered boxes" in tables(out)
