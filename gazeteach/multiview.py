@@ -32,8 +32,9 @@ from .geometry import backproject, box_iou, invert, project, transform_points
 
 @dataclass
 class Hull:
-    """The carved object: ``points`` the occupied voxels' centres (base_link), ``lo``/``hi`` their
-    box down to the table, or ``fallback`` the reason there is none (then the arrays are empty)."""
+    """The carved object: ``points`` the occupied voxels' centres (base_link; for a box fitted to the
+    frames' boxes, points on its surface), ``lo``/``hi`` the box of the voxels down to the table, or
+    ``fallback`` the reason there is none (then the arrays are empty)."""
 
     points: np.ndarray
     lo: np.ndarray
@@ -44,17 +45,18 @@ class Hull:
     fallback: str | None = None
 
     def label_points(self) -> np.ndarray:
-        """Points whose projection is the object's label in a frame: the corners of the occupied
-        voxels on the hull's surface, and their footprint on the table (the voxels start just
-        above it)."""
+        """Points whose projection is the object's label in a frame: ``points`` and the footprint of
+        the lowest of them on the table (the voxels start just above it). For a carved hull these
+        are the occupied voxels' centres, not their corners: a voxel stays when its centre is within
+        ``depth_margin_m`` in front of a surface, so the outermost centres already lie about that
+        margin less half a voxel outside it, and the corners would add half a voxel more. Seed 0's
+        20 kept OMD sessions, label IoU: corners 0.888, centres 0.916 (measured offline; a 4 cm ball
+        0.78 -> 0.87)."""
         if self.fallback or not len(self.points):
             return np.zeros((0, 3))
-        h = self.voxel_m / 2
-        corners = np.array([[x, y, z] for x in (-h, h) for y in (-h, h) for z in (-h, h)])
-        pts = (self.points[:, None, :] + corners[None]).reshape(-1, 3)
         foot = self.points[self.points[:, 2] <= self.points[:, 2].min() + self.voxel_m].copy()
         foot[:, 2] = self.table_z
-        return np.concatenate([pts, foot])
+        return np.concatenate([self.points, foot])
 
 
 def _grid(lo: np.ndarray, hi: np.ndarray, voxel_m: float, max_voxels: int):
@@ -116,21 +118,46 @@ def _lower_unseen_roof(alive: np.ndarray, seen: np.ndarray, shape):
     return a.ravel(), round(float(blind.sum() / has.sum()), 3)
 
 
+def _seen_top(views, lo, hi, table_z: float, cfg) -> float | None:
+    """How high the views see something over the footprint of the box [lo, hi]: per view, the
+    ``cfg.min_points``-th highest depth point over the table within the footprint and at most
+    ``cfg.max_rise_m`` over the box (a few flying pixels, or the gripper, reach higher); then the
+    ``cfg.min_views``-th highest of those, so that many views see the object that high. None when
+    fewer views see anything there."""
+    tops = []
+    for depth, T_base_cam, K in views:
+        pts, _ = backproject(np.asarray(depth, float), K)
+        if not len(pts):
+            continue
+        z = transform_points(np.asarray(T_base_cam, float), pts)
+        z = z[np.all((z[:, :2] >= lo[:2]) & (z[:, :2] <= hi[:2]), axis=1), 2]
+        z = z[(z > table_z + cfg.above_table_m) & (z <= hi[2] + cfg.max_rise_m)]
+        if len(z) >= cfg.min_points:
+            tops.append(float(np.partition(z, len(z) - cfg.min_points)[len(z) - cfg.min_points]))
+    return sorted(tops)[-cfg.min_views] if len(tops) >= cfg.min_views else None
+
+
 def carve(views, prior_lo, prior_hi, table_z: float, cfg) -> Hull:
     """The object carved from ``views`` ((depth m, T_base_cam, Intrinsics) per wrist frame) inside
     its prior box [prior_lo, prior_hi] grown by ``cfg.margin_m``, from ``cfg.above_table_m`` over
-    ``table_z`` up. ``cfg``: a MultiviewConfig (gazeteach/config/label.py)."""
+    ``table_z`` up. The box's top is raised to what the views see over its footprint (``_seen_top``)
+    plus the margin where that is higher: a gaze box's top is where the gaze points landed, on the
+    object's front, and an upright shuttlecock or a ball stands above it. ``cfg``: a MultiviewConfig
+    (gazeteach/config/label.py)."""
     t0 = time.perf_counter()
     lo = np.asarray(prior_lo, float) - cfg.margin_m
     hi = np.asarray(prior_hi, float) + cfg.margin_m
     lo[2] = table_z + cfg.above_table_m
     empty = np.zeros((0, 3))
+    top = _seen_top(views, lo, hi, table_z, cfg)
+    raised = 0.0 if top is None else float(np.clip(top + cfg.margin_m - hi[2], 0.0, cfg.max_rise_m))
+    hi[2] += raised
 
     def refuse(why: str, info: dict) -> Hull:
         info["seconds"] = round(time.perf_counter() - t0, 3)
         return Hull(empty, empty[:0, 0], empty[:0, 0], cfg.voxel_m, table_z, info, fallback=why)
 
-    info: dict = {"views": len(views)}
+    info: dict = {"views": len(views), "top_raised_m": round(raised, 4)}
     if hi[2] <= lo[2]:
         return refuse("the prior box does not reach above the table", info)
     centres, v, shape = _grid(lo, hi, cfg.voxel_m, cfg.max_voxels)
@@ -281,12 +308,11 @@ def carve_boxes(views, prior_lo, prior_hi, table_z: float, cfg) -> Hull:
             f"the frames' boxes disagree with one box: {agree:.2f} of them overlap its projection by IoU 0.5 "
             f"(at least {cfg.box_agreement} expected): the object moved?"
         )
-    # the box tiled into cells of at most voxel_m, its surface ones kept: Hull.label_points gives their
-    # corners at the smallest cell's half-size, which span the box to within a cell (2.5 mm)
+    # points on the box's surface, at most voxel_m apart along each axis (its corners and edges included),
+    # so their projection is the fitted box's
     n = np.maximum(1, np.ceil(p[2:5] / cfg.voxel_m).astype(int))
-    g = np.stack(np.meshgrid(*[(np.arange(k) + 0.5) / k - 0.5 for k in n], indexing="ij"), -1).reshape(-1, 3)
-    surface = np.any((np.abs(g) + 0.5 / n) >= 0.5 - 1e-9, axis=1)
-    local = g[surface] * p[2:5]
+    g = np.stack(np.meshgrid(*[np.linspace(-0.5, 0.5, k + 1) for k in n], indexing="ij"), -1).reshape(-1, 3)
+    local = g[np.any(np.abs(g) >= 0.5 - 1e-9, axis=1)] * p[2:5]
     c, s_ = np.cos(p[5]), np.sin(p[5])
     pts = np.c_[
         p[0] + c * local[:, 0] - s_ * local[:, 1],

@@ -1,6 +1,8 @@
 """The object carved from all its wrist views (gazeteach/multiview.py), on synthetic views with
 known cameras: a box on a table at z = 0, its depth rendered exactly by ray casting."""
 
+import dataclasses
+
 import numpy as np
 import pytest
 
@@ -95,20 +97,52 @@ def test_too_few_views_fall_back_and_say_why(views, why):
     assert hull.fallback is not None and why in hull.fallback
 
 
-def test_the_label_points_project_to_the_object_in_every_view():
+def _label_ious(hull, views, lo, hi):
+    """Each view's IoU of the hull's label with the true box's projection."""
     from gazeteach.geometry import box_corners, box_iou, invert, project, transform_points
     from gazeteach.labels import projection_roi
 
-    lo, hi = KNIFE
-    views = ring(lo, hi)
-    hull = carve(views, *loose(lo, hi), 0.0, CFG)
-    ious = []
+    out = []
     for depth, T, _ in views:
         box, _ = projection_roi(hull.label_points(), T, K, depth, 20, 0.2)
         uv, _ = project(transform_points(invert(T), box_corners(lo, hi)), K)
-        truth = (*np.clip(uv.min(0), 0, [K.width, K.height]), *np.clip(uv.max(0), 0, [K.width, K.height]))
-        ious.append(box_iou(box, truth))
+        lo_px, hi_px = np.clip(uv.min(0), 0, [K.width, K.height]), np.clip(uv.max(0), 0, [K.width, K.height])
+        out.append(box_iou(box, (*lo_px, *hi_px)))
+    return np.array(out)
+
+
+def test_the_label_points_project_to_the_object_in_every_view():
+    lo, hi = KNIFE
+    views = ring(lo, hi)
+    hull = carve(views, *loose(lo, hi), 0.0, CFG)
+    ious = _label_ious(hull, views, lo, hi)
     assert min(ious) >= 0.75 and np.median(ious) >= 0.85, (min(ious), np.median(ious))
+
+
+def test_a_small_object_gets_a_tight_label_from_the_voxel_centres():
+    # a 4 cm cube (a table-tennis ball's size): the voxels' corners would widen each side of its label
+    # by half a voxel on top of the depth margin (median IoU 0.86 measured); their centres do not
+    lo, hi = np.array([0.48, -0.02, 0.0]), np.array([0.52, 0.02, 0.04])
+    views = ring(lo, hi)
+    hull = carve(views, *loose(lo, hi), 0.0, CFG)
+    assert hull.fallback is None, hull.fallback
+    ious = _label_ious(hull, views, lo, hi)
+    assert np.median(ious) >= 0.9 and ious.min() >= 0.85, (np.median(ious), ious.min())
+
+
+def test_an_upright_object_taller_than_its_gaze_box_is_carved_up_to_its_top():
+    # a 9 cm-tall upright shuttlecock's gaze box ends at 5.5 cm, where the gaze landed on its front
+    lo, hi = np.array([0.48, -0.02, 0.0]), np.array([0.52, 0.02, 0.09])
+    views = ring(lo, hi)
+    prior_lo, prior_hi = loose(lo, hi)
+    prior_hi[2] = 0.055
+    hull = carve(views, prior_lo, prior_hi, 0.0, CFG)
+    assert hull.fallback is None, hull.fallback
+    assert hull.info["top_raised_m"] > 0.0
+    assert np.abs(hull.lo - lo).max() <= 0.005 and np.abs(hull.hi - hi).max() <= 0.005, (hull.lo, hull.hi)
+    # never raised: the grid's top cuts the object, and what the views see above it disagrees
+    cut = carve(views, prior_lo, prior_hi, 0.0, dataclasses.replace(CFG, max_rise_m=0.0))
+    assert cut.fallback is not None and "disagree" in cut.fallback, cut.info
 
 
 def _object_dir(tmp_path, views, lo, hi, prior):

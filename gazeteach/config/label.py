@@ -147,6 +147,15 @@ class MultiviewConfig:
             "(forks, knives, scissors carved away: 0.24-0.47), 1 px 0.889, 2 px 0.860 (measured offline)"
         ),
     )
+    max_rise_m: float = setting(
+        0.1,
+        ge=0,
+        doc=(
+            "m; the carving grid's top rises to what at least min_views views see over the prior box's footprint "
+            "(plus margin_m), at most this far over the prior box: a gaze box's top is where the gaze landed on the "
+            "object's front, under an upright shuttlecock's or a ball's top (0: never raised; our choice of cap)"
+        ),
+    )
     min_in_view: float = setting(
         0.2, ge=0, le=1, doc="a view carves when at least this share of the grid projects into its image"
     )
