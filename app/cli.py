@@ -95,7 +95,7 @@ def _teach(args) -> int:
 
 def _label(args) -> int:
     from gazeteach.config import ConfigError, load_config
-    from gazeteach.dataset import hull_object, label_object_dir, load_object, object_dirs, register_object, write_coco
+    from gazeteach.dataset import label_dataset, object_dirs
     from gazeteach.storage import read_json
 
     root = os.path.join(args.dir, "dataset")
@@ -111,29 +111,27 @@ def _label(args) -> int:
     except ConfigError as e:
         print(f"error: {e}", file=sys.stderr)
         return 2
-    complete = [d for d in object_dirs(root) if read_json(os.path.join(d, "object.json")).get("status") == "complete"]
-    if not complete:
+    if not any(read_json(os.path.join(d, "object.json")).get("status") == "complete" for d in object_dirs(root)):
         print(f"error: {root} holds no completely recorded object; nothing to label", file=sys.stderr)
         return 2
-    for d in complete:  # made again: the label settings may have changed
-        reg = register_object(d, cfg.label, fresh=True)
+    out = label_dataset(root, cfg.label, fresh=True)  # made again: the label settings may have changed
+    for name, o in out["objects"].items():
+        reg, hull, boxes, r = o["registration"], o["hull"], o["boxes"], o["labels"]
         if reg is not None:
-            print(f"{os.path.relpath(d, root)}: wrist registration {reg['shift_m'] * 100:.1f} cm, {reg['why']}")
-        hull = hull_object(d, cfg.label, fresh=True)
+            print(f"{name}: wrist registration {reg.get('shift_m', 0.0) * 100:.1f} cm, {reg['why']}")
         if hull is not None:
             told = (
                 "extent " + " x ".join(f"{x * 100:.1f}" for x in hull["extent_m"]) + " cm"
                 if hull["ok"]
                 else hull["why"]
             )
-            print(f"{os.path.relpath(d, root)}: multi-view shape from {hull.get('views_used', 0)} views: {told}")
-    taught = [load_object(d) for d in complete]
-    for t in taught:
-        r = label_object_dir(t["dir"], taught, cfg.label, fresh=True)
+            print(f"{name}: multi-view shape from {hull.get('views_used', 0)} views: {told}")
+        if boxes is not None:
+            told = f"{boxes['replaced']} of {boxes['frames']} frames replaced" if boxes["ok"] else boxes["why"]
+            print(f"{name}: one box fitted to the saliency boxes: {told}")
         fb = f", {r['fallback']} by projection (no gaze or no salient blob in view)" if r["fallback"] else ""
-        print(f"{os.path.relpath(t['dir'], root)}: {r['labelled']}/{r['frames']} frames labelled ({args.method}{fb})")
-    coco = write_coco(root)
-    print(f"coco.json: {len(coco['images'])} images, {len(coco['annotations'])} boxes")
+        print(f"{name}: {r['labelled']}/{r['frames']} frames labelled ({args.method}{fb})")
+    print(f"coco.json: {out['images']} images, {out['annotations']} boxes")
     return 0
 
 

@@ -10,42 +10,19 @@ import os
 
 from py_trees.common import Status
 
-from gazeteach.dataset import (
-    consistent_boxes,
-    hull_object,
-    label_object_dir,
-    labels_verdict,
-    load_object,
-    object_dirs,
-    register_object,
-    write_coco,
-)
+from gazeteach.dataset import label_dataset, labels_verdict
 from gazeteach.failures import Reason
 from gazeteach.keys import SESSION_STORE, TEACH_LABELS, TEACH_OBJECT_DIR
-from gazeteach.storage import read_json
 
 from .common import WorkerLeaf
 
 
 def _label(job, dataset_root, cfg):
-    dirs = [d for d in object_dirs(dataset_root)]
-    for d in dirs:  # where the wrist saw each object, its shape from every view (label.refine multiview): made
-        if read_json(os.path.join(d, "object.json")).get("status") == "complete":  # once, kept in object.json
-            register_object(d, cfg)
-            job.check()
-            hull_object(d, cfg)
-    taught = [load_object(d) for d in dirs]
-    taught = [t for t in taught if t.get("status") == "complete"]
-    out = {}
-    for k, t in enumerate(taught):
-        job.check()
-        out[os.path.relpath(t["dir"], dataset_root)] = label_object_dir(t["dir"], taught, cfg)
-        job.progress = (k + 1) / len(taught)
-    for t in taught:  # where the carving was refused: the saliency boxes made consistent by one fitted box
-        job.check()
-        consistent_boxes(t["dir"], cfg)
-    coco = write_coco(dataset_root)
-    return {"objects": out, "images": len(coco["images"]), "annotations": len(coco["annotations"])}
+    def progress(share):
+        job.progress = share
+
+    out = label_dataset(dataset_root, cfg, check=job.check, progress=progress)
+    return out | {"objects": {k: o["labels"] for k, o in out["objects"].items()}}
 
 
 class Label(WorkerLeaf):

@@ -330,6 +330,39 @@ def label_object_dir(d: str, taught: list[dict], cfg: LabelConfig, fresh: bool =
     return {"frames": n_frames, "labelled": n_own, "fallback": n_fallback, "moved": n_moved, "first_moved": first_moved}
 
 
+def label_dataset(dataset_root: str, cfg: LabelConfig, fresh: bool = False, check=None, progress=None) -> dict:
+    """The Label phase on every completely recorded object of ``dataset_root``, in its order: each
+    object's wrist registration and multi-view shape (label.refine multiview), then every object's
+    frames labelled (each frame holds one label per taught object in view), then, where the carving
+    was refused, the saliency boxes made consistent by one fitted box; then the COCO file. Made again
+    when ``fresh`` (the settings may have changed), else what a killed run made is reused.
+    ``check()`` is called between steps (a job's cancel point), ``progress(share)`` after each
+    object's labels. Returns, by object directory relative to the root: its ``labels`` summary
+    (label_object_dir's) and its ``registration``, ``hull`` and ``boxes`` outcomes (None when not
+    made); and the COCO file's ``images`` and ``annotations`` counts."""
+    check = check or (lambda: None)
+    dirs = [
+        d for d in object_dirs(dataset_root) if read_json(os.path.join(d, "object.json")).get("status") == "complete"
+    ]
+    out = {os.path.relpath(d, dataset_root): {} for d in dirs}
+    for d in dirs:  # where the wrist saw each object, its shape from every view: made once, kept in object.json
+        o = out[os.path.relpath(d, dataset_root)]
+        o["registration"] = register_object(d, cfg, fresh=fresh)
+        check()
+        o["hull"] = hull_object(d, cfg, fresh=fresh)
+    taught = [load_object(d) for d in dirs]
+    for k, t in enumerate(taught):
+        check()
+        out[os.path.relpath(t["dir"], dataset_root)]["labels"] = label_object_dir(t["dir"], taught, cfg, fresh=fresh)
+        if progress is not None:
+            progress((k + 1) / len(taught))
+    for t in taught:  # where the carving was refused: the saliency boxes made consistent by one fitted box
+        check()
+        out[os.path.relpath(t["dir"], dataset_root)]["boxes"] = consistent_boxes(t["dir"], cfg, fresh=fresh)
+    coco = write_coco(dataset_root)
+    return {"objects": out, "images": len(coco["images"]), "annotations": len(coco["annotations"])}
+
+
 def labels_verdict(own: dict) -> tuple[str, Reason | None, str]:
     """What one object's labels (``label_object_dir``'s summary) come to: ("ok", None, ""), ("warn",
     None, text) when it moved part way through the recording (the later frames are kept but not

@@ -63,6 +63,14 @@ def test_saliency_labels_online_in_a_session_then_relabelled(tmp_path, capsys):
         assert roi["method"] == method
         assert np.mean(label_iou_for(obj_dir, "mug")) > 0.7
     assert "frames labelled (dga-gbvs" in capsys.readouterr().out
+    # relabelled with the multi-view refinement, the carving refused (no voxel count is enough): the
+    # saliency boxes are made consistent by one fitted box, as the Label phase does
+    refuse = ["--set", "label.refine=multiview", "--set", "label.multiview.min_voxels=100000000"]
+    assert cli(["label", str(tmp_path / "s"), "--method", "ga-gbvs", *refuse]) == 0
+    hull = read_json(os.path.join(obj_dir, "object.json"))["hull"]
+    assert not hull["ok"] and "carve the box empty" in hull["why"] and "ok" in hull["boxes"], hull
+    out = capsys.readouterr().out
+    assert "multi-view shape from" in out and "one box fitted to the saliency boxes" in out, out
     with pytest.raises(SystemExit):
         cli(["label", str(tmp_path / "s"), "--method", "magic"])
 
