@@ -67,7 +67,8 @@ def test_training_learns_and_checkpoints(tmp_path):
     assert meta["categories"] == CATS and meta["epoch"] == res["best_epoch"]
     # best.pt is the best epoch's model: on the validation images it scores what that epoch recorded
     val = _synthetic(8, 2)
-    m = coco_evaluate(val, predict(model, val.images, score_threshold=cfg.score_threshold), CATS)
+    preds = predict(model, val.images, score_threshold=cfg.score_threshold, flip=False)  # as validation: no flip
+    m = coco_evaluate(val, preds, CATS)
     assert abs(m["AP50"] - res["val"]["AP50"]) < 0.02 and abs(m["AP"] - res["val"]["AP"]) < 0.02
     assert res["val"]["AP50"] == max(e["val_AP50"] for e in h)
 
@@ -406,3 +407,92 @@ def test_each_lite_faster_rcnn_has_its_sizes_and_an_x2_checkpoint_loads_back_as_
     back, meta = load_model(res["model_path"])  # the lean model's state would not load into it
     assert meta["model"] == "fasterrcnn_lite0_x2" and back.roi_heads.box_roi_pool.sampling_ratio == 2
     assert back.backbone.out_channels == 128
+
+
+def test_box_voting_averages_the_boxes_nms_drops_within_a_class_and_keeps_its_choice():
+    from gazeteach.detector.model import box_vote
+
+    boxes = torch.tensor(
+        [
+            [10.0, 10, 50, 50],  # the best-scoring box of class 1
+            [14.0, 10, 54, 50],  # the same object, class 1: IoU 0.82, NMS drops it, voting averages it in
+            [10.0, 14, 50, 54],  # the same object, class 2: kept by NMS, never averaged into class 1
+            [80.0, 80, 120, 120],  # another class-1 object: kept on its own
+            [12.0, 40, 52, 80],  # class 1, IoU 0.27 with the first: kept on its own
+        ]
+    )
+    scores = torch.tensor([0.9, 0.3, 0.8, 0.6, 0.5])
+    labels = torch.tensor([1, 1, 2, 1, 1])
+    alone, s0, l0 = box_vote(boxes, scores, labels, 0.5, 0.0, 20)
+    voted, s1, l1 = box_vote(boxes, scores, labels, 0.5, 0.5, 20)
+    # the same boxes kept (NMS's choice, its scores and labels), the best one and nothing else moved
+    assert s1.tolist() == s0.tolist() == pytest.approx([0.9, 0.8, 0.6, 0.5])
+    assert l1.tolist() == l0.tolist() == [1, 2, 1, 1]
+    assert alone.tolist() == boxes[[0, 2, 3, 4]].tolist()
+    assert voted[0].tolist() == pytest.approx([(10 * 0.9 + 14 * 0.3) / 1.2, 10, (50 * 0.9 + 54 * 0.3) / 1.2, 50])
+    assert np.allclose(voted[1:], boxes[[2, 3, 4]])
+    assert len(box_vote(boxes, scores, labels, 0.5, 0.5, 2)[0]) == 2  # the top-k cap holds
+
+
+def test_a_voting_faster_rcnn_keeps_torchvisions_detections_and_only_moves_boxes():
+    from torchvision.models.detection.roi_heads import RoIHeads
+
+    torch.manual_seed(0)
+    model = build_model("tiny", 3, 96, box_vote=0.5).eval()
+    plain = build_model("tiny", 3, 96).eval()
+    plain.load_state_dict(model.state_dict())
+    plain.roi_heads.__class__ = RoIHeads  # torchvision's own NMS
+    img = (np.random.default_rng(3).random((96, 128, 3)) * 255).astype(np.uint8)
+    ref = predict(plain, [img], flip=False)[0]
+    assert len(ref["boxes"]) > 3  # a random model's many boxes above 0.05: something to vote on
+    model.roi_heads.vote_iou = 0.0
+    same = predict(model, [img], flip=False)[0]
+    assert all(np.array_equal(same[k], ref[k]) for k in ("boxes", "scores", "labels"))
+    model.roi_heads.vote_iou = 0.5
+    voted = predict(model, [img], flip=False)[0]
+    assert np.array_equal(voted["scores"], ref["scores"]) and np.array_equal(voted["labels"], ref["labels"])
+    assert not np.allclose(voted["boxes"], ref["boxes"])
+
+
+class _BlobDetector:
+    """A stand-in detector: the box of an image's bright pixels, class 1, score 0.9; the heads'
+    settings as a voting Faster R-CNN has them."""
+
+    def __init__(self):
+        self.roi_heads = type("Heads", (), {"nms_thresh": 0.5, "vote_iou": 0.5, "detections_per_img": 20})()
+        self.roi_heads.keep_all = False
+        self.test_flip = True
+
+    def eval(self):
+        return self
+
+    def __call__(self, xs):
+        out = []
+        for x in xs:
+            ys, xs_ = torch.nonzero(x[0] > 0.5, as_tuple=True)
+            box = torch.tensor([[xs_.min(), ys.min(), xs_.max() + 1, ys.max() + 1]], dtype=torch.float32)
+            out.append({"boxes": box, "scores": torch.tensor([0.9]), "labels": torch.tensor([1])})
+        return out
+
+
+def test_flipped_detections_are_mapped_back_onto_the_image():
+    img = np.zeros((60, 100, 3), np.uint8)
+    img[20:30, 5:25] = 255  # off-centre: mirrored, it lands elsewhere
+    model = _BlobDetector()
+    for flip in (False, True):
+        r = predict(model, [img], flip=flip)[0]
+        assert r["boxes"].tolist() == [[5, 20, 25, 30]], flip  # mapped back, both passes are one box
+        assert not model.roi_heads.keep_all
+
+
+def test_the_box_vote_and_flip_travel_with_the_checkpoint_and_an_older_one_loads_as_nms_alone(tmp_path):
+    from gazeteach.detector.checkpoints import _state_bytes
+
+    model = build_model("tiny", 3, 96, box_vote=0.6, flip=True)
+    for name, cfg in (("new.pt", {"box_vote": 0.6, "test_flip": True}), ("old.pt", {})):
+        meta = {"model": "tiny", "categories": CATS, "image_size": 96, "config": cfg}
+        (tmp_path / name).write_bytes(_state_bytes(model, meta))
+    new, _ = load_model(str(tmp_path / "new.pt"))
+    old, _ = load_model(str(tmp_path / "old.pt"))
+    assert (new.roi_heads.vote_iou, new.test_flip) == (0.6, True)
+    assert (old.roi_heads.vote_iou, old.test_flip) == (0.0, False)  # as it was trained and measured

@@ -26,6 +26,10 @@ Training variants (``train.transfer``), the seed's table of S / TL-U / TL-F [see
   s    the ImageNet backbone (frozen), every layer after it trained from scratch
 Under TL-F the frozen part's output is computed once per image and kept augmentation
 (gazeteach/featcache.py). Evaluation is COCO bbox AP via faster-coco-eval.
+
+Inference (model.predict): a Faster R-CNN's NMS votes its boxes (train.box_vote, model.box_vote)
+and, with train.test_flip, the mirrored image's boxes are merged in; both travel in the
+checkpoint's config.
 """
 
 from __future__ import annotations

@@ -24,12 +24,16 @@ def load_model(path: str):
     torch, _ = _torch()
     ck = torch.load(path, map_location="cpu", weights_only=False)
     meta = ck["meta"]
+    cfg = meta.get("config", {})
     model = build_model(
         meta["model"],
         len(meta["categories"]) + 1,
         meta["image_size"],
-        backbone=meta.get("config", {}).get("backbone", "imagenet"),
+        backbone=cfg.get("backbone", "imagenet"),
         load=False,
+        # a checkpoint from before train.box_vote detects as it was trained and measured: NMS alone
+        box_vote=cfg.get("box_vote", 0.0),
+        flip=cfg.get("test_flip", False),
     )
     model.load_state_dict(ck["state_dict"])
     model.eval()

@@ -94,20 +94,20 @@ class _Batches:
     def predict(self, ds: DetectionSet, score_threshold: float):
         """Predictions on ``ds`` (validation); from cached eval entries when the model has them."""
         if self.level is None:
-            return predict(self.model, ds.images, score_threshold=score_threshold)
+            return predict(self.model, ds.images, score_threshold=score_threshold, flip=False)
         return predict_cached(self.model, ds, self.cache, score_threshold, tag=self.tag)
 
 
 def predict_cached(model, ds: DetectionSet, cache, score_threshold: float = 0.05, tag: str | None = None):
     """predict() for a model with frozen layers (featcache.level): each image's frozen output is
     computed once (kept in ``cache``), then only the layers that train run. Gives the same
-    detections as predict()."""
+    detections as predict(flip=False): the validation that picks the epoch does not flip."""
     torch, _ = _torch()
     from .. import featcache
 
     level = featcache.level(model)
     if level is None:
-        return predict(model, ds.images, score_threshold=score_threshold)
+        return predict(model, ds.images, score_threshold=score_threshold, flip=False)
     tag = tag or featcache.frozen_digest(model)
     make, run = (
         (featcache.eval_entry, featcache.predict_entry)
@@ -266,6 +266,8 @@ def _start_model(cfg: TrainConfig, categories: list[dict], init_from, weights_pa
         cfg.image_size,
         backbone=cfg.backbone,
         load=cfg.transfer == "s" and not init_from,
+        box_vote=cfg.box_vote,
+        flip=cfg.test_flip,
     )
     epochs, transfer = cfg.epochs, None
     if init_from:
