@@ -124,7 +124,8 @@ class TrainConfig:
             "NMS and vote (test-time augmentation; the validation that picks the epoch does not flip). OMD "
             "seed 0's multiview frames, the same three trained models (x2 at train.seed 42 and 1, lean), "
             "voted at 0.5: test mAP75 +0.016 / +0.064 / +0.058, mAP +0.023 / +0.025 / +0.028; a 640x480 "
-            "redetection 61 -> 110 ms (lean), 73 -> 140 ms (x2), measured"
+            "redetection 61 -> 110 ms (lean), 73 -> 140 ms (x2), measured. Measured after the choice, SimOMD "
+            "seed 0 (bench learning, imperfect): mAP50 0.893 -> 0.875, mAP75 0.729 -> 0.736: not settled"
         ),
     )
     hue_jitter: float = setting(
