@@ -52,7 +52,7 @@ def test_every_default_is_in_its_range_and_every_number_has_one():
             assert info.description, f"{path} has no description"
     # numbers that may be negative, or anything (a height in base_link)
     assert unranged == ["segment.gaze_box.table_z_m"], unranged
-    assert n == 175 + 64  # the session's settings and the ROS parameters
+    assert n == 176 + 64  # the session's settings and the ROS parameters
 
 
 def test_the_checks_across_settings_are_the_models():

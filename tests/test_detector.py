@@ -70,7 +70,27 @@ def test_training_learns_and_checkpoints(tmp_path):
     preds = predict(model, val.images, score_threshold=cfg.score_threshold, flip=False)  # as validation: no flip
     m = coco_evaluate(val, preds, CATS)
     assert abs(m["AP50"] - res["val"]["AP50"]) < 0.02 and abs(m["AP"] - res["val"]["AP"]) < 0.02
-    assert res["val"]["AP50"] == max(e["val_AP50"] for e in h)
+    # train.select AP: the best validation AP, then AP50, ties to the later epoch
+    assert res["best_epoch"] == max(h, key=lambda e: (e["val_AP"], e["val_AP50"], e["epoch"]))["epoch"]
+
+
+@pytest.mark.parametrize("select,best", [("AP", 3), ("AP50", 2)])
+def test_the_best_epoch_is_picked_by_train_select(tmp_path, select, best):
+    """Epochs whose validation AP50 saturates while AP still rises (SimOMD seed 0: 0.974 / 0.626 at
+    epoch 7, 0.973 / 0.667 at epoch 9): AP picks the later, AP50 the earlier; a tie goes to the later."""
+    from gazeteach.detector.train import _Progress, _save_epoch
+
+    meta = {"model": "m", "categories": CATS, "config": {"select": select}}
+    net, state = torch.nn.Linear(1, 1), _Progress()
+    opt = torch.optim.SGD(net.parameters(), lr=0.1)
+    vals = [{"AP50": 0.90, "AP": 0.50}, {"AP50": 0.974, "AP": 0.626}, {"AP50": 0.973, "AP": 0.667}]
+    picked = []
+    for epoch, v in enumerate([*vals, dict(vals[best - 1])]):  # the last epoch ties with the best
+        _save_epoch(str(tmp_path), net, opt, meta, state, epoch, v)
+        saved = torch.load(tmp_path / "best.pt", weights_only=False)["meta"]["epoch"]
+        assert saved == state.best["epoch"]
+        picked.append(saved)
+    assert picked == [1, 2, best, 4]
 
 
 def test_a_model_overfits_a_tiny_dataset_and_then_detects_it(tmp_path):

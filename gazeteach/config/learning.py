@@ -101,6 +101,16 @@ class TrainConfig:
             "training frames, as evenly spaced frames were)"
         ),
     )
+    select: Literal["AP", "AP50"] = setting(
+        "AP",
+        doc=(
+            "the validation figure that picks the best epoch (best.pt), ties to the later epoch; the other "
+            "breaks ties. AP (COCO's primary, IoU 0.5:0.95): the robot's own held-out views saturate AP50 "
+            "(SimOMD seed 0, bench learning: epochs 7-10 at val AP50 0.971-0.974, AP 0.626-0.667). Seed 0's "
+            "models, measured: SimOMD AP50 picks epoch 7 (test mAP50 / mAP75 0.893 / 0.729, voted), AP "
+            "epoch 9 (0.926 / 0.763); OMD's multiview x2 and lean models pick the same epoch either way"
+        ),
+    )
     seed: int = setting(42, ge=0, doc="original")
     score_threshold: float = setting(
         0.05, ge=0, le=1, doc="detections below this score are dropped (torchvision's default)"
@@ -118,14 +128,15 @@ class TrainConfig:
         ),
     )
     test_flip: bool = setting(
-        True,
+        False,
         doc=(
             "a Faster R-CNN also detects on the mirrored image and the two passes' boxes are merged by one "
-            "NMS and vote (test-time augmentation; the validation that picks the epoch does not flip). OMD "
-            "seed 0's multiview frames, the same three trained models (x2 at train.seed 42 and 1, lean), "
-            "voted at 0.5: test mAP75 +0.016 / +0.064 / +0.058, mAP +0.023 / +0.025 / +0.028; a 640x480 "
-            "redetection 61 -> 110 ms (lean), 73 -> 140 ms (x2), measured. Measured after the choice, SimOMD "
-            "seed 0 (bench learning, imperfect): mAP50 0.893 -> 0.875, mAP75 0.729 -> 0.736: not settled"
+            "NMS and vote (test-time augmentation; the validation that picks the epoch does not flip). Off: "
+            "on every seed-0 model measured it trades mAP50 on the old classes for mAP75 on OMD's. Voted at "
+            "0.5, test mAP50 / mAP75 off -> on: SimOMD (bench learning, imperfect) epochs 7 / 9 / 10 "
+            "0.893 / 0.729 -> 0.875 / 0.736, 0.926 / 0.763 -> 0.914 / 0.787, 0.928 / 0.774 -> 0.917 / 0.803; "
+            "OMD's multiview frames x2 0.887 / 0.725 -> 0.888 / 0.742, lean 0.823 / 0.604 -> 0.841 / 0.662; "
+            "a 640x480 redetection 61 -> 110 ms (lean), 73 -> 140 ms (x2)"
         ),
     )
     hue_jitter: float = setting(

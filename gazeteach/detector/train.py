@@ -134,7 +134,8 @@ class _Progress:
 
     history: list = field(default_factory=list)  # one record per epoch done
     best: dict | None = None  # {"epoch", "val"} of the best epoch so far
-    best_key: tuple = (-1.0, -1.0)  # (val AP50, val AP) of that epoch, or (epoch, 0) without validation
+    # that epoch's validation figures in train.select's order, or (epoch, 0) without validation
+    best_key: tuple = (-1.0, -1.0)
     it: int = 0  # steps done
     start: int = 0  # epochs done
 
@@ -154,7 +155,7 @@ def train_detector(
     cache=None,
 ) -> dict:
     """SGD with warm-up and step decay; a checkpoint per epoch (epoch_NNN.pt, and last.pt with
-    the optimiser for ``resume``); the best epoch by validation AP50 (then AP) as best.pt.
+    the optimiser for ``resume``); the best epoch by validation (train.select) as best.pt.
     ``cfg.transfer``: tlf / tlu start from the detector weights in ``weights_path`` (the caller
     resolves ``cfg.weights``: a file, or the pretraining it provides); s from the ImageNet
     backbone alone. ``init_from``: a previous checkpoint to warm-start from (then
@@ -301,7 +302,18 @@ def _resume(last_path: str, model, opt, cfg: TrainConfig, categories: list[dict]
         )
     model.load_state_dict(ck["state_dict"])
     opt.load_state_dict(ck["optimizer"])
-    return _Progress(ck["history"], ck["best"], tuple(ck["best_key"]), ck["it"], ck["meta"]["epoch"])
+    # the best so far, keyed by this training's train.select (a run cut before the setting kept AP50's key)
+    best_key = (
+        _best_key(ck["best"]["val"], cfg.select, ck["best"]["epoch"] - 1) if ck["best"] else tuple(ck["best_key"])
+    )
+    return _Progress(ck["history"], ck["best"], best_key, ck["it"], ck["meta"]["epoch"])
+
+
+def _best_key(val_m: dict, select: str, epoch: int) -> tuple:
+    """An epoch's rank for best.pt: train.select's validation figure, then the other; without a
+    validation set, the later epoch."""
+    first, then = ("AP50", "AP") if select == "AP50" else ("AP", "AP50")
+    return (val_m.get(first) or 0.0, val_m.get(then) or 0.0) if val_m else (epoch, 0.0)
 
 
 def _train_epoch(batches, opt, lr_at, state: _Progress, epoch, epochs, n_train, seed, device, out_dir, job, progress):
@@ -341,11 +353,11 @@ def _train_epoch(batches, opt, lr_at, state: _Progress, epoch, epochs, n_train, 
 
 
 def _save_epoch(out_dir: str, model, opt, meta: dict, state: _Progress, epoch: int, val_m: dict):
-    """epoch_NNN.pt; best.pt when this epoch is the best so far (val AP50, then AP; the last without
-    validation); last.pt with the optimiser and the progress, for resume."""
+    """epoch_NNN.pt; best.pt when this epoch is the best so far (by train.select's validation figure,
+    then the other; the last without validation); last.pt with the optimiser and the progress, for resume."""
     ckpt = _state_bytes(model, meta | {"epoch": epoch + 1})
     atomic_write_bytes(os.path.join(out_dir, f"epoch_{epoch + 1:03d}.pt"), ckpt)
-    key = (val_m.get("AP50") or 0.0, val_m.get("AP") or 0.0) if val_m else (epoch, 0.0)
+    key = _best_key(val_m, meta["config"]["select"], epoch)
     if key >= state.best_key:
         state.best_key, state.best = key, {"epoch": epoch + 1, "val": {k: v for k, v in val_m.items() if k != "curves"}}
         atomic_write_bytes(os.path.join(out_dir, "best.pt"), ckpt)
