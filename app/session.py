@@ -146,8 +146,9 @@ def _chain(*hooks):
 
 def resume_state(root: str) -> dict:
     """What a resumed session starts from: the finished dialogues of progress.json. Objects whose
-    recording was cut (the process killed mid-Record) keep every complete frame on disk, are
-    marked ``interrupted`` and are taught again; they are never trained on."""
+    dialogue was cut before their labels were done (the process killed mid-Record, or mid-Label
+    with part of the frames labelled) keep every complete frame on disk, are marked ``interrupted``
+    and are taught again; they are never trained on."""
     from gazeteach.dataset import object_dirs
 
     path = os.path.join(root, "progress.json")
@@ -174,7 +175,7 @@ def resume_state(root: str) -> dict:
         if d in kept or not os.path.exists(meta_path):
             continue
         meta = read_json(meta_path)
-        if meta.get("status") in ("recording", "halted", "paused"):
+        if meta.get("status") in ("recording", "halted", "paused", "complete"):  # complete: cut in Label
             meta.update(status="interrupted", frames=len(complete_frames(d)))
             atomic_write_json(meta_path, meta)
             interrupted.append(d)

@@ -16,42 +16,6 @@ REPO = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
 
 
 @pytest.mark.slow
-def test_kill_during_record_then_resume_loses_no_frame(tmp_path):
-    out = str(tmp_path / "s")
-    # SIGKILL (no cleanup, as a crash or a pulled plug) at the tick at which the second object's
-    # recording has 5 complete frames on disk
-    _kill_in_phase(["--scenario", "quick", "--out", out, "--set", "tree.train=false"], "Record", frames=5)
-    before = frame_digests(out)
-    assert any(k[0].startswith("dataset/ball") for k in before) and any(k[0].startswith("dataset/mug") for k in before)
-    for d in glob.glob(os.path.join(out, "dataset", "*", "*")):
-        assert verify_frames(d)["corrupt"] == []  # the kill left no half-written frame counted as complete
-
-    from app.cli import main
-
-    assert main(["teach", "--resume", out, "--quiet"]) == 0
-
-    after = frame_digests(out)
-    assert all(after.get(k) == v for k, v in before.items())  # none lost, none changed
-    for d in glob.glob(os.path.join(out, "dataset", "*", "*")):
-        v = verify_frames(d)
-        assert v["corrupt"] == [] and v["complete"] == complete_frames(d)
-    with open(os.path.join(out, "report.json")) as fh:
-        rep = json.load(fh)
-    assert rep["final_status"] == "SUCCESS"
-    assert [(o["class"], o["outcome"]) for o in rep["objects"]] == [("mug", "SUCCESS"), ("ball", "SUCCESS")]
-    assert rep["objects"][1]["object_dir"] == "dataset/ball/ball01"  # taught again, next to the cut one
-    with open(os.path.join(out, "dataset", "ball", "ball00", "object.json")) as fh:
-        cut = json.load(fh)
-    assert cut["status"] == "interrupted" and cut["frames"] >= 5
-    with open(os.path.join(out, "manifest.json")) as fh:
-        m = json.load(fh)
-    assert m["state"] == "finished" and m["resumed"][0]["objects_done"] == 1
-    with open(os.path.join(out, "dataset", "coco.json")) as fh:
-        files = {im["file_name"] for im in json.load(fh)["images"]}
-    assert not any("ball00" in f for f in files)  # the cut recording is not trained on
-
-
-@pytest.mark.slow
 def test_resume_refuses_what_it_cannot_resume(tmp_path, capsys):
     from app.cli import main
 
@@ -62,6 +26,14 @@ def test_resume_refuses_what_it_cannot_resume(tmp_path, capsys):
     assert "finished; nothing to resume" in capsys.readouterr().err
     assert main(["teach", "--scenario", "quick"]) == 2
     assert "--out DIR is required" in capsys.readouterr().err
+
+
+def _written(path: str) -> tuple:
+    """Which write of a file this is: a checkpoint is replaced whole (atomic_write_bytes), so a new
+    inode and time; its bytes alone cannot tell, since a training made again is the same to the bit."""
+    st = os.stat(path)
+    with open(path, "rb") as fh:
+        return st.st_ino, st.st_mtime_ns, hashlib.sha256(fh.read()).hexdigest()
 
 
 def _one_mug(tmp_path, **session):
@@ -78,41 +50,6 @@ def _one_mug(tmp_path, **session):
     sc = tmp_path / "one.yaml"
     sc.write_text(yaml.safe_dump(data))
     return sc
-
-
-@pytest.mark.slow
-def test_kill_during_training_then_resume_continues_from_the_checkpoint(tmp_path):
-    out = str(tmp_path / "s")
-    sc = _one_mug(tmp_path, learn={"mode": "sequential"})  # Train in the dialogue; the learner's: the test below
-    model = os.path.join(out, "model", "after_object_01")
-    # SIGKILL right after epoch 2's checkpoint is on disk: mid-training, at the same point every run
-    proc = subprocess.run(
-        [sys.executable, "-c", _KILL_AFTER_WRITE, "epoch_002.pt", "--scenario", str(sc), "--out", out, "--quiet"],
-        cwd=REPO,
-        stdout=subprocess.DEVNULL,
-        stderr=subprocess.DEVNULL,
-        timeout=400,
-    )
-    assert proc.returncode == -9 and os.path.exists(os.path.join(model, "epoch_002.pt")), proc.returncode
-    assert not os.path.exists(os.path.join(model, "epoch_003.pt"))
-    with open(os.path.join(model, "epoch_001.pt"), "rb") as fh:
-        first = hashlib.sha256(fh.read()).hexdigest()
-    frames_before = frame_digests(out)
-
-    from app.cli import main
-
-    assert main(["teach", "--resume", out, "--quiet"]) == 0
-    with open(os.path.join(model, "epoch_001.pt"), "rb") as fh:
-        assert hashlib.sha256(fh.read()).hexdigest() == first  # epoch 1 was not trained again
-    assert os.path.exists(os.path.join(model, "epoch_004.pt")) and os.path.exists(os.path.join(model, "best.pt"))
-    with open(os.path.join(out, "report.json")) as fh:
-        rep = json.load(fh)
-    o = rep["objects"]
-    assert len(o) == 1 and o[0]["outcome"] == "SUCCESS" and o[0]["phases"]["Train"] == "SUCCESS"
-    assert o[0]["object_dir"] == "dataset/mug/mug00"  # not taught again
-    assert rep["detector"] is not None
-    after = frame_digests(out)
-    assert all(after.get(k) == v for k, v in frames_before.items())
 
 
 @pytest.mark.slow
@@ -133,14 +70,12 @@ def test_kill_during_background_training_then_resume_goes_on_from_its_last_epoch
     )
     assert proc.returncode == -9 and os.path.exists(os.path.join(model, "epoch_002.pt")), proc.returncode
     assert not os.path.exists(os.path.join(model, "result.json"))
-    with open(os.path.join(model, "epoch_001.pt"), "rb") as fh:
-        first = hashlib.sha256(fh.read()).hexdigest()
+    first = _written(os.path.join(model, "epoch_001.pt"))
 
     from app.cli import main
 
     assert main(["teach", "--resume", out, "--quiet"]) == 0
-    with open(os.path.join(model, "epoch_001.pt"), "rb") as fh:
-        assert hashlib.sha256(fh.read()).hexdigest() == first  # epoch 1 was not trained again
+    assert _written(os.path.join(model, "epoch_001.pt")) == first  # epoch 1 was not trained again
     with open(os.path.join(model, "metrics.json")) as fh:
         assert [h["epoch"] for h in json.load(fh)["history"]] == [1, 2, 3, 4]
     with open(os.path.join(out, "report.json")) as fh:
@@ -295,13 +230,35 @@ def test_killed_in_any_phase_the_resumed_session_ends_as_an_uninterrupted_one(tm
 
     train = phase not in LOCATE
     out = str(tmp_path / "s")
+    model = os.path.join(out, "model", "after_object_02")
     shutil.copytree(first_taught(train), out)  # killed at the second object's Track Gaze already
-    if phase != "Track Gaze":
+    if phase == "Record":  # once the cut recording has 5 complete frames on disk
+        _kill_in_phase(["--resume", out], phase, frames=5)
+    elif phase == "Train":  # right after epoch 2's checkpoint is on disk: mid-training, at the same point every run
+        proc = subprocess.run(
+            [sys.executable, "-c", _KILL_AFTER_WRITE, "epoch_002.pt", "--resume", out, "--quiet"],
+            cwd=REPO,
+            stdout=subprocess.DEVNULL,
+            stderr=subprocess.DEVNULL,
+            timeout=400,
+        )
+        assert proc.returncode == -9 and os.path.exists(os.path.join(model, "epoch_002.pt")), proc.returncode
+        assert not os.path.exists(os.path.join(model, "epoch_003.pt"))
+        first_epoch = _written(os.path.join(model, "epoch_001.pt"))
+    elif phase != "Track Gaze":
         _kill_in_phase(["--resume", out], phase)
     with open(os.path.join(out, "progress.json")) as fh:
         cut = json.load(fh)["results"]
     assert len(cut) == 2 and cut[1]["phases"][phase] == "NOT_RUN"  # killed in the second object's phase
+    before = frame_digests(out)
+    for d in glob.glob(os.path.join(out, "dataset", "*", "*")):
+        assert verify_frames(d)["corrupt"] == []  # the kill left no half-written frame counted as complete
     assert main(["teach", "--resume", out, "--quiet"]) == 0
+    after = frame_digests(out)
+    assert all(after.get(k) == v for k, v in before.items())  # no frame on disk lost or changed
+    for d in glob.glob(os.path.join(out, "dataset", "*", "*")):
+        v = verify_frames(d)
+        assert v["corrupt"] == [] and v["complete"] == complete_frames(d)
     with open(os.path.join(out, "report.json")) as fh:
         rep = json.load(fh)
     with open(os.path.join(REPO, "sim", "scenarios", "quick.yaml")) as fh:
@@ -311,10 +268,25 @@ def test_killed_in_any_phase_the_resumed_session_ends_as_an_uninterrupted_one(tm
     for o in rep["objects"]:
         assert set(o["phases"].values()) == done and o["frames"] > 0, o
         assert (o["phases"]["Train"] == "SUCCESS") == train, o
+    # cut in Record or Label, the ball's recording stays on disk and the ball is taught again beside it;
+    # cut in Train, its training goes on from the recording it had
+    again = phase in ("Record", "Label")
+    assert rep["objects"][1]["object_dir"] == ("dataset/ball/ball01" if again else "dataset/ball/ball00")
+    if again:  # the cut one is marked so and never trained on (cut in Label: part of its frames labelled)
+        with open(os.path.join(out, "dataset", "coco.json")) as fh:
+            assert not any("ball00" in im["file_name"] for im in json.load(fh)["images"])
+        with open(os.path.join(out, "dataset", "ball", "ball00", "object.json")) as fh:
+            cut = json.load(fh)
+        assert cut["status"] == "interrupted" and cut["frames"] >= 5
+    with open(os.path.join(out, "manifest.json")) as fh:
+        m = json.load(fh)
+    assert m["state"] == "finished" and m["resumed"][-1]["objects_done"] == (2 if phase == "Train" else 1)
     if not train:
         assert rep["detector"] is None
         return
-    with open(os.path.join(out, "model", "after_object_02", "metrics.json")) as fh:
+    if phase == "Train":
+        assert _written(os.path.join(model, "epoch_001.pt")) == first_epoch  # epoch 1 was not trained again
+    with open(os.path.join(model, "metrics.json")) as fh:
         m = json.load(fh)
     assert m["warm_start_from"] == os.path.join(out, "model", "after_object_01", "best.pt")
     assert len(m["history"]) == TrainConfig().warm_epochs
