@@ -108,7 +108,7 @@ class TrainConfig:
             "breaks ties. AP (COCO's primary, IoU 0.5:0.95): the robot's own held-out views saturate AP50 "
             "(SimOMD seed 0, bench learning: epochs 7-10 at val AP50 0.971-0.974, AP 0.626-0.667). Seed 0's "
             "models, measured: SimOMD AP50 picks epoch 7 (test mAP50 / mAP75 0.893 / 0.729, voted), AP "
-            "epoch 9 (0.926 / 0.763); OMD's multiview x2 and lean models pick the same epoch either way"
+            "epoch 9 (0.926 / 0.763); OMD seed 0's multiview x2 and lean models pick the same epoch either way"
         ),
     )
     seed: int = setting(42, ge=0, doc="original")
