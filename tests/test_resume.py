@@ -60,15 +60,8 @@ def test_kill_during_background_training_then_resume_goes_on_from_its_last_epoch
     out = str(tmp_path / "s")
     sc = _one_mug(tmp_path)
     model = os.path.join(out, "model", "after_object_01")
-    proc = subprocess.run(
-        [sys.executable, "-c", _KILL_WHEN_FILE, os.path.join(model, "epoch_002.pt"), "--scenario", str(sc)]
-        + ["--out", out, "--quiet"],
-        cwd=REPO,
-        stdout=subprocess.DEVNULL,
-        stderr=subprocess.DEVNULL,
-        timeout=400,
-    )
-    assert proc.returncode == -9 and os.path.exists(os.path.join(model, "epoch_002.pt")), proc.returncode
+    _killed(_KILL_WHEN_FILE, os.path.join(model, "epoch_002.pt"), "--scenario", str(sc), "--out", out)
+    assert os.path.exists(os.path.join(model, "epoch_002.pt"))
     assert not os.path.exists(os.path.join(model, "result.json"))
     first = _written(os.path.join(model, "epoch_001.pt"))
 
@@ -170,15 +163,20 @@ sys.exit(main(["teach", *args]))
 """
 
 
-def _kill_in_phase(args, phase, frames=0, timeout_s=300):
+def _killed(script: str, *argv, timeout_s: float = 400) -> None:
+    """Run one of the kill scripts above (python -c SCRIPT ARGV), quietly; it must die by SIGKILL."""
     proc = subprocess.run(
-        [sys.executable, "-c", _KILL_IN_PHASE, phase, str(frames), *args, "--quiet"],
+        [sys.executable, "-c", script, *argv, "--quiet"],
         cwd=REPO,
         stdout=subprocess.DEVNULL,
         stderr=subprocess.DEVNULL,
         timeout=timeout_s,
     )
-    assert proc.returncode == -9, f"the session was not killed in {phase} (exit status {proc.returncode})"
+    assert proc.returncode == -9, f"the session was not killed where asked (exit status {proc.returncode}): {argv}"
+
+
+def _kill_in_phase(args, phase, frames=0, timeout_s=300):
+    _killed(_KILL_IN_PHASE, phase, str(frames), *args, timeout_s=timeout_s)
 
 
 # the detector at 128 px (the quick scenario's 160 px costs these sessions 1.6 times the training, the
@@ -235,14 +233,8 @@ def test_killed_in_any_phase_the_resumed_session_ends_as_an_uninterrupted_one(tm
     if phase == "Record":  # once the cut recording has 5 complete frames on disk
         _kill_in_phase(["--resume", out], phase, frames=5)
     elif phase == "Train":  # right after epoch 2's checkpoint is on disk: mid-training, at the same point every run
-        proc = subprocess.run(
-            [sys.executable, "-c", _KILL_AFTER_WRITE, "epoch_002.pt", "--resume", out, "--quiet"],
-            cwd=REPO,
-            stdout=subprocess.DEVNULL,
-            stderr=subprocess.DEVNULL,
-            timeout=400,
-        )
-        assert proc.returncode == -9 and os.path.exists(os.path.join(model, "epoch_002.pt")), proc.returncode
+        _killed(_KILL_AFTER_WRITE, "epoch_002.pt", "--resume", out)
+        assert os.path.exists(os.path.join(model, "epoch_002.pt"))
         assert not os.path.exists(os.path.join(model, "epoch_003.pt"))
         first_epoch = _written(os.path.join(model, "epoch_001.pt"))
     elif phase != "Track Gaze":
