@@ -9,9 +9,15 @@ software rasteriser, and it loads the robot's URDF itself (``rerun.urdf.UrdfTree
 Its cost: rerun-sdk and pyarrow take 660 MB of the venv.
 
 The tick loop's only cost is ``Scene3D.on_tick``: the simulated time, the arm's joints and a
-reference to each watched blackboard value go on a queue. A thread of its own turns what changed
-into Rerun entities, logged at the simulated time (timeline ``sim``) and tick (``tick``) they
-were seen at; a wrist frame at its own stamp, so each label lands on the frame it labels:
+reference to each watched blackboard value go on a queue. A thread of the session's (the feeder)
+keeps what changed and hands it, pickled, to a recorder process of its own, which turns it into
+Rerun entities, logged at the simulated time (timeline ``sim``) and tick (``tick``) they were seen
+at; a wrist frame at its own stamp, so each label lands on the frame it labels. In a thread of the
+session's interpreter, Rerun's Python side (about 0.17 s of a one-object session, spread over its
+archetypes' arrow conversions) held the interpreter the tick loop runs in: the session took 3-4 %
+longer on two cores (measured, bench/README). The recorder owns the file and the live server; a
+session killed outright leaves it the pipe's end, on which it writes what it was sent and closes
+the file.
 
     /panda/...                     the URDF (static) and its joints' transforms (/tf)
     /world/table                   the table top (sim)
@@ -34,9 +40,12 @@ import glob
 import json
 import operator
 import os
+import pickle
 import socket
+import sys
 import threading
 import time
+import types
 
 import numpy as np
 from py_trees.blackboard import Blackboard
@@ -78,17 +87,17 @@ WATCHED = (
     TEACH_OBJECT_DIR,  # read by the labels' handler
 )
 _LIVE, _PROGRESS = WATCHED.index(TEACH_GAZE_LIVE), WATCHED.index(DETECTOR_PROGRESS)  # the values that grow in place
-_LAST_VIEW = WATCHED.index(TEACH_LAST_VIEW)
 RAYS_SHOWN = 30  # the newest gaze rays drawn (a ray every 1/60 s: half a second of gaze)
 RAY_M = 1.5  # m, how far a gaze ray is drawn from the headset
 JPEG_QUALITY = 75  # the cameras' images (measured: a 320 x 240 wrist frame 3.4 kB; the body depth, raw 16-bit, 615 kB)
 IMAGE_PLANE_M = 0.08  # m, the drawn frustum's depth
 SALIENCY_OPACITY = 0.45  # the map over the wrist frame (drawn above the image, under the boxes): both seen
-# s of wall time between two sends of the columns (the joints, the wrist frames and path): the live
-# arm and wrist camera lag by at most this. Sent every tick, 14 calls into Rerun a tick cost the
-# session ~1 ms of wall a tick on 2 cores (measured); every 1 s instead of 0.5 s saved about 0.015 s
-# of the logging thread's 0.2 s a mug session, not seen in the wall ratio (bench/README): not worth the lag
+# s of wall time between two sends of the columns (the joints, the wrist frames), by the recorder:
+# the live arm and wrist camera lag by at most this. Sent every tick, 14 calls into Rerun a tick
+# cost the session ~1 ms of wall a tick on 2 cores when the logging ran in the session's
+# interpreter (measured); every 1 s instead of 0.5 s saved about 0.015 s of its 0.2 s (bench/README)
 COLUMNS_EVERY_S = 0.5
+RECORDER_NICE = 19  # the recorder process's niceness: its ~1.4 s of CPU a one-object session then takes idle time
 # s of wall time between two looks at the queue: woken every tick, the thread took the interpreter
 # from the tick loop ~10 times a second more than it needs to (the live view lags by at most this)
 DRAIN_S = 0.1
@@ -124,21 +133,46 @@ def free_port(host: str, port: int) -> tuple[int, int | None]:
         return probe.getsockname()[1], (port or None)
 
 
-def _serve(rr, host: str, grpc_port: int, web_port: int) -> dict:
-    """A gRPC sink on ``host`` (the data; loopback by default) and Rerun's web viewer (its page's
-    assets only: it binds every address, and holds no data) pointed at it."""
+def _check_rerun():
+    """Scene3DUnavailable unless rerun-sdk can be found: looked for, not imported (the recorder
+    process imports it; this interpreter does not pay its 0.7 s, measured, for a session)."""
+    import importlib.util
+
+    try:
+        found = importlib.util.find_spec("rerun") is not None
+    except (ImportError, ValueError) as e:
+        found, why = False, str(e)
+    else:
+        why = "no module named 'rerun'"
+    if not found:
+        raise Scene3DUnavailable(
+            f"rerun-sdk is not installed ({why}); the session goes on without its 3D recording: "
+            "run 'make setup' (pip install rerun-sdk) to have one"
+        )
+
+
+def _ports(host: str, grpc_port: int, web_port: int) -> tuple[int, int, list[int]]:
+    """The gRPC sink's port on ``host`` (the data; loopback by default) and the web viewer's (its
+    page's assets only: it binds every address, and holds no data); and the ports asked for that
+    were taken."""
     gport, gtaken = free_port(host, grpc_port)
     wport, wtaken = free_port("0.0.0.0", web_port)
-    sink = rr.GrpcServerSink(bind_ip=host, port=gport)
-    rr.serve_web_viewer(web_port=wport, open_browser=False, connect_to=sink.uri)
+    return gport, wport, [p for p in (gtaken, wtaken) if p is not None]
+
+
+def _sink_uri(host: str, port: int) -> str:
+    """The address Rerun's gRPC server sink gives itself (GrpcServerSink.uri; the recorder checks
+    that the two agree, and says so in the report if they do not)."""
+    h = host if ":" not in host else f"[{host}]"
+    return f"rerun+http://{h}:{port}/proxy"
+
+
+def _view_url(host: str, gport: int, wport: int) -> str:
+    """The web viewer's page, pointed at the gRPC sink."""
     from urllib.parse import quote
 
     h = host if ":" not in host else f"[{host}]"
-    return {
-        "sink": sink,
-        "url": f"http://{h}:{wport}/?url={quote(sink.uri, safe='')}",
-        "taken": [p for p in (gtaken, wtaken) if p is not None],
-    }
+    return f"http://{h}:{wport}/?url={quote(_sink_uri(host, gport), safe='')}"
 
 
 def _blueprint(rr):
@@ -224,59 +258,322 @@ def _jpeg(rgb) -> bytes | None:
 
 
 class Scene3D:
-    """The 3D recording of one session (module docstring). ``start`` opens it, ``on_tick`` is the
-    loop's hook, ``stop`` drains the queue and closes the file."""
+    """The 3D recording of one session, the session's side (module docstring). ``start`` opens it
+    (the recorder process, the live view's ports), ``on_tick`` is the loop's hook, ``close`` hands
+    the rest over, waits for the recorder to close the file and says what it holds."""
 
     def __init__(self, loop, backend, path: str, live: bool = False, host="127.0.0.1", grpc_port=9876, web_port=9090):
         self.loop, self.backend, self.path = loop, backend, path
         self.live, self.host, self.grpc_port, self.web_port = live, host, grpc_port, web_port
         self.url = None  # the live view's address
         self.taken: list[int] = []  # ports asked for that were in use
-        self.logged = 0  # queue items turned into entities
+        self.logged = 0  # queue items looked at and, where something changed, handed to the recorder
         self.errors: list[str] = []  # the first values that could not be logged (the session went on)
-        self.thread_cpu_s = None  # the logging thread's CPU seconds, when it has ended
+        self.thread_cpu_s = None  # the feeding thread's CPU seconds (in this interpreter), when it has ended
+        self.recorder_cpu_s = None  # the recorder process's CPU seconds (all its threads), when it has closed
         self._q: collections.deque = collections.deque()
         self._cv = threading.Condition()
         self._stop = False
         self._thread = None
-        self._vals = (None,) * len(WATCHED)  # the references last logged, in WATCHED's order
-        self._versions = (0, 0)  # the gaze batches' and the epochs' counts last logged
+        self._proc = self._conn = None
+        self._closed = None  # the recorder's last word: its counts, or None while it runs
+        self._vals = (None,) * len(WATCHED)  # the references last handed over, in WATCHED's order
+        self._versions = (0, 0)  # the gaze batches' and the epochs' counts last handed over
         self._last_q = None
-        self._joint_rows: list = []  # (tick, sim s, q) not yet sent
-        self._columns_sent = 0.0  # monotonic s of the last send
-        self._joint_sent: dict = {}  # joint name -> the value last sent
         self._true_headset = None
-        self._path_pts: list = []
-        self._wrist_rows: list = []  # (tick, stamp, T_base_cam, jpeg, projected box) not yet sent
-        self._path_at = None  # (sim s, tick) of the newest wrist frame whose path is not logged yet
-        self._tick = 0  # the tick being logged
-        self._epochs = 0
-        self._saliency_shown = False  # a saliency map is up on the wrist view
-        self._wrist_size = None  # (w, h) of the wrist camera, read with the first saliency map
         self.truth = backend.capability("ground_truth")
-        self.joints: list = []  # the URDF's moving joints (read by the logging thread first)
-        self._pinholes: dict = {}  # camera entity -> the intrinsics last logged
 
     # ---------------------------------------------------------------- opening
     def start(self) -> Scene3D:
-        rr = _rerun()
-        self.rr = rr
-        rec = rr.RecordingStream("gazeteach", recording_id=os.path.basename(os.path.dirname(self.path)) or None)
-        sinks = [rr.FileSink(self.path)]
+        _check_rerun()
+        spec = {"path": self.path, "recording_id": os.path.basename(os.path.dirname(self.path)) or None}
+        spec["urdf"] = _urdf_of(self.backend)
+        if self.truth is not None:
+            wc = self.truth.world.cfg
+            spec["table"] = (*wc.table_x, *wc.table_y, float(self.truth.world.table_top_z))
         if self.live:
-            served = _serve(rr, self.host, self.grpc_port, self.web_port)
-            sinks.append(served["sink"])
-            self.url, self.taken = served["url"], served["taken"]
-        rec.set_sinks(*sinks, default_blueprint=_blueprint(rr))
-        self.rec = rec
+            gport, wport, self.taken = _ports(self.host, self.grpc_port, self.web_port)
+            spec["serve"] = (self.host, gport, wport)
+            self.url = _view_url(self.host, gport, wport)
+        import multiprocessing
+
+        ctx = multiprocessing.get_context("spawn")  # a fresh interpreter: no locks or threads inherited
+        self._conn, theirs = ctx.Pipe()
+        self._proc = ctx.Process(target=_recorder_main, args=(theirs, spec), name="scene3d", daemon=True)
+        self._proc.start()
+        theirs.close()
+        try:  # the recorder yields its core to the session (threads it starts inherit this)
+            os.setpriority(os.PRIO_PROCESS, self._proc.pid, RECORDER_NICE)
+        except (AttributeError, OSError):  # no such call here, or not allowed: it runs at the session's
+            pass
         self._thread = threading.Thread(target=self._run, name="scene3d", daemon=True)
         self._thread.start()
         return self
 
+    # ---------------------------------------------------------------- tick side
+    def on_tick(self, loop):
+        """The loop's hook: the time, the joints and references, queued (module docstring)."""
+        st = Blackboard.storage
+        vals = tuple(map(st.get, WATCHED))  # references, in WATCHED's order
+        live = vals[_LIVE]
+        gaze_n = len(live["batches"]) if live else 0
+        prog = vals[_PROGRESS]
+        epochs = len(prog.get("history") or []) if prog else 0
+        head = None
+        if self.truth is not None:
+            head = np.array(self.truth.person.T_base_headset, float)
+        # deque.append is atomic: no lock, and no wake-up per tick (the thread looks every DRAIN_S)
+        self._q.append(
+            (loop.ticks, self.backend.clock.now(), self.backend.arm.joint_positions(), vals, gaze_n, epochs, head)
+        )
+
+    # ---------------------------------------------------------------- the feeding thread
+    def _run(self):
+        while True:
+            with self._cv:
+                if not self._stop:
+                    self._cv.wait(DRAIN_S)
+                stop = self._stop and not self._q
+            items = [self._q.popleft() for _ in range(len(self._q))]
+            msgs = []
+            for it in items:
+                try:
+                    msg = self._changes(*it)
+                    if msg is not None:
+                        msgs.append(msg)
+                except Exception as e:  # a bad value costs its entity, never the session
+                    self._error(f"tick {it[0]}: {type(e).__name__}: {e}")
+                self.logged += 1
+            if msgs and not self._send(("items", msgs)):  # pickled at once: one per tick took 2 x the time (measured)
+                for msg in msgs:  # a value that would not pickle: it is not drawn, the rest still goes
+                    if self._send(("items", [msg])):
+                        continue
+                    bad = [k for k, v in msg[4].items() if not _pickles(v)]
+                    for k in bad:
+                        self._error(f"tick {msg[0]}: {k} ({type(msg[4][k]).__name__}) does not pickle: not drawn")
+                    self._send(("items", [(*msg[:4], {k: v for k, v in msg[4].items() if k not in bad})]))
+            self._send(None)  # what the recorder said
+            if stop:
+                self._send(("close",))
+                self.thread_cpu_s = time.thread_time()
+                return
+
+    def _send(self, msg) -> bool:
+        """To the recorder, unless it is gone (then what it was sent is dropped, and said once).
+        False where ``msg`` would not pickle (nothing of it was sent)."""
+        conn = self._conn
+        try:
+            while conn.poll():  # what the recorder said meanwhile (it failed, it closed)
+                self._heard(conn.recv())
+            if msg is not None and self._closed is None:
+                conn.send(msg)  # pickled whole before a byte is written
+        except (OSError, EOFError) as e:
+            if self._closed is None:
+                self._closed = {"errors": [f"the recorder process is gone ({type(e).__name__}: {e})"]}
+                print(f"3D view: stopped ({self._closed['errors'][0]})", file=sys.stderr, flush=True)
+        except (pickle.PicklingError, TypeError, AttributeError):
+            return False
+        return True
+
+    def _heard(self, msg):
+        kind, body = msg
+        if kind == "failed":  # it could not open the file or serve the view
+            print(f"3D view: stopped ({body})", file=sys.stderr, flush=True)
+            self._closed = {"errors": [body]}
+        elif kind == "closed":
+            self._closed = body
+
+    def _changes(self, tick, t, q, vals, gaze_n, epochs, head):
+        """What changed at this tick, for the recorder: (tick, sim s, the joints or None, the true
+        headset or None, {watched key: its value as the recorder takes it}); None if nothing did."""
+        if q is not None:
+            qa = np.asarray(q, float)
+            if self._last_q is not None and qa.tobytes() == self._last_q.tobytes():
+                q = None
+            else:
+                q = self._last_q = qa.copy()
+        # a value's version: the list lengths the tick saw (the gaze batches and the epochs grow in place)
+        ver = (gaze_n, epochs)
+        new_head = head is not None and (self._true_headset is None or head.tobytes() != self._true_headset.tobytes())
+        if ver == self._versions and all(map(operator.is_, vals, self._vals)) and not new_head:
+            return None if q is None else (tick, t, q, None, {})  # most ticks: only the joints moved
+        changed = [i for i, (a, b) in enumerate(zip(vals, self._vals)) if a is not b]
+        changed += [
+            i for i, a, b in ((_LIVE, gaze_n, self._versions[0]), (_PROGRESS, epochs, self._versions[1])) if a != b
+        ]
+        # the tuple held keeps each object alive, so an id is never reused; a key still unset logs nothing
+        self._vals, self._versions = vals, ver
+        if new_head:
+            self._true_headset = head
+        out = {}
+        for i in sorted(set(changed)):  # in WATCHED's order
+            slim = _SLIM.get(WATCHED[i])
+            out[WATCHED[i]] = vals[i] if slim is None else slim(vals[i], ver[0] if i == _LIVE else ver[1])
+        return (tick, t, q, head if new_head else None, out)
+
+    def _error(self, text):
+        if len(self.errors) < 20:
+            self.errors.append(text)
+
+    def close(self, timeout: float = 60.0) -> dict:
+        """Hand over what is queued, then wait for the recorder to log it and close the file (its
+        footer) and the live server; what the report says of the recording."""
+        if self._thread is not None:
+            with self._cv:
+                self._stop = True
+                self._cv.notify()
+            self._thread.join(timeout)
+            self._thread = None
+            t_end = time.monotonic() + timeout
+            conn = self._conn
+            try:
+                while self._closed is None and time.monotonic() < t_end:
+                    if conn.poll(0.1):
+                        self._heard(conn.recv())
+                    elif not self._proc.is_alive():
+                        break
+            except (OSError, EOFError):
+                pass
+            if self._closed is None or "cpu_s" not in self._closed:
+                self._closed = self._closed or {
+                    "errors": ["the recorder did not say it closed the file: it may end early"]
+                }
+                self._proc.join(5.0)
+                if self._proc.is_alive():
+                    self._proc.terminate()
+            # else the file is closed, and the process ends by itself: its interpreter's exit took
+            # 0.2 s (measured), not waited for (multiprocessing reaps it at the next start or at exit)
+            conn.close()
+        said = self._closed or {}
+        self.recorder_cpu_s = said.get("cpu_s")
+        size = os.path.getsize(self.path) if os.path.exists(self.path) else 0
+        cpu = None if self.thread_cpu_s is None else round(self.thread_cpu_s, 4)
+        return {
+            "path": self.path,
+            "bytes": size,
+            "ticks_logged": self.logged,
+            "thread_cpu_s": cpu,
+            "recorder_cpu_s": None if self.recorder_cpu_s is None else round(self.recorder_cpu_s, 4),
+            "errors": (list(self.errors) + list(said.get("errors") or []))[:20],
+        }
+
+
+def _pickles(value) -> bool:
+    try:
+        pickle.dumps(value, pickle.HIGHEST_PROTOCOL)
+        return True
+    except Exception:
+        return False
+
+
+def _live_slim(live, n):
+    """The gaze the recorder draws: the headset's pose and the tick's newest batches (not the whole list)."""
+    if not live or live.get("T_base_headset") is None or not n:
+        return None
+    return {"T_base_headset": live["T_base_headset"], "batches": list(live["batches"])[max(0, n - 4) : n]}
+
+
+# a watched value as the recorder takes it, where that is less than the whole: the gaze's newest
+# batches, a wrist frame's image and pose (its depth is not drawn), Plan Arc's ring, the epochs the tick saw (the
+# learner appends to the same list), whether labels are made (the recorder reads them from the
+# object's directory)
+_SLIM = {
+    TEACH_GAZE_LIVE: _live_slim,
+    TEACH_LAST_VIEW: lambda f, n: (
+        None
+        if f is None
+        else types.SimpleNamespace(rgb=f.rgb, T_base_cam=f.T_base_cam, intrinsics=f.intrinsics, stamp=f.stamp)
+    ),
+    # the ring as drawn (the plan's trajectories hold ruckig's, which do not pickle)
+    TEACH_PLAN: lambda p, n: (
+        None
+        if p is None
+        else types.SimpleNamespace(
+            camera_poses=p.camera_poses, radius=p.radius, primary_elevation=p.primary_elevation, reachable=p.reachable
+        )
+    ),
+    DETECTOR_PROGRESS: lambda prog, n: {"history": list((prog or {}).get("history") or [])[:n]},
+    TEACH_LABELS: lambda labels, n: None if labels is None else True,
+}
+
+
+def _recorder_main(conn, spec: dict):
+    """The recorder process: it opens the file (and the live server), then logs what the session
+    sends until it says close, or is gone (killed: what it sent is still written)."""
+    try:
+        rec = _Recorder(spec)
+    except Exception as e:
+        conn.send(("failed", f"{type(e).__name__}: {e}"))
+        return
+    while True:
+        try:
+            wait = max(0.0, COLUMNS_EVERY_S - (time.monotonic() - rec.columns_sent))
+            msg = conn.recv() if conn.poll(wait) else None
+        except (EOFError, OSError):
+            msg = ("close",)  # the session is gone: close the file with what it sent
+        if msg is not None and msg[0] == "close":
+            rec.send_columns()
+            rec.rec.flush()
+            rec.rec.disconnect()
+            try:
+                conn.send(("closed", {"cpu_s": time.process_time(), "logged": rec.logged, "errors": rec.errors}))
+            except (OSError, EOFError):
+                pass
+            return
+        if msg is not None:
+            for item in msg[1]:
+                try:
+                    rec.log(*item)
+                except Exception as e:  # a bad value costs its entity, never the session
+                    rec.error(f"{type(e).__name__}: {e}")
+        if time.monotonic() - rec.columns_sent >= COLUMNS_EVERY_S:
+            rec.send_columns()
+
+
+class _Recorder:
+    """The recorder process's side: Rerun's stream, and what changed turned into entities."""
+
+    def __init__(self, spec: dict):
+        rr = _rerun()
+        self.rr, self.spec = rr, spec
+        self.logged = 0
+        self.errors: list[str] = []
+        self.rec = rr.RecordingStream("gazeteach", recording_id=spec["recording_id"])
+        sinks = [rr.FileSink(spec["path"])]
+        if spec.get("serve"):
+            host, gport, wport = spec["serve"]
+            sink = rr.GrpcServerSink(bind_ip=host, port=gport)
+            if sink.uri != _sink_uri(host, gport):
+                self.error(f"Rerun's gRPC address {sink.uri} is not the one linked ({_sink_uri(host, gport)})")
+            rr.serve_web_viewer(web_port=wport, open_browser=False, connect_to=sink.uri)
+            sinks.append(sink)
+        self.rec.set_sinks(*sinks, default_blueprint=_blueprint(rr))
+        self.vals: dict = {}  # each watched key's latest value, as the session sent it
+        self.columns_sent = time.monotonic()  # of the last send of the columns
+        self._joint_rows: list = []  # (tick, sim s, q) not yet sent
+        self._joint_sent: dict = {}  # joint name -> the value last sent
+        self._true_headset = None
+        self._path_pts: list = []
+        self._wrist_rows: list = []  # (tick, stamp, T_base_cam, jpeg, projected box) not yet sent
+        self._tick = 0  # the tick being logged
+        self._epochs = 0
+        self._saliency_shown = False  # a saliency map is up on the wrist view
+        self._wrist_size = None  # (w, h) of the wrist camera, read with the first saliency map
+        self.joints: list = []  # the URDF's moving joints
+        self._pinholes: dict = {}  # camera entity -> the intrinsics last logged
+        try:
+            self._static()
+        except Exception as e:  # no robot in the view; the rest is still logged
+            self.error(f"static: {type(e).__name__}: {e}")
+
+    def error(self, text):
+        if len(self.errors) < 20:
+            self.errors.append(text)
+
     def _static(self):
         rr, rec = self.rr, self.rec
         rec.log("/", rr.ViewCoordinates.RIGHT_HAND_Z_UP, static=True)
-        urdf = _urdf_of(self.backend)
+        urdf = self.spec.get("urdf")
         if urdf is not None:
             from rerun.urdf import UrdfTree
 
@@ -299,9 +596,8 @@ class Scene3D:
                 rr.Transform3D(parent_frame="tf#/world", child_frame=tree.root_link().name),
                 static=True,
             )
-        if self.truth is not None:
-            wc = self.truth.world.cfg
-            (x0, x1), (y0, y1), z = wc.table_x, wc.table_y, self.truth.world.table_top_z
+        if self.spec.get("table") is not None:
+            x0, x1, y0, y1, z = self.spec["table"]
             rec.log(
                 "/world/table",
                 rr.Boxes3D(
@@ -313,79 +609,41 @@ class Scene3D:
                 static=True,
             )
 
-    # ---------------------------------------------------------------- tick side
-    def on_tick(self, loop):
-        """The loop's hook: the time, the joints and references, queued (module docstring)."""
-        st = Blackboard.storage
-        vals = tuple(map(st.get, WATCHED))  # references, in WATCHED's order
-        live = vals[_LIVE]
-        gaze_n = len(live["batches"]) if live else 0
-        prog = vals[_PROGRESS]
-        epochs = len(prog.get("history") or []) if prog else 0
-        head = None
-        if self.truth is not None:
-            head = np.array(self.truth.person.T_base_headset, float)
-        # deque.append is atomic: no lock, and no wake-up per tick (the thread looks every DRAIN_S)
-        self._q.append(
-            (loop.ticks, self.backend.clock.now(), self.backend.arm.joint_positions(), vals, gaze_n, epochs, head)
-        )
-
-    # ---------------------------------------------------------------- the logging thread
-    def _run(self):
-        try:  # the URDF read and sent here, not on the loop's thread
-            self._static()
-        except Exception as e:  # no robot in the view; the rest is still logged
-            self._error(f"static: {type(e).__name__}: {e}")
-        while True:
-            with self._cv:
-                if not self._stop:
-                    self._cv.wait(DRAIN_S)
-                if not self._q and self._stop:
-                    self._send_columns()
-                    self.thread_cpu_s = time.thread_time()
-                    return
-            items = [self._q.popleft() for _ in range(len(self._q))]
-            for it in items:
+    def log(self, tick, t, q, head, changed):
+        """One tick's changes (Scene3D._changes) as entities, at the tick's simulated time."""
+        self.logged += 1
+        if q is not None and self.joints:
+            self._joint_rows.append((tick, t, q))  # sent in columns (_send_joints)
+        if head is None and not changed:
+            return
+        self.vals.update(changed)
+        self._tick = tick
+        if head is not None or list(changed) != [TEACH_LAST_VIEW]:  # a wrist frame alone goes to the columns
+            self.rec.set_time("tick", sequence=tick)
+            self.rec.set_time("sim", duration=t)
+        if head is not None:
+            self._pose("/world/headset/true", head, axes=0.12)
+            self._true_headset = head
+            self._calibration_error(self.vals.get(TEACH_CALIBRATION))
+        for key, value in changed.items():
+            handler = _HANDLERS.get(key)
+            if handler is not None:
                 try:
-                    self._log_item(*it)
-                except Exception as e:  # a bad value costs its entity, never the session
-                    self._error(f"tick {it[0]}: {type(e).__name__}: {e}")
-                self.logged += 1
-            if self._stop or time.monotonic() - self._columns_sent >= COLUMNS_EVERY_S:
-                self._send_columns()
+                    handler(self, value, self.vals, t)
+                except Exception as e:  # a bad value costs its entity, never the others
+                    self.error(f"tick {tick}, {key}: {type(e).__name__}: {e}")
 
-    def _send_columns(self):
+    def send_columns(self):
         """What is sent in columns (the joints, the wrist frames), every COLUMNS_EVERY_S and at the end."""
-        self._columns_sent = time.monotonic()
+        self.columns_sent = time.monotonic()
         for what, send in (
             ("joints", self._send_joints),
             ("wrist frames", self._send_wrist),
-            ("wrist path", self._log_path),
         ):
             try:
                 send()
             except Exception as e:
-                self._error(f"{what}: {type(e).__name__}: {e}")
-
-    def _log_path(self):
-        """The wrist camera's path so far, at the tick of its newest frame: the whole strip is
-        re-sent each time, so with the columns (COLUMNS_EVERY_S) and not once per frame."""
-        if self._path_at is None:
-            return
-        (t, tick), self._path_at = self._path_at, None
-        if not self._path_pts:
-            return
-        try:
-            self.rec.set_time("tick", sequence=tick)
-            self.rec.set_time("sim", duration=t)
-            strip = self.rr.LineStrips3D([np.array(self._path_pts)], colors=[[255, 255, 255]], radii=0.002)
-            self.rec.log("/world/arc/wrist_path", strip)
-        except Exception as e:
-            self._error(f"wrist path: {type(e).__name__}: {e}")
-
-    def _error(self, text):
-        if len(self.errors) < 20:
-            self.errors.append(text)
+                self.error(f"{what}: {type(e).__name__}: {e}")
 
     def _send_joints(self):
         """The joints of every tick the arm moved since the last call, in one send to ``/tf`` (a
@@ -421,39 +679,6 @@ class Scene3D:
             ),
         )
 
-    def _log_item(self, tick, t, q, vals, gaze_n, epochs, head):
-        if q is not None and self.joints:
-            qa = np.asarray(q, float)
-            if self._last_q is None or qa.tobytes() != self._last_q.tobytes():
-                self._joint_rows.append((tick, t, qa.copy()))  # sent in columns (_send_joints)
-                self._last_q = self._joint_rows[-1][2]
-        # a value's version: the list lengths the tick saw (the gaze batches and the epochs grow in place)
-        ver = (gaze_n, epochs)
-        new_head = head is not None and (self._true_headset is None or head.tobytes() != self._true_headset.tobytes())
-        if ver == self._versions and all(map(operator.is_, vals, self._vals)) and not new_head:
-            return  # most ticks: only the joints moved (the references compared, 14 of them, in C)
-        changed = [i for i, (a, b) in enumerate(zip(vals, self._vals)) if a is not b]
-        changed += [
-            i for i, a, b in ((_LIVE, gaze_n, self._versions[0]), (_PROGRESS, epochs, self._versions[1])) if a != b
-        ]
-        # the tuple held keeps each object alive, so an id is never reused; a key still unset logs nothing
-        self._vals, self._versions = vals, ver
-        d = dict(zip(WATCHED, vals))
-        self._tick = tick
-        changed = sorted(set(changed))  # in WATCHED's order
-        if new_head or changed != [_LAST_VIEW]:  # a wrist frame alone goes to the columns, with its own times
-            self.rec.set_time("tick", sequence=tick)  # each set_time hands the interpreter to this
-            self.rec.set_time("sim", duration=t)  # thread and back: one a session's tick, not one a frame
-        if new_head:
-            self._pose("/world/headset/true", head, axes=0.12)
-            self._true_headset = head
-            self._calibration_error(d[TEACH_CALIBRATION])
-        for i in changed:
-            handler = _HANDLERS.get(WATCHED[i])
-            if handler is not None:
-                handler(self, vals[i], d, ver[0] if i == _LIVE else ver[1] if i == _PROGRESS else 0, t)
-
-    # ---------------------------------------------------------------- entities
     def _pose(self, path, T, axes=None):
         rr = self.rr
         T = np.asarray(T, float)
@@ -543,42 +768,22 @@ class Scene3D:
             labels=[label],
         )
 
-    def close(self, timeout: float = 60.0) -> dict:
-        """Log what is queued, then close the file (its footer) and the live server; what the
-        report says of the recording."""
-        if self._thread is not None:
-            with self._cv:
-                self._stop = True
-                self._cv.notify()
-            self._thread.join(timeout)
-            self._thread = None
-            self.rec.flush()
-            self.rec.disconnect()
-        size = os.path.getsize(self.path) if os.path.exists(self.path) else 0
-        cpu = None if self.thread_cpu_s is None else round(self.thread_cpu_s, 4)
-        return {
-            "path": self.path,
-            "bytes": size,
-            "ticks_logged": self.logged,
-            "thread_cpu_s": cpu,
-            "errors": list(self.errors),
-        }
-
 
 # ------------------------------------------------------------------ one handler per watched key
-def _on_gaze_frame(s: Scene3D, f, vals, n, t):
+def _on_gaze_frame(s: _Recorder, f, vals, t):
     if f is not None:
         s._camera("/world/body_camera", f, depth=True)
 
 
-def _on_gaze_live(s: Scene3D, live, vals, n, t):
+def _on_gaze_live(s: _Recorder, live, vals, t):
+    """``live``: the headset's pose and the tick's newest batches (_live_slim), or None."""
     rr = s.rr
-    if not live or live.get("T_base_headset") is None or not n:
+    if not live:
         s.rec.log("/world/gaze/rays", rr.Clear(recursive=False))
         return
     from gazeteach.types import GazeBatch
 
-    b = GazeBatch.concat(list(live["batches"])[max(0, n - 4) : n])  # the tick's newest batches
+    b = GazeBatch.concat(live["batches"])
     ok = b.valid & np.all(np.isfinite(b.direction), 1) & np.all(np.isfinite(b.origin), 1)
     o, d = b.origin[ok][-RAYS_SHOWN:], b.direction[ok][-RAYS_SHOWN:]
     T = np.asarray(live["T_base_headset"], float)
@@ -586,14 +791,14 @@ def _on_gaze_live(s: Scene3D, live, vals, n, t):
     s.rec.log("/world/gaze/rays", rr.Arrows3D(origins=o, vectors=RAY_M * d, colors=[[255, 200, 0, 120]], radii=0.002))
 
 
-def _on_gaze_points(s: Scene3D, pts, vals, n, t):
+def _on_gaze_points(s: _Recorder, pts, vals, t):
     rr = s.rr
     p = np.asarray(pts if pts is not None else np.zeros((0, 3)), float).reshape(-1, 3)
     p = p[np.all(np.isfinite(p), 1)]
     s.rec.log("/world/gaze/hits", rr.Points3D(p, colors=[[255, 140, 0]], radii=0.003))
 
 
-def _on_fixations(s: Scene3D, fixes, vals, n, t):
+def _on_fixations(s: _Recorder, fixes, vals, t):
     rr = s.rr
     p = [x.point for x in (fixes or ()) if getattr(x, "point", None) is not None]
     s.rec.log(
@@ -602,7 +807,7 @@ def _on_fixations(s: Scene3D, fixes, vals, n, t):
     )
 
 
-def _on_calibration(s: Scene3D, cal, vals, n, t):
+def _on_calibration(s: _Recorder, cal, vals, t):
     if cal is None:
         s.rec.log("/world/headset/calibrated", s.rr.Clear(recursive=True))
         return
@@ -610,7 +815,7 @@ def _on_calibration(s: Scene3D, cal, vals, n, t):
     s._calibration_error(cal)
 
 
-def _on_estimate(s: Scene3D, est, vals, n, t):
+def _on_estimate(s: _Recorder, est, vals, t):
     rr = s.rr
     if est is None:
         for p in ("/world/object/cloud", "/world/object/box"):
@@ -621,13 +826,13 @@ def _on_estimate(s: Scene3D, est, vals, n, t):
     s.rec.log("/world/object/box", s._box(est, [0, 200, 255], f"estimate ({est.source})"))
 
 
-def _on_class_name(s: Scene3D, name, vals, n, t):
-    est = vals[TEACH_ESTIMATE]
+def _on_class_name(s: _Recorder, name, vals, t):
+    est = vals.get(TEACH_ESTIMATE)
     if name and est is not None:
         s.rec.log("/world/object/box", s._box(est, [0, 220, 0], f"confirmed: {name}"))
 
 
-def _on_rejected(s: Scene3D, rejected, vals, n, t):
+def _on_rejected(s: _Recorder, rejected, vals, t):
     rr = s.rr
     rej = list(rejected or ())
     if not rej:
@@ -645,7 +850,7 @@ def _on_rejected(s: Scene3D, rejected, vals, n, t):
     )
 
 
-def _on_plan(s: Scene3D, plan, vals, n, t):
+def _on_plan(s: _Recorder, plan, vals, t):
     rr = s.rr
     s._path_pts = []
     if plan is None:
@@ -656,7 +861,7 @@ def _on_plan(s: Scene3D, plan, vals, n, t):
 
     kept = np.array([np.asarray(T)[:3, 3] for T in plan.camera_poses]).reshape(-1, 3)
     s.rec.log("/world/arc/kept", rr.Points3D(kept, colors=[[0, 200, 0]], radii=0.008))
-    est = vals[TEACH_ESTIMATE]
+    est = vals.get(TEACH_ESTIMATE)
     if est is not None:
         c = est.center
         _, ring = circle_camera_poses(
@@ -666,18 +871,18 @@ def _on_plan(s: Scene3D, plan, vals, n, t):
         s.rec.log("/world/arc/unreachable", rr.Points3D(out, colors=[[230, 40, 40]], radii=0.008))
 
 
-def _on_last_view(s: Scene3D, f, vals, n, t):
+def _on_last_view(s: _Recorder, f, vals, t):
     """A wrist frame: its pinhole now (when it changes), its pose, image and projected box queued
-    for the next columns (Scene3D._send_wrist), every COLUMNS_EVERY_S like the joints'."""
+    for the next columns (_Recorder._send_wrist), every COLUMNS_EVERY_S like the joints'."""
     if f is None:
         return
-    if s._pinholes.get(WRIST) != f.intrinsics:  # the times set here only: Scene3D._log_item sets none for a frame
+    if s._pinholes.get(WRIST) != f.intrinsics:  # _Recorder.log sets no time for a frame alone
         s.rec.set_time("tick", sequence=s._tick)
         s.rec.set_time("sim", duration=f.stamp)  # the frame at its own stamp: its label lands on it
         s._pinhole(WRIST, f.intrinsics)
         s.rec.set_time("sim", duration=t)  # the tick's time again, for the handlers after this one
     box = None
-    est = vals[TEACH_ESTIMATE]
+    est = vals.get(TEACH_ESTIMATE)
     if est is not None and len(est.points):
         from gazeteach.labels import projection_roi
 
@@ -685,14 +890,21 @@ def _on_last_view(s: Scene3D, f, vals, n, t):
     T = np.asarray(f.T_base_cam, float)
     s._wrist_rows.append((s._tick, float(f.stamp), T, _jpeg(f.rgb), box))
     s._path_pts.append(T[:3, 3])
-    s._path_at = (t, s._tick)  # the path is logged with the columns (_log_path), not per frame
+    # the wrist's path so far, at the frame's tick: the whole strip again each frame (here, in the
+    # recorder, its cost is off the session's interpreter; sent with the wall-paced columns, the
+    # ticks it was drawn at moved between two runs of one session)
+    s.rec.set_time("tick", sequence=s._tick)
+    s.rec.set_time("sim", duration=t)
+    s.rec.log(
+        "/world/arc/wrist_path", s.rr.LineStrips3D([np.array(s._path_pts)], colors=[[255, 255, 255]], radii=0.002)
+    )
 
 
-def _on_labels(s: Scene3D, labels, vals, n, t):
+def _on_labels(s: _Recorder, labels, vals, t):
     """Label's boxes, each on the wrist frame it labels (at that frame's stamp, the tick Label made
     them), and the saliency map a frame's label was made from, in columns: one ``log`` per frame
     held the interpreter 0.45 ms a frame (measured)."""
-    d = vals[TEACH_OBJECT_DIR]
+    d = vals.get(TEACH_OBJECT_DIR)
     if labels is None or not d or not os.path.isdir(os.path.join(d, "roi")):
         return
     rr, rec = s.rr, s.rec
@@ -741,7 +953,7 @@ def _on_labels(s: Scene3D, labels, vals, n, t):
         s._saliency_shown = rows[-1][3] is not None
 
 
-def _saliency(s: Scene3D, d: str, name: str, roi: dict) -> bytes | None:
+def _saliency(s: _Recorder, d: str, name: str, roi: dict) -> bytes | None:
     """The saliency map the frame's own label was made from (saliency/NNNN.png) as a JPEG heat map
     at the wrist camera's resolution; None for a frame whose label is not a saliency one."""
     import cv2
@@ -762,8 +974,8 @@ def _saliency(s: Scene3D, d: str, name: str, roi: dict) -> bytes | None:
     return jpg.tobytes() if ok else None
 
 
-def _on_progress(s: Scene3D, prog, vals, n, t):
-    hist = list((prog or {}).get("history") or [])[:n]  # the epochs the tick saw, not those added since
+def _on_progress(s: _Recorder, prog, vals, t):
+    hist = prog["history"]  # the epochs the tick saw, not those added since (_SLIM)
     rr = s.rr
     if len(hist) < s._epochs:
         s._epochs = 0  # a new training: its curve starts again
@@ -774,7 +986,7 @@ def _on_progress(s: Scene3D, prog, vals, n, t):
     s._epochs = len(hist)
 
 
-def _on_detections(s: Scene3D, dets, vals, n, t):
+def _on_detections(s: _Recorder, dets, vals, t):
     rr = s.rr
     dets = list(dets or [])
     s.rec.log(
@@ -834,7 +1046,9 @@ def replay(path: str, host: str = "127.0.0.1", grpc_port: int = 9876, web_port: 
     from rerun.chunk import RrdReader
 
     rec = rr.RecordingStream("gazeteach", recording_id=os.path.basename(os.path.dirname(os.path.abspath(path))))
-    served = _serve(rr, host, grpc_port, web_port)
-    rec.set_sinks(served["sink"], default_blueprint=_blueprint(rr))
+    gport, wport, taken = _ports(host, grpc_port, web_port)
+    sink = rr.GrpcServerSink(bind_ip=host, port=gport)
+    rr.serve_web_viewer(web_port=wport, open_browser=False, connect_to=sink.uri)
+    rec.set_sinks(sink, default_blueprint=_blueprint(rr))
     rr.send_chunks(RrdReader(path).stream(), recording=rec)
-    return {"url": served["url"], "taken": served["taken"], "recording": rec}
+    return {"url": _view_url(host, gport, wport), "taken": taken, "recording": rec}

@@ -376,6 +376,7 @@ def _session_3d(on: bool, root: str, k: int, whole: bool = False) -> dict:
             hook_ms_p99=1000 * float(np.percentile(hook_s, 99)),
             bytes=report["scene3d"]["bytes"],
             thread_cpu_s=report["scene3d"]["thread_cpu_s"],
+            recorder_cpu_s=report["scene3d"]["recorder_cpu_s"],
             objects=len(report.get("objects") or []) or 1,
             errors=report["scene3d"]["errors"],
         )
@@ -418,10 +419,12 @@ def run_scene3d(quick: bool = False, rounds: int | None = None, whole: bool = Fa
         "wall_ratio_rounds_min": float(min(per_round)),
         "wall_ratio_rounds_max": float(max(per_round)),
         "wall_ratio_of_medians": on_w / off_w,
-        # the logging thread's CPU against the off sessions' wall: what it adds on this machine's two
-        # cores, where its Rerun calls hold the interpreter the tick loop runs in (bench/README)
+        # the feeding thread's CPU against the off sessions' wall: the share of the interpreter the
+        # tick loop runs in that it takes (bench/README); the recorder process's (all its threads,
+        # Rerun's own included) runs beside, on the other core
         "thread_cpu_s": float(np.median([r["thread_cpu_s"] for r in runs["on"]])),
         "thread_cpu_share": float(np.median([r["thread_cpu_s"] for r in runs["on"]])) / off_w,
+        "recorder_cpu_s": float(np.median([r["recorder_cpu_s"] for r in runs["on"]])),
         "warmup_s": warm_s,
         "rerun_import_s": import_s,
         "ticks_off": float(runs["off"][-1]["ticks"]),

@@ -319,22 +319,18 @@ def _rows_with(path: str, entity: str) -> list:
 
 @pytest.mark.slow
 def test_without_the_viewer_or_with_its_ports_taken_the_session_goes_on(tmp_path, monkeypatch, capsys):
-    import app.scene3d as scene3d
-
     sc = scenario_from("quick", teach=[{"object": "mug", "name": "mug"}])
     cfg = SessionConfig()
     cfg.tree.train = False
     h = build_session("sim", sc, str(tmp_path / "s"), cfg)
     try:
-        real = scene3d._rerun
+        import importlib.util
 
-        def missing():
-            raise scene3d.Scene3DUnavailable("rerun-sdk is not installed (test); the session goes on without it")
-
-        monkeypatch.setattr(scene3d, "_rerun", missing)
+        real = importlib.util.find_spec
+        monkeypatch.setattr(importlib.util, "find_spec", lambda name, *a: None if name == "rerun" else real(name, *a))
         assert start_scene3d(h, live=True) is None
         assert "3D view: off (rerun-sdk is not installed" in capsys.readouterr().err
-        monkeypatch.setattr(scene3d, "_rerun", real)
+        monkeypatch.setattr(importlib.util, "find_spec", real)
         with socket.socket() as taken:
             taken.bind(("127.0.0.1", 0))
             taken.listen()
@@ -347,3 +343,51 @@ def test_without_the_viewer_or_with_its_ports_taken_the_session_goes_on(tmp_path
     finally:
         report = finish_session(h, Status.INVALID, 0)
     assert report["scene3d"]["ticks_logged"] == 30 and report["scene3d"]["bytes"] > 0
+
+
+def test_a_value_that_does_not_pickle_and_a_recorder_that_dies_cost_the_recording_not_the_session(tmp_path, capsys):
+    """The recorder is a process of its own: a watched value it cannot be sent is left out (the
+    tick's other values still drawn), and a recorder gone mid-session is said, once, while the
+    session's ticks go on."""
+    import threading
+
+    from py_trees.blackboard import Blackboard
+
+    from app.scene3d import Scene3D
+    from gazeteach.keys import TEACH_CLASS_NAME, TEACH_FIXATIONS
+    from gazeteach.types import Fixation
+
+    b = _Backend()
+    loop = type("Loop", (), {"ticks": 0})()
+    Blackboard.clear()
+    st = Blackboard.storage
+    path = str(tmp_path / "scene.rrd")
+    s = Scene3D(loop, b, path).start()
+    try:
+        for k in range(6):
+            loop.ticks, b.clock.t = k, 0.1 * k
+            p = np.array([0.5, 0.0, 0.02 * k])
+            st[TEACH_FIXATIONS] = (Fixation(0.0, 0.1, p, p, p, 3),)
+            if k == 3:  # at the same tick as a new fixation
+                st[TEACH_CLASS_NAME] = threading.Lock()
+            s.on_tick(loop)
+    finally:
+        report = s.close()
+    assert [k for _, k in read_entities(path)["/world/gaze/fixations"]] == list(range(6))
+    assert any("tick 3: /teach/class_name (lock) does not pickle" in e for e in report["errors"]), report["errors"]
+
+    s = Scene3D(loop, b, str(tmp_path / "gone.rrd")).start()
+    try:
+        s._proc.kill()
+        s._proc.join(10)
+        for k in range(6, 20):
+            loop.ticks, b.clock.t = k, 0.1 * k
+            st[TEACH_FIXATIONS] = (Fixation(0.0, 0.1, p, p, p, 3),)
+            s.on_tick(loop)
+            time.sleep(0.05)
+    finally:
+        report = s.close(timeout=10)
+        Blackboard.clear()
+    assert report["ticks_logged"] == 14
+    assert any("the recorder process is gone" in e for e in report["errors"]), report["errors"]
+    assert capsys.readouterr().err.count("3D view: stopped") == 1
