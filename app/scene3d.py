@@ -15,7 +15,8 @@ Rerun entities, logged at the simulated time (timeline ``sim``) and tick (``tick
 at; a wrist frame at its own stamp, so each label lands on the frame it labels. In a thread of the
 session's interpreter, Rerun's Python side (about 0.17 s of a one-object session, spread over its
 archetypes' arrow conversions) held the interpreter the tick loop runs in: the session took 3-4 %
-longer on two cores (measured, bench/README). The recorder owns the file and the live server; a
+longer on two cores (measured, bench/README); at the session's priority the recorder's own CPU slowed
+it as much, so it runs at nice 19 (RECORDER_NICE). The recorder owns the file and the live server; a
 session killed outright leaves it the pipe's end, on which it writes what it was sent and closes
 the file.
 
@@ -97,7 +98,9 @@ SALIENCY_OPACITY = 0.45  # the map over the wrist frame (drawn above the image, 
 # cost the session ~1 ms of wall a tick on 2 cores when the logging ran in the session's
 # interpreter (measured); every 1 s instead of 0.5 s saved about 0.015 s of its 0.2 s (bench/README)
 COLUMNS_EVERY_S = 0.5
-RECORDER_NICE = 19  # the recorder process's niceness: its ~1.4 s of CPU a one-object session then takes idle time
+# the recorder process's niceness: its 1.4-1.7 s of CPU a one-object session takes what the session
+# leaves (measured, two cores: at 0 the session took 3.5-4 % longer, at 19 1.00-1.01 of off; bench/README)
+RECORDER_NICE = 19
 # s of wall time between two looks at the queue: woken every tick, the thread took the interpreter
 # from the tick loop ~10 times a second more than it needs to (the live view lags by at most this)
 DRAIN_S = 0.1
@@ -277,6 +280,7 @@ class Scene3D:
         self._thread = None
         self._proc = self._conn = None
         self._closed = None  # the recorder's last word: its counts, or None while it runs
+        self.ready = threading.Event()  # set when the recorder has the file open and the live view served
         self._vals = (None,) * len(WATCHED)  # the references last handed over, in WATCHED's order
         self._versions = (0, 0)  # the gaze batches' and the epochs' counts last handed over
         self._last_q = None
@@ -375,9 +379,21 @@ class Scene3D:
             return False
         return True
 
+    def wait_ready(self, timeout: float) -> bool:
+        """Whether the recorder is up (the file open, the live view's page answering) within
+        ``timeout`` s: it starts beside the session (about 0.8 s of CPU, measured), which never waits
+        for it; a page opened before then is refused."""
+        t_end = time.monotonic() + timeout
+        while not self.ready.wait(0.05):
+            if self._closed is not None or time.monotonic() > t_end:
+                return False
+        return True
+
     def _heard(self, msg):
         kind, body = msg
-        if kind == "failed":  # it could not open the file or serve the view
+        if kind == "ready":
+            self.ready.set()
+        elif kind == "failed":  # it could not open the file or serve the view
             print(f"3D view: stopped ({body})", file=sys.stderr, flush=True)
             self._closed = {"errors": [body]}
         elif kind == "closed":
@@ -505,6 +521,7 @@ def _recorder_main(conn, spec: dict):
     except Exception as e:
         conn.send(("failed", f"{type(e).__name__}: {e}"))
         return
+    conn.send(("ready", None))
     while True:
         try:
             wait = max(0.0, COLUMNS_EVERY_S - (time.monotonic() - rec.columns_sent))

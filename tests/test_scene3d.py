@@ -47,6 +47,7 @@ def test_a_session_recording_has_each_entity_at_the_time_it_happened_live_and_re
     h = build_session("sim", sc, str(tmp_path / "s"), cfg)
     scene = start_scene3d(h, live=True, grpc_port=0, web_port=0)
     assert scene is not None and scene.url.startswith("http://127.0.0.1:")
+    assert scene.wait_ready(120)  # the recorder starts beside the session, which does not wait for it
     rec = lambda: getattr(h.leaf("Record"), "rec", None)
     os.makedirs(ARTIFACTS, exist_ok=True)
     from playwright.sync_api import sync_playwright
@@ -363,6 +364,7 @@ def test_a_value_that_does_not_pickle_and_a_recorder_that_dies_cost_the_recordin
     st = Blackboard.storage
     path = str(tmp_path / "scene.rrd")
     s = Scene3D(loop, b, path).start()
+    assert s.wait_ready(60)
     try:
         for k in range(6):
             loop.ticks, b.clock.t = k, 0.1 * k
