@@ -270,7 +270,7 @@ class Scene3D:
         self.live, self.host, self.grpc_port, self.web_port = live, host, grpc_port, web_port
         self.url = None  # the live view's address
         self.taken: list[int] = []  # ports asked for that were in use
-        self.logged = 0  # queue items looked at and, where something changed, handed to the recorder
+        self.logged = 0  # queue items looked at and, where something changed, in the recorder's pipe
         self.errors: list[str] = []  # the first values that could not be logged (the session went on)
         self.thread_cpu_s = None  # the feeding thread's CPU seconds (in this interpreter), when it has ended
         self.recorder_cpu_s = None  # the recorder process's CPU seconds (all its threads), when it has closed
@@ -347,7 +347,6 @@ class Scene3D:
                         msgs.append(msg)
                 except Exception as e:  # a bad value costs its entity, never the session
                     self._error(f"tick {it[0]}: {type(e).__name__}: {e}")
-                self.logged += 1
             if msgs and not self._send(("items", msgs)):  # pickled at once: one per tick took 2 x the time (measured)
                 for msg in msgs:  # a value that would not pickle: it is not drawn, the rest still goes
                     if self._send(("items", [msg])):
@@ -356,6 +355,7 @@ class Scene3D:
                     for k in bad:
                         self._error(f"tick {msg[0]}: {k} ({type(msg[4][k]).__name__}) does not pickle: not drawn")
                     self._send(("items", [(*msg[:4], {k: v for k, v in msg[4].items() if k not in bad})]))
+            self.logged += len(items)  # in the pipe: the recorder writes it even if the session is killed now
             self._send(None)  # what the recorder said
             if stop:
                 self._send(("close",))
@@ -515,13 +515,18 @@ _SLIM = {
 
 def _recorder_main(conn, spec: dict):
     """The recorder process: it opens the file (and the live server), then logs what the session
-    sends until it says close, or is gone (killed: what it sent is still written)."""
+    sends until it says close, or is gone (killed: what it sent is still written). Ctrl-C in a
+    terminal goes to the whole process group: the session handles it and closes the recorder, which
+    ignores it so as not to die with the file half written."""
+    import signal
+
+    signal.signal(signal.SIGINT, signal.SIG_IGN)
     try:
         rec = _Recorder(spec)
     except Exception as e:
-        conn.send(("failed", f"{type(e).__name__}: {e}"))
+        _tell(conn, ("failed", f"{type(e).__name__}: {e}"))
         return
-    conn.send(("ready", None))
+    _tell(conn, ("ready", None))
     while True:
         try:
             wait = max(0.0, COLUMNS_EVERY_S - (time.monotonic() - rec.columns_sent))
@@ -532,10 +537,7 @@ def _recorder_main(conn, spec: dict):
             rec.send_columns()
             rec.rec.flush()
             rec.rec.disconnect()
-            try:
-                conn.send(("closed", {"cpu_s": time.process_time(), "logged": rec.logged, "errors": rec.errors}))
-            except (OSError, EOFError):
-                pass
+            _tell(conn, ("closed", {"cpu_s": time.process_time(), "logged": rec.logged, "errors": rec.errors}))
             return
         if msg is not None:
             for item in msg[1]:
@@ -545,6 +547,14 @@ def _recorder_main(conn, spec: dict):
                     rec.error(f"{type(e).__name__}: {e}")
         if time.monotonic() - rec.columns_sent >= COLUMNS_EVERY_S:
             rec.send_columns()
+
+
+def _tell(conn, msg):
+    """To the session, if it is still there (killed, it reads nothing: the recorder goes on)."""
+    try:
+        conn.send(msg)
+    except OSError:
+        pass
 
 
 class _Recorder:

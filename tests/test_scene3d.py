@@ -151,13 +151,66 @@ KILLED = textwrap.dedent(
             p = np.array([0.5, 0.0, 0.02 * k])
             Blackboard.storage[TEACH_FIXATIONS] = (Fixation(0.0, 0.1, p, p, p, 3),)
         s.on_tick(loop)
-    while s.logged < 40:
+    while s.logged < 40:  # all of it in the recorder's pipe; nothing closed, nothing flushed
         time.sleep(0.01)
-    time.sleep(1.0)  # no flush asked for: what Rerun's batcher wrote by itself is what a kill leaves
-    print("flushed", flush=True)
+    print("handed", s._proc.pid, flush=True)
     os.kill(os.getpid(), signal.SIGKILL)
     """
 )
+
+
+INTERRUPTED = textwrap.dedent(
+    """
+    import json, sys, time
+    import numpy as np
+    from py_trees.blackboard import Blackboard
+    sys.path.insert(0, {tests!r})
+    from test_scene3d import _Backend
+    from app.scene3d import Scene3D
+    from gazeteach.keys import TEACH_FIXATIONS
+    from gazeteach.types import Fixation
+    b = _Backend()
+    loop = type("Loop", (), {{"ticks": 0}})()
+    s = Scene3D(loop, b, {path!r}).start()
+    try:
+        assert s.wait_ready(120)
+        for k in range(40):
+            loop.ticks, b.clock.t = k, 0.1 * k
+            p = np.array([0.5, 0.0, 0.02 * k])
+            Blackboard.storage[TEACH_FIXATIONS] = (Fixation(0.0, 0.1, p, p, p, 3),)
+            s.on_tick(loop)
+        while s.logged < 40:
+            time.sleep(0.01)
+        print("waiting", flush=True)
+        time.sleep(120)
+    except KeyboardInterrupt:  # as run_session takes it: the session is finished, the recording closed
+        print(json.dumps(s.close()), flush=True)
+    """
+)
+
+
+def test_ctrl_c_reaches_the_whole_process_group_and_the_recording_still_closes(tmp_path):
+    """A terminal's Ctrl-C goes to the session and its recorder alike: the session closes the
+    recording, so the recorder must not die of it first."""
+    path = str(tmp_path / "scene.rrd")
+    here = os.path.dirname(os.path.abspath(__file__))
+    p = subprocess.Popen(
+        [sys.executable, "-c", INTERRUPTED.format(tests=here, path=path)],
+        stdout=subprocess.PIPE,
+        stderr=subprocess.PIPE,
+        text=True,
+        start_new_session=True,  # its own process group, as a terminal's foreground job
+    )
+    try:
+        assert p.stdout.readline().strip() == "waiting", p.stderr.read()[-2000:]
+        os.killpg(p.pid, signal.SIGINT)
+        out, err = p.communicate(timeout=120)
+    finally:
+        if p.poll() is None:
+            os.killpg(p.pid, signal.SIGKILL)
+    report = json.loads(out.strip().splitlines()[-1])
+    assert report["errors"] == [] and report["recorder_cpu_s"] is not None, (report, err[-2000:])
+    assert [k for _, k in read_entities(path)["/world/gaze/fixations"]] == list(range(40))
 
 
 def test_a_killed_sessions_recording_opens_up_to_its_last_event(tmp_path):
@@ -166,7 +219,17 @@ def test_a_killed_sessions_recording_opens_up_to_its_last_event(tmp_path):
     r = subprocess.run(
         [sys.executable, "-c", KILLED.format(tests=here, path=path)], capture_output=True, text=True, timeout=120
     )
-    assert r.returncode == -signal.SIGKILL and "flushed" in r.stdout, r.stderr[-2000:]
+    assert r.returncode == -signal.SIGKILL and "handed" in r.stdout, r.stderr[-2000:]
+    # the recorder outlives the session: it writes what it was sent, closes the file and ends
+    pid, t_end = int(r.stdout.split("handed")[1].split()[0]), time.monotonic() + 120
+    while time.monotonic() < t_end:
+        try:
+            os.kill(pid, 0)
+        except ProcessLookupError:
+            break
+        time.sleep(0.1)
+    else:
+        pytest.fail(f"the recorder {pid} of the killed session did not end")
     ents = read_entities(path)
     fix = ents["/world/gaze/fixations"]
     assert [k for _, k in fix] == list(range(0, 40, 2))  # each change, to the last one before the kill
