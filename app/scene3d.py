@@ -42,6 +42,7 @@ import json
 import operator
 import os
 import pickle
+import resource
 import socket
 import sys
 import threading
@@ -470,6 +471,7 @@ class Scene3D:
             "ticks_logged": self.logged,
             "thread_cpu_s": cpu,
             "recorder_cpu_s": None if self.recorder_cpu_s is None else round(self.recorder_cpu_s, 4),
+            "recorder_peak_rss_mb": None if said.get("peak_rss_mb") is None else round(said["peak_rss_mb"], 1),
             "errors": (list(self.errors) + list(said.get("errors") or []))[:20],
         }
 
@@ -537,7 +539,9 @@ def _recorder_main(conn, spec: dict):
             rec.send_columns()
             rec.rec.flush()
             rec.rec.disconnect()
-            _tell(conn, ("closed", {"cpu_s": time.process_time(), "logged": rec.logged, "errors": rec.errors}))
+            peak = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024  # KiB on Linux
+            said = {"cpu_s": time.process_time(), "peak_rss_mb": peak, "logged": rec.logged, "errors": rec.errors}
+            _tell(conn, ("closed", said))
             return
         if msg is not None:
             for item in msg[1]:

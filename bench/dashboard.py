@@ -377,6 +377,7 @@ def _session_3d(on: bool, root: str, k: int, whole: bool = False) -> dict:
             bytes=report["scene3d"]["bytes"],
             thread_cpu_s=report["scene3d"]["thread_cpu_s"],
             recorder_cpu_s=report["scene3d"]["recorder_cpu_s"],
+            recorder_peak_rss_mb=report["scene3d"]["recorder_peak_rss_mb"],
             objects=len(report.get("objects") or []) or 1,
             errors=report["scene3d"]["errors"],
         )
@@ -425,6 +426,7 @@ def run_scene3d(quick: bool = False, rounds: int | None = None, whole: bool = Fa
         "thread_cpu_s": float(np.median([r["thread_cpu_s"] for r in runs["on"]])),
         "thread_cpu_share": float(np.median([r["thread_cpu_s"] for r in runs["on"]])) / off_w,
         "recorder_cpu_s": float(np.median([r["recorder_cpu_s"] for r in runs["on"]])),
+        "recorder_peak_rss_mb": float(max(r["recorder_peak_rss_mb"] for r in runs["on"])),
         "warmup_s": warm_s,
         "rerun_import_s": import_s,
         "ticks_off": float(runs["off"][-1]["ticks"]),

@@ -60,14 +60,14 @@ def test_kill_during_background_training_then_resume_goes_on_from_its_last_epoch
     out = str(tmp_path / "s")
     sc = _one_mug(tmp_path)
     model = os.path.join(out, "model", "after_object_01")
-    _killed(_KILL_WHEN_FILE, os.path.join(model, "epoch_002.pt"), "--scenario", str(sc), "--out", out)
+    _killed(_KILL_WHEN_FILE, os.path.join(model, "epoch_002.pt"), "--scenario", str(sc), "--out", out, NO_3D)
     assert os.path.exists(os.path.join(model, "epoch_002.pt"))
     assert not os.path.exists(os.path.join(model, "result.json"))
     first = _written(os.path.join(model, "epoch_001.pt"))
 
     from app.cli import main
 
-    assert main(["teach", "--resume", out, "--quiet"]) == 0
+    assert main(["teach", "--resume", out, "--quiet", NO_3D]) == 0
     assert _written(os.path.join(model, "epoch_001.pt")) == first  # epoch 1 was not trained again
     with open(os.path.join(model, "metrics.json")) as fh:
         assert [h["epoch"] for h in json.load(fh)["history"]] == [1, 2, 3, 4]
@@ -188,6 +188,9 @@ SMALL = ["--set", "train.image_size=128", "--set", "record.views=30"]  # 30 fram
 # training, so their sessions do not train (a trained session costs about three times as much). From
 # Record on, the cut object has files on disk and a trained first object to warm-start from.
 LOCATE = ["Track Gaze", "Segment", "Await Confirm", "Get Class", "Plan Arc"]
+# The 3D recording (a process of its own, 1.4-1.7 s of CPU a session) is kept where a test reads it
+# back: in first_taught and the Record case (each session killed or resumed writes its own file)
+NO_3D = "--no-3d"
 
 
 @pytest.fixture(scope="module")
@@ -230,22 +233,23 @@ def test_killed_in_any_phase_the_resumed_session_ends_as_an_uninterrupted_one(tm
     out = str(tmp_path / "s")
     model = os.path.join(out, "model", "after_object_02")
     shutil.copytree(first_taught(train), out)  # killed at the second object's Track Gaze already
+    view = [] if phase == "Record" else [NO_3D]
     if phase == "Record":  # once the cut recording has 5 complete frames on disk
         _kill_in_phase(["--resume", out], phase, frames=5)
     elif phase == "Train":  # right after epoch 2's checkpoint is on disk: mid-training, at the same point every run
-        _killed(_KILL_AFTER_WRITE, "epoch_002.pt", "--resume", out)
+        _killed(_KILL_AFTER_WRITE, "epoch_002.pt", "--resume", out, *view)
         assert os.path.exists(os.path.join(model, "epoch_002.pt"))
         assert not os.path.exists(os.path.join(model, "epoch_003.pt"))
         first_epoch = _written(os.path.join(model, "epoch_001.pt"))
     elif phase != "Track Gaze":
-        _kill_in_phase(["--resume", out], phase)
+        _kill_in_phase(["--resume", out, *view], phase)
     with open(os.path.join(out, "progress.json")) as fh:
         cut = json.load(fh)["results"]
     assert len(cut) == 2 and cut[1]["phases"][phase] == "NOT_RUN"  # killed in the second object's phase
     before = frame_digests(out)
     for d in glob.glob(os.path.join(out, "dataset", "*", "*")):
         assert verify_frames(d)["corrupt"] == []  # the kill left no half-written frame counted as complete
-    assert main(["teach", "--resume", out, "--quiet"]) == 0
+    assert main(["teach", "--resume", out, "--quiet", *view]) == 0
     after = frame_digests(out)
     assert all(after.get(k) == v for k, v in before.items())  # no frame on disk lost or changed
     for d in glob.glob(os.path.join(out, "dataset", "*", "*")):
@@ -273,6 +277,14 @@ def test_killed_in_any_phase_the_resumed_session_ends_as_an_uninterrupted_one(tm
     with open(os.path.join(out, "manifest.json")) as fh:
         m = json.load(fh)
     assert m["state"] == "finished" and m["resumed"][-1]["objects_done"] == (2 if phase == "Train" else 1)
+    if phase == "Record":  # each session wrote its own recording, the two killed up to their last events
+        from app.scene3d import read_entities
+
+        assert rep["scene3d"]["path"] == "scene.2.rrd" and rep["scene3d"]["errors"] == []
+        first, cut, last = (read_entities(os.path.join(out, n)) for n in ("scene.rrd", "scene.1.rrd", "scene.2.rrd"))
+        assert "/world/wrist_camera/label" in first  # the mug's labels, before the kill at the ball's Track Gaze
+        assert {"/world/object/box", "/world/arc/kept"} <= set(cut)  # the ball's box and ring, before Record's kill
+        assert {"/world/object/box", "/world/wrist_camera/label"} <= set(last)  # the ball taught again
     if not train:
         assert rep["detector"] is None
         return

@@ -161,8 +161,11 @@ KILLED = textwrap.dedent(
 
 INTERRUPTED = textwrap.dedent(
     """
-    import json, sys, time
+    import json, signal, sys, time
     import numpy as np
+    # as a terminal's foreground job has it: a suite run in the background (nohup, `make test &`)
+    # hands its children SIGINT ignored, and Python then keeps it so (the session would sleep on)
+    signal.signal(signal.SIGINT, signal.default_int_handler)
     from py_trees.blackboard import Blackboard
     sys.path.insert(0, {tests!r})
     from test_scene3d import _Backend
@@ -209,7 +212,10 @@ def test_ctrl_c_reaches_the_whole_process_group_and_the_recording_still_closes(t
         if p.poll() is None:
             os.killpg(p.pid, signal.SIGKILL)
     report = json.loads(out.strip().splitlines()[-1])
-    assert report["errors"] == [] and report["recorder_cpu_s"] is not None, (report, err[-2000:])
+    assert report["errors"] == [] and report["recorder_cpu_s"] is not None and report["recorder_peak_rss_mb"] > 0, (
+        report,
+        err[-2000:],
+    )
     assert [k for _, k in read_entities(path)["/world/gaze/fixations"]] == list(range(40))
 
 
