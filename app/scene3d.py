@@ -42,7 +42,6 @@ import json
 import operator
 import os
 import pickle
-import resource
 import socket
 import sys
 import threading
@@ -539,8 +538,12 @@ def _recorder_main(conn, spec: dict):
             rec.send_columns()
             rec.rec.flush()
             rec.rec.disconnect()
-            peak = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024  # KiB on Linux
-            said = {"cpu_s": time.process_time(), "peak_rss_mb": peak, "logged": rec.logged, "errors": rec.errors}
+            said = {
+                "cpu_s": time.process_time(),
+                "peak_rss_mb": _peak_rss_mb(),
+                "logged": rec.logged,
+                "errors": rec.errors,
+            }
             _tell(conn, ("closed", said))
             return
         if msg is not None:
@@ -551,6 +554,19 @@ def _recorder_main(conn, spec: dict):
                     rec.error(f"{type(e).__name__}: {e}")
         if time.monotonic() - rec.columns_sent >= COLUMNS_EVERY_S:
             rec.send_columns()
+
+
+def _peak_rss_mb() -> float | None:
+    """This process's peak resident memory (Linux's VmHWM; None elsewhere). Not getrusage's
+    ru_maxrss: Linux carries it over the exec, so a spawned child reports its parent's at the fork."""
+    try:
+        with open("/proc/self/status") as fh:
+            for line in fh:
+                if line.startswith("VmHWM:"):
+                    return int(line.split()[1]) / 1024
+    except OSError:
+        pass
+    return None
 
 
 def _tell(conn, msg):
