@@ -68,6 +68,7 @@ from gazeteach.keys import (
     TEACH_PLAN,
     TEACH_REJECTED,
 )
+from gazeteach.memory import peak_rss_mb
 
 RECORDING = "scene.rrd"  # in the session directory, next to report.json
 WRIST = "/world/wrist_camera"
@@ -540,7 +541,7 @@ def _recorder_main(conn, spec: dict):
             rec.rec.disconnect()
             said = {
                 "cpu_s": time.process_time(),
-                "peak_rss_mb": _peak_rss_mb(),
+                "peak_rss_mb": peak_rss_mb(),  # its own (gazeteach.memory)
                 "logged": rec.logged,
                 "errors": rec.errors,
             }
@@ -554,19 +555,6 @@ def _recorder_main(conn, spec: dict):
                     rec.error(f"{type(e).__name__}: {e}")
         if time.monotonic() - rec.columns_sent >= COLUMNS_EVERY_S:
             rec.send_columns()
-
-
-def _peak_rss_mb() -> float | None:
-    """This process's peak resident memory (Linux's VmHWM; None elsewhere). Not getrusage's
-    ru_maxrss: Linux carries it over the exec, so a spawned child reports its parent's at the fork."""
-    try:
-        with open("/proc/self/status") as fh:
-            for line in fh:
-                if line.startswith("VmHWM:"):
-                    return int(line.split()[1]) / 1024
-    except OSError:
-        pass
-    return None
 
 
 def _tell(conn, msg):

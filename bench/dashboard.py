@@ -30,6 +30,7 @@ import urllib.request
 import numpy as np
 
 from gazeteach.config import SessionConfig
+from gazeteach.memory import rss_mb
 from gazeteach.storage import atomic_write_json
 from sim.scenario import load_scenario
 
@@ -135,14 +136,6 @@ def run_bench(quick: bool = False) -> dict:
         "ticks": on["ticks"],
     }
     return {"bench": "dashboard", "metrics": m, "quick": quick, "off": off, "on": on}
-
-
-def _rss_mb() -> float:
-    with open("/proc/self/status") as fh:
-        for line in fh:
-            if line.startswith("VmRSS:"):
-                return int(line.split()[1]) / 1024
-    return float("nan")
 
 
 def _watchers(port: int, n: int, stalled: bool, stop, counts):
@@ -270,7 +263,7 @@ def run_load(quick: bool = False) -> dict:
                         raise RuntimeError(f"the console refused the bench's click: {answer}")
                     mine.append({"sent_tick": sent_tick, "t": answer["t"], "ms": 1000 * (time.perf_counter() - tc)})
                     next_click = now + 4.0
-                rss.append((n, now - t0, _rss_mb()))
+                rss.append((n, now - t0, rss_mb()))
                 time.sleep(0.25)
             tick1, events = loop.ticks, [a - b for a, b in zip(counts, ev0)]
             stop.set()

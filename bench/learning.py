@@ -38,6 +38,7 @@ from gazeteach.detector import (
     predict,
     train_detector,
 )
+from gazeteach.memory import peak_rss_mb, reset_peak_rss
 from gazeteach.progress import Progress
 from gazeteach.storage import atomic_write_json, complete_frames, load_rgb, read_json
 from sim.objects import CLASS_SETS
@@ -199,28 +200,6 @@ def test_set(classes, cat_id, views: int, seed: int):
     return DetectionSet(*instance_views([(c, i) for c in classes for i in TEST_INSTANCES], cat_id, views, seed))
 
 
-def _reset_peak_rss():
-    """Start a new peak of this process's resident memory (Linux: clear_refs 5 resets VmHWM)."""
-    try:
-        with open("/proc/self/clear_refs", "w") as fh:
-            fh.write("5")
-    except OSError:
-        pass
-
-
-def _peak_rss_mb() -> float:
-    try:
-        with open("/proc/self/status") as fh:
-            for line in fh:
-                if line.startswith("VmHWM:"):
-                    return int(line.split()[1]) / 1024
-    except OSError:
-        pass
-    import resource
-
-    return resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024
-
-
 def detect_timing(model_path: str, seed: int, classes, repeats: int = 15) -> dict:
     """Redetection's cost: the detector on one 640x480 body-camera frame of a SimOMD scene (and on
     the Detect leaf's window of it), median of ``repeats`` after one warm-up, 2 threads."""
@@ -334,7 +313,7 @@ def run_bench(
         runs, peak = {}, 0.0
 
         def run(name, kind, tcfg):
-            _reset_peak_rss()
+            reset_peak_rss()
             t1 = time.perf_counter()
             out_dir = os.path.join(root, f"model_{name}")
             diverged = []
@@ -361,7 +340,7 @@ def run_bench(
                     tcfg = replace(tcfg, lr=tcfg.lr / 2)
                     t1 = time.perf_counter()
             train_s = time.perf_counter() - t1
-            rss = _peak_rss_mb()
+            rss = peak_rss_mb()
             model, _ = load_model(r["model_path"])
             m = coco_evaluate(test, predict(model, test.images, score_threshold=tcfg.score_threshold), cats)
             runs[name] = {
@@ -379,7 +358,7 @@ def run_bench(
                 "model_path": r["model_path"],
                 "model_dir": out_dir,
             }
-            return rss
+            return rss or 0.0  # 0: not measured (no /proc here)
 
         peak = max(peak, run("auto", "auto", tc))
         peak = max(peak, run("gt", "gt", tc))
