@@ -22,6 +22,7 @@ memory from its 10th second to its end, and when the stalled client was dropped.
 from __future__ import annotations
 
 import json
+import shutil
 import tempfile
 import threading
 import time
@@ -122,8 +123,11 @@ def _run(ticks: int, dashboard: bool, root: str) -> dict:
 def run_bench(quick: bool = False) -> dict:
     ticks = 300 if quick else 1200
     root = tempfile.mkdtemp(prefix="gazeteach-bench-dashboard-")
-    off = _run(ticks, False, root)
-    on = _run(ticks, True, root)
+    try:
+        off = _run(ticks, False, root)
+        on = _run(ticks, True, root)
+    finally:  # the sessions' files: what the bench prints is measured, nothing is kept
+        shutil.rmtree(root, ignore_errors=True)
     m = {
         "tick_overhead_ms_p50": on["hook_ms_p50"],
         "tick_overhead_ms_p99": on["hook_ms_p99"],
@@ -302,6 +306,7 @@ def run_load(quick: bool = False) -> dict:
         runner.join(30)
         dash.stop()
         finish_session(h, h.tree.root.status, 0)
+        shutil.rmtree(root, ignore_errors=True)
     last = out[-1]
     lat = [x for s in out for x in s["click_to_leaf_ticks"]]
     m = {
@@ -335,7 +340,8 @@ def _session_3d(on: bool, root: str, k: int, whole: bool = False) -> dict:
     cfg.tree.train = whole
     t0 = time.perf_counter()
     sc = load_scenario("quick") if whole else _scenario()
-    h = build_session("sim", sc, f"{root}/{'on' if on else 'off'}{k}", cfg, overwrite=True)
+    out_dir = f"{root}/{'on' if on else 'off'}{k}"
+    h = build_session("sim", sc, out_dir, cfg, overwrite=True)
     hook_s = []
     if on:
         before = h.loop.on_tick
@@ -374,6 +380,7 @@ def _session_3d(on: bool, root: str, k: int, whole: bool = False) -> dict:
             objects=len(report.get("objects") or []) or 1,
             errors=report["scene3d"]["errors"],
         )
+    shutil.rmtree(out_dir, ignore_errors=True)  # 0.1-0.3 GB a session (its frames): nothing is kept
     return out
 
 
@@ -401,6 +408,7 @@ def run_scene3d(quick: bool = False, rounds: int | None = None, whole: bool = Fa
             runs["on" if on else "off"].append(r)
             walls[on] += r["wall_s"]
         per_round.append(walls[True] / walls[False])
+    shutil.rmtree(root, ignore_errors=True)
     off_w = float(np.median([r["wall_s"] for r in runs["off"]]))
     on_w = float(np.median([r["wall_s"] for r in runs["on"]]))
     last = runs["on"][-1]

@@ -53,6 +53,14 @@ fi
 stamp="$VENV/.gazeteach-installed"
 if [ ! -f "$stamp" ] || [ pyproject.toml -nt "$stamp" ] || [ constraints.txt -nt "$stamp" ]; then
   echo "[setup] first run: pip installs torch (its CUDA build), open3d, Rerun and the rest: about 8.3 GB in $VENV, 2 minutes on a 2-core machine with a local package mirror (measured), longer over the internet"
+  # a full disk fails pip's install half way with "No space left on device": say so first (df's
+  # available kB on the venv's filesystem and on pip's temporary one; the venv takes 8.3 GB)
+  for d in "$VENV" "${TMPDIR:-/tmp}"; do
+    free_kb=$(df -Pk "$d" 2>/dev/null | awk 'NR == 2 {print $4}')
+    if [ -n "$free_kb" ] && [ "$free_kb" -lt $((12 * 1024 * 1024)) ]; then
+      echo "[setup] warning: $((free_kb / 1024 / 1024)) GB free where $d is; the install needs about 8.3 GB in $VENV and pip unpacks its wheels under ${TMPDIR:-/tmp} (12 GB is safe): free some space, or set TMPDIR to a roomier disk" >&2
+    fi
+  done
   step "upgrading pip" "$VENV/bin/python" -m pip install -q --upgrade pip
   # the contrib build of OpenCV replaces the plain one (both install the same cv2 package; an old
   # venv may hold the plain one, which would shadow the contrib modules)
