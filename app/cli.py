@@ -251,12 +251,12 @@ LOOPBACK_3D = "127.0.0.1"
 
 def _replay_3d(args, dash):
     """The session's 3D recording in Rerun's viewer, linked from the replay's page; None without one."""
+    from app.scene3d import SPOOL, Scene3DUnavailable, replay
+
     path = os.path.join(args.dir, "scene.rrd")
-    if not os.path.exists(path):
+    if not os.path.exists(path) and not os.path.exists(path + SPOOL):  # a spool: made into it by replay()
         print(f"3D view: none ({path} is missing: the session ran with --no-3d, or before 3D recordings)", flush=True)
         return None
-    from app.scene3d import Scene3DUnavailable, replay
-
     try:
         served = replay(path, host=LOOPBACK_3D, grpc_port=args.port3d, web_port=args.web_port3d)
     except (Scene3DUnavailable, OSError, RuntimeError) as e:

@@ -10,15 +10,22 @@ Its cost: rerun-sdk and pyarrow take 660 MB of the venv.
 
 The tick loop's only cost is ``Scene3D.on_tick``: the simulated time, the arm's joints and a
 reference to each watched blackboard value go on a queue. A thread of the session's (the feeder)
-keeps what changed and hands it, pickled, to a recorder process of its own, which turns it into
+keeps what changed and appends it, pickled, to a spool file beside the recording
+(``scene.rrd.spool``), which a recorder process of its own reads as it grows and turns into
 Rerun entities, logged at the simulated time (timeline ``sim``) and tick (``tick``) they were seen
 at; a wrist frame at its own stamp, so each label lands on the frame it labels. In a thread of the
 session's interpreter, Rerun's Python side (about 0.17 s of a one-object session, spread over its
 archetypes' arrow conversions) held the interpreter the tick loop runs in: the session took 3-4 %
 longer on two cores (measured, bench/README); at the session's priority the recorder's own CPU slowed
-it as much, so it runs at nice 19 (RECORDER_NICE). The recorder owns the file and the live server; a
-session killed outright leaves it the pipe's end, on which it writes what it was sent and closes
-the file.
+it as much, so it runs at nice 19 (RECORDER_NICE). The recorder owns the file and the live server.
+Why a spool and not the pipe: at nice 19 on two busy cores the recorder took tens of seconds to
+start (CI: a killed session's recording had neither its box nor its ring; a pipe holds 200 kB, a
+body frame's depth alone 615 kB), and what waited in the session's memory died with it. Written,
+it outlives the session: killed outright, the session leaves the pipe's end, on which the recorder
+reads the spool to its end and closes the file; killed with it, or stopped before it was done, the
+spool stays (the recorder removes it last) and the next Scene3D in that directory (a --resume) or
+``gazeteach replay`` turns it into the recording again (finish_orphans). Its size: what the session
+hands over, about 10 MB an object (the wrist frames uncompressed), gone once the file is closed.
 
     /panda/...                     the URDF (static) and its joints' transforms (/tf)
     /world/table                   the table top (sim)
@@ -43,6 +50,7 @@ import operator
 import os
 import pickle
 import socket
+import struct
 import sys
 import threading
 import time
@@ -71,6 +79,8 @@ from gazeteach.keys import (
 from gazeteach.memory import peak_rss_mb
 
 RECORDING = "scene.rrd"  # in the session directory, next to report.json
+SPOOL = ".spool"  # the recording's path + this: what the session handed over, until the file is closed
+_FRAME = struct.Struct("<Q")  # a spool record: its length, then a pickle (the first: the recorder's spec)
 WRIST = "/world/wrist_camera"
 WATCHED = (
     TEACH_GAZE_FRAME,
@@ -280,7 +290,12 @@ class Scene3D:
         self._stop = False
         self._thread = None
         self._proc = self._conn = None
+        self.spool = path + SPOOL
+        self._spool = None  # the spool, open for appending
+        self.finishing: list = []  # (process, spool) turning a killed session's spool into its recording
         self._closed = None  # the recorder's last word: its counts, or None while it runs
+        self._failed = None  # why the recording stopped before the session did (said once), or None
+        self._gone = None  # why the recorder is gone mid-session (said once), or None
         self.ready = threading.Event()  # set when the recorder has the file open and the live view served
         self._vals = (None,) * len(WATCHED)  # the references last handed over, in WATCHED's order
         self._versions = (0, 0)  # the gaze batches' and the epochs' counts last handed over
@@ -291,7 +306,7 @@ class Scene3D:
     # ---------------------------------------------------------------- opening
     def start(self) -> Scene3D:
         _check_rerun()
-        spec = {"path": self.path, "recording_id": os.path.basename(os.path.dirname(self.path)) or None}
+        spec = {"recording_id": os.path.basename(os.path.dirname(self.path)) or None}  # the file: beside the spool
         spec["urdf"] = _urdf_of(self.backend)
         if self.truth is not None:
             wc = self.truth.world.cfg
@@ -300,17 +315,14 @@ class Scene3D:
             gport, wport, self.taken = _ports(self.host, self.grpc_port, self.web_port)
             spec["serve"] = (self.host, gport, wport)
             self.url = _view_url(self.host, gport, wport)
-        import multiprocessing
-
-        ctx = multiprocessing.get_context("spawn")  # a fresh interpreter: no locks or threads inherited
-        self._conn, theirs = ctx.Pipe()
-        self._proc = ctx.Process(target=_recorder_main, args=(theirs, spec), name="scene3d", daemon=True)
-        self._proc.start()
+        here = os.path.dirname(os.path.abspath(self.path))
+        self.finishing = [(_spawn_recorder(None, o), o) for o in orphans(here) if o != os.path.abspath(self.spool)]
+        self._spool = open(self.spool, "wb")  # an OSError (a full disk, no such directory) is the caller's
+        _share_lock(self._spool)  # held while the session writes: the spool is not an orphan
+        self._spool_write(spec)
+        self._conn, theirs = _pipe()
+        self._proc = _spawn_recorder(theirs, self.spool)
         theirs.close()
-        try:  # the recorder yields its core to the session (threads it starts inherit this)
-            os.setpriority(os.PRIO_PROCESS, self._proc.pid, RECORDER_NICE)
-        except (AttributeError, OSError):  # no such call here, or not allowed: it runs at the session's
-            pass
         self._thread = threading.Thread(target=self._run, name="scene3d", daemon=True)
         self._thread.start()
         return self
@@ -348,37 +360,57 @@ class Scene3D:
                         msgs.append(msg)
                 except Exception as e:  # a bad value costs its entity, never the session
                     self._error(f"tick {it[0]}: {type(e).__name__}: {e}")
-            if msgs and not self._send(("items", msgs)):  # pickled at once: one per tick took 2 x the time (measured)
+            if msgs and not self._hand(("items", msgs)):  # pickled at once: one per tick took 2 x the time (measured)
                 for msg in msgs:  # a value that would not pickle: it is not drawn, the rest still goes
-                    if self._send(("items", [msg])):
+                    if self._hand(("items", [msg])):
                         continue
                     bad = [k for k, v in msg[4].items() if not _pickles(v)]
                     for k in bad:
                         self._error(f"tick {msg[0]}: {k} ({type(msg[4][k]).__name__}) does not pickle: not drawn")
-                    self._send(("items", [(*msg[:4], {k: v for k, v in msg[4].items() if k not in bad})]))
-            self.logged += len(items)  # in the pipe: the recorder writes it even if the session is killed now
-            self._send(None)  # what the recorder said
+                    self._hand(("items", [(*msg[:4], {k: v for k, v in msg[4].items() if k not in bad})]))
+            self.logged += len(items)  # in the spool: the recorder writes it even if the session is killed now
+            self._hand(None)  # what the recorder said
             if stop:
-                self._send(("close",))
+                self._spool.close()  # all of it written: the recorder reads to its end when told to close
+                self._hand(("close",))
                 self.thread_cpu_s = time.thread_time()
                 return
 
-    def _send(self, msg) -> bool:
-        """To the recorder, unless it is gone (then what it was sent is dropped, and said once).
-        False where ``msg`` would not pickle (nothing of it was sent)."""
-        conn = self._conn
+    def _spool_write(self, msg):
+        """One record on the spool: its length, its pickle, on disk (in the page cache) once this returns."""
+        body = pickle.dumps(msg, pickle.HIGHEST_PROTOCOL)  # whole before a byte is written
+        self._spool.write(_FRAME.pack(len(body)))
+        self._spool.write(body)
+        self._spool.flush()
+
+    def _hand(self, msg) -> bool:
+        """Items to the spool, ``("close",)`` down the pipe, None only to hear what the recorder said.
+        A recorder gone does not stop the spool (the file is made from it at close); a spool that
+        cannot be written does (what follows is dropped; each said once). False where ``msg``
+        would not pickle (nothing of it was written)."""
+        if self._gone is None:
+            conn = self._conn
+            try:
+                while conn.poll():  # what the recorder said meanwhile (it failed, it closed)
+                    self._heard(conn.recv())
+                if msg is not None and msg[0] == "close":
+                    conn.send(msg)
+            except (OSError, EOFError) as e:
+                self._gone = f"the recorder process is gone ({type(e).__name__}: {e})"
+                self._say(f"{self._gone}; the file is made from the spool at the session's end")
+        if msg is None or msg[0] == "close" or self._failed is not None:
+            return True
         try:
-            while conn.poll():  # what the recorder said meanwhile (it failed, it closed)
-                self._heard(conn.recv())
-            if msg is not None and self._closed is None:
-                conn.send(msg)  # pickled whole before a byte is written
-        except (OSError, EOFError) as e:
-            if self._closed is None:
-                self._closed = {"errors": [f"the recorder process is gone ({type(e).__name__}: {e})"]}
-                print(f"3D view: stopped ({self._closed['errors'][0]})", file=sys.stderr, flush=True)
+            self._spool_write(msg)
         except (pickle.PicklingError, TypeError, AttributeError):
             return False
+        except OSError as e:
+            self._failed = f"the spool {self.spool} could not be written ({type(e).__name__}: {e})"
+            self._say(self._failed)
         return True
+
+    def _say(self, why: str):
+        print(f"3D view: stopped ({why})", file=sys.stderr, flush=True)
 
     def wait_ready(self, timeout: float) -> bool:
         """Whether the recorder is up (the file open, the live view's page answering) within
@@ -386,7 +418,7 @@ class Scene3D:
         for it; a page opened before then is refused."""
         t_end = time.monotonic() + timeout
         while not self.ready.wait(0.05):
-            if self._closed is not None or time.monotonic() > t_end:
+            if self._failed is not None or time.monotonic() > t_end:
                 return False
         return True
 
@@ -394,9 +426,9 @@ class Scene3D:
         kind, body = msg
         if kind == "ready":
             self.ready.set()
-        elif kind == "failed":  # it could not open the file or serve the view
-            print(f"3D view: stopped ({body})", file=sys.stderr, flush=True)
-            self._closed = {"errors": [body]}
+        elif kind == "failed":  # it could not open the file or serve the view: nothing is made
+            self._failed = body
+            self._say(body)
         elif kind == "closed":
             self._closed = body
 
@@ -434,7 +466,10 @@ class Scene3D:
 
     def close(self, timeout: float = 60.0) -> dict:
         """Hand over what is queued, then wait for the recorder to log it and close the file (its
-        footer) and the live server; what the report says of the recording."""
+        footer) and the live server, and for a killed session's spool being finished; what the
+        report says of the recording. A recorder not done within ``timeout`` s is stopped: its
+        spool stays, finished by the next Scene3D here (a --resume) or ``gazeteach replay``."""
+        errors = []
         if self._thread is not None:
             with self._cv:
                 self._stop = True
@@ -451,20 +486,34 @@ class Scene3D:
                         break
             except (OSError, EOFError):
                 pass
-            if self._closed is None or "cpu_s" not in self._closed:
-                self._closed = self._closed or {
-                    "errors": ["the recorder did not say it closed the file: it may end early"]
-                }
+            conn.close()
+            if not self._spool.closed:  # the feeding thread did not get to it
+                self._spool.close()
+            if self._closed is None and self._proc.is_alive():  # not done within the timeout
                 self._proc.join(5.0)
                 if self._proc.is_alive():
                     self._proc.terminate()
+                errors.append(
+                    f"the recorder did not close the file within {timeout:.0f} s: {self.spool} stays, made into "
+                    "the recording by the next start here or `gazeteach replay`"
+                )
+            elif self._closed is None and self._gone is not None:
+                # gone mid-session: the file is made from the spool (everything the session handed over)
+                self.finishing.append((_spawn_recorder(None, self.spool), self.spool))
+            elif self._closed is None and os.path.exists(self.spool):  # it could not open the file: nothing to make
+                os.unlink(self.spool)
             # else the file is closed, and the process ends by itself: its interpreter's exit took
             # 0.2 s (measured), not waited for (multiprocessing reaps it at the next start or at exit)
-            conn.close()
+            t_end = time.monotonic() + timeout
+            for proc, spool in self.finishing:
+                proc.join(max(0.0, t_end - time.monotonic()))
+                if os.path.exists(spool):
+                    errors.append(f"{spool} is not made into its recording yet: the next start here does")
         said = self._closed or {}
         self.recorder_cpu_s = said.get("cpu_s")
         size = os.path.getsize(self.path) if os.path.exists(self.path) else 0
         cpu = None if self.thread_cpu_s is None else round(self.thread_cpu_s, 4)
+        failed = [w for w in (self._gone, self._failed) if w is not None]
         return {
             "path": self.path,
             "bytes": size,
@@ -472,7 +521,9 @@ class Scene3D:
             "thread_cpu_s": cpu,
             "recorder_cpu_s": None if self.recorder_cpu_s is None else round(self.recorder_cpu_s, 4),
             "recorder_peak_rss_mb": None if said.get("peak_rss_mb") is None else round(said["peak_rss_mb"], 1),
-            "errors": (list(self.errors) + list(said.get("errors") or []))[:20],
+            # recordings made from a spool: a killed session's found here, or this one's (its recorder gone)
+            "finished": [os.path.basename(sp)[: -len(SPOOL)] for _, sp in self.finishing],
+            "errors": (list(self.errors) + failed + errors + list(said.get("errors") or []))[:20],
         }
 
 
@@ -515,30 +566,157 @@ _SLIM = {
 }
 
 
-def _recorder_main(conn, spec: dict):
-    """The recorder process: it opens the file (and the live server), then logs what the session
-    sends until it says close, or is gone (killed: what it sent is still written). Ctrl-C in a
-    terminal goes to the whole process group: the session handles it and closes the recorder, which
-    ignores it so as not to die with the file half written."""
+def _pipe():
+    import multiprocessing
+
+    return multiprocessing.get_context("spawn").Pipe()
+
+
+def _spawn_recorder(conn, spool: str):
+    """A recorder process (a fresh interpreter: no locks or threads inherited) on ``spool``, at
+    RECORDER_NICE; ``conn`` None: a spool nobody writes to any more, made into its recording."""
+    import multiprocessing
+
+    proc = multiprocessing.get_context("spawn").Process(
+        target=_recorder_main, args=(conn, spool), name="scene3d", daemon=True
+    )
+    proc.start()
+    try:  # the recorder yields its core to the session (threads it starts inherit this)
+        os.setpriority(os.PRIO_PROCESS, proc.pid, RECORDER_NICE)
+    except (AttributeError, OSError):  # no such call here, or not allowed: it runs at the session's
+        pass
+    return proc
+
+
+def _share_lock(fh) -> bool:
+    """A shared lock on an open spool, held by its writer and its recorder while they run (a spool
+    nobody holds is an orphan); False where locks are not had (not Linux/macOS)."""
+    try:
+        import fcntl
+
+        fcntl.flock(fh, fcntl.LOCK_SH)
+        return True
+    except (ImportError, OSError):
+        return False
+
+
+def _sole_lock(fh) -> bool:
+    """An exclusive lock on an open spool, if nobody else holds one (True where locks are not had)."""
+    try:
+        import fcntl
+    except ImportError:
+        return True
+    try:
+        fcntl.flock(fh, fcntl.LOCK_EX | fcntl.LOCK_NB)
+        return True
+    except OSError:
+        return False
+
+
+def orphans(directory: str) -> list[str]:
+    """The spools in ``directory`` that neither a session nor a recorder holds: those of a session
+    killed with its recorder, or of a recorder stopped before it was done."""
+    out = []
+    for spool in sorted(glob.glob(os.path.join(glob.escape(directory), "*" + SPOOL))):
+        try:
+            with open(spool, "rb") as fh:  # the lock goes as it closes
+                if _sole_lock(fh):
+                    out.append(os.path.abspath(spool))
+        except OSError:  # gone meanwhile
+            continue
+    return out
+
+
+def finish_orphans(directory: str, timeout: float = 120.0) -> list[str]:
+    """Make ``directory``'s orphaned spools into their recordings, waiting up to ``timeout`` s;
+    the recordings made."""
+    procs = [(_spawn_recorder(None, sp), sp) for sp in orphans(directory)]
+    t_end = time.monotonic() + timeout
+    for proc, _ in procs:
+        proc.join(max(0.0, t_end - time.monotonic()))
+    return [sp[: -len(SPOOL)] for _, sp in procs if not os.path.exists(sp)]
+
+
+class _SpoolReader:
+    """The records of a spool as it grows: each whole one once; a record cut short (its writer
+    killed as it wrote) is left, and said, at the end."""
+
+    def __init__(self, fh):
+        self.fh, self.buf = fh, bytearray()
+
+    def records(self) -> list:
+        chunk = self.fh.read()  # to the end as it is now (a file read past its end reads what is added)
+        if chunk:
+            self.buf += chunk
+        out, at = [], 0
+        while len(self.buf) - at >= _FRAME.size:
+            (n,) = _FRAME.unpack_from(self.buf, at)
+            if len(self.buf) - at - _FRAME.size < n:
+                break
+            out.append(pickle.loads(memoryview(self.buf)[at + _FRAME.size : at + _FRAME.size + n]))
+            at += _FRAME.size + n
+        del self.buf[:at]
+        return out
+
+
+def _recorder_main(conn, spool: str):
+    """The recorder process: it opens the file (and the live server) as the spool's first record
+    says, then logs the spool's records as they come until the session says close, or is gone
+    (killed: what it wrote is still logged), or, ``conn`` None, to the spool's end; then it closes
+    the file and removes the spool. Ctrl-C in a terminal goes to the whole process group: the
+    session handles it and closes the recorder, which ignores it so as not to die with the file
+    half written."""
     import signal
 
     signal.signal(signal.SIGINT, signal.SIG_IGN)
     try:
+        fh = open(spool, "rb")
+        if conn is None and not _sole_lock(fh):  # another process is making it already
+            return
+        if conn is not None:
+            _share_lock(fh)  # until the process ends
+        reader = _SpoolReader(fh)
+        first = reader.records()
+        if not first:  # the writer was killed before its first record was whole: nothing to make
+            fh.close()
+            os.unlink(spool)
+            raise RuntimeError(f"{spool} holds no recording's start (its session was killed as it began): removed")
+        spec = dict(first[0], path=spool[: -len(SPOOL)])  # beside the spool (its directory may have been moved)
+        if conn is None:  # made afterwards: no live view
+            spec.pop("serve", None)
         rec = _Recorder(spec)
     except Exception as e:
         _tell(conn, ("failed", f"{type(e).__name__}: {e}"))
         return
     _tell(conn, ("ready", None))
+    pending = first[1:]
     while True:
+        msg = ("close",)  # conn None: everything is on disk already
+        if conn is not None:
+            try:
+                wait = min(DRAIN_S, max(0.0, COLUMNS_EVERY_S - (time.monotonic() - rec.columns_sent)))
+                msg = conn.recv() if conn.poll(wait) else None
+            except (EOFError, OSError):
+                msg = ("close",)  # the session is gone: close the file with what it wrote
         try:
-            wait = max(0.0, COLUMNS_EVERY_S - (time.monotonic() - rec.columns_sent))
-            msg = conn.recv() if conn.poll(wait) else None
-        except (EOFError, OSError):
-            msg = ("close",)  # the session is gone: close the file with what it sent
+            pending += reader.records()  # after the close: the session wrote all of it before saying so
+        except Exception as e:  # a record that does not unpickle: the rest of the spool is not read
+            rec.error(f"{spool}: {type(e).__name__}: {e}")
+            msg = ("close",)
+        for _, items in pending:
+            for item in items:
+                try:
+                    rec.log(*item)
+                except Exception as e:  # a bad value costs its entity, never the session
+                    rec.error(f"{type(e).__name__}: {e}")
+        pending = []
         if msg is not None and msg[0] == "close":
+            if reader.buf:
+                rec.error(f"{spool} ends in a record cut short ({len(reader.buf)} bytes, its writer killed): not drawn")
             rec.send_columns()
             rec.rec.flush()
             rec.rec.disconnect()
+            os.unlink(spool)  # last: until the file is closed, the spool can make it again
             said = {
                 "cpu_s": time.process_time(),
                 "peak_rss_mb": peak_rss_mb(),  # its own (gazeteach.memory)
@@ -546,19 +724,19 @@ def _recorder_main(conn, spec: dict):
                 "errors": rec.errors,
             }
             _tell(conn, ("closed", said))
+            if conn is None and rec.errors:  # made afterwards: nobody to report to but the terminal
+                print(
+                    f"3D view: {spec['path']} made from its spool: {'; '.join(rec.errors)}", file=sys.stderr, flush=True
+                )
             return
-        if msg is not None:
-            for item in msg[1]:
-                try:
-                    rec.log(*item)
-                except Exception as e:  # a bad value costs its entity, never the session
-                    rec.error(f"{type(e).__name__}: {e}")
         if time.monotonic() - rec.columns_sent >= COLUMNS_EVERY_S:
             rec.send_columns()
 
 
 def _tell(conn, msg):
     """To the session, if it is still there (killed, it reads nothing: the recorder goes on)."""
+    if conn is None:
+        return
     try:
         conn.send(msg)
     except OSError:
@@ -1073,9 +1251,11 @@ def read_entities(path: str) -> dict:
 
 
 def replay(path: str, host: str = "127.0.0.1", grpc_port: int = 9876, web_port: int = 9090) -> dict:
-    """Serve a session's recording in Rerun's web viewer (a killed session's up to its last chunk):
+    """Serve a session's recording in Rerun's web viewer (a killed session's up to its last event,
+    made first from its spool where the recorder was killed with it):
     the address, and the recording stream that holds the server (keep it)."""
     rr = _rerun()
+    finish_orphans(os.path.dirname(os.path.abspath(path)))  # killed with its session: made from its spool
     if not os.path.exists(path):
         raise FileNotFoundError(f"no 3D recording at {path}; sessions write one unless run with --no-3d")
     from rerun.chunk import RrdReader

@@ -479,10 +479,10 @@ def start_scene3d(h: SessionHandle, live: bool = False, host: str = "127.0.0.1",
     """Record the session in 3D (app/scene3d.py) to ``scene.rrd`` (a resumed session's to
     ``scene.1.rrd`` ...), served live when ``live``. None, with the reason printed, when the viewer
     cannot run: the session goes on without it."""
-    from app.scene3d import RECORDING, Scene3D, Scene3DUnavailable
+    from app.scene3d import RECORDING, SPOOL, Scene3D, Scene3DUnavailable
 
     path, k = h.store.path(RECORDING), 1
-    while os.path.exists(path):
+    while os.path.exists(path) or os.path.exists(path + SPOOL):  # a spool: a recording not made yet
         path, k = h.store.path(RECORDING.replace(".rrd", f".{k}.rrd")), k + 1
     try:
         scene = Scene3D(h.loop, h.backend, path, live=live, host=host, grpc_port=grpc_port, web_port=web_port).start()

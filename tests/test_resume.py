@@ -7,6 +7,7 @@ import json
 import os
 import subprocess
 import sys
+import time
 
 import pytest
 
@@ -179,6 +180,17 @@ def _kill_in_phase(args, phase, frames=0, timeout_s=300):
     _killed(_KILL_IN_PHASE, phase, str(frames), *args, timeout_s=timeout_s)
 
 
+def _recordings_made(session_dir: str, timeout_s: float = 300.0) -> None:
+    """Wait for the killed session's 3D recorder, which outlives it, to make its file and remove
+    its spool (at nice 19 on two busy cores it took tens of seconds to start, measured in CI)."""
+    from app.scene3d import SPOOL
+
+    t_end = time.monotonic() + timeout_s
+    while glob.glob(os.path.join(session_dir, "*" + SPOOL)):
+        assert time.monotonic() < t_end, f"the 3D recorder of the session killed in {session_dir} did not end"
+        time.sleep(0.2)
+
+
 # the detector at 128 px (the quick scenario's 160 px costs these sessions 1.6 times the training, the
 # default 240 px four times) on 30 frames an object: what they assert of the model is where it started
 # and that it learned
@@ -207,6 +219,7 @@ def first_taught(tmp_path_factory):
             # learner trains beside the dialogue: test_kill_during_background_training_...
             flags = ["--set", "learn.mode=sequential"] if train else ["--set", "tree.train=false"]
             _kill_in_phase(["--scenario", "quick", "--out", out, *SMALL, *flags], "Track Gaze")
+            _recordings_made(out)  # copied by each case: whole
             made[train] = out
         return made[train]
 
@@ -280,6 +293,7 @@ def test_killed_in_any_phase_the_resumed_session_ends_as_an_uninterrupted_one(tm
     if phase == "Record":  # each session wrote its own recording, the two killed up to their last events
         from app.scene3d import read_entities
 
+        _recordings_made(out)  # the cut session's recorder may still be at it
         assert rep["scene3d"]["path"] == "scene.2.rrd" and rep["scene3d"]["errors"] == []
         first, cut, last = (read_entities(os.path.join(out, n)) for n in ("scene.rrd", "scene.1.rrd", "scene.2.rrd"))
         assert "/world/wrist_camera/label" in first  # the mug's labels, before the kill at the ball's Track Gaze

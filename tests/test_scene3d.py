@@ -16,7 +16,7 @@ import numpy as np
 import pytest
 from py_trees.common import Status
 
-from app.scene3d import read_entities
+from app.scene3d import SPOOL, read_entities
 from app.session import build_session, finish_session, start_scene3d
 from gazeteach.config import SessionConfig
 from trees.runner import visits
@@ -151,9 +151,11 @@ KILLED = textwrap.dedent(
             p = np.array([0.5, 0.0, 0.02 * k])
             Blackboard.storage[TEACH_FIXATIONS] = (Fixation(0.0, 0.1, p, p, p, 3),)
         s.on_tick(loop)
-    while s.logged < 40:  # all of it in the recorder's pipe; nothing closed, nothing flushed
+    while s.logged < 40:  # all of it on the recorder's spool; nothing closed, nothing flushed
         time.sleep(0.01)
     print("handed", s._proc.pid, flush=True)
+    if {both!r}:  # the recorder too, whatever it has read of the spool and written
+        os.kill(s._proc.pid, signal.SIGKILL)
     os.kill(os.getpid(), signal.SIGKILL)
     """
 )
@@ -223,10 +225,13 @@ def test_a_killed_sessions_recording_opens_up_to_its_last_event(tmp_path):
     path = str(tmp_path / "scene.rrd")
     here = os.path.dirname(os.path.abspath(__file__))
     r = subprocess.run(
-        [sys.executable, "-c", KILLED.format(tests=here, path=path)], capture_output=True, text=True, timeout=120
+        [sys.executable, "-c", KILLED.format(tests=here, path=path, both=False)],
+        capture_output=True,
+        text=True,
+        timeout=120,
     )
     assert r.returncode == -signal.SIGKILL and "handed" in r.stdout, r.stderr[-2000:]
-    # the recorder outlives the session: it writes what it was sent, closes the file and ends
+    # the recorder outlives the session: it logs what was spooled, closes the file, removes the spool, ends
     pid, t_end = int(r.stdout.split("handed")[1].split()[0]), time.monotonic() + 120
     while time.monotonic() < t_end:
         try:
@@ -240,6 +245,7 @@ def test_a_killed_sessions_recording_opens_up_to_its_last_event(tmp_path):
     fix = ents["/world/gaze/fixations"]
     assert [k for _, k in fix] == list(range(0, 40, 2))  # each change, to the last one before the kill
     assert fix[-1][0] == pytest.approx(3.8)
+    assert not os.path.exists(path + SPOOL)
     from app.scene3d import replay
 
     served = replay(path, grpc_port=0, web_port=0)  # and it is served
@@ -256,6 +262,44 @@ def test_a_killed_sessions_recording_opens_up_to_its_last_event(tmp_path):
     args = argparse.Namespace(dir=str(tmp_path), host="0.0.0.0", port3d=0, web_port3d=0)
     served = _replay_3d(args, dash)
     assert dash.view3d == served["url"] and "127.0.0.1%3A" in served["url"]
+
+
+def test_a_session_killed_with_its_recorder_has_its_recording_made_from_the_spool(tmp_path, capfd):
+    """Killed together (the process group's SIGKILL, the OOM killer): the spool stays, and the next
+    start in that directory (a --resume) or `gazeteach replay` makes the recording from it, every
+    whole record to the last; one cut short (killed as it wrote) is said and left out."""
+    import shutil
+
+    from app.scene3d import _FRAME, Scene3D, orphans, replay
+
+    here = os.path.dirname(os.path.abspath(__file__))
+    run, path = tmp_path / "run", str(tmp_path / "run" / "scene.rrd")
+    run.mkdir()
+    r = subprocess.run(
+        [sys.executable, "-c", KILLED.format(tests=here, path=path, both=True)],
+        capture_output=True,
+        text=True,
+        timeout=120,
+    )
+    assert r.returncode == -signal.SIGKILL and "handed" in r.stdout, r.stderr[-2000:]
+    spool = path + SPOOL
+    assert orphans(str(run)) == [spool]
+    with open(spool, "ab") as fh:  # its last record cut short, as a kill in the middle of a write leaves it
+        fh.write(_FRAME.pack(1000) + b"\0" * 10)
+    shutil.copytree(run, tmp_path / "copy")  # a session directory moved, then resumed
+
+    served = replay(path, grpc_port=0, web_port=0)  # gazeteach replay: made, then served
+    assert served["url"] and not os.path.exists(spool) and orphans(str(run)) == []
+    assert [k for _, k in read_entities(path)["/world/gaze/fixations"]] == list(range(0, 40, 2))
+    assert "ends in a record cut short (18 bytes" in capfd.readouterr().err
+
+    b, loop = _Backend(), type("Loop", (), {"ticks": 0})()
+    moved = str(tmp_path / "copy" / "scene.rrd")
+    s = Scene3D(loop, b, str(tmp_path / "copy" / "scene.1.rrd")).start()  # as a resumed session starts
+    report = s.close()
+    assert report["finished"] == ["scene.rrd"] and report["errors"] == [], report
+    assert [k for _, k in read_entities(moved)["/world/gaze/fixations"]] == list(range(0, 40, 2))
+    assert sorted(os.listdir(tmp_path / "copy")) == ["scene.1.rrd", "scene.rrd"]
 
 
 def test_a_wrist_frame_at_its_own_stamp_with_its_label_the_training_curve_and_detections(tmp_path):
@@ -457,8 +501,11 @@ def test_a_value_that_does_not_pickle_and_a_recorder_that_dies_cost_the_recordin
             s.on_tick(loop)
             time.sleep(0.05)
     finally:
-        report = s.close(timeout=10)
+        report = s.close(timeout=60)
         Blackboard.clear()
     assert report["ticks_logged"] == 14
     assert any("the recorder process is gone" in e for e in report["errors"]), report["errors"]
     assert capsys.readouterr().err.count("3D view: stopped") == 1
+    # the spool went on: at close the file is made from it, every tick the session handed over
+    assert report["finished"] == ["gone.rrd"]
+    assert [k for _, k in read_entities(str(tmp_path / "gone.rrd"))["/world/gaze/fixations"]] == list(range(6, 20))
