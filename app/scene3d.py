@@ -521,6 +521,7 @@ class Scene3D:
             "thread_cpu_s": cpu,
             "recorder_cpu_s": None if self.recorder_cpu_s is None else round(self.recorder_cpu_s, 4),
             "recorder_peak_rss_mb": None if said.get("peak_rss_mb") is None else round(said["peak_rss_mb"], 1),
+            "spool_bytes": said.get("spool_bytes"),  # on disk until the file was closed
             # recordings made from a spool: a killed session's found here, or this one's (its recorder gone)
             "finished": [os.path.basename(sp)[: -len(SPOOL)] for _, sp in self.finishing],
             "errors": (list(self.errors) + failed + errors + list(said.get("errors") or []))[:20],
@@ -716,8 +717,10 @@ def _recorder_main(conn, spool: str):
             rec.send_columns()
             rec.rec.flush()
             rec.rec.disconnect()
+            spooled = os.path.getsize(spool)
             os.unlink(spool)  # last: until the file is closed, the spool can make it again
             said = {
+                "spool_bytes": spooled,
                 "cpu_s": time.process_time(),
                 "peak_rss_mb": peak_rss_mb(),  # its own (gazeteach.memory)
                 "logged": rec.logged,

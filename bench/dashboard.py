@@ -377,6 +377,7 @@ def _session_3d(on: bool, root: str, k: int, whole: bool = False) -> dict:
             thread_cpu_s=report["scene3d"]["thread_cpu_s"],
             recorder_cpu_s=report["scene3d"]["recorder_cpu_s"],
             recorder_peak_rss_mb=report["scene3d"]["recorder_peak_rss_mb"],
+            spool_bytes=report["scene3d"]["spool_bytes"],
             objects=len(report.get("objects") or []) or 1,
             errors=report["scene3d"]["errors"],
         )
@@ -434,6 +435,8 @@ def run_scene3d(quick: bool = False, rounds: int | None = None, whole: bool = Fa
         "ticks_on": float(last["ticks"]),
         "recording_mb": last["bytes"] / 1e6,
         "recording_mb_per_object": last["bytes"] / 1e6 / last["objects"],
+        # the spool the session wrote for the recorder, on disk until the file was closed
+        "spool_mb_per_object": last["spool_bytes"] / 1e6 / last["objects"],
     }
     return {
         "bench": "dashboard-3d",
