@@ -18,14 +18,16 @@ session's interpreter, Rerun's Python side (about 0.17 s of a one-object session
 archetypes' arrow conversions) held the interpreter the tick loop runs in: the session took 3-4 %
 longer on two cores (measured, bench/README); at the session's priority the recorder's own CPU slowed
 it as much, so it runs at nice 19 (RECORDER_NICE). The recorder owns the file and the live server.
-Why a spool and not the pipe: at nice 19 on two busy cores the recorder took tens of seconds to
-start (CI: a killed session's recording had neither its box nor its ring; a pipe holds 200 kB, a
-body frame's depth alone 615 kB), and what waited in the session's memory died with it. Written,
+Why a spool and not the pipe: at nice 19 on two busy cores the recorder had not read what it was
+sent when the session was killed seconds later (CI; and here, with two busy loops beside the test:
+the first session's file was not even there yet), a pipe holds about 200 kB (a body frame's depth
+alone is 615 kB), and what waited in the session's memory died with it. Written,
 it outlives the session: killed outright, the session leaves the pipe's end, on which the recorder
 reads the spool to its end and closes the file; killed with it, or stopped before it was done, the
 spool stays (the recorder removes it last) and the next Scene3D in that directory (a --resume) or
 ``gazeteach replay`` turns it into the recording again (finish_orphans). Its size: what the session
-hands over, about 10 MB an object (the wrist frames uncompressed), gone once the file is closed.
+hands over, 17 MB for the mug of `bench dashboard --3d` (most of it its wrist frames, uncompressed),
+gone once the file is closed (measured 2026-12-25).
 
     /panda/...                     the URDF (static) and its joints' transforms (/tf)
     /world/table                   the table top (sim)
@@ -57,9 +59,9 @@ import time
 import types
 
 import numpy as np
-from py_trees.blackboard import Blackboard
 
-from gazeteach.config import SALIENCY_METHODS  # the labels made from a saliency map
+# what the recorder process imports is its own start-up CPU: py_trees and gazeteach.config (pydantic,
+# 0.2 s) are the session side's, imported where it starts (Scene3D.start)
 from gazeteach.keys import (
     DETECT_DETECTIONS,
     DETECTOR_PROGRESS,
@@ -225,15 +227,42 @@ def _urdf_of(backend) -> str | None:
     return path if os.path.exists(path) else None
 
 
+def _qmul(a: np.ndarray, b: np.ndarray) -> np.ndarray:
+    """Hamilton products of quaternions (x, y, z, w), row by row."""
+    av, aw, bv, bw = a[:, :3], a[:, 3:], b[:, :3], b[:, 3:]
+    return np.hstack([aw * bv + bw * av + np.cross(av, bv), aw * bw - np.sum(av * bv, 1, keepdims=True)])
+
+
+def _qaxis(axis: int, angle: np.ndarray) -> np.ndarray:
+    """Quaternions of turns by ``angle`` about the coordinate axis ``axis`` (0, 1, 2)."""
+    out = np.zeros((len(angle), 4))
+    out[:, axis], out[:, 3] = np.sin(angle / 2), np.cos(angle / 2)
+    return out
+
+
+def _qrotvec(r: np.ndarray) -> np.ndarray:
+    """Quaternions of rotation vectors (axis times angle, rad); no turn for a zero vector."""
+    angle = np.linalg.norm(r, axis=1, keepdims=True)
+    half = np.sinc(angle / (2 * np.pi)) / 2  # sin(angle/2)/angle, 1/2 at angle 0 (np.sinc(x) = sin(pi x)/(pi x))
+    return np.hstack([r * half, np.cos(angle / 2)])
+
+
+def _qapply(qs: np.ndarray, v: np.ndarray) -> np.ndarray:
+    """Vectors ``v`` turned by the unit quaternions ``qs``, row by row."""
+    u, w = qs[:, :3], qs[:, 3:]
+    t = 2 * np.cross(u, v)
+    return v + w * t + np.cross(u, t)
+
+
 def joint_transforms(joints, q: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     """Each URDF joint's transform, parent link to child link, at each row of ``q`` (ticks x
     joints): translations (joints x ticks x 3) and quaternions (x, y, z, w). The URDF's rule
     (origin xyz and fixed-axis rpy, then the motion along or about the joint's axis) vectorised
-    with scipy over all joints and rows at once, as Rerun's UrdfJoint.compute_transform does it one
-    value at a time in Rust but behind a Python conversion of 0.05 ms a row (measured; the two
-    agree, tests/test_scene3d.py). Values outside a joint's limits are clamped to them, as there."""
-    from scipy.spatial.transform import Rotation
-
+    over all joints and rows at once, as Rerun's UrdfJoint.compute_transform does it one value at
+    a time in Rust but behind a Python conversion of 0.05 ms a row (measured; the two agree,
+    tests/test_scene3d.py). Values outside a joint's limits are clamped to them, as there. The
+    quaternions by hand in numpy, not scipy's Rotation: importing scipy.spatial took the recorder
+    0.34 s of CPU a session, a sixth of all it spends (measured 2026-12-25)."""
     nj = len(joints)
     q = np.asarray(q, float).reshape(len(q), -1)[:, :nj]
     n = len(q)
@@ -243,12 +272,13 @@ def joint_transforms(joints, q: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     v = np.clip(q, lo, hi).T.reshape(-1, 1)  # joint-major: joint 0's rows, then joint 1's
     prismatic = np.repeat([j.joint_type == "prismatic" for j in joints], n)[:, None]
     motion = np.repeat(np.array([j.axis for j in joints], float).reshape(nj, 3), n, axis=0) * v
-    # lower case: fixed axes, as URDF's rpy
-    origin = Rotation.from_euler("xyz", np.array([j.origin_rpy for j in joints], float).reshape(nj, 3))
-    origin = Rotation.from_quat(np.repeat(origin.as_quat(), n, axis=0))
+    # fixed axes, as URDF's rpy: about x by roll, then about the fixed y by pitch, then the fixed z by yaw
+    rpy = np.array([j.origin_rpy for j in joints], float).reshape(nj, 3)
+    origin = _qmul(_qaxis(2, rpy[:, 2]), _qmul(_qaxis(1, rpy[:, 1]), _qaxis(0, rpy[:, 0])))
+    origin = np.repeat(origin, n, axis=0)
     xyz = np.repeat(np.array([j.origin_xyz for j in joints], float).reshape(nj, 3), n, axis=0)
-    tr = xyz + np.where(prismatic, origin.apply(motion), 0.0)
-    quat = (origin * Rotation.from_rotvec(np.where(prismatic, 0.0, motion))).as_quat()
+    tr = xyz + np.where(prismatic, _qapply(origin, motion), 0.0)
+    quat = _qmul(origin, _qrotvec(np.where(prismatic, 0.0, motion)))
     return tr.reshape(nj, n, 3), quat.reshape(nj, n, 4)
 
 
@@ -305,8 +335,14 @@ class Scene3D:
 
     # ---------------------------------------------------------------- opening
     def start(self) -> Scene3D:
+        from py_trees.blackboard import Blackboard
+
+        from gazeteach.config import SALIENCY_METHODS  # the labels made from a saliency map
+
         _check_rerun()
+        self._bb = Blackboard
         spec = {"recording_id": os.path.basename(os.path.dirname(self.path)) or None}  # the file: beside the spool
+        spec["saliency_methods"] = sorted(SALIENCY_METHODS)
         spec["urdf"] = _urdf_of(self.backend)
         if self.truth is not None:
             wc = self.truth.world.cfg
@@ -330,7 +366,7 @@ class Scene3D:
     # ---------------------------------------------------------------- tick side
     def on_tick(self, loop):
         """The loop's hook: the time, the joints and references, queued (module docstring)."""
-        st = Blackboard.storage
+        st = self._bb.storage
         vals = tuple(map(st.get, WATCHED))  # references, in WATCHED's order
         live = vals[_LIVE]
         gaze_n = len(live["batches"]) if live else 0
@@ -397,7 +433,7 @@ class Scene3D:
                     conn.send(msg)
             except (OSError, EOFError) as e:
                 self._gone = f"the recorder process is gone ({type(e).__name__}: {e})"
-                self._say(f"{self._gone}; the file is made from the spool at the session's end")
+                self._say(f"live view stopped ({self._gone}); the file is made from the spool at the session's end")
         if msg is None or msg[0] == "close" or self._failed is not None:
             return True
         try:
@@ -406,11 +442,11 @@ class Scene3D:
             return False
         except OSError as e:
             self._failed = f"the spool {self.spool} could not be written ({type(e).__name__}: {e})"
-            self._say(self._failed)
+            self._say(f"stopped ({self._failed})")
         return True
 
     def _say(self, why: str):
-        print(f"3D view: stopped ({why})", file=sys.stderr, flush=True)
+        print(f"3D view: {why}", file=sys.stderr, flush=True)
 
     def wait_ready(self, timeout: float) -> bool:
         """Whether the recorder is up (the file open, the live view's page answering) within
@@ -428,7 +464,7 @@ class Scene3D:
             self.ready.set()
         elif kind == "failed":  # it could not open the file or serve the view: nothing is made
             self._failed = body
-            self._say(body)
+            self._say(f"stopped ({body})")
         elif kind == "closed":
             self._closed = body
 
@@ -752,6 +788,7 @@ class _Recorder:
     def __init__(self, spec: dict):
         rr = _rerun()
         self.rr, self.spec = rr, spec
+        self.saliency_methods = frozenset(spec.get("saliency_methods") or ())
         self.logged = 0
         self.errors: list[str] = []
         self.rec = rr.RecordingStream("gazeteach", recording_id=spec["recording_id"])
@@ -1073,7 +1110,7 @@ def _on_plan(s: _Recorder, plan, vals, t):
         for p in ("/world/arc/kept", "/world/arc/unreachable", "/world/arc/wrist_path"):
             s.rec.log(p, rr.Clear(recursive=False))
         return
-    from gazeteach.arc import circle_camera_poses
+    from gazeteach.geometry import circle_camera_poses  # (gazeteach.arc's imports cost the recorder 0.2 s)
 
     kept = np.array([np.asarray(T)[:3, 3] for T in plan.camera_poses]).reshape(-1, 3)
     s.rec.log("/world/arc/kept", rr.Points3D(kept, colors=[[0, 200, 0]], radii=0.008))
@@ -1177,7 +1214,7 @@ def _saliency(s: _Recorder, d: str, name: str, roi: dict) -> bytes | None:
     own = [lab for lab in roi.get("labels", []) if lab.get("own")]
     png = os.path.join(d, "saliency", name[:-5] + ".png")
     m = None
-    if own and own[0].get("method") in SALIENCY_METHODS and os.path.exists(png):
+    if own and own[0].get("method") in s.saliency_methods and os.path.exists(png):
         m = cv2.imread(png, cv2.IMREAD_GRAYSCALE)
     if m is None:
         return None

@@ -10,7 +10,7 @@ import numpy as np
 
 from .config import ArcConfig, TrajectoryConfig
 from .failures import Reason, TeachingError
-from .geometry import invert, look_at
+from .geometry import circle_camera_poses, invert
 from .trajectory import JointTrajectory, Limits, TrajectoryError, plan_through
 from .types import ObjectEstimate
 
@@ -104,17 +104,6 @@ def arc_radius(extent, cfg: ArcConfig) -> float:
     diagonal), no wider than ``radius_max_m``."""
     r = float(cfg.radius_factor * max(cfg.radius_min_term_m, float(np.linalg.norm(extent))))
     return min(r, cfg.radius_max_m) if cfg.radius_max_m > 0 else r
-
-
-def circle_camera_poses(center, radius: float, elevation_deg: float, n: int, start_az: float = 0.0):
-    """n camera poses on a horizontal circle, elevation above the centre, optical axis on it."""
-    el = np.radians(elevation_deg)
-    az = start_az + np.arange(n) * 2 * np.pi / n
-    c = np.asarray(center, float)
-    poses = [
-        look_at(c + radius * np.array([np.cos(el) * np.cos(a), np.cos(el) * np.sin(a), np.sin(el)]), c) for a in az
-    ]
-    return az, poses
 
 
 def _roll_z(a: float) -> np.ndarray:

@@ -179,3 +179,14 @@ def axis_angle(axis, angle: float) -> np.ndarray:
 def box_corners(lo, hi) -> np.ndarray:
     lo, hi = np.asarray(lo, float), np.asarray(hi, float)
     return np.array([[x, y, z] for x in (lo[0], hi[0]) for y in (lo[1], hi[1]) for z in (lo[2], hi[2])])
+
+
+def circle_camera_poses(center, radius: float, elevation_deg: float, n: int, start_az: float = 0.0):
+    """n camera poses on a horizontal circle, elevation above the centre, optical axis on it."""
+    el = np.radians(elevation_deg)
+    az = start_az + np.arange(n) * 2 * np.pi / n
+    c = np.asarray(center, float)
+    poses = [
+        look_at(c + radius * np.array([np.cos(el) * np.cos(a), np.cos(el) * np.sin(a), np.sin(el)]), c) for a in az
+    ]
+    return az, poses

@@ -182,7 +182,7 @@ def _kill_in_phase(args, phase, frames=0, timeout_s=300):
 
 def _recordings_made(session_dir: str, timeout_s: float = 300.0) -> None:
     """Wait for the killed session's 3D recorder, which outlives it, to make its file and remove
-    its spool (at nice 19 on two busy cores it took tens of seconds to start, measured in CI)."""
+    its spool (at nice 19 on two busy cores it had not started seconds after the session did)."""
     from app.scene3d import SPOOL
 
     t_end = time.monotonic() + timeout_s

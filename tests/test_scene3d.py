@@ -505,7 +505,8 @@ def test_a_value_that_does_not_pickle_and_a_recorder_that_dies_cost_the_recordin
         Blackboard.clear()
     assert report["ticks_logged"] == 14
     assert any("the recorder process is gone" in e for e in report["errors"]), report["errors"]
-    assert capsys.readouterr().err.count("3D view: stopped") == 1
+    said = capsys.readouterr().err
+    assert said.count("3D view: live view stopped (the recorder process is gone") == 1, said
     # the spool went on: at close the file is made from it, every tick the session handed over
     assert report["finished"] == ["gone.rrd"]
     assert [k for _, k in read_entities(str(tmp_path / "gone.rrd"))["/world/gaze/fixations"]] == list(range(6, 20))
