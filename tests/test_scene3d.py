@@ -221,16 +221,22 @@ def test_ctrl_c_reaches_the_whole_process_group_and_the_recording_still_closes(t
     assert [k for _, k in read_entities(path)["/world/gaze/fixations"]] == list(range(40))
 
 
-def test_a_killed_sessions_recording_opens_up_to_its_last_event(tmp_path):
-    path = str(tmp_path / "scene.rrd")
+def _killed(path: str, both: bool) -> subprocess.CompletedProcess:
+    """KILLED run to its SIGKILL, recording to ``path`` (``both``: its recorder killed first)."""
     here = os.path.dirname(os.path.abspath(__file__))
     r = subprocess.run(
-        [sys.executable, "-c", KILLED.format(tests=here, path=path, both=False)],
+        [sys.executable, "-c", KILLED.format(tests=here, path=path, both=both)],
         capture_output=True,
         text=True,
         timeout=120,
     )
     assert r.returncode == -signal.SIGKILL and "handed" in r.stdout, r.stderr[-2000:]
+    return r
+
+
+def test_a_killed_sessions_recording_opens_up_to_its_last_event(tmp_path):
+    path = str(tmp_path / "scene.rrd")
+    r = _killed(path, both=False)
     # the recorder outlives the session: it logs what was spooled, closes the file, removes the spool, ends
     pid, t_end = int(r.stdout.split("handed")[1].split()[0]), time.monotonic() + 120
     while time.monotonic() < t_end:
@@ -272,16 +278,9 @@ def test_a_session_killed_with_its_recorder_has_its_recording_made_from_the_spoo
 
     from app.scene3d import _FRAME, Scene3D, orphans, replay
 
-    here = os.path.dirname(os.path.abspath(__file__))
     run, path = tmp_path / "run", str(tmp_path / "run" / "scene.rrd")
     run.mkdir()
-    r = subprocess.run(
-        [sys.executable, "-c", KILLED.format(tests=here, path=path, both=True)],
-        capture_output=True,
-        text=True,
-        timeout=120,
-    )
-    assert r.returncode == -signal.SIGKILL and "handed" in r.stdout, r.stderr[-2000:]
+    _killed(path, both=True)
     spool = path + SPOOL
     assert orphans(str(run)) == [spool]
     with open(spool, "ab") as fh:  # its last record cut short, as a kill in the middle of a write leaves it
