@@ -26,8 +26,9 @@ it outlives the session: killed outright, the session leaves the pipe's end, on 
 reads the spool to its end and closes the file; killed with it, or stopped before it was done, the
 spool stays (the recorder removes it last) and the next Scene3D in that directory (a --resume) or
 ``gazeteach replay`` turns it into the recording again (finish_orphans). Its size: what the session
-hands over, 17 MB for the mug of `bench dashboard --3d` (most of it its wrist frames, uncompressed),
-gone once the file is closed (measured 2026-12-25).
+hands over, about 0.25 MB a wrist frame (most of it their images, uncompressed): 17 MB for the mug
+of `bench dashboard --3d`, 148 MB for `make demo`'s four objects; gone once the file is closed
+(measured 2026-12-25).
 
     /panda/...                     the URDF (static) and its joints' transforms (/tf)
     /world/table                   the table top (sim)
