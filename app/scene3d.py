@@ -48,6 +48,7 @@ from __future__ import annotations
 
 import collections
 import glob
+import io
 import json
 import operator
 import os
@@ -115,6 +116,10 @@ COLUMNS_EVERY_S = 0.5
 # the recorder process's niceness: its 1.4-1.7 s of CPU a one-object session takes what the session
 # leaves (measured, two cores: at 0 the session took 3.5-4 % longer, at 19 1.00-1.01 of off; bench/README)
 RECORDER_NICE = 19
+# bytes of the spool the recorder reads at a look (a longer record is read whole): behind the session by
+# a whole object's frames (18 MB, 0.25 MB a wrist frame), it held them all at once, raw and unpickled
+SPOOL_READ_BYTES = 4 << 20
+SPOOL_RECORD_MAX = 1 << 30  # bytes: a session hands over a look's changes at a time (a body frame 1.5 MB)
 # s of wall time between two looks at the queue: woken every tick, the thread took the interpreter
 # from the tick loop ~10 times a second more than it needs to (the live view lags by at most this)
 DRAIN_S = 0.1
@@ -675,24 +680,93 @@ def finish_orphans(directory: str, timeout: float = 120.0) -> list[str]:
     return [sp[: -len(SPOOL)] for _, sp in procs if not os.path.exists(sp)]
 
 
+# what a spool's pickles may name: a spool is a file in a session directory, which may have come
+# from elsewhere (`gazeteach replay DIR` makes a left one into its recording), and a pickle that
+# names a callable runs it (or a module, imports it). So: numpy's arrays, plain values, gazeteach's
+# data classes (dataclasses, named tuples, enums: their constructors only set fields and check
+# them), and enums of modules already imported (py_trees' Status)
+_SPOOL_NAMES = {
+    ("numpy", "dtype"),
+    ("numpy", "ndarray"),
+    ("numpy._core.multiarray", "_reconstruct"),
+    ("numpy._core.multiarray", "scalar"),
+    ("numpy._core.numeric", "_frombuffer"),
+    ("numpy.core.multiarray", "_reconstruct"),
+    ("numpy.core.multiarray", "scalar"),
+    ("numpy.core.numeric", "_frombuffer"),
+    ("builtins", "set"),
+    ("builtins", "frozenset"),
+    ("builtins", "complex"),
+    ("builtins", "slice"),
+    ("builtins", "bytearray"),
+    ("types", "SimpleNamespace"),
+    ("collections", "OrderedDict"),
+    ("collections", "deque"),
+    ("pathlib", "PosixPath"),
+    ("pathlib", "PurePosixPath"),
+    ("pathlib", "WindowsPath"),
+    ("pathlib", "PureWindowsPath"),
+    ("datetime", "datetime"),
+    ("datetime", "date"),
+    ("datetime", "time"),
+    ("datetime", "timedelta"),
+    ("datetime", "timezone"),
+}
+
+
+class _SpoolUnpickler(pickle.Unpickler):
+    def find_class(self, module, name):
+        import dataclasses
+        import enum
+
+        if (module, name) in _SPOOL_NAMES:
+            return super().find_class(module, name)
+        ours = module == "gazeteach" or module.startswith("gazeteach.")
+        if ours or module in sys.modules:
+            obj = super().find_class(module, name)
+            if isinstance(obj, type) and (
+                issubclass(obj, enum.Enum)
+                or (ours and (dataclasses.is_dataclass(obj) or (issubclass(obj, tuple) and hasattr(obj, "_fields"))))
+            ):
+                return obj
+        raise pickle.UnpicklingError(
+            f"the spool names {module}.{name}, which a session's spool never holds: not a gazeteach spool"
+        )
+
+
 class _SpoolReader:
-    """The records of a spool as it grows: each whole one once; a record cut short (its writer
-    killed as it wrote) is left, and said, at the end."""
+    """The records of a spool as it grows: each whole one once, at most SPOOL_READ_BYTES read at a
+    look (``more``: there may be more to read now); a record cut short (its writer killed as it
+    wrote) is left, and said, at the end; one that is not a gazeteach spool's ends the reading
+    (``error`` says why; the records before it are still had)."""
 
     def __init__(self, fh):
-        self.fh, self.buf = fh, bytearray()
+        self.fh, self.buf, self.more, self.error = fh, bytearray(), False, None
 
     def records(self) -> list:
-        chunk = self.fh.read()  # to the end as it is now (a file read past its end reads what is added)
-        if chunk:
-            self.buf += chunk
+        if self.error is not None:
+            return []
         out, at = [], 0
-        while len(self.buf) - at >= _FRAME.size:
-            (n,) = _FRAME.unpack_from(self.buf, at)
-            if len(self.buf) - at - _FRAME.size < n:
-                break
-            out.append(pickle.loads(memoryview(self.buf)[at + _FRAME.size : at + _FRAME.size + n]))
-            at += _FRAME.size + n
+        try:
+            want = SPOOL_READ_BYTES
+            if len(self.buf) >= _FRAME.size:  # a record begun: read it whole, however long
+                (n,) = _FRAME.unpack_from(self.buf, 0)
+                if n > SPOOL_RECORD_MAX:
+                    raise ValueError(f"a record of {n} bytes (at most {SPOOL_RECORD_MAX}): not a gazeteach spool")
+                want = max(want, _FRAME.size + n - len(self.buf))
+            chunk = self.fh.read(want)  # a file read past its end reads what has been added since
+            self.more = len(chunk) == want
+            if chunk:
+                self.buf += chunk
+            while len(self.buf) - at >= _FRAME.size:
+                (n,) = _FRAME.unpack_from(self.buf, at)
+                if len(self.buf) - at - _FRAME.size < n:
+                    break
+                body = bytes(self.buf[at + _FRAME.size : at + _FRAME.size + n])  # no view kept on buf
+                out.append(_SpoolUnpickler(io.BytesIO(body)).load())
+                at += _FRAME.size + n
+        except Exception as e:
+            self.error, self.more = f"{type(e).__name__}: {e}", False
         del self.buf[:at]
         return out
 
@@ -715,6 +789,8 @@ def _recorder_main(conn, spool: str):
             _share_lock(fh)  # until the process ends
         reader = _SpoolReader(fh)
         first = reader.records()
+        if not first and reader.error is not None:  # not ours: left as it is, said
+            raise RuntimeError(f"{spool}: {reader.error}")
         if not first:  # the writer was killed before its first record was whole: nothing to make
             fh.close()
             os.unlink(spool)
@@ -725,22 +801,30 @@ def _recorder_main(conn, spool: str):
         rec = _Recorder(spec)
     except Exception as e:
         _tell(conn, ("failed", f"{type(e).__name__}: {e}"))
+        if conn is None:  # made afterwards: nobody to report to but the terminal
+            print(f"3D view: {spool} not made into its recording: {type(e).__name__}: {e}", file=sys.stderr, flush=True)
         return
     _tell(conn, ("ready", None))
     pending = first[1:]
+    closing = conn is None  # made afterwards: everything is on disk already
+    refused = False  # a record not a gazeteach spool's, said
     while True:
-        msg = ("close",)  # conn None: everything is on disk already
-        if conn is not None:
+        if not closing:
             try:
-                wait = min(DRAIN_S, max(0.0, COLUMNS_EVERY_S - (time.monotonic() - rec.columns_sent)))
+                # behind: the next look at once; else the session's word, or the columns' next send
+                wait = (
+                    0.0
+                    if reader.more
+                    else min(DRAIN_S, max(0.0, COLUMNS_EVERY_S - (time.monotonic() - rec.columns_sent)))
+                )
                 msg = conn.recv() if conn.poll(wait) else None
+                closing = msg is not None and msg[0] == "close"
             except (EOFError, OSError):
-                msg = ("close",)  # the session is gone: close the file with what it wrote
-        try:
-            pending += reader.records()  # after the close: the session wrote all of it before saying so
-        except Exception as e:  # a record that does not unpickle: the rest of the spool is not read
-            rec.error(f"{spool}: {type(e).__name__}: {e}")
-            msg = ("close",)
+                closing = True  # the session is gone: close the file with what it wrote
+        pending += reader.records()  # after the close: the session wrote all of it before saying so
+        if reader.error is not None and not refused:
+            rec.error(f"{spool}: {reader.error}: the rest of it is not read")
+            refused = closing = True
         for _, items in pending:
             for item in items:
                 try:
@@ -748,8 +832,8 @@ def _recorder_main(conn, spool: str):
                 except Exception as e:  # a bad value costs its entity, never the session
                     rec.error(f"{type(e).__name__}: {e}")
         pending = []
-        if msg is not None and msg[0] == "close":
-            if reader.buf:
+        if closing and not reader.more:  # the spool read to its end
+            if reader.buf and reader.error is None:
                 rec.error(f"{spool} ends in a record cut short ({len(reader.buf)} bytes, its writer killed): not drawn")
             rec.send_columns()
             rec.rec.flush()

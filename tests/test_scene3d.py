@@ -509,3 +509,100 @@ def test_a_value_that_does_not_pickle_and_a_recorder_that_dies_cost_the_recordin
     # the spool went on: at close the file is made from it, every tick the session handed over
     assert report["finished"] == ["gone.rrd"]
     assert [k for _, k in read_entities(str(tmp_path / "gone.rrd"))["/world/gaze/fixations"]] == list(range(6, 20))
+
+
+def _spool_of(path: str, records: list):
+    """A spool as a session writes it: each record its length, then its pickle."""
+    import pickle
+
+    from app.scene3d import _FRAME
+
+    with open(path, "wb") as fh:
+        for r in records:
+            body = r if isinstance(r, bytes) else pickle.dumps(r, pickle.HIGHEST_PROTOCOL)
+            fh.write(_FRAME.pack(len(body)) + body)
+
+
+def test_the_recorder_reads_a_spool_a_bounded_look_at_a_time_in_order(tmp_path, monkeypatch):
+    """Behind the session, the recorder read the whole spool at once (a whole object's frames, 18 MB):
+    now at most SPOOL_READ_BYTES a look, a longer record whole, every record once and in order."""
+    import pickle
+
+    import app.scene3d as s3
+
+    monkeypatch.setattr(s3, "SPOOL_READ_BYTES", 200)
+    records = [{"k": i, "pad": b"x" * (20 if i != 3 else 1000)} for i in range(8)]
+    longest = max(len(pickle.dumps(r, pickle.HIGHEST_PROTOCOL)) for r in records) + s3._FRAME.size
+    _spool_of(str(tmp_path / "a.spool"), records)
+    with open(tmp_path / "a.spool", "rb") as fh:
+        reader, got, looks = s3._SpoolReader(fh), [], 0
+        while True:
+            at = fh.tell()
+            got += reader.records()
+            looks += 1
+            assert fh.tell() - at <= longest, "a look read past its bound"
+            if not reader.more:
+                break
+        assert got == records and looks > 3 and not reader.buf
+
+
+def test_a_spool_that_names_anything_but_data_is_not_run(tmp_path, capfd):
+    """`gazeteach replay DIR` makes a spool left in DIR into its recording, and DIR may have come
+    from anyone: a pickle naming a callable (here `open`, which would make a file) is refused, what
+    came before it is still made into the recording, and the refusal is said."""
+    import pickle
+
+    from app.scene3d import finish_orphans
+    from gazeteach.keys import TEACH_FIXATIONS
+    from gazeteach.types import Fixation
+
+    marker = tmp_path / "made-by-the-pickle"
+
+    class Hostile:
+        def __reduce__(self):
+            return (open, (str(marker), "w"))
+
+    p = np.zeros(3)
+    fix = lambda k: ("items", [(k, k / 10, None, None, {TEACH_FIXATIONS: (Fixation(0.0, 0.1, p, p, p + k, 3),)})])
+    spec = {"recording_id": None, "saliency_methods": [], "urdf": None}
+    run = tmp_path / "run"
+    run.mkdir()
+    _spool_of(str(run / "scene.rrd.spool"), [spec, fix(0), fix(2), pickle.dumps(Hostile()), fix(4)])
+    assert finish_orphans(str(run)) == [str(run / "scene.rrd")]
+    assert not marker.exists(), "the spool's pickle ran a callable"
+    assert [k for _, k in read_entities(str(run / "scene.rrd"))["/world/gaze/fixations"]] == [0, 2]
+    err = capfd.readouterr().err
+    assert "names io.open" in err and "not a gazeteach spool" in err, err
+
+
+def test_the_spool_s_unpickler_takes_data_and_refuses_callables_and_modules_not_imported(tmp_path, monkeypatch):
+    import io
+    import pickle
+    import types
+
+    from app.scene3d import _SpoolUnpickler
+    from gazeteach.types import Fixation
+
+    def load(module, name):  # a pickle that names module.name (protocol 4's STACK_GLOBAL)
+        body = pickle.PROTO + b"\x04" + pickle.SHORT_BINUNICODE + bytes([len(module)]) + module.encode()
+        body += pickle.SHORT_BINUNICODE + bytes([len(name)]) + name.encode() + pickle.STACK_GLOBAL + pickle.STOP
+        return _SpoolUnpickler(io.BytesIO(body)).load()
+
+    p = np.arange(3.0)
+    data = {"f": Fixation(0.0, 0.1, p, p, None, 3), "ns": types.SimpleNamespace(a={1, 2}), "s": Status.SUCCESS}
+    back = _SpoolUnpickler(io.BytesIO(pickle.dumps(data, pickle.HIGHEST_PROTOCOL))).load()
+    assert back["f"].n_samples == 3 and back["ns"].a == {1, 2} and back["s"] is Status.SUCCESS
+    assert np.array_equal(back["f"].origin, p)
+    for module, name in [
+        ("os", "system"),
+        ("builtins", "eval"),
+        ("gazeteach.geometry", "circle_camera_poses"),  # a function of ours
+        ("gazeteach.storage", "Session"),  # a class of ours that makes directories
+    ]:
+        with pytest.raises(pickle.UnpicklingError, match=f"names {module}.{name}"):
+            load(module, name)
+    (tmp_path / "imported_by_a_pickle.py").write_text(f"open({str(tmp_path / 'ran')!r}, 'w').close()\n")
+    monkeypatch.syspath_prepend(str(tmp_path))
+    with pytest.raises(pickle.UnpicklingError, match="not a gazeteach spool"):
+        load("imported_by_a_pickle", "Anything")
+    assert not (tmp_path / "ran").exists() and "imported_by_a_pickle" not in sys.modules
