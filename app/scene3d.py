@@ -25,7 +25,9 @@ alone is 615 kB), and what waited in the session's memory died with it. Written,
 it outlives the session: killed outright, the session leaves the pipe's end, on which the recorder
 reads the spool to its end and closes the file; killed with it, or stopped before it was done, the
 spool stays (the recorder removes it last) and the next Scene3D in that directory (a --resume) or
-``gazeteach replay`` turns it into the recording again (finish_orphans). Its size: what the session
+``gazeteach replay`` turns it into the recording again (finish_orphans); a directory may come from
+anyone, so the spool's pickles are read by _SpoolUnpickler, which takes data only. The recorder reads it
+SPOOL_READ_BYTES at a look, however far behind it is. Its size: what the session
 hands over, about 0.25 MB a wrist frame (most of it their images, uncompressed): 17 MB for the mug
 of `bench dashboard --3d`, 148 MB for `make demo`'s four objects; gone once the file is closed
 (measured 2026-12-25).
@@ -118,6 +120,8 @@ COLUMNS_EVERY_S = 0.5
 RECORDER_NICE = 19
 # bytes of the spool the recorder reads at a look (a longer record is read whole): behind the session by
 # a whole object's frames (18 MB, 0.25 MB a wrist frame), it held them all at once, raw and unpickled
+# (measured: a whole quick session's 37 MB spool made afterwards, the recorder's peak 195 -> 190 MB;
+# most of its peak is its interpreter with Rerun, about 150 MB before the first entity)
 SPOOL_READ_BYTES = 4 << 20
 SPOOL_RECORD_MAX = 1 << 30  # bytes: a session hands over a look's changes at a time (a body frame 1.5 MB)
 # s of wall time between two looks at the queue: woken every tick, the thread took the interpreter
