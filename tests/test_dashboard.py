@@ -187,6 +187,8 @@ def test_the_dashboard_shows_the_move_it_closer_branch_running(tmp_path):
         _end(h, d, stop, t)
 
 
+# a taken port is said by the dashboard, not by uvicorn's thread dying with a traceback
+@pytest.mark.filterwarnings("error::pytest.PytestUnhandledThreadExceptionWarning")
 def test_a_taken_port_is_replaced_by_a_free_one():
     import socket
 
@@ -200,7 +202,7 @@ def test_a_taken_port_is_replaced_by_a_free_one():
             assert _get(f"http://127.0.0.1:{d.port}/api/layout")[0] == 200
         finally:
             d.stop()
-        with pytest.raises(RuntimeError, match="port in use"):
+        with pytest.raises(RuntimeError, match=f"could not listen on 127.0.0.1:{taken} .*port in use"):
             Dashboard(host="127.0.0.1", port=taken, history={"layout": []}).start()
 
 

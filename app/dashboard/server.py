@@ -368,30 +368,42 @@ class Dashboard:
         from .routes import make_app
 
         self.taken_port = None
-        if any_port_if_taken and self.port:
-            with socket.socket(socket.AF_INET6 if ":" in self.host else socket.AF_INET) as probe:
-                try:
-                    probe.bind((self.host, self.port))
-                except OSError:
-                    self.taken_port, self.port = self.port, 0
+        # the socket bound here and handed to uvicorn: a port taken is said at once, without
+        # uvicorn's thread dying with a traceback, and a free one replacing it is ours as it is checked
+        sock = socket.socket(socket.AF_INET6 if ":" in self.host else socket.AF_INET)
+        sock.setsockopt(socket.SOL_SOCKET, socket.SO_REUSEADDR, 1)  # as uvicorn's own: a port in TIME_WAIT is free
+        try:
+            try:
+                sock.bind((self.host, self.port))
+            except OSError as e:
+                if not (any_port_if_taken and self.port):
+                    raise RuntimeError(
+                        f"the dashboard could not listen on {self.host}:{self.port} ({e.strerror}: is the port in "
+                        "use? choose another with --port)"
+                    ) from None
+                self.taken_port = self.port
+                sock.bind((self.host, 0))
+        except BaseException:
+            sock.close()
+            raise
+        self.port = sock.getsockname()[1]
         config = uvicorn.Config(
             make_app(self), host=self.host, port=self.port, log_level="warning", lifespan="off", access_log=False
         )
         self._server = uvicorn.Server(config)
-        self._thread = threading.Thread(target=self._server.run, name="dashboard", daemon=True)
+        self._thread = threading.Thread(
+            target=self._server.run, kwargs={"sockets": [sock]}, name="dashboard", daemon=True
+        )
         self._thread.start()
         t_end = time.monotonic() + timeout
         while not self._server.started:
             if not self._thread.is_alive():
                 raise RuntimeError(
-                    f"the dashboard could not listen on {self.host}:{self.port} (is the port in use? "
-                    "choose another with --port)"
+                    f"the dashboard server on {self.host}:{self.port} stopped as it started (why: above)"
                 )
             if time.monotonic() > t_end:
                 raise RuntimeError("the dashboard server did not start")
             time.sleep(0.02)
-        if self.port == 0:
-            self.port = self._server.servers[0].sockets[0].getsockname()[1]
         return self
 
     def stop(self):
