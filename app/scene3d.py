@@ -741,11 +741,12 @@ class _SpoolUnpickler(pickle.Unpickler):
 class _SpoolReader:
     """The records of a spool as it grows: each whole one once, at most SPOOL_READ_BYTES read at a
     look (``more``: there may be more to read now); a record cut short (its writer killed as it
-    wrote) is left, and said, at the end; one that is not a gazeteach spool's ends the reading
+    wrote) is left, and said, at the end; one that does not unpickle, or names what a gazeteach
+    spool never holds, is skipped (``skipped`` says why); a length no record has ends the reading
     (``error`` says why; the records before it are still had)."""
 
     def __init__(self, fh):
-        self.fh, self.buf, self.more, self.error = fh, bytearray(), False, None
+        self.fh, self.buf, self.more, self.error, self.skipped = fh, bytearray(), False, None, []
 
     def records(self) -> list:
         if self.error is not None:
@@ -767,8 +768,11 @@ class _SpoolReader:
                 if len(self.buf) - at - _FRAME.size < n:
                     break
                 body = bytes(self.buf[at + _FRAME.size : at + _FRAME.size + n])  # no view kept on buf
-                out.append(_SpoolUnpickler(io.BytesIO(body)).load())
                 at += _FRAME.size + n
+                try:
+                    out.append(_SpoolUnpickler(io.BytesIO(body)).load())
+                except Exception as e:  # that record alone is lost (its length is known): the rest still read
+                    self.skipped.append(f"{type(e).__name__}: {e}")
         except Exception as e:
             self.error, self.more = f"{type(e).__name__}: {e}", False
         del self.buf[:at]
@@ -793,8 +797,8 @@ def _recorder_main(conn, spool: str):
             _share_lock(fh)  # until the process ends
         reader = _SpoolReader(fh)
         first = reader.records()
-        if not first and reader.error is not None:  # not ours: left as it is, said
-            raise RuntimeError(f"{spool}: {reader.error}")
+        if not first and (reader.error is not None or reader.skipped):  # not ours: left as it is, said
+            raise RuntimeError(f"{spool}: {reader.error or reader.skipped[0]}")
         if not first:  # the writer was killed before its first record was whole: nothing to make
             fh.close()
             os.unlink(spool)
@@ -811,7 +815,7 @@ def _recorder_main(conn, spool: str):
     _tell(conn, ("ready", None))
     pending = first[1:]
     closing = conn is None  # made afterwards: everything is on disk already
-    refused = False  # a record not a gazeteach spool's, said
+    refused = False  # a length no record has: the rest not read, said
     while True:
         if not closing:
             try:
@@ -826,6 +830,9 @@ def _recorder_main(conn, spool: str):
             except (EOFError, OSError):
                 closing = True  # the session is gone: close the file with what it wrote
         pending += reader.records()  # after the close: the session wrote all of it before saying so
+        for why in reader.skipped:
+            rec.error(f"{spool}: a record skipped ({why})")
+        reader.skipped.clear()
         if reader.error is not None and not refused:
             rec.error(f"{spool}: {reader.error}: the rest of it is not read")
             refused = closing = True

@@ -548,8 +548,8 @@ def test_the_recorder_reads_a_spool_a_bounded_look_at_a_time_in_order(tmp_path, 
 
 def test_a_spool_that_names_anything_but_data_is_not_run(tmp_path, capfd):
     """`gazeteach replay DIR` makes a spool left in DIR into its recording, and DIR may have come
-    from anyone: a pickle naming a callable (here `open`, which would make a file) is refused, what
-    came before it is still made into the recording, and the refusal is said."""
+    from anyone: a pickle naming a callable (here `open`, which would make a file) is refused, the
+    records around it are still made into the recording, and the refusal is said."""
     import pickle
 
     from app.scene3d import finish_orphans
@@ -570,9 +570,10 @@ def test_a_spool_that_names_anything_but_data_is_not_run(tmp_path, capfd):
     _spool_of(str(run / "scene.rrd.spool"), [spec, fix(0), fix(2), pickle.dumps(Hostile()), fix(4)])
     assert finish_orphans(str(run)) == [str(run / "scene.rrd")]
     assert not marker.exists(), "the spool's pickle ran a callable"
-    assert [k for _, k in read_entities(str(run / "scene.rrd"))["/world/gaze/fixations"]] == [0, 2]
+    # the refused record alone is lost: its length is known, so the one after it is still drawn
+    assert [k for _, k in read_entities(str(run / "scene.rrd"))["/world/gaze/fixations"]] == [0, 2, 4]
     err = capfd.readouterr().err
-    assert "names io.open" in err and "not a gazeteach spool" in err, err
+    assert "a record skipped" in err and "names io.open" in err and "not a gazeteach spool" in err, err
 
 
 def test_the_spool_s_unpickler_takes_data_and_refuses_callables_and_modules_not_imported(tmp_path, monkeypatch):
