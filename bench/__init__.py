@@ -70,7 +70,7 @@ def add_command(sub) -> None:
     b.add_argument(
         "--pipelines",
         help="learning: compare teaching pipelines on the same objects, comma-separated from "
-        "hri23,iros23,iros23-dga (bench/pipelines.py)",
+        "hri23,iros23,iros23-dga,multiview,multiview-auto (bench/pipelines.py)",
     )
     b.add_argument("--scenes", type=int, help="number of scenes, objects, classes or sessions (bench/README.md)")
     b.add_argument(
