@@ -140,7 +140,7 @@ def teach_all(
         if rows is not None:  # label.refine multiview: whether the one shape was made, or why not
             hull = read_json(os.path.join(dirs[0], "object.json")).get("hull") if dirs else None
             rows.append(r | {"instance": inst, "multiview": hull})
-        taught += [{"class": cls, "instance": inst, "dir": d} for d in dirs]
+        taught += [{"class": cls, "instance": inst, "dir": d, "dataset": sess} for d in dirs]
         if progress:
             iou = np.mean(r["label_ious"]) if r["label_ious"] else float("nan")
             progress(

@@ -159,6 +159,37 @@ def refined(rows: list[dict]) -> dict | None:
     }
 
 
+def bank_of(datasets, cat_id: dict, path: str) -> str | None:
+    """The prototype bank redetection re-scores by (learn.rescore): every taught object's labelled
+    frames, as LearnPrototypes builds a session's (prototypes.build_bank with its defaults), here
+    over the bench's one-object sessions (``datasets``: their dataset folders), each session's
+    class mapped to the test set's id. None: no object has frames enough for a bank."""
+    from gazeteach.prototypes import ProtoConfig, build_bank, save_bank
+    from gazeteach.storage import read_json
+
+    cfg = ProtoConfig()
+    feats, labels, objects, too_few = [], [], [], []
+    for ds in datasets:
+        coco = read_json(os.path.join(ds, "coco.json"))
+        names = {c["id"]: c["name"] for c in coco["categories"]}
+        b = build_bank(coco, ds, cfg)
+        feats.append(b["features"])
+        labels += [cat_id[names[int(k)]] for k in b["labels"]]
+        objects += [os.path.join(os.path.basename(os.path.dirname(ds)), o) for o in b["objects"]]
+        too_few += b["too_few"]
+    if not labels:
+        return None
+    ids = set(labels)
+    bank = {
+        "features": np.concatenate(feats),
+        "labels": np.array(labels, np.int64),
+        "categories": [{"id": k, "name": c} for c, k in cat_id.items() if k in ids],
+        "objects": objects,
+        "too_few": too_few,
+    }
+    return save_bank(path, bank, cfg)
+
+
 def run_pipelines(
     pipelines,
     classes_set: str = "omd",
@@ -176,6 +207,7 @@ def run_pipelines(
     """``gt``: the pipelines whose detector is also trained on the rendered boxes of their own frames
     (the labels' ceiling: what the same frames would teach with perfect labels)."""
     from gazeteach.detector import detector_weights, load_model
+    from gazeteach.prototypes import PrototypeRecogniser, rescore
     from sim.pretrain import pretrained_weights
 
     from .learning import teach_all, test_set, training_sets
@@ -214,7 +246,8 @@ def run_pipelines(
                 progress=Progress(f"[{name}] {what}") if progress else None,
             )
             model, _ = load_model(r["model_path"])
-            return r, coco_evaluate(test, predict(model, test.images, score_threshold=tc.score_threshold), cats)
+            preds = predict(model, test.images, score_threshold=tc.score_threshold)
+            return r, coco_evaluate(test, preds, cats), preds
 
         for name in pipelines:
             pc = pipeline_config(cfg, name)
@@ -224,6 +257,7 @@ def run_pipelines(
                 classes, seed, pc, os.path.join(root, name), progress, person, robot, depth, rows, move_closer=True
             )
             teach_s = time.perf_counter() - t1
+            datasets = sorted({t["dataset"] for t in taught})
             for r in rows:
                 r["hard"] = hard_for_depth(r["class"], r["instance"])
             sets = training_sets(taught, cat_id, int(tc.image_size * 4 / 3), tc.val_fraction)
@@ -234,8 +268,13 @@ def run_pipelines(
                 res["metrics"] = None
                 log(f"[{name}] nothing was taught: no detector to train")
             else:
-                r, res["metrics"] = score(name, "auto", "model", "training")
+                r, res["metrics"], preds = score(name, "auto", "model", "training")
                 res["train_images"] = r["train_images"]
+                bank = bank_of(datasets, cat_id, os.path.join(root, name, "bank.npz")) if cfg.learn.rescore else None
+                if bank is not None:  # what redetection finds: the detector's boxes re-scored by the bank
+                    res["metrics_rescored"] = coco_evaluate(
+                        test, rescore(PrototypeRecogniser(bank), test.images, preds), cats
+                    )
             res["train_s"] = time.perf_counter() - t1
             if name in gt and len(sets[("gt", "train")]):
                 res["metrics_gt"] = score(name, "gt", "model-gt", "training on the rendered boxes")[1]
@@ -263,6 +302,12 @@ def flat_metrics(out: dict) -> dict:
         key = name.replace("-", "_")
         met = res["metrics"] or {"AP50": 0.0, "AP75": 0.0, "AP": 0.0}
         m[f"map50_{key}"], m[f"map75_{key}"], m[f"map_{key}"] = met["AP50"], met["AP75"], met["AP"]
+        m[f"min_class_ap50_{key}"] = min((v["AP50"] for v in met.get("per_class", {}).values()), default=0.0)
+        if res.get("metrics_rescored"):  # as redetection finds them (learn.rescore: re-scored by the bank)
+            r = res["metrics_rescored"]
+            for k in ("AP50", "AP75", "AP"):
+                m[f"m{k.lower()}_{key}_rescored"] = r[k]
+            m[f"min_class_ap50_{key}_rescored"] = min(v["AP50"] for v in r["per_class"].values())
         if res.get("metrics_gt"):  # --gt: the same frames with the rendered boxes
             g = res["metrics_gt"]
             m[f"map50_{key}_gt"], m[f"map75_{key}_gt"], m[f"map_{key}_gt"] = g["AP50"], g["AP75"], g["AP"]
@@ -275,6 +320,7 @@ def flat_metrics(out: dict) -> dict:
             m[f"refined_{key}"] = res["multiview"]["refined"] / max(
                 1, res["multiview"]["refined"] + res["multiview"]["fell_back"]
             )
+            m[f"multiview_s_max_{key}"] = res["multiview"]["seconds_max"]
         loc = res["localisation"]
         for g in ("hard", "rest"):
             if g in loc:
@@ -284,7 +330,18 @@ def flat_metrics(out: dict) -> dict:
     return m
 
 
-TARGETS = {"map50_iros23": (">=", 0.74), "map50_iros23_minus_hri23": (">=", 0.0)}
+TARGETS = {
+    "map50_iros23": (">=", 0.74),
+    "map50_iros23_minus_hri23": (">=", 0.0),
+    # "Beyond the seed on OMD's objects", full runs: the detector as redetection uses it (re-scored by the bank)
+    "map50_multiview_rescored": (">=", 0.85),
+    "map75_multiview_rescored": (">=", 0.55),
+    "min_class_ap50_multiview_rescored": (">=", 0.5),
+    "label_iou_multiview": (">=", 0.88),
+    "label_iou_flat_multiview": (">=", 0.80),
+    "taught_multiview": (">=", 20),
+    "multiview_s_max_multiview": ("<=", 5.0),
+}
 
 
 CLASS_SET_NAMES = {"omd": "OMD", "simomd": "SimOMD"}  # as the tables name them
@@ -325,6 +382,18 @@ def tables(out: dict) -> str:
             lines.append(
                 f"{n} trained on the rendered boxes of its own frames (--gt): AP50 {100 * g['AP50']:.1f}, "
                 f"AP75 {100 * g['AP75']:.1f}, AP {100 * g['AP']:.1f}"
+            )
+    for n in names:
+        r, met = out["pipelines"][n].get("metrics_rescored"), out["pipelines"][n]["metrics"]
+        if r:
+            low = min(r["per_class"], key=lambda c: r["per_class"][c]["AP50"])
+            low_d = min(met["per_class"], key=lambda c: met["per_class"][c]["AP50"])
+            lines.append(
+                f"{n} as redetection finds (the boxes re-scored by the prototype bank, learn.rescore): AP50 "
+                f"{100 * r['AP50']:.1f}, AP75 {100 * r['AP75']:.1f}, AP {100 * r['AP']:.1f}, lowest class {low} "
+                f"{100 * r['per_class'][low]['AP50']:.1f} (the detector alone: {low_d} "
+                f"{100 * met['per_class'][low_d]['AP50']:.1f}); AP50 per class: "
+                + ", ".join(f"{c} {100 * v['AP50']:.1f}" for c, v in r["per_class"].items())
             )
     lines.append("localisation: the first box shown per object (3D IoU >= 0.5 / holds the centre / taught)")
     for n in names:

@@ -111,3 +111,60 @@ def test_forks_are_taught_by_gaze_and_not_by_segmentation(tmp_path):
     # --gt: the same frames' rendered boxes train a detector of their own, scored on the same test set
     assert "metrics_gt" in iros and "metrics_gt" not in hri
     assert out["metrics"]["map50_iros23_gt"] == iros["metrics_gt"]["AP50"] and "rendered boxes" in tables(out)
+    # as redetection finds them (learn.rescore): the boxes re-scored by the bank of both forks' labelled frames
+    assert out["metrics"]["map50_iros23_rescored"] == iros["metrics_rescored"]["AP50"]
+    assert out["metrics"]["min_class_ap50_iros23"] == iros["metrics"]["per_class"]["fork"]["AP50"]
+    assert "iros23 as redetection finds" in tables(out) and "hri23 as redetection" not in tables(out)
+    assert (tmp_path / "iros23" / "bank.npz").exists() and not (tmp_path / "hri23" / "bank.npz").exists()
+
+
+def _one_object_session(root, cls, colour, frames):
+    """A bench one-object session's dataset: ``frames`` labelled frames of one box of ``colour``,
+    its class as the session's only category (id 1, as every session numbers its own)."""
+    import os
+
+    import cv2
+    import numpy as np
+
+    from gazeteach.storage import atomic_write_json
+
+    ds = os.path.join(root, "dataset")
+    os.makedirs(os.path.join(ds, cls, f"{cls}00", "rgb"))
+    images, annotations = [], []
+    for i in range(frames):
+        img = np.full((120, 160, 3), 200, np.uint8)
+        img[30 + i : 90 + i, 40:120] = colour
+        name = f"{cls}/{cls}00/rgb/{i:04d}.png"
+        cv2.imwrite(os.path.join(ds, name), img[:, :, ::-1])
+        images.append({"id": i + 1, "file_name": name, "width": 160, "height": 120, "object_dir": f"{cls}/{cls}00"})
+        bbox = [40.0, 30.0 + i, 80.0, 60.0]
+        annotations.append({"id": i + 1, "image_id": i + 1, "category_id": 1, "bbox": bbox, "own": True})
+    atomic_write_json(
+        os.path.join(ds, "coco.json"),
+        {"images": images, "annotations": annotations, "categories": [{"id": 1, "name": cls}]},
+    )
+    return ds, img
+
+
+def test_the_bench_bank_holds_every_session_s_objects_under_the_test_set_s_class_ids(tmp_path):
+    """bench learning --pipelines re-scores the detector as redetection does (learn.rescore): by the
+    bank of every taught object. Each one-object session calls its class 1; the bank must not."""
+    import numpy as np
+
+    from bench.pipelines import bank_of
+    from gazeteach.prototypes import PrototypeRecogniser
+
+    cat_id = {"fork": 1, "knife": 2, "stapler": 3}
+    knife, knife_img = _one_object_session(tmp_path / "object00", "knife", (20, 20, 200), 12)
+    fork, fork_img = _one_object_session(tmp_path / "object01", "fork", (200, 30, 20), 12)
+    short, _ = _one_object_session(tmp_path / "object02", "stapler", (20, 200, 20), 5)
+    rec = PrototypeRecogniser(bank_of([knife, fork, short], cat_id, str(tmp_path / "bank.npz")))
+    assert sorted(np.bincount(rec.labels).tolist()) == [0, 4, 4]  # every 3rd of 12 frames, knife 2 and fork 1
+    assert {c["name"]: c["id"] for c in rec.categories} == {"fork": 1, "knife": 2}
+    assert [t["frames"] for t in rec.too_few] == [5]  # the stapler's 5 frames: under prototypes.MIN_FRAMES
+    from gazeteach.prototypes import features
+
+    box = np.array([[40, 41, 120, 101]], np.float32)
+    assert rec.score(features(knife_img, box, rec.cfg))[0][0] == 2
+    assert rec.score(features(fork_img, box, rec.cfg))[0][0] == 1
+    assert bank_of([short], cat_id, str(tmp_path / "none.npz")) is None  # nothing with frames enough
