@@ -168,3 +168,30 @@ def test_the_bench_bank_holds_every_session_s_objects_under_the_test_set_s_class
     assert rec.score(features(knife_img, box, rec.cfg))[0][0] == 2
     assert rec.score(features(fork_img, box, rec.cfg))[0][0] == 1
     assert bank_of([short], cat_id, str(tmp_path / "none.npz")) is None  # nothing with frames enough
+
+
+def test_the_flat_figures_give_the_lowest_class_and_the_re_scored_detector_beside_the_detector_alone():
+    from bench.pipelines import TARGETS, flat_metrics
+
+    def met(ap50s):
+        return {
+            "AP50": sum(ap50s) / 2,
+            "AP75": 0.6,
+            "AP": 0.5,
+            "per_class": {c: {"AP50": v} for c, v in zip("ab", ap50s)},
+        }
+
+    rows = [
+        {"class": "a", "hard": [], "outcome": "SUCCESS", "label_ious": [0.9], "multiview": {"ok": True, "seconds": 1.5}}
+    ]
+    res = {"taught": 1, "objects": rows, "localisation": {}, "sim_s_per_taught_object": 1.0}
+    res |= {"wall_s_per_taught_object": 1.0, "multiview": refined(rows)}
+    m = flat_metrics(
+        {"pipelines": {"multiview": res | {"metrics": met([0.9, 0.4]), "metrics_rescored": met([0.8, 0.7])}}}
+    )
+    assert m["min_class_ap50_multiview"] == 0.4 and m["min_class_ap50_multiview_rescored"] == 0.7
+    assert (m["map50_multiview"], m["map50_multiview_rescored"]) == (0.65, 0.75)
+    assert m["multiview_s_max_multiview"] == 1.5
+    assert {k for k in TARGETS if k.endswith("_multiview_rescored")} <= set(m)  # the targets are measured
+    alone = flat_metrics({"pipelines": {"iros23": res | {"metrics": None, "multiview": None}}})
+    assert alone["min_class_ap50_iros23"] == 0.0 and "map50_iros23_rescored" not in alone  # nothing taught
