@@ -221,7 +221,9 @@ class LearnConfig:
             "redetection (Detect, `gazeteach detect DIR`) re-scores a trained detector's boxes by the newest "
             "prototype bank: each score becomes the geometric mean of the detector's and the bank's (the mean "
             "cosine to the class's 3 nearest bank crops). The report gives the unseen-instance mAP both ways; "
-            "bench teaching's `rescored_map50` is the measure (bench/README.md, teaching)"
+            "bench teaching's `rescored_map50` is the measure (bench/README.md, teaching); bench learning --pipelines "
+            "gives both (OMD multiview, x2, seeds 0-2: unseen mAP50 0.862 / 0.861 / 0.862 alone, 0.871 / 0.877 / 0.885 "
+            "re-scored; bench/README.md)"
         ),
     )
     proto_overhead_s: float = setting(
