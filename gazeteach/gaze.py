@@ -42,7 +42,8 @@ def detect_fixations(
     pitch = np.degrees(np.arcsin(np.clip(d[:, 2], -1, 1)))
     out = []
     # split into runs of valid, contiguous samples
-    breaks = np.flatnonzero(~ok | np.r_[True, np.diff(t) > max_gap_s])
+    # a non-finite time is not ok and ends its run anyway: zeroed, it breaks the gap test without inf - inf
+    breaks = np.flatnonzero(~ok | np.r_[True, np.diff(np.where(ok, t, 0.0)) > max_gap_s])
     runs, start = [], None
     for i in range(len(t)):
         if not ok[i]:

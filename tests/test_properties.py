@@ -96,6 +96,7 @@ finite_or_not = st.floats(allow_nan=True, allow_infinity=True, width=32)
 
 
 @FAST
+@pytest.mark.filterwarnings("error::RuntimeWarning")  # hostile gaze is handled, not warned about
 @given(
     arrays(np.float64, st.tuples(st.integers(0, 60), st.just(3)), elements=finite_or_not),
     arrays(np.float64, st.integers(0, 60), elements=finite_or_not),
