@@ -270,11 +270,14 @@ def run_pipelines(
             else:
                 r, res["metrics"], preds = score(name, "auto", "model", "training")
                 res["train_images"] = r["train_images"]
-                bank = bank_of(datasets, cat_id, os.path.join(root, name, "bank.npz")) if cfg.learn.rescore else None
+                t2 = time.perf_counter()  # the bank and its re-scoring, timed apart from the training
+                bank = bank_of(datasets, cat_id, os.path.join(root, name, "bank.npz")) if pc.learn.rescore else None
                 if bank is not None:  # what redetection finds: the detector's boxes re-scored by the bank
                     res["metrics_rescored"] = coco_evaluate(
                         test, rescore(PrototypeRecogniser(bank), test.images, preds), cats
                     )
+                res["rescore_s"] = time.perf_counter() - t2
+                t1 += res["rescore_s"]
             res["train_s"] = time.perf_counter() - t1
             if name in gt and len(sets[("gt", "train")]):
                 res["metrics_gt"] = score(name, "gt", "model-gt", "training on the rendered boxes")[1]
